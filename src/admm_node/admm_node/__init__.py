@@ -1,0 +1,1 @@
+"""Consensus ADMM estimation and control (pure library) and the per-vertex agent node."""

@@ -1,0 +1,1 @@
+"""Per-roller-module node: PID on tube position, consensus ADMM with neighbours, teleop, safety."""

@@ -1,0 +1,1 @@
+"""Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians (pure Python, no rclpy)."""

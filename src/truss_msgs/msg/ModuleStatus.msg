@@ -1,0 +1,14 @@
+# Health and progress of one agent (roller module or vertex agent), published every control cycle.
+uint8 STATE_RUNNING=0        # commanding motion
+uint8 STATE_HOLD=1           # holding still (zero motor command) for `reason`
+
+std_msgs/Header header       # stamp: node clock
+string agent                 # agent name, e.g. "module_3"
+uint64 cycle                 # control cycle counter
+uint8 state                  # STATE_RUNNING or STATE_HOLD
+string reason                # why it holds; empty when running
+uint32 estimation_iterations # ADMM estimation iterations used this cycle
+uint32 control_iterations    # ADMM control iterations used this cycle
+float64 disagreement         # max |x_i - x_j| over neighbours at the end of the cycle [m/s]
+float64 primal_residual      # final primal residual of the control phase
+float64 cycle_time           # wall time spent in the cycle [s]

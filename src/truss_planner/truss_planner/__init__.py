@@ -1,0 +1,1 @@
+"""Greedy one-step planner, gait primitive optimiser, triangular-grid A*, planner node."""
