@@ -19,10 +19,13 @@ from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
     ReliabilityPolicy,
-    qos_profile_clock,
 )
 
-QOS_CLOCK = qos_profile_clock
+# What rclpy's TimeSource subscribes /clock with (depth 1, best effort): publishing reliable
+# would also match, but best effort never blocks the simulator.
+QOS_CLOCK = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 QOS_SENSOR = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=5,
