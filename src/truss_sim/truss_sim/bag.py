@@ -1,0 +1,361 @@
+"""rosbag2 MCAP bags for the trussbot stack: type registry, writer and reader helpers (no rclpy).
+
+A bag written here is a standard rosbag2 directory (``metadata.yaml`` + one ``.mcap`` file, storage
+``mcap``, serialization ``cdr``). Every channel carries its schema as a full ``ros2msg`` definition
+(the message plus every nested type, separated the way ``ros2 bag record`` does) and the RIHS01 type
+hash, so the bag opens with ``ros2 bag info`` / ``ros2 bag play`` on a ROS 2 install where
+truss_msgs is built, with Foxglove, with the ``rosbags`` reader and with the ``mcap`` library.
+
+Message definitions are parsed from the ``.msg`` files installed in the ament prefixes
+(``$AMENT_PREFIX_PATH/*/share/<pkg>/msg/<Type>.msg``; for truss_msgs also ``src/truss_msgs/msg`` of
+this repository, so pure tests work without a build). A type found nowhere falls back to rosbags'
+built-in ROS 2 Jazzy store.
+
+Timestamps are integer nanoseconds (``ns``) throughout.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+__all__ = [
+    'BagError', 'TypeRegistry', 'BagWriter', 'BagMessage', 'TopicInfo', 'read_messages',
+    'bag_topics', 'qos_from_fields', 'msg_search_dirs', 'REPO_ROOT',
+]
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+class BagError(RuntimeError):
+    """A bag cannot be written or read; the message names the bag path or topic and the problem."""
+
+
+def msg_search_dirs(package: str) -> list[Path]:
+    """Directories that may hold ``<package>``'s ``.msg`` files, most specific first.
+
+    Parameters
+    ----------
+    package : str
+        ROS package name, e.g. ``'truss_msgs'``.
+
+    Returns
+    -------
+    list of Path
+        Existing ``<prefix>/share/<package>/msg`` directories of every ament prefix, then the
+        repository's ``src/<package>/msg`` (source fallback).
+    """
+    dirs: list[Path] = []
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            d = Path(prefix) / 'share' / package / 'msg'
+            if d.is_dir() and d not in dirs:
+                dirs.append(d)
+    src = REPO_ROOT / 'src' / package / 'msg'
+    if src.is_dir():
+        dirs.append(src)
+    return dirs
+
+
+class TypeRegistry:
+    """Lazily registers message types (and everything they nest) from their ``.msg`` definitions.
+
+    ``ensure('truss_msgs/msg/TrussState')`` parses that file, then recursively every type it
+    references (``std_msgs/msg/Header``, ``builtin_interfaces/msg/Time``, ...). The underlying
+    :class:`rosbags.typesys.store.Typestore` (``self.store``) can then generate full message
+    definitions, RIHS01 hashes and (de)serialise CDR.
+    """
+
+    def __init__(self) -> None:
+        self.store: Typestore = get_typestore(Stores.EMPTY)
+        self._fallback: Typestore | None = None
+        self.sources: dict[str, str] = {}   # msgtype -> path of the .msg file or 'rosbags:jazzy'
+
+    @staticmethod
+    def normalise(msgtype: str) -> str:
+        """``pkg/Name`` or ``pkg/msg/Name`` -> ``pkg/msg/Name``."""
+        parts = msgtype.strip().split('/')
+        if len(parts) == 2:
+            parts = [parts[0], 'msg', parts[1]]
+        if len(parts) != 3 or not all(parts) or parts[1] != 'msg':
+            raise BagError(f'message type {msgtype!r}: expected "pkg/msg/Name" or "pkg/Name"')
+        return '/'.join(parts)
+
+    def _find_definition(self, msgtype: str) -> tuple[str, str] | None:
+        pkg, _, name = msgtype.split('/')
+        for d in msg_search_dirs(pkg):
+            f = d / f'{name}.msg'
+            if f.is_file():
+                return f.read_text(encoding='utf-8'), str(f)
+        return None
+
+    def ensure(self, msgtype: str) -> str:
+        """Register ``msgtype`` and its dependencies; return the normalised type name.
+
+        Raises
+        ------
+        BagError
+            When no definition of the type (or of a nested type) can be found.
+        """
+        msgtype = self.normalise(msgtype)
+        pending = [msgtype]
+        while pending:
+            typ = pending.pop()
+            if typ in self.store.fielddefs:
+                continue
+            found = self._find_definition(typ)
+            if found is not None:
+                text, src = found
+                types = get_types_from_msg(text, typ)
+            else:
+                if self._fallback is None:
+                    self._fallback = get_typestore(Stores.ROS2_JAZZY)
+                if typ not in self._fallback.fielddefs:
+                    raise BagError(f'message type {typ!r}: no .msg definition found in the ament '
+                                   f'prefixes ({os.environ.get("AMENT_PREFIX_PATH", "")!r}) '
+                                   'nor in the ROS 2 Jazzy type store')
+                types = {typ: self._fallback.fielddefs[typ]}
+                src = 'rosbags:ros2_jazzy'
+            self.store.register(types)
+            self.sources[typ] = src
+            for _consts, fields in types.values():
+                for _fname, desc in fields:
+                    pending.extend(_nested_names(desc))
+        return msgtype
+
+    def msgdef(self, msgtype: str) -> str:
+        """Full ``ros2msg`` definition (with nested types) as stored in the MCAP schema."""
+        msgtype = self.ensure(msgtype)
+        return self.store.generate_msgdef(msgtype, ros_version=2)[0]
+
+    def rihs01(self, msgtype: str) -> str:
+        """The RIHS01 type hash (``RIHS01_<sha256>``) of ``msgtype``."""
+        return self.store.hash_rihs01(self.ensure(msgtype))
+
+    def serialize(self, msg: Any, msgtype: str) -> bytes:
+        """CDR bytes (with the 4-byte encapsulation header) of a rosbags message object."""
+        return bytes(self.store.serialize_cdr(msg, self.ensure(msgtype)))
+
+    def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
+        """Rosbags message object from CDR bytes."""
+        return self.store.deserialize_cdr(bytes(data), self.ensure(msgtype))
+
+    def message_class(self, msgtype: str) -> type:
+        """The rosbags dataclass of ``msgtype`` (to build messages without rclpy)."""
+        return self.store.types[self.ensure(msgtype)]
+
+
+def _nested_names(desc: Any) -> list[str]:
+    """Names of message types referenced by a rosbags field descriptor."""
+    out: list[str] = []
+    # desc is (Nodetype, payload); NAME nodes hold a type name, arrays/sequences nest a descriptor.
+    kind, payload = desc
+    name = getattr(kind, 'name', str(kind))
+    if name == 'NAME':
+        out.append(payload)
+    elif name in ('ARRAY', 'SEQUENCE'):
+        out.extend(_nested_names(payload[0]))
+    return out
+
+
+_RELIABILITY = {'reliable': QosReliability.RELIABLE, 'best_effort': QosReliability.BEST_EFFORT,
+                'system_default': QosReliability.SYSTEM_DEFAULT}
+_DURABILITY = {'volatile': QosDurability.VOLATILE,
+               'transient_local': QosDurability.TRANSIENT_LOCAL,
+               'system_default': QosDurability.SYSTEM_DEFAULT}
+_HISTORY = {'keep_last': QosHistory.KEEP_LAST, 'keep_all': QosHistory.KEEP_ALL,
+            'system_default': QosHistory.SYSTEM_DEFAULT}
+
+
+def qos_from_fields(reliability: str, durability: str, history: str = 'keep_last',
+                    depth: int = 10) -> Qos:
+    """A rosbags :class:`Qos` (stored as ``offered_qos_profiles`` in metadata.yaml).
+
+    Parameters
+    ----------
+    reliability : {'reliable', 'best_effort', 'system_default'}
+    durability : {'volatile', 'transient_local', 'system_default'}
+    history : {'keep_last', 'keep_all', 'system_default'}
+    depth : int
+    """
+    try:
+        rel, dur, his = _RELIABILITY[reliability], _DURABILITY[durability], _HISTORY[history]
+    except KeyError as err:
+        raise BagError(f'QoS: unknown policy value {err.args[0]!r}') from None
+    zero = QosTime(0, 0)   # rmw default: no deadline / lifespan / lease
+    return Qos(history=his, depth=int(depth), reliability=rel, durability=dur,
+               deadline=zero, lifespan=zero,
+               liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
+               avoid_ros_namespace_conventions=False)
+
+
+class BagWriter:
+    """Writes a rosbag2 bag with MCAP storage (use as a context manager).
+
+    Parameters
+    ----------
+    path : path-like
+        Bag directory to create (must not exist); gets ``metadata.yaml`` and ``<name>_0.mcap``.
+    registry : TypeRegistry, optional
+        Shared type registry (one is created otherwise).
+
+    Examples
+    --------
+    >>> with BagWriter('runs/x/bag') as bag:                       # doctest: +SKIP
+    ...     bag.add_topic('/truss/state', 'truss_msgs/msg/TrussState')
+    ...     bag.write('/truss/state', t_ns, cdr_bytes)
+    """
+
+    def __init__(self, path: str | os.PathLike, registry: TypeRegistry | None = None) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f'{self.path}: bag directory exists already, not overwriting')
+        self.registry = registry or TypeRegistry()
+        self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                              storage_plugin=StoragePlugin.MCAP)
+        self._connections: dict[str, Any] = {}
+        self._types: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self._open = False
+
+    def open(self) -> 'BagWriter':
+        self._writer.open()
+        self._open = True
+        return self
+
+    def __enter__(self) -> 'BagWriter':
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type of every added topic."""
+        return dict(self._types)
+
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> None:
+        """Add a channel for ``topic`` (idempotent for the same type).
+
+        Raises
+        ------
+        BagError
+            Topic already added with another type, or the type's definition cannot be found.
+        """
+        if not self._open:
+            raise BagError(f'{self.path}: bag not open')
+        msgtype = self.registry.ensure(msgtype)
+        if topic in self._types:
+            if self._types[topic] != msgtype:
+                raise BagError(f'{self.path}: topic {topic!r} already recorded as '
+                               f'{self._types[topic]!r}, not {msgtype!r}')
+            return
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, msgdef=self.registry.msgdef(msgtype),
+            rihs01=self.registry.rihs01(msgtype), serialization_format='cdr',
+            offered_qos_profiles=list(qos))
+        self._types[topic] = msgtype
+        self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
+        """Write one CDR-serialised message on an added topic at ``timestamp_ns``."""
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f'{self.path}: topic {topic!r} was not added')
+        self._writer.write(conn, int(timestamp_ns), bytes(data))
+        self.counts[topic] += 1
+
+    def write_msg(self, topic: str, timestamp_ns: int, msg: Any) -> None:
+        """Serialise a rosbags message object and write it."""
+        self.write(topic, timestamp_ns, self.registry.serialize(msg, self._types[topic]))
+
+    def close(self) -> None:
+        """Finish the MCAP file (summary, index) and write metadata.yaml."""
+        if self._open:
+            self._writer.close()
+            self._open = False
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One message read back from a bag.
+
+    Attributes
+    ----------
+    topic, msgtype : str
+    timestamp : int
+        Record (receive) time [ns].
+    msg : object
+        Deserialised rosbags message (attribute access like an rclpy message).
+    """
+
+    topic: str
+    msgtype: str
+    timestamp: int
+    msg: Any
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """Topic summary as ``ros2 bag info`` prints it."""
+
+    topic: str
+    msgtype: str
+    count: int
+
+
+def _bag_dir(path: str | os.PathLike) -> Path:
+    p = Path(path)
+    if p.is_dir() and not (p / 'metadata.yaml').is_file() and (p / 'bag' / 'metadata.yaml').is_file():
+        p = p / 'bag'   # a run folder
+    if not (p / 'metadata.yaml').is_file():
+        raise BagError(f'{p}: not a rosbag2 bag (no metadata.yaml)')
+    return p
+
+
+def bag_topics(path: str | os.PathLike) -> dict[str, TopicInfo]:
+    """Topic -> :class:`TopicInfo` from the bag's MCAP summary (``path``: bag dir or run folder)."""
+    p = _bag_dir(path)
+    with AnyReader([p]) as reader:
+        out: dict[str, TopicInfo] = {}
+        for conn in reader.connections:
+            prev = out.get(conn.topic)
+            count = conn.msgcount + (prev.count if prev else 0)
+            out[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
+        return out
+
+
+def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None
+                  ) -> Iterator[BagMessage]:
+    """Messages of a bag in timestamp order, deserialised with the bag's own definitions.
+
+    Parameters
+    ----------
+    path : path-like
+        Bag directory (or a run folder holding ``bag/``).
+    topics : iterable of str, optional
+        Only these topics (all when None).
+    """
+    p = _bag_dir(path)
+    wanted = None if topics is None else set(topics)
+    with AnyReader([p]) as reader:
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        if not conns:
+            return
+        for conn, timestamp, raw in reader.messages(connections=conns):
+            yield BagMessage(conn.topic, conn.msgtype, timestamp,
+                             reader.deserialize(raw, conn.msgtype))
