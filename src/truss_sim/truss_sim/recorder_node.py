@@ -1,0 +1,179 @@
+"""``recorder`` node: records every topic of the stack to a rosbag2 bag with MCAP storage.
+
+What ``ros2 bag record -a -s mcap`` does, for a machine without rosbag2: topics are discovered
+dynamically (``get_topic_names_and_types`` on a timer), each new topic gets a raw subscription
+(``raw=True``: the serialised CDR bytes are written as received, never re-encoded) with a QoS
+compatible with all its publishers (reliable / transient local only when every publisher offers it,
+so latched topics like ``/truss/tip_events`` are recorded even when published before the recorder
+started), and the publishers' offered QoS profiles are stored in ``metadata.yaml``.
+
+Parameters
+----------
+output : str (read-only)
+    Bag directory to create (``metadata.yaml`` + ``.mcap``); must not exist.
+discovery_period : float
+    Seconds between topic discoveries (node clock is not used: a wall timer, so discovery also runs
+    before ``/clock`` starts).
+exclude : str[]
+    Topics not to record (default ``['/parameter_events']``).
+depth : int
+    Subscription queue depth.
+
+Timestamps are the node clock at reception (sim time with ``use_sim_time:=true``, like
+``ros2 bag record --use-sim-time``). The bag is closed (index + metadata.yaml written) on shutdown.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange, IntegerRange
+
+from truss_sim.bag import BagWriter, TypeRegistry, qos_from_fields
+
+__all__ = ['RecorderNode', 'main', 'message_class']
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of ``'pkg/msg/Name'``."""
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def _policy_name(policy: Any) -> str:
+    return policy.name.lower() if hasattr(policy, 'name') else str(policy).lower()
+
+
+class RecorderNode(Node):
+    """Records all discovered topics into a rosbag2 MCAP bag (see module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)
+        self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag directory to create (metadata.yaml + .mcap); must not exist',
+            read_only=True))
+        self.declare_parameter('discovery_period', 0.25, ParameterDescriptor(
+            description='seconds between topic discoveries (wall time)',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
+        self.declare_parameter('exclude', ['/parameter_events'], ParameterDescriptor(
+            description='topics not to record'))
+        self.declare_parameter('depth', 1000, ParameterDescriptor(
+            description='subscription queue depth',
+            integer_range=[IntegerRange(from_value=1, to_value=100000)]))
+        output = self.get_parameter('output').value
+        if not output:
+            raise ValueError('recorder: parameter "output" (bag directory) is required')
+        self._exclude = set(self.get_parameter('exclude').value or [])
+        self._depth = int(self.get_parameter('depth').value)
+        self.registry = TypeRegistry()
+        self.bag = BagWriter(output, registry=self.registry).open()
+        self._subs: dict[str, Any] = {}
+        self._skipped: dict[str, str] = {}
+        self._closed = False
+        # Discovery on a wall (steady) clock so it runs before /clock exists.
+        self._discovery = self.create_timer(
+            float(self.get_parameter('discovery_period').value), self.discover,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.discover()
+        self.get_logger().info(f'recording all topics to {self.bag.path}')
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic so far."""
+        return dict(self.bag.counts)
+
+    def _compatible_qos(self, topic: str) -> tuple[QoSProfile, list] | None:
+        infos = self.get_publishers_info_by_topic(topic)
+        if not infos:
+            return None
+        profiles = [i.qos_profile for i in infos]
+        reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+        latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self._depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                        else DurabilityPolicy.VOLATILE))
+        offered = []
+        for p in profiles:
+            rel, dur, his = (_policy_name(p.reliability), _policy_name(p.durability),
+                             _policy_name(p.history))
+            offered.append(qos_from_fields(
+                rel if rel in ('reliable', 'best_effort') else 'system_default',
+                dur if dur in ('volatile', 'transient_local') else 'system_default',
+                his if his in ('keep_last', 'keep_all') else 'system_default',
+                max(int(p.depth), 0)))
+        return qos, offered
+
+    def discover(self) -> None:
+        """Subscribe to every topic not seen before that has a publisher."""
+        if self._closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._exclude:
+                continue
+            if len(types) != 1:
+                self._skip(topic, f'{len(types)} types on one topic: {types}')
+                continue
+            msgtype = types[0]
+            found = self._compatible_qos(topic)
+            if found is None:
+                continue   # only subscribers so far; retry when a publisher appears
+            qos, offered = found
+            try:
+                cls = message_class(msgtype)
+                self.bag.add_topic(topic, msgtype, offered)
+            except Exception as err:  # missing python module or .msg definition
+                self._skip(topic, f'type {msgtype}: {err}')
+                continue
+            self._subs[topic] = self.create_subscription(
+                cls, topic, self._make_callback(topic), qos, raw=True)
+            self.get_logger().info(f'recording {topic} [{msgtype}]')
+
+    def _skip(self, topic: str, reason: str) -> None:
+        if self._skipped.get(topic) != reason:
+            self._skipped[topic] = reason
+            self.get_logger().warning(f'not recording {topic}: {reason}')
+
+    def _make_callback(self, topic: str):
+        def callback(data: bytes) -> None:
+            if not self._closed:
+                self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+        return callback
+
+    def close(self) -> None:
+        """Stop recording and finish the bag (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self.bag.close()
+            total = sum(self.bag.counts.values())
+            self.get_logger().info(
+                f'bag closed: {self.bag.path} ({len(self.bag.counts)} topics, {total} messages)')
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console script ``recorder``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
