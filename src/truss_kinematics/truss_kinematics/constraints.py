@@ -1,0 +1,378 @@
+"""Feasibility constraints ``g(x) <= 0`` with analytic, vectorised Jacobians (sec. 2.5).
+
+Notation
+--------
+x          (n, dim) vertex positions; Jacobians are w.r.t. ``x.reshape(-1)``
+L_k        edge length; eq. 2.11 in squared form: ``L_min^2 - L_k^2 <= 0``, ``L_k^2 - L_max^2 <= 0``
+d_ij^kl    distance between the segments of two edges that share no vertex (eq. 2.12);
+           ``d_min - d <= 0``; there are ``(N_L^2 - N_L)/2 - sum_i (g_i^2 - g_i)/2`` pairs (eq. 2.13)
+cos theta  cosine of the angle at vertex i between edges (i, j), (i, k) (eq. 2.14);
+           ``cos theta - cos theta_min <= 0`` (the angle must stay *above* theta_min: the printed
+           inequality is reversed, DESIGN.md); ``-N_L + sum_i g_i^2 / 2`` triples (eq. 2.15)
+rho        worst-case rigidity index (eq. 2.17); ``rho_min - rho <= 0``
+z_i        ground, 3D only: ``-z_i <= 0`` (sec. 2.6.2, ``G x >= 0``)
+move       ``||p_i - p_i^prev||^2 - d_move^2 <= 0`` (eq. 2.19), only when ``x_prev`` is given
+
+The segment distance uses the clamped closed form of Ericson (Real-Time Collision Detection,
+sec. 5.1.9), robust for parallel segments and endpoint minima; its gradient follows from the
+envelope (Danskin) theorem at the closest points ``s, t``:
+``dd/dp_i = (1-s) n, dd/dp_j = s n, dd/dp_k = -(1-t) n, dd/dp_l = -t n`` with ``n`` the unit
+vector between the closest points.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Robot
+from .rigidity import rigidity_index_gradient
+
+__all__ = [
+    'KINDS', 'ConstraintSet', 'collision_pairs', 'angle_triples', 'collision_count', 'angle_count',
+    'segment_distances', 'length_constraints', 'collision_constraints', 'angle_constraints',
+    'rigidity_constraint', 'ground_constraints', 'move_constraints', 'constraints', 'violations',
+    'is_feasible',
+]
+
+KINDS = ('length_min', 'length_max', 'collision', 'angle', 'rigidity', 'ground', 'move')
+
+
+@dataclass
+class ConstraintSet:
+    """Stacked constraints ``g(x) <= 0``.
+
+    Attributes
+    ----------
+    g : ndarray, shape (k,)
+        Constraint values (feasible when ``<= 0``).
+    J : ndarray, shape (k, n*dim), or scipy.sparse.csr_matrix, or None
+        ``dg/dx`` (None when not requested).
+    kind : ndarray of str, shape (k,)
+        One of :data:`KINDS` per row.
+    where : list of tuple
+        Edge indices (length: ``(k,)``; collision: ``(k1, k2)``), vertex triple ``(i, j, k)``
+        (angle, i the shared vertex), ``(i,)`` vertex (ground, move), ``()`` (rigidity).
+    value, limit : ndarray, shape (k,)
+        Physical value and its limit: length [m], distance [m], angle [deg], index, z [m],
+        displacement [m].
+    """
+
+    g: np.ndarray
+    J: object
+    kind: np.ndarray
+    where: list
+    value: np.ndarray
+    limit: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.g.shape[0])
+
+    def select(self, kind: str) -> np.ndarray:
+        """Boolean mask of the rows of one kind."""
+        return self.kind == kind
+
+    def max_violation(self) -> float:
+        """``max(0, max g)``."""
+        return float(max(0.0, self.g.max(initial=0.0)))
+
+
+# ----------------------------------------------------------------------------------------------
+# topology (cached per edge list)
+
+@functools.lru_cache(maxsize=64)
+def _topology(edges_bytes: bytes, m: int, n: int):
+    edges = np.frombuffer(edges_bytes, dtype=np.int64).reshape(m, 2)
+    # collision pairs: edge pairs without a shared vertex
+    a, b = np.triu_indices(m, k=1)
+    ea, eb = edges[a], edges[b]
+    share = (ea[:, :1] == eb).any(axis=1) | (ea[:, 1:] == eb).any(axis=1)
+    pairs = np.stack([a[~share], b[~share]], axis=1)
+    # angle triples: (i, j, k) for each vertex i and each pair of its incident edges
+    triples = []
+    for i in range(n):
+        nb = np.concatenate([edges[edges[:, 0] == i, 1], edges[edges[:, 1] == i, 0]])
+        if nb.size >= 2:
+            u, v = np.triu_indices(nb.size, k=1)
+            triples.append(np.stack([np.full(u.size, i), nb[u], nb[v]], axis=1))
+    tri = np.concatenate(triples) if triples else np.zeros((0, 3), dtype=np.int64)
+    pairs.setflags(write=False)
+    tri.setflags(write=False)
+    return pairs, tri
+
+
+def _edges64(edges) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(edges, dtype=np.int64).reshape(-1, 2))
+
+
+def collision_pairs(edges, n: int | None = None) -> np.ndarray:
+    """Pairs of edge indices that share no vertex, shape (P, 2); ``P`` is eq. 2.13."""
+    e = _edges64(edges)
+    n = int(e.max()) + 1 if n is None else n
+    return _topology(e.tobytes(), e.shape[0], n)[0]
+
+
+def angle_triples(edges, n: int | None = None) -> np.ndarray:
+    """Vertex triples ``(i, j, k)``: edges (i, j) and (i, k) meet at i; shape (T, 3), T is eq. 2.15."""
+    e = _edges64(edges)
+    n = int(e.max()) + 1 if n is None else n
+    return _topology(e.tobytes(), e.shape[0], n)[1]
+
+
+def collision_count(edges, n: int) -> int:
+    """Eq. 2.13: ``(N_L^2 - N_L)/2 - sum_i (g_i^2 - g_i)/2``."""
+    g = np.bincount(_edges64(edges).reshape(-1), minlength=n)
+    m = len(edges)
+    return int((m * m - m) // 2 - np.sum(g * g - g) // 2)
+
+
+def angle_count(edges, n: int) -> int:
+    """Eq. 2.15: ``-N_L + sum_i g_i^2 / 2``."""
+    g = np.bincount(_edges64(edges).reshape(-1), minlength=n)
+    return int(-len(edges) + np.sum(g * g) // 2)
+
+
+# ----------------------------------------------------------------------------------------------
+# geometry kernels
+
+def segment_distances(P1, Q1, P2, Q2, eps: float = 1e-12):
+    """Minimum distance between segments ``P1 Q1`` and ``P2 Q2`` (eq. 2.12), vectorised.
+
+    Parameters
+    ----------
+    P1, Q1, P2, Q2 : ndarray, shape (k, dim)
+
+    Returns
+    -------
+    d : ndarray, shape (k,)
+    s, t : ndarray, shape (k,)
+        Closest points ``P1 + s (Q1 - P1)`` and ``P2 + t (Q2 - P2)``.
+    diff : ndarray, shape (k, dim)
+        Vector from the second closest point to the first.
+    """
+    d1 = Q1 - P1
+    d2 = Q2 - P2
+    r = P1 - P2
+    a = np.einsum('ij,ij->i', d1, d1)
+    e = np.einsum('ij,ij->i', d2, d2)
+    f = np.einsum('ij,ij->i', d2, r)
+    c = np.einsum('ij,ij->i', d1, r)
+    b = np.einsum('ij,ij->i', d1, d2)
+    a_s = np.maximum(a, eps)
+    e_s = np.maximum(e, eps)
+    denom = a * e - b * b
+    par = denom <= eps * a_s * e_s
+    s = np.where(par, 0.0, np.clip((b * f - c * e) / np.where(par, 1.0, denom), 0.0, 1.0))
+    t = (b * s + f) / e_s
+    lo = t < 0.0
+    hi = t > 1.0
+    s = np.where(lo, np.clip(-c / a_s, 0.0, 1.0), np.where(hi, np.clip((b - c) / a_s, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    diff = (P1 + s[:, None] * d1) - (P2 + t[:, None] * d2)
+    d = np.linalg.norm(diff, axis=1)
+    return d, s, t, diff
+
+
+class _Builder:
+    """Accumulates constraint rows and their sparse Jacobian entries."""
+
+    def __init__(self, n: int, dim: int, jacobian: bool):
+        self.n, self.dim, self.jac = n, dim, jacobian
+        self.g, self.kind, self.where, self.value, self.limit = [], [], [], [], []
+        self.rows, self.cols, self.vals = [], [], []
+        self.count = 0
+
+    def add(self, kind, g, where, value, limit, verts=None, grads=None):
+        """``verts`` (k, q) vertex indices, ``grads`` (k, q, dim) gradient blocks."""
+        k = len(g)
+        if k == 0:
+            return
+        if self.jac and verts is not None:
+            rows = np.repeat(np.arange(self.count, self.count + k), verts.shape[1] * self.dim)
+            cols = (verts[:, :, None] * self.dim + np.arange(self.dim)).reshape(-1)
+            self.rows.append(rows)
+            self.cols.append(cols)
+            self.vals.append(grads.reshape(-1))
+        self.g.append(np.asarray(g, dtype=float))
+        self.kind.append(np.full(k, kind, dtype=object))
+        self.where.extend(where)
+        self.value.append(np.asarray(value, dtype=float))
+        self.limit.append(np.broadcast_to(np.asarray(limit, dtype=float), (k,)))
+        self.count += k
+
+    def add_dense(self, kind, g, where, value, limit, grad_full):
+        """One row with a dense (n, dim) gradient."""
+        verts = np.arange(self.n)[None, :]
+        self.add(kind, g, where, value, limit, verts, grad_full[None])
+
+    def build(self, sparse: bool) -> ConstraintSet:
+        g = np.concatenate(self.g) if self.g else np.zeros(0)
+        J = None
+        if self.jac:
+            shape = (self.count, self.n * self.dim)
+            if self.rows:
+                rows, cols, vals = (np.concatenate(v) for v in (self.rows, self.cols, self.vals))
+            else:
+                rows = cols = np.zeros(0, dtype=int)
+                vals = np.zeros(0)
+            if sparse:
+                import scipy.sparse as sp
+                J = sp.csr_matrix((vals, (rows, cols)), shape=shape)
+            else:
+                J = np.zeros(shape)
+                np.add.at(J, (rows, cols), vals)
+        kind = np.concatenate(self.kind) if self.kind else np.zeros(0, dtype=object)
+        return ConstraintSet(g=g, J=J, kind=kind, where=self.where,
+                             value=np.concatenate(self.value) if self.value else np.zeros(0),
+                             limit=np.concatenate(self.limit) if self.limit else np.zeros(0))
+
+
+# ----------------------------------------------------------------------------------------------
+# the individual families (each appends to a builder)
+
+def _lengths(b: _Builder, x, edges, lmin, lmax):
+    d = x[edges[:, 0]] - x[edges[:, 1]]
+    L2 = np.einsum('ij,ij->i', d, d)
+    L = np.sqrt(L2)
+    ids = [(int(k),) for k in range(len(edges))]
+    grad = np.stack([2.0 * d, -2.0 * d], axis=1)                  # d(L^2)/d(p_i, p_j)
+    b.add('length_min', lmin * lmin - L2, ids, L, lmin, edges, -grad)     # eq. 2.11 lower
+    b.add('length_max', L2 - lmax * lmax, ids, L, lmax, edges, grad)      # eq. 2.11 upper
+
+
+def _collisions(b: _Builder, x, edges, pairs, dmin):
+    if len(pairs) == 0:
+        return
+    e1 = edges[pairs[:, 0]]
+    e2 = edges[pairs[:, 1]]
+    d, s, t, diff = segment_distances(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])   # eq. 2.12
+    nrm = diff / np.maximum(d, 1e-300)[:, None]
+    verts = np.concatenate([e1, e2], axis=1)
+    w = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)            # dd/dp = w * n
+    grads = -w[:, :, None] * nrm[:, None, :]                      # g = dmin - d
+    where = [(int(p), int(q)) for p, q in pairs]
+    b.add('collision', dmin - d, where, d, dmin, verts, grads)
+
+
+def _angles(b: _Builder, x, triples, theta_min_deg):
+    if len(triples) == 0:
+        return
+    i, j, k = triples[:, 0], triples[:, 1], triples[:, 2]
+    u = x[j] - x[i]
+    w = x[k] - x[i]
+    nu = np.linalg.norm(u, axis=1)
+    nw = np.linalg.norm(w, axis=1)
+    c = np.einsum('ij,ij->i', u, w) / (nu * nw)                  # eq. 2.14
+    dcu = w / (nu * nw)[:, None] - (c / nu ** 2)[:, None] * u
+    dcw = u / (nu * nw)[:, None] - (c / nw ** 2)[:, None] * w
+    grads = np.stack([-(dcu + dcw), dcu, dcw], axis=1)
+    cmin = np.cos(np.radians(theta_min_deg))
+    ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    where = [(int(a), int(p), int(q)) for a, p, q in triples]
+    b.add('angle', c - cmin, where, ang, theta_min_deg, triples, grads)
+
+
+def _rigidity(b: _Builder, x, edges, rho_min):
+    rho, grad = rigidity_index_gradient(x, edges)                 # eq. 2.17
+    b.add_dense('rigidity', np.array([rho_min - rho]), [()], np.array([rho]), rho_min, -grad)
+
+
+def _ground(b: _Builder, x):
+    n, dim = x.shape
+    z = x[:, dim - 1]
+    grads = np.zeros((n, 1, dim))
+    grads[:, 0, dim - 1] = -1.0
+    b.add('ground', -z, [(int(i),) for i in range(n)], z, 0.0, np.arange(n)[:, None], grads)
+
+
+def _move(b: _Builder, x, x_prev, dmove):
+    dx = x - x_prev
+    d2 = np.einsum('ij,ij->i', dx, dx)                           # eq. 2.19 (squared)
+    n = x.shape[0]
+    b.add('move', d2 - dmove * dmove, [(int(i),) for i in range(n)], np.sqrt(d2), dmove,
+          np.arange(n)[:, None], 2.0 * dx[:, None, :])
+
+
+def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *,
+                rigidity: bool | None = None, ground: bool | None = None, jacobian: bool = True,
+                sparse: bool = False, include: tuple[str, ...] | None = None) -> ConstraintSet:
+    """All feasibility constraints ``g(x) <= 0`` of ``robot`` at ``x`` and their Jacobian.
+
+    Parameters
+    ----------
+    robot : Robot
+        Supplies the edges and :class:`~truss_kinematics.model.Limits`.
+    x : ndarray, shape (n, dim)
+    x_prev : ndarray, shape (n, dim), optional
+        Previous configuration for the per-step move bound (eq. 2.19); omitted when None.
+    rigidity : bool, optional
+        Include the rigidity-index constraint (eq. 2.17). Default: when
+        ``limits.rigidity_index_min > 0``. (Theorem 2: the planner may drop it for K5.)
+    ground : bool, optional
+        Include ``z >= 0`` for every vertex. Default: 3D robots only (the 2D robots of sec. 3.5.1
+        lie on the floor plane).
+    jacobian : bool
+        Compute ``dg/dx``.
+    sparse : bool
+        Return J as ``scipy.sparse.csr_matrix`` instead of a dense array.
+    include : tuple of str, optional
+        Restrict to these kinds (see :data:`KINDS`).
+
+    Returns
+    -------
+    ConstraintSet
+        Rows in the order length_min, length_max, collision, angle, rigidity, ground, move.
+    """
+    x = np.asarray(x, dtype=float)
+    n, dim = x.shape
+    lim = robot.limits
+    edges = _edges64(robot.edges)
+    pairs, triples = _topology(edges.tobytes(), edges.shape[0], n)
+    want = set(KINDS if include is None else include)
+    if rigidity is None:
+        rigidity = lim.rigidity_index_min > 0.0
+    if ground is None:
+        ground = dim == 3
+    b = _Builder(n, dim, jacobian)
+    if 'length_min' in want or 'length_max' in want:
+        _lengths(b, x, edges, lim.length_min, lim.length_max)
+    if 'collision' in want:
+        _collisions(b, x, edges, pairs, lim.collision_distance)
+    if 'angle' in want:
+        _angles(b, x, triples, lim.angle_min_deg)
+    if rigidity and 'rigidity' in want:
+        _rigidity(b, x, edges, lim.rigidity_index_min)
+    if ground and 'ground' in want:
+        _ground(b, x)
+    if x_prev is not None and 'move' in want:
+        _move(b, x, np.asarray(x_prev, dtype=float), lim.move_max)
+    cs = b.build(sparse)
+    if include is not None:
+        keep = np.isin(cs.kind, list(want))
+        if not keep.all():
+            cs = ConstraintSet(g=cs.g[keep], J=None if cs.J is None else cs.J[keep], kind=cs.kind[keep],
+                               where=[w for w, k in zip(cs.where, keep) if k], value=cs.value[keep],
+                               limit=cs.limit[keep])
+    return cs
+
+
+def violations(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, tol: float = 1e-9,
+               **kwargs) -> list[dict]:
+    """Violated constraints as ``{constraint, where, value, limit}`` dicts (physical units).
+
+    ``where`` is a list of edge indices (length, collision), vertex indices (angle: shared vertex
+    first; ground, move) or empty (rigidity).
+    """
+    cs = constraints(robot, x, x_prev, jacobian=False, **kwargs)
+    out = []
+    for r in np.nonzero(cs.g > tol)[0]:
+        out.append({'constraint': str(cs.kind[r]), 'where': [int(v) for v in cs.where[r]],
+                    'value': float(cs.value[r]), 'limit': float(cs.limit[r])})
+    return out
+
+
+def is_feasible(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, tol: float = 1e-9, **kwargs) -> bool:
+    """True when every constraint holds (within ``tol``)."""
+    cs = constraints(robot, x, x_prev, jacobian=False, **kwargs)
+    return bool(np.all(cs.g <= tol))
