@@ -17,7 +17,8 @@ The segment distance uses the clamped closed form of Ericson (Real-Time Collisio
 sec. 5.1.9), robust for parallel segments and endpoint minima; its gradient follows from the
 envelope (Danskin) theorem at the closest points ``s, t``:
 ``dd/dp_i = (1-s) n, dd/dp_j = s n, dd/dp_k = -(1-t) n, dd/dp_l = -t n`` with ``n`` the unit
-vector between the closest points.
+vector between the closest points. Crossing segments (d = 0; an open set of configurations in
+2D) get a zero gradient: callers must keep segments apart rather than separate crossed ones.
 """
 from __future__ import annotations
 
@@ -247,7 +248,10 @@ def _collisions(b: _Builder, x, edges, pairs, dmin):
     e1 = edges[pairs[:, 0]]
     e2 = edges[pairs[:, 1]]
     d, s, t, diff = segment_distances(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])   # eq. 2.12
-    nrm = diff / np.maximum(d, 1e-300)[:, None]
+    # touching/crossing segments (d = 0): in 2D crossing is an open set where d stays 0, so the
+    # gradient there is 0 (a plateau of g = d_min); the unit vector is undefined and set to 0.
+    ok = d > 1e-12
+    nrm = np.where(ok[:, None], diff / np.where(ok, d, 1.0)[:, None], 0.0)
     verts = np.concatenate([e1, e2], axis=1)
     w = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)            # dd/dp = w * n
     grads = -w[:, :, None] * nrm[:, None, :]                      # g = dmin - d
