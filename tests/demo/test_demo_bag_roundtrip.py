@@ -221,3 +221,20 @@ def test_writer_rejects_bad_input(tmp_path):
         bag_topics(tmp_path)
     with pytest.raises(BagError, match='expected "pkg/msg/Name"'):
         TypeRegistry().ensure('nonsense')
+
+
+def test_default_messages_roundtrip(tmp_path):
+    """Default messages (empty sequences): rclpy's serialize_message pads them past their
+    content; the reader must still return every field."""
+    from truss_sim.bag import BagWriter, read_messages
+    sent = {}
+    with BagWriter(tmp_path / 'bag') as writer:
+        for t in TRUSS_TYPES:
+            msg = _msg_class(f'truss_msgs/msg/{t}')()
+            writer.add_topic(f'/d/{t}', f'truss_msgs/msg/{t}')
+            writer.write(f'/d/{t}', 5, serialize_message(msg))
+            sent[f'/d/{t}'] = msg
+    got = {m.topic: m.msg for m in read_messages(tmp_path / 'bag')}
+    assert set(got) == set(sent)
+    for topic, msg in sent.items():
+        assert _as_plain(got[topic]) == _as_plain(msg), topic

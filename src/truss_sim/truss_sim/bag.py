@@ -16,6 +16,7 @@ Timestamps are integer nanoseconds (``ns``) throughout.
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
@@ -35,7 +36,7 @@ from rosbags.typesys.store import Typestore
 
 __all__ = [
     'BagError', 'TypeRegistry', 'BagWriter', 'BagMessage', 'TopicInfo', 'read_messages',
-    'bag_topics', 'qos_from_fields', 'msg_search_dirs', 'REPO_ROOT',
+    'bag_topics', 'qos_from_fields', 'deserialize_cdr', 'msg_search_dirs', 'REPO_ROOT',
 ]
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -151,12 +152,33 @@ class TypeRegistry:
         return bytes(self.store.serialize_cdr(msg, self.ensure(msgtype)))
 
     def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
-        """Rosbags message object from CDR bytes."""
-        return self.store.deserialize_cdr(bytes(data), self.ensure(msgtype))
+        """Rosbags message object from CDR bytes (trailing padding tolerated)."""
+        return deserialize_cdr(self.store, data, self.ensure(msgtype))
 
     def message_class(self, msgtype: str) -> type:
         """The rosbags dataclass of ``msgtype`` (to build messages without rclpy)."""
         return self.store.types[self.ensure(msgtype)]
+
+
+def deserialize_cdr(store: Typestore, data: bytes | memoryview, msgtype: str) -> Any:
+    """Deserialise CDR bytes with ``store``, tolerating trailing bytes after the message.
+
+    ``rmw_fastrtps``' ``rmw_serialize`` (rclpy's ``serialize_message``) sizes its buffer with the
+    estimated, worst-case-aligned size, so a message with empty sequences of 8-byte elements comes
+    out a few bytes longer than its content; rosbags' own ``deserialize_cdr`` rejects that ("CDR
+    message size mismatch") although every field is present. ROS 2 and Foxglove read such messages
+    fine, so do we.
+    """
+    raw = bytes(data)
+    if len(raw) < 4 or raw[:2] not in (b'\x00\x00', b'\x00\x01'):
+        raise BagError(f'{msgtype}: invalid or unsupported CDR encapsulation')
+    msgdef = store.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+    try:
+        message, _pos = func(raw[4:], 0, msgdef.cls, store)
+    except (struct.error, UnicodeDecodeError, ValueError, IndexError) as exc:
+        raise BagError(f'{msgtype}: cannot deserialise CDR message: {exc}') from exc
+    return message
 
 
 def _nested_names(desc: Any) -> list[str]:
@@ -358,4 +380,4 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None
             return
         for conn, timestamp, raw in reader.messages(connections=conns):
             yield BagMessage(conn.topic, conn.msgtype, timestamp,
-                             reader.deserialize(raw, conn.msgtype))
+                             deserialize_cdr(reader.typestore, raw, conn.msgtype))
