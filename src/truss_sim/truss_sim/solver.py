@@ -1,0 +1,253 @@
+"""Vertex positions from edge lengths with the support held (Newton with warm start; pure, no rclpy).
+
+Given target edge lengths ``L*`` and the current configuration ``x`` (the warm start), find ``x'``
+with ``||p_i - p_j|| = L*_k`` for every edge (eq. 2.1) while the ground contact holds (sec. 2.4.3).
+The contact is imposed by parametrising the vertex positions with only the coordinates that may move::
+
+    x' = x + P theta          x, x' : (n, dim) stacked row-major, P : (n*dim, f)
+
+Support modes (``mode``):
+
+``'pinned'``  every support vertex is fixed in every coordinate (feet never slide). Edges between two
+              support vertices cannot change length; a target that changes one is refused.
+``'sliding'`` the dissertation's minimal contact constraint ``C`` (sec. 2.4.3, eq. 2.4): foot ``a``
+              fixed in all coordinates; foot ``b`` fixed vertically and across the line ``a -> b``
+              (it may slide along the horizontal direction of ``b - a``); in 3D foot ``c`` is fixed
+              vertically only. The horizontal direction of ``b - a`` replaces the world axis of the
+              text, so the constraint stays independent of the edge ``ab`` at any heading.
+              In 2D there is no vertical: ``a`` is fixed, ``b`` slides along ``b - a``.
+
+Newton's method solves ``r(theta) = L(x + P theta) - L* = 0`` with the Jacobian ``J = R(x) P``
+(``R`` the scaled rigidity matrix of eq. 2.3, ``truss_kinematics.rigidity``; ``H = [R; C]`` of eq. 2.4 with ``C`` eliminated).
+When ``J`` is square it is LU-factorised; when there are more equations than unknowns
+(over-constrained networks, sec. 2.4.5) the Gauss-Newton normal equations are used and the residual
+must still vanish (otherwise the lengths are inconsistent). A backtracking line search keeps
+``||r||`` decreasing. The solve is refused (``SolveResult.ok`` false, with a reason) when it does not
+converge, when the configuration is singular (reciprocal condition number of ``J`` or ``J^T J``
+below ``rcond_min``: not infinitesimally rigid, eq. 2.5 undefined), or when a vertex would jump
+farther than ``max_vertex_step`` (a jump to another solution branch).
+
+Notation
+--------
+n, dim  vertices and dimension; ``x`` is ``(n, dim)``
+m       edges; ``edges`` is ``(m, 2)``
+L*      target edge lengths, shape (m,)
+R       scaled rigidity matrix (eq. 2.3), shape (m, n*dim)
+P       basis of the admissible vertex displacements, shape (n*dim, f)
+J       ``R P`` restricted to the edges that involve a movable coordinate
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from truss_kinematics.rigidity import edge_lengths, rigidity_matrix
+
+__all__ = ['SUPPORT_MODES', 'SolveResult', 'displacement_basis', 'solve_positions']
+
+SUPPORT_MODES = ('pinned', 'sliding')
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Outcome of :func:`solve_positions`.
+
+    Attributes
+    ----------
+    ok : bool
+    x : ndarray, shape (n, dim)
+        The solution (a copy of the warm start when ``ok`` is false).
+    reason : str
+        Why the solve was refused; empty when ``ok``.
+    iterations : int
+        Newton iterations used.
+    max_relative_error : float
+        ``max_k |L_k(x) - L*_k| / L*_k`` at the returned ``x``.
+    rcond : float
+        Reciprocal condition number estimate of the final Newton matrix (1-norm, LAPACK gecon).
+    """
+
+    ok: bool
+    x: np.ndarray
+    reason: str
+    iterations: int
+    max_relative_error: float
+    rcond: float
+
+
+def displacement_basis(x: np.ndarray, support: tuple[int, ...], mode: str) -> np.ndarray:
+    """Basis ``P`` of the vertex displacements the ground contact admits (module docstring).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, dim)
+        Current configuration (sets the sliding direction of foot b).
+    support : tuple of int
+        Support vertices ``(a, b, c)`` in 3D, ``(a, b)`` in 2D.
+    mode : {'pinned', 'sliding'}
+
+    Returns
+    -------
+    ndarray, shape (n*dim, f)
+        Orthonormal columns; ``f = n*dim - 3*len(support)`` (pinned) or ``n*dim - d(d+1)/2``
+        (sliding).
+    """
+    if mode not in SUPPORT_MODES:
+        raise ValueError(f'support_mode: expected one of {SUPPORT_MODES}, got {mode!r}')
+    n, dim = x.shape
+    columns: list[np.ndarray] = []
+    fixed = set(support)
+    for i in range(n):
+        if i in fixed:
+            continue
+        for j in range(dim):
+            e = np.zeros(n * dim)
+            e[i * dim + j] = 1.0
+            columns.append(e)
+    if mode == 'sliding':
+        a, b = support[0], support[1]
+        w = np.array(x[b] - x[a], dtype=float)
+        if dim == 3:
+            w[2] = 0.0
+        norm = float(np.linalg.norm(w))
+        if norm < 1e-12:
+            raise ValueError(f'support feet {a} and {b} coincide (horizontally): sliding direction undefined')
+        e = np.zeros(n * dim)
+        e[b * dim:(b + 1) * dim] = w / norm
+        columns.append(e)
+        if dim == 3:
+            c = support[2]
+            for j in (0, 1):
+                e = np.zeros(n * dim)
+                e[c * dim + j] = 1.0
+                columns.append(e)
+    if not columns:
+        return np.zeros((n * dim, 0))
+    return np.stack(columns, axis=1)
+
+
+def _factor(A: np.ndarray) -> tuple[tuple, float]:
+    """LU factors of a square matrix and its reciprocal 1-norm condition estimate."""
+    lu, piv = sla.lu_factor(A, check_finite=False)
+    anorm = float(np.abs(A).sum(axis=0).max()) if A.size else 0.0
+    if anorm == 0.0:
+        return (lu, piv), 0.0
+    rcond, info = sla.lapack.dgecon(lu, anorm, norm='1')
+    return (lu, piv), float(rcond) if info == 0 else 0.0
+
+
+def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
+                    support: tuple[int, ...], mode: str = 'pinned', *,
+                    tol: float = 1e-9, max_iterations: int = 30, rcond_min: float = 1e-10,
+                    max_vertex_step: float = np.inf, P: np.ndarray | None = None) -> SolveResult:
+    """Solve the vertex positions that meet ``L_target`` with the support held (module docstring).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, dim)
+        Warm start: the current configuration (it satisfies the contact).
+    edges : ndarray of int, shape (m, 2)
+    L_target : ndarray, shape (m,)
+        Target edge lengths [m], all positive.
+    support : tuple of int
+    mode : {'pinned', 'sliding'}
+    tol : float
+        Required ``max_k |L_k - L*_k| / L*_k``; Newton iterates until 1e-3 of it (or no further
+        progress) and refuses when ``tol`` itself is not met.
+    max_iterations : int
+    rcond_min : float
+        Refuse when the reciprocal condition number of the Newton matrix is below this.
+    max_vertex_step : float
+        Refuse when a vertex moves farther than this [m].
+    P : ndarray, shape (n*dim, f), optional
+        Precomputed :func:`displacement_basis` (it depends only on the support and, in sliding
+        mode, on the direction ``b - a``).
+
+    Returns
+    -------
+    SolveResult
+    """
+    x = np.asarray(x, dtype=float)
+    L_target = np.asarray(L_target, dtype=float)
+    n, dim = x.shape
+    if P is None:
+        P = displacement_basis(x, support, mode)
+    moved = np.abs(P).sum(axis=1) > 0.0                     # coordinates that can change, (n*dim,)
+    vertex_moves = moved.reshape(n, dim).any(axis=1)
+    active = vertex_moves[edges[:, 0]] | vertex_moves[edges[:, 1]]   # edges in the Newton system
+    x0 = x.copy()
+
+    def fail(reason: str, it: int, err: float, rcond: float) -> SolveResult:
+        return SolveResult(False, x0.copy(), reason, it, err, rcond)
+
+    # Edges between two fixed vertices are consistency checks (pinned feet do not slide).
+    L_now = edge_lengths(x, edges)
+    rel_now = np.abs(L_now - L_target) / L_target
+    fixed_bad = np.flatnonzero(~active & (rel_now > tol))
+    if fixed_bad.size:
+        k = int(fixed_bad[0])
+        i, j = (int(v) for v in edges[k])
+        return fail(f'edge {k} between support vertices {i} and {j} would change length by '
+                    f'{L_target[k] - L_now[k]:+.3e} m, but pinned feet do not slide', 0,
+                    float(rel_now.max()), np.nan)
+    E = edges[active]
+    Lt = L_target[active]
+    if P.shape[1] == 0:
+        err = float(rel_now.max()) if rel_now.size else 0.0
+        return SolveResult(True, x0.copy(), '', 0, err, 1.0)
+    if E.shape[0] < P.shape[1]:
+        return fail(f'not rigid: {E.shape[0]} length equations for {P.shape[1]} free coordinates',
+                    0, float(rel_now.max()), 0.0)
+    square = E.shape[0] == P.shape[1]
+    xv = x.reshape(-1).copy()
+
+    def residual(xv_: np.ndarray) -> np.ndarray:
+        return edge_lengths(xv_.reshape(n, dim), E) - Lt
+
+    r = residual(xv)
+    goal = tol * 1e-3
+    rcond = np.nan
+    it = 0
+    for it in range(1, max_iterations + 1):
+        J = rigidity_matrix(xv.reshape(n, dim), E) @ P
+        if square:
+            fac, rcond = _factor(J)
+            rhs = -r
+        else:
+            fac, rcond = _factor(J.T @ J)
+            rcond = float(np.sqrt(rcond))                   # cond(J^T J) = cond(J)^2
+            rhs = -(J.T @ r)
+        if not rcond >= rcond_min:
+            return fail(f'singular configuration (reciprocal condition number {rcond:.2e} < '
+                        f'{rcond_min:.1e}): the truss is not infinitesimally rigid here', it,
+                        float(np.max(np.abs(r) / Lt)), rcond)
+        delta = sla.lu_solve(fac, rhs, check_finite=False)
+        dx = P @ delta
+        norm0 = float(r @ r)
+        step = 1.0
+        for _ in range(12):
+            xv_try = xv + step * dx
+            r_try = residual(xv_try)
+            if float(r_try @ r_try) < norm0 or norm0 == 0.0:
+                break
+            step *= 0.5
+        else:
+            break                                           # no descent: stalled
+        xv, r = xv_try, r_try
+        if float(np.max(np.abs(r) / Lt)) <= goal or float(np.max(np.abs(step * dx))) < 1e-15:
+            break
+    x_new = xv.reshape(n, dim)
+    err_all = np.abs(edge_lengths(x_new, edges) - L_target) / L_target
+    err = float(err_all.max())
+    if not np.isfinite(err) or err > tol:
+        k = int(np.nanargmax(err_all)) if np.isfinite(err_all).any() else 0
+        kind = 'inconsistent lengths' if not square else 'Newton did not converge'
+        return fail(f'no configuration meets the edge lengths ({kind}; edge {k} off by '
+                    f'{err_all[k]:.2e} relative after {it} iterations)', it, err, rcond)
+    jump = float(np.max(np.linalg.norm(x_new - x0, axis=1)))
+    if jump > max_vertex_step:
+        v = int(np.argmax(np.linalg.norm(x_new - x0, axis=1)))
+        return fail(f'vertex {v} would jump {jump:.3f} m in one step (> max_vertex_step '
+                    f'{max_vertex_step} m): the solve left the solution branch', it, err, rcond)
+    return SolveResult(True, x_new.copy(), '', it, err, rcond)
