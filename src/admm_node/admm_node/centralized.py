@@ -1,0 +1,106 @@
+"""Centralised solves (eqs. 4.3-4.4): the reference every distributed result is checked against.
+
+``min_x sum_i J_i(x)  s.t.  A_i x = b_i, G_i x <= h_i for all i``.
+
+- quadratic costs ``J_i = ||D_i x + f_i||^2``: the KKT system (least squares, so redundant
+  equality rows held by several agents are fine), or OSQP when there are inequalities;
+- distance costs (4.22): Gauss-Newton / trust region (scipy ``least_squares``) in the null space of
+  the anchor equalities, with the analytic Jacobian.
+
+Notation
+--------
+H = 2 sum D_i^T D_i, g = 2 sum D_i^T f_i: the centralised quadratic ``1/2 x^T H x + g^T x``.
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .consensus import AdmmError, LocalProblem
+from .estimation import DistanceProblem, distance_jacobian, distance_residuals
+
+__all__ = ['stack_constraints', 'solve_quadratic', 'solve_qp', 'solve_distance', 'total_cost']
+
+
+def stack_constraints(problems: Sequence[LocalProblem]):
+    """All agents' rows: ``(A, b, G, h)`` stacked."""
+    A = np.vstack([p.A for p in problems])
+    b = np.concatenate([p.b for p in problems])
+    G = np.vstack([p.G for p in problems])
+    h = np.concatenate([p.h for p in problems])
+    return A, b, G, h
+
+
+def total_cost(problems: Sequence[LocalProblem], x: np.ndarray) -> float:
+    """``sum_i J_i(x)`` (eq. 4.3)."""
+    return float(sum(p.cost(x) for p in problems))
+
+
+def solve_qp(H: np.ndarray, g: np.ndarray, A: np.ndarray, b: np.ndarray,
+             G: Optional[np.ndarray] = None, h: Optional[np.ndarray] = None,
+             eps: float = 1e-10) -> np.ndarray:
+    """``min 1/2 x^T H x + g^T x  s.t.  A x = b, G x <= h``; shape (nv,).
+
+    Equality-only problems use the KKT system (lstsq); with inequalities OSQP (polished).
+    """
+    nv = H.shape[0]
+    if G is None or G.shape[0] == 0:
+        a = A.shape[0]
+        K = np.block([[H, A.T], [A, np.zeros((a, a))]])
+        rhs = np.concatenate([-g, b])
+        sol = np.linalg.lstsq(K, rhs, rcond=1e-12)[0]
+        return sol[:nv]
+    import osqp
+    from scipy import sparse
+    Ac = np.vstack([A, G])
+    lo = np.concatenate([b, np.full(G.shape[0], -np.inf)])
+    up = np.concatenate([b, h])
+    solver = osqp.OSQP()
+    solver.setup(P=sparse.csc_matrix(np.triu(H)), q=g, A=sparse.csc_matrix(Ac), l=lo, u=up,
+                 eps_abs=eps, eps_rel=eps, max_iter=200000, polishing=True, verbose=False)
+    res = solver.solve(raise_error=False)
+    if res.x is None or not np.all(np.isfinite(res.x)):
+        raise AdmmError(f'centralised QP failed: {res.info.status}')
+    return np.asarray(res.x, dtype=float)
+
+
+def solve_quadratic(problems: Sequence[LocalProblem]) -> np.ndarray:
+    """Centralised minimiser of ``sum_i ||D_i x + f_i||^2`` under all agents' constraints."""
+    H = sum(2.0 * p.D.T @ p.D for p in problems)
+    g = sum(2.0 * p.D.T @ p.f for p in problems)
+    A, b, G, h = stack_constraints(problems)
+    return solve_qp(H, g, A, b, G, h)
+
+
+def solve_distance(problems: Sequence[DistanceProblem], x0: np.ndarray,
+                   tol: float = 1e-14) -> np.ndarray:
+    """Centralised local minimiser of eq. 4.22 (all agents' rows) from ``x0`` under the anchors.
+
+    The anchors ``A x = b`` are eliminated: ``x = x_p + Z y`` with ``Z`` a null-space basis.
+    """
+    from scipy.linalg import null_space
+    from scipy.optimize import least_squares
+    dim = problems[0].dim
+    pairs = np.vstack([p.pairs for p in problems])
+    lengths = np.concatenate([p.lengths for p in problems])
+    sw = np.sqrt(np.concatenate([p.weights for p in problems]))
+    A, b, _, _ = stack_constraints(problems)
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    if A.shape[0]:
+        Z = null_space(A)
+        xp = np.linalg.lstsq(A, b, rcond=None)[0]
+        xp = xp + Z @ (Z.T @ (x0 - xp))     # start at the projection of x0 onto A x = b
+    else:
+        Z = np.eye(x0.size)
+        xp = x0.copy()
+
+    def fun(y):
+        return sw * distance_residuals(xp + Z @ y, pairs, lengths, dim)
+
+    def jac(y):
+        return (sw[:, None] * distance_jacobian(xp + Z @ y, pairs, dim)) @ Z
+
+    res = least_squares(fun, np.zeros(Z.shape[1]), jac=jac, xtol=tol, ftol=tol, gtol=tol,
+                        method='trf', max_nfev=2000)
+    return xp + Z @ res.x

@@ -1,0 +1,369 @@
+"""Consensus ADMM agent with local linear constraints (dissertation sec. 4.3, eqs. 4.15-4.17).
+
+Every agent ``i`` keeps a local copy ``x_i`` of the whole global vector (stacked vertex positions
+or velocities, row-major ``n*dim``), a local cost ``J_i``, local linear equalities
+``A_i x = b_i`` and, beyond the dissertation, local linear inequalities ``G_i x <= h_i``. One
+iteration uses only the neighbours' vectors of the previous iteration:
+
+    p_i^{k+1} = p_i^k + alpha_p * sum_{j in N_i} (x_i^k - x_j^k)                         (4.15)
+    r_i^{k+1} = r_i^k + alpha_r * (A_i x_i^k - b_i)                                     (4.16)
+    x_i^{k+1} = argmin_x J_i(x) + p_i^T x + r_i^T (A_i x - b_i)
+                + alpha_p * sum_j ||x - (x_i^k + x_j^k)/2||^2 + alpha_r ||A_i x - b_i||^2  (4.17)
+                [ s.t. G_i x <= h_i ]
+
+Closed-form local step for the quadratic cost ``J_i = ||D_i x + f_i||^2`` (eq. 4.18). Setting the
+gradient of 4.17 to zero gives (derived here; the printed 4.19/4.20 drops the linear term
+``-2 D^T f`` and the factor 2 on ``D^T D``)::
+
+    M_i x = -2 D_i^T f_i + 2 alpha_r A_i^T b_i - p_i - A_i^T r_i + alpha_p (d_i x_i^k + sum_j x_j^k)
+    M_i   = 2 D_i^T D_i + 2 alpha_r A_i^T A_i + 2 alpha_p d_i I
+
+``M_i`` is constant for a problem, so its inverse is computed once per problem (cached). With
+inequalities the same quadratic (Hessian ``M_i``, linear term ``-rhs``) is minimised subject to
+``G_i x <= h_i`` by OSQP, set up once per problem and warm-started every iteration.
+
+Notation
+--------
+nv        length of the global vector (``n*dim``)
+x_i       agent i's copy of the global vector, shape (nv,)
+p_i       consensus multiplier (sum of lambda_ij + nu_ij, sec. 4.3), shape (nv,)
+r_i       multiplier of the local equalities, shape (a_i,)
+D_i, f_i  quadratic local cost ``||D_i x + f_i||^2``, shapes (q_i, nv), (q_i,)
+A_i, b_i  local equalities, shapes (a_i, nv), (a_i,)
+G_i, h_i  local inequalities, shapes (g_i, nv), (g_i,)
+d_i       degree of agent i in the communication graph
+alpha_p   consensus penalty / step;  alpha_r  constraint penalty / step
+
+Residuals (per agent, per iteration): primal ``||x_i^k - mean_j x_j^k||``, dual
+``alpha_p * d_i * ||x_i^{k+1} - x_i^k||``, constraint ``max(|A_i x - b_i|, max(G_i x - h_i, 0))``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+__all__ = [
+    'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'local_step_matrix',
+    'local_rhs_constant', 'constraint_violation', 'AdmmError',
+]
+
+
+class AdmmError(ValueError):
+    """An ADMM problem or agent was set up with inconsistent inputs."""
+
+
+def _as_2d(a, nv: int, name: str) -> np.ndarray:
+    if a is None:
+        return np.zeros((0, nv))
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 1 and arr.size == 0:
+        return np.zeros((0, nv))
+    if arr.ndim != 2 or arr.shape[1] != nv:
+        raise AdmmError(f'{name} must have shape (rows, {nv}), got {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        raise AdmmError(f'{name} contains NaN or inf')
+    return arr
+
+
+def _as_1d(a, rows: int, name: str) -> np.ndarray:
+    if a is None:
+        arr = np.zeros(0)
+    else:
+        arr = np.asarray(a, dtype=float).reshape(-1)
+    if arr.shape != (rows,):
+        raise AdmmError(f'{name} must have shape ({rows},), got {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        raise AdmmError(f'{name} contains NaN or inf')
+    return arr
+
+
+@dataclass
+class LocalProblem:
+    """One agent's share of the centralised problem (4.3)-(4.4), quadratic cost (4.18).
+
+    ``J_i(x) = ||D x + f||^2`` subject to ``A x = b`` and ``G x <= h``.
+
+    Parameters
+    ----------
+    nv : int
+        Length of the global vector.
+    D : ndarray, shape (q, nv)
+    f : ndarray, shape (q,)
+    A : ndarray, shape (a, nv), optional
+    b : ndarray, shape (a,), optional
+    G : ndarray, shape (g, nv), optional
+    h : ndarray, shape (g,), optional
+    labels : list of str, optional
+        One label per equality row then per inequality row (for logs and status).
+    """
+
+    nv: int
+    D: np.ndarray
+    f: np.ndarray
+    A: np.ndarray = None
+    b: np.ndarray = None
+    G: np.ndarray = None
+    h: np.ndarray = None
+    labels: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        nv = int(self.nv)
+        if nv <= 0:
+            raise AdmmError(f'nv must be positive, got {nv}')
+        self.nv = nv
+        self.D = _as_2d(self.D, nv, 'D')
+        self.f = _as_1d(self.f, self.D.shape[0], 'f')
+        self.A = _as_2d(self.A, nv, 'A')
+        self.b = _as_1d(self.b, self.A.shape[0], 'b')
+        self.G = _as_2d(self.G, nv, 'G')
+        self.h = _as_1d(self.h, self.G.shape[0], 'h')
+
+    @property
+    def has_inequalities(self) -> bool:
+        return self.G.shape[0] > 0
+
+    def cost(self, x: np.ndarray) -> float:
+        """``||D x + f||^2``; ``x`` shape (nv,) or (k, nv) (returns shape (k,))."""
+        res = np.asarray(x) @ self.D.T + self.f
+        return np.sum(res * res, axis=-1)
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """``2 D^T (D x + f)``, shape (nv,)."""
+        return 2.0 * self.D.T @ (self.D @ x + self.f)
+
+
+def constraint_violation(problem: LocalProblem, x: np.ndarray) -> float:
+    """Largest violation of the agent's equalities and inequalities at ``x`` (shape (nv,))."""
+    v = 0.0
+    if problem.A.shape[0]:
+        v = max(v, float(np.max(np.abs(problem.A @ x - problem.b))))
+    if problem.G.shape[0]:
+        v = max(v, float(np.max(np.maximum(problem.G @ x - problem.h, 0.0))))
+    return v
+
+
+@dataclass(frozen=True)
+class AdmmParams:
+    """Hyperparameters and stopping rule of consensus ADMM (sec. 4.3.2).
+
+    Attributes
+    ----------
+    alpha_p : float
+        Consensus penalty/step (eqs. 4.15, 4.17).
+    alpha_r : float
+        Local-constraint penalty/step (eqs. 4.16, 4.17).
+    iterations : int
+        Fixed iteration budget (the dissertation's stopping rule).
+    eps_primal, eps_dual, eps_constraint : float
+        Residual-based stopping: stop early once every agent's residuals are below these
+        (0 disables residual stopping).
+    """
+
+    alpha_p: float = 1.0
+    alpha_r: float = 1.0
+    iterations: int = 200
+    eps_primal: float = 0.0
+    eps_dual: float = 0.0
+    eps_constraint: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ('alpha_p', 'alpha_r'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise AdmmError(f'{name} must be a positive finite number, got {v}')
+        if int(self.iterations) < 0:
+            raise AdmmError(f'iterations must be >= 0, got {self.iterations}')
+        for name in ('eps_primal', 'eps_dual', 'eps_constraint'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise AdmmError(f'{name} must be >= 0, got {v}')
+
+    @property
+    def residual_stopping(self) -> bool:
+        return self.eps_primal > 0 or self.eps_dual > 0 or self.eps_constraint > 0
+
+    def converged(self, primal: float, dual: float, constraint: float) -> bool:
+        """Residual test of one agent (False when residual stopping is disabled)."""
+        if not self.residual_stopping:
+            return False
+        return (primal <= self.eps_primal and dual <= self.eps_dual
+                and constraint <= self.eps_constraint)
+
+
+def local_step_matrix(problem: LocalProblem, degree: int, params: AdmmParams) -> np.ndarray:
+    """``M_i = 2 D^T D + 2 alpha_r A^T A + 2 alpha_p d_i I`` (corrected eq. 4.20), shape (nv, nv)."""
+    nv = problem.nv
+    return (2.0 * problem.D.T @ problem.D + 2.0 * params.alpha_r * problem.A.T @ problem.A
+            + 2.0 * params.alpha_p * degree * np.eye(nv))
+
+
+def local_rhs_constant(problem: LocalProblem, params: AdmmParams) -> np.ndarray:
+    """Constant part of the right-hand side of the local step: ``-2 D^T f + 2 alpha_r A^T b``."""
+    return -2.0 * problem.D.T @ problem.f + 2.0 * params.alpha_r * problem.A.T @ problem.b
+
+
+class _QpStep:
+    """OSQP solve of ``min 1/2 x^T M x - rhs^T x  s.t.  G x <= h`` (set up once, warm-started)."""
+
+    def __init__(self, M: np.ndarray, G: np.ndarray, h: np.ndarray,
+                 eps: float = 1e-9, max_iter: int = 20000) -> None:
+        import osqp
+        from scipy import sparse
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            P=sparse.csc_matrix(np.triu(M)), q=np.zeros(M.shape[0]),
+            A=sparse.csc_matrix(G), l=np.full(G.shape[0], -np.inf), u=np.asarray(h, float),
+            eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=False, verbose=False,
+            warm_starting=True)
+        self.last_status = ''
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        self._solver.update(q=-rhs)
+        res = self._solver.solve(raise_error=False)
+        self.last_status = str(res.info.status)
+        if res.x is None or not np.all(np.isfinite(res.x)):
+            raise AdmmError(f'local QP step failed: {res.info.status}')
+        return np.asarray(res.x, dtype=float)
+
+
+@dataclass
+class StepResult:
+    """Residuals of one agent after one iteration."""
+
+    primal: float
+    dual: float
+    constraint: float
+    converged: bool
+
+
+class Agent:
+    """One consensus-ADMM agent (eqs. 4.15-4.17) with a quadratic local cost.
+
+    Parameters
+    ----------
+    problem : LocalProblem
+        The agent's local cost and constraints.
+    degree : int
+        Number of neighbours ``d_i`` in the communication graph (>= 1).
+    params : AdmmParams
+    x0 : ndarray, shape (nv,), optional
+        Initial local copy (default zeros).
+    local_solver : callable, optional
+        Replaces the closed-form/QP local step for a cost with a nonlinear part ``J_nl``:
+        ``local_solver(agent, x_start, rhs) -> x_new`` must return
+        ``argmin_x J_nl(x) + 1/2 x^T M_i x - rhs^T x`` with ``M_i = agent.M`` (the quadratic part
+        of 4.17 and of ``||D x + f||^2``). Used for the distance problem (eq. 4.22), see
+        :mod:`admm_node.estimation`.
+
+    Notes
+    -----
+    Warm start: :meth:`set_problem` swaps in the next cycle's problem and keeps ``x``, ``p`` and
+    (when the number of equality rows is unchanged) ``r``; :meth:`reset` starts cold.
+    """
+
+    def __init__(self, problem: LocalProblem, degree: int, params: AdmmParams,
+                 x0: Optional[np.ndarray] = None,
+                 local_solver: Optional[Callable] = None) -> None:
+        if int(degree) < 1:
+            raise AdmmError(f'an agent needs at least one neighbour, got degree {degree}')
+        self.degree = int(degree)
+        self.params = params
+        self.local_solver = local_solver
+        self.problem: LocalProblem = None  # type: ignore[assignment]
+        self.x = np.zeros(problem.nv)
+        self.p = np.zeros(problem.nv)
+        self.r = np.zeros(problem.A.shape[0])
+        self.iteration = 0
+        self.set_problem(problem)
+        if x0 is not None:
+            self.x = np.array(x0, dtype=float).reshape(problem.nv)
+
+    # -- problem management -------------------------------------------------------------------
+    def set_problem(self, problem: LocalProblem) -> None:
+        """Install a (new) local problem; keeps x and p (warm start), and r if shapes match."""
+        if self.problem is not None and problem.nv != self.problem.nv:
+            raise AdmmError(f'problem size changed from {self.problem.nv} to {problem.nv}')
+        if self.r.shape[0] != problem.A.shape[0]:
+            self.r = np.zeros(problem.A.shape[0])
+        self.problem = problem
+        M = local_step_matrix(problem, self.degree, self.params)
+        self._M = M
+        self._M_inv = np.linalg.inv(M)       # once per problem (M is SPD: 2 alpha_p d I > 0)
+        self._c = local_rhs_constant(problem, self.params)
+        self._qp = _QpStep(M, problem.G, problem.h) if problem.has_inequalities else None
+        self.iteration = 0
+
+    @property
+    def M(self) -> np.ndarray:
+        """The local step matrix ``M_i`` (corrected eq. 4.20), shape (nv, nv)."""
+        return self._M
+
+    def reset(self, x0: Optional[np.ndarray] = None) -> None:
+        """Cold start: zero multipliers, local copy ``x0`` (default zeros)."""
+        nv = self.problem.nv
+        self.x = np.zeros(nv) if x0 is None else np.array(x0, dtype=float).reshape(nv)
+        self.p = np.zeros(nv)
+        self.r = np.zeros(self.problem.A.shape[0])
+        self.iteration = 0
+
+    # -- one iteration ------------------------------------------------------------------------
+    def step(self, x_neighbours: np.ndarray) -> StepResult:
+        """One ADMM iteration from the neighbours' vectors of the same (previous) iteration.
+
+        Parameters
+        ----------
+        x_neighbours : ndarray, shape (d_i, nv)
+            ``x_j^k`` of every neighbour ``j`` (any order).
+
+        Returns
+        -------
+        StepResult
+            Residuals: primal ``||x_i^k - mean_j x_j^k||`` (before the update), dual
+            ``alpha_p d_i ||x_i^{k+1} - x_i^k||``, constraint violation at ``x_i^{k+1}``.
+        """
+        X = np.asarray(x_neighbours, dtype=float)
+        nv = self.problem.nv
+        if X.shape != (self.degree, nv):
+            raise AdmmError(f'expected neighbour vectors of shape ({self.degree}, {nv}), '
+                            f'got {X.shape}')
+        if not np.all(np.isfinite(X)):
+            raise AdmmError('a neighbour vector contains NaN or inf')
+        a_p, a_r = self.params.alpha_p, self.params.alpha_r
+        d = self.degree
+        x_old = self.x
+        nbr_sum = X.sum(axis=0)
+        primal = float(np.linalg.norm(x_old - nbr_sum / d))
+        self.p = self.p + a_p * (d * x_old - nbr_sum)                              # (4.15)
+        if self.r.size:
+            self.r = self.r + a_r * (self.problem.A @ x_old - self.problem.b)      # (4.16)
+        rhs = (self._c - self.p - self.problem.A.T @ self.r
+               + a_p * (d * x_old + nbr_sum))                                      # (4.17)
+        if self.local_solver is not None:
+            x_new = self.local_solver(self, x_old, rhs)
+        elif self._qp is not None:
+            x_new = self._qp.solve(rhs)
+        else:
+            x_new = self._M_inv @ rhs
+        self.x = x_new
+        self.iteration += 1
+        dual = float(a_p * d * np.linalg.norm(x_new - x_old))
+        cons = constraint_violation(self.problem, x_new)
+        return StepResult(primal, dual, cons, self.params.converged(primal, dual, cons))
+
+    def local_objective(self, x: np.ndarray, x_prev: np.ndarray, nbr_sum: np.ndarray) -> float:
+        """The objective of eq. 4.17 at ``x`` with the current multipliers (for tests)."""
+        a_p, a_r = self.params.alpha_p, self.params.alpha_r
+        pr = self.problem
+        # sum_j ||x - (x_prev + x_j)/2||^2 written with the neighbour sum only up to a constant
+        # that does not depend on x: d ||x||^2 - x^T (d x_prev + nbr_sum)
+        cons = pr.A @ x - pr.b
+        return float(pr.cost(x) + self.p @ x + self.r @ cons
+                     + a_p * (self.degree * x @ x - x @ (self.degree * x_prev + nbr_sum))
+                     + a_r * cons @ cons)
+
+
+def neighbour_block(xs: Sequence[np.ndarray]) -> np.ndarray:
+    """Stack neighbour vectors into shape (d, nv)."""
+    return np.vstack([np.asarray(v, dtype=float).reshape(1, -1) for v in xs])
