@@ -102,7 +102,8 @@ def test_analyze_rigid_translation(octa, tmp_path):
     L = np.linalg.norm(x0[octa.edges[:, 0]] - x0[octa.edges[:, 1]], axis=1)
     assert s['margins']['length_min']['margin'] == pytest.approx(L.min() - octa.limits.length_min)
     assert s['margins']['length_max']['margin'] == pytest.approx(octa.limits.length_max - L.max())
-    assert s['margins']['ground']['margin'] == pytest.approx(0.0, abs=1e-12)
+    # ground: lowest vertex not in contact is the top face, at the octahedron's height
+    assert s['margins']['ground']['margin'] == pytest.approx(x0[3:, 2].min())
     # octahedron: two faces' angles are 60 deg, the square cross-sections' 90 deg -> min 60
     assert s['margins']['angle']['margin'] == pytest.approx(60.0 - octa.limits.angle_min_deg)
     assert s['margins']['tube_length']['margin'] == pytest.approx(0.0, abs=1e-12)

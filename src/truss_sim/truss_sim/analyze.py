@@ -20,7 +20,8 @@ fig. 2.13), ``constraints.png`` (like fig. 2.6), ``admm.png`` (like fig. 4.4), `
 
 Margins are in physical units and positive when feasible: length [m] (``L - L_min``,
 ``L_max - L``), collision distance [m] (``d - d_min``), angle [deg] (``theta - theta_min``),
-rigidity index (``rho - rho_min``), ground [m] (``z``). A violation is a margin below ``-tol``
+rigidity index (``rho - rho_min``), ground [m] (height of the lowest vertex not in contact; a foot
+below the ground counts too). A violation is a margin below ``-tol``
 (default 1e-6).
 
 Body length: the largest distance between two vertices of the robot's initial shape (the
@@ -180,8 +181,18 @@ def body_length(x0: np.ndarray) -> float:
     return float(np.sqrt((d * d).sum(-1)).max())
 
 
-def margins_of(robot: Any, x: np.ndarray) -> dict[str, tuple[float, list]]:
+def margins_of(robot: Any, x: np.ndarray, support: Sequence[int] = ()
+               ) -> dict[str, tuple[float, list]]:
     """Smallest physical margin (positive = feasible) of each limit kind at configuration ``x``.
+
+    Parameters
+    ----------
+    robot : Robot
+    x : ndarray, shape (n, dim)
+    support : sequence of int
+        Vertices in ground contact. The ground margin is the lowest height of the *other*
+        vertices (feet sit at z = 0 by construction), unless a foot is below the ground, which is
+        then reported (negative margin).
 
     Returns
     -------
@@ -193,8 +204,13 @@ def margins_of(robot: Any, x: np.ndarray) -> dict[str, tuple[float, list]]:
     cs = constraints(robot, x, jacobian=False)
     out: dict[str, tuple[float, list]] = {}
     margin = np.where(cs.kind == 'length_max', cs.limit - cs.value, cs.value - cs.limit)
+    feet = {int(v) for v in support}
     for kind in dict.fromkeys(cs.kind.tolist()):
         rows = np.nonzero(cs.kind == kind)[0]
+        if kind == 'ground' and feet:
+            free = [r for r in rows if cs.where[r][0] not in feet]
+            below = [r for r in rows if margin[r] < 0.0]
+            rows = np.asarray(free + below if free else rows)
         r = rows[np.argmin(margin[rows])]
         out[str(kind)] = (float(margin[r]), [int(v) for v in cs.where[r]])
     return out
@@ -298,7 +314,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
     worst: dict[str, dict] = {}
     violations: list[dict] = []
     for i in idx:
-        for kind, (mg, where) in margins_of(robot, data.x[i]).items():
+        for kind, (mg, where) in margins_of(robot, data.x[i], data.support[i]).items():
             if kind not in kinds:
                 kinds.append(kind)
             hist[kind].append(mg)

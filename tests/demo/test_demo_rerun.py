@@ -1,0 +1,73 @@
+"""truss_sim.rerun_log: a run's bag becomes a valid .rrd holding every entity, one row per
+recorded message; checked with the rerun CLI (``rerun rrd verify`` / ``rerun rrd print``)."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from conftest import ROBOTS
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip('rclpy')
+
+
+def _rerun_cli():
+    exe = shutil.which('rerun')
+    if exe is None:
+        pytest.skip('rerun CLI not on PATH')
+    env = dict(os.environ, RERUN_ANALYTICS='0')
+    return exe, env
+
+
+def _rows_per_entity(rrd) -> Counter:
+    exe, env = _rerun_cli()
+    out = subprocess.run([exe, 'rrd', 'print', str(rrd)], env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout
+    rows: Counter = Counter()
+    for m in re.finditer(r'with (\d+) rows .*? - (/\S+) - data columns', out):
+        rows[m.group(2)] += int(m.group(1))
+    return rows
+
+
+def test_bag_to_rrd(tmp_path):
+    from test_demo_analyze import _write_bag
+    from truss_kinematics.model import load_robot
+    from truss_sim.rerun_log import bag_to_rrd
+
+    octa = load_robot(ROBOTS / 'octahedron.yaml')
+    T = 12
+    states = [(0.25 * k, octa.x0 + np.array([0.05 * k, 0.01 * k, 0.0]),
+               (0, 1, 2) if k < 6 else (1, 2, 3)) for k in range(T)]
+    statuses = [(f'module_{a}', 0.1 * c, c, 1 if (a == 4 and c == 2) else 0,
+                 'stale measurement' if (a == 4 and c == 2) else '', 1e-4) for c in range(5)
+                for a in range(12)]
+    admm = [('module_0', c, 1, i, 10.0 ** -i) for c in range(2) for i in range(4)]
+    _write_bag(tmp_path / 'bag', octa, states, statuses, tips=[(1.5, [0, 1, 2], [1, 2, 3])],
+               admm=admm)
+    (tmp_path / 'run.json').write_text(json.dumps({'robot_file': str(ROBOTS / 'octahedron.yaml'),
+                                                   'goal': [2.0, 0.0]}))
+    out = bag_to_rrd(tmp_path)
+    assert out == tmp_path / 'recording.rrd' and out.stat().st_size > 10_000
+    exe, env = _rerun_cli()
+    subprocess.run([exe, 'rrd', 'verify', str(out)], env=env, check=True, timeout=120,
+                   capture_output=True)
+    rows = _rows_per_entity(out)
+    for entity in ('/world/truss/edges', '/world/truss/vertices', '/world/truss/modules',
+                   '/world/com'):
+        assert rows[entity] == T, (entity, rows)
+    for kind in ('length_min', 'length_max', 'collision', 'angle', 'rigidity', 'ground'):
+        assert rows[f'/margins/{kind}'] == T, kind
+    assert rows['/world/support'] == 2            # logged when the support changes
+    assert rows['/world/goal'] == 1 and rows['/world/grid'] == 1
+    assert rows['/world/com_trail'] >= 2
+    for a in range(12):
+        assert rows[f'/admm/disagreement/module_{a}'] == 5
+    assert rows['/admm/residual/control/module_0'] == 8
+    assert rows['/events'] == 1 + 2                # one tip, one hold, one resume
