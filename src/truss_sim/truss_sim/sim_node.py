@@ -1,0 +1,361 @@
+"""``truss_sim`` node: steps :class:`truss_sim.core.Simulator` on a wall timer and closes the loop.
+
+Run: ``ros2 run truss_sim truss_sim --ros-args -p robot:=octahedron`` (here:
+``install/truss_sim/lib/truss_sim/truss_sim --ros-args -p robot:=octahedron``).
+
+Timing. A steady (wall) timer fires at ``step_rate * real_time_factor`` Hz; each tick advances sim
+time by ``1 / step_rate`` s and (when ``publish_clock``) publishes it on ``/clock``, so nodes with
+``use_sim_time:=true`` follow the simulator. Every stamp the node publishes is sim time. The node's
+own ``use_sim_time`` is ignored: the sim is the clock.
+
+Interfaces (names from :mod:`truss_sim.topics`, QoS from :mod:`truss_sim.qos`)::
+
+    publishes   /clock                    rosgraph_msgs/Clock          QOS_CLOCK   every step (publish_clock)
+                /module_<i>/measurement   truss_msgs/ModuleMeasurement QOS_SENSOR  every measurement_every steps
+                /vertex_<i>/measurement   truss_msgs/VertexMeasurement QOS_SENSOR  (LAR robots instead)
+                /truss/joint_states       sensor_msgs/JointState       QOS_STATE   every state_every steps
+                /truss/state              truss_msgs/TrussState        QOS_STATE   every state_every steps
+                /truss/tip_events         truss_msgs/TipEvent          QOS_EVENTS  on every tip
+                /truss/markers            visualization_msgs/MarkerArray QOS_STATE every markers_every steps
+    subscribes  /module_<i>/motor_cmd     truss_msgs/MotorCommand      QOS_COMMAND (every module; KIND_ROLLER)
+                /vertex_<i>/actuator_cmd  truss_msgs/MotorCommand      QOS_COMMAND (LAR; KIND_LINEAR_ACTUATOR,
+                                                                       edges owned by vertex i)
+    service     /truss_sim/reset          std_srvs/Trigger             back to the initial shape
+
+Commands. The latest valid command of each motor is applied until it goes stale: a command is
+rejected (and logged with the reason) when its velocity is NaN or infinite, its kind or motor id
+does not match the topic, the motor is unknown or passive, or its header stamp is older than
+``command_timeout`` s of sim time; a motor whose last command arrived more than ``command_timeout``
+s of sim time ago is commanded 0 (logged once). ``hold: true`` means velocity 0.
+Refused simulator steps (:mod:`truss_sim.core`) are logged with their reason.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from collections import deque
+from dataclasses import fields
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from truss_kinematics.model import RobotModelError, load_robot
+from truss_msgs.msg import ModuleMeasurement as ModuleMeasurementMsg
+from truss_msgs.msg import MotorCommand, TipEvent, TrussState, VertexMeasurement
+from visualization_msgs.msg import MarkerArray
+
+from truss_sim import conversions as conv
+from truss_sim import qos, topics
+from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
+
+# (description, float range or None) of the SimConfig fields exposed as parameters
+_CONFIG_DOC = {
+    'max_speed': ('motor saturation speed [m/s]', (1e-6, 100.0)),
+    'motor_time_constant': ('first-order motor lag time constant [s] (0: none)', (0.0, 100.0)),
+    'encoder_resolution': ('encoder quantum [m] (0: no quantisation)', (0.0, 1.0)),
+    'encoder_noise': ('encoder / actuator length noise std [m]', (0.0, 10.0)),
+    'relative_position_noise': ('relative position noise std per coordinate [m] '
+                                '(dissertation: 0.01, 0.25, 0.5)', (0.0, 10.0)),
+    'contact_flip_probability': ('probability that a contact flag is reported wrong', (0.0, 1.0)),
+    'support_mode': ("'pinned': support feet never move (edges between feet keep their length); "
+                     "'sliding': minimal contact of sec. 2.4.3 (feet b, c may slide)", None),
+    'tipping': ('3D: tip over support edges when the centre of mass leaves the support', None),
+    'length_tolerance': ('relative edge length accuracy of the position solve', (1e-15, 1e-3)),
+    'max_newton_iterations': ('Newton iterations per step', None),
+    'rcond_min': ('refuse configurations with a smaller reciprocal condition number', (1e-300, 1.0)),
+    'min_edge_length': ('refuse steps that make an edge shorter than this [m]', (1e-9, 100.0)),
+    'max_vertex_step': ('refuse steps that move a vertex farther than this [m]', (1e-9, 1000.0)),
+    'contact_tolerance': ('a vertex this close to the ground is in contact [m]', (1e-12, 1.0)),
+    'com_tolerance': ('centre of mass inside the support within this margin [m]', (1e-15, 1.0)),
+    'max_tips_per_step': ('refuse a step that does not settle within this many tips', None),
+}
+
+_NODE_DEFAULTS = {'relative_position_noise': 0.01}   # the node's default differs from SimConfig's
+
+
+class TrussSimNode(Node):
+    """The simulator node (module docstring). Parameters are declared in :meth:`_declare`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(topics.SIM_NODE, **kwargs)
+        self._declare()
+        p = self._params()
+        try:
+            self.robot = load_robot(p['robot'])
+        except RobotModelError as exc:
+            raise ValueError(f'parameter robot: {exc}') from None
+        cfg = SimConfig(**{f.name: p[f.name] for f in fields(SimConfig)})
+        self.sim = Simulator(self.robot, cfg, seed=p['seed'])
+        self.dt = 1.0 / p['step_rate']
+        self.step_rate = p['step_rate']
+        self.command_timeout = p['command_timeout']
+        self.publish_clock = p['publish_clock']
+        self.every = {k: p[f'{k}_every'] for k in ('measurement', 'state', 'markers')}
+        self.frame_id = p['frame_id']
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().warning('use_sim_time is true on the simulator: ignored, the simulator '
+                                      'is the clock (stamps are sim time)')
+        # latest valid command per motor id: (velocity, sim time received)
+        self._commands: dict[int, tuple[float, float]] = {}
+        self._stale_logged: set[int] = set()
+        self.rejections: deque[tuple[str, str]] = deque(maxlen=200)   # (topic, reason), for tests
+        self.refusals: deque[tuple[float, str]] = deque(maxlen=200)
+        self.last_result = None
+
+        lar = self.sim.motor_kind != MOTOR_ROLLER
+        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK) if self.publish_clock else None
+        self._state_pub = self.create_publisher(TrussState, topics.TRUSS_STATE, qos.QOS_STATE)
+        self._joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.QOS_STATE)
+        self._marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.QOS_STATE)
+        self._tip_pub = self.create_publisher(TipEvent, topics.TIP_EVENTS, qos.QOS_EVENTS)
+        self._meas_pubs = []
+        self._subs = []
+        if not lar:
+            self._joint_names = [topics.module_name(i) for i in range(self.robot.n_modules)]
+            for i in range(self.robot.n_modules):
+                self._meas_pubs.append(self.create_publisher(
+                    ModuleMeasurementMsg, topics.module_topic(i, 'measurement'), qos.QOS_SENSOR))
+                topic = topics.module_topic(i, 'motor_cmd')
+                self._subs.append(self.create_subscription(
+                    MotorCommand, topic, lambda msg, i=i, t=topic: self._on_module_cmd(msg, i, t),
+                    qos.QOS_COMMAND))
+        else:
+            self._joint_names = [f'edge_{k}' for k in range(self.robot.m)]
+            for v in range(self.robot.n):
+                self._meas_pubs.append(self.create_publisher(
+                    VertexMeasurement, topics.vertex_topic(v, 'measurement'), qos.QOS_SENSOR))
+                topic = topics.vertex_topic(v, 'actuator_cmd')
+                self._subs.append(self.create_subscription(
+                    MotorCommand, topic, lambda msg, v=v, t=topic: self._on_actuator_cmd(msg, v, t),
+                    qos.QOS_COMMAND))
+        self._reset_srv = self.create_service(Trigger, topics.SIM_RESET, self._on_reset)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._rtf = p['real_time_factor']
+        self._timer = self.create_timer(1.0 / (self.step_rate * self._rtf), self._on_timer, clock=self._wall)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        for event in self.sim.initial_tips:
+            self._tip_pub.publish(conv.tip_event_to_msg(event))
+        self._publish(force=True)
+        self.get_logger().info(
+            f'simulating {self.robot.name!r} ({self.robot.source}): {len(self.sim.motor_ids)} '
+            f'{self.sim.motor_kind} motors, {self.step_rate:g} Hz x {self._rtf:g} real time, '
+            f'support_mode {cfg.support_mode}, clock {"on" if self.publish_clock else "off"}')
+
+    # ------------------------------------------------------------------------------------------
+    # parameters
+
+    def _declare(self) -> None:
+        def fr(lo, hi):
+            return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+        def desc(text, read_only=True, frange=None, irange=None):
+            d = ParameterDescriptor(description=text, read_only=read_only)
+            if frange is not None:
+                d.floating_point_range = fr(*frange)
+            if irange is not None:
+                d.integer_range = [IntegerRange(from_value=int(irange[0]), to_value=int(irange[1]), step=1)]
+            return d
+
+        self.declare_parameter('robot', 'octahedron', desc(
+            'robot description: a YAML file or a library name (config/robots/<name>.yaml)'))
+        self.declare_parameter('step_rate', 50.0, desc('simulation steps per second of sim time [Hz]',
+                                                       frange=(0.1, 10000.0)))
+        self.declare_parameter('real_time_factor', 1.0, desc(
+            'sim seconds per wall second (> 1: faster than real time)', read_only=False,
+            frange=(0.001, 1000.0)))
+        self.declare_parameter('publish_clock', True, desc('publish /clock for use_sim_time nodes'))
+        self.declare_parameter('seed', 0, desc('seed of the sensor noise generator',
+                                               irange=(0, 2**31 - 1)))
+        self.declare_parameter('command_timeout', 0.5, desc(
+            'a motor command older than this [s of sim time] is stale (motor target 0)',
+            read_only=False, frange=(1e-6, 1e6)))
+        self.declare_parameter('measurement_every', 1, desc(
+            'publish measurements every k steps', irange=(1, 100000)))
+        self.declare_parameter('state_every', 1, desc(
+            'publish /truss/state and /truss/joint_states every k steps', irange=(1, 100000)))
+        self.declare_parameter('markers_every', 5, desc('publish /truss/markers every k steps',
+                                                        irange=(1, 100000)))
+        self.declare_parameter('frame_id', conv.FRAME_ID, desc('frame of positions and markers'))
+        defaults = SimConfig()
+        for f in fields(SimConfig):
+            text, frange = _CONFIG_DOC[f.name]
+            value = _NODE_DEFAULTS.get(f.name, getattr(defaults, f.name))
+            irange = (1, 10000) if isinstance(value, int) and not isinstance(value, bool) else None
+            self.declare_parameter(f.name, value, desc(text, frange=frange, irange=irange))
+
+    def _params(self) -> dict:
+        names = ['robot', 'step_rate', 'real_time_factor', 'publish_clock', 'seed', 'command_timeout',
+                 'measurement_every', 'state_every', 'markers_every', 'frame_id'] + \
+                [f.name for f in fields(SimConfig)]
+        out = {n: self.get_parameter(n).value for n in names}
+        if out['support_mode'] not in ('pinned', 'sliding'):
+            raise ValueError(f"parameter support_mode: expected 'pinned' or 'sliding', got {out['support_mode']!r}")
+        return out
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            if prm.name == 'real_time_factor':
+                rtf = float(prm.value)
+                if not (math.isfinite(rtf) and rtf > 0.0):
+                    return SetParametersResult(successful=False, reason='real_time_factor must be > 0')
+                self._rtf = rtf
+                self._timer.timer_period_ns = int(round(1e9 / (self.step_rate * rtf)))
+            elif prm.name == 'command_timeout':
+                self.command_timeout = float(prm.value)
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------------------------------
+    # commands
+
+    def _reject(self, topic: str, reason: str) -> None:
+        self.rejections.append((topic, reason))
+        self.get_logger().warning(f'rejected command on {topic}: {reason}', throttle_duration_sec=1.0)
+
+    def _accept(self, motor_id: int, msg: MotorCommand, topic: str) -> None:
+        velocity = 0.0 if msg.hold else msg.velocity          # hold: the sender stands still
+        reason = self.sim.validate_command(motor_id, velocity)
+        if reason is not None:
+            self._reject(topic, reason)
+            return
+        velocity = float(velocity)
+        now = self.sim.time
+        stamp = conv.time_from_msg(msg.header.stamp)
+        if stamp > 0.0 and stamp < now - self.command_timeout:
+            self._reject(topic, f'stale: stamped {stamp:.3f} s, sim time {now:.3f} s '
+                                f'(command_timeout {self.command_timeout} s)')
+            return
+        self._commands[motor_id] = (velocity, now)
+        self._stale_logged.discard(motor_id)
+
+    def _on_module_cmd(self, msg: MotorCommand, module_id: int, topic: str) -> None:
+        if msg.kind != MotorCommand.KIND_ROLLER:
+            self._reject(topic, f'kind {msg.kind} is not KIND_ROLLER ({MotorCommand.KIND_ROLLER})')
+            return
+        if msg.motor_id != module_id:
+            if msg.motor_id >= self.robot.n_modules:
+                self._reject(topic, f'unknown module {msg.motor_id} (robot {self.robot.name!r} has '
+                                    f'modules 0..{self.robot.n_modules - 1})')
+            else:
+                self._reject(topic, f'motor_id {msg.motor_id} on the topic of module {module_id}')
+            return
+        self._accept(module_id, msg, topic)
+
+    def _on_actuator_cmd(self, msg: MotorCommand, vertex: int, topic: str) -> None:
+        if msg.kind != MotorCommand.KIND_LINEAR_ACTUATOR:
+            self._reject(topic, f'kind {msg.kind} is not KIND_LINEAR_ACTUATOR '
+                                f'({MotorCommand.KIND_LINEAR_ACTUATOR})')
+            return
+        k = int(msg.motor_id)
+        if k >= self.robot.m:
+            self._reject(topic, f'unknown actuator {k} (robot {self.robot.name!r} has edges '
+                                f'0..{self.robot.m - 1})')
+            return
+        if self.robot.edge_owner(k) != vertex:
+            self._reject(topic, f'edge {k} is owned by vertex {self.robot.edge_owner(k)}, not {vertex}')
+            return
+        self._accept(k, msg, topic)
+
+    def _targets(self) -> dict[int, float]:
+        now = self.sim.time
+        out = {}
+        for mid, (vel, received) in self._commands.items():
+            if now - received > self.command_timeout + 1e-9:
+                if mid not in self._stale_logged and vel != 0.0:
+                    self._stale_logged.add(mid)
+                    self.get_logger().warning(
+                        f'command for motor {mid} is stale (last received {now - received:.3f} s of sim '
+                        f'time ago > command_timeout {self.command_timeout} s): motor target 0')
+                continue
+            out[mid] = vel
+        return out
+
+    # ------------------------------------------------------------------------------------------
+    # stepping and publishing
+
+    def _on_timer(self) -> None:
+        self.step_once()
+
+    def step_once(self):
+        """One simulator step with the current commands, then publish (also used by tests)."""
+        result = self.sim.step(self._targets(), self.dt)
+        self.last_result = result
+        if not result.accepted:
+            self.refusals.append((result.time, result.reason))
+            self.get_logger().warning(f'step {result.step} refused: {result.reason}',
+                                      throttle_duration_sec=1.0)
+        for event in result.tips:
+            self._tip_pub.publish(conv.tip_event_to_msg(event))
+            self.get_logger().info(f'tipped over edge {event.pivot} by {math.degrees(event.angle):.1f} deg: '
+                                   f'support {event.old_support} -> {event.new_support}')
+        self._publish()
+        return result
+
+    def _publish(self, force: bool = False) -> None:
+        step = self.sim.step_count
+        if self._clock_pub is not None:
+            self._clock_pub.publish(conv.clock_msg(self.sim.time))
+        if force or step % self.every['measurement'] == 0:
+            if self.sim.motor_kind == MOTOR_ROLLER:
+                for pub, meas in zip(self._meas_pubs, self.sim.measurements()):
+                    pub.publish(conv.module_measurement_to_msg(meas, self.frame_id))
+            else:
+                for pub, meas in zip(self._meas_pubs, self.sim.measurements()):
+                    pub.publish(conv.vertex_measurement_to_msg(meas, self.frame_id))
+        need_state = force or step % self.every['state'] == 0
+        need_markers = force or step % self.every['markers'] == 0
+        if not (need_state or need_markers):
+            return
+        state = self.sim.state
+        if need_state:
+            self._state_pub.publish(conv.truss_state_to_msg(state, self.robot.name, self.robot.edges,
+                                                            self.frame_id))
+            if self.sim.motor_kind == MOTOR_ROLLER:
+                vel = np.zeros(self.robot.n_modules)
+                vel[list(self.sim.motor_ids)] = state.motor_velocities
+                self._joint_pub.publish(conv.joint_state_msg(state.time, self._joint_names,
+                                                             state.module_positions, vel))
+            else:
+                self._joint_pub.publish(conv.joint_state_msg(state.time, self._joint_names,
+                                                             state.motor_positions, state.motor_velocities))
+        if need_markers:
+            self._marker_pub.publish(conv.markers_msg(state, self.robot.edges, self.frame_id))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.sim.reset(keep_time=True)
+        self._commands.clear()
+        self._stale_logged.clear()
+        self._publish(force=True)
+        response.success = True
+        response.message = f'reset {self.robot.name!r} to its initial shape at sim time {self.sim.time:.3f} s'
+        self.get_logger().info(response.message)
+        return response
+
+
+def main(args=None) -> None:
+    """Entry point of the ``truss_sim`` executable."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrussSimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:                               # bad parameter / robot file
+        print(f'truss_sim: {exc}', file=sys.stderr)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
