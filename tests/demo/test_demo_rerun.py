@@ -12,7 +12,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from conftest import ROBOTS
+from conftest import ROBOTS, spin_until
 
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip('rclpy')
@@ -71,3 +71,56 @@ def test_bag_to_rrd(tmp_path):
         assert rows[f'/admm/disagreement/module_{a}'] == 5
     assert rows['/admm/residual/control/module_0'] == 8
     assert rows['/events'] == 1 + 2                # one tip, one hold, one resume
+
+
+def test_live_viewer_node_logs_published_state(ros_context, tmp_path):
+    """The live node (sink = .rrd file here; spawn/serve need a display/port) logs what the
+    simulator topics carry."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from truss_msgs.msg import ModuleStatus, TrussState
+    from truss_kinematics.model import load_robot
+    from truss_kinematics.mass import center_of_mass
+    from truss_sim import qos, topics
+    from truss_sim.rerun_node import RerunViewerNode
+
+    octa = load_robot(ROBOTS / 'octahedron.yaml')
+    rrd = tmp_path / 'live.rrd'
+    viewer = RerunViewerNode(context=ros_context, parameter_overrides=[
+        Parameter('robot', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('sink', value=str(rrd))])
+    pub_node = Node('live_pub', context=ros_context)
+    pub = pub_node.create_publisher(TrussState, topics.TRUSS_STATE, qos.QOS_STATE)
+    spub = pub_node.create_publisher(ModuleStatus, topics.module_topic(5, 'status'),
+                                     qos.QOS_STATUS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(viewer)
+    ex.add_node(pub_node)
+    received = []
+    orig = viewer.logger.on_message
+    viewer.logger.on_message = lambda t, m: (received.append(t), orig(t, m))
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0
+                          and spub.get_subscription_count() > 0, 20.0)
+        for k in range(5):
+            m = TrussState()
+            m.header.stamp.sec = k
+            m.robot, m.dim = 'octahedron', 3
+            x = octa.x0 + [0.1 * k, 0.0, 0.0]
+            m.positions = x.reshape(-1).tolist()
+            m.support = [0, 1, 2]
+            c = center_of_mass(x, octa)
+            m.center_of_mass.x, m.center_of_mass.y, m.center_of_mass.z = map(float, c)
+            pub.publish(m)
+            s = ModuleStatus()
+            s.agent, s.cycle, s.disagreement = 'module_5', k, 1e-4
+            spub.publish(s)
+        assert spin_until(ex, lambda: len(received) == 10, 10.0), received
+    finally:
+        viewer.destroy_node()
+        pub_node.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+    rows = _rows_per_entity(rrd)
+    assert rows['/world/com'] == 5 and rows['/world/truss/edges'] == 5
+    assert rows['/admm/disagreement/module_5'] == 5
