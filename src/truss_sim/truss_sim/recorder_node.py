@@ -112,8 +112,16 @@ class RecorderNode(Node):
 
     def discover(self) -> None:
         """Subscribe to every topic not seen before that has a publisher."""
-        if self._closed:
+        if self._closed or not self.context.ok():
             return
+        try:
+            self._discover()
+        except Exception as err:  # noqa: BLE001 - during shutdown the context goes invalid
+            if self.context.ok() and not self._closed:
+                raise
+            self.get_logger().debug(f'discovery stopped by shutdown: {err}')
+
+    def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self._exclude:
                 continue
@@ -152,8 +160,11 @@ class RecorderNode(Node):
             self._closed = True
             self.bag.close()
             total = sum(self.bag.counts.values())
-            self.get_logger().info(
-                f'bag closed: {self.bag.path} ({len(self.bag.counts)} topics, {total} messages)')
+            text = f'bag closed: {self.bag.path} ({len(self.bag.counts)} topics, {total} messages)'
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:   # after shutdown /rosout is gone: plain stdout
+                print(f'[recorder] {text}', flush=True)
 
     def destroy_node(self) -> None:
         self.close()
