@@ -60,7 +60,8 @@ def solve_qp(H: np.ndarray, g: np.ndarray, A: np.ndarray, b: np.ndarray,
     solver.setup(P=sparse.csc_matrix(np.triu(H)), q=g, A=sparse.csc_matrix(Ac), l=lo, u=up,
                  eps_abs=eps, eps_rel=eps, max_iter=200000, polishing=True, verbose=False)
     res = solver.solve(raise_error=False)
-    if res.x is None or not np.all(np.isfinite(res.x)):
+    if (res.x is None or not np.all(np.isfinite(res.x))
+            or not str(res.info.status).startswith('solved')):
         raise AdmmError(f'centralised QP failed: {res.info.status}')
     return np.asarray(res.x, dtype=float)
 
@@ -104,3 +105,76 @@ def solve_distance(problems: Sequence[DistanceProblem], x0: np.ndarray,
     res = least_squares(fun, np.zeros(Z.shape[1]), jac=jac, xtol=tol, ftol=tol, gtol=tol,
                         method='trf', max_nfev=2000)
     return xp + Z @ res.x
+
+
+def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequence = (),
+                  cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.ndarray] = None,
+                  inequalities: bool = True, inequality_margin: float = 0.05,
+                  inequality_gain: float = 1.0, ground_margin: float = 0.02) -> np.ndarray:
+    """Centralised control problem (4.28)-(4.29) built from the *global* matrices of
+    :mod:`truss_kinematics` (independent of the per-agent split of :mod:`admm_node.control`).
+
+    ``min ||R x_dot||^2`` (4.23) or ``min ||x_dot + k R^T (L - L_nom)||^2`` (4.25) subject to
+    ``C x_dot = 0`` (4.26), the commands (4.27), the tube-length rows of an isoperimetric robot and
+    the active length/ground inequalities. Returns ``x_dot``, shape (n*dim,).
+    """
+    from truss_kinematics.isoperimetric import tube_length_rows
+    from truss_kinematics.mass import mass_matrix
+    from truss_kinematics.rigidity import contact_matrix, edge_lengths, rigidity_matrix
+
+    from .control import ComVelocity, HoldCommand, NodeVelocity
+    n, dim = robot.n, robot.dim
+    nv = n * dim
+    x = np.asarray(x, dtype=float).reshape(n, dim)
+    R = rigidity_matrix(x, robot.edges)
+    L = edge_lengths(x, robot.edges)
+    if cost == 'rate':
+        H, g = 2.0 * R.T @ R, np.zeros(nv)
+    elif cost == 'nominal':
+        L_nom = edge_lengths(robot.x0, robot.edges) if L_nom is None else np.asarray(L_nom)
+        ref = -k * R.T @ (L - L_nom)
+        H, g = 2.0 * np.eye(nv), -2.0 * ref
+    else:
+        raise AdmmError(f'unknown cost {cost!r}')
+    A_rows = [contact_matrix(list(support), n, dim, minimal=True, x=x)]
+    b_rows = [np.zeros(A_rows[0].shape[0])]
+    for cmd in commands:
+        if isinstance(cmd, NodeVelocity):
+            row = np.zeros((dim, nv))
+            row[:, cmd.vertex * dim:(cmd.vertex + 1) * dim] = np.eye(dim)
+            A_rows.append(row)
+            b_rows.append(np.asarray(cmd.velocity, dtype=float))
+        elif isinstance(cmd, ComVelocity):
+            A_rows.append(mass_matrix(robot))
+            b_rows.append(np.asarray(cmd.velocity, dtype=float))
+        elif isinstance(cmd, HoldCommand):
+            A_rows.append(np.eye(nv))
+            b_rows.append(np.zeros(nv))
+        else:
+            raise AdmmError(f'unknown command {cmd!r}')
+    if robot.is_isoperimetric:
+        T = tube_length_rows(robot, x)
+        A_rows.append(T)
+        b_rows.append(np.zeros(T.shape[0]))
+    A = np.vstack(A_rows)
+    b = np.concatenate(b_rows)
+    G_rows, h_rows = [], []
+    if inequalities:
+        lim = robot.limits
+        for e in range(robot.m):
+            if L[e] > lim.length_max - inequality_margin:
+                G_rows.append(R[e])
+                h_rows.append(inequality_gain * (lim.length_max - L[e]))
+            if L[e] < lim.length_min + inequality_margin:
+                G_rows.append(-R[e])
+                h_rows.append(inequality_gain * (L[e] - lim.length_min))
+        if dim == 3:
+            for v in range(n):
+                if v not in set(int(s) for s in support) and x[v, 2] < ground_margin:
+                    row = np.zeros(nv)
+                    row[v * dim + 2] = -1.0
+                    G_rows.append(row)
+                    h_rows.append(inequality_gain * x[v, 2])
+    G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
+    h = np.array(h_rows) if h_rows else np.zeros(0)
+    return solve_qp(H, g, A, b, G, h)

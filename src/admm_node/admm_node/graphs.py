@@ -47,6 +47,8 @@ class AgentGraph:
         Node names (``vertex_<i>`` / ``module_<i>``).
     edges : ndarray of int, shape (m, 2)
         The robot's edges (copied for convenience).
+    tube_of : tuple of int
+        Tube of each module agent (-1 for vertex agents).
     """
 
     kind: str
@@ -57,6 +59,7 @@ class AgentGraph:
     edges_of: tuple
     names: tuple
     edges: np.ndarray
+    tube_of: tuple = ()
 
     @property
     def N(self) -> int:
@@ -147,7 +150,8 @@ def vertex_graph(robot) -> AgentGraph:
         vertex_of=tuple(range(n)),
         edges_of=tuple(tuple(int(e) for e in robot.incident_edges(i)) for i in range(n)),
         names=tuple(f'vertex_{i}' for i in range(n)),
-        edges=np.asarray(robot.edges, dtype=int).copy())
+        edges=np.asarray(robot.edges, dtype=int).copy(),
+        tube_of=tuple(-1 for _ in range(n)))
 
 
 def module_graph(robot) -> AgentGraph:
@@ -161,7 +165,8 @@ def module_graph(robot) -> AgentGraph:
         vertex_of=tuple(int(m.vertex) for m in mods),
         edges_of=tuple(tuple(int(e) for e in robot.module_edge_ids(m.id)) for m in mods),
         names=tuple(f'module_{m.id}' for m in mods),
-        edges=np.asarray(robot.edges, dtype=int).copy())
+        edges=np.asarray(robot.edges, dtype=int).copy(),
+        tube_of=tuple(int(m.tube) for m in mods))
 
 
 def agent_graph(robot) -> AgentGraph:
@@ -181,4 +186,5 @@ def graph_from_lists(kind: str, n: int, dim: int, edges: Sequence, neighbours: S
                       vertex_of=tuple(int(v) for v in vertex_of),
                       edges_of=tuple(tuple(int(e) for e in s) for s in edges_of),
                       names=tuple(f'{kind}_{i}' for i in range(len(nb))),
-                      edges=np.asarray(edges, dtype=int).reshape(-1, 2))
+                      edges=np.asarray(edges, dtype=int).reshape(-1, 2),
+                      tube_of=tuple(-1 for _ in range(len(nb))))

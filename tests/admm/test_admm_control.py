@@ -1,0 +1,171 @@
+"""Distributed control (eqs. 4.23-4.30) vs the centralised solve built from global matrices."""
+import numpy as np
+import pytest
+
+from conftest import ROBOTS
+from truss_kinematics.isoperimetric import B_active, tube_length_rows
+from truss_kinematics.mass import mass_matrix
+from truss_kinematics.model import load_robot
+from truss_kinematics.rigidity import edge_lengths, rigidity_matrix
+
+from admm_node import control as ctl
+from admm_node.centralized import solve_control, solve_quadratic
+from admm_node.consensus import AdmmError, AdmmParams, constraint_violation
+from admm_node.graphs import module_graph, vertex_graph
+from admm_node.harness import Harness
+
+PARAMS = AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=1500)
+
+
+def robot(name):
+    return load_robot(ROBOTS / f'{name}.yaml')
+
+
+CASES = [
+    ('truss_fig45_2d', 'vertex', 5, ctl.NodeVelocity(5, (1.0, 0.0)), 'rate'),
+    ('truss_fig45_2d', 'vertex', 5, ctl.NodeVelocity(5, (1.0, 0.0)), 'nominal'),
+    ('octahedron_lar', 'vertex', 3, ctl.ComVelocity((0.1, 0.0, 0.0)), 'rate'),
+    ('octahedron_lar', 'vertex', 4, ctl.NodeVelocity(4, (0.0, 0.05, 0.02)), 'nominal'),
+    ('octahedron', 'module', 7, ctl.NodeVelocity(4, (0.0, 0.1, 0.0)), 'rate'),
+    ('octahedron', 'module', 2, ctl.ComVelocity((0.02, 0.01, 0.0)), 'nominal'),
+]
+
+
+@pytest.mark.parametrize('name,kind,agent,cmd,cost', CASES)
+def test_distributed_control_matches_centralised(name, kind, agent, cmd, cost):
+    r = robot(name)
+    g = vertex_graph(r) if kind == 'vertex' else module_graph(r)
+    rng = np.random.default_rng(0)
+    x = r.x0 + (0.03 * rng.standard_normal(r.x0.shape) if cost == 'nominal' else 0.0)
+    x[list(r.support)] = r.x0[list(r.support)]
+    spec = ctl.control_spec(r, cost=cost)
+    probs = ctl.control_problems(spec, g, x, r.support, commands={agent: [cmd]})
+    x_star = solve_control(r, x, r.support, [cmd], cost=cost)
+    # the per-agent split sums exactly to the centralised problem
+    assert np.max(np.abs(solve_quadratic(probs) - x_star)) < 1e-10
+    # only the receiving agent knows the command
+    assert sum(any('velocity' in lab for lab in p.labels) for p in probs) == 1
+    res = Harness(probs, g, PARAMS).run()
+    diff = np.max(np.abs(res.X - x_star))
+    print(f'{name}/{kind}/{cost}: max |x_dot_i - x_dot*| = {diff:.2e}')
+    assert diff < 1e-6
+    for i, p in enumerate(probs):
+        assert constraint_violation(p, res.X[i]) < 1e-6
+    # every agent's copy obeys the command it never saw, and the feet stay put
+    C_ok = np.zeros(r.n * r.dim, dtype=bool)
+    for X in res.X:
+        if isinstance(cmd, ctl.NodeVelocity):
+            np.testing.assert_allclose(X[cmd.vertex * r.dim:(cmd.vertex + 1) * r.dim],
+                                       cmd.velocity, atol=1e-6)
+        else:
+            np.testing.assert_allclose(mass_matrix(r) @ X, cmd.velocity, atol=1e-6)
+        assert np.max(np.abs(X[r.support[0] * r.dim:(r.support[0] + 1) * r.dim])) < 1e-6
+    if r.is_isoperimetric:
+        assert np.max(np.abs(tube_length_rows(r, x) @ res.X.T)) < 1e-6
+    del C_ok
+
+
+def test_nominal_reference_is_descent_direction():
+    """x_dot_ref = -k R^T (L - L_nom) decreases |L - L_nom|^2 (finite difference)."""
+    r = robot('octahedron_lar')
+    rng = np.random.default_rng(1)
+    x = r.x0 + 0.05 * rng.standard_normal(r.x0.shape)
+    spec = ctl.control_spec(r, cost='nominal', k=2.0)
+    ref = ctl.x_dot_reference(spec, x)
+    L_nom = edge_lengths(r.x0, r.edges)
+
+    def phi(z):
+        return np.sum((edge_lengths(z.reshape(r.x0.shape), r.edges) - L_nom) ** 2)
+    h = 1e-6
+    grad = np.array([(phi(x.reshape(-1) + h * e) - phi(x.reshape(-1) - h * e)) / (2 * h)
+                     for e in np.eye(x.size)])
+    np.testing.assert_allclose(ref, -2.0 * 0.5 * grad, atol=1e-6)   # ref = -k/2 * grad
+    assert grad @ ref < 0
+
+
+def test_length_limit_inequality_held_at_convergence():
+    r = robot('truss_fig45_2d')
+    g = vertex_graph(r)
+    x = r.x0.copy()
+    spec = ctl.control_spec(r, cost='rate', length_max=1.02, inequality_margin=0.05,
+                           inequality_gain=5.0)
+    cmd = ctl.NodeVelocity(5, (0.4, 0.0))   # feasible, but the free optimum breaks the limit
+    probs = ctl.control_problems(spec, g, x, r.support, commands={5: [cmd]})
+    assert any(p.has_inequalities for p in probs)
+    # the centralised solve with the same limits
+    from dataclasses import replace
+    from truss_kinematics.model import Limits
+    r2 = replace(r, limits=replace(r.limits, length_max=1.02))
+    x_star = solve_control(r2, x, r.support, [cmd], cost='rate', inequality_gain=5.0)
+    x_free = solve_control(r2, x, r.support, [cmd], cost='rate', inequalities=False)
+    bound = 5.0 * (1.02 - edge_lengths(x, r.edges))
+    R = rigidity_matrix(x, r.edges)
+    L = edge_lengths(x, r.edges)
+    assert np.max(R @ x_free - bound) > 1e-2          # the limit matters
+    res = Harness(probs, g, AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=2000)).run()
+    diff = np.max(np.abs(res.X - x_star))
+    print(f'inequality case: max |x_dot_i - x_dot*| = {diff:.2e}')
+    assert diff < 1e-5
+    for i, p in enumerate(probs):
+        assert constraint_violation(p, res.X[i]) < 1e-5
+    assert np.max(R @ res.X[0] - bound) < 1e-5
+    np.testing.assert_allclose(res.X[:, 10:12], np.tile([0.4, 0.0], (6, 1)), atol=1e-5)
+
+
+def test_conversion_to_actuator_and_roller_rates():
+    r = robot('octahedron')
+    x = r.x0
+    g = module_graph(r)
+    cmd = ctl.NodeVelocity(4, (0.0, 0.1, 0.0))
+    x_dot = solve_control(r, x, r.support, [cmd])
+    s_dot = ctl.module_rates(r, x, x_dot)
+    assert np.all(s_dot[list(r.passive_modules)] == 0.0)
+    # B^T s_dot reproduces R x_dot exactly (tube rows hold)
+    Ba = B_active(r)
+    np.testing.assert_allclose(Ba.T @ s_dot[list(r.active_modules)],
+                               rigidity_matrix(x, r.edges) @ x_dot, atol=1e-10)
+    assert ctl.module_rate(r, x, x_dot, 5) == pytest.approx(s_dot[5])
+    lar = robot('truss_fig45_2d')
+    xd = solve_control(lar, lar.x0, lar.support, [ctl.NodeVelocity(5, (1.0, 0.0))])
+    owned = [k for k in range(lar.m) if lar.edge_owner(k) == 3]
+    np.testing.assert_allclose(ctl.actuator_rates(lar.x0, lar.edges, xd, owned),
+                               rigidity_matrix(lar.x0, lar.edges)[owned] @ xd, atol=1e-12)
+    del g
+
+
+def test_warm_start_control_needs_fewer_iterations():
+    r = robot('truss_fig45_2d')
+    g = vertex_graph(r)
+    params = AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=5000, eps_primal=1e-6,
+                        eps_dual=1e-6, eps_constraint=1e-6)
+    spec = ctl.control_spec(r, cost='nominal')
+    cmd = {5: [ctl.NodeVelocity(5, (1.0, 0.0))]}
+    h = Harness(ctl.control_problems(spec, g, r.x0, r.support, commands=cmd), g, params)
+    first = h.run()
+    x_dot = first.X.mean(0).reshape(r.x0.shape)
+    x1 = r.x0 + 0.01 * x_dot            # one 10 ms step later
+    probs = ctl.control_problems(spec, g, x1, r.support, commands=cmd)
+    h.set_problems(probs)
+    warm = h.run()
+    cold = Harness(probs, g, params).run()
+    print(f'control warm {warm.iterations} vs cold {cold.iterations} iterations')
+    assert first.converged and warm.converged and cold.converged
+    assert warm.iterations < cold.iterations
+
+
+def test_rejected_inputs():
+    r = robot('truss_fig45_2d')
+    g = vertex_graph(r)
+    with pytest.raises(AdmmError, match="cost must be 'rate'"):
+        ctl.control_spec(r, cost='fast')
+    spec = ctl.control_spec(r)
+    with pytest.raises(AdmmError, match='node velocity command needs 2 finite values'):
+        ctl.agent_control_problem(spec, g, 5, r.x0, commands=[ctl.NodeVelocity(5, (1.0,))])
+    with pytest.raises(AdmmError, match='for vertex 9'):
+        ctl.agent_control_problem(spec, g, 5, r.x0, commands=[ctl.NodeVelocity(9, (1.0, 0.0))])
+    with pytest.raises(AdmmError, match='COM velocity command needs 2 finite'):
+        ctl.agent_control_problem(spec, g, 5, r.x0, commands=[ctl.ComVelocity((np.nan, 0.0))])
+    with pytest.raises(AdmmError, match='shape estimate contains NaN'):
+        ctl.agent_control_problem(spec, g, 5, np.full(r.x0.shape, np.nan))
+    with pytest.raises(AdmmError, match='x_hat must have shape'):
+        ctl.actuator_rates(r.x0.reshape(-1), r.edges, np.zeros(12), [0])
