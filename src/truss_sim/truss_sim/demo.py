@@ -1,0 +1,436 @@
+"""The main demo: the isoperimetric octahedron collective rolls to a goal; record, analyse, show.
+
+``python -m truss_sim.demo [--robot R] [--goal X Y] [--mode gait|greedy|teleop] [--noise SIGMA]
+[--rolls N] [--sim-time T] [--run-dir DIR] [--rtf F] [--seed S] [--rerun spawn|serve]``
+(``./trussbot demo``, ``bash scripts/demo.sh``).
+
+What it does:
+
+1. Creates the run folder ``runs/demo_<UTC stamp>/`` (or ``--run-dir``) and writes ``run.json``.
+2. Starts the ``recorder`` (all topics to ``bag/``, rosbag2 MCAP), then through
+   :class:`roller_node.bringup.Collective` the simulator ``truss_sim`` (sensor noise on unless
+   ``--noise 0``), one ``roller_node`` process per module and the planner ``truss_planner``
+   (mode ``gait``: punctuated rolling gait primitives + A* over the triangular grid; ``greedy``:
+   centre-of-mass steps); process logs go to ``logs/``. Optionally a live Rerun viewer.
+3. Sends the goal on ``/planner/goal`` (``teleop`` mode instead drives one module's vertex with
+   ``geometry_msgs/Twist`` on ``/module_<i>/cmd_vel``) and follows ``/truss/state``: it stops when
+   the goal lies in the support polygon (and the robot has settled), after ``--rolls`` tips, when
+   ``--sim-time`` seconds of sim time have passed, or when a process dies.
+4. Shuts every process down (SIGINT first: the recorder closes its bag), then analyses the *bag*
+   (:mod:`truss_sim.analyze`: ``analysis/summary.json`` + PNG plots), writes ``recording.rrd``
+   (:mod:`truss_sim.rerun_log`) and prints the summary: distance, body lengths per minute of sim
+   time against the hardware's 2.14, tips, the smallest margin to every feasibility limit, ADMM
+   disagreement per cycle (median / worst) and every hold with its reason.
+
+Exit status: 0 on success; 1 if the goal was not reached (with ``--rolls N``: fewer than N tips),
+a feasibility limit was violated in the recorded true state, or a process died; 2 if start-up
+failed.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from truss_sim import topics
+
+__all__ = ['default_goal', 'grid_centroids', 'main', 'run_demo']
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def grid_centroids(support_xy: np.ndarray, extent: int = 12) -> np.ndarray:
+    """Centroids of the triangles of the triangular grid spanned by a support triangle.
+
+    Parameters
+    ----------
+    support_xy : ndarray, shape (3, 2)
+    extent : int
+
+    Returns
+    -------
+    ndarray, shape (2 * (2 extent + 1)^2, 2)
+    """
+    p0 = support_xy[0]
+    a = support_xy[1] - p0
+    b = support_xy[2] - p0
+    ij = np.array([(i, j) for i in range(-extent, extent + 1) for j in range(-extent, extent + 1)],
+                  dtype=float)
+    up = p0 + (ij[:, :1] + 1 / 3) * a + (ij[:, 1:] + 1 / 3) * b
+    down = p0 + (ij[:, :1] + 2 / 3) * a + (ij[:, 1:] + 2 / 3) * b
+    return np.vstack([up, down])
+
+
+def default_goal(robot: Any, body_lengths: float = 3.0,
+                 direction: Sequence[float] = (1.0, 0.0)) -> np.ndarray:
+    """A grid triangle centroid about ``body_lengths`` away from the start, along ``direction``.
+
+    The goal is the centroid of the triangular-grid cell (sec. 2.7) nearest to
+    ``start + body_lengths * L_body * direction``, with ``start`` the initial support centroid.
+    """
+    from truss_sim.analyze import body_length
+    sup = robot.x0[list(robot.support), :2]
+    start = sup.mean(axis=0)
+    d = np.asarray(direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    target = start + body_lengths * body_length(robot.x0) * d
+    cents = grid_centroids(sup, extent=int(np.ceil(body_lengths * 3)) + 4)
+    return cents[np.argmin(np.linalg.norm(cents - target, axis=1))]
+
+
+def _executable_exists(package: str, exe: str) -> bool:
+    try:
+        from roller_node.bringup import BringupError, executable_path
+    except ImportError:
+        return False
+    try:
+        executable_path(package, exe)
+        return True
+    except BringupError:
+        return False
+
+
+class _Monitor:
+    """Follows the run from a node in this process (private context)."""
+
+    def __init__(self, robot: Any, domain_id: int | None) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from geometry_msgs.msg import PointStamped, Twist
+        from truss_msgs.msg import GaitSchedule, ModuleStatus, TaskCommand, TrussState
+        from truss_sim import qos
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = Node('demo', context=self.ctx, start_parameter_services=False)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.robot = robot
+        self.state: Any = None
+        self.t_sim = 0.0
+        self.t_first: float | None = None
+        self.planner_active = False
+        self.holding: dict[str, str] = {}
+        self.hold_events = 0
+        self.PointStamped, self.Twist = PointStamped, Twist
+        n = self.node
+        n.create_subscription(TrussState, topics.TRUSS_STATE, self._on_state, qos.QOS_STATE)
+        n.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_plan, qos.QOS_COMMAND)
+        n.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_plan, qos.QOS_EVENTS)
+        agents = [topics.module_name(m.id) for m in robot.modules]
+        for a in agents:
+            n.create_subscription(ModuleStatus, f'/{a}/status',
+                                  lambda m, a=a: self._on_status(a, m), qos.QOS_STATUS)
+        self.goal_pub = n.create_publisher(PointStamped, topics.PLANNER_GOAL, qos.QOS_COMMAND)
+        self._teleop_pub = None
+
+    def _on_state(self, msg: Any) -> None:
+        self.state = msg
+        self.t_sim = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if self.t_first is None:
+            self.t_first = self.t_sim
+
+    def _on_plan(self, _msg: Any) -> None:
+        self.planner_active = True
+
+    def _on_status(self, agent: str, msg: Any) -> None:
+        if msg.state == 1:
+            if self.holding.get(agent) != msg.reason:
+                self.hold_events += 1
+            self.holding[agent] = msg.reason
+        else:
+            self.holding.pop(agent, None)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def send_goal(self, goal: Sequence[float]) -> None:
+        m = self.PointStamped()
+        m.header.frame_id = 'world'
+        m.header.stamp = self.node.get_clock().now().to_msg()
+        m.point.x, m.point.y = float(goal[0]), float(goal[1])
+        m.point.z = float(goal[2]) if len(goal) > 2 else 0.0
+        self.goal_pub.publish(m)
+
+    def send_teleop(self, module: int, velocity: Sequence[float]) -> None:
+        from truss_sim import qos
+        if self._teleop_pub is None:
+            self._teleop_pub = self.node.create_publisher(
+                self.Twist, topics.module_topic(module, 'cmd_vel'), qos.QOS_COMMAND)
+        m = self.Twist()
+        m.linear.x, m.linear.y, m.linear.z = (float(v) for v in velocity)
+        self._teleop_pub.publish(m)
+
+    def support_xy(self) -> np.ndarray | None:
+        if self.state is None:
+            return None
+        x = np.asarray(self.state.positions).reshape(-1, int(self.state.dim))
+        return x[list(self.state.support), :2]
+
+    def close(self) -> None:
+        try:
+            self.node.destroy_node()
+            self.ex.shutdown(timeout_sec=1.0)
+        finally:
+            self.rclpy.try_shutdown(context=self.ctx)
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog='trussbot demo', description=(
+        'Run the collective (sim + one process per module + planner + recorder) to a goal, then '
+        'analyse the bag and print a summary.'))
+    ap.add_argument('--robot', default='octahedron', help='robot file or library name '
+                    '(default: octahedron, four 3.4 m tubes)')
+    ap.add_argument('--goal', type=float, nargs=2, metavar=('X', 'Y'),
+                    help='goal point [m] (default: the grid cell about 3 body lengths in +x)')
+    ap.add_argument('--mode', choices=('gait', 'greedy', 'teleop'), default='gait')
+    ap.add_argument('--noise', type=float, default=0.01, metavar='SIGMA',
+                    help='relative-position sensor noise std [m] (default 0.01; 0 = off)')
+    ap.add_argument('--encoder-noise', type=float, default=0.001, metavar='SIGMA',
+                    help='encoder noise std [m] (default 0.001; 0 when --noise 0)')
+    ap.add_argument('--rolls', type=int, default=None, metavar='N',
+                    help='stop after N tips (success = N tips instead of reaching the goal)')
+    ap.add_argument('--sim-time', type=float, default=600.0, metavar='T',
+                    help='stop after T seconds of sim time (default 600)')
+    ap.add_argument('--rtf', type=float, default=1.0, help='sim real-time factor (default 1)')
+    ap.add_argument('--seed', type=int, default=1, help='sensor noise seed')
+    ap.add_argument('--run-dir', default=None, help='run folder (default runs/demo_<UTC stamp>)')
+    ap.add_argument('--teleop-module', type=int, default=3,
+                    help='teleop mode: module whose vertex is driven (default 3)')
+    ap.add_argument('--teleop-velocity', type=float, nargs=3, default=(0.05, 0.0, 0.0),
+                    metavar=('VX', 'VY', 'VZ'), help='teleop mode: vertex velocity [m/s]')
+    ap.add_argument('--rerun', choices=('spawn', 'serve'), default=None,
+                    help='also watch live in Rerun (native viewer, or gRPC server)')
+    ap.add_argument('--settle', type=float, default=1.0,
+                    help='sim seconds to keep running once the goal is in the support polygon')
+    ap.add_argument('--startup-timeout', type=float, default=120.0)
+    ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE',
+                    help='extra truss_sim parameter (repeatable)')
+    ap.add_argument('--module-param', action='append', default=[], metavar='NAME=VALUE',
+                    help='extra roller_node parameter (repeatable)')
+    ap.add_argument('--planner-param', action='append', default=[], metavar='NAME=VALUE',
+                    help='extra planner parameter (repeatable)')
+    return ap.parse_args(argv)
+
+
+def _kv(items: Sequence[str]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for it in items:
+        if '=' not in it:
+            raise SystemExit(f'demo: parameter {it!r}: expected NAME=VALUE')
+        k, v = it.split('=', 1)
+        val: object = v
+        if v.lower() in ('true', 'false'):
+            val = v.lower() == 'true'
+        else:
+            for conv in (int, float):
+                try:
+                    val = conv(v)
+                    break
+                except ValueError:
+                    pass
+        out[k] = val
+    return out
+
+
+def _point_in_triangle(p: np.ndarray, tri: np.ndarray) -> bool:
+    from truss_sim.analyze import _point_in_polygon
+    return _point_in_polygon(p, tri)
+
+
+def run_demo(argv: Sequence[str] | None = None) -> int:
+    """Run the demo (see module docstring); return the exit status."""
+    a = _parse(argv)
+    from truss_kinematics.model import load_robot
+    from roller_node.bringup import BringupError, Collective, ProcessSpec
+    from truss_sim.analyze import analyze_run, format_summary
+    from truss_sim.rerun_log import bag_to_rrd
+
+    robot_path = Path(a.robot)
+    if not robot_path.is_file():
+        robot_path = REPO_ROOT / 'config' / 'robots' / f'{a.robot}.yaml'
+    robot = load_robot(robot_path)
+    if robot.dim != 3:
+        print(f'demo: {robot_path}: the demo rolls 3D robots; got a {robot.dim}D robot',
+              file=sys.stderr)
+        return 2
+    goal = np.array(a.goal, dtype=float) if a.goal else default_goal(robot)
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d_%H%M%S')
+    run = Path(a.run_dir) if a.run_dir else REPO_ROOT / 'runs' / f'demo_{stamp}'
+    if (run / 'bag').exists():
+        print(f'demo: {run / "bag"} exists already; choose another --run-dir', file=sys.stderr)
+        return 2
+    run.mkdir(parents=True, exist_ok=True)
+    noise = max(0.0, float(a.noise))
+    enc_noise = max(0.0, float(a.encoder_noise)) if noise > 0 else 0.0
+    meta = {'robot_file': str(robot_path), 'robot': robot.name, 'goal': goal.tolist(),
+            'mode': a.mode, 'relative_position_noise': noise, 'encoder_noise': enc_noise,
+            'seed': a.seed, 'rolls': a.rolls, 'sim_time_limit': a.sim_time,
+            'real_time_factor': a.rtf, 'started_utc': stamp, 'argv': list(argv or sys.argv[1:])}
+    (run / 'run.json').write_text(json.dumps(meta, indent=1))
+
+    sim_params = {'robot': str(robot_path), 'robot_file': str(robot_path),
+                  'relative_position_noise': noise, 'encoder_noise': enc_noise,
+                  'seed': int(a.seed), 'real_time_factor': float(a.rtf), 'publish_clock': True}
+    sim_params.update(_kv(a.sim_param))
+    module_params = _kv(a.module_param)
+    recorder = ProcessSpec.ros('truss_sim', 'recorder', 'recorder',
+                               params={'output': str(run / 'bag'), 'use_sim_time': True})
+    extra = []
+    missing = []
+    if a.mode in ('gait', 'greedy'):
+        if _executable_exists('truss_planner', 'planner_node'):
+            pp = {'robot': str(robot_path), 'robot_file': str(robot_path), 'mode': a.mode,
+                  'use_sim_time': True}
+            pp.update(_kv(a.planner_param))
+            extra.append(ProcessSpec.ros('truss_planner', 'planner_node', 'truss_planner',
+                                         params=pp))
+        else:
+            missing.append('truss_planner/planner_node')
+    if a.rerun:
+        extra.append(ProcessSpec.ros('truss_sim', 'rerun_viewer', 'rerun_viewer',
+                                     params={'robot': str(robot_path), 'sink': a.rerun,
+                                             'use_sim_time': True}))
+    if not _executable_exists('roller_node', 'roller_node'):
+        missing.append('roller_node/roller_node')
+    if missing:
+        print('demo: cannot run the collective, missing executables: ' + ', '.join(missing) +
+              ' (build with `bash scripts/build.sh`)', file=sys.stderr)
+        return 2
+
+    print(f'demo: {robot.name} ({robot.n_modules} modules) to goal ({goal[0]:.2f}, '
+          f'{goal[1]:.2f}) m, mode {a.mode}, noise {noise} m, run folder {run}', flush=True)
+    try:
+        col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,
+                         module_params=module_params, extra=extra)
+    except BringupError as err:
+        print(f'demo: {err}', file=sys.stderr)
+        return 2
+    status = 0
+    died: dict[str, int] = {}
+    reason = ''
+    monitor = None
+    t_wall0 = time.monotonic()
+    try:
+        col.start_process(recorder)          # first, so it sees every topic from the start
+        for spec in col.specs:
+            if spec.name not in col.procs:
+                col.start_process(spec)
+        up = col.wait_until_up(a.startup_timeout)
+        print(f'demo: {len(col.specs)} processes up after {up:.1f} s (logs in {run / "logs"})',
+              flush=True)
+        monitor = _Monitor(robot, int(os.environ['ROS_DOMAIN_ID'])
+                           if os.environ.get('ROS_DOMAIN_ID') else None)
+        wall_limit = a.sim_time / max(a.rtf, 1e-3) * 3.0 + 120.0
+        last_print = last_goal = 0.0
+        t_goal_in: float | None = None
+        tips0: int | None = None
+        while True:
+            monitor.spin(0.1)
+            now = time.monotonic()
+            dead = col.poll()
+            if dead:
+                died.update(dead)
+                reason = 'process died: ' + ', '.join(f'{k} (exit {v})' for k, v in dead.items())
+                break
+            if a.mode == 'teleop':
+                monitor.send_teleop(a.teleop_module, a.teleop_velocity)
+            elif now - last_goal > 1.0 and not monitor.planner_active:
+                monitor.send_goal(goal)      # volatile topic: repeat until the planner answers
+                last_goal = now
+            st = monitor.state
+            if st is not None:
+                if tips0 is None:
+                    tips0 = int(st.tip_count)
+                tips = int(st.tip_count) - tips0
+                elapsed = monitor.t_sim - (monitor.t_first or 0.0)
+                if now - last_print > 5.0:
+                    c = st.center_of_mass
+                    print(f'  sim t={elapsed:6.1f} s  com=({c.x:+.2f}, {c.y:+.2f}) m  tips={tips}'
+                          f'  holding={len(monitor.holding)}  wall={now - t_wall0:.0f} s',
+                          flush=True)
+                    last_print = now
+                sup = monitor.support_xy()
+                if a.mode != 'teleop' and sup is not None and len(sup) == 3 and \
+                        _point_in_triangle(goal[:2], sup):
+                    t_goal_in = monitor.t_sim if t_goal_in is None else t_goal_in
+                    if monitor.t_sim - t_goal_in >= a.settle:
+                        reason = 'goal in the support polygon'
+                        break
+                else:
+                    t_goal_in = None
+                if a.rolls is not None and tips >= a.rolls:
+                    reason = f'{tips} rolls done'
+                    monitor.spin(0.5 / max(a.rtf, 1e-3))
+                    break
+                if elapsed >= a.sim_time:
+                    reason = f'sim time limit {a.sim_time:.0f} s'
+                    break
+            if now - t_wall0 > wall_limit:
+                reason = f'wall time limit {wall_limit:.0f} s'
+                break
+    except BringupError as err:
+        print(f'demo: start-up failed: {err}', file=sys.stderr)
+        status = 2
+    except KeyboardInterrupt:
+        reason = 'interrupted (Ctrl-C)'
+    finally:
+        if monitor is not None:
+            monitor.close()
+        how = col.shutdown()
+        bad = {k: v for k, v in how.items() if v in ('SIGKILL', 'still running')}
+        if bad:
+            print(f'demo: processes that needed SIGKILL: {bad}', file=sys.stderr)
+    if status:
+        return status
+    print(f'demo: stopped: {reason}; wall time {time.monotonic() - t_wall0:.0f} s', flush=True)
+    if not (run / 'bag' / 'metadata.yaml').is_file():
+        print(f'demo: the recorder left no complete bag in {run / "bag"} (see '
+              f'{run / "logs" / "recorder.log"})', file=sys.stderr)
+        return 1
+    summary = analyze_run(run, robot=str(robot_path), goal=goal.tolist())
+    rrd = bag_to_rrd(run, robot=str(robot_path))
+    print()
+    print(format_summary(summary))
+    print()
+    print(f'run folder : {run}')
+    print(f'  bag      : {run / "bag"}  (rosbag2, MCAP; `ros2 bag info {run / "bag"}`)')
+    print(f'  rerun    : {rrd}  (`rerun {rrd}`)')
+    print(f'  plots    : {run / "analysis"}/*.png, summary {run / "analysis" / "summary.json"}')
+    print(f'  logs     : {run / "logs"}')
+    failures = []
+    if died:
+        failures.append(reason)
+    if summary['violations']:
+        failures.append(f"{summary['violations']} limit violations")
+    if a.rolls is not None:
+        if summary['tips'] < a.rolls:
+            failures.append(f"{summary['tips']} of {a.rolls} rolls")
+    elif a.mode != 'teleop' and not (summary.get('goal') or {}).get('reached'):
+        failures.append('goal not reached')
+    result = {'success': not failures, 'failures': failures, 'stop_reason': reason}
+    (run / 'analysis' / 'demo_result.json').write_text(json.dumps(result, indent=1))
+    if failures:
+        print('demo: FAILED: ' + '; '.join(failures))
+        return 1
+    print('demo: OK')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_demo(argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
