@@ -162,13 +162,16 @@ def test_metadata_is_rosbag2_mcap(written_bag):
         assert entry['topic_metadata']['type_description_hash'] == expected
 
 
-def test_rosbags_reader_roundtrip(written_bag):
+@pytest.mark.parametrize('engine', ['rosbags', 'mcap'])
+def test_reader_roundtrip(written_bag, engine):
+    """rosbags engine: AnyReader (metadata.yaml, stored hashes checked against the stored
+    definitions); mcap engine: the mcap library with types built from the MCAP schemas."""
     from truss_sim.bag import bag_topics, read_messages
     bag, sent = written_bag
-    info = bag_topics(bag)
+    info = bag_topics(bag, engine=engine)
     assert {t: (i.msgtype, i.count) for t, i in info.items()} == {
         t: (mt, 1) for t, (mt, _m) in sent.items()}
-    got = {m.topic: m for m in read_messages(bag)}
+    got = {m.topic: m for m in read_messages(bag, engine=engine)}
     assert set(got) == set(sent)
     for topic, (msgtype, msg) in sent.items():
         assert got[topic].msgtype == msgtype

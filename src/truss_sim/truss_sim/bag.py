@@ -349,21 +349,72 @@ def _bag_dir(path: str | os.PathLike) -> Path:
     return p
 
 
-def bag_topics(path: str | os.PathLike) -> dict[str, TopicInfo]:
-    """Topic -> :class:`TopicInfo` from the bag's MCAP summary (``path``: bag dir or run folder)."""
+def _mcap_files(bag: Path) -> list[Path]:
+    """The bag's storage files, from metadata.yaml (PyYAML's C loader: fast) or a glob."""
+    import yaml
+    loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+    try:
+        meta = yaml.load((bag / 'metadata.yaml').read_text(), Loader=loader)
+        info = meta['rosbag2_bagfile_information']
+        if info.get('storage_identifier') != 'mcap':
+            raise BagError(f'{bag}: storage {info.get("storage_identifier")!r}, expected mcap')
+        files = [bag / f for f in info['relative_file_paths']]
+    except (KeyError, TypeError, yaml.YAMLError) as err:
+        raise BagError(f'{bag}/metadata.yaml: malformed ({err})') from None
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        raise BagError(f'{bag}: storage file(s) missing: {", ".join(map(str, missing))}')
+    return files
+
+
+def _schema_store(schemas: Iterable[Any]) -> Typestore:
+    """Typestore built only from the MCAP schemas (the bag's own definitions)."""
+    typs: dict[str, Any] = {}
+    for sc in schemas:
+        if sc.encoding != 'ros2msg':
+            raise BagError(f'schema {sc.name}: encoding {sc.encoding!r} not supported '
+                           '(expected ros2msg)')
+        typs.update(get_types_from_msg(sc.data.decode(), sc.name))
+    store = get_typestore(Stores.EMPTY)
+    store.register(typs)
+    return store
+
+
+def bag_topics(path: str | os.PathLike, engine: str = 'mcap') -> dict[str, TopicInfo]:
+    """Topic -> :class:`TopicInfo` (type, message count) of a bag (bag dir or run folder).
+
+    ``engine``: ``'mcap'`` (the MCAP summary, read with the ``mcap`` library) or ``'rosbags'``
+    (the rosbags reader: metadata.yaml + MCAP).
+    """
     p = _bag_dir(path)
-    with AnyReader([p]) as reader:
-        out: dict[str, TopicInfo] = {}
-        for conn in reader.connections:
-            prev = out.get(conn.topic)
-            count = conn.msgcount + (prev.count if prev else 0)
-            out[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
+    out: dict[str, TopicInfo] = {}
+    if engine == 'rosbags':
+        with AnyReader([p]) as reader:
+            for conn in reader.connections:
+                prev = out.get(conn.topic)
+                count = conn.msgcount + (prev.count if prev else 0)
+                out[conn.topic] = TopicInfo(conn.topic, conn.msgtype, count)
         return out
+    if engine != 'mcap':
+        raise BagError(f'engine {engine!r}: expected "mcap" or "rosbags"')
+    from mcap.reader import make_reader
+    for f in _mcap_files(p):
+        with open(f, 'rb') as fh:
+            summary = make_reader(fh).get_summary()
+        if summary is None or summary.statistics is None:
+            raise BagError(f'{f}: MCAP file has no summary (recording not closed?)')
+        counts = summary.statistics.channel_message_counts
+        for cid, ch in summary.channels.items():
+            sc = summary.schemas.get(ch.schema_id)
+            prev = out.get(ch.topic)
+            out[ch.topic] = TopicInfo(ch.topic, sc.name if sc else '',
+                                      counts.get(cid, 0) + (prev.count if prev else 0))
+    return out
 
 
-def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None
-                  ) -> Iterator[BagMessage]:
-    """Messages of a bag in timestamp order, deserialised with the bag's own definitions.
+def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None,
+                  engine: str = 'mcap') -> Iterator[BagMessage]:
+    """Messages of a bag in log-time order, deserialised with the bag's own definitions.
 
     Parameters
     ----------
@@ -371,13 +422,39 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None
         Bag directory (or a run folder holding ``bag/``).
     topics : iterable of str, optional
         Only these topics (all when None).
+    engine : {'mcap', 'rosbags'}
+        Read with the ``mcap`` library (types built from the MCAP schemas; fast) or with the
+        rosbags reader (``AnyReader``, which also checks the stored type hashes).
     """
     p = _bag_dir(path)
     wanted = None if topics is None else set(topics)
-    with AnyReader([p]) as reader:
-        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        if not conns:
-            return
-        for conn, timestamp, raw in reader.messages(connections=conns):
-            yield BagMessage(conn.topic, conn.msgtype, timestamp,
-                             deserialize_cdr(reader.typestore, raw, conn.msgtype))
+    if engine == 'rosbags':
+        with AnyReader([p]) as reader:
+            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            if not conns:
+                return
+            for conn, timestamp, raw in reader.messages(connections=conns):
+                yield BagMessage(conn.topic, conn.msgtype, timestamp,
+                                 deserialize_cdr(reader.typestore, raw, conn.msgtype))
+        return
+    if engine != 'mcap':
+        raise BagError(f'engine {engine!r}: expected "mcap" or "rosbags"')
+    from mcap.reader import make_reader
+    for f in _mcap_files(p):
+        with open(f, 'rb') as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            if summary is None:
+                raise BagError(f'{f}: MCAP file has no summary (recording not closed?)')
+            store = _schema_store(summary.schemas.values())
+            names = {sid: sc.name for sid, sc in summary.schemas.items()}
+            sel = None if wanted is None else [t for t in
+                                               {c.topic for c in summary.channels.values()}
+                                               if t in wanted]
+            if sel is not None and not sel:
+                continue
+            for schema, channel, message in reader.iter_messages(topics=sel,
+                                                                 log_time_order=True):
+                msgtype = names[channel.schema_id]
+                yield BagMessage(channel.topic, msgtype, message.log_time,
+                                 deserialize_cdr(store, message.data, msgtype))
