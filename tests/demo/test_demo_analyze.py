@@ -54,12 +54,14 @@ def _write_bag(path, robot, states, statuses, tips, admm=(), scale_last=None):
             _stamp(s, t)
             s.agent, s.cycle, s.state, s.reason, s.disagreement = agent, cycle, state, reason, dis
             bag.write(topic, int(t * 1e9), serialize_message(s))
-        for agent, cycle, phase, it, rp in admm:
+        for agent, cycle, phase, it, rp, *xv in admm:
             topic = f'/{agent}/admm'
             if topic not in bag.topics:
                 bag.add_topic(topic, 'truss_msgs/msg/AdmmExchange')
             a = AdmmExchange()
             a.sender, a.cycle, a.phase, a.iteration, a.primal_residual = agent, cycle, phase, it, rp
+            if xv:
+                a.x = [float(v) for v in xv[0]]
             bag.write(topic, int(1e9 * cycle + it), serialize_message(a))
 
 
@@ -156,3 +158,25 @@ def test_analyze_rejects_bad_input(octa, tmp_path):
     _write_bag(k5 / 'bag', octa, [(0.0, octa.x0, (0, 1, 2))], [], [])
     with pytest.raises(BagError, match='6 vertices in 3D but robot'):
         analyze_run(k5, robot=str(ROBOTS / 'k5.yaml'))
+
+
+def test_exchange_disagreement_closed_form(octa, tmp_path):
+    """Disagreement from the recorded exchange: per cycle, max over physical-neighbour module
+    pairs of the inf-norm difference of their last-iteration x (earlier iterations ignored)."""
+    from truss_sim.analyze import analyze_run
+    rng = np.random.default_rng(11)
+    n_mod = octa.n_modules
+    admm, expected = [], []
+    for c in range(4):
+        final = rng.normal(size=(n_mod, 18)) * 10.0 ** -(c + 2)
+        for mid in range(n_mod):
+            admm.append((f'module_{mid}', c, 1, 0, 1.0, rng.normal(size=18)))   # early, ignored
+            admm.append((f'module_{mid}', c, 1, 7, 1e-3, final[mid]))
+        worst = max(np.abs(final[i] - final[j]).max()
+                    for i in range(n_mod) for j in octa.module_neighbours(i))
+        expected.append(worst)
+    _write_bag(tmp_path / 'bag', octa, [(0.0, octa.x0, (0, 1, 2))], [], [], admm=admm)
+    s = analyze_run(tmp_path, robot=str(ROBOTS / 'octahedron.yaml'))
+    assert s['admm']['exchange_cycles'] == 4
+    assert s['admm']['exchange_disagreement_worst'] == pytest.approx(max(expected))
+    assert s['admm']['exchange_disagreement_median'] == pytest.approx(np.median(expected))

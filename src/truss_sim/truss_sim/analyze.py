@@ -78,6 +78,7 @@ class RunData:
     tips: list = field(default_factory=list)          # dicts: t, old, new, pivot, angle
     status: list = field(default_factory=list)        # dicts: agent, t, cycle, state, reason, ...
     admm: list = field(default_factory=list)          # tuples: agent, cycle, phase, iteration, r_p
+    admm_final: dict = field(default_factory=dict)    # (phase, cycle) -> agent -> (iteration, x)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_names: list = field(default_factory=list)
     joint_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -153,8 +154,11 @@ def load_run(run: str | Path) -> RunData:
                                     'control_iterations': int(m.control_iterations),
                                     'cycle_time': float(m.cycle_time)})
             elif leaf == 'admm':
-                data.admm.append((agent, int(m.cycle), int(m.phase), int(m.iteration),
-                                  float(m.primal_residual)))
+                key, it = (int(m.phase), int(m.cycle)), int(m.iteration)
+                data.admm.append((agent, key[1], key[0], it, float(m.primal_residual)))
+                per = data.admm_final.setdefault(key, {})
+                if agent not in per or per[agent][0] <= it:
+                    per[agent] = (it, np.asarray(m.x, dtype=float))
             else:
                 data.motor.setdefault(agent, []).append(
                     (_stamp(m.header), float(m.velocity), bool(m.hold), str(m.reason)))
@@ -220,6 +224,31 @@ def _tube_edge_sums(robot: Any, edge_lengths: np.ndarray) -> np.ndarray:
     """(T, n_tubes) sum of each tube's recorded edge lengths."""
     return np.stack([edge_lengths[:, list(tube.edge_ids)].sum(axis=1) for tube in robot.tubes],
                     axis=1)
+
+
+def _exchange_disagreement(data: RunData, robot: Any, phase: int = 1) -> np.ndarray:
+    """Per cycle (ascending): max over neighbouring agents of ``||x_i - x_j||_inf`` at the final
+    exchanged iteration of ``phase``, from the recorded AdmmExchange messages."""
+    pairs: list[tuple[str, str]] = []
+    if robot.modules:
+        for mod in robot.modules:
+            for nb in robot.module_neighbours(mod.id):
+                if nb > mod.id:
+                    pairs.append((f'module_{mod.id}', f'module_{nb}'))
+    else:
+        for i, j in robot.edges:
+            pairs.append((f'vertex_{int(i)}', f'vertex_{int(j)}'))
+    out = []
+    for (ph, cycle) in sorted(k for k in data.admm_final if k[0] == phase):
+        per = data.admm_final[(ph, cycle)]
+        worst = None
+        for a, b in pairs:
+            if a in per and b in per and per[a][1].shape == per[b][1].shape and per[a][1].size:
+                d = float(np.max(np.abs(per[a][1] - per[b][1])))
+                worst = d if worst is None else max(worst, d)
+        if worst is not None:
+            out.append(worst)
+    return np.asarray(out)
 
 
 def _holds(status: list[dict]) -> list[dict]:
@@ -346,7 +375,13 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
         if s['state'] == 0 or s['disagreement'] > 0:
             per_cycle[s['cycle']] = max(per_cycle[s['cycle']], s['disagreement'])
     dis = np.array([per_cycle[c] for c in sorted(per_cycle)])
+    # independent of what the agents report: at the last exchanged iteration of each control
+    # cycle, the largest |x_i - x_j| (inf-norm) over physical neighbours i, j
+    ex_dis = _exchange_disagreement(data, robot, phase=1)
     admm = {'cycles': int(len(dis)),
+            'exchange_disagreement_median': float(np.median(ex_dis)) if len(ex_dis) else None,
+            'exchange_disagreement_worst': float(ex_dis.max()) if len(ex_dis) else None,
+            'exchange_cycles': int(len(ex_dis)),
             'disagreement_median': float(np.median(dis)) if len(dis) else None,
             'disagreement_worst': float(dis.max()) if len(dis) else None,
             'agents': sorted({s['agent'] for s in data.status}, key=_agent_key),
@@ -405,7 +440,8 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
     }
     summary['_history'] = {'t': data.t[idx], 'kinds': kinds + (['tube_length']
                                                                 if 'tube_length' in hist else []),
-                           **{k: np.asarray(v) for k, v in hist.items()}, 'per_cycle': dis}
+                           **{k: np.asarray(v) for k, v in hist.items()}, 'per_cycle': dis,
+                           'per_cycle_exchange': ex_dis}
     return summary
 
 
@@ -527,7 +563,14 @@ def plot_admm(data: RunData, summary: dict, path: Path, max_cycles: int = 40) ->
             ax.text(0.5, 0.5, 'no AdmmExchange messages', ha='center', transform=ax.transAxes)
     dis = summary['_history']['per_cycle']
     if len(dis):
-        a3.semilogy(np.arange(len(dis)), np.maximum(dis, 1e-16), '.', ms=3)
+        a3.semilogy(np.arange(len(dis)), np.maximum(dis, 1e-16), '.', ms=3,
+                    label='reported by the agents (status)')
+    exd = summary['_history']['per_cycle_exchange']
+    if len(exd):
+        a3.semilogy(np.arange(len(exd)), np.maximum(exd, 1e-16), 'x', ms=3,
+                    label='from the recorded exchange')
+    if len(dis) or len(exd):
+        a3.legend(fontsize=7)
     a3.set_xlabel('control cycle')
     a3.set_ylabel('max disagreement at cycle end [m/s]')
     ad = summary['admm']
@@ -647,9 +690,15 @@ def format_summary(s: dict) -> str:
     a = s['admm']
     if a['disagreement_median'] is not None:
         lines.append(f"  ADMM disagreement per cycle over {a['cycles']} cycles: median "
-                     f"{a['disagreement_median']:.2e}, worst {a['disagreement_worst']:.2e} m/s")
+                     f"{a['disagreement_median']:.2e}, worst {a['disagreement_worst']:.2e} m/s "
+                     "(agents' status)")
     else:
         lines.append('  ADMM disagreement: no agent status recorded')
+    if a.get('exchange_disagreement_median') is not None:
+        lines.append(f"  ADMM disagreement from the recorded exchange (control phase, last "
+                     f"iteration, {a['exchange_cycles']} cycles): median "
+                     f"{a['exchange_disagreement_median']:.2e}, worst "
+                     f"{a['exchange_disagreement_worst']:.2e}")
     holds = s['holds']
     lines.append(f"  holds: {len(holds)}")
     for h in holds[:40]:
