@@ -19,7 +19,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'roller_node = roller_node.roller_node:main',
+            'teleop_keyboard = roller_node.teleop:main',
+            'bringup = roller_node.bringup:main',
         ],
     },
 )

@@ -1,0 +1,119 @@
+"""The commands a module holds this cycle, from teleop, planner task and gait (pure).
+
+:class:`CommandState` keeps the latest validated inputs and turns them, at the start of a control
+cycle, into the velocity equalities this module holds (:class:`VertexCommand`), an optional
+reference velocity for the tracking cost (gait schedules), and a hold reason (planner HOLD).
+
+- teleop (``/module_<i>/cmd_vel``): ``x_dot_v = v`` for this module's own vertex, valid for
+  ``teleop_timeout`` s after it arrived (teleop repeats its command); rejected while the vertex is
+  a foot (a foot cannot move, the command would contradict ``x_dot_v = 0``);
+- planner task: COM_VELOCITY -> ``M_com x_dot = v``; NODE_VELOCITY -> ``x_dot_target = v``;
+  NODE_POSITION -> ``x_dot_target = (p - x_hat_target) / remaining``, capped at ``v_max``; HOLD ->
+  hold; each until its duration ends (0 = until replaced);
+- gait: ``x_dot_ref = dx_ref/dt + k_gait (x_ref(t) - x_hat)`` (piecewise-linear knots).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .control_problem import VertexCommand
+from .safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION, TASK_NODE_VELOCITY,
+                     CommandRejected, GaitData, TaskData)
+
+__all__ = ['CommandState', 'ActiveCommands']
+
+
+@dataclass
+class ActiveCommands:
+    """What the module holds this cycle."""
+
+    commands: list
+    x_dot_ref: np.ndarray | None
+    hold_reason: str
+    sources: list
+
+
+@dataclass
+class CommandState:
+    """Latest teleop, task and gait of one module.
+
+    Attributes
+    ----------
+    vertex : int
+        This module's vertex.
+    teleop_timeout : float
+        Seconds a teleop command stays valid [s].
+    v_max : float
+        Largest commanded vertex speed [m/s].
+    gait_gain : float
+        Position gain of the gait tracking reference [1/s].
+    """
+
+    vertex: int
+    teleop_timeout: float = 0.5
+    v_max: float = 0.1
+    gait_gain: float = 1.0
+    teleop: np.ndarray | None = None
+    teleop_time: float = -np.inf
+    task: TaskData | None = None
+    gait: GaitData | None = None
+
+    def set_teleop(self, v: np.ndarray, now: float, contact: bool) -> None:
+        """Accept a validated teleop velocity for the own vertex.
+
+        Raises
+        ------
+        CommandRejected
+            When the vertex is a foot and ``v`` is not zero.
+        """
+        if contact and np.any(np.asarray(v) != 0.0):
+            raise CommandRejected(f'cmd_vel: vertex {self.vertex} is a foot (in ground contact) '
+                                  'and cannot move; command rejected')
+        self.teleop = np.asarray(v, dtype=float).copy()
+        self.teleop_time = now
+
+    def set_task(self, task: TaskData) -> None:
+        self.task = task
+
+    def set_gait(self, gait: GaitData) -> None:
+        self.gait = gait
+
+    def teleop_active(self, now: float) -> bool:
+        return self.teleop is not None and now - self.teleop_time <= self.teleop_timeout
+
+    def active(self, now: float, x_hat: np.ndarray, contact: bool) -> ActiveCommands:
+        """The commands to hold in the cycle starting at ``now`` (node clock, seconds)."""
+        cmds: list[VertexCommand] = []
+        sources: list[str] = []
+        if self.teleop_active(now) and not contact:
+            cmds.append(VertexCommand('teleop', self.vertex, self.teleop.copy()))
+            sources.append('teleop')
+        hold = ''
+        t = self.task
+        if t is not None and t.expired(now):
+            self.task = t = None
+        if t is not None:
+            if t.kind == TASK_HOLD:
+                hold = f'planner hold (task sequence {t.sequence})'
+            elif t.kind == TASK_COM_VELOCITY:
+                cmds.append(VertexCommand('com', -1, t.value.copy()))
+                sources.append('task COM_VELOCITY')
+            elif t.kind == TASK_NODE_VELOCITY:
+                cmds.append(VertexCommand('node', t.target, t.value.copy()))
+                sources.append(f'task NODE_VELOCITY {t.target}')
+            elif t.kind == TASK_NODE_POSITION:
+                remaining = max(t.stamp + t.duration - now, 1e-3)
+                v = (t.value - np.asarray(x_hat)[t.target]) / remaining
+                speed = float(np.linalg.norm(v))
+                if speed > self.v_max:
+                    v = v * (self.v_max / speed)
+                cmds.append(VertexCommand('node', t.target, v))
+                sources.append(f'task NODE_POSITION {t.target}')
+        x_dot_ref = None
+        if self.gait is not None:
+            x_ref, xd_ref = self.gait.reference(now)
+            x_dot_ref = xd_ref + self.gait_gain * (x_ref - np.asarray(x_hat))
+            sources.append(f'gait {self.gait.name}')
+        return ActiveCommands(cmds, x_dot_ref, hold, sources)

@@ -1,0 +1,130 @@
+"""Message <-> plain-value conversions of roller_node (the only place that touches message fields)."""
+from __future__ import annotations
+
+import numpy as np
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist
+from truss_msgs.msg import (AdmmExchange, GaitSchedule, ModuleMeasurement, ModuleStatus,
+                            MotorCommand, TaskCommand)
+
+from .agent import Measurement
+from .cycle import Out
+
+__all__ = ['time_to_sec', 'sec_to_time', 'measurement_from_msg', 'twist_components',
+           'task_fields', 'gait_fields', 'admm_msg', 'admm_fields', 'motor_msg', 'status_msg',
+           'MeasurementError']
+
+
+class MeasurementError(ValueError):
+    """A ModuleMeasurement does not fit this module (wrong id, vertex, neighbours, NaN)."""
+
+
+def time_to_sec(t: Time) -> float:
+    """builtin_interfaces/Time -> seconds."""
+    return float(t.sec) + 1e-9 * float(t.nanosec)
+
+
+def sec_to_time(s: float) -> Time:
+    """Seconds -> builtin_interfaces/Time."""
+    ns = int(round(s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def measurement_from_msg(msg: ModuleMeasurement, module_id: int, vertex: int,
+                         neighbour_vertices: tuple, dim: int, topic: str) -> Measurement:
+    """Validate and convert a ModuleMeasurement.
+
+    Raises
+    ------
+    MeasurementError
+        Wrong module id or vertex, unexpected neighbour vertices, wrong vector count, NaN/inf.
+    """
+    if msg.module_id != module_id:
+        raise MeasurementError(f'{topic}: module_id {msg.module_id} is not {module_id}')
+    if msg.vertex != vertex:
+        raise MeasurementError(f'{topic}: vertex {msg.vertex} is not this module\'s vertex {vertex}')
+    nb = tuple(int(v) for v in msg.neighbour_vertices)
+    if sorted(nb) != sorted(neighbour_vertices):
+        raise MeasurementError(f'{topic}: neighbour_vertices {list(nb)} are not the ends of this '
+                               f'module\'s tube edges {list(neighbour_vertices)}')
+    if len(msg.relative_positions) != len(nb):
+        raise MeasurementError(f'{topic}: {len(msg.relative_positions)} relative positions for '
+                               f'{len(nb)} neighbour vertices')
+    rel = np.array([[p.x, p.y, p.z] for p in msg.relative_positions], dtype=float).reshape(len(nb), 3)
+    enc = float(msg.encoder_position)
+    if not np.all(np.isfinite(rel)) or not np.isfinite(enc):
+        raise MeasurementError(f'{topic}: NaN or infinite value in the measurement')
+    return Measurement(stamp=time_to_sec(msg.header.stamp), encoder=enc, neighbour_vertices=nb,
+                       relative_positions=rel[:, :dim].copy(), contact=bool(msg.contact))
+
+
+def twist_components(msg: Twist) -> tuple[list[float], list[float]]:
+    """(linear, angular) of a Twist as lists."""
+    return ([msg.linear.x, msg.linear.y, msg.linear.z], [msg.angular.x, msg.angular.y, msg.angular.z])
+
+
+def task_fields(msg: TaskCommand) -> dict:
+    """Keyword arguments of :func:`roller_node.safety.validate_task` from a TaskCommand."""
+    return dict(kind=int(msg.kind), target=int(msg.target),
+                value=[msg.value.x, msg.value.y, msg.value.z], stamp=time_to_sec(msg.header.stamp),
+                duration=float(msg.duration), sequence=int(msg.sequence))
+
+
+def gait_fields(msg: GaitSchedule) -> dict:
+    """Keyword arguments of :func:`roller_node.safety.validate_gait` from a GaitSchedule."""
+    return dict(name=msg.name, sequence=int(msg.sequence), start=time_to_sec(msg.header.stamp),
+                dim=int(msg.dim), n_vertices=int(msg.n_vertices), n_knots=int(msg.n_knots),
+                configurations=list(msg.configurations), times=list(msg.times))
+
+
+def admm_msg(out: Out, sender: str, sender_id: int, stamp: float, primal: float = 0.0,
+             dual: float = 0.0, converged: bool = False) -> AdmmExchange:
+    """An outgoing round (or abort marker) as AdmmExchange."""
+    m = AdmmExchange()
+    m.stamp = sec_to_time(stamp)
+    m.sender = sender
+    m.sender_id = int(sender_id)
+    m.cycle = int(out.cycle)
+    m.phase = int(out.phase)
+    m.iteration = int(out.iteration)
+    m.x = np.asarray(out.x, dtype=float).tolist()
+    m.primal_residual = float(primal)
+    m.dual_residual = float(dual)
+    m.converged = bool(converged)
+    return m
+
+
+def admm_fields(msg: AdmmExchange) -> tuple[int, int, int, int, np.ndarray]:
+    """(sender_id, cycle, phase, iteration, x) of an AdmmExchange."""
+    return (int(msg.sender_id), int(msg.cycle), int(msg.phase), int(msg.iteration),
+            np.asarray(msg.x, dtype=float))
+
+
+def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool, reason: str) -> MotorCommand:
+    """A roller MotorCommand."""
+    m = MotorCommand()
+    m.header.stamp = sec_to_time(stamp)
+    m.kind = MotorCommand.KIND_ROLLER
+    m.motor_id = int(module_id)
+    m.velocity = float(velocity)
+    m.hold = bool(hold)
+    m.reason = reason
+    return m
+
+
+def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: int, ctrl_it: int,
+               disagreement: float, primal: float, cycle_time: float) -> ModuleStatus:
+    """A ModuleStatus (STATE_HOLD when ``hold_reason`` is not empty)."""
+    m = ModuleStatus()
+    m.header.stamp = sec_to_time(stamp)
+    m.agent = agent
+    m.cycle = int(max(cycle, 0))
+    m.state = ModuleStatus.STATE_HOLD if hold_reason else ModuleStatus.STATE_RUNNING
+    m.reason = hold_reason
+    m.estimation_iterations = int(est_it)
+    m.control_iterations = int(ctrl_it)
+    m.disagreement = float(disagreement) if np.isfinite(disagreement) else -1.0
+    m.primal_residual = float(primal) if np.isfinite(primal) else -1.0
+    m.cycle_time = float(cycle_time)
+    return m

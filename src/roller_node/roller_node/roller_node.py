@@ -1,0 +1,421 @@
+"""``roller_node``: one ROS 2 node per roller module of an isoperimetric robot (chapters 3-4).
+
+Run one per module (``ros2 run roller_node roller_node --ros-args -p robot_file:=<yaml>
+-p module_id:=<i>``); the node name is ``module_<i>``. Each control cycle (on the node clock, so
+``use_sim_time`` works) the module:
+
+1. reads its latest ``/module_<i>/measurement`` (encoder, relative positions of the vertices at the
+   other ends of its two tube edges, contact);
+2. runs ``est_iterations`` rounds of consensus ADMM estimation of the whole shape (eq. 4.21) with its
+   physical neighbours over ``/module_<j>/admm`` (warm-started and predicted from the last cycle);
+3. runs ``ctrl_iterations`` rounds of consensus ADMM on the vertex velocities ``x_dot`` (eqs.
+   4.23, 4.26-4.30, warm-started), holding only its own constraints and the commands it received;
+4. converts the agreed ``x_dot`` into its own roller velocity ``s_dot`` (eq. 3.14), integrates it
+   into a position reference along the tube and runs the PID (:mod:`roller_node.pid`) with ``s_dot``
+   as feed-forward;
+5. publishes ``/module_<i>/motor_cmd`` (active modules only; passive modules never command a
+   motor) and ``/module_<i>/status``.
+
+It holds (zero motor command, ``hold = true``, reason in the command and the status) when its
+measurement is stale, a neighbour is silent, a round does not complete, a neighbour aborted the
+cycle, the consensus disagrees by more than ``consensus_tol``, or the planner says HOLD. A hold
+aborts the cycle for the neighbours too, so the collective holds together. Bad inputs (NaN, inf,
+out of range, stale) are rejected with a logged reason and never move the robot.
+
+Subscribes: ``/module_<i>/measurement``, ``/module_<j>/admm`` (neighbours), ``/module_<i>/cmd_vel``
+(geometry_msgs/Twist, this vertex's world velocity), ``/planner/task``, ``/planner/gait``.
+Publishes: ``/module_<i>/admm``, ``/module_<i>/motor_cmd``, ``/module_<i>/status``.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import replace
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from geometry_msgs.msg import Twist
+from truss_msgs.msg import AdmmExchange, GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
+
+from admm_node.consensus import AdmmParams
+from truss_kinematics.model import RobotModelError, load_robot
+from truss_sim import qos, topics
+
+from . import conversions as cv
+from .agent import AgentSettings, ModuleAgent
+from .commands import CommandState
+from .control_problem import ControlSettings
+from .cycle import ABORT_ITERATION, CycleMachine, Finished, Out
+from .pid import Pid, PidGains
+from .safety import CommandRejected, HoldMonitor, validate_gait, validate_task, validate_vertex_velocity
+
+__all__ = ['RollerNode', 'main']
+
+
+def _fp(desc: str, lo: float, hi: float) -> ParameterDescriptor:
+    return ParameterDescriptor(description=desc, floating_point_range=[
+        FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+
+
+def _int(desc: str, lo: int, hi: int, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(description=desc, read_only=read_only, integer_range=[
+        IntegerRange(from_value=lo, to_value=hi, step=1)])
+
+
+PARAMS = {
+    # name: (default, descriptor)
+    'robot_file': ('', ParameterDescriptor(description='robot description YAML (or library name)',
+                                           read_only=True)),
+    'module_id': (0, _int('this module id (tube by tube, stop by stop)', 0, 100000, read_only=True)),
+    'cycle_rate': (10.0, _fp('control cycle rate on the node clock [Hz]', 0.1, 200.0)),
+    'est_iterations': (4, _int('ADMM estimation rounds per cycle', 0, 1000)),
+    'ctrl_iterations': (12, _int('ADMM control rounds per cycle', 1, 1000)),
+    'est_alpha_p': (0.3, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
+    'est_alpha_r': (3.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
+    'ctrl_alpha_p': (0.3, _fp('control consensus penalty alpha_p', 1e-6, 1e6)),
+    'ctrl_alpha_r': (3.0, _fp('control constraint penalty alpha_r', 1e-6, 1e6)),
+    'consensus_tol': (2e-3, _fp('hold when the final disagreement with a neighbour exceeds this [m/s]', 1e-9, 10.0)),
+    'pid_kp': (2.0, _fp('PID proportional gain [1/s]', 0.0, 1e3)),
+    'pid_ki': (0.5, _fp('PID integral gain [1/s^2]', 0.0, 1e3)),
+    'pid_kd': (0.0, _fp('PID derivative gain (on measurement) [-]', 0.0, 1e3)),
+    'pid_tau_d': (0.0, _fp('PID derivative filter time constant [s]', 0.0, 10.0)),
+    'max_speed': (0.1, _fp('roller speed limit (PID output saturation) [m/s]', 1e-4, 10.0)),
+    'max_vertex_speed': (0.1, _fp('largest accepted commanded vertex / COM speed [m/s]', 1e-4, 10.0)),
+    'teleop_timeout': (0.5, _fp('a teleop Twist is valid this long after it arrived [s, node clock]', 0.01, 60.0)),
+    'command_max_age': (1.0, _fp('planner commands stamped longer ago are stale [s, node clock]', 0.01, 3600.0)),
+    'measurement_timeout': (0.5, _fp('hold when the measurement is older than this [s, node clock]', 0.01, 60.0)),
+    'neighbour_timeout': (0.5, _fp('a neighbour not heard for this long is silent [s, wall]', 0.01, 60.0)),
+    'round_timeout': (0.5, _fp('abort the cycle when a round waits longer than this [s, wall]', 0.01, 60.0)),
+    'w_edge': (1.0, _fp('weight of ||R x_dot||^2 (eq. 4.23)', 0.0, 1e6)),
+    'w_edge_tracking': (0.01, _fp('weight of ||R x_dot||^2 while tracking a gait', 0.0, 1e6)),
+    'w_track': (1.0, _fp('weight of the gait tracking term', 0.0, 1e6)),
+    'gait_gain': (1.0, _fp('gait position gain [1/s]', 0.0, 100.0)),
+    'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
+}
+
+
+class RollerNode(Node):
+    """One roller module (see the module docstring for the cycle and the topics)."""
+
+    def __init__(self, node_name: str | None = None, **kwargs) -> None:
+        super().__init__(node_name or 'roller_node', **kwargs)
+        for name, (default, desc) in PARAMS.items():
+            self.declare_parameter(name, default, desc)
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        robot_file = gp('robot_file')
+        if not robot_file:
+            raise ValueError('parameter robot_file: empty (give -p robot_file:=<yaml>)')
+        try:
+            self.robot = load_robot(robot_file)
+        except RobotModelError as exc:
+            raise ValueError(f'parameter robot_file: {exc}') from None
+        if not self.robot.is_isoperimetric:
+            raise ValueError(f'parameter robot_file: {robot_file} has no tubes (roller_node runs '
+                             'isoperimetric robots)')
+        self.module_id = int(gp('module_id'))
+        if not 0 <= self.module_id < self.robot.n_modules:
+            raise ValueError(f'parameter module_id: {self.module_id} out of range 0..'
+                             f'{self.robot.n_modules - 1} for {robot_file}')
+        self.agent_name = topics.module_name(self.module_id)
+        self.module = self.robot.modules[self.module_id]
+        self.period = 1.0 / gp('cycle_rate')
+        ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'), gamma=gp('barrier_gamma'))
+        self._ctrl_normal = ctrl
+        self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
+        settings = AgentSettings(
+            est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
+            est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
+            ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl)
+        self.agent = ModuleAgent(self.robot, self.module_id, settings)
+        self.machine = CycleMachine(self.agent, round_timeout=gp('round_timeout'))
+        self.monitor = HoldMonitor(measurement_timeout=gp('measurement_timeout'),
+                                   neighbour_timeout_wall=gp('neighbour_timeout'),
+                                   disagreement_tol=gp('consensus_tol'),
+                                   neighbours=self.agent.neighbours)
+        self.cmds = CommandState(vertex=self.module.vertex, teleop_timeout=gp('teleop_timeout'),
+                                 v_max=gp('max_vertex_speed'), gait_gain=gp('gait_gain'))
+        self.pid = Pid(PidGains(kp=gp('pid_kp'), ki=gp('pid_ki'), kd=gp('pid_kd'),
+                                u_max=gp('max_speed'), tau_d=gp('pid_tau_d')))
+        self._v_max = gp('max_vertex_speed')
+        self._cmd_max_age = gp('command_max_age')
+        # neighbour vertices this module measures (other ends of its two tube edges)
+        v = self.module.vertex
+        nbv = []
+        for e in self.robot.module_edge_ids(self.module_id):
+            a, b = (int(u) for u in self.robot.edges[e])
+            nbv.append(b if a == v else a)
+        self._nb_vertices = tuple(nbv)
+        # state
+        self.meas = None
+        self._ready = False
+        self._last_task_seq: int | None = None
+        self._last_gait_seq: int | None = None
+        self._s_ref: float | None = None
+        self._prev_start: float | None = None      # node-clock start of the previous cycle
+        self._prev_result = None                   # CycleResult of the previous cycle if it moved
+        self._cycle_start_wall = 0.0
+        self._cycle_start = 0.0
+        self._cycle_meas = None
+        self._hold_reason = 'starting (waiting for neighbours and a measurement)'
+        self._logged_reason = None
+        self._last_teleop_logged = None
+        self.cycles_run = 0
+        self.cycles_held = 0
+        self.overruns = 0
+        # wiring
+        self.pub_admm = self.create_publisher(AdmmExchange, topics.module_topic(self.module_id, 'admm'), qos.QOS_ADMM)
+        self.pub_status = self.create_publisher(ModuleStatus, topics.module_topic(self.module_id, 'status'), qos.QOS_STATUS)
+        self.pub_motor = None
+        if not self.module.passive:
+            self.pub_motor = self.create_publisher(MotorCommand, topics.module_topic(self.module_id, 'motor_cmd'), qos.QOS_COMMAND)
+        self._meas_topic = topics.module_topic(self.module_id, 'measurement')
+        self.create_subscription(ModuleMeasurement, self._meas_topic, self._on_measurement, qos.QOS_SENSOR)
+        self._nb_subs = []
+        for j in self.agent.neighbours:
+            self._nb_subs.append(self.create_subscription(
+                AdmmExchange, topics.module_topic(j, 'admm'), self._on_admm, qos.QOS_ADMM))
+        self._cmd_vel_topic = topics.module_topic(self.module_id, 'cmd_vel')
+        self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
+        self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
+        self.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_gait, qos.QOS_EVENTS)
+        self.create_timer(self.period, self._on_cycle_timer)
+        self.create_timer(0.05, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'{self.agent_name}: vertex {v}, tube {self.module.tube} stop {self.module.stop}'
+            f'{" (passive)" if self.module.passive else ""}, neighbours '
+            f'{[f"module_{j}" for j in self.agent.neighbours]}, cycle {1.0 / self.period:g} Hz, '
+            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds')
+
+    # ------------------------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish(self, outs: list[Out]) -> None:
+        stamp = self._now()
+        for o in outs:
+            self.pub_admm.publish(cv.admm_msg(o, self.agent_name, self.module_id, stamp))
+
+    def _handle(self, outs: list[Out], fins: list[Finished]) -> None:
+        self._publish(outs)
+        for f in fins:
+            self._finish(f)
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _on_measurement(self, msg: ModuleMeasurement) -> None:
+        try:
+            m = cv.measurement_from_msg(msg, self.module_id, self.module.vertex, self._nb_vertices,
+                                        self.robot.dim, self._meas_topic)
+        except cv.MeasurementError as exc:
+            self.get_logger().warning(f'measurement rejected: {exc}', throttle_duration_sec=2.0)
+            return
+        self.meas = m
+        self.monitor.measurement(m.stamp)
+
+    def _on_admm(self, msg: AdmmExchange) -> None:
+        sender, cycle, phase, it, x = cv.admm_fields(msg)
+        if sender not in self.agent.neighbours:
+            return
+        if it != ABORT_ITERATION and (x.shape != (self.agent.nv,) or not np.all(np.isfinite(x))):
+            self.get_logger().warning(f'admm message from module_{sender} rejected: bad vector '
+                                      f'(shape {x.shape}, finite {bool(np.all(np.isfinite(x)))})',
+                                      throttle_duration_sec=2.0)
+            return
+        now_wall = time.monotonic()
+        self.monitor.heard(sender, now_wall)
+        self._handle(*self.machine.receive(sender, cycle, phase, it, x, now_wall))
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        lin, ang = cv.twist_components(msg)
+        contact = bool(self.meas.contact) if self.meas is not None else False
+        try:
+            v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max, what=self._cmd_vel_topic)
+            self.cmds.set_teleop(v, self._now(), contact)
+        except CommandRejected as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            return
+        key = tuple(np.round(v, 6))
+        if key != self._last_teleop_logged:
+            self._last_teleop_logged = key
+            self.get_logger().info(f'teleop command received on {self._cmd_vel_topic}: vertex '
+                                   f'{self.module.vertex} velocity {list(key)} m/s')
+
+    def _on_task(self, msg: TaskCommand) -> None:
+        try:
+            t = validate_task(**cv.task_fields(msg), n_vertices=self.robot.n, dim=self.robot.dim,
+                              v_max=self._v_max, now=self._now(), max_age=self._cmd_max_age,
+                              last_sequence=self._last_task_seq)
+        except CommandRejected as exc:
+            self.get_logger().warning(str(exc))
+            return
+        self._last_task_seq = t.sequence
+        self.cmds.set_task(t)
+        self.get_logger().info(f'task {t.kind_name} accepted (sequence {t.sequence}, target '
+                               f'{t.target}, value {np.round(t.value, 4).tolist()})')
+
+    def _on_gait(self, msg: GaitSchedule) -> None:
+        try:
+            g = validate_gait(**cv.gait_fields(msg), robot_dim=self.robot.dim, robot_n=self.robot.n,
+                              last_sequence=self._last_gait_seq)
+        except CommandRejected as exc:
+            self.get_logger().warning(str(exc))
+            return
+        self._last_gait_seq = g.sequence
+        self.cmds.set_gait(g)
+        self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, {len(g.times)} knots)')
+
+    # -- cycle ---------------------------------------------------------------------------------
+    def _check_ready(self, now_wall: float) -> bool:
+        if self._ready:
+            return True
+        nb_up = all(s.get_publisher_count() > 0 for s in self._nb_subs)
+        heard_by = self.pub_admm.get_subscription_count() >= len(self.agent.neighbours)
+        if nb_up and heard_by and self.meas is not None:
+            self._ready = True
+            self.monitor.start(now_wall)
+            self.get_logger().info(f'{self.agent_name}: all {len(self._nb_subs)} neighbours present, '
+                                   'starting control cycles')
+        return self._ready
+
+    def _on_cycle_timer(self) -> None:
+        now_wall = time.monotonic()
+        now = self._now()
+        if not self._check_ready(now_wall):
+            self._status(now, -1, self._hold_reason, 0, 0, math.nan, math.nan, 0.0)
+            return
+        if self.machine.active:
+            self.overruns += 1
+            return
+        self._maybe_start(now, now_wall)
+
+    def _maybe_start(self, now: float, now_wall: float) -> None:
+        if self.machine.active:
+            return
+        if self.machine.cycle < 0:
+            cycle = int(math.floor(now / self.period + 1e-6))   # first cycle: from the shared clock
+        else:
+            # never skip a cycle number (all modules run the same sequence); run back to back
+            # when late, wait for the clock when early
+            cycle = self.machine.cycle + 1
+            if now + 1e-6 < cycle * self.period:
+                return
+        ahead = max(self.machine.buffer.latest_cycle.values(), default=-1)
+        if ahead > cycle:
+            cycle = ahead          # neighbours are already there (start-up, or we aborted late)
+        # advance the reference and the estimate by the time since the previous cycle start
+        if self._prev_start is not None and self._prev_result is not None:
+            dt = now - self._prev_start
+            if dt > 0.0:
+                self.agent.predict(self._prev_result.x_dot, dt)
+                if self._s_ref is not None:
+                    self._s_ref += self._prev_result.s_dot * dt
+        meas = self.meas
+        contact = bool(meas.contact) if meas is not None else False
+        reason = self.monitor.measurement_reason(now)
+        active = self.cmds.active(now, self.agent.x_hat, contact)
+        if not reason:
+            reason = active.hold_reason
+        ctrl = self._ctrl_tracking if active.x_dot_ref is not None else self._ctrl_normal
+        if self.agent.settings.control is not ctrl:
+            self.agent.settings = replace(self.agent.settings, control=ctrl)
+        self._cycle_start = now
+        self._cycle_start_wall = now_wall
+        self._cycle_meas = meas
+        self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
+                                         hold_reason=reason))
+
+    def _finish(self, f: Finished) -> None:
+        now = self._now()
+        dt_wall = time.monotonic() - self._cycle_start_wall
+        res = f.result
+        reason = f.reason
+        if res is not None and not reason:
+            reason = self.monitor.consensus_reason(res.disagreement, True)
+        prev_start = self._prev_start
+        self._prev_start = self._cycle_start
+        if reason:
+            self._hold(now, reason)
+            self._prev_result = None
+            dis = res.disagreement if res is not None else math.nan
+            prim = res.primal if res is not None else math.nan
+            self._status(now, f.cycle, reason, f.est_iterations, f.ctrl_iterations, dis, prim, dt_wall)
+            self.cycles_held += 1
+        else:
+            self._prev_result = res
+            u = 0.0
+            if self.pub_motor is not None:
+                s_meas = self._cycle_meas.encoder
+                if self._s_ref is None:
+                    self._s_ref = s_meas
+                    self.pid.reset()
+                dt = self._cycle_start - prev_start if prev_start is not None else self.period
+                if not dt > 0.0:
+                    dt = self.period
+                u = self.pid.update(self._s_ref, s_meas, dt, s_dot_ff=res.s_dot).u
+                self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, ''))
+            if self._logged_reason is not None:
+                self.get_logger().info(f'{self.agent_name}: running again (was holding: {self._logged_reason})')
+                self._logged_reason = None
+            self._status(now, f.cycle, '', f.est_iterations, f.ctrl_iterations, res.disagreement,
+                         res.primal, dt_wall)
+            self.cycles_run += 1
+        # a cycle that overran: start the one that is due right away
+        self._maybe_start(now, time.monotonic())
+
+    def _hold(self, now: float, reason: str) -> None:
+        self._s_ref = None
+        self.pid.reset()
+        if self.pub_motor is not None:
+            self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason))
+        if reason != self._logged_reason:
+            self._logged_reason = reason
+            self.get_logger().warning(f'{self.agent_name}: HOLD: {reason}')
+
+    def _status(self, now, cycle, reason, est_it, ctrl_it, dis, prim, dt_wall) -> None:
+        self.pub_status.publish(cv.status_msg(self.agent_name, now, cycle, reason, est_it, ctrl_it,
+                                              dis, prim, dt_wall))
+
+    def _on_watchdog(self) -> None:
+        if not self._ready:
+            return
+        now_wall = time.monotonic()
+        silent = self.monitor.silent_neighbours(now_wall)
+        self._handle(*self.machine.check_timeout(now_wall, silent))
+
+
+def _module_id_from_args(argv: list[str]) -> int | None:
+    for a in argv:
+        m = re.fullmatch(r'module_id:=(\d+)', a)
+        if m:
+            return int(m.group(1))
+    return None
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of the ``roller_node`` executable."""
+    argv = sys.argv if args is None else args
+    rclpy.init(args=argv)
+    node = None
+    try:
+        mid = _module_id_from_args(list(argv))
+        node = RollerNode(topics.module_name(mid) if mid is not None else None)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'roller_node: {exc}', file=sys.stderr)
+        sys.exit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,69 @@
+"""Helpers of the roller_node integration tests and the benchmark: an observer node that records
+what the collective does (statuses, motor commands, teleop topics, true state), and a runner that
+brings up the simulator and the module processes with :class:`roller_node.bringup.Collective`."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Record:
+    status: list = field(default_factory=list)     # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time)
+    motor: list = field(default_factory=list)      # (wall, module, stamp, velocity, hold, reason)
+    cmd_vel: list = field(default_factory=list)    # (wall, module)
+    state: list = field(default_factory=list)      # (wall, t_sim, positions (n, dim), module_positions, tube_lengths, support, com, tips)
+
+
+def make_observer(context, robot, record: Record):
+    """A node on ``context`` that fills ``record``."""
+    from rclpy.node import Node
+    from geometry_msgs.msg import Twist
+    from truss_msgs.msg import ModuleStatus, MotorCommand, TrussState
+    from truss_sim import qos, topics
+
+    node = Node('roller_test_observer', context=context)
+    dim = robot.dim
+
+    def on_status(msg):
+        record.status.append((time.monotonic(), int(msg.agent.split('_')[1]), int(msg.cycle),
+                              int(msg.state), msg.reason, float(msg.disagreement),
+                              int(msg.estimation_iterations), int(msg.control_iterations),
+                              float(msg.cycle_time)))
+
+    def on_motor(msg):
+        st = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        record.motor.append((time.monotonic(), int(msg.motor_id), st, float(msg.velocity),
+                             bool(msg.hold), msg.reason))
+
+    def on_state(msg):
+        st = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        record.state.append((time.monotonic(), st, np.array(msg.positions).reshape(-1, dim),
+                             np.array(msg.module_positions), np.array(msg.tube_lengths),
+                             tuple(int(v) for v in msg.support),
+                             np.array([msg.center_of_mass.x, msg.center_of_mass.y,
+                                       msg.center_of_mass.z])[:dim], int(msg.tip_count)))
+
+    for i in range(robot.n_modules):
+        node.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status, qos.QOS_STATUS)
+        node.create_subscription(MotorCommand, topics.module_topic(i, 'motor_cmd'), on_motor, qos.QOS_COMMAND)
+        node.create_subscription(Twist, topics.module_topic(i, 'cmd_vel'),
+                                 lambda msg, i=i: record.cmd_vel.append((time.monotonic(), i)),
+                                 qos.QOS_COMMAND)
+    node.create_subscription(TrussState, topics.TRUSS_STATE, on_state, qos.QOS_STATE)
+    return node
+
+
+def running_cycles(record: Record, module: int | None = None) -> list:
+    """Status entries in STATE_RUNNING (optionally of one module)."""
+    return [s for s in record.status if s[3] == 0 and (module is None or s[1] == module)]
+
+
+def all_running_since(record: Record, n_modules: int, k: int = 3) -> bool:
+    """Every module reported at least ``k`` running cycles in a row at the end of the record."""
+    last: dict[int, list] = {}
+    for s in record.status:
+        last.setdefault(s[1], []).append(s[3])
+    return len(last) == n_modules and all(len(v) >= k and not any(v[-k:]) for v in last.values())
