@@ -19,7 +19,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'admm_node = admm_node.vertex_agent_node:main',
         ],
     },
 )

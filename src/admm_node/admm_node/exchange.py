@@ -132,6 +132,7 @@ class AdmmExchange:
         self._round_start = None
         self._last_heard: dict[int, object] = {}
         self._not_alive: set[int] = set()
+        self.max_cycle_seen = -1
         self._msg = AdmmMsg()
         self._msg.sender = agent_name
         self._msg.sender_id = self.agent_id
@@ -182,6 +183,7 @@ class AdmmExchange:
             return
         self._last_heard[j] = self.node.get_clock().now()
         self._not_alive.discard(j)
+        self.max_cycle_seen = max(self.max_cycle_seen, key.cycle)
         if self._done is not None and key <= self._done:
             self.stats.late += 1
             return
@@ -248,9 +250,12 @@ class AdmmExchange:
         return sorted(out)
 
     def reset_rounds(self) -> None:
-        """Forget buffered messages and the awaited round (after a hold)."""
-        self._buf.clear()
-        self._meta.clear()
+        """Abandon the awaited round (after a hold): forget buffered messages of its cycle and
+        earlier ones; messages of later cycles are kept (neighbours that already moved on)."""
+        if self._awaited is not None:
+            for k in [k for k in self._buf if k.cycle <= self._awaited.cycle]:
+                self._buf.pop(k)
+                self._meta.pop(k, None)
         self._awaited = None
         self._round_start = None
 

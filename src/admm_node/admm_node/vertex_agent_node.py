@@ -1,0 +1,343 @@
+"""``admm_node``: one consensus-ADMM agent per vertex of a linear-actuator truss (Algorithm 1).
+
+Run: ``ros2 run admm_node admm_node --ros-args -p robot:=octahedron_lar -p vertex:=2`` (here:
+``install/admm_node/lib/admm_node/admm_node --ros-args ...``), one process per vertex.
+
+Every control cycle (timer at ``rate`` Hz, cycles tagged and re-synchronised from the neighbours'
+messages):
+
+1. take the latest measurement of this vertex (relative positions / lengths of its incident
+   actuators, contact flag);
+2. ``estimation_iterations`` synchronous ADMM rounds with the neighbours on the stacked positions
+   (eq. 4.21, or 4.22 with ``estimation:=distances``), anchors held only when in contact;
+3. ``control_iterations`` rounds on the node velocities (eqs. 4.23/4.25 with the feet, the
+   commands this agent received, the active length/ground inequalities);
+4. command ``L_dot_k = R_k(x_hat) x_dot`` for the edges it owns (``edges[k][0] == vertex``).
+
+A neighbour that falls silent (no message for ``timeout`` s, or QoS liveliness lost), a stale or
+invalid measurement, or a non-finite / too fast command makes the agent hold: zero velocity with
+``hold=true`` and the reason on every owned actuator, STATE_HOLD on its status.
+
+Topics (``i`` = vertex)
+-----------------------
+subscribes  /vertex_<i>/measurement  truss_msgs/VertexMeasurement  QOS_SENSOR
+            /vertex_<j>/admm         truss_msgs/AdmmExchange       QOS_ADMM   (each neighbour j)
+            /planner/task            truss_msgs/TaskCommand        QOS_COMMAND
+publishes   /vertex_<i>/admm         truss_msgs/AdmmExchange       QOS_ADMM (+ liveliness lease)
+            /vertex_<i>/actuator_cmd truss_msgs/MotorCommand       QOS_COMMAND (one per owned edge)
+            /vertex_<i>/status       truss_msgs/ModuleStatus       QOS_STATUS (every cycle)
+"""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Optional
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
+
+from truss_kinematics.model import RobotModelError, load_robot
+from truss_sim import qos, topics
+
+from . import control as ctl
+from . import estimation as est
+from .consensus import AdmmError, AdmmParams, Agent
+from .conversions import (MessageError, actuator_command, status_msg, task_from_msg,
+                          vertex_measurement_from_msg)
+from .exchange import PHASE_CONTROL, PHASE_ESTIMATION, AdmmExchange, PhaseRunner
+from .graphs import vertex_graph
+
+__all__ = ['VertexAgentNode', 'main']
+
+
+def _float_range(lo: float, hi: float) -> list:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def _int_range(lo: int, hi: int) -> list:
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+class VertexAgentNode(Node):
+    """One vertex agent. Parameters are declared in :meth:`_declare`; see the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(kwargs.pop('node_name', 'vertex_agent'), **kwargs)
+        # node name: vertex_<i> (CONVENTIONS.md); main() derives it from the vertex parameter
+        self._declare()
+        p = {name: self.get_parameter(name).value for name in self._param_names}
+        try:
+            self.robot = load_robot(p['robot'])
+        except (RobotModelError, OSError, ValueError) as exc:
+            raise ValueError(f'parameter robot: {exc}') from None
+        if self.robot.is_isoperimetric:
+            raise ValueError(f'parameter robot: {self.robot.name} is isoperimetric; run roller_node')
+        self.vertex = int(p['vertex'])
+        if not 0 <= self.vertex < self.robot.n:
+            raise ValueError(f'parameter vertex: {self.vertex} outside 0..{self.robot.n - 1}')
+        if p['estimation'] not in ('relative_positions', 'distances'):
+            raise ValueError("parameter estimation: must be 'relative_positions' or 'distances'")
+        if p['cost'] not in ('rate', 'nominal'):
+            raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
+        self.p = p
+        self.name_ = topics.vertex_name(self.vertex)
+        self.graph = vertex_graph(self.robot)
+        g = self.graph
+        self.owned = [k for k in range(self.robot.m) if self.robot.edge_owner(k) == self.vertex]
+        self.anchors = est.anchors_at(
+            est.foot_anchors(self.robot.support, self.robot.x0, self.robot.dim), self.vertex)
+        self.spec = ctl.control_spec(self.robot, cost=p['cost'], k=p['k'])
+        self.est_params = AdmmParams(alpha_p=p['est_alpha_p'], alpha_r=p['est_alpha_r'],
+                                     iterations=p['estimation_iterations'])
+        self.ctl_params = AdmmParams(alpha_p=p['ctl_alpha_p'], alpha_r=p['ctl_alpha_r'],
+                                     iterations=p['control_iterations'])
+        # state
+        self.cycle = -1
+        self.busy = False
+        self.hold_reason = ''
+        self.measurement: Optional[est.AgentMeasurement] = None
+        self.measurement_time = None
+        self.commands: list = []
+        self.commands_expire = None
+        self.x_hat = np.asarray(self.robot.x0, dtype=float).copy()
+        self.x_dot = np.zeros(g.nv)
+        self.L_dot = np.zeros(len(self.owned))
+        self.cycle_start = 0.0
+        self.cycles_done = 0
+        self.est_agent: Optional[Agent] = None
+        self.ctl_agent: Optional[Agent] = None
+        # wiring
+        nbrs = {j: topics.vertex_name(j) for j in g.neighbours[self.vertex]}
+        self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, g.nv,
+                                     timeout=p['timeout'], liveliness_lease=p['liveliness_lease'],
+                                     on_message=self._on_admm_message)
+        self.est_runner = PhaseRunner(self.exchange, PHASE_ESTIMATION, p['estimation_iterations'],
+                                      self._on_estimated, self._on_fail)
+        self.ctl_runner = PhaseRunner(self.exchange, PHASE_CONTROL, p['control_iterations'],
+                                      self._on_controlled, self._on_fail)
+        self.cmd_pub = self.create_publisher(
+            MotorCommand, topics.vertex_topic(self.vertex, 'actuator_cmd'), qos.QOS_COMMAND)
+        self.status_pub = self.create_publisher(
+            ModuleStatus, topics.vertex_topic(self.vertex, 'status'), qos.QOS_STATUS)
+        self._meas_topic = topics.vertex_topic(self.vertex, 'measurement')
+        self.create_subscription(VertexMeasurement, self._meas_topic, self._on_measurement,
+                                 qos.QOS_SENSOR)
+        self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
+        self.create_timer(1.0 / p['rate'], self._on_tick)
+        self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check)
+        self.get_logger().info(
+            f'{self.name_}: robot {self.robot.name}, neighbours {sorted(nbrs)}, owns edges '
+            f'{self.owned}, anchors {[(a.vertex, a.axis) for a in self.anchors]}')
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare(self) -> None:
+        def d(text, read_only=False, fr=None, ir=None):
+            desc = ParameterDescriptor(description=text, read_only=read_only)
+            if fr is not None:
+                desc.floating_point_range = _float_range(*fr)
+            if ir is not None:
+                desc.integer_range = _int_range(*ir)
+            return desc
+        spec = [
+            ('robot', 'octahedron_lar', d('robot file or library name (LAR)', True)),
+            ('vertex', 0, d('vertex this agent sits at (0-based)', True, ir=(0, 100000))),
+            ('rate', 5.0, d('control cycles per second [Hz]', fr=(0.01, 1000.0))),
+            ('estimation', 'relative_positions',
+             d("'relative_positions' (eq. 4.21) or 'distances' (eq. 4.22)", True)),
+            ('estimation_iterations', 200, d('ADMM rounds of the estimation phase', True,
+                                             ir=(1, 100000))),
+            ('control_iterations', 300, d('ADMM rounds of the control phase', True,
+                                          ir=(1, 100000))),
+            ('est_alpha_p', est.ESTIMATION_PARAMS.alpha_p,
+             d('consensus penalty alpha_p of the estimation (eq. 4.15)', True, fr=(1e-9, 1e9))),
+            ('est_alpha_r', est.ESTIMATION_PARAMS.alpha_r,
+             d('constraint penalty alpha_r of the estimation (eq. 4.16)', True, fr=(1e-9, 1e9))),
+            ('ctl_alpha_p', ctl.CONTROL_PARAMS.alpha_p,
+             d('consensus penalty alpha_p of the control (eq. 4.15)', True, fr=(1e-9, 1e9))),
+            ('ctl_alpha_r', ctl.CONTROL_PARAMS.alpha_r,
+             d('constraint penalty alpha_r of the control (eq. 4.16)', True, fr=(1e-9, 1e9))),
+            ('cost', 'rate', d("control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)", True)),
+            ('k', 1.0, d('gain k of eq. 4.25 [1/s]', True, fr=(0.0, 1e6))),
+            ('timeout', 0.5, d('a neighbour silent this long in a round is lost [s]',
+                               fr=(1e-3, 60.0))),
+            ('liveliness_lease', 0.5, d('QoS liveliness lease of the ADMM publisher [s] (0: off)',
+                                        True, fr=(0.0, 60.0))),
+            ('measurement_timeout', 1.0, d('hold when the last measurement is older [s]',
+                                           fr=(1e-3, 60.0))),
+            ('max_rate', 0.5, d('hold instead of commanding |L_dot| above this [m/s]',
+                                fr=(1e-6, 100.0))),
+        ]
+        self._param_names = []
+        for name, default, desc in spec:
+            self.declare_parameter(name, default, desc)
+            self._param_names.append(name)
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_measurement(self, msg: VertexMeasurement) -> None:
+        try:
+            self.measurement = vertex_measurement_from_msg(msg, self._meas_topic, self.robot,
+                                                           self.vertex)
+            self.measurement_time = self.get_clock().now()
+        except MessageError as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=2.0)
+
+    def _on_task(self, msg: TaskCommand) -> None:
+        try:
+            cmds = task_from_msg(msg, topics.PLANNER_TASK, self.robot, self.vertex)
+        except MessageError as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=2.0)
+            return
+        self.commands = cmds
+        self.commands_expire = (self.get_clock().now().nanoseconds * 1e-9 + msg.duration
+                                if msg.duration > 0 else None)
+
+    def set_commands(self, commands: list) -> None:
+        """Replace the commands this agent holds (research/test use; normally /planner/task)."""
+        self.commands = list(commands)
+        self.commands_expire = None
+
+    # -- cycle --------------------------------------------------------------------------------
+    def _on_tick(self) -> None:
+        if self.busy:
+            return
+        now = self.get_clock().now()
+        if self.measurement is None:
+            self._hold('no measurement yet')
+            return
+        age = (now - self.measurement_time).nanoseconds * 1e-9
+        if age > self.p['measurement_timeout']:
+            self._hold(f'measurement {age:.2f} s old')
+            return
+        if self.commands_expire is not None and now.nanoseconds * 1e-9 > self.commands_expire:
+            self.commands, self.commands_expire = [], None
+        self.cycle = max(self.cycle + 1, self.exchange.max_cycle_seen)
+        self.busy = True
+        self.cycle_start = time.perf_counter()
+        m = self.measurement
+        n, dim = self.robot.n, self.robot.dim
+        anchors = self.anchors if m.contact else []
+        try:
+            if self.p['estimation'] == 'relative_positions':
+                prob = est.relative_position_problem(n, dim, self.vertex, m.neighbour_vertices,
+                                                     m.relative_positions, anchors)
+                solver = None
+            else:
+                prob = est.distance_problem(n, dim, self.vertex, m.neighbour_vertices,
+                                            m.lengths, anchors)
+                solver = est.LMLocalSolver(max_iter=1)
+        except AdmmError as exc:
+            self.busy = False
+            self._hold(f'estimation problem: {exc}')
+            return
+        if self.est_agent is None or solver is not None and self.est_agent.local_solver is None:
+            self.est_agent = Agent(prob, self.graph.degree(self.vertex), self.est_params,
+                                   x0=self.x_hat.reshape(-1), local_solver=solver)
+        else:
+            self.est_agent.set_problem(prob)                       # warm start
+        self.est_runner.start(self.cycle, self.est_agent)
+
+    def _on_admm_message(self) -> None:
+        """Re-synchronise cycles: while still at round 0 of the estimation phase, join a
+        neighbour that already started a later cycle (after a hold or a late start)."""
+        seen = self.exchange.max_cycle_seen
+        if self.busy and self.est_runner.running and self.est_runner.k == 0 and seen > self.cycle:
+            self.cycle = seen
+            self.exchange.reset_rounds()
+            self.est_runner.start(self.cycle, self.est_agent)
+
+    def _on_estimated(self, x: np.ndarray) -> None:
+        self.x_hat = x.reshape(self.robot.n, self.robot.dim).copy()
+        m = self.measurement
+        try:
+            prob = ctl.agent_control_problem(
+                self.spec, self.graph, self.vertex, self.x_hat, support=self.robot.support,
+                contact=bool(m.contact), commands=self.commands)
+        except AdmmError as exc:
+            self.busy = False
+            self._hold(f'control problem: {exc}')
+            return
+        if self.ctl_agent is None:
+            self.ctl_agent = Agent(prob, self.graph.degree(self.vertex), self.ctl_params)
+        else:
+            self.ctl_agent.set_problem(prob)                       # warm start
+        self.ctl_runner.start(self.cycle, self.ctl_agent)
+
+    def _on_controlled(self, x_dot: np.ndarray) -> None:
+        self.busy = False
+        self.x_dot = x_dot.copy()
+        L_dot = ctl.actuator_rates(self.x_hat, self.robot.edges, x_dot, self.owned)
+        if not np.all(np.isfinite(L_dot)):
+            self._hold('non-finite actuator command')
+            return
+        if len(L_dot) and np.max(np.abs(L_dot)) > self.p['max_rate']:
+            self._hold(f'actuator command {np.max(np.abs(L_dot)):.3f} m/s above max_rate')
+            return
+        self.L_dot = L_dot
+        stamp = self.get_clock().now().to_msg()
+        for k, v in zip(self.owned, L_dot):
+            self.cmd_pub.publish(actuator_command(k, v, stamp))
+        self.hold_reason = ''
+        self.cycles_done += 1
+        self._status(False, '')
+
+    def _on_fail(self, reason: str, silent: list) -> None:
+        self.busy = False
+        self.est_runner.abort()
+        self.ctl_runner.abort()
+        self.exchange.reset_rounds()
+        # the multipliers of an aborted phase are meaningless: start the next cycle cold
+        self.est_agent = None
+        self.ctl_agent = None
+        self._hold(reason)
+
+    def _on_check(self) -> None:
+        self.est_runner.check()
+        self.ctl_runner.check()
+
+    def _hold(self, reason: str) -> None:
+        if reason != self.hold_reason:
+            self.get_logger().warning(f'{self.name_}: hold: {reason}')
+        self.hold_reason = reason
+        self.L_dot = np.zeros(len(self.owned))
+        stamp = self.get_clock().now().to_msg()
+        for k in self.owned:
+            self.cmd_pub.publish(actuator_command(k, 0.0, stamp, hold=True, reason=reason))
+        self._status(True, reason)
+
+    def _status(self, hold: bool, reason: str) -> None:
+        res = self.ctl_runner.last_result
+        self.status_pub.publish(status_msg(
+            self.name_, max(self.cycle, 0), self.get_clock().now().to_msg(), hold, reason,
+            self.est_runner.k, self.ctl_runner.k, 0.0 if res is None else res.primal,
+            0.0 if res is None else res.primal,
+            time.perf_counter() - self.cycle_start if self.cycle_start else 0.0))
+
+
+def main(args=None) -> None:
+    """Entry point of the ``admm_node`` executable."""
+    import re
+    argv = sys.argv if args is None else args
+    found = re.search(r'(?:^|\s)vertex:=(\d+)', ' '.join(argv))
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = VertexAgentNode(
+            node_name=topics.vertex_name(int(found.group(1))) if found else 'vertex_agent')
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'admm_node: {exc}', file=sys.stderr)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,154 @@
+"""Integration: the admm_node vertex agents of the octahedron as real ROS nodes."""
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, ROBOTS, child_env, spin_until
+
+pytestmark = pytest.mark.ros
+
+ROBOT = str(ROBOTS / 'octahedron_lar.yaml')
+EXE = REPO_ROOT / 'install' / 'admm_node' / 'lib' / 'admm_node' / 'admm_node'
+
+
+def _measurements(seed=7, sigma=0.02):
+    from truss_kinematics.model import load_robot
+
+    from admm_node import estimation as est
+    from admm_node.graphs import vertex_graph
+    r = load_robot(ROBOT)
+    g = vertex_graph(r)
+    meas = est.measure_relative_positions(g, r.x0, sigma, np.random.default_rng(seed), r.support)
+    return r, g, meas
+
+
+def _measurement_publisher(node, meas):
+    from admm_node.conversions import vertex_measurement_to_msg
+    from truss_msgs.msg import VertexMeasurement
+    from truss_sim.qos import QOS_SENSOR
+    pubs = [node.create_publisher(VertexMeasurement, f'/vertex_{i}/measurement', QOS_SENSOR)
+            for i in range(len(meas))]
+
+    def tick():
+        for p, m in zip(pubs, meas):
+            p.publish(vertex_measurement_to_msg(m, node.get_clock().now().to_msg()))
+    return node.create_timer(0.1, tick)
+
+
+def test_six_vertex_agents_agree_with_centralised(ros_context):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from admm_node import control as ctl
+    from admm_node import estimation as est
+    from admm_node.centralized import solve_control, solve_quadratic
+    from admm_node.vertex_agent_node import VertexAgentNode
+    r, g, meas = _measurements()
+    executor = SingleThreadedExecutor(context=ros_context)
+    agents = []
+    for i in range(r.n):
+        node = VertexAgentNode(node_name=f'vertex_{i}', context=ros_context, parameter_overrides=[
+            Parameter('robot', value=ROBOT), Parameter('vertex', value=i),
+            Parameter('rate', value=5.0), Parameter('timeout', value=5.0)])
+        agents.append(node)
+        executor.add_node(node)
+    cmd = ctl.NodeVelocity(4, (0.0, 0.05, 0.0))
+    agents[4].set_commands([cmd])                       # only vertex 4 knows the command
+    feeder = Node('feeder', context=ros_context)
+    _measurement_publisher(feeder, meas)
+    executor.add_node(feeder)
+    try:
+        assert spin_until(executor, lambda: all(a.cycles_done >= 2 for a in agents), 120.0), \
+            [a.hold_reason for a in agents]
+        probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
+        x_star = solve_quadratic(probs)
+        X = np.stack([a.x_hat.reshape(-1) for a in agents])
+        diff = np.max(np.abs(X - x_star))
+        print(f'estimate: max |x_hat_i - x*| = {diff:.2e}')
+        assert diff < 1e-6
+        xd_star = solve_control(r, x_star.reshape(r.n, 3), r.support, [cmd])
+        XD = np.stack([a.x_dot for a in agents])
+        diff_c = np.max(np.abs(XD - xd_star))
+        print(f'control: max |x_dot_i - x_dot*| = {diff_c:.2e}')
+        assert diff_c < 1e-5
+        for a in agents:                                # everyone obeys vertex 4's command
+            np.testing.assert_allclose(a.x_dot[12:15], [0.0, 0.05, 0.0], atol=1e-5)
+            assert a.hold_reason == ''
+        # the owned actuators' rates are R_k x_dot of the agreed motion
+        from truss_kinematics.rigidity import rigidity_matrix
+        R = rigidity_matrix(x_star.reshape(r.n, 3), r.edges)
+        for a in agents:
+            np.testing.assert_allclose(a.L_dot, R[a.owned] @ xd_star, atol=1e-5)
+    finally:
+        for a in agents:
+            a.destroy_node()
+        feeder.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+
+
+@pytest.mark.slow
+def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor):
+    if not EXE.exists():
+        pytest.skip('admm_node not built (bash scripts/build.sh)')
+    from rclpy.node import Node
+    from truss_msgs.msg import ModuleStatus
+    from truss_sim.qos import QOS_STATUS
+    r, g, meas = _measurements()
+    procs = []
+    env = child_env()
+    for i in range(r.n):
+        procs.append(subprocess.Popen(
+            [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
+             '-p', 'rate:=5.0', '-p', 'estimation_iterations:=30', '-p',
+             'control_iterations:=30', '-p', 'timeout:=0.4', '-p', 'liveliness_lease:=0.4'],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            start_new_session=True))
+    node = Node('kill_watch', context=ros_context)
+    _measurement_publisher(node, meas)
+    status = {i: [] for i in range(r.n)}
+    for i in range(r.n):
+        node.create_subscription(ModuleStatus, f'/vertex_{i}/status',
+                                 lambda m, i=i: status[i].append((time.monotonic(), m)),
+                                 QOS_STATUS)
+    ros_executor.add_node(node)
+    victim = 3
+    try:
+        def running():
+            return all(any(m.state == ModuleStatus.STATE_RUNNING and m.cycle >= 2
+                           for _, m in status[i]) for i in range(r.n))
+        assert spin_until(ros_executor, running, 90.0), \
+            {i: [m.reason for _, m in status[i][-2:]] for i in status}
+        os.killpg(procs[victim].pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        procs[victim].wait(5)
+        nbrs = g.neighbours[victim]
+
+        def detected():
+            return all(any(t > t_kill and m.state == ModuleStatus.STATE_HOLD
+                           and f'vertex_{victim}' in m.reason for t, m in status[j]) for j in nbrs)
+        assert spin_until(ros_executor, detected, 5.0)
+        delays = {j: min(t for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
+                         and f'vertex_{victim}' in m.reason) - t_kill for j in nbrs}
+        print('detection delays [s]:', {j: round(d, 3) for j, d in delays.items()})
+        assert max(delays.values()) < 1.0
+        # and they keep holding: no RUNNING status from a neighbour after the detection
+        spin_until(ros_executor, lambda: False, 1.5)
+        for j in nbrs:
+            after = [m for t, m in status[j] if t > t_kill + delays[j]]
+            assert after and all(m.state == ModuleStatus.STATE_HOLD for m in after)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+        node.destroy_node()
