@@ -49,6 +49,7 @@ __all__ = ['RunData', 'load_run', 'summarize', 'margins_of', 'body_length', 'wri
            'analyze_run', 'main', 'HARDWARE_BODY_LENGTHS_PER_MIN', 'MARGIN_UNITS']
 
 HARDWARE_BODY_LENGTHS_PER_MIN = 2.14   # sec. 3.5.2 (isoperimetric octahedron, punctuated rolling)
+ABORT_ITERATION = 2 ** 32 - 1          # AdmmExchange.iteration of an abort marker (roller_node)
 MARGIN_UNITS = {'length_min': 'm', 'length_max': 'm', 'collision': 'm', 'angle': 'deg',
                 'rigidity': '1', 'ground': 'm', 'tube_length': 'm'}
 _AGENT_RE = re.compile(r'^/(module|vertex)_(\d+)/(status|admm|motor_cmd|actuator_cmd)$')
@@ -79,6 +80,8 @@ class RunData:
     status: list = field(default_factory=list)        # dicts: agent, t, cycle, state, reason, ...
     admm: list = field(default_factory=list)          # tuples: agent, cycle, phase, iteration, r_p
     admm_final: dict = field(default_factory=dict)    # (phase, cycle) -> agent -> (iteration, x)
+    admm_x: dict = field(default_factory=dict)        # (phase, cycle, iteration) -> agent -> x
+    admm_aborts: int = 0                              # abort markers (iteration = 2^32 - 1)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_names: list = field(default_factory=list)
     joint_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -155,10 +158,15 @@ def load_run(run: str | Path) -> RunData:
                                     'cycle_time': float(m.cycle_time)})
             elif leaf == 'admm':
                 key, it = (int(m.phase), int(m.cycle)), int(m.iteration)
+                if it >= ABORT_ITERATION:       # abort marker of a cycle, no iterate
+                    data.admm_aborts += 1
+                    continue
+                x = np.asarray(m.x, dtype=float)
                 data.admm.append((agent, key[1], key[0], it, float(m.primal_residual)))
+                data.admm_x.setdefault((key[0], key[1], it), {})[agent] = x.astype(np.float32)
                 per = data.admm_final.setdefault(key, {})
                 if agent not in per or per[agent][0] <= it:
-                    per[agent] = (it, np.asarray(m.x, dtype=float))
+                    per[agent] = (it, x)
             else:
                 data.motor.setdefault(agent, []).append(
                     (_stamp(m.header), float(m.velocity), bool(m.hold), str(m.reason)))
@@ -226,9 +234,8 @@ def _tube_edge_sums(robot: Any, edge_lengths: np.ndarray) -> np.ndarray:
                     axis=1)
 
 
-def _exchange_disagreement(data: RunData, robot: Any, phase: int = 1) -> np.ndarray:
-    """Per cycle (ascending): max over neighbouring agents of ``||x_i - x_j||_inf`` at the final
-    exchanged iteration of ``phase``, from the recorded AdmmExchange messages."""
+def _neighbour_pairs(robot: Any) -> list[tuple[str, str]]:
+    """Agent name pairs that are physical neighbours (the ADMM communication graph)."""
     pairs: list[tuple[str, str]] = []
     if robot.modules:
         for mod in robot.modules:
@@ -238,17 +245,48 @@ def _exchange_disagreement(data: RunData, robot: Any, phase: int = 1) -> np.ndar
     else:
         for i, j in robot.edges:
             pairs.append((f'vertex_{int(i)}', f'vertex_{int(j)}'))
-    out = []
-    for (ph, cycle) in sorted(k for k in data.admm_final if k[0] == phase):
-        per = data.admm_final[(ph, cycle)]
-        worst = None
-        for a, b in pairs:
-            if a in per and b in per and per[a][1].shape == per[b][1].shape and per[a][1].size:
-                d = float(np.max(np.abs(per[a][1] - per[b][1])))
+    return pairs
+
+
+def _max_pair_diff(per: dict, pairs: list[tuple[str, str]], get=lambda v: v) -> float | None:
+    worst = None
+    for a, b in pairs:
+        if a in per and b in per:
+            xa, xb = get(per[a]), get(per[b])
+            if xa.shape == xb.shape and xa.size:
+                d = float(np.max(np.abs(xa - xb)))
                 worst = d if worst is None else max(worst, d)
+    return worst
+
+
+def _exchange_disagreement(data: RunData, robot: Any, phase: int = 1) -> np.ndarray:
+    """Per cycle (ascending): max over neighbouring agents of ``||x_i - x_j||_inf`` at the final
+    exchanged iteration of ``phase``, from the recorded AdmmExchange messages."""
+    pairs = _neighbour_pairs(robot)
+    out = []
+    for key in sorted(k for k in data.admm_final if k[0] == phase):
+        worst = _max_pair_diff(data.admm_final[key], pairs, get=lambda v: v[1])
         if worst is not None:
             out.append(worst)
     return np.asarray(out)
+
+
+def iteration_disagreement(data: RunData, robot: Any) -> dict[tuple[int, int], np.ndarray]:
+    """(phase, cycle) -> array over iterations 0..K of the max neighbour ``||x_i - x_j||_inf``
+    of the exchanged iterates (NaN where no neighbour pair published that iteration)."""
+    pairs = _neighbour_pairs(robot)
+    by: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
+    for (phase, cycle, it), per in data.admm_x.items():
+        d = _max_pair_diff(per, pairs)
+        if d is not None:
+            by[(phase, cycle)][it] = d
+    out = {}
+    for key, its in by.items():
+        arr = np.full(max(its) + 1, np.nan)
+        for it, d in its.items():
+            arr[it] = d
+        out[key] = arr
+    return out
 
 
 def _holds(status: list[dict]) -> list[dict]:
@@ -385,7 +423,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
             'disagreement_median': float(np.median(dis)) if len(dis) else None,
             'disagreement_worst': float(dis.max()) if len(dis) else None,
             'agents': sorted({s['agent'] for s in data.status}, key=_agent_key),
-            'exchange_messages': len(data.admm)}
+            'exchange_messages': len(data.admm), 'aborted_rounds': data.admm_aborts}
     if data.status:
         it_c = np.array([s['control_iterations'] for s in data.status])
         it_e = np.array([s['estimation_iterations'] for s in data.status])
@@ -538,26 +576,27 @@ def plot_constraints(summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_admm(data: RunData, summary: dict, path: Path, max_cycles: int = 40) -> None:
-    """ADMM primal residual against iteration per control cycle (like fig. 4.4)."""
+def plot_admm(data: RunData, robot: Any, summary: dict, path: Path, max_cycles: int = 40) -> None:
+    """ADMM convergence per control cycle (like fig. 4.4): neighbour disagreement of the exchanged
+    iterates against iteration, estimation and control rounds; and disagreement per cycle."""
     plt = _plt()
     fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(14, 4.2))
-    by = defaultdict(lambda: defaultdict(list))   # (phase, cycle) -> iteration -> residuals
-    for agent, cycle, phase, it, rp in data.admm:
-        by[(phase, cycle)][it].append(rp)
-    for ax, phase, name in ((a1, 0, 'estimation'), (a2, 1, 'control')):
-        cycles = sorted(c for (p, c) in by if p == phase)
+    curves = iteration_disagreement(data, robot)
+    for ax, phase, name, unit in ((a1, 0, 'estimation', 'm'), (a2, 1, 'control', 'm/s')):
+        cycles = sorted(c for (p, c) in curves if p == phase)
+        shown = cycles
         if len(cycles) > max_cycles:
-            cycles = [cycles[i] for i in np.linspace(0, len(cycles) - 1, max_cycles).astype(int)]
+            shown = [cycles[i] for i in np.linspace(0, len(cycles) - 1, max_cycles).astype(int)]
         cmap = plt.get_cmap('viridis')
-        for j, c in enumerate(cycles):
-            its = sorted(by[(phase, c)])
-            r = [max(by[(phase, c)][i]) for i in its]
-            ax.semilogy(its, np.maximum(r, 1e-16), color=cmap(j / max(1, len(cycles) - 1)),
-                        lw=0.8)
-        ax.set_xlabel('ADMM iteration')
-        ax.set_ylabel('worst agent primal residual')
-        ax.set_title(f'{name} rounds ({len(cycles)} cycles shown)')
+        for j, c in enumerate(shown):
+            y = curves[(phase, c)]
+            ok = np.isfinite(y)
+            ax.semilogy(np.arange(len(y))[ok], np.maximum(y[ok], 1e-16),
+                        color=cmap(j / max(1, len(shown) - 1)), lw=0.8, marker='.', ms=2)
+        ax.set_xlabel('ADMM iteration within the cycle')
+        ax.set_ylabel(f'max neighbour |x_i - x_j| [{unit}]')
+        ax.set_title(f'{name} rounds ({len(shown)} of {len(cycles)} cycles; colour = cycle)',
+                     fontsize=9)
         ax.grid(alpha=0.3, which='both')
         if not cycles:
             ax.text(0.5, 0.5, 'no AdmmExchange messages', ha='center', transform=ax.transAxes)
@@ -613,7 +652,7 @@ def write_plots(data: RunData, robot: Any, summary: dict, out: Path) -> list[Pat
     files = [out / 'com_path.png', out / 'constraints.png', out / 'admm.png', out / 'rollers.png']
     plot_com_path(data, robot, summary, files[0])
     plot_constraints(summary, files[1])
-    plot_admm(data, summary, files[2])
+    plot_admm(data, robot, summary, files[2])
     plot_rollers(data, files[3])
     return files
 

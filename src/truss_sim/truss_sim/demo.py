@@ -32,6 +32,7 @@ import argparse
 import datetime as _dt
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -265,7 +266,12 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
         print(f'demo: {robot_path}: the demo rolls 3D robots; got a {robot.dim}D robot',
               file=sys.stderr)
         return 2
-    goal = np.array(a.goal, dtype=float) if a.goal else default_goal(robot)
+    if a.goal:
+        goal = np.array(a.goal, dtype=float)
+    elif a.mode == 'teleop':
+        goal = None                          # teleop: the operator has no goal
+    else:
+        goal = default_goal(robot)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d_%H%M%S')
     run = Path(a.run_dir) if a.run_dir else REPO_ROOT / 'runs' / f'demo_{stamp}'
     if (run / 'bag').exists():
@@ -274,7 +280,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     run.mkdir(parents=True, exist_ok=True)
     noise = max(0.0, float(a.noise))
     enc_noise = max(0.0, float(a.encoder_noise)) if noise > 0 else 0.0
-    meta = {'robot_file': str(robot_path), 'robot': robot.name, 'goal': goal.tolist(),
+    meta = {'robot_file': str(robot_path), 'robot': robot.name,
+            'goal': None if goal is None else goal.tolist(),
             'mode': a.mode, 'relative_position_noise': noise, 'encoder_noise': enc_noise,
             'seed': a.seed, 'rolls': a.rolls, 'sim_time_limit': a.sim_time,
             'real_time_factor': a.rtf, 'started_utc': stamp, 'argv': list(argv or sys.argv[1:])}
@@ -309,8 +316,10 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
               ' (build with `bash scripts/build.sh`)', file=sys.stderr)
         return 2
 
-    print(f'demo: {robot.name} ({robot.n_modules} modules) to goal ({goal[0]:.2f}, '
-          f'{goal[1]:.2f}) m, mode {a.mode}, noise {noise} m, run folder {run}', flush=True)
+    target = ('teleop of module %d at %s m/s' % (a.teleop_module, list(a.teleop_velocity))
+              if goal is None else f'to goal ({goal[0]:.2f}, {goal[1]:.2f}) m')
+    print(f'demo: {robot.name} ({robot.n_modules} modules) {target}, mode {a.mode}, '
+          f'noise {noise} m, run folder {run}', flush=True)
     try:
         col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,
                          module_params=module_params, extra=extra)
@@ -346,7 +355,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                 break
             if a.mode == 'teleop':
                 monitor.send_teleop(a.teleop_module, a.teleop_velocity)
-            elif now - last_goal > 1.0 and not monitor.planner_active:
+            elif goal is not None and now - last_goal > 1.0 and not monitor.planner_active:
                 monitor.send_goal(goal)      # volatile topic: repeat until the planner answers
                 last_goal = now
             st = monitor.state
@@ -362,7 +371,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                           flush=True)
                     last_print = now
                 sup = monitor.support_xy()
-                if a.mode != 'teleop' and sup is not None and len(sup) == 3 and \
+                if goal is not None and sup is not None and len(sup) == 3 and \
                         _point_in_triangle(goal[:2], sup):
                     t_goal_in = monitor.t_sim if t_goal_in is None else t_goal_in
                     if monitor.t_sim - t_goal_in >= a.settle:
@@ -388,7 +397,18 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     finally:
         if monitor is not None:
             monitor.close()
-        how = col.shutdown()
+        # Stop the publishers first (SIGINT), then the recorder, which drains its queue and
+        # closes the bag: the bag then holds everything that was published.
+        others = [n for n in col.alive() if n != recorder.name]
+        for n in others:
+            try:
+                col.kill(n, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + 8.0
+        while time.monotonic() < deadline and any(n in col.alive() for n in others):
+            time.sleep(0.1)
+        how = col.shutdown(t_int=20.0)
         bad = {k: v for k, v in how.items() if v in ('SIGKILL', 'still running')}
         if bad:
             print(f'demo: processes that needed SIGKILL: {bad}', file=sys.stderr)
@@ -399,7 +419,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
         print(f'demo: the recorder left no complete bag in {run / "bag"} (see '
               f'{run / "logs" / "recorder.log"})', file=sys.stderr)
         return 1
-    summary = analyze_run(run, robot=str(robot_path), goal=goal.tolist())
+    summary = analyze_run(run, robot=str(robot_path),
+                          goal=None if goal is None else goal.tolist())
     rrd = bag_to_rrd(run, robot=str(robot_path))
     print()
     print(format_summary(summary))
@@ -417,7 +438,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     if a.rolls is not None:
         if summary['tips'] < a.rolls:
             failures.append(f"{summary['tips']} of {a.rolls} rolls")
-    elif a.mode != 'teleop' and not (summary.get('goal') or {}).get('reached'):
+    elif goal is not None and not (summary.get('goal') or {}).get('reached'):
         failures.append('goal not reached')
     result = {'success': not failures, 'failures': failures, 'stop_reason': reason}
     (run / 'analysis' / 'demo_result.json').write_text(json.dumps(result, indent=1))

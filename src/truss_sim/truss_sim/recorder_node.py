@@ -18,6 +18,9 @@ exclude : str[]
     Topics not to record (default ``['/parameter_events']``).
 depth : int
     Subscription queue depth.
+drain_timeout : float
+    On SIGINT / SIGTERM, keep writing already-queued messages for at most this many wall seconds
+    (stops after 0.5 s without a message), then close the bag.
 
 Timestamps are the node clock at reception (sim time with ``use_sim_time:=true``, like
 ``ros2 bag record --use-sim-time``). The bag is closed (index + metadata.yaml written) on shutdown.
@@ -65,6 +68,10 @@ class RecorderNode(Node):
         self.declare_parameter('depth', 1000, ParameterDescriptor(
             description='subscription queue depth',
             integer_range=[IntegerRange(from_value=1, to_value=100000)]))
+        self.declare_parameter('drain_timeout', 10.0, ParameterDescriptor(
+            description='on SIGINT/SIGTERM, keep writing queued messages for at most this many '
+                        'wall seconds (until 0.5 s without messages)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)]))
         output = self.get_parameter('output').value
         if not output:
             raise ValueError('recorder: parameter "output" (bag directory) is required')
@@ -75,6 +82,8 @@ class RecorderNode(Node):
         self._subs: dict[str, Any] = {}
         self._skipped: dict[str, str] = {}
         self._closed = False
+        self._closed_discovery = False
+        self._received = 0
         # Discovery on a wall (steady) clock so it runs before /clock exists.
         self._discovery = self.create_timer(
             float(self.get_parameter('discovery_period').value), self.discover,
@@ -112,7 +121,7 @@ class RecorderNode(Node):
 
     def discover(self) -> None:
         """Subscribe to every topic not seen before that has a publisher."""
-        if self._closed or not self.context.ok():
+        if self._closed or self._closed_discovery or not self.context.ok():
             return
         try:
             self._discover()
@@ -152,7 +161,22 @@ class RecorderNode(Node):
         def callback(data: bytes) -> None:
             if not self._closed:
                 self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+                self._received += 1
         return callback
+
+    def drain(self, executor: Any, idle: float = 0.5, limit: float = 10.0) -> int:
+        """Write what is still queued (no new topics): spin until nothing arrived for ``idle``
+        wall seconds or ``limit`` seconds passed; return the number of messages drained."""
+        import time
+        self._closed_discovery = True
+        start = self._received
+        t0 = last = time.monotonic()
+        seen = self._received
+        while time.monotonic() - t0 < limit and time.monotonic() - last < idle:
+            executor.spin_once(timeout_sec=0.05)
+            if self._received != seen:
+                seen, last = self._received, time.monotonic()
+        return self._received - start
 
     def close(self) -> None:
         """Stop recording and finish the bag (idempotent)."""
@@ -172,17 +196,45 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Console script ``recorder``."""
-    rclpy.init(args=args)
+    """Console script ``recorder``.
+
+    Unlike the other nodes, SIGINT / SIGTERM do not shut the context down at once: the recorder
+    first drains what the middleware has already delivered (``drain_timeout``), like
+    ``ros2 bag record`` flushing its queue, then closes the bag and shuts down.
+    """
+    import signal
+    import threading
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        if stop.is_set():          # second signal: stop draining
+            raise KeyboardInterrupt
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     node = None
+    executor = None
     try:
         node = RecorderNode()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            n = node.drain(executor, limit=float(node.get_parameter('drain_timeout').value))
+            node.get_logger().info(f'stopping: drained {n} queued messages')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.destroy_node()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
 
 
