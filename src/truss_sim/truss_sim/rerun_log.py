@@ -37,7 +37,7 @@ import numpy as np
 
 from truss_sim import topics
 
-__all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'triangular_grid', 'main']
+__all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'default_blueprint', 'triangular_grid', 'main']
 
 _AGENT_RE = re.compile(r'^/(module|vertex)_(\d+)/(status|admm)$')
 _TUBE_COLOURS = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
@@ -77,6 +77,25 @@ def triangular_grid(support_xy: np.ndarray, extent: int = 6) -> list[np.ndarray]
     return lines
 
 
+def default_blueprint() -> Any:
+    """Viewer layout: the 3D world on the left; margins, ADMM disagreement / residuals and the
+    event log stacked on the right."""
+    import rerun.blueprint as rrb
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin='/world', name='truss'),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin='/margins', name='margins to the limits (> 0 feasible)'),
+                rrb.TimeSeriesView(origin='/admm/disagreement', name='ADMM disagreement'),
+                rrb.TimeSeriesView(origin='/admm/residual', name='ADMM residuals'),
+                rrb.TextLogView(origin='/events', name='tips and holds'),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
 class RerunLogger:
     """Logs trussbot messages (rclpy or rosbags objects: attribute access) to a Rerun stream.
 
@@ -106,6 +125,7 @@ class RerunLogger:
         self._logged_grid = False
         self._last_support: tuple = ()
         rec = recording
+        rec.send_blueprint(default_blueprint())
         rr.log('world', rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
         if goal is not None:
             self.log_goal(goal)
