@@ -67,3 +67,46 @@ def all_running_since(record: Record, n_modules: int, k: int = 3) -> bool:
     for s in record.status:
         last.setdefault(s[1], []).append(s[3])
     return len(last) == n_modules and all(len(v) >= k and not any(v[-k:]) for v in last.values())
+
+
+# ---------------------------------------------------------------------------------------------
+# in-process network of CycleMachines (pure; no ROS)
+
+def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp: float = 0.0):
+    """Noise-free measurement of one module in shape ``x`` (n, dim)."""
+    from roller_node.agent import Measurement
+    from truss_kinematics.isoperimetric import module_positions
+    v = robot.modules[module_id].vertex
+    nb = []
+    for e in robot.module_edge_ids(module_id):
+        a, b = (int(u) for u in robot.edges[e])
+        nb.append(b if a == v else a)
+    sup = robot.support if support is None else support
+    s = module_positions(robot, x)[module_id]
+    return Measurement(stamp, float(s), tuple(nb), x[nb] - x[v], v in set(sup))
+
+
+def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, drop=(),
+                      now_wall: float = 0.0, x_dot_ref=None):
+    """One synchronous cycle of all machines with messages delivered in random order.
+
+    ``drop``: module ids whose outgoing messages are lost (a dead module). Returns the dict
+    module -> Finished (modules that did not finish are missing)."""
+    rng = rng or np.random.default_rng(0)
+    commands = commands or {}
+    queue, fins = [], {}
+    for i in rng.permutation(len(machines)):
+        out, fin = machines[i].start(cycle, exact_measurement(robot, int(i), x), now_wall,
+                                     commands.get(int(i), ()), x_dot_ref)
+        queue += [(int(i), o) for o in out]
+        fins.update({int(i): f for f in fin})
+    while queue:
+        k = int(rng.integers(len(queue))) if rng.random() < 0.5 else 0
+        i, o = queue.pop(k)
+        if i in drop:
+            continue
+        for j in robot.module_neighbours(i):
+            out, fin = machines[j].receive(i, o.cycle, o.phase, o.iteration, o.x, now_wall)
+            queue += [(j, oo) for oo in out]
+            fins.update({j: f for f in fin})
+    return fins

@@ -97,6 +97,9 @@ PARAMS = {
     'w_edge_tracking': (0.01, _fp('weight of ||R x_dot||^2 while tracking a gait', 0.0, 1e6)),
     'w_track': (1.0, _fp('weight of the gait tracking term', 0.0, 1e6)),
     'gait_gain': (1.0, _fp('gait position gain [1/s]', 0.0, 100.0)),
+    'executor': ('single', ParameterDescriptor(
+        description="'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor; "
+                    'experimental: hung here with this node, do not use)', read_only=True)),
     'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
 }
 
@@ -405,7 +408,17 @@ def main(args: list[str] | None = None) -> None:
     try:
         mid = _module_id_from_args(list(argv))
         node = RollerNode(topics.module_name(mid) if mid is not None else None)
-        rclpy.spin(node)
+        kind = node.get_parameter('executor').value
+        if kind == 'events':
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        elif kind == 'single':
+            from rclpy.executors import SingleThreadedExecutor
+            executor = SingleThreadedExecutor()
+        else:
+            raise ValueError(f"parameter executor: expected 'events' or 'single', got {kind!r}")
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

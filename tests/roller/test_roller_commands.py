@@ -1,0 +1,57 @@
+"""Which commands a module holds in a cycle (teleop expiry, feet, planner tasks, gait reference)."""
+import numpy as np
+import pytest
+
+from roller_node.commands import CommandState
+from roller_node.safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION, CommandRejected,
+                                TaskData, validate_gait)
+
+X = np.zeros((6, 3))
+
+
+def _task(kind, target=-1, value=(0.0, 0.0, 0.0), stamp=0.0, duration=0.0, seq=1):
+    return TaskData(kind, target, np.array(value, float), stamp, duration, seq)
+
+
+def test_teleop_expires_and_is_only_for_own_vertex():
+    c = CommandState(vertex=3, teleop_timeout=0.5)
+    c.set_teleop(np.array([0.05, 0.0, 0.0]), now=10.0, contact=False)
+    a = c.active(10.4, X, contact=False)
+    assert [(k.kind, k.vertex) for k in a.commands] == [('teleop', 3)]
+    np.testing.assert_array_equal(a.commands[0].value, [0.05, 0.0, 0.0])
+    assert c.active(10.6, X, contact=False).commands == []
+
+
+def test_teleop_of_a_foot_rejected():
+    c = CommandState(vertex=0)
+    with pytest.raises(CommandRejected, match='vertex 0 is a foot'):
+        c.set_teleop(np.array([0.05, 0.0, 0.0]), now=0.0, contact=True)
+    c.set_teleop(np.zeros(3), now=0.0, contact=True)      # a zero command is harmless
+
+
+def test_planner_tasks():
+    c = CommandState(vertex=1, v_max=0.1)
+    c.set_task(_task(TASK_HOLD))
+    assert c.active(1.0, X, False).hold_reason == 'planner hold (task sequence 1)'
+    c.set_task(_task(TASK_COM_VELOCITY, value=(0.01, 0.0, 0.0), stamp=0.0, duration=2.0, seq=2))
+    a = c.active(1.0, X, False)
+    assert [(k.kind, k.vertex) for k in a.commands] == [('com', -1)] and a.hold_reason == ''
+    assert c.active(2.5, X, False).commands == []         # expired
+    # NODE_POSITION: velocity to reach the target by the end, capped at v_max
+    c.set_task(_task(TASK_NODE_POSITION, target=4, value=(0.2, 0.0, 0.0), stamp=0.0, duration=4.0, seq=3))
+    v = c.active(2.0, X, False).commands[0].value
+    np.testing.assert_allclose(v, [0.1, 0.0, 0.0])        # 0.2 m in the remaining 2 s
+    c.set_task(_task(TASK_NODE_POSITION, target=4, value=(1.0, 0.0, 0.0), stamp=0.0, duration=4.0, seq=4))
+    np.testing.assert_allclose(np.linalg.norm(c.active(2.0, X, False).commands[0].value), 0.1)
+
+
+def test_gait_reference_with_position_feedback():
+    g = validate_gait('g', 1, 0.0, 2, 2, 2, [0, 0, 1, 0, 0, 1, 1, 1], [0.0, 2.0],
+                      robot_dim=2, robot_n=2, last_sequence=None)
+    c = CommandState(vertex=0, gait_gain=2.0)
+    c.set_gait(g)
+    x_hat = np.array([[0.0, 0.4], [1.0, 0.5]])
+    a = c.active(1.0, x_hat, False)
+    # x_ref(1) = [[0, .5], [1, .5]], dx_ref/dt = [0, .5]; x_dot_ref = dx + 2 (x_ref - x_hat)
+    np.testing.assert_allclose(a.x_dot_ref, [[0.0, 0.7], [0.0, 0.5]])
+    assert a.sources == ['gait g']

@@ -1,0 +1,156 @@
+"""The roller modules' distributed estimation + control (in-process, pure): every distributed
+result is checked against the centralised solve of the same problem."""
+import numpy as np
+import pytest
+
+from admm_node.consensus import AdmmParams
+from roller_node.agent import AgentSettings, ModuleAgent
+from roller_node.control_problem import ControlSettings, VertexCommand, control_problem, module_rate
+from roller_node.cycle import CycleMachine
+from truss_kinematics.isoperimetric import J_theta, module_rates, tube_length_rows
+from truss_kinematics.model import load_robot
+from truss_kinematics.rigidity import rigidity_matrix
+
+from roller_testkit import exact_measurement, run_network_cycle
+
+P = AdmmParams(alpha_p=0.3, alpha_r=3.0)
+
+
+def _centralised(problems):
+    """min sum ||D_i x + f_i||^2 s.t. stacked A_i x = b_i (KKT, least squares for redundancy)."""
+    D = np.vstack([p.D for p in problems])
+    f = np.concatenate([p.f for p in problems])
+    A = np.vstack([p.A for p in problems])
+    b = np.concatenate([p.b for p in problems])
+    nv = D.shape[1]
+    K = np.block([[2 * D.T @ D, A.T], [A, np.zeros((len(A), len(A)))]])
+    return np.linalg.lstsq(K, np.concatenate([-2 * D.T @ f, b]), rcond=None)[0][:nv]
+
+
+def _agents(robot, est=4, ctrl=12):
+    s = AgentSettings(est_iterations=est, ctrl_iterations=ctrl, est=P, ctrl=P)
+    return [ModuleAgent(robot, i, s) for i in range(robot.n_modules)]
+
+
+def _run(agents, robot, x, commands, k_est, k_ctrl):
+    X = np.array([a.begin_estimation(exact_measurement(robot, i, x)) for i, a in enumerate(agents)])
+    for _ in range(k_est):
+        X = np.array([a.estimation_step(X[list(a.neighbours)]) for a in agents])
+    X = np.array([a.begin_control(commands.get(i, ())) for i, a in enumerate(agents)])
+    for _ in range(k_ctrl):
+        X = np.array([a.control_step(X[list(a.neighbours)]) for a in agents])
+    return X
+
+
+@pytest.mark.parametrize('robot_name,vertex,teleop_module', [('octahedron', 3, 3), ('octahedron', 5, 7),
+                                                             ('single_tube_2d', 4, 4)])
+def test_teleop_known_to_one_module_matches_centralised(robot_name, vertex, teleop_module):
+    robot = load_robot(robot_name)
+    assert robot.modules[teleop_module].vertex == vertex
+    agents = _agents(robot)
+    v = np.zeros(robot.dim)
+    v[0] = 0.05
+    cmds = {teleop_module: [VertexCommand('teleop', vertex, v)]}
+    X = _run(agents, robot, robot.x0, cmds, 300, 1500)
+    # estimation converged to the true shape (noise-free relative positions + foot anchors)
+    for a in agents:
+        np.testing.assert_allclose(a.x_hat, robot.x0, atol=1e-9)
+    sol = _centralised([a.ctrl.problem for a in agents])
+    assert np.abs(X - sol).max() < 1e-6          # every agent's copy = centralised solution
+    x_dot = sol.reshape(robot.n, robot.dim)
+    np.testing.assert_allclose(x_dot[vertex], v, atol=1e-9)                 # the command is obeyed
+    np.testing.assert_allclose(x_dot[list(robot.support)], 0.0, atol=1e-9)  # feet stay put
+    np.testing.assert_allclose(tube_length_rows(robot, robot.x0) @ sol, 0.0, atol=1e-9)
+    # the roller rates: own conversion == least squares of B_a^T s_dot = R x_dot (truss_kinematics)
+    s_dot = np.array([module_rate(robot, m, robot.x0, x_dot) for m in robot.active_modules])
+    np.testing.assert_allclose(s_dot, module_rates(robot, robot.x0, sol), atol=1e-9)
+    # and the forward kinematics of eq. 3.15 give back the agreed motion
+    np.testing.assert_allclose(J_theta(robot, robot.x0) @ s_dot, sol, atol=1e-8)
+
+
+def test_com_velocity_command_matches_centralised():
+    robot = load_robot('octahedron')
+    agents = _agents(robot)
+    vc = np.array([0.01, 0.005, 0.0])
+    cmds = {i: [VertexCommand('com', -1, vc)] for i in range(robot.n_modules)}   # broadcast
+    X = _run(agents, robot, robot.x0, cmds, 300, 1500)
+    sol = _centralised([a.ctrl.problem for a in agents])
+    assert np.abs(X - sol).max() < 1e-6
+    m = robot.mass / robot.mass.sum()
+    np.testing.assert_allclose(m @ sol.reshape(robot.n, 3), vc, atol=1e-9)
+
+
+def test_estimate_anchored_at_feet_with_noisy_measurements_matches_centralised():
+    robot = load_robot('octahedron')
+    rng = np.random.default_rng(3)
+    agents = _agents(robot)
+    x = robot.x0
+    meas = []
+    for i in range(robot.n_modules):
+        m = exact_measurement(robot, i, x)
+        meas.append(m.__class__(m.stamp, m.encoder, m.neighbour_vertices,
+                                m.relative_positions + 0.01 * rng.standard_normal(m.relative_positions.shape),
+                                m.contact))
+    X = np.array([a.begin_estimation(meas[i]) for i, a in enumerate(agents)])
+    for _ in range(1500):
+        X = np.array([a.estimation_step(X[list(a.neighbours)]) for a in agents])
+    sol = _centralised([a.est.problem for a in agents])
+    assert np.abs(X - sol).max() < 1e-6
+    est = sol.reshape(robot.n, 3)
+    np.testing.assert_allclose(est[list(robot.support)], x[list(robot.support)], atol=1e-9)  # anchors
+    assert np.abs(est - x).max() < 0.03        # noise 0.01 m per coordinate
+
+
+def test_tube_row_has_one_holder_per_tube():
+    robot = load_robot('octahedron')
+    labels = [control_problem(robot, i, robot.x0, False).labels for i in range(robot.n_modules)]
+    holders = [i for i, lab in enumerate(labels) if any(l.startswith('tube') for l in lab)]
+    assert holders == list(robot.passive_modules)
+
+
+def test_barrier_row_near_length_limit_is_respected():
+    """An edge 0.05 m below length_max: the module holding it adds R_e x_dot <= -gamma g, and the
+    agreed motion respects it even though a teleop command pushes towards the limit."""
+    robot = load_robot('single_tube_2d')
+    from dataclasses import replace
+    from truss_kinematics.model import Limits
+    L = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
+    # pretend edge 8 (3-4) is close to its maximum
+    lim = replace(robot.limits, length_max=float(L[8]) + 0.05)
+    robot2 = replace(robot, limits=lim)
+    cs = ControlSettings(gamma=2.0)
+    prob = control_problem(robot2, 4, robot2.x0, False, (), settings=cs)   # module 4: edges 8 (3-4), 6
+    held = [l for l in prob.labels if l.startswith('length_max')]
+    assert held, prob.labels
+    s = AgentSettings(est_iterations=0, ctrl_iterations=1, ctrl=P, control=cs)
+    agents = [ModuleAgent(robot2, i, s) for i in range(robot2.n_modules)]
+    v = np.array([0.0, 0.1])       # vertex 4 straight up: lengthens edges 3-4 and 5-4
+    X = _run(agents, robot2, robot2.x0, {4: [VertexCommand('teleop', 4, v)]}, 300, 3000)
+    x_dot = X.mean(axis=0)
+    R = rigidity_matrix(robot2.x0, robot2.edges)
+    g = L[8] ** 2 - lim.length_max ** 2
+    J = 2 * L[8] * R[8]
+    assert J @ x_dot <= -cs.gamma * g + 1e-6
+    assert np.abs(X - x_dot).max() < 1e-4       # still agreed
+
+
+def test_network_cycles_warm_start_agree_and_track():
+    """Full cycles through CycleMachine with random message order: after the transient of a new
+    command the agents agree within 1e-3 m/s at the end of every cycle."""
+    robot = load_robot('octahedron')
+    agents = _agents(robot)
+    machines = [CycleMachine(a) for a in agents]
+    rng = np.random.default_rng(1)
+    x = robot.x0.copy()
+    cmds = {3: [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))]}
+    dis = []
+    for c in range(40):
+        fins = run_network_cycle(machines, robot, x, c, cmds, rng)
+        assert len(fins) == robot.n_modules and all(f.result is not None for f in fins.values())
+        dis.append(max(f.result.disagreement for f in fins.values()))
+        x_dot = np.mean([f.result.x_dot for f in fins.values()], axis=0)
+        for i, f in fins.items():
+            agents[i].predict(f.result.x_dot, 0.1)
+        x = x + 0.1 * x_dot
+    assert max(dis[15:]) < 1e-3
+    assert dis[0] > 1e-3          # the transient is real: cold start of a new command

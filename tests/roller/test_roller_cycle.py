@@ -1,0 +1,117 @@
+"""Synchronous rounds of the modules (pure CycleMachine): late/duplicate messages dropped, a dead
+module makes its neighbours abort, and the abort reaches the whole collective."""
+import numpy as np
+import pytest
+
+from admm_node.consensus import AdmmParams
+from roller_node.agent import AgentSettings, ModuleAgent
+from roller_node.cycle import (ABORT_ITERATION, PHASE_CONTROL, PHASE_ESTIMATION, CycleMachine,
+                               RoundBuffer)
+from truss_kinematics.model import load_robot
+
+from roller_testkit import exact_measurement, run_network_cycle
+
+P = AdmmParams(alpha_p=0.3, alpha_r=3.0)
+
+
+def _machines(robot, timeout=0.5):
+    s = AgentSettings(est_iterations=3, ctrl_iterations=5, est=P, ctrl=P)
+    return [CycleMachine(ModuleAgent(robot, i, s), round_timeout=timeout) for i in range(robot.n_modules)]
+
+
+def test_round_buffer_drops_late_duplicate_and_strangers():
+    b = RoundBuffer([2, 5])
+    cur = (3, PHASE_ESTIMATION, 1)
+    assert b.add(2, 3, PHASE_ESTIMATION, 1, np.ones(2), cur)
+    assert not b.add(2, 3, PHASE_ESTIMATION, 1, np.ones(2), cur)     # duplicate
+    assert not b.add(2, 3, PHASE_ESTIMATION, 0, np.ones(2), cur)     # late
+    assert not b.add(2, 2, PHASE_CONTROL, 4, np.ones(2), cur)        # older cycle
+    assert not b.add(7, 3, PHASE_ESTIMATION, 1, np.ones(2), cur)     # not a neighbour
+    assert b.add(5, 4, PHASE_ESTIMATION, 0, np.ones(2), cur)         # future: kept
+    assert b.dropped == 4
+    assert b.missing((3, PHASE_ESTIMATION, 1)) == [5]
+    assert b.add(5, 3, PHASE_ESTIMATION, 1, 2 * np.ones(2), cur)
+    np.testing.assert_array_equal(b.take((3, PHASE_ESTIMATION, 1)), [[1, 1], [2, 2]])
+    assert b.add(5, 3, PHASE_CONTROL, ABORT_ITERATION, np.zeros(0), cur)
+    assert b.aborts == {3: 5}
+    assert b.latest_cycle == {2: 3, 5: 4}
+
+
+def test_all_modules_finish_every_cycle_with_random_delivery():
+    robot = load_robot('octahedron')
+    ms = _machines(robot)
+    rng = np.random.default_rng(0)
+    for c in range(3):
+        fins = run_network_cycle(ms, robot, robot.x0, c, rng=rng)
+        assert sorted(fins) == list(range(12))
+        assert all(f.result is not None and f.reason == '' for f in fins.values())
+        assert all((f.est_iterations, f.ctrl_iterations) == (3, 5) for f in fins.values())
+
+
+def test_dead_module_neighbours_time_out_and_everyone_aborts():
+    robot = load_robot('octahedron')
+    ms = _machines(robot, timeout=0.5)
+    rng = np.random.default_rng(2)
+    run_network_cycle(ms, robot, robot.x0, 0, rng=rng)          # one normal cycle
+    dead = 4
+    fins = run_network_cycle(ms, robot, robot.x0, 1, rng=rng, drop={dead}, now_wall=10.0)
+    assert not fins                                               # everyone waits for module 4
+    nbrs = robot.module_neighbours(dead)
+    # the neighbours' monitors report module 4 silent -> they abort and announce it
+    queue = []
+    for j in nbrs:
+        out, fin = ms[j].check_timeout(10.2, silent=[dead])
+        assert fin and fin[0].result is None and fin[0].reason == f'silent neighbour module_{dead}'
+        assert out and out[0].iteration == ABORT_ITERATION
+        queue += [(j, o) for o in out]
+    # deliver the abort markers: it propagates to every other module within the same cycle
+    reasons = {j: f'silent neighbour module_{dead}' for j in nbrs}
+    while queue:
+        i, o = queue.pop(0)
+        for j in robot.module_neighbours(i):
+            if j == dead:
+                continue
+            out, fin = ms[j].receive(i, o.cycle, o.phase, o.iteration, o.x, 10.3)
+            queue += [(j, oo) for oo in out]
+            for f in fin:
+                assert f.result is None
+                reasons[j] = f.reason
+    assert sorted(reasons) == [j for j in range(12) if j != dead]
+    assert all(not ms[j].active for j in reasons)
+    assert any('aborted cycle 1' in r for r in reasons.values())
+
+
+def test_round_timeout_without_silence():
+    robot = load_robot('octahedron')
+    ms = _machines(robot, timeout=0.3)
+    ms[0].start(0, exact_measurement(robot, 0, robot.x0), 0.0)
+    assert ms[0].check_timeout(0.2) == ([], [])
+    out, fin = ms[0].check_timeout(0.4)
+    assert fin[0].reason.startswith('consensus incomplete: no estimation round 0 of cycle 0 from module_')
+    assert out[0].iteration == ABORT_ITERATION
+
+
+def test_hold_reason_starts_and_aborts_the_cycle():
+    robot = load_robot('octahedron')
+    ms = _machines(robot)
+    out, fin = ms[5].start(7, exact_measurement(robot, 5, robot.x0), 0.0, hold_reason='stale measurement')
+    assert fin[0].reason == 'stale measurement' and fin[0].cycle == 7
+    assert [o.iteration for o in out] == [ABORT_ITERATION]
+    with pytest.raises(ValueError, match='cycle 7 is not after the current cycle 7'):
+        ms[5].start(7, None, 0.0)
+
+
+def test_late_module_joins_the_neighbours_cycle():
+    """A neighbour we wait for is already in a later cycle: abort without announcing."""
+    robot = load_robot('octahedron')
+    ms = _machines(robot)
+    ms[0].start(3, exact_measurement(robot, 0, robot.x0), 0.0)
+    j = robot.module_neighbours(0)[0]
+    out, fin = ms[0].receive(j, 5, PHASE_ESTIMATION, 0, robot.x0.reshape(-1), 0.1)
+    assert fin and 'already in cycle 5' in fin[0].reason and not out
+
+
+def test_bad_round_timeout_rejected():
+    robot = load_robot('octahedron')
+    with pytest.raises(ValueError, match='round_timeout must be positive'):
+        CycleMachine(ModuleAgent(robot, 0), round_timeout=0.0)
