@@ -80,6 +80,17 @@ def test_bag_topics_and_counts(demo_run):
     n_state = info[topics.TRUSS_STATE].count
     assert n_state > 100
     assert abs(info[topics.JOINT_STATES].count - n_state) <= 0.05 * n_state + 5
+    # the recorder kept up: the recorded true states cover the sim steps they span
+    summary = json.loads((run / 'analysis' / 'summary.json').read_text())
+    assert summary['state_coverage'] > 0.95, summary['state_coverage']
+    # the mcap library sees the same channels and counts as the rosbags reader
+    from mcap.reader import make_reader
+    with open(next((run / 'bag').glob('*.mcap')), 'rb') as f:
+        sm = make_reader(f).get_summary()
+    mc = {ch.topic: sm.statistics.channel_message_counts.get(cid, 0)
+          for cid, ch in sm.channels.items()}
+    assert mc == {t: i.count for t, i in bag_topics(run, engine='rosbags').items()}
+    assert all(sc.encoding == 'ros2msg' for sc in sm.schemas.values())
     statuses = [info[topics.module_topic(m.id, 'status')].count for m in robot.modules]
     assert min(statuses) > 0.5 * max(statuses)   # every module ran its control cycle
 

@@ -76,6 +76,7 @@ class RunData:
     edge_lengths: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
     tip_count: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))   # sim step counter
     tips: list = field(default_factory=list)          # dicts: t, old, new, pivot, angle
     status: list = field(default_factory=list)        # dicts: agent, t, cycle, state, reason, ...
     admm: list = field(default_factory=list)          # tuples: agent, cycle, phase, iteration, r_p
@@ -97,7 +98,7 @@ def load_run(run: str | Path) -> RunData:
     bag = run / 'bag' if (run / 'bag' / 'metadata.yaml').is_file() else run
     info = bag_topics(bag)
     data = RunData(bag=bag, topics={k: (v.msgtype, v.count) for k, v in sorted(info.items())})
-    t, xs, coms, sup, tubes, lens, tipc = [], [], [], [], [], [], []
+    t, xs, coms, sup, tubes, lens, tipc, steps = [], [], [], [], [], [], [], []
     jt, jpos = [], []
     wanted = [tp for tp in info if tp in (topics.TRUSS_STATE, topics.TIP_EVENTS,
                                           topics.JOINT_STATES, topics.PLANNER_GAIT,
@@ -118,6 +119,7 @@ def load_run(run: str | Path) -> RunData:
             tubes.append(np.asarray(m.tube_lengths, dtype=float))
             lens.append(np.asarray(m.edge_lengths, dtype=float))
             tipc.append(int(m.tip_count))
+            steps.append(int(m.step))
             if not data.robot_name:
                 data.robot_name = str(m.robot)
                 data.edges = np.asarray(m.edges, dtype=int).reshape(-1, 2)
@@ -177,6 +179,7 @@ def load_run(run: str | Path) -> RunData:
         data.com = np.asarray(coms, dtype=float)[order]
         data.support = [sup[i] for i in order]
         data.tip_count = np.asarray(tipc)[order]
+        data.steps = np.asarray(steps)[order]
         if all(len(v) == len(tubes[0]) for v in tubes):
             data.tube_lengths = np.stack(tubes)[order]
         if all(len(v) == len(lens[0]) for v in lens):
@@ -454,6 +457,10 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
         'sim_duration_s': duration,
         'topics': {k: {'type': v[0], 'count': v[1]} for k, v in data.topics.items()},
         'states': int(len(data.t)),
+        # recorded states / sim steps they span (1.0: none lost; < 1 also when the sim publishes
+        # its state only every k steps)
+        'state_coverage': float(len(np.unique(data.steps)) / (int(data.steps.max())
+                                - int(data.steps.min()) + 1)) if len(data.steps) else None,
         'com_start': com[0].tolist(),
         'com_end': com[-1].tolist(),
         'com_displacement': disp.tolist(),
