@@ -746,12 +746,24 @@ def format_summary(s: dict) -> str:
                      f"{a['exchange_disagreement_median']:.2e}, worst "
                      f"{a['exchange_disagreement_worst']:.2e}")
     holds = s['holds']
-    lines.append(f"  holds: {len(holds)}")
-    for h in holds[:40]:
-        lines.append(f"    {h['agent']:10s} t={h['t_start']:.2f}..{h['t_end']:.2f} s "
-                     f"({h['cycles']} cycles): {h['reason']}")
-    if len(holds) > 40:
-        lines.append(f'    ... {len(holds) - 40} more in summary.json')
+    lines.append(f"  holds: {len(holds)} (an agent holding still, zero motor command, for a reason)")
+    if len(holds) <= 30:
+        for h in holds:
+            lines.append(f"    {h['agent']:10s} t={h['t_start']:.2f}..{h['t_end']:.2f} s "
+                         f"({h['cycles']} cycles): {h['reason']}")
+    else:   # grouped by reason (numbers and agent names abstracted); all of them in summary.json
+        groups: dict[str, list[dict]] = defaultdict(list)
+        for h in holds:
+            key = re.sub(r'[-+]?\d+(\.\d+)?(e[-+]?\d+)?', '#',
+                         re.sub(r'(module|vertex)_\d+', r'<\1>', h['reason']))
+            groups[key].append(h)
+        for key, hs in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+            agents = sorted({h['agent'] for h in hs}, key=_agent_key)
+            lines.append(f"    {len(hs):5d} x {key}  [{len(agents)} agents: "
+                         f"{', '.join(agents[:6])}{', ...' if len(agents) > 6 else ''}; "
+                         f"t={min(h['t_start'] for h in hs):.2f}..{max(h['t_end'] for h in hs):.2f}"
+                         f" s, {sum(h['cycles'] for h in hs)} cycles]")
+        lines.append('    (every hold with agent, times and exact reason: summary.json "holds")')
     return '\n'.join(lines)
 
 
