@@ -1,0 +1,761 @@
+"""Gait primitives of the two-tiered planner (sec. 2.7): definition, optimisation, storage, placement.
+
+A primitive moves the robot from its symmetric configuration on one support triangle to the same
+configuration on a neighbouring triangle (``rolls`` = 1), or over several triangles (sec. 2.7.4,
+fig. 3.9C punctuated rolling of the isoperimetric octahedron: ``rolls`` = 2), with the node
+correspondences changed. It is stored as knot configurations in the *canonical frame*: knot 0 is
+the robot's nominal shape ``x0`` on its support ``(a, b, c)``; the first roll is over edge
+``(b, c)``.
+
+Notation
+--------
+x0           symmetric (nominal) configuration, ``(n, 3)``, support ``(a, b, c)`` on z = 0
+X^j          knot j, ``configurations[j]`` ``(n, 3)``, j = 0..N (N = 40 per roll)
+j*           tipping knots (20, 60, ...): centre of mass on the tipping edge (eq. 2.34)
+sigma        one-roll node correspondence: end vertex i plays role sigma[i] of the start,
+             ``X^N[i] = Refl_bc(x0[sigma[i]])`` (fig. 2.7: reflection across line 23)
+pi_end       ``node_correspondence`` of a stored primitive: ``X^N[i] = G_end(x0[pi_end[i]])`` with
+             ``G_end`` the planar isometry ``end_isometry`` (3x3 homogeneous, acts on x, y)
+h, rho       placement of a primitive on the grid: robot vertex i follows ``h(X^j[rho[i]])``
+
+Cost is eq. 2.30, ``sum_j ||L(x^j) - L(x^{j-1})||^2``. Gait specs used by the dissertation
+(sec. 2.7.2 and DESIGN.md): N = 40, j* = 20, d_move = 0.075, c = 0.01, limits of sec. 2.6.4, K5 a
+regular unit tetrahedron on a face with the centre vertex at its centroid, the octahedron regular
+with unit edges; the isoperimetric octahedron keeps its four 3.4 m tubes.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import yaml
+
+from truss_kinematics.model import Limits, Robot, load_robot
+
+from .gait_nlp import PeriodicLink, PrimitiveNLP, SQPResult, TipSpec, solve_sl1qp
+
+__all__ = [
+    'GaitError', 'GaitSpec', 'GaitPrimitive', 'GridState', 'gait_specs', 'spec_by_name',
+    'optimise_primitive', 'save_gait', 'load_gait', 'apply_primitive', 'identity_state',
+    'length_ratio', 'iso2', 'apply_iso2', 'reflection_across', 'KNOTS_PER_ROLL',
+    'DISSERTATION', 'repo_root', 'gait_dir',
+]
+
+KNOTS_PER_ROLL = 40
+
+#: Values printed in sec. 2.7.2 (cost of eq. 2.30, longest/shortest actuator, MATLAB time [s]).
+DISSERTATION = {
+    'k5_roll': {'cost': 0.062, 'ratio': 2.85, 'time_s': 134.0},
+    'k5_evert': {'cost': 0.198, 'ratio': 3.11, 'time_s': 127.0},
+    'octahedron_roll': {'cost': 0.025, 'ratio': 1.58, 'time_s': 166.0},
+}
+
+
+class GaitError(ValueError):
+    """A gait file or a gait request is invalid (the message names the file/field)."""
+
+
+def repo_root() -> Path:
+    """Repository root (three levels above this package's source directory, or the cwd)."""
+    here = Path(__file__).resolve()
+    for p in here.parents:
+        if (p / 'config' / 'robots').is_dir():
+            return p
+    return Path.cwd()
+
+
+def gait_dir() -> Path:
+    """``config/gaits`` of the repository."""
+    return repo_root() / 'config' / 'gaits'
+
+
+# ---------------------------------------------------------------------------------------------
+# planar isometries (3x3 homogeneous, acting on x, y; z is untouched)
+
+def iso2(points_from: np.ndarray, points_to: np.ndarray) -> np.ndarray:
+    """Planar isometry mapping three points onto three congruent points (least squares, exact
+    for congruent triangles).
+
+    Parameters
+    ----------
+    points_from, points_to : ndarray, shape (3, 2)
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
+    P = np.asarray(points_from, float)
+    Qp = np.asarray(points_to, float)
+    pc, qc = P.mean(0), Qp.mean(0)
+    Hm = (P - pc).T @ (Qp - qc)
+    U, _, Vt = np.linalg.svd(Hm)
+    R = Vt.T @ U.T
+    # allow reflections: choose the orthogonal map that fits best
+    best = None
+    for D in (np.diag([1.0, 1.0]), np.diag([1.0, -1.0])):
+        Rc = Vt.T @ D @ U.T
+        err = np.linalg.norm((P - pc) @ Rc.T - (Qp - qc))
+        if best is None or err < best[0]:
+            best = (err, Rc)
+    R = best[1]
+    G = np.eye(3)
+    G[:2, :2] = R
+    G[:2, 2] = qc - R @ pc
+    if best[0] > 1e-6 * max(1.0, np.abs(P).max()):
+        raise GaitError(f'triangles are not congruent (residual {best[0]:.3g})')
+    return G
+
+
+def apply_iso2(G: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Apply a planar isometry to ``(..., 3)`` points (x, y transformed, z kept)."""
+    X = np.asarray(X, float)
+    out = X.copy()
+    out[..., :2] = X[..., :2] @ G[:2, :2].T + G[:2, 2]
+    return out
+
+
+def reflection_across(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Planar reflection across the line through ``p`` and ``q`` (3x3 homogeneous)."""
+    p, q = np.asarray(p, float)[:2], np.asarray(q, float)[:2]
+    u = (q - p) / np.linalg.norm(q - p)
+    R = 2.0 * np.outer(u, u) - np.eye(2)
+    G = np.eye(3)
+    G[:2, :2] = R
+    G[:2, 2] = p - R @ p
+    return G
+
+
+def _match(A: np.ndarray, B: np.ndarray, tol: float) -> np.ndarray:
+    """Permutation ``perm`` with ``A[i] ~= B[perm[i]]`` (raises when not unique)."""
+    D = np.linalg.norm(A[:, None, :] - B[None, :, :], axis=2)
+    perm = np.argmin(D, axis=1)
+    if np.any(D[np.arange(len(A)), perm] > tol) or len(set(perm.tolist())) != len(A):
+        raise GaitError('configurations do not match up to a relabelling')
+    return perm
+
+
+# ---------------------------------------------------------------------------------------------
+# gait specifications
+
+@dataclass
+class GaitSpec:
+    """What to optimise.
+
+    Attributes
+    ----------
+    name : str
+    robot : Robot
+        Edges, tubes, masses and limits (from ``config/robots``).
+    x0 : ndarray, shape (n, 3)
+        Symmetric start configuration, support ``robot.support`` on z = 0.
+    sigma : ndarray of int, shape (n,)
+        One-roll node correspondence (``X^N[i] = Refl_bc(x0[sigma[i]])``).
+    rolls : int
+        Rolling events in the primitive (>= 1).
+    periodic : bool
+        Straight-line repeating gait (eq. 2.39): start and end are tipping configurations.
+    rigidity : bool
+        Enforce eq. 2.17 (not for K5, Theorem 2).
+    move_max, tip_c : float
+        ``d_move`` (2.27) and ``c`` (2.37).
+    description : str
+    """
+
+    name: str
+    robot: Robot
+    x0: np.ndarray
+    sigma: np.ndarray
+    rolls: int = 1
+    periodic: bool = False
+    rigidity: bool = True
+    move_max: float = 0.075
+    tip_c: float = 0.01
+    description: str = ''
+
+    @property
+    def support(self) -> tuple:
+        return tuple(int(v) for v in self.robot.support)
+
+
+def _swap(n: int, i: int, j: int) -> np.ndarray:
+    s = np.arange(n)
+    s[i], s[j] = j, i
+    return s
+
+
+def _scaled_robot(robot: Robot, scale: float) -> tuple[Robot, np.ndarray]:
+    x0 = np.asarray(robot.x0, float) * scale
+    return robot, x0
+
+
+def _antipode(robot: Robot, a: int) -> int:
+    nb = set(robot.vertex_neighbours(a)) | {a}
+    rest = [v for v in range(robot.n) if v not in nb]
+    if len(rest) != 1:
+        raise GaitError(f'{robot.source}: vertex {a} has no unique antipode')
+    return rest[0]
+
+
+def gait_specs(robots_dir: str | Path | None = None) -> dict[str, GaitSpec]:
+    """The library gaits: K5 rolling and everting, octahedron (LAR) rolling, isoperimetric
+    octahedron punctuated rolling (two rolls, fig. 3.9C).
+
+    Parameters
+    ----------
+    robots_dir : path, optional
+        Directory with ``k5.yaml``, ``octahedron_lar.yaml``, ``octahedron.yaml``
+        (default ``config/robots``).
+
+    Returns
+    -------
+    dict of str -> GaitSpec
+    """
+    rd = Path(robots_dir) if robots_dir is not None else repo_root() / 'config' / 'robots'
+    specs = {}
+    k5 = load_robot(rd / 'k5.yaml')
+    x = np.asarray(k5.x0, float)
+    L = np.linalg.norm(x[k5.edges[:, 0]] - x[k5.edges[:, 1]], axis=1)
+    x = x / L.max()                                  # longest actuators of unit length (sec. 2.7.1)
+    a, b, c = k5.support
+    free = [v for v in range(k5.n) if v not in k5.support]
+    top = max(free, key=lambda v: x[v, 2])
+    centre = min(free, key=lambda v: x[v, 2])
+    specs['k5_roll'] = GaitSpec('k5_roll', k5, x, _swap(k5.n, a, top), rigidity=False,
+                                description='K5 rolling gait: the centre vertex stays the centre (fig. 2.7B)')
+    specs['k5_evert'] = GaitSpec('k5_evert', k5, x, _swap(k5.n, a, centre), rigidity=False,
+                                 description='K5 everting gait: the centre vertex lands, the top stays (fig. 2.7C)')
+    octl = load_robot(rd / 'octahedron_lar.yaml')
+    x = np.asarray(octl.x0, float)
+    L = np.linalg.norm(x[octl.edges[:, 0]] - x[octl.edges[:, 1]], axis=1)
+    x = x / L.max()
+    a = octl.support[0]
+    specs['octahedron_roll'] = GaitSpec('octahedron_roll', octl, x, _swap(octl.n, a, _antipode(octl, a)),
+                                        rigidity=True, description='octahedron rolling gait (fig. 2.8 bottom)')
+    oct_iso = load_robot(rd / 'octahedron.yaml')
+    x = np.asarray(oct_iso.x0, float)
+    a = oct_iso.support[0]
+    specs['octahedron_iso_roll'] = GaitSpec(
+        'octahedron_iso_roll', oct_iso, x, _swap(oct_iso.n, a, _antipode(oct_iso, a)), rolls=2,
+        rigidity=True, move_max=oct_iso.limits.move_max,
+        description='isoperimetric octahedron punctuated rolling: tube face -> gap face -> tube face '
+                    '(fig. 3.9C), tube lengths conserved')
+    return specs
+
+
+def spec_by_name(name: str, robots_dir=None) -> GaitSpec:
+    """One library gait spec, optionally with a suffix ``@<rolls>`` or ``@periodic``."""
+    base, _, mod = name.partition('@')
+    specs = gait_specs(robots_dir)
+    if base not in specs:
+        raise GaitError(f'unknown gait {base!r}; known: {sorted(specs)}')
+    s = specs[base]
+    if mod == 'periodic':
+        return replace(s, name=f'{base}_periodic', periodic=True, rolls=1)
+    if mod:
+        return replace(s, name=f'{base}_{int(mod)}roll', rolls=int(mod))
+    return s
+
+
+# ---------------------------------------------------------------------------------------------
+# symmetric states and virtual rolls (node bookkeeping on the grid)
+
+@dataclass
+class GridState:
+    """Robot in a symmetric configuration on the grid: vertex i sits at ``G(x0[pi[i]])``.
+
+    Attributes
+    ----------
+    G : ndarray, shape (3, 3)
+        Planar isometry from the canonical frame.
+    pi : ndarray of int, shape (n,)
+        Canonical role of each robot vertex.
+    """
+
+    G: np.ndarray
+    pi: np.ndarray
+
+    def positions(self, x0: np.ndarray) -> np.ndarray:
+        return apply_iso2(self.G, np.asarray(x0)[self.pi])
+
+    def support(self, canonical_support: Sequence[int]) -> tuple:
+        inv = np.argsort(self.pi)
+        return tuple(int(inv[k]) for k in canonical_support)
+
+
+def identity_state(n: int) -> GridState:
+    """The canonical state (robot labels = canonical roles, identity placement)."""
+    return GridState(np.eye(3), np.arange(n))
+
+
+def _virtual_roll(spec: GaitSpec, state: GridState, edge: tuple) -> tuple[GridState, np.ndarray, np.ndarray, int]:
+    """Roll a symmetric state over its support edge ``edge`` (robot vertices) with the one-roll
+    correspondence ``sigma``. Returns (new state, h, rho, landing vertex)."""
+    x0 = spec.x0
+    a, b, c = spec.support
+    pos = state.positions(x0)
+    sup = state.support(spec.support)
+    u, v = edge
+    if u not in sup or v not in sup or u == v:
+        raise GaitError(f'edge {edge} is not a support edge of {sup}')
+    w = [s for s in sup if s not in edge][0]
+    h = iso2(x0[[a, b, c], :2], pos[[w, u, v], :2])
+    rho = _match(pos, apply_iso2(h, x0), 1e-6 * max(1.0, np.abs(x0).max()))
+    refl = reflection_across(x0[b], x0[c])
+    newG = h @ refl
+    newpi = spec.sigma[rho]
+    landing = int(np.nonzero(newpi == a)[0][0])
+    return GridState(newG, newpi), h, rho, landing
+
+
+def _roll_sequence(spec: GaitSpec, rolls: int):
+    """Canonical multi-roll bookkeeping: tipping edges, landing vertices, supports and the end
+    state for the straight pattern (each roll keeps the newest vertex of the previous edge)."""
+    state = identity_state(spec.robot.n)
+    a, b, c = spec.support
+    edge = (b, c)
+    out = []
+    for r in range(rolls):
+        sup = state.support(spec.support)
+        new_state, h, rho, s = _virtual_roll(spec, state, edge)
+        out.append({'edge': edge, 'landing': s, 'support_before': sup, 'h': h, 'rho': rho,
+                    'state_before': state, 'state_after': new_state})
+        # next edge: newest endpoint of this edge and the landing vertex
+        keep = edge[0] if r == 0 else edge[1]
+        edge = (keep, s)
+        state = new_state
+    return out, state
+
+
+def _support_triangle(spec: GaitSpec, state: GridState, sup: tuple) -> np.ndarray:
+    return state.positions(spec.x0)[list(sup), :2]
+
+
+# ---------------------------------------------------------------------------------------------
+# the primitive
+
+@dataclass
+class GaitPrimitive:
+    """A stored gait primitive (canonical frame).
+
+    Attributes
+    ----------
+    name, robot : str
+    configurations : ndarray, shape (K, n, 3)
+        Knot configurations; knot 0 is ``x0`` (or the tipping start of a periodic gait).
+    support : ndarray of int, shape (K, 3)
+        Feet in contact at each knot.
+    tip_knots : list of int
+        Knots ``j*`` after which the robot tips onto the next support.
+    node_correspondence : ndarray of int, shape (n,)
+        End vertex i plays the role of start vertex ``node_correspondence[i]``.
+    end_isometry : ndarray, shape (3, 3)
+        ``configurations[-1][i] = end_isometry(configurations[0][node_correspondence[i]])``.
+    triangles : ndarray, shape (rolls + 1, 3, 2)
+        Support triangles visited (corners in the order of the feet).
+    cost : float
+        Eq. 2.30.
+    edges : ndarray of int, shape (m, 2)
+    tubes : list of list of int
+        Edge ids of each tube (empty for a LAR).
+    x0 : ndarray, shape (n, 3)
+        Symmetric configuration the primitive starts from (canonical).
+    periodic : bool
+    info : dict
+        Solver status, iterations, time, violation, ratio, spec values.
+    """
+
+    name: str
+    robot: str
+    configurations: np.ndarray
+    support: np.ndarray
+    tip_knots: list
+    node_correspondence: np.ndarray
+    end_isometry: np.ndarray
+    triangles: np.ndarray
+    cost: float
+    edges: np.ndarray
+    tubes: list
+    x0: np.ndarray
+    periodic: bool = False
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_knots(self) -> int:
+        return int(self.configurations.shape[0])
+
+    @property
+    def rolls(self) -> int:
+        return len(self.tip_knots)
+
+    def lengths(self) -> np.ndarray:
+        """Edge lengths at every knot, ``(K, m)``."""
+        X = self.configurations
+        return np.linalg.norm(X[:, self.edges[:, 0]] - X[:, self.edges[:, 1]], axis=2)
+
+    def times(self, duration: float = 1.0) -> np.ndarray:
+        """Knot times for executing the whole primitive in ``duration`` seconds (uniform)."""
+        return np.linspace(0.0, duration, self.n_knots)
+
+
+def length_ratio(prim: GaitPrimitive) -> float:
+    """Longest over shortest actuator length over the whole primitive (sec. 2.7.2)."""
+    L = prim.lengths()
+    return float(L.max() / L.min())
+
+
+def _rigid_roll(X: np.ndarray, c1: np.ndarray, c2: np.ndarray, s: int, towards: np.ndarray) -> np.ndarray:
+    """Rotate ``X`` about the ground line c1-c2 until vertex ``s`` touches z = 0 on the side of
+    ``towards`` (a ground point of the next triangle)."""
+    u = np.asarray(c2, float) - np.asarray(c1, float)
+    u /= np.linalg.norm(u)
+
+    def rot(phi):
+        K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+        return np.eye(3) + math.sin(phi) * K + (1 - math.cos(phi)) * K @ K
+
+    w = X[s] - c1
+    nout = np.asarray(towards, float) - c1
+    nout -= u * (nout @ u)
+    nout[2] = 0.0
+    nout /= np.linalg.norm(nout)
+    ang = math.atan2(w @ np.array([0, 0, 1.0]), w @ nout)
+    best = None
+    for phi in (ang, -ang):
+        Y = (X - c1) @ rot(phi).T + c1
+        score = abs(Y[s, 2]) - 1e-3 * ((Y[s] - c1) @ nout)
+        if best is None or score < best[0]:
+            best = (score, Y)
+    return best[1]
+
+
+def _tip_shape(spec: GaitSpec, progress=None) -> tuple[np.ndarray, np.ndarray, SQPResult]:
+    """A feasible tipping configuration for the first roll, closest to ``x0`` in edge lengths,
+    and its rigid roll onto the next support (the initial guess advised in DESIGN.md)."""
+    robot, x0 = spec.robot, spec.x0
+    a, b, c = spec.support
+    seq, _ = _roll_sequence(spec, 1)
+    s = seq[0]['landing']
+    st1 = seq[0]['state_after']
+    tri0 = x0[[a, b, c], :2]
+    sup1 = st1.support(spec.support)
+    tri1 = _support_triangle(spec, st1, sup1)
+    land_xy = tri1[list(sup1).index(s)]
+    Xt = x0.copy()
+    free = [v for v in range(robot.n) if v not in spec.support]
+    mid = 0.5 * (x0[b] + x0[c])
+    mass = robot.mass / robot.mass.sum()
+    com = mass @ x0
+    shift = (mid - com) / max(mass[free].sum(), 1e-9)
+    shift[2] = 0.0
+    Xt[free] += shift
+    Xt[s] = np.array([land_xy[0], land_xy[1], 0.0])
+    Xt[s] = 0.5 * (Xt[s] + x0[s])
+    Xr = _rigid_roll(Xt, x0[b], x0[c], s, np.r_[land_xy, 0.0])
+    Xr[s] = np.r_[land_xy, 0.0]
+    guess = np.stack([x0, Xt, Xr])
+    nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, 3,
+                       [spec.support, spec.support, sup1], [tri0, tri0, tri1], {0: x0}, guess,
+                       [TipSpec(1, (b, c), s, land_xy)], _tube_edges(robot), _tube_lengths(robot),
+                       rigidity=spec.rigidity, move_max=1e3, tip_c=spec.tip_c)
+    res = solve_sl1qp(nlp, max_iter=300, delta0=0.05)
+    X = nlp.x_of(res.z)
+    if progress:
+        progress(f'  tipping shape: status {res.status}, viol {res.max_violation:.1e}, '
+                 f'{res.iterations} it, {res.time_s:.2f} s')
+    return X[1], X[2], res
+
+
+def _tube_edges(robot: Robot) -> list:
+    return [np.asarray(t.edge_ids, dtype=np.int64) for t in robot.tubes]
+
+
+def _tube_lengths(robot: Robot) -> list:
+    return [float(t.length) for t in robot.tubes]
+
+
+def build_problem(spec: GaitSpec, progress=None):
+    """Build the NLP (eqs. 2.30-2.38, or 2.39 when periodic) and its initial guess.
+
+    Returns
+    -------
+    nlp : PrimitiveNLP
+    meta : dict
+        Supports, triangles, tips, end isometry and correspondence.
+    """
+    robot, x0 = spec.robot, spec.x0
+    a, b, c = spec.support
+    n = robot.n
+    Xt, Xr, tip_res = _tip_shape(spec, progress)
+    if spec.periodic:
+        seq, end_state = _roll_sequence(spec, 2)
+        # knot 0: tipping configuration over (b, c); knot N: the same shape tipping over the next
+        # edge of the next triangle: x^N[i] = h1(x^0[rho1[i]]) (eq. 2.39)
+        r1 = seq[1]
+        h1, rho1 = r1['h'], r1['rho']
+        K = KNOTS_PER_ROLL + 1
+        sup0 = spec.support
+        sup1 = seq[0]['state_after'].support(spec.support)
+        tri0 = x0[[a, b, c], :2]
+        tri1 = _support_triangle(spec, seq[0]['state_after'], sup1)
+        supports = [sup0] + [sup1] * (K - 1)
+        triangles = [tri0] + [tri1] * (K - 1)
+        s = seq[0]['landing']
+        land_xy = tri1[list(sup1).index(s)]
+        tips = [TipSpec(0, (b, c), s, land_xy)]
+        Q = np.eye(3)
+        Q[:2, :2] = h1[:2, :2]
+        link = PeriodicLink(Q, np.r_[h1[:2, 2], 0.0], rho1.copy())
+        XN = apply_iso2(h1, Xt[rho1])
+        guess = np.empty((K, n, 3))
+        guess[0] = Xt
+        for k in range(1, K):
+            w = (k - 1) / (K - 2)
+            guess[k] = (1 - w) * Xr + w * XN
+        nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles, {}, guess,
+                           tips, _tube_edges(robot), _tube_lengths(robot), rigidity=spec.rigidity,
+                           move_max=spec.move_max, tip_c=spec.tip_c, periodic=link)
+        meta = {'supports': supports, 'triangles': np.stack([tri0, tri1]), 'tips': [0],
+                'end_isometry': h1, 'correspondence': rho1, 'tip_result': tip_res}
+        return nlp, meta
+    seq, end_state = _roll_sequence(spec, spec.rolls)
+    P = spec.rolls
+    K = KNOTS_PER_ROLL * P + 1
+    tip_knots = [KNOTS_PER_ROLL // 2 + KNOTS_PER_ROLL * r for r in range(P)]
+    xf = end_state.positions(x0)
+    supports, triangles, tips = [], [], []
+    phase_sup = [seq[r]['support_before'] for r in range(P)] + [end_state.support(spec.support)]
+    phase_states = [seq[r]['state_before'] for r in range(P)] + [end_state]
+    phase_tri = [_support_triangle(spec, st, sp_) for st, sp_ in zip(phase_states, phase_sup)]
+    for k in range(K):
+        ph = sum(1 for t in tip_knots if t < k)
+        supports.append(phase_sup[ph])
+        triangles.append(phase_tri[ph])
+    anchors = {0: x0}
+    for r in range(P):
+        rr = seq[r]
+        h, rho = rr['h'], rr['rho']
+        # robot vertex i follows h(X[rho[i]]) for the canonical one-roll tipping shape
+        anchors[tip_knots[r]] = apply_iso2(h, Xt[rho])
+        anchors[tip_knots[r] + 1] = apply_iso2(h, Xr[rho])
+        tri_next = phase_tri[r + 1]
+        s = rr['landing']
+        tips.append(TipSpec(tip_knots[r], tuple(rr['edge']), s, tri_next[list(phase_sup[r + 1]).index(s)]))
+    anchors[K - 1] = xf
+    keys = sorted(anchors)
+    guess = np.empty((K, n, 3))
+    for k0, k1 in zip(keys[:-1], keys[1:]):
+        for k in range(k0, k1 + 1):
+            w = (k - k0) / (k1 - k0)
+            guess[k] = (1 - w) * anchors[k0] + w * anchors[k1]
+    nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles,
+                       {0: x0, K - 1: xf}, guess, tips, _tube_edges(robot), _tube_lengths(robot),
+                       rigidity=spec.rigidity, move_max=spec.move_max, tip_c=spec.tip_c)
+    meta = {'supports': supports, 'triangles': np.stack(phase_tri), 'tips': tip_knots,
+            'end_isometry': end_state.G, 'correspondence': end_state.pi, 'tip_result': tip_res}
+    return nlp, meta
+
+
+def optimise_primitive(spec: GaitSpec, progress: Callable[[str], None] | None = None,
+                       max_iter: int = 300) -> GaitPrimitive:
+    """Optimise a gait primitive (eqs. 2.30-2.38; eq. 2.39 for a periodic spec).
+
+    Parameters
+    ----------
+    spec : GaitSpec
+    progress : callable(str), optional
+        Receives progress lines (solver iterations).
+    max_iter : int
+
+    Returns
+    -------
+    GaitPrimitive
+        ``info`` holds status, iterations, time, max violation and the length ratio.
+    """
+    t0 = time.perf_counter()
+    nlp, meta = build_problem(spec, progress)
+    res = solve_sl1qp(nlp, max_iter=max_iter, progress=progress)
+    X = nlp.x_of(res.z)
+    prim = GaitPrimitive(
+        name=spec.name, robot=spec.robot.name, configurations=X,
+        support=np.array(meta['supports'], dtype=np.int64), tip_knots=list(meta['tips']),
+        node_correspondence=np.asarray(meta['correspondence'], dtype=np.int64),
+        end_isometry=np.asarray(meta['end_isometry'], float), triangles=meta['triangles'],
+        cost=float(res.cost), edges=np.asarray(spec.robot.edges, dtype=np.int64),
+        tubes=[list(map(int, t.edge_ids)) for t in spec.robot.tubes], x0=spec.x0.copy(),
+        periodic=spec.periodic)
+    prim.info = {
+        'status': res.status, 'converged': bool(res.converged), 'iterations': int(res.iterations),
+        'solve_time_s': float(res.time_s), 'total_time_s': float(time.perf_counter() - t0),
+        'max_violation': float(res.max_violation), 'length_ratio': length_ratio(prim),
+        'move_max': spec.move_max, 'tip_c': spec.tip_c, 'rigidity': spec.rigidity,
+        'knots_per_roll': KNOTS_PER_ROLL, 'description': spec.description,
+        'tip_shape_status': meta['tip_result'].status,
+    }
+    return prim
+
+
+# ---------------------------------------------------------------------------------------------
+# storage
+
+def _lst(a, nd=10):
+    return np.round(np.asarray(a, float), nd).tolist()
+
+
+def save_gait(prim: GaitPrimitive, path: str | Path) -> Path:
+    """Write a primitive as YAML (all arrays as nested lists)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = {
+        'name': prim.name, 'robot': prim.robot, 'periodic': bool(prim.periodic),
+        'n_knots': prim.n_knots, 'n_vertices': int(prim.configurations.shape[1]), 'dim': 3,
+        'cost': float(prim.cost), 'tip_knots': [int(k) for k in prim.tip_knots],
+        'node_correspondence': [int(v) for v in prim.node_correspondence],
+        'end_isometry': _lst(prim.end_isometry, 12),
+        'edges': prim.edges.tolist(), 'tubes': prim.tubes,
+        'x0': _lst(prim.x0, 12),
+        'triangles': _lst(prim.triangles, 12),
+        'support': prim.support.tolist(),
+        'info': {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in prim.info.items()},
+        'configurations': _lst(prim.configurations, 10),
+    }
+    with open(path, 'w') as fh:
+        fh.write(f'# gait primitive {prim.name} (dissertation sec. 2.7); written by '
+                 f'`python -m truss_planner.gaits_cli`\n')
+        yaml.safe_dump(data, fh, default_flow_style=None, sort_keys=False, width=120)
+    return path
+
+
+def load_gait(path: str | Path) -> GaitPrimitive:
+    """Load a primitive written by :func:`save_gait`; every field is validated.
+
+    Raises
+    ------
+    GaitError
+        Naming the file and the field when something is missing or inconsistent.
+    """
+    path = Path(path)
+    try:
+        with open(path) as fh:
+            d = yaml.safe_load(fh)
+    except (OSError, yaml.YAMLError) as exc:
+        raise GaitError(f'{path}: cannot read gait file: {exc}') from exc
+    if not isinstance(d, dict):
+        raise GaitError(f'{path}: expected a mapping at the top level')
+
+    def need(key):
+        if key not in d:
+            raise GaitError(f'{path}: missing field {key!r}')
+        return d[key]
+
+    try:
+        X = np.asarray(need('configurations'), float)
+    except (TypeError, ValueError) as exc:
+        raise GaitError(f'{path}: configurations: not a numeric array ({exc})') from exc
+    if X.ndim != 3 or X.shape[2] != 3:
+        raise GaitError(f'{path}: configurations: expected shape (K, n, 3), got {X.shape}')
+    K, n, _ = X.shape
+    if not np.all(np.isfinite(X)):
+        raise GaitError(f'{path}: configurations: non-finite values')
+    if int(need('n_knots')) != K or int(need('n_vertices')) != n:
+        raise GaitError(f'{path}: n_knots/n_vertices do not match configurations {X.shape[:2]}')
+    sup = np.asarray(need('support'), dtype=np.int64)
+    if sup.shape != (K, 3) or sup.min() < 0 or sup.max() >= n:
+        raise GaitError(f'{path}: support: expected (K, 3) vertex indices < {n}, got shape {sup.shape}')
+    corr = np.asarray(need('node_correspondence'), dtype=np.int64)
+    if corr.shape != (n,) or sorted(corr.tolist()) != list(range(n)):
+        raise GaitError(f'{path}: node_correspondence: expected a permutation of 0..{n - 1}')
+    tips = [int(k) for k in need('tip_knots')]
+    if any(k < 0 or k >= K - 1 for k in tips):
+        raise GaitError(f'{path}: tip_knots: indices must lie in 0..{K - 2}')
+    edges = np.asarray(need('edges'), dtype=np.int64)
+    if edges.ndim != 2 or edges.shape[1] != 2 or edges.max() >= n:
+        raise GaitError(f'{path}: edges: expected (m, 2) vertex indices < {n}')
+    G = np.asarray(need('end_isometry'), float)
+    if G.shape != (3, 3):
+        raise GaitError(f'{path}: end_isometry: expected a 3x3 matrix')
+    tri = np.asarray(need('triangles'), float)
+    if tri.ndim != 3 or tri.shape[1:] != (3, 2):
+        raise GaitError(f'{path}: triangles: expected shape (rolls+1, 3, 2)')
+    cost = float(need('cost'))
+    return GaitPrimitive(
+        name=str(need('name')), robot=str(need('robot')), configurations=X, support=sup,
+        tip_knots=tips, node_correspondence=corr, end_isometry=G, triangles=tri, cost=cost,
+        edges=edges, tubes=[list(map(int, t)) for t in d.get('tubes') or []],
+        x0=np.asarray(need('x0'), float), periodic=bool(d.get('periodic', False)),
+        info=dict(d.get('info') or {}))
+
+
+# ---------------------------------------------------------------------------------------------
+# placing a primitive on the grid
+
+def _d3_elements(prim: GaitPrimitive) -> list[np.ndarray]:
+    """The six planar isometries of the canonical start triangle onto itself."""
+    tri = prim.triangles[0]
+    out = []
+    for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)):
+        out.append(iso2(tri, tri[list(perm)]))
+    return out
+
+
+def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray | None = None,
+                    tip_edge: tuple | None = None, mirror: bool = False):
+    """Map a primitive onto the grid for the next roll(s) (rigid transform + relabelling).
+
+    The robot is in the symmetric configuration described by ``state`` (relative to the
+    primitive's ``x0``). Choose the move either by the world triangles it must visit
+    (``triangles``, shape (rolls+1, 3, 2) or (rolls+1, 2) centroids) or by the robot vertices of
+    the first tipping edge (``tip_edge``) plus ``mirror`` for multi-roll primitives.
+
+    Returns
+    -------
+    X : ndarray, shape (K, n, 3)
+        Knot configurations in robot labels and world coordinates.
+    support : ndarray of int, shape (K, 3)
+        Feet (robot vertices) at each knot.
+    new_state : GridState
+        The symmetric state at the end.
+    """
+    X0 = prim.configurations
+    n = X0.shape[1]
+    pos = state.positions(prim.x0)
+    tol = 1e-6 * max(1.0, float(np.abs(prim.x0).max()))
+    want = None
+    if triangles is not None:
+        tr = np.asarray(triangles, float)
+        want = tr.mean(axis=1) if tr.ndim == 3 else tr
+        if want.shape[0] != prim.triangles.shape[0]:
+            raise GaitError(f'primitive {prim.name} visits {prim.triangles.shape[0]} triangles, '
+                            f'got {want.shape[0]}')
+    cands = []
+    for d in _d3_elements(prim):
+        h = state.G @ d
+        try:
+            rho = _match(pos, apply_iso2(h, prim.x0), tol)
+        except GaitError:
+            continue
+        cen = apply_iso2(h, np.concatenate([prim.triangles.mean(axis=1), np.zeros((prim.triangles.shape[0], 1))], 1))[:, :2]
+        sup0 = prim.support[0]
+        inv = np.argsort(rho)
+        edge_nodes = {int(inv[prim.support[0][1]]), int(inv[prim.support[0][2]])}
+        cands.append((h, rho, cen, edge_nodes, np.linalg.det(d[:2, :2]) < 0))
+    chosen = None
+    for h, rho, cen, edge_nodes, refl in cands:
+        if want is not None:
+            if np.allclose(cen, want, atol=1e-6 * max(1.0, np.abs(want).max())):
+                chosen = (h, rho)
+                break
+        elif tip_edge is not None and edge_nodes == set(tip_edge) and (prim.rolls == 1 or refl == mirror):
+            chosen = (h, rho)
+            break
+    if chosen is None:
+        raise GaitError(f'primitive {prim.name} cannot make the requested move from this state')
+    h, rho = chosen
+    inv = np.argsort(rho)
+    Y = apply_iso2(h, X0[:, rho])
+    sup = inv[prim.support]
+    new_state = GridState(h @ prim.end_isometry, prim.node_correspondence[rho])
+    return Y, sup, new_state

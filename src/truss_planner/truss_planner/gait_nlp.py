@@ -1,0 +1,775 @@
+"""Sparse nonlinear programme of a gait primitive (eqs. 2.30-2.39) and its SQP solver.
+
+The decision vector ``z`` holds the free vertex coordinates of all knots; every knot
+configuration is an affine function of it, ``x_full = T z + x_const`` (support feet and fixed
+knots live in ``x_const``; the linked last knot of a periodic gait, eq. 2.39, is a rigid image of
+knot 0 and appears in ``T``). All constraint Jacobians are assembled sparse in ``x_full`` and
+mapped by ``T``.
+
+Notation
+--------
+K          number of knots (``N_steps + 1``; knot 0 is ``x^0``), ``X`` is ``(K, n, 3)``
+L(x^j)     edge lengths of knot j, ``(m,)``
+r          objective residuals ``L(x^j) - L(x^{j-1})``, j = 1..N (eq. 2.30: ``J = ||r||^2``)
+C^j x^j=b  support feet of knot j held at their grid positions (eq. 2.31): eliminated (constant)
+g, h       inequality ``g(z) <= 0`` and equality ``h(z) = 0`` constraints
+M x        centre of mass (eq. 2.21) with the robot's lumped masses
+d_move     node move bound between non-tipping knots (eq. 2.27)
+c          edge-length change bound across a tip (eq. 2.37)
+
+Constraint families (each row tagged with its family):
+
+``length_min``/``length_max`` (2.11, on L), ``collision`` (2.12, ``d_min - d``), ``angle`` (2.14,
+``cos theta - cos theta_min``: the angle stays *above* theta_min), ``rigidity`` (2.17,
+``rho_min - rho``), ``ground`` (2.25, ``-z``), ``com`` (2.32, outward edge normals of the support
+triangle), ``com_tip`` (2.34, equality), ``tube`` (sum of a tube's edge lengths, equality),
+``move`` (2.27, squared), ``tip_dist`` (2.35-2.36, squared, equality), ``tip_len`` (2.37).
+
+Solver: a trust-region S-l1-QP (Fletcher) with a Gauss-Newton Hessian of the sum of squares,
+sparse PIQP subproblems with elastic slacks (so every subproblem is feasible, also from an
+infeasible initial guess), an exact l1 merit function evaluated on *all* constraints, a
+second-order correction against the Maratos effect, and screening of far-from-active
+inequalities out of the QP.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import piqp
+import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
+
+from truss_kinematics.constraints import angle_triples, collision_pairs, segment_distances
+
+__all__ = ['TipSpec', 'PeriodicLink', 'PrimitiveNLP', 'SQPResult', 'solve_sl1qp']
+
+
+@dataclass
+class TipSpec:
+    """One rolling event between knot ``knot`` and ``knot + 1``.
+
+    Attributes
+    ----------
+    knot : int
+        Tipping knot ``j*`` (centre of mass on the tipping edge).
+    edge : tuple of int
+        Vertices ``(c1, c2)`` of the tipping edge (support feet before and after).
+    landing : int
+        Vertex ``s`` that touches the ground after the tip.
+    landing_xy : ndarray, shape (2,)
+        Grid point where ``s`` lands.
+    """
+
+    knot: int
+    edge: tuple
+    landing: int
+    landing_xy: np.ndarray
+
+
+@dataclass
+class PeriodicLink:
+    """Eq. 2.39: ``x^N[i] = Q x^0[sigma[i]] + t`` (rigid map and node correspondence)."""
+
+    Q: np.ndarray
+    t: np.ndarray
+    sigma: np.ndarray
+
+
+@dataclass
+class SQPResult:
+    """Outcome of :func:`solve_sl1qp`."""
+
+    z: np.ndarray
+    cost: float
+    max_violation: float
+    iterations: int
+    converged: bool
+    status: str
+    time_s: float
+    history: list = field(default_factory=list)
+
+
+class PrimitiveNLP:
+    """Gait primitive optimisation problem (eqs. 2.30-2.37, optionally 2.39) on stacked knots.
+
+    Parameters
+    ----------
+    edges : ndarray of int, shape (m, 2)
+    mass : ndarray, shape (n,)
+        Lumped vertex masses (sec. 2.6.1).
+    limits : truss_kinematics.model.Limits
+    K : int
+        Number of knots (N_steps + 1).
+    supports : list of K tuples of 3 int
+        Support feet of each knot.
+    triangles : list of K ndarray (3, 2)
+        Corner positions of each knot's support triangle (same order as ``supports``).
+    fixed : dict int -> ndarray (n, 3)
+        Knots held fixed entirely (start and end of a one-step primitive, eq. 2.38).
+    x_guess : ndarray, shape (K, n, 3)
+        Initial guess (also supplies the feet positions).
+    tips : list of TipSpec
+    tubes : list of ndarray of int
+        Edge ids of each tube (isoperimetric robots; equality rows keep their total lengths).
+    tube_lengths : list of float
+    rigidity : bool
+        Enforce eq. 2.17 (not needed for K5, Theorem 2).
+    move_max, tip_c : float
+        ``d_move`` (2.27) and ``c`` (2.37).
+    periodic : PeriodicLink or None
+        When given, knot ``K-1`` is linked to knot 0 by eq. 2.39 (knot 0 is free).
+    """
+
+    def __init__(self, edges, mass, limits, K, supports, triangles, fixed, x_guess, tips,
+                 tubes=(), tube_lengths=(), rigidity=False, move_max=None, tip_c=0.01,
+                 periodic=None):
+        self.edges = np.asarray(edges, dtype=np.int64)
+        self.m = self.edges.shape[0]
+        self.mass = np.asarray(mass, dtype=float) / float(np.sum(mass))
+        self.n = self.mass.shape[0]
+        self.K = int(K)
+        self.limits = limits
+        self.supports = [tuple(int(v) for v in s) for s in supports]
+        self.triangles = [np.asarray(t, dtype=float) for t in triangles]
+        self.fixed = {int(k): np.asarray(v, dtype=float) for k, v in fixed.items()}
+        self.tips = list(tips)
+        self.tubes = [np.asarray(t, dtype=np.int64) for t in tubes]
+        self.tube_lengths = np.asarray(tube_lengths, dtype=float)
+        self.rigidity = bool(rigidity)
+        self.d_move = float(limits.move_max if move_max is None else move_max)
+        self.tip_c = float(tip_c)
+        self.periodic = periodic
+        self.cos_min = float(np.cos(np.radians(limits.angle_min_deg)))
+        self.pairs = collision_pairs(self.edges, self.n)
+        self.triples = angle_triples(self.edges, self.n)
+        self._build_variables(np.asarray(x_guess, dtype=float))
+        self._build_static()
+
+    # ------------------------------------------------------------------ variables
+    def _col(self, k, i, c):
+        return (k * self.n + i) * 3 + c
+
+    def _build_variables(self, x_guess):
+        K, n = self.K, self.n
+        N = K - 1
+        x_const = x_guess.copy()
+        for k, xk in self.fixed.items():
+            x_const[k] = xk
+        free = np.ones((K, n), dtype=bool)
+        for k in self.fixed:
+            free[k] = False
+        for k in range(K):
+            free[k, list(self.supports[k])] = False
+        if self.periodic is not None:
+            free[N] = False
+        self.free = free
+        idx = -np.ones((K, n, 3), dtype=np.int64)
+        idx[free] = np.arange(int(free.sum()) * 3).reshape(-1, 3)
+        self.var_index = idx
+        self.nz = int(free.sum()) * 3
+        rows, cols, vals = [], [], []
+        fk, fi = np.nonzero(free)
+        for c in range(3):
+            rows.append(self._col(fk, fi, c))
+            cols.append(idx[fk, fi, c])
+            vals.append(np.ones(fk.size))
+        if self.periodic is not None:
+            Q, sig = self.periodic.Q, self.periodic.sigma
+            for i in range(n):
+                j = int(sig[i])
+                if not free[0, j]:
+                    continue
+                for a in range(3):
+                    for b in range(3):
+                        if Q[a, b] != 0.0:
+                            rows.append(np.array([self._col(N, i, a)]))
+                            cols.append(np.array([idx[0, j, b]]))
+                            vals.append(np.array([Q[a, b]]))
+        self.T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                               shape=(K * n * 3, self.nz))
+        self.x_const = x_const
+        self.const_mask = np.ones((K, n, 3), dtype=bool)
+        self.const_mask[free] = False
+        if self.periodic is not None:
+            for i in range(n):
+                if free[0, int(self.periodic.sigma[i])]:
+                    self.const_mask[N, i] = False
+        self.z0 = x_guess[free].reshape(-1).copy()
+
+    def x_of(self, z) -> np.ndarray:
+        """Knot configurations ``(K, n, 3)`` of a decision vector."""
+        x = (self.T @ z).reshape(self.K, self.n, 3)
+        x = np.where(self.const_mask, self.x_const, x)
+        if self.periodic is not None:
+            N = self.K - 1
+            Q, t, sig = self.periodic.Q, self.periodic.t, self.periodic.sigma
+            x[N] = x[0][sig] @ Q.T + t
+        return x
+
+    def z_of(self, x) -> np.ndarray:
+        """Decision vector of knot configurations (free coordinates)."""
+        return np.asarray(x)[self.free].reshape(-1).copy()
+
+    # ------------------------------------------------------------------ static structure
+    def _build_static(self):
+        K, N = self.K, self.K - 1
+        ck = [k for k in range(K) if k not in self.fixed and not (self.periodic is not None and k == N)]
+        self.cknots = np.array(ck, dtype=np.int64)
+        tipk = {t.knot for t in self.tips}
+        self.tip_knots = tipk
+        mv = []
+        for k in range(N):
+            if k in tipk:
+                continue
+            nodes = np.nonzero(self.free[k] | self.free[k + 1] | (~self.const_mask[k + 1].all(axis=1)))[0]
+            for i in nodes:
+                mv.append((k, i))
+        self.move_pairs = np.array(mv, dtype=np.int64).reshape(-1, 2)
+        # ground rows: non-support vertices of constraint knots
+        gr = [(k, i) for k in ck for i in range(self.n) if i not in self.supports[k]]
+        self.ground_pairs = np.array(gr, dtype=np.int64).reshape(-1, 2)
+        # centre of mass rows: outward normals of each knot's support triangle (2.32 / 2.34)
+        com_rows = []   # (knot, normal(2), offset, is_equality)
+        for k in ck:
+            tri = self.triangles[k]
+            cen = tri.mean(axis=0)
+            tip_edge = None
+            for t in self.tips:
+                if t.knot == k:
+                    tip_edge = set(t.edge)
+            sup = self.supports[k]
+            for e in range(3):
+                p, q = tri[e], tri[(e + 1) % 3]
+                d = q - p
+                nrm = np.array([d[1], -d[0]]) / np.linalg.norm(d)
+                if np.dot(nrm, cen - p) > 0:
+                    nrm = -nrm
+                eq = tip_edge is not None and {sup[e], sup[(e + 1) % 3]} == tip_edge
+                com_rows.append((k, nrm, float(np.dot(nrm, p)), eq))
+        self.com_rows = com_rows
+
+    # ------------------------------------------------------------------ kernels
+    def lengths(self, X):
+        """Edge lengths ``(K, m)`` and unit vectors ``(K, m, 3)`` (from vertex 1 to vertex 0)."""
+        D = X[:, self.edges[:, 0]] - X[:, self.edges[:, 1]]
+        L = np.linalg.norm(D, axis=2)
+        return L, D / L[..., None]
+
+    def objective(self, z):
+        """Residuals ``r`` (eq. 2.30) and their sparse Jacobian ``dr/dz``."""
+        X = self.x_of(z)
+        L, U = self.lengths(X)
+        r = (L[1:] - L[:-1]).reshape(-1)
+        K, m, n = self.K, self.m, self.n
+        kk = np.arange(1, K)[:, None].repeat(m, 1)
+        row = np.arange((K - 1) * m).reshape(K - 1, m)
+        rows, cols, vals = [], [], []
+        for sgn, kn in ((1.0, kk), (-1.0, kk - 1)):
+            for end, s2 in ((0, 1.0), (1, -1.0)):
+                vi = self.edges[:, end][None, :].repeat(K - 1, 0)
+                for c in range(3):
+                    rows.append(row.reshape(-1))
+                    cols.append(self._col(kn, vi, c).reshape(-1))
+                    vals.append((sgn * s2 * U[kn, np.arange(m)[None, :], c]).reshape(-1))
+        J = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=((K - 1) * m, K * n * 3)) @ self.T
+        return r, J
+
+    def cost(self, z) -> float:
+        """Eq. 2.30."""
+        L, _ = self.lengths(self.x_of(z))
+        return float(np.sum((L[1:] - L[:-1]) ** 2))
+
+    def constraints(self, z, jac=True):
+        """All constraints: ``(g, Jg, fam_g, h, Jh, fam_h)`` with ``g <= 0``, ``h = 0``.
+
+        Jacobians are sparse ``(rows, nz)`` (None when ``jac`` is False); ``fam_*`` are family
+        names per row.
+        """
+        X = self.x_of(z)
+        lim = self.limits
+        G = _Rows(self.K * self.n * 3)
+        E = _Rows(self.K * self.n * 3)
+        ck = self.cknots
+        col = self._col
+        # lengths (2.11)
+        L, U = self.lengths(X)
+        Lk, Uk = L[ck], U[ck]
+        kk = ck[:, None].repeat(self.m, 1)
+        v0 = self.edges[None, :, 0].repeat(ck.size, 0)
+        v1 = self.edges[None, :, 1].repeat(ck.size, 0)
+        verts = np.stack([col(kk, v0, 0), col(kk, v1, 0)], axis=-1)      # (nk, m, 2) base cols
+        grads = np.stack([Uk, -Uk], axis=2)                               # (nk, m, 2, 3)
+        vr = verts.reshape(-1, 2)
+        G.add('length_max', (Lk - lim.length_max).reshape(-1), vr, grads.reshape(-1, 2, 3),
+              (0, np.ones(vr.shape[0]), vr[:, 0], vr[:, 1]))
+        G.add('length_min', (lim.length_min - Lk).reshape(-1), vr, -grads.reshape(-1, 2, 3),
+              (0, -np.ones(vr.shape[0]), vr[:, 0], vr[:, 1]))
+        # collisions (2.12)
+        if self.pairs.size:
+            e1, e2 = self.edges[self.pairs[:, 0]], self.edges[self.pairs[:, 1]]
+            P = self.pairs.shape[0]
+            kk = ck[:, None].repeat(P, 1).reshape(-1)
+            i1, j1 = np.tile(e1[:, 0], ck.size), np.tile(e1[:, 1], ck.size)
+            i2, j2 = np.tile(e2[:, 0], ck.size), np.tile(e2[:, 1], ck.size)
+            d, s, t, diff = segment_distances(X[kk, i1], X[kk, j1], X[kk, i2], X[kk, j2])
+            nrm = diff / np.maximum(d, 1e-12)[:, None]
+            gr = np.stack([(1 - s)[:, None] * nrm, s[:, None] * nrm,
+                           -(1 - t)[:, None] * nrm, -t[:, None] * nrm], axis=1)
+            vv = np.stack([col(kk, i1, 0), col(kk, j1, 0), col(kk, i2, 0), col(kk, j2, 0)], axis=1)
+            G.add('collision', lim.collision_distance - d, vv, -gr)
+        # angles (2.14, angle above theta_min)
+        if self.triples.size:
+            T3 = self.triples.shape[0]
+            kk = ck[:, None].repeat(T3, 1).reshape(-1)
+            vi, vj, vk = (np.tile(self.triples[:, q], ck.size) for q in range(3))
+            a = X[kk, vj] - X[kk, vi]
+            b = X[kk, vk] - X[kk, vi]
+            na = np.linalg.norm(a, axis=1)
+            nb = np.linalg.norm(b, axis=1)
+            cs = np.einsum('ij,ij->i', a, b) / (na * nb)
+            ga = b / (na * nb)[:, None] - cs[:, None] * a / (na * na)[:, None]
+            gb = a / (na * nb)[:, None] - cs[:, None] * b / (nb * nb)[:, None]
+            vv = np.stack([col(kk, vi, 0), col(kk, vj, 0), col(kk, vk, 0)], axis=1)
+            G.add('angle', cs - self.cos_min, vv, np.stack([-ga - gb, ga, gb], axis=1))
+        # rigidity (2.17)
+        if self.rigidity:
+            rho, grad = _rigidity_batch(X[ck], self.edges)
+            vv = np.array([[col(k, i, 0) for i in range(self.n)] for k in ck])
+            G.add('rigidity', lim.rigidity_index_min - rho, vv, -grad)
+        # ground (2.25)
+        gp = self.ground_pairs
+        if gp.size:
+            G.add('ground', -X[gp[:, 0], gp[:, 1], 2], col(gp[:, 0], gp[:, 1], 0)[:, None],
+                  np.tile(np.array([[[0.0, 0.0, -1.0]]]), (gp.shape[0], 1, 1)))
+        # centre of mass (2.32, 2.34)
+        allv = np.arange(self.n)
+        for (k, nrm, off, eq) in self.com_rows:
+            com = self.mass @ X[k]
+            val = float(nrm @ com[:2] - off)
+            gg = self.mass[:, None] * np.array([nrm[0], nrm[1], 0.0])[None, :]
+            (E if eq else G).add('com_tip' if eq else 'com', np.array([val]),
+                                 col(k, allv, 0)[None, :], gg[None])
+        # tube lengths (isoperimetric)
+        for ti, (tube, tl) in enumerate(zip(self.tubes, self.tube_lengths)):
+            val = L[ck][:, tube].sum(axis=1) - tl
+            kk = ck[:, None].repeat(tube.size, 1)
+            vv = np.concatenate([col(kk, self.edges[tube, 0][None, :], 0),
+                                 col(kk, self.edges[tube, 1][None, :], 0)], axis=1)
+            Ut = U[ck][:, tube]
+            nt = tube.size
+            E.add('tube', val, vv, np.concatenate([Ut, -Ut], axis=1),
+                  (0, np.ones((ck.size, nt)), vv[:, :nt], vv[:, nt:]))
+        # move (2.27)
+        mp = self.move_pairs
+        if mp.size:
+            dx = X[mp[:, 0] + 1, mp[:, 1]] - X[mp[:, 0], mp[:, 1]]
+            vv = np.stack([col(mp[:, 0] + 1, mp[:, 1], 0), col(mp[:, 0], mp[:, 1], 0)], axis=1)
+            G.add('move', np.sum(dx * dx, axis=1) - self.d_move ** 2, vv,
+                  np.stack([2 * dx, -2 * dx], axis=1), (1, np.ones(vv.shape[0]), vv[:, 0], vv[:, 1]))
+        # tipping (2.35-2.37)
+        for tip in self.tips:
+            k = tip.knot
+            s = tip.landing
+            for cnode in tip.edge:
+                ell2 = float(np.sum((self.x_const[k + 1, cnode, :2] - tip.landing_xy) ** 2))
+                dv = X[k, s] - X[k, cnode]
+                E.add('tip_dist', np.array([dv @ dv - ell2]),
+                      np.array([[col(k, s, 0), col(k, cnode, 0)]]), np.array([[2 * dv, -2 * dv]]),
+                      (1, np.ones(1), np.array([col(k, s, 0)]), np.array([col(k, cnode, 0)])))
+            vv = np.concatenate([col(k + 1, self.edges[:, 0], 0)[:, None], col(k + 1, self.edges[:, 1], 0)[:, None],
+                                 col(k, self.edges[:, 0], 0)[:, None], col(k, self.edges[:, 1], 0)[:, None]], axis=1)
+            dl = L[k + 1] - L[k]
+            gr = np.stack([U[k + 1], -U[k + 1], -U[k], U[k]], axis=1)
+            cf = np.tile(np.array([[1.0, -1.0]]), (self.m, 1))
+            ci = np.stack([vv[:, 0], vv[:, 2]], axis=1)
+            cj = np.stack([vv[:, 1], vv[:, 3]], axis=1)
+            G.add('tip_len', dl - self.tip_c, vv, gr, (0, cf, ci, cj))
+            G.add('tip_len', -dl - self.tip_c, vv, -gr, (0, -cf, ci, cj))
+        g, Jg, fg = G.build(self.T if jac else None)
+        h, Jh, fh = E.build(self.T if jac else None)
+        if jac:
+            self._terms = (G.terms, E.terms, g.size)
+            self._X_last = X
+        return g, Jg, fg, h, Jh, fh
+
+    def curvature(self, y_g, y_h):
+        """Constraint part of the Lagrangian Hessian, ``sum_i y_i grad^2 c_i``, at the point of the
+        last :meth:`constraints` call (sparse ``(nz, nz)``; only length and squared-distance
+        terms, the others are linearised)."""
+        terms_g, terms_h, _ = self._terms
+        Xf = self._X_last.reshape(-1)
+        rows, cols, vals = [], [], []
+        for terms, y in ((terms_g, y_g), (terms_h, y_h)):
+            for kind, row, coef, ci, cj in terms:
+                w = coef * y[row]
+                nzm = np.abs(w) > 0.0
+                if not np.any(nzm):
+                    continue
+                w, ci_, cj_, kd = w[nzm], ci[nzm], cj[nzm], kind[nzm]
+                D = Xf[ci_[:, None] + np.arange(3)] - Xf[cj_[:, None] + np.arange(3)]
+                Ln = np.linalg.norm(D, axis=1)
+                U = D / Ln[:, None]
+                Bl = (np.eye(3)[None] - U[:, :, None] * U[:, None, :]) / Ln[:, None, None]
+                B = np.where((kd == 0)[:, None, None], Bl, 2.0 * np.eye(3)[None])
+                B = B * w[:, None, None]
+                for (pa, pb, sg) in ((ci_, ci_, 1.0), (cj_, cj_, 1.0), (ci_, cj_, -1.0), (cj_, ci_, -1.0)):
+                    r = (pa[:, None, None] + np.arange(3)[None, :, None]).repeat(3, 2)
+                    c = (pb[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1)
+                    rows.append(r.reshape(-1))
+                    cols.append(c.reshape(-1))
+                    vals.append((sg * B).reshape(-1))
+        N = self.K * self.n * 3
+        if not rows:
+            return sp.csr_matrix((self.nz, self.nz))
+        C = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
+        return (self.T.T @ C @ self.T).tocsr()
+
+    def restore_equalities(self, z, iters: int = 10, tol: float = 1e-10):
+        """Gauss-Newton least-norm projection of ``z`` onto the equality constraints (tube
+        lengths, tipping distances, centre of mass on the tipping edge)."""
+        z = np.asarray(z, float).copy()
+        for _ in range(iters):
+            _, _, _, h, Jh, _ = self.constraints(z)
+            if h.size == 0 or np.max(np.abs(h)) < tol:
+                break
+            A = Jh.tocsc()
+            y = sp.linalg.spsolve((A @ A.T + 1e-12 * sp.identity(A.shape[0])).tocsc(), h)
+            z = z - A.T @ y
+        return z
+
+    def violation(self, z) -> float:
+        """Largest constraint violation at ``z``."""
+        g, _, _, h, _, _ = self.constraints(z, jac=False)
+        return float(max(np.max(g, initial=0.0), np.max(np.abs(h), initial=0.0)))
+
+    def screen_margin(self, fam: np.ndarray) -> np.ndarray:
+        """Rows with ``g > -margin`` enter the QP; the merit function always sees all rows."""
+        lim = self.limits
+        scale = max(lim.length_min, 0.2)
+        table = {'length_max': 0.3 * scale * 4, 'length_min': 0.3 * scale * 2, 'collision': 0.35,
+                 'angle': 0.35, 'rigidity': 4.0 * lim.rigidity_index_min, 'ground': 0.3,
+                 'com': np.inf, 'move': np.inf, 'tip_len': np.inf}
+        return np.array([table.get(f, np.inf) for f in fam])
+
+
+class _Rows:
+    """Accumulator of constraint rows with sparse gradient blocks (each block = 3 columns)."""
+
+    def __init__(self, ncols):
+        self.ncols = ncols
+        self.vals, self.fams, self.rows, self.cols, self.data = [], [], [], [], []
+        self.terms = []
+        self.count = 0
+
+    def add(self, fam, val, basecols, grads, terms=None):
+        """``terms = (kind, coef, ci, cj)``: the row is ``sum_q coef[:, q] * phi(p_ci, p_cj)``
+        plus linear parts, with ``phi`` the distance (kind 0) or squared distance (kind 1);
+        used for the Lagrangian curvature."""
+        val = np.asarray(val, dtype=float).reshape(-1)
+        k = val.size
+        if k == 0:
+            return
+        if terms is not None:
+            kind, coef, ci, cj = terms
+            coef = np.asarray(coef, float).reshape(k, -1)
+            q = coef.shape[1]
+            self.terms.append((np.full(k * q, kind), np.repeat(np.arange(self.count, self.count + k), q),
+                               coef.reshape(-1), np.asarray(ci).reshape(-1), np.asarray(cj).reshape(-1)))
+        basecols = np.asarray(basecols).reshape(k, -1)
+        q = basecols.shape[1]
+        cols = (basecols[:, :, None] + np.arange(3)[None, None, :]).reshape(-1)
+        rows = np.repeat(np.arange(self.count, self.count + k), q * 3)
+        self.rows.append(rows)
+        self.cols.append(cols)
+        self.data.append(np.asarray(grads, dtype=float).reshape(-1))
+        self.vals.append(val)
+        self.fams.append(np.full(k, fam, dtype=object))
+        self.count += k
+
+    def build(self, T):
+        if self.count == 0:
+            return np.zeros(0), (sp.csr_matrix((0, T.shape[1])) if T is not None else None), np.zeros(0, dtype=object)
+        val = np.concatenate(self.vals)
+        fam = np.concatenate(self.fams)
+        J = None
+        if T is not None:
+            J = sp.csr_matrix((np.concatenate(self.data), (np.concatenate(self.rows), np.concatenate(self.cols))),
+                              shape=(self.count, self.ncols)) @ T
+        return val, J, fam
+
+
+def _rigidity_batch(X, edges):
+    """Worst-case rigidity index (eq. 2.17 as corrected in DESIGN.md) and gradient for stacked knots.
+
+    Parameters
+    ----------
+    X : ndarray, shape (k, n, 3)
+
+    Returns
+    -------
+    rho : ndarray, shape (k,)
+    grad : ndarray, shape (k, n, 3)
+    """
+    k, n, _ = X.shape
+    m = edges.shape[0]
+    D = X[:, edges[:, 0]] - X[:, edges[:, 1]]                 # (k, m, 3)
+    Ru = np.zeros((k, m, n, 3))
+    ar = np.arange(m)
+    Ru[:, ar, edges[:, 0]] = D
+    Ru[:, ar, edges[:, 1]] = -D
+    Ru = Ru.reshape(k, m, 3 * n)
+    lam, V = np.linalg.eigh(np.einsum('kai,kaj->kij', Ru, Ru))
+    lt = np.maximum(lam[:, 6], 0.0)
+    v = V[:, :, 6].reshape(k, n, 3)
+    dv = v[:, edges[:, 0]] - v[:, edges[:, 1]]
+    w = np.sum(D * dv, axis=2)
+    ge = 2.0 * w[..., None] * dv
+    S = np.sum(D * D, axis=(1, 2))
+    dlam = np.zeros((k, n, 3))
+    dS = np.zeros((k, n, 3))
+    for e in range(m):
+        dlam[:, edges[e, 0]] += ge[:, e]
+        dlam[:, edges[e, 1]] -= ge[:, e]
+        dS[:, edges[e, 0]] += 2.0 * D[:, e]
+        dS[:, edges[e, 1]] -= 2.0 * D[:, e]
+    rho = lt / S
+    grad = (dlam * S[:, None, None] - lt[:, None, None] * dS) / (S * S)[:, None, None]
+    return rho, grad
+
+
+# ---------------------------------------------------------------------------------------------
+# S-l1-QP trust-region SQP
+
+OPTIONS = {'elastic': True, 'curvature': False, 'restore': False, 'project': True}
+
+
+def _make_psd(H, reg):
+    """``H + tau I`` with the smallest ``tau >= reg`` (doubling) that admits a Cholesky factor."""
+    Hd = H.toarray()
+    Hd = 0.5 * (Hd + Hd.T)
+    tau = reg
+    n = Hd.shape[0]
+    while True:
+        try:
+            np.linalg.cholesky(Hd + tau * np.eye(n))
+            break
+        except np.linalg.LinAlgError:
+            tau = max(tau * 4.0, 1e-6 * max(float(np.abs(np.diag(Hd)).max()), 1.0))
+    return sp.csc_matrix(Hd + tau * np.eye(n))
+
+
+def _merit(nlp, z, rho):
+    f = nlp.cost(z)
+    g, _, _, h, _, _ = nlp.constraints(z, jac=False)
+    v = float(np.sum(np.maximum(g, 0.0)) + np.sum(np.abs(h)))
+    viol = float(max(np.max(g, initial=0.0), np.max(np.abs(h), initial=0.0)))
+    return f + rho * v, f, viol
+
+
+def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: float = 0.05,
+                delta_max: float = 0.3, rho: float = 10.0, ctol: float = 1e-7, xtol: float = 1e-7,
+                ftol: float = 1e-10, ftol_flat: float = 1e-7, progress=None,
+                time_limit: float = 600.0) -> SQPResult:
+    """Minimise eq. 2.30 subject to the primitive's constraints with a trust-region S-l1-QP.
+
+    Parameters
+    ----------
+    nlp : PrimitiveNLP
+    z0 : ndarray, shape (nz,), optional
+        Initial guess (default ``nlp.z0``); may be infeasible.
+    max_iter : int
+    delta0, delta_max : float
+        Initial and largest trust-region radius (infinity norm on vertex coordinates) [m].
+    rho : float
+        Initial l1 penalty weight (raised when the linearised constraints stay violated).
+    ctol, xtol, ftol : float
+        Constraint, step and relative predicted-reduction tolerances.
+    ftol_flat : float
+        Also converged after three accepted feasible steps that each lower the merit by less than
+        this fraction.
+    progress : callable(str) or None
+        Receives one line per iteration.
+
+    Returns
+    -------
+    SQPResult
+    """
+    t0 = time.perf_counter()
+    z = (nlp.z0 if z0 is None else np.asarray(z0, dtype=float)).copy()
+    if OPTIONS['restore']:
+        z = nlp.restore_equalities(z)
+    nz = z.size
+    y_g = y_h = None
+    delta = delta0
+    phi, f, viol = _merit(nlp, z, rho)
+    history = []
+    converged = False
+    status = 'max_iter'
+    small_steps = 0
+    flat = 0
+    it = 0
+    for it in range(1, max_iter + 1):
+        if time.perf_counter() - t0 > time_limit:
+            status = 'time_limit'
+            break
+        r, Jr = nlp.objective(z)
+        g, Jg, fg, h, Jh, fh = nlp.constraints(z)
+        keep = g > -nlp.screen_margin(fg)
+        gs, Jgs = g[keep], Jg[keep]
+        grad = 2.0 * (Jr.T @ r)
+        H = (2.0 * (Jr.T @ Jr)).tocsc()
+        if y_g is not None and OPTIONS['curvature']:
+            H = H + nlp.curvature(y_g, y_h)
+        H = _make_psd(H, 1e-8 + 1e-6 * max(float(H.diagonal().max()), 1e-12))
+        d, lin_viol0, lin_viol, qval, y = _qp_step(H, grad, gs, Jgs, h, Jh, delta, rho)
+        if d is None:
+            status = 'qp_failed'
+            break
+        dec = lin_viol0 - lin_viol
+        if dec > 1e-12 and qval > 0.0:
+            rho_need = 2.0 * qval / dec
+            if rho_need > rho:
+                rho = min(max(rho_need, 2.0 * rho), 1e8)
+                phi, f, viol = _merit(nlp, z, rho)
+        if y is not None:
+            ns = int(keep.sum())
+            yg = np.zeros(g.size)
+            yg[keep] = np.maximum(y[:ns], 0.0)
+            yh = y[ns:]
+            rho_y = 1.5 * float(np.max(np.abs(y), initial=0.0))
+            if rho_y > rho:
+                rho = min(rho_y, 1e8)
+                phi, f, viol = _merit(nlp, z, rho)
+        pred = rho * lin_viol0 - (qval + rho * lin_viol)
+        step = float(np.max(np.abs(d)))
+        if pred <= ftol * (1.0 + abs(f)) or step < xtol:
+            if viol <= ctol:
+                converged, status = True, 'converged'
+                break
+            delta = min(delta * 2.0, delta_max)
+            small_steps += 1
+            if small_steps > 5:
+                status = 'stalled_infeasible'
+                break
+            continue
+        small_steps = 0
+        if OPTIONS['project'] and h.size:
+            # pull the trial point back onto the equality constraints (tube lengths, tipping)
+            d = nlp.restore_equalities(z + d, iters=3) - z
+        phi_new, f_new, viol_new = _merit(nlp, z + d, rho)
+        ratio = (phi - phi_new) / pred
+        if ratio < 0.1:
+            # second-order correction: pull the equalities and active inequalities back
+            d_soc = _soc(nlp, z + d, Jh, Jgs, gs + Jgs @ d, keep, d)
+            if d_soc is not None:
+                phi_s, f_s, viol_s = _merit(nlp, z + d + d_soc, rho)
+                ratio_s = (phi - phi_s) / pred
+                if ratio_s > ratio:
+                    d, phi_new, f_new, viol_new, ratio = d + d_soc, phi_s, f_s, viol_s, ratio_s
+        accepted = ratio >= 1e-4
+        if accepted:
+            rel = (phi - phi_new) / (1.0 + abs(phi))
+            flat = flat + 1 if (rel < ftol_flat and viol_new <= ctol) else 0
+            z = z + d
+            if y is not None:
+                y_g, y_h = yg, yh
+            phi, f, viol = phi_new, f_new, viol_new
+        if ratio > 0.75 and step > 0.8 * delta:
+            delta = min(2.0 * delta, delta_max)
+        elif ratio < 0.25:
+            delta = 0.3 * min(delta, step)
+        history.append((it, f, viol, delta, rho, ratio, int(keep.sum()) + h.size))
+        if progress is not None:
+            progress(f'  it {it:3d}  cost {f:.6f}  viol {viol:.2e}  step {step:.2e}  '
+                     f'delta {delta:.2e}  rho {rho:.1e}  ratio {ratio:+.2f}  rows {int(keep.sum()) + h.size}')
+        if accepted and viol <= ctol and ((step < 1e-5 and abs(pred) < 1e-9 * (1 + f)) or flat >= 3):
+            converged, status = True, 'converged'
+            break
+        if delta < 1e-9:
+            status = 'trust_region_collapsed'
+            converged = viol <= ctol
+            break
+    return SQPResult(z=z, cost=nlp.cost(z), max_violation=nlp.violation(z), iterations=it,
+                     converged=converged, status=status, time_s=time.perf_counter() - t0,
+                     history=history)
+
+
+def _piqp(P, c, A, b, G, hu, xl, xu):
+    solver = piqp.SparseSolver()
+    solver.settings.eps_abs = 1e-9
+    solver.settings.eps_rel = 1e-10
+    solver.settings.max_iter = 200
+    solver.setup(P, c, A, b, G, np.full(G.shape[0], -1e30), hu, xl, xu)
+    status = solver.solve()
+    res = solver.result
+    if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(res.x)):
+        return None
+    return res
+
+
+def _qp_step(H, grad, g, Jg, h, Jh, delta, rho):
+    """Trust-region QP step (PIQP, sparse proximal interior point).
+
+    At a feasible point the plain QP ``min 1/2 d'Hd + grad'd`` s.t. ``g + Jg d <= 0``,
+    ``h + Jh d = 0``, ``|d|_inf <= delta`` is solved (``d = 0`` is feasible). Otherwise the elastic
+    l1 QP with slacks on every linearised constraint, weighted by the penalty ``rho``
+    (``g + Jg d <= s``, ``h + Jh d = p - q``, ``s, p, q >= 0``), which is always feasible.
+
+    Returns
+    -------
+    d, lin_viol0, lin_viol, qval, y
+        Step, linearised l1 violation before and after, model value, multipliers per row
+        (inequalities then equalities; ``grad + H d + Jg' y_g + Jh' y_h = 0``).
+    """
+    nz = grad.size
+    ng, nh = g.size, h.size
+    P = sp.triu(H).tocsc()
+    lv0 = float(np.sum(np.maximum(g, 0.0)) + np.sum(np.abs(h)))
+    if lv0 <= 1e-10:
+        res = _piqp(P, grad, Jh.tocsc(), -h, Jg.tocsc(), -g, np.full(nz, -delta), np.full(nz, delta))
+        if res is not None:
+            d = np.clip(res.x, -delta, delta)
+            y = np.concatenate([res.z_u - res.z_l, res.y])
+            return _finish(d, H, grad, g, Jg, h, Jh, lv0, y)
+    # elastic multipliers are capped by rho: they carry no information for the penalty update
+    ns = ng + 2 * nh
+    Pe = sp.block_diag([P, sp.csc_matrix((ns, ns))], format='csc')
+    c = np.concatenate([grad, np.full(ns, rho)])
+    Ae = sp.hstack([Jh, sp.csc_matrix((nh, ng)), -sp.identity(nh), sp.identity(nh)], format='csc')
+    Ge = sp.hstack([Jg, -sp.identity(ng), sp.csc_matrix((ng, 2 * nh))], format='csc')
+    xl = np.concatenate([np.full(nz, -delta), np.zeros(ns)])
+    xu = np.concatenate([np.full(nz, delta), np.full(ns, 1e30)])
+    res = _piqp(Pe, c, Ae, -h, Ge, -g, xl, xu)
+    if res is None:
+        return None, lv0, 0.0, 0.0, None
+    d = np.clip(res.x[:nz], -delta, delta)
+    return _finish(d, H, grad, g, Jg, h, Jh, lv0, None)
+
+
+def _finish(d, H, grad, g, Jg, h, Jh, lv0, y):
+    lv = float(np.sum(np.maximum(g + Jg @ d, 0.0)) + np.sum(np.abs(h + Jh @ d)))
+    qval = float(0.5 * d @ (H @ d) + grad @ d)
+    return d, lv0, lv, qval, y
+
+
+def _soc(nlp, z_trial, Jh, Jgs, g_lin, keep, d):
+    """Least-norm correction ``A d_c = -c(z + d)`` on the equalities and the active inequalities."""
+    g, _, fg, h, _, _ = nlp.constraints(z_trial, jac=False)
+    act = g_lin[:] > -1e-8
+    rows = [Jh]
+    vals = [h]
+    if np.any(act):
+        rows.append(Jgs[act])
+        vals.append(g[keep][act])
+    A = sp.vstack(rows).toarray()
+    c = np.concatenate(vals)
+    if A.shape[0] == 0:
+        return None
+    try:
+        y = np.linalg.solve(A @ A.T + 1e-10 * np.eye(A.shape[0]), c)
+    except np.linalg.LinAlgError:
+        return None
+    return -A.T @ y
