@@ -38,6 +38,7 @@ J       ``R P`` restricted to the edges that involve a movable coordinate
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,9 @@ def displacement_basis(x: np.ndarray, support: tuple[int, ...], mode: str) -> np
 
 def _factor(A: np.ndarray) -> tuple[tuple, float]:
     """LU factors of a square matrix and its reciprocal 1-norm condition estimate."""
-    lu, piv = sla.lu_factor(A, check_finite=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', sla.LinAlgWarning)     # singular: reported through rcond
+        lu, piv = sla.lu_factor(A, check_finite=False)
     anorm = float(np.abs(A).sum(axis=0).max()) if A.size else 0.0
     if anorm == 0.0:
         return (lu, piv), 0.0
@@ -140,7 +143,8 @@ def _factor(A: np.ndarray) -> tuple[tuple, float]:
 def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
                     support: tuple[int, ...], mode: str = 'pinned', *,
                     tol: float = 1e-9, max_iterations: int = 30, rcond_min: float = 1e-10,
-                    max_vertex_step: float = np.inf, P: np.ndarray | None = None) -> SolveResult:
+                    max_vertex_step: float = np.inf, P: np.ndarray | None = None,
+                    max_length_change: float = 0.02) -> SolveResult:
     """Solve the vertex positions that meet ``L_target`` with the support held (module docstring).
 
     Parameters
@@ -163,6 +167,10 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
     P : ndarray, shape (n*dim, f), optional
         Precomputed :func:`displacement_basis` (it depends only on the support and, in sliding
         mode, on the direction ``b - a``).
+    max_length_change : float
+        Larger length changes are followed by continuation: the targets move from the current
+        lengths to ``L_target`` in equal sub-steps of at most this much [m], each solved from the
+        previous one, so the solution stays on the branch the motion follows.
 
     Returns
     -------
@@ -170,9 +178,35 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
     """
     x = np.asarray(x, dtype=float)
     L_target = np.asarray(L_target, dtype=float)
-    n, dim = x.shape
     if P is None:
         P = displacement_basis(x, support, mode)
+    L_now = edge_lengths(x, edges)
+    change = float(np.max(np.abs(L_target - L_now))) if L_now.size else 0.0
+    n_sub = max(1, int(np.ceil(change / max_length_change)))
+    if n_sub == 1:
+        return _newton(x, edges, L_target, support, tol, max_iterations, rcond_min, max_vertex_step, P)
+    x_cur, iterations = x, 0
+    for k in range(1, n_sub + 1):
+        L_k = L_target if k == n_sub else L_now + (L_target - L_now) * (k / n_sub)
+        res = _newton(x_cur, edges, L_k, support, tol, max_iterations, rcond_min, np.inf, P)
+        iterations += res.iterations
+        if not res.ok:
+            return SolveResult(False, x.copy(), res.reason, iterations, res.max_relative_error, res.rcond)
+        x_cur = res.x
+    jump = np.linalg.norm(x_cur - x, axis=1)
+    if float(jump.max()) > max_vertex_step:
+        v = int(np.argmax(jump))
+        return SolveResult(False, x.copy(), f'vertex {v} would move {jump[v]:.3f} m in one step '
+                           f'(> max_vertex_step {max_vertex_step} m)', iterations,
+                           res.max_relative_error, res.rcond)
+    return SolveResult(True, x_cur, '', iterations, res.max_relative_error, res.rcond)
+
+
+def _newton(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray, support: tuple[int, ...],
+            tol: float, max_iterations: int, rcond_min: float, max_vertex_step: float,
+            P: np.ndarray) -> SolveResult:
+    """Newton / Gauss-Newton from ``x`` towards ``L_target`` (one continuation sub-step)."""
+    n, dim = x.shape
     moved = np.abs(P).sum(axis=1) > 0.0                     # coordinates that can change, (n*dim,)
     vertex_moves = moved.reshape(n, dim).any(axis=1)
     active = vertex_moves[edges[:, 0]] | vertex_moves[edges[:, 1]]   # edges in the Newton system
@@ -248,6 +282,6 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
     jump = float(np.max(np.linalg.norm(x_new - x0, axis=1)))
     if jump > max_vertex_step:
         v = int(np.argmax(np.linalg.norm(x_new - x0, axis=1)))
-        return fail(f'vertex {v} would jump {jump:.3f} m in one step (> max_vertex_step '
-                    f'{max_vertex_step} m): the solve left the solution branch', it, err, rcond)
+        return fail(f'vertex {v} would move {jump:.3f} m in one step (> max_vertex_step '
+                    f'{max_vertex_step} m)', it, err, rcond)
     return SolveResult(True, x_new.copy(), '', it, err, rcond)
