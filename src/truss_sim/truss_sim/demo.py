@@ -112,7 +112,9 @@ class _Monitor:
         self.rclpy = rclpy
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = Node('demo', context=self.ctx, start_parameter_services=False)
+        from rclpy.parameter import Parameter
+        self.node = Node('demo', context=self.ctx, start_parameter_services=False,
+                         parameter_overrides=[Parameter('use_sim_time', value=True)])
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.robot = robot
@@ -132,6 +134,9 @@ class _Monitor:
             n.create_subscription(ModuleStatus, f'/{a}/status',
                                   lambda m, a=a: self._on_status(a, m), qos.QOS_STATUS)
         self.goal_pub = n.create_publisher(PointStamped, topics.PLANNER_GOAL, qos.QOS_COMMAND)
+        self.TaskCommand = TaskCommand
+        self._task_pub = None
+        self._task_seq = 0
         self._teleop_pub = None
 
     def _on_state(self, msg: Any) -> None:
@@ -164,6 +169,24 @@ class _Monitor:
         m.point.z = float(goal[2]) if len(goal) > 2 else 0.0
         self.goal_pub.publish(m)
 
+    def send_task(self, kind: int, value: Sequence[float] = (0.0, 0.0, 0.0),
+                  duration: float = 1.0) -> None:
+        """Broadcast a TaskCommand on /planner/task (mode 'com': the demo is the planner)."""
+        from truss_sim import qos
+        if self._task_pub is None:
+            self._task_pub = self.node.create_publisher(self.TaskCommand, topics.PLANNER_TASK,
+                                                        qos.QOS_COMMAND)
+        m = self.TaskCommand()
+        m.header.frame_id = 'world'
+        m.header.stamp = self.node.get_clock().now().to_msg()
+        self._task_seq += 1
+        m.sequence = self._task_seq
+        m.kind = int(kind)
+        m.target = -1
+        m.value.x, m.value.y, m.value.z = (float(v) for v in value)
+        m.duration = float(duration)
+        self._task_pub.publish(m)
+
     def send_teleop(self, module: int, velocity: Sequence[float]) -> None:
         from truss_sim import qos
         if self._teleop_pub is None:
@@ -195,7 +218,13 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                     '(default: octahedron, four 3.4 m tubes)')
     ap.add_argument('--goal', type=float, nargs=2, metavar=('X', 'Y'),
                     help='goal point [m] (default: the grid cell about 3 body lengths in +x)')
-    ap.add_argument('--mode', choices=('gait', 'greedy', 'teleop'), default='gait')
+    ap.add_argument('--mode', choices=('gait', 'greedy', 'com', 'teleop'), default='gait',
+                    help='gait: planner with gait primitives + A*; greedy: planner with greedy '
+                    'centre-of-mass steps; com: no planner process, the demo broadcasts a '
+                    'centre-of-mass velocity towards the goal (/planner/task); teleop: Twist on '
+                    'one module (default gait)')
+    ap.add_argument('--com-speed', type=float, default=0.03,
+                    help="mode com: centre-of-mass speed [m/s] (default 0.03)")
     ap.add_argument('--noise', type=float, default=0.01, metavar='SIGMA',
                     help='relative-position sensor noise std [m] (default 0.01; 0 = off)')
     ap.add_argument('--encoder-noise', type=float, default=0.001, metavar='SIGMA',
@@ -257,6 +286,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     from roller_node.bringup import BringupError, Collective, ProcessSpec
     from truss_sim.analyze import analyze_run, format_summary
     from truss_sim.rerun_log import bag_to_rrd
+    from truss_msgs.msg import TaskCommand
 
     robot_path = Path(a.robot)
     if not robot_path.is_file():
@@ -304,7 +334,12 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
             extra.append(ProcessSpec.ros('truss_planner', 'planner_node', 'truss_planner',
                                          params=pp))
         else:
-            missing.append('truss_planner/planner_node')
+            print(f'demo: WARNING: truss_planner/planner_node is not built; mode {a.mode} '
+                  "needs it. Falling back to mode 'com' (the demo broadcasts a centre-of-mass "
+                  'velocity towards the goal instead of planned gaits).', file=sys.stderr)
+            meta['fallback'] = f'truss_planner/planner_node missing: mode com instead of {a.mode}'
+            meta['mode'] = a.mode = 'com'
+            (run / 'run.json').write_text(json.dumps(meta, indent=1))
     if a.rerun:
         extra.append(ProcessSpec.ros('truss_sim', 'rerun_viewer', 'rerun_viewer',
                                      params={'robot': str(robot_path), 'sink': a.rerun,
@@ -342,7 +377,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
         monitor = _Monitor(robot, int(os.environ['ROS_DOMAIN_ID'])
                            if os.environ.get('ROS_DOMAIN_ID') else None)
         wall_limit = a.sim_time / max(a.rtf, 1e-3) * 3.0 + 120.0
-        last_print = last_goal = 0.0
+        last_print = last_goal = last_task = 0.0
         t_goal_in: float | None = None
         tips0: int | None = None
         while True:
@@ -355,6 +390,16 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                 break
             if a.mode == 'teleop':
                 monitor.send_teleop(a.teleop_module, a.teleop_velocity)
+            elif a.mode == 'com' and monitor.state is not None and now - last_task > 0.2:
+                c = monitor.state.center_of_mass
+                d = goal[:2] - np.array([c.x, c.y])
+                dist = float(np.linalg.norm(d))
+                if t_goal_in is None and dist > 1e-6:
+                    v = d / dist * min(a.com_speed, dist)
+                    monitor.send_task(TaskCommand.KIND_COM_VELOCITY, (v[0], v[1], 0.0), 1.0)
+                else:
+                    monitor.send_task(TaskCommand.KIND_HOLD, (0.0, 0.0, 0.0), 0.0)
+                last_task = now
             elif goal is not None and now - last_goal > 1.0 and not monitor.planner_active:
                 monitor.send_goal(goal)      # volatile topic: repeat until the planner answers
                 last_goal = now
@@ -430,6 +475,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     print(f'  rerun    : {rrd}  (`rerun {rrd}`)')
     print(f'  plots    : {run / "analysis"}/*.png, summary {run / "analysis" / "summary.json"}')
     print(f'  logs     : {run / "logs"}')
+    if meta.get('fallback'):
+        print(f"NOTE: {meta['fallback']}")
     failures = []
     if died:
         failures.append(reason)
