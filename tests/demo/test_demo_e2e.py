@@ -28,8 +28,9 @@ def _need(pkg, exe):
 
 @pytest.fixture(scope='module')
 def demo_run(tmp_path_factory):
+    # without truss_planner/planner_node the demo falls back to mode 'com' (it says so)
     for pkg, exe in (('truss_sim', 'truss_sim'), ('truss_sim', 'recorder'),
-                     ('roller_node', 'roller_node'), ('truss_planner', 'planner_node')):
+                     ('roller_node', 'roller_node')):
         _need(pkg, exe)
     run = tmp_path_factory.mktemp('demo') / 'run'
     cmd = [sys.executable, '-m', 'truss_sim.demo', '--rolls', str(ROLLS), '--sim-time',
