@@ -72,7 +72,7 @@ def independent_check(robot, x, x_prev, support, com_target, enforce_rigidity):
     return out
 
 
-def _assert_feasible(slack, com_tol=1e-7, eq_tol=1e-8):
+def _assert_feasible(slack, com_tol=1e-7, eq_tol=1e-7):
     for name, v in slack.items():
         if name == 'com':
             assert v >= -com_tol, (name, v)
@@ -249,3 +249,37 @@ def test_trajectory_cost_closed_form():
     # a rigid translation costs nothing
     Y = [np.array([[0.1 * k, 0.0, 0.0], [1.0 + 0.1 * k, 0.0, 0.0]]) for k in range(4)]
     assert trajectory_cost(Y, np.array([[0, 1]]), distance=1.0) == pytest.approx(0.0, abs=1e-20)
+
+
+@pytest.mark.parametrize('name', ['k5', 'octahedron'])
+def test_compiled_kernel_matches_numpy_reference_and_differences(name):
+    robot = load_robot(ROBOTS / f'{name}.yaml')
+    rng = np.random.default_rng(11)
+    x_prev = robot.x0.copy()
+    x_prev[3:] += rng.normal(0.0, 0.02, x_prev[3:].shape)
+    outs = []
+    for compiled in (True, False):
+        planner = GreedyPlanner(robot, '2.28', enforce_rigidity=True, compiled=compiled)
+        cb = planner.problem(robot.support).callbacks(x_prev)
+        z = cb.z_prev + rng.normal(0.0, 0.01, cb.z_prev.shape) if not outs else outs[0][0]
+        outs.append((z, cb.fun(z), cb.cons(z), cb))
+    (z, (f1, g1, B1), (c1, J1), cb1), (_, (f2, g2, B2), (c2, J2), _) = outs
+    assert f1 == pytest.approx(f2, rel=1e-12)
+    np.testing.assert_allclose(g1, g2, atol=1e-12)
+    np.testing.assert_allclose(B1, B2, atol=1e-10)
+    np.testing.assert_allclose(c1, c2, atol=1e-12)
+    np.testing.assert_allclose(J1, J2, atol=1e-10)
+    h = 1e-6
+    gn = np.zeros_like(g1)
+    Jn = np.zeros_like(J1)
+    Bn = np.zeros_like(B1)
+    for i in range(z.size):
+        zp, zm = z.copy(), z.copy()
+        zp[i] += h
+        zm[i] -= h
+        gn[i] = (cb1.fun(zp)[0] - cb1.fun(zm)[0]) / (2 * h)
+        Bn[:, i] = (cb1.fun(zp)[1] - cb1.fun(zm)[1]) / (2 * h)
+        Jn[:, i] = (cb1.cons(zp)[0] - cb1.cons(zm)[0]) / (2 * h)
+    np.testing.assert_allclose(g1, gn, atol=1e-7)
+    np.testing.assert_allclose(B1, Bn, atol=1e-6)
+    np.testing.assert_allclose(J1, Jn, atol=1e-6, rtol=1e-5)

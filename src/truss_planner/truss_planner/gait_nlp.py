@@ -28,7 +28,8 @@ triangle), ``com_tip`` (2.34, equality), ``tube`` (sum of a tube's edge lengths,
 Solver: a trust-region S-l1-QP (Fletcher) with a Gauss-Newton Hessian of the sum of squares,
 sparse PIQP subproblems with elastic slacks (so every subproblem is feasible, also from an
 infeasible initial guess), an exact l1 merit function evaluated on *all* constraints, a
-second-order correction against the Maratos effect, and screening of far-from-active
+projection of each trial point back onto the equality constraints (against the Maratos effect),
+and screening of far-from-active
 inequalities out of the QP.
 """
 from __future__ import annotations
@@ -249,6 +250,10 @@ class PrimitiveNLP:
                 eq = tip_edge is not None and {sup[e], sup[(e + 1) % 3]} == tip_edge
                 com_rows.append((k, nrm, float(np.dot(nrm, p)), eq))
         self.com_rows = com_rows
+        self._com = {'knot': np.array([r[0] for r in com_rows], dtype=np.int64),
+                     'normal': np.array([r[1] for r in com_rows]).reshape(-1, 2),
+                     'offset': np.array([r[2] for r in com_rows]),
+                     'eq': np.array([r[3] for r in com_rows], dtype=bool)}
 
     # ------------------------------------------------------------------ kernels
     def lengths(self, X):
@@ -282,15 +287,15 @@ class PrimitiveNLP:
         L, _ = self.lengths(self.x_of(z))
         return float(np.sum((L[1:] - L[:-1]) ** 2))
 
-    def constraints(self, z, jac=True):
+    def constraints(self, z, jac=True, eq_only=False):
         """All constraints: ``(g, Jg, fam_g, h, Jh, fam_h)`` with ``g <= 0``, ``h = 0``.
 
         Jacobians are sparse ``(rows, nz)`` (None when ``jac`` is False); ``fam_*`` are family
-        names per row.
+        names per row. ``eq_only`` skips the inequalities (``g`` is then empty).
         """
         X = self.x_of(z)
         lim = self.limits
-        G = _Rows(self.K * self.n * 3)
+        G = _Null() if eq_only else _Rows(self.K * self.n * 3)
         E = _Rows(self.K * self.n * 3)
         ck = self.cknots
         col = self._col
@@ -303,12 +308,10 @@ class PrimitiveNLP:
         verts = np.stack([col(kk, v0, 0), col(kk, v1, 0)], axis=-1)      # (nk, m, 2) base cols
         grads = np.stack([Uk, -Uk], axis=2)                               # (nk, m, 2, 3)
         vr = verts.reshape(-1, 2)
-        G.add('length_max', (Lk - lim.length_max).reshape(-1), vr, grads.reshape(-1, 2, 3),
-              (0, np.ones(vr.shape[0]), vr[:, 0], vr[:, 1]))
-        G.add('length_min', (lim.length_min - Lk).reshape(-1), vr, -grads.reshape(-1, 2, 3),
-              (0, -np.ones(vr.shape[0]), vr[:, 0], vr[:, 1]))
+        G.add('length_max', (Lk - lim.length_max).reshape(-1), vr, grads.reshape(-1, 2, 3))
+        G.add('length_min', (lim.length_min - Lk).reshape(-1), vr, -grads.reshape(-1, 2, 3))
         # collisions (2.12)
-        if self.pairs.size:
+        if not eq_only and self.pairs.size:
             e1, e2 = self.edges[self.pairs[:, 0]], self.edges[self.pairs[:, 1]]
             P = self.pairs.shape[0]
             kk = ck[:, None].repeat(P, 1).reshape(-1)
@@ -321,7 +324,7 @@ class PrimitiveNLP:
             vv = np.stack([col(kk, i1, 0), col(kk, j1, 0), col(kk, i2, 0), col(kk, j2, 0)], axis=1)
             G.add('collision', lim.collision_distance - d, vv, -gr)
         # angles (2.14, angle above theta_min)
-        if self.triples.size:
+        if not eq_only and self.triples.size:
             T3 = self.triples.shape[0]
             kk = ck[:, None].repeat(T3, 1).reshape(-1)
             vi, vj, vk = (np.tile(self.triples[:, q], ck.size) for q in range(3))
@@ -335,23 +338,25 @@ class PrimitiveNLP:
             vv = np.stack([col(kk, vi, 0), col(kk, vj, 0), col(kk, vk, 0)], axis=1)
             G.add('angle', cs - self.cos_min, vv, np.stack([-ga - gb, ga, gb], axis=1))
         # rigidity (2.17)
-        if self.rigidity:
+        if not eq_only and self.rigidity:
             rho, grad = _rigidity_batch(X[ck], self.edges)
             vv = np.array([[col(k, i, 0) for i in range(self.n)] for k in ck])
             G.add('rigidity', lim.rigidity_index_min - rho, vv, -grad)
         # ground (2.25)
         gp = self.ground_pairs
-        if gp.size:
+        if not eq_only and gp.size:
             G.add('ground', -X[gp[:, 0], gp[:, 1], 2], col(gp[:, 0], gp[:, 1], 0)[:, None],
                   np.tile(np.array([[[0.0, 0.0, -1.0]]]), (gp.shape[0], 1, 1)))
         # centre of mass (2.32, 2.34)
-        allv = np.arange(self.n)
-        for (k, nrm, off, eq) in self.com_rows:
-            com = self.mass @ X[k]
-            val = float(nrm @ com[:2] - off)
-            gg = self.mass[:, None] * np.array([nrm[0], nrm[1], 0.0])[None, :]
-            (E if eq else G).add('com_tip' if eq else 'com', np.array([val]),
-                                 col(k, allv, 0)[None, :], gg[None])
+        cr = self._com
+        com = np.einsum('i,kic->kc', self.mass, X[cr['knot']])[:, :2]
+        val = np.sum(cr['normal'] * com, axis=1) - cr['offset']
+        for eq, box, fam in ((False, G, 'com'), (True, E, 'com_tip')):
+            sel = cr['eq'] == eq
+            if np.any(sel):
+                ks = cr['knot'][sel]
+                gg = self.mass[None, :, None] * np.concatenate([cr['normal'][sel], np.zeros((ks.size, 1))], 1)[:, None, :]
+                box.add(fam, val[sel], col(ks[:, None], np.arange(self.n)[None, :], 0), gg)
         # tube lengths (isoperimetric)
         for ti, (tube, tl) in enumerate(zip(self.tubes, self.tube_lengths)):
             val = L[ck][:, tube].sum(axis=1) - tl
@@ -359,16 +364,14 @@ class PrimitiveNLP:
             vv = np.concatenate([col(kk, self.edges[tube, 0][None, :], 0),
                                  col(kk, self.edges[tube, 1][None, :], 0)], axis=1)
             Ut = U[ck][:, tube]
-            nt = tube.size
-            E.add('tube', val, vv, np.concatenate([Ut, -Ut], axis=1),
-                  (0, np.ones((ck.size, nt)), vv[:, :nt], vv[:, nt:]))
+            E.add('tube', val, vv, np.concatenate([Ut, -Ut], axis=1))
         # move (2.27)
         mp = self.move_pairs
-        if mp.size:
+        if not eq_only and mp.size:
             dx = X[mp[:, 0] + 1, mp[:, 1]] - X[mp[:, 0], mp[:, 1]]
             vv = np.stack([col(mp[:, 0] + 1, mp[:, 1], 0), col(mp[:, 0], mp[:, 1], 0)], axis=1)
             G.add('move', np.sum(dx * dx, axis=1) - self.d_move ** 2, vv,
-                  np.stack([2 * dx, -2 * dx], axis=1), (1, np.ones(vv.shape[0]), vv[:, 0], vv[:, 1]))
+                  np.stack([2 * dx, -2 * dx], axis=1))
         # tipping (2.35-2.37)
         for tip in self.tips:
             k = tip.knot
@@ -377,62 +380,23 @@ class PrimitiveNLP:
                 ell2 = float(np.sum((self.x_const[k + 1, cnode, :2] - tip.landing_xy) ** 2))
                 dv = X[k, s] - X[k, cnode]
                 E.add('tip_dist', np.array([dv @ dv - ell2]),
-                      np.array([[col(k, s, 0), col(k, cnode, 0)]]), np.array([[2 * dv, -2 * dv]]),
-                      (1, np.ones(1), np.array([col(k, s, 0)]), np.array([col(k, cnode, 0)])))
+                      np.array([[col(k, s, 0), col(k, cnode, 0)]]), np.array([[2 * dv, -2 * dv]]))
             vv = np.concatenate([col(k + 1, self.edges[:, 0], 0)[:, None], col(k + 1, self.edges[:, 1], 0)[:, None],
                                  col(k, self.edges[:, 0], 0)[:, None], col(k, self.edges[:, 1], 0)[:, None]], axis=1)
             dl = L[k + 1] - L[k]
             gr = np.stack([U[k + 1], -U[k + 1], -U[k], U[k]], axis=1)
-            cf = np.tile(np.array([[1.0, -1.0]]), (self.m, 1))
-            ci = np.stack([vv[:, 0], vv[:, 2]], axis=1)
-            cj = np.stack([vv[:, 1], vv[:, 3]], axis=1)
-            G.add('tip_len', dl - self.tip_c, vv, gr, (0, cf, ci, cj))
-            G.add('tip_len', -dl - self.tip_c, vv, -gr, (0, -cf, ci, cj))
+            G.add('tip_len', dl - self.tip_c, vv, gr)
+            G.add('tip_len', -dl - self.tip_c, vv, -gr)
         g, Jg, fg = G.build(self.T if jac else None)
         h, Jh, fh = E.build(self.T if jac else None)
-        if jac:
-            self._terms = (G.terms, E.terms, g.size)
-            self._X_last = X
         return g, Jg, fg, h, Jh, fh
-
-    def curvature(self, y_g, y_h):
-        """Constraint part of the Lagrangian Hessian, ``sum_i y_i grad^2 c_i``, at the point of the
-        last :meth:`constraints` call (sparse ``(nz, nz)``; only length and squared-distance
-        terms, the others are linearised)."""
-        terms_g, terms_h, _ = self._terms
-        Xf = self._X_last.reshape(-1)
-        rows, cols, vals = [], [], []
-        for terms, y in ((terms_g, y_g), (terms_h, y_h)):
-            for kind, row, coef, ci, cj in terms:
-                w = coef * y[row]
-                nzm = np.abs(w) > 0.0
-                if not np.any(nzm):
-                    continue
-                w, ci_, cj_, kd = w[nzm], ci[nzm], cj[nzm], kind[nzm]
-                D = Xf[ci_[:, None] + np.arange(3)] - Xf[cj_[:, None] + np.arange(3)]
-                Ln = np.linalg.norm(D, axis=1)
-                U = D / Ln[:, None]
-                Bl = (np.eye(3)[None] - U[:, :, None] * U[:, None, :]) / Ln[:, None, None]
-                B = np.where((kd == 0)[:, None, None], Bl, 2.0 * np.eye(3)[None])
-                B = B * w[:, None, None]
-                for (pa, pb, sg) in ((ci_, ci_, 1.0), (cj_, cj_, 1.0), (ci_, cj_, -1.0), (cj_, ci_, -1.0)):
-                    r = (pa[:, None, None] + np.arange(3)[None, :, None]).repeat(3, 2)
-                    c = (pb[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1)
-                    rows.append(r.reshape(-1))
-                    cols.append(c.reshape(-1))
-                    vals.append((sg * B).reshape(-1))
-        N = self.K * self.n * 3
-        if not rows:
-            return sp.csr_matrix((self.nz, self.nz))
-        C = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
-        return (self.T.T @ C @ self.T).tocsr()
 
     def restore_equalities(self, z, iters: int = 10, tol: float = 1e-10):
         """Gauss-Newton least-norm projection of ``z`` onto the equality constraints (tube
         lengths, tipping distances, centre of mass on the tipping edge)."""
         z = np.asarray(z, float).copy()
         for _ in range(iters):
-            _, _, _, h, Jh, _ = self.constraints(z)
+            _, _, _, h, Jh, _ = self.constraints(z, eq_only=True)
             if h.size == 0 or np.max(np.abs(h)) < tol:
                 break
             A = Jh.tocsc()
@@ -455,29 +419,29 @@ class PrimitiveNLP:
         return np.array([table.get(f, np.inf) for f in fam])
 
 
+class _Null:
+    """Sink for skipped rows."""
+
+    def add(self, *args, **kwargs):
+        pass
+
+    def build(self, T):
+        return np.zeros(0), (sp.csr_matrix((0, T.shape[1])) if T is not None else None), np.zeros(0, dtype=object)
+
+
 class _Rows:
     """Accumulator of constraint rows with sparse gradient blocks (each block = 3 columns)."""
 
     def __init__(self, ncols):
         self.ncols = ncols
         self.vals, self.fams, self.rows, self.cols, self.data = [], [], [], [], []
-        self.terms = []
         self.count = 0
 
-    def add(self, fam, val, basecols, grads, terms=None):
-        """``terms = (kind, coef, ci, cj)``: the row is ``sum_q coef[:, q] * phi(p_ci, p_cj)``
-        plus linear parts, with ``phi`` the distance (kind 0) or squared distance (kind 1);
-        used for the Lagrangian curvature."""
+    def add(self, fam, val, basecols, grads):
         val = np.asarray(val, dtype=float).reshape(-1)
         k = val.size
         if k == 0:
             return
-        if terms is not None:
-            kind, coef, ci, cj = terms
-            coef = np.asarray(coef, float).reshape(k, -1)
-            q = coef.shape[1]
-            self.terms.append((np.full(k * q, kind), np.repeat(np.arange(self.count, self.count + k), q),
-                               coef.reshape(-1), np.asarray(ci).reshape(-1), np.asarray(cj).reshape(-1)))
         basecols = np.asarray(basecols).reshape(k, -1)
         q = basecols.shape[1]
         cols = (basecols[:, :, None] + np.arange(3)[None, None, :]).reshape(-1)
@@ -543,24 +507,6 @@ def _rigidity_batch(X, edges):
 # ---------------------------------------------------------------------------------------------
 # S-l1-QP trust-region SQP
 
-OPTIONS = {'elastic': True, 'curvature': False, 'restore': False, 'project': True}
-
-
-def _make_psd(H, reg):
-    """``H + tau I`` with the smallest ``tau >= reg`` (doubling) that admits a Cholesky factor."""
-    Hd = H.toarray()
-    Hd = 0.5 * (Hd + Hd.T)
-    tau = reg
-    n = Hd.shape[0]
-    while True:
-        try:
-            np.linalg.cholesky(Hd + tau * np.eye(n))
-            break
-        except np.linalg.LinAlgError:
-            tau = max(tau * 4.0, 1e-6 * max(float(np.abs(np.diag(Hd)).max()), 1.0))
-    return sp.csc_matrix(Hd + tau * np.eye(n))
-
-
 def _merit(nlp, z, rho):
     f = nlp.cost(z)
     g, _, _, h, _, _ = nlp.constraints(z, jac=False)
@@ -571,7 +517,7 @@ def _merit(nlp, z, rho):
 
 def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: float = 0.05,
                 delta_max: float = 0.3, rho: float = 10.0, ctol: float = 1e-7, xtol: float = 1e-7,
-                ftol: float = 1e-10, ftol_flat: float = 1e-7, progress=None,
+                ftol: float = 1e-10, ftol_flat: float = 1e-6, progress=None,
                 time_limit: float = 600.0) -> SQPResult:
     """Minimise eq. 2.30 subject to the primitive's constraints with a trust-region S-l1-QP.
 
@@ -599,10 +545,7 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
     """
     t0 = time.perf_counter()
     z = (nlp.z0 if z0 is None else np.asarray(z0, dtype=float)).copy()
-    if OPTIONS['restore']:
-        z = nlp.restore_equalities(z)
     nz = z.size
-    y_g = y_h = None
     delta = delta0
     phi, f, viol = _merit(nlp, z, rho)
     history = []
@@ -621,9 +564,7 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
         gs, Jgs = g[keep], Jg[keep]
         grad = 2.0 * (Jr.T @ r)
         H = (2.0 * (Jr.T @ Jr)).tocsc()
-        if y_g is not None and OPTIONS['curvature']:
-            H = H + nlp.curvature(y_g, y_h)
-        H = _make_psd(H, 1e-8 + 1e-6 * max(float(H.diagonal().max()), 1e-12))
+        H = H + sp.diags(np.full(nz, 1e-8 + 1e-6 * max(float(H.diagonal().max()), 1e-12)))
         d, lin_viol0, lin_viol, qval, y = _qp_step(H, grad, gs, Jgs, h, Jh, delta, rho)
         if d is None:
             status = 'qp_failed'
@@ -656,26 +597,16 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
                 break
             continue
         small_steps = 0
-        if OPTIONS['project'] and h.size:
+        if h.size:
             # pull the trial point back onto the equality constraints (tube lengths, tipping)
             d = nlp.restore_equalities(z + d, iters=3) - z
         phi_new, f_new, viol_new = _merit(nlp, z + d, rho)
         ratio = (phi - phi_new) / pred
-        if ratio < 0.1:
-            # second-order correction: pull the equalities and active inequalities back
-            d_soc = _soc(nlp, z + d, Jh, Jgs, gs + Jgs @ d, keep, d)
-            if d_soc is not None:
-                phi_s, f_s, viol_s = _merit(nlp, z + d + d_soc, rho)
-                ratio_s = (phi - phi_s) / pred
-                if ratio_s > ratio:
-                    d, phi_new, f_new, viol_new, ratio = d + d_soc, phi_s, f_s, viol_s, ratio_s
         accepted = ratio >= 1e-4
         if accepted:
             rel = (phi - phi_new) / (1.0 + abs(phi))
             flat = flat + 1 if (rel < ftol_flat and viol_new <= ctol) else 0
             z = z + d
-            if y is not None:
-                y_g, y_h = yg, yh
             phi, f, viol = phi_new, f_new, viol_new
         if ratio > 0.75 and step > 0.8 * delta:
             delta = min(2.0 * delta, delta_max)
@@ -697,11 +628,11 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
                      history=history)
 
 
-def _piqp(P, c, A, b, G, hu, xl, xu):
+def _piqp(P, c, A, b, G, hu, xl, xu, max_iter=200):
     solver = piqp.SparseSolver()
     solver.settings.eps_abs = 1e-9
     solver.settings.eps_rel = 1e-10
-    solver.settings.max_iter = 200
+    solver.settings.max_iter = max_iter
     solver.setup(P, c, A, b, G, np.full(G.shape[0], -1e30), hu, xl, xu)
     status = solver.solve()
     res = solver.result
@@ -728,8 +659,11 @@ def _qp_step(H, grad, g, Jg, h, Jh, delta, rho):
     ng, nh = g.size, h.size
     P = sp.triu(H).tocsc()
     lv0 = float(np.sum(np.maximum(g, 0.0)) + np.sum(np.abs(h)))
-    if lv0 <= 1e-10:
-        res = _piqp(P, grad, Jh.tocsc(), -h, Jg.tocsc(), -g, np.full(nz, -delta), np.full(nz, delta))
+    if lv0 <= 1e-6:
+        # (nearly) feasible: the plain QP is (nearly) feasible too; short iteration budget, the
+        # elastic QP below catches the rest
+        res = _piqp(P, grad, Jh.tocsc(), -h, Jg.tocsc(), -g, np.full(nz, -delta), np.full(nz, delta),
+                    max_iter=40)
         if res is not None:
             d = np.clip(res.x, -delta, delta)
             y = np.concatenate([res.z_u - res.z_l, res.y])
@@ -753,23 +687,3 @@ def _finish(d, H, grad, g, Jg, h, Jh, lv0, y):
     lv = float(np.sum(np.maximum(g + Jg @ d, 0.0)) + np.sum(np.abs(h + Jh @ d)))
     qval = float(0.5 * d @ (H @ d) + grad @ d)
     return d, lv0, lv, qval, y
-
-
-def _soc(nlp, z_trial, Jh, Jgs, g_lin, keep, d):
-    """Least-norm correction ``A d_c = -c(z + d)`` on the equalities and the active inequalities."""
-    g, _, fg, h, _, _ = nlp.constraints(z_trial, jac=False)
-    act = g_lin[:] > -1e-8
-    rows = [Jh]
-    vals = [h]
-    if np.any(act):
-        rows.append(Jgs[act])
-        vals.append(g[keep][act])
-    A = sp.vstack(rows).toarray()
-    c = np.concatenate(vals)
-    if A.shape[0] == 0:
-        return None
-    try:
-        y = np.linalg.solve(A @ A.T + 1e-10 * np.eye(A.shape[0]), c)
-    except np.linalg.LinAlgError:
-        return None
-    return -A.T @ y

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Sequence
 
 import numpy as np
@@ -129,7 +130,7 @@ class FeasibilityRows:
     def __init__(self, robot: Robot, enforce_rigidity: bool | None = None) -> None:
         self.robot = robot
         self.n, self.dim = robot.n, robot.dim
-        E = np.asarray(robot.edges, dtype=int)
+        E = np.array(robot.edges, dtype=np.int64)          # writable copy (compiled kernels)
         self.edges = E
         lim = robot.limits
         self.limits = lim
@@ -178,6 +179,16 @@ class FeasibilityRows:
     @property
     def n_rows(self) -> int:
         return len(self.groups)
+
+    def kernel_args(self) -> tuple:
+        """(pair_v, triples, rig, tube_ptr, tube_edges, n_rows) for :mod:`greedy_kernels`."""
+        E = self.edges
+        pair_v = (np.concatenate([E[self.pairs[:, 0]], E[self.pairs[:, 1]]], axis=1) if len(self.pairs)
+                  else np.zeros((0, 4), dtype=np.int64))
+        tube_ptr = np.concatenate([[0], np.cumsum([len(t) for t in self.tubes])]).astype(np.int64)
+        tube_edges = (np.concatenate(self.tubes) if self.tubes else np.zeros(0)).astype(np.int64)
+        return (np.ascontiguousarray(pair_v, dtype=np.int64), np.ascontiguousarray(self.triples, dtype=np.int64),
+                bool(self.enforce_rigidity), tube_ptr, tube_edges, int(self.n_rows))
 
     def _build_structure(self) -> None:
         """Row and column of every Jacobian entry, in the order :meth:`evaluate_data` fills them."""
@@ -352,6 +363,11 @@ class _SupportProblem:
         lo[ineq] = np.where(np.isfinite(lo[ineq]), lo[ineq] + margin, lo[ineq])
         hi[ineq] = np.where(np.isfinite(hi[ineq]), hi[ineq] - margin, hi[ineq])
         d2 = robot.limits.move_max ** 2
+        self.true_lower = np.concatenate([rows.lower[self.keep], np.full(nfree, -np.inf)])
+        self.true_upper = np.concatenate([rows.upper[self.keep], np.full(nfree, d2)])
+        self.true_eq = np.concatenate([self.eq_rows, np.zeros(nfree, dtype=bool)])
+        self.row_names = np.concatenate([rows.groups[self.keep], np.full(nfree, 'move')])
+        self._last = None
         self.c_lower = np.concatenate([lo, np.full(nfree, -np.inf)])
         self.c_upper = np.concatenate([hi, np.full(nfree, d2 - margin)])
         self.length_rows = np.flatnonzero(rows.groups[self.keep] == 'length')
@@ -406,9 +422,18 @@ class _SupportProblem:
                     lh[q, a0:a0 + dim, b0:b0 + dim] += 2.0 * sg * eye
         self._len_hess = lh
         self._diag = np.arange(nz)
+        self._colmap = colmap.astype(np.int64)
         self._move_flat = np.arange(nfree)[:, None] * nz + np.arange(nz).reshape(nfree, dim)
 
-    def solve(self, x_prev: np.ndarray, com_target: np.ndarray) -> GreedyStep:
+    def callbacks(self, x_prev: np.ndarray) -> SimpleNamespace:
+        """Objective, constraint and curvature callbacks of the step from ``x_prev`` (shared by the
+        SQP/OSQP solver and the SLSQP baseline).
+
+        Returns a namespace with ``to_x(z)``, ``fun(z) -> (f, g, B)``, ``cons(z) -> (c, J)``
+        (feasibility rows of the kept set, then the move rows 2.27), ``hess_c(z, y)`` and
+        ``z_prev``. With ``planner.compiled`` one compiled call evaluates everything at a new
+        ``z`` (cached for the paired ``fun``/``cons`` calls); otherwise the numpy reference.
+        """
         planner = self.planner
         robot = planner.robot
         n, dim = robot.n, robot.dim
@@ -416,13 +441,13 @@ class _SupportProblem:
         x_prev = np.asarray(x_prev, dtype=float)
         xv_prev = x_prev.reshape(-1)
         z_prev = xv_prev[self.cols].copy()
-        fixed_vals = xv_prev[self.fixed_cols]
+        zp_free = z_prev.reshape(-1, dim)
         nfree = len(self.free)
         nk = len(self.keep)
         rows = planner.rows
         E = robot.edges
         m = len(E)
-        L_ref = planner.reference_lengths(x_prev)
+        L_ref = np.ascontiguousarray(planner.reference_lengths(x_prev), dtype=float)
         eye_flat = np.eye(dim).reshape(-1)
 
         def to_x(z):
@@ -433,8 +458,7 @@ class _SupportProblem:
         def length_terms(x):
             dvec = x[E[:, 0]] - x[E[:, 1]]
             L = np.sqrt(np.einsum('ij,ij->i', dvec, dvec))
-            u = dvec / L[:, None]
-            return L, u
+            return L, dvec / L[:, None]
 
         def lengths_hessian(L, u, w):
             # sum_k w_k d2 L_k on the free coordinates, d2 L_k = [[K, -K], [-K, K]],
@@ -444,24 +468,53 @@ class _SupportProblem:
             return np.bincount(self._hflat, weights=self._hsign * K[self._he, self._hab],
                                minlength=nz * nz).reshape(nz, nz)
 
-        def fun(z):
-            # J = ||L - L_ref||^2 (2.28 / 2.29); exact Hessian 2 R^T R + sum_k 2 r_k d2 L_k
-            x = to_x(z)
-            L, u = length_terms(x)
-            res = L - L_ref
-            rdata = np.stack([u, -u], axis=1).reshape(-1)
-            Rf = np.bincount(self._rflat, weights=rdata[self._rsel], minlength=m * nz).reshape(m, nz)
-            return float(res @ res), 2.0 * (Rf.T @ res), 2.0 * (Rf.T @ Rf) + lengths_hessian(L, u, 2.0 * res)
+        cache = {'z': None}
+        if planner.compiled:
+            from .greedy_kernels import eval_problem
+            kargs = planner.kernel_args
 
-        def cons(z):
-            x = to_x(z)
-            v, data = rows.evaluate_data(x)
-            J = np.bincount(self._jflat, weights=data[self._jsel], minlength=nk * nz).reshape(nk, nz)
-            dz = (z - z_prev).reshape(nfree, dim)
-            mv = np.einsum('ij,ij->i', dz, dz)
-            Jm = np.bincount(self._move_flat.reshape(-1), weights=2.0 * dz.reshape(-1),
-                             minlength=nfree * nz).reshape(nfree, nz)
-            return np.concatenate([v[self.keep], mv]), np.vstack([J, Jm])
+            def evaluate(z):
+                if cache['z'] is not None and np.array_equal(z, cache['z']):
+                    return cache['out']          # fun and cons at the same point: one evaluation
+                out = eval_problem(to_x(z), zp_free, rows.edges, L_ref, kargs[0], kargs[1], kargs[2], kargs[3],
+                                   kargs[4], kargs[5], self.keep, self._colmap, self.free, nz)
+                cache['z'], cache['out'] = np.array(z, dtype=float), out     # a copy: callers may reuse z
+                return out
+
+            def fun(z):
+                out = evaluate(z)
+                return out[0], out[1], out[2]
+
+            def cons(z):
+                out = evaluate(z)
+                return out[3], out[4]
+
+            def length_state(z):
+                out = evaluate(z)
+                return out[5], out[6]
+        else:
+            def fun(z):
+                # J = ||L - L_ref||^2 (2.28 / 2.29); exact Hessian 2 R^T R + sum_k 2 r_k d2 L_k
+                x = to_x(z)
+                L, u = length_terms(x)
+                res = L - L_ref
+                rdata = np.stack([u, -u], axis=1).reshape(-1)
+                Rf = np.bincount(self._rflat, weights=rdata[self._rsel], minlength=m * nz).reshape(m, nz)
+                return (float(res @ res), 2.0 * (Rf.T @ res),
+                        2.0 * (Rf.T @ Rf) + lengths_hessian(L, u, 2.0 * res))
+
+            def cons(z):
+                x = to_x(z)
+                v, data = rows.evaluate_data(x)
+                J = np.bincount(self._jflat, weights=data[self._jsel], minlength=nk * nz).reshape(nk, nz)
+                dz = (z - z_prev).reshape(nfree, dim)
+                mv = np.einsum('ij,ij->i', dz, dz)
+                Jm = np.bincount(self._move_flat.reshape(-1), weights=2.0 * dz.reshape(-1),
+                                 minlength=nfree * nz).reshape(nfree, nz)
+                return np.concatenate([v[self.keep], mv]), np.vstack([J, Jm])
+
+            def length_state(z):
+                return length_terms(to_x(z))
 
         def hess_c(z, y):
             H = np.zeros((nz, nz))
@@ -472,32 +525,52 @@ class _SupportProblem:
                 w = np.zeros(m)
                 for r, ids in zip(self.tube_rows, self.tube_edges):
                     w[ids] += y[r]
-                L, u = length_terms(to_x(z))
+                L, u = length_state(z)
                 H += lengths_hessian(L, u, w)
             return H
 
+        return SimpleNamespace(to_x=to_x, fun=fun, cons=cons, hess_c=hess_c, z_prev=z_prev)
+
+    def solve(self, x_prev: np.ndarray, com_target: np.ndarray) -> GreedyStep:
+        planner = self.planner
+        robot = planner.robot
+        dim = robot.dim
+        x_prev = np.asarray(x_prev, dtype=float)
+        cb = self.callbacks(x_prev)
+        to_x, fun, cons, hess_c, z_prev = cb.to_x, cb.fun, cb.cons, cb.hess_c, cb.z_prev
+        fixed_vals = x_prev.reshape(-1)[self.fixed_cols]
+        nfree = len(self.free)
         target = np.asarray(com_target, dtype=float).reshape(-1)[:dim - 1]
         com_rhs = target - self.Mh_fixed @ fixed_vals
         lin_lo = np.concatenate([np.full(self.n_ground, planner.margin), com_rhs])
         lin_hi = np.concatenate([np.full(self.n_ground, np.inf), com_rhs])
         d_move = robot.limits.move_max
         box = (z_prev - d_move, z_prev + d_move)         # the box around the move ball (2.27)
-        res = self.sqp.solve(z_prev, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi, hess_c=hess_c,
+        z0 = z_prev
+        if planner.predictor and self._last is not None and np.array_equal(self._last[0], x_prev):
+            z0 = z_prev + self._last[1]              # continue the last step (smooth motion)
+        res = self.sqp.solve(z0, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi, hess_c=hess_c,
                              bounds=box)
         x_new = to_x(res.z)
-        report = constraint_report(robot, x_new, x_prev, self.support, rows=rows)
+        # acceptance check with the *true* limits (no margin) at the returned point
+        c = res.c
+        viol = np.maximum(0.0, np.maximum(self.true_lower - c, c - self.true_upper))
+        viol[self.true_eq] = np.maximum(0.0, np.abs(c - self.true_lower)[self.true_eq] - planner.eq_tol)
+        ground = float(max(0.0, -res.z.reshape(nfree, dim)[:, -1].min(initial=0.0)))
+        max_viol = float(max(viol.max(initial=0.0), ground))
         com_err = float(np.max(np.abs(planner.M[:dim - 1] @ x_new.reshape(-1) - target), initial=0.0))
         status, message = res.status, res.message
-        if res.success:
-            if report['max_violation'] > 0.0 or com_err > planner.com_tol:
-                status = 'violates_limits'
-                message = (f"solver point fails the check: violation {report['max_violation']:.3g} "
-                           f"({report['worst']}), COM error {com_err:.3g}")
-        if status != 'solved':
+        if res.success and (max_viol > 0.0 or com_err > planner.com_tol):
+            worst = self.row_names[int(np.argmax(viol))] if viol.max(initial=0.0) >= ground else 'ground'
+            status = 'violates_limits'
+            message = f'solver point fails the check: violation {max_viol:.3g} ({worst}), COM error {com_err:.3g}'
+        if status == 'solved':
+            self._last = (x_new.copy(), res.z - z_prev)
+        else:
             x_new = x_prev.copy()
         return GreedyStep(status=status, x=x_new, objective=res.f, iterations=res.iterations,
                           qp_iterations=res.qp_iterations, solve_time=res.solve_time,
-                          max_violation=report['max_violation'], message=message)
+                          max_violation=max_viol, message=message)
 
 
 def constraint_report(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None, support,
@@ -619,11 +692,17 @@ class GreedyPlanner:
         The solver keeps inequality rows this far inside their limits (in each row's unit), so
         the accepted point satisfies the true limits exactly.
     settings : SQPSettings, optional
+    predictor : bool
+        Start the SQP from the previous step's displacement when the step continues the last
+        one (same support, no roll); otherwise from ``x_prev``.
+    compiled : bool
+        Evaluate with the compiled kernels of :mod:`truss_planner.greedy_kernels` (default) or
+        with the numpy reference implementation.
     """
 
     def __init__(self, robot: Robot, objective: str = 'delta_length', nominal_lengths=None,
                  com_step: float = 0.02, enforce_rigidity: bool | None = None, margin: float = 1e-7,
-                 settings: SQPSettings | None = None) -> None:
+                 settings: SQPSettings | None = None, predictor: bool = True, compiled: bool = True) -> None:
         if objective not in _OBJ_ALIASES:
             raise ValueError(f'objective must be one of {sorted(_OBJ_ALIASES)}, got {objective!r}')
         if not com_step > 0.0:
@@ -633,11 +712,15 @@ class GreedyPlanner:
         self.com_step = float(com_step)
         self.margin = float(margin)
         self.com_tol = 1e-7
+        self.eq_tol = 1e-7
+        self.predictor = bool(predictor)
+        self.compiled = bool(compiled)
         self.rows = FeasibilityRows(robot, enforce_rigidity)
+        self.kernel_args = self.rows.kernel_args()
         self.M = mass_matrix(robot)
         d_move = robot.limits.move_max
-        self.settings = settings or SQPSettings(trust_radius=2.0 * d_move, step_tol=1e-8,
-                                                feas_tol=0.5 * margin, max_iter=40)
+        self.settings = settings or SQPSettings(trust_radius=2.0 * d_move, step_tol=1e-6,
+                                                feas_tol=min(1e-8, 0.5 * margin), max_iter=40)
         L0 = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
         if nominal_lengths is None:
             self.l_N = L0
@@ -834,105 +917,71 @@ def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: 
                maxiter: int = 200, ftol: float = 1e-12) -> GreedyStep:
     """The same one-step problem (2.23-2.27) solved by scipy's SLSQP (baseline and cross-check).
 
-    Same variables (free vertex coordinates), objective, analytic gradients, constraints and
-    margins as :meth:`GreedyPlanner.step`; the move bound (2.27) as the smooth row
-    ``d_move^2 - ||p_i - p_i^{j-1}||^2 >= 0``. The result is checked with
-    :func:`constraint_report` exactly like the SQP/OSQP step.
+    Same variables (free vertex coordinates), objective, analytic gradients (the same callbacks,
+    compiled or not as the planner is), constraints, margins and acceptance check as
+    :meth:`GreedyPlanner.step`.
     """
     from scipy.optimize import minimize
 
     robot = planner.robot
-    n, dim = robot.n, robot.dim
+    dim = robot.dim
     prob = planner.problem(support)
     x_prev = np.asarray(x_prev, dtype=float)
-    xv_prev = x_prev.reshape(-1)
-    z_prev = xv_prev[prob.cols].copy()
-    rows = planner.rows
-    E = robot.edges
-    L_ref = planner.reference_lengths(x_prev)
+    cb = prob.callbacks(x_prev)
     target = np.asarray(com_target, dtype=float).reshape(-1)[:dim - 1]
     Mh = planner.M[:dim - 1]
     nfree = len(prob.free)
     margin = planner.margin
-    d2 = robot.limits.move_max ** 2
-
-    def to_x(z):
-        xv = xv_prev.copy()
-        xv[prob.cols] = z
-        return xv.reshape(n, dim)
+    lo, hi = prob.c_lower, prob.c_upper
+    eq = np.concatenate([prob.eq_rows, np.zeros(nfree, dtype=bool)])
+    has_lo = np.isfinite(lo) & ~eq
+    has_hi = np.isfinite(hi) & ~eq
+    ground = np.zeros((nfree, prob.nz))
+    ground[np.arange(nfree), np.arange(nfree) * dim + dim - 1] = 1.0
+    com_rhs = target - prob.Mh_fixed @ x_prev.reshape(-1)[prob.fixed_cols]
+    Mh_free = Mh[:, prob.cols]
 
     def f(z):
-        x = to_x(z)
-        L = np.linalg.norm(x[E[:, 0]] - x[E[:, 1]], axis=1)
-        r = L - L_ref
-        return float(r @ r)
+        return cb.fun(z)[0]
 
     def df(z):
-        x = to_x(z)
-        d = x[E[:, 0]] - x[E[:, 1]]
-        L = np.linalg.norm(d, axis=1)
-        Rm = np.zeros((len(E), n, dim))
-        k = np.arange(len(E))
-        Rm[k, E[:, 0]] = d / L[:, None]
-        Rm[k, E[:, 1]] = -d / L[:, None]
-        return 2.0 * Rm.reshape(len(E), -1)[:, prob.cols].T @ (L - L_ref)
-
-    keep = prob.keep
-    lo, hi = prob.c_lower[:len(keep)], prob.c_upper[:len(keep)]
-    has_lo, has_hi = np.isfinite(lo) & ~prob.eq_rows, np.isfinite(hi) & ~prob.eq_rows
-    eqr = prob.eq_rows
+        return cb.fun(z)[1]
 
     def g_ineq(z):
-        x = to_x(z)
-        v = rows.evaluate(x, jacobian=False)[keep]
-        dz = (z - z_prev).reshape(nfree, dim)
-        return np.concatenate([v[has_lo] - lo[has_lo], hi[has_hi] - v[has_hi],
-                               (d2 - margin) - np.einsum('ij,ij->i', dz, dz), z.reshape(nfree, dim)[:, -1] - margin])
+        c, _ = cb.cons(z)
+        return np.concatenate([c[has_lo] - lo[has_lo], hi[has_hi] - c[has_hi], ground @ z - margin])
 
     def dg_ineq(z):
-        x = to_x(z)
-        _, J = rows.evaluate(x)
-        J = J[keep][:, prob.cols]
-        dz = (z - z_prev).reshape(nfree, dim)
-        Jm = np.zeros((nfree, nfree, dim))
-        Jm[np.arange(nfree), np.arange(nfree)] = -2.0 * dz
-        Jg = np.zeros((nfree, nfree, dim))
-        Jg[np.arange(nfree), np.arange(nfree), -1] = 1.0
-        return np.vstack([J[has_lo], -J[has_hi], Jm.reshape(nfree, -1), Jg.reshape(nfree, -1)])
-
-    fixed = np.setdiff1d(np.arange(n * dim), prob.cols)
+        _, J = cb.cons(z)
+        return np.vstack([J[has_lo], -J[has_hi], ground])
 
     def h_eq(z):
-        x = to_x(z)
-        out = [Mh @ x.reshape(-1) - target]
-        if np.any(eqr):
-            out.append(rows.evaluate(x, jacobian=False)[keep][eqr] - lo[eqr])
-        return np.concatenate(out)
+        c, _ = cb.cons(z)
+        return np.concatenate([Mh_free @ z - com_rhs, c[eq] - lo[eq]])
 
     def dh_eq(z):
-        out = [Mh[:, prob.cols]]
-        if np.any(eqr):
-            _, J = rows.evaluate(to_x(z))
-            out.append(J[keep][eqr][:, prob.cols])
-        return np.vstack(out)
+        _, J = cb.cons(z)
+        return np.vstack([Mh_free, J[eq]])
 
-    del fixed
     t0 = time.perf_counter()
-    res = minimize(f, z_prev, jac=df, method='SLSQP',
+    res = minimize(f, cb.z_prev.copy(), jac=df, method='SLSQP',
                    constraints=[{'type': 'ineq', 'fun': g_ineq, 'jac': dg_ineq},
                                 {'type': 'eq', 'fun': h_eq, 'jac': dh_eq}],
                    options={'maxiter': maxiter, 'ftol': ftol})
-    solve_time = time.perf_counter() - t0
-    x_new = to_x(res.x)
-    report = constraint_report(robot, x_new, x_prev, support, rows=rows)
+    c, _ = cb.cons(res.x)
+    viol = np.maximum(0.0, np.maximum(prob.true_lower - c, c - prob.true_upper))
+    viol[prob.true_eq] = np.maximum(0.0, np.abs(c - prob.true_lower)[prob.true_eq] - planner.eq_tol)
+    gmin = float(res.x.reshape(nfree, dim)[:, -1].min(initial=0.0))
+    max_viol = float(max(viol.max(initial=0.0), -gmin, 0.0))
+    x_new = cb.to_x(res.x)
     com_err = float(np.max(np.abs(Mh @ x_new.reshape(-1) - target), initial=0.0))
-    if res.success and report['max_violation'] <= 0.0 and com_err <= 1e-7:
-        status, message = 'solved', res.message
+    solve_time = time.perf_counter() - t0
+    if res.success and max_viol <= 0.0 and com_err <= planner.com_tol:
+        status, message = 'solved', str(res.message)
     elif res.success:
-        status, message = 'violates_limits', (f"{res.message}; violation {report['max_violation']:.3g} "
-                                              f"({report['worst']}), COM error {com_err:.3g}")
+        status, message = 'violates_limits', f'{res.message}; violation {max_viol:.3g}, COM error {com_err:.3g}'
     else:
         status, message = ('infeasible' if res.status == 4 else 'failed'), str(res.message)
     return GreedyStep(status=status, x=x_new if status == 'solved' else x_prev.copy(), objective=float(res.fun),
                       iterations=int(res.nit), qp_iterations=0, solve_time=solve_time,
-                      max_violation=report['max_violation'], message=message)
+                      max_violation=max_viol, message=message)

@@ -114,6 +114,8 @@ class SQPResult:
         Wall time of the solve [s].
     y_nonlinear : ndarray, shape (p,)
         Multipliers of the nonlinear rows from the last subproblem.
+    c : ndarray, shape (p,)
+        Nonlinear row values at ``z``.
     message : str
         Human-readable detail.
     """
@@ -127,21 +129,45 @@ class SQPResult:
     solve_time: float
     y_nonlinear: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     message: str = ''
+    c: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
 
     @property
     def success(self) -> bool:
         return self.status == 'solved'
 
 
+class _QPOut:
+    """What the SQP needs from one OSQP solve (read straight from the C extension: the Python
+    wrapper's result namespace costs more than solving these small subproblems)."""
+
+    __slots__ = ('x', 'y', 'status', 'status_polish', 'iter')
+
+    def __init__(self, ext) -> None:
+        info = ext.info
+        self.status = info.status
+        self.status_polish = int(info.status_polish)
+        self.iter = int(info.iter)
+        self.x = np.array(ext.solution.x, dtype=float)
+        self.y = np.array(ext.solution.y, dtype=float)
+
+
+def _fast_solve(solver: osqp.OSQP, q, l, u, Px, Ax) -> _QPOut:
+    ext = solver._solver
+    ext.update_data_vec(q=q, l=l, u=u)
+    ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+    ext.solve()
+    return _QPOut(ext)
+
+
 def _psd(B: np.ndarray, reg: float) -> np.ndarray:
     """Symmetric positive definite version of ``B``: eigenvalues clipped at ``reg`` (relative to
     the largest one) so every subproblem is strictly convex."""
-    B = 0.5 * (B + B.T)
     try:
-        np.linalg.cholesky(B - reg * max(1.0, float(np.abs(np.diag(B)).max(initial=0.0))) * np.eye(len(B)))
+        np.linalg.cholesky(B)            # positive definite (the usual case): keep it as it is
         return B
     except np.linalg.LinAlgError:
         pass
+    B = 0.5 * (B + B.T)
     lam, V = np.linalg.eigh(B)
     floor = reg * max(1.0, float(np.abs(lam).max(initial=0.0)))
     if lam[0] >= floor:
@@ -222,20 +248,22 @@ class SQPSolver:
                                eps_rel=s.qp_eps, max_iter=s.qp_max_iter, warm_starting=True,
                                polish_refine_iter=5, check_termination=10)
             self.setups += 1
+            self._solver._solver.solve()
+            res = _QPOut(self._solver._solver)
         else:
-            self._solver.update(q=g, l=l, u=u, Px=Px, Ax=Ax)
-        res = self._solver.solve(raise_error=False)
-        if res.info.status_polish != 1:
+            res = _fast_solve(self._solver, g, l, u, Px, Ax)
+        if res.status_polish != 1:
             # polishing failed (the ADMM point is only eps-accurate) or the subproblem looks
             # infeasible (OSQP's certificate test is loose): re-solve tightly, warm-started
             tight = min(self.settings.qp_eps, 1e-9)
             self._solver.update_settings(eps_abs=tight, eps_rel=tight, eps_prim_inf=1e-10,
                                          eps_dual_inf=1e-10, max_iter=10 * self.settings.qp_max_iter)
-            res2 = self._solver.solve(raise_error=False)
+            self._solver._solver.solve()
+            res2 = _QPOut(self._solver._solver)
             self._solver.update_settings(eps_abs=self.settings.qp_eps, eps_rel=self.settings.qp_eps,
                                          eps_prim_inf=1e-4, eps_dual_inf=1e-4,
                                          max_iter=self.settings.qp_max_iter)
-            res2.info.iter += res.info.iter
+            res2.iter += res.iter
             self.refinements += 1
             res = res2
         return res
@@ -270,9 +298,9 @@ class SQPSolver:
             self._esolver.setup(P, qv, A, l, u, verbose=False, polishing=True, eps_abs=st.qp_eps,
                                 eps_rel=st.qp_eps, max_iter=st.qp_max_iter, warm_starting=True,
                                 polish_refine_iter=5, check_termination=10)
-        else:
-            self._esolver.update(q=qv, l=l, u=u, Px=Px, Ax=Ax)
-        return self._esolver.solve(raise_error=False)
+            self._esolver._solver.solve()
+            return _QPOut(self._esolver._solver)
+        return _fast_solve(self._esolver, qv, l, u, Px, Ax)
 
     # -- the solve ----------------------------------------------------------------------------
     def violation(self, z: np.ndarray, c: np.ndarray, c_lower: np.ndarray, c_upper: np.ndarray) -> np.ndarray:
@@ -319,6 +347,8 @@ class SQPSolver:
         c_lower = np.asarray(c_lower, dtype=float)
         c_upper = np.asarray(c_upper, dtype=float)
         z = np.asarray(z0, dtype=float).copy()
+        if bounds is not None:
+            z = np.clip(z, bounds[0], bounds[1])
         f, g, B = fun(z)
         c, J = cons(z)
         viol = self.violation(z, c, c_lower, c_upper)
@@ -340,17 +370,17 @@ class SQPSolver:
             Bk = B + hess_c(z, y_nl) if (hess_c is not None and it > 1) else B
             Bk = _psd(Bk, s.hessian_reg)
             res = self._qp(Bk, g, J, l, u)
-            qp_iters += int(res.info.iter)
+            qp_iters += int(res.iter)
             slack = 0.0
-            if res.info.status in _INFEASIBLE:
+            if res.status in _INFEASIBLE:
                 # inconsistent linearisation: take an elastic (l1-relaxed) step instead
                 q, pn = self.q, self.p
                 pen = max(100.0, 10.0 * nu)
                 res = self._elastic_qp(Bk, g, J, l[:q], u[:q], l[q:q + pn], u[q:q + pn], l[q + pn:], u[q + pn:], pen)
-                qp_iters += int(res.info.iter)
+                qp_iters += int(res.iter)
                 self.elastic_steps += 1
                 elastic_used = True
-                if res.info.status in _INFEASIBLE:
+                if res.status in _INFEASIBLE:
                     status = 'infeasible'
                     message = (f'subproblem {it} infeasible: the linear rows (support, ground, centre of '
                                f'mass) and the step box have no common point')
@@ -359,7 +389,7 @@ class SQPSolver:
                 # search checks it), so an unpolished ADMM point is acceptable here
                 if res.x is None or not np.all(np.isfinite(res.x)):
                     status = 'stalled'
-                    message = f'elastic subproblem {it} failed ({res.info.status})'
+                    message = f'elastic subproblem {it} failed ({res.status})'
                     break
                 w = np.asarray(res.x, dtype=float)
                 slack = float(w[self.n:].sum())
@@ -370,10 +400,10 @@ class SQPSolver:
                 y = np.concatenate([ye[:q], y_nl])
                 lin_mult_max = float(np.max(np.abs(y), initial=0.0))
             else:
-                usable = res.info.status_polish == 1 or res.info.status in _USABLE
+                usable = res.status_polish == 1 or res.status in _USABLE
                 if res.x is None or not np.all(np.isfinite(res.x)) or not usable:
                     status = 'stalled'
-                    message = f'subproblem {it} failed ({res.info.status})'
+                    message = f'subproblem {it} failed ({res.status})'
                     break
                 p = np.asarray(res.x, dtype=float)
                 y = np.asarray(res.y, dtype=float)
@@ -426,4 +456,4 @@ class SQPSolver:
             status, message = 'stalled', f'converged to an infeasible point (violation {max_v:.3g})'
         return SQPResult(z=z, status=status, f=float(f), max_violation=max_v, iterations=it,
                          qp_iterations=qp_iters, solve_time=time.perf_counter() - t0,
-                         y_nonlinear=y_nl, message=message)
+                         y_nonlinear=y_nl, message=message, c=np.asarray(c, dtype=float).copy())

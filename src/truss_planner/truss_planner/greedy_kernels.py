@@ -1,0 +1,349 @@
+"""Compiled (numba) evaluation of the greedy one-step problem: objective, constraint rows and their
+analytic derivatives, restricted to the free coordinates, in one call per SQP iteration.
+
+The same formulas as :class:`truss_planner.greedy.FeasibilityRows` (the numpy reference, which the
+tests compare against this kernel and against central differences):
+
+- objective (2.28)/(2.29): ``J = ||L - L_ref||^2``, gradient ``2 R^T (L - L_ref)``, Hessian
+  ``2 R^T R + sum_k 2 r_k d2 L_k`` with ``d2 L_k = [[K, -K], [-K, K]]``, ``K = (I - u u^T)/L_k``;
+- length rows ``L_k^2`` (2.11); segment distance ``d_ij^kl`` (2.12, clamped closest points,
+  envelope-theorem gradient); angle rows ``cos theta`` (2.14); worst-case rigidity index
+  ``lambda_{d(d+1)/2+1}(R_u^T R_u) / sum L^2`` (2.17, eigenvector gradient); tube length sums;
+  move rows ``||p_i - p_i^{j-1}||^2`` (2.27).
+
+Notation
+--------
+x        (n, dim) positions; z the free coordinates, ``colmap[c]`` the z index of full column c or -1
+newrow   (n_rows,) index of a feasibility row in the kept set, or -1 (rows of fixed vertices only)
+pair_v   (n_pairs, 4) vertices (i, j, k, l) of two edges without a common vertex
+triples  (n_triples, 3) (centre i, j, k) of two edges meeting at i
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ['eval_problem', 'eval_rows_full']
+
+
+@njit(cache=True)
+def _seg(p0, p1, q0, q1):
+    """Distance of two segments and the closest-point parameters (s, t)."""
+    dim = p0.shape[0]
+    a = 0.0
+    e = 0.0
+    f = 0.0
+    c = 0.0
+    b = 0.0
+    for j in range(dim):
+        d1 = p1[j] - p0[j]
+        d2 = q1[j] - q0[j]
+        r = p0[j] - q0[j]
+        a += d1 * d1
+        e += d2 * d2
+        f += d2 * r
+        c += d1 * r
+        b += d1 * d2
+    denom = a * e - b * b
+    if denom <= 1e-12 * a * e:
+        s = 0.0
+    else:
+        s = min(max((b * f - c * e) / denom, 0.0), 1.0)
+    t = (b * s + f) / e
+    if t < 0.0:
+        t = 0.0
+        s = min(max(-c / a, 0.0), 1.0)
+    elif t > 1.0:
+        t = 1.0
+        s = min(max((b - c) / a, 0.0), 1.0)
+    dist2 = 0.0
+    for j in range(dim):
+        dd = (p0[j] + s * (p1[j] - p0[j])) - (q0[j] + t * (q1[j] - q0[j]))
+        dist2 += dd * dd
+    return math.sqrt(dist2), s, t
+
+
+@njit(cache=True)
+def _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gverts):
+    """All feasibility rows at x. grads[r, slot, :] is d row / d x[gverts[r, slot]] (slot < 4),
+    except the rigidity row (returned separately). Returns (rho, drho (n, dim))."""
+    n, dim = x.shape
+    m = edges.shape[0]
+    r = 0
+    for k in range(m):
+        i = edges[k, 0]
+        j = edges[k, 1]
+        s = 0.0
+        for c in range(dim):
+            d = x[i, c] - x[j, c]
+            s += d * d
+            grads[r, 0, c] = 2.0 * d
+            grads[r, 1, c] = -2.0 * d
+        vals[r] = s
+        gverts[r, 0] = i
+        gverts[r, 1] = j
+        gverts[r, 2] = -1
+        gverts[r, 3] = -1
+        r += 1
+    for q in range(pair_v.shape[0]):
+        a0 = pair_v[q, 0]
+        a1 = pair_v[q, 1]
+        b0 = pair_v[q, 2]
+        b1 = pair_v[q, 3]
+        dist, s, t = _seg(x[a0], x[a1], x[b0], x[b1])
+        vals[r] = dist
+        inv = 1.0 / max(dist, 1e-300)
+        for c in range(dim):
+            u = ((x[a0, c] + s * (x[a1, c] - x[a0, c])) - (x[b0, c] + t * (x[b1, c] - x[b0, c]))) * inv
+            grads[r, 0, c] = (1.0 - s) * u
+            grads[r, 1, c] = s * u
+            grads[r, 2, c] = -(1.0 - t) * u
+            grads[r, 3, c] = -t * u
+        gverts[r, 0] = a0
+        gverts[r, 1] = a1
+        gverts[r, 2] = b0
+        gverts[r, 3] = b1
+        r += 1
+    for q in range(triples.shape[0]):
+        i = triples[q, 0]
+        j = triples[q, 1]
+        k = triples[q, 2]
+        na = 0.0
+        nb = 0.0
+        ab = 0.0
+        for c in range(dim):
+            da = x[j, c] - x[i, c]
+            db = x[k, c] - x[i, c]
+            na += da * da
+            nb += db * db
+            ab += da * db
+        na = math.sqrt(na)
+        nb = math.sqrt(nb)
+        cs = ab / (na * nb)
+        vals[r] = cs
+        for c in range(dim):
+            da = x[j, c] - x[i, c]
+            db = x[k, c] - x[i, c]
+            ga = db / (na * nb) - cs * da / (na * na)
+            gb = da / (na * nb) - cs * db / (nb * nb)
+            grads[r, 0, c] = -(ga + gb)
+            grads[r, 1, c] = ga
+            grads[r, 2, c] = gb
+        gverts[r, 0] = i
+        gverts[r, 1] = j
+        gverts[r, 2] = k
+        gverts[r, 3] = -1
+        r += 1
+    rho = 0.0
+    drho = np.zeros((n, dim))
+    if rig:
+        nd = n * dim
+        Ru = np.zeros((m, nd))
+        S = 0.0
+        for kk in range(m):
+            i = edges[kk, 0]
+            j = edges[kk, 1]
+            for c in range(dim):
+                d = x[i, c] - x[j, c]
+                Ru[kk, i * dim + c] = d
+                Ru[kk, j * dim + c] = -d
+                S += d * d
+        lam, V = np.linalg.eigh(Ru.T @ Ru)
+        tcount = dim * (dim + 1) // 2
+        lt = lam[tcount]
+        v = V[:, tcount]
+        rho = max(lt, 0.0) / S
+        for kk in range(m):
+            i = edges[kk, 0]
+            j = edges[kk, 1]
+            w = 0.0
+            for c in range(dim):
+                w += (x[i, c] - x[j, c]) * (v[i * dim + c] - v[j * dim + c])
+            for c in range(dim):
+                dv = v[i * dim + c] - v[j * dim + c]
+                dl = 2.0 * w * dv
+                ds = 2.0 * (x[i, c] - x[j, c])
+                drho[i, c] += (dl * S - lt * ds) / (S * S)
+                drho[j, c] -= (dl * S - lt * ds) / (S * S)
+        vals[r] = rho
+        gverts[r, 0] = -2          # marker: dense rigidity row
+        r += 1
+    for tt in range(tube_ptr.shape[0] - 1):
+        s = 0.0
+        for q in range(tube_ptr[tt], tube_ptr[tt + 1]):
+            k = tube_edges[q]
+            i = edges[k, 0]
+            j = edges[k, 1]
+            L = 0.0
+            for c in range(dim):
+                d = x[i, c] - x[j, c]
+                L += d * d
+            s += math.sqrt(L)
+        vals[r] = s
+        gverts[r, 0] = -3          # marker: tube row
+        r += 1
+    return rho, drho
+
+
+@njit(cache=True)
+def eval_rows_full(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, n_rows):
+    """Values (n_rows,) and dense Jacobian (n_rows, n*dim) of every feasibility row (reference
+    layout of :meth:`FeasibilityRows.evaluate`)."""
+    n, dim = x.shape
+    vals = np.zeros(n_rows)
+    grads = np.zeros((n_rows, 4, dim))
+    gverts = np.full((n_rows, 4), -1, dtype=np.int64)
+    rho, drho = _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gverts)
+    J = np.zeros((n_rows, n * dim))
+    for r in range(n_rows):
+        if gverts[r, 0] == -2:
+            for i in range(n):
+                for c in range(dim):
+                    J[r, i * dim + c] = drho[i, c]
+        elif gverts[r, 0] == -3:
+            pass
+        else:
+            for slot in range(4):
+                v = gverts[r, slot]
+                if v >= 0:
+                    for c in range(dim):
+                        J[r, v * dim + c] += grads[r, slot, c]
+    _tube_jac_full(x, edges, tube_ptr, tube_edges, n_rows - (tube_ptr.shape[0] - 1), J)
+    return vals, J
+
+
+@njit(cache=True)
+def _tube_jac_full(x, edges, tube_ptr, tube_edges, r0, J):
+    n, dim = x.shape
+    for tt in range(tube_ptr.shape[0] - 1):
+        for q in range(tube_ptr[tt], tube_ptr[tt + 1]):
+            k = tube_edges[q]
+            i = edges[k, 0]
+            j = edges[k, 1]
+            L = 0.0
+            for c in range(dim):
+                d = x[i, c] - x[j, c]
+                L += d * d
+            L = math.sqrt(L)
+            for c in range(dim):
+                u = (x[i, c] - x[j, c]) / L
+                J[r0 + tt, i * dim + c] += u
+                J[r0 + tt, j * dim + c] -= u
+
+
+@njit(cache=True)
+def eval_problem(x, z_prev_free, edges, L_ref, pair_v, triples, rig, tube_ptr, tube_edges, n_rows,
+                 keep, colmap, free, nz):
+    """Everything one SQP iteration of the greedy step needs, on the free coordinates.
+
+    Parameters
+    ----------
+    x : (n, dim) current positions (free vertices from the iterate, support vertices fixed)
+    z_prev_free : (n_free, dim) free vertex positions at step j-1 (move rows, 2.27)
+    keep : (n_keep,) kept feasibility rows; colmap : (n*dim,) z index or -1; free : (n_free,)
+
+    Returns
+    -------
+    f : float; g : (nz,); B : (nz, nz); c : (n_keep + n_free,); J : (n_keep + n_free, nz)
+    L : (m,) edge lengths; U : (m, dim) unit edge vectors (for the constraint curvature)
+    """
+    n, dim = x.shape
+    m = edges.shape[0]
+    # objective ---------------------------------------------------------------------------
+    f = 0.0
+    g = np.zeros(nz)
+    B = np.zeros((nz, nz))
+    L = np.zeros(m)
+    U = np.zeros((m, dim))
+    Rf = np.zeros((m, nz))
+    for k in range(m):
+        i = edges[k, 0]
+        j = edges[k, 1]
+        s = 0.0
+        for c in range(dim):
+            d = x[i, c] - x[j, c]
+            s += d * d
+        Lk = math.sqrt(s)
+        L[k] = Lk
+        for c in range(dim):
+            U[k, c] = (x[i, c] - x[j, c]) / Lk
+        res = Lk - L_ref[k]
+        f += res * res
+        for c in range(dim):
+            ci = colmap[i * dim + c]
+            cj = colmap[j * dim + c]
+            if ci >= 0:
+                Rf[k, ci] = U[k, c]
+                g[ci] += 2.0 * res * U[k, c]
+            if cj >= 0:
+                Rf[k, cj] = -U[k, c]
+                g[cj] -= 2.0 * res * U[k, c]
+        w = 2.0 * res / Lk
+        for a in range(dim):
+            for b in range(dim):
+                Kab = w * ((1.0 if a == b else 0.0) - U[k, a] * U[k, b])
+                ia = colmap[i * dim + a]
+                ja = colmap[j * dim + a]
+                ib = colmap[i * dim + b]
+                jb = colmap[j * dim + b]
+                if ia >= 0 and ib >= 0:
+                    B[ia, ib] += Kab
+                if ja >= 0 and jb >= 0:
+                    B[ja, jb] += Kab
+                if ia >= 0 and jb >= 0:
+                    B[ia, jb] -= Kab
+                if ja >= 0 and ib >= 0:
+                    B[ja, ib] -= Kab
+    B += 2.0 * (Rf.T @ Rf)
+    # constraint rows ---------------------------------------------------------------------
+    vals = np.zeros(n_rows)
+    grads = np.zeros((n_rows, 4, dim))
+    gverts = np.full((n_rows, 4), -1, dtype=np.int64)
+    rho, drho = _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gverts)
+    nk = keep.shape[0]
+    nfree = free.shape[0]
+    cvec = np.zeros(nk + nfree)
+    J = np.zeros((nk + nfree, nz))
+    n_tube = tube_ptr.shape[0] - 1
+    r_tube0 = n_rows - n_tube
+    for q in range(nk):
+        r = keep[q]
+        cvec[q] = vals[r]
+        if r >= r_tube0:
+            tt = r - r_tube0
+            for qq in range(tube_ptr[tt], tube_ptr[tt + 1]):
+                k = tube_edges[qq]
+                i = edges[k, 0]
+                j = edges[k, 1]
+                for c in range(dim):
+                    ci = colmap[i * dim + c]
+                    cj = colmap[j * dim + c]
+                    if ci >= 0:
+                        J[q, ci] += U[k, c]
+                    if cj >= 0:
+                        J[q, cj] -= U[k, c]
+        elif gverts[r, 0] == -2:
+            for i in range(n):
+                for c in range(dim):
+                    ci = colmap[i * dim + c]
+                    if ci >= 0:
+                        J[q, ci] = drho[i, c]
+        else:
+            for slot in range(4):
+                v = gverts[r, slot]
+                if v >= 0:
+                    for c in range(dim):
+                        ci = colmap[v * dim + c]
+                        if ci >= 0:
+                            J[q, ci] += grads[r, slot, c]
+    for a in range(nfree):
+        v = free[a]
+        s = 0.0
+        for c in range(dim):
+            d = x[v, c] - z_prev_free[a, c]
+            s += d * d
+            J[nk + a, colmap[v * dim + c]] = 2.0 * d
+        cvec[nk + a] = s
+    return f, g, B, cvec, J, L, U
