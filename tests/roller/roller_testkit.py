@@ -110,3 +110,73 @@ def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, d
             queue += [(j, oo) for oo in out]
             fins.update({j: f for f in fin})
     return fins
+
+
+# ---------------------------------------------------------------------------------------------
+# a running collective (simulator + module processes) with an observer, for integration tests
+
+class LiveCollective:
+    """Context manager: Collective (child processes, test env) + an in-process observer."""
+
+    def __init__(self, robot_name: str, run_dir, env: dict, rtf: float = 0.5,
+                 sim_params: dict | None = None, module_params: dict | None = None):
+        from roller_node.bringup import Collective
+        from truss_kinematics.model import load_robot
+        self.robot = load_robot(robot_name)
+        sp = {'real_time_factor': rtf, 'command_timeout': 2.0, 'markers_every': 100}
+        sp.update(sim_params or {})
+        mp = {'round_timeout': 1.0, 'neighbour_timeout': 0.5}
+        mp.update(module_params or {})
+        self.rtf = rtf
+        self.col = Collective(robot_name, run_dir=run_dir, sim_params=sp, module_params=mp, env=env)
+        self.record = Record()
+        self.ctx = self.node = self.executor = None
+
+    def __enter__(self):
+        import os
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        self.node = make_observer(self.ctx, self.robot, self.record)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        try:
+            self.col.start()
+            self.col.wait_until_up(90.0)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def spin(self, seconds: float, until=None) -> bool:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            if until is not None and until():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return until() if until is not None else True
+
+    def wait_running(self, timeout: float = 90.0) -> None:
+        n = self.robot.n_modules
+        if not self.spin(timeout, lambda: all_running_since(self.record, n, 3)):
+            dead = self.col.poll()
+            raise AssertionError(f'collective not running after {timeout} s (dead: {dead}); last '
+                                 f'statuses: {self.record.status[-n:]}')
+
+    @property
+    def t_sim(self) -> float:
+        return self.record.state[-1][1]
+
+    def __exit__(self, *exc):
+        try:
+            if self.executor is not None:
+                self.executor.shutdown(timeout_sec=1.0)
+            if self.node is not None:
+                self.node.destroy_node()
+            if self.ctx is not None:
+                import rclpy
+                rclpy.try_shutdown(context=self.ctx)
+        finally:
+            self.how = self.col.shutdown()
+        return False

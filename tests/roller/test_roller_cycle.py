@@ -33,7 +33,7 @@ def test_round_buffer_drops_late_duplicate_and_strangers():
     assert b.add(5, 3, PHASE_ESTIMATION, 1, 2 * np.ones(2), cur)
     np.testing.assert_array_equal(b.take((3, PHASE_ESTIMATION, 1)), [[1, 1], [2, 2]])
     assert b.add(5, 3, PHASE_CONTROL, ABORT_ITERATION, np.zeros(0), cur)
-    assert b.aborts == {3: 5}
+    assert b.aborts == {3: (5, ())}
     assert b.latest_cycle == {2: 3, 5: 4}
 
 
@@ -63,6 +63,7 @@ def test_dead_module_neighbours_time_out_and_everyone_aborts():
         out, fin = ms[j].check_timeout(10.2, silent=[dead])
         assert fin and fin[0].result is None and fin[0].reason == f'silent neighbour module_{dead}'
         assert out and out[0].iteration == ABORT_ITERATION
+        np.testing.assert_array_equal(out[0].x, [dead])     # the marker carries the cause
         queue += [(j, o) for o in out]
     # deliver the abort markers: it propagates to every other module within the same cycle
     reasons = {j: f'silent neighbour module_{dead}' for j in nbrs}
@@ -79,6 +80,8 @@ def test_dead_module_neighbours_time_out_and_everyone_aborts():
     assert sorted(reasons) == [j for j in range(12) if j != dead]
     assert all(not ms[j].active for j in reasons)
     assert any('aborted cycle 1' in r for r in reasons.values())
+    # every hold reason names the root cause, also two hops away
+    assert all(f'module_{dead}' in r for r in reasons.values()), reasons
 
 
 def test_round_timeout_without_silence():

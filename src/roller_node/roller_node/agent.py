@@ -72,6 +72,9 @@ class AgentSettings:
     est, ctrl : AdmmParams
         Hyperparameters (``iterations`` inside them is ignored; the budgets above count).
     control : ControlSettings
+    qp_eps, qp_max_iter : float, int
+        OSQP tolerance and iteration cap of the local step when inequality rows are active
+        (0: keep admm_node's defaults).
     """
 
     est_iterations: int = 4
@@ -79,6 +82,8 @@ class AgentSettings:
     est: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     ctrl: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     control: ControlSettings = field(default_factory=ControlSettings)
+    qp_eps: float = 1e-7
+    qp_max_iter: int = 4000
 
 
 @dataclass
@@ -192,6 +197,12 @@ class ModuleAgent:
         prob = control_problem(self.robot, self.module_id, self.x_hat, self.measurement.contact,
                                commands, x_dot_ref, self.settings.control)
         self.ctrl.set_problem(prob)
+        if self.ctrl._qp is not None and self.settings.qp_eps > 0.0:
+            # a looser OSQP than admm_node's default (1e-9, 20000 iterations) keeps one local step
+            # within a few ms when a barrier row is active; the consensus tolerance is 1e-3
+            from admm_node.consensus import _QpStep
+            self.ctrl._qp = _QpStep(self.ctrl._M, prob.G, prob.h, eps=self.settings.qp_eps,
+                                    max_iter=self.settings.qp_max_iter)
         return self.ctrl.x.copy()
 
     def control_step(self, X_nbrs: np.ndarray) -> np.ndarray:

@@ -13,12 +13,14 @@ Messages of past cycles or rounds are dropped (late or duplicate); messages of f
 cycles are buffered. Cycle numbers come from the shared clock (``floor(t / period)``), so every
 module starting at the same tick uses the same number. A cycle is **aborted** (the module holds)
 when a neighbour is silent, a round does not complete in time, a neighbour aborts the same cycle
-(it sends an abort marker, so the whole collective holds within a few message latencies), a
+(it sends an abort marker, so the whole collective holds within a few message latencies; the
+marker carries the ids of the modules that caused the abort -- e.g. the silent one -- and every
+module that aborts because of it passes them on, so each hold reason names the root cause), a
 neighbour we wait for is already in a later cycle, or the module itself must hold (stale measurement, planner
 hold) -- then it starts the cycle only to abort it, so the neighbours hold too.
 
 Outgoing items are :class:`Out` tuples; the node turns them into AdmmExchange messages
-(``iteration = ABORT_ITERATION`` marks an abort).
+(``iteration = ABORT_ITERATION`` marks an abort; its ``x`` holds the cause module ids).
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ ABORT_ITERATION = 2 ** 32 - 1   # iteration value of an abort marker (uint32 max
 
 
 class Out(NamedTuple):
-    """One outgoing ADMM message: ``x`` is empty for an abort marker."""
+    """One outgoing ADMM message; for an abort marker ``x`` holds the cause module ids."""
 
     cycle: int
     phase: int
@@ -71,7 +73,7 @@ class RoundBuffer:
         self.neighbours = tuple(int(j) for j in neighbours)
         self._index = {j: r for r, j in enumerate(self.neighbours)}
         self._store: dict[tuple[int, int, int], dict[int, np.ndarray]] = {}
-        self.aborts: dict[int, int] = {}       # cycle -> first neighbour that aborted it
+        self.aborts: dict[int, tuple] = {}     # cycle -> (first neighbour that aborted it, causes)
         self.dropped = 0
         self.latest_cycle: dict[int, int] = {}   # sender -> latest cycle it sent anything for
 
@@ -90,7 +92,9 @@ class RoundBuffer:
         self.latest_cycle[sender] = max(self.latest_cycle.get(sender, -1), cycle)
         if iteration == ABORT_ITERATION:
             if cycle >= current[0]:
-                self.aborts.setdefault(cycle, sender)
+                xs = np.asarray(x, dtype=float).reshape(-1)
+                causes = tuple(sorted({int(v) for v in xs if np.isfinite(v) and 0 <= v < 2 ** 31}))
+                self.aborts.setdefault(cycle, (sender, causes))
                 return True
             self.dropped += 1
             return False
@@ -212,18 +216,20 @@ class CycleMachine:
         missing = self.buffer.missing(self.key)
         dead = [j for j in missing if j in set(silent)]
         if dead:
-            return self._abort('silent neighbour ' + ', '.join(f'module_{j}' for j in dead), True)
+            return self._abort('silent neighbour ' + ', '.join(f'module_{j}' for j in dead), True,
+                               dead)
         if now_wall - self.waiting_since > self.round_timeout:
             ph = 'estimation' if self.phase == PHASE_ESTIMATION else 'control'
             return self._abort(f'consensus incomplete: no {ph} round {self.iteration} of cycle '
                                f'{self.cycle} from ' + ', '.join(f'module_{j}' for j in missing)
-                               + f' within {self.round_timeout:.2f} s', True)
+                               + f' within {self.round_timeout:.2f} s', True, missing)
         return [], []
 
     # ------------------------------------------------------------------------------------------
-    def _abort(self, reason: str, announce: bool) -> tuple[list[Out], list[Finished]]:
+    def _abort(self, reason: str, announce: bool, causes: Sequence[int] = ()) -> tuple[list[Out], list[Finished]]:
         self.active = False
-        out = [Out(self.cycle, self.phase, ABORT_ITERATION, np.zeros(0))] if announce else []
+        out = [Out(self.cycle, self.phase, ABORT_ITERATION,
+                   np.array(sorted(set(int(c) for c in causes)), dtype=float))] if announce else []
         est_it = self._last_est_iter
         ctrl_it = self.iteration if self.phase == PHASE_CONTROL else 0
         return out, [Finished(self.cycle, None, reason, est_it, ctrl_it)]
@@ -237,8 +243,10 @@ class CycleMachine:
         out: list[Out] = []
         while self.active:
             if self.cycle in self.buffer.aborts:
-                j = self.buffer.aborts[self.cycle]
-                o, f = self._abort(f'neighbour module_{j} aborted cycle {self.cycle}', True)
+                j, causes = self.buffer.aborts[self.cycle]
+                why = (' (cause: ' + ', '.join(f'module_{c}' for c in causes) + ')') if causes else ''
+                o, f = self._abort(f'neighbour module_{j} aborted cycle {self.cycle}{why}', True,
+                                   causes)
                 return out + o, f
             missing = self.buffer.missing(self.key)
             gone = [j for j in missing if self.buffer.latest_cycle.get(j, -1) > self.cycle]

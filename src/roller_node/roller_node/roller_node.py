@@ -258,9 +258,12 @@ class RollerNode(Node):
             self.get_logger().warning(str(exc))
             return
         self._last_task_seq = t.sequence
+        prev = self.cmds.task
         self.cmds.set_task(t)
-        self.get_logger().info(f'task {t.kind_name} accepted (sequence {t.sequence}, target '
-                               f'{t.target}, value {np.round(t.value, 4).tolist()})')
+        if prev is None or (prev.kind, prev.target) != (t.kind, t.target) or \
+                not np.allclose(prev.value, t.value):
+            self.get_logger().info(f'task {t.kind_name} accepted (sequence {t.sequence}, target '
+                                   f'{t.target}, value {np.round(t.value, 4).tolist()})')
 
     def _on_gait(self, msg: GaitSchedule) -> None:
         try:

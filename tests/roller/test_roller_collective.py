@@ -1,0 +1,229 @@
+"""Launch-free integration tests: truss_sim + one roller_node process per module (child processes
+started with roller_node.bringup.Collective from the installed executables)."""
+import os
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+rclpy = pytest.importorskip('rclpy')
+
+from conftest import child_env  # noqa: E402
+from roller_testkit import LiveCollective  # noqa: E402
+
+# sim seconds per wall second: the machine has 2 shared cores; the collective needs wall time per
+# control cycle, so the tests run the simulator slower than real time (override: ROLLER_TEST_RTF)
+RTF = float(os.environ.get('ROLLER_TEST_RTF', '0.4'))
+
+
+def _no_survivors(live):
+    for name, p in live.col.procs.items():
+        assert p.poll() is not None, f'{name} survived'
+
+
+def _violations(robot, states):
+    from truss_kinematics.constraints import violations
+    out = []
+    for st in states:
+        out += violations(robot, st[2], tol=1e-9)
+    return out
+
+
+def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
+    """Teleop vertex 3 at 0.05 m/s +x for 5 s of sim time through module 3 only (its passive
+    module). Tolerances: the vertex ends within 0.06 m of the commanded 0.25 m (start-up transient
+    of the consensus after the command appears: holds until the agents agree), lateral drift below
+    0.02 m, feet within 2 mm, tube lengths within 1e-6 m, no feasibility limit violated, and only
+    module 3 ever receives a teleop message."""
+    from geometry_msgs.msg import Twist
+    from truss_sim import qos, topics
+    with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
+        robot = live.robot
+        live.wait_running()
+        pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
+        live.spin(1.0)
+        n_state0 = len(live.record.state)
+        t0, x0 = live.t_sim, live.record.state[-1][2].copy()
+        msg = Twist()
+        msg.linear.x = 0.05
+        while live.t_sim - t0 < 5.0:
+            pub.publish(msg)
+            live.spin(0.05)
+        pub.publish(Twist())
+        live.spin(1.0)
+        states = live.record.state[n_state0:]
+        x1 = min(states, key=lambda s: abs(s[1] - (t0 + 5.0)))[2]
+        d = x1 - x0
+        assert abs(d[3, 0] - 0.25) < 0.06, d[3]
+        assert np.all(np.abs(d[3, 1:]) < 0.02), d[3]
+        feet = list(robot.support)
+        foot_drift = max(np.abs(s[2][feet] - x0[feet]).max() for s in states)
+        assert foot_drift < 2e-3
+        tubes = np.array([t.length for t in robot.tubes])
+        assert max(np.abs(s[4] - tubes).max() for s in states) < 1e-6
+        assert _violations(robot, states) == []
+        # the vertex moved steadily in the second half of the window: 0.05 m/s +- 0.015
+        mid = [s for s in states if t0 + 2.5 <= s[1] <= t0 + 5.0]
+        v = (mid[-1][2][3, 0] - mid[0][2][3, 0]) / (mid[-1][1] - mid[0][1])
+        assert abs(v - 0.05) < 0.015, v
+        # only module 3 got the command: on the topics and in the module logs
+        assert {i for _, i in live.record.cmd_vel} == {3}
+        logs = {i: (live.col.run_dir / f'module_{i}.log').read_text() for i in range(robot.n_modules)}
+        assert [i for i, t in logs.items() if 'teleop command received' in t] == [3]
+        # other modules moved: vertices 4 and 5 follow (the collective obeys)
+        assert np.abs(d[4]).max() > 0.02 and np.abs(d[5]).max() > 0.02
+    _no_survivors(live)
+
+
+def test_com_velocity_moves_com_until_tip(tmp_path):
+    """Broadcast COM_VELOCITY 0.03 m/s towards the midpoint of support edge 0-1: the centre of
+    mass moves at that velocity (each component within 30 % + 0.003 m/s, fitted over the motion
+    before the tip, after a 2 s transient) until the robot tips over that edge."""
+    from truss_msgs.msg import TaskCommand
+    from truss_sim import qos, topics
+    from roller_node.conversions import sec_to_time
+    with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
+        live.wait_running()
+        pub = live.node.create_publisher(TaskCommand, topics.PLANNER_TASK, qos.QOS_COMMAND)
+        live.spin(1.0)
+        n0 = len(live.record.state)
+        tips0 = live.record.state[-1][7]
+        t0 = live.t_sim
+        seq = 0
+        last = -10.0
+        v_cmd = 0.03 * np.array([np.cos(np.pi / 6), -np.sin(np.pi / 6)])   # normal of edge 0-1
+        while live.record.state[-1][7] == tips0 and live.t_sim - t0 < 40.0:
+            if time.monotonic() - last > 1.0:
+                seq += 1
+                m = TaskCommand()
+                m.header.stamp = sec_to_time(live.t_sim)
+                m.sequence = seq
+                m.kind = TaskCommand.KIND_COM_VELOCITY
+                m.target = -1
+                m.value.x, m.value.y = v_cmd[0], v_cmd[1]
+                pub.publish(m)
+                last = time.monotonic()
+            live.spin(0.05)
+        states = live.record.state[n0:]
+        assert states[-1][7] > tips0, 'no tip within 40 s of sim time'
+        pre = [s for s in states if s[7] == tips0]
+        t = np.array([s[1] for s in pre])
+        com = np.array([s[6] for s in pre])
+        moving = t > t[0] + 2.0                      # skip the consensus transient
+        vx = np.polyfit(t[moving], com[moving, 0], 1)[0]
+        vy = np.polyfit(t[moving], com[moving, 1], 1)[0]
+        assert abs(vx - v_cmd[0]) < 0.3 * abs(v_cmd[0]) + 0.003, (vx, v_cmd)
+        assert abs(vy - v_cmd[1]) < 0.3 * abs(v_cmd[1]) + 0.003, (vy, v_cmd)
+        # it tipped over the commanded edge: vertices 0 and 1 stay on the ground
+        assert {0, 1} <= set(states[-1][5])
+    _no_survivors(live)
+
+
+def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
+    """SIGKILL module 4 while the collective moves (teleop on module 3): its neighbours report
+    'silent neighbour module_4' within 1 s (wall), every module holds, and no motor command after
+    that is non-zero; the true shape stops changing."""
+    from geometry_msgs.msg import Twist
+    from truss_sim import qos, topics
+    with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
+        robot = live.robot
+        live.wait_running()
+        pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
+        msg = Twist()
+        msg.linear.x = 0.05
+        t_end = time.monotonic() + 4.0
+        while time.monotonic() < t_end:
+            pub.publish(msg)
+            live.spin(0.05)
+        assert any(abs(m[3]) > 1e-4 for m in live.record.motor), 'collective was not moving'
+        dead = 4
+        live.col.kill(f'module_{dead}')
+        t_kill = time.monotonic()
+        t_end = t_kill + 4.0
+        while time.monotonic() < t_end:
+            pub.publish(msg)
+            live.spin(0.05)
+        assert live.col.poll() == {f'module_{dead}': -9}
+        rec = live.record
+        nbrs = robot.module_neighbours(dead)
+        for j in nbrs:
+            hits = [s[0] for s in rec.status if s[1] == j and s[0] > t_kill and s[3] == 1
+                    and f'module_{dead}' in s[4]]
+            assert hits, f'module_{j} never reported module_{dead}'
+            assert hits[0] - t_kill < 1.0, (j, hits[0] - t_kill)
+        # every surviving module holds; the time by which all did
+        t_all = 0.0
+        for j in range(robot.n_modules):
+            if j == dead:
+                continue
+            h = [s[0] for s in rec.status if s[1] == j and s[0] > t_kill and s[3] == 1]
+            assert h, f'module_{j} never held'
+            t_all = max(t_all, h[0])
+            assert all(s[3] == 1 for s in rec.status if s[1] == j and s[0] > h[0])
+        assert t_all - t_kill < 1.5
+        after = [m for m in rec.motor if m[0] > t_all]
+        assert after and all(m[3] == 0.0 and m[4] for m in after)
+        late = [s for s in rec.state if s[0] > t_all + 0.5]
+        assert np.abs(late[-1][2] - late[0][2]).max() < 1e-4
+    _no_survivors(live)
+
+
+def test_single_tube_lengthening_an_edge_makes_intermediate_modules_roll(tmp_path):
+    """Fig. 3.8E on the 2D single-tube robot: a gait schedule lengthens tube edge 1 (vertices 1-2)
+    by 0.08 m and shortens tube edge 7 (3-5) by the same, every other edge constant. Material must
+    pass through the tube: the modules at stops 3..6, whose own two edges do not change length,
+    roll by about the same 0.08 m; the modules outside stops 2..7 do not roll."""
+    from truss_msgs.msg import GaitSchedule
+    from truss_sim import qos, topics
+    from truss_sim.core import SimConfig, Simulator
+    from truss_kinematics.model import load_robot
+    from roller_node.conversions import sec_to_time
+    robot = load_robot('single_tube_2d')
+    # target shape from the simulator core: modules at stops 2..7 roll 0.08 m
+    d, T = 0.08, 10.0
+    sim = Simulator(robot, SimConfig(motor_time_constant=0.0, encoder_resolution=0.0,
+                                     relative_position_noise=0.0, support_mode='sliding'))
+    rolling = [m.id for m in robot.modules if 2 <= m.stop <= 7]
+    for _ in range(100):
+        r = sim.step({i: d / T for i in rolling}, T / 100)
+        assert r.accepted, r.reason
+    x_target = sim.state.x
+    L0 = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
+    L1 = np.linalg.norm(x_target[robot.edges[:, 0]] - x_target[robot.edges[:, 1]], axis=1)
+    tube = robot.tubes[0]
+    e_long, e_short = tube.edge_ids[1], tube.edge_ids[7]
+    assert L1[e_long] - L0[e_long] == pytest.approx(d, abs=1e-6)
+    assert L1[e_short] - L0[e_short] == pytest.approx(-d, abs=1e-6)
+    with LiveCollective('single_tube_2d', tmp_path / 'run', child_env(), rtf=RTF) as live:
+        live.wait_running()
+        pub = live.node.create_publisher(GaitSchedule, topics.PLANNER_GAIT, qos.QOS_EVENTS)
+        s0 = live.record.state[-1][3].copy()
+        t_start = live.t_sim + 1.0
+        g = GaitSchedule()
+        g.header.stamp = sec_to_time(t_start)
+        g.header.frame_id = 'world'
+        g.name = 'lengthen_edge_1'
+        g.sequence = 1
+        g.dim, g.n_vertices, g.n_knots = 2, robot.n, 2
+        g.configurations = np.concatenate([robot.x0.reshape(-1), x_target.reshape(-1)]).tolist()
+        g.times = [0.0, T]
+        g.support_size = 2
+        g.support = [0, 1, 0, 1]
+        pub.publish(g)
+        live.spin(600.0, until=lambda: live.t_sim > t_start + T + 4.0)
+        st = live.record.state[-1]
+        ds = st[3] - s0
+        x = st[2]
+        L = np.linalg.norm(x[robot.edges[:, 0]] - x[robot.edges[:, 1]], axis=1)
+        assert L[e_long] - L0[e_long] == pytest.approx(d, abs=0.025)
+        assert L[e_short] - L0[e_short] == pytest.approx(-d, abs=0.025)
+        others = [e for e in range(robot.m) if e not in (e_long, e_short)]
+        assert np.abs(L[others] - L0[others]).max() < 0.02
+        for m in robot.modules:
+            if 3 <= m.stop <= 6:      # intermediate: both own edges keep their length
+                assert ds[m.id] == pytest.approx(d, abs=0.025), (m.id, ds)
+            elif m.stop in (0, 1, 8):
+                assert abs(ds[m.id]) < 0.02, (m.id, ds)
+    _no_survivors(live)
