@@ -48,7 +48,9 @@ def test_bag_to_rrd(tmp_path):
     statuses = [(f'module_{a}', 0.1 * c, c, 1 if (a == 4 and c == 2) else 0,
                  'stale measurement' if (a == 4 and c == 2) else '', 1e-4) for c in range(5)
                 for a in range(12)]
-    admm = [('module_0', c, 1, i, 10.0 ** -i) for c in range(2) for i in range(4)]
+    # module_0 and its neighbour module_1 exchange iterates; diff = 10^-i in one coordinate
+    admm = [(a, c, 1, i, 10.0 ** -i, np.r_[np.zeros(17), (10.0 ** -i) * (a == 'module_1')])
+            for c in range(2) for i in range(4) for a in ('module_0', 'module_1')]
     _write_bag(tmp_path / 'bag', octa, states, statuses, tips=[(1.5, [0, 1, 2], [1, 2, 3])],
                admm=admm)
     (tmp_path / 'run.json').write_text(json.dumps({'robot_file': str(ROBOTS / 'octahedron.yaml'),
@@ -70,6 +72,9 @@ def test_bag_to_rrd(tmp_path):
     for a in range(12):
         assert rows[f'/admm/disagreement/module_{a}'] == 5
     assert rows['/admm/residual/control/module_0'] == 8
+    # module_0 published first: no neighbour iterate yet; module_1 sees module_0's of each round
+    assert rows['/admm/neighbour_diff/control/module_1'] == 8
+    assert rows['/admm/neighbour_diff/control/module_0'] == 0
     assert rows['/events'] == 1 + 2                # one tip, one hold, one resume
 
 

@@ -21,7 +21,9 @@ Entities (timeline ``sim_time``, seconds of the message stamps):
 | ``world/grid`` | LineStrips3D, the triangular grid of support polygons (static) | initial support |
 | ``margins/<kind>`` | Scalars, margin to each feasibility limit (>0 feasible) | /truss/state |
 | ``admm/disagreement/<agent>``, ``admm/control_iterations/<agent>`` | Scalars | /*/status |
-| ``admm/residual/<phase>/<agent>`` | Scalars on timeline ``admm_iteration`` too | /*/admm |
+| ``admm/primal_residual/<agent>`` | Scalars, the agent's final primal residual per cycle | /*/status |
+| ``admm/neighbour_diff/<phase>/<agent>`` | Scalars, max inf-norm difference of the exchanged iterate to the neighbours' of the same round; also on timeline ``admm_iteration`` | /*/admm |
+| ``admm/residual/<phase>/<agent>`` | Scalars, the residual an agent publishes with its iterate (when non-zero) | /*/admm |
 | ``events`` | TextLog: tips and holds | /truss/tip_events, /*/status |
 """
 from __future__ import annotations
@@ -87,7 +89,8 @@ def default_blueprint() -> Any:
             rrb.Vertical(
                 rrb.TimeSeriesView(origin='/margins', name='margins to the limits (> 0 feasible)'),
                 rrb.TimeSeriesView(origin='/admm/disagreement', name='ADMM disagreement'),
-                rrb.TimeSeriesView(origin='/admm/residual', name='ADMM residuals'),
+                rrb.TimeSeriesView(origin='/admm/neighbour_diff', name='ADMM neighbour '
+                                   'differences per round'),
                 rrb.TextLogView(origin='/events', name='tips and holds'),
             ),
             column_shares=[3, 2],
@@ -124,6 +127,14 @@ class RerunLogger:
         self._edge_colours = self._colours()
         self._logged_grid = False
         self._last_support: tuple = ()
+        self._iterates: dict[tuple, dict[str, np.ndarray]] = {}
+        if robot.modules:
+            self._neighbours = {f'module_{m.id}': [f'module_{j}' for j in
+                                                   robot.module_neighbours(m.id)]
+                                for m in robot.modules}
+        else:
+            self._neighbours = {f'vertex_{i}': [f'vertex_{j}' for j in robot.vertex_neighbours(i)]
+                                for i in range(robot.n)}
         rec = recording
         rec.send_blueprint(default_blueprint())
         rr.log('world', rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
@@ -260,6 +271,9 @@ class RerunLogger:
         rr.log(f'admm/disagreement/{agent}', rr.Scalars(float(msg.disagreement)), recording=rec)
         rr.log(f'admm/control_iterations/{agent}', rr.Scalars(float(msg.control_iterations)),
                recording=rec)
+        if float(msg.primal_residual) > 0.0:
+            rr.log(f'admm/primal_residual/{agent}', rr.Scalars(float(msg.primal_residual)),
+                   recording=rec)
         idx = int(agent.split('_')[-1]) if agent.split('_')[-1].isdigit() else -1
         if int(msg.state) == 1:
             if self._holding.get(idx) != msg.reason:
@@ -271,12 +285,31 @@ class RerunLogger:
             rr.log('events', rr.TextLog(f'{agent} running again', level='INFO'), recording=rec)
 
     def log_admm(self, msg: Any) -> None:
+        """Per exchanged iterate: the largest ``||x_i - x_j||_inf`` to the neighbours whose iterate
+        of the same (cycle, phase, iteration) arrived already (``admm/neighbour_diff/...``)."""
         rr, rec = self.rr, self.rec
-        phase = 'estimation' if int(msg.phase) == 0 else 'control'
-        rr.set_time('admm_iteration', sequence=int(msg.iteration), recording=rec)
+        it, cycle, ph = int(msg.iteration), int(msg.cycle), int(msg.phase)
+        if it >= 2 ** 32 - 1:          # abort marker
+            return
+        agent = str(msg.sender)
+        key = (cycle, ph, it)
+        x = np.asarray(msg.x, dtype=float)
+        bucket = self._iterates.setdefault(key, {})
+        bucket[agent] = x
+        if len(self._iterates) > 400:  # keep the recent rounds only
+            for k in sorted(self._iterates)[:200]:
+                del self._iterates[k]
+        diffs = [float(np.max(np.abs(x - bucket[nb]))) for nb in self._neighbours.get(agent, ())
+                 if nb in bucket and bucket[nb].shape == x.shape and x.size]
+        phase = 'estimation' if ph == 0 else 'control'
+        rr.set_time('admm_iteration', sequence=it, recording=rec)
         self._time(_stamp(msg))
-        rr.log(f'admm/residual/{phase}/{msg.sender}',
-               rr.Scalars(max(float(msg.primal_residual), 1e-16)), recording=rec)
+        if diffs:
+            rr.log(f'admm/neighbour_diff/{phase}/{agent}', rr.Scalars(max(max(diffs), 1e-16)),
+                   recording=rec)
+        if float(msg.primal_residual) > 0.0:
+            rr.log(f'admm/residual/{phase}/{agent}', rr.Scalars(float(msg.primal_residual)),
+                   recording=rec)
         rr.reset_time(recording=rec)   # later entities are on sim_time only
 
 
