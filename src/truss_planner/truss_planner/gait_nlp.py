@@ -602,6 +602,14 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
             d = nlp.restore_equalities(z + d, iters=3) - z
         phi_new, f_new, viol_new = _merit(nlp, z + d, rho)
         ratio = (phi - phi_new) / pred
+        if ratio < 0.1:
+            # second-order correction: pull the equalities and active inequalities back
+            d_soc = _soc(nlp, z + d, Jh, Jgs, gs + Jgs @ d, keep)
+            if d_soc is not None:
+                phi_s, f_s, viol_s = _merit(nlp, z + d + d_soc, rho)
+                ratio_s = (phi - phi_s) / pred
+                if ratio_s > ratio:
+                    d, phi_new, f_new, viol_new, ratio = d + d_soc, phi_s, f_s, viol_s, ratio_s
         accepted = ratio >= 1e-4
         if accepted:
             rel = (phi - phi_new) / (1.0 + abs(phi))
@@ -687,3 +695,26 @@ def _finish(d, H, grad, g, Jg, h, Jh, lv0, y):
     lv = float(np.sum(np.maximum(g + Jg @ d, 0.0)) + np.sum(np.abs(h + Jh @ d)))
     qval = float(0.5 * d @ (H @ d) + grad @ d)
     return d, lv0, lv, qval, y
+
+
+def _soc(nlp, z_trial, Jh, Jgs, g_lin, keep):
+    """Second-order correction: least-norm ``A d_c = -c(z + d)`` on the equalities and the
+    inequalities active in the QP (sparse normal equations)."""
+    g, _, _, h, _, _ = nlp.constraints(z_trial, jac=False)
+    act = g_lin > -1e-8
+    rows, vals = [Jh], [h]
+    if np.any(act):
+        rows.append(Jgs[act])
+        vals.append(g[keep][act])
+    A = sp.vstack(rows).tocsr()
+    c = np.concatenate(vals)
+    if A.shape[0] == 0:
+        return None
+    M = (A @ A.T + 1e-10 * sp.identity(A.shape[0])).tocsc()
+    try:
+        y = sp.linalg.spsolve(M, c)
+    except Exception:  # singular normal equations: skip the correction
+        return None
+    if not np.all(np.isfinite(y)):
+        return None
+    return -(A.T @ y)

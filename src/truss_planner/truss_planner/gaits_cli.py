@@ -1,0 +1,135 @@
+"""Recompute the stored gait primitives (sec. 2.7) and their plots: ``python -m truss_planner.gaits_cli``.
+
+Writes ``config/gaits/<name>.yaml`` (loadable with :func:`truss_planner.gait.load_gait`) and
+``config/gaits/index.yaml`` (cost, length ratio, solve time, dissertation values), and PNG plots
+(fig. 2.8-style snapshots, edge lengths per knot) under ``runs/gaits/``. With ``--smoothing`` it
+also runs sec. 2.7.4 (primitives over 1 to 4 rolls, fig. 2.12; the repeating straight-line gait,
+eq. 2.39) through :mod:`truss_planner.smoothing`.
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_v, '1')   # tiny dense kernels: threads only add contention
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+from .gait import (DISSERTATION, GaitPrimitive, gait_dir, gait_specs, length_ratio,  # noqa: E402
+                   optimise_primitive, repo_root, save_gait)
+
+LIBRARY = ('octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll')
+
+
+def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
+    """Snapshots of the primitive (fig. 2.8 style) and its edge lengths per knot."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    X = prim.configurations
+    K = X.shape[0]
+    tips = list(prim.tip_knots)
+    picks = sorted({0, K - 1, *tips, *[t + 1 for t in tips], *(np.linspace(0, K - 1, 5).astype(int).tolist())})
+    ncol = len(picks)
+    fig = plt.figure(figsize=(2.6 * ncol, 6.2))
+    lo = X.reshape(-1, 3).min(axis=0)
+    hi = X.reshape(-1, 3).max(axis=0)
+    span = float((hi - lo).max())
+    for c, k in enumerate(picks):
+        ax = fig.add_subplot(2, ncol, c + 1, projection='3d')
+        for e in prim.edges:
+            p = X[k, e]
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], color='tab:blue', lw=1.2)
+        sup = prim.support[k]
+        ax.scatter(X[k, sup, 0], X[k, sup, 1], X[k, sup, 2], color='k', s=12)
+        for tri in prim.triangles:
+            t = np.vstack([tri, tri[:1]])
+            ax.plot(t[:, 0], t[:, 1], 0 * t[:, 0], color='0.6', lw=0.6)
+        ctr = 0.5 * (lo + hi)
+        ax.set_xlim(ctr[0] - span / 2, ctr[0] + span / 2)
+        ax.set_ylim(ctr[1] - span / 2, ctr[1] + span / 2)
+        ax.set_zlim(0, span)
+        ax.set_title(f'knot {k}' + (' (tip)' if k in tips else ''), fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_zticks([])
+    ax = fig.add_subplot(2, 1, 2)
+    L = prim.lengths()
+    ax.plot(np.arange(K), L, lw=1.0)
+    for t in tips:
+        ax.axvline(t + 0.5, color='k', ls=':', lw=0.8)
+    ax.set_xlabel('knot')
+    ax.set_ylabel('edge length [m]')
+    ax.set_title(f'{prim.name}: cost {prim.cost:.4f} (eq. 2.30), longest/shortest {length_ratio(prim):.2f}')
+    fig.tight_layout()
+    fig.savefig(path_png, dpi=110)
+    plt.close(fig)
+
+
+def _row(prim: GaitPrimitive) -> dict:
+    ref = DISSERTATION.get(prim.name, {})
+    row = {'file': f'{prim.name}.yaml', 'robot': prim.robot, 'rolls': prim.rolls, 'knots': prim.n_knots,
+           'cost': round(float(prim.cost), 6), 'length_ratio': round(length_ratio(prim), 4),
+           'status': prim.info.get('status'), 'iterations': prim.info.get('iterations'),
+           'time_s': round(float(prim.info.get('total_time_s', 0.0)), 3),
+           'max_violation': float(prim.info.get('max_violation', 0.0))}
+    if ref:
+        row['dissertation'] = dict(ref)
+        row['cost_diff_percent'] = round(100.0 * (prim.cost - ref['cost']) / ref['cost'], 2)
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='truss_planner.gaits_cli', description=__doc__.splitlines()[0])
+    ap.add_argument('--only', nargs='*', default=None, help=f'gait names (default: {" ".join(LIBRARY)})')
+    ap.add_argument('--out', default=None, help='gait directory (default config/gaits)')
+    ap.add_argument('--plots', default=None, help='plot directory (default runs/gaits)')
+    ap.add_argument('--smoothing', action='store_true', help='also run sec. 2.7.4 (multi-roll and periodic)')
+    ap.add_argument('--quiet', action='store_true', help='no per-iteration progress')
+    args = ap.parse_args(argv)
+    out = Path(args.out) if args.out else gait_dir()
+    plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
+    out.mkdir(parents=True, exist_ok=True)
+    plots.mkdir(parents=True, exist_ok=True)
+    specs = gait_specs()
+    names = args.only or list(LIBRARY)
+    for nm in names:
+        if nm not in specs:
+            print(f'unknown gait {nm!r}; known: {sorted(specs)}', file=sys.stderr)
+            return 2
+    index_path = out / 'index.yaml'
+    index = {}
+    if index_path.exists():
+        index = yaml.safe_load(index_path.read_text()) or {}
+    t_all = time.perf_counter()
+    for c, nm in enumerate(names):
+        print(f'[{c + 1}/{len(names)}] optimising {nm}: {specs[nm].description}', flush=True)
+        prog = None if args.quiet else (lambda s: print(s, flush=True))
+        prim = optimise_primitive(specs[nm], progress=prog)
+        p = save_gait(prim, out / f'{nm}.yaml')
+        plot_primitive(prim, plots / f'{nm}.png')
+        row = _row(prim)
+        index[nm] = row
+        ref = row.get('dissertation')
+        refs = (f"  (dissertation: cost {ref['cost']}, ratio {ref['ratio']}, {ref['time_s']:.0f} s MATLAB; "
+                f"cost {row['cost_diff_percent']:+.2f} %)") if ref else ''
+        print(f'  -> {p}: cost {prim.cost:.5f}, longest/shortest {row["length_ratio"]:.3f}, '
+              f'{row["iterations"]} it, {row["time_s"]:.2f} s, status {row["status"]}{refs}', flush=True)
+        index_path.write_text('# gait primitives in this directory (written by truss_planner.gaits_cli)\n'
+                              + yaml.safe_dump(index, sort_keys=False))
+    if args.smoothing:
+        from . import smoothing
+        smoothing.main(['--out', str(out), '--plots', str(plots)] + (['--quiet'] if args.quiet else []))
+    print(f'done in {time.perf_counter() - t_all:.1f} s; index {index_path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Smoothing between primitives (sec. 2.7.4): ``python -m truss_planner.smoothing``.
+
+Two studies, both with the optimiser of :mod:`truss_planner.gait` (40 knots per roll):
+
+- primitives over 1 to 4 rolls along the straight pattern of support polygons (each roll keeps the
+  newest vertex of the previous tipping edge), from the symmetric configuration to the symmetric
+  configuration: cost per roll falls with the number of rolls (fig. 2.12);
+- the repeating straight-line gait: start and end are tipping configurations, the start shape is
+  optimised too and the end is its image under the glide reflection that maps a triangle and its
+  tipping edge onto the next ones, with the node correspondence (eq. 2.39 replaces 2.38). Its cost
+  per roll is reported as a fraction of the one-step primitive's (dissertation: octahedron 76 %,
+  K5 everting 51 %, K5 rolling 46 %).
+
+Notation
+--------
+J_p        cost (eq. 2.30) of a primitive over p rolls; J_p / p is the cost per roll (fig. 2.12)
+J_rep      cost of one period (one roll) of the repeating gait (eq. 2.39)
+fraction   J_rep / J_1
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_v, '1')
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import yaml  # noqa: E402
+
+from .gait import (GaitPrimitive, gait_dir, optimise_primitive, repo_root, save_gait,  # noqa: E402
+                   spec_by_name)
+
+__all__ = ['multi_roll', 'repeating_gait', 'smoothing_study', 'DISSERTATION_FRACTION', 'main']
+
+#: Sec. 2.7.4: cost of the repeating gait as a fraction of the one-step primitive.
+DISSERTATION_FRACTION = {'octahedron_roll': 0.76, 'k5_evert': 0.51, 'k5_roll': 0.46}
+
+
+def multi_roll(base: str, rolls: int, progress=None) -> GaitPrimitive:
+    """Primitive over ``rolls`` rolls (symmetric start and end), straight pattern."""
+    return optimise_primitive(spec_by_name(f'{base}@{int(rolls)}') if rolls > 1 else spec_by_name(base),
+                              progress=progress)
+
+
+def repeating_gait(base: str, progress=None) -> GaitPrimitive:
+    """Repeating straight-line gait (eq. 2.39): one period = one roll, tipping start and end."""
+    return optimise_primitive(spec_by_name(f'{base}@periodic'), progress=progress)
+
+
+def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls: int = 4, progress=None,
+                    log=print) -> dict:
+    """Run both studies; returns ``{base: {'per_roll': [J_p/p], 'times': [...], 'repeating': J_rep,
+    'fraction': J_rep/J_1, ...}}`` and the primitives under the key ``'_primitives'``."""
+    out = {}
+    prims = {}
+    for base in bases:
+        per_roll, times, status = [], [], []
+        for p in range(1, max_rolls + 1):
+            t0 = time.perf_counter()
+            prim = multi_roll(base, p, progress)
+            per_roll.append(prim.cost / p)
+            times.append(time.perf_counter() - t0)
+            status.append(prim.info['status'])
+            prims[(base, p)] = prim
+            log(f'  {base}: {p} roll(s): cost {prim.cost:.5f}, per roll {prim.cost / p:.5f}, '
+                f'{prim.info["iterations"]} it, {times[-1]:.2f} s, {prim.info["status"]}')
+        t0 = time.perf_counter()
+        rep = repeating_gait(base, progress)
+        prims[(base, 'repeating')] = rep
+        frac = rep.cost / per_roll[0]
+        log(f'  {base}: repeating gait (eq. 2.39): cost per roll {rep.cost:.5f} = {100 * frac:.1f} % of '
+            f'the one-step primitive (dissertation {100 * DISSERTATION_FRACTION.get(base, float("nan")):.0f} %), '
+            f'{rep.info["iterations"]} it, {time.perf_counter() - t0:.2f} s, {rep.info["status"]}')
+        out[base] = {'per_roll': [round(float(v), 6) for v in per_roll], 'times_s': [round(t, 3) for t in times],
+                     'status': status, 'repeating_cost': round(float(rep.cost), 6),
+                     'repeating_status': rep.info['status'], 'fraction': round(float(frac), 4),
+                     'dissertation_fraction': DISSERTATION_FRACTION.get(base)}
+    out['_primitives'] = prims
+    return out
+
+
+def plot_study(res: dict, path_png) -> None:
+    """Fig. 2.12: cost per roll against the number of rolls, the repeating gait dashed."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for c, (base, r) in enumerate((k, v) for k, v in res.items() if not k.startswith('_')):
+        col = f'C{c}'
+        p = list(range(1, len(r['per_roll']) + 1))
+        ax.plot(p, r['per_roll'], 'o-', color=col, label=f'{base}')
+        ax.axhline(r['repeating_cost'], color=col, ls='--', lw=0.9,
+                   label=f'{base} repeating ({100 * r["fraction"]:.0f} %)')
+    ax.set_xlabel('rolls optimised together')
+    ax.set_ylabel('cost per roll (eq. 2.30)')
+    ax.set_xticks(range(1, 5))
+    ax.set_title('Smoothing over multiple support polygons (fig. 2.12)')
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path_png, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='truss_planner.smoothing', description=__doc__.splitlines()[0])
+    ap.add_argument('--out', default=None, help='gait directory (default config/gaits)')
+    ap.add_argument('--plots', default=None, help='plot directory (default runs/gaits)')
+    ap.add_argument('--bases', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll'])
+    ap.add_argument('--max-rolls', type=int, default=4)
+    ap.add_argument('--quiet', action='store_true')
+    args = ap.parse_args(argv)
+    out = Path(args.out) if args.out else gait_dir()
+    plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
+    out.mkdir(parents=True, exist_ok=True)
+    plots.mkdir(parents=True, exist_ok=True)
+    print('smoothing study (sec. 2.7.4)', flush=True)
+    prog = None if args.quiet else (lambda s: print(s, flush=True))
+    res = smoothing_study(args.bases, args.max_rolls, progress=prog, log=lambda s: print(s, flush=True))
+    prims = res.pop('_primitives')
+    for (base, key), prim in prims.items():
+        if key == 'repeating':
+            save_gait(prim, out / f'{base}_repeating.yaml')
+        else:
+            save_gait(prim, plots / f'{base}_{key}roll.yaml')
+    (out / 'smoothing.yaml').write_text('# sec. 2.7.4 smoothing study (truss_planner.smoothing)\n'
+                                        + yaml.safe_dump(res, sort_keys=False))
+    plot_study(res, plots / 'smoothing_fig2_12.png')
+    print(f'wrote {out / "smoothing.yaml"} and {plots / "smoothing_fig2_12.png"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
