@@ -1,0 +1,219 @@
+"""In-process integration tests of the truss_sim node (private rclpy context, real timer).
+
+A test node commands one module's motor through /module_4/motor_cmd; the encoder (measurement),
+JointState and true state (TrussState) the node publishes must match a replay of the pure core with
+the same command sequence, step by step.
+"""
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+pytestmark = pytest.mark.ros
+
+from conftest import spin_until  # noqa: E402
+
+
+def _imports():
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+    from truss_msgs.msg import ModuleMeasurement, MotorCommand, TipEvent, TrussState, VertexMeasurement
+    from visualization_msgs.msg import MarkerArray
+    return dict(rclpy=rclpy, Parameter=Parameter, QoSProfile=QoSProfile, Reliability=ReliabilityPolicy,
+                Clock=Clock, JointState=JointState, Trigger=Trigger, ModuleMeasurement=ModuleMeasurement,
+                MotorCommand=MotorCommand, TipEvent=TipEvent, TrussState=TrussState,
+                VertexMeasurement=VertexMeasurement, MarkerArray=MarkerArray)
+
+
+def _sim_node(ctx, **params):
+    from rclpy.parameter import Parameter
+    from truss_sim.sim_node import TrussSimNode
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return TrussSimNode(context=ctx, parameter_overrides=overrides)
+
+
+def _deep(m, reliable=True):
+    rel = m['Reliability'].RELIABLE if reliable else m['Reliability'].BEST_EFFORT
+    return m['QoSProfile'](depth=1000, reliability=rel)
+
+
+PARAMS = dict(robot='octahedron', step_rate=50.0, real_time_factor=2.0, seed=3, encoder_noise=0.0,
+              relative_position_noise=0.0, encoder_resolution=1e-4, motor_time_constant=0.1,
+              max_speed=0.2, command_timeout=0.3)
+
+
+def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
+    m = _imports()
+    from truss_kinematics.model import load_robot
+    from truss_sim import qos, topics
+    from truss_sim.conversions import time_from_msg, time_to_msg, truss_state_from_msg
+    from truss_sim.core import SimConfig, Simulator
+
+    sim_node = _sim_node(ros_context, **PARAMS)
+    probe = m['rclpy'].create_node('probe', context=ros_context)
+    states, joints, encoders, clocks = {}, {}, {}, []
+    probe.create_subscription(m['TrussState'], topics.TRUSS_STATE,
+                              lambda msg: states.__setitem__(msg.step, truss_state_from_msg(msg)), _deep(m))
+    probe.create_subscription(m['JointState'], topics.JOINT_STATES,
+                              lambda msg: joints.__setitem__(round(time_from_msg(msg.header.stamp) * 50),
+                                                             msg), _deep(m))
+    probe.create_subscription(m['ModuleMeasurement'], topics.module_topic(4, 'measurement'),
+                              lambda msg: encoders.__setitem__(round(time_from_msg(msg.header.stamp) * 50),
+                                                               msg), _deep(m, reliable=False))
+    pub = probe.create_publisher(m['MotorCommand'], topics.module_topic(4, 'motor_cmd'), qos.QOS_COMMAND)
+    V = 0.15
+
+    def on_clock(msg):
+        t = time_from_msg(msg.clock)
+        clocks.append(t)
+        cmd = m['MotorCommand'](kind=m['MotorCommand'].KIND_ROLLER, motor_id=4)
+        cmd.header.stamp = time_to_msg(t)
+        cmd.velocity = V if 0.2 <= t < 1.0 else 0.0
+        pub.publish(cmd)
+    probe.create_subscription(m['Clock'], topics.CLOCK, on_clock, qos.QOS_CLOCK)
+    ros_executor.add_node(sim_node)
+    ros_executor.add_node(probe)
+    try:
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= 1.6, timeout=120.0)
+        last = sim_node.sim.step_count
+        assert spin_until(ros_executor, lambda: last in states and last in joints, timeout=20.0)
+    finally:
+        ros_executor.remove_node(probe)
+        ros_executor.remove_node(sim_node)
+    assert len(clocks) > 20 and all(b > a for a, b in zip(clocks, clocks[1:]))
+    assert not sim_node.rejections and not sim_node.refusals
+    robot = load_robot('octahedron')
+    k4 = list(sim_node.sim.motor_ids).index(4)
+    steps = sorted(k for k in joints if 1 <= k <= last)
+    vel = {k: joints[k].velocity[4] for k in steps}
+    # which steps applied V: from the first motion until the velocity starts to decay
+    k0 = min(k for k in steps if vel[k] > 0.0)
+    k1 = min(k for k in steps if k > k0 and vel[k] < vel[k - 1] if k - 1 in vel)
+    assert 5 <= k0 < k1 <= last
+    cfg = SimConfig(**{f: PARAMS[f] for f in ('encoder_noise', 'relative_position_noise',
+                                              'encoder_resolution', 'motor_time_constant', 'max_speed')})
+    ref = Simulator(robot, cfg, seed=3)
+    checked = 0
+    for k in range(1, last + 1):
+        res = ref.step({4: V} if k0 <= k < k1 else {}, 0.02)
+        assert res.accepted
+        st = ref.state
+        if k in states:
+            np.testing.assert_allclose(states[k]['x'], st.x, atol=1e-12)
+            np.testing.assert_allclose(states[k]['module_positions'], st.module_positions, atol=1e-12)
+            assert states[k]['time'] == pytest.approx(k * 0.02, abs=1e-9)
+            checked += 1
+        if k in joints:
+            np.testing.assert_allclose(joints[k].position, st.module_positions, atol=1e-12)
+            assert joints[k].velocity[4] == pytest.approx(st.motor_velocities[k4], abs=1e-12)
+            assert list(joints[k].name) == [f'module_{i}' for i in range(robot.n_modules)]
+        if k in encoders:
+            e = encoders[k]
+            assert e.encoder_position == pytest.approx(ref.encoder_positions()[k4], abs=1e-12)
+            assert e.vertex == robot.modules[4].vertex and not e.contact
+            rel = np.array([[v.x, v.y, v.z] for v in e.relative_positions])
+            np.testing.assert_allclose(rel, st.x[list(e.neighbour_vertices)] - st.x[e.vertex], atol=1e-12)
+    assert checked > 40
+    # the motor moved about V * (k1 - k0) * dt, less the lag
+    s4_initial = Simulator(robot, cfg).state.module_positions[4]
+    moved = ref.state.module_positions[4] - s4_initial
+    assert 0.5 * V * (k1 - k0) * 0.02 < moved < V * (k1 - k0) * 0.02 + 1e-9
+    sim_node.destroy_node()
+    probe.destroy_node()
+
+
+def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
+    m = _imports()
+    from truss_sim import qos, topics
+    from truss_sim.conversions import time_to_msg
+
+    sim_node = _sim_node(ros_context, **PARAMS)
+    probe = m['rclpy'].create_node('probe_bad', context=ros_context)
+    MC = m['MotorCommand']
+    pubs = {i: probe.create_publisher(MC, topics.module_topic(i, 'motor_cmd'), qos.QOS_COMMAND)
+            for i in (0, 4, 5)}
+    ros_executor.add_node(sim_node)
+    ros_executor.add_node(probe)
+    try:
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= 0.6, timeout=60.0)
+        now = sim_node.sim.time
+        bad = [(4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=math.nan), 'velocity of motor 4 is NaN'),
+               (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=math.inf), 'velocity of motor 4 is infinite'),
+               (0, MC(kind=MC.KIND_ROLLER, motor_id=0, velocity=0.1), 'module 0 is passive'),
+               (5, MC(kind=MC.KIND_ROLLER, motor_id=77, velocity=0.1), 'unknown module 77'),
+               (5, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1), 'motor_id 4 on the topic of module 5'),
+               (4, MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=4, velocity=0.1), 'is not KIND_ROLLER'),
+               (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1,
+                      header=m['JointState']().header.__class__(stamp=time_to_msg(now - 0.5))), 'stale')]
+        for topic_id, msg, _ in bad:
+            pubs[topic_id].publish(msg)
+        assert spin_until(ros_executor, lambda: len(sim_node.rejections) >= len(bad), timeout=30.0)
+        reasons = [r for _, r in sim_node.rejections]
+        for _, _, expected in bad:
+            assert any(expected in r for r in reasons), (expected, reasons)
+        t_end = sim_node.sim.time + 0.2
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= t_end, timeout=60.0)
+        assert np.all(sim_node.sim.state.motor_velocities == 0.0)    # nothing moved
+        # a valid command without refresh goes stale after command_timeout: target back to 0
+        pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1))
+        k4 = list(sim_node.sim.motor_ids).index(4)
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] > 0.0, timeout=30.0)
+        t_cmd = sim_node.sim.time
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] == 0.0, timeout=60.0)
+        assert sim_node.sim.time - t_cmd == pytest.approx(PARAMS['command_timeout'], abs=0.05)
+    finally:
+        ros_executor.remove_node(probe)
+        ros_executor.remove_node(sim_node)
+        sim_node.destroy_node()
+        probe.destroy_node()
+
+
+def test_reset_service_and_lar_actuators(ros_context, ros_executor):
+    m = _imports()
+    from truss_sim import qos, topics
+    from truss_sim.conversions import truss_state_from_msg
+
+    sim_node = _sim_node(ros_context, robot='octahedron_lar', real_time_factor=4.0, command_timeout=10.0)
+    probe = m['rclpy'].create_node('probe_lar', context=ros_context)
+    MC = m['MotorCommand']
+    got = {}
+    probe.create_subscription(m['VertexMeasurement'], topics.vertex_topic(3, 'measurement'),
+                              lambda msg: got.__setitem__('meas', msg), qos.QOS_SENSOR)
+    probe.create_subscription(m['TrussState'], topics.TRUSS_STATE,
+                              lambda msg: got.__setitem__('state', truss_state_from_msg(msg)), qos.QOS_STATE)
+    probe.create_subscription(m['MarkerArray'], topics.MARKERS,
+                              lambda msg: got.__setitem__('markers', msg), qos.QOS_STATE)
+    pub3 = probe.create_publisher(MC, topics.vertex_topic(3, 'actuator_cmd'), qos.QOS_COMMAND)
+    client = probe.create_client(m['Trigger'], topics.SIM_RESET)
+    ros_executor.add_node(sim_node)
+    ros_executor.add_node(probe)
+    try:
+        assert spin_until(ros_executor, lambda: client.service_is_ready() and 'meas' in got
+                          and 'markers' in got, timeout=60.0)
+        meas = got['meas']
+        assert list(meas.edge_ids) == [3, 5, 6, 7] and len(meas.actuator_lengths) == 4
+        assert 'markers' in got and len(got['markers'].markers) == 4
+        pub3.publish(MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=0, velocity=0.1))   # edge 0: vertex 0's
+        pub3.publish(MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=6, velocity=0.05))  # edge 6 = (3, 1)
+        assert spin_until(ros_executor, lambda: any('edge 0 is owned by vertex 0, not 3' in r
+                                                    for _, r in sim_node.rejections), timeout=30.0)
+        L0 = sim_node.sim.state.edge_lengths[6]
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.edge_lengths[6] > L0 + 0.01, timeout=60.0)
+        t_before = sim_node.sim.time
+        future = client.call_async(m['Trigger'].Request())
+        assert spin_until(ros_executor, future.done, timeout=30.0)
+        assert future.result().success and 'reset' in future.result().message
+        st = sim_node.sim.state
+        assert st.time >= t_before and st.tip_count == 0
+        L_init = np.linalg.norm(sim_node.robot.x0[3] - sim_node.robot.x0[1])
+        assert st.edge_lengths[6] == pytest.approx(L_init, abs=1e-12)
+    finally:
+        ros_executor.remove_node(probe)
+        ros_executor.remove_node(sim_node)
+        sim_node.destroy_node()
+        probe.destroy_node()
