@@ -168,13 +168,13 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
             if L[e] < lim.length_min + inequality_margin:
                 G_rows.append(-R[e])
                 h_rows.append(inequality_gain * (L[e] - lim.length_min))
-        if dim == 3:
-            for v in range(n):
-                if v not in set(int(s) for s in support) and x[v, 2] < ground_margin:
-                    row = np.zeros(nv)
-                    row[v * dim + 2] = -1.0
-                    G_rows.append(row)
-                    h_rows.append(inequality_gain * x[v, 2])
+        up = dim - 1
+        for v in range(n):
+            if v not in set(int(s) for s in support) and x[v, up] < ground_margin:
+                row = np.zeros(nv)
+                row[v * dim + up] = -1.0
+                G_rows.append(row)
+                h_rows.append(inequality_gain * x[v, up])
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
     return solve_qp(H, g, A, b, G, h)

@@ -23,7 +23,7 @@ one global ``x_dot`` (stacked node velocities, row-major ``n*dim``). Each agent 
 - active inequalities ``G_i x_dot <= h_i`` (solved by the OSQP local step), for its own edges and
   vertex: length limits ``R_k x_dot <= gain (L_max - L_k)`` when ``L_k > L_max - margin`` (and the
   mirror image at ``L_min``), ground ``-z_dot_v <= gain z_v`` when a non-foot vertex is within
-  ``margin`` of the ground.
+  ``ground_margin`` of the ground (vertical axis: z in 3D, y in 2D).
 
 The agreed ``x_dot`` is turned into each agent's own command: a LAR vertex commands
 ``L_dot_k = R_k x_dot`` of the edges it owns (``edges[k][0]``); a roller module takes its entry of
@@ -297,11 +297,12 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
                 G_rows.append(-R_rows[r])
                 h_rows.append(g * (L[r] - spec.length_min))
                 g_labels.append(f'length_min[{e}]')
-        if dim == 3 and v not in set(int(s) for s in support) and x[v, 2] < spec.ground_margin:
+        up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
+        if v not in set(int(s) for s in support) and x[v, up] < spec.ground_margin:
             row = np.zeros(nv)
-            row[v * dim + 2] = -1.0
+            row[v * dim + up] = -1.0
             G_rows.append(row)
-            h_rows.append(g * x[v, 2])
+            h_rows.append(g * x[v, up])
             g_labels.append(f'ground[{v}]')
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)

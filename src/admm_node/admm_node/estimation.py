@@ -399,25 +399,31 @@ class DistanceBatch:
         self.max_iter = int(max_iter)
         self.mu = np.full(N, float(mu0))
         self._eye = np.eye(nv)
+        self._fi = self._ci.reshape(N, q * dim)             # flat gather indices
+        self._fj = self._cj.reshape(N, q * dim)
+        self._rows = np.arange(N)[:, None]
+        # selector S[a, q] (dim, nv): +I at the columns of p_I, -I at those of p_J
+        S = np.zeros((N, q, dim, nv))
+        dd = np.arange(dim)[None, None, :]
+        S[self._aa, self._qq, dd, self._ci] += 1.0
+        S[self._aa, self._qq, dd, self._cj] -= 1.0
+        self._S = S
+        self._last = None
 
     def residuals(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals ``e`` (N, q) and unit vectors ``u`` (N, q, dim) at the agents' copies."""
-        Xr = X.reshape(self.N, -1, self.dim)
-        aa = np.arange(self.N)[:, None]
-        d = Xr[aa, self.I] - Xr[aa, self.J]
-        nrm = np.sqrt(np.einsum('aqd,aqd->aq', d, d))
+        d = (X[self._rows, self._fi] - X[self._rows, self._fj]).reshape(self.N, self.q, self.dim)
+        nrm = np.sqrt((d * d).sum(axis=2))
         return nrm - self.L, d / np.maximum(nrm, 1e-12)[:, :, None]
 
     def costs(self, X: np.ndarray) -> np.ndarray:
         """Each agent's distance cost at its own copy, shape (N,)."""
         e, _ = self.residuals(X)
-        return np.einsum('aq,aq->a', self.w, e * e)
+        return (self.w * e * e).sum(axis=1)
 
     def jacobians(self, u: np.ndarray) -> np.ndarray:
-        Je = np.zeros((self.N, self.q, self.nv))
-        Je[self._aa, self._qq, self._ci] = u
-        Je[self._aa, self._qq, self._cj] -= u
-        return Je
+        """Analytic residual Jacobians ``d e / d x`` of every agent, shape (N, q, nv)."""
+        return np.matmul(u[:, :, None, :], self._S)[:, :, 0, :]
 
     def solve(self, X0: np.ndarray, M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """LM steps for every agent: argmin sum w e^2 + 1/2 x^T M x - rhs^T x.
@@ -428,27 +434,34 @@ class DistanceBatch:
         M : ndarray, shape (N, nv, nv)
         rhs : ndarray, shape (N, nv)
         """
-        X = X0.copy()
-
-        def F(Z, e):
-            return (np.einsum('aq,aq->a', self.w, e * e)
-                    + 0.5 * np.einsum('ai,aij,aj->a', Z, M, Z) - np.einsum('ai,ai->a', rhs, Z))
-
-        e, u = self.residuals(X)
-        fx = F(X, e)
+        X = X0
+        if self._last is not None and self._last[0] is X0:
+            e, u = self._last[1], self._last[2]          # residuals of the previous result
+        else:
+            e, u = self.residuals(X)
+        MX = np.matmul(M, X[:, :, None])[:, :, 0]
+        fx = (self.w * e * e).sum(axis=1) + ((0.5 * MX - rhs) * X).sum(axis=1)
         mu = self.mu
-        for _ in range(self.max_iter):
+        for it in range(self.max_iter):
+            if it:
+                MX = np.matmul(M, X[:, :, None])[:, :, 0]
             Je = self.jacobians(u)
             JW = Je * self.w[:, :, None]
-            g = 2.0 * np.einsum('aqi,aq->ai', JW, e) + np.einsum('aij,aj->ai', M, X) - rhs
-            H = 2.0 * np.matmul(JW.transpose(0, 2, 1), Je) + M
+            JWT = JW.transpose(0, 2, 1)
+            g = 2.0 * np.matmul(JWT, e[:, :, None])[:, :, 0] + MX - rhs
+            H = 2.0 * np.matmul(JWT, Je) + M
             pending = np.ones(self.N, dtype=bool)
             for _ in range(6):
                 step = np.linalg.solve(H + mu[:, None, None] * self._eye, g[:, :, None])[:, :, 0]
                 Xt = X - step
                 et, ut = self.residuals(Xt)
-                ft = F(Xt, et)
+                MXt = np.matmul(M, Xt[:, :, None])[:, :, 0]
+                ft = (self.w * et * et).sum(axis=1) + ((0.5 * MXt - rhs) * Xt).sum(axis=1)
                 ok = pending & (ft <= fx + 1e-13 * (1.0 + np.abs(fx)))
+                if ok.all():
+                    X, e, u, fx = Xt, et, ut, ft
+                    mu = np.maximum(mu / 3.0, 1e-9)
+                    break
                 X = np.where(ok[:, None], Xt, X)
                 e = np.where(ok[:, None], et, e)
                 u = np.where(ok[:, None, None], ut, u)
@@ -459,4 +472,5 @@ class DistanceBatch:
                 if not pending.any():
                     break
         self.mu = mu
+        self._last = (X, e, u)
         return X
