@@ -19,7 +19,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'inspect = truss_kinematics.inspect:main',
+            'workspace = truss_kinematics.workspace:main',
         ],
     },
 )

@@ -40,6 +40,31 @@ __all__ = [
 KINDS = ('length_min', 'length_max', 'collision', 'angle', 'rigidity', 'ground', 'move')
 
 
+class _LazyWhere:
+    """List-like view of the ``where`` tuples, built from index arrays only when accessed."""
+
+    def __init__(self, blocks):
+        self._blocks = blocks        # list of (k, q) int arrays, one per family
+        self._list = None
+
+    def _materialise(self):
+        if self._list is None:
+            self._list = [tuple(int(v) for v in row) for blk in self._blocks for row in blk]
+        return self._list
+
+    def __getitem__(self, i):
+        return self._materialise()[i]
+
+    def __len__(self):
+        return sum(len(b) for b in self._blocks)
+
+    def __iter__(self):
+        return iter(self._materialise())
+
+    def __eq__(self, other):
+        return list(self) == list(other)
+
+
 @dataclass
 class ConstraintSet:
     """Stacked constraints ``g(x) <= 0``.
@@ -181,6 +206,7 @@ class _Builder:
     def __init__(self, n: int, dim: int, jacobian: bool):
         self.n, self.dim, self.jac = n, dim, jacobian
         self.g, self.kind, self.where, self.value, self.limit = [], [], [], [], []
+        self.kind_names, self.kind_counts = [], []
         self.rows, self.cols, self.vals = [], [], []
         self.count = 0
 
@@ -196,8 +222,9 @@ class _Builder:
             self.cols.append(cols)
             self.vals.append(grads.reshape(-1))
         self.g.append(np.asarray(g, dtype=float))
-        self.kind.append(np.full(k, kind, dtype=object))
-        self.where.extend(where)
+        self.kind_names.append(kind)
+        self.kind_counts.append(k)
+        self.where.append(np.asarray(where, dtype=int).reshape(k, -1))
         self.value.append(np.asarray(value, dtype=float))
         self.limit.append(np.broadcast_to(np.asarray(limit, dtype=float), (k,)))
         self.count += k
@@ -205,7 +232,7 @@ class _Builder:
     def add_dense(self, kind, g, where, value, limit, grad_full):
         """One row with a dense (n, dim) gradient."""
         verts = np.arange(self.n)[None, :]
-        self.add(kind, g, where, value, limit, verts, grad_full[None])
+        self.add(kind, g, np.zeros((1, 0), dtype=int), value, limit, verts, grad_full[None])
 
     def build(self, sparse: bool) -> ConstraintSet:
         g = np.concatenate(self.g) if self.g else np.zeros(0)
@@ -222,9 +249,10 @@ class _Builder:
                 J = sp.csr_matrix((vals, (rows, cols)), shape=shape)
             else:
                 J = np.zeros(shape)
-                np.add.at(J, (rows, cols), vals)
-        kind = np.concatenate(self.kind) if self.kind else np.zeros(0, dtype=object)
-        return ConstraintSet(g=g, J=J, kind=kind, where=self.where,
+                J[rows, cols] = vals          # (row, col) pairs are unique: a row touches a vertex once
+        kind = np.repeat(np.array(self.kind_names, dtype=object), self.kind_counts) if self.kind_names \
+            else np.zeros(0, dtype=object)
+        return ConstraintSet(g=g, J=J, kind=kind, where=_LazyWhere(self.where),
                              value=np.concatenate(self.value) if self.value else np.zeros(0),
                              limit=np.concatenate(self.limit) if self.limit else np.zeros(0))
 
@@ -236,7 +264,7 @@ def _lengths(b: _Builder, x, edges, lmin, lmax):
     d = x[edges[:, 0]] - x[edges[:, 1]]
     L2 = np.einsum('ij,ij->i', d, d)
     L = np.sqrt(L2)
-    ids = [(int(k),) for k in range(len(edges))]
+    ids = np.arange(len(edges))[:, None]
     grad = np.stack([2.0 * d, -2.0 * d], axis=1)                  # d(L^2)/d(p_i, p_j)
     b.add('length_min', lmin * lmin - L2, ids, L, lmin, edges, -grad)     # eq. 2.11 lower
     b.add('length_max', L2 - lmax * lmax, ids, L, lmax, edges, grad)      # eq. 2.11 upper
@@ -255,8 +283,7 @@ def _collisions(b: _Builder, x, edges, pairs, dmin):
     verts = np.concatenate([e1, e2], axis=1)
     w = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)            # dd/dp = w * n
     grads = -w[:, :, None] * nrm[:, None, :]                      # g = dmin - d
-    where = [(int(p), int(q)) for p, q in pairs]
-    b.add('collision', dmin - d, where, d, dmin, verts, grads)
+    b.add('collision', dmin - d, pairs, d, dmin, verts, grads)
 
 
 def _angles(b: _Builder, x, triples, theta_min_deg):
@@ -273,13 +300,12 @@ def _angles(b: _Builder, x, triples, theta_min_deg):
     grads = np.stack([-(dcu + dcw), dcu, dcw], axis=1)
     cmin = np.cos(np.radians(theta_min_deg))
     ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-    where = [(int(a), int(p), int(q)) for a, p, q in triples]
-    b.add('angle', c - cmin, where, ang, theta_min_deg, triples, grads)
+    b.add('angle', c - cmin, triples, ang, theta_min_deg, triples, grads)
 
 
 def _rigidity(b: _Builder, x, edges, rho_min):
     rho, grad = rigidity_index_gradient(x, edges)                 # eq. 2.17
-    b.add_dense('rigidity', np.array([rho_min - rho]), [()], np.array([rho]), rho_min, -grad)
+    b.add_dense('rigidity', np.array([rho_min - rho]), None, np.array([rho]), rho_min, -grad)
 
 
 def _ground(b: _Builder, x):
@@ -287,14 +313,14 @@ def _ground(b: _Builder, x):
     z = x[:, dim - 1]
     grads = np.zeros((n, 1, dim))
     grads[:, 0, dim - 1] = -1.0
-    b.add('ground', -z, [(int(i),) for i in range(n)], z, 0.0, np.arange(n)[:, None], grads)
+    b.add('ground', -z, np.arange(n)[:, None], z, 0.0, np.arange(n)[:, None], grads)
 
 
 def _move(b: _Builder, x, x_prev, dmove):
     dx = x - x_prev
     d2 = np.einsum('ij,ij->i', dx, dx)                           # eq. 2.19 (squared)
     n = x.shape[0]
-    b.add('move', d2 - dmove * dmove, [(int(i),) for i in range(n)], np.sqrt(d2), dmove,
+    b.add('move', d2 - dmove * dmove, np.arange(n)[:, None], np.sqrt(d2), dmove,
           np.arange(n)[:, None], 2.0 * dx[:, None, :])
 
 
