@@ -140,3 +140,21 @@ def test_manipulability_two_link():
     J = J_L(r.x0, r.edges, r.support)[10:12]
     assert mu == pytest.approx(np.sqrt(np.linalg.det(J @ J.T)))
     assert mu > 0.0
+
+
+@pytest.mark.parametrize('name', ISO)
+def test_moving_one_module_exchanges_length(name):
+    # DESIGN.md: moving module m by ds lengthens the edge behind it and shortens the edge ahead
+    r = robot(name)
+    s = iso.module_positions(r, r.x0)
+    L0 = iso.edge_lengths_from_modules(r, s)
+    for mod in r.active_modules:
+        s2 = s.copy()
+        s2[mod] += 0.01
+        dL = iso.edge_lengths_from_modules(r, s2) - L0
+        behind, ahead = r.module_edge_ids(mod)
+        expect = np.zeros(r.m)
+        expect[behind] = 0.01
+        expect[ahead] = -0.01
+        np.testing.assert_allclose(dL, expect, atol=1e-12)
+        np.testing.assert_allclose(dL, iso.B_matrix(r).T @ (s2 - s), atol=1e-12)      # eq. 3.14
