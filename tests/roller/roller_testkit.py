@@ -72,8 +72,10 @@ def all_running_since(record: Record, n_modules: int, k: int = 3) -> bool:
 # ---------------------------------------------------------------------------------------------
 # in-process network of CycleMachines (pure; no ROS)
 
-def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp: float = 0.0):
-    """Noise-free measurement of one module in shape ``x`` (n, dim)."""
+def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp: float = 0.0,
+                      noise: float = 0.0, rng=None):
+    """Measurement of one module in shape ``x`` (n, dim); Gaussian noise of std ``noise`` [m]
+    on each relative-position coordinate (noise-free by default)."""
     from roller_node.agent import Measurement
     from truss_kinematics.isoperimetric import module_positions
     v = robot.modules[module_id].vertex
@@ -83,11 +85,14 @@ def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp:
         nb.append(b if a == v else a)
     sup = robot.support if support is None else support
     s = module_positions(robot, x)[module_id]
-    return Measurement(stamp, float(s), tuple(nb), x[nb] - x[v], v in set(sup))
+    rel = x[nb] - x[v]
+    if noise > 0.0:
+        rel = rel + noise * rng.standard_normal(rel.shape)
+    return Measurement(stamp, float(s), tuple(nb), rel, v in set(sup))
 
 
 def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, drop=(),
-                      now_wall: float = 0.0, x_dot_ref=None):
+                      now_wall: float = 0.0, x_dot_ref=None, noise: float = 0.0):
     """One synchronous cycle of all machines with messages delivered in random order.
 
     ``drop``: module ids whose outgoing messages are lost (a dead module). Returns the dict
@@ -96,7 +101,7 @@ def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, d
     commands = commands or {}
     queue, fins = [], {}
     for i in rng.permutation(len(machines)):
-        out, fin = machines[i].start(cycle, exact_measurement(robot, int(i), x), now_wall,
+        out, fin = machines[i].start(cycle, exact_measurement(robot, int(i), x, noise=noise, rng=rng), now_wall,
                                      commands.get(int(i), ()), x_dot_ref)
         queue += [(int(i), o) for o in out]
         fins.update({int(i): f for f in fin})

@@ -14,7 +14,7 @@ def _task(kind, target=-1, value=(0.0, 0.0, 0.0), stamp=0.0, duration=0.0, seq=1
 
 
 def test_teleop_expires_and_is_only_for_own_vertex():
-    c = CommandState(vertex=3, teleop_timeout=0.5)
+    c = CommandState(vertex=3, teleop_timeout=0.5, accel=0.0)
     c.set_teleop(np.array([0.05, 0.0, 0.0]), now=10.0, contact=False)
     a = c.active(10.4, X, contact=False)
     assert [(k.kind, k.vertex) for k in a.commands] == [('teleop', 3)]
@@ -30,7 +30,7 @@ def test_teleop_of_a_foot_rejected():
 
 
 def test_planner_tasks():
-    c = CommandState(vertex=1, v_max=0.1)
+    c = CommandState(vertex=1, v_max=0.1, accel=0.0)
     c.set_task(_task(TASK_HOLD))
     assert c.active(1.0, X, False).hold_reason == 'planner hold (task sequence 1)'
     c.set_task(_task(TASK_COM_VELOCITY, value=(0.01, 0.0, 0.0), stamp=0.0, duration=2.0, seq=2))
@@ -55,3 +55,33 @@ def test_gait_reference_with_position_feedback():
     # x_ref(1) = [[0, .5], [1, .5]], dx_ref/dt = [0, .5]; x_dot_ref = dx + 2 (x_ref - x_hat)
     np.testing.assert_allclose(a.x_dot_ref, [[0.0, 0.7], [0.0, 0.5]])
     assert a.sources == ['gait g']
+
+
+def test_teleop_ramps_up_and_down_with_the_acceleration_limit():
+    c = CommandState(vertex=3, teleop_timeout=0.5, accel=0.05)
+    vals = []
+    for k in range(30):                       # 10 Hz cycles; teleop sent for the first 1.5 s
+        t = 0.1 * k
+        if t < 1.5:
+            c.set_teleop(np.array([0.05, 0.0, 0.0]), now=t, contact=False)
+        a = c.active(t, X, contact=False)
+        vals.append(a.commands[0].value[0] if a.commands else None)
+    assert vals[0] == 0.0                              # first cycle: ramp starts at 0
+    np.testing.assert_allclose(vals[1:10], 0.005 * np.arange(1, 10))   # 0.05 m/s^2 * 0.1 s
+    assert vals[10:15] == pytest.approx([0.05] * 5)
+    # after the timeout (t > 1.9) it ramps down to 0, then the constraint is dropped
+    down = [v for v in vals[20:] if v is not None]
+    assert down and all(np.diff(down) < 0) and vals[-1] is None
+
+
+def test_task_ramp_is_deterministic_from_the_stamp():
+    a, b = CommandState(vertex=1, accel=0.05), CommandState(vertex=4, accel=0.05)
+    t = _task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=2.0, seq=1)
+    a.set_task(t)
+    b.set_task(t)
+    b.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=2.5, seq=2))   # repeated
+    va = a.active(2.3, X, False).commands[0].value
+    vb = b.active(2.3, X, False).commands[0].value
+    np.testing.assert_allclose(va, [0.015, 0.0, 0.0])   # 0.05 m/s^2 * 0.3 s
+    np.testing.assert_allclose(vb, va)
+    np.testing.assert_allclose(a.active(9.0, X, False).commands[0].value, [0.03, 0.0, 0.0])

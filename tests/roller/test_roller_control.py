@@ -154,3 +154,20 @@ def test_network_cycles_warm_start_agree_and_track():
         x = x + 0.1 * x_dot
     assert max(dis[15:]) < 1e-3
     assert dis[0] > 1e-3          # the transient is real: cold start of a new command
+
+
+def test_lean_agent_step_equals_admm_node_agent_step():
+    """The lean control-loop step is the same iteration as admm_node.consensus.Agent.step."""
+    from admm_node.consensus import Agent
+    from roller_node.agent import LeanAgent
+    robot = load_robot('octahedron')
+    rng = np.random.default_rng(5)
+    prob = control_problem(robot, 3, robot.x0, False, [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))])
+    a, b = Agent(prob, 3, P), LeanAgent(prob, 3, P)
+    for _ in range(20):
+        X = rng.standard_normal((3, prob.nv))
+        a.step(X)
+        b.step(X)
+        np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(b.p, a.p, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(b.r, a.r, rtol=1e-12, atol=1e-14)

@@ -35,7 +35,7 @@ from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
 
-__all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent']
+__all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'LeanAgent']
 
 
 @dataclass(frozen=True)
@@ -77,8 +77,8 @@ class AgentSettings:
         (0: keep admm_node's defaults).
     """
 
-    est_iterations: int = 4
-    ctrl_iterations: int = 12
+    est_iterations: int = 2
+    ctrl_iterations: int = 8
     est: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     ctrl: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     control: ControlSettings = field(default_factory=ControlSettings)
@@ -111,6 +111,34 @@ class CycleResult:
     disagreement: float
     primal: float
     est_disagreement: float = 0.0
+
+
+class LeanAgent(Agent):
+    """:class:`admm_node.consensus.Agent` with a lean closed-form step for the control loop.
+
+    Same iteration (eqs. 4.15-4.17 with the corrected closed form of admm_node.consensus), without
+    the input checks and the per-iteration residuals (the node checks its inputs at the topic
+    boundary and measures the disagreement itself at the end of the cycle): about 20 us instead
+    of 0.7 ms per step for the octahedron. Steps with an active inequality row (OSQP local QP) or
+    a custom local solver use the base implementation.
+    """
+
+    def step(self, x_neighbours: np.ndarray):  # type: ignore[override]
+        if self._qp is not None or self.local_solver is not None:
+            return super().step(x_neighbours)
+        a_p, a_r, d = self.params.alpha_p, self.params.alpha_r, self.degree
+        x_old = self.x
+        nbr_sum = x_neighbours.sum(axis=0)
+        self.p = self.p + a_p * (d * x_old - nbr_sum)                              # (4.15)
+        A = self.problem.A
+        if self.r.size:
+            self.r = self.r + a_r * (A @ x_old - self.problem.b)                   # (4.16)
+            rhs = self._c - self.p - A.T @ self.r + a_p * (d * x_old + nbr_sum)    # (4.17)
+        else:
+            rhs = self._c - self.p + a_p * (d * x_old + nbr_sum)
+        self.x = self._M_inv @ rhs
+        self.iteration += 1
+        return None
 
 
 def _disagreement(x: np.ndarray, X: np.ndarray) -> float:
@@ -147,8 +175,8 @@ class ModuleAgent:
         self.x_hat = np.array(robot.x0, dtype=float)
         # the estimation agent starts from the robot file's shape, control from rest
         first = relative_position_problem(n, dim, self.vertex, [], np.zeros((0, dim)))
-        self.est = Agent(first, self.degree, settings.est, x0=self.x_hat.reshape(-1))
-        self.ctrl = Agent(self._idle_control_problem(), self.degree, settings.ctrl)
+        self.est = LeanAgent(first, self.degree, settings.est, x0=self.x_hat.reshape(-1))
+        self.ctrl = LeanAgent(self._idle_control_problem(), self.degree, settings.ctrl)
         self.anchor: np.ndarray | None = None       # own foot position while in contact
         self._first_cycle = True
         self.measurement: Measurement | None = None

@@ -11,6 +11,13 @@ reference velocity for the tracking cost (gait schedules), and a hold reason (pl
   NODE_POSITION -> ``x_dot_target = (p - x_hat_target) / remaining``, capped at ``v_max``; HOLD ->
   hold; each until its duration ends (0 = until replaced);
 - gait: ``x_dot_ref = dx_ref/dt + k_gait (x_ref(t) - x_hat)`` (piecewise-linear knots).
+
+Velocity commands are ramped with the acceleration limit ``accel`` (m/s^2): a step of the
+commanded velocity would change the consensus problem abruptly, and the warm-started ADMM needs
+several cycles to agree again (the modules hold meanwhile); a ramp keeps the agents in agreement.
+Teleop ramps up and down (its module alone holds it); a planner task ramps up from its first
+stamp, deterministically, so every module that received it holds the same value; a task that
+ends or is replaced is dropped at once (that change makes the collective hold until it agrees).
 """
 from __future__ import annotations
 
@@ -49,13 +56,19 @@ class CommandState:
         Largest commanded vertex speed [m/s].
     gait_gain : float
         Position gain of the gait tracking reference [1/s].
+    accel : float
+        Acceleration limit of the velocity commands [m/s^2] (0: no ramp).
     """
 
     vertex: int
     teleop_timeout: float = 0.5
     v_max: float = 0.1
     gait_gain: float = 1.0
+    accel: float = 0.05
     teleop: np.ndarray | None = None
+    _teleop_applied: np.ndarray | None = None
+    _teleop_applied_t: float = 0.0
+    _task_ramp_start: float | None = None
     teleop_time: float = -np.inf
     task: TaskData | None = None
     gait: GaitData | None = None
@@ -75,7 +88,44 @@ class CommandState:
         self.teleop_time = now
 
     def set_task(self, task: TaskData) -> None:
+        prev = self.task
+        same = (prev is not None and (prev.kind, prev.target) == (task.kind, task.target)
+                and np.allclose(prev.value, task.value))
+        if not same:
+            self._task_ramp_start = task.stamp
         self.task = task
+
+    def _ramp_factor(self, v: np.ndarray, now: float) -> float:
+        speed = float(np.linalg.norm(v))
+        if self.accel <= 0.0 or speed == 0.0 or self._task_ramp_start is None:
+            return 1.0
+        return float(min(1.0, max(0.0, now - self._task_ramp_start) * self.accel / speed))
+
+    def _teleop_value(self, now: float, contact: bool) -> np.ndarray | None:
+        target = self.teleop if (self.teleop_active(now) and not contact) else None
+        prev = self._teleop_applied
+        if target is None and prev is None:
+            return None
+        if contact:
+            self._teleop_applied = None
+            return None
+        goal = np.zeros_like(prev) if target is None else target
+        if prev is None:
+            prev = np.zeros_like(goal)
+            self._teleop_applied_t = now
+        if self.accel > 0.0:
+            dv = goal - prev
+            lim = self.accel * max(0.0, now - self._teleop_applied_t)
+            n = float(np.linalg.norm(dv))
+            new = goal if n <= lim else prev + dv * (lim / n)
+        else:
+            new = goal.copy()
+        self._teleop_applied_t = now
+        if target is None and not np.any(new):
+            self._teleop_applied = None
+            return None
+        self._teleop_applied = new
+        return new.copy()
 
     def set_gait(self, gait: GaitData) -> None:
         self.gait = gait
@@ -87,8 +137,9 @@ class CommandState:
         """The commands to hold in the cycle starting at ``now`` (node clock, seconds)."""
         cmds: list[VertexCommand] = []
         sources: list[str] = []
-        if self.teleop_active(now) and not contact:
-            cmds.append(VertexCommand('teleop', self.vertex, self.teleop.copy()))
+        tv = self._teleop_value(now, contact)
+        if tv is not None:
+            cmds.append(VertexCommand('teleop', self.vertex, tv))
             sources.append('teleop')
         hold = ''
         t = self.task
@@ -98,10 +149,10 @@ class CommandState:
             if t.kind == TASK_HOLD:
                 hold = f'planner hold (task sequence {t.sequence})'
             elif t.kind == TASK_COM_VELOCITY:
-                cmds.append(VertexCommand('com', -1, t.value.copy()))
+                cmds.append(VertexCommand('com', -1, t.value * self._ramp_factor(t.value, now)))
                 sources.append('task COM_VELOCITY')
             elif t.kind == TASK_NODE_VELOCITY:
-                cmds.append(VertexCommand('node', t.target, t.value.copy()))
+                cmds.append(VertexCommand('node', t.target, t.value * self._ramp_factor(t.value, now)))
                 sources.append(f'task NODE_VELOCITY {t.target}')
             elif t.kind == TASK_NODE_POSITION:
                 remaining = max(t.stamp + t.duration - now, 1e-3)

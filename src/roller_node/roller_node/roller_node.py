@@ -75,8 +75,8 @@ PARAMS = {
                                            read_only=True)),
     'module_id': (0, _int('this module id (tube by tube, stop by stop)', 0, 100000, read_only=True)),
     'cycle_rate': (10.0, _fp('control cycle rate on the node clock [Hz]', 0.1, 200.0)),
-    'est_iterations': (4, _int('ADMM estimation rounds per cycle', 0, 1000)),
-    'ctrl_iterations': (12, _int('ADMM control rounds per cycle', 1, 1000)),
+    'est_iterations': (2, _int('ADMM estimation rounds per cycle', 0, 1000)),
+    'ctrl_iterations': (8, _int('ADMM control rounds per cycle', 1, 1000)),
     'est_alpha_p': (0.3, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
     'est_alpha_r': (3.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
     'ctrl_alpha_p': (0.3, _fp('control consensus penalty alpha_p', 1e-6, 1e6)),
@@ -96,6 +96,7 @@ PARAMS = {
     'w_edge': (1.0, _fp('weight of ||R x_dot||^2 (eq. 4.23)', 0.0, 1e6)),
     'w_edge_tracking': (0.01, _fp('weight of ||R x_dot||^2 while tracking a gait', 0.0, 1e6)),
     'w_track': (1.0, _fp('weight of the gait tracking term', 0.0, 1e6)),
+    'command_accel': (0.05, _fp('acceleration limit (ramp) of commanded velocities [m/s^2]; 0: none', 0.0, 100.0)),
     'gait_gain': (1.0, _fp('gait position gain [1/s]', 0.0, 100.0)),
     'executor': ('single', ParameterDescriptor(
         description="'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor; "
@@ -143,7 +144,8 @@ class RollerNode(Node):
                                    disagreement_tol=gp('consensus_tol'),
                                    neighbours=self.agent.neighbours)
         self.cmds = CommandState(vertex=self.module.vertex, teleop_timeout=gp('teleop_timeout'),
-                                 v_max=gp('max_vertex_speed'), gait_gain=gp('gait_gain'))
+                                 v_max=gp('max_vertex_speed'), gait_gain=gp('gait_gain'),
+                                 accel=gp('command_accel'))
         self.pid = Pid(PidGains(kp=gp('pid_kp'), ki=gp('pid_ki'), kd=gp('pid_kd'),
                                 u_max=gp('max_speed'), tau_d=gp('pid_tau_d')))
         self._v_max = gp('max_vertex_speed')
