@@ -129,3 +129,23 @@ def test_live_viewer_node_logs_published_state(ros_context, tmp_path):
     rows = _rows_per_entity(rrd)
     assert rows['/world/com'] == 5 and rows['/world/truss/edges'] == 5
     assert rows['/admm/disagreement/module_5'] == 5
+
+
+def test_bag_to_rrd_with_precomputed_margins(tmp_path):
+    """The demo passes the analyser's margin history instead of recomputing it: same rows."""
+    from test_demo_analyze import _write_bag
+    from truss_kinematics.model import load_robot
+    from truss_sim.analyze import analyze_run
+    from truss_sim.rerun_log import bag_to_rrd
+    octa = load_robot(ROBOTS / 'octahedron.yaml')
+    T = 9
+    states = [(0.5 * k, octa.x0 + np.array([0.03 * k, 0.0, 0.0]), (0, 1, 2)) for k in range(T)]
+    _write_bag(tmp_path / 'bag', octa, states, [], [])
+    s = analyze_run(tmp_path, robot=str(ROBOTS / 'octahedron.yaml'), plots=False)
+    out = bag_to_rrd(tmp_path, robot=str(ROBOTS / 'octahedron.yaml'),
+                     margin_history=s['_history'])
+    rows = _rows_per_entity(out)
+    for kind in ('length_min', 'length_max', 'collision', 'angle', 'rigidity', 'ground',
+                 'tube_length'):
+        assert rows[f'/margins/{kind}'] == T, (kind, rows)
+    assert rows['/world/com'] == T

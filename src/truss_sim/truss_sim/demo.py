@@ -466,7 +466,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
         return 1
     summary = analyze_run(run, robot=str(robot_path),
                           goal=None if goal is None else goal.tolist())
-    rrd = bag_to_rrd(run, robot=str(robot_path))
+    rrd = bag_to_rrd(run, robot=str(robot_path), margin_history=summary.get('_history'))
     print()
     print(format_summary(summary))
     print()

@@ -39,7 +39,7 @@ import numpy as np
 
 from truss_sim import topics
 
-__all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'default_blueprint', 'triangular_grid', 'main']
+__all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'default_blueprint', 'log_margin_history', 'triangular_grid', 'main']
 
 _AGENT_RE = re.compile(r'^/(module|vertex)_(\d+)/(status|admm)$')
 _TUBE_COLOURS = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
@@ -338,9 +338,25 @@ def open_stream(name: str, file: str | Path | None = None, spawn: bool = False,
     return rec
 
 
+def log_margin_history(rec: Any, history: dict) -> None:
+    """Send precomputed margin series (``analyze.summarize(...)['_history']``) as columns."""
+    import rerun as rr
+    t = np.asarray(history['t'], dtype=float)
+    for kind in history['kinds']:
+        y = np.asarray(history[kind], dtype=float)
+        if len(y) == len(t) and len(t):
+            rr.send_columns(f'margins/{kind}', indexes=[rr.TimeColumn('sim_time', duration=t)],
+                            columns=rr.Scalars.columns(scalars=y), recording=rec)
+
+
 def bag_to_rrd(run: str | Path, out: str | Path | None = None, robot: str | None = None,
-               spawn: bool = False, serve: bool = False, margins: bool = True) -> Path:
-    """Convert a run folder's bag into a Rerun recording; return the .rrd path."""
+               spawn: bool = False, serve: bool = False, margins: bool = True,
+               margin_history: dict | None = None) -> Path:
+    """Convert a run folder's bag into a Rerun recording; return the .rrd path.
+
+    ``margin_history``: margins already computed by :func:`truss_sim.analyze.summarize` (its
+    ``'_history'``); they are sent as columns instead of being recomputed per state.
+    """
     import rerun as rr
     from truss_sim.analyze import resolve_robot
     from truss_sim.bag import bag_topics, read_messages
@@ -360,7 +376,9 @@ def bag_to_rrd(run: str | Path, out: str | Path | None = None, robot: str | None
         goal = json.loads((folder / 'run.json').read_text()).get('goal')
     rec = open_stream(f'trussbot_{folder.name}', file=None if serve else out,
                       spawn=spawn, serve=serve)
-    logger = RerunLogger(rob, rec, margins=margins, goal=goal)
+    logger = RerunLogger(rob, rec, margins=margins and margin_history is None, goal=goal)
+    if margins and margin_history is not None:
+        log_margin_history(rec, margin_history)
     wanted = [t for t in info if t in (topics.TRUSS_STATE, topics.TIP_EVENTS, topics.PLANNER_GAIT,
                                        topics.PLANNER_GOAL) or _AGENT_RE.match(t)]
     for bm in read_messages(bag, wanted):
