@@ -160,14 +160,15 @@ def test_nominal_length_objective_pulls_to_nominal_shape():
     c = planner.com(x)[:2]
     np.testing.assert_allclose(c, planner.com(robot.x0)[:2], atol=1e-12)
     J_prev = planner.objective_value(x, x)
+    J_start = J_prev
     assert J_prev > 1e-3
     for _ in range(15):
         st = planner.step(x, robot.support, c)
         assert st.success, st.message
         J = planner.objective_value(st.x, x)
-        assert J <= J_prev - 1e-12 or J < 1e-12
+        assert J <= J_prev + 1e-9            # never increases (beyond the solver tolerance)
         J_prev, x = J, st.x
-    assert J_prev < 1e-8
+    assert J_prev < 1e-8 < J_start
     np.testing.assert_allclose(planner.com(x)[:2], c, atol=1e-7)
 
 

@@ -292,8 +292,8 @@ class GreedyStep:
     Attributes
     ----------
     status : str
-        ``'solved'`` (accepted), ``'infeasible'`` (no feasible step: the linearised constraints
-        are inconsistent), ``'violates_limits'`` (the solver's point fails the independent check
+        ``'solved'`` (accepted), ``'feasible'`` (accepted: feasible, but the SQP iteration limit
+        came before optimality was certified), ``'infeasible'`` (no feasible step found), ``'violates_limits'`` (the solver's point fails the independent check
         with the true limits), or the solver's ``'max_iter'`` / ``'stalled'``.
     x : ndarray, shape (n, dim)
         The new configuration (before any roll) when solved; otherwise ``x_prev`` unchanged.
@@ -317,7 +317,9 @@ class GreedyStep:
 
     @property
     def success(self) -> bool:
-        return self.status == 'solved'
+        """The step is accepted (``'solved'``, or ``'feasible'``: every constraint holds but the
+        SQP hit its iteration limit before certifying optimality)."""
+        return self.status in ('solved', 'feasible')
 
 
 class _SupportProblem:
@@ -474,11 +476,12 @@ class _SupportProblem:
             kargs = planner.kernel_args
 
             def evaluate(z):
-                if cache['z'] is not None and np.array_equal(z, cache['z']):
+                key = z.tobytes()
+                if key == cache['z']:
                     return cache['out']          # fun and cons at the same point: one evaluation
                 out = eval_problem(to_x(z), zp_free, rows.edges, L_ref, kargs[0], kargs[1], kargs[2], kargs[3],
                                    kargs[4], kargs[5], self.keep, self._colmap, self.free, nz)
-                cache['z'], cache['out'] = np.array(z, dtype=float), out     # a copy: callers may reuse z
+                cache['z'], cache['out'] = key, out      # keyed by value: callers may reuse z's buffer
                 return out
 
             def fun(z):
@@ -546,11 +549,20 @@ class _SupportProblem:
         lin_hi = np.concatenate([np.full(self.n_ground, np.inf), com_rhs])
         d_move = robot.limits.move_max
         box = (z_prev - d_move, z_prev + d_move)         # the box around the move ball (2.27)
-        z0 = z_prev
+        res = None
         if planner.predictor and self._last is not None and np.array_equal(self._last[0], x_prev):
-            z0 = z_prev + self._last[1]              # continue the last step (smooth motion)
-        res = self.sqp.solve(z0, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi, hess_c=hess_c,
-                             bounds=box)
+            # continue the last step (smooth motion); on failure retry from x_prev
+            res = self.sqp.solve(z_prev + self._last[1], fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
+                                 hess_c=hess_c, bounds=box)
+            if not res.success:
+                first = res
+                res = self.sqp.solve(z_prev, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
+                                     hess_c=hess_c, bounds=box)
+                res.iterations += first.iterations
+                res.qp_iterations += first.qp_iterations
+        if res is None:
+            res = self.sqp.solve(z_prev, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi, hess_c=hess_c,
+                                 bounds=box)
         x_new = to_x(res.z)
         # acceptance check with the *true* limits (no margin) at the returned point
         c = res.c
@@ -560,11 +572,16 @@ class _SupportProblem:
         max_viol = float(max(viol.max(initial=0.0), ground))
         com_err = float(np.max(np.abs(planner.M[:dim - 1] @ x_new.reshape(-1) - target), initial=0.0))
         status, message = res.status, res.message
-        if res.success and (max_viol > 0.0 or com_err > planner.com_tol):
+        if status in ('max_iter', 'stalled') and res.max_violation <= planner.settings.feas_tol:
+            # feasible but optimality not certified within the iteration limit: accepted as a
+            # feasible step (reported as such), if it passes the check below
+            status = 'feasible'
+            message = f'feasible after {res.iterations} SQP iterations, optimality not certified ({res.message})'
+        if status in ('solved', 'feasible') and (max_viol > 0.0 or com_err > planner.com_tol):
             worst = self.row_names[int(np.argmax(viol))] if viol.max(initial=0.0) >= ground else 'ground'
             status = 'violates_limits'
             message = f'solver point fails the check: violation {max_viol:.3g} ({worst}), COM error {com_err:.3g}'
-        if status == 'solved':
+        if status in ('solved', 'feasible'):
             self._last = (x_new.copy(), res.z - z_prev)
         else:
             x_new = x_prev.copy()
@@ -914,12 +931,12 @@ def trajectory_cost(configurations: Sequence[np.ndarray], edges: np.ndarray, dis
 
 
 def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: np.ndarray,
-               maxiter: int = 200, ftol: float = 1e-12) -> GreedyStep:
+               maxiter: int = 200, ftol: float = 1e-12, x_start: np.ndarray | None = None) -> GreedyStep:
     """The same one-step problem (2.23-2.27) solved by scipy's SLSQP (baseline and cross-check).
 
     Same variables (free vertex coordinates), objective, analytic gradients (the same callbacks,
     compiled or not as the planner is), constraints, margins and acceptance check as
-    :meth:`GreedyPlanner.step`.
+    :meth:`GreedyPlanner.step`. ``x_start`` is the initial guess (default ``x_prev``).
     """
     from scipy.optimize import minimize
 
@@ -964,7 +981,8 @@ def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: 
         return np.vstack([Mh_free, J[eq]])
 
     t0 = time.perf_counter()
-    res = minimize(f, cb.z_prev.copy(), jac=df, method='SLSQP',
+    z0 = cb.z_prev.copy() if x_start is None else np.asarray(x_start, dtype=float).reshape(-1)[prob.cols].copy()
+    res = minimize(f, z0, jac=df, method='SLSQP',
                    constraints=[{'type': 'ineq', 'fun': g_ineq, 'jac': dg_ineq},
                                 {'type': 'eq', 'fun': h_eq, 'jac': dh_eq}],
                    options={'maxiter': maxiter, 'ftol': ftol})

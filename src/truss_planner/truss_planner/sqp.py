@@ -19,7 +19,9 @@ warm-started from the previous primal-dual solution. When a linearisation is inc
 subproblem is infeasible) the step comes from the elastic subproblem of Fletcher's Sl1QP (the
 nonlinear rows relaxed by penalised slacks). Globalisation: backtracking line search on
 the l1 exact penalty merit ``phi(z) = f(z) + nu * v(z)`` with ``v`` the total constraint
-violation and ``nu`` above the largest multiplier.
+violation and ``nu`` above the largest multiplier; a rejected full step first gets a second-order
+correction (the subproblem re-solved with the constraints shifted by their curvature residual)
+against the Maratos effect.
 
 Every solve returns a status; ``'solved'`` only when the final iterate satisfies every constraint
 within ``feas_tol`` *and* the step has converged. Anything else (an infeasible subproblem, the
@@ -66,7 +68,8 @@ class SQPSettings:
     feas_tol : float
         Largest constraint violation accepted at a solution.
     trust_radius : float
-        Half width ``Delta`` of the box trust region on each step component.
+        Largest half width ``Delta`` of the box trust region on each step component (halved
+        towards the accepted step after a damped line search, doubled back after full steps).
     hessian_reg : float
         Eigenvalue floor of B relative to its largest eigenvalue (keeps every subproblem
         strictly convex; an indefinite Hessian model is clipped).
@@ -76,6 +79,9 @@ class SQPSettings:
         OSQP ADMM iteration limit per subproblem.
     max_backtracks : int
         Line-search halvings before the step is declared stalled.
+    obj_tol : float
+        Also converged at a feasible iterate whose subproblem predicts an objective decrease below
+        ``obj_tol * (1 + |f|)`` (slow creeping along curved active constraints).
     """
 
     max_iter: int = 30
@@ -86,6 +92,7 @@ class SQPSettings:
     qp_eps: float = 1e-4
     qp_max_iter: int = 4000
     max_backtracks: int = 12
+    obj_tol: float = 1e-9
 
 
 @dataclass
@@ -177,7 +184,9 @@ def _psd(B: np.ndarray, reg: float) -> np.ndarray:
 
 def constraint_violation(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Elementwise violation ``max(0, lower - v, v - upper)``; shape of ``values``."""
-    return np.maximum(0.0, np.maximum(lower - values, values - upper))
+    out = np.maximum(lower - values, values - upper)
+    np.maximum(out, 0.0, out=out)
+    return out
 
 
 class SQPSolver:
@@ -226,6 +235,7 @@ class SQPSolver:
         self._solver: osqp.OSQP | None = None
         self._esolver: osqp.OSQP | None = None
         self.elastic_steps = 0
+        self.soc_steps = 0
         self.setups = 0
         self.refinements = 0
 
@@ -357,14 +367,16 @@ class SQPSolver:
         y_nl = np.zeros(self.p)
         status, message = 'max_iter', f'no convergence in {s.max_iter} SQP iterations'
         elastic_used = False
+        radius = s.trust_radius
+        best = None                                   # (f, z, c) of the best feasible iterate
         it = 0
         for it in range(1, s.max_iter + 1):
             Az = self.A_lin @ z
             if bounds is None:
-                tl, tu = np.full(self.n, -s.trust_radius), np.full(self.n, s.trust_radius)
+                tl, tu = np.full(self.n, -radius), np.full(self.n, radius)
             else:
-                tl = np.maximum(bounds[0] - z, -s.trust_radius)
-                tu = np.minimum(bounds[1] - z, s.trust_radius)
+                tl = np.maximum(bounds[0] - z, -radius)
+                tu = np.minimum(bounds[1] - z, radius)
             l = np.concatenate([np.maximum(self.lin_lower - Az, -_INF), np.maximum(c_lower - c, -_INF), tl])
             u = np.concatenate([np.minimum(self.lin_upper - Az, _INF), np.minimum(c_upper - c, _INF), tu])
             Bk = B + hess_c(z, y_nl) if (hess_c is not None and it > 1) else B
@@ -414,6 +426,11 @@ class SQPSolver:
             if step <= s.step_tol and float(viol.max(initial=0.0)) <= s.feas_tol:
                 status, message = 'solved', 'converged'
                 break
+            model_decrease = -(float(g @ p) + 0.5 * float(p @ (Bk @ p)))
+            if (slack == 0.0 and float(viol.max(initial=0.0)) <= s.feas_tol
+                    and abs(model_decrease) <= s.obj_tol * (1.0 + abs(f))):
+                status, message = 'solved', 'converged (objective stationary)'
+                break
             if slack > 0.0 and step <= s.step_tol:
                 status = 'infeasible'
                 message = (f'locally infeasible: the SQP stalled at a point violating the constraints '
@@ -424,7 +441,7 @@ class SQPSolver:
             D = float(g @ p) - nu * (total_viol - slack)
             alpha = 1.0
             accepted = False
-            for _ in range(s.max_backtracks + 1):
+            for bt in range(s.max_backtracks + 1):
                 z_new = z + alpha * p
                 f_new, g_new, B_new = fun(z_new)
                 c_new, J_new = cons(z_new)
@@ -433,10 +450,34 @@ class SQPSolver:
                 if phi_new <= phi + 1e-4 * alpha * min(D, 0.0) + 1e-14 * (1.0 + abs(phi)):
                     accepted = True
                     break
+                if bt == 0 and slack == 0.0:
+                    # second-order correction (Maratos effect): re-solve with the constraint
+                    # bounds shifted by the curvature residual c(z+p) - c(z) - J p
+                    r = c_new - c - J @ p
+                    q, pn = self.q, self.p
+                    l2, u2 = l.copy(), u.copy()
+                    l2[q:q + pn] -= r
+                    u2[q:q + pn] -= r
+                    res2 = self._qp(Bk, g, J, l2, u2)
+                    qp_iters += int(res2.iter)
+                    self.soc_steps += 1
+                    if res2.status not in _INFEASIBLE and (res2.status_polish == 1 or res2.status in _USABLE):
+                        p2 = np.asarray(res2.x, dtype=float)
+                        z2 = z + p2
+                        f2, g2, B2 = fun(z2)
+                        c2, J2 = cons(z2)
+                        v2 = self.violation(z2, c2, c_lower, c_upper)
+                        if f2 + nu * float(v2.sum()) <= phi + 1e-4 * min(D, 0.0) + 1e-14 * (1.0 + abs(phi)):
+                            z_new, f_new, g_new, B_new, c_new, J_new, viol_new = z2, f2, g2, B2, c2, J2, v2
+                            p = p2
+                            accepted = True
+                            break
                 alpha *= 0.5
             if not accepted:
                 if float(viol.max(initial=0.0)) <= s.feas_tol and step <= 1e3 * s.step_tol:
                     status, message = 'solved', 'converged (merit flat)'
+                elif float(viol.max(initial=0.0)) <= s.feas_tol:
+                    status, message = 'stalled', f'line search failed at a feasible point (SQP iteration {it})'
                 elif elastic_used:
                     status = 'infeasible'
                     message = (f'locally infeasible: inconsistent linearisations, and the elastic SQP '
@@ -445,9 +486,21 @@ class SQPSolver:
                     status, message = 'stalled', f'line search failed at SQP iteration {it}'
                 break
             z, f, g, B, c, J, viol = z_new, f_new, g_new, B_new, c_new, J_new, viol_new
+            if float(viol.max(initial=0.0)) <= s.feas_tol and (best is None or f < best[0]):
+                best = (f, z.copy(), c.copy())
+            # trust region: shrink after a damped step (the model was poor), regrow after full ones
+            if alpha < 1.0:
+                radius = max(0.5 * alpha * step, 1e-3 * s.trust_radius)
+            elif step >= 0.5 * radius:
+                radius = min(2.0 * radius, s.trust_radius)
             if alpha * step <= s.step_tol and float(viol.max(initial=0.0)) <= s.feas_tol:
                 status, message = 'solved', 'converged'
                 break
+        if status == 'max_iter' and best is not None and float(viol.max(initial=0.0)) > s.feas_tol:
+            # return the best feasible iterate seen (the status still says max_iter)
+            f, z, c = best
+            viol = self.violation(z, c, c_lower, c_upper)
+            message += ' (returning the best feasible iterate)'
         max_v = float(viol.max(initial=0.0))
         if status == 'max_iter' and elastic_used and max_v > s.feas_tol:
             status = 'infeasible'

@@ -1,0 +1,445 @@
+"""Greedy planner figures (figs. 2.4-2.6) and the greedy vs two-tiered comparison (sec. 2.8, fig. 2.14).
+
+Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
+
+    study [compare] [--trials 100] [--robots k5 octahedron_lar] [--seed 0] [--com-step 0.02]
+                    [--out runs/study]
+        Random sequences of 5 waypoints in a 5 x 5 region; for each robot: greedy with (2.28),
+        greedy with (2.29) and two-tiered (A* over the triangular grid with each stored gait
+        primitive of the robot, ``config/gaits/``). Success rate and cost (2.40) per method:
+        ``table.md``, ``results.json`` and ``fig2_14.png`` (cost distribution per method, success
+        rates), progress on stderr.
+    study figs [--out runs/greedy_figs] [--com-step 0.005]
+        Fig. 2.4 (seeded random 7-vertex robot, objective 2.28), fig. 2.5 (K5 centre of mass
+        through the "S" waypoints with both objectives) and fig. 2.6 (their constraint
+        histories), with the step counts and time per step in ``figs.json``.
+
+Trial protocol (sec. 2.8): the robot starts in its library configuration translated so that its
+horizontal centre of mass is at waypoint 0 and visits waypoints 1..4 in order. Greedy: each step
+moves the centre of mass ``com_step`` towards the current waypoint; a trial succeeds when every
+waypoint is reached with every step solved. Two-tiered: the robot stands on the grid triangle
+containing waypoint 0 in the primitive's symmetric configuration; A* plans to the triangle
+containing each next waypoint; it succeeds when every leg has a path. Cost (2.40):
+``J = int_0^1 ||L_dot||^2 dt / d`` with the whole trajectory scaled to unit time (equal time per
+interval) and ``d`` the summed straight-line distance between the waypoints. Greedy intervals
+interpolate node positions linearly (:func:`truss_planner.greedy.trajectory_cost`; rolls are
+rigid and instantaneous). Primitive intervals use ``||L(x^{j+1}) - L(x^j)||^2 / dt`` (lengths
+linear in time over an interval), because a tip interval is a rotation: with R moves of a
+K-knot primitive of cost c (eq. 2.30), ``J = R (K-1) * R c / d``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from truss_kinematics.model import Robot, load_robot
+
+from .greedy import GreedyPlanner, constraint_report, trajectory_cost
+
+__all__ = ['S_WAYPOINTS', 'random_waypoints', 'greedy_trial', 'two_tiered_trial', 'TwoTieredMethod',
+           'load_two_tiered_methods', 'run_study', 'greedy_figures', 'main']
+
+# The "S" of fig. 2.5 (corners of the letter, metres, relative to the start centre of mass): top
+# bar right to left, down, left to right, down, right to left. The text does not list the
+# corners; these span 2 x 3 m like the figure's letter.
+S_WAYPOINTS = [(0.0, 0.0), (-2.0, 0.0), (-2.0, -1.5), (0.0, -1.5), (0.0, -3.0), (-2.0, -3.0)]
+
+
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def random_waypoints(rng: np.random.Generator, n: int = 5, size: float = 5.0) -> np.ndarray:
+    """``n`` waypoints uniform in the ``size`` x ``size`` square ``[0, size]^2``; shape (n, 2)."""
+    return rng.uniform(0.0, size, (n, 2))
+
+
+def path_length(waypoints) -> float:
+    """Sum of straight-line distances between consecutive waypoints (``d`` of eq. 2.40)."""
+    w = np.asarray(waypoints, dtype=float)
+    return float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)))
+
+
+def placed_start(robot: Robot, com_xy) -> np.ndarray:
+    """The robot's library configuration translated so its horizontal centre of mass is ``com_xy``."""
+    w = np.asarray(robot.mass, dtype=float)
+    w = w / w.sum()
+    x = np.array(robot.x0, dtype=float)
+    c = w @ x
+    x[:, :2] += np.asarray(com_xy, dtype=float)[:2] - c[:2]
+    return x
+
+
+# ----------------------------------------------------------------------------------------------
+# one trial per method
+
+def greedy_trial(planner: GreedyPlanner, waypoints, progress=None) -> dict:
+    """One greedy trial through ``waypoints`` (the robot starts at waypoint 0)."""
+    robot = planner.robot
+    w = np.asarray(waypoints, dtype=float)
+    x0 = placed_start(robot, w[0])
+    t0 = time.perf_counter()
+    run = planner.follow(w[1:], x0=x0, support=robot.support, progress=progress)
+    wall = time.perf_counter() - t0
+    d = path_length(w)
+    cost = (trajectory_cost(run.configurations, robot.edges, d, run.rolled, run.pre_roll)
+            if run.success else float('nan'))
+    times = run.solve_times
+    return {'success': bool(run.success), 'cost': cost, 'steps': len(run.steps), 'rolls': len(run.rolls),
+            'waypoints_reached': run.waypoints_reached, 'reason': run.reason, 'wall_s': wall,
+            'step_ms_mean': 1e3 * float(times.mean()) if times.size else float('nan'),
+            'step_ms_max': 1e3 * float(times.max()) if times.size else float('nan')}
+
+
+@dataclass
+class TwoTieredMethod:
+    """A gait primitive with its move model for A* (sec. 2.7)."""
+
+    name: str
+    prim: object
+    model: object
+    side: float
+
+    @property
+    def intervals(self) -> int:
+        return int(self.prim.n_knots) - 1
+
+
+def load_two_tiered_methods(robot_name: str, gait_dir: Path | None = None) -> list[TwoTieredMethod]:
+    """The stored single-roll, non-periodic primitives of ``robot_name`` in ``config/gaits/``.
+
+    Returns an empty list when the gait modules or files are not available.
+    """
+    try:
+        from .gait import gait_dir as _gait_dir, load_gait
+        from .grid import MoveModel
+    except ImportError:
+        return []
+    gdir = Path(gait_dir) if gait_dir is not None else _gait_dir()
+    out = []
+    for path in sorted(gdir.glob('*.yaml')):
+        try:
+            prim = load_gait(path)
+        except Exception as exc:                    # a broken file is reported, not fatal
+            _progress(f'study: skipping gait {path.name}: {exc}')
+            continue
+        if prim.robot != robot_name or prim.periodic or prim.rolls != 1:
+            continue
+        tri = np.asarray(prim.triangles[0], dtype=float)
+        side = float(np.linalg.norm(tri[1] - tri[0]))
+        out.append(TwoTieredMethod(name=f'two-tiered {prim.name}', prim=prim,
+                                   model=MoveModel.from_primitive(prim), side=side))
+    return out
+
+
+def two_tiered_trial(method: TwoTieredMethod, waypoints, region: float = 5.0, margin: float = 3.0) -> dict:
+    """One two-tiered trial: A* legs between the grid triangles of consecutive waypoints."""
+    from .grid import TriangularGrid, astar
+
+    w = np.asarray(waypoints, dtype=float)
+    grid = TriangularGrid(method.side, (-margin, -margin, region + margin, region + margin))
+    t0 = time.perf_counter()
+    current = grid.triangle_at(w[0])
+    rolls = 0
+    for k, p in enumerate(w[1:], start=1):
+        goal = grid.triangle_at(p)
+        res = astar(grid, method.model, current, goal)
+        if not res.found:
+            return {'success': False, 'cost': float('nan'), 'rolls': rolls, 'waypoints_reached': k - 1,
+                    'reason': f'leg {k}: {res.reason}', 'wall_s': time.perf_counter() - t0}
+        rolls += len(res.moves) * method.prim.rolls
+        current = res.path[-1]
+    d = path_length(w)
+    moves = rolls // max(method.prim.rolls, 1)
+    n_int = moves * method.intervals
+    cost = (n_int * moves * float(method.prim.cost) / d) if d > 0 else 0.0
+    return {'success': True, 'cost': cost, 'rolls': rolls, 'waypoints_reached': len(w) - 1, 'reason': '',
+            'wall_s': time.perf_counter() - t0}
+
+
+# ----------------------------------------------------------------------------------------------
+# the study
+
+def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0, com_step: float = 0.02,
+              out: Path | str = 'runs/study', progress=_progress) -> dict:
+    """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    sequences = [random_waypoints(rng) for _ in range(trials)]
+    results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'robots': {}}
+    t_start = time.perf_counter()
+    for name in robots:
+        robot = load_robot(name)
+        methods: dict = {}
+        planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step),
+                    'greedy 2.29': GreedyPlanner(robot, '2.29', com_step=com_step)}
+        tt = load_two_tiered_methods(robot.name)
+        if not tt:
+            progress(f'study: no stored single-roll gait primitive for {robot.name} in config/gaits/: '
+                     f'two-tiered not run for this robot')
+        for label in list(planners) + [m.name for m in tt]:
+            methods[label] = []
+        for i, wp in enumerate(sequences):
+            for label, planner in planners.items():
+                r = greedy_trial(planner, wp)
+                methods[label].append(r)
+            for m in tt:
+                methods[m.name].append(two_tiered_trial(m, wp))
+            elapsed = time.perf_counter() - t_start
+            summary = ', '.join(f"{lab}: {sum(r['success'] for r in rs)}/{len(rs)}" for lab, rs in methods.items())
+            progress(f'[{name} {i + 1}/{trials}] {summary}  ({elapsed:.0f} s)')
+        results['robots'][name] = methods
+    results['wall_s'] = time.perf_counter() - t_start
+    table = summarize(results)
+    (out / 'table.md').write_text(table)
+    with open(out / 'results.json', 'w') as fh:
+        json.dump(results, fh, indent=1, default=float)
+    plot_study(results, out / 'fig2_14.png')
+    return results
+
+
+def summarize(results: dict) -> str:
+    """Markdown table: success rate, cost (2.40) median / mean / std over successful trials."""
+    lines = [f"Comparison study (sec. 2.8): {results['trials']} sequences of 5 random waypoints in a 5 x 5 m "
+             f"region, seed {results['seed']}, greedy com_step {results['com_step']} m", '',
+             '| robot | method | success | cost median | cost mean | cost std | greedy steps (mean) |',
+             '| --- | --- | --- | --- | --- | --- | --- |']
+    for name, methods in results['robots'].items():
+        for label, rs in methods.items():
+            ok = [r for r in rs if r['success']]
+            c = np.array([r['cost'] for r in ok], dtype=float)
+            steps = np.array([r.get('steps', np.nan) for r in rs], dtype=float)
+            lines.append(f"| {name} | {label} | {len(ok)}/{len(rs)} ({100.0 * len(ok) / max(len(rs), 1):.0f} %) | "
+                         + (f'{np.median(c):.4g} | {c.mean():.4g} | {c.std():.4g}' if c.size else 'n/a | n/a | n/a')
+                         + (f' | {np.nanmean(steps):.0f} |' if np.isfinite(steps).any() else ' | - |'))
+    lines += ['', 'Dissertation (fig. 2.14 and text): K5 greedy success 12 % (2.28) and 70 % (2.29), octahedron '
+              '85 % and 75 %; the two-tiered planner always succeeds when a path exists and has the lowest cost.']
+    return '\n'.join(lines) + '\n'
+
+
+def plot_study(results: dict, path: Path) -> None:
+    """Fig. 2.14: cost (2.40) per method and robot (box plots of successful trials) + success rates."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    names = list(results['robots'])
+    fig, axes = plt.subplots(1, len(names), figsize=(6 * len(names), 4.5), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        methods = results['robots'][name]
+        labels, data, rates = [], [], []
+        for label, rs in methods.items():
+            c = [r['cost'] for r in rs if r['success']]
+            labels.append(label.replace('two-tiered ', 'two-tiered\n'))
+            data.append(c if c else [np.nan])
+            rates.append(100.0 * len(c) / max(len(rs), 1))
+        ax.boxplot(data, tick_labels=labels, showfliers=True)
+        ax.set_yscale('log')
+        ax.set_ylabel('cost (2.40) of successful trials')
+        ax.set_title(f'{name}')
+        for k, rate in enumerate(rates):
+            ax.text(k + 1, 1.02, f'{rate:.0f} %', transform=ax.get_xaxis_transform(), ha='center', fontsize=9)
+        ax.tick_params(axis='x', labelsize=8)
+    fig.suptitle(f"greedy vs two-tiered, {results['trials']} random 5-waypoint sequences (success rate above)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------
+# figures 2.4-2.6
+
+def _history(robot: Robot, planner: GreedyPlanner, run) -> dict:
+    """Constraint history (fig. 2.6) over a run, with an independent check by truss_kinematics."""
+    from truss_kinematics.constraints import is_feasible
+
+    hist = {'length_max': [], 'length_min': [], 'distance_min': [], 'angle_min_deg': [], 'rigidity_index': []}
+    tk_violations = 0
+    for j, x in enumerate(run.configurations):
+        rep = constraint_report(robot, x, None, run.supports[j], rows=planner.rows)
+        for k in hist:
+            hist[k].append(rep[k])
+        prev = run.configurations[j - 1] if j > 0 else None
+        if not is_feasible(robot, run.pre_roll[j], prev, tol=0.0, rigidity=planner.rows.enforce_rigidity):
+            tk_violations += 1
+    return {k: np.array(v) for k, v in hist.items()} | {'tk_violations': tk_violations}
+
+
+def _time_stats(run) -> dict:
+    t = run.solve_times
+    return {'solves': int(t.size), 'mean_ms': 1e3 * float(t.mean()), 'std_ms': 1e3 * float(t.std()),
+            'median_ms': 1e3 * float(np.median(t)), 'max_ms': 1e3 * float(t.max()),
+            'total_s': float(t.sum())}
+
+
+def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005, progress=_progress) -> dict:
+    """Figs. 2.4, 2.5, 2.6 as PNGs plus ``figs.json`` with steps and time per step."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    numbers: dict = {'com_step': com_step}
+
+    def prog(tag):
+        def f(k, run):
+            if k % 200 == 0:
+                progress(f'{tag}: step {k}, {len(run.rolls)} rolls')
+        return f
+
+    # fig. 2.4: seeded random 7-vertex robot, objective 2.28, straight line in +x
+    robot = load_robot('random7')
+    planner = GreedyPlanner(robot, '2.28', com_step=com_step)
+    x0 = robot.x0
+    c0 = planner.com(x0)[:2]
+    target = c0 + np.array([3.0, 0.0])
+    planner.step(x0, robot.support, c0)          # warm-up: compiled kernels load before timing
+    planner = GreedyPlanner(robot, '2.28', com_step=com_step)
+    run = planner.follow([target], progress=prog('fig 2.4 random7'))
+    hist = _history(robot, planner, run)
+    numbers['fig2_4_random7'] = {'success': run.success, 'reason': run.reason, 'rolls': len(run.rolls),
+                                 'com_travel_m': float(np.linalg.norm(planner.com(run.configurations[-1])[:2] - c0)),
+                                 'tk_violations': hist['tk_violations'], 'rigidity_index_min': float(hist['rigidity_index'].min())
+                                 } | _time_stats(run)
+    fig = plt.figure(figsize=(12, 4.5))
+    ax = fig.add_subplot(1, 2, 1, projection='3d')
+    snaps = np.linspace(0, len(run.configurations) - 1, 7).astype(int)
+    cmap = plt.get_cmap('viridis')
+    for q, j in enumerate(snaps):
+        x = run.configurations[j]
+        for i, k in robot.edges:
+            ax.plot(*zip(x[i], x[k]), color=cmap(q / max(len(snaps) - 1, 1)), lw=1.2)
+    com = run.com_path(robot.mass)
+    ax.plot(com[:, 0], com[:, 1], 0 * com[:, 2], 'r-', lw=1, label='COM (ground projection)')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_zlabel('z [m]')
+    ax.set_title(f'random 7-vertex robot, 15 edges: {len(run.steps)} steps, {len(run.rolls)} rolls')
+    ax.legend(fontsize=8)
+    ax2 = fig.add_subplot(1, 2, 2)
+    steps = np.arange(len(run.configurations))
+    ax2.plot(steps, hist['length_max'], label='longest edge')
+    ax2.plot(steps, hist['length_min'], label='shortest edge')
+    ax2.plot(steps, hist['distance_min'] * 10, label='min distance x10')
+    ax2.plot(steps, hist['rigidity_index'] * 100, label='rigidity index x100')
+    ax2.axhline(robot.limits.length_min, color='k', ls='--', lw=0.8)
+    ax2.axhline(robot.limits.collision_distance * 10, color='g', ls=':', lw=0.8)
+    ax2.axhline(robot.limits.rigidity_index_min * 100, color='r', ls=':', lw=0.8)
+    ax2.set_xlabel('step')
+    ax2.legend(fontsize=8)
+    ax2.set_title('constraint history (limits dashed/dotted)')
+    fig.tight_layout()
+    fig.savefig(out / 'fig2_4_random7.png', dpi=120)
+    plt.close(fig)
+    progress(f"fig 2.4: {numbers['fig2_4_random7']}")
+
+    # figs. 2.5 and 2.6: K5 through the S, both objectives
+    robot = load_robot('k5')
+    runs = {}
+    for obj in ('2.28', '2.29'):
+        planner = GreedyPlanner(robot, obj, com_step=com_step)
+        c0 = planner.com(robot.x0)[:2]
+        wps = [c0 + np.asarray(w) for w in S_WAYPOINTS[1:]]
+        planner.step(robot.x0, robot.support, c0)
+        planner = GreedyPlanner(robot, obj, com_step=com_step)
+        run = planner.follow(wps, progress=prog(f'fig 2.5 K5 {obj}'))
+        hist = _history(robot, planner, run)
+        runs[obj] = (run, hist, planner)
+        numbers[f'fig2_5_k5_{obj}'] = {'success': run.success, 'reason': run.reason,
+                                       'waypoints_reached': run.waypoints_reached, 'rolls': len(run.rolls),
+                                       'tk_violations': hist['tk_violations'],
+                                       'length_min': float(hist['length_min'].min()),
+                                       'length_max': float(hist['length_max'].max()),
+                                       'distance_min': float(hist['distance_min'].min()),
+                                       'angle_min_deg': float(hist['angle_min_deg'].min())} | _time_stats(run)
+        progress(f"fig 2.5 K5 {obj}: {numbers[f'fig2_5_k5_{obj}']}")
+    colours = {'2.28': 'tab:blue', '2.29': 'tab:red'}
+    fig, ax = plt.subplots(figsize=(6, 7))
+    c0 = runs['2.28'][2].com(robot.x0)[:2]
+    S = np.array([c0 + np.asarray(w) for w in S_WAYPOINTS])
+    ax.plot(S[:, 0], S[:, 1], 'k--', lw=0.8, label='S waypoints')
+    ax.plot(S[:, 0], S[:, 1], 'ko', ms=4)
+    for obj, (run, hist, planner) in runs.items():
+        com = run.com_path(robot.mass)
+        ax.plot(com[:, 0], com[:, 1], color=colours[obj], lw=1.2,
+                label=f"objective ({obj}): {'completes' if run.success else 'stops (no feasible step)'}")
+        if not run.success:
+            ax.plot(com[-1, 0], com[-1, 1], 'x', color=colours[obj], ms=10, mew=2)
+    ax.set_aspect('equal')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.legend(fontsize=8, loc='lower right')
+    ax.set_title('fig. 2.5: K5 centre of mass along the "S"')
+    fig.tight_layout()
+    fig.savefig(out / 'fig2_5_k5_com_path.png', dpi=120)
+    plt.close(fig)
+
+    lim = robot.limits
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=False)
+    for obj, (run, hist, planner) in runs.items():
+        s = np.arange(len(run.configurations))
+        axes[0].plot(s, hist['length_max'], color=colours[obj], lw=1, label=f'({obj}) longest')
+        axes[0].plot(s, hist['length_min'], color=colours[obj], lw=1, ls='-.', label=f'({obj}) shortest')
+        axes[1].plot(s, hist['distance_min'], color=colours[obj], lw=1, label=f'({obj})')
+        axes[2].plot(s, hist['angle_min_deg'], color=colours[obj], lw=1, label=f'({obj})')
+    axes[0].axhline(lim.length_min, color='k', ls='--', lw=0.8)
+    axes[0].axhline(lim.length_max, color='k', ls='--', lw=0.8)
+    axes[0].set_ylabel('actuator length [m]')
+    axes[1].axhline(lim.collision_distance, color='k', ls='--', lw=0.8)
+    axes[1].set_ylabel('min distance between\nnon-adjacent links [m]')
+    axes[2].axhline(lim.angle_min_deg, color='k', ls='--', lw=0.8)
+    axes[2].set_ylabel('smallest angle [deg]')
+    axes[2].set_xlabel('step')
+    for a in axes:
+        a.legend(fontsize=7, ncol=2)
+    fig.suptitle('fig. 2.6: constraint history of the K5 "S" runs (limits dashed): active, never violated')
+    fig.tight_layout()
+    fig.savefig(out / 'fig2_6_k5_constraints.png', dpi=120)
+    plt.close(fig)
+    with open(out / 'figs.json', 'w') as fh:
+        json.dump(numbers, fh, indent=1, default=float)
+    return numbers
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='python -m truss_planner.study', description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest='cmd')
+    c = sub.add_parser('compare', help='greedy vs two-tiered study (sec. 2.8, fig. 2.14)')
+    for p in (ap, c):
+        p.add_argument('--trials', type=int, default=100, help='random waypoint sequences (default 100)')
+        p.add_argument('--robots', nargs='+', default=['k5', 'octahedron_lar'], help='library robots')
+        p.add_argument('--seed', type=int, default=0)
+        p.add_argument('--com-step', type=float, default=0.02, help='greedy centre-of-mass step [m]')
+        p.add_argument('--out', default='runs/study')
+    f = sub.add_parser('figs', help='figs. 2.4-2.6 of the greedy planner')
+    f.add_argument('--out', default='runs/greedy_figs')
+    f.add_argument('--com-step', type=float, default=0.005, help='centre-of-mass step [m]')
+    args = ap.parse_args(argv)
+    if args.cmd == 'figs':
+        if not args.com_step > 0:
+            ap.error('--com-step must be positive')
+        nums = greedy_figures(args.out, args.com_step)
+        print(json.dumps(nums, indent=1, default=float))
+        print(f'figures written to {args.out}/')
+        return 0
+    if args.trials < 1:
+        ap.error('--trials must be at least 1')
+    if not args.com_step > 0:
+        ap.error('--com-step must be positive')
+    res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out)
+    print(summarize(res))
+    print(f"written: {args.out}/table.md, results.json, fig2_14.png ({res['wall_s']:.0f} s)")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
