@@ -142,6 +142,9 @@ def test_analyze_detects_violation(octa, tmp_path):
     kinds = {v['constraint'] for v in s['violation_list']}
     assert 'length_max' in kinds and 'tube_length' in kinds   # tubes 2.6x too long as well
     assert s['violations'] >= 2
+    by = s['violations_by_limit']
+    assert by['length_max']['states'] == 1 and by['length_max']['t_first'] == pytest.approx(1.0)
+    assert by['length_max']['worst_margin'] == pytest.approx(octa.limits.length_max - L.max())
     assert s['goal']['reached'] is False
 
 

@@ -292,6 +292,19 @@ def iteration_disagreement(data: RunData, robot: Any) -> dict[tuple[int, int], n
     return out
 
 
+def _violations_by_limit(violations: list[dict]) -> dict[str, dict]:
+    """kind -> {states, t_first, t_last, worst_margin} over all violations."""
+    out: dict[str, dict] = {}
+    for v in violations:
+        o = out.setdefault(v['constraint'], {'states': 0, 't_first': v['t'], 't_last': v['t'],
+                                             'worst_margin': v['margin']})
+        o['states'] += 1
+        o['t_first'] = min(o['t_first'], v['t'])
+        o['t_last'] = max(o['t_last'], v['t'])
+        o['worst_margin'] = min(o['worst_margin'], v['margin'])
+    return out
+
+
 def _holds(status: list[dict]) -> list[dict]:
     """Contiguous hold intervals per agent and reason."""
     out: list[dict] = []
@@ -475,6 +488,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
         'margins': worst,
         'tube_length_error_max': tube_err,
         'violations': len(violations),
+        'violations_by_limit': _violations_by_limit(violations),
         'violation_list': violations[:50],
         'admm': admm,
         'holds': _holds(data.status),
@@ -732,7 +746,11 @@ def format_summary(s: dict) -> str:
         else:
             lines.append(f"    {kind:12s} {w['margin']:+.4f} {w['unit']:3s} at t={w['t']:.1f} s "
                          f"(where {w['where']})")
-    lines.append(f"  limit violations: {s['violations']}")
+    lines.append(f"  limit violations: {s['violations']}" + (
+        ' (' + '; '.join(f"{k}: {v['states']} states, t={v['t_first']:.1f}..{v['t_last']:.1f} s,"
+                         f" worst {v['worst_margin']:+.4f}"
+                         for k, v in s['violations_by_limit'].items()) + ')'
+        if s['violations'] else ''))
     a = s['admm']
     if a['disagreement_median'] is not None:
         lines.append(f"  ADMM disagreement per cycle over {a['cycles']} cycles: median "
