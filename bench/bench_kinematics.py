@@ -14,12 +14,19 @@ the ratio reference / vectorised (higher is better). Run:
 """
 from __future__ import annotations
 
-import math
-import sys
+import os
+
+# One BLAS thread: on this shared 2-core machine a multithreaded OpenBLAS makes a 150x150 solve
+# ~100x slower (measured: 210-480 ms vs 2.6 ms). Must be set before numpy is imported.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
+import math  # noqa: E402
+import sys  # noqa: E402
 import time
 from pathlib import Path
 
-import numpy as np
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'truss_kinematics'))
 

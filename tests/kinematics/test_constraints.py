@@ -153,3 +153,19 @@ def test_random_robot_generator_is_seeded_and_feasible():
     assert is_minimally_rigid(a.x0, a.edges)
     c = random_minimally_rigid(6, 4, dim=2)
     assert c.m == 9 and is_minimally_rigid(c.x0, c.edges)
+
+
+def test_include_and_options_select_rows():
+    r = robot('octahedron')
+    x = perturbed(r.x0, 31, 0.02)
+    full = cn.constraints(r, x, r.x0)
+    part = cn.constraints(r, x, r.x0, include=('collision', 'move'))
+    assert set(part.kind) == {'collision', 'move'}
+    sel = np.isin(full.kind, ['collision', 'move'])
+    np.testing.assert_allclose(part.g, full.g[sel])
+    np.testing.assert_allclose(part.J, full.J[sel])
+    assert list(part.where) == [w for w, k in zip(full.where, sel) if k]
+    assert 'rigidity' not in set(cn.constraints(r, x, rigidity=False).kind)
+    assert 'ground' not in set(cn.constraints(r, x, ground=False).kind)
+    assert 'move' not in set(cn.constraints(r, x).kind)
+    assert cn.constraints(r, x, jacobian=False).J is None

@@ -200,79 +200,57 @@ def segment_distances(P1, Q1, P2, Q2, eps: float = 1e-12):
     return d, s, t, diff
 
 
-class _Builder:
-    """Accumulates constraint rows and their sparse Jacobian entries."""
-
-    def __init__(self, n: int, dim: int, jacobian: bool):
-        self.n, self.dim, self.jac = n, dim, jacobian
-        self.g, self.kind, self.where, self.value, self.limit = [], [], [], [], []
-        self.kind_names, self.kind_counts = [], []
-        self.rows, self.cols, self.vals = [], [], []
-        self.count = 0
-
-    def add(self, kind, g, where, value, limit, verts=None, grads=None):
-        """``verts`` (k, q) vertex indices, ``grads`` (k, q, dim) gradient blocks."""
-        k = len(g)
-        if k == 0:
-            return
-        if self.jac and verts is not None:
-            rows = np.repeat(np.arange(self.count, self.count + k), verts.shape[1] * self.dim)
-            cols = (verts[:, :, None] * self.dim + np.arange(self.dim)).reshape(-1)
-            self.rows.append(rows)
-            self.cols.append(cols)
-            self.vals.append(grads.reshape(-1))
-        self.g.append(np.asarray(g, dtype=float))
-        self.kind_names.append(kind)
-        self.kind_counts.append(k)
-        self.where.append(np.asarray(where, dtype=int).reshape(k, -1))
-        self.value.append(np.asarray(value, dtype=float))
-        self.limit.append(np.broadcast_to(np.asarray(limit, dtype=float), (k,)))
-        self.count += k
-
-    def add_dense(self, kind, g, where, value, limit, grad_full):
-        """One row with a dense (n, dim) gradient."""
-        verts = np.arange(self.n)[None, :]
-        self.add(kind, g, np.zeros((1, 0), dtype=int), value, limit, verts, grad_full[None])
-
-    def build(self, sparse: bool) -> ConstraintSet:
-        g = np.concatenate(self.g) if self.g else np.zeros(0)
-        J = None
-        if self.jac:
-            shape = (self.count, self.n * self.dim)
-            if self.rows:
-                rows, cols, vals = (np.concatenate(v) for v in (self.rows, self.cols, self.vals))
-            else:
-                rows = cols = np.zeros(0, dtype=int)
-                vals = np.zeros(0)
-            if sparse:
-                import scipy.sparse as sp
-                J = sp.csr_matrix((vals, (rows, cols)), shape=shape)
-            else:
-                J = np.zeros(shape)
-                J[rows, cols] = vals          # (row, col) pairs are unique: a row touches a vertex once
-        kind = np.repeat(np.array(self.kind_names, dtype=object), self.kind_counts) if self.kind_names \
-            else np.zeros(0, dtype=object)
-        return ConstraintSet(g=g, J=J, kind=kind, where=_LazyWhere(self.where),
-                             value=np.concatenate(self.value) if self.value else np.zeros(0),
-                             limit=np.concatenate(self.limit) if self.limit else np.zeros(0))
+@functools.lru_cache(maxsize=128)
+def _plan(edges_bytes: bytes, m: int, n: int, dim: int, families: tuple):
+    """Topology-only structure of the stacked constraints (cached): per family its kind, the
+    vertices each row touches and the ``where`` labels; the Jacobian's row/column indices."""
+    edges = np.frombuffer(edges_bytes, dtype=np.int64).reshape(m, 2)
+    pairs, triples = _topology(edges_bytes, m, n)
+    ar = np.arange(n)[:, None]
+    spec = {
+        'length_min': (edges, np.arange(m)[:, None]),
+        'length_max': (edges, np.arange(m)[:, None]),
+        'collision': (np.concatenate([edges[pairs[:, 0]], edges[pairs[:, 1]]], axis=1).reshape(-1, 4), pairs),
+        'angle': (triples, triples),
+        'rigidity': (np.arange(n)[None, :], np.zeros((1, 0), dtype=np.int64)),
+        'ground': (ar, ar),
+        'move': (ar, ar),
+    }
+    kinds, counts, wheres, rows, cols = [], [], [], [], []
+    start = 0
+    for fam in families:
+        verts, where = spec[fam]
+        k = verts.shape[0]
+        kinds.append(fam)
+        counts.append(k)
+        wheres.append(where)
+        rows.append(np.repeat(np.arange(start, start + k), verts.shape[1] * dim))
+        cols.append((verts[:, :, None] * dim + np.arange(dim)).reshape(-1))
+        start += k
+    kind = np.repeat(np.array(kinds, dtype=object), counts) if kinds else np.zeros(0, dtype=object)
+    rows = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+    cols = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+    for arr in (kind, rows, cols):
+        arr.setflags(write=False)
+    return pairs, triples, kind, tuple(wheres), rows, cols, start
 
 
 # ----------------------------------------------------------------------------------------------
-# the individual families (each appends to a builder)
+# the individual families: each returns (g (k,), gradient blocks (k, q, dim), value (k,), limit)
 
-def _lengths(b: _Builder, x, edges, lmin, lmax):
+def _lengths(x, edges, lmin, lmax):
     d = x[edges[:, 0]] - x[edges[:, 1]]
     L2 = np.einsum('ij,ij->i', d, d)
     L = np.sqrt(L2)
-    ids = np.arange(len(edges))[:, None]
     grad = np.stack([2.0 * d, -2.0 * d], axis=1)                  # d(L^2)/d(p_i, p_j)
-    b.add('length_min', lmin * lmin - L2, ids, L, lmin, edges, -grad)     # eq. 2.11 lower
-    b.add('length_max', L2 - lmax * lmax, ids, L, lmax, edges, grad)      # eq. 2.11 upper
+    return ((lmin * lmin - L2, -grad, L, lmin),                   # eq. 2.11 lower
+            (L2 - lmax * lmax, grad, L, lmax))                    # eq. 2.11 upper
 
 
-def _collisions(b: _Builder, x, edges, pairs, dmin):
+def _collisions(x, edges, pairs, dmin):
+    dim = x.shape[1]
     if len(pairs) == 0:
-        return
+        return np.zeros(0), np.zeros((0, 4, dim)), np.zeros(0), dmin
     e1 = edges[pairs[:, 0]]
     e2 = edges[pairs[:, 1]]
     d, s, t, diff = segment_distances(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])   # eq. 2.12
@@ -280,48 +258,47 @@ def _collisions(b: _Builder, x, edges, pairs, dmin):
     # gradient there is 0 (a plateau of g = d_min); the unit vector is undefined and set to 0.
     ok = d > 1e-12
     nrm = np.where(ok[:, None], diff / np.where(ok, d, 1.0)[:, None], 0.0)
-    verts = np.concatenate([e1, e2], axis=1)
-    w = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)            # dd/dp = w * n
+    w = np.stack([1.0 - s, s, t - 1.0, -t], axis=1)               # dd/dp = w * n
     grads = -w[:, :, None] * nrm[:, None, :]                      # g = dmin - d
-    b.add('collision', dmin - d, pairs, d, dmin, verts, grads)
+    return dmin - d, grads, d, dmin
 
 
-def _angles(b: _Builder, x, triples, theta_min_deg):
+def _angles(x, triples, theta_min_deg):
+    dim = x.shape[1]
     if len(triples) == 0:
-        return
+        return np.zeros(0), np.zeros((0, 3, dim)), np.zeros(0), theta_min_deg
     i, j, k = triples[:, 0], triples[:, 1], triples[:, 2]
     u = x[j] - x[i]
     w = x[k] - x[i]
-    nu = np.linalg.norm(u, axis=1)
-    nw = np.linalg.norm(w, axis=1)
-    c = np.einsum('ij,ij->i', u, w) / (nu * nw)                  # eq. 2.14
-    dcu = w / (nu * nw)[:, None] - (c / nu ** 2)[:, None] * u
-    dcw = u / (nu * nw)[:, None] - (c / nw ** 2)[:, None] * w
+    nu = np.sqrt(np.einsum('ij,ij->i', u, u))
+    nw = np.sqrt(np.einsum('ij,ij->i', w, w))
+    inv = 1.0 / (nu * nw)
+    c = np.einsum('ij,ij->i', u, w) * inv                        # eq. 2.14
+    dcu = w * inv[:, None] - (c / (nu * nu))[:, None] * u
+    dcw = u * inv[:, None] - (c / (nw * nw))[:, None] * w
     grads = np.stack([-(dcu + dcw), dcu, dcw], axis=1)
     cmin = np.cos(np.radians(theta_min_deg))
     ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-    b.add('angle', c - cmin, triples, ang, theta_min_deg, triples, grads)
+    return c - cmin, grads, ang, theta_min_deg
 
 
-def _rigidity(b: _Builder, x, edges, rho_min):
+def _rigidity(x, edges, rho_min):
     rho, grad = rigidity_index_gradient(x, edges)                 # eq. 2.17
-    b.add_dense('rigidity', np.array([rho_min - rho]), None, np.array([rho]), rho_min, -grad)
+    return np.array([rho_min - rho]), -grad[None], np.array([rho]), rho_min
 
 
-def _ground(b: _Builder, x):
+def _ground(x):
     n, dim = x.shape
     z = x[:, dim - 1]
     grads = np.zeros((n, 1, dim))
     grads[:, 0, dim - 1] = -1.0
-    b.add('ground', -z, np.arange(n)[:, None], z, 0.0, np.arange(n)[:, None], grads)
+    return -z, grads, z, 0.0
 
 
-def _move(b: _Builder, x, x_prev, dmove):
+def _move(x, x_prev, dmove):
     dx = x - x_prev
     d2 = np.einsum('ij,ij->i', dx, dx)                           # eq. 2.19 (squared)
-    n = x.shape[0]
-    b.add('move', d2 - dmove * dmove, np.arange(n)[:, None], np.sqrt(d2), dmove,
-          np.arange(n)[:, None], 2.0 * dx[:, None, :])
+    return d2 - dmove * dmove, 2.0 * dx[:, None, :], np.sqrt(d2), dmove
 
 
 def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *,
@@ -332,7 +309,8 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
     Parameters
     ----------
     robot : Robot
-        Supplies the edges and :class:`~truss_kinematics.model.Limits`.
+        Supplies the edges and :class:`~truss_kinematics.model.Limits` (any object with
+        ``edges`` and ``limits`` works).
     x : ndarray, shape (n, dim)
     x_prev : ndarray, shape (n, dim), optional
         Previous configuration for the per-step move bound (eq. 2.19); omitted when None.
@@ -353,38 +331,51 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
     -------
     ConstraintSet
         Rows in the order length_min, length_max, collision, angle, rigidity, ground, move.
+        The row structure depends only on the topology and the options; it is cached.
     """
     x = np.asarray(x, dtype=float)
     n, dim = x.shape
     lim = robot.limits
     edges = _edges64(robot.edges)
-    pairs, triples = _topology(edges.tobytes(), edges.shape[0], n)
     want = set(KINDS if include is None else include)
     if rigidity is None:
         rigidity = lim.rigidity_index_min > 0.0
     if ground is None:
         ground = dim == 3
-    b = _Builder(n, dim, jacobian)
-    if 'length_min' in want or 'length_max' in want:
-        _lengths(b, x, edges, lim.length_min, lim.length_max)
-    if 'collision' in want:
-        _collisions(b, x, edges, pairs, lim.collision_distance)
-    if 'angle' in want:
-        _angles(b, x, triples, lim.angle_min_deg)
-    if rigidity and 'rigidity' in want:
-        _rigidity(b, x, edges, lim.rigidity_index_min)
-    if ground and 'ground' in want:
-        _ground(b, x)
-    if x_prev is not None and 'move' in want:
-        _move(b, x, np.asarray(x_prev, dtype=float), lim.move_max)
-    cs = b.build(sparse)
-    if include is not None:
-        keep = np.isin(cs.kind, list(want))
-        if not keep.all():
-            cs = ConstraintSet(g=cs.g[keep], J=None if cs.J is None else cs.J[keep], kind=cs.kind[keep],
-                               where=[w for w, k in zip(cs.where, keep) if k], value=cs.value[keep],
-                               limit=cs.limit[keep])
-    return cs
+    on = {'length_min': True, 'length_max': True, 'collision': True, 'angle': True,
+          'rigidity': bool(rigidity), 'ground': bool(ground), 'move': x_prev is not None}
+    families = tuple(f for f in KINDS if on[f] and f in want)
+    pairs, triples, kind, wheres, rows, cols, count = _plan(edges.tobytes(), edges.shape[0], n, dim, families)
+    parts = []
+    if 'length_min' in families or 'length_max' in families:
+        lo, hi = _lengths(x, edges, lim.length_min, lim.length_max)
+        if 'length_min' in families:
+            parts.append(lo)
+        if 'length_max' in families:
+            parts.append(hi)
+    if 'collision' in families:
+        parts.append(_collisions(x, edges, pairs, lim.collision_distance))
+    if 'angle' in families:
+        parts.append(_angles(x, triples, lim.angle_min_deg))
+    if 'rigidity' in families:
+        parts.append(_rigidity(x, edges, lim.rigidity_index_min))
+    if 'ground' in families:
+        parts.append(_ground(x))
+    if 'move' in families:
+        parts.append(_move(x, np.asarray(x_prev, dtype=float), lim.move_max))
+    g = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0)
+    value = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
+    limit = np.concatenate([np.full(len(p[0]), float(p[3])) for p in parts]) if parts else np.zeros(0)
+    J = None
+    if jacobian:
+        vals = np.concatenate([p[1].reshape(-1) for p in parts]) if parts else np.zeros(0)
+        if sparse:
+            import scipy.sparse as sp
+            J = sp.csr_matrix((vals, (rows, cols)), shape=(count, n * dim))
+        else:
+            J = np.zeros((count, n * dim))
+            J[rows, cols] = vals          # (row, col) pairs are unique: a row touches a vertex once
+    return ConstraintSet(g=g, J=J, kind=kind, where=_LazyWhere(list(wheres)), value=value, limit=limit)
 
 
 def violations(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, tol: float = 1e-9,
