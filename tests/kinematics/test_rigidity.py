@@ -1,6 +1,8 @@
 """Rigidity matrix, contact, H, node velocities, rigidity tests, master-slave, simplex volume."""
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -166,3 +168,19 @@ def test_signed_volume_and_gradient():
     np.testing.assert_allclose(g.reshape(1, -1), fd, atol=1e-8)
     stacked = np.stack([q, swapped], axis=1)                       # (4, 2, 3): four stacked points
     np.testing.assert_allclose(rg.signed_volume(*stacked), [rg.signed_volume(*q), 1.0])
+
+
+def test_tetrahedra_and_orientations():
+    k5 = robot('k5')
+    tets, V = rg.simplex_orientations(k5.x0, k5.edges)
+    assert len(tets) == 5                        # C(5, 4) cliques in K5
+    assert np.all(np.abs(V) > 1e-6)
+    # mirroring the framework flips every orientation (Theorem 1: a different equivalence class)
+    _, Vm = rg.simplex_orientations(k5.x0 * np.array([1.0, -1.0, 1.0]), k5.edges)
+    np.testing.assert_allclose(Vm, -V)
+    assert len(rg.tetrahedra(robot('octahedron').edges)) == 0
+    r7 = robot('random7')
+    brute = [q for q in itertools.combinations(range(7), 4)
+             if all(sorted(e) in r7.edges.tolist() or sorted(e)[::-1] in r7.edges.tolist()
+                    for e in itertools.combinations(q, 2))]
+    assert sorted(map(tuple, rg.tetrahedra(r7.edges).tolist())) == sorted(brute)

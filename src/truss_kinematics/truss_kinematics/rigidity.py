@@ -22,7 +22,7 @@ __all__ = [
     'contact_coordinates', 'H_matrix', 'node_velocities', 'max_rigidity_rank', 'rigidity_rank',
     'is_infinitesimally_rigid', 'is_minimally_rigid', 'internal_flexes', 'rigidity_index',
     'rigidity_index_gradient', 'MasterSlave', 'master_slave_split', 'compatibility_matrix',
-    'signed_volume', 'signed_volume_gradient', 'numerical_rank',
+    'signed_volume', 'signed_volume_gradient', 'numerical_rank', 'tetrahedra', 'simplex_orientations',
 ]
 
 
@@ -394,3 +394,40 @@ def signed_volume_gradient(p1, p2, p3, p4) -> tuple[np.ndarray, np.ndarray]:
     g4 = np.cross(b, a)                           # dV/dc
     g1 = -(g2 + g3 + g4)
     return V, np.stack([g1, g2, g3, g4], axis=-2)
+
+
+def tetrahedra(edges, n: int | None = None) -> np.ndarray:
+    """All complete 4-vertex subgraphs (3-simplices) of the graph, sorted vertex quadruples;
+    shape (k, 4). Their orientations separate rigidity equivalence classes (Theorem 1)."""
+    edges = np.asarray(edges, dtype=int)
+    n = int(edges.max()) + 1 if n is None else n
+    adj = np.zeros((n, n), dtype=bool)
+    adj[edges[:, 0], edges[:, 1]] = adj[edges[:, 1], edges[:, 0]] = True
+    out = []
+    for a in range(n):
+        for b in np.nonzero(adj[a, a + 1:])[0] + a + 1:
+            common = np.nonzero(adj[a] & adj[b])[0]
+            common = common[common > b]
+            for i, c in enumerate(common):
+                for d in common[i + 1:]:
+                    if adj[c, d]:
+                        out.append((a, int(b), int(c), int(d)))
+    return np.array(out, dtype=int).reshape(-1, 4)
+
+
+def simplex_orientations(x: np.ndarray, edges) -> tuple[np.ndarray, np.ndarray]:
+    """Signed volumes (eq. 2.18) of every 3-simplex subgraph (3D frameworks).
+
+    Returns
+    -------
+    tets : ndarray of int, shape (k, 4)
+        Vertex quadruples (p1, p2, p3, p4 in eq. 2.18 order).
+    V : ndarray, shape (k,)
+        Signed volumes; a sign change between two minimally rigid frameworks means they lie in
+        different rigidity equivalence classes (Theorem 1).
+    """
+    x = _as_x(x)
+    tets = tetrahedra(edges, x.shape[0])
+    if len(tets) == 0:
+        return tets, np.zeros(0)
+    return tets, signed_volume(x[tets[:, 0]], x[tets[:, 1]], x[tets[:, 2]], x[tets[:, 3]])
