@@ -126,9 +126,11 @@ def child(agent: int, iterations: int, executor_kind: str, out: str) -> None:
     for cycle in (0, 1):
         done.clear()
         t0 = time.perf_counter()
+        c0 = time.process_time()
         runner.start(cycle, ag)
         while 't' not in done and 'fail' not in done and time.monotonic() < deadline + 120:
             executor.spin_once(timeout_sec=0.1)
+        cpu = time.process_time() - c0
         # let the neighbours finish their last round
         t_end = time.monotonic() + 0.3
         while time.monotonic() < t_end:
@@ -136,7 +138,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str) -> None:
     if 'fail' in done:
         print(f'agent {agent}: {done["fail"]}', file=sys.stderr)
     with open(out, 'w') as fh:
-        fh.write(f"{done.get('t', np.nan) - t0}\n")
+        fh.write(f"{done.get('t', np.nan) - t0} {cpu}\n")
     node.destroy_node()
     rclpy.shutdown()
 
@@ -157,17 +159,21 @@ def bench_ros(iterations: int) -> None:
                      for a in range(12)]
             for p in procs:
                 p.wait(600)
-            ts = []
+            ts, cpus = [], []
             for a in range(12):
                 try:
-                    ts.append(float(open(f'{tmp}/{a}.txt').read()))
+                    wall, cpu = map(float, open(f'{tmp}/{a}.txt').read().split())
+                    ts.append(wall)
+                    cpus.append(cpu)
                 except (OSError, ValueError):
                     err = open(f'{tmp}/{a}.err').read().strip().splitlines()
                     print(f'[ROS] child {a} failed: {err[-1] if err else "?"}')
                     ts.append(np.nan)
         rates[kind] = iterations / max(ts)
         print(f'[ROS] {kind:6s} executor: {iterations} synchronous iterations between 12 '
-              f'processes in {max(ts):.2f} s -> {rates[kind]:.0f} it/s')
+              f'processes in {max(ts):.2f} s -> {rates[kind]:.0f} it/s; CPU of the 12 processes '
+              f'{sum(cpus):.2f} s = {sum(cpus) / max(ts):.2f} cores, '
+              f'{sum(cpus) / iterations / 12 * 1e6:.0f} us per agent-iteration')
     print(f'[ROS] EventsExecutor / SingleThreadedExecutor baseline: '
           f'{rates["events"] / rates["single"]:.1f}x (target >= 400 it/s; plain rclpy ~130 it/s)')
 

@@ -64,7 +64,7 @@ def in_process(est: int, ctrl: int, cycles: int, seed: int = 0, noise: float = 0
 
 
 def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float,
-             run_dir: Path) -> dict:
+             run_dir: Path, sim_params: dict | None = None) -> dict:
     import rclpy
     from geometry_msgs.msg import Twist
     from truss_sim import qos, topics
@@ -72,8 +72,10 @@ def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     mp = {'est_iterations': est, 'ctrl_iterations': ctrl, 'cycle_rate': cycle_rate}
+    sp = {'command_timeout': 0.5}
+    sp.update(sim_params or {})
     with LiveCollective('octahedron', run_dir, dict(os.environ), rtf=rtf, module_params=mp,
-                        sim_params={'command_timeout': 0.5}) as live:
+                        sim_params=sp) as live:
         live.wait_running(120.0)
         pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
         msg = Twist()
@@ -116,13 +118,17 @@ def main(argv=None) -> int:
     ap.add_argument('--cycle-rate', type=float, default=100.0,
                     help='requested cycle rate [Hz] (high: back to back, measures capacity)')
     ap.add_argument('--baseline-cycles', type=int, default=60)
+    ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE',
+                    help='extra truss_sim parameter (e.g. step_rate=20)')
     a = ap.parse_args(argv)
     out = ROOT / 'runs' / 'bench_roller'
     out.mkdir(parents=True, exist_ok=True)
     print(f'bench_roller: octahedron, {a.est} estimation + {a.ctrl} control rounds per cycle', flush=True)
     base = in_process(a.est, a.ctrl, a.baseline_cycles)
     print(f'  in-process baseline (12 agents, one process): {base["rate_hz"]:.1f} cycles/s', flush=True)
-    ros = over_ros(a.est, a.ctrl, a.duration, a.rtf, a.cycle_rate, out / 'logs')
+    from roller_node.bringup import _parse_params
+    ros = over_ros(a.est, a.ctrl, a.duration, a.rtf, a.cycle_rate, out / 'logs',
+                   _parse_params(a.sim_param, '--sim-param'))
     dis = np.array(ros['disagreement'])
     bd = np.array(base['disagreement'][a.baseline_cycles // 3:])
     ok = dis[dis >= 0]

@@ -4,6 +4,7 @@ Command (``./trussbot bringup`` or ``python -m roller_node.bringup``)::
 
     python -m roller_node.bringup [--robot octahedron] [--run-dir runs/bringup_<stamp>]
         [--sim-param name=value ...] [--module-param name=value ...] [--duration S] [--no-sim]
+        [--modules 0,1,...]
 
 starts ``truss_sim`` and ``roller_node`` x N from the installed executables
 (``install/<pkg>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts), waits until every
@@ -150,6 +151,10 @@ def module_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | N
     if not robot.is_isoperimetric:
         raise BringupError(f'{path}: has no tubes: roller_node runs isoperimetric robots only')
     ids = range(robot.n_modules) if modules is None else modules
+    bad = [i for i in ids if not 0 <= int(i) < robot.n_modules]
+    if bad:
+        raise BringupError(f'{path}: module {bad[0]} does not exist (modules are 0..'
+                           f'{robot.n_modules - 1})')
     out = []
     for i in ids:
         p = {'robot_file': str(path), 'module_id': int(i)}
@@ -203,7 +208,11 @@ class Collective:
         # 'sliding' feet (minimal contact, sec. 2.4.3): with 'pinned' feet the simulator refuses
         # every step in which an edge between two feet changes by even 1e-9 m, which the modules'
         # independent PIDs cannot guarantee; roller_node itself commands the feet to stay put.
-        sp = {'robot': str(self.robot_file), 'publish_clock': True, 'support_mode': 'sliding'}
+        # Lighter simulator output for a collective on few cores (every module wakes up for each
+        # /clock and measurement message): 20 steps/s, measurements and state at 10 Hz, markers
+        # at 0.2 Hz. All overridable through sim_params.
+        sp = {'robot': str(self.robot_file), 'publish_clock': True, 'support_mode': 'sliding',
+              'step_rate': 20.0, 'measurement_every': 2, 'state_every': 2, 'markers_every': 100}
         sp.update(sim_params or {})
         mp: dict[str, object] = {}
         if sim and sp.get('publish_clock', True):
@@ -390,17 +399,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE')
     ap.add_argument('--module-param', action='append', default=[], metavar='NAME=VALUE')
     ap.add_argument('--no-sim', action='store_true', help='do not start truss_sim (hardware or own sim)')
+    ap.add_argument('--modules', default=None,
+                    help='comma-separated module ids to start (default: all)')
     ap.add_argument('--duration', type=float, default=None, help='shut down after this many seconds')
     ap.add_argument('--timeout', type=float, default=60.0, help='start-up timeout [s]')
     a = ap.parse_args(argv)
     try:
+        mods = None
+        if a.modules:
+            try:
+                mods = [int(v) for v in a.modules.split(',') if v.strip()]
+            except ValueError:
+                print(f'bringup: --modules {a.modules!r}: expected comma-separated integers',
+                      file=sys.stderr)
+                return 2
         col = Collective(a.robot, run_dir=a.run_dir, sim=not a.no_sim,
                          sim_params=_parse_params(a.sim_param, '--sim-param'),
-                         module_params=_parse_params(a.module_param, '--module-param'))
+                         module_params=_parse_params(a.module_param, '--module-param'),
+                         modules=mods)
     except BringupError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2
-    print(f'bringup: {len(col.specs)} processes for {col.robot_file}; logs in {col.run_dir}')
+    print(f'bringup: {len(col.specs)} processes for {col.robot_file}; logs in {col.run_dir}', flush=True)
     interrupted = [False]
 
     def on_sigint(signum, frame):  # noqa: ARG001
@@ -411,13 +431,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     status = 0
     try:
         col.start()
+        for name, p in col.procs.items():
+            print(f'bringup: started {name} (pid {p.pid})', flush=True)
         try:
             dt = col.wait_until_up(a.timeout)
         except BringupError as exc:
             print(f'bringup: {exc}', file=sys.stderr)
             status = 2
         else:
-            print(f'bringup: all {len(col.specs)} nodes up after {dt:.1f} s; Ctrl-C to stop')
+            print(f'bringup: all {len(col.specs)} nodes up after {dt:.1f} s; Ctrl-C to stop', flush=True)
             t0 = time.monotonic()
             while not interrupted[0]:
                 for name, rc in col.poll().items():

@@ -90,8 +90,10 @@ class TeleopKeyboard(Node):
 
     def stop(self) -> None:
         """Publish one zero Twist."""
+        from rclpy.duration import Duration
         self.state.direction = (0.0, 0.0, 0.0)
         self.pub.publish(_twist((0.0, 0.0, 0.0)))
+        self.pub.wait_for_all_acked(Duration(seconds=1.0))
 
 
 def send_vertex_velocity(module_id: int, velocity: Sequence[float], duration: float,
@@ -131,9 +133,8 @@ def send_vertex_velocity(module_id: int, velocity: Sequence[float], duration: fl
         while time.monotonic() - t0 < duration:
             executor.spin_once(timeout_sec=0.02)
         pub.publish(_twist((0.0, 0.0, 0.0)))
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 0.1:   # let the reliable zero command go out
-            executor.spin_once(timeout_sec=0.02)
+        from rclpy.duration import Duration
+        pub.wait_for_all_acked(Duration(seconds=2.0))   # the reliable zero command must arrive
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
@@ -169,6 +170,9 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         tty.setcbreak(fd)
+        attrs = termios.tcgetattr(fd)
+        attrs[3] &= ~termios.ISIG            # Ctrl-C arrives as a key (handled in _tick)
+        termios.tcsetattr(fd, termios.TCSADRAIN, attrs)
         node = TeleopKeyboard()
         print(HELP)
         rclpy.spin(node)
