@@ -17,7 +17,7 @@ from conftest import REPO_ROOT, ROBOTS, child_env
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROLLS = int(os.environ.get('TRUSSBOT_DEMO_ROLLS', '2'))
-SIM_TIME = float(os.environ.get('TRUSSBOT_DEMO_SIM_TIME', '150'))
+SIM_TIME = float(os.environ.get('TRUSSBOT_DEMO_SIM_TIME', '240'))
 
 
 def _need(pkg, exe):
