@@ -158,3 +158,12 @@ def test_moving_one_module_exchanges_length(name):
         expect[ahead] = -0.01
         np.testing.assert_allclose(dL, expect, atol=1e-12)
         np.testing.assert_allclose(dL, iso.B_matrix(r).T @ (s2 - s), atol=1e-12)      # eq. 3.14
+
+
+@pytest.mark.parametrize('name', ISO)
+def test_tube_length_rows_fd(name):
+    from .conftest import central_fd
+    r = robot(name)
+    x = perturbed(r.x0, 41, 0.03)
+    np.testing.assert_allclose(iso.tube_length_rows(r, x), central_fd(lambda y: iso.tube_lengths(r, y), x), atol=1e-7)
+    np.testing.assert_allclose(mass_matrix(r), central_fd(lambda y: center_of_mass(y, r), x), atol=1e-8)
