@@ -184,3 +184,10 @@ def test_tetrahedra_and_orientations():
              if all(sorted(e) in r7.edges.tolist() or sorted(e)[::-1] in r7.edges.tolist()
                     for e in itertools.combinations(q, 2))]
     assert sorted(map(tuple, rg.tetrahedra(r7.edges).tolist())) == sorted(brute)
+
+
+def test_singular_H_raises():
+    r = robot('truss_fig45_2d')
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0]])   # collinear
+    with pytest.raises(np.linalg.LinAlgError, match='[Ss]ingular'):
+        rg.node_velocities(x, r.edges, r.support, np.ones(r.m))

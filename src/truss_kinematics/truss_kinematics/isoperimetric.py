@@ -121,6 +121,11 @@ def J_theta(robot: Robot, x: np.ndarray, r_roller: float = 1.0, support=None) ->
     Returns
     -------
     ndarray, shape (n*dim, n_active)
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When a square H is singular.
     """
     support = robot.support if support is None else support
     H = H_matrix(x, robot.edges, support)

@@ -196,6 +196,11 @@ def node_velocities(x: np.ndarray, edges: np.ndarray, support, L_dot: np.ndarray
     Returns
     -------
     ndarray, shape (n, dim)
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When a square H is singular (the framework is not infinitesimally rigid with this support).
     """
     x = _as_x(x)
     n, dim = x.shape
