@@ -281,7 +281,9 @@ def rigidity_index_gradient(x: np.ndarray, edges: np.ndarray) -> tuple[float, np
 
     With ``v`` the unit eigenvector of the eigenvalue ``lambda`` of ``R_u^T R_u``,
     ``lambda = ||R_u v||^2`` and ``d lambda/d p_i = sum_{k=(i,j)} 2 (R_u v)_k (v_i - v_j)`` (the
-    eigenvalue must be simple: generic configurations). ``S = sum L^2`` has
+    eigenvalue must be simple: generic configurations; symmetric shapes such as the regular
+    octahedron or the nominal K5 have a repeated eigenvalue, where the index is not differentiable
+    and the gradient returned is that of one eigenvector of the cluster). ``S = sum L^2`` has
     ``dS/dp_i = sum_{k=(i,j)} 2 (p_i - p_j)``; the index is ``lambda / S``.
 
     Returns
