@@ -128,7 +128,7 @@ class LiveCollective:
         from roller_node.bringup import Collective
         from truss_kinematics.model import load_robot
         self.robot = load_robot(robot_name)
-        sp = {'real_time_factor': rtf, 'command_timeout': 2.0, 'markers_every': 100}
+        sp = {'real_time_factor': rtf}
         sp.update(sim_params or {})
         mp = {'round_timeout': 1.0, 'neighbour_timeout': 0.5}
         mp.update(module_params or {})

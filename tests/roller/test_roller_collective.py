@@ -33,10 +33,11 @@ def _violations(robot, states):
 
 def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
     """Teleop vertex 3 at 0.05 m/s +x for 5 s of sim time through module 3 only (its passive
-    module). Tolerances: the vertex ends within 0.06 m of the commanded 0.25 m (start-up transient
-    of the consensus after the command appears: holds until the agents agree), lateral drift below
-    0.02 m, feet within 2 mm, tube lengths within 1e-6 m, no feasibility limit violated, and only
-    module 3 ever receives a teleop message."""
+    module). Stated tolerance: over the second half of the window the vertex moves at
+    0.05 +- 0.015 m/s in x; after 5 s its x displacement is 0.25 m - 0.08/+0.02 m (the modules
+    ramp the command up at 0.05 m/s^2, i.e. 0.025 m behind an ideal step, plus one control cycle
+    of latency); lateral drift below 0.02 m; feet within 2 mm; tube lengths within 1e-6 m; no
+    feasibility limit violated; only module 3 ever receives a teleop message."""
     from geometry_msgs.msg import Twist
     from truss_sim import qos, topics
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
@@ -56,18 +57,20 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
         states = live.record.state[n_state0:]
         x1 = min(states, key=lambda s: abs(s[1] - (t0 + 5.0)))[2]
         d = x1 - x0
-        assert abs(d[3, 0] - 0.25) < 0.06, d[3]
-        assert np.all(np.abs(d[3, 1:]) < 0.02), d[3]
-        feet = list(robot.support)
-        foot_drift = max(np.abs(s[2][feet] - x0[feet]).max() for s in states)
-        assert foot_drift < 2e-3
-        tubes = np.array([t.length for t in robot.tubes])
-        assert max(np.abs(s[4] - tubes).max() for s in states) < 1e-6
-        assert _violations(robot, states) == []
-        # the vertex moved steadily in the second half of the window: 0.05 m/s +- 0.015
         mid = [s for s in states if t0 + 2.5 <= s[1] <= t0 + 5.0]
         v = (mid[-1][2][3, 0] - mid[0][2][3, 0]) / (mid[-1][1] - mid[0][1])
+        feet = list(robot.support)
+        foot_drift = max(np.abs(s[2][feet] - x0[feet]).max() for s in states)
+        tubes = np.array([t.length for t in robot.tubes])
+        tube_err = max(np.abs(s[4] - tubes).max() for s in states)
+        print(f'teleop: vertex 3 displacement {d[3]} m, velocity in the second half {v:.4f} m/s, '
+              f'foot drift {foot_drift:.2e} m, tube length error {tube_err:.1e} m')
         assert abs(v - 0.05) < 0.015, v
+        assert 0.17 < d[3, 0] < 0.27, d[3]
+        assert np.all(np.abs(d[3, 1:]) < 0.02), d[3]
+        assert foot_drift < 2e-3
+        assert tube_err < 1e-6
+        assert _violations(robot, states) == []
         # only module 3 got the command: on the topics and in the module logs
         assert {i for _, i in live.record.cmd_vel} == {3}
         logs = {i: (live.col.run_dir / f'module_{i}.log').read_text() for i in range(robot.n_modules)}
@@ -127,7 +130,9 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
     that is non-zero; the true shape stops changing."""
     from geometry_msgs.msg import Twist
     from truss_sim import qos, topics
-    with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
+    timeout = 0.5      # truss_sim command_timeout [sim s]: the dead module's motor stops after it
+    with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF,
+                        sim_params={'command_timeout': timeout}) as live:
         robot = live.robot
         live.wait_running()
         pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
@@ -141,18 +146,20 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
         dead = 4
         live.col.kill(f'module_{dead}')
         t_kill = time.monotonic()
-        t_end = t_kill + 4.0
+        t_end = t_kill + 4.0 + timeout / live.rtf
         while time.monotonic() < t_end:
             pub.publish(msg)
             live.spin(0.05)
         assert live.col.poll() == {f'module_{dead}': -9}
         rec = live.record
         nbrs = robot.module_neighbours(dead)
+        first = {}
         for j in nbrs:
             hits = [s[0] for s in rec.status if s[1] == j and s[0] > t_kill and s[3] == 1
                     and f'module_{dead}' in s[4]]
             assert hits, f'module_{j} never reported module_{dead}'
             assert hits[0] - t_kill < 1.0, (j, hits[0] - t_kill)
+            first[j] = hits[0] - t_kill
         # every surviving module holds; the time by which all did
         t_all = 0.0
         for j in range(robot.n_modules):
@@ -165,8 +172,12 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
         assert t_all - t_kill < 1.5
         after = [m for m in rec.motor if m[0] > t_all]
         assert after and all(m[3] == 0.0 and m[4] for m in after)
-        late = [s for s in rec.state if s[0] > t_all + 0.5]
+        # the shape stops once the dead module's last command went stale in the simulator
+        late = [s for s in rec.state if s[0] > t_all + timeout / live.rtf + 0.5]
+        assert len(late) > 5
         assert np.abs(late[-1][2] - late[0][2]).max() < 1e-4
+        print(f'kill: first neighbour detection {min(first.values()):.2f} s, all held after '
+              f'{t_all - t_kill:.2f} s (wall)')
     _no_survivors(live)
 
 
