@@ -36,7 +36,7 @@ def record_problems(robot, objective: str, n_steps: int, com_step: float):
     """Greedy step problems along a path: (x_prev, support, target, x_start) per step."""
     from truss_planner.greedy import GreedyPlanner
 
-    planner = GreedyPlanner(robot, objective, com_step=com_step)
+    planner = GreedyPlanner(robot, objective, com_step=com_step, fallback=False)
     waypoints = [[1.5, 0.0], [1.5, 1.0], [0.0, 1.0], [0.0, 2.0], [1.5, 2.0]]
     problems = []
 
@@ -55,7 +55,7 @@ def bench_robot(name: str, n_steps: int) -> dict:
     robot = load_robot(ROOT / 'config' / 'robots' / f'{name}.yaml')
     com_step = 0.01 if robot.is_isoperimetric else 0.02
     problems, run = record_problems(robot, '2.28', n_steps, com_step)
-    ours = GreedyPlanner(robot, '2.28', com_step=com_step)
+    ours = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False)
     ref = GreedyPlanner(robot, '2.28', com_step=com_step)            # compiled callbacks for SLSQP
     ref_np = GreedyPlanner(robot, '2.28', com_step=com_step, compiled=False)
     # warm up (compiled kernels load from the numba cache; OSQP workspaces are set up)
@@ -63,7 +63,7 @@ def bench_robot(name: str, n_steps: int) -> dict:
     ours.step(x0, s0, t0)
     slsqp_step(ref, x0, s0, t0)
     slsqp_step(ref_np, x0, s0, t0)
-    ours = GreedyPlanner(robot, '2.28', com_step=com_step)
+    ours = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False)
     rec = {k: {'wall': [], 'cpu': [], 'ok': 0, 'obj': []} for k in ('sqp-osqp', 'slsqp', 'slsqp-numpy')}
     for x_prev, support, target in problems:
         for key in rec:

@@ -304,6 +304,8 @@ class GreedyStep:
     max_violation : float
         Largest constraint violation at the solver's final iterate (true limits).
     message : str
+    fallback : bool
+        The step came from the SLSQP fallback.
     """
 
     status: str
@@ -314,6 +316,7 @@ class GreedyStep:
     solve_time: float
     max_violation: float
     message: str = ''
+    fallback: bool = False
 
     @property
     def success(self) -> bool:
@@ -712,6 +715,9 @@ class GreedyPlanner:
     predictor : bool
         Start the SQP from the previous step's displacement when the step continues the last
         one (same support, no roll); otherwise from ``x_prev``.
+    fallback : bool
+        When a step fails, solve the same problem with SLSQP (:func:`slsqp_step`) before
+        declaring it infeasible; such steps carry ``fallback=True`` (counted in ``fallbacks``).
     compiled : bool
         Evaluate with the compiled kernels of :mod:`truss_planner.greedy_kernels` (default) or
         with the numpy reference implementation.
@@ -719,7 +725,8 @@ class GreedyPlanner:
 
     def __init__(self, robot: Robot, objective: str = 'delta_length', nominal_lengths=None,
                  com_step: float = 0.02, enforce_rigidity: bool | None = None, margin: float = 1e-7,
-                 settings: SQPSettings | None = None, predictor: bool = True, compiled: bool = True) -> None:
+                 settings: SQPSettings | None = None, predictor: bool = True, compiled: bool = True,
+                 fallback: bool = True) -> None:
         if objective not in _OBJ_ALIASES:
             raise ValueError(f'objective must be one of {sorted(_OBJ_ALIASES)}, got {objective!r}')
         if not com_step > 0.0:
@@ -732,6 +739,8 @@ class GreedyPlanner:
         self.eq_tol = 1e-7
         self.predictor = bool(predictor)
         self.compiled = bool(compiled)
+        self.fallback = bool(fallback)
+        self.fallbacks = 0
         self.rows = FeasibilityRows(robot, enforce_rigidity)
         self.kernel_args = self.rows.kernel_args()
         self.M = mass_matrix(robot)
@@ -796,6 +805,18 @@ class GreedyPlanner:
         t0 = time.perf_counter()
         prob = self.problem(support)
         out = prob.solve(x_prev, target)
+        if not out.success and self.fallback:
+            # the SQP/OSQP solve failed (or found no feasible step): cross-check with SLSQP on the
+            # same problem before reporting the step as infeasible
+            alt = slsqp_step(self, x_prev, support, target)
+            self.fallbacks += 1
+            if alt.success:
+                alt.message = f'SLSQP fallback after SQP {out.status} ({out.message}): {alt.message}'
+                alt.fallback = True
+                prob._last = None
+                out = alt
+            else:
+                out.message += f'; SLSQP fallback: {alt.status} ({alt.message})'
         out.solve_time = time.perf_counter() - t0
         return out
 

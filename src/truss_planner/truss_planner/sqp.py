@@ -473,6 +473,10 @@ class SQPSolver:
                             accepted = True
                             break
                 alpha *= 0.5
+            if not accepted and float(viol.max(initial=0.0)) > s.feas_tol and radius > 1e-3 * s.trust_radius:
+                # no merit decrease along this step: retry with a much smaller trust region
+                radius = max(0.1 * min(step, radius), 1e-3 * s.trust_radius)
+                continue
             if not accepted:
                 if float(viol.max(initial=0.0)) <= s.feas_tol and step <= 1e3 * s.step_tol:
                     status, message = 'solved', 'converged (merit flat)'

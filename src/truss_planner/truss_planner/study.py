@@ -2,13 +2,15 @@
 
 Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
 
-    study [compare] [--trials 100] [--robots k5 octahedron_lar] [--seed 0] [--com-step 0.02]
+    study [compare] [--trials 100] [--robots k5 octahedron_lar] [--seed 0] [--com-step 0.005]
                     [--out runs/study]
         Random sequences of 5 waypoints in a 5 x 5 region; for each robot: greedy with (2.28),
         greedy with (2.29) and two-tiered (A* over the triangular grid with each stored gait
         primitive of the robot, ``config/gaits/``). Success rate and cost (2.40) per method:
         ``table.md``, ``results.json`` and ``fig2_14.png`` (cost distribution per method, success
         rates), progress on stderr.
+    study merge DIR... [--out runs/study]
+        Merge the results of several runs (e.g. one process per robot) into one table and plot.
     study figs [--out runs/greedy_figs] [--com-step 0.005]
         Fig. 2.4 (seeded random 7-vertex robot, objective 2.28), fig. 2.5 (K5 centre of mass
         through the "S" waypoints with both objectives) and fig. 2.6 (their constraint
@@ -94,6 +96,8 @@ def greedy_trial(planner: GreedyPlanner, waypoints, progress=None) -> dict:
     times = run.solve_times
     return {'success': bool(run.success), 'cost': cost, 'steps': len(run.steps), 'rolls': len(run.rolls),
             'waypoints_reached': run.waypoints_reached, 'reason': run.reason, 'wall_s': wall,
+            'fallback_steps': int(sum(s.fallback for s in run.steps)),
+            'feasible_steps': int(sum(s.status == 'feasible' for s in run.steps)),
             'step_ms_mean': 1e3 * float(times.mean()) if times.size else float('nan'),
             'step_ms_max': 1e3 * float(times.max()) if times.size else float('nan')}
 
@@ -167,7 +171,7 @@ def two_tiered_trial(method: TwoTieredMethod, waypoints, region: float = 5.0, ma
 # ----------------------------------------------------------------------------------------------
 # the study
 
-def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0, com_step: float = 0.02,
+def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0, com_step: float = 0.005,
               out: Path | str = 'runs/study', progress=_progress) -> dict:
     """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``."""
     out = Path(out)
@@ -196,22 +200,51 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
             elapsed = time.perf_counter() - t_start
             summary = ', '.join(f"{lab}: {sum(r['success'] for r in rs)}/{len(rs)}" for lab, rs in methods.items())
             progress(f'[{name} {i + 1}/{trials}] {summary}  ({elapsed:.0f} s)')
+            results['robots'][name] = methods
+            if (i + 1) % 5 == 0:                      # partial results survive an interrupted run
+                _write(results, out, partial=True)
         results['robots'][name] = methods
     results['wall_s'] = time.perf_counter() - t_start
-    table = summarize(results)
-    (out / 'table.md').write_text(table)
-    with open(out / 'results.json', 'w') as fh:
-        json.dump(results, fh, indent=1, default=float)
-    plot_study(results, out / 'fig2_14.png')
+    _write(results, out)
     return results
+
+
+def _write(results: dict, out: Path, partial: bool = False) -> None:
+    res = dict(results)
+    if partial:
+        res['partial'] = True
+    (out / 'table.md').write_text(summarize(res))
+    with open(out / 'results.json', 'w') as fh:
+        json.dump(res, fh, indent=1, default=float)
+    plot_study(res, out / 'fig2_14.png')
+
+
+def merge_results(dirs, out: Path | str) -> dict:
+    """Merge the ``results.json`` of several study runs (e.g. one process per robot)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    merged: dict = {'robots': {}}
+    for d in dirs:
+        with open(Path(d) / 'results.json') as fh:
+            r = json.load(fh)
+        for k in ('trials', 'seed', 'com_step'):
+            if k in merged and merged[k] != r[k]:
+                raise ValueError(f'{d}: {k} {r[k]} differs from {merged[k]}')
+            merged[k] = r[k]
+        if r.get('partial'):
+            merged['partial'] = True
+        merged['robots'].update(r['robots'])
+        merged['wall_s'] = merged.get('wall_s', 0.0) + float(r.get('wall_s', 0.0))
+    _write(merged, out, partial=bool(merged.get('partial')))
+    return merged
 
 
 def summarize(results: dict) -> str:
     """Markdown table: success rate, cost (2.40) median / mean / std over successful trials."""
     lines = [f"Comparison study (sec. 2.8): {results['trials']} sequences of 5 random waypoints in a 5 x 5 m "
              f"region, seed {results['seed']}, greedy com_step {results['com_step']} m", '',
-             '| robot | method | success | cost median | cost mean | cost std | greedy steps (mean) |',
-             '| --- | --- | --- | --- | --- | --- | --- |']
+             '| robot | method | success | cost median | cost mean | cost std | greedy steps (mean) | SLSQP fallback steps |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- |']
     for name, methods in results['robots'].items():
         for label, rs in methods.items():
             ok = [r for r in rs if r['success']]
@@ -219,7 +252,8 @@ def summarize(results: dict) -> str:
             steps = np.array([r.get('steps', np.nan) for r in rs], dtype=float)
             lines.append(f"| {name} | {label} | {len(ok)}/{len(rs)} ({100.0 * len(ok) / max(len(rs), 1):.0f} %) | "
                          + (f'{np.median(c):.4g} | {c.mean():.4g} | {c.std():.4g}' if c.size else 'n/a | n/a | n/a')
-                         + (f' | {np.nanmean(steps):.0f} |' if np.isfinite(steps).any() else ' | - |'))
+                         + (f' | {np.nanmean(steps):.0f}' if np.isfinite(steps).any() else ' | -')
+                         + (f" | {sum(r.get('fallback_steps', 0) for r in rs)} |" if 'fallback_steps' in rs[0] else ' | - |'))
     lines += ['', 'Dissertation (fig. 2.14 and text): K5 greedy success 12 % (2.28) and 70 % (2.29), octahedron '
               '85 % and 75 %; the two-tiered planner always succeeds when a path exists and has the lowest cost.']
     return '\n'.join(lines) + '\n'
@@ -418,12 +452,19 @@ def main(argv=None) -> int:
         p.add_argument('--trials', type=int, default=100, help='random waypoint sequences (default 100)')
         p.add_argument('--robots', nargs='+', default=['k5', 'octahedron_lar'], help='library robots')
         p.add_argument('--seed', type=int, default=0)
-        p.add_argument('--com-step', type=float, default=0.02, help='greedy centre-of-mass step [m]')
+        p.add_argument('--com-step', type=float, default=0.005, help='greedy centre-of-mass step [m]')
         p.add_argument('--out', default='runs/study')
     f = sub.add_parser('figs', help='figs. 2.4-2.6 of the greedy planner')
     f.add_argument('--out', default='runs/greedy_figs')
     f.add_argument('--com-step', type=float, default=0.005, help='centre-of-mass step [m]')
+    mg = sub.add_parser('merge', help='merge the results of several study runs')
+    mg.add_argument('dirs', nargs='+')
+    mg.add_argument('--out', default='runs/study')
     args = ap.parse_args(argv)
+    if args.cmd == 'merge':
+        res = merge_results(args.dirs, args.out)
+        print(summarize(res))
+        return 0
     if args.cmd == 'figs':
         if not args.com_step > 0:
             ap.error('--com-step must be positive')

@@ -1,0 +1,318 @@
+"""Planner session: goals, plans and replanning for the planner node (pure: no rclpy).
+
+Two modes (sec. 2.6 and 2.7):
+
+- ``greedy``: every tick solves one greedy step (:class:`truss_planner.greedy.GreedyPlanner`) from
+  the latest state towards the current goal; a feasible step becomes a centre-of-mass velocity
+  command ``(target - com) / period`` for one period, an infeasible one a hold with the reason.
+  The plan is one step deep, so every tick replans from the measured state; a deviation of the
+  measured centre of mass from the commanded one beyond ``deviation_tol`` is logged as a replan
+  and drops the solver's predictor.
+- ``gait``: a goal is planned with A* over the triangular grid of support triangles using a stored
+  gait primitive (:mod:`truss_planner.grid`, :mod:`truss_planner.gait`); the result is a gait
+  schedule (knot configurations, times, supports, tip knots). Tip events advance along the
+  planned supports; a tip onto a support that is not the planned one is a deviation: A* replans
+  from the triangle under the new support.
+
+Goals outside the grid bounds, inside an obstacle, or (gait mode) without a collision-free path
+are refused with a reason.
+
+Notation
+--------
+x        (n, 3) vertex positions from the state; support the three feet
+com      horizontal centre of mass (2,)
+period   planner tick [s]
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from truss_kinematics.model import Robot
+
+from .greedy import GreedyPlanner
+
+__all__ = ['Command', 'GaitPlan', 'PlannerSession']
+
+
+@dataclass
+class Command:
+    """What the node should broadcast after a tick.
+
+    kind : ``'com_velocity'`` (value = velocity (3,), duration), ``'hold'`` (reason),
+    ``'gait'`` (plan = :class:`GaitPlan`).
+    """
+
+    kind: str
+    value: np.ndarray | None = None
+    duration: float = 0.0
+    reason: str = ''
+    plan: 'GaitPlan | None' = None
+
+
+@dataclass
+class GaitPlan:
+    """A gait schedule: the primitive applied along an A* path."""
+
+    name: str
+    configurations: np.ndarray          # (K, n, 3)
+    times: np.ndarray                   # (K,)
+    support: np.ndarray                 # (K, 3)
+    tip_knots: list
+    node_correspondence: np.ndarray     # (n,)
+    cost: float
+    supports_planned: list = field(default_factory=list)   # support (sorted tuple) after each tip
+
+
+class PlannerSession:
+    """Goal queue, mode logic and replanning (see module docstring).
+
+    Parameters
+    ----------
+    robot : Robot
+    mode : {'greedy', 'gait'}
+    bounds : (xmin, ymin, xmax, ymax)
+        Region goals must lie in (the grid).
+    obstacles : sequence of (xmin, ymin, xmax, ymax)
+    objective, com_step : greedy settings (2.28 / 2.29, centre-of-mass step [m])
+    period : float
+        Tick period [s] (greedy: one step per tick; gait: seconds per knot interval).
+    goal_tol : float
+        A goal is reached when the centre of mass is this close [m].
+    deviation_tol : float
+        Deviation of the measured from the commanded centre of mass that triggers a replan [m].
+    gait : GaitPrimitive, optional
+        Required for ``mode='gait'``.
+    """
+
+    def __init__(self, robot: Robot, mode: str = 'greedy', bounds: Sequence[float] = (-10.0, -10.0, 10.0, 10.0),
+                 obstacles: Sequence[Sequence[float]] = (), objective: str = '2.29', com_step: float = 0.02,
+                 period: float = 0.5, goal_tol: float = 1e-3, deviation_tol: float = 0.05, gait=None) -> None:
+        if mode not in ('greedy', 'gait'):
+            raise ValueError(f"mode must be 'greedy' or 'gait', got {mode!r}")
+        b = [float(v) for v in bounds]
+        if len(b) != 4 or not (b[2] > b[0] and b[3] > b[1]) or not np.all(np.isfinite(b)):
+            raise ValueError(f'bounds must be finite (xmin, ymin, xmax, ymax) with max > min, got {bounds}')
+        if not period > 0.0:
+            raise ValueError(f'period must be positive, got {period}')
+        self.robot = robot
+        self.mode = mode
+        self.bounds = tuple(b)
+        self.obstacles = [tuple(float(v) for v in o) for o in obstacles]
+        for o in self.obstacles:
+            if len(o) != 4 or o[2] < o[0] or o[3] < o[1]:
+                raise ValueError(f'obstacle must be (xmin, ymin, xmax, ymax), got {o}')
+        self.period = float(period)
+        self.goal_tol = float(goal_tol)
+        self.deviation_tol = float(deviation_tol)
+        self.goals: deque = deque()
+        self.log: list[str] = []
+        self.x: np.ndarray | None = None
+        self.support: tuple | None = None
+        self.expected_com: np.ndarray | None = None
+        self.replans = 0
+        self.reached = 0
+        w = np.asarray(robot.mass, dtype=float)
+        self._w = w / w.sum()
+        if mode == 'greedy':
+            self.greedy = GreedyPlanner(robot, objective, com_step=com_step)
+        else:
+            if gait is None:
+                raise ValueError("mode 'gait' needs a gait primitive")
+            from .grid import MoveModel, TriangularGrid
+            self.prim = gait
+            tri = np.asarray(gait.triangles[0], dtype=float)
+            self.side = float(np.linalg.norm(tri[1] - tri[0]))
+            self.grid = TriangularGrid(self.side, self.bounds, self.obstacles, origin=tri[0])
+            self.model = MoveModel.from_primitive(gait)
+            from .gait import identity_state
+            self.grid_state = identity_state(gait.x0.shape[0])
+            self.plan: GaitPlan | None = None
+            self.tips_done = 0
+            self.current_tri = self.grid.triangle_at(tri.mean(axis=0))
+
+    # -- inputs -------------------------------------------------------------------------------
+    def com(self) -> np.ndarray | None:
+        return None if self.x is None else self._w @ self.x[:, :2]
+
+    def update_state(self, x: np.ndarray, support) -> None:
+        """Latest configuration (n, 3) and support; checks the deviation from the last command."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != self.robot.x0.shape or not np.all(np.isfinite(x)):
+            raise ValueError(f'state must be a finite {self.robot.x0.shape} array')
+        self.x = x
+        self.support = tuple(int(v) for v in support)
+        if self.mode == 'greedy' and self.expected_com is not None:
+            dev = float(np.linalg.norm(self.com() - self.expected_com))
+            if dev > self.deviation_tol:
+                self._replan(f'deviation {dev:.3f} m from the commanded centre of mass')
+                self.expected_com = None
+
+    def on_tip(self, new_support) -> None:
+        """A tip event: the body rolled onto ``new_support``."""
+        sup = tuple(sorted(int(v) for v in new_support))
+        if self.mode == 'greedy':
+            self.support = tuple(int(v) for v in new_support)
+            self.expected_com = None            # the roll moves the centre of mass by itself
+            return
+        if self.plan is None:
+            return
+        planned = self.plan.supports_planned
+        if self.tips_done < len(planned) and planned[self.tips_done] == sup:
+            self.tips_done += 1
+            return
+        self._replan(f'tipped onto {sup}, planned {planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
+        if self.x is not None:
+            self.current_tri = self.grid.triangle_at(self.x[list(new_support), :2].mean(axis=0))
+        self.plan = None
+        if self.goals:
+            self._plan_gait(self.goals[0])
+
+    def _replan(self, why: str) -> None:
+        self.replans += 1
+        self.log.append(f'replan: {why}')
+        if self.mode == 'greedy':
+            for prob in self.greedy._problems.values():
+                prob._last = None
+
+    def refuse_reason(self, p) -> str:
+        """Why goal ``p`` would be refused (empty string: acceptable)."""
+        p = np.asarray(p, dtype=float).reshape(-1)
+        if p.size < 2 or not np.all(np.isfinite(p[:2])):
+            return f'goal {p.tolist()} is not a finite point'
+        x0, y0, x1, y1 = self.bounds
+        if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+            return f'goal ({p[0]:.3f}, {p[1]:.3f}) is outside the grid bounds {self.bounds}'
+        for o in self.obstacles:
+            if o[0] <= p[0] <= o[2] and o[1] <= p[1] <= o[3]:
+                return f'goal ({p[0]:.3f}, {p[1]:.3f}) lies inside the obstacle {o}'
+        if self.mode == 'gait':
+            t = self.grid.triangle_at(p[:2])
+            if not self.grid.triangle_free(t):
+                return f'goal triangle {tuple(t)} is blocked by an obstacle or the bounds'
+        return ''
+
+    def add_goal(self, p) -> tuple[bool, str]:
+        """Queue a goal; returns (accepted, reason). Gait mode plans it at once (A*)."""
+        why = self.refuse_reason(p)
+        if why:
+            self.log.append(f'refused: {why}')
+            return False, why
+        p = np.asarray(p, dtype=float).reshape(-1)[:2].copy()
+        if self.mode == 'gait':
+            start = self.current_tri if self.plan is None else self._plan_end
+            ok, why = self._check_path(start, p)
+            if not ok:
+                self.log.append(f'refused: {why}')
+                return False, why
+        self.goals.append(p)
+        self.log.append(f'accepted goal ({p[0]:.3f}, {p[1]:.3f})')
+        return True, ''
+
+    # -- gait mode ----------------------------------------------------------------------------
+    def _check_path(self, start, p):
+        from .grid import astar
+        res = astar(self.grid, self.model, start, self.grid.triangle_at(p))
+        if not res.found:
+            return False, f'no path to ({p[0]:.3f}, {p[1]:.3f}): {res.reason}'
+        return True, ''
+
+    def _plan_gait(self, p) -> GaitPlan | None:
+        from .gait import apply_primitive
+        from .grid import astar
+        res = astar(self.grid, self.model, self.current_tri, self.grid.triangle_at(p))
+        if not res.found:
+            self.log.append(f'no path: {res.reason}')
+            return None
+        prim = self.prim
+        K = prim.n_knots
+        Xs, sups, tips, planned = [], [], [], []
+        state = self.grid_state
+        offset = 0
+        for vis in res.moves:
+            cen = np.array([self.grid.centroid(t) for t in vis])
+            Y, sup, state = apply_primitive(prim, state, triangles=cen)
+            start = 0 if offset == 0 else 1                    # knot 0 repeats the last end knot
+            Xs.append(Y[start:])
+            sups.append(sup[start:])
+            tips += [offset + k - start + (0 if offset == 0 else 0) for k in prim.tip_knots]
+            for k in prim.tip_knots:
+                planned.append(tuple(sorted(int(v) for v in sup[k + 1])))
+            offset += K - start
+        if not Xs:                                            # already there
+            X = self.grid_state.positions(prim.x0)[None]
+            S = np.array([self.grid_state.support(prim.support[0])])
+        else:
+            X = np.concatenate(Xs)
+            S = np.concatenate(sups)
+        times = np.arange(X.shape[0]) * self.period
+        self.plan = GaitPlan(name=prim.name, configurations=X, times=times, support=S, tip_knots=tips,
+                             node_correspondence=np.asarray(state.pi), cost=float(prim.cost) * len(res.moves),
+                             supports_planned=planned)
+        self.tips_done = 0
+        self._plan_end = res.path[-1]
+        self._pending_state = state
+        self.log.append(f'gait plan: {len(res.moves)} moves to ({p[0]:.3f}, {p[1]:.3f}), {X.shape[0]} knots')
+        return self.plan
+
+    # -- the tick -----------------------------------------------------------------------------
+    def tick(self) -> Command | None:
+        """Decide what to broadcast now."""
+        if self.mode == 'gait':
+            return self._tick_gait()
+        return self._tick_greedy()
+
+    def _tick_gait(self) -> Command | None:
+        if self.plan is None:
+            if not self.goals:
+                return None
+            plan = self._plan_gait(self.goals[0])
+            if plan is None:
+                self.goals.popleft()
+                return Command('hold', reason=self.log[-1])
+            return Command('gait', plan=plan)
+        if self.tips_done >= len(self.plan.supports_planned):
+            # plan executed: the robot is in the symmetric state at the end triangle
+            self.grid_state = self._pending_state
+            self.current_tri = self._plan_end
+            self.plan = None
+            if self.goals:
+                self.goals.popleft()
+                self.reached += 1
+                self.log.append('goal reached (gait)')
+        return None
+
+    def _tick_greedy(self) -> Command | None:
+        if self.x is None:
+            return None
+        if not self.goals:
+            if self.expected_com is not None:
+                self.expected_com = None
+                return Command('hold', reason='no goal')
+            return None
+        c = self.com()
+        w = self.goals[0]
+        dist = float(np.linalg.norm(w - c))
+        if dist <= self.goal_tol:
+            self.goals.popleft()
+            self.reached += 1
+            self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached')
+            self.expected_com = None
+            return Command('hold', reason='goal reached')
+        step = self.greedy.com_step
+        target = w if dist <= step else c + (w - c) * (step / dist)
+        st = self.greedy.step(self.x, self.support, target)
+        if not st.success:
+            self.goals.popleft()
+            why = f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): {st.status} ({st.message}); goal dropped'
+            self.log.append(why)
+            self.expected_com = None
+            return Command('hold', reason=why)
+        self.expected_com = target
+        v = np.zeros(3)
+        v[:2] = (target - c) / self.period
+        self.last_step = st
+        return Command('com_velocity', value=v, duration=self.period)
