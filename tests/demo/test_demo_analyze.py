@@ -183,3 +183,13 @@ def test_exchange_disagreement_closed_form(octa, tmp_path):
     assert s['admm']['exchange_cycles'] == 4
     assert s['admm']['exchange_disagreement_worst'] == pytest.approx(max(expected))
     assert s['admm']['exchange_disagreement_median'] == pytest.approx(np.median(expected))
+
+
+def test_state_coverage_closed_form():
+    """Recorded / published states, with the sim publishing every k-th step."""
+    from truss_sim.analyze import _coverage
+    assert _coverage(np.arange(0, 1000, 2)) == 1.0
+    assert _coverage(np.arange(5, 500, 5)) == 1.0
+    lost = np.r_[np.arange(0, 100, 2), np.arange(120, 200, 2)]   # steps 100..118 lost: 10 states
+    assert _coverage(lost) == pytest.approx(90 / 100)
+    assert _coverage(np.array([7])) == 1.0 and _coverage(np.array([], dtype=int)) is None

@@ -292,6 +292,17 @@ def iteration_disagreement(data: RunData, robot: Any) -> dict[tuple[int, int], n
     return out
 
 
+def _coverage(steps: np.ndarray) -> float | None:
+    """Fraction of the published states that were recorded (sim step counters ``steps``)."""
+    u = np.unique(np.asarray(steps, dtype=np.int64))
+    if len(u) == 0:
+        return None
+    if len(u) == 1:
+        return 1.0
+    k = int(np.gcd.reduce(np.diff(u)))
+    return float(len(u) / ((int(u[-1]) - int(u[0])) // k + 1))
+
+
 def _violations_by_limit(violations: list[dict]) -> dict[str, dict]:
     """kind -> {states, t_first, t_last, worst_margin} over all violations."""
     out: dict[str, dict] = {}
@@ -470,10 +481,9 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
         'sim_duration_s': duration,
         'topics': {k: {'type': v[0], 'count': v[1]} for k, v in data.topics.items()},
         'states': int(len(data.t)),
-        # recorded states / sim steps they span (1.0: none lost; < 1 also when the sim publishes
-        # its state only every k steps)
-        'state_coverage': float(len(np.unique(data.steps)) / (int(data.steps.max())
-                                - int(data.steps.min()) + 1)) if len(data.steps) else None,
+        # recorded states / states the sim published over that span (1.0: none lost); the sim
+        # publishes every k-th step, k = gcd of the recorded step differences
+        'state_coverage': _coverage(data.steps),
         'com_start': com[0].tolist(),
         'com_end': com[-1].tolist(),
         'com_displacement': disp.tolist(),
