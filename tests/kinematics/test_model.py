@@ -151,3 +151,12 @@ def test_robot_is_immutable():
     with pytest.raises(ValueError):
         r.x0[0, 0] = 1.0
     assert ROBOTS_DIR.is_dir()
+
+
+def test_arrays_accepted_programmatically():
+    d = copy.deepcopy(GOOD)
+    d['nodes'] = np.array(d['nodes'])
+    d['edges'] = np.array(d['edges'])
+    d['support'] = (0, 1, 2)
+    r = robot_from_dict(d)
+    np.testing.assert_array_equal(r.x0, np.array(GOOD['nodes']))

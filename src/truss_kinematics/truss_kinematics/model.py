@@ -326,6 +326,11 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     for key in _REQUIRED:
         if key not in data or data[key] is None:
             raise _fail(source, key, 'missing required field')
+    # programmatic callers may pass arrays or tuples; YAML gives lists
+    data = dict(data)
+    for key in ('nodes', 'edges', 'support'):
+        if isinstance(data[key], (tuple, np.ndarray)):
+            data[key] = np.asarray(data[key]).tolist()
 
     name = data['name']
     if not isinstance(name, str) or not name.strip():
