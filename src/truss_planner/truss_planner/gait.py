@@ -42,7 +42,7 @@ __all__ = [
     'GaitError', 'GaitSpec', 'GaitPrimitive', 'GridState', 'gait_specs', 'spec_by_name',
     'optimise_primitive', 'save_gait', 'load_gait', 'apply_primitive', 'identity_state',
     'length_ratio', 'iso2', 'apply_iso2', 'reflection_across', 'KNOTS_PER_ROLL',
-    'DISSERTATION', 'repo_root', 'gait_dir',
+    'DISSERTATION', 'repo_root', 'gait_dir', 'build_problem',
 ]
 
 KNOTS_PER_ROLL = 40
@@ -323,9 +323,12 @@ def _roll_sequence(spec: GaitSpec, rolls: int):
         new_state, h, rho, s = _virtual_roll(spec, state, edge)
         out.append({'edge': edge, 'landing': s, 'support_before': sup, 'h': h, 'rho': rho,
                     'state_before': state, 'state_after': new_state})
-        # next edge: newest endpoint of this edge and the landing vertex
-        keep = edge[0] if r == 0 else edge[1]
-        edge = (keep, s)
+        # next edge: the newest endpoint of this edge and the landing vertex, ordered (landing,
+        # kept) so that the placement maps canonical b onto the landing vertex: then the map from
+        # one (triangle, tipping edge) to the next is the glide reflection along the straight
+        # strip (eq. 2.39), not the rotation about the kept vertex (which circles a vertex)
+        keep = edge[0]
+        edge = (s, keep)
         state = new_state
     return out, state
 
@@ -477,8 +480,25 @@ def _tube_lengths(robot: Robot) -> list:
     return [float(t.length) for t in robot.tubes]
 
 
-def build_problem(spec: GaitSpec, progress=None):
+def _stitched(one_step: GaitPrimitive, seq) -> list[np.ndarray]:
+    """The one-step primitive placed on each roll of a canonical roll sequence (a feasible
+    trajectory through the symmetric configurations), one ``(41, n, 3)`` array per roll."""
+    out = []
+    for rr in seq:
+        Y, _, new_state = apply_primitive(one_step, rr['state_before'], tip_edge=tuple(rr['edge']))
+        if not np.allclose(Y[-1], rr['state_after'].positions(one_step.x0), atol=1e-8):
+            raise GaitError('stitched one-step primitive does not end in the expected configuration')
+        out.append(Y)
+    return out
+
+
+def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None = None):
     """Build the NLP (eqs. 2.30-2.38, or 2.39 when periodic) and its initial guess.
+
+    Without ``one_step`` the guess is the feasible tipping shape rolled rigidly onto the next
+    support and interpolated (DESIGN.md). With ``one_step`` (the optimised one-roll primitive of
+    the same gait) multi-roll and periodic problems start from the stitched one-step primitives,
+    which are feasible for them.
 
     Returns
     -------
@@ -509,12 +529,18 @@ def build_problem(spec: GaitSpec, progress=None):
         Q = np.eye(3)
         Q[:2, :2] = h1[:2, :2]
         link = PeriodicLink(Q, np.r_[h1[:2, 2], 0.0], rho1.copy())
-        XN = apply_iso2(h1, Xt[rho1])
         guess = np.empty((K, n, 3))
-        guess[0] = Xt
-        for k in range(1, K):
-            w = (k - 1) / (K - 2)
-            guess[k] = (1 - w) * Xr + w * XN
+        if one_step is not None:
+            Ys = _stitched(one_step, seq)
+            half = KNOTS_PER_ROLL // 2
+            guess[:half + 1] = Ys[0][half:]
+            guess[half:] = Ys[1][:half + 1]
+        else:
+            XN = apply_iso2(h1, Xt[rho1])
+            guess[0] = Xt
+            for k in range(1, K):
+                w = (k - 1) / (K - 2)
+                guess[k] = (1 - w) * Xr + w * XN
         nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles, {}, guess,
                            tips, _tube_edges(robot), _tube_lengths(robot), rigidity=spec.rigidity,
                            move_max=spec.move_max, tip_c=spec.tip_c, periodic=link)
@@ -551,6 +577,9 @@ def build_problem(spec: GaitSpec, progress=None):
         for k in range(k0, k1 + 1):
             w = (k - k0) / (k1 - k0)
             guess[k] = (1 - w) * anchors[k0] + w * anchors[k1]
+    if one_step is not None:
+        for r, Y in enumerate(_stitched(one_step, seq)):
+            guess[KNOTS_PER_ROLL * r:KNOTS_PER_ROLL * (r + 1) + 1] = Y
     nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles,
                        {0: x0, K - 1: xf}, guess, tips, _tube_edges(robot), _tube_lengths(robot),
                        rigidity=spec.rigidity, move_max=spec.move_max, tip_c=spec.tip_c)
@@ -576,7 +605,12 @@ def optimise_primitive(spec: GaitSpec, progress: Callable[[str], None] | None = 
         ``info`` holds status, iterations, time, max violation and the length ratio.
     """
     t0 = time.perf_counter()
-    nlp, meta = build_problem(spec, progress)
+    one_step = None
+    if (spec.rolls > 1 or spec.periodic) and not spec.robot.is_isoperimetric:
+        # start from the stitched one-step primitives (feasible for the longer problem)
+        one_step = optimise_primitive(replace(spec, rolls=1, periodic=False, name=spec.name + '_1'),
+                                      max_iter=max_iter)
+    nlp, meta = build_problem(spec, progress, one_step)
     res = solve_sl1qp(nlp, max_iter=max_iter, progress=progress)
     X = nlp.x_of(res.z)
     prim = GaitPrimitive(

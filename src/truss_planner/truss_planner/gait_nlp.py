@@ -516,7 +516,7 @@ def _merit(nlp, z, rho):
 
 
 def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: float = 0.05,
-                delta_max: float = 0.3, rho: float = 10.0, ctol: float = 1e-7, xtol: float = 1e-7,
+                delta_max: float = 0.3, rho: float = 10.0, ctol: float = 1e-6, xtol: float = 1e-7,
                 ftol: float = 1e-10, ftol_flat: float = 1e-6, progress=None,
                 time_limit: float = 600.0) -> SQPResult:
     """Minimise eq. 2.30 subject to the primitive's constraints with a trust-region S-l1-QP.

@@ -1,0 +1,61 @@
+# sec. 2.7.4 smoothing study (truss_planner.smoothing)
+k5_roll:
+  per_roll:
+  - 0.062864
+  - 0.047081
+  - 0.041792
+  - 0.039153
+  times_s:
+  - 0.758
+  - 2.585
+  - 2.818
+  - 3.725
+  status:
+  - converged
+  - converged
+  - converged
+  - converged
+  repeating_cost: 0.031236
+  repeating_status: converged
+  fraction: 0.4969
+  dissertation_fraction: 0.46
+k5_evert:
+  per_roll:
+  - 0.200989
+  - 0.161769
+  - 0.144119
+  - 0.132357
+  times_s:
+  - 1.035
+  - 22.42
+  - 17.233
+  - 15.539
+  status:
+  - converged
+  - converged
+  - converged
+  - converged
+  repeating_cost: 0.076016
+  repeating_status: max_iter
+  fraction: 0.3782
+  dissertation_fraction: 0.51
+octahedron_roll:
+  per_roll:
+  - 0.024764
+  - 0.019535
+  - 0.017881
+  - 0.016985
+  times_s:
+  - 2.416
+  - 8.584
+  - 30.965
+  - 51.596
+  status:
+  - converged
+  - converged
+  - converged
+  - converged
+  repeating_cost: 0.011959
+  repeating_status: converged
+  fraction: 0.4829
+  dissertation_fraction: 0.76
