@@ -9,7 +9,9 @@ carries ``x^k`` of its sender for round ``k``. The receiver
   ahead in a synchronous scheme);
 - drops *late* messages (a round it has already completed) and *duplicates* (a second message
   from the same sender for the same round), counting both;
-- drops malformed messages (wrong length, NaN/inf, unknown sender), counting them;
+- drops malformed messages (bad CDR, wrong length, NaN/inf, unknown sender), counting them;
+- works on serialized messages (``raw=True`` subscriptions, ``publish(bytes)``, the CDR codec in
+  :mod:`admm_node.wire`), so a round never builds Python message objects;
 - reports a *silent* neighbour: no message for the awaited round ``timeout`` seconds (node
   clock) after the round began, or its publisher lost liveliness (QoS liveliness event).
 
@@ -27,7 +29,6 @@ Use with a ``SingleThreadedExecutor`` or, faster, ``rclpy.experimental.EventsExe
 """
 from __future__ import annotations
 
-import array
 from dataclasses import dataclass
 from typing import Callable, Mapping, NamedTuple, Optional
 
@@ -38,6 +39,8 @@ from rclpy.qos import LivelinessPolicy, QoSProfile
 
 from truss_msgs.msg import AdmmExchange as AdmmMsg
 from truss_sim.qos import QOS_ADMM
+
+from . import wire
 
 __all__ = ['RoundKey', 'AdmmExchange', 'PhaseRunner', 'ExchangeStats', 'publisher_qos',
            'PHASE_ESTIMATION', 'PHASE_CONTROL', 'admm_topic']
@@ -130,12 +133,8 @@ class AdmmExchange:
         self._done: Optional[RoundKey] = None        # last round taken
         self._awaited: Optional[RoundKey] = None
         self._round_start = None
-        self._last_heard: dict[int, object] = {}
         self._not_alive: set[int] = set()
         self.max_cycle_seen = -1
-        self._msg = AdmmMsg()
-        self._msg.sender = agent_name
-        self._msg.sender_id = self.agent_id
         self.publisher = node.create_publisher(
             AdmmMsg, admm_topic(agent_name), publisher_qos(liveliness_lease),
             event_callbacks=PublisherEventCallbacks())
@@ -145,21 +144,17 @@ class AdmmExchange:
             cbs = SubscriptionEventCallbacks(
                 liveliness=lambda ev, j=j: self._on_liveliness(j, ev))
             self.subscriptions.append(node.create_subscription(
-                AdmmMsg, admm_topic(name), lambda msg, j=j: self._on_msg(j, msg), QOS_ADMM,
-                event_callbacks=cbs, callback_group=callback_group))
+                AdmmMsg, admm_topic(name), lambda raw, j=j: self._on_msg(j, raw), QOS_ADMM,
+                event_callbacks=cbs, callback_group=callback_group, raw=True))
 
     # -- sending ------------------------------------------------------------------------------
     def publish(self, key: RoundKey, x: np.ndarray, primal: float = 0.0, dual: float = 0.0,
                 converged: bool = False) -> None:
-        """Publish own ``x`` for round ``key``."""
-        m = self._msg
-        m.stamp = self.node.get_clock().now().to_msg()
-        m.cycle, m.phase, m.iteration = int(key.cycle), int(key.phase), int(key.iteration)
-        m.x = array.array('d', np.asarray(x, dtype=float).tobytes())
-        m.primal_residual = float(primal)
-        m.dual_residual = float(dual)
-        m.converged = bool(converged)
-        self.publisher.publish(m)
+        """Publish own ``x`` for round ``key`` (serialized directly, :mod:`admm_node.wire`)."""
+        sec, nsec = divmod(self.node.get_clock().now().nanoseconds, 1_000_000_000)
+        self.publisher.publish(wire.encode(
+            self.agent_name, self.agent_id, key.cycle, key.phase, key.iteration, x, primal,
+            dual, converged, sec, nsec))
 
     # -- receiving ----------------------------------------------------------------------------
     def _on_liveliness(self, j: int, ev) -> None:
@@ -168,22 +163,19 @@ class AdmmExchange:
         elif ev.alive_count > 0:
             self._not_alive.discard(j)
 
-    def _on_msg(self, j: int, msg) -> None:
-        key = RoundKey(int(msg.cycle), int(msg.phase), int(msg.iteration))
-        if int(msg.sender_id) != j:
+    def _on_msg(self, j: int, raw: bytes) -> None:
+        try:
+            msg = wire.decode(raw)
+        except wire.WireError:
             self.stats.malformed += 1
             return
-        if len(msg.x) != self.nv:
+        if msg.sender_id != j or msg.x.size != self.nv or not np.all(np.isfinite(msg.x)):
             self.stats.malformed += 1
             return
-        x = np.frombuffer(msg.x, dtype=float) if isinstance(msg.x, array.array) \
-            else np.asarray(msg.x, dtype=float)
-        if not np.all(np.isfinite(x)):
-            self.stats.malformed += 1
-            return
-        self._last_heard[j] = self.node.get_clock().now()
+        key = RoundKey(msg.cycle, msg.phase, msg.iteration)
         self._not_alive.discard(j)
-        self.max_cycle_seen = max(self.max_cycle_seen, key.cycle)
+        if key.cycle > self.max_cycle_seen:
+            self.max_cycle_seen = key.cycle
         if self._done is not None and key <= self._done:
             self.stats.late += 1
             return
@@ -191,9 +183,8 @@ class AdmmExchange:
         if j in slot:
             self.stats.duplicate += 1
             return
-        slot[j] = x.copy()
-        self._meta.setdefault(key, {})[j] = (float(msg.primal_residual),
-                                             float(msg.dual_residual), bool(msg.converged))
+        slot[j] = msg.x
+        self._meta.setdefault(key, {})[j] = (msg.primal, msg.dual, msg.converged)
         self.stats.received += 1
         if self.on_message is not None:
             self.on_message()

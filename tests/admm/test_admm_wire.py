@@ -1,0 +1,39 @@
+"""The hand-written CDR codec of AdmmExchange agrees with rclpy's serializer both ways."""
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.mark.parametrize('sender,n', [('vertex_2', 18), ('module_11', 0), ('m', 5), ('abc', 1),
+                                      ('module_1', 12)])
+def test_codec_round_trips_with_rclpy(sender, n):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from truss_msgs.msg import AdmmExchange
+
+    from admm_node.wire import decode, encode
+    x = np.random.default_rng(n).standard_normal(n)
+    m = AdmmExchange()
+    m.stamp.sec, m.stamp.nanosec = 12, 345
+    m.sender, m.sender_id, m.cycle, m.phase, m.iteration = sender, 7, 2 ** 40 + 3, 1, 99
+    m.x = x.tolist()
+    m.primal_residual, m.dual_residual, m.converged = 0.5, 1.5, True
+    d = decode(serialize_message(m))
+    assert (d.sender, d.sender_id, d.cycle, d.phase, d.iteration) == (sender, 7, 2 ** 40 + 3, 1, 99)
+    np.testing.assert_array_equal(d.x, x)
+    assert (d.primal, d.dual, d.converged) == (0.5, 1.5, True)
+    back = deserialize_message(encode(sender, 7, 2 ** 40 + 3, 1, 99, x, 0.5, 1.5, True, 12, 345),
+                               AdmmExchange)
+    assert back.sender == sender and back.cycle == 2 ** 40 + 3 and back.iteration == 99
+    assert back.stamp.sec == 12 and back.stamp.nanosec == 345 and back.converged
+    np.testing.assert_array_equal(np.array(back.x), x)
+    assert len(encode(sender, 7, 2 ** 40 + 3, 1, 99, x)) == len(serialize_message(m))
+
+
+def test_malformed_bytes_rejected():
+    from admm_node.wire import WireError, decode, encode
+    good = encode('vertex_1', 1, 0, 0, 0, np.ones(6))
+    with pytest.raises(WireError, match='malformed AdmmExchange|past the end'):
+        decode(good[:40])
+    with pytest.raises(WireError, match='not little-endian CDR'):
+        decode(b'\x00\x00' + good[2:])
