@@ -18,6 +18,10 @@ exclude : str[]
     Topics not to record (default ``['/parameter_events']``).
 depth : int
     Subscription queue depth.
+executor : str
+    ``events`` (default; ``rclpy.experimental.EventsExecutor``) or ``single``
+    (``SingleThreadedExecutor``, whose per-message cost grows with the number of subscriptions);
+    ``bench/bench_recorder.py`` measures both.
 drain_timeout : float
     On SIGINT / SIGTERM, keep writing already-queued messages for at most this many wall seconds
     (stops after 0.5 s without a message), then close the bag.
@@ -72,6 +76,10 @@ class RecorderNode(Node):
             description='on SIGINT/SIGTERM, keep writing queued messages for at most this many '
                         'wall seconds (until 0.5 s without messages)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)]))
+        self.declare_parameter('executor', 'events', ParameterDescriptor(
+            description="'events' (rclpy.experimental.EventsExecutor: per-message cost does not "
+                        "grow with the number of topics) or 'single' (SingleThreadedExecutor)",
+            read_only=True))
         output = self.get_parameter('output').value
         if not output:
             raise ValueError('recorder: parameter "output" (bag directory) is required')
@@ -221,7 +229,15 @@ def main(args: list[str] | None = None) -> None:
     executor = None
     try:
         node = RecorderNode()
-        executor = SingleThreadedExecutor()
+        kind = node.get_parameter('executor').value
+        if kind == 'events':
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        elif kind == 'single':
+            executor = SingleThreadedExecutor()
+        else:
+            raise ValueError(f"recorder: parameter executor: expected 'events' or 'single', "
+                             f'got {kind!r}')
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
