@@ -23,4 +23,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 # A private domain per shell unless the user chose one (0..101 are valid with the default ports).
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ( $$ % 90 ) + 10 ))}"
 export PYTHONUNBUFFERED=1
+# One BLAS thread per process: the stack runs one process per module on few cores, and a threaded
+# OpenBLAS made a 150x150 solve 100x slower here (2.6 ms single-threaded vs 210-480 ms).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 unset _tb_root
