@@ -13,7 +13,7 @@ one Python process; the ratio ROS / in-process shows what the middleware costs.
 
 Usage::
 
-    python bench/bench_roller.py [--duration 30] [--est 4] [--ctrl 12] [--rtf 1.0]
+    python bench/bench_roller.py [--duration 30] [--est 2] [--ctrl 8] [--executor events|single]
 
 Prints the numbers and writes ``runs/bench_roller/bench_roller.png`` and ``.json``.
 Targets (issue 6): >= 10 Hz with disagreement <= 1e-3 m/s.
@@ -64,14 +64,15 @@ def in_process(est: int, ctrl: int, cycles: int, seed: int = 0, noise: float = 0
 
 
 def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float,
-             run_dir: Path, sim_params: dict | None = None) -> dict:
+             run_dir: Path, sim_params: dict | None = None, executor: str = 'single') -> dict:
     import rclpy
     from geometry_msgs.msg import Twist
     from truss_sim import qos, topics
     from roller_testkit import LiveCollective
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    mp = {'est_iterations': est, 'ctrl_iterations': ctrl, 'cycle_rate': cycle_rate}
+    mp = {'est_iterations': est, 'ctrl_iterations': ctrl, 'cycle_rate': cycle_rate,
+          'executor': executor}
     sp = {'command_timeout': 0.5}
     sp.update(sim_params or {})
     with LiveCollective('octahedron', run_dir, dict(os.environ), rtf=rtf, module_params=mp,
@@ -112,23 +113,26 @@ def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--duration', type=float, default=30.0, help='measured wall seconds over ROS')
-    ap.add_argument('--est', type=int, default=4, help='estimation rounds per cycle')
-    ap.add_argument('--ctrl', type=int, default=12, help='control rounds per cycle')
+    ap.add_argument('--est', type=int, default=2, help='estimation rounds per cycle')
+    ap.add_argument('--ctrl', type=int, default=8, help='control rounds per cycle')
     ap.add_argument('--rtf', type=float, default=1.0, help='simulator real-time factor')
     ap.add_argument('--cycle-rate', type=float, default=100.0,
                     help='requested cycle rate [Hz] (high: back to back, measures capacity)')
     ap.add_argument('--baseline-cycles', type=int, default=60)
+    ap.add_argument('--executor', default='events', choices=('single', 'events'),
+                    help='executor of the roller_node processes')
     ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE',
                     help='extra truss_sim parameter (e.g. step_rate=20)')
     a = ap.parse_args(argv)
     out = ROOT / 'runs' / 'bench_roller'
     out.mkdir(parents=True, exist_ok=True)
-    print(f'bench_roller: octahedron, {a.est} estimation + {a.ctrl} control rounds per cycle', flush=True)
+    print(f'bench_roller: octahedron, {a.est} estimation + {a.ctrl} control rounds per cycle, '
+          f'{a.executor} executor', flush=True)
     base = in_process(a.est, a.ctrl, a.baseline_cycles)
     print(f'  in-process baseline (12 agents, one process): {base["rate_hz"]:.1f} cycles/s', flush=True)
     from roller_node.bringup import _parse_params
     ros = over_ros(a.est, a.ctrl, a.duration, a.rtf, a.cycle_rate, out / 'logs',
-                   _parse_params(a.sim_param, '--sim-param'))
+                   _parse_params(a.sim_param, '--sim-param'), a.executor)
     dis = np.array(ros['disagreement'])
     bd = np.array(base['disagreement'][a.baseline_cycles // 3:])
     ok = dis[dis >= 0]

@@ -98,9 +98,9 @@ PARAMS = {
     'w_track': (1.0, _fp('weight of the gait tracking term', 0.0, 1e6)),
     'command_accel': (0.05, _fp('acceleration limit (ramp) of commanded velocities [m/s^2]; 0: none', 0.0, 100.0)),
     'gait_gain': (1.0, _fp('gait position gain [1/s]', 0.0, 100.0)),
-    'executor': ('single', ParameterDescriptor(
-        description="'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor; "
-                    'experimental: hung here with this node, do not use)', read_only=True)),
+    'executor': ('events', ParameterDescriptor(
+        description="'events' (rclpy.experimental.EventsExecutor, about 2x the cycle rate here) or "
+                    "'single' (SingleThreadedExecutor)", read_only=True)),
     'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
 }
 
@@ -423,7 +423,8 @@ def main(args: list[str] | None = None) -> None:
         else:
             raise ValueError(f"parameter executor: expected 'events' or 'single', got {kind!r}")
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
