@@ -169,3 +169,35 @@ def test_rejected_inputs():
         ctl.agent_control_problem(spec, g, 5, np.full(r.x0.shape, np.nan))
     with pytest.raises(AdmmError, match='x_hat must have shape'):
         ctl.actuator_rates(r.x0.reshape(-1), r.edges, np.zeros(12), [0])
+
+
+@pytest.mark.parametrize('limits,v', [({'collision_distance': 0.84, 'angle_min_deg': 1.0}, 0.4),
+                                      ({'angle_min_deg': 57.0}, 0.2)])
+def test_collision_and_angle_inequalities_match_centralised(limits, v):
+    """Active collision (eq. 2.12) / angle (eq. 2.14) rows, each held by one or two agents."""
+    from dataclasses import replace
+    from truss_kinematics.constraints import constraints
+    r = robot('truss_fig45_2d')
+    r2 = replace(r, limits=replace(r.limits, **limits))
+    g = vertex_graph(r2)
+    cmd = ctl.NodeVelocity(5, (v, 0.0))
+    spec = ctl.control_spec(r2, cost='rate')
+    probs = ctl.control_problems(spec, g, r2.x0, r2.support, commands={5: [cmd]})
+    kinds = [lab for p in probs for lab in p.labels if lab.startswith(('collision', 'angle'))]
+    assert kinds
+    for i, p in enumerate(probs):                 # angle rows only at their shared vertex
+        for lab in p.labels:
+            if lab.startswith('angle'):
+                assert int(lab[len('angle['):].split(',')[0]) == i
+    x_star = solve_control(r2, r2.x0, r2.support, [cmd], cost='rate')
+    x_free = solve_control(r2, r2.x0, r2.support, [cmd], cost='rate', inequalities=False)
+    cs = constraints(r2, r2.x0, rigidity=False, ground=False, include=('collision', 'angle'))
+    if 'collision_distance' in limits:            # the collision limit changes the motion
+        act = (cs.kind == 'collision') & (cs.value < 0.84 + 0.05)
+        assert np.max(cs.J[act] @ x_free + cs.g[act]) > 1e-2
+    res = Harness(probs, g, AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=2000)).run()
+    diff = np.max(np.abs(res.X - x_star))
+    print(f'{limits}: max |x_dot_i - x_dot*| = {diff:.2e}')
+    assert diff < 1e-5
+    for i, p in enumerate(probs):
+        assert constraint_violation(p, res.X[i]) < 1e-5

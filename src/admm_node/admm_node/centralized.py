@@ -110,13 +110,19 @@ def solve_distance(problems: Sequence[DistanceProblem], x0: np.ndarray,
 def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequence = (),
                   cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.ndarray] = None,
                   inequalities: bool = True, inequality_margin: float = 0.05,
-                  inequality_gain: float = 1.0, ground_margin: float = 0.02) -> np.ndarray:
+                  inequality_gain: float = 1.0, ground_margin: float = 0.02,
+                  collision_distance: Optional[float] = None,
+                  angle_min_deg: Optional[float] = None,
+                  angle_margin_deg: float = 5.0) -> np.ndarray:
     """Centralised control problem (4.28)-(4.29) built from the *global* matrices of
     :mod:`truss_kinematics` (independent of the per-agent split of :mod:`admm_node.control`).
 
     ``min ||R x_dot||^2`` (4.23) or ``min ||x_dot + k R^T (L - L_nom)||^2`` (4.25) subject to
     ``C x_dot = 0`` (4.26), the commands (4.27), the tube-length rows of an isoperimetric robot and
-    the active length/ground inequalities. Returns ``x_dot``, shape (n*dim,).
+    the active length/ground/collision/angle inequalities (same activation rules as
+    :mod:`admm_node.control`, global rows from :func:`truss_kinematics.constraints.constraints`).
+    ``collision_distance`` / ``angle_min_deg`` default to the robot's limits. Returns ``x_dot``,
+    shape (n*dim,).
     """
     from truss_kinematics.isoperimetric import tube_length_rows
     from truss_kinematics.mass import mass_matrix
@@ -175,6 +181,27 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
                 row[v * dim + up] = -1.0
                 G_rows.append(row)
                 h_rows.append(inequality_gain * x[v, up])
+        if collision_distance is None:
+            collision_distance = lim.collision_distance
+        if angle_min_deg is None:
+            angle_min_deg = lim.angle_min_deg
+        from truss_kinematics.constraints import constraints
+        inc = tuple(k for k, on in (('collision', collision_distance > 0),
+                                    ('angle', angle_min_deg > 0)) if on)
+        if inc:
+            from dataclasses import replace
+            cs = constraints(replace(robot, limits=replace(
+                lim, collision_distance=max(collision_distance, 1e-9),
+                angle_min_deg=max(angle_min_deg, 1e-9))), x, rigidity=False, ground=False,
+                include=inc)
+            for r in range(len(cs)):
+                if cs.kind[r] == 'collision':
+                    active = cs.value[r] < collision_distance + inequality_margin
+                else:
+                    active = cs.value[r] < angle_min_deg + angle_margin_deg
+                if active:
+                    G_rows.append(cs.J[r])
+                    h_rows.append(-inequality_gain * cs.g[r])
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
     return solve_qp(H, g, A, b, G, h)

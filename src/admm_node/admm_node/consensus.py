@@ -159,6 +159,8 @@ class AdmmParams:
     eps_primal, eps_dual, eps_constraint : float
         Residual-based stopping: stop early once every agent's residuals are below these
         (0 disables residual stopping).
+    qp_eps, qp_max_iter : float, int
+        OSQP tolerance and iteration cap of the inequality-constrained local step.
     """
 
     alpha_p: float = 1.0
@@ -167,6 +169,8 @@ class AdmmParams:
     eps_primal: float = 0.0
     eps_dual: float = 0.0
     eps_constraint: float = 0.0
+    qp_eps: float = 1e-9
+    qp_max_iter: int = 20000
 
     def __post_init__(self) -> None:
         for name in ('alpha_p', 'alpha_r'):
@@ -292,7 +296,9 @@ class Agent:
         self._M = M
         self._M_inv = np.linalg.inv(M)       # once per problem (M is SPD: 2 alpha_p d I > 0)
         self._c = local_rhs_constant(problem, self.params)
-        self._qp = _QpStep(M, problem.G, problem.h) if problem.has_inequalities else None
+        self._qp = (_QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
+                            max_iter=self.params.qp_max_iter)
+                    if problem.has_inequalities else None)
         self.iteration = 0
 
     @property

@@ -21,7 +21,9 @@ one global ``x_dot`` (stacked node velocities, row-major ``n*dim``). Each agent 
     held by the modules of that tube;
 
 - active inequalities ``G_i x_dot <= h_i`` (solved by the OSQP local step), for its own edges and
-  vertex: length limits ``R_k x_dot <= gain (L_max - L_k)`` when ``L_k > L_max - margin`` (and the
+  vertex: collision (eq. 2.12, pairs whose first edge it senses) and angle (eq. 2.14, angles at
+  its vertex) rows as velocity dampers ``J x_dot <= -gain g(x)`` (:func:`active_pair_rows`),
+  length limits ``R_k x_dot <= gain (L_max - L_k)`` when ``L_k > L_max - margin`` (and the
   mirror image at ``L_min``), ground ``-z_dot_v <= gain z_v`` when a non-foot vertex is within
   ``ground_margin`` of the ground (vertical axis: z in 3D, y in 2D).
 
@@ -50,7 +52,7 @@ from .graphs import AgentGraph
 __all__ = [
     'CONTROL_PARAMS', 'NodeVelocity', 'ComVelocity', 'HoldCommand', 'ControlSpec',
     'control_spec', 'x_dot_reference', 'agent_feet', 'agent_control_problem',
-    'control_problems', 'actuator_rates', 'module_rates', 'module_rate', 'rigidity_rows',
+    'control_problems', 'active_pair_rows', 'actuator_rates', 'module_rates', 'module_rate', 'rigidity_rows',
 ]
 
 #: Hyperparameters tuned on the fig. 4.5 truss and the octahedron module graph.
@@ -105,6 +107,12 @@ class ControlSpec:
         them active (see module docstring). ``inequalities=False`` disables all inequalities.
     ground_margin : float
         Height [m] below which a non-foot vertex gets the ground inequality.
+    collision_distance : float
+        ``d_min`` of eq. 2.12 [m] (0 disables); a pair of non-adjacent edges closer than
+        ``d_min + inequality_margin`` gets ``J_d x_dot >= -gain (d - d_min)``.
+    angle_min_deg : float
+        ``theta_min`` of eq. 2.14 [deg] (0 disables); an angle below
+        ``theta_min + angle_margin_deg`` gets ``J_cos x_dot <= -gain (cos theta - cos theta_min)``.
     """
 
     n: int
@@ -121,6 +129,9 @@ class ControlSpec:
     inequality_gain: float = 1.0
     ground_margin: float = 0.02
     inequalities: bool = True
+    collision_distance: float = 0.0
+    angle_min_deg: float = 0.0
+    angle_margin_deg: float = 5.0
 
     def __post_init__(self) -> None:
         if self.cost not in ('rate', 'nominal'):
@@ -144,6 +155,8 @@ def control_spec(robot, cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.n
         L_nom = edge_lengths(robot.x0, robot.edges)
     kwargs.setdefault('length_min', float(robot.limits.length_min))
     kwargs.setdefault('length_max', float(robot.limits.length_max))
+    kwargs.setdefault('collision_distance', float(robot.limits.collision_distance))
+    kwargs.setdefault('angle_min_deg', float(robot.limits.angle_min_deg))
     return ControlSpec(
         n=robot.n, dim=robot.dim, edges=np.asarray(robot.edges, dtype=int),
         mass=np.asarray(robot.mass, dtype=float),
@@ -178,6 +191,44 @@ def x_dot_reference(spec: ControlSpec, x_hat: np.ndarray) -> np.ndarray:
     """``x_dot_ref = -k R^T (L - L_nom)`` (eq. 4.25 with the sign of DESIGN.md), shape (n*dim,)."""
     R, L = rigidity_rows(x_hat, spec.edges, range(len(spec.edges)), spec.n, spec.dim)
     return -spec.k * R.T @ (L - spec.L_nom)
+
+
+def active_pair_rows(spec: ControlSpec, x_hat: np.ndarray):
+    """Active collision (eq. 2.12) and angle (eq. 2.14) rows at ``x_hat`` as velocity dampers.
+
+    Returns a list of ``(kind, where, J_row (n*dim,), h)`` with ``J_row x_dot <= h``:
+    ``g(x) <= 0`` of :func:`truss_kinematics.constraints.constraints` gives
+    ``dg/dt = J x_dot <= -gain g``. Collision rows: ``where = (k1, k2)`` edge pair; angle rows:
+    ``where = (i, j, k)`` with ``i`` the shared vertex.
+    """
+    from types import SimpleNamespace
+
+    from truss_kinematics.constraints import constraints
+    from truss_kinematics.model import Limits
+    include = []
+    if spec.collision_distance > 0:
+        include.append('collision')
+    if spec.angle_min_deg > 0:
+        include.append('angle')
+    if not include:
+        return []
+    x = np.asarray(x_hat, dtype=float).reshape(spec.n, spec.dim)
+    lim = Limits(length_min=0.0, length_max=np.inf,
+                 collision_distance=max(spec.collision_distance, 1e-9),
+                 angle_min_deg=max(spec.angle_min_deg, 1e-9), rigidity_index_min=0.0)
+    cs = constraints(SimpleNamespace(edges=spec.edges, limits=lim), x, rigidity=False,
+                     ground=False, include=tuple(include))
+    out = []
+    g_gain = spec.inequality_gain
+    for r in range(len(cs)):
+        kind = str(cs.kind[r])
+        if kind == 'collision':
+            active = cs.value[r] < spec.collision_distance + spec.inequality_margin
+        else:
+            active = cs.value[r] < spec.angle_min_deg + spec.angle_margin_deg
+        if active:
+            out.append((kind, tuple(cs.where[r]), cs.J[r].copy(), -g_gain * float(cs.g[r])))
+    return out
 
 
 def agent_feet(support: Sequence[int], x_hat: np.ndarray, dim: int, vertex: int,
@@ -304,6 +355,15 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
             G_rows.append(row)
             h_rows.append(g * x[v, up])
             g_labels.append(f'ground[{v}]')
+        mine = set(int(e) for e in my_edges)
+        for kind, where, row, hv in active_pair_rows(spec, x):
+            # collision: held by the agents sensing the first edge of the pair;
+            # angle: held by the agents at the shared vertex
+            held = (where[0] in mine) if kind == 'collision' else (where[0] == v)
+            if held:
+                G_rows.append(row)
+                h_rows.append(hv)
+                g_labels.append(f'{kind}{list(where)}')
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
     return LocalProblem(nv, D, f, A, b, G, h, labels=labels + g_labels)

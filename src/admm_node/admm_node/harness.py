@@ -141,8 +141,8 @@ class Harness:
             self.A[i, :p.A.shape[0]] = p.A
             self.b[i, :p.A.shape[0]] = p.b
         self.AT = np.ascontiguousarray(self.A.transpose(0, 2, 1))
-        self.qp = {i: _QpStep(M[i], p.G, p.h) for i, p in enumerate(problems)
-                   if p.has_inequalities}
+        self.qp = {i: _QpStep(M[i], p.G, p.h, eps=pr.qp_eps, max_iter=pr.qp_max_iter)
+                   for i, p in enumerate(problems) if p.has_inequalities}
         self.G = [p.G for p in problems]
         self.h = [p.h for p in problems]
         self.batch = (DistanceBatch(problems, max_iter=self.lm_iterations)
