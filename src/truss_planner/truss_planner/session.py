@@ -238,7 +238,7 @@ class PlannerSession:
             start = 0 if offset == 0 else 1                    # knot 0 repeats the last end knot
             Xs.append(Y[start:])
             sups.append(sup[start:])
-            tips += [offset + k - start + (0 if offset == 0 else 0) for k in prim.tip_knots]
+            tips += [offset + k - start for k in prim.tip_knots]
             for k in prim.tip_knots:
                 planned.append(tuple(sorted(int(v) for v in sup[k + 1])))
             offset += K - start
@@ -273,6 +273,12 @@ class PlannerSession:
             if plan is None:
                 self.goals.popleft()
                 return Command('hold', reason=self.log[-1])
+            if not plan.supports_planned:                     # already on the goal triangle
+                self.plan = None
+                self.goals.popleft()
+                self.reached += 1
+                self.log.append('goal reached (already on its triangle)')
+                return None
             return Command('gait', plan=plan)
         if self.tips_done >= len(self.plan.supports_planned):
             # plan executed: the robot is in the symmetric state at the end triangle

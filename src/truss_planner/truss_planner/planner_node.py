@@ -1,0 +1,197 @@
+"""The ``truss_planner`` node: goals in, task commands and gait schedules out (secs. 2.6-2.7).
+
+Subscribes
+    ``/planner/goal`` (geometry_msgs/PointStamped): a goal for the horizontal centre of mass;
+    ``/truss/state`` (truss_msgs/TrussState): the collective's configuration and support;
+    ``/truss/tip_events`` (truss_msgs/TipEvent): rolls onto a new support.
+Publishes
+    ``/planner/task`` (truss_msgs/TaskCommand): greedy mode, a centre-of-mass velocity for one
+    tick (or a hold with the reason logged);
+    ``/planner/gait`` (truss_msgs/GaitSchedule, latched): gait mode, the primitive placed along
+    the A* path of support triangles.
+
+Parameters (``ros2 param describe`` gives ranges): ``robot`` (library name or YAML), ``mode``
+(``greedy`` or ``gait``), ``objective`` (``2.28``/``2.29``), ``com_step``, ``period``,
+``waypoints`` (flat ``[x0, y0, x1, y1, ...]``, queued at start), ``bounds`` (grid
+``[xmin, ymin, xmax, ymax]``), ``obstacles`` (flat boxes), ``gait`` (gait file or name in
+``config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``.
+
+All decisions live in :class:`truss_planner.session.PlannerSession` (pure); this node wires topics,
+parameters and conversions.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
+
+from truss_kinematics.model import load_robot
+from truss_sim import topics
+from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
+
+from . import conversions as conv
+from .session import PlannerSession
+
+__all__ = ['PlannerNode', 'main']
+
+
+class PlannerNode(Node):
+    """Planner node (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(topics.PLANNER_NODE, **kwargs)
+        self._declare()
+        p = {n: self.get_parameter_or(n, Parameter(n, value=None)).value for n in (
+            'robot', 'mode', 'objective', 'com_step', 'period', 'waypoints', 'bounds', 'obstacles', 'gait',
+            'goal_tolerance', 'deviation_tolerance')}
+        self.robot = load_robot(p['robot'])
+        if p['mode'] not in ('greedy', 'gait'):
+            raise ValueError(f"parameter mode: expected 'greedy' or 'gait', got {p['mode']!r}")
+        bounds = list(p['bounds'])
+        if len(bounds) != 4:
+            raise ValueError(f'parameter bounds: expected [xmin, ymin, xmax, ymax], got {bounds}')
+        obs = list(p['obstacles'] or [])
+        if len(obs) % 4:
+            raise ValueError(f'parameter obstacles: expected groups of 4 values, got {len(obs)}')
+        gait = None
+        if p['mode'] == 'gait':
+            gait = self._load_gait(p['gait'])
+        boxes = [obs[i:i + 4] for i in range(0, len(obs), 4)]
+        self.session = PlannerSession(
+            self.robot, p['mode'], bounds=bounds, obstacles=boxes,
+            objective=p['objective'], com_step=p['com_step'], period=p['period'],
+            goal_tol=p['goal_tolerance'], deviation_tol=p['deviation_tolerance'], gait=gait)
+        self.seq = 0
+        self.rejections: list[tuple[str, str]] = []
+        self.refused: list[str] = []
+        self._log_seen = 0
+        self.pub_task = self.create_publisher(TaskCommand, topics.PLANNER_TASK, QOS_COMMAND)
+        self.pub_gait = self.create_publisher(GaitSchedule, topics.PLANNER_GAIT, QOS_EVENTS)
+        self.create_subscription(PointStamped, topics.PLANNER_GOAL, self._on_goal, QOS_COMMAND)
+        self.create_subscription(TrussState, topics.TRUSS_STATE, self._on_state, QOS_STATE)
+        self.create_subscription(TipEvent, topics.TIP_EVENTS, self._on_tip, QOS_EVENTS)
+        for w in conv.waypoints_from_param(p['waypoints'] or []):
+            self._add_goal(w, 'parameter waypoints')
+        if p['mode'] == 'greedy':                # load the compiled kernels before the first tick
+            self.session.greedy.step(self.robot.x0, self.robot.support, self.session.greedy.com(self.robot.x0))
+        self._timer = self.create_timer(float(p['period']), self._tick)
+        self.get_logger().info(f"planner for {self.robot.name}: mode {p['mode']}, period {p['period']} s, "
+                               f"{len(self.session.goals)} goals queued")
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare(self) -> None:
+        def desc(text, frange=None, read_only=True):
+            d = ParameterDescriptor(description=text, read_only=read_only)
+            if frange is not None:
+                d.floating_point_range = [FloatingPointRange(from_value=float(frange[0]),
+                                                             to_value=float(frange[1]), step=0.0)]
+            return d
+
+        self.declare_parameter('robot', 'k5', desc('robot description: YAML file or library name'))
+        self.declare_parameter('mode', 'greedy', desc("planning mode: 'greedy' (centre of mass, sec. 2.6) "
+                                                      "or 'gait' (primitives + A*, sec. 2.7)"))
+        self.declare_parameter('objective', '2.29', desc("greedy objective: '2.28' (length change) or "
+                                                         "'2.29' (nominal lengths)"))
+        self.declare_parameter('com_step', 0.01, desc('greedy centre-of-mass step per tick [m]', (1e-6, 1.0)))
+        self.declare_parameter('period', 0.5, desc('planner tick [s] (gait: time per knot interval)',
+                                                   (1e-3, 100.0)))
+        self.declare_parameter('waypoints', Parameter.Type.DOUBLE_ARRAY,
+                               desc('goals queued at start: [x0, y0, x1, y1, ...] [m] (default: none)'))
+        self.declare_parameter('bounds', [-10.0, -10.0, 10.0, 10.0], desc('grid bounds [xmin, ymin, xmax, ymax] [m]'))
+        self.declare_parameter('obstacles', Parameter.Type.DOUBLE_ARRAY, desc(
+            'obstacle boxes [xmin, ymin, xmax, ymax, ...] [m] (default: none)'))
+        self.declare_parameter('gait', '', desc('gait mode: gait file or name in config/gaits/'))
+        self.declare_parameter('goal_tolerance', 1e-3, desc('goal reached within this distance [m]', (0.0, 10.0)))
+        self.declare_parameter('deviation_tolerance', 0.05, desc(
+            'replan when the measured centre of mass deviates this much from the commanded one [m]',
+            (1e-6, 10.0)))
+
+    def _load_gait(self, name: str):
+        from .gait import gait_dir, load_gait
+        if not name:
+            raise ValueError("parameter gait: mode 'gait' needs a gait file or name")
+        path = Path(name)
+        if not path.exists():
+            path = gait_dir() / (name if name.endswith('.yaml') else f'{name}.yaml')
+        return load_gait(path)
+
+    # -- callbacks ----------------------------------------------------------------------------
+    def _add_goal(self, p, source: str) -> None:
+        ok, why = self.session.add_goal(p)
+        if ok:
+            self.get_logger().info(f'goal ({p[0]:.3f}, {p[1]:.3f}) accepted ({source})')
+        else:
+            self.refused.append(why)
+            self.get_logger().warning(f'goal refused ({source}): {why}')
+
+    def _on_goal(self, msg: PointStamped) -> None:
+        try:
+            p = conv.goal_from_msg(msg, topics.PLANNER_GOAL)
+        except ValueError as exc:
+            self.rejections.append((topics.PLANNER_GOAL, str(exc)))
+            self.get_logger().warning(f'rejected: {exc}')
+            return
+        self._add_goal(p, topics.PLANNER_GOAL)
+
+    def _on_state(self, msg: TrussState) -> None:
+        try:
+            x, sup = conv.state_from_msg(msg, self.robot.n, self.robot.dim, topics.TRUSS_STATE)
+            self.session.update_state(x, sup)
+        except ValueError as exc:
+            self.rejections.append((topics.TRUSS_STATE, str(exc)))
+            self.get_logger().warning(f'rejected: {exc}', throttle_duration_sec=1.0)
+
+    def _on_tip(self, msg: TipEvent) -> None:
+        try:
+            sup = conv.support_from_tip(msg, self.robot.n, topics.TIP_EVENTS)
+        except ValueError as exc:
+            self.rejections.append((topics.TIP_EVENTS, str(exc)))
+            self.get_logger().warning(f'rejected: {exc}')
+            return
+        self.session.on_tip(sup)
+
+    def _tick(self) -> None:
+        cmd = self.session.tick()
+        stamp = self.get_clock().now().to_msg()
+        if cmd is not None:
+            self.seq += 1
+            if cmd.kind == 'com_velocity':
+                self.pub_task.publish(conv.com_velocity_msg(stamp, self.seq, cmd.value, cmd.duration))
+            elif cmd.kind == 'hold':
+                self.pub_task.publish(conv.hold_msg(stamp, self.seq))
+                self.get_logger().info(f'hold: {cmd.reason}')
+            elif cmd.kind == 'gait':
+                self.pub_gait.publish(conv.gait_schedule_msg(stamp, self.seq, cmd.plan))
+        for line in self.session.log[self._log_seen:]:
+            self.get_logger().info(line)
+        self._log_seen = len(self.session.log)
+
+
+def main(args=None) -> None:
+    """Entry point of the ``planner_node`` executable."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:                                   # bad parameter / robot / gait file
+        print(f'truss_planner: {exc}', file=sys.stderr)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
