@@ -45,6 +45,20 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
         live.wait_running()
         pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
         live.spin(1.0)
+        # bad commands first: NaN and too fast are rejected with a logged reason, nothing moves
+        xb = live.record.state[-1][2].copy()
+        bad = Twist()
+        bad.linear.x = float('nan')
+        fast = Twist()
+        fast.linear.x = 0.5
+        for _ in range(10):
+            pub.publish(bad)
+            pub.publish(fast)
+            live.spin(0.1)
+        live.spin(1.0)
+        log3 = (live.col.run_dir / 'module_3.log').read_text()
+        assert 'linear: component 0 is not finite' in log3 and 'exceeds the limit' in log3
+        assert np.abs(live.record.state[-1][2] - xb).max() < 1e-3
         n_state0 = len(live.record.state)
         t0, x0 = live.t_sim, live.record.state[-1][2].copy()
         msg = Twist()
@@ -75,6 +89,8 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
         assert {i for _, i in live.record.cmd_vel} == {3}
         logs = {i: (live.col.run_dir / f'module_{i}.log').read_text() for i in range(robot.n_modules)}
         assert [i for i, t in logs.items() if 'teleop command received' in t] == [3]
+        # passive modules (3 among them, the one teleoperated) never command a motor
+        assert {m[1] for m in live.record.motor} <= set(robot.active_modules)
         # other modules moved: vertices 4 and 5 follow (the collective obeys)
         assert np.abs(d[4]).max() > 0.02 and np.abs(d[5]).max() > 0.02
     _no_survivors(live)
@@ -121,6 +137,8 @@ def test_com_velocity_moves_com_until_tip(tmp_path):
         assert abs(vy - v_cmd[1]) < 0.3 * abs(v_cmd[1]) + 0.003, (vy, v_cmd)
         # it tipped over the commanded edge: vertices 0 and 1 stay on the ground
         assert {0, 1} <= set(states[-1][5])
+        print(f'com: commanded {v_cmd} m/s, fitted ({vx:.4f}, {vy:.4f}) m/s before the tip at '
+              f't = {t[-1] - t0:.1f} s')
     _no_survivors(live)
 
 
@@ -232,6 +250,8 @@ def test_single_tube_lengthening_an_edge_makes_intermediate_modules_roll(tmp_pat
         assert L[e_short] - L0[e_short] == pytest.approx(-d, abs=0.025)
         others = [e for e in range(robot.m) if e not in (e_long, e_short)]
         assert np.abs(L[others] - L0[others]).max() < 0.02
+        print(f'single tube: edge 1 {L[e_long] - L0[e_long]:+.4f} m, edge 7 {L[e_short] - L0[e_short]:+.4f} m, '
+              f'other edges max {np.abs(L[others] - L0[others]).max():.4f} m, module rolls {np.round(ds, 4)}')
         for m in robot.modules:
             if 3 <= m.stop <= 6:      # intermediate: both own edges keep their length
                 assert ds[m.id] == pytest.approx(d, abs=0.025), (m.id, ds)

@@ -171,6 +171,7 @@ class RollerNode(Node):
         self._hold_reason = 'starting (waiting for neighbours and a measurement)'
         self._logged_reason = None
         self._last_teleop_logged = None
+        self._warned: dict[str, float] = {}
         self.cycles_run = 0
         self.cycles_held = 0
         self.overruns = 0
@@ -218,7 +219,7 @@ class RollerNode(Node):
             m = cv.measurement_from_msg(msg, self.module_id, self.module.vertex, self._nb_vertices,
                                         self.robot.dim, self._meas_topic)
         except cv.MeasurementError as exc:
-            self.get_logger().warning(f'measurement rejected: {exc}', throttle_duration_sec=2.0)
+            self._warn_once_per_second(f'measurement rejected: {exc}')
             return
         self.meas = m
         self.monitor.measurement(m.stamp)
@@ -243,7 +244,7 @@ class RollerNode(Node):
             v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max, what=self._cmd_vel_topic)
             self.cmds.set_teleop(v, self._now(), contact)
         except CommandRejected as exc:
-            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            self._warn_once_per_second(str(exc))
             return
         key = tuple(np.round(v, 6))
         if key != self._last_teleop_logged:
@@ -251,13 +252,21 @@ class RollerNode(Node):
             self.get_logger().info(f'teleop command received on {self._cmd_vel_topic}: vertex '
                                    f'{self.module.vertex} velocity {list(key)} m/s')
 
+    def _warn_once_per_second(self, text: str) -> None:
+        """Log a rejection; the same reason (up to its numbers) at most once per wall second."""
+        key = re.sub(r'[-+0-9.e()]+', '#', text)
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= 1.0:
+            self._warned[key] = now
+            self.get_logger().warning(text)
+
     def _on_task(self, msg: TaskCommand) -> None:
         try:
             t = validate_task(**cv.task_fields(msg), n_vertices=self.robot.n, dim=self.robot.dim,
                               v_max=self._v_max, now=self._now(), max_age=self._cmd_max_age,
                               last_sequence=self._last_task_seq)
         except CommandRejected as exc:
-            self.get_logger().warning(str(exc))
+            self._warn_once_per_second(str(exc))
             return
         self._last_task_seq = t.sequence
         prev = self.cmds.task
@@ -272,7 +281,7 @@ class RollerNode(Node):
             g = validate_gait(**cv.gait_fields(msg), robot_dim=self.robot.dim, robot_n=self.robot.n,
                               last_sequence=self._last_gait_seq)
         except CommandRejected as exc:
-            self.get_logger().warning(str(exc))
+            self._warn_once_per_second(str(exc))
             return
         self._last_gait_seq = g.sequence
         self.cmds.set_gait(g)
