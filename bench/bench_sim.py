@@ -25,8 +25,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-from scipy.optimize import root
+# Small dense matrices: one BLAS thread. Multi-threaded OpenBLAS on a loaded 2-core machine made an
+# LU of a 144 x 144 matrix take ~0.4 s instead of ~1 ms here.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402
+from scipy.optimize import root  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ('truss_kinematics', 'truss_sim'):
@@ -57,23 +62,37 @@ def command_sequence(sim: Simulator, steps: int, seed: int):
 
 
 def run_sim(sim: Simulator, steps: int, seed: int, dt: float = 0.02):
+    """Step ``sim``; only ``Simulator.step`` is timed. Rollers get smooth sinusoidal commands (with
+    a homing term); linear actuators get ``L_dot = R(x) x_dot`` for a smooth random vertex velocity
+    field (feet still), i.e. physically meaningful shape motions."""
+    from truss_kinematics.rigidity import rigidity_matrix
     ids, freq, phase, amp = command_sequence(sim, steps, seed)
-    q0 = sim.state.motor_positions
+    rng = np.random.default_rng(seed)
+    wave = rng.normal(size=(3, sim.dim))                     # spatial frequencies of the x_dot field
+    q0 = sim.motor_positions.copy()
     index = {m: k for k, m in enumerate(sim.motor_ids)}
     problems = []
     accepted = 0
-    t0 = time.perf_counter()
+    elapsed = 0.0
     for k in range(steps):
         q = sim.motor_positions
         t = k * dt
-        cmd = {m: float(amp * np.sin(2 * np.pi * freq[i] * t + phase[i]) - 1.0 * (q[index[m]] - q0[index[m]]))
-               for i, m in enumerate(ids)}
+        if sim.motor_kind == 'roller':
+            cmd = {m: float(amp * np.sin(2 * np.pi * freq[i] * t + phase[i]) - (q[index[m]] - q0[index[m]]))
+                   for i, m in enumerate(ids)}
+        else:
+            x = sim.x
+            x_dot = amp * np.sin(x @ wave.T[:, :sim.dim] + 2 * np.pi * 0.3 * t)[:, :sim.dim]
+            x_dot[list(sim.support)] = 0.0
+            L_dot = rigidity_matrix(x, sim.robot.edges) @ x_dot.reshape(-1)
+            cmd = {int(e): float(v) for e, v in enumerate(L_dot)}
         x_before, support = sim.x.copy(), sim.support
+        t0 = time.perf_counter()
         res = sim.step(cmd, dt)
+        elapsed += time.perf_counter() - t0
         accepted += res.accepted
         if res.accepted and not res.tips:
             problems.append((x_before, edge_lengths(sim.x, sim.robot.edges), support))
-    elapsed = time.perf_counter() - t0
     return steps / elapsed, accepted, problems
 
 

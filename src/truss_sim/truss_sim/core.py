@@ -406,6 +406,13 @@ class Simulator:
         v.setflags(write=False)
         return v
 
+    @property
+    def motor_positions(self) -> np.ndarray:
+        """True motor positions ``q`` (read-only view), shape (k,), in ``motor_ids`` order."""
+        v = self._q.view()
+        v.setflags(write=False)
+        return v
+
     def validate_command(self, motor_id: int, velocity: float) -> str | None:
         """Why a command would be rejected, or None when it is valid.
 

@@ -32,12 +32,18 @@ Refused simulator steps (:mod:`truss_sim.core`) are logged with their reason.
 from __future__ import annotations
 
 import math
+import os
 import sys
+
+# The simulator's matrices are small: one BLAS thread. A multi-threaded OpenBLAS competing for a few
+# shared cores made one 144 x 144 LU take ~0.4 s instead of ~1 ms (only effective when this module
+# is imported before numpy, as in the console script).
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 from collections import deque
 from dataclasses import fields
 
-import numpy as np
-import rclpy
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
@@ -88,10 +94,11 @@ class TrussSimNode(Node):
         super().__init__(topics.SIM_NODE, **kwargs)
         self._declare()
         p = self._params()
+        which = 'robot_file' if p['robot_file'] else 'robot'
         try:
-            self.robot = load_robot(p['robot'])
+            self.robot = load_robot(p[which])
         except RobotModelError as exc:
-            raise ValueError(f'parameter robot: {exc}') from None
+            raise ValueError(f'parameter {which}: {exc}') from None
         cfg = SimConfig(**{f.name: p[f.name] for f in fields(SimConfig)})
         self.sim = Simulator(self.robot, cfg, seed=p['seed'])
         self.dt = 1.0 / p['step_rate']
@@ -166,6 +173,8 @@ class TrussSimNode(Node):
 
         self.declare_parameter('robot', 'octahedron', desc(
             'robot description: a YAML file or a library name (config/robots/<name>.yaml)'))
+        self.declare_parameter('robot_file', '', desc(
+            'robot description YAML file; when set it overrides robot'))
         self.declare_parameter('step_rate', 50.0, desc('simulation steps per second of sim time [Hz]',
                                                        frange=(0.1, 10000.0)))
         self.declare_parameter('real_time_factor', 1.0, desc(
@@ -192,7 +201,7 @@ class TrussSimNode(Node):
             self.declare_parameter(f.name, value, desc(text, frange=frange, irange=irange))
 
     def _params(self) -> dict:
-        names = ['robot', 'step_rate', 'real_time_factor', 'publish_clock', 'seed', 'command_timeout',
+        names = ['robot', 'robot_file', 'step_rate', 'real_time_factor', 'publish_clock', 'seed', 'command_timeout',
                  'measurement_every', 'state_every', 'markers_every', 'frame_id'] + \
                 [f.name for f in fields(SimConfig)]
         out = {n: self.get_parameter(n).value for n in names}
