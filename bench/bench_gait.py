@@ -32,7 +32,8 @@ for p in ('src/truss_kinematics', 'src/truss_planner'):
     sys.path.insert(0, str(ROOT / p))
 
 from truss_kinematics.rigidity import rigidity_index  # noqa: E402
-from truss_planner.gait import build_problem, optimise_primitive, spec_by_name  # noqa: E402
+from truss_planner.gait import build_problem, spec_by_name  # noqa: E402
+from truss_planner.gait_nlp import solve_sl1qp  # noqa: E402
 
 
 def casadi_solve(nlp, max_iter=3000):
@@ -123,34 +124,40 @@ def casadi_solve(nlp, max_iter=3000):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--only', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll', 'octahedron_iso_roll'])
-    ap.add_argument('--repeat', type=int, default=1)
+    ap.add_argument('--repeat', type=int, default=3)
     args = ap.parse_args(argv)
-    print(f'{"primitive":22s} {"ours [s]":>9s} {"ipopt solve [s]":>15s} {"ipopt total [s]":>15s} '
-          f'{"ratio solve":>11s} {"ratio total":>11s} {"cost ours":>10s} {"cost ipopt":>10s} '
-          f'{"viol ours":>9s} {"viol ipopt":>10s}  min rigidity (ours)')
+    print('times [s], best of --repeat; "ours" = S-l1-QP solve, "ours+guess" adds the initial guess '
+          '(tipping-shape solve) both solvers start from; "ipopt" = IPOPT solve, "ipopt+build" adds the '
+          'CasADi symbolic build')
+    print(f'{"primitive":22s} {"ours":>9s} {"ours+guess":>9s} {"ipopt":>11s} {"ipopt+build":>11s} '
+          f'{"ipopt/ours":>11s} {"ipopt/o+g":>11s} {"cost ours":>10s} {"cost ipopt":>10s} '
+          f'{"viol ours":>9s} {"viol ipopt":>10s}  min rigidity index (ours)')
     ratios = []
     for name in args.only:
         spec = replace(spec_by_name(name), rigidity=False)
-        t_ours = []
-        for _ in range(args.repeat):
+        t_ours, t_tot, t_ip, t_ipt = [], [], [], []
+        for _ in range(args.repeat):          # interleaved, best of --repeat (load is shared)
             t0 = time.perf_counter()
-            prim = optimise_primitive(spec)
+            nlp, _ = build_problem(spec)      # initial guess shared by both solvers
+            t_guess = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            res = solve_sl1qp(nlp)
             t_ours.append(time.perf_counter() - t0)
-        nlp, _ = build_problem(spec)
-        t_ip, t_ipt = [], []
-        for _ in range(args.repeat):
+            t_tot.append(t_ours[-1] + t_guess)
             zc, build, solve, status = casadi_solve(nlp)
             t_ip.append(solve)
             t_ipt.append(build + solve)
-        ours, ips, ipt = min(t_ours), min(t_ip), min(t_ipt)
+        ours, tot, ips, ipt = min(t_ours), min(t_tot), min(t_ip), min(t_ipt)
         cost_ip = nlp.cost(zc)
         viol_ip = nlp.violation(zc)
-        rig = min(rigidity_index(x, prim.edges) for x in prim.configurations)
+        X = nlp.x_of(res.z)
+        rig = min(rigidity_index(x, nlp.edges) for x in X)
         ratios.append(ips / ours)
-        print(f'{name:22s} {ours:9.2f} {ips:15.2f} {ipt:15.2f} {ips / ours:11.2f} {ipt / ours:11.2f} '
-              f'{prim.cost:10.5f} {cost_ip:10.5f} {prim.info["max_violation"]:9.1e} {viol_ip:10.1e}  '
-              f'{rig:.4f}  [{prim.info["status"]}, ipopt {status}]', flush=True)
-    print(f'ratio (IPOPT solve / ours): median {np.median(ratios):.2f}, min {np.min(ratios):.2f}')
+        print(f'{name:22s} {ours:9.2f} {tot:9.2f} {ips:11.2f} {ipt:11.2f} {ips / ours:11.2f} {ips / tot:11.2f} '
+              f'{res.cost:10.5f} {cost_ip:10.5f} {res.max_violation:9.1e} {viol_ip:10.1e}  '
+              f'{rig:.4f}  [{res.status} {res.iterations} it, ipopt {status}]', flush=True)
+    print(f'ratio IPOPT solve / ours: median {np.median(ratios):.2f}, min {np.min(ratios):.2f} '
+          f'(> 1: ours faster)')
     return 0
 
 

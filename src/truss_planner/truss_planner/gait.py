@@ -464,7 +464,8 @@ def _tip_shape(spec: GaitSpec, progress=None) -> tuple[np.ndarray, np.ndarray, S
                        [spec.support, spec.support, sup1], [tri0, tri0, tri1], {0: x0}, guess,
                        [TipSpec(1, (b, c), s, land_xy)], _tube_edges(robot), _tube_lengths(robot),
                        rigidity=spec.rigidity, move_max=1e3, tip_c=spec.tip_c)
-    res = solve_sl1qp(nlp, max_iter=300, delta0=0.05)
+    # only a starting guess: a loose stationarity test is enough (feasibility is still 1e-6)
+    res = solve_sl1qp(nlp, max_iter=100, delta0=0.05, ftol_flat=1e-4)
     X = nlp.x_of(res.z)
     if progress:
         progress(f'  tipping shape: status {res.status}, viol {res.max_violation:.1e}, '

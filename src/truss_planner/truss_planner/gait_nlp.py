@@ -599,7 +599,7 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
         small_steps = 0
         if h.size:
             # pull the trial point back onto the equality constraints (tube lengths, tipping)
-            d = nlp.restore_equalities(z + d, iters=3) - z
+            d = nlp.restore_equalities(z + d, iters=2, tol=1e-9) - z
         phi_new, f_new, viol_new = _merit(nlp, z + d, rho)
         ratio = (phi - phi_new) / pred
         if ratio < 0.1:
