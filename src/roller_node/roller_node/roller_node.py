@@ -44,6 +44,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import AdmmExchange, GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
+from admm_node import wire
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
@@ -186,7 +187,7 @@ class RollerNode(Node):
         self._nb_subs = []
         for j in self.agent.neighbours:
             self._nb_subs.append(self.create_subscription(
-                AdmmExchange, topics.module_topic(j, 'admm'), self._on_admm, qos.QOS_ADMM))
+                AdmmExchange, topics.module_topic(j, 'admm'), self._on_admm, qos.QOS_ADMM, raw=True))
         self._cmd_vel_topic = topics.module_topic(self.module_id, 'cmd_vel')
         self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
         self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
@@ -204,9 +205,12 @@ class RollerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _publish(self, outs: list[Out]) -> None:
-        stamp = self._now()
+        ns = self.get_clock().now().nanoseconds
         for o in outs:
-            self.pub_admm.publish(cv.admm_msg(o, self.agent_name, self.module_id, stamp))
+            # serialized fast path (admm_node.wire: the CDR of truss_msgs/AdmmExchange)
+            self.pub_admm.publish(wire.encode(self.agent_name, self.module_id, o.cycle, o.phase,
+                                              o.iteration, o.x, sec=ns // 1_000_000_000,
+                                              nanosec=ns % 1_000_000_000))
 
     def _handle(self, outs: list[Out], fins: list[Finished]) -> None:
         self._publish(outs)
@@ -224,9 +228,14 @@ class RollerNode(Node):
         self.meas = m
         self.monitor.measurement(m.stamp)
 
-    def _on_admm(self, msg: AdmmExchange) -> None:
-        sender, cycle, phase, it, x = cv.admm_fields(msg)
-        if sender not in self.agent.neighbours:
+    def _on_admm(self, data: bytes) -> None:
+        try:
+            d = wire.decode(data)
+        except wire.WireError as exc:
+            self._warn_once_per_second(f'admm message rejected: {exc}')
+            return
+        sender, cycle, phase, it, x = d.sender_id, d.cycle, d.phase, d.iteration, d.x
+        if sender not in self.agent.neighbours or d.sender != topics.module_name(sender):
             return
         if it != ABORT_ITERATION and (x.shape != (self.agent.nv,) or not np.all(np.isfinite(x))):
             self.get_logger().warning(f'admm message from module_{sender} rejected: bad vector '
