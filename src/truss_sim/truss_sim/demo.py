@@ -471,7 +471,9 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     print(format_summary(summary))
     print()
     print(f'run folder : {run}')
-    print(f'  bag      : {run / "bag"}  (rosbag2, MCAP; `ros2 bag info {run / "bag"}`)')
+    n_msgs = sum(v['count'] for v in summary['topics'].values())
+    print(f'  bag      : {run / "bag"}  (rosbag2, MCAP, {len(summary["topics"])} topics, '
+          f'{n_msgs} messages; `ros2 bag info {run / "bag"}`)')
     print(f'  rerun    : {rrd}  (`rerun {rrd}`)')
     print(f'  plots    : {run / "analysis"}/*.png, summary {run / "analysis" / "summary.json"}')
     print(f'  logs     : {run / "logs"}')
