@@ -42,7 +42,7 @@ import numpy as np
 
 from truss_sim import topics
 
-__all__ = ['default_goal', 'grid_centroids', 'main', 'run_demo']
+__all__ = ['default_goal', 'default_gait', 'grid_centroids', 'main', 'run_demo']
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
@@ -84,6 +84,19 @@ def default_goal(robot: Any, body_lengths: float = 3.0,
     target = start + body_lengths * body_length(robot.x0) * d
     cents = grid_centroids(sup, extent=int(np.ceil(body_lengths * 3)) + 4)
     return cents[np.argmin(np.linalg.norm(cents - target, axis=1))]
+
+
+def default_gait(robot: Any) -> str | None:
+    """Name of the first gait primitive in ``config/gaits/index.yaml`` made for ``robot``."""
+    import yaml
+    index = REPO_ROOT / 'config' / 'gaits' / 'index.yaml'
+    if not index.is_file():
+        return None
+    entries = yaml.safe_load(index.read_text()) or {}
+    for name, e in entries.items():
+        if isinstance(e, dict) and e.get('robot') == robot.name:
+            return str(name)
+    return None
 
 
 def _executable_exists(package: str, exe: str) -> bool:
@@ -223,6 +236,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                     'centre-of-mass steps; com: no planner process, the demo broadcasts a '
                     'centre-of-mass velocity towards the goal (/planner/task); teleop: Twist on '
                     'one module (default gait)')
+    ap.add_argument('--gait', default=None,
+                    help='mode gait: gait primitive (name in config/gaits/ or file; default: the '
+                    "first one made for the robot, octahedron_iso_roll for the octahedron)")
     ap.add_argument('--com-speed', type=float, default=0.03,
                     help="mode com: centre-of-mass speed [m/s] (default 0.03)")
     ap.add_argument('--noise', type=float, default=0.01, metavar='SIGMA',
@@ -328,8 +344,17 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     missing = []
     if a.mode in ('gait', 'greedy'):
         if _executable_exists('truss_planner', 'planner_node'):
-            pp = {'robot': str(robot_path), 'robot_file': str(robot_path), 'mode': a.mode,
-                  'use_sim_time': True}
+            pp = {'robot': str(robot_path), 'mode': a.mode, 'use_sim_time': True}
+            if a.mode == 'gait':
+                gait = a.gait or default_gait(robot)
+                if gait is None:
+                    print(f'demo: no gait primitive for robot {robot.name!r} in '
+                          f'{REPO_ROOT / "config" / "gaits" / "index.yaml"}; give --gait or '
+                          'compute one with ./trussbot gaits', file=sys.stderr)
+                    return 2
+                pp['gait'] = gait
+                meta['gait'] = gait
+                (run / 'run.json').write_text(json.dumps(meta, indent=1))
             pp.update(_kv(a.planner_param))
             extra.append(ProcessSpec.ros('truss_planner', 'planner_node', 'truss_planner',
                                          params=pp))
