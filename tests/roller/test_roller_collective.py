@@ -258,3 +258,37 @@ def test_single_tube_lengthening_an_edge_makes_intermediate_modules_roll(tmp_pat
             elif m.stop in (0, 1, 8):
                 assert abs(ds[m.id]) < 0.02, (m.id, ds)
     _no_survivors(live)
+
+
+def test_stalled_simulator_makes_every_module_hold_then_resume(tmp_path):
+    """SIGSTOP the simulator (no more measurements, the sim clock stops): every module holds
+    with 'no measurement' within measurement_timeout_wall (2 s) + 1 s, publishes zero motor
+    commands; after SIGCONT the collective runs again."""
+    import signal
+    with LiveCollective('single_tube_2d', tmp_path / 'run', child_env(), rtf=RTF) as live:
+        robot = live.robot
+        live.wait_running()
+        sim = live.col.procs['truss_sim']
+        sim.send_signal(signal.SIGSTOP)
+        t_stop = time.monotonic()
+        try:
+            ok = live.spin(8.0, until=lambda: all(
+                any(s[1] == i and s[0] > t_stop and 'no measurement' in s[4] for s in live.record.status)
+                for i in range(robot.n_modules)))
+            assert ok, [s[4] for s in live.record.status if s[0] > t_stop][-12:]
+            first = {i: min(s[0] for s in live.record.status
+                            if s[1] == i and s[0] > t_stop and 'no measurement' in s[4]) - t_stop
+                     for i in range(robot.n_modules)}
+            assert max(first.values()) < 3.0, first
+            live.spin(2.0)
+            stall_motor = [m for m in live.record.motor if m[0] > t_stop + max(first.values())]
+            assert stall_motor and all(m[3] == 0.0 and m[4] for m in stall_motor)
+        finally:
+            sim.send_signal(signal.SIGCONT)
+        t_cont = time.monotonic()
+        assert live.spin(60.0, until=lambda: all(
+            any(s[1] == i and s[0] > t_cont and s[3] == 0 for s in live.record.status)
+            for i in range(robot.n_modules))), 'collective did not resume'
+        print(f'stall: all modules held within {max(first.values()):.2f} s (wall), resumed after '
+              f'{time.monotonic() - t_cont:.1f} s')
+    _no_survivors(live)

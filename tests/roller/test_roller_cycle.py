@@ -118,3 +118,13 @@ def test_bad_round_timeout_rejected():
     robot = load_robot('octahedron')
     with pytest.raises(ValueError, match='round_timeout must be positive'):
         CycleMachine(ModuleAgent(robot, 0), round_timeout=0.0)
+
+
+def test_external_abort_announces_and_ends_the_cycle():
+    robot = load_robot('octahedron')
+    ms = _machines(robot)
+    ms[2].start(0, exact_measurement(robot, 2, robot.x0), 0.0)
+    out, fin = ms[2].abort('no measurement for 2.1 s', [2])
+    assert fin[0].reason == 'no measurement for 2.1 s' and not ms[2].active
+    assert out[0].iteration == ABORT_ITERATION and out[0].x.tolist() == [2.0]
+    assert ms[2].abort('again') == ([], [])

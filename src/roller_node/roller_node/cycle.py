@@ -225,6 +225,12 @@ class CycleMachine:
                                + f' within {self.round_timeout:.2f} s', True, missing)
         return [], []
 
+    def abort(self, reason: str, causes: Sequence[int] = ()) -> tuple[list[Out], list[Finished]]:
+        """Abort the running cycle from outside (e.g. a stalled sensor) and tell the neighbours."""
+        if not self.active:
+            return [], []
+        return self._abort(reason, True, causes)
+
     # ------------------------------------------------------------------------------------------
     def _abort(self, reason: str, announce: bool, causes: Sequence[int] = ()) -> tuple[list[Out], list[Finished]]:
         self.active = False

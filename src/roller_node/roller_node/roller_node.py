@@ -92,6 +92,7 @@ PARAMS = {
     'teleop_timeout': (0.5, _fp('a teleop Twist is valid this long after it arrived [s, node clock]', 0.01, 60.0)),
     'command_max_age': (1.0, _fp('planner commands stamped longer ago are stale [s, node clock]', 0.01, 3600.0)),
     'measurement_timeout': (0.5, _fp('hold when the measurement is older than this [s, node clock]', 0.01, 60.0)),
+    'measurement_timeout_wall': (2.0, _fp('hold when no measurement arrived for this long [s, wall] (catches a stalled sensor or simulator clock)', 0.01, 600.0)),
     'neighbour_timeout': (0.5, _fp('a neighbour not heard for this long is silent [s, wall]', 0.01, 60.0)),
     'round_timeout': (0.5, _fp('abort the cycle when a round waits longer than this [s, wall]', 0.01, 60.0)),
     'w_edge': (1.0, _fp('weight of ||R x_dot||^2 (eq. 4.23)', 0.0, 1e6)),
@@ -173,6 +174,9 @@ class RollerNode(Node):
         self._logged_reason = None
         self._last_teleop_logged = None
         self._warned: dict[str, float] = {}
+        self._meas_wall = -math.inf
+        self._meas_timeout_wall = gp('measurement_timeout_wall')
+        self._stall_hold_wall = -math.inf
         self.cycles_run = 0
         self.cycles_held = 0
         self.overruns = 0
@@ -227,6 +231,7 @@ class RollerNode(Node):
             return
         self.meas = m
         self.monitor.measurement(m.stamp)
+        self._meas_wall = time.monotonic()
 
     def _on_admm(self, data: bytes) -> None:
         try:
@@ -411,6 +416,19 @@ class RollerNode(Node):
         if not self._ready:
             return
         now_wall = time.monotonic()
+        age = now_wall - self._meas_wall
+        if age > self._meas_timeout_wall:
+            # stalled sensor or simulator: with use_sim_time the node clock (and the cycle timer)
+            # may have stopped, so this check runs on the wall clock
+            reason = f'no measurement for {age:.1f} s (wall clock, limit {self._meas_timeout_wall:.1f} s)'
+            if self.machine.active:
+                self._handle(*self.machine.abort(reason, [self.module_id]))
+            elif now_wall - self._stall_hold_wall > 1.0:
+                self._stall_hold_wall = now_wall
+                now = self._now()
+                self._hold(now, reason)
+                self._status(now, self.machine.cycle, reason, 0, 0, math.nan, math.nan, 0.0)
+            return
         silent = self.monitor.silent_neighbours(now_wall)
         self._handle(*self.machine.check_timeout(now_wall, silent))
 
