@@ -149,3 +149,39 @@ def test_displacement_basis_dimensions():
     np.testing.assert_allclose(P.T @ P, np.eye(12), atol=1e-15)
     with pytest.raises(ValueError, match='support_mode: expected one of'):
         displacement_basis(x, robot.support, 'glued')
+
+
+@pytest.mark.parametrize('mode', ['pinned', 'sliding'])
+def test_newton_system_jacobian_equals_rigidity_matrix_times_basis(mode):
+    from truss_kinematics.rigidity import rigidity_matrix
+    from truss_sim.solver import newton_system
+    robot = random_lar(8, seed=3)
+    x = np.array(robot.x0)
+    sys_ = newton_system(x, robot.edges, robot.support, mode)
+    d = x[sys_.E[:, 0]] - x[sys_.E[:, 1]]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    J_fast = np.einsum('kd,kdf->kf', u, sys_.D)
+    J_ref = rigidity_matrix(x, robot.edges)[sys_.active] @ sys_.P
+    np.testing.assert_allclose(J_fast, J_ref, atol=1e-15)
+    # and J is the derivative of the lengths: central finite differences along the basis
+    h = 1e-6
+    for c in range(sys_.P.shape[1]):
+        xp = (x.reshape(-1) + h * sys_.P[:, c]).reshape(x.shape)
+        xm = (x.reshape(-1) - h * sys_.P[:, c]).reshape(x.shape)
+        fd = (edge_lengths(xp, sys_.E) - edge_lengths(xm, sys_.E)) / (2 * h)
+        np.testing.assert_allclose(J_fast[:, c], fd, atol=1e-8)
+
+
+def test_warm_start_guess_is_used_only_when_better():
+    robot = load_robot('octahedron_lar')
+    x = np.array(robot.x0)
+    P = displacement_basis(x, robot.support, 'pinned')
+    dx = (P @ np.random.default_rng(0).normal(0.0, 0.003, P.shape[1])).reshape(x.shape)
+    L = edge_lengths(x + dx, robot.edges)
+    cold = solve_positions(x, robot.edges, L, robot.support, 'pinned')
+    warm = solve_positions(x, robot.edges, L, robot.support, 'pinned', x_guess=x + 0.9 * dx)
+    bad = solve_positions(x, robot.edges, L, robot.support, 'pinned', x_guess=x - 5.0 * dx)
+    assert cold.ok and warm.ok and bad.ok
+    assert warm.iterations < cold.iterations and bad.iterations == cold.iterations
+    np.testing.assert_allclose(warm.x, x + dx, atol=1e-10)
+    np.testing.assert_allclose(bad.x, x + dx, atol=1e-10)

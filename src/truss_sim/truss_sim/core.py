@@ -22,7 +22,8 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
    Rollers move their module positions ``s`` (so ``L = B^T s + c``, eq. 3.14: the edge behind a
    module grows by ``ds``, the one ahead shrinks, every tube keeps its length); linear actuators move
    their lengths ``L`` directly.
-3. Geometry (:mod:`truss_sim.solver`): Newton with warm start finds the vertex positions that meet
+3. Geometry (:mod:`truss_sim.solver`): Newton, warm-started from the current shape moved by the
+   previous step's displacement (when that is closer), finds the vertex positions that meet
    the new lengths to ``length_tolerance`` (relative) with the support held (``support_mode``).
 4. Contact (:mod:`truss_sim.tipping`, 3D only): a vertex may not go below the ground; when the
    centre of mass leaves the support triangle the body tips about the nearest support edge until the
@@ -62,7 +63,7 @@ from truss_kinematics.rigidity import edge_lengths
 from truss_sim.motors import MotorParams, lag_step, quantise, saturate
 from truss_sim.sensors import (ModuleMeasurement, NoiseParams, VertexMeasurement, measure_modules,
                                measure_vertices)
-from truss_sim.solver import SUPPORT_MODES, displacement_basis, solve_positions
+from truss_sim.solver import SUPPORT_MODES, NewtonSystem, newton_system, solve_positions
 from truss_sim.tipping import TipEvent, TippingError, com_inside, settle, support_margins
 
 __all__ = ['SimConfig', 'SimState', 'StepResult', 'Simulator', 'CommandError', 'TipEvent',
@@ -308,7 +309,7 @@ class Simulator:
             self._tube_edges = []
         self._index = {mid: k for k, mid in enumerate(self.motor_ids)}
         self._incident = tuple(tuple(robot.incident_edges(i)) for i in range(robot.n))
-        self._P_cache: dict[tuple[int, ...], np.ndarray] = {}
+        self._system_cache: dict[tuple[int, ...], NewtonSystem] = {}
 
         x = np.array(robot.x0, dtype=float)
         support = tuple(int(v) for v in robot.support)
@@ -327,7 +328,7 @@ class Simulator:
         L0 = edge_lengths(x, self._edges)
         check = solve_positions(x, self._edges, L0, support, self.config.support_mode,
                                 tol=self.config.length_tolerance, rcond_min=self.config.rcond_min,
-                                P=self._basis(x, support))
+                                system=self._system(x, support))
         if not check.ok:
             raise ValueError(f'{robot.source}: cannot simulate robot {robot.name!r} with support '
                              f'{support}: {check.reason}')
@@ -353,14 +354,14 @@ class Simulator:
     # ------------------------------------------------------------------------------------------
     # helpers
 
-    def _basis(self, x: np.ndarray, support: tuple[int, ...]) -> np.ndarray:
-        P = self._P_cache.get(support)
-        if P is None:
-            P = displacement_basis(x, support, self.config.support_mode)
-            if len(self._P_cache) > 64:
-                self._P_cache.clear()
-            self._P_cache[support] = P
-        return P
+    def _system(self, x: np.ndarray, support: tuple[int, ...]) -> NewtonSystem:
+        system = self._system_cache.get(support)
+        if system is None:
+            system = newton_system(x, self._edges, support, self.config.support_mode)
+            if len(self._system_cache) > 64:
+                self._system_cache.clear()
+            self._system_cache[support] = system
+        return system
 
     def _s_full(self, q: np.ndarray) -> np.ndarray:
         s = np.zeros(self.robot.n_modules)
@@ -482,6 +483,7 @@ class Simulator:
         def refuse(reason: str, iterations: int = 0, err: float = 0.0) -> StepResult:
             self._v = np.zeros_like(self._v)                # the truss blocks the motors: stall
             self._u = u_sat
+            self._dx_last = None
             return StepResult(False, reason, self._time, self._step, (), iterations, err, saturated)
 
         L_new = self._lengths_from_q(q_new)
@@ -493,7 +495,8 @@ class Simulator:
         sol = solve_positions(self._x, self._edges, L_new, self._support, cfg.support_mode,
                               tol=cfg.length_tolerance, max_iterations=cfg.max_newton_iterations,
                               rcond_min=cfg.rcond_min, max_vertex_step=cfg.max_vertex_step,
-                              P=self._basis(self._x, self._support))
+                              system=self._system(self._x, self._support),
+                              x_guess=None if self._dx_last is None else self._x + self._dx_last)
         if not sol.ok:
             return refuse(sol.reason, sol.iterations, sol.max_relative_error)
         x_new = sol.x
@@ -513,6 +516,7 @@ class Simulator:
                                                   cfg.com_tolerance, cfg.max_tips_per_step, self._time)
                 except TippingError as exc:
                     return refuse(str(exc), sol.iterations, sol.max_relative_error)
+        self._dx_last = sol.x - self._x if not tips else None   # predictor for the next warm start
         self._x = x_new
         self._q = q_new
         self._v = v_next
@@ -579,6 +583,7 @@ class Simulator:
         self._v = np.zeros(len(self.motor_ids))
         self._u = np.zeros(len(self.motor_ids))
         self._support = self._support0
+        self._dx_last = None
         self._tip_count = 0
         self._rng = np.random.default_rng(self.seed)
         if not keep_time:
