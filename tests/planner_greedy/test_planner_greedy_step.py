@@ -284,3 +284,40 @@ def test_compiled_kernel_matches_numpy_reference_and_differences(name):
     np.testing.assert_allclose(g1, gn, atol=1e-7)
     np.testing.assert_allclose(B1, Bn, atol=1e-6)
     np.testing.assert_allclose(J1, Jn, atol=1e-6, rtol=1e-5)
+
+
+def test_rows_agree_with_truss_kinematics_constraints():
+    """The planner's compiled rows and Jacobians equal truss_kinematics.constraints (an
+    independent implementation of 2.11, 2.12, 2.14, 2.17) row by row."""
+    from truss_kinematics.constraints import constraints
+    from truss_planner.greedy_kernels import eval_rows_full
+    robot = load_robot(ROBOTS / 'random7.yaml')
+    planner = GreedyPlanner(robot, enforce_rigidity=True)
+    rows = planner.rows
+    rng = np.random.default_rng(5)
+    x = robot.x0 + rng.normal(0.0, 0.02, robot.x0.shape)
+    v, J = eval_rows_full(x, rows.edges, *planner.kernel_args)
+    cs = constraints(robot, x, rigidity=True, ground=False)
+    lim = robot.limits
+    g = rows.groups
+    L_rows = np.flatnonzero(g == 'length')
+    tk_max = np.flatnonzero(cs.kind == 'length_max')
+    np.testing.assert_allclose(v[L_rows], cs.g[tk_max] + lim.length_max ** 2, atol=1e-12)
+    np.testing.assert_allclose(J[L_rows], np.asarray(cs.J)[tk_max], atol=1e-12)
+    mine = {tuple(sorted(p)): r for r, p in zip(np.flatnonzero(g == 'distance'), rows.pairs)}
+    for r in np.flatnonzero(cs.kind == 'collision'):
+        q = mine[tuple(sorted(cs.where[r]))]
+        assert v[q] == pytest.approx(lim.collision_distance - cs.g[r], abs=1e-12)
+        np.testing.assert_allclose(J[q], -np.asarray(cs.J)[r], atol=1e-10)
+    assert len(mine) == int(np.sum(cs.kind == 'collision'))
+    mine = {(t[0], *sorted(t[1:])): r for r, t in zip(np.flatnonzero(g == 'angle'), rows.triples)}
+    cos_min = math.cos(math.radians(lim.angle_min_deg))
+    for r in np.flatnonzero(cs.kind == 'angle'):
+        w = cs.where[r]
+        q = mine[(w[0], *sorted(w[1:]))]
+        assert v[q] == pytest.approx(cs.g[r] + cos_min, abs=1e-12)
+        np.testing.assert_allclose(J[q], np.asarray(cs.J)[r], atol=1e-10)
+    r = int(np.flatnonzero(cs.kind == 'rigidity')[0])
+    q = int(np.flatnonzero(g == 'rigidity')[0])
+    assert v[q] == pytest.approx(lim.rigidity_index_min - cs.g[r], abs=1e-12)
+    np.testing.assert_allclose(J[q], -np.asarray(cs.J)[r], atol=1e-9)
