@@ -321,3 +321,23 @@ def test_rows_agree_with_truss_kinematics_constraints():
     q = int(np.flatnonzero(g == 'rigidity')[0])
     assert v[q] == pytest.approx(lim.rigidity_index_min - cs.g[r], abs=1e-12)
     np.testing.assert_allclose(J[q], -np.asarray(cs.J)[r], atol=1e-9)
+
+
+@pytest.mark.parametrize('name', ['truss_fig45_2d', 'triangle3_2d'])
+def test_planar_robots_step_feasibly(name):
+    """2D robots (pinned supports, horizontal = x, ground = y >= 0), LAR and isoperimetric."""
+    from truss_kinematics.constraints import is_feasible
+    robot = load_robot(ROBOTS / f'{name}.yaml')
+    planner = GreedyPlanner(robot, '2.29', com_step=0.01)
+    x = robot.x0.copy()
+    for _ in range(5):
+        c = planner.com(x)[:1]
+        st = planner.step(x, robot.support, c + 0.01)
+        assert st.success, st.message
+        assert planner.com(st.x)[0] == pytest.approx(c[0] + 0.01, abs=1e-7)
+        assert is_feasible(robot, st.x, x, tol=0.0, rigidity=True, ground=True)
+        assert np.all(st.x[list(robot.support)] == x[list(robot.support)])
+        for t in robot.tubes:
+            tl = sum(math.dist(st.x[t.stops[k]], st.x[t.stops[(k + 1) % len(t.stops)]]) for k in range(len(t.stops)))
+            assert tl == pytest.approx(t.length, abs=1e-7)
+        x = st.x
