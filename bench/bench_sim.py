@@ -63,12 +63,16 @@ def command_sequence(sim: Simulator, steps: int, seed: int):
 
 def run_sim(sim: Simulator, steps: int, seed: int, dt: float = 0.02):
     """Step ``sim``; only ``Simulator.step`` is timed. Rollers get smooth sinusoidal commands (with
-    a homing term); linear actuators get ``L_dot = R(x) x_dot`` for a smooth random vertex velocity
-    field (feet still), i.e. physically meaningful shape motions."""
+    a homing term); linear actuators get ``L_dot = R(x) x_dot`` for a vertex velocity field that
+    makes the shape oscillate about its start, ``x(t) = x0 + A sin(w t) V + homing`` with a random
+    field ``V`` (feet still): physically meaningful motions that stay away from singular shapes."""
     from truss_kinematics.rigidity import rigidity_matrix
     ids, freq, phase, amp = command_sequence(sim, steps, seed)
     rng = np.random.default_rng(seed)
-    wave = rng.normal(size=(3, sim.dim))                     # spatial frequencies of the x_dot field
+    V = rng.normal(size=(sim.robot.n, sim.dim))             # oscillation mode of the LAR shape
+    V[list(sim.support)] = 0.0
+    V /= np.abs(V).max()
+    x0 = sim.x.copy()
     q0 = sim.motor_positions.copy()
     index = {m: k for k, m in enumerate(sim.motor_ids)}
     problems = []
@@ -82,7 +86,8 @@ def run_sim(sim: Simulator, steps: int, seed: int, dt: float = 0.02):
                    for i, m in enumerate(ids)}
         else:
             x = sim.x
-            x_dot = amp * np.sin(x @ wave.T[:, :sim.dim] + 2 * np.pi * 0.3 * t)[:, :sim.dim]
+            w = 2 * np.pi * 0.5
+            x_dot = 0.02 * w * np.cos(w * t) * V - 1.0 * (x - x0 - 0.02 * np.sin(w * t) * V)
             x_dot[list(sim.support)] = 0.0
             L_dot = rigidity_matrix(x, sim.robot.edges) @ x_dot.reshape(-1)
             cmd = {int(e): float(v) for e, v in enumerate(L_dot)}

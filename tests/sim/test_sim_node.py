@@ -217,3 +217,38 @@ def test_reset_service_and_lar_actuators(ros_context, ros_executor):
         ros_executor.remove_node(sim_node)
         sim_node.destroy_node()
         probe.destroy_node()
+
+
+@pytest.mark.parametrize('params, match', [
+    ({'robot': 'no_such_robot'}, 'parameter robot: .*no_such_robot.*cannot read robot file'),
+    ({'robot_file': '/nonexistent/r.yaml'}, 'parameter robot_file: /nonexistent/r.yaml'),
+    ({'support_mode': 'glued'}, "parameter support_mode: expected 'pinned' or 'sliding'"),
+])
+def test_bad_parameters_name_the_parameter(ros_context, params, match):
+    with pytest.raises(ValueError, match=match):
+        _sim_node(ros_context, **params)
+
+
+def test_conversions_round_trip():
+    from truss_kinematics.model import load_robot
+    from truss_sim import conversions as conv
+    from truss_sim.core import SimConfig, Simulator
+    sim = Simulator(load_robot('octahedron'), SimConfig(relative_position_noise=0.01), seed=1)
+    sim.step({4: 0.1}, 0.02)
+    st = sim.state
+    back = conv.truss_state_from_msg(conv.truss_state_to_msg(st, 'octahedron', sim.robot.edges))
+    np.testing.assert_array_equal(back['x'], st.x)
+    np.testing.assert_array_equal(back['module_positions'], st.module_positions)
+    assert back['support'] == st.support and back['step'] == 1 and back['time'] == pytest.approx(0.02)
+    for mm in sim.measurements():
+        rt = conv.module_measurement_from_msg(conv.module_measurement_to_msg(mm), 3)
+        assert rt.encoder_position == mm.encoder_position and rt.neighbour_vertices == mm.neighbour_vertices
+        np.testing.assert_array_equal(rt.relative_positions, mm.relative_positions)
+        assert rt.time == pytest.approx(mm.time, abs=1e-9)
+    t = conv.time_to_msg(12.345678901)
+    assert (t.sec, t.nanosec) == (12, 345678901)
+    lar = Simulator(load_robot('truss_fig45_2d'))
+    for vm in lar.measurements():
+        rt = conv.vertex_measurement_from_msg(conv.vertex_measurement_to_msg(vm), 2)
+        np.testing.assert_array_equal(rt.relative_positions, vm.relative_positions)
+        np.testing.assert_array_equal(rt.actuator_lengths, vm.actuator_lengths)

@@ -1,8 +1,8 @@
 """Fast random minimally rigid LAR robots for simulator tests and benchmarks (pure).
 
 Henneberg type-1 construction (the graph part of sec. 2.6.4): start from a triangle on the ground
-(the support) and add vertices one at a time, each joined to ``dim`` distinct existing vertices, at a
-random point above the ground near them. Each step keeps the framework minimally infinitesimally
+(the support) and add vertices one at a time at a random point above the ground near a random
+existing vertex, each joined to its ``dim`` nearest existing vertices. Each step keeps the framework minimally infinitesimally
 rigid (checked with the reciprocal condition number of ``H = [R; C]``), so there are ``3n - 6``
 edges in 3D (``2n - 3`` in 2D). Unlike ``truss_kinematics.random_robot.random_minimally_rigid``
 it does not enforce the planner's feasibility limits (collision distance, angles, rigidity index),
@@ -31,7 +31,7 @@ def _rigid(x: np.ndarray, edges: list, support: tuple[int, ...], rcond_min: floa
 
 
 def random_lar(n: int, seed: int, dim: int = 3, spread: float = 1.0, length_min: float = 0.3,
-               rcond_min: float = 1e-4, max_tries: int = 200) -> Robot:
+               rcond_min: float = 1e-3, max_tries: int = 200) -> Robot:
     """A random minimally rigid linear-actuator robot (module docstring).
 
     Parameters
@@ -69,9 +69,11 @@ def random_lar(n: int, seed: int, dim: int = 3, spread: float = 1.0, length_min:
     mass = None
     for v in range(3, n):
         for _ in range(max_tries):
-            nb = sorted(int(u) for u in rng.choice(v, size=dim, replace=False))
-            p = x[nb].mean(axis=0) + rng.uniform(-spread, spread, dim)
+            # a point near a random vertex, joined to its dim nearest vertices (a local mesh
+            # conditions far better than joining random far-apart vertices)
+            p = x[rng.integers(v)] + rng.uniform(-spread, spread, dim)
             p[-1] = abs(p[-1]) + 0.2 * spread
+            nb = sorted(int(u) for u in np.argsort(np.linalg.norm(x - p, axis=1))[:dim])
             if np.min(np.linalg.norm(x[nb] - p, axis=1)) < length_min:
                 continue
             xv = np.vstack([x, p])
