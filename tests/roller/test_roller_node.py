@@ -1,0 +1,75 @@
+"""The roller_node executable's boundary: parameters validated with clear errors, read-only
+structure parameters, malformed measurements rejected."""
+import subprocess
+
+import pytest
+
+from conftest import ROBOTS, child_env
+
+pytestmark = pytest.mark.ros
+
+
+def _run(*params):
+    from roller_node.bringup import executable_path
+    argv = [str(executable_path('roller_node', 'roller_node')), '--ros-args']
+    for p in params:
+        argv += ['-p', p]
+    return subprocess.run(argv, capture_output=True, text=True, env=child_env(), timeout=60)
+
+
+@pytest.mark.parametrize('params,match', [
+    ((), 'parameter robot_file: empty'),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'module_id:=12'), 'parameter module_id: 12 out of range 0..11'),
+    ((f'robot_file:={ROBOTS}/octahedron_lar.yaml',), 'has no tubes'),
+    (('robot_file:=/nonexistent/robot.yaml',), r'cannot read robot file'),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'executor:=fancy'), "parameter executor: expected 'events' or 'single'"),
+])
+def test_bad_parameters_exit_with_a_clear_error(params, match):
+    r = _run(*params)
+    assert r.returncode == 2, (r.returncode, r.stderr[-500:])
+    assert match in r.stderr or pytest.fail(r.stderr[-800:])
+
+
+def test_structure_parameters_are_read_only_and_node_is_named_after_the_module(ros_context):
+    from rclpy.parameter import Parameter
+    from roller_node.roller_node import RollerNode
+    node = RollerNode('module_4', context=ros_context, parameter_overrides=[
+        Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('module_id', value=4)])
+    try:
+        assert node.get_name() == 'module_4' and node.agent.neighbours == (3, 5, 6)
+        res = node.set_parameters([Parameter('module_id', value=5)])
+        assert not res[0].successful
+        res = node.set_parameters([Parameter('robot_file', value='x.yaml')])
+        assert not res[0].successful
+        assert node.get_parameter('module_id').value == 4
+    finally:
+        node.destroy_node()
+
+
+def test_malformed_measurement_is_rejected(ros_context):
+    from geometry_msgs.msg import Vector3
+    from rclpy.parameter import Parameter
+    from truss_msgs.msg import ModuleMeasurement
+    from roller_node.roller_node import RollerNode
+    node = RollerNode('module_1', context=ros_context, parameter_overrides=[
+        Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('module_id', value=1)])
+    try:
+        good = ModuleMeasurement(module_id=1, vertex=1, encoder_position=1.13,
+                                 neighbour_vertices=[0, 2],
+                                 relative_positions=[Vector3(x=-0.5, y=-1.0, z=0.0),
+                                                     Vector3(x=-1.1, y=0.0, z=0.0)])
+        node._on_measurement(good)
+        assert node.meas is not None and node.meas.neighbour_vertices == (0, 2)
+        node.meas = None
+        for bad in (ModuleMeasurement(module_id=2, vertex=1, neighbour_vertices=[0, 2],
+                                      relative_positions=good.relative_positions),
+                    ModuleMeasurement(module_id=1, vertex=1, neighbour_vertices=[0, 3],
+                                      relative_positions=good.relative_positions),
+                    ModuleMeasurement(module_id=1, vertex=1, neighbour_vertices=[0, 2],
+                                      relative_positions=[Vector3(x=float('nan')), Vector3()])):
+            node._on_measurement(bad)
+            assert node.meas is None
+    finally:
+        node.destroy_node()
