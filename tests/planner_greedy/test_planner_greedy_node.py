@@ -110,3 +110,32 @@ def test_gait_mode_publishes_schedule_and_refuses_blocked_goal(ros_context, ros_
     assert node.session.grid.triangle_at(sup_end[:, :2].mean(axis=0)) == tri   # ends on the goal triangle
     node.destroy_node()
     peer.destroy_node()
+
+
+def test_gait_session_correspondence_and_tip_replan():
+    """Pure session: the schedule's node correspondence maps the end shape onto the start shape
+    placed on the goal triangle; an unexpected tip triggers an A* replan."""
+    from truss_kinematics.model import load_robot
+    from truss_planner.gait import gait_dir, load_gait
+    from truss_planner.session import PlannerSession
+    robot = load_robot(ROBOTS / 'k5.yaml')
+    prim = load_gait(gait_dir() / 'k5_roll.yaml')
+    s = PlannerSession(robot, 'gait', bounds=(-4.0, -4.0, 4.0, 4.0), gait=prim)
+    ok, why = s.add_goal([1.5, 0.8])
+    assert ok, why
+    cmd = s.tick()
+    assert cmd.kind == 'gait'
+    plan = cmd.plan
+    X = plan.configurations
+    corr = plan.node_correspondence
+    # the end configuration is the start configuration (relabelled) moved rigidly in the plane:
+    # equal pairwise distances under the correspondence
+    D0 = np.linalg.norm(X[0][:, None] - X[0][None], axis=2)
+    D1 = np.linalg.norm(X[-1][:, None] - X[-1][None], axis=2)
+    np.testing.assert_allclose(D1, D0[np.ix_(corr, corr)], atol=1e-6)
+    assert len(plan.tip_knots) == len(plan.supports_planned) >= 1
+    wrong = tuple(sorted(set(range(robot.n)) - set(plan.supports_planned[0])))[:3]
+    s.x = X[plan.tip_knots[0] + 1]
+    s.on_tip(wrong)
+    assert s.replans == 1
+    assert any(line.startswith('replan: tipped onto') for line in s.log)

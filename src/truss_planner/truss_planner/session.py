@@ -249,8 +249,10 @@ class PlannerSession:
             X = np.concatenate(Xs)
             S = np.concatenate(sups)
         times = np.arange(X.shape[0]) * self.period
+        # end vertex i plays canonical role state.pi[i], which start vertex inv(pi_start)[role] played
+        corr = np.argsort(np.asarray(self.grid_state.pi))[np.asarray(state.pi)]
         self.plan = GaitPlan(name=prim.name, configurations=X, times=times, support=S, tip_knots=tips,
-                             node_correspondence=np.asarray(state.pi), cost=float(prim.cost) * len(res.moves),
+                             node_correspondence=corr, cost=float(prim.cost) * len(res.moves),
                              supports_planned=planned)
         self.tips_done = 0
         self._plan_end = res.path[-1]
