@@ -252,3 +252,17 @@ def test_conversions_round_trip():
         rt = conv.vertex_measurement_from_msg(conv.vertex_measurement_to_msg(vm), 2)
         np.testing.assert_array_equal(rt.relative_positions, vm.relative_positions)
         np.testing.assert_array_equal(rt.actuator_lengths, vm.actuator_lengths)
+
+
+def test_real_time_factor_can_change_at_run_time(ros_context):
+    from rclpy.parameter import Parameter
+    node = _sim_node(ros_context, step_rate=50.0, real_time_factor=1.0)
+    try:
+        assert node._timer.timer_period_ns == 20_000_000
+        res = node.set_parameters([Parameter('real_time_factor', value=4.0)])
+        assert res[0].successful
+        assert node._timer.timer_period_ns == 5_000_000
+        res = node.set_parameters([Parameter('seed', value=3)])          # structure is read-only
+        assert not res[0].successful
+    finally:
+        node.destroy_node()

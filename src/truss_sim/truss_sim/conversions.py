@@ -65,6 +65,22 @@ def _point(p) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]) if p.shape[0] > 2 else 0.0)
 
 
+def _rows3(a: np.ndarray) -> list[list[float]]:
+    """Rows of an (k, 2|3) array as Python [x, y, z] lists (z = 0 in 2D), converted in one go."""
+    a = np.asarray(a, dtype=float)
+    if a.shape[1] == 2:
+        a = np.hstack([a, np.zeros((a.shape[0], 1))])
+    return a.tolist()
+
+
+def _vec3s(a: np.ndarray) -> list[Vector3]:
+    return [Vector3(x=u, y=v, z=w) for u, v, w in _rows3(a)]
+
+
+def _points(a: np.ndarray) -> list[Point]:
+    return [Point(x=u, y=v, z=w) for u, v, w in _rows3(a)]
+
+
 def _from_vec3(v: Vector3, dim: int) -> np.ndarray:
     return np.array([v.x, v.y, v.z][:dim])
 
@@ -75,7 +91,7 @@ def module_measurement_to_msg(meas: ModuleMeasurement, frame_id: str = FRAME_ID)
         header=_header(meas.time, frame_id), module_id=int(meas.module_id), vertex=int(meas.vertex),
         encoder_position=float(meas.encoder_position),
         neighbour_vertices=[int(v) for v in meas.neighbour_vertices],
-        relative_positions=[_vec3(r) for r in meas.relative_positions], contact=bool(meas.contact))
+        relative_positions=_vec3s(meas.relative_positions), contact=bool(meas.contact))
 
 
 def module_measurement_from_msg(msg: ModuleMeasurementMsg, dim: int) -> ModuleMeasurement:
@@ -94,7 +110,7 @@ def vertex_measurement_to_msg(meas: VertexMeasurement, frame_id: str = FRAME_ID)
         edge_ids=[int(k) for k in meas.edge_ids],
         actuator_lengths=[float(v) for v in meas.actuator_lengths],
         neighbour_vertices=[int(v) for v in meas.neighbour_vertices],
-        relative_positions=[_vec3(r) for r in meas.relative_positions], contact=bool(meas.contact))
+        relative_positions=_vec3s(meas.relative_positions), contact=bool(meas.contact))
 
 
 def vertex_measurement_from_msg(msg: VertexMeasurementMsg, dim: int) -> VertexMeasurement:
@@ -167,16 +183,16 @@ def markers_msg(state: SimState, edges: np.ndarray, frame_id: str = FRAME_ID,
     edge_m.pose.orientation.w = 1.0
     edge_m.scale.x = 0.03
     edge_m.color = _color(0.2, 0.4, 0.9)
-    edge_m.points = [_point(x[v]) for e in np.asarray(edges) for v in e]
+    edge_m.points = _points(x[np.asarray(edges).reshape(-1)])
     vert_m = Marker(header=header, ns=f'{ns_prefix}/vertices', id=1, type=Marker.SPHERE_LIST,
                     action=Marker.ADD, lifetime=keep)
     vert_m.pose.orientation.w = 1.0
     vert_m.scale.x = vert_m.scale.y = vert_m.scale.z = 0.08
     vert_m.color = _color(0.6, 0.6, 0.6)
     support = set(state.support)
-    vert_m.points = [_point(p) for p in x]
-    vert_m.colors = [_color(0.1, 0.8, 0.2) if i in support else _color(0.6, 0.6, 0.6)
-                     for i in range(x.shape[0])]
+    vert_m.points = _points(x)
+    green, grey = _color(0.1, 0.8, 0.2), _color(0.6, 0.6, 0.6)
+    vert_m.colors = [green if i in support else grey for i in range(x.shape[0])]
     com_m = Marker(header=header, ns=f'{ns_prefix}/com', id=2, type=Marker.SPHERE, action=Marker.ADD,
                    lifetime=keep)
     com_m.pose.position = _point(state.center_of_mass)
@@ -191,6 +207,6 @@ def markers_msg(state: SimState, edges: np.ndarray, frame_id: str = FRAME_ID,
         poly.scale.x = 0.02
         poly.color = _color(0.1, 0.8, 0.2)
         sup = list(state.support)
-        poly.points = [_point(x[v]) for v in sup + sup[:1]]
+        poly.points = _points(x[sup + sup[:1]])
         out.append(poly)
     return MarkerArray(markers=out)
