@@ -5,7 +5,7 @@ periodic: true
 n_knots: 41
 n_vertices: 5
 dim: 3
-cost: 0.03123594723742132
+cost: 0.031235947237421298
 tip_knots: [0]
 node_correspondence: [3, 2, 0, 1, 4]
 end_isometry:
@@ -79,8 +79,8 @@ support:
 - [3, 1, 2]
 - [3, 1, 2]
 - [3, 1, 2]
-info: {status: converged, converged: true, iterations: 6, solve_time_s: 0.4516924839999774, total_time_s: 1.467547758999899,
-  max_violation: 4.052322713499201e-12, length_ratio: 3.2723969713276833, move_max: 0.075, tip_c: 0.01, rigidity: false, knots_per_roll: 40,
+info: {status: converged, converged: true, iterations: 6, solve_time_s: 0.820324459999938, total_time_s: 7.201997696000035,
+  max_violation: 4.052322713499201e-12, length_ratio: 3.272396971327685, move_max: 0.075, tip_c: 0.01, rigidity: false, knots_per_roll: 40,
   description: 'K5 rolling gait: the centre vertex stays the centre (fig. 2.7B)', tip_shape_status: converged}
 configurations:
 - - [0.0, -0.5773502692, 0.0]

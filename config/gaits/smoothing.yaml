@@ -6,10 +6,10 @@ k5_roll:
   - 0.041792
   - 0.039153
   times_s:
-  - 0.758
-  - 2.585
-  - 2.818
-  - 3.725
+  - 2.341
+  - 16.413
+  - 20.002
+  - 24.824
   status:
   - converged
   - converged
@@ -26,18 +26,18 @@ k5_evert:
   - 0.144119
   - 0.132357
   times_s:
-  - 1.035
-  - 22.42
-  - 17.233
-  - 15.539
+  - 2.0
+  - 14.21
+  - 8.645
+  - 29.913
   status:
   - converged
   - converged
   - converged
   - converged
-  repeating_cost: 0.076016
-  repeating_status: max_iter
-  fraction: 0.3782
+  repeating_cost: 0.074011
+  repeating_status: converged
+  fraction: 0.3682
   dissertation_fraction: 0.51
 octahedron_roll:
   per_roll:
@@ -46,10 +46,10 @@ octahedron_roll:
   - 0.017881
   - 0.016985
   times_s:
-  - 2.416
-  - 8.584
-  - 30.965
-  - 51.596
+  - 2.359
+  - 5.916
+  - 3.45
+  - 4.729
   status:
   - converged
   - converged

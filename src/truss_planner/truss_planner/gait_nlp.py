@@ -602,7 +602,7 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
             d = nlp.restore_equalities(z + d, iters=2, tol=1e-9) - z
         phi_new, f_new, viol_new = _merit(nlp, z + d, rho)
         ratio = (phi - phi_new) / pred
-        if ratio < 0.1:
+        if ratio < 0.5:
             # second-order correction: pull the equalities and active inequalities back
             d_soc = _soc(nlp, z + d, Jh, Jgs, gs + Jgs @ d, keep)
             if d_soc is not None:

@@ -73,6 +73,33 @@ def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
     plt.close(fig)
 
 
+FIG29_OBSTACLES = [(2.0, -1.5, 2.4, 3.2), (4.4, 2.6, 4.8, 7.5), (6.3, -1.5, 7.5, 0.6)]
+
+
+def astar_demo(prim: GaitPrimitive, path_png, log=print):
+    """Fig. 2.9: A* over the support triangles of a 9 m x 9 m region (in units of the triangle side) with box obstacles, moves
+    collision-checked with the primitive's maximum extent (convex hull of all knots)."""
+    from .grid import MoveModel, TriangularGrid, astar, plot_search
+
+    side = float(np.linalg.norm(prim.triangles[0][0] - prim.triangles[0][1]))
+    obst = [tuple(side * v for v in o) for o in FIG29_OBSTACLES]
+    grid = TriangularGrid(side, tuple(side * v for v in (-1.5, -1.5, 7.5, 7.5)), obstacles=obst, clearance=0.05)
+    model = MoveModel.from_primitive(prim)
+    start, goal = grid.triangle_at((0.4 * side, 0.4 * side)), grid.triangle_at((6.2 * side, 5.8 * side))
+    t0 = time.perf_counter()
+    res = astar(grid, model, start, goal)
+    dt = time.perf_counter() - t0
+    if not res.found and model.rolls > 1:
+        # two-roll moves reach every other triangle only: accept a neighbour of the goal
+        goal = set(grid.neighbours(goal)) | {goal}
+        res = astar(grid, model, start, goal)
+    log(f'  A* ({prim.name}): found {res.found}, {len(res.moves)} moves, {len(res.path) - 1 if res.path else 0} rolls, '
+        f'cost {res.cost:.4f}, {len(res.closed)} closed, {len(res.open)} open, {dt * 1e3:.1f} ms -> {path_png}')
+    plot_search(grid, res, path_png, start, goal if not isinstance(goal, set) else None,
+                title=f'A* over support polygons with {prim.name} (red closed, green open)')
+    return res
+
+
 def _row(prim: GaitPrimitive) -> dict:
     ref = DISSERTATION.get(prim.name, {})
     row = {'file': f'{prim.name}.yaml', 'robot': prim.robot, 'rolls': prim.rolls, 'knots': prim.n_knots,
@@ -124,6 +151,11 @@ def main(argv=None) -> int:
               f'{row["iterations"]} it, {row["time_s"]:.2f} s, status {row["status"]}{refs}', flush=True)
         index_path.write_text('# gait primitives in this directory (written by truss_planner.gaits_cli)\n'
                               + yaml.safe_dump(index, sort_keys=False))
+    for nm in ('k5_roll', 'octahedron_iso_roll'):
+        p = out / f'{nm}.yaml'
+        if p.exists():
+            from .gait import load_gait
+            astar_demo(load_gait(p), plots / f'astar_fig2_9_{nm}.png')
     if args.smoothing:
         from . import smoothing
         smoothing.main(['--out', str(out), '--plots', str(plots)] + (['--quiet'] if args.quiet else []))

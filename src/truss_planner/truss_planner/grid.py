@@ -227,7 +227,19 @@ class MoveModel:
 
     def moves(self, grid: TriangularGrid, t: Tri) -> list[tuple[tuple, np.ndarray]]:
         """Moves from triangle ``t``: list of (visited triangles, world footprint hull). Moves that
-        visit the same triangles (mirror variants) are merged, their footprints united."""
+        visit the same triangles (mirror variants) are merged, their footprints united. Computed
+        once per triangle orientation and translated along the lattice."""
+        key = (grid.side, tuple(grid.origin), t.down)
+        cache = self.__dict__.setdefault('_cache', {})
+        if key not in cache:
+            base = Tri(0, 0, t.down)
+            o = grid.vertex(0, 0)
+            cache[key] = [(tuple((v.i, v.j, v.down) for v in vis), fp - o)
+                          for vis, fp in self._moves_exact(grid, base)]
+        off = grid.vertex(t.i, t.j)
+        return [(tuple(Tri(i + t.i, j + t.j, d) for i, j, d in vis), fp + off) for vis, fp in cache[key]]
+
+    def _moves_exact(self, grid: TriangularGrid, t: Tri) -> list[tuple[tuple, np.ndarray]]:
         C = grid.corners(t)
         groups: dict[tuple, list] = {}
         for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)):
