@@ -65,7 +65,6 @@ def in_process(est: int, ctrl: int, cycles: int, seed: int = 0, noise: float = 0
 
 def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float,
              run_dir: Path, sim_params: dict | None = None, executor: str = 'single') -> dict:
-    import rclpy
     from geometry_msgs.msg import Twist
     from truss_sim import qos, topics
     from roller_testkit import LiveCollective

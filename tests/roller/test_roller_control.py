@@ -113,7 +113,6 @@ def test_barrier_row_near_length_limit_is_respected():
     agreed motion respects it even though a teleop command pushes towards the limit."""
     robot = load_robot('single_tube_2d')
     from dataclasses import replace
-    from truss_kinematics.model import Limits
     L = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
     # pretend edge 8 (3-4) is close to its maximum
     lim = replace(robot.limits, length_max=float(L[8]) + 0.05)

@@ -1,19 +1,17 @@
-"""Message <-> plain-value conversions of roller_node (the only place that touches message fields)."""
+"""Message <-> plain-value conversions of roller_node (the only place that touches message fields;
+the ADMM exchange itself goes through the serialized codec :mod:`admm_node.wire`)."""
 from __future__ import annotations
 
 import numpy as np
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
-from truss_msgs.msg import (AdmmExchange, GaitSchedule, ModuleMeasurement, ModuleStatus,
-                            MotorCommand, TaskCommand)
+from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
 from .agent import Measurement
-from .cycle import Out
 
 __all__ = ['time_to_sec', 'sec_to_time', 'measurement_from_msg', 'twist_components',
-           'task_fields', 'gait_fields', 'admm_msg', 'admm_fields', 'motor_msg', 'status_msg',
-           'MeasurementError']
+           'task_fields', 'gait_fields', 'motor_msg', 'status_msg', 'MeasurementError']
 
 
 class MeasurementError(ValueError):
@@ -76,29 +74,6 @@ def gait_fields(msg: GaitSchedule) -> dict:
     return dict(name=msg.name, sequence=int(msg.sequence), start=time_to_sec(msg.header.stamp),
                 dim=int(msg.dim), n_vertices=int(msg.n_vertices), n_knots=int(msg.n_knots),
                 configurations=list(msg.configurations), times=list(msg.times))
-
-
-def admm_msg(out: Out, sender: str, sender_id: int, stamp: float, primal: float = 0.0,
-             dual: float = 0.0, converged: bool = False) -> AdmmExchange:
-    """An outgoing round (or abort marker) as AdmmExchange."""
-    m = AdmmExchange()
-    m.stamp = sec_to_time(stamp)
-    m.sender = sender
-    m.sender_id = int(sender_id)
-    m.cycle = int(out.cycle)
-    m.phase = int(out.phase)
-    m.iteration = int(out.iteration)
-    m.x = np.asarray(out.x, dtype=float).tolist()
-    m.primal_residual = float(primal)
-    m.dual_residual = float(dual)
-    m.converged = bool(converged)
-    return m
-
-
-def admm_fields(msg: AdmmExchange) -> tuple[int, int, int, int, np.ndarray]:
-    """(sender_id, cycle, phase, iteration, x) of an AdmmExchange."""
-    return (int(msg.sender_id), int(msg.cycle), int(msg.phase), int(msg.iteration),
-            np.asarray(msg.x, dtype=float))
 
 
 def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool, reason: str) -> MotorCommand:
