@@ -45,6 +45,10 @@ def test_grid_geometry():
         TriangularGrid(0.0, (0, 0, 1, 1))
     with pytest.raises(ValueError, match='bounds must be'):
         TriangularGrid(1.0, (0, 0, -1, 1))
+    c, s_ = math.cos(0.3), math.sin(0.3)
+    rot = np.array([[0, 0], [1, 0], [0.5, math.sqrt(3) / 2]]) @ np.array([[c, s_], [-s_, c]])
+    with pytest.raises(ValueError, match='multiples of 60 degrees'):
+        TriangularGrid.aligned_with(rot, (0, 0, 1, 1))
     with pytest.raises(ValueError, match='obstacle must be'):
         TriangularGrid(1.0, (0, 0, 1, 1), obstacles=[(1, 1, 0, 0)])
 
@@ -82,7 +86,7 @@ def test_astar_detour_around_wall_matches_hand_count_and_bfs(tmp_path):
     # the path climbs to row 4 and back: 20 rolls; BFS on the same graph agrees
     assert len(res.path) - 1 == 20
     assert _bfs(g, m, s, t) == 20
-    for vis, _ in zip(res.moves, res.moves):
+    for vis in res.moves:
         assert vis[-1] in g.neighbours(vis[0])
     plot_search(g, res, tmp_path / 'astar.png', s, t)
     assert (tmp_path / 'astar.png').stat().st_size > 1000
@@ -171,3 +175,40 @@ def test_load_gait_rejects_malformed(tmp_path):
         load_gait(q)
     with pytest.raises(GaitError, match='cannot read gait file'):
         load_gait(tmp_path / 'nope.yaml')
+
+
+def test_chain_moves_along_astar_path_keeps_tubes_and_feet():
+    from truss_kinematics.isoperimetric import tube_lengths
+    from truss_kinematics.model import load_robot
+    from truss_planner.gait import chain_moves
+    from conftest import ROBOTS
+
+    prim = load_gait(GAITS / 'octahedron_iso_roll.yaml')
+    robot = load_robot(ROBOTS / 'octahedron.yaml')
+    m = MoveModel.from_primitive(prim)
+    side = float(np.linalg.norm(prim.triangles[0][0] - prim.triangles[0][1]))
+    # grid aligned with the primitive's start triangle: vertex v(0,0) at a corner of it
+    tri0 = prim.triangles[0]
+    g0 = TriangularGrid.aligned_with(tri0, (-10, -10, 10, 10))
+    assert g0.side == pytest.approx(side)
+    start = g0.triangle_at(tri0.mean(axis=0))
+    np.testing.assert_allclose(np.sort(g0.corners(start), axis=0), np.sort(tri0, axis=0), atol=1e-9)
+    res = astar(g0, m, start, g0.triangle_at(tri0.mean(axis=0) + np.array([3.0 * side, 1.0 * side])) )
+    if not res.found:
+        res = astar(g0, m, start, set(g0.neighbours(g0.triangle_at(tri0.mean(axis=0) + np.array([3.0 * side, 1.0 * side])))))
+    assert res.found and len(res.moves) >= 2
+    moves = [np.array([g0.corners(t) for t in vis]) for vis in res.moves]
+    X, sup, tips, state, cost = chain_moves(prim, identity_state(robot.n), moves)
+    assert X.shape[0] == len(moves) * (prim.n_knots - 1) + 1
+    assert len(tips) == 2 * len(moves) and cost == pytest.approx(prim.cost * len(moves))
+    step = np.max(np.linalg.norm(np.diff(X, axis=0), axis=2), axis=1)
+    not_tip = np.setdiff1d(np.arange(X.shape[0] - 1), tips)
+    assert step[not_tip].max() <= robot.limits.move_max + 1e-6          # continuous, eq. 2.27
+    for k in range(X.shape[0]):
+        np.testing.assert_allclose(tube_lengths(robot, X[k]), 3.4, atol=1e-6)
+        np.testing.assert_allclose(X[k, sup[k], 2], 0.0, atol=1e-8)
+    # the feet at the end of each move are the corners of the triangle A* chose
+    for c, vis in enumerate(res.moves):
+        k = (c + 1) * (prim.n_knots - 1)
+        np.testing.assert_allclose(np.sort(X[k, sup[k], :2], axis=0), np.sort(g0.corners(vis[-1]), axis=0), atol=1e-8)
+    np.testing.assert_allclose(X[-1], state.positions(prim.x0), atol=1e-9)

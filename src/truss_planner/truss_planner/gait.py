@@ -42,7 +42,7 @@ __all__ = [
     'GaitError', 'GaitSpec', 'GaitPrimitive', 'GridState', 'gait_specs', 'spec_by_name',
     'optimise_primitive', 'save_gait', 'load_gait', 'apply_primitive', 'identity_state',
     'length_ratio', 'iso2', 'apply_iso2', 'reflection_across', 'KNOTS_PER_ROLL',
-    'DISSERTATION', 'repo_root', 'gait_dir', 'build_problem',
+    'DISSERTATION', 'repo_root', 'gait_dir', 'build_problem', 'chain_moves',
 ]
 
 KNOTS_PER_ROLL = 40
@@ -794,3 +794,42 @@ def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray
     sup = inv[prim.support]
     new_state = GridState(h @ prim.end_isometry, prim.node_correspondence[rho])
     return Y, sup, new_state
+
+
+def chain_moves(prim: GaitPrimitive, state: GridState, moves: Sequence[np.ndarray]):
+    """Stitch a primitive along a sequence of grid moves (e.g. the moves of an A* result).
+
+    Parameters
+    ----------
+    prim : GaitPrimitive
+    state : GridState
+        Symmetric state of the robot before the first move.
+    moves : sequence of ndarray
+        Per move the triangles it visits, shape (rolls+1, 3, 2) corners or (rolls+1, 2) centroids.
+
+    Returns
+    -------
+    X : ndarray, shape (K_tot, n, 3)
+        Knots of the whole schedule (the shared knot between two moves appears once).
+    support : ndarray of int, shape (K_tot, 3)
+    tip_knots : list of int
+        Knots after which the robot tips (indices into ``X``).
+    state : GridState
+        Symmetric state after the last move.
+    cost : float
+        Sum of the primitives' costs (eq. 2.30).
+    """
+    Xs, sups, tips = [], [], []
+    offset = 0
+    for c, tri in enumerate(moves):
+        Y, sup, state = apply_primitive(prim, state, triangles=np.asarray(tri, float))
+        if c > 0:
+            Y, sup = Y[1:], sup[1:]
+        Xs.append(Y)
+        sups.append(sup)
+        tips.extend(int(t) + offset for t in prim.tip_knots)
+        offset += prim.n_knots - 1
+    if not Xs:
+        x = state.positions(prim.x0)
+        return x[None], np.array([state.support(prim.support[0])]), [], state, 0.0
+    return np.concatenate(Xs), np.concatenate(sups), tips, state, float(prim.cost) * len(moves)

@@ -113,6 +113,18 @@ class TriangularGrid:
         self.e1 = np.array([self.side, 0.0])
         self.e2 = np.array([0.5 * self.side, 0.5 * math.sqrt(3.0) * self.side])
 
+    @classmethod
+    def aligned_with(cls, triangle: np.ndarray, bounds: Sequence[float], obstacles=(), clearance: float = 0.0):
+        """Grid whose lattice contains the given support triangle (e.g. a primitive's
+        ``triangles[0]``, where the robot stands in its symmetric configuration)."""
+        tri = np.asarray(triangle, float)
+        side = float(np.linalg.norm(tri[1] - tri[0]))
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            ang = math.degrees(math.atan2(*(tri[b] - tri[a])[::-1])) % 60.0
+            if min(ang, 60.0 - ang) > 1e-6:
+                raise ValueError('triangle edges must run at multiples of 60 degrees to the x axis')
+        return cls(side, bounds, obstacles, clearance, origin=tri[0])
+
     # geometry ------------------------------------------------------------------------------
     def vertex(self, i: int, j: int) -> np.ndarray:
         return self.origin + i * self.e1 + j * self.e2
