@@ -130,6 +130,7 @@ def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
 def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
     m = _imports()
     from truss_sim import qos, topics
+    from std_msgs.msg import Header
     from truss_sim.conversions import time_to_msg
 
     sim_node = _sim_node(ros_context, **PARAMS)
@@ -149,7 +150,7 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
                (5, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1), 'motor_id 4 on the topic of module 5'),
                (4, MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=4, velocity=0.1), 'is not KIND_ROLLER'),
                (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1,
-                      header=m['JointState']().header.__class__(stamp=time_to_msg(now - 0.5))), 'stale')]
+                      header=Header(stamp=time_to_msg(now - 0.5))), 'stale')]
         for topic_id, msg, _ in bad:
             pubs[topic_id].publish(msg)
         assert spin_until(ros_executor, lambda: len(sim_node.rejections) >= len(bad), timeout=30.0)

@@ -113,9 +113,11 @@ class TrussSimNode(Node):
         # latest valid command per motor id: (velocity, sim time received)
         self._commands: dict[int, tuple[float, float]] = {}
         self._stale_logged: set[int] = set()
+        self._last_log: dict[str, float] = {}
         self.rejections: deque[tuple[str, str]] = deque(maxlen=200)   # (topic, reason), for tests
         self.refusals: deque[tuple[float, str]] = deque(maxlen=200)
         self.last_result = None
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         lar = self.sim.motor_kind != MOTOR_ROLLER
         self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK) if self.publish_clock else None
@@ -144,7 +146,6 @@ class TrussSimNode(Node):
                     MotorCommand, topic, lambda msg, v=v, t=topic: self._on_actuator_cmd(msg, v, t),
                     qos.QOS_COMMAND))
         self._reset_srv = self.create_service(Trigger, topics.SIM_RESET, self._on_reset)
-        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._rtf = p['real_time_factor']
         self._timer = self.create_timer(1.0 / (self.step_rate * self._rtf), self._on_timer, clock=self._wall)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -224,9 +225,17 @@ class TrussSimNode(Node):
     # ------------------------------------------------------------------------------------------
     # commands
 
+    def _log_throttled(self, key: str, text: str, period: float = 1.0) -> None:
+        """Warn at most once per ``period`` wall seconds per ``key`` (each reason is still logged)."""
+        now = self._wall.now().nanoseconds * 1e-9
+        if now - self._last_log.get(key, -math.inf) >= period:
+            self._last_log[key] = now
+            self.get_logger().warning(text)
+
     def _reject(self, topic: str, reason: str) -> None:
         self.rejections.append((topic, reason))
-        self.get_logger().warning(f'rejected command on {topic}: {reason}', throttle_duration_sec=1.0)
+        key = f'{topic}:{reason.split(" ")[0]}:{reason[-12:]}'
+        self._log_throttled(key, f'rejected command on {topic}: {reason}')
 
     def _accept(self, motor_id: int, msg: MotorCommand, topic: str) -> None:
         velocity = 0.0 if msg.hold else msg.velocity          # hold: the sender stands still
@@ -298,8 +307,8 @@ class TrussSimNode(Node):
         self.last_result = result
         if not result.accepted:
             self.refusals.append((result.time, result.reason))
-            self.get_logger().warning(f'step {result.step} refused: {result.reason}',
-                                      throttle_duration_sec=1.0)
+            self._log_throttled(f'refused:{result.reason[:40]}',
+                                f'step {result.step} refused: {result.reason}')
         for event in result.tips:
             self._tip_pub.publish(conv.tip_event_to_msg(event))
             self.get_logger().info(f'tipped over edge {event.pivot} by {math.degrees(event.angle):.1f} deg: '
