@@ -142,7 +142,8 @@ def load_run(run: str | Path) -> RunData:
                 data.gaits.append({'name': str(m.name), 't0': _stamp(m.header),
                                    'sequence': int(m.sequence),
                                    'configurations': conf.reshape(k, n, dim),
-                                   'times': np.asarray(m.times, dtype=float)})
+                                   'times': np.asarray(m.times, dtype=float),
+                                   'support': np.asarray(m.support, dtype=int)})
         elif tp == topics.PLANNER_GOAL:
             data.goal = np.array([m.point.x, m.point.y, m.point.z])
         elif tp == topics.PLANNER_TASK:
@@ -537,7 +538,13 @@ def _gait_com_paths(data: RunData, robot: Any) -> list[np.ndarray]:
 def plot_com_path(data: RunData, robot: Any, summary: dict, path: Path) -> None:
     """Centre-of-mass path over the support polygons, top view (like fig. 2.13)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 6))
+    xy = [data.com[:, :2]]
+    if summary.get('goal'):
+        xy.append(np.asarray(summary['goal']['goal'][:2])[None])
+    xy = np.vstack(xy)
+    span = np.ptp(xy, axis=0) + 2.0
+    w = float(np.clip(span[0] / max(span[1], 1e-9) * 4.5, 6.0, 12.0))
+    fig, ax = plt.subplots(figsize=(w, 5.2))
     dim = robot.dim
     if dim == 3:
         seen = []
@@ -553,9 +560,24 @@ def plot_com_path(data: RunData, robot: Any, summary: dict, path: Path) -> None:
             ax.fill(poly[:, 0], poly[:, 1], color=c, alpha=0.18)
             ax.plot(np.r_[poly[:, 0], poly[0, 0]], np.r_[poly[:, 1], poly[0, 1]], color=c, lw=1)
             seen.append(tuple(sup))
+        first = True
+        for g in data.gaits[-1:]:        # the latest plan: its support triangles, dashed
+            conf, sup_all = g['configurations'], g.get('support')
+            if sup_all is None or conf.shape[1] != robot.n:
+                continue
+            k_sup = len(sup_all) // max(1, len(conf))
+            prev = None
+            for kk in range(len(conf)):
+                tri = tuple(int(v) for v in sup_all[kk * k_sup:(kk + 1) * k_sup])
+                if len(tri) >= 3 and tri != prev:
+                    poly = conf[kk][list(tri), :2]
+                    ax.plot(np.r_[poly[:, 0], poly[0, 0]], np.r_[poly[:, 1], poly[0, 1]], ':',
+                            color='grey', lw=0.9, label='planned supports' if first else None)
+                    first = False
+                prev = tri
         for k, p in enumerate(_gait_com_paths(data, robot)):
             ax.plot(p[:, 0], p[:, 1], '--', color='tab:orange', lw=1,
-                    label='planned (gait knots)' if k == 0 else None)
+                    label='planned centre of mass (gait knots)' if k == 0 else None)
         ax.plot(data.com[:, 0], data.com[:, 1], color='tab:red', lw=1.6, label='centre of mass')
         ax.plot(*data.com[0, :2], 'o', color='k', label='start')
         for k, tip in enumerate(data.tips):
@@ -566,7 +588,7 @@ def plot_com_path(data: RunData, robot: Any, summary: dict, path: Path) -> None:
             ax.plot(gg[0], gg[1], '*', color='gold', ms=16, mec='k', label='goal')
         ax.set_xlabel('x [m]')
         ax.set_ylabel('y [m]')
-        ax.set_aspect('equal')
+        ax.set_aspect('equal', adjustable='datalim')
     else:
         ax.plot(data.t, data.com[:, 0], label='com x')
         ax.plot(data.t, data.com[:, 1], label='com y')
