@@ -185,3 +185,17 @@ def test_warm_start_guess_is_used_only_when_better():
     assert warm.iterations < cold.iterations and bad.iterations == cold.iterations
     np.testing.assert_allclose(warm.x, x + dx, atol=1e-10)
     np.testing.assert_allclose(bad.x, x + dx, atol=1e-10)
+
+
+def test_pinned_feet_without_support_edges_explain_the_refusal():
+    # K5 stands on feet 0, 1, 2 (joined); drop edge 1-2 from the support triangle: 9 edges remain
+    robot = robot_from_dict({'name': 'open_feet', 'dim': 3, 'support': [0, 1, 2],
+                             'nodes': [[0.0, -0.577, 0.0], [0.5, 0.289, 0.0], [-0.5, 0.289, 0.0],
+                                       [0.0, 0.0, 0.816], [0.1, 0.05, 0.3]],
+                             'edges': [[0, 1], [0, 2], [0, 3], [0, 4], [1, 3], [1, 4], [2, 3], [2, 4],
+                                       [3, 4]]})
+    sim = Simulator(robot, SimConfig(support_mode='pinned'))
+    res = sim.step({8: 0.1}, 0.02)
+    assert not res.accepted
+    assert 'inconsistent lengths' in res.reason and "support_mode 'sliding' lets feet slide" in res.reason
+    assert Simulator(robot, SimConfig(support_mode='sliding')).step({8: 0.1}, 0.02).accepted

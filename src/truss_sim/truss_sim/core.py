@@ -374,6 +374,12 @@ class Simulator:
             return self._B.T @ self._s_full(q) + self._c
         return q.copy()
 
+    def _support_joined(self) -> bool:
+        """Every pair of support vertices is an edge (pinned feet then add no extra constraint)."""
+        pairs = {frozenset(map(int, e)) for e in self._edges}
+        sup = self._support
+        return all(frozenset((a, b)) in pairs for i, a in enumerate(sup) for b in sup[i + 1:])
+
     def _contact(self, x: np.ndarray, support: tuple[int, ...]) -> np.ndarray:
         if self.dim == 3:
             flags = x[:, 2] - self.ground <= self.config.contact_tolerance
@@ -498,7 +504,11 @@ class Simulator:
                               system=self._system(self._x, self._support),
                               x_guess=None if self._dx_last is None else self._x + self._dx_last)
         if not sol.ok:
-            return refuse(sol.reason, sol.iterations, sol.max_relative_error)
+            reason = sol.reason
+            if cfg.support_mode == 'pinned' and 'inconsistent lengths' in reason and not self._support_joined():
+                reason += (f' (support {self._support} is not joined by edges on every side, so pinned '
+                           f"feet over-constrain the truss; support_mode 'sliding' lets feet slide)")
+            return refuse(reason, sol.iterations, sol.max_relative_error)
         x_new = sol.x
         support = self._support
         tips: list[TipEvent] = []
