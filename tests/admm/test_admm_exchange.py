@@ -63,12 +63,12 @@ def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor
     from rclpy.node import Node
     from truss_msgs.msg import AdmmExchange as AdmmMsg
 
-    from admm_node.exchange import AdmmExchange, RoundKey
-    from truss_sim.qos import QOS_ADMM
+    from admm_node.exchange import AdmmExchange, RoundKey, publisher_qos
     rx_node = Node('rx', context=ros_context)
     tx_node = Node('tx', context=ros_context)
-    ex = AdmmExchange(rx_node, 'vertex_0', 0, {1: 'vertex_1'}, 3)
-    pub = tx_node.create_publisher(AdmmMsg, '/vertex_1/admm', QOS_ADMM)
+    ex = AdmmExchange(rx_node, 'vertex_0', 0, {1: 'vertex_1'}, 3, liveliness_lease=0.5)
+    # a typed publisher with the QoS every AdmmExchange publisher offers
+    pub = tx_node.create_publisher(AdmmMsg, '/vertex_1/admm', publisher_qos(0.5))
     ros_executor.add_node(rx_node)
     ros_executor.add_node(tx_node)
     assert spin_until(ros_executor, lambda: ex.subscriptions[0].get_publisher_count() > 0, 10.0)

@@ -71,7 +71,7 @@ def test_six_vertex_agents_agree_with_centralised(ros_context):
         diff = np.max(np.abs(X - x_star))
         print(f'estimate: max |x_hat_i - x*| = {diff:.2e}')
         assert diff < 1e-6
-        xd_star = solve_control(r, x_star.reshape(r.n, 3), r.support, [cmd])
+        xd_star = solve_control(r, x_star.reshape(r.n, 3), r.support, [cmd], feet='pinned')
         XD = np.stack([a.x_dot for a in agents])
         diff_c = np.max(np.abs(XD - xd_star))
         print(f'control: max |x_dot_i - x_dot*| = {diff_c:.2e}')
@@ -105,7 +105,7 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         procs.append(subprocess.Popen(
             [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
              '-p', 'rate:=5.0', '-p', 'estimation_iterations:=30', '-p',
-             'control_iterations:=30', '-p', 'timeout:=0.4', '-p', 'liveliness_lease:=0.4'],
+             'control_iterations:=30', '-p', 'timeout:=0.3', '-p', 'liveliness_lease:=0.3'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
             start_new_session=True))
     node = Node('kill_watch', context=ros_context)
@@ -135,6 +135,8 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         delays = {j: min(t for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
                          and f'vertex_{victim}' in m.reason) - t_kill for j in nbrs}
         print('detection delays [s]:', {j: round(d, 3) for j, d in delays.items()})
+        print('first hold reasons:', {j: next(m.reason for t, m in status[j] if t > t_kill and
+                                              m.state == ModuleStatus.STATE_HOLD) for j in nbrs})
         assert max(delays.values()) < 1.0
         # and they keep holding: no RUNNING status from a neighbour after the detection
         spin_until(ros_executor, lambda: False, 1.5)
@@ -148,6 +150,75 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         for p in procs:
             try:
                 p.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+        node.destroy_node()
+
+
+SIM_EXE = REPO_ROOT / 'install' / 'truss_sim' / 'lib' / 'truss_sim' / 'truss_sim'
+
+
+@pytest.mark.slow
+def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
+    """truss_sim (LAR octahedron) + six admm_node processes: a node-velocity task sent on
+    /planner/task (held only by vertex 4's agent) moves vertex 4 in +y; the feet stay put."""
+    if not (EXE.exists() and SIM_EXE.exists()):
+        pytest.skip('workspace not built (bash scripts/build.sh)')
+    from rclpy.node import Node
+    from truss_msgs.msg import ModuleStatus, TaskCommand, TrussState
+    from truss_sim.qos import QOS_COMMAND, QOS_STATE, QOS_STATUS
+    env = child_env()
+    procs = [subprocess.Popen([str(SIM_EXE), '--ros-args', '-p', f'robot:={ROBOT}',
+                               '-p', 'publish_clock:=false'], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)]
+    for i in range(6):
+        procs.append(subprocess.Popen(
+            [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
+             '-p', 'rate:=5.0', '-p', 'estimation_iterations:=60',
+             '-p', 'control_iterations:=100', '-p', 'timeout:=2.0'],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True))
+    node = Node('drive_watch', context=ros_context)
+    states, status, reasons = [], {}, set()
+
+    def on_status(m, i):
+        status[i] = m
+        if m.state == ModuleStatus.STATE_HOLD:
+            reasons.add(m.reason.split(':')[0])
+    node.create_subscription(TrussState, '/truss/state', lambda m: states.append(
+        np.array(m.positions).reshape(-1, 3)), QOS_STATE)
+    for i in range(6):
+        node.create_subscription(ModuleStatus, f'/vertex_{i}/status',
+                                 lambda m, i=i: on_status(m, i), QOS_STATUS)
+    pub = node.create_publisher(TaskCommand, '/planner/task', QOS_COMMAND)
+    ros_executor.add_node(node)
+    try:
+        assert spin_until(ros_executor, lambda: len(status) == 6 and all(
+            s.state == ModuleStatus.STATE_RUNNING for s in status.values()) and states, 90.0)
+        x_start = states[-1].copy()
+        reasons.clear()
+        task = TaskCommand()
+        task.kind, task.target = TaskCommand.KIND_NODE_VELOCITY, 4
+        task.value.y = 0.02
+        node.create_timer(0.5, lambda: pub.publish(task))
+        assert spin_until(ros_executor, lambda: states[-1][4, 1] - x_start[4, 1] > 0.03, 120.0)
+        x_end = states[-1]
+        dy = x_end[4, 1] - x_start[4, 1]
+        drift = np.abs(x_end[4, [0, 2]] - x_start[4, [0, 2]]).max()
+        print(f'vertex 4 moved {dy:.3f} m in y, {drift:.4f} m in x/z')
+        assert drift < 0.3 * dy
+        assert np.max(np.abs(x_end[:3] - x_start[:3])) < 1e-9      # pinned feet
+        # holds on a loaded machine (a slow neighbour) are allowed; invalid commands are not
+        print('hold reasons during the motion:', reasons or 'none')
+        assert not any('non-finite' in r or 'max_rate' in r for r in reasons)
+    finally:
+        for p in procs:
+            os.killpg(p.pid, signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(10)
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait(5)

@@ -113,7 +113,7 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
                   inequality_gain: float = 1.0, ground_margin: float = 0.02,
                   collision_distance: Optional[float] = None,
                   angle_min_deg: Optional[float] = None,
-                  angle_margin_deg: float = 5.0) -> np.ndarray:
+                  angle_margin_deg: float = 5.0, feet: str = 'minimal') -> np.ndarray:
     """Centralised control problem (4.28)-(4.29) built from the *global* matrices of
     :mod:`truss_kinematics` (independent of the per-agent split of :mod:`admm_node.control`).
 
@@ -121,7 +121,8 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
     ``C x_dot = 0`` (4.26), the commands (4.27), the tube-length rows of an isoperimetric robot and
     the active length/ground/collision/angle inequalities (same activation rules as
     :mod:`admm_node.control`, global rows from :func:`truss_kinematics.constraints.constraints`).
-    ``collision_distance`` / ``angle_min_deg`` default to the robot's limits. Returns ``x_dot``,
+    ``collision_distance`` / ``angle_min_deg`` default to the robot's limits; ``feet`` is
+    ``'minimal'`` (sec. 2.4.3) or ``'pinned'`` (all foot coordinates). Returns ``x_dot``,
     shape (n*dim,).
     """
     from truss_kinematics.isoperimetric import tube_length_rows
@@ -142,7 +143,7 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
         H, g = 2.0 * np.eye(nv), -2.0 * ref
     else:
         raise AdmmError(f'unknown cost {cost!r}')
-    A_rows = [contact_matrix(list(support), n, dim, minimal=True, x=x)]
+    A_rows = [contact_matrix(list(support), n, dim, minimal=feet != 'pinned', x=x)]
     b_rows = [np.zeros(A_rows[0].shape[0])]
     for cmd in commands:
         if isinstance(cmd, NodeVelocity):

@@ -110,6 +110,9 @@ class ControlSpec:
     collision_distance : float
         ``d_min`` of eq. 2.12 [m] (0 disables); a pair of non-adjacent edges closer than
         ``d_min + inequality_margin`` gets ``J_d x_dot >= -gain (d - d_min)``.
+    feet : str
+        ``'minimal'``: the minimal contact rows of sec. 2.4.3 (dissertation); ``'pinned'``: every
+        coordinate of every foot (feet that do not slide, as truss_sim's default support mode).
     angle_min_deg : float
         ``theta_min`` of eq. 2.14 [deg] (0 disables); an angle below
         ``theta_min + angle_margin_deg`` gets ``J_cos x_dot <= -gain (cos theta - cos theta_min)``.
@@ -132,6 +135,7 @@ class ControlSpec:
     collision_distance: float = 0.0
     angle_min_deg: float = 0.0
     angle_margin_deg: float = 5.0
+    feet: str = 'minimal'
 
     def __post_init__(self) -> None:
         if self.cost not in ('rate', 'nominal'):
@@ -139,6 +143,8 @@ class ControlSpec:
                             f'got {self.cost!r}')
         if self.cost == 'nominal' and self.L_nom is None:
             raise AdmmError("cost 'nominal' (eq. 4.25) needs L_nom")
+        if self.feet not in ('minimal', 'pinned'):
+            raise AdmmError(f"feet must be 'minimal' or 'pinned', got {self.feet!r}")
         if not (np.isfinite(self.k) and self.k >= 0):
             raise AdmmError(f'k must be finite and >= 0, got {self.k}')
 
@@ -232,13 +238,13 @@ def active_pair_rows(spec: ControlSpec, x_hat: np.ndarray):
 
 
 def agent_feet(support: Sequence[int], x_hat: np.ndarray, dim: int, vertex: int,
-               contact: bool) -> list[tuple[int, int]]:
+               contact: bool, pinned: bool = False) -> list[tuple[int, int]]:
     """The foot coordinates (vertex, axis) of ``C`` (sec. 2.4.3) an agent at ``vertex`` holds:
-    those of its own vertex, if it is in contact."""
+    those of its own vertex, if it is in contact (``pinned``: all its coordinates)."""
     if not contact or vertex not in set(int(v) for v in support):
         return []
     from truss_kinematics.rigidity import contact_coordinates
-    coords = contact_coordinates(list(support), dim, minimal=True,
+    coords = contact_coordinates(list(support), dim, minimal=not pinned,
                                  x=np.asarray(x_hat, dtype=float).reshape(-1, dim))
     return [(v, j) for v, j in coords if v == vertex]
 
@@ -315,7 +321,8 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
         f = -np.sqrt(wv) * ref[v * dim:(v + 1) * dim]
     # equalities
     A_rows, b_rows, labels = [], [], []
-    for (fv, axis) in agent_feet(support, x, dim, v, contact):                     # (4.26)
+    for (fv, axis) in agent_feet(support, x, dim, v, contact,
+                                 pinned=spec.feet == 'pinned'):                    # (4.26)
         row = np.zeros(nv)
         row[fv * dim + axis] = 1.0
         A_rows.append(row[None, :])

@@ -65,8 +65,8 @@ class RoundKey(NamedTuple):
 def publisher_qos(lease: float) -> QoSProfile:
     """QOS_ADMM with an AUTOMATIC liveliness lease of ``lease`` s (0: QOS_ADMM unchanged).
 
-    Subscribers keep plain QOS_ADMM (requested lease infinite), so they stay compatible with any
-    publisher, and still get liveliness events from publishers that offer a lease.
+    The exchange's subscribers request the same lease, so every AdmmExchange endpoint with the
+    same ``liveliness_lease`` is compatible (a writer must offer a lease <= the requested one).
     """
     if lease <= 0:
         return QOS_ADMM
@@ -139,12 +139,15 @@ class AdmmExchange:
             AdmmMsg, admm_topic(agent_name), publisher_qos(liveliness_lease),
             event_callbacks=PublisherEventCallbacks())
         self.subscriptions = []
+        # the readers request the same lease (fast DDS reports a writer's lost liveliness only to
+        # readers that request a finite lease); compatible with any writer offering <= lease
+        sub_qos = publisher_qos(liveliness_lease)
         for j in self.neighbour_ids:
             name = self.neighbour_names[j]
             cbs = SubscriptionEventCallbacks(
                 liveliness=lambda ev, j=j: self._on_liveliness(j, ev))
             self.subscriptions.append(node.create_subscription(
-                AdmmMsg, admm_topic(name), lambda raw, j=j: self._on_msg(j, raw), QOS_ADMM,
+                AdmmMsg, admm_topic(name), lambda raw, j=j: self._on_msg(j, raw), sub_qos,
                 event_callbacks=cbs, callback_group=callback_group, raw=True))
 
     # -- sending ------------------------------------------------------------------------------
@@ -240,6 +243,15 @@ class AdmmExchange:
                 out.update(self.missing())
         return sorted(out)
 
+    def not_alive(self) -> list[int]:
+        """Neighbours whose publisher lost liveliness (QoS event), awaited round or not."""
+        return sorted(self._not_alive)
+
+    def idle(self) -> None:
+        """No round awaited (between phases): only liveliness can flag a neighbour."""
+        self._awaited = None
+        self._round_start = None
+
     def reset_rounds(self) -> None:
         """Abandon the awaited round (after a hold): forget buffered messages of its cycle and
         earlier ones; messages of later cycles are kept (neighbours that already moved on)."""
@@ -317,6 +329,7 @@ class PhaseRunner:
                 # publish the final vector too, so neighbours still waiting can finish
                 self.ex.publish(RoundKey(self.cycle, self.phase, self.k), self.agent.x,
                                 res.primal, res.dual, res.converged)
+                self.ex.idle()
                 self.on_done(self.agent.x)
                 return
             key = RoundKey(self.cycle, self.phase, self.k)

@@ -14,7 +14,8 @@ messages):
    commands this agent received, the active length/ground inequalities);
 4. command ``L_dot_k = R_k(x_hat) x_dot`` for the edges it owns (``edges[k][0] == vertex``).
 
-A neighbour that falls silent (no message for ``timeout`` s, or QoS liveliness lost), a stale or
+Between cycles the last agreed rates are re-sent every ``command_period`` s (motor commands
+expire at the simulator), for at most ``command_max_age`` s. A neighbour that falls silent (no message for ``timeout`` s, or QoS liveliness lost), a stale or
 invalid measurement, or a non-finite / too fast command makes the agent hold: zero velocity with
 ``hold=true`` and the reason on every owned actuator, STATE_HOLD on its status.
 
@@ -81,6 +82,8 @@ class VertexAgentNode(Node):
             raise ValueError(f'parameter vertex: {self.vertex} outside 0..{self.robot.n - 1}')
         if p['estimation'] not in ('relative_positions', 'distances'):
             raise ValueError("parameter estimation: must be 'relative_positions' or 'distances'")
+        if p['feet'] not in ('pinned', 'minimal'):
+            raise ValueError("parameter feet: must be 'pinned' or 'minimal'")
         if p['cost'] not in ('rate', 'nominal'):
             raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
         self.p = p
@@ -90,7 +93,12 @@ class VertexAgentNode(Node):
         self.owned = [k for k in range(self.robot.m) if self.robot.edge_owner(k) == self.vertex]
         self.anchors = est.anchors_at(
             est.foot_anchors(self.robot.support, self.robot.x0, self.robot.dim), self.vertex)
-        self.spec = ctl.control_spec(self.robot, cost=p['cost'], k=p['k'])
+        self.spec = ctl.control_spec(self.robot, cost=p['cost'], k=p['k'], feet=p['feet'])
+        sup = set(int(v) for v in self.robot.support)
+        # an actuator between two pinned feet cannot change length: command exactly 0
+        self.frozen = [k in self.owned and p['feet'] == 'pinned' and
+                       int(self.robot.edges[k, 0]) in sup and int(self.robot.edges[k, 1]) in sup
+                       for k in range(self.robot.m)]
         self.est_params = AdmmParams(alpha_p=p['est_alpha_p'], alpha_r=p['est_alpha_r'],
                                      iterations=p['estimation_iterations'])
         self.ctl_params = AdmmParams(alpha_p=p['ctl_alpha_p'], alpha_r=p['ctl_alpha_r'],
@@ -129,6 +137,8 @@ class VertexAgentNode(Node):
         self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
         self.create_timer(1.0 / p['rate'], self._on_tick)
         self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check)
+        self.create_timer(p['command_period'], self._on_repeat)
+        self.last_cmd_time = None
         self.get_logger().info(
             f'{self.name_}: robot {self.robot.name}, neighbours {sorted(nbrs)}, owns edges '
             f'{self.owned}, anchors {[(a.vertex, a.axis) for a in self.anchors]}')
@@ -162,6 +172,8 @@ class VertexAgentNode(Node):
              d('constraint penalty alpha_r of the control (eq. 4.16)', True, fr=(1e-9, 1e9))),
             ('cost', 'rate', d("control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)", True)),
             ('k', 1.0, d('gain k of eq. 4.25 [1/s]', True, fr=(0.0, 1e6))),
+            ('feet', 'pinned', d("feet in the control problem: 'pinned' (every coordinate, feet "
+                                 "do not slide) or 'minimal' (sec. 2.4.3)", True)),
             ('timeout', 0.5, d('a neighbour silent this long in a round is lost [s]',
                                fr=(1e-3, 60.0))),
             ('liveliness_lease', 0.5, d('QoS liveliness lease of the ADMM publisher [s] (0: off)',
@@ -170,6 +182,10 @@ class VertexAgentNode(Node):
                                            fr=(1e-3, 60.0))),
             ('max_rate', 0.5, d('hold instead of commanding |L_dot| above this [m/s]',
                                 fr=(1e-6, 100.0))),
+            ('command_period', 0.1, d('re-send the last agreed actuator rates this often while '
+                                      'the next cycle runs [s]', True, fr=(1e-3, 60.0))),
+            ('command_max_age', 3.0, d('hold when the last agreed rates are older than this [s] '
+                                       '(cycle too slow)', fr=(1e-3, 600.0))),
         ]
         self._param_names = []
         for name, default, desc in spec:
@@ -211,6 +227,11 @@ class VertexAgentNode(Node):
         age = (now - self.measurement_time).nanoseconds * 1e-9
         if age > self.p['measurement_timeout']:
             self._hold(f'measurement {age:.2f} s old')
+            return
+        lost = self.exchange.not_alive()
+        if lost:
+            names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
+            self._hold(f'neighbour silent: {names} (liveliness lost)')
             return
         if self.commands_expire is not None and now.nanoseconds * 1e-9 > self.commands_expire:
             self.commands, self.commands_expire = [], None
@@ -270,6 +291,7 @@ class VertexAgentNode(Node):
         self.busy = False
         self.x_dot = x_dot.copy()
         L_dot = ctl.actuator_rates(self.x_hat, self.robot.edges, x_dot, self.owned)
+        L_dot[[self.frozen[k] for k in self.owned]] = 0.0
         if not np.all(np.isfinite(L_dot)):
             self._hold('non-finite actuator command')
             return
@@ -277,7 +299,9 @@ class VertexAgentNode(Node):
             self._hold(f'actuator command {np.max(np.abs(L_dot)):.3f} m/s above max_rate')
             return
         self.L_dot = L_dot
-        stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        self.last_cmd_time = now
+        stamp = now.to_msg()
         for k, v in zip(self.owned, L_dot):
             self.cmd_pub.publish(actuator_command(k, v, stamp))
         self.hold_reason = ''
@@ -294,11 +318,33 @@ class VertexAgentNode(Node):
         self.ctl_agent = None
         self._hold(reason)
 
+    def _on_repeat(self) -> None:
+        """Keep the last agreed rates alive at the actuators while the next cycle runs (a motor
+        command expires at the simulator after its ``command_timeout``), for at most
+        ``command_max_age`` s."""
+        if self.hold_reason or self.last_cmd_time is None:
+            return
+        now = self.get_clock().now()
+        age = (now - self.last_cmd_time).nanoseconds * 1e-9
+        if age > self.p['command_max_age']:
+            self.last_cmd_time = None
+            self._hold(f'last agreed command {age:.1f} s old (control cycle too slow)')
+            return
+        stamp = now.to_msg()
+        for k, v in zip(self.owned, self.L_dot):
+            self.cmd_pub.publish(actuator_command(k, v, stamp))
+
     def _on_check(self) -> None:
         self.est_runner.check()
         self.ctl_runner.check()
+        if not self.busy:
+            lost = self.exchange.not_alive()       # between cycles: QoS liveliness only
+            if lost:
+                names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
+                self._hold(f'neighbour silent: {names} (liveliness lost)')
 
     def _hold(self, reason: str) -> None:
+        self.last_cmd_time = None
         if reason != self.hold_reason:
             self.get_logger().warning(f'{self.name_}: hold: {reason}')
         self.hold_reason = reason
@@ -327,7 +373,16 @@ def main(args=None) -> None:
     try:
         node = VertexAgentNode(
             node_name=topics.vertex_name(int(found.group(1))) if found else 'vertex_agent')
-        rclpy.spin(node)
+        try:                       # the events executor runs the ADMM rounds ~4x faster
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        except ImportError:        # pragma: no cover - older rclpy
+            from rclpy.executors import SingleThreadedExecutor
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # spin_once in a loop: EventsExecutor.spin() does not return on SIGINT here
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
