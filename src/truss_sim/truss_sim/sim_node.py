@@ -299,7 +299,14 @@ class TrussSimNode(Node):
     # stepping and publishing
 
     def _on_timer(self) -> None:
-        self.step_once()
+        if not self.context.ok():
+            return
+        try:
+            self.step_once()
+        except Exception:                                   # noqa: BLE001
+            if self.context.ok():
+                raise                                       # a real error
+            # shutting down (Ctrl-C): publishing on an invalidated context fails; stop quietly
 
     def step_once(self):
         """One simulator step with the current commands, then publish (also used by tests)."""
