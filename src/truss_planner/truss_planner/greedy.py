@@ -45,7 +45,7 @@ from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import rigidity_index_gradient
 
 from .sqp import SQPSettings, SQPSolver
-from .tipping import RollEvent, settle
+from .tipping import settle
 
 __all__ = [
     'OBJECTIVES', 'FeasibilityRows', 'GreedyStep', 'GreedyRun', 'GreedyPlanner', 'constraint_report',
