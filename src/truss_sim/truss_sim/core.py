@@ -6,7 +6,7 @@ Public API (stable; other packages build on it)::
     from truss_sim.core import Simulator, SimConfig
 
     sim = Simulator(load_robot('octahedron'), SimConfig(support_mode='pinned'), seed=0)
-    sim.motor_ids                 # (3, 5, 7, 8, 10, 11, ...) active module ids, or edge ids of a LAR
+    sim.motor_ids                 # (1, 2, 4, 5, 7, 8, 10, 11): active module ids (LAR: edge ids)
     sim.motor_kind                # 'roller' or 'linear_actuator'
     result = sim.step({3: 0.05}, dt=0.02)   # motor id -> velocity command [m/s]; missing -> 0
     result.accepted, result.reason, result.tips
