@@ -123,10 +123,11 @@ def time_solvers(robot, problems, mode, limit):
     return t_newton, t_scipy, max(diffs), sum(r.ok for r in ours)
 
 
-def node_rtf(seconds: float) -> float | None:
+def node_rtf(seconds: float, executor: str = 'events') -> float | None:
     try:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from rclpy.parameter import Parameter
         from truss_sim.sim_node import TrussSimNode
     except ImportError:
@@ -137,7 +138,7 @@ def node_rtf(seconds: float) -> float | None:
     node = TrussSimNode(context=ctx, parameter_overrides=[
         Parameter('robot', value='octahedron'), Parameter('step_rate', value=50.0),
         Parameter('real_time_factor', value=1000.0)])
-    ex = SingleThreadedExecutor(context=ctx)
+    ex = (EventsExecutor if executor == 'events' else SingleThreadedExecutor)(context=ctx)
     ex.add_node(node)
     try:
         t_sim0, t0 = node.sim.time, time.perf_counter()
@@ -176,10 +177,12 @@ def main(argv=None) -> int:
         print(f'[{label}] position solve: Newton {t_newton * 1e3:7.3f} ms, scipy.optimize.root '
               f'{t_scipy * 1e3:7.3f} ms  -> speed-up x{t_scipy / t_newton:5.1f} '
               f'(max |x_newton - x_scipy| = {diff:.1e} m, {ok} ok)', flush=True)
-    rtf = node_rtf(args.node_seconds) if args.node_seconds > 0 else None
-    if rtf is not None:
-        print(f'[node] truss_sim node, octahedron at 50 Hz, everything published: real-time factor {rtf:.1f} '
-              f'(pure core alone: {rows[0][1] / 50.0:.1f}; ratio node/core {rtf / (rows[0][1] / 50.0):.2f})')
+    for kind in ('events', 'single'):
+        rtf = node_rtf(args.node_seconds, kind) if args.node_seconds > 0 else None
+        if rtf is not None:
+            print(f'[node] truss_sim node ({kind} executor), octahedron at 50 Hz, everything published: '
+                  f'real-time factor {rtf:.1f} (pure core alone: {rows[0][1] / 50.0:.1f}; ratio node/core '
+                  f'{rtf / (rows[0][1] / 50.0):.2f})', flush=True)
     try:
         import matplotlib
         matplotlib.use('Agg')

@@ -194,6 +194,9 @@ class TrussSimNode(Node):
         self.declare_parameter('markers_every', 5, desc('publish /truss/markers every k steps',
                                                         irange=(1, 100000)))
         self.declare_parameter('frame_id', conv.FRAME_ID, desc('frame of positions and markers'))
+        self.declare_parameter('executor', 'events', desc(
+            "executor of main(): 'events' (rclpy.experimental.EventsExecutor, ~1.4x the step rate "
+            "of 'single' here) or 'single' (SingleThreadedExecutor)"))
         defaults = SimConfig()
         for f in fields(SimConfig):
             text, frange = _CONFIG_DOC[f.name]
@@ -370,7 +373,18 @@ def main(args=None) -> None:
     node = None
     try:
         node = TrussSimNode()
-        rclpy.spin(node)
+        kind = node.get_parameter('executor').value
+        if kind == 'events':
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        elif kind == 'single':
+            from rclpy.executors import SingleThreadedExecutor
+            executor = SingleThreadedExecutor()
+        else:
+            raise ValueError(f"parameter executor: expected 'events' or 'single', got {kind!r}")
+        executor.add_node(node)
+        while rclpy.ok():                                   # spin_once: returns on SIGINT
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:                               # bad parameter / robot file
