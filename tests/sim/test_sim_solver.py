@@ -199,3 +199,18 @@ def test_pinned_feet_without_support_edges_explain_the_refusal():
     assert not res.accepted
     assert 'inconsistent lengths' in res.reason and "support_mode 'sliding' lets feet slide" in res.reason
     assert Simulator(robot, SimConfig(support_mode='sliding')).step({8: 0.1}, 0.02).accepted
+
+
+def test_sliding_basis_follows_the_heading_of_the_support():
+    sim = Simulator(load_robot('octahedron_lar'), SimConfig(support_mode='sliding'))
+    x = np.array(sim.x)
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    turned = x @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])   # same support, new heading
+    P0 = sim._system(x, sim.support).P
+    P1 = sim._system(turned, sim.support).P
+    a, b = sim.support[:2]
+    w = turned[b] - turned[a]
+    w[2] = 0.0
+    col = P1[:, -3].reshape(x.shape)[b]                   # the sliding column of foot b
+    np.testing.assert_allclose(col, w / np.linalg.norm(w), atol=1e-12)
+    assert not np.allclose(P0, P1)

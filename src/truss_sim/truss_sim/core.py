@@ -355,12 +355,19 @@ class Simulator:
     # helpers
 
     def _system(self, x: np.ndarray, support: tuple[int, ...]) -> NewtonSystem:
-        system = self._system_cache.get(support)
+        key: tuple = support
+        if self.config.support_mode == 'sliding':
+            # foot b slides along the horizontal direction of b - a, which a tip can turn
+            w = np.array(x[support[1]] - x[support[0]], dtype=float)
+            if self.dim == 3:
+                w[2] = 0.0
+            key = (support, tuple(np.round(w / np.linalg.norm(w), 9)))
+        system = self._system_cache.get(key)
         if system is None:
             system = newton_system(x, self._edges, support, self.config.support_mode)
             if len(self._system_cache) > 64:
                 self._system_cache.clear()
-            self._system_cache[support] = system
+            self._system_cache[key] = system
         return system
 
     def _s_full(self, q: np.ndarray) -> np.ndarray:
