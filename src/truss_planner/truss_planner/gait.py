@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 import numpy as np
 import yaml
 
-from truss_kinematics.model import Limits, Robot, load_robot
+from truss_kinematics.model import Robot, load_robot
 
 from .gait_nlp import PeriodicLink, PrimitiveNLP, SQPResult, TipSpec, solve_sl1qp
 
@@ -91,9 +91,7 @@ def iso2(points_from: np.ndarray, points_to: np.ndarray) -> np.ndarray:
     P = np.asarray(points_from, float)
     Qp = np.asarray(points_to, float)
     pc, qc = P.mean(0), Qp.mean(0)
-    Hm = (P - pc).T @ (Qp - qc)
-    U, _, Vt = np.linalg.svd(Hm)
-    R = Vt.T @ U.T
+    U, _, Vt = np.linalg.svd((P - pc).T @ (Qp - qc))
     # allow reflections: choose the orthogonal map that fits best
     best = None
     for D in (np.diag([1.0, 1.0]), np.diag([1.0, -1.0])):
@@ -185,11 +183,6 @@ def _swap(n: int, i: int, j: int) -> np.ndarray:
     s = np.arange(n)
     s[i], s[j] = j, i
     return s
-
-
-def _scaled_robot(robot: Robot, scale: float) -> tuple[Robot, np.ndarray]:
-    x0 = np.asarray(robot.x0, float) * scale
-    return robot, x0
 
 
 def _antipode(robot: Robot, a: int) -> int:
