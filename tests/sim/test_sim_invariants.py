@@ -139,11 +139,12 @@ def test_invariants_random_lar_sliding():
     assert stats['accepted'] > 300, stats
 
 
-def test_invariants_through_tips():
+@pytest.mark.parametrize('mode', ['pinned', 'sliding'])
+def test_invariants_through_tips(mode):
     """Drive the LAR octahedron over and over (vertex velocities mapped to actuator rates)."""
     from truss_kinematics.rigidity import rigidity_matrix
     robot = load_robot('octahedron_lar')
-    sim = Simulator(robot, SimConfig(support_mode='pinned', max_speed=0.3, motor_time_constant=0.0), seed=0)
+    sim = Simulator(robot, SimConfig(support_mode=mode, max_speed=0.3, motor_time_constant=0.0), seed=0)
     rng = np.random.default_rng(4)
     tips = refused = 0
     for attempt in range(8):
@@ -169,8 +170,11 @@ def test_invariants_through_tips():
             for ev in res.tips:
                 kept &= set(ev.pivot)
                 assert set(ev.pivot) <= set(ev.old_support)
+            if mode == 'sliding':
+                kept &= {before.support[0]}                   # only foot a is fixed outright
             for v in kept:
                 np.testing.assert_array_equal(sim.state.x[v], before.x[v])
+            assert np.all(sim.state.x[list(sim.support), 2] == sim.ground)
             if res.tips:
                 tips += len(res.tips)
                 break
