@@ -85,3 +85,12 @@ def test_task_ramp_is_deterministic_from_the_stamp():
     np.testing.assert_allclose(va, [0.015, 0.0, 0.0])   # 0.05 m/s^2 * 0.3 s
     np.testing.assert_allclose(vb, va)
     np.testing.assert_allclose(a.active(9.0, X, False).commands[0].value, [0.03, 0.0, 0.0])
+
+
+def test_task_ramp_survives_steering_but_restarts_for_a_new_series():
+    c = CommandState(vertex=1, accel=0.05)
+    c.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=0.0, duration=1.0, seq=1))
+    c.set_task(_task(TASK_COM_VELOCITY, value=(0.0, 0.03, 0.0), stamp=0.5, duration=1.0, seq=2))
+    np.testing.assert_allclose(c.active(0.6, X, False).commands[0].value, [0.0, 0.03, 0.0])  # 0.05*0.6 >= 0.03
+    c.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=5.0, duration=1.0, seq=3))  # prev expired
+    np.testing.assert_allclose(c.active(5.2, X, False).commands[0].value, [0.01, 0.0, 0.0])

@@ -109,8 +109,9 @@ def test_tube_row_has_one_holder_per_tube():
 
 
 def test_barrier_row_near_length_limit_is_respected():
-    """An edge 0.05 m below length_max: the module holding it adds R_e x_dot <= -gamma g, and the
-    agreed motion respects it even though a teleop command pushes towards the limit."""
+    """An edge 0.05 m below length_max: the modules holding it add J_g x_dot <= -gamma (g + b)
+    (b: the 5 mm buffer), and the agreed motion respects it while a teleop command pushes the
+    edge longer."""
     robot = load_robot('single_tube_2d')
     from dataclasses import replace
     L = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
@@ -129,7 +130,9 @@ def test_barrier_row_near_length_limit_is_respected():
     R = rigidity_matrix(robot2.x0, robot2.edges)
     g = L[8] ** 2 - lim.length_max ** 2
     J = 2 * L[8] * R[8]
-    assert J @ x_dot <= -cs.gamma * g + 1e-6
+    b = 2 * L[8] * cs.buffer_length             # aims 5 mm inside the limit
+    assert J @ x_dot <= -cs.gamma * (g + b) + 1e-6
+    assert R[8] @ x_dot > 0.0                        # the command does lengthen the edge
     assert np.abs(X - x_dot).max() < 1e-4       # still agreed
 
 

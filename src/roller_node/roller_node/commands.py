@@ -15,9 +15,11 @@ reference velocity for the tracking cost (gait schedules), and a hold reason (pl
 Velocity commands are ramped with the acceleration limit ``accel`` (m/s^2): a step of the
 commanded velocity would change the consensus problem abruptly, and the warm-started ADMM needs
 several cycles to agree again (the modules hold meanwhile); a ramp keeps the agents in agreement.
-Teleop ramps up and down (its module alone holds it); a planner task ramps up from its first
-stamp, deterministically, so every module that received it holds the same value; a task that
-ends or is replaced is dropped at once (that change makes the collective hold until it agrees).
+Teleop ramps up and down (its module alone holds it); a planner task ramps up from the stamp of
+the first command of its series (same kind and target, not expired in between; the value may be
+steered meanwhile), deterministically, so every module that received it holds the same value; a
+task that ends or is replaced by another kind is dropped at once (that change makes the
+collective hold until it agrees).
 """
 from __future__ import annotations
 
@@ -89,8 +91,11 @@ class CommandState:
 
     def set_task(self, task: TaskData) -> None:
         prev = self.task
+        # the ramp restarts only when a new series of commands begins (other kind or target, or
+        # the previous one had expired); a planner steering its velocity every few 100 ms keeps
+        # its ramp
         same = (prev is not None and (prev.kind, prev.target) == (task.kind, task.target)
-                and np.allclose(prev.value, task.value))
+                and not prev.expired(task.stamp))
         if not same:
             self._task_ramp_start = task.stamp
         self.task = task

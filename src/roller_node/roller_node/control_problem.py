@@ -9,7 +9,7 @@ the centralised problem (eqs. 4.28-4.30)::
     s.t.  x_dot_v = 0                   for every foot v (contact)                      (4.26)
           T x_dot = 0                   tube lengths are invariant (DESIGN.md)
           A_cmd x_dot = b_cmd           teleop / node / centre-of-mass velocity         (4.27)
-          J_g x_dot <= -gamma g(x_hat)  feasibility rows near their limit (sec. 4.5)
+          J_g x_dot <= -gamma (g(x_hat) + b)  feasibility rows near their limit (sec. 4.5)
 
 Who holds what (local knowledge only):
 
@@ -22,8 +22,8 @@ Who holds what (local knowledge only):
 - command rows: only the module(s) that received the command (teleop: one module);
 - inequality rows (length of its own edges, collisions of its ahead edge, angles and ground at its
   vertex, the rigidity index at passive modules) only while within a margin of the limit, as a rate
-  constraint ``dg/dt <= -gamma g`` (a control barrier: the limit is approached no faster than
-  exponentially and never crossed to first order).
+  constraint ``dg/dt <= -gamma (g + b)`` (a control barrier: a level ``b`` inside the limit is
+  approached no faster than exponentially and not crossed to first order).
 
 Notation
 --------
@@ -48,7 +48,7 @@ from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import rigidity_matrix
 
 __all__ = ['ControlSettings', 'VertexCommand', 'control_problem', 'module_rate', 'active_rows',
-           'held_constraint_rows']
+           'held_constraint_rows', 'barrier_buffer']
 
 
 @dataclass(frozen=True)
@@ -65,9 +65,13 @@ class ControlSettings:
         Regularisation ``eps ||x_dot||^2`` (keeps the centralised problem strictly convex).
     gamma : float
         Barrier rate [1/s]: rows ``J_g x_dot <= -gamma g``.
-    margins : dict
+    margin_* : float
         Distance to the limit (physical units) below which a constraint row becomes active:
         length [m], collision [m], angle [deg], rigidity [index], ground [m].
+    buffer_* : float
+        The barrier aims this far (same units) inside the limit: rows are
+        ``J_g x_dot <= -gamma (g + b)`` with ``b`` the buffer expressed in the units of ``g``, so
+        estimation noise and the first-order prediction do not carry the true shape over the limit.
     """
 
     w_edge: float = 1.0
@@ -79,6 +83,11 @@ class ControlSettings:
     margin_angle: float = 5.0
     margin_rigidity: float = 0.005
     margin_ground: float = 0.05
+    buffer_length: float = 0.005
+    buffer_collision: float = 0.005
+    buffer_angle: float = 0.5
+    buffer_rigidity: float = 5e-4
+    buffer_ground: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -117,6 +126,25 @@ def active_rows(kind: np.ndarray, value: np.ndarray, limit: np.ndarray, s: Contr
                         s.margin_ground], default=-np.inf)
     mask[:] = dist < margin
     return mask
+
+
+def barrier_buffer(kind: np.ndarray, value: np.ndarray, limit: np.ndarray,
+                   s: ControlSettings) -> np.ndarray:
+    """The buffers of :class:`ControlSettings` in the units of each row's ``g``.
+
+    length (``g = L^2 - L_lim^2`` up to sign): ``2 L b``; angle (``g = cos theta - cos theta_min``):
+    ``sin(theta_min) b``; collision, rigidity, ground (``g`` linear in the value): ``b``.
+    """
+    k = np.asarray(kind)
+    out = np.zeros(len(k))
+    ln = np.isin(k, ('length_min', 'length_max'))
+    out[ln] = 2.0 * value[ln] * s.buffer_length
+    an = k == 'angle'
+    out[an] = np.sin(np.radians(limit[an])) * np.radians(s.buffer_angle)
+    out[k == 'collision'] = s.buffer_collision
+    out[k == 'rigidity'] = s.buffer_rigidity
+    out[k == 'ground'] = s.buffer_ground
+    return out
 
 
 def held_constraint_rows(robot: Robot, module_id: int, kind: np.ndarray, where: Sequence[tuple],
@@ -236,7 +264,8 @@ def control_problem(robot: Robot, module_id: int, x_hat: np.ndarray, contact: bo
     keep = held_constraint_rows(robot, module_id, cs.kind, cs.where, contact) & active_rows(
         cs.kind, cs.value, cs.limit, settings)
     G = J[keep]
-    h = -settings.gamma * cs.g[keep]
+    h = -settings.gamma * (cs.g[keep] + barrier_buffer(cs.kind[keep], cs.value[keep], cs.limit[keep],
+                                                        settings))
     labels += [f'{k} {tuple(int(i) for i in w)}' for k, w, kp in zip(cs.kind, cs.where, keep) if kp]
     return LocalProblem(nv=nv, D=D, f=f, A=A, b=b, G=G if len(G) else None,
                         h=h if len(G) else None, labels=labels)
