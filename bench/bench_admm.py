@@ -9,7 +9,8 @@
    graph (admm_node.exchange + PhaseRunner): EventsExecutor vs SingleThreadedExecutor (baseline,
    the plain rclpy exchange). Target >= 400 it/s.
 
-Run: ``source scripts/env.sh && python bench/bench_admm.py [--skip-ros] [--iterations 500]``.
+Run: ``source scripts/env.sh && python bench/bench_admm.py [--skip-ros] [--iterations 500]``
+(``BENCH_LEASE=0`` runs the ROS part without the liveliness lease; default 0.5 s as the node).
 """
 from __future__ import annotations
 
@@ -100,7 +101,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str) -> None:
     rclpy.init()
     node = Node(f'bench_{g.names[agent]}')
     ex = AdmmExchange(node, g.names[agent], agent, {j: g.names[j] for j in g.neighbours[agent]},
-                      g.nv, timeout=30.0)
+                      g.nv, timeout=30.0, liveliness_lease=float(os.environ.get('BENCH_LEASE', 0.5)))
     ag = Agent(probs[agent], g.degree(agent), est.ESTIMATION_PARAMS)
     done = {}
     runner = PhaseRunner(ex, PHASE_ESTIMATION, iterations,

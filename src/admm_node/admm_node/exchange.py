@@ -299,6 +299,7 @@ class PhaseRunner:
         self.k = 0
         self.running = False
         self.last_result = None
+        self.disagreement = 0.0
         prev = exchange.on_message
 
         def _hook() -> None:
@@ -321,6 +322,8 @@ class PhaseRunner:
     def _advance(self) -> None:
         while self.running and self.ex.ready():
             X = self.ex.take()
+            # max |x_i^k - x_j^k| over the neighbours, before the step (ModuleStatus.disagreement)
+            self.disagreement = float(np.max(np.abs(X - self.agent.x)))
             res = self.agent.step(X)
             self.last_result = res
             self.k += 1

@@ -358,7 +358,7 @@ class VertexAgentNode(Node):
         res = self.ctl_runner.last_result
         self.status_pub.publish(status_msg(
             self.name_, max(self.cycle, 0), self.get_clock().now().to_msg(), hold, reason,
-            self.est_runner.k, self.ctl_runner.k, 0.0 if res is None else res.primal,
+            self.est_runner.k, self.ctl_runner.k, self.ctl_runner.disagreement,
             0.0 if res is None else res.primal,
             time.perf_counter() - self.cycle_start if self.cycle_start else 0.0))
 
