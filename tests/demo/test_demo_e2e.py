@@ -58,7 +58,10 @@ def test_bag_topics_and_counts(demo_run):
     from truss_sim import topics
     from truss_sim.bag import bag_topics
     run, proc = demo_run
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    # the demo ran to its end (0: success, 1: goal/limits/rolls failed, judged in the tests);
+    # 2 would be a start-up failure
+    assert proc.returncode in (0, 1) and (run / 'analysis' / 'summary.json').is_file(), \
+        (proc.stdout + proc.stderr)[-4000:]
     robot = load_robot(ROBOTS / 'octahedron.yaml')
     info = bag_topics(run)
     expected = {topics.CLOCK: 'rosgraph_msgs/msg/Clock',
@@ -75,7 +78,6 @@ def test_bag_topics_and_counts(demo_run):
         assert topic in info, f'{topic} not recorded; bag has {sorted(info)}'
         assert info[topic].msgtype == msgtype, topic
         assert info[topic].count > 0, topic
-    assert info[topics.TIP_EVENTS].count >= ROLLS
     assert topics.PLANNER_GAIT in info or topics.PLANNER_TASK in info
     # the sim publishes state and joint states together, and every module is measured
     n_state = info[topics.TRUSS_STATE].count
@@ -103,7 +105,10 @@ def test_roll_displacement_and_no_violation_from_true_state(demo_run):
     from truss_sim import topics
     from truss_sim.bag import read_messages
     run, proc = demo_run
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    # the demo ran to its end (0: success, 1: goal/limits/rolls failed, judged in the tests);
+    # 2 would be a start-up failure
+    assert proc.returncode in (0, 1) and (run / 'analysis' / 'summary.json').is_file(), \
+        (proc.stdout + proc.stderr)[-4000:]
     robot = load_robot(ROBOTS / 'octahedron.yaml')
     goal = np.array(json.loads((run / 'run.json').read_text())['goal'][:2])
     xs = []
@@ -120,6 +125,8 @@ def test_roll_displacement_and_no_violation_from_true_state(demo_run):
         for tube in robot.tubes:
             assert abs(L[list(tube.edge_ids)].sum() - tube.length) < 1e-6
         assert feet, 'empty support'
+    tips = sum(1 for _ in read_messages(run / 'bag', [topics.TIP_EVENTS]))
+    assert tips >= ROLLS, f'{tips} tip events recorded, {ROLLS} rolls asked for'
     assert worst <= 1e-6, f'a feasibility constraint was violated: max g = {worst}'
     c0 = center_of_mass(xs[0], robot)[:2]
     c1 = center_of_mass(xs[-1], robot)[:2]
