@@ -215,6 +215,8 @@ class _QpStep:
                  eps: float = 1e-9, max_iter: int = 20000) -> None:
         import osqp
         from scipy import sparse
+        if not (np.all(np.isfinite(M)) and np.all(np.isfinite(G)) and np.all(np.isfinite(h))):
+            raise AdmmError('local QP step: non-finite M, G or h')
         self._solver = osqp.OSQP()
         self._solver.setup(
             P=sparse.csc_matrix(np.triu(M)), q=np.zeros(M.shape[0]),

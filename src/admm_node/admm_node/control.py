@@ -371,9 +371,13 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
                 G_rows.append(row)
                 h_rows.append(hv)
                 g_labels.append(f'{kind}{list(where)}')
-    G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
-    h = np.array(h_rows) if h_rows else np.zeros(0)
-    return LocalProblem(nv, D, f, A, b, G, h, labels=labels + g_labels)
+    # a degenerate estimate (coincident vertices, crossing segments) gives non-finite or zero
+    # constraint gradients: such rows carry no direction to respect and are dropped
+    keep = [r for r, (row, hv) in enumerate(zip(G_rows, h_rows))
+            if np.all(np.isfinite(row)) and np.isfinite(hv) and np.any(row != 0.0)]
+    G = np.vstack([G_rows[r] for r in keep]) if keep else np.zeros((0, nv))
+    h = np.array([h_rows[r] for r in keep]) if keep else np.zeros(0)
+    return LocalProblem(nv, D, f, A, b, G, h, labels=labels + [g_labels[r] for r in keep])
 
 
 def control_problems(spec: ControlSpec, graph: AgentGraph, x_hat: np.ndarray,

@@ -15,8 +15,9 @@
   solution.
 - 4.5: the same robot moves its top node at 1 m/s in x for 2 s and back for 2 s, open loop:
   estimation (4.21, noisy relative positions) + control (4.25, k = 1, L_nom = initial lengths,
-  bottom-left node fixed in x and y, bottom-centre in y) every 0.05 s, the agreed actuator rates
-  applied to the true robot (eq. 2.5); noise 0 (snapshots), 0.01, 0.25, 0.5 m.
+  bottom-left node fixed in x and y, bottom-centre in y, ground inequality for the other nodes)
+  every 0.05 s, the agreed actuator rates applied to the true robot (eq. 2.5); noise 0
+  (snapshots), 0.01, 0.25, 0.5 m.
 
 The noise levels of fig. 4.2 and the convergence threshold of fig. 4.3 are not printed in the
 text; the values used here are stated in the output.
@@ -235,7 +236,10 @@ def simulate_fig45(noise: float, rng: np.random.Generator, dt: float = 0.05,
     r = _load('truss_fig45_2d')
     g = vertex_graph(r)
     top = 5
-    spec = ctl.control_spec(r, cost='nominal', k=1.0, inequalities=True)
+    # only the ground inequality (the text has none; estimates at 0.5 m noise are too rough for
+    # the length/collision/angle limits of a 1 m truss)
+    spec = ctl.control_spec(r, cost='nominal', k=1.0, inequalities=True, length_min=0.0,
+                            length_max=np.inf, collision_distance=0.0, angle_min_deg=0.0)
     anchors = est.foot_anchors(r.support, r.x0, 2)
     x = r.x0.copy()
     h_est = None

@@ -281,10 +281,14 @@ class VertexAgentNode(Node):
             self.busy = False
             self._hold(f'control problem: {exc}')
             return
-        if self.ctl_agent is None:
-            self.ctl_agent = Agent(prob, self.graph.degree(self.vertex), self.ctl_params)
-        else:
-            self.ctl_agent.set_problem(prob)                       # warm start
+        try:
+            if self.ctl_agent is None:
+                self.ctl_agent = Agent(prob, self.graph.degree(self.vertex), self.ctl_params)
+            else:
+                self.ctl_agent.set_problem(prob)                   # warm start
+        except AdmmError as exc:
+            self._on_fail(f'control problem: {exc}', [])
+            return
         self.ctl_runner.start(self.cycle, self.ctl_agent)
 
     def _on_controlled(self, x_dot: np.ndarray) -> None:
