@@ -39,7 +39,9 @@ def _measurement_publisher(node, meas):
     return node.create_timer(0.1, tick)
 
 
-def test_six_vertex_agents_agree_with_centralised(ros_context):
+@pytest.mark.parametrize('estimation', ['relative_positions',
+                                        pytest.param('distances', marks=pytest.mark.slow)])
+def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -54,7 +56,8 @@ def test_six_vertex_agents_agree_with_centralised(ros_context):
     for i in range(r.n):
         node = VertexAgentNode(node_name=f'vertex_{i}', context=ros_context, parameter_overrides=[
             Parameter('robot', value=ROBOT), Parameter('vertex', value=i),
-            Parameter('rate', value=5.0), Parameter('timeout', value=5.0)])
+            Parameter('rate', value=5.0), Parameter('timeout', value=5.0),
+            Parameter('estimation', value=estimation)])
         agents.append(node)
         executor.add_node(node)
     cmd = ctl.NodeVelocity(4, (0.0, 0.05, 0.0))
@@ -65,12 +68,17 @@ def test_six_vertex_agents_agree_with_centralised(ros_context):
     try:
         assert spin_until(executor, lambda: all(a.cycles_done >= 2 for a in agents), 120.0), \
             [a.hold_reason for a in agents]
-        probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
-        x_star = solve_quadratic(probs)
+        anchors = est.foot_anchors(r.support, r.x0, 3)
+        if estimation == 'relative_positions':
+            x_star = solve_quadratic(est.relative_position_problems(g, meas, anchors))
+        else:
+            from admm_node.centralized import solve_distance
+            x_star = solve_distance(est.distance_problems(g, meas, anchors), agents[0].x_hat)
         X = np.stack([a.x_hat.reshape(-1) for a in agents])
         diff = np.max(np.abs(X - x_star))
-        print(f'estimate: max |x_hat_i - x*| = {diff:.2e}')
+        print(f'{estimation} estimate: max |x_hat_i - x*| = {diff:.2e}')
         assert diff < 1e-6
+        assert np.max(np.abs(x_star - r.x0.reshape(-1))) < 0.1      # near the true shape
         xd_star = solve_control(r, x_star.reshape(r.n, 3), r.support, [cmd], feet='pinned')
         XD = np.stack([a.x_dot for a in agents])
         diff_c = np.max(np.abs(XD - xd_star))
