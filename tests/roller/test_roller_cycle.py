@@ -128,3 +128,26 @@ def test_external_abort_announces_and_ends_the_cycle():
     assert fin[0].reason == 'no measurement for 2.1 s' and not ms[2].active
     assert out[0].iteration == ABORT_ITERATION and out[0].x.tolist() == [2.0]
     assert ms[2].abort('again') == ([], [])
+
+
+
+def test_verdict_flooding_makes_everyone_hold_when_one_module_disagrees():
+    """Module 5 alone finds the agreement insufficient (tolerance 0); after diameter-many verdict
+    rounds every module knows and holds; with a loose tolerance everyone runs."""
+    robot = load_robot('octahedron')
+    s = AgentSettings(est_iterations=2, ctrl_iterations=3, est=P, ctrl=P)
+    for tol5, expect_hold in ((0.0, True), (10.0, False)):
+        ms = [CycleMachine(ModuleAgent(robot, i, s), consensus_tol=(tol5 if i == 5 else 10.0),
+                           verdict_rounds=3) for i in range(robot.n_modules)]
+        from roller_node.control_problem import VertexCommand
+        cmds = {3: [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))]}
+        fins = run_network_cycle(ms, robot, robot.x0, 0, cmds, rng=np.random.default_rng(4))
+        assert sorted(fins) == list(range(12))
+        reasons = {i: f.reason for i, f in fins.items()}
+        if expect_hold:
+            assert reasons[5].startswith('consensus failed (disagreement')
+            assert all(r == 'consensus failed at another module (flooded verdict)'
+                       for i, r in reasons.items() if i != 5), reasons
+        else:
+            assert all(r == '' for r in reasons.values())
+        assert all(f.result is not None for f in fins.values())

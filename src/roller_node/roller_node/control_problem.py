@@ -9,7 +9,7 @@ the centralised problem (eqs. 4.28-4.30)::
     s.t.  x_dot_v = 0                   for every foot v (contact)                      (4.26)
           T x_dot = 0                   tube lengths are invariant (DESIGN.md)
           A_cmd x_dot = b_cmd           teleop / node / centre-of-mass velocity         (4.27)
-          J_g x_dot <= -gamma (g(x_hat) + b)  feasibility rows near their limit (sec. 4.5)
+          J_g x_dot <= max(-gamma (g(x_hat) + b), 0)  feasibility rows near their limit (sec. 4.5)
 
 Who holds what (local knowledge only):
 
@@ -22,8 +22,9 @@ Who holds what (local knowledge only):
 - command rows: only the module(s) that received the command (teleop: one module);
 - inequality rows (length of its own edges, collisions of its ahead edge, angles and ground at its
   vertex, the rigidity index at passive modules) only while within a margin of the limit, as a rate
-  constraint ``dg/dt <= -gamma (g + b)`` (a control barrier: a level ``b`` inside the limit is
-  approached no faster than exponentially and not crossed to first order).
+  constraint ``dg/dt <= max(-gamma (g + b), 0)`` (a control barrier: a level ``b`` inside the
+  limit is approached no faster than exponentially and not crossed to first order; the bound is
+  never negative, so standing still always satisfies it).
 
 Notation
 --------
@@ -264,8 +265,10 @@ def control_problem(robot: Robot, module_id: int, x_hat: np.ndarray, contact: bo
     keep = held_constraint_rows(robot, module_id, cs.kind, cs.where, contact) & active_rows(
         cs.kind, cs.value, cs.limit, settings)
     G = J[keep]
-    h = -settings.gamma * (cs.g[keep] + barrier_buffer(cs.kind[keep], cs.value[keep], cs.limit[keep],
-                                                        settings))
+    # never demand a recovery (h >= 0): x_dot = 0 always satisfies every barrier row, so a barrier
+    # alone can never make the local problems infeasible
+    h = np.maximum(-settings.gamma * (cs.g[keep] + barrier_buffer(
+        cs.kind[keep], cs.value[keep], cs.limit[keep], settings)), 0.0)
     labels += [f'{k} {tuple(int(i) for i in w)}' for k, w, kp in zip(cs.kind, cs.where, keep) if kp]
     return LocalProblem(nv=nv, D=D, f=f, A=A, b=b, G=G if len(G) else None,
                         h=h if len(G) else None, labels=labels)

@@ -6,8 +6,11 @@ as messages from the neighbours arrive. Rounds are tagged ``(cycle, phase, itera
 - estimation: send ``x^0``; for ``k < K_est``: on every neighbour's ``x^k`` step and send
   ``x^{k+1}`` (the last estimation vector is not sent: control starts right away);
 - control: send ``x_dot^0``; for ``k < K_ctrl``: on every neighbour's ``x_dot^k`` step and send
-  ``x_dot^{k+1}``; the cycle ends when every neighbour's ``x_dot^{K_ctrl}`` is in (the agreement
-  check of :meth:`ModuleAgent.finish`).
+  ``x_dot^{k+1}``; when every neighbour's ``x_dot^{K_ctrl}`` is in, the agreement check of
+  :meth:`ModuleAgent.finish` gives this module's verdict (disagreement <= ``consensus_tol``);
+- verdict: ``verdict_rounds`` rounds (at least the diameter of the module graph) flood the AND of
+  the verdicts, so every module learns whether *any* module failed: the collective then moves
+  together or holds together (a partial hold would move the robot along a motion nobody planned).
 
 Messages of past cycles or rounds are dropped (late or duplicate); messages of future rounds and
 cycles are buffered. Cycle numbers come from the shared clock (``floor(t / period)``), so every
@@ -33,11 +36,12 @@ import numpy as np
 from .agent import CycleResult, Measurement, ModuleAgent
 from .control_problem import VertexCommand
 
-__all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'ABORT_ITERATION', 'Out', 'RoundBuffer',
+__all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'Out', 'RoundBuffer',
            'CycleMachine', 'Finished']
 
 PHASE_ESTIMATION = 0   # truss_msgs/AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1      # truss_msgs/AdmmExchange.PHASE_CONTROL
+PHASE_VERDICT = 2      # roller_node: flooding of the agreement verdict (x = [1.0] ok / [0.0] failed)
 ABORT_ITERATION = 2 ** 32 - 1   # iteration value of an abort marker (uint32 max)
 
 
@@ -142,6 +146,8 @@ class CycleMachine:
 
     agent: ModuleAgent
     round_timeout: float = 0.5
+    consensus_tol: float = float('inf')
+    verdict_rounds: int = 0
     buffer: RoundBuffer = field(init=False)
     cycle: int = -1
     phase: int = PHASE_ESTIMATION
@@ -151,6 +157,9 @@ class CycleMachine:
     _commands: tuple = ()
     _x_dot_ref: np.ndarray | None = None
     _last_est_iter: int = 0
+    _result: CycleResult | None = None
+    _verdict: bool = True
+    _own_reason: str = ''
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.round_timeout) and self.round_timeout > 0):
@@ -189,6 +198,7 @@ class CycleMachine:
         self._commands = tuple(commands)
         self._x_dot_ref = x_dot_ref
         self._last_est_iter = 0
+        self._result, self._verdict, self._own_reason = None, True, ''
         if not hold_reason and meas is None:
             hold_reason = 'no measurement received yet'
         if hold_reason:
@@ -275,12 +285,33 @@ class CycleMachine:
                     out += self._begin_control()
                 else:
                     out.append(Out(self.cycle, PHASE_ESTIMATION, self.iteration, self.agent.est.x.copy()))
-            elif self.iteration < self.K_ctrl:
+            elif self.phase == PHASE_CONTROL and self.iteration < self.K_ctrl:
                 x = self.agent.control_step(X)
                 self.iteration += 1
                 out.append(Out(self.cycle, PHASE_CONTROL, self.iteration, x))
-            else:
-                self.active = False
+            elif self.phase == PHASE_CONTROL:
                 res = self.agent.finish(X)
-                return out, [Finished(self.cycle, res, '', self.K_est, self.K_ctrl)]
+                self._result = res
+                self._verdict = bool(np.isfinite(res.disagreement) and res.disagreement <= self.consensus_tol)
+                if not self._verdict:
+                    self._own_reason = (f'consensus failed (disagreement {res.disagreement:.3g} > '
+                                        f'tolerance {self.consensus_tol:.3g})')
+                if self.verdict_rounds <= 0:
+                    return out + [], [self._end()]
+                self.phase, self.iteration = PHASE_VERDICT, 0
+                out.append(Out(self.cycle, PHASE_VERDICT, 0, np.array([1.0 if self._verdict else 0.0])))
+            else:
+                self._verdict = self._verdict and bool(np.all(X > 0.5))
+                self.iteration += 1
+                if self.iteration >= self.verdict_rounds:
+                    return out, [self._end()]
+                out.append(Out(self.cycle, PHASE_VERDICT, self.iteration,
+                               np.array([1.0 if self._verdict else 0.0])))
         return out, []
+
+    def _end(self) -> Finished:
+        self.active = False
+        reason = self._own_reason
+        if not reason and not self._verdict:
+            reason = 'consensus failed at another module (flooded verdict)'
+        return Finished(self.cycle, self._result, reason, self.K_est, self.K_ctrl)

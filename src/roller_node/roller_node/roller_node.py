@@ -53,7 +53,7 @@ from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
 from .commands import CommandState
 from .control_problem import ControlSettings
-from .cycle import ABORT_ITERATION, CycleMachine, Finished, Out
+from .cycle import ABORT_ITERATION, PHASE_VERDICT, CycleMachine, Finished, Out
 from .pid import Pid, PidGains
 from .safety import CommandRejected, HoldMonitor, validate_gait, validate_task, validate_vertex_velocity
 
@@ -83,6 +83,7 @@ PARAMS = {
     'ctrl_alpha_p': (0.3, _fp('control consensus penalty alpha_p', 1e-6, 1e6)),
     'ctrl_alpha_r': (3.0, _fp('control constraint penalty alpha_r', 1e-6, 1e6)),
     'consensus_tol': (2e-3, _fp('hold when the final disagreement with a neighbour exceeds this [m/s]', 1e-9, 10.0)),
+    'verdict_rounds': (-1, _int('rounds flooding the agreement verdict so all modules move or hold together (-1: the module graph diameter)', -1, 1000)),
     'pid_kp': (2.0, _fp('PID proportional gain [1/s]', 0.0, 1e3)),
     'pid_ki': (0.5, _fp('PID integral gain [1/s^2]', 0.0, 1e3)),
     'pid_kd': (0.0, _fp('PID derivative gain (on measurement) [-]', 0.0, 1e3)),
@@ -140,7 +141,12 @@ class RollerNode(Node):
             est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
             ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl)
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
-        self.machine = CycleMachine(self.agent, round_timeout=gp('round_timeout'))
+        vr = int(gp('verdict_rounds'))
+        if vr < 0:
+            from admm_node.graphs import module_graph
+            vr = module_graph(self.robot).diameter()       # structure, known from the robot file
+        self.machine = CycleMachine(self.agent, round_timeout=gp('round_timeout'),
+                                    consensus_tol=gp('consensus_tol'), verdict_rounds=vr)
         self.monitor = HoldMonitor(measurement_timeout=gp('measurement_timeout'),
                                    neighbour_timeout_wall=gp('neighbour_timeout'),
                                    disagreement_tol=gp('consensus_tol'),
@@ -202,7 +208,7 @@ class RollerNode(Node):
             f'{self.agent_name}: vertex {v}, tube {self.module.tube} stop {self.module.stop}'
             f'{" (passive)" if self.module.passive else ""}, neighbours '
             f'{[f"module_{j}" for j in self.agent.neighbours]}, cycle {1.0 / self.period:g} Hz, '
-            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds')
+            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, {vr} verdict rounds')
 
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
@@ -242,7 +248,8 @@ class RollerNode(Node):
         sender, cycle, phase, it, x = d.sender_id, d.cycle, d.phase, d.iteration, d.x
         if sender not in self.agent.neighbours or d.sender != topics.module_name(sender):
             return
-        if it != ABORT_ITERATION and (x.shape != (self.agent.nv,) or not np.all(np.isfinite(x))):
+        want = 1 if phase == PHASE_VERDICT else self.agent.nv
+        if it != ABORT_ITERATION and (x.shape != (want,) or not np.all(np.isfinite(x))):
             self.get_logger().warning(f'admm message from module_{sender} rejected: bad vector '
                                       f'(shape {x.shape}, finite {bool(np.all(np.isfinite(x)))})',
                                       throttle_duration_sec=2.0)
