@@ -13,7 +13,7 @@ one Python process; the ratio ROS / in-process shows what the middleware costs.
 
 Usage::
 
-    python bench/bench_roller.py [--duration 30] [--est 2] [--ctrl 8] [--executor events|single]
+    python bench/bench_roller.py [--duration 30] [--est 1] [--ctrl 6] [--executor events|single]
 
 Prints the numbers and writes ``runs/bench_roller/bench_roller.png`` and ``.json``.
 Targets (issue 6): >= 10 Hz with disagreement <= 1e-3 m/s.
@@ -112,8 +112,8 @@ def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--duration', type=float, default=30.0, help='measured wall seconds over ROS')
-    ap.add_argument('--est', type=int, default=2, help='estimation rounds per cycle')
-    ap.add_argument('--ctrl', type=int, default=8, help='control rounds per cycle')
+    ap.add_argument('--est', type=int, default=1, help='estimation rounds per cycle')
+    ap.add_argument('--ctrl', type=int, default=6, help='control rounds per cycle')
     ap.add_argument('--rtf', type=float, default=1.0, help='simulator real-time factor')
     ap.add_argument('--cycle-rate', type=float, default=100.0,
                     help='requested cycle rate [Hz] (high: back to back, measures capacity)')

@@ -77,8 +77,8 @@ class AgentSettings:
         (0: keep admm_node's defaults).
     """
 
-    est_iterations: int = 2
-    ctrl_iterations: int = 8
+    est_iterations: int = 1
+    ctrl_iterations: int = 6
     est: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     ctrl: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     control: ControlSettings = field(default_factory=ControlSettings)
