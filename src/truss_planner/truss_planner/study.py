@@ -281,7 +281,8 @@ def plot_study(results: dict, path: Path) -> None:
         for k, rate in enumerate(rates):
             ax.text(k + 1, 1.02, f'{rate:.0f} %', transform=ax.get_xaxis_transform(), ha='center', fontsize=9)
         ax.tick_params(axis='x', labelsize=8)
-    fig.suptitle(f"greedy vs two-tiered, {results['trials']} random 5-waypoint sequences (success rate above)")
+    fig.suptitle(f"greedy vs two-tiered, {results['trials']} random 5-waypoint sequences (success rate above)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
