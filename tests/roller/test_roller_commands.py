@@ -57,6 +57,24 @@ def test_gait_reference_with_position_feedback():
     assert a.sources == ['gait g']
 
 
+def test_gait_schedule_waits_while_the_collective_holds():
+    g = validate_gait('g', 1, 0.0, 2, 2, 2, [0, 0, 1, 0, 0, 1, 1, 1], [0.0, 2.0],
+                      robot_dim=2, robot_n=2, last_sequence=None)
+    c = CommandState(vertex=0, gait_gain=0.0)
+    c.set_gait(g)
+    x_hat = np.zeros((2, 2))
+    c.pause_gait(0.5)          # held for half a second: the reference at t=1.5 is that of t=1.0
+    paused = c.active(1.5, x_hat, False)
+    c2 = CommandState(vertex=0, gait_gain=0.0)
+    c2.set_gait(g)
+    np.testing.assert_allclose(paused.x_dot_ref, c2.active(1.0, x_hat, False).x_dot_ref)
+    # past the (delayed) end the reference stands still; a new schedule restarts the delay
+    assert np.any(c.active(2.4, x_hat, False).x_dot_ref)      # delayed t = 1.9: still moving
+    assert not np.any(c.active(2.6, x_hat, False).x_dot_ref)
+    c.set_gait(g)
+    assert c.gait_delay == 0.0
+
+
 def test_teleop_ramps_up_and_down_with_the_acceleration_limit():
     c = CommandState(vertex=3, teleop_timeout=0.5, accel=0.05)
     vals = []

@@ -74,6 +74,19 @@ class CommandState:
     teleop_time: float = -np.inf
     task: TaskData | None = None
     gait: GaitData | None = None
+    gait_delay: float = 0.0
+
+    def pause_gait(self, dt: float) -> None:
+        """The collective held for ``dt`` seconds: the gait schedule waits for it.
+
+        A schedule is a function of time; a robot that held still (a hold, a failed consensus)
+        is behind it, and chasing a reference that ran on would ask for ever larger velocities.
+        So the schedule's clock stops while the collective holds: the reference is evaluated at
+        ``now - gait_delay``. All modules hold in the same cycles (the verdict rounds), so their
+        delays agree to within a cycle; the position gain absorbs the rest.
+        """
+        if self.gait is not None and dt > 0.0:
+            self.gait_delay += float(dt)
 
     def set_teleop(self, v: np.ndarray, now: float, contact: bool) -> None:
         """Accept a validated teleop velocity for the own vertex.
@@ -134,6 +147,7 @@ class CommandState:
 
     def set_gait(self, gait: GaitData) -> None:
         self.gait = gait
+        self.gait_delay = 0.0
 
     def teleop_active(self, now: float) -> bool:
         return self.teleop is not None and now - self.teleop_time <= self.teleop_timeout
@@ -169,7 +183,7 @@ class CommandState:
                 sources.append(f'task NODE_POSITION {t.target}')
         x_dot_ref = None
         if self.gait is not None:
-            x_ref, xd_ref = self.gait.reference(now)
+            x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
             x_dot_ref = xd_ref + self.gait_gain * (x_ref - np.asarray(x_hat))
             sources.append(f'gait {self.gait.name}')
         return ActiveCommands(cmds, x_dot_ref, hold, sources)

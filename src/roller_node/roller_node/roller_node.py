@@ -347,12 +347,14 @@ class RollerNode(Node):
         if ahead > cycle:
             cycle = ahead          # neighbours are already there (start-up, or we aborted late)
         # advance the reference and the estimate by the time since the previous cycle start
-        if self._prev_start is not None and self._prev_result is not None:
+        if self._prev_start is not None:
             dt = now - self._prev_start
-            if dt > 0.0:
+            if dt > 0.0 and self._prev_result is not None:
                 self.agent.predict(self._prev_result.x_dot, dt)
                 if self._s_ref is not None:
                     self._s_ref += self._prev_result.s_dot * dt
+            elif dt > 0.0:
+                self.cmds.pause_gait(dt)      # the previous cycle held: the schedule waits
         meas = self.meas
         contact = bool(meas.contact) if meas is not None else False
         reason = self.monitor.measurement_reason(now)
