@@ -270,9 +270,6 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-DEMO_MODULE_PARAMS: dict[str, object] = {'ctrl_iterations': 12, 'consensus_tol': 0.01}
-
-
 def _kv(items: Sequence[str]) -> dict[str, object]:
     out: dict[str, object] = {}
     for it in items:
@@ -340,12 +337,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                   'relative_position_noise': noise, 'encoder_noise': enc_noise,
                   'seed': int(a.seed), 'real_time_factor': float(a.rtf), 'publish_clock': True}
     sim_params.update(_kv(a.sim_param))
-    # The demo's consensus settings for the gait (--module-param overrides them): 12 control rounds
-    # per cycle and a 0.01 m/s disagreement tolerance. With roller_node's defaults (6 rounds,
-    # 0.002 m/s) about half the cycles hold while tracking the gait, and the default goal is not
-    # reached in 240 s; with these the same scenario reached it (README, "Example run").
-    module_params: dict[str, object] = dict(DEMO_MODULE_PARAMS)
-    module_params.update(_kv(a.module_param))
+    module_params = _kv(a.module_param)
     recorder = ProcessSpec.ros('truss_sim', 'recorder', 'recorder',
                                params={'output': str(run / 'bag'), 'use_sim_time': True})
     extra = []
