@@ -1,9 +1,9 @@
 """Isoperimetric robots: tube matrix B, module encoder positions, tube-length invariants and the
 roller Jacobian J_theta (sec. 3.4, idealised kinematics).
 
-Only the idealised model is implemented (edges meet exactly at the joints). The offset model of
-sec. 3.4.1 (eqs. 3.16-3.20: points A, B, D per module, R_node, R_bisect, R_planar) is not
-implemented yet.
+This is the idealised model (edges meet exactly at the joints). The offset model of sec. 3.4.1
+(eqs. 3.16-3.20: points A, B, D per module, R_node, R_bisect, R_planar) is
+:mod:`truss_kinematics.offsets`.
 
 Notation
 --------
