@@ -69,22 +69,37 @@ def test_J_theta_full_realises_the_roller_rates(name):
     assert np.max(np.abs(C @ X_dot)) < 1e-12                        # feet stay put
 
 
-def test_longer_tube_converges_to_the_ideal_model_linearly_in_delta():
-    """single_tube_2d: the joint velocities approach eq. 3.15's as the offsets vanish, O(delta)."""
-    r = robot('single_tube_2d')
-    Ji = iso.J_theta(r, r.x0)
+def _shape(r, seed):
+    """A seeded generic shape near x0 (feet kept on the ground)."""
+    if seed is None:
+        return r.x0
+    x = r.x0 + 0.08 * np.random.default_rng(seed).standard_normal(r.x0.shape)
+    if r.dim == 3:
+        x[list(r.support), 2] = 0.0
+    return x
+
+
+@pytest.mark.parametrize('name, seed', [('single_tube_2d', None), ('single_tube_2d', 1),
+                                        ('octahedron', 0), ('octahedron', 2), ('triangle3_2d', 0)])
+def test_converges_to_the_ideal_model_linearly_in_delta(name, seed):
+    """The joint velocities approach eq. 3.15's as the offsets vanish, at first order in delta."""
+    r = robot(name)
+    x = _shape(r, seed)
+    Ji = iso.J_theta(r, x)
     err = []
     for delta in (0.02, 0.01, 0.005):
-        model, X = off.offset_configuration(r, delta=delta)
+        model, X = off.offset_configuration(r, x, delta=delta)
+        assert off.offset_flexes(model, X).shape[0] == 0            # generic shape: full rank
         err.append(np.abs(_joint_J(model, X) - Ji).max() / np.abs(Ji).max())
-    assert err[0] > 1e-3                                            # offsets do matter
+    assert err[0] > 1e-4                                            # offsets do matter
     for a, b in zip(err, err[1:]):
         assert 1.6 < a / b < 2.4                                    # first order in delta
 
 
 @pytest.mark.parametrize('name', ['octahedron', 'triangle3_2d'])
-def test_triangular_tubes_keep_the_ideal_joint_kinematics(name):
-    """Measured property: with triangular tubes the offsets do not change the joints' motion."""
+def test_symmetric_triangular_tubes_keep_the_ideal_joint_kinematics(name):
+    """Measured property: in the library's symmetric start shapes the offsets do not change the
+    joints' motion (nor the roller torques) at all."""
     r = robot(name)
     model, X = off.offset_configuration(r, delta=0.05)
     Ji = iso.J_theta(r, r.x0)
@@ -94,7 +109,7 @@ def test_triangular_tubes_keep_the_ideal_joint_kinematics(name):
                                atol=1e-5 * np.abs(F).sum())
 
 
-def test_flat_tubes_have_one_out_of_plane_flex_per_module():
+def test_symmetric_octahedron_has_one_out_of_plane_flex_per_module():
     r = robot('octahedron')
     model, X = off.offset_configuration(r, delta=0.05)
     V = off.offset_flexes(model, X)

@@ -321,8 +321,8 @@ def J_theta_full(model: OffsetModel, X: np.ndarray, r_roller: float = 1.0,
     -------
     ndarray, shape ((n + 2M) dim, n_active)
         Exact ``H_full^{-1} [B_a^T; 0] r`` when H_full has full rank; when it has first-order
-        flexes (:func:`offset_flexes`) the minimum-norm solution, which gives the flexes no
-        velocity (the joints' velocities are unique either way).
+        flexes (:func:`offset_flexes`, e.g. the symmetric octahedron) the minimum-norm solution,
+        which gives the flexes no velocity (the joints' velocities are unique either way).
 
     Raises
     ------
@@ -354,10 +354,10 @@ def offset_flexes(model: OffsetModel, X: np.ndarray, support=None,
                   rcond: float = 1e-10) -> np.ndarray:
     """First-order flexes of the offset structure: the null space of H_full (eq. 3.19).
 
-    For the octahedron (four flat triangular tubes) there is one per module: every point of a
-    tube lies in the tube's plane, and the coplanarity conditions (3.17, 3.18) hold to first order
-    for out-of-plane motions of the roller points, so they are only second-order rigid (like a flat
-    framework). The joints A never move along these flexes.
+    In the library octahedron's symmetric start shape (four flat triangular tubes, regular
+    geometry) there is one per module: the coplanarity conditions (3.17, 3.18) hold to first order
+    for out-of-plane motions of the roller points, so they are only second-order rigid there (like
+    a flat framework); the joints A never move along these flexes. Generic shapes have none.
 
     Returns
     -------
