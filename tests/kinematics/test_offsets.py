@@ -175,3 +175,16 @@ def test_rejects_bad_input():
         off.motor_torques_full(model, X, np.zeros((5, 3)))
     with pytest.raises(ValueError, match=r'x must have shape \(6, 3\)'):
         off.offset_configuration(r, np.zeros((5, 3)))
+
+
+def test_offsets_study_writes_table_and_plot(tmp_path, capsys):
+    from truss_kinematics import offsets_study
+    assert offsets_study.main(['--out', str(tmp_path), '--seeds', '1']) == 0
+    import json
+    data = json.loads((tmp_path / 'offsets.json').read_text())
+    assert set(data['results']) == {'octahedron', 'triangle3_2d', 'single_tube_2d'}
+    seed0 = data['results']['single_tube_2d']['seed 0']
+    errs = [seed0[str(d)]['err_J'] for d in data['deltas']]
+    assert all(a < b for a, b in zip(errs, errs[1:]))              # grows with the offset
+    assert (tmp_path / 'offsets_convergence.png').stat().st_size > 10_000
+    assert 'single_tube_2d' in capsys.readouterr().out
