@@ -87,28 +87,28 @@ def test_length_limit_inequality_held_at_convergence():
     r = robot('truss_fig45_2d')
     g = vertex_graph(r)
     x = r.x0.copy()
-    spec = ctl.control_spec(r, cost='rate', length_max=1.02, inequality_margin=0.05,
-                           inequality_gain=5.0)
+    spec = ctl.control_spec(r, cost='rate', length_max=1.02, margin_length=0.05, gamma=5.0)
     cmd = ctl.NodeVelocity(5, (0.4, 0.0))   # feasible, but the free optimum breaks the limit
     probs = ctl.control_problems(spec, g, x, r.support, commands={5: [cmd]})
     assert any(p.has_inequalities for p in probs)
     # the centralised solve with the same limits
     from dataclasses import replace
-    from truss_kinematics.model import Limits
     r2 = replace(r, limits=replace(r.limits, length_max=1.02))
-    x_star = solve_control(r2, x, r.support, [cmd], cost='rate', inequality_gain=5.0)
+    x_star = solve_control(r2, x, r.support, [cmd], cost='rate', margin_length=0.05, gamma=5.0)
     x_free = solve_control(r2, x, r.support, [cmd], cost='rate', inequalities=False)
-    bound = 5.0 * (1.02 - edge_lengths(x, r.edges))
-    R = rigidity_matrix(x, r.edges)
+    # barrier on g = L^2 - L_max^2: d(L^2)/dt = 2 L R x_dot <= -gamma (L^2 - L_max^2)  (clipped >= 0)
     L = edge_lengths(x, r.edges)
-    assert np.max(R @ x_free - bound) > 1e-2          # the limit matters
+    R = rigidity_matrix(x, r.edges)
+    act = L > 1.02 - 0.05
+    bound = np.maximum(-5.0 * (L ** 2 - 1.02 ** 2), 0.0) / (2 * L)
+    assert act.any() and np.max((R @ x_free - bound)[act]) > 1e-2          # the limit matters
     res = Harness(probs, g, AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=2000)).run()
     diff = np.max(np.abs(res.X - x_star))
     print(f'inequality case: max |x_dot_i - x_dot*| = {diff:.2e}')
     assert diff < 1e-5
     for i, p in enumerate(probs):
         assert constraint_violation(p, res.X[i]) < 1e-5
-    assert np.max(R @ res.X[0] - bound) < 1e-5
+    assert np.max((R @ res.X[0] - bound)[act]) < 1e-5
     np.testing.assert_allclose(res.X[:, 10:12], np.tile([0.4, 0.0], (6, 1)), atol=1e-5)
 
 
@@ -174,7 +174,7 @@ def test_rejected_inputs():
 @pytest.mark.parametrize('limits,v', [({'collision_distance': 0.84, 'angle_min_deg': 1.0}, 0.4),
                                       ({'angle_min_deg': 57.0}, 0.2)])
 def test_collision_and_angle_inequalities_match_centralised(limits, v):
-    """Active collision (eq. 2.12) / angle (eq. 2.14) rows, each held by one or two agents."""
+    """Active collision (eq. 2.12) / angle (eq. 2.14) rows, each held by exactly one agent."""
     from dataclasses import replace
     from truss_kinematics.constraints import constraints
     r = robot('truss_fig45_2d')
@@ -194,10 +194,163 @@ def test_collision_and_angle_inequalities_match_centralised(limits, v):
     cs = constraints(r2, r2.x0, rigidity=False, ground=False, include=('collision', 'angle'))
     if 'collision_distance' in limits:            # the collision limit changes the motion
         act = (cs.kind == 'collision') & (cs.value < 0.84 + 0.05)
-        assert np.max(cs.J[act] @ x_free + cs.g[act]) > 1e-2
+        assert np.max(cs.J[act] @ x_free - np.maximum(-cs.g[act], 0.0)) > 1e-2
     res = Harness(probs, g, AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=2000)).run()
     diff = np.max(np.abs(res.X - x_star))
     print(f'{limits}: max |x_dot_i - x_dot*| = {diff:.2e}')
     assert diff < 1e-5
     for i, p in enumerate(probs):
         assert constraint_violation(p, res.X[i]) < 1e-5
+
+
+# ---------------------------------------------------------------------------------------------
+# one implementation for the roller (module graph, isoperimetric) case: ownership, barrier rows
+
+def _tight_octahedron(seed=2):
+    """The octahedron slightly perturbed (generic: simple eigenvalues) with limits tightened so
+    that length, collision, angle and rigidity rows are all active."""
+    from dataclasses import replace
+    r = robot('octahedron')
+    rng = np.random.default_rng(seed)
+    x = r.x0 + 0.03 * rng.standard_normal(r.x0.shape)
+    x[list(r.support)] = r.x0[list(r.support)]
+    from truss_kinematics.constraints import constraints
+    from truss_kinematics.rigidity import rigidity_index
+    L = edge_lengths(x, r.edges)
+    cs = constraints(r, x, jacobian=False, include=('collision', 'angle'))
+    lim = replace(r.limits, length_max=float(L.max()) + 0.03,
+                  angle_min_deg=float(cs.value[cs.kind == 'angle'].min()) - 1.0,
+                  collision_distance=float(cs.value[cs.kind == 'collision'].min()) - 0.02,
+                  rigidity_index_min=rigidity_index(x, r.edges) - 0.003)
+    return replace(r, limits=lim), x
+
+
+def test_every_shared_row_has_exactly_one_holder():
+    r, x = _tight_octahedron()
+    g = module_graph(r)
+    spec = ctl.control_spec(r, feet='pinned')
+    probs = ctl.control_problems(spec, g, x, r.support)
+    count = {}
+    for p in probs:
+        for lab in p.labels:
+            count[lab] = count.get(lab, 0) + 1
+    kinds = {lab.split('[')[0] for lab in count}
+    for kind in ('foot', 'tube_length', 'length_max', 'collision', 'angle', 'rigidity'):
+        assert kind in kinds, (kind, sorted(kinds))
+    assert all(c == 1 for c in count.values()), {k: c for k, c in count.items() if c != 1}
+    owners = ctl.row_owners(g)
+    # the rule: tube rows at the passive module, vertex rows at the lowest-id module there
+    assert list(owners.tube) == list(r.passive_modules)
+    for v in range(r.n):
+        assert owners.vertex[v] == min(r.modules_at_vertex(v))
+    for i, p in enumerate(probs):
+        for lab in p.labels:
+            if lab.startswith('tube_length'):
+                assert r.modules[i].passive
+            if lab == 'rigidity':
+                assert i == 0
+
+
+@pytest.mark.parametrize('vertex,velocity', [(4, (0.0, 0.5, 0.0)), (3, (0.5, -0.25, 0.0))])
+def test_module_graph_barrier_rows_match_centralised(vertex, velocity):
+    """Roller case: module agents with tube rows, pinned feet and active length / collision /
+    angle / rigidity rows (each held by one module) converge to the centralised QP built from
+    the global matrices; every agent's copy meets every barrier row."""
+    r, x = _tight_octahedron()
+    g = module_graph(r)
+    spec = ctl.control_spec(r, feet='pinned', gamma=2.0, eps=1e-6, buffer_angle=1.0, w_edge=0.01,
+                            buffer_rigidity=1e-3, margin_angle=8.0, margin_rigidity=0.008)
+    # a reference pushing one vertex into the limits (tracking cost at the modules there)
+    ref = _ref(r, vertex, np.asarray(velocity))
+    probs = ctl.control_problems(spec, g, x, r.support, x_dot_ref=ref)
+    x_star = solve_control(r, x, r.support, spec=spec, x_dot_ref=ref)
+    x_free = solve_control(r, x, r.support, spec=replace_spec(spec, inequalities=False),
+                           x_dot_ref=ref)
+    G = np.vstack([p.G for p in probs])
+    h = np.concatenate([p.h for p in probs])
+    assert np.max(G @ x_free - h) > 1e-3                 # the barrier rows change the motion
+    assert np.max(np.abs(solve_quadratic(probs) - x_star)) < 1e-7   # split sums to the whole
+    res = Harness(probs, g, AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=3000)).run()
+    diff = np.max(np.abs(res.X - x_star))
+    print(f'module graph, barrier rows: max |x_dot_i - x_dot*| = {diff:.2e}')
+    assert diff < 1e-5
+    assert np.max(G @ res.X.T - h[:, None]) < 1e-5
+    assert np.max(np.abs(tube_length_rows(r, x) @ res.X.T)) < 1e-6
+
+
+def replace_spec(spec, **kw):
+    from dataclasses import replace
+    return replace(spec, **kw)
+
+
+def test_rigidity_and_angle_rows_match_finite_differences():
+    """The barrier rows' gradients: rigidity index (eq. 2.17) and angle cosine (eq. 2.14) rows
+    against central finite differences of the constraint functions at a generic shape."""
+    from truss_kinematics.rigidity import rigidity_index
+    r, x = _tight_octahedron(seed=4)
+    spec = ctl.control_spec(r, feet='pinned')
+    rows = ctl.barrier_rows(spec, x, r.support)
+    by = {lab: (row, hv) for kind, where, row, hv, lab in rows}
+    assert 'rigidity' in by and any(l.startswith('angle') for l in by)
+    h = 1e-6
+    E = np.eye(x.size)
+
+    def fd(fun):
+        return np.array([(fun((x.reshape(-1) + h * e).reshape(x.shape))
+                          - fun((x.reshape(-1) - h * e).reshape(x.shape))) / (2 * h) for e in E])
+    # g = rho_min - rho
+    np.testing.assert_allclose(by['rigidity'][0], fd(lambda z: -rigidity_index(z, r.edges)),
+                               atol=1e-6)
+    n_angle = 0
+    for kind, where, row, hv, lab in rows:
+        if kind != 'angle':
+            continue
+        i, j, k = where
+
+        def cos_t(z, i=i, j=j, k=k):
+            u, w = z[j] - z[i], z[k] - z[i]
+            return u @ w / np.linalg.norm(u) / np.linalg.norm(w)
+        np.testing.assert_allclose(row, fd(cos_t), atol=1e-7)
+        n_angle += 1
+    assert n_angle > 0
+
+
+def test_barrier_keeps_true_state_inside_within_one_period():
+    """With gamma T <= 1 the agreed x_dot cannot carry the shape over the angle or rigidity limit
+    in one control period T, even when a command pushes straight at the limit: the true constraint
+    values after the step (exact kinematics x + T x_dot) stay above the limits."""
+    from truss_kinematics.constraints import constraints
+    r, x = _tight_octahedron(seed=4)
+    g = module_graph(r)
+    T = 0.1
+    spec = ctl.control_spec(r, feet='pinned', gamma=2.0, eps=1e-6, buffer_angle=2.0, w_edge=0.01,
+                            buffer_rigidity=2e-3, margin_angle=8.0, margin_rigidity=0.008)
+    assert spec.gamma * T <= 1.0
+    free = replace_spec(spec, inequalities=False)
+
+    def margins(z):
+        cs = constraints(r, z, jacobian=False, ground=False, include=('angle', 'rigidity'))
+        return {k: float(np.min(cs.value[cs.kind == k] - cs.limit[cs.kind == k]))
+                for k in ('angle', 'rigidity')}
+    worst, crossed = {}, set()
+    for vertex in (3, 4, 5):
+        for direction in np.eye(3)[:2]:
+            for sign in (1.0, -1.0):
+                ref = _ref(r, vertex, 1.0 * sign * direction)       # 1 m/s: 0.1 m per period
+                x_dot = solve_control(r, x, r.support, [], spec=spec, x_dot_ref=ref)
+                x_free = solve_control(r, x, r.support, [], spec=free, x_dot_ref=ref)
+                after = margins(x + T * x_dot.reshape(x.shape))
+                after_free = margins(x + T * x_free.reshape(x.shape))
+                for kind in ('angle', 'rigidity'):
+                    worst[kind] = min(worst.get(kind, np.inf), after[kind])
+                    if after_free[kind] < 0.0:
+                        crossed.add(kind)
+                    assert after[kind] > 0.0, (kind, vertex, sign, after)
+    print('smallest margins after one period:', worst, 'crossed without barrier:', crossed)
+    assert crossed == {'angle', 'rigidity'}      # the pushes are real
+
+
+def _ref(r, vertex, v):
+    ref = np.zeros(r.n * r.dim)
+    ref[vertex * r.dim:(vertex + 1) * r.dim] = v
+    return ref

@@ -119,9 +119,11 @@ def test_barrier_row_near_length_limit_is_respected():
     lim = replace(robot.limits, length_max=float(L[8]) + 0.05)
     robot2 = replace(robot, limits=lim)
     cs = ControlSettings(gamma=2.0)
-    prob = control_problem(robot2, 4, robot2.x0, False, (), settings=cs)   # module 4: edges 8 (3-4), 6
-    held = [l for l in prob.labels if l.startswith('length_max')]
-    assert held, prob.labels
+    # one holder: the lowest-id module sensing edge 8 (the module at its first stop)
+    sensing = [i for i in range(robot2.n_modules) if 8 in robot2.module_edge_ids(i)]
+    holders = [i for i in range(robot2.n_modules)
+               if 'length_max[8]' in control_problem(robot2, i, robot2.x0, False, (), settings=cs).labels]
+    assert len(sensing) == 2 and holders == [min(sensing)], (sensing, holders)
     s = AgentSettings(est_iterations=0, ctrl_iterations=1, ctrl=P, control=cs)
     agents = [ModuleAgent(robot2, i, s) for i in range(robot2.n_modules)]
     v = np.array([0.0, 0.1])       # vertex 4 straight up: lengthens edges 3-4 and 5-4
@@ -158,18 +160,26 @@ def test_network_cycles_warm_start_agree_and_track():
     assert dis[0] > 1e-3          # the transient is real: cold start of a new command
 
 
-def test_lean_agent_step_equals_admm_node_agent_step():
-    """The lean control-loop step is the same iteration as admm_node.consensus.Agent.step."""
+def test_fast_step_equals_checked_step():
+    """The control loop's Agent.fast_step is the same iteration as Agent.step (with and without
+    an active barrier row, i.e. closed form and OSQP local step)."""
+    from dataclasses import replace
     from admm_node.consensus import Agent
-    from roller_node.agent import LeanAgent
     robot = load_robot('octahedron')
     rng = np.random.default_rng(5)
-    prob = control_problem(robot, 3, robot.x0, False, [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))])
-    a, b = Agent(prob, 3, P), LeanAgent(prob, 3, P)
-    for _ in range(20):
-        X = rng.standard_normal((3, prob.nv))
-        a.step(X)
-        b.step(X)
-        np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(b.p, a.p, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(b.r, a.r, rtol=1e-12, atol=1e-14)
+    cmd = [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))]
+    prob = control_problem(robot, 3, robot.x0, False, cmd)
+    tight = replace(robot, limits=replace(robot.limits, length_max=1.2))    # edges 1.13 m: active
+    prob_qp = control_problem(tight, 0, tight.x0, True, ())
+    assert not prob.has_inequalities and prob_qp.has_inequalities
+    for pr in (prob, prob_qp):
+        d = len(robot.module_neighbours(3))
+        a, b = Agent(pr, d, P), Agent(pr, d, P)
+        assert a.has_qp == pr.has_inequalities
+        for _ in range(20):
+            X = rng.standard_normal((d, pr.nv))
+            a.step(X)
+            b.fast_step(X)
+            np.testing.assert_allclose(b.x, a.x, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(b.p, a.p, rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(b.r, a.r, rtol=1e-12, atol=1e-14)

@@ -108,43 +108,69 @@ def solve_distance(problems: Sequence[DistanceProblem], x0: np.ndarray,
 
 
 def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequence = (),
-                  cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.ndarray] = None,
-                  inequalities: bool = True, inequality_margin: float = 0.05,
-                  inequality_gain: float = 1.0, ground_margin: float = 0.02,
-                  collision_distance: Optional[float] = None,
-                  angle_min_deg: Optional[float] = None,
-                  angle_margin_deg: float = 5.0, feet: str = 'minimal') -> np.ndarray:
-    """Centralised control problem (4.28)-(4.29) built from the *global* matrices of
+                  spec=None, x_dot_ref: Optional[np.ndarray] = None,
+                  contacts: Optional[Sequence[bool]] = None, **spec_kwargs) -> np.ndarray:
+    """Centralised control problem (4.28)-(4.30) built from the *global* matrices of
     :mod:`truss_kinematics` (independent of the per-agent split of :mod:`admm_node.control`).
 
-    ``min ||R x_dot||^2`` (4.23) or ``min ||x_dot + k R^T (L - L_nom)||^2`` (4.25) subject to
-    ``C x_dot = 0`` (4.26), the commands (4.27), the tube-length rows of an isoperimetric robot and
-    the active length/ground/collision/angle inequalities (same activation rules as
-    :mod:`admm_node.control`, global rows from :func:`truss_kinematics.constraints.constraints`).
-    ``collision_distance`` / ``angle_min_deg`` default to the robot's limits; ``feet`` is
-    ``'minimal'`` (sec. 2.4.3) or ``'pinned'`` (all foot coordinates). Returns ``x_dot``,
-    shape (n*dim,).
+    Cost ``w_edge ||R x_dot||^2`` (4.23; cost 'rate') + ``w_track ||x_dot - x_dot_ref||^2`` over
+    the tracked vertices (cost 'nominal': ``x_dot_ref = -k R^T (L - L_nom)``, eq. 4.25) +
+    ``eps ||x_dot||^2``, subject to ``C x_dot = 0`` (4.26; ``contact_matrix``), the commands
+    (4.27), the tube-length rows ``T x_dot = 0`` of an isoperimetric robot and the barrier rows
+    ``J_g x_dot <= max(-gamma (g + b), 0)`` of every feasibility constraint within its margin
+    (global rows from :func:`truss_kinematics.constraints.constraints`, same activation rule as
+    :func:`admm_node.control.barrier_rows`).
+
+    Parameters
+    ----------
+    spec : admm_node.control.ControlSpec, optional
+        Settings; default ``control_spec(robot, **spec_kwargs)``.
+    x_dot_ref : ndarray, shape (n*dim,), optional
+        Tracking reference (cost 'rate': adds the tracking term).
+    contacts : sequence of bool, shape (n,), optional
+        Which vertices are feet (default: ``support``).
+
+    Returns
+    -------
+    ndarray, shape (n*dim,)
     """
+    from dataclasses import replace as _replace
+
+    from truss_kinematics.constraints import constraints
     from truss_kinematics.isoperimetric import tube_length_rows
     from truss_kinematics.mass import mass_matrix
     from truss_kinematics.rigidity import contact_matrix, edge_lengths, rigidity_matrix
 
-    from .control import ComVelocity, HoldCommand, NodeVelocity
+    from .control import ComVelocity, HoldCommand, NodeVelocity, control_spec
+    if spec is None:
+        spec = control_spec(robot, **spec_kwargs)
     n, dim = robot.n, robot.dim
     nv = n * dim
     x = np.asarray(x, dtype=float).reshape(n, dim)
     R = rigidity_matrix(x, robot.edges)
     L = edge_lengths(x, robot.edges)
-    if cost == 'rate':
-        H, g = 2.0 * R.T @ R, np.zeros(nv)
-    elif cost == 'nominal':
-        L_nom = edge_lengths(robot.x0, robot.edges) if L_nom is None else np.asarray(L_nom)
-        ref = -k * R.T @ (L - L_nom)
-        H, g = 2.0 * np.eye(nv), -2.0 * ref
-    else:
-        raise AdmmError(f'unknown cost {cost!r}')
-    A_rows = [contact_matrix(list(support), n, dim, minimal=feet != 'pinned', x=x)]
-    b_rows = [np.zeros(A_rows[0].shape[0])]
+    feet = [int(v) for v in support] if contacts is None else \
+        [v for v in range(n) if contacts[v]]
+    pinned = spec.feet == 'pinned'
+    H, g = np.zeros((nv, nv)), np.zeros(nv)
+    if spec.cost == 'rate':
+        H += 2.0 * spec.w_edge * R.T @ R
+    ref = x_dot_ref
+    if ref is None and spec.cost == 'nominal':
+        ref = -spec.k * R.T @ (L - spec.L_nom)
+    if ref is not None:
+        w = np.ones(nv)
+        if pinned:
+            for v in feet:
+                w[v * dim:(v + 1) * dim] = 0.0
+        H += 2.0 * spec.w_track * np.diag(w)
+        g += -2.0 * spec.w_track * w * np.asarray(ref, dtype=float).reshape(nv)
+    H += 2.0 * spec.eps * np.eye(nv)
+    A_rows, b_rows = [], []
+    if feet:
+        C = contact_matrix(feet, n, dim, minimal=not pinned, x=x)
+        A_rows.append(C)
+        b_rows.append(np.zeros(C.shape[0]))
     for cmd in commands:
         if isinstance(cmd, NodeVelocity):
             row = np.zeros((dim, nv))
@@ -163,46 +189,45 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
         T = tube_length_rows(robot, x)
         A_rows.append(T)
         b_rows.append(np.zeros(T.shape[0]))
-    A = np.vstack(A_rows)
-    b = np.concatenate(b_rows)
+    A = np.vstack(A_rows) if A_rows else np.zeros((0, nv))
+    b = np.concatenate(b_rows) if b_rows else np.zeros(0)
     G_rows, h_rows = [], []
-    if inequalities:
-        lim = robot.limits
-        for e in range(robot.m):
-            if L[e] > lim.length_max - inequality_margin:
-                G_rows.append(R[e])
-                h_rows.append(inequality_gain * (lim.length_max - L[e]))
-            if L[e] < lim.length_min + inequality_margin:
-                G_rows.append(-R[e])
-                h_rows.append(inequality_gain * (L[e] - lim.length_min))
-        up = dim - 1
-        for v in range(n):
-            if v not in set(int(s) for s in support) and x[v, up] < ground_margin:
-                row = np.zeros(nv)
-                row[v * dim + up] = -1.0
-                G_rows.append(row)
-                h_rows.append(inequality_gain * x[v, up])
-        if collision_distance is None:
-            collision_distance = lim.collision_distance
-        if angle_min_deg is None:
-            angle_min_deg = lim.angle_min_deg
-        from truss_kinematics.constraints import constraints
-        inc = tuple(k for k, on in (('collision', collision_distance > 0),
-                                    ('angle', angle_min_deg > 0)) if on)
-        if inc:
-            from dataclasses import replace
-            cs = constraints(replace(robot, limits=replace(
-                lim, collision_distance=max(collision_distance, 1e-9),
-                angle_min_deg=max(angle_min_deg, 1e-9))), x, rigidity=False, ground=False,
-                include=inc)
-            for r in range(len(cs)):
-                if cs.kind[r] == 'collision':
-                    active = cs.value[r] < collision_distance + inequality_margin
-                else:
-                    active = cs.value[r] < angle_min_deg + angle_margin_deg
-                if active:
-                    G_rows.append(cs.J[r])
-                    h_rows.append(-inequality_gain * cs.g[r])
+    if spec.inequalities:
+        lim = _replace(robot.limits, length_min=spec.length_min, length_max=spec.length_max,
+                       collision_distance=max(spec.collision_distance, 1e-9),
+                       angle_min_deg=max(spec.angle_min_deg, 1e-9),
+                       rigidity_index_min=spec.rigidity_index_min)
+        inc = ['length_min', 'length_max']
+        inc += ['collision'] if spec.collision_distance > 0 else []
+        inc += ['angle'] if spec.angle_min_deg > 0 else []
+        inc += ['rigidity'] if spec.rigidity_index_min > 0 else []
+        cs = constraints(_replace(robot, limits=lim), x, rigidity=spec.rigidity_index_min > 0,
+                         ground=False, include=tuple(inc))
+        th = np.radians(spec.angle_min_deg)
+        for r in range(len(cs)):
+            k, val, lm = str(cs.kind[r]), float(cs.value[r]), float(cs.limit[r])
+            if k == 'length_min':
+                dist, mg, buf = val - lm, spec.margin_length, 2 * val * spec.buffer_length
+            elif k == 'length_max':
+                dist, mg, buf = lm - val, spec.margin_length, 2 * val * spec.buffer_length
+            elif k == 'collision':
+                dist, mg, buf = val - lm, spec.margin_collision, spec.buffer_collision
+            elif k == 'angle':
+                dist, mg = val - lm, spec.margin_angle
+                buf = np.cos(th) - np.cos(th + np.radians(spec.buffer_angle))
+            else:
+                dist, mg, buf = val - lm, spec.margin_rigidity, spec.buffer_rigidity
+            if dist < mg and np.all(np.isfinite(cs.J[r])) and np.any(cs.J[r] != 0):
+                G_rows.append(cs.J[r])
+                h_rows.append(max(-spec.gamma * (cs.g[r] + buf), 0.0))
+        if spec.ground:
+            up = dim - 1
+            for v in range(n):
+                if v not in set(feet) and x[v, up] < spec.margin_ground:
+                    row = np.zeros(nv)
+                    row[v * dim + up] = -1.0
+                    G_rows.append(row)
+                    h_rows.append(max(-spec.gamma * (spec.buffer_ground - x[v, up]), 0.0))
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
     return solve_qp(H, g, A, b, G, h)

@@ -45,7 +45,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 __all__ = [
-    'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'local_step_matrix',
+    'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'QpStep', 'local_step_matrix',
     'local_rhs_constant', 'constraint_violation', 'AdmmError',
 ]
 
@@ -208,8 +208,13 @@ def local_rhs_constant(problem: LocalProblem, params: AdmmParams) -> np.ndarray:
     return -2.0 * problem.D.T @ problem.f + 2.0 * params.alpha_r * problem.A.T @ problem.b
 
 
-class _QpStep:
-    """OSQP solve of ``min 1/2 x^T M x - rhs^T x  s.t.  G x <= h`` (set up once, warm-started)."""
+class QpStep:
+    """OSQP solve of ``min 1/2 x^T M x - rhs^T x  s.t.  G x <= h`` (set up once, warm-started).
+
+    The inequality-constrained local step of eq. 4.17 (beyond the dissertation): ``M`` is the
+    local step matrix, ``rhs`` the right-hand side of the closed form. ``eps`` / ``max_iter`` are
+    OSQP's absolute and relative tolerance and iteration cap.
+    """
 
     def __init__(self, M: np.ndarray, G: np.ndarray, h: np.ndarray,
                  eps: float = 1e-9, max_iter: int = 20000) -> None:
@@ -232,6 +237,8 @@ class _QpStep:
         if res.x is None or not np.all(np.isfinite(res.x)):
             raise AdmmError(f'local QP step failed: {res.info.status}')
         return np.asarray(res.x, dtype=float)
+
+
 
 
 @dataclass
@@ -265,8 +272,15 @@ class Agent:
 
     Notes
     -----
-    Warm start: :meth:`set_problem` swaps in the next cycle's problem and keeps ``x``, ``p`` and
-    (when the number of equality rows is unchanged) ``r``; :meth:`reset` starts cold.
+    Public API of a control loop (used by roller_node and the vertex node):
+
+    - warm start: :meth:`warm_start` / :meth:`set_problem` swap in the next cycle's problem and
+      keep ``x``, ``p`` and (when the number of equality rows is unchanged) ``r``; :meth:`reset`
+      starts cold; ``x`` may be assigned (e.g. a prediction of the next estimate);
+    - :meth:`step`: one checked iteration with residuals; :meth:`fast_step`: the same iteration
+      without input checks and residuals (the caller validated its inputs at the boundary);
+    - :meth:`local_step`: the local minimisation of eq. 4.17 alone (closed form, OSQP QP step
+      when :attr:`has_qp`, or the custom ``local_solver``).
     """
 
     def __init__(self, problem: LocalProblem, degree: int, params: AdmmParams,
@@ -298,10 +312,26 @@ class Agent:
         self._M = M
         self._M_inv = np.linalg.inv(M)       # once per problem (M is SPD: 2 alpha_p d I > 0)
         self._c = local_rhs_constant(problem, self.params)
-        self._qp = (_QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
-                            max_iter=self.params.qp_max_iter)
+        self._qp = (QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
+                           max_iter=self.params.qp_max_iter)
                     if problem.has_inequalities else None)
         self.iteration = 0
+
+    def warm_start(self, problem: LocalProblem, x: Optional[np.ndarray] = None) -> None:
+        """Install the next cycle's problem keeping the multipliers (and ``x``, unless given)."""
+        self.set_problem(problem)
+        if x is not None:
+            self.x = np.array(x, dtype=float).reshape(problem.nv)
+
+    @property
+    def has_qp(self) -> bool:
+        """True when the local step is an OSQP QP (the problem has inequality rows)."""
+        return self._qp is not None
+
+    @property
+    def qp_status(self) -> str:
+        """OSQP status of the last QP local step ('' before the first one or without a QP)."""
+        return self._qp.last_status if self._qp is not None else ''
 
     @property
     def M(self) -> np.ndarray:
@@ -348,17 +378,46 @@ class Agent:
             self.r = self.r + a_r * (self.problem.A @ x_old - self.problem.b)      # (4.16)
         rhs = (self._c - self.p - self.problem.A.T @ self.r
                + a_p * (d * x_old + nbr_sum))                                      # (4.17)
-        if self.local_solver is not None:
-            x_new = self.local_solver(self, x_old, rhs)
-        elif self._qp is not None:
-            x_new = self._qp.solve(rhs)
-        else:
-            x_new = self._M_inv @ rhs
+        x_new = self.local_step(rhs, x_old)
         self.x = x_new
         self.iteration += 1
         dual = float(a_p * d * np.linalg.norm(x_new - x_old))
         cons = constraint_violation(self.problem, x_new)
         return StepResult(primal, dual, cons, self.params.converged(primal, dual, cons))
+
+    def local_step(self, rhs: np.ndarray, x_start: Optional[np.ndarray] = None) -> np.ndarray:
+        """``argmin_x 1/2 x^T M_i x - rhs^T x`` [s.t. ``G_i x <= h_i``]: the local step of 4.17.
+
+        Closed form ``M_i^{-1} rhs`` (cached inverse), the OSQP QP step when the problem has
+        inequality rows, or ``local_solver(agent, x_start, rhs)`` when one was given.
+        ``rhs`` has shape (nv,); returns shape (nv,).
+        """
+        if self.local_solver is not None:
+            return self.local_solver(self, self.x if x_start is None else x_start, rhs)
+        if self._qp is not None:
+            return self._qp.solve(rhs)
+        return self._M_inv @ rhs
+
+    def fast_step(self, x_neighbours: np.ndarray) -> np.ndarray:
+        """:meth:`step` without input checks and residuals; returns the new ``x`` (a view).
+
+        The same iteration (4.15)-(4.17) bit for bit; for control loops that validate their
+        inputs at the message boundary and measure agreement themselves (about 20 us instead of
+        0.7 ms per step for the octahedron when no QP is needed).
+        """
+        a_p, a_r, d = self.params.alpha_p, self.params.alpha_r, self.degree
+        x_old = self.x
+        nbr_sum = x_neighbours.sum(axis=0)
+        self.p = self.p + a_p * (d * x_old - nbr_sum)                              # (4.15)
+        if self.r.size:
+            A = self.problem.A
+            self.r = self.r + a_r * (A @ x_old - self.problem.b)                   # (4.16)
+            rhs = self._c - self.p - A.T @ self.r + a_p * (d * x_old + nbr_sum)    # (4.17)
+        else:
+            rhs = self._c - self.p + a_p * (d * x_old + nbr_sum)
+        self.x = self.local_step(rhs, x_old)
+        self.iteration += 1
+        return self.x
 
     def local_objective(self, x: np.ndarray, x_prev: np.ndarray, nbr_sum: np.ndarray) -> float:
         """The objective of eq. 4.17 at ``x`` with the current multipliers (for tests)."""

@@ -1,31 +1,52 @@
 """Distributed motion agreement on node velocities x_dot (dissertation sec. 4.5, eqs. 4.23-4.30).
 
-After estimation every agent holds the same shape estimate ``x_hat``; the control phase agrees on
-one global ``x_dot`` (stacked node velocities, row-major ``n*dim``). Each agent holds:
+One implementation for both agent kinds (vertex agents of a linear-actuator truss, roller-module
+agents of an isoperimetric robot; :mod:`admm_node.graphs`). After estimation every agent holds a
+shape estimate ``x_hat`` (each its own copy, so copies differ slightly); the control phase agrees
+on one global ``x_dot`` (stacked node velocities, row-major ``n*dim``). Summed over the agents the
+local problems give the centralised problem (4.28)-(4.30)::
 
-- its share of the cost (the per-agent split sums exactly to the centralised cost):
+    min   w_edge ||R x_dot||^2                                    ('rate', eq. 4.23)
+          + w_track ||x_dot - x_dot_ref||^2_S                       (tracking; 'nominal': eq. 4.25)
+          + eps ||x_dot||^2                                         (strict convexity)
+    s.t.  C x_dot = 0                          feet (4.26)
+          A_cmd x_dot = b_cmd                  node / centre-of-mass / hold commands (4.27, 4.29)
+          T_t x_dot = 0                        isoperimetric: tube t keeps its length (DESIGN.md)
+          J_g x_dot <= max(-gamma (g + b), 0)  feasibility rows near their limit (barrier)
 
-  * ``'rate'`` (eq. 4.23): ``||R x_dot||^2``; agent holds the rows of the edges it senses, each
-    weighted ``1/(number of agents sensing that edge)``;
-  * ``'nominal'`` (eq. 4.25): ``||x_dot - x_dot_ref||^2`` with
-    ``x_dot_ref = -k R^T (L - L_nom)`` (moves *against* the gradient of ``|L - L_nom|^2``,
-    DESIGN.md); agent holds the block of the vertex it sits at, weighted
-    ``1/(agents at that vertex)``;
+Ownership rule (every row that depends on the shape is held by exactly ONE agent)
+-------------------------------------------------------------------------------
+Copies of one row built by several agents from slightly different estimates are contradicting
+equalities (their multipliers, eq. 4.16, wind up without bound: roller_node measured a 0.07 m/s
+drift) or slightly different inequalities, so each shared row has one holder:
 
-- equalities ``A_i x_dot = b_i`` (4.27, 4.29), only where the agent knows them:
+* **edge rows** (length limits of edge ``e``, eq. 2.11; collision pairs ``(e, e')``, eq. 2.12,
+  by their first edge): the lowest-id agent that senses ``e``. Vertex agents: ``min(i, j)`` of
+  edge ``(i, j)``; module agents: the module at the edge's first stop (stop k of tube edge k; the
+  passive module for the closing edge);
+* **vertex rows** (feet, eq. 4.26; angles at the vertex, eq. 2.14; ground): the lowest-id agent
+  sitting at the vertex (feet and ground use *its* contact flag);
+* **tube row** ``T_t``: the lowest-id module of tube ``t`` = stop 0 = the passive module;
+* **global rows** (worst-case rigidity index, eq. 2.17): agent 0;
+* **command rows**: only the agent that received the command (sec. 4.5).
 
-  * feet ``C x_dot = 0`` (4.26): the contact coordinates of its own vertex when it is in contact;
-  * a node-velocity command ``[0 .. I .. 0] x_dot = v`` or a centre-of-mass command
-    ``M_mass x_dot = v`` (mass matrix, eq. 2.21): only the agent that received it;
-  * isoperimetric robots: per tube, ``sum_{k in tube} R_k x_dot = 0`` (tube length invariant),
-    held by the modules of that tube;
+Cost rows are split, not owned (any split sums to the same centralised cost): edge ``e``'s
+``||R_e x_dot||^2`` with weight ``w_edge / (agents sensing e)``, vertex ``v``'s tracking term with
+``w_track / (agents at v)``, ``eps`` with ``1/N``. The tracking term is left out at a pinned foot
+in contact (its velocity is fixed by the foot rows anyway).
 
-- active inequalities ``G_i x_dot <= h_i`` (solved by the OSQP local step), for its own edges and
-  vertex: collision (eq. 2.12, pairs whose first edge it senses) and angle (eq. 2.14, angles at
-  its vertex) rows as velocity dampers ``J x_dot <= -gain g(x)`` (:func:`active_pair_rows`),
-  length limits ``R_k x_dot <= gain (L_max - L_k)`` when ``L_k > L_max - margin`` (and the
-  mirror image at ``L_min``), ground ``-z_dot_v <= gain z_v`` when a non-foot vertex is within
-  ``ground_margin`` of the ground (vertical axis: z in 3D, y in 2D).
+Barrier rows (active inequalities, solved by the OSQP local step of :mod:`admm_node.consensus`)
+-----------------------------------------------------------------------------------------------
+Every feasibility constraint ``g(x) <= 0`` of :func:`truss_kinematics.constraints.constraints`
+(lengths ``L^2`` form, segment distance, angle cosine, rigidity index, and the ground ``-z``)
+whose physical distance to its limit at ``x_hat`` is below ``margin_<kind>`` becomes the
+linearised control-barrier row ``J_g x_dot <= max(-gamma (g + b), 0)``: the level ``b`` inside
+the limit (``buffer_<kind>`` in physical units, converted to ``g``'s units) is approached no faster
+than exponentially with rate ``gamma`` and not crossed to first order; the bound is never negative,
+so ``x_dot = 0`` satisfies every row and the rows can never make a local problem infeasible. With
+``gamma * T <= 1`` (``T`` the control period) one period of the agreed ``x_dot`` moves ``g`` at most
+to the buffered level, to first order; the buffers cover the estimation error and the second
+order. Rows with a non-finite or zero gradient (degenerate estimates) are dropped.
 
 The agreed ``x_dot`` is turned into each agent's own command: a LAR vertex commands
 ``L_dot_k = R_k x_dot`` of the edges it owns (``edges[k][0]``); a roller module takes its entry of
@@ -33,15 +54,19 @@ the least-squares solution of ``B_a^T s_dot = R x_dot`` (eq. 3.14).
 
 Notation
 --------
-x_hat       (n, dim) agreed shape estimate;  x_dot (n*dim,) node velocities
+x_hat       (n, dim) shape estimate;  x_dot (n*dim,) node velocities
 R           (m, n*dim) scaled rigidity matrix at x_hat (eq. 2.3)
 L, L_nom    (m,) current and nominal edge lengths
 k           gain of eq. 4.25 [1/s]
 M_mass      (dim, n*dim) mass matrix (eq. 2.21)
+T_t         (n*dim,) tube-length row ``sum_{e in tube t} R_e``
+g, J_g      feasibility constraints and their Jacobian (truss_kinematics.constraints, sec. 2.5)
+gamma, b    barrier rate [1/s] and buffer (in the units of g)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import functools
+from dataclasses import dataclass
 from typing import Iterable, Optional, Sequence
 
 import numpy as np
@@ -52,11 +77,15 @@ from .graphs import AgentGraph
 __all__ = [
     'CONTROL_PARAMS', 'NodeVelocity', 'ComVelocity', 'HoldCommand', 'ControlSpec',
     'control_spec', 'x_dot_reference', 'agent_feet', 'agent_control_problem',
-    'control_problems', 'active_pair_rows', 'actuator_rates', 'module_rates', 'module_rate', 'rigidity_rows',
+    'control_problems', 'barrier_rows', 'row_owners', 'actuator_rates', 'module_rates',
+    'module_rate', 'rigidity_rows', 'BARRIER_KINDS',
 ]
 
 #: Hyperparameters tuned on the fig. 4.5 truss and the octahedron module graph.
 CONTROL_PARAMS = AdmmParams(alpha_p=0.25, alpha_r=10.0, iterations=300)
+
+#: Feasibility kinds that become barrier rows (truss_kinematics.constraints.KINDS without 'move').
+BARRIER_KINDS = ('length_min', 'length_max', 'collision', 'angle', 'rigidity', 'ground')
 
 
 # ---------------------------------------------------------------------------------------------
@@ -99,23 +128,28 @@ class ControlSpec:
     L_nom : ndarray, shape (m,)
         Nominal edge lengths of eq. 4.24/4.25 [m].
     cost : str
-        ``'rate'`` (eq. 4.23) or ``'nominal'`` (eq. 4.25).
+        ``'rate'`` (eq. 4.23, plus tracking when a reference is passed) or ``'nominal'``
+        (eq. 4.25: tracking of ``x_dot_ref = -k R^T (L - L_nom)``).
     k : float
         Gain of eq. 4.25 [1/s].
-    length_min, length_max : float
-        Edge length limits [m]; ``inequality_margin`` [m] and ``inequality_gain`` [1/s] make
-        them active (see module docstring). ``inequalities=False`` disables all inequalities.
-    ground_margin : float
-        Height [m] below which a non-foot vertex gets the ground inequality.
-    collision_distance : float
-        ``d_min`` of eq. 2.12 [m] (0 disables); a pair of non-adjacent edges closer than
-        ``d_min + inequality_margin`` gets ``J_d x_dot >= -gain (d - d_min)``.
+    w_edge, w_track, eps : float
+        Weights of ``||R x_dot||^2`` ('rate' only), of the tracking term and of ``||x_dot||^2``.
+    length_min, length_max, collision_distance, angle_min_deg, rigidity_index_min : float
+        Limits of eqs. 2.11, 2.12, 2.14, 2.17 [m, m, deg, 1]; 0 (inf for length_max) disables
+        collision / angle / rigidity.
+    inequalities : bool
+        False disables every barrier row.
+    ground : bool
+        Ground rows ``z_v >= 0`` on the vertical axis (z in 3D, y in 2D) for non-foot vertices.
     feet : str
         ``'minimal'``: the minimal contact rows of sec. 2.4.3 (dissertation); ``'pinned'``: every
         coordinate of every foot (feet that do not slide, as truss_sim's default support mode).
-    angle_min_deg : float
-        ``theta_min`` of eq. 2.14 [deg] (0 disables); an angle below
-        ``theta_min + angle_margin_deg`` gets ``J_cos x_dot <= -gain (cos theta - cos theta_min)``.
+    gamma : float
+        Barrier rate [1/s].
+    margin_length, margin_collision, margin_angle, margin_rigidity, margin_ground : float
+        A row is active when its value is within this distance of its limit [m, m, deg, 1, m].
+    buffer_length, buffer_collision, buffer_angle, buffer_rigidity, buffer_ground : float
+        The barrier aims this far inside the limit (same units).
     """
 
     n: int
@@ -126,16 +160,28 @@ class ControlSpec:
     L_nom: Optional[np.ndarray] = None
     cost: str = 'rate'
     k: float = 1.0
+    w_edge: float = 1.0
+    w_track: float = 1.0
+    eps: float = 0.0
     length_min: float = 0.0
     length_max: float = np.inf
-    inequality_margin: float = 0.05
-    inequality_gain: float = 1.0
-    ground_margin: float = 0.02
-    inequalities: bool = True
     collision_distance: float = 0.0
     angle_min_deg: float = 0.0
-    angle_margin_deg: float = 5.0
+    rigidity_index_min: float = 0.0
+    inequalities: bool = True
+    ground: bool = True
     feet: str = 'minimal'
+    gamma: float = 1.0
+    margin_length: float = 0.05
+    margin_collision: float = 0.05
+    margin_angle: float = 5.0
+    margin_rigidity: float = 0.005
+    margin_ground: float = 0.02
+    buffer_length: float = 0.0
+    buffer_collision: float = 0.0
+    buffer_angle: float = 0.0
+    buffer_rigidity: float = 0.0
+    buffer_ground: float = 0.0
 
     def __post_init__(self) -> None:
         if self.cost not in ('rate', 'nominal'):
@@ -145,8 +191,15 @@ class ControlSpec:
             raise AdmmError("cost 'nominal' (eq. 4.25) needs L_nom")
         if self.feet not in ('minimal', 'pinned'):
             raise AdmmError(f"feet must be 'minimal' or 'pinned', got {self.feet!r}")
-        if not (np.isfinite(self.k) and self.k >= 0):
-            raise AdmmError(f'k must be finite and >= 0, got {self.k}')
+        for name in ('k', 'w_edge', 'w_track', 'eps', 'gamma'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise AdmmError(f'{name} must be finite and >= 0, got {v}')
+        for kind in ('length', 'collision', 'angle', 'rigidity', 'ground'):
+            for what in ('margin', 'buffer'):
+                v = getattr(self, f'{what}_{kind}')
+                if not (np.isfinite(v) and v >= 0):
+                    raise AdmmError(f'{what}_{kind} must be finite and >= 0, got {v}')
 
     @property
     def nv(self) -> int:
@@ -155,18 +208,26 @@ class ControlSpec:
 
 def control_spec(robot, cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.ndarray] = None,
                  inequalities: bool = True, **kwargs) -> ControlSpec:
-    """:class:`ControlSpec` of a robot; ``L_nom`` defaults to the lengths of ``robot.x0``."""
+    """:class:`ControlSpec` of a robot; ``L_nom`` defaults to the lengths of ``robot.x0``.
+
+    Limits default to the robot file's; ``ground`` defaults to True for 3D robots and 2D trusses
+    (vertical plane, fig. 4.5) and False for 2D isoperimetric robots (they lie on the floor plane,
+    sec. 3.5.1). Other keyword arguments are :class:`ControlSpec` fields.
+    """
     from truss_kinematics.rigidity import edge_lengths
     if L_nom is None:
         L_nom = edge_lengths(robot.x0, robot.edges)
-    kwargs.setdefault('length_min', float(robot.limits.length_min))
-    kwargs.setdefault('length_max', float(robot.limits.length_max))
-    kwargs.setdefault('collision_distance', float(robot.limits.collision_distance))
-    kwargs.setdefault('angle_min_deg', float(robot.limits.angle_min_deg))
+    lim = robot.limits
+    kwargs.setdefault('length_min', float(lim.length_min))
+    kwargs.setdefault('length_max', float(lim.length_max))
+    kwargs.setdefault('collision_distance', float(lim.collision_distance))
+    kwargs.setdefault('angle_min_deg', float(lim.angle_min_deg))
+    kwargs.setdefault('rigidity_index_min', float(lim.rigidity_index_min))
+    kwargs.setdefault('ground', robot.dim == 3 or not robot.is_isoperimetric)
     return ControlSpec(
         n=robot.n, dim=robot.dim, edges=np.asarray(robot.edges, dtype=int),
         mass=np.asarray(robot.mass, dtype=float),
-        tubes=tuple(tuple(t.edge_ids) for t in robot.tubes),
+        tubes=tuple(tuple(int(e) for e in t.edge_ids) for t in robot.tubes),
         L_nom=np.asarray(L_nom, dtype=float), cost=cost, k=float(k),
         inequalities=inequalities, **kwargs)
 
@@ -199,52 +260,173 @@ def x_dot_reference(spec: ControlSpec, x_hat: np.ndarray) -> np.ndarray:
     return -spec.k * R.T @ (L - spec.L_nom)
 
 
-def active_pair_rows(spec: ControlSpec, x_hat: np.ndarray):
-    """Active collision (eq. 2.12) and angle (eq. 2.14) rows at ``x_hat`` as velocity dampers.
+# ---------------------------------------------------------------------------------------------
+# who holds which shared row
 
-    Returns a list of ``(kind, where, J_row (n*dim,), h)`` with ``J_row x_dot <= h``:
-    ``g(x) <= 0`` of :func:`truss_kinematics.constraints.constraints` gives
-    ``dg/dt = J x_dot <= -gain g``. Collision rows: ``where = (k1, k2)`` edge pair; angle rows:
-    ``where = (i, j, k)`` with ``i`` the shared vertex.
+@dataclass(frozen=True)
+class RowOwners:
+    """The single holder of every shared row (module docstring, "Ownership rule").
+
+    Attributes
+    ----------
+    edge : ndarray of int, shape (m,)
+        Agent holding edge e's rows (-1: no agent senses e).
+    vertex : ndarray of int, shape (n,)
+        Agent holding vertex v's rows (-1: no agent at v).
+    tube : ndarray of int, shape (n_tubes,)
+        Agent holding tube t's length row.
+    global_ : int
+        Agent holding the global rows (rigidity index).
     """
+
+    edge: np.ndarray
+    vertex: np.ndarray
+    tube: np.ndarray
+    global_: int = 0
+
+
+@functools.lru_cache(maxsize=32)
+def _owners_cached(key, edges_of, vertex_of, tube_of, m, n):
+    edge = np.full(m, -1, dtype=int)
+    for a in range(len(edges_of) - 1, -1, -1):          # lowest id wins
+        for e in edges_of[a]:
+            edge[e] = a
+    vertex = np.full(n, -1, dtype=int)
+    for a in range(len(vertex_of) - 1, -1, -1):
+        vertex[vertex_of[a]] = a
+    nt = max(tube_of, default=-1) + 1
+    tube = np.full(nt, -1, dtype=int)
+    for a in range(len(tube_of) - 1, -1, -1):
+        if tube_of[a] >= 0:
+            tube[tube_of[a]] = a
+    for arr in (edge, vertex, tube):
+        arr.setflags(write=False)
+    return RowOwners(edge, vertex, tube, 0)
+
+
+def row_owners(graph: AgentGraph) -> RowOwners:
+    """:class:`RowOwners` of a graph (lowest agent id among the candidates; cached)."""
+    return _owners_cached(graph.kind, graph.edges_of, graph.vertex_of, graph.tube_of or (),
+                          len(graph.edges), graph.n)
+
+
+# ---------------------------------------------------------------------------------------------
+# barrier rows
+
+def _limits_namespace(spec: ControlSpec):
     from types import SimpleNamespace
 
-    from truss_kinematics.constraints import constraints
     from truss_kinematics.model import Limits
-    include = []
+    lim = Limits(length_min=spec.length_min, length_max=spec.length_max,
+                 collision_distance=max(spec.collision_distance, 1e-9),
+                 angle_min_deg=max(spec.angle_min_deg, 1e-9),
+                 rigidity_index_min=spec.rigidity_index_min)
+    return SimpleNamespace(edges=spec.edges, limits=lim)
+
+
+def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = (),
+                 contact_of=None):
+    """All active barrier rows at ``x_hat`` (global, before ownership), as a list of
+    ``(kind, where, J_row (n*dim,), h, label)`` with ``J_row x_dot <= h``.
+
+    ``g(x) <= 0`` from :func:`truss_kinematics.constraints.constraints` (lengths eq. 2.11 in
+    ``L^2`` form, collision eq. 2.12, angle eq. 2.14, rigidity index eq. 2.17) and the ground
+    ``-z_v <= 0`` on the vertical axis; a row is active when ``dist < margin`` (physical units)
+    and reads ``J_g x_dot <= max(-gamma (g + b), 0)`` (control barrier, sec. 4.5 / module
+    docstring) with the buffer ``b`` in the units of ``g``:
+
+    - length (``g = L^2 - L_max^2``, ``L_min^2 - L^2``): ``b = 2 L buffer`` (first order);
+    - angle (``g = cos theta - cos theta_min``): ``b = cos theta_min - cos(theta_min + buffer)``
+      (exact: the row aims at the angle ``theta_min + buffer``);
+    - collision (``d_min - d``), rigidity (``rho_min - rho``), ground (``-z``): ``b = buffer``.
+
+    ``contact_of(v)`` says whether vertex ``v`` is a foot (ground rows are for the others);
+    default: ``v in support``.
+    """
+    from truss_kinematics.constraints import constraints
+    n, dim, nv = spec.n, spec.dim, spec.nv
+    x = np.asarray(x_hat, dtype=float).reshape(n, dim)
+    out = []
+    if not spec.inequalities:
+        return out
+    include = ['length_min', 'length_max']
     if spec.collision_distance > 0:
         include.append('collision')
     if spec.angle_min_deg > 0:
         include.append('angle')
-    if not include:
-        return []
-    x = np.asarray(x_hat, dtype=float).reshape(spec.n, spec.dim)
-    lim = Limits(length_min=0.0, length_max=np.inf,
-                 collision_distance=max(spec.collision_distance, 1e-9),
-                 angle_min_deg=max(spec.angle_min_deg, 1e-9), rigidity_index_min=0.0)
-    cs = constraints(SimpleNamespace(edges=spec.edges, limits=lim), x, rigidity=False,
-                     ground=False, include=tuple(include))
-    out = []
-    g_gain = spec.inequality_gain
-    for r in range(len(cs)):
-        kind = str(cs.kind[r])
-        if kind == 'collision':
-            active = cs.value[r] < spec.collision_distance + spec.inequality_margin
-        else:
-            active = cs.value[r] < spec.angle_min_deg + spec.angle_margin_deg
-        if active:
-            out.append((kind, tuple(cs.where[r]), cs.J[r].copy(), -g_gain * float(cs.g[r])))
+    rig = spec.rigidity_index_min > 0
+    if rig:
+        include.append('rigidity')
+    cs = constraints(_limits_namespace(spec), x, rigidity=rig, ground=False,
+                     include=tuple(include))
+    kind = cs.kind
+    value, limit = cs.value, cs.limit
+    dist = np.full(len(cs), np.inf)
+    margin = np.zeros(len(cs))
+    buf = np.zeros(len(cs))
+    m_lo = kind == 'length_min'
+    m_hi = kind == 'length_max'
+    m_co = kind == 'collision'
+    m_an = kind == 'angle'
+    m_ri = kind == 'rigidity'
+    dist[m_lo] = value[m_lo] - limit[m_lo]
+    dist[m_hi] = limit[m_hi] - value[m_hi]
+    dist[m_co | m_an | m_ri] = value[m_co | m_an | m_ri] - limit[m_co | m_an | m_ri]
+    margin[m_lo | m_hi] = spec.margin_length
+    margin[m_co] = spec.margin_collision
+    margin[m_an] = spec.margin_angle
+    margin[m_ri] = spec.margin_rigidity
+    buf[m_lo | m_hi] = 2.0 * value[m_lo | m_hi] * spec.buffer_length
+    buf[m_co] = spec.buffer_collision
+    th = np.radians(spec.angle_min_deg)
+    buf[m_an] = np.cos(th) - np.cos(th + np.radians(spec.buffer_angle))
+    buf[m_ri] = spec.buffer_rigidity
+    active = np.flatnonzero(dist < margin)
+    if len(active):
+        J = cs.J
+        h = np.maximum(-spec.gamma * (cs.g[active] + buf[active]), 0.0)
+        for r, hv in zip(active, h):
+            k = str(kind[r])
+            where = tuple(int(i) for i in cs.where[r])
+            label = (f'{k}[{where[0]}]' if k in ('length_min', 'length_max')
+                     else 'rigidity' if k == 'rigidity' else f'{k}{list(where)}')
+            out.append((k, where, np.array(J[r], dtype=float), float(hv), label))
+    if spec.ground:
+        up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
+        sup = set(int(s) for s in support)
+        for v in np.flatnonzero(x[:, up] < spec.margin_ground):
+            v = int(v)
+            foot = contact_of(v) if contact_of is not None else v in sup
+            if foot:
+                continue
+            row = np.zeros(nv)
+            row[v * dim + up] = -1.0                       # g = -z_v
+            hv = max(-spec.gamma * (-x[v, up] + spec.buffer_ground), 0.0)
+            out.append(('ground', (v,), row, hv, f'ground[{v}]'))
     return out
+
+
+def _row_holder(kind: str, where: tuple, owners: RowOwners) -> int:
+    if kind in ('length_min', 'length_max', 'collision'):
+        return int(owners.edge[where[0]])
+    if kind in ('angle', 'ground'):
+        return int(owners.vertex[where[0]])
+    return owners.global_                                  # rigidity index (eq. 2.17)
 
 
 def agent_feet(support: Sequence[int], x_hat: np.ndarray, dim: int, vertex: int,
                contact: bool, pinned: bool = False) -> list[tuple[int, int]]:
-    """The foot coordinates (vertex, axis) of ``C`` (sec. 2.4.3) an agent at ``vertex`` holds:
-    those of its own vertex, if it is in contact (``pinned``: all its coordinates)."""
-    if not contact or vertex not in set(int(v) for v in support):
+    """The foot coordinates (vertex, axis) of ``C`` (sec. 2.4.3) at ``vertex`` when it is in
+    contact: all its coordinates when ``pinned`` (``support`` not needed), else its coordinates
+    in the minimal contact rows of ``support`` (role order a, b, c)."""
+    if not contact:
+        return []
+    if pinned:
+        return [(int(vertex), j) for j in range(dim)]
+    if vertex not in set(int(v) for v in support):
         return []
     from truss_kinematics.rigidity import contact_coordinates
-    coords = contact_coordinates(list(support), dim, minimal=not pinned,
+    coords = contact_coordinates(list(support), dim, minimal=True,
                                  x=np.asarray(x_hat, dtype=float).reshape(-1, dim))
     return [(v, j) for v, j in coords if v == vertex]
 
@@ -286,15 +468,17 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
     agent : int
         Agent index in ``graph``.
     x_hat : ndarray, shape (n, dim) or (n*dim,)
-        The agreed shape estimate (this agent's copy after the estimation phase).
+        This agent's shape estimate (its copy after the estimation phase).
     support : sequence of int
-        Foot vertices in role order (a, b, c) (normally the robot file's ``support``).
+        Foot vertices in role order (a, b, c); needed for ``feet='minimal'`` (and it tells the
+        ground rows which vertices are feet besides the agent's own contact flag).
     contact : bool
-        This agent's contact flag; it holds its vertex's foot rows only when true.
+        This agent's contact flag; as the owner of its vertex it then holds the foot rows.
     commands : iterable of NodeVelocity / ComVelocity / HoldCommand
         Commands *this agent* received (no other agent needs to know them).
-    x_dot_ref : ndarray, shape (n*dim,), optional
-        Precomputed :func:`x_dot_reference` (cost ``'nominal'``), to share it between agents.
+    x_dot_ref : ndarray, shape (n*dim,) or (n, dim), optional
+        Reference velocity to track (cost ``'nominal'``: defaults to :func:`x_dot_reference`;
+        cost ``'rate'``: tracking term only when given, e.g. a gait schedule).
 
     Returns
     -------
@@ -307,92 +491,94 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
         raise AdmmError('shape estimate contains NaN or inf')
     v = graph.vertex_of[agent]
     my_edges = np.asarray(graph.edges_of[agent], dtype=int)
-    # cost
-    if spec.cost == 'rate':                                                        # (4.23)
-        w = 1.0 / graph.edge_holders()[my_edges]
+    owners = row_owners(graph)
+    owns_vertex = owners.vertex[v] == agent
+    pinned = spec.feet == 'pinned'
+    # cost -------------------------------------------------------------------------------------
+    D_rows, f_rows = [], []
+    if spec.cost == 'rate' and spec.w_edge > 0 and len(my_edges):                  # (4.23)
+        w = spec.w_edge / graph.edge_holders()[my_edges]
         R_rows, _ = rigidity_rows(x, spec.edges, my_edges, n, dim)
-        D = np.sqrt(w)[:, None] * R_rows
-        f = np.zeros(len(my_edges))
-    else:                                                                          # (4.25)
-        ref = x_dot_reference(spec, x) if x_dot_ref is None else np.asarray(x_dot_ref)
-        wv = 1.0 / graph.vertex_holders()[v]
-        D = np.zeros((dim, nv))
-        D[:, v * dim:(v + 1) * dim] = np.sqrt(wv) * np.eye(dim)
-        f = -np.sqrt(wv) * ref[v * dim:(v + 1) * dim]
-    # equalities
+        D_rows.append(np.sqrt(w)[:, None] * R_rows)
+        f_rows.append(np.zeros(len(my_edges)))
+    ref = x_dot_ref
+    if ref is None and spec.cost == 'nominal':                                     # (4.25)
+        ref = x_dot_reference(spec, x)
+    if ref is not None and spec.w_track > 0 and not (contact and pinned):
+        ref = np.asarray(ref, dtype=float).reshape(nv)
+        wv = np.sqrt(spec.w_track / graph.vertex_holders()[v])
+        Dv = np.zeros((dim, nv))
+        Dv[:, v * dim:(v + 1) * dim] = wv * np.eye(dim)
+        D_rows.append(Dv)
+        f_rows.append(-wv * ref[v * dim:(v + 1) * dim])
+    if spec.eps > 0:
+        D_rows.append(np.sqrt(spec.eps / graph.N) * np.eye(nv))
+        f_rows.append(np.zeros(nv))
+    D = np.vstack(D_rows) if D_rows else np.zeros((0, nv))
+    f = np.concatenate(f_rows) if f_rows else np.zeros(0)
+    # equalities -------------------------------------------------------------------------------
     A_rows, b_rows, labels = [], [], []
-    for (fv, axis) in agent_feet(support, x, dim, v, contact,
-                                 pinned=spec.feet == 'pinned'):                    # (4.26)
-        row = np.zeros(nv)
-        row[fv * dim + axis] = 1.0
-        A_rows.append(row[None, :])
-        b_rows.append(np.zeros(1))
-        labels.append(f'foot[{fv}].{axis}')
+    if owns_vertex:
+        for (fv, axis) in agent_feet(support, x, dim, v, contact, pinned=pinned):   # (4.26)
+            row = np.zeros(nv)
+            row[fv * dim + axis] = 1.0
+            A_rows.append(row[None, :])
+            b_rows.append(np.zeros(1))
+            labels.append(f'foot[{fv}].{axis}')
     for cmd in commands:                                                           # (4.27)
         A, b, lab = _command_rows(cmd, spec)
         A_rows.append(A)
         b_rows.append(b)
         labels += lab
     tube = graph.tube_of[agent] if graph.tube_of else -1
-    if tube >= 0 and spec.tubes:                                                   # tube length
+    if tube >= 0 and spec.tubes and owners.tube[tube] == agent:                    # tube length
         R_t, _ = rigidity_rows(x, spec.edges, spec.tubes[tube], n, dim)
         A_rows.append(R_t.sum(axis=0)[None, :])
         b_rows.append(np.zeros(1))
         labels.append(f'tube_length[{tube}]')
     A = np.vstack(A_rows) if A_rows else np.zeros((0, nv))
     b = np.concatenate(b_rows) if b_rows else np.zeros(0)
-    # active inequalities on the agent's own edges and vertex
+    # barrier rows this agent owns -------------------------------------------------------------
     G_rows, h_rows, g_labels = [], [], []
-    if spec.inequalities:
-        R_rows, L = rigidity_rows(x, spec.edges, my_edges, n, dim)
-        g, mg = spec.inequality_gain, spec.inequality_margin
-        for r, e in enumerate(my_edges):
-            if L[r] > spec.length_max - mg:
-                G_rows.append(R_rows[r])
-                h_rows.append(g * (spec.length_max - L[r]))
-                g_labels.append(f'length_max[{e}]')
-            if L[r] < spec.length_min + mg:
-                G_rows.append(-R_rows[r])
-                h_rows.append(g * (L[r] - spec.length_min))
-                g_labels.append(f'length_min[{e}]')
-        up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
-        if v not in set(int(s) for s in support) and x[v, up] < spec.ground_margin:
-            row = np.zeros(nv)
-            row[v * dim + up] = -1.0
-            G_rows.append(row)
-            h_rows.append(g * x[v, up])
-            g_labels.append(f'ground[{v}]')
-        mine = set(int(e) for e in my_edges)
-        for kind, where, row, hv in active_pair_rows(spec, x):
-            # collision: held by the agents sensing the first edge of the pair;
-            # angle: held by the agents at the shared vertex
-            held = (where[0] in mine) if kind == 'collision' else (where[0] == v)
-            if held:
-                G_rows.append(row)
-                h_rows.append(hv)
-                g_labels.append(f'{kind}{list(where)}')
-    # a degenerate estimate (coincident vertices, crossing segments) gives non-finite or zero
-    # constraint gradients: such rows carry no direction to respect and are dropped
-    keep = [r for r, (row, hv) in enumerate(zip(G_rows, h_rows))
-            if np.all(np.isfinite(row)) and np.isfinite(hv) and np.any(row != 0.0)]
-    G = np.vstack([G_rows[r] for r in keep]) if keep else np.zeros((0, nv))
-    h = np.array([h_rows[r] for r in keep]) if keep else np.zeros(0)
-    return LocalProblem(nv, D, f, A, b, G, h, labels=labels + [g_labels[r] for r in keep])
+    sup = set(int(s) for s in support)
+
+    def contact_of(u: int) -> bool:
+        return bool(contact) if u == v else u in sup
+
+    for kind, where, row, hv, label in barrier_rows(spec, x, support, contact_of):
+        if _row_holder(kind, where, owners) != agent:
+            continue
+        # a degenerate estimate (coincident vertices, crossing segments) gives non-finite or
+        # zero constraint gradients: such rows carry no direction to respect and are dropped
+        if not (np.all(np.isfinite(row)) and np.isfinite(hv) and np.any(row != 0.0)):
+            continue
+        G_rows.append(row)
+        h_rows.append(hv)
+        g_labels.append(label)
+    G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
+    h = np.array(h_rows) if h_rows else np.zeros(0)
+    return LocalProblem(nv, D, f, A, b, G, h, labels=labels + g_labels)
 
 
 def control_problems(spec: ControlSpec, graph: AgentGraph, x_hat: np.ndarray,
                      support: Sequence[int], contacts: Optional[Sequence[bool]] = None,
-                     commands: Optional[dict] = None) -> list[LocalProblem]:
-    """Every agent's control problem (harness use). ``contacts[a]`` defaults to "agent's vertex
-    is in ``support``"; ``commands`` maps agent index -> list of commands it received."""
+                     commands: Optional[dict] = None,
+                     x_dot_ref: Optional[np.ndarray] = None) -> list[LocalProblem]:
+    """Every agent's control problem (harness use). ``x_hat`` is one shape (n, dim) or one per
+    agent (N, n, dim); ``contacts[a]`` defaults to "agent's vertex is in ``support``";
+    ``commands`` maps agent index -> list of commands it received."""
     commands = commands or {}
     sup = set(int(s) for s in support)
     if contacts is None:
         contacts = [graph.vertex_of[a] in sup for a in range(graph.N)]
-    ref = x_dot_reference(spec, x_hat) if spec.cost == 'nominal' else None
-    return [agent_control_problem(spec, graph, a, x_hat, support=support, contact=contacts[a],
-                                  commands=commands.get(a, ()), x_dot_ref=ref)
-            for a in range(graph.N)]
+    X = np.asarray(x_hat, dtype=float)
+    per_agent = X.size == graph.N * spec.nv and X.reshape(-1).size != spec.nv
+    if x_dot_ref is None and spec.cost == 'nominal' and not per_agent:
+        x_dot_ref = x_dot_reference(spec, X)
+    return [agent_control_problem(
+        spec, graph, a, X.reshape(graph.N, -1)[a] if per_agent else X, support=support,
+        contact=contacts[a], commands=commands.get(a, ()), x_dot_ref=x_dot_ref)
+        for a in range(graph.N)]
 
 
 # ---------------------------------------------------------------------------------------------

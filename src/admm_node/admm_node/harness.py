@@ -23,7 +23,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .consensus import (AdmmError, AdmmParams, Agent, LocalProblem, _QpStep, local_rhs_constant,
+from .consensus import (AdmmError, AdmmParams, Agent, LocalProblem, QpStep, local_rhs_constant,
                         local_step_matrix)
 from .estimation import DistanceBatch, DistanceProblem
 from .graphs import AgentGraph
@@ -141,7 +141,7 @@ class Harness:
             self.A[i, :p.A.shape[0]] = p.A
             self.b[i, :p.A.shape[0]] = p.b
         self.AT = np.ascontiguousarray(self.A.transpose(0, 2, 1))
-        self.qp = {i: _QpStep(M[i], p.G, p.h, eps=pr.qp_eps, max_iter=pr.qp_max_iter)
+        self.qp = {i: QpStep(M[i], p.G, p.h, eps=pr.qp_eps, max_iter=pr.qp_max_iter)
                    for i, p in enumerate(problems) if p.has_inequalities}
         self.G = [p.G for p in problems]
         self.h = [p.h for p in problems]

@@ -11,10 +11,16 @@ The exchange with the neighbours is not done here: :class:`ModuleAgent` exposes 
 ADMM round and takes the neighbours' vectors as arguments, so the same object runs in-process
 (tests, benchmark) and inside the ROS node (``roller_node.roller_node``).
 
-Estimation anchors (sec. 4.4): a module whose contact sensor is on anchors its vertex at the
+Estimation anchors (sec. 4.4): the lowest-id module at a vertex (one holder per vertex, as for
+every shared row, admm_node.control) anchors that vertex while its contact sensor is on, at the
 position it had when it touched down (the robot file's initial shape at start-up, its own
 estimate afterwards, z = 0 in 3D) -- feet do not slide, and the relative-position measurements
-are world-aligned, so one anchored foot fixes the translation invariance of eq. 4.21.
+are world-aligned, so one anchored foot fixes the translation invariance of eq. 4.21. (Two modules
+at one foot anchoring it at their own, slightly different estimates after a tip would be
+contradicting equalities: the estimates would never agree again.)
+
+Both ADMM agents are plain :class:`admm_node.consensus.Agent` objects driven through their public
+control-loop API (``warm_start``, ``fast_step``; the OSQP local step when barrier rows are active).
 
 Notation
 --------
@@ -24,7 +30,7 @@ s_dot  module velocity along its tube [m/s]
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -35,7 +41,7 @@ from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
 
-__all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'LeanAgent']
+__all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent']
 
 
 @dataclass(frozen=True)
@@ -113,34 +119,6 @@ class CycleResult:
     est_disagreement: float = 0.0
 
 
-class LeanAgent(Agent):
-    """:class:`admm_node.consensus.Agent` with a lean closed-form step for the control loop.
-
-    Same iteration (eqs. 4.15-4.17 with the corrected closed form of admm_node.consensus), without
-    the input checks and the per-iteration residuals (the node checks its inputs at the topic
-    boundary and measures the disagreement itself at the end of the cycle): about 20 us instead
-    of 0.7 ms per step for the octahedron. Steps with an active inequality row (OSQP local QP) or
-    a custom local solver use the base implementation.
-    """
-
-    def step(self, x_neighbours: np.ndarray):  # type: ignore[override]
-        if self._qp is not None or self.local_solver is not None:
-            return super().step(x_neighbours)
-        a_p, a_r, d = self.params.alpha_p, self.params.alpha_r, self.degree
-        x_old = self.x
-        nbr_sum = x_neighbours.sum(axis=0)
-        self.p = self.p + a_p * (d * x_old - nbr_sum)                              # (4.15)
-        A = self.problem.A
-        if self.r.size:
-            self.r = self.r + a_r * (A @ x_old - self.problem.b)                   # (4.16)
-            rhs = self._c - self.p - A.T @ self.r + a_p * (d * x_old + nbr_sum)    # (4.17)
-        else:
-            rhs = self._c - self.p + a_p * (d * x_old + nbr_sum)
-        self.x = self._M_inv @ rhs
-        self.iteration += 1
-        return None
-
-
 def _disagreement(x: np.ndarray, X: np.ndarray) -> float:
     if X.size == 0:
         return 0.0
@@ -175,14 +153,24 @@ class ModuleAgent:
         self.x_hat = np.array(robot.x0, dtype=float)
         # the estimation agent starts from the robot file's shape, control from rest
         first = relative_position_problem(n, dim, self.vertex, [], np.zeros((0, dim)))
-        self.est = LeanAgent(first, self.degree, settings.est, x0=self.x_hat.reshape(-1))
-        self.ctrl = LeanAgent(self._idle_control_problem(), self.degree, settings.ctrl)
+        self.est = Agent(first, self.degree, settings.est, x0=self.x_hat.reshape(-1))
+        self.ctrl = Agent(self._idle_control_problem(), self.degree, self._ctrl_params(settings))
+        # one anchor holder per vertex: the lowest-id module there
+        self.anchors_vertex = min(robot.modules_at_vertex(self.vertex)) == self.module_id
         self.anchor: np.ndarray | None = None       # own foot position while in contact
         self._first_cycle = True
         self.measurement: Measurement | None = None
         self.est_disagreement = 0.0
 
     # ------------------------------------------------------------------------------------------
+    @staticmethod
+    def _ctrl_params(settings: AgentSettings) -> AdmmParams:
+        # a looser OSQP than admm_node's default (1e-9, 20000 iterations) keeps one local step
+        # within a few ms when a barrier row is active; the consensus tolerance is 1e-3
+        if settings.qp_eps > 0.0:
+            return replace(settings.ctrl, qp_eps=settings.qp_eps, qp_max_iter=settings.qp_max_iter)
+        return settings.ctrl
+
     def _idle_control_problem(self):
         return control_problem(self.robot, self.module_id, self.robot.x0, False, (),
                                settings=self.settings.control)
@@ -190,7 +178,7 @@ class ModuleAgent:
     def begin_estimation(self, meas: Measurement) -> np.ndarray:
         """Install this cycle's estimation problem (eq. 4.21 + own anchor); returns ``x^0``."""
         dim = self.robot.dim
-        if meas.contact:
+        if meas.contact and self.anchors_vertex:
             if self.anchor is None:
                 if self._first_cycle:
                     self.anchor = np.array(self.robot.x0[self.vertex], dtype=float)
@@ -205,7 +193,7 @@ class ModuleAgent:
                                                   for a in range(dim)]
         prob = relative_position_problem(self.robot.n, dim, self.vertex, meas.neighbour_vertices,
                                          meas.relative_positions, anchors)
-        self.est.set_problem(prob)
+        self.est.warm_start(prob)
         self.measurement = meas
         return self.est.x.copy()
 
@@ -213,8 +201,7 @@ class ModuleAgent:
         """One estimation round from the neighbours' vectors (rows in ``self.neighbours`` order)."""
         X = np.asarray(X_nbrs, dtype=float)
         self.est_disagreement = _disagreement(self.est.x, X)
-        self.est.step(X)
-        return self.est.x.copy()
+        return self.est.fast_step(X).copy()
 
     def begin_control(self, commands: Sequence[VertexCommand] = (),
                       x_dot_ref: np.ndarray | None = None) -> np.ndarray:
@@ -224,19 +211,15 @@ class ModuleAgent:
         self.x_hat = self.est.x.reshape(self.robot.n, self.robot.dim).copy()
         prob = control_problem(self.robot, self.module_id, self.x_hat, self.measurement.contact,
                                commands, x_dot_ref, self.settings.control)
-        self.ctrl.set_problem(prob)
-        if self.ctrl._qp is not None and self.settings.qp_eps > 0.0:
-            # a looser OSQP than admm_node's default (1e-9, 20000 iterations) keeps one local step
-            # within a few ms when a barrier row is active; the consensus tolerance is 1e-3
-            from admm_node.consensus import _QpStep
-            self.ctrl._qp = _QpStep(self.ctrl._M, prob.G, prob.h, eps=self.settings.qp_eps,
-                                    max_iter=self.settings.qp_max_iter)
+        params = self._ctrl_params(self.settings)
+        if params != self.ctrl.params:
+            self.ctrl.params = params
+        self.ctrl.warm_start(prob)
         return self.ctrl.x.copy()
 
     def control_step(self, X_nbrs: np.ndarray) -> np.ndarray:
         """One control round from the neighbours' vectors."""
-        self.ctrl.step(np.asarray(X_nbrs, dtype=float))
-        return self.ctrl.x.copy()
+        return self.ctrl.fast_step(np.asarray(X_nbrs, dtype=float)).copy()
 
     def finish(self, X_nbrs_final: np.ndarray) -> CycleResult:
         """End of the cycle: agreement check against the neighbours' final copies and own s_dot."""
