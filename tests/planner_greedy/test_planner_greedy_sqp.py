@@ -88,3 +88,21 @@ def test_warm_start_reuses_workspace():
         assert res.success
         np.testing.assert_allclose(np.linalg.norm(res.z), r, atol=1e-8)
     assert solver.setups == 1
+
+
+@pytest.mark.parametrize('kkt_tol', [1e-8, 1e-6])
+def test_first_order_stop_keeps_the_known_optimum(kkt_tol):
+    # projection of (2, 2.5) onto the disk ||z||^2 <= 1 intersected with z0 >= 0.7 (linear row):
+    # z* = (0.7, sqrt(0.51)); the first-order stop may save the confirming subproblem only
+    fun = lambda z: (float(((z - [2.0, 2.5]) ** 2).sum()), 2.0 * (z - [2.0, 2.5]), 2.0 * np.eye(2))
+    hc = lambda z, y: 2.0 * y[0] * np.eye(2)
+    ref = SQPSolver(2, 1, np.array([[1.0, 0.0]]), np.array([0.7]), np.array([np.inf]))
+    r0 = ref.solve(np.array([0.8, 0.1]), fun, _disk, np.array([-np.inf]), np.array([1.0]), hess_c=hc)
+    fast = SQPSolver(2, 1, np.array([[1.0, 0.0]]), np.array([0.7]), np.array([np.inf]),
+                     settings=SQPSettings(kkt_tol=kkt_tol))
+    r1 = fast.solve(np.array([0.8, 0.1]), fun, _disk, np.array([-np.inf]), np.array([1.0]), hess_c=hc)
+    assert r0.success and r1.success, (r0.message, r1.message)
+    np.testing.assert_allclose(r1.z, [0.7, np.sqrt(0.51)], atol=1e-6)
+    np.testing.assert_allclose(r0.z, [0.7, np.sqrt(0.51)], atol=1e-8)
+    assert r1.iterations <= r0.iterations
+    assert r1.max_violation <= 1e-9

@@ -32,7 +32,7 @@ from .rigidity import rigidity_index_gradient
 
 __all__ = [
     'KINDS', 'ConstraintSet', 'collision_pairs', 'angle_triples', 'collision_count', 'angle_count',
-    'segment_distances', 'length_constraints', 'collision_constraints', 'angle_constraints',
+    'segment_distances', 'segment_distance_gradient', 'length_constraints', 'collision_constraints', 'angle_constraints',
     'rigidity_constraint', 'ground_constraints', 'move_constraints', 'constraints', 'violations',
     'is_feasible',
 ]
@@ -200,6 +200,32 @@ def segment_distances(P1, Q1, P2, Q2, eps: float = 1e-12):
     return d, s, t, diff
 
 
+def segment_distance_gradient(P1, Q1, P2, Q2, eps: float = 1e-12):
+    """Segment distance (eq. 2.12) and its gradient with respect to the four end points, vectorised.
+
+    The one implementation shared by the constraint set here and the greedy planner's rows
+    (``truss_planner.greedy.FeasibilityRows``). Envelope theorem at the closest points of
+    :func:`segment_distances`: ``dd/dP1 = (1-s) n``, ``dd/dQ1 = s n``, ``dd/dP2 = -(1-t) n``,
+    ``dd/dQ2 = -t n`` with ``n`` the unit vector from the second closest point to the first;
+    touching or crossing segments (``d <= eps``) get a zero gradient (see the module notes).
+
+    Parameters
+    ----------
+    P1, Q1, P2, Q2 : ndarray, shape (k, dim)
+
+    Returns
+    -------
+    d : ndarray, shape (k,)
+    grad : ndarray, shape (k, 4, dim)
+        ``grad[:, 0]`` = dd/dP1, then dd/dQ1, dd/dP2, dd/dQ2.
+    """
+    d, s, t, diff = segment_distances(P1, Q1, P2, Q2, eps)
+    ok = d > eps
+    nrm = np.where(ok[:, None], diff / np.where(ok, d, 1.0)[:, None], 0.0)
+    w = np.stack([1.0 - s, s, t - 1.0, -t], axis=1)               # dd/dp = w * n
+    return d, w[:, :, None] * nrm[:, None, :]
+
+
 @functools.lru_cache(maxsize=128)
 def _plan(edges_bytes: bytes, m: int, n: int, dim: int, families: tuple):
     """Topology-only structure of the stacked constraints (cached): per family its kind, the
@@ -253,14 +279,10 @@ def _collisions(x, edges, pairs, dmin):
         return np.zeros(0), np.zeros((0, 4, dim)), np.zeros(0), dmin
     e1 = edges[pairs[:, 0]]
     e2 = edges[pairs[:, 1]]
-    d, s, t, diff = segment_distances(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])   # eq. 2.12
     # touching/crossing segments (d = 0): in 2D crossing is an open set where d stays 0, so the
     # gradient there is 0 (a plateau of g = d_min); the unit vector is undefined and set to 0.
-    ok = d > 1e-12
-    nrm = np.where(ok[:, None], diff / np.where(ok, d, 1.0)[:, None], 0.0)
-    w = np.stack([1.0 - s, s, t - 1.0, -t], axis=1)               # dd/dp = w * n
-    grads = -w[:, :, None] * nrm[:, None, :]                      # g = dmin - d
-    return dmin - d, grads, d, dmin
+    d, grad = segment_distance_gradient(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])   # eq. 2.12
+    return dmin - d, -grad, d, dmin                              # g = dmin - d
 
 
 def _angles(x, triples, theta_min_deg):

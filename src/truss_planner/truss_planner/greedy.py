@@ -40,6 +40,7 @@ from typing import Sequence
 
 import numpy as np
 
+from truss_kinematics.constraints import segment_distance_gradient
 from truss_kinematics.mass import mass_matrix
 from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import rigidity_index_gradient
@@ -49,7 +50,7 @@ from .tipping import settle
 
 __all__ = [
     'OBJECTIVES', 'FeasibilityRows', 'GreedyStep', 'GreedyRun', 'GreedyPlanner', 'constraint_report',
-    'is_complete_graph', 'trajectory_cost', 'segment_distance',
+    'is_complete_graph', 'trajectory_cost',
 ]
 
 OBJECTIVES = ('delta_length', 'nominal_length')   # (2.28), (2.29)
@@ -64,47 +65,6 @@ def is_complete_graph(robot: Robot) -> bool:
 
 # ----------------------------------------------------------------------------------------------
 # constraint rows with analytic Jacobians (all vectorised over the rows)
-
-def segment_distance(P0: np.ndarray, P1: np.ndarray, Q0: np.ndarray, Q1: np.ndarray):
-    """Minimum distance between segments P0-P1 and Q0-Q1 (eq. 2.12) and its gradient.
-
-    Closed form of the clamped closest-point problem (robust for parallel segments and end
-    points). The gradient follows from the envelope theorem: with closest points
-    ``P0 + s (P1 - P0)`` and ``Q0 + t (Q1 - Q0)`` and ``u`` the unit vector between them,
-    ``dd/dP0 = (1-s) u, dd/dP1 = s u, dd/dQ0 = -(1-t) u, dd/dQ1 = -t u``.
-
-    Parameters
-    ----------
-    P0, P1, Q0, Q1 : ndarray, shape (k, dim)
-
-    Returns
-    -------
-    d : ndarray, shape (k,)
-    grad : ndarray, shape (k, 4, dim)
-        Gradient with respect to (P0, P1, Q0, Q1).
-    """
-    d1 = P1 - P0
-    d2 = Q1 - Q0
-    r = P0 - Q0
-    a = np.einsum('ij,ij->i', d1, d1)
-    e = np.einsum('ij,ij->i', d2, d2)
-    f = np.einsum('ij,ij->i', d2, r)
-    c = np.einsum('ij,ij->i', d1, r)
-    b = np.einsum('ij,ij->i', d1, d2)
-    denom = a * e - b * b
-    par = denom <= 1e-12 * a * e
-    s = np.where(par, 0.0, np.clip((b * f - c * e) / np.where(par, 1.0, denom), 0.0, 1.0))
-    t = (b * s + f) / e
-    lo = t < 0.0
-    hi = t > 1.0
-    s = np.where(lo, np.clip(-c / a, 0.0, 1.0), np.where(hi, np.clip((b - c) / a, 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
-    diff = (P0 + s[:, None] * d1) - (Q0 + t[:, None] * d2)
-    dist = np.linalg.norm(diff, axis=1)
-    u = diff / np.maximum(dist, 1e-300)[:, None]
-    grad = np.stack([(1.0 - s)[:, None] * u, s[:, None] * u, -(1.0 - t)[:, None] * u, -t[:, None] * u], axis=1)
-    return dist, grad
-
 
 class FeasibilityRows:
     """The feasibility constraints f(x) <= 0 of eq. 2.26 and the tube-length rows, for one robot.
@@ -238,7 +198,7 @@ class FeasibilityRows:
             data.append(np.stack([2.0 * dvec, -2.0 * dvec], axis=1).reshape(-1))
         if len(self.pairs):                                          # (2.12)
             ea, eb = E[self.pairs[:, 0]], E[self.pairs[:, 1]]
-            dist, g = segment_distance(x[ea[:, 0]], x[ea[:, 1]], x[eb[:, 0]], x[eb[:, 1]])
+            dist, g = segment_distance_gradient(x[ea[:, 0]], x[ea[:, 1]], x[eb[:, 0]], x[eb[:, 1]])
             vals.append(dist)
             if jacobian:
                 data.append(g.reshape(-1))
@@ -373,6 +333,7 @@ class _SupportProblem:
         self.true_eq = np.concatenate([self.eq_rows, np.zeros(nfree, dtype=bool)])
         self.row_names = np.concatenate([rows.groups[self.keep], np.full(nfree, 'move')])
         self._last = None
+        self._last_y = None
         self.c_lower = np.concatenate([lo, np.full(nfree, -np.inf)])
         self.c_upper = np.concatenate([hi, np.full(nfree, d2 - margin)])
         self.length_rows = np.flatnonzero(rows.groups[self.keep] == 'length')
@@ -386,6 +347,8 @@ class _SupportProblem:
         self.fixed_cols = np.setdiff1d(np.arange(n * dim), self.cols)
         self.Mh_fixed = Mh[:, self.fixed_cols]
         A_lin = np.vstack([ground, Mh[:, self.cols]])
+        self._Mh_free = Mh[:, self.cols]
+        self._m_free = float(planner.M[0, self.cols[::dim]].sum())     # mass fraction of the free vertices
         self.n_ground = nfree
         lin_lo = np.concatenate([np.full(nfree, margin), np.zeros(dim - 1)])
         lin_hi = np.concatenate([np.full(nfree, np.inf), np.zeros(dim - 1)])
@@ -427,6 +390,15 @@ class _SupportProblem:
                     lh[q, a0:a0 + dim, b0:b0 + dim] += 2.0 * sg * eye
         self._len_hess = lh
         self._diag = np.arange(nz)
+        # constant row Hessians as one (p, nz*nz) matrix: length rows (2 A_k kron I) and move
+        # rows (2 I on the vertex block): their curvature sum_i y_i d2 c_i is one product
+        hc = np.zeros((nk + nfree, nz * nz))
+        hc[self.length_rows] = lh.reshape(len(self.length_rows), nz * nz)
+        for a in range(nfree):
+            for c in range(dim):
+                q = a * dim + c
+                hc[nk + a, q * nz + q] = 2.0
+        self._hc_const = hc
         self._colmap = colmap.astype(np.int64)
         self._move_flat = np.arange(nfree)[:, None] * nz + np.arange(nz).reshape(nfree, dim)
 
@@ -523,10 +495,7 @@ class _SupportProblem:
                 return length_terms(to_x(z))
 
         def hess_c(z, y):
-            H = np.zeros((nz, nz))
-            H[self._diag, self._diag] = 2.0 * np.repeat(y[nk:], dim)          # move rows (2.27)
-            if len(self.length_rows):                                          # length rows (2.11)
-                H += np.tensordot(y[self.length_rows], self._len_hess, axes=1)
+            H = (y @ self._hc_const).reshape(nz, nz)          # length (2.11) and move (2.27) rows
             if len(self.tube_rows):                                            # tube rows (sec. 3.4)
                 w = np.zeros(m)
                 for r, ids in zip(self.tube_rows, self.tube_edges):
@@ -553,11 +522,23 @@ class _SupportProblem:
         d_move = robot.limits.move_max
         box = (z_prev - d_move, z_prev + d_move)         # the box around the move ball (2.27)
         res = None
-        if planner.predictor and self._last is not None and np.array_equal(self._last[0], x_prev):
-            # continue the last step (smooth motion); on failure retry from x_prev
-            res = self.sqp.solve(z_prev + self._last[1], fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
-                                 hess_c=hess_c, bounds=box)
-            if not res.success:
+        if planner.predictor:
+            if (self._last is not None
+                    and float(np.max(np.abs(self._last[0] - x_prev))) <= planner.predictor_tol):
+                z_start = z_prev + self._last[1]          # continue the last step (smooth motion)
+            else:
+                # translate the free vertices horizontally so the start meets the centre-of-mass
+                # row: the move rows (2.27) then have a non-zero gradient in the first subproblem
+                # (at z_prev it vanishes and the first step runs into the move box)
+                shift = (com_rhs - self._Mh_free @ z_prev) / self._m_free
+                nrm = float(np.linalg.norm(shift))
+                if nrm > 0.5 * d_move:
+                    shift *= 0.5 * d_move / nrm
+                z_start = z_prev + np.tile(np.concatenate([shift, [0.0]]), nfree)
+            # multipliers of the last solve on this support: constraint curvature from iteration 1
+            res = self.sqp.solve(z_start, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
+                                 hess_c=hess_c, bounds=box, y0=self._last_y)
+            if not res.success:                             # retry from x_prev, cold
                 first = res
                 res = self.sqp.solve(z_prev, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
                                      hess_c=hess_c, bounds=box)
@@ -586,7 +567,9 @@ class _SupportProblem:
             message = f'solver point fails the check: violation {max_viol:.3g} ({worst}), COM error {com_err:.3g}'
         if status in ('solved', 'feasible'):
             self._last = (x_new.copy(), res.z - z_prev)
+            self._last_y = res.y_nonlinear.copy() if res.y_nonlinear.shape == (self.sqp.p,) else None
         else:
+            self._last_y = None
             x_new = x_prev.copy()
         return GreedyStep(status=status, x=x_new, objective=res.f, iterations=res.iterations,
                           qp_iterations=res.qp_iterations, solve_time=res.solve_time,
@@ -714,7 +697,10 @@ class GreedyPlanner:
     settings : SQPSettings, optional
     predictor : bool
         Start the SQP from the previous step's displacement when the step continues the last
-        one (same support, no roll); otherwise from ``x_prev``.
+        one (same support, no roll, ``x_prev`` within 1e-6 of the last result), otherwise from
+        ``x_prev`` with the free vertices translated onto the centre-of-mass row, and with the
+        last solve's multipliers for the constraint curvature; a failed attempt is retried from
+        ``x_prev`` cold. Off: always from ``x_prev``, cold.
     fallback : bool
         When a step fails, solve the same problem with SLSQP (:func:`slsqp_step`) before
         declaring it infeasible; such steps carry ``fallback=True`` (counted in ``fallbacks``).
@@ -738,6 +724,7 @@ class GreedyPlanner:
         self.com_tol = 1e-7
         self.eq_tol = 1e-7
         self.predictor = bool(predictor)
+        self.predictor_tol = 1e-6        # x_prev this close to the last result continues its step
         self.compiled = bool(compiled)
         self.fallback = bool(fallback)
         self.fallbacks = 0
@@ -746,7 +733,7 @@ class GreedyPlanner:
         self.M = mass_matrix(robot)
         d_move = robot.limits.move_max
         self.settings = settings or SQPSettings(trust_radius=2.0 * d_move, step_tol=1e-6,
-                                                feas_tol=min(1e-8, 0.5 * margin), max_iter=40)
+                                                feas_tol=min(1e-8, 0.5 * margin), max_iter=40, kkt_tol=1e-6)
         L0 = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
         if nominal_lengths is None:
             self.l_N = L0

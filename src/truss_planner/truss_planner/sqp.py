@@ -44,6 +44,7 @@ from typing import Callable
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.linalg.lapack import dpotrf as _dpotrf
 
 __all__ = ['SQPSettings', 'SQPResult', 'SQPSolver', 'constraint_violation']
 
@@ -82,6 +83,13 @@ class SQPSettings:
     obj_tol : float
         Also converged at a feasible iterate whose subproblem predicts an objective decrease below
         ``obj_tol * (1 + |f|)`` (slow creeping along curved active constraints).
+    kkt_tol : float
+        When positive, also converged right after a full (undamped, uncorrected) step to a
+        feasible point where the subproblem's multipliers satisfy the first-order conditions of
+        the nonlinear problem: ``||g + A_lin^T y_lin + J^T y_c||_inf <= kkt_tol`` (trust rows
+        excluded, so an active trust box never passes) and complementarity
+        ``|y_i| * distance of row i to its bound <= kkt_tol``. Saves the confirming subproblem
+        whose only purpose is to return a step below ``step_tol``.
     """
 
     max_iter: int = 30
@@ -93,6 +101,7 @@ class SQPSettings:
     qp_max_iter: int = 4000
     max_backtracks: int = 12
     obj_tol: float = 1e-9
+    kkt_tol: float = 0.0
 
 
 @dataclass
@@ -169,11 +178,8 @@ def _fast_solve(solver: osqp.OSQP, q, l, u, Px, Ax) -> _QPOut:
 def _psd(B: np.ndarray, reg: float) -> np.ndarray:
     """Symmetric positive definite version of ``B``: eigenvalues clipped at ``reg`` (relative to
     the largest one) so every subproblem is strictly convex."""
-    try:
-        np.linalg.cholesky(B)            # positive definite (the usual case): keep it as it is
-        return B
-    except np.linalg.LinAlgError:
-        pass
+    if _dpotrf(B, lower=1, clean=0, overwrite_a=0)[1] == 0:
+        return B                         # positive definite (the usual case): keep it as it is
     B = 0.5 * (B + B.T)
     lam, V = np.linalg.eigh(B)
     floor = reg * max(1.0, float(np.abs(lam).max(initial=0.0)))
@@ -232,6 +238,7 @@ class SQPSolver:
         indices = np.concatenate([np.concatenate([np.arange(qp), [qp + j]]) for j in range(n)])
         indptr = np.arange(n + 1) * (qp + 1)
         self._A_indices, self._A_indptr = indices.astype(np.int64), indptr.astype(np.int64)
+        self._A_buf = np.vstack([A_lin, np.zeros((self.p, n)), np.ones((1, n))])
         self._solver: osqp.OSQP | None = None
         self._esolver: osqp.OSQP | None = None
         self.elastic_steps = 0
@@ -244,8 +251,9 @@ class SQPSolver:
         return B[self._P_rows, self._P_cols]
 
     def _A_data(self, J: np.ndarray) -> np.ndarray:
-        M = np.vstack([self.A_lin, J, np.ones((1, self.n))])
-        return np.ascontiguousarray(M.T).reshape(-1)
+        M = self._A_buf                  # [A_lin; J; 1]: the fixed rows stay, J is copied in
+        M[self.q:self.q + self.p] = J
+        return M.T.flatten()             # column-major data of the dense pattern
 
     def _qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
         Px, Ax = self._P_data(B), self._A_data(J)
@@ -312,6 +320,21 @@ class SQPSolver:
             return _QPOut(self._esolver._solver)
         return _fast_solve(self._esolver, qv, l, u, Px, Ax)
 
+    def _kkt_ok(self, g, J, c, c_lower, c_upper, z, y, tol) -> bool:
+        """First-order conditions at ``z`` with the last subproblem's multipliers ``y`` (OSQP
+        convention: ``B p + g + A^T y = 0``, ``y > 0`` on active upper bounds)."""
+        q, pn = self.q, self.p
+        y_lin, y_c = y[:q], y[q:q + pn]
+        r = g + self.A_lin.T @ y_lin + J.T @ y_c
+        if float(np.max(np.abs(r), initial=0.0)) > tol:
+            return False
+        Az = self.A_lin @ z
+        gap_c = np.where(y_c > 0.0, c_upper - c, c - c_lower)
+        gap_l = np.where(y_lin > 0.0, self.lin_upper - Az, Az - self.lin_lower)
+        comp = max(float(np.max(np.abs(y_c) * np.abs(np.nan_to_num(gap_c, posinf=1e30)), initial=0.0)),
+                   float(np.max(np.abs(y_lin) * np.abs(np.nan_to_num(gap_l, posinf=1e30)), initial=0.0)))
+        return comp <= tol
+
     # -- the solve ----------------------------------------------------------------------------
     def violation(self, z: np.ndarray, c: np.ndarray, c_lower: np.ndarray, c_upper: np.ndarray) -> np.ndarray:
         """Violations of all rows (linear then nonlinear) at ``z`` with nonlinear values ``c``."""
@@ -322,7 +345,8 @@ class SQPSolver:
               c_upper: np.ndarray, lin_lower: np.ndarray | None = None,
               lin_upper: np.ndarray | None = None,
               hess_c: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-              bounds: tuple[np.ndarray, np.ndarray] | None = None) -> SQPResult:
+              bounds: tuple[np.ndarray, np.ndarray] | None = None,
+              y0: np.ndarray | None = None) -> SQPResult:
         """Run SQP from ``z0``.
 
         Parameters
@@ -343,6 +367,9 @@ class SQPSolver:
         bounds : (ndarray, ndarray), optional
             Simple bounds ``lo <= z <= hi`` (n,), enforced on every iterate through the trust-region
             rows (intersected with the box of half width ``trust_radius`` around the iterate).
+        y0 : ndarray, shape (p,), optional
+            Multiplier estimate of the nonlinear rows (e.g. the previous, similar solve's
+            ``y_nonlinear``): with it the constraint curvature enters from the first iteration.
 
         Returns
         -------
@@ -364,7 +391,8 @@ class SQPSolver:
         viol = self.violation(z, c, c_lower, c_upper)
         nu = 1.0
         qp_iters = 0
-        y_nl = np.zeros(self.p)
+        y_nl = np.zeros(self.p) if y0 is None else np.asarray(y0, dtype=float).copy()
+        warm_y = y0 is not None
         status, message = 'max_iter', f'no convergence in {s.max_iter} SQP iterations'
         elastic_used = False
         radius = s.trust_radius
@@ -379,7 +407,7 @@ class SQPSolver:
                 tu = np.minimum(bounds[1] - z, radius)
             l = np.concatenate([np.maximum(self.lin_lower - Az, -_INF), np.maximum(c_lower - c, -_INF), tl])
             u = np.concatenate([np.minimum(self.lin_upper - Az, _INF), np.minimum(c_upper - c, _INF), tu])
-            Bk = B + hess_c(z, y_nl) if (hess_c is not None and it > 1) else B
+            Bk = B + hess_c(z, y_nl) if (hess_c is not None and (it > 1 or warm_y)) else B
             Bk = _psd(Bk, s.hessian_reg)
             res = self._qp(Bk, g, J, l, u)
             qp_iters += int(res.iter)
@@ -441,6 +469,7 @@ class SQPSolver:
             D = float(g @ p) - nu * (total_viol - slack)
             alpha = 1.0
             accepted = False
+            corrected = False
             for bt in range(s.max_backtracks + 1):
                 z_new = z + alpha * p
                 f_new, g_new, B_new = fun(z_new)
@@ -471,6 +500,7 @@ class SQPSolver:
                             z_new, f_new, g_new, B_new, c_new, J_new, viol_new = z2, f2, g2, B2, c2, J2, v2
                             p = p2
                             accepted = True
+                            corrected = True
                             break
                 alpha *= 0.5
             if not accepted and float(viol.max(initial=0.0)) > s.feas_tol and radius > 1e-3 * s.trust_radius:
@@ -499,6 +529,11 @@ class SQPSolver:
                 radius = min(2.0 * radius, s.trust_radius)
             if alpha * step <= s.step_tol and float(viol.max(initial=0.0)) <= s.feas_tol:
                 status, message = 'solved', 'converged'
+                break
+            if (s.kkt_tol > 0.0 and alpha == 1.0 and not corrected and slack == 0.0
+                    and float(viol.max(initial=0.0)) <= s.feas_tol
+                    and self._kkt_ok(g, J, c, c_lower, c_upper, z, y, s.kkt_tol)):
+                status, message = 'solved', 'converged (first-order conditions after a full step)'
                 break
         if status == 'max_iter' and best is not None and float(viol.max(initial=0.0)) > s.feas_tol:
             # return the best feasible iterate seen (the status still says max_iter)

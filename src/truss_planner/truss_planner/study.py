@@ -45,6 +45,7 @@ from truss_kinematics.model import Robot, load_robot
 from .greedy import GreedyPlanner, constraint_report, trajectory_cost
 
 __all__ = ['S_WAYPOINTS', 'random_waypoints', 'greedy_trial', 'two_tiered_trial', 'TwoTieredMethod',
+           'common_start', 'primitive_interval_cost', 'rigid_align',
            'load_two_tiered_methods', 'run_study', 'greedy_figures', 'main']
 
 # The "S" of fig. 2.5 (corners of the letter, metres, relative to the start centre of mass): top
@@ -114,6 +115,44 @@ class TwoTieredMethod:
     def intervals(self) -> int:
         return int(self.prim.n_knots) - 1
 
+    @property
+    def interval_cost(self) -> float:
+        """``sum_j int_0^1 ||dL/ds||^2 ds`` over the primitive's intervals with node positions
+        interpolated linearly inside each interval and the roll of a tip interval taken out as
+        a rigid motion: the same quantity :func:`truss_planner.greedy.trajectory_cost` charges
+        a greedy interval (eq. 2.40 per unit time step). Close to eq. 2.30's ``sum ||dL||^2``
+        (``prim.cost``), never below it (Cauchy-Schwarz)."""
+        if '_interval_cost' not in self.__dict__:
+            self.__dict__['_interval_cost'] = primitive_interval_cost(self.prim)
+        return self.__dict__['_interval_cost']
+
+
+def rigid_align(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``x`` moved by the proper rigid motion that best fits it onto ``ref`` (Kabsch), (n, dim)."""
+    x = np.asarray(x, dtype=float)
+    ref = np.asarray(ref, dtype=float)
+    cx, cr = x.mean(axis=0), ref.mean(axis=0)
+    U, _, Vt = np.linalg.svd((x - cx).T @ (ref - cr))
+    D = np.eye(x.shape[1])
+    D[-1, -1] = np.sign(np.linalg.det(U @ Vt))
+    Rm = U @ D @ Vt                      # x_c @ Rm ~ ref_c
+    return (x - cx) @ Rm + cr
+
+
+def primitive_interval_cost(prim) -> float:
+    """Eq. 2.40's integrand summed over one primitive, per unit time step (see
+    :attr:`TwoTieredMethod.interval_cost`): the tip interval ``j* -> j*+1`` is the rigid roll
+    (free, as a greedy roll) plus the shape change to the next knot rolled back onto ``x^{j*}``."""
+    X = [np.asarray(x, dtype=float) for x in prim.configurations]
+    rigid = [False] * len(X)
+    pre = list(X)
+    for j in prim.tip_knots:
+        rigid[j + 1] = True
+        pre[j + 1] = rigid_align(X[j + 1], X[j])
+    N = len(X) - 1
+    # trajectory_cost with d = 1 returns N * sum_j int_0^1 ||dL/ds||^2 ds (dt = 1/N)
+    return trajectory_cost(X, prim.edges, 1.0, rigid, pre) / N
+
 
 def load_two_tiered_methods(robot_name: str, gait_dir: Path | None = None) -> list[TwoTieredMethod]:
     """The stored single-roll, non-periodic primitives of ``robot_name`` in ``config/gaits/``.
@@ -162,13 +201,40 @@ def two_tiered_trial(method: TwoTieredMethod, waypoints, region: float = 5.0, ma
     d = path_length(w)
     moves = rolls // max(method.prim.rolls, 1)
     n_int = moves * method.intervals
-    cost = (n_int * moves * float(method.prim.cost) / d) if d > 0 else 0.0
-    return {'success': True, 'cost': cost, 'rolls': rolls, 'waypoints_reached': len(w) - 1, 'reason': '',
+    # eq. 2.40 with the whole trajectory in unit time, n_int equal intervals (dt = 1 / n_int):
+    # int ||L_dot||^2 dt = n_int * moves * (the primitive's summed per-interval integral)
+    cost = (n_int * moves * method.interval_cost / d) if d > 0 else 0.0
+    return {'success': True, 'cost': cost, 'rolls': rolls, 'moves': moves, 'intervals': n_int,
+            'waypoints_reached': len(w) - 1, 'reason': '',
             'wall_s': time.perf_counter() - t0}
 
 
 # ----------------------------------------------------------------------------------------------
 # the study
+
+def common_start(robot: Robot, methods: list[TwoTieredMethod]) -> tuple[Robot, str]:
+    """The robot both planners compare on: with its start shape (and the nominal lengths l_N of
+    2.29) the symmetric configuration the stored primitives start from, so the greedy and the
+    two-tiered trials move the same robot of the same size (sec. 2.7.1: longest actuators of unit
+    length). Without primitives, or when they disagree on the shape, the library robot.
+
+    Returns
+    -------
+    robot : Robot
+    label : str
+        Where the start shape came from.
+    """
+    import dataclasses
+
+    if not methods:
+        return robot, 'library'
+    x0 = np.asarray(methods[0].prim.x0, dtype=float)
+    if x0.shape != robot.x0.shape or any(not np.allclose(m.prim.x0, x0, atol=1e-9) for m in methods[1:]):
+        return robot, 'library'
+    if tuple(int(v) for v in methods[0].prim.support[0]) != tuple(robot.support):
+        return robot, 'library'
+    return dataclasses.replace(robot, x0=x0.copy()), f'primitive ({methods[0].prim.name}) symmetric'
+
 
 def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0, com_step: float = 0.005,
               out: Path | str = 'runs/study', progress=_progress) -> dict:
@@ -182,12 +248,15 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
     for name in robots:
         robot = load_robot(name)
         methods: dict = {}
-        planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step),
-                    'greedy 2.29': GreedyPlanner(robot, '2.29', com_step=com_step)}
         tt = load_two_tiered_methods(robot.name)
         if not tt:
             progress(f'study: no stored single-roll gait primitive for {robot.name} in config/gaits/: '
                      f'two-tiered not run for this robot')
+        robot, start = common_start(robot, tt)
+        results.setdefault('start_shape', {})[name] = start
+        progress(f'study: {name}: greedy starts from the {start} configuration')
+        planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step),
+                    'greedy 2.29': GreedyPlanner(robot, '2.29', com_step=com_step)}
         for label in list(planners) + [m.name for m in tt]:
             methods[label] = []
         for i, wp in enumerate(sequences):
