@@ -10,7 +10,9 @@ angles 2.14; ground 2.25 as variable bounds; centre of mass 2.32/2.34; tubes; mo
 2.35-2.37. CasADi has no symbolic eigenvalue, so the rigidity constraint 2.17 is left out of *both*
 solvers here (the octahedron gaits keep rigidity index > 0.005 anyway: checked and printed).
 Prints one line per primitive and the ratio IPOPT / ours; benchmark numbers taken while other
-jobs run are noisy, the ratio is what counts.
+jobs run are noisy, the ratio is what counts. Times are CPU seconds of this process
+(``time.process_time``, single-threaded BLAS), so other jobs on the machine inflate them less than
+wall-clock time; the load average is printed with them.
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def casadi_solve(nlp, max_iter=3000):
     """Solve ``nlp`` (a PrimitiveNLP) with CasADi + IPOPT. Returns (z, build_s, solve_s, status)."""
     import casadi as ca
 
-    t_build = time.perf_counter()
+    t_build = time.process_time()
     K, n = nlp.K, nlp.n
     z = ca.SX.sym('z', nlp.nz)
     X = [[None] * n for _ in range(K)]
@@ -114,10 +116,10 @@ def casadi_solve(nlp, max_iter=3000):
     prob = {'x': z, 'f': J, 'g': ca.vertcat(*g)}
     solver = ca.nlpsol('s', 'ipopt', prob, {'ipopt.print_level': 0, 'print_time': 0,
                                             'ipopt.max_iter': max_iter, 'ipopt.tol': 1e-8})
-    build = time.perf_counter() - t_build
-    t1 = time.perf_counter()
+    build = time.process_time() - t_build
+    t1 = time.process_time()
     sol = solver(x0=nlp.z0, lbx=lbx, ubx=np.inf, lbg=np.array(lbg, float), ubg=np.array(ubg, float))
-    solve = time.perf_counter() - t1
+    solve = time.process_time() - t1
     return np.array(sol['x']).reshape(-1), build, solve, solver.stats()['return_status']
 
 
@@ -126,7 +128,7 @@ def main(argv=None) -> int:
     ap.add_argument('--only', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll', 'octahedron_iso_roll'])
     ap.add_argument('--repeat', type=int, default=3)
     args = ap.parse_args(argv)
-    print('times [s], best of --repeat; "ours" = S-l1-QP solve, "ours+guess" adds the initial guess '
+    print(f'load average {os.getloadavg()[0]:.1f} (2 cores); CPU times [s], best of --repeat; "ours" = S-l1-QP solve, "ours+guess" adds the initial guess '
           '(tipping-shape solve) both solvers start from; "ipopt" = IPOPT solve, "ipopt+build" adds the '
           'CasADi symbolic build')
     print(f'{"primitive":22s} {"ours":>9s} {"ours+guess":>9s} {"ipopt":>11s} {"ipopt+build":>11s} '
@@ -137,12 +139,12 @@ def main(argv=None) -> int:
         spec = replace(spec_by_name(name), rigidity=False)
         t_ours, t_tot, t_ip, t_ipt = [], [], [], []
         for _ in range(args.repeat):          # interleaved, best of --repeat (load is shared)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             nlp, _ = build_problem(spec)      # initial guess shared by both solvers
-            t_guess = time.perf_counter() - t0
-            t0 = time.perf_counter()
+            t_guess = time.process_time() - t0
+            t0 = time.process_time()
             res = solve_sl1qp(nlp)
-            t_ours.append(time.perf_counter() - t0)
+            t_ours.append(time.process_time() - t0)
             t_tot.append(t_ours[-1] + t_guess)
             zc, build, solve, status = casadi_solve(nlp)
             t_ip.append(solve)
@@ -157,7 +159,7 @@ def main(argv=None) -> int:
               f'{res.cost:10.5f} {cost_ip:10.5f} {res.max_violation:9.1e} {viol_ip:10.1e}  '
               f'{rig:.4f}  [{res.status} {res.iterations} it, ipopt {status}]', flush=True)
     print(f'ratio IPOPT solve / ours: median {np.median(ratios):.2f}, min {np.min(ratios):.2f} '
-          f'(> 1: ours faster)')
+          f'(> 1: ours faster); load average at the end {os.getloadavg()[0]:.1f}')
     return 0
 
 

@@ -161,6 +161,8 @@ class GaitSpec:
     move_max, tip_c : float
         ``d_move`` (2.27) and ``c`` (2.37).
     description : str
+    knots_per_roll : int
+        Knot intervals per roll (40: N_steps of sec. 2.7.2).
     """
 
     name: str
@@ -173,6 +175,7 @@ class GaitSpec:
     move_max: float = 0.075
     tip_c: float = 0.01
     description: str = ''
+    knots_per_roll: int = KNOTS_PER_ROLL
 
     @property
     def support(self) -> tuple:
@@ -505,46 +508,57 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
     n = robot.n
     Xt, Xr, tip_res = _tip_shape(spec, progress)
     if spec.periodic:
-        seq, end_state = _roll_sequence(spec, 2)
-        # knot 0: tipping configuration over (b, c); knot N: the same shape tipping over the next
-        # edge of the next triangle: x^N[i] = h1(x^0[rho1[i]]) (eq. 2.39)
-        r1 = seq[1]
-        h1, rho1 = r1['h'], r1['rho']
-        K = KNOTS_PER_ROLL + 1
-        sup0 = spec.support
-        sup1 = seq[0]['state_after'].support(spec.support)
-        tri0 = x0[[a, b, c], :2]
-        tri1 = _support_triangle(spec, seq[0]['state_after'], sup1)
-        supports = [sup0] + [sup1] * (K - 1)
-        triangles = [tri0] + [tri1] * (K - 1)
-        s = seq[0]['landing']
-        land_xy = tri1[list(sup1).index(s)]
-        tips = [TipSpec(0, (b, c), s, land_xy)]
+        # knot 0: tipping configuration over (b, c) on the start triangle; a roll after knot
+        # r * kpr (r = 0..P-1); knot N = P * kpr: the same shape tipping over the edge after P
+        # rolls, x^N[i] = h_P(x^0[rho_P[i]]) (eq. 2.39; P = 1: the glide reflection along the strip)
+        P, kpr = spec.rolls, spec.knots_per_roll
+        seq, _ = _roll_sequence(spec, P + 1)
+        K = P * kpr + 1
+        ph_sup = [tuple(seq[r]['support_before']) for r in range(P + 1)]
+        ph_tri = [_support_triangle(spec, seq[r]['state_before'], ph_sup[r]) for r in range(P + 1)]
+        phase = [0] + [(k - 1) // kpr + 1 for k in range(1, K)]
+        supports = [ph_sup[q] for q in phase]
+        triangles = [ph_tri[q] for q in phase]
+        tips = []
+        for r in range(P):
+            s = seq[r]['landing']
+            tips.append(TipSpec(r * kpr, tuple(seq[r]['edge']), s, ph_tri[r + 1][list(ph_sup[r + 1]).index(s)]))
+        hP, rhoP = seq[P]['h'], seq[P]['rho']
         Q = np.eye(3)
-        Q[:2, :2] = h1[:2, :2]
-        link = PeriodicLink(Q, np.r_[h1[:2, 2], 0.0], rho1.copy())
+        Q[:2, :2] = hP[:2, :2]
+        link = PeriodicLink(Q, np.r_[hP[:2, 2], 0.0], rhoP.copy())
         guess = np.empty((K, n, 3))
         if one_step is not None:
+            # tip-to-tip pieces of the stitched one-step primitives, resampled to kpr intervals
             Ys = _stitched(one_step, seq)
-            half = KNOTS_PER_ROLL // 2
-            guess[:half + 1] = Ys[0][half:]
-            guess[half:] = Ys[1][:half + 1]
-        else:
-            XN = apply_iso2(h1, Xt[rho1])
+            half = (one_step.n_knots - 1) // 2
+            for r in range(P):
+                piece = np.concatenate([Ys[r][half:], Ys[r + 1][1:half + 1]])      # 41 knots, tip first
+                guess[r * kpr] = piece[0]
+                src = np.linspace(1.0, piece.shape[0] - 1.0, kpr)
+                for q, t in enumerate(src):
+                    i0 = min(int(np.floor(t)), piece.shape[0] - 2)
+                    w = t - i0
+                    guess[r * kpr + 1 + q] = (1 - w) * piece[i0] + w * piece[i0 + 1]
+        elif P == 1:
+            XN = apply_iso2(hP, Xt[rhoP])
             guess[0] = Xt
             for k in range(1, K):
                 w = (k - 1) / (K - 2)
                 guess[k] = (1 - w) * Xr + w * XN
+        else:
+            raise GaitError(f'{spec.name}: a periodic gait over {P} rolls needs the one-step primitive as a guess')
         nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles, {}, guess,
                            tips, _tube_edges(robot), _tube_lengths(robot), rigidity=spec.rigidity,
                            move_max=spec.move_max, tip_c=spec.tip_c, periodic=link)
-        meta = {'supports': supports, 'triangles': np.stack([tri0, tri1]), 'tips': [0],
-                'end_isometry': h1, 'correspondence': rho1, 'tip_result': tip_res}
+        meta = {'supports': supports, 'triangles': np.stack(ph_tri), 'tips': [t.knot for t in tips],
+                'end_isometry': hP, 'correspondence': rhoP, 'tip_result': tip_res}
         return nlp, meta
     seq, end_state = _roll_sequence(spec, spec.rolls)
     P = spec.rolls
-    K = KNOTS_PER_ROLL * P + 1
-    tip_knots = [KNOTS_PER_ROLL // 2 + KNOTS_PER_ROLL * r for r in range(P)]
+    kpr = spec.knots_per_roll
+    K = kpr * P + 1
+    tip_knots = [kpr // 2 + kpr * r for r in range(P)]
     xf = end_state.positions(x0)
     supports, triangles, tips = [], [], []
     phase_sup = [seq[r]['support_before'] for r in range(P)] + [end_state.support(spec.support)]
@@ -571,9 +585,9 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
         for k in range(k0, k1 + 1):
             w = (k - k0) / (k1 - k0)
             guess[k] = (1 - w) * anchors[k0] + w * anchors[k1]
-    if one_step is not None:
+    if one_step is not None and one_step.n_knots == kpr + 1:
         for r, Y in enumerate(_stitched(one_step, seq)):
-            guess[KNOTS_PER_ROLL * r:KNOTS_PER_ROLL * (r + 1) + 1] = Y
+            guess[kpr * r:kpr * (r + 1) + 1] = Y
     nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles,
                        {0: x0, K - 1: xf}, guess, tips, _tube_edges(robot), _tube_lengths(robot),
                        rigidity=spec.rigidity, move_max=spec.move_max, tip_c=spec.tip_c)
@@ -602,8 +616,8 @@ def optimise_primitive(spec: GaitSpec, progress: Callable[[str], None] | None = 
     one_step = None
     if (spec.rolls > 1 or spec.periodic) and not spec.robot.is_isoperimetric:
         # start from the stitched one-step primitives (feasible for the longer problem)
-        one_step = optimise_primitive(replace(spec, rolls=1, periodic=False, name=spec.name + '_1'),
-                                      max_iter=max_iter)
+        one_step = optimise_primitive(replace(spec, rolls=1, periodic=False, knots_per_roll=KNOTS_PER_ROLL,
+                                              name=spec.name + '_1'), max_iter=max_iter)
     nlp, meta = build_problem(spec, progress, one_step)
     res = solve_sl1qp(nlp, max_iter=max_iter, progress=progress)
     X = nlp.x_of(res.z)
@@ -620,7 +634,7 @@ def optimise_primitive(spec: GaitSpec, progress: Callable[[str], None] | None = 
         'solve_time_s': float(res.time_s), 'total_time_s': float(time.perf_counter() - t0),
         'max_violation': float(res.max_violation), 'length_ratio': length_ratio(prim),
         'move_max': spec.move_max, 'tip_c': spec.tip_c, 'rigidity': spec.rigidity,
-        'knots_per_roll': KNOTS_PER_ROLL, 'description': spec.description,
+        'knots_per_roll': spec.knots_per_roll, 'description': spec.description,
         'tip_shape_status': meta['tip_result'].status,
     }
     return prim

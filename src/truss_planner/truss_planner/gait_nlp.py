@@ -147,6 +147,8 @@ class PrimitiveNLP:
         self.triples = angle_triples(self.edges, self.n)
         self._build_variables(np.asarray(x_guess, dtype=float))
         self._build_static()
+        self._plans = {}
+        self._margins = (None, None)
 
     # ------------------------------------------------------------------ variables
     def _col(self, k, i, c):
@@ -295,8 +297,10 @@ class PrimitiveNLP:
         """
         X = self.x_of(z)
         lim = self.limits
-        G = _Null() if eq_only else _Rows(self.K * self.n * 3)
-        E = _Rows(self.K * self.n * 3)
+        ncols = self.K * self.n * 3
+        plans = self._plans.get(eq_only, (None, None))
+        G = _Null() if eq_only else _Rows(ncols, plans[0])
+        E = _Rows(ncols, plans[1])
         ck = self.cknots
         col = self._col
         # lengths (2.11)
@@ -387,8 +391,12 @@ class PrimitiveNLP:
             gr = np.stack([U[k + 1], -U[k + 1], -U[k], U[k]], axis=1)
             G.add('tip_len', dl - self.tip_c, vv, gr)
             G.add('tip_len', -dl - self.tip_c, vv, -gr)
-        g, Jg, fg = G.build(self.T if jac else None)
-        h, Jh, fh = E.build(self.T if jac else None)
+        T = self.T if (jac or eq_only not in self._plans) else None
+        g, Jg, fg = G.build(T)
+        h, Jh, fh = E.build(T)
+        if not jac:
+            Jg = Jh = None
+        self._plans[eq_only] = (getattr(G, 'plan', None), E.plan)
         return g, Jg, fg, h, Jh, fh
 
     def restore_equalities(self, z, iters: int = 10, tol: float = 1e-10):
@@ -411,12 +419,16 @@ class PrimitiveNLP:
 
     def screen_margin(self, fam: np.ndarray) -> np.ndarray:
         """Rows with ``g > -margin`` enter the QP; the merit function always sees all rows."""
+        if self._margins[0] is fam:
+            return self._margins[1]
         lim = self.limits
         scale = max(lim.length_min, 0.2)
         table = {'length_max': 0.3 * scale * 4, 'length_min': 0.3 * scale * 2, 'collision': 0.35,
                  'angle': 0.35, 'rigidity': 4.0 * lim.rigidity_index_min, 'ground': 0.3,
                  'com': np.inf, 'move': np.inf, 'tip_len': np.inf}
-        return np.array([table.get(f, np.inf) for f in fam])
+        out = np.array([table.get(f, np.inf) for f in fam])
+        self._margins = (fam, out)
+        return out
 
 
 class _Null:
@@ -430,10 +442,16 @@ class _Null:
 
 
 class _Rows:
-    """Accumulator of constraint rows with sparse gradient blocks (each block = 3 columns)."""
+    """Accumulator of constraint rows with sparse gradient blocks (each block = 3 columns).
 
-    def __init__(self, ncols):
+    The row layout of a problem never changes between calls, so the first call records it in a
+    plan (families, sparsity pattern in ``z`` columns after the map ``T``, the scatter of the
+    gradient entries into CSR order); later calls with the same plan only gather values.
+    """
+
+    def __init__(self, ncols, plan=None):
         self.ncols = ncols
+        self.plan = plan
         self.vals, self.fams, self.rows, self.cols, self.data = [], [], [], [], []
         self.count = 0
 
@@ -442,27 +460,60 @@ class _Rows:
         k = val.size
         if k == 0:
             return
-        basecols = np.asarray(basecols).reshape(k, -1)
-        q = basecols.shape[1]
-        cols = (basecols[:, :, None] + np.arange(3)[None, None, :]).reshape(-1)
-        rows = np.repeat(np.arange(self.count, self.count + k), q * 3)
-        self.rows.append(rows)
-        self.cols.append(cols)
+        if self.plan is None:
+            basecols = np.asarray(basecols).reshape(k, -1)
+            q = basecols.shape[1]
+            cols = (basecols[:, :, None] + np.arange(3)[None, None, :]).reshape(-1)
+            rows = np.repeat(np.arange(self.count, self.count + k), q * 3)
+            self.rows.append(rows)
+            self.cols.append(cols)
+            self.fams.append(np.full(k, fam, dtype=object))
         self.data.append(np.asarray(grads, dtype=float).reshape(-1))
         self.vals.append(val)
-        self.fams.append(np.full(k, fam, dtype=object))
         self.count += k
 
-    def build(self, T):
+    def make_plan(self, T):
+        """Record the layout of the rows added so far (call once, after the first build)."""
+        nz = T.shape[1]
         if self.count == 0:
-            return np.zeros(0), (sp.csr_matrix((0, T.shape[1])) if T is not None else None), np.zeros(0, dtype=object)
+            return {'count': 0, 'fam': np.zeros(0, dtype=object), 'nz': nz}
+        rows = np.concatenate(self.rows)
+        cols = np.concatenate(self.cols)
+        Tc = sp.csr_matrix(T)
+        Tc.sort_indices()
+        cnt = np.diff(Tc.indptr)[cols]
+        src = np.repeat(np.arange(cols.size), cnt)
+        first = np.repeat(Tc.indptr[cols], cnt)
+        offs = np.arange(src.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        tidx = first + offs
+        zc = Tc.indices[tidx]
+        key = rows[src].astype(np.int64) * nz + zc
+        uniq, inv = np.unique(key, return_inverse=True)
+        urow = uniq // nz
+        indptr = np.zeros(self.count + 1, dtype=np.int64)
+        np.add.at(indptr, urow + 1, 1)
+        return {'count': self.count, 'fam': np.concatenate(self.fams), 'nz': nz, 'src': src,
+                'w': Tc.data[tidx], 'inv': inv.reshape(-1), 'indices': (uniq % nz).astype(np.int32),
+                'indptr': np.cumsum(indptr).astype(np.int32), 'nnz': uniq.size}
+
+    def build(self, T):
+        """Values, Jacobian in ``z`` columns (None without ``T``) and families of the rows."""
+        plan = self.plan
+        if plan is None:
+            if T is None:
+                raise ValueError('the first build of a row layout needs the variable map T')
+            plan = self.plan = self.make_plan(T)
+        if plan['count'] != self.count:
+            raise RuntimeError('constraint row layout changed between calls')
+        if self.count == 0:
+            return np.zeros(0), (sp.csr_matrix((0, plan['nz'])) if T is not None else None), plan['fam']
         val = np.concatenate(self.vals)
-        fam = np.concatenate(self.fams)
         J = None
         if T is not None:
-            J = sp.csr_matrix((np.concatenate(self.data), (np.concatenate(self.rows), np.concatenate(self.cols))),
-                              shape=(self.count, self.ncols)) @ T
-        return val, J, fam
+            dz = np.concatenate(self.data)[plan['src']] * plan['w']
+            d = np.bincount(plan['inv'], weights=dz, minlength=plan['nnz'])
+            J = sp.csr_matrix((d, plan['indices'], plan['indptr']), shape=(self.count, plan['nz']))
+        return val, J, plan['fam']
 
 
 def _rigidity_batch(X, edges):
@@ -492,13 +543,11 @@ def _rigidity_batch(X, edges):
     w = np.sum(D * dv, axis=2)
     ge = 2.0 * w[..., None] * dv
     S = np.sum(D * D, axis=(1, 2))
-    dlam = np.zeros((k, n, 3))
-    dS = np.zeros((k, n, 3))
-    for e in range(m):
-        dlam[:, edges[e, 0]] += ge[:, e]
-        dlam[:, edges[e, 1]] -= ge[:, e]
-        dS[:, edges[e, 0]] += 2.0 * D[:, e]
-        dS[:, edges[e, 1]] -= 2.0 * D[:, e]
+    inc = np.zeros((m, n))                                    # signed incidence, edge e: +1 at e0, -1 at e1
+    inc[ar, edges[:, 0]] = 1.0
+    inc[ar, edges[:, 1]] = -1.0
+    dlam = np.einsum('en,kec->knc', inc, ge)
+    dS = 2.0 * np.einsum('en,kec->knc', inc, D)
     rho = lt / S
     grad = (dlam * S[:, None, None] - lt[:, None, None] * dS) / (S * S)[:, None, None]
     return rho, grad
@@ -560,7 +609,10 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
             break
         r, Jr = nlp.objective(z)
         g, Jg, fg, h, Jh, fh = nlp.constraints(z)
-        keep = g > -nlp.screen_margin(fg)
+        # a row with g + delta ||Jg_row||_1 < 0 cannot become active inside the trust region
+        # (|d|_inf <= delta): leaving it out does not change the QP's solution
+        reach = np.asarray(abs(Jg).sum(axis=1)).reshape(-1)
+        keep = (g > -nlp.screen_margin(fg)) & (g + 1.05 * delta * reach > -1e-12)
         gs, Jgs = g[keep], Jg[keep]
         grad = 2.0 * (Jr.T @ r)
         H = (2.0 * (Jr.T @ Jr)).tocsc()
