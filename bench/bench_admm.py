@@ -6,11 +6,15 @@
 2. 200 iterations of distance-based estimation (eq. 4.22): vectorised LM harness vs per-agent
    LM agents (baseline). Dissertation: 9.43 s; target <= 100 ms.
 3. Synchronous ADMM iterations per second over ROS between 12 processes on the octahedron's module
-   graph (admm_node.exchange + PhaseRunner): EventsExecutor vs SingleThreadedExecutor (baseline,
-   the plain rclpy exchange). Target >= 400 it/s.
+   graph, one estimation agent per process, the shared round machine (admm_node.rounds) over the
+   shared transport (admm_node.exchange): SingleThreadedExecutor (baseline) vs EventsExecutor vs
+   EventsExecutor with the shipped Fast DDS profile (config/fastdds_admm.xml). Printed: it/s, CPU
+   per agent-iteration (all threads of the 12 processes), ratios. A child that waits ``--stall``
+   s for one round reports the round and the missing neighbours instead of hanging the run.
+   Target >= 400 it/s.
 
-Run: ``source scripts/env.sh && python bench/bench_admm.py [--skip-ros] [--iterations 500]``
-(``BENCH_LEASE=0`` runs the ROS part without the liveliness lease; default 0.5 s as the node).
+Run: ``source scripts/env.sh && python bench/bench_admm.py [--skip-ros | --only-ros]
+[--iterations 500] [--lease 0.5]``.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+PROFILE = ROOT / 'config' / 'fastdds_admm.xml'
 for p in ('src/truss_kinematics', 'src/truss_sim', 'src/admm_node'):
     sys.path.insert(0, str(ROOT / p))
 
@@ -84,29 +89,68 @@ def bench_estimation() -> None:
           f'CPU, ratio {cb / cf:.1f}x CPU (target <= 100 ms; dissertation 9430 ms)')
 
 
-def child(agent: int, iterations: int, executor_kind: str, out: str) -> None:
-    """One process of the ROS benchmark: module agent ``agent`` of the octahedron."""
+class _EstRounds:
+    """Round agent of the benchmark: ``k`` estimation rounds (eq. 4.21) of one
+    admm_node.consensus.Agent, the estimation phase of the vertex/module nodes."""
+
+    def __init__(self, agent, k: int) -> None:
+        from admm_node.rounds import PHASE_ESTIMATION, PhaseSpec
+        self.agent = agent
+        self.phases = (PhaseSpec(PHASE_ESTIMATION, k),)
+
+    def begin_phase(self, phase):
+        return self.agent.x.copy()
+
+    def step(self, phase, X):
+        r = self.agent.step(X)
+        return self.agent.x.copy(), r.primal, r.dual, r.converged
+
+    def finish(self, X):
+        return None, True, ''
+
+
+def _write(out: str, text: str) -> None:
+    tmp = out + '.tmp'
+    with open(tmp, 'w') as fh:
+        fh.write(text)
+    os.replace(tmp, out)
+
+
+def child(agent: int, iterations: int, executor_kind: str, out: str, lease: float,
+          stall: float) -> None:
+    """One process of the ROS benchmark: module agent ``agent`` of the octahedron, the shared
+    round machine (admm_node.rounds) over the shared transport (admm_node.exchange).
+
+    Writes ``t0 t1 cpu`` (perf_counter at the start and end of the timed cycle, process CPU
+    seconds of all its threads) or ``STALL ...`` (the round it waited for, and from whom) to
+    ``out`` *before* tearing ROS down: Fast DDS 2.14 can deadlock in participant destruction
+    while the neighbours' participants leave at the same moment (main thread spinning in
+    ``DomainParticipant::set_listener``, a discovery thread blocked in ``onWriterDiscovery``), so
+    teardown runs under a watchdog that ends the process after 5 s.
+    """
+    import threading
+
     import rclpy
     from rclpy.node import Node
     from truss_kinematics.model import load_robot
 
     from admm_node import estimation as est
     from admm_node.consensus import Agent
-    from admm_node.exchange import PHASE_ESTIMATION, AdmmExchange, PhaseRunner
+    from admm_node.exchange import AdmmExchange
     from admm_node.graphs import module_graph
+    from admm_node.rounds import RoundMachine
     r = load_robot(ROOT / 'config/robots/octahedron.yaml')
     g = module_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.02, np.random.default_rng(1))
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
     rclpy.init()
     node = Node(f'bench_{g.names[agent]}')
+    done = []
+    machine = RoundMachine(agent, g.neighbours[agent], nv=g.nv, round_timeout=3600.0,
+                           name=g.names.__getitem__)
     ex = AdmmExchange(node, g.names[agent], agent, {j: g.names[j] for j in g.neighbours[agent]},
-                      g.nv, timeout=30.0, liveliness_lease=float(os.environ.get('BENCH_LEASE', 0.5)))
+                      machine, done.append, liveliness_lease=lease, now=time.monotonic)
     ag = Agent(probs[agent], g.degree(agent), est.ESTIMATION_PARAMS)
-    done = {}
-    runner = PhaseRunner(ex, PHASE_ESTIMATION, iterations,
-                         lambda x: done.setdefault('t', time.perf_counter()),
-                         lambda why, s: done.setdefault('fail', why))
     if executor_kind == 'events':
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
@@ -114,69 +158,131 @@ def child(agent: int, iterations: int, executor_kind: str, out: str) -> None:
         from rclpy.executors import SingleThreadedExecutor
         executor = SingleThreadedExecutor()
     executor.add_node(node)
-    deadline = time.monotonic() + 60
-    # start barrier: matched in both directions (volatile QoS: nothing sent before is kept)
-    while time.monotonic() < deadline and not (
-            all(s.get_publisher_count() > 0 for s in ex.subscriptions)
-            and ex.publisher.get_subscription_count() >= g.degree(agent)):
-        executor.spin_once(timeout_sec=0.05)
-    t_settle = time.monotonic() + 1.0
-    while time.monotonic() < t_settle:
-        executor.spin_once(timeout_sec=0.05)
-    # a warm-up cycle (discovery fully settled), then the timed cycle
-    for cycle in (0, 1):
-        done.clear()
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        runner.start(cycle, ag)
-        while 't' not in done and 'fail' not in done and time.monotonic() < deadline + 120:
-            executor.spin_once(timeout_sec=0.1)
-        cpu = time.process_time() - c0
+    result = 'STALL before the start: neighbours never matched'
+    try:
+        deadline = time.monotonic() + 90
+        # start barrier: matched in both directions (volatile QoS: nothing sent before is kept)
+        while time.monotonic() < deadline and not ex.matched():
+            executor.spin_once(timeout_sec=0.05)
+        if not ex.matched():
+            raise TimeoutError
+        t_settle = time.monotonic() + 1.0
+        while time.monotonic() < t_settle:
+            executor.spin_once(timeout_sec=0.05)
+        # a warm-up cycle (discovery fully settled, caches warm), then the timed cycle; messages
+        # of cycle 1 from faster neighbours are buffered by the machine
+        for cycle, k in ((0, 50), (1, iterations)):
+            done.clear()
+            t0, c0 = time.perf_counter(), time.process_time()
+            ex.start(cycle, _EstRounds(ag, k))
+            last, t_last = machine.key, time.monotonic()
+            while not done:
+                executor.spin_once(timeout_sec=0.1)
+                if machine.key != last:
+                    last, t_last = machine.key, time.monotonic()
+                elif time.monotonic() - t_last > stall:
+                    miss = machine.buffer.missing(machine.key)
+                    raise RuntimeError(f'STALL at round {tuple(machine.key)} (cycle/phase/'
+                                       f'iteration) waiting {stall:.0f} s for '
+                                       f'{", ".join(g.names[j] for j in miss)}; sent '
+                                       f'{ex.stats.sent}, received {ex.stats.received}')
+            t1, cpu = time.perf_counter(), time.process_time() - c0
+            if done[0].reason:
+                raise RuntimeError(f'cycle {cycle} failed: {done[0].reason}')
+        result = f'{t0} {t1} {cpu}'
         # let the neighbours finish their last round
-        t_end = time.monotonic() + 0.3
+        t_end = time.monotonic() + 0.5
         while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.05)
-    if 'fail' in done:
-        print(f'agent {agent}: {done["fail"]}', file=sys.stderr)
-    with open(out, 'w') as fh:
-        fh.write(f"{done.get('t', np.nan) - t0} {cpu}\n")
+    except TimeoutError:
+        pass
+    except RuntimeError as exc:
+        result = str(exc)
+    _write(out, result + '\n')
+    threading.Timer(5.0, lambda: os._exit(3)).start()
+    executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
-    rclpy.shutdown()
+    rclpy.try_shutdown()
+    os._exit(0)
 
 
-def bench_ros(iterations: int) -> None:
+def run_ros(iterations: int, kind: str, env_extra: dict, lease: float, stall: float,
+            domain: int) -> dict:
+    """12 child processes, one variant; returns wall/CPU numbers (NaN rate when one failed)."""
     import tempfile
-    rates = {}
-    for kind in ('single', 'events'):
-        with tempfile.TemporaryDirectory() as tmp:
-            env = dict(os.environ)
-            env['ROS_DOMAIN_ID'] = str(20 + os.getpid() % 70)
-            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-            procs = [subprocess.Popen([sys.executable, __file__, '--child', str(a),
-                                       '--iterations', str(iterations), '--executor', kind,
-                                       '--out', f'{tmp}/{a}.txt'], env=env,
-                                      stdout=subprocess.DEVNULL,
-                                      stderr=open(f'{tmp}/{a}.err', 'w'))
-                     for a in range(12)]
-            for p in procs:
-                p.wait(600)
-            ts, cpus = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ)
+        env.update(env_extra)
+        env['ROS_DOMAIN_ID'] = str(domain)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        procs = [subprocess.Popen([sys.executable, __file__, '--child', str(a),
+                                   '--iterations', str(iterations), '--executor', kind,
+                                   '--lease', str(lease), '--stall', str(stall),
+                                   '--out', f'{tmp}/{a}.txt'], env=env,
+                                  stdout=subprocess.DEVNULL,
+                                  stderr=open(f'{tmp}/{a}.err', 'w'))
+                 for a in range(12)]
+        deadline = time.monotonic() + 120 + stall + iterations * 0.05
+        outs = {}
+        while time.monotonic() < deadline and len(outs) < 12:
             for a in range(12):
-                try:
-                    wall, cpu = map(float, open(f'{tmp}/{a}.txt').read().split())
-                    ts.append(wall)
-                    cpus.append(cpu)
-                except (OSError, ValueError):
+                if a not in outs and os.path.exists(f'{tmp}/{a}.txt'):
+                    outs[a] = open(f'{tmp}/{a}.txt').read().strip()
+            for a, p in enumerate(procs):
+                if a not in outs and p.poll() is not None:
                     err = open(f'{tmp}/{a}.err').read().strip().splitlines()
-                    print(f'[ROS] child {a} failed: {err[-1] if err else "?"}')
-                    ts.append(np.nan)
-        rates[kind] = iterations / max(ts)
-        print(f'[ROS] {kind:6s} executor: {iterations} synchronous iterations between 12 '
-              f'processes in {max(ts):.2f} s -> {rates[kind]:.0f} it/s; CPU of the 12 processes '
-              f'{sum(cpus):.2f} s = {sum(cpus) / max(ts):.2f} cores, '
-              f'{sum(cpus) / iterations / 12 * 1e6:.0f} us per agent-iteration')
-    print(f'[ROS] EventsExecutor / SingleThreadedExecutor baseline: '
-          f'{rates["events"] / rates["single"]:.1f}x (target >= 400 it/s; plain rclpy ~130 it/s)')
+                    outs[a] = f'exited with {p.returncode}: {err[-1] if err else "?"}'
+            time.sleep(0.2)
+        t_wait = time.monotonic() + 10
+        for p in procs:                      # children end themselves after writing; the rest
+            while p.poll() is None and time.monotonic() < t_wait:
+                time.sleep(0.1)
+            if p.poll() is None:
+                p.kill()                     # a child this run started and that hung
+            p.wait()
+    t0s, t1s, cpus, bad = [], [], [], {}
+    for a in range(12):
+        try:
+            t0, t1, cpu = map(float, outs[a].split())
+            t0s.append(t0), t1s.append(t1), cpus.append(cpu)
+        except (KeyError, ValueError):
+            bad[a] = outs.get(a, 'no result before the deadline (hung)')
+    if bad:
+        for a, why in sorted(bad.items()):
+            print(f'[ROS] {kind} child module_{a}: {why}')
+        return dict(rate=float('nan'), wall=float('nan'), cpu=float('nan'), cores=float('nan'))
+    wall = max(t1s) - min(t0s)
+    return dict(rate=iterations / wall, wall=wall, cpu=sum(cpus) / iterations / 12,
+                cores=sum(cpus) / wall)
+
+
+def bench_ros(iterations: int, lease: float, stall: float, profile: str) -> None:
+    base_domain = 20 + os.getpid() % 60
+    variants = [('single', 'SingleThreadedExecutor, default Fast DDS (baseline)', 'single', {}),
+                ('events', 'EventsExecutor, default Fast DDS', 'events', {})]
+    if profile:
+        variants.append(('events+profile', f'EventsExecutor, Fast DDS profile {profile}',
+                         'events', {'FASTRTPS_DEFAULT_PROFILES_FILE': profile,
+                                    'FASTDDS_DEFAULT_PROFILES_FILE': profile}))
+    res = {}
+    env0 = {k: v for k, v in os.environ.items()}
+    for i, (key, label, kind, extra) in enumerate(variants):
+        extra = dict(extra)
+        if key != 'events+profile':          # the baseline runs without the shipped profile
+            for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+                if var in env0:
+                    extra[var] = ''
+        res[key] = r = run_ros(iterations, kind, extra, lease, stall, base_domain + i)
+        print(f'[ROS] {label}: {iterations} synchronous iterations between 12 processes in '
+              f'{r["wall"]:.2f} s -> {r["rate"]:.0f} it/s; CPU of the 12 processes '
+              f'{r["cores"]:.2f} cores, {r["cpu"] * 1e6:.0f} us per agent-iteration')
+    b = res['single']
+    for key, label, _, _ in variants[1:]:
+        r = res[key]
+        print(f'[ROS] {key} / SingleThreadedExecutor baseline: {r["rate"] / b["rate"]:.2f}x '
+              f'it/s, {b["cpu"] / r["cpu"]:.2f}x less CPU per agent-iteration '
+              f'(target >= 400 it/s)')
+    print(f'[ROS] load average during the run: {os.getloadavg()[0]:.1f} (2 cores)')
 
 
 def main() -> None:
@@ -186,13 +292,21 @@ def main() -> None:
     ap.add_argument('--child', type=int, default=-1)
     ap.add_argument('--executor', default='events')
     ap.add_argument('--out', default='')
+    ap.add_argument('--lease', type=float, default=float(os.environ.get('BENCH_LEASE', 0.5)),
+                    help='liveliness lease of the ADMM topics [s] (0: off); the nodes use 0.5')
+    ap.add_argument('--stall', type=float, default=30.0,
+                    help='a child waiting this long for one round reports it and gives up [s]')
+    ap.add_argument('--profile', default=str(PROFILE) if PROFILE.exists() else '',
+                    help='Fast DDS XML profile of the third ROS variant ("" to skip it)')
+    ap.add_argument('--only-ros', action='store_true')
     a = ap.parse_args()
     if a.child >= 0:
-        child(a.child, a.iterations, a.executor, a.out)
+        child(a.child, a.iterations, a.executor, a.out, a.lease, a.stall)
         return
-    bench_estimation()
+    if not a.only_ros:
+        bench_estimation()
     if not a.skip_ros:
-        bench_ros(a.iterations)
+        bench_ros(a.iterations, a.lease, a.stall, a.profile)
 
 
 if __name__ == '__main__':

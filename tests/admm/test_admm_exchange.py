@@ -1,4 +1,8 @@
-"""Synchronous ADMM rounds over real ROS topics (in-process nodes, private context)."""
+"""The shared round machine over real ROS topics (admm_node.exchange; in-process nodes, private
+context): same iterates as the in-process harness, malformed/late/duplicate messages dropped,
+silent neighbours detected, abort flooding across the topics."""
+import time
+
 import numpy as np
 import pytest
 
@@ -7,109 +11,189 @@ from conftest import ROBOTS, spin_until
 pytestmark = pytest.mark.ros
 
 
-def _setup(ros_context, n_iter=40):
+class EstAgent:
+    """Round agent: ``k`` estimation rounds of an admm_node.consensus.Agent (no final exchange)."""
+
+    def __init__(self, agent, k):
+        from admm_node.rounds import PHASE_ESTIMATION, PhaseSpec
+        self.agent = agent
+        self.phases = (PhaseSpec(PHASE_ESTIMATION, k),)
+
+    def begin_phase(self, phase):
+        return self.agent.x.copy()
+
+    def step(self, phase, X):
+        self.agent.step(X)
+        return self.agent.x.copy()
+
+    def finish(self, X):
+        return self.agent.x.copy(), True, ''
+
+
+def _setup(ros_context, executor_kind='single', timeout=5.0):
     from rclpy.node import Node
     from truss_kinematics.model import load_robot
 
     from admm_node import estimation as est
     from admm_node.consensus import Agent
-    from admm_node.exchange import PHASE_ESTIMATION, AdmmExchange, PhaseRunner
+    from admm_node.exchange import AdmmExchange
     from admm_node.graphs import vertex_graph
+    from admm_node.rounds import RoundMachine
 
     r = load_robot(ROBOTS / 'octahedron_lar.yaml')
     g = vertex_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.05, np.random.default_rng(4))
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
-    nodes, exs, runners, agents, done, fails = [], [], [], [], {}, {}
+    nodes, exs, agents, dones = [], [], [], {}
     for a in range(g.N):
         node = Node(f'exch_test_{a}', context=ros_context)
-        ex = AdmmExchange(node, g.names[a], a, {j: g.names[j] for j in g.neighbours[a]}, g.nv,
-                          timeout=0.5)
-        ag = Agent(probs[a], g.degree(a), est.ESTIMATION_PARAMS)
-        runner = PhaseRunner(ex, PHASE_ESTIMATION, n_iter,
-                             on_done=lambda x, a=a: done.__setitem__(a, x.copy()),
-                             on_fail=lambda why, s, a=a: fails.__setitem__(a, (why, s)))
-        nodes.append(node), exs.append(ex), runners.append(runner), agents.append(ag)
-    return r, g, probs, nodes, exs, runners, agents, done, fails
+        m = RoundMachine(a, g.neighbours[a], nv=g.nv, round_timeout=timeout, name=g.names.__getitem__)
+        ex = AdmmExchange(node, g.names[a], a, {j: g.names[j] for j in g.neighbours[a]}, m,
+                          lambda d, a=a: dones.__setitem__(a, d), liveliness_lease=0.5)
+        nodes.append(node), exs.append(ex)
+        agents.append(Agent(probs[a], g.degree(a), est.ESTIMATION_PARAMS))
+    if executor_kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor(context=ros_context)
+    else:
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor(context=ros_context)
+    for n in nodes:
+        executor.add_node(n)
+    assert spin_until(executor, lambda: all(ex.matched() for ex in exs), 10.0)
+    return r, g, probs, nodes, exs, agents, dones, executor
 
 
-def _wait_matched(executor, exs):
-    return spin_until(executor, lambda: all(
-        s.get_publisher_count() > 0 for ex in exs for s in ex.subscriptions), 10.0)
-
-
-def test_rounds_over_topics_equal_in_process_iterations(ros_context, ros_executor):
+@pytest.mark.parametrize('executor_kind', ['single', 'events'])
+def test_rounds_over_topics_equal_in_process_iterations(ros_context, executor_kind):
     from admm_node import estimation as est
     from admm_node.harness import Harness
-    r, g, probs, nodes, exs, runners, agents, done, fails = _setup(ros_context, 40)
-    for n in nodes:
-        ros_executor.add_node(n)
-    assert _wait_matched(ros_executor, exs)
-    for a, run in enumerate(runners):
-        run.start(0, agents[a])
-    assert spin_until(ros_executor, lambda: len(done) == g.N or fails, 30.0)
-    assert not fails
-    X = np.stack([done[a] for a in range(g.N)])
-    ref = Harness(probs, g, est.ESTIMATION_PARAMS).run(40).X
-    diff = np.max(np.abs(X - ref))
-    print(f'ROS rounds vs harness: max diff {diff:.2e}')
-    assert diff < 1e-12
-    assert all(ex.stats.rounds == 40 for ex in exs)
-    for n in nodes:
-        n.destroy_node()
+    r, g, probs, nodes, exs, agents, dones, executor = _setup(ros_context, executor_kind)
+    try:
+        for a, ex in enumerate(exs):
+            ex.start(0, EstAgent(agents[a], 40))
+        assert spin_until(executor, lambda: len(dones) == g.N, 30.0), dones
+        assert all(d.reason == '' and d.iterations == (40,) for d in dones.values()), dones
+        X = np.stack([dones[a].result for a in range(g.N)])
+        ref = Harness(probs, g, est.ESTIMATION_PARAMS).run(40).X
+        diff = np.max(np.abs(X - ref))
+        print(f'ROS rounds vs harness ({executor_kind}): max diff {diff:.2e}')
+        assert diff < 1e-12
+        # every round needed every neighbour's vector: 40 sent per agent, none malformed
+        assert all(ex.stats.sent == 40 and ex.stats.malformed == 0 for ex in exs)
+        assert all(ex.stats.received == 40 * g.degree(a) for a, ex in enumerate(exs))
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
 
 
 def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor):
     from rclpy.node import Node
     from truss_msgs.msg import AdmmExchange as AdmmMsg
 
-    from admm_node.exchange import AdmmExchange, RoundKey, publisher_qos
+    from admm_node.exchange import AdmmExchange, publisher_qos
+    from admm_node.rounds import PHASE_ESTIMATION, RoundMachine
     rx_node = Node('rx', context=ros_context)
     tx_node = Node('tx', context=ros_context)
-    ex = AdmmExchange(rx_node, 'vertex_0', 0, {1: 'vertex_1'}, 3, liveliness_lease=0.5)
+    steps, dones = [], []
+
+    class Rec(EstAgent):
+        def __init__(self):
+            from admm_node.rounds import PhaseSpec
+            self.phases = (PhaseSpec(PHASE_ESTIMATION, 2),)
+            self.x = np.zeros(3)
+
+        def begin_phase(self, phase):
+            return self.x
+
+        def step(self, phase, X):
+            steps.append(X.copy())
+            return self.x
+
+        def finish(self, X):
+            return None, True, ''
+    m = RoundMachine(0, [1], nv=3, round_timeout=5.0)
+    ex = AdmmExchange(rx_node, 'vertex_0', 0, {1: 'vertex_1'}, m, dones.append,
+                      liveliness_lease=0.5)
     # a typed publisher with the QoS every AdmmExchange publisher offers
     pub = tx_node.create_publisher(AdmmMsg, '/vertex_1/admm', publisher_qos(0.5))
     ros_executor.add_node(rx_node)
     ros_executor.add_node(tx_node)
     assert spin_until(ros_executor, lambda: ex.subscriptions[0].get_publisher_count() > 0, 10.0)
 
-    def send(it, x, sender_id=1):
-        m = AdmmMsg()
-        m.sender, m.sender_id, m.cycle, m.phase, m.iteration = 'vertex_1', sender_id, 0, 0, it
-        m.x = list(map(float, x))
-        pub.publish(m)
-    ex.expect(RoundKey(0, 0, 0))
+    def send(it, x, sender_id=1, sender='vertex_1'):
+        msg = AdmmMsg()
+        msg.sender, msg.sender_id, msg.cycle, msg.phase, msg.iteration = sender, sender_id, 0, 0, it
+        msg.x = list(map(float, x))
+        pub.publish(msg)
+    send(1, [4, 5, 6])                  # one round ahead: buffered until round 0 is done
+    ex.start(0, Rec())
     send(0, [1, 2, 3])
-    send(0, [9, 9, 9])                  # duplicate of round 0
-    send(1, [4, 5, 6])                  # one round ahead: kept
+    send(0, [9, 9, 9])                  # duplicate of round 0 (or late, once round 0 is done)
     send(1, [1, 2])                     # wrong length
     send(1, [np.nan, 0, 0])             # NaN
-    send(1, [0, 0, 0], sender_id=7)     # wrong sender
-    assert spin_until(ros_executor, lambda: ex.stats.malformed == 3 and ex.stats.duplicate == 1
-                      and ex.ready(), 5.0)
-    np.testing.assert_allclose(ex.take(), [[1, 2, 3]])
-    send(0, [7, 7, 7])                  # late: round 0 is closed
-    assert spin_until(ros_executor, lambda: ex.stats.late == 1, 5.0)
-    ex.expect(RoundKey(0, 0, 1))
-    assert ex.ready()
-    np.testing.assert_allclose(ex.take(), [[4, 5, 6]])
+    send(1, [0, 0, 0], sender_id=7)     # wrong sender id
+    send(1, [0, 0, 0], sender='vertex_9')   # wrong sender name
+    assert spin_until(ros_executor, lambda: len(dones) == 1, 5.0)
+    b = m.buffer
+    assert spin_until(ros_executor, lambda: ex.stats.malformed + b.malformed == 4, 5.0)
+    assert b.duplicate + b.late == 1
+    np.testing.assert_allclose(steps[0], [[1, 2, 3]])
+    np.testing.assert_allclose(steps[1], [[4, 5, 6]])
+    assert dones[0].reason == '' and dones[0].iterations == (2,)
+    send(1, [7, 7, 7])                  # late: cycle 0 is over
+    assert spin_until(ros_executor, lambda: b.late + b.duplicate == 2, 5.0)
     rx_node.destroy_node()
     tx_node.destroy_node()
 
 
 def test_silent_neighbour_detected_by_timeout(ros_context, ros_executor):
-    import time
     from rclpy.node import Node
 
-    from admm_node.exchange import AdmmExchange, RoundKey
+    from admm_node.exchange import AdmmExchange
+    from admm_node.rounds import RoundMachine
     node = Node('lonely', context=ros_context)
-    ex = AdmmExchange(node, 'vertex_0', 0, {1: 'vertex_1', 2: 'vertex_2'}, 3, timeout=0.3)
+    dones = []
+    m = RoundMachine(0, [1, 2], nv=3, round_timeout=0.3, name=lambda j: f'vertex_{j}')
+    ex = AdmmExchange(node, 'vertex_0', 0, {1: 'vertex_1', 2: 'vertex_2'}, m, dones.append)
+    node.create_timer(0.02, ex.check)
     ros_executor.add_node(node)
-    ex.expect(RoundKey(0, 0, 0))
-    assert ex.silent() == []
+
+    class One(EstAgent):
+        def __init__(self):
+            from admm_node.rounds import PHASE_ESTIMATION, PhaseSpec
+            self.phases = (PhaseSpec(PHASE_ESTIMATION, 1),)
+
+        def begin_phase(self, phase):
+            return np.zeros(3)
     t0 = time.monotonic()
-    assert spin_until(ros_executor, lambda: ex.silent() == [1, 2], 3.0)
+    ex.start(0, One())
+    assert spin_until(ros_executor, lambda: dones, 3.0)
     assert 0.25 < time.monotonic() - t0 < 1.0
+    assert dones[0].reason == ('consensus incomplete: no estimation round 0 of cycle 0 from '
+                               'vertex_1, vertex_2 within 0.30 s')
+    assert dones[0].causes == (1, 2)
     with pytest.raises(ValueError, match='at least one neighbour'):
-        AdmmExchange(node, 'vertex_5', 5, {}, 3)
+        AdmmExchange(node, 'vertex_5', 5, {}, m, dones.append)
+    with pytest.raises(ValueError, match='differ from the round machine'):
+        AdmmExchange(node, 'vertex_5', 5, {3: 'vertex_3'}, m, dones.append)
     node.destroy_node()
+
+
+def test_abort_of_one_agent_reaches_everyone_over_topics(ros_context):
+    """Vertex 0 holds (its own reason): every agent of the octahedron aborts the same cycle and
+    names vertex 0, also those two hops away."""
+    r, g, probs, nodes, exs, agents, dones, executor = _setup(ros_context, 'events')
+    try:
+        for a, ex in enumerate(exs):
+            ex.start(3, EstAgent(agents[a], 50), hold_reason='stale measurement' if a == 0 else '')
+        assert spin_until(executor, lambda: len(dones) == g.N, 10.0), dones
+        assert dones[0].reason == 'stale measurement'
+        for a in range(1, g.N):
+            assert dones[a].result is None and 'cycle 3' in dones[a].reason
+            assert 'vertex_0' in dones[a].reason and dones[a].causes == (0,), dones[a]
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        executor.shutdown(timeout_sec=1.0)

@@ -87,7 +87,7 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
         for a in agents:                                # everyone obeys vertex 4's command
             np.testing.assert_allclose(a.x_dot[12:15], [0.0, 0.05, 0.0], atol=1e-5)
             assert a.hold_reason == ''
-            assert a.ctl_runner.disagreement < 1e-5      # reported as ModuleStatus.disagreement
+            assert a.disagreement < 1e-5                 # reported as ModuleStatus.disagreement
         # the owned actuators' rates are R_k x_dot of the agreed motion
         from truss_kinematics.rigidity import rigidity_matrix
         R = rigidity_matrix(x_star.reshape(r.n, 3), r.edges)

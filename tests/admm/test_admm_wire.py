@@ -37,3 +37,36 @@ def test_malformed_bytes_rejected():
         decode(good[:40])
     with pytest.raises(WireError, match='not little-endian CDR'):
         decode(b'\x00\x00' + good[2:])
+
+
+@pytest.mark.parametrize('sender,n', [('vertex_2', 18), ('module_11', 0), ('m', 5), ('abc', 1),
+                                      ('module_1', 12), ('abcdefghijklm', 3)])
+def test_fast_encoder_decoder_match_the_reference_codec_and_rclpy(sender, n):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from truss_msgs.msg import AdmmExchange
+
+    from admm_node.wire import Decoder, Encoder, encode
+    x = np.random.default_rng(n + 1).standard_normal(n)
+    for cycle, phase, it in ((0, 0, 0), (2 ** 40 + 3, 2, 2 ** 32 - 1)):
+        fast = Encoder(sender, 7).encode(cycle, phase, it, x, 0.5, 1.5, True, 12, 345)
+        assert fast == encode(sender, 7, cycle, phase, it, x, 0.5, 1.5, True, 12, 345)
+        back = deserialize_message(fast, AdmmExchange)
+        assert (back.sender, back.sender_id, back.cycle, back.phase, back.iteration) == \
+            (sender, 7, cycle, phase, it)
+        np.testing.assert_array_equal(np.array(back.x), x)
+        m = AdmmExchange()
+        m.sender, m.sender_id, m.cycle, m.phase, m.iteration = sender, 7, cycle, phase, it
+        m.x = x.tolist()
+        m.primal_residual, m.dual_residual, m.converged = 0.5, 1.5, True
+        sid, c, p, i, xd, pr, du, conv = Decoder(sender).decode(serialize_message(m))
+        assert (sid, c, p, i, pr, du, conv) == (7, cycle, phase, it, 0.5, 1.5, True)
+        np.testing.assert_array_equal(xd, x)
+
+
+def test_fast_decoder_rejects_other_senders_and_truncated_bytes():
+    from admm_node.wire import Decoder, Encoder, WireError
+    good = Encoder('vertex_1', 1).encode(0, 0, 0, np.ones(6))
+    with pytest.raises(WireError, match='not an AdmmExchange of vertex_2'):
+        Decoder('vertex_2').decode(good)
+    with pytest.raises(WireError, match='malformed AdmmExchange from vertex_1'):
+        Decoder('vertex_1').decode(good[:60])

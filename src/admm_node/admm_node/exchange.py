@@ -1,38 +1,37 @@
-"""Synchronous consensus-ADMM rounds over ROS topics (shared by admm_node and roller_node).
+"""ROS transport of the synchronous consensus-ADMM rounds (shared by admm_node and roller_node).
 
-Every agent publishes its vector on its own topic ``/<agent>/admm`` (truss_msgs/AdmmExchange,
-QoS ``truss_sim.qos.QOS_ADMM`` plus an AUTOMATIC liveliness lease) and subscribes to its
-neighbours' topics. A round is identified by ``RoundKey(cycle, phase, iteration)``; a message
-carries ``x^k`` of its sender for round ``k``. The receiver
+The round logic is pure and lives in :mod:`admm_node.rounds` (:class:`~admm_node.rounds.RoundMachine`:
+round keys, buffering, late/duplicate drop, abort markers with root causes, verdict flooding).
+:class:`AdmmExchange` only moves its messages over rclpy:
 
-- keeps messages of the round it waits for and of later rounds (a neighbour is at most one round
-  ahead in a synchronous scheme);
-- drops *late* messages (a round it has already completed) and *duplicates* (a second message
-  from the same sender for the same round), counting both;
-- drops malformed messages (bad CDR, wrong length, NaN/inf, unknown sender), counting them;
-- works on serialized messages (``raw=True`` subscriptions, ``publish(bytes)``, the CDR codec in
-  :mod:`admm_node.wire`), so a round never builds Python message objects;
-- reports a *silent* neighbour: no message for the awaited round ``timeout`` seconds (node
-  clock) after the round began, or its publisher lost liveliness (QoS liveliness event).
+- every agent publishes on its own topic ``/<agent>/admm`` (truss_msgs/AdmmExchange, QoS
+  ``truss_sim.qos.QOS_ADMM``, plus an AUTOMATIC liveliness lease when ``liveliness_lease > 0``)
+  and subscribes to its neighbours' topics;
+- messages are *serialized* on both sides (``raw=True`` subscriptions, ``publish(bytes)``, the
+  fixed-layout CDR codec :class:`admm_node.wire.Encoder` / :class:`~admm_node.wire.Decoder`), so
+  a round never builds Python message objects; ``x`` is decoded with ``np.frombuffer`` and copied
+  once, into the row of its round's matrix;
+- a message that is not well-formed CDR, comes from another sender than the topic's agent, or
+  holds NaN/inf is dropped and counted (``stats.malformed``); everything else goes to
+  ``machine.receive`` and whatever the machine wants sent is published at once, inside the
+  subscription callback (event-driven, no polling);
+- silent neighbours: QoS liveliness events (``not_alive``) and, through ``machine.check_timeout``
+  called by :meth:`check` from the node's timer, rounds that wait longer than the machine's
+  ``round_timeout`` (on the ``now`` clock the node gives: node clock or wall clock).
 
-The caller holds (zero commands) instead of moving on a partial consensus.
+Finished cycles go to ``on_done(done)`` (:class:`admm_node.rounds.Done`); the node holds (zero
+commands) instead of moving on a partial consensus whenever ``done.reason`` is not empty.
 
-Two levels of API:
-
-- :class:`AdmmExchange`: publish / ready / take for one round, silent-neighbour detection;
-- :class:`PhaseRunner`: runs ``K`` iterations of an :class:`admm_node.consensus.Agent`
-  event-driven (the step runs inside the subscription callback as soon as the round is
-  complete, no polling), calls ``on_done(x)`` or ``on_fail(reason, silent)``; call
-  :meth:`PhaseRunner.check` from a timer for the timeouts.
-
-Use with a ``SingleThreadedExecutor`` or, faster, ``rclpy.experimental.EventsExecutor``.
+Executors: both ``SingleThreadedExecutor`` and ``rclpy.experimental.EventsExecutor`` work; the
+events executor costs far less CPU per message (see README, ``bench/bench_admm.py``).
 """
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass
-from typing import Callable, Mapping, NamedTuple, Optional
+from typing import Callable, Mapping, Optional, Sequence
 
-import numpy as np
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import LivelinessPolicy, QoSProfile
@@ -41,25 +40,15 @@ from truss_msgs.msg import AdmmExchange as AdmmMsg
 from truss_sim.qos import QOS_ADMM
 
 from . import wire
+from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 
-__all__ = ['RoundKey', 'AdmmExchange', 'PhaseRunner', 'ExchangeStats', 'publisher_qos',
-           'PHASE_ESTIMATION', 'PHASE_CONTROL', 'admm_topic']
-
-PHASE_ESTIMATION = AdmmMsg.PHASE_ESTIMATION
-PHASE_CONTROL = AdmmMsg.PHASE_CONTROL
+__all__ = ['AdmmExchange', 'ExchangeStats', 'publisher_qos', 'admm_topic', 'RoundKey',
+           'PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT']
 
 
 def admm_topic(agent_name: str) -> str:
     """``/<agent>/admm`` (``/vertex_<i>/admm`` or ``/module_<i>/admm``, CONVENTIONS.md)."""
     return f'/{agent_name}/admm'
-
-
-class RoundKey(NamedTuple):
-    """Identifies a synchronous round; ordered lexicographically."""
-
-    cycle: int
-    phase: int
-    iteration: int
 
 
 def publisher_qos(lease: float) -> QoSProfile:
@@ -78,86 +67,115 @@ def publisher_qos(lease: float) -> QoSProfile:
 
 @dataclass
 class ExchangeStats:
-    """Counters of the receiver."""
+    """Counters of the transport (the round counters are in ``machine.buffer``)."""
 
-    received: int = 0
-    late: int = 0
-    duplicate: int = 0
-    malformed: int = 0
-    rounds: int = 0
+    received: int = 0       # messages handed to the machine
+    malformed: int = 0      # bad CDR, wrong sender, NaN/inf
+    sent: int = 0
 
 
 class AdmmExchange:
-    """One agent's side of the synchronous exchange.
+    """One agent's rclpy side of the synchronous exchange.
 
     Parameters
     ----------
     node : rclpy.node.Node
     agent_name : str
-        Own agent name (``vertex_2``), used for the topic and the ``sender`` field.
+        Own agent name (``vertex_2``, ``module_5``): topic and ``sender`` field.
     agent_id : int
         Own index (``sender_id``).
     neighbours : mapping int -> str
-        Neighbour index -> agent name. ``take`` returns vectors in ascending index order.
-    nv : int
-        Length of the exchanged vector.
-    timeout : float
-        Seconds (node clock) after the start of a round before a missing neighbour is silent.
+        Neighbour index -> agent name (must be the machine's neighbours).
+    machine : RoundMachine
+    on_done : callable
+        ``on_done(done)`` for every finished (or aborted) cycle.
     liveliness_lease : float
-        Lease offered by the own publisher (0 disables liveliness).
-    on_message : callable, optional
-        ``on_message()`` after every accepted message (used by :class:`PhaseRunner`).
+        Lease offered by the own publisher and requested by the subscriptions (0: off).
+    now : callable, optional
+        Clock of the round timeouts in seconds (default: the node clock).
+    on_heard : callable, optional
+        ``on_heard(j)`` for every accepted message of neighbour ``j`` (e.g. a silence monitor).
     callback_group : optional
-        rclpy callback group for the subscriptions.
+        rclpy callback group of the subscriptions.
     """
 
     def __init__(self, node, agent_name: str, agent_id: int, neighbours: Mapping[int, str],
-                 nv: int, *, timeout: float = 0.5, liveliness_lease: float = 0.5,
-                 on_message: Optional[Callable[[], None]] = None, callback_group=None) -> None:
+                 machine: RoundMachine, on_done: Callable, *, liveliness_lease: float = 0.5,
+                 now: Optional[Callable[[], float]] = None,
+                 on_heard: Optional[Callable[[int], None]] = None, callback_group=None) -> None:
         if not neighbours:
             raise ValueError(f'{agent_name}: an ADMM agent needs at least one neighbour')
-        if not (timeout > 0):
-            raise ValueError(f'{agent_name}: timeout must be > 0 s, got {timeout}')
+        if set(int(j) for j in neighbours) != set(machine.neighbours):
+            raise ValueError(f'{agent_name}: neighbours {sorted(neighbours)} differ from the '
+                             f'round machine\'s {sorted(machine.neighbours)}')
+        if not (liveliness_lease >= 0 and math.isfinite(liveliness_lease)):
+            raise ValueError(f'{agent_name}: liveliness_lease must be >= 0 s, got {liveliness_lease}')
         self.node = node
         self.agent_name = agent_name
         self.agent_id = int(agent_id)
+        self.machine = machine
+        self.on_done = on_done
+        self.on_heard = on_heard
         self.neighbour_ids = tuple(sorted(int(j) for j in neighbours))
         self.neighbour_names = {int(j): str(n) for j, n in neighbours.items()}
-        self._index = {j: k for k, j in enumerate(self.neighbour_ids)}
-        self.nv = int(nv)
-        self.timeout = float(timeout)
-        self.on_message = on_message
         self.stats = ExchangeStats()
-        self._buf: dict[RoundKey, dict[int, np.ndarray]] = {}
-        self._meta: dict[RoundKey, dict[int, tuple]] = {}
-        self._done: Optional[RoundKey] = None        # last round taken
-        self._awaited: Optional[RoundKey] = None
-        self._round_start = None
         self._not_alive: set[int] = set()
-        self.max_cycle_seen = -1
+        if now is None:
+            clock = node.get_clock()
+            now = lambda: clock.now().nanoseconds * 1e-9   # noqa: E731
+        self._now = now
+        self._clock = node.get_clock()
+        self._use_wall_stamp = not node.get_parameter('use_sim_time').value \
+            if node.has_parameter('use_sim_time') else True
+        self._enc = wire.Encoder(agent_name, self.agent_id)
         self.publisher = node.create_publisher(
             AdmmMsg, admm_topic(agent_name), publisher_qos(liveliness_lease),
             event_callbacks=PublisherEventCallbacks())
         self.subscriptions = []
-        # the readers request the same lease (fast DDS reports a writer's lost liveliness only to
-        # readers that request a finite lease); compatible with any writer offering <= lease
         sub_qos = publisher_qos(liveliness_lease)
         for j in self.neighbour_ids:
             name = self.neighbour_names[j]
             cbs = SubscriptionEventCallbacks(
-                liveliness=lambda ev, j=j: self._on_liveliness(j, ev))
+                liveliness=lambda ev, j=j: self._on_liveliness(j, ev)) if liveliness_lease > 0 \
+                else None
             self.subscriptions.append(node.create_subscription(
-                AdmmMsg, admm_topic(name), lambda raw, j=j: self._on_msg(j, raw), sub_qos,
+                AdmmMsg, admm_topic(name), self._make_callback(j, wire.Decoder(name)), sub_qos,
                 event_callbacks=cbs, callback_group=callback_group, raw=True))
 
     # -- sending ------------------------------------------------------------------------------
-    def publish(self, key: RoundKey, x: np.ndarray, primal: float = 0.0, dual: float = 0.0,
-                converged: bool = False) -> None:
-        """Publish own ``x`` for round ``key`` (serialized directly, :mod:`admm_node.wire`)."""
-        sec, nsec = divmod(self.node.get_clock().now().nanoseconds, 1_000_000_000)
-        self.publisher.publish(wire.encode(
-            self.agent_name, self.agent_id, key.cycle, key.phase, key.iteration, x, primal,
-            dual, converged, sec, nsec))
+    def _stamp(self) -> tuple[int, int]:
+        ns = time.time_ns() if self._use_wall_stamp else self._clock.now().nanoseconds
+        return divmod(ns, 1_000_000_000)
+
+    def send(self, outs: Sequence) -> None:
+        """Publish the machine's outgoing messages (:class:`admm_node.rounds.Out`)."""
+        if not outs:
+            return
+        sec, nsec = self._stamp()
+        enc, pub = self._enc.encode, self.publisher.publish
+        for o in outs:
+            pub(enc(o.cycle, o.phase, o.iteration, o.x, o.primal, o.dual, o.converged, sec, nsec))
+        self.stats.sent += len(outs)
+
+    def handle(self, outs: Sequence, dones: Sequence) -> None:
+        """Publish ``outs``, then report every finished cycle to ``on_done``."""
+        self.send(outs)
+        for d in dones:
+            self.on_done(d)
+
+    # -- driving the machine ------------------------------------------------------------------
+    def start(self, cycle: int, agent, hold_reason: str = '', causes=None) -> None:
+        """Start ``cycle`` with ``agent`` (see :meth:`RoundMachine.start`)."""
+        self.handle(*self.machine.start(cycle, agent, self._now(), hold_reason, causes))
+
+    def abort(self, reason: str, causes: Sequence[int] = ()) -> None:
+        self.handle(*self.machine.abort(reason, causes))
+
+    def check(self, silent: Sequence[int] = ()) -> None:
+        """Timeout / silence check (call from a timer): aborts the running cycle when a
+        neighbour it waits for lost liveliness or is in ``silent``, or the round timed out."""
+        s = set(silent) | self._not_alive
+        self.handle(*self.machine.check_timeout(self._now(), sorted(s)))
 
     # -- receiving ----------------------------------------------------------------------------
     def _on_liveliness(self, j: int, ev) -> None:
@@ -166,192 +184,43 @@ class AdmmExchange:
         elif ev.alive_count > 0:
             self._not_alive.discard(j)
 
-    def _on_msg(self, j: int, raw: bytes) -> None:
-        try:
-            msg = wire.decode(raw)
-        except wire.WireError:
-            self.stats.malformed += 1
-            return
-        if msg.sender_id != j or msg.x.size != self.nv or not np.all(np.isfinite(msg.x)):
-            self.stats.malformed += 1
-            return
-        key = RoundKey(msg.cycle, msg.phase, msg.iteration)
-        self._not_alive.discard(j)
-        if key.cycle > self.max_cycle_seen:
-            self.max_cycle_seen = key.cycle
-        if self._done is not None and key <= self._done:
-            self.stats.late += 1
-            return
-        slot = self._buf.setdefault(key, {})
-        if j in slot:
-            self.stats.duplicate += 1
-            return
-        slot[j] = msg.x
-        self._meta.setdefault(key, {})[j] = (msg.primal, msg.dual, msg.converged)
-        self.stats.received += 1
-        if self.on_message is not None:
-            self.on_message()
+    def _make_callback(self, j: int, decoder: wire.Decoder):
+        decode = decoder.decode
+        stats = self.stats
+        machine = self.machine
+        isfinite = math.isfinite
 
-    # -- rounds -------------------------------------------------------------------------------
-    def expect(self, key: RoundKey) -> None:
-        """Start waiting for round ``key`` (starts its timeout)."""
-        self._awaited = key
-        self._round_start = self.node.get_clock().now()
-
-    @property
-    def awaited(self) -> Optional[RoundKey]:
-        return self._awaited
-
-    def ready(self, key: Optional[RoundKey] = None) -> bool:
-        """All neighbours' vectors of round ``key`` (default: the awaited round) are here."""
-        key = self._awaited if key is None else key
-        slot = self._buf.get(key)
-        return slot is not None and len(slot) == len(self.neighbour_ids)
-
-    def missing(self, key: Optional[RoundKey] = None) -> list[int]:
-        """Neighbours whose vector of round ``key`` has not arrived."""
-        key = self._awaited if key is None else key
-        slot = self._buf.get(key, {})
-        return [j for j in self.neighbour_ids if j not in slot]
-
-    def take(self, key: Optional[RoundKey] = None) -> np.ndarray:
-        """Neighbours' vectors of a complete round, shape (d, nv) in ascending neighbour order;
-        the round (and every earlier one) is then closed: later copies count as late."""
-        key = self._awaited if key is None else key
-        slot = self._buf.pop(key)
-        self._meta.pop(key, None)
-        out = np.stack([slot[j] for j in self.neighbour_ids])
-        self._done = key
-        for k in [k for k in self._buf if k <= key]:
-            self.stats.late += len(self._buf.pop(k))
-            self._meta.pop(k, None)
-        self.stats.rounds += 1
-        return out
-
-    def neighbour_residuals(self, key: Optional[RoundKey] = None) -> dict[int, tuple]:
-        """(primal, dual, converged) reported by each neighbour for round ``key``."""
-        key = self._awaited if key is None else key
-        return dict(self._meta.get(key, {}))
-
-    def silent(self) -> list[int]:
-        """Neighbours that fell silent: liveliness lost, or missing from the awaited round more
-        than ``timeout`` s after it began (node clock)."""
-        out = set(self._not_alive)
-        if self._awaited is not None and self._round_start is not None:
-            waited = (self.node.get_clock().now() - self._round_start).nanoseconds * 1e-9
-            if waited > self.timeout:
-                out.update(self.missing())
-        return sorted(out)
+        def on_raw(raw: bytes) -> None:
+            try:
+                sid, cycle, phase, it, x, _p, _d, _c = decode(raw)
+            except wire.WireError:
+                stats.malformed += 1
+                return
+            # x.x is finite iff every element is (inf/NaN propagate; |x| > 1e154 is garbage too)
+            if sid != j or (len(x) and not isfinite(x.dot(x))):
+                stats.malformed += 1
+                return
+            stats.received += 1
+            self._not_alive.discard(j)
+            if self.on_heard is not None:
+                self.on_heard(j)
+            outs, dones = machine.receive(j, cycle, phase, it, x, self._now())
+            if outs:
+                self.send(outs)
+            for d in dones:
+                self.on_done(d)
+        return on_raw
 
     def not_alive(self) -> list[int]:
-        """Neighbours whose publisher lost liveliness (QoS event), awaited round or not."""
+        """Neighbours whose publisher lost liveliness (QoS event)."""
         return sorted(self._not_alive)
 
-    def idle(self) -> None:
-        """No round awaited (between phases): only liveliness can flag a neighbour."""
-        self._awaited = None
-        self._round_start = None
-
-    def reset_rounds(self) -> None:
-        """Abandon the awaited round (after a hold): forget buffered messages of its cycle and
-        earlier ones; messages of later cycles are kept (neighbours that already moved on)."""
-        if self._awaited is not None:
-            for k in [k for k in self._buf if k.cycle <= self._awaited.cycle]:
-                self._buf.pop(k)
-                self._meta.pop(k, None)
-        self._awaited = None
-        self._round_start = None
+    def matched(self) -> bool:
+        """Every neighbour's publisher is matched and every neighbour subscribes to us."""
+        return (all(s.get_publisher_count() > 0 for s in self.subscriptions)
+                and self.publisher.get_subscription_count() >= len(self.subscriptions))
 
     def destroy(self) -> None:
         for s in self.subscriptions:
             self.node.destroy_subscription(s)
         self.node.destroy_publisher(self.publisher)
-
-
-class PhaseRunner:
-    """Event-driven ADMM phase of ``iterations`` rounds for one agent over an exchange.
-
-    ``start(cycle, agent)`` publishes ``x^0`` for round ``(cycle, phase, 0)``; whenever round k is
-    complete the agent steps with the neighbours' ``x_j^k`` and publishes ``x^{k+1}`` for round
-    k+1; after ``iterations`` steps ``on_done(x)`` is called. ``check()`` (from a timer) aborts
-    with ``on_fail(reason, silent_ids)`` when a neighbour fell silent.
-
-    Parameters
-    ----------
-    exchange : AdmmExchange
-        Its ``on_message`` is set to this runner.
-    phase : int
-        ``PHASE_ESTIMATION`` or ``PHASE_CONTROL``.
-    iterations : int
-    on_done, on_fail : callables
-    """
-
-    def __init__(self, exchange: AdmmExchange, phase: int, iterations: int,
-                 on_done: Callable[[np.ndarray], None],
-                 on_fail: Callable[[str, list], None]) -> None:
-        self.ex = exchange
-        self.phase = int(phase)
-        self.iterations = int(iterations)
-        self.on_done = on_done
-        self.on_fail = on_fail
-        self.agent = None
-        self.cycle = 0
-        self.k = 0
-        self.running = False
-        self.last_result = None
-        self.disagreement = 0.0
-        prev = exchange.on_message
-
-        def _hook() -> None:
-            if prev is not None:
-                prev()
-            self._advance()
-        exchange.on_message = _hook
-
-    def start(self, cycle: int, agent) -> None:
-        """Begin the phase of control cycle ``cycle`` with ``agent`` (its current ``x`` is x^0)."""
-        self.agent = agent
-        self.cycle = int(cycle)
-        self.k = 0
-        self.running = True
-        key = RoundKey(self.cycle, self.phase, 0)
-        self.ex.expect(key)
-        self.ex.publish(key, agent.x)
-        self._advance()
-
-    def _advance(self) -> None:
-        while self.running and self.ex.ready():
-            X = self.ex.take()
-            # max |x_i^k - x_j^k| over the neighbours, before the step (ModuleStatus.disagreement)
-            self.disagreement = float(np.max(np.abs(X - self.agent.x)))
-            res = self.agent.step(X)
-            self.last_result = res
-            self.k += 1
-            if self.k >= self.iterations:
-                self.running = False
-                # publish the final vector too, so neighbours still waiting can finish
-                self.ex.publish(RoundKey(self.cycle, self.phase, self.k), self.agent.x,
-                                res.primal, res.dual, res.converged)
-                self.ex.idle()
-                self.on_done(self.agent.x)
-                return
-            key = RoundKey(self.cycle, self.phase, self.k)
-            self.ex.expect(key)
-            self.ex.publish(key, self.agent.x, res.primal, res.dual, res.converged)
-
-    def check(self) -> bool:
-        """Timeout / liveliness check; returns False (and calls ``on_fail``) if the phase
-        was aborted."""
-        if not self.running:
-            return True
-        silent = self.ex.silent()
-        if silent:
-            self.running = False
-            names = [self.ex.neighbour_names[j] for j in silent]
-            self.on_fail(f'neighbour silent: {", ".join(names)} '
-                         f'(round {self.cycle}/{self.phase}/{self.k})', silent)
-            return False
-        return True
-
-    def abort(self) -> None:
-        self.running = False

@@ -14,6 +14,10 @@ messages):
    commands this agent received, the active length/ground inequalities);
 4. command ``L_dot_k = R_k(x_hat) x_dot`` for the edges it owns (``edges[k][0] == vertex``).
 
+Rounds are synchronous (:mod:`admm_node.rounds`, the same machine as roller_node's, over the
+transport :mod:`admm_node.exchange`): a hold of one agent aborts the cycle of its neighbours too
+(abort markers carrying the root cause), so the whole truss holds together.
+
 Between cycles the last agreed rates are re-sent every ``command_period`` s (motor commands
 expire at the simulator), for at most ``command_max_age`` s. A neighbour that falls silent (no message for ``timeout`` s, or QoS liveliness lost), a stale or
 invalid measurement, or a non-finite / too fast command makes the agent hold: zero velocity with
@@ -49,10 +53,80 @@ from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent
 from .conversions import (MessageError, actuator_command, status_msg, task_from_msg,
                           vertex_measurement_from_msg)
-from .exchange import PHASE_CONTROL, PHASE_ESTIMATION, AdmmExchange, PhaseRunner
+from .exchange import AdmmExchange
 from .graphs import vertex_graph
+from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, Done, PhaseSpec, RoundMachine
 
-__all__ = ['VertexAgentNode', 'main']
+__all__ = ['VertexAgentNode', 'VertexCycle', 'main']
+
+
+class VertexCycle:
+    """One control cycle of a vertex agent for :class:`admm_node.rounds.RoundMachine` (the
+    round agent protocol): estimation rounds (eq. 4.21/4.22), then control rounds (4.23/4.25)
+    whose final ``x_dot`` is exchanged once more for the agreement check."""
+
+    def __init__(self, node: 'VertexAgentNode', measurement, commands) -> None:
+        self.node = node
+        self.measurement = measurement
+        self.commands = list(commands)
+        p = node.p
+        self.phases = (PhaseSpec(PHASE_ESTIMATION, p['estimation_iterations']),
+                       PhaseSpec(PHASE_CONTROL, p['control_iterations'], True))
+        self.disagreement = 0.0
+        self.last_result = None
+
+    def begin_phase(self, phase: int) -> np.ndarray:
+        nd = self.node
+        m = self.measurement
+        if phase == PHASE_ESTIMATION:
+            n, dim = nd.robot.n, nd.robot.dim
+            anchors = nd.anchors if m.contact else []
+            try:
+                if nd.p['estimation'] == 'relative_positions':
+                    prob = est.relative_position_problem(n, dim, nd.vertex, m.neighbour_vertices,
+                                                         m.relative_positions, anchors)
+                    solver = None
+                else:
+                    prob = est.distance_problem(n, dim, nd.vertex, m.neighbour_vertices,
+                                                m.lengths, anchors)
+                    solver = est.LMLocalSolver(max_iter=1)
+                if nd.est_agent is None or solver is not None and nd.est_agent.local_solver is None:
+                    nd.est_agent = Agent(prob, nd.graph.degree(nd.vertex), nd.est_params,
+                                         x0=nd.x_hat.reshape(-1), local_solver=solver)
+                else:
+                    nd.est_agent.set_problem(prob)                     # warm start
+            except AdmmError as exc:
+                raise CycleAbort(f'estimation problem: {exc}') from None
+            return nd.est_agent.x.copy()
+        nd.x_hat = nd.est_agent.x.reshape(nd.robot.n, nd.robot.dim).copy()
+        try:
+            prob = ctl.agent_control_problem(
+                nd.spec, nd.graph, nd.vertex, nd.x_hat, support=nd.robot.support,
+                contact=bool(m.contact), commands=self.commands)
+            if nd.ctl_agent is None:
+                nd.ctl_agent = Agent(prob, nd.graph.degree(nd.vertex), nd.ctl_params)
+            else:
+                nd.ctl_agent.set_problem(prob)                         # warm start
+        except AdmmError as exc:
+            raise CycleAbort(f'control problem: {exc}') from None
+        return nd.ctl_agent.x.copy()
+
+    def step(self, phase: int, X: np.ndarray):
+        agent = self.node.est_agent if phase == PHASE_ESTIMATION else self.node.ctl_agent
+        # max |x_i^k - x_j^k| over the neighbours, before the step (ModuleStatus.disagreement)
+        self.disagreement = float(np.max(np.abs(X - agent.x)))
+        try:
+            res = agent.step(X)
+        except AdmmError as exc:
+            raise CycleAbort(f'local step: {exc}') from None
+        if phase == PHASE_CONTROL:
+            self.last_result = res
+        return agent.x.copy(), res.primal, res.dual, res.converged
+
+    def finish(self, X_final: np.ndarray):
+        x_dot = self.node.ctl_agent.x.copy()
+        self.disagreement = float(np.max(np.abs(X_final - x_dot)))
+        return x_dot, True, ''
 
 
 def _float_range(lo: float, hi: float) -> list:
@@ -105,7 +179,6 @@ class VertexAgentNode(Node):
                                      iterations=p['control_iterations'])
         # state
         self.cycle = -1
-        self.busy = False
         self.hold_reason = ''
         self.measurement: Optional[est.AgentMeasurement] = None
         self.measurement_time = None
@@ -120,13 +193,13 @@ class VertexAgentNode(Node):
         self.ctl_agent: Optional[Agent] = None
         # wiring
         nbrs = {j: topics.vertex_name(j) for j in g.neighbours[self.vertex]}
-        self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, g.nv,
-                                     timeout=p['timeout'], liveliness_lease=p['liveliness_lease'],
-                                     on_message=self._on_admm_message)
-        self.est_runner = PhaseRunner(self.exchange, PHASE_ESTIMATION, p['estimation_iterations'],
-                                      self._on_estimated, self._on_fail)
-        self.ctl_runner = PhaseRunner(self.exchange, PHASE_CONTROL, p['control_iterations'],
-                                      self._on_controlled, self._on_fail)
+        self.rounds = RoundMachine(self.vertex, sorted(nbrs), nv=g.nv, round_timeout=p['timeout'],
+                                   name=topics.vertex_name, agent_word='vertex')
+        self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, self.rounds,
+                                     self._on_cycle_done, liveliness_lease=p['liveliness_lease'])
+        self.current: Optional[VertexCycle] = None
+        self.last_done: Optional[Done] = None
+        self.disagreement = 0.0
         self.cmd_pub = self.create_publisher(
             MotorCommand, topics.vertex_topic(self.vertex, 'actuator_cmd'), qos.QOS_COMMAND)
         self.status_pub = self.create_publisher(
@@ -218,81 +291,46 @@ class VertexAgentNode(Node):
 
     # -- cycle --------------------------------------------------------------------------------
     def _on_tick(self) -> None:
-        if self.busy:
+        if self.rounds.active:
             return
         now = self.get_clock().now()
+        reason = ''
         if self.measurement is None:
-            self._hold('no measurement yet')
-            return
-        age = (now - self.measurement_time).nanoseconds * 1e-9
-        if age > self.p['measurement_timeout']:
-            self._hold(f'measurement {age:.2f} s old')
-            return
+            reason = 'no measurement yet'
+        else:
+            age = (now - self.measurement_time).nanoseconds * 1e-9
+            if age > self.p['measurement_timeout']:
+                reason = f'measurement {age:.2f} s old'
+        causes = None
         lost = self.exchange.not_alive()
-        if lost:
+        if not reason and lost:
             names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
-            self._hold(f'neighbour silent: {names} (liveliness lost)')
-            return
+            reason, causes = f'neighbour silent: {names} (liveliness lost)', lost
         if self.commands_expire is not None and now.nanoseconds * 1e-9 > self.commands_expire:
             self.commands, self.commands_expire = [], None
-        self.cycle = max(self.cycle + 1, self.exchange.max_cycle_seen)
-        self.busy = True
+        # never reuse a cycle number; join neighbours that are already further
+        cycle = max(self.rounds.cycle + 1, self.rounds.max_cycle_seen)
+        self.cycle = cycle
         self.cycle_start = time.perf_counter()
-        m = self.measurement
-        n, dim = self.robot.n, self.robot.dim
-        anchors = self.anchors if m.contact else []
-        try:
-            if self.p['estimation'] == 'relative_positions':
-                prob = est.relative_position_problem(n, dim, self.vertex, m.neighbour_vertices,
-                                                     m.relative_positions, anchors)
-                solver = None
-            else:
-                prob = est.distance_problem(n, dim, self.vertex, m.neighbour_vertices,
-                                            m.lengths, anchors)
-                solver = est.LMLocalSolver(max_iter=1)
-        except AdmmError as exc:
-            self.busy = False
-            self._hold(f'estimation problem: {exc}')
-            return
-        if self.est_agent is None or solver is not None and self.est_agent.local_solver is None:
-            self.est_agent = Agent(prob, self.graph.degree(self.vertex), self.est_params,
-                                   x0=self.x_hat.reshape(-1), local_solver=solver)
-        else:
-            self.est_agent.set_problem(prob)                       # warm start
-        self.est_runner.start(self.cycle, self.est_agent)
+        self.current = VertexCycle(self, self.measurement, self.commands)
+        # a hold of this agent starts the cycle only to abort it: the neighbours hold too
+        self.exchange.start(cycle, self.current, hold_reason=reason, causes=causes)
 
-    def _on_admm_message(self) -> None:
-        """Re-synchronise cycles: while still at round 0 of the estimation phase, join a
-        neighbour that already started a later cycle (after a hold or a late start)."""
-        seen = self.exchange.max_cycle_seen
-        if self.busy and self.est_runner.running and self.est_runner.k == 0 and seen > self.cycle:
-            self.cycle = seen
-            self.exchange.reset_rounds()
-            self.est_runner.start(self.cycle, self.est_agent)
+    @property
+    def busy(self) -> bool:
+        return self.rounds.active
 
-    def _on_estimated(self, x: np.ndarray) -> None:
-        self.x_hat = x.reshape(self.robot.n, self.robot.dim).copy()
-        m = self.measurement
-        try:
-            prob = ctl.agent_control_problem(
-                self.spec, self.graph, self.vertex, self.x_hat, support=self.robot.support,
-                contact=bool(m.contact), commands=self.commands)
-        except AdmmError as exc:
-            self.busy = False
-            self._hold(f'control problem: {exc}')
+    def _on_cycle_done(self, done: Done) -> None:
+        self.last_done = done
+        if self.current is not None:
+            self.disagreement = self.current.disagreement
+        if done.reason or done.result is None:
+            # the multipliers of an aborted phase are meaningless: start the next cycle cold
+            self.est_agent = None
+            self.ctl_agent = None
+            self._hold(done.reason)
             return
-        try:
-            if self.ctl_agent is None:
-                self.ctl_agent = Agent(prob, self.graph.degree(self.vertex), self.ctl_params)
-            else:
-                self.ctl_agent.set_problem(prob)                   # warm start
-        except AdmmError as exc:
-            self._on_fail(f'control problem: {exc}', [])
-            return
-        self.ctl_runner.start(self.cycle, self.ctl_agent)
-
-    def _on_controlled(self, x_dot: np.ndarray) -> None:
-        self.busy = False
+        x_dot = done.result
         self.x_dot = x_dot.copy()
         L_dot = ctl.actuator_rates(self.x_hat, self.robot.edges, x_dot, self.owned)
         L_dot[[self.frozen[k] for k in self.owned]] = 0.0
@@ -312,16 +350,6 @@ class VertexAgentNode(Node):
         self.cycles_done += 1
         self._status(False, '')
 
-    def _on_fail(self, reason: str, silent: list) -> None:
-        self.busy = False
-        self.est_runner.abort()
-        self.ctl_runner.abort()
-        self.exchange.reset_rounds()
-        # the multipliers of an aborted phase are meaningless: start the next cycle cold
-        self.est_agent = None
-        self.ctl_agent = None
-        self._hold(reason)
-
     def _on_repeat(self) -> None:
         """Keep the last agreed rates alive at the actuators while the next cycle runs (a motor
         command expires at the simulator after its ``command_timeout``), for at most
@@ -339,9 +367,9 @@ class VertexAgentNode(Node):
             self.cmd_pub.publish(actuator_command(k, v, stamp))
 
     def _on_check(self) -> None:
-        self.est_runner.check()
-        self.ctl_runner.check()
-        if not self.busy:
+        if self.rounds.active:
+            self.exchange.check()
+        else:
             lost = self.exchange.not_alive()       # between cycles: QoS liveliness only
             if lost:
                 names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
@@ -359,11 +387,11 @@ class VertexAgentNode(Node):
         self._status(True, reason)
 
     def _status(self, hold: bool, reason: str) -> None:
-        res = self.ctl_runner.last_result
+        res = self.current.last_result if self.current is not None else None
+        it = self.last_done.iterations if self.last_done is not None else (0, 0)
         self.status_pub.publish(status_msg(
             self.name_, max(self.cycle, 0), self.get_clock().now().to_msg(), hold, reason,
-            self.est_runner.k, self.ctl_runner.k, self.ctl_runner.disagreement,
-            0.0 if res is None else res.primal,
+            it[0], it[1], self.disagreement, 0.0 if res is None else res.primal,
             time.perf_counter() - self.cycle_start if self.cycle_start else 0.0))
 
 

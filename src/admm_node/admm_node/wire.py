@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['encode', 'decode', 'Decoded', 'WireError']
+__all__ = ['encode', 'decode', 'Decoded', 'WireError', 'Encoder', 'Decoder']
 
 _HDR = b'\x00\x01\x00\x00'
 
@@ -118,3 +118,89 @@ def decode(buf: bytes) -> Decoded:
         raise WireError(f'malformed AdmmExchange: {exc}') from None
     return Decoded(sender, int(sender_id), int(cycle), int(phase), int(iteration), x,
                    float(primal), float(dual), bool(conv))
+
+
+class Encoder:
+    """Fast serializer for one sender: the header up to ``sender_id`` is built once, the
+    fixed-layout rest is packed with two ``struct`` calls and one buffer copy of ``x``.
+
+    Produces exactly the bytes of :func:`encode` (tested).
+    """
+
+    def __init__(self, sender: str, sender_id: int) -> None:
+        sb = sender.encode('utf-8') + b'\x00'
+        head = struct.pack('<I', len(sb)) + sb                  # body offset 8..
+        off = 8 + len(head)
+        head += b'\x00' * _pad(off, 4)
+        off = 8 + len(head)
+        head += struct.pack('<I', int(sender_id))
+        off += 4
+        head += b'\x00' * _pad(off, 8)
+        self._head = head
+        off = 8 + len(head)                                      # cycle (uint64), aligned 8
+        p = _pad(off + 9, 4)
+        self._mid = struct.Struct(f'<QB{p}xII')                  # cycle, phase, iteration, len(x)
+        off += 9 + p + 8
+        self._xpad = _pad(off, 8)                                # x (float64[]), aligned 8
+        self._x_off = 4 + off + self._xpad                       # in the whole buffer
+        self._stamp = struct.Struct('<iI')
+        self._tail = struct.Struct('<ddB')
+
+    def encode(self, cycle: int, phase: int, iteration: int, x: np.ndarray, primal: float = 0.0,
+               dual: float = 0.0, converged: bool = False, sec: int = 0, nanosec: int = 0) -> bytes:
+        xa = np.ascontiguousarray(x, dtype='<f8').reshape(-1)
+        n = xa.size
+        mid = self._mid.pack(cycle, phase, iteration, n)
+        if n:
+            xb = xa.tobytes()
+            pad = b'\x00' * self._xpad
+        else:                               # empty sequence: no alignment of the elements
+            xb = pad = b''
+        off = 8 + len(self._head) + len(mid) + len(pad) + len(xb)
+        return b''.join((_HDR, self._stamp.pack(sec, nanosec), self._head, mid, pad, xb,
+                         b'\x00' * _pad(off, 8),
+                         self._tail.pack(primal, dual, 1 if converged else 0)))
+
+
+class Decoder:
+    """Fast parser for messages of one known sender (one subscription per neighbour).
+
+    :meth:`decode` checks the sender name bytes and reads the fixed-offset fields; ``x`` is a
+    read-only ``np.frombuffer`` view of the message bytes (no copy). Raises :class:`WireError`
+    when the message is not from ``sender`` or is malformed.
+    """
+
+    def __init__(self, sender: str) -> None:
+        sb = sender.encode('utf-8') + b'\x00'
+        self.sender = sender
+        self._prefix = struct.pack('<I', len(sb)) + sb
+        off = 8 + len(self._prefix)
+        off += _pad(off, 4)
+        self._id_off = 4 + off
+        p8 = _pad(off + 4, 8)
+        p4 = _pad(off + 4 + p8 + 9, 4)
+        self._mid = struct.Struct(f'<I{p8}xQB{p4}xII')         # sender_id .. len(x)
+        off += self._mid.size
+        self._x_off = 4 + off + _pad(off, 8)
+        self._x_off0 = 4 + off                                   # empty x: no alignment
+        self._tail = struct.Struct('<ddB')
+
+    def decode(self, buf: bytes):
+        """Returns ``(sender_id, cycle, phase, iteration, x, primal, dual, converged)``."""
+        p = self._prefix
+        if buf[12:12 + len(p)] != p or buf[:2] != b'\x00\x01':
+            raise WireError(f'not an AdmmExchange of {self.sender}')
+        try:
+            sid, cycle, phase, it, n = self._mid.unpack_from(buf, self._id_off)
+            if n:
+                xo = self._x_off
+                x = np.frombuffer(buf, dtype='<f8', count=n, offset=xo)
+                to = xo + 8 * n
+            else:
+                x = np.zeros(0)
+                to = self._x_off0
+            to += _pad(to - 4, 8)
+            primal, dual, conv = self._tail.unpack_from(buf, to)
+        except (struct.error, ValueError) as exc:
+            raise WireError(f'malformed AdmmExchange from {self.sender}: {exc}') from None
+        return sid, cycle, phase, it, x, primal, dual, bool(conv)

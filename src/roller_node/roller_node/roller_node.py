@@ -42,9 +42,9 @@ from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from geometry_msgs.msg import Twist
-from truss_msgs.msg import AdmmExchange, GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
+from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
-from admm_node import wire
+from admm_node.exchange import AdmmExchange
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
@@ -53,7 +53,7 @@ from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
 from .commands import CommandState
 from .control_problem import ControlSettings
-from .cycle import ABORT_ITERATION, PHASE_VERDICT, CycleMachine, Finished, Out
+from .cycle import CycleMachine, Finished, Out
 from .pid import Pid, PidGains
 from .safety import CommandRejected, HoldMonitor, validate_gait, validate_task, validate_vertex_velocity
 
@@ -187,17 +187,21 @@ class RollerNode(Node):
         self.cycles_held = 0
         self.overruns = 0
         # wiring
-        self.pub_admm = self.create_publisher(AdmmExchange, topics.module_topic(self.module_id, 'admm'), qos.QOS_ADMM)
         self.pub_status = self.create_publisher(ModuleStatus, topics.module_topic(self.module_id, 'status'), qos.QOS_STATUS)
         self.pub_motor = None
         if not self.module.passive:
             self.pub_motor = self.create_publisher(MotorCommand, topics.module_topic(self.module_id, 'motor_cmd'), qos.QOS_COMMAND)
         self._meas_topic = topics.module_topic(self.module_id, 'measurement')
         self.create_subscription(ModuleMeasurement, self._meas_topic, self._on_measurement, qos.QOS_SENSOR)
-        self._nb_subs = []
-        for j in self.agent.neighbours:
-            self._nb_subs.append(self.create_subscription(
-                AdmmExchange, topics.module_topic(j, 'admm'), self._on_admm, qos.QOS_ADMM, raw=True))
+        # the shared synchronous exchange (admm_node.exchange over admm_node.rounds): raw CDR,
+        # round timeouts on the wall clock, every accepted message feeds the silence monitor
+        self.exchange = AdmmExchange(
+            self, self.agent_name, self.module_id,
+            {j: topics.module_name(j) for j in self.agent.neighbours}, self.machine.rounds,
+            lambda d: self._finish(CycleMachine.finished(d)), liveliness_lease=0.0,
+            now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()))
+        self.pub_admm = self.exchange.publisher
+        self._nb_subs = self.exchange.subscriptions
         self._cmd_vel_topic = topics.module_topic(self.module_id, 'cmd_vel')
         self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
         self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
@@ -214,16 +218,8 @@ class RollerNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _publish(self, outs: list[Out]) -> None:
-        ns = self.get_clock().now().nanoseconds
-        for o in outs:
-            # serialized fast path (admm_node.wire: the CDR of truss_msgs/AdmmExchange)
-            self.pub_admm.publish(wire.encode(self.agent_name, self.module_id, o.cycle, o.phase,
-                                              o.iteration, o.x, sec=ns // 1_000_000_000,
-                                              nanosec=ns % 1_000_000_000))
-
     def _handle(self, outs: list[Out], fins: list[Finished]) -> None:
-        self._publish(outs)
+        self.exchange.send(outs)
         for f in fins:
             self._finish(f)
 
@@ -238,25 +234,6 @@ class RollerNode(Node):
         self.meas = m
         self.monitor.measurement(m.stamp)
         self._meas_wall = time.monotonic()
-
-    def _on_admm(self, data: bytes) -> None:
-        try:
-            d = wire.decode(data)
-        except wire.WireError as exc:
-            self._warn_once_per_second(f'admm message rejected: {exc}')
-            return
-        sender, cycle, phase, it, x = d.sender_id, d.cycle, d.phase, d.iteration, d.x
-        if sender not in self.agent.neighbours or d.sender != topics.module_name(sender):
-            return
-        want = 1 if phase == PHASE_VERDICT else self.agent.nv
-        if it != ABORT_ITERATION and (x.shape != (want,) or not np.all(np.isfinite(x))):
-            self.get_logger().warning(f'admm message from module_{sender} rejected: bad vector '
-                                      f'(shape {x.shape}, finite {bool(np.all(np.isfinite(x)))})',
-                                      throttle_duration_sec=2.0)
-            return
-        now_wall = time.monotonic()
-        self.monitor.heard(sender, now_wall)
-        self._handle(*self.machine.receive(sender, cycle, phase, it, x, now_wall))
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         lin, ang = cv.twist_components(msg)
