@@ -247,7 +247,7 @@ def test_every_shared_row_has_exactly_one_holder():
         for lab in p.labels:
             if lab.startswith('tube_length'):
                 assert r.modules[i].passive
-            if lab == 'rigidity':
+            if lab.startswith('rigidity'):
                 assert i == 0
 
 
@@ -284,23 +284,34 @@ def replace_spec(spec, **kw):
 
 
 def test_rigidity_and_angle_rows_match_finite_differences():
-    """The barrier rows' gradients: rigidity index (eq. 2.17) and angle cosine (eq. 2.14) rows
-    against central finite differences of the constraint functions at a generic shape."""
-    from truss_kinematics.rigidity import rigidity_index
+    """The barrier rows' gradients: rigidity index (eq. 2.17: one row per eigenvalue
+    ``lambda_k / sum L^2`` near the limit) and angle cosine (eq. 2.14) rows against central finite
+    differences of the constraint functions at a generic shape; the first rigidity row is the
+    worst-case index of truss_kinematics."""
+    from truss_kinematics.rigidity import rigidity_index, unscaled_rigidity_matrix
     r, x = _tight_octahedron(seed=4)
-    spec = ctl.control_spec(r, feet='pinned')
+    spec = ctl.control_spec(r, feet='pinned', margin_rigidity=0.03)
     rows = ctl.barrier_rows(spec, x, r.support)
     by = {lab: (row, hv) for kind, where, row, hv, lab in rows}
-    assert 'rigidity' in by and any(l.startswith('angle') for l in by)
+    rig = [lab for lab in by if lab.startswith('rigidity')]
+    assert len(rig) >= 2 and any(l.startswith('angle') for l in by), sorted(by)
     h = 1e-6
     E = np.eye(x.size)
 
     def fd(fun):
         return np.array([(fun((x.reshape(-1) + h * e).reshape(x.shape))
                           - fun((x.reshape(-1) - h * e).reshape(x.shape))) / (2 * h) for e in E])
-    # g = rho_min - rho
-    np.testing.assert_allclose(by['rigidity'][0], fd(lambda z: -rigidity_index(z, r.edges)),
+
+    def rho_k(z, k):
+        Ru = unscaled_rigidity_matrix(z, r.edges)
+        return np.linalg.eigvalsh(Ru.T @ Ru)[k] / np.sum(edge_lengths(z, r.edges) ** 2)
+    # g_k = rho_min - rho_k; the first is the worst-case index (eq. 2.17)
+    assert rig[0] == 'rigidity[6]'
+    np.testing.assert_allclose(by['rigidity[6]'][0], fd(lambda z: -rigidity_index(z, r.edges)),
                                atol=1e-6)
+    for lab in rig:
+        k = int(lab[len('rigidity['):-1])
+        np.testing.assert_allclose(by[lab][0], fd(lambda z, k=k: -rho_k(z, k)), atol=1e-6)
     n_angle = 0
     for kind, where, row, hv, lab in rows:
         if kind != 'angle':

@@ -141,7 +141,7 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
     from truss_kinematics.mass import mass_matrix
     from truss_kinematics.rigidity import contact_matrix, edge_lengths, rigidity_matrix
 
-    from .control import ComVelocity, HoldCommand, NodeVelocity, control_spec
+    from .control import ComVelocity, HoldCommand, NodeVelocity, control_spec, rigidity_index_rows
     if spec is None:
         spec = control_spec(robot, **spec_kwargs)
     n, dim = robot.n, robot.dim
@@ -200,9 +200,8 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
         inc = ['length_min', 'length_max']
         inc += ['collision'] if spec.collision_distance > 0 else []
         inc += ['angle'] if spec.angle_min_deg > 0 else []
-        inc += ['rigidity'] if spec.rigidity_index_min > 0 else []
-        cs = constraints(_replace(robot, limits=lim), x, rigidity=spec.rigidity_index_min > 0,
-                         ground=False, include=tuple(inc))
+        cs = constraints(_replace(robot, limits=lim), x, rigidity=False, ground=False,
+                         include=tuple(inc))
         th = np.radians(spec.angle_min_deg)
         for r in range(len(cs)):
             k, val, lm = str(cs.kind[r]), float(cs.value[r]), float(cs.limit[r])
@@ -216,10 +215,16 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
                 dist, mg = val - lm, spec.margin_angle
                 buf = np.cos(th) - np.cos(th + np.radians(spec.buffer_angle))
             else:
-                dist, mg, buf = val - lm, spec.margin_rigidity, spec.buffer_rigidity
+                raise AdmmError(f'unexpected constraint kind {k!r}')
             if dist < mg and np.all(np.isfinite(cs.J[r])) and np.any(cs.J[r] != 0):
                 G_rows.append(cs.J[r])
                 h_rows.append(max(-spec.gamma * (cs.g[r] + buf), 0.0))
+        if spec.rigidity_index_min > 0:        # eq. 2.17: every eigenvalue near the limit
+            for _, rho_k, grad in rigidity_index_rows(x, robot.edges, spec.rigidity_index_min,
+                                                      spec.margin_rigidity):
+                G_rows.append(-grad)
+                h_rows.append(max(-spec.gamma * (spec.rigidity_index_min - rho_k
+                                                 + spec.buffer_rigidity), 0.0))
         if spec.ground:
             up = dim - 1
             for v in range(n):

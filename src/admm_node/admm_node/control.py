@@ -27,7 +27,8 @@ drift) or slightly different inequalities, so each shared row has one holder:
 * **vertex rows** (feet, eq. 4.26; angles at the vertex, eq. 2.14; ground): the lowest-id agent
   sitting at the vertex (feet and ground use *its* contact flag);
 * **tube row** ``T_t``: the lowest-id module of tube ``t`` = stop 0 = the passive module;
-* **global rows** (worst-case rigidity index, eq. 2.17): agent 0;
+* **global rows** (worst-case rigidity index, eq. 2.17, one row per eigenvalue near the limit,
+  :func:`rigidity_index_rows`): agent 0;
 * **command rows**: only the agent that received the command (sec. 4.5).
 
 Cost rows are split, not owned (any split sums to the same centralised cost): edge ``e``'s
@@ -78,7 +79,7 @@ __all__ = [
     'CONTROL_PARAMS', 'NodeVelocity', 'ComVelocity', 'HoldCommand', 'ControlSpec',
     'control_spec', 'x_dot_reference', 'agent_feet', 'agent_control_problem',
     'control_problems', 'barrier_rows', 'row_owners', 'actuator_rates', 'module_rates',
-    'module_rate', 'rigidity_rows', 'BARRIER_KINDS',
+    'module_rate', 'rigidity_rows', 'rigidity_index_rows', 'BARRIER_KINDS',
 ]
 
 #: Hyperparameters tuned on the fig. 4.5 truss and the octahedron module graph.
@@ -260,6 +261,55 @@ def x_dot_reference(spec: ControlSpec, x_hat: np.ndarray) -> np.ndarray:
     return -spec.k * R.T @ (L - spec.L_nom)
 
 
+def rigidity_index_rows(x_hat: np.ndarray, edges: np.ndarray, rho_min: float,
+                        margin: float) -> list[tuple[int, float, np.ndarray]]:
+    """Eigenvalue rows of the worst-case rigidity index (eq. 2.17) within ``margin`` of ``rho_min``.
+
+    ``rho = lambda_{t+1}(R_u^T R_u) / S`` (``t = d(d+1)/2`` trivial motions, ``S = sum L^2``) is
+    the smallest of ``rho_k = lambda_k / S`` for ``k > t``. Near a repeated eigenvalue (symmetric
+    shapes; the octahedron's tipping shapes come close) the gradient of the smallest one alone is
+    not enough: a linearised row on it lets the next eigenvalue of the cluster drop below the
+    limit. So every ``rho_k`` with ``rho_k - rho_min < margin`` gets its own row; ``rho >= rho_min``
+    iff all of them hold. Gradient of a simple eigenvalue with unit eigenvector ``v``:
+    ``d lambda/d p_i = sum_{k=(i,j)} 2 (R_u v)_k (v_i - v_j)``, ``dS/dp_i = sum 2 (p_i - p_j)``,
+    ``d rho_k = (d lambda_k S - lambda_k dS) / S^2`` (as truss_kinematics.rigidity).
+
+    Returns
+    -------
+    list of (k, rho_k, grad_k)
+        ``k`` the 0-based eigenvalue index (``t`` is the worst-case index), ``grad_k`` of shape
+        (n*dim,) = ``d rho_k / d x``.
+    """
+    from truss_kinematics.rigidity import unscaled_rigidity_matrix
+    x = np.asarray(x_hat, dtype=float)
+    n, dim = x.shape
+    edges = np.asarray(edges, dtype=int)
+    t = dim * (dim + 1) // 2
+    Ru = unscaled_rigidity_matrix(x, edges)
+    lam, V = np.linalg.eigh(Ru.T @ Ru)
+    d = x[edges[:, 0]] - x[edges[:, 1]]
+    S = float(np.sum(d * d))
+    if lam.size <= t or not S > 0:
+        return []
+    dS = np.zeros((n, dim))
+    np.add.at(dS, edges[:, 0], 2.0 * d)
+    np.add.at(dS, edges[:, 1], -2.0 * d)
+    out = []
+    for k in range(t, lam.size):
+        rho_k = float(lam[k]) / S
+        if rho_k - rho_min >= margin:
+            break                                         # ascending: the rest are further
+        v = V[:, k].reshape(n, dim)
+        dv = v[edges[:, 0]] - v[edges[:, 1]]
+        w = np.sum(d * dv, axis=1)                        # (R_u v)_k
+        g_edge = 2.0 * w[:, None] * dv
+        dlam = np.zeros((n, dim))
+        np.add.at(dlam, edges[:, 0], g_edge)
+        np.add.at(dlam, edges[:, 1], -g_edge)
+        out.append((k, rho_k, ((dlam * S - float(lam[k]) * dS) / (S * S)).reshape(-1)))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # who holds which shared row
 
@@ -330,7 +380,8 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
     ``(kind, where, J_row (n*dim,), h, label)`` with ``J_row x_dot <= h``.
 
     ``g(x) <= 0`` from :func:`truss_kinematics.constraints.constraints` (lengths eq. 2.11 in
-    ``L^2`` form, collision eq. 2.12, angle eq. 2.14, rigidity index eq. 2.17) and the ground
+    ``L^2`` form, collision eq. 2.12, angle eq. 2.14), the rigidity index eq. 2.17 (one row per
+    eigenvalue within the margin, :func:`rigidity_index_rows`) and the ground
     ``-z_v <= 0`` on the vertical axis; a row is active when ``dist < margin`` (physical units)
     and reads ``J_g x_dot <= max(-gamma (g + b), 0)`` (control barrier, sec. 4.5 / module
     docstring) with the buffer ``b`` in the units of ``g``:
@@ -354,10 +405,7 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
         include.append('collision')
     if spec.angle_min_deg > 0:
         include.append('angle')
-    rig = spec.rigidity_index_min > 0
-    if rig:
-        include.append('rigidity')
-    cs = constraints(_limits_namespace(spec), x, rigidity=rig, ground=False,
+    cs = constraints(_limits_namespace(spec), x, rigidity=False, ground=False,
                      include=tuple(include))
     kind = cs.kind
     value, limit = cs.value, cs.limit
@@ -388,9 +436,13 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
         for r, hv in zip(active, h):
             k = str(kind[r])
             where = tuple(int(i) for i in cs.where[r])
-            label = (f'{k}[{where[0]}]' if k in ('length_min', 'length_max')
-                     else 'rigidity' if k == 'rigidity' else f'{k}{list(where)}')
+            label = f'{k}[{where[0]}]' if k in ('length_min', 'length_max') else f'{k}{list(where)}'
             out.append((k, where, np.array(J[r], dtype=float), float(hv), label))
+    if spec.rigidity_index_min > 0:                       # eq. 2.17, g_k = rho_min - rho_k
+        for k, rho_k, grad in rigidity_index_rows(x, spec.edges, spec.rigidity_index_min,
+                                                  spec.margin_rigidity):
+            hv = max(-spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity), 0.0)
+            out.append(('rigidity', (k,), -grad, hv, f'rigidity[{k}]'))
     if spec.ground:
         up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
         sup = set(int(s) for s in support)

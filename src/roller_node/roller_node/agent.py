@@ -17,7 +17,12 @@ position it had when it touched down (the robot file's initial shape at start-up
 estimate afterwards, z = 0 in 3D) -- feet do not slide, and the relative-position measurements
 are world-aligned, so one anchored foot fixes the translation invariance of eq. 4.21. (Two modules
 at one foot anchoring it at their own, slightly different estimates after a tip would be
-contradicting equalities: the estimates would never agree again.)
+contradicting equalities: the estimates would never agree again.) A foot that touches down in a
+tip is anchored in height (z = 0) at once but horizontally only after ``anchor_settle_cycles``,
+at the estimate then: during the roll the estimate lags the true shape by centimetres, and a foot
+anchored at that lagging estimate distorts the shape estimate for the whole support phase (the
+demo measured 3-5 cm shape error and a 0.0013 rigidity-index error after tips that way). The pivot
+feet keep their anchors through the tip, so the translation stays fixed meanwhile.
 
 Both ADMM agents are plain :class:`admm_node.consensus.Agent` objects driven through their public
 control-loop API (``warm_start``, ``fast_step``; the OSQP local step when barrier rows are active).
@@ -81,6 +86,9 @@ class AgentSettings:
     qp_eps, qp_max_iter : float, int
         OSQP tolerance and iteration cap of the local step when inequality rows are active
         (0: keep admm_node's defaults).
+    anchor_settle_cycles : int
+        After a touch-down (not at start-up) the foot is anchored in height only (3D: z = 0) for
+        this many cycles, then also horizontally at the settled estimate (see module docstring).
     """
 
     est_iterations: int = 1
@@ -90,6 +98,7 @@ class AgentSettings:
     control: ControlSettings = field(default_factory=ControlSettings)
     qp_eps: float = 1e-7
     qp_max_iter: int = 4000
+    anchor_settle_cycles: int = 20
 
 
 @dataclass
@@ -158,6 +167,8 @@ class ModuleAgent:
         # one anchor holder per vertex: the lowest-id module there
         self.anchors_vertex = min(robot.modules_at_vertex(self.vertex)) == self.module_id
         self.anchor: np.ndarray | None = None       # own foot position while in contact
+        self._anchor_axes: list[int] = []           # the axes of ``anchor`` held this cycle
+        self._contact_cycles = 0
         self._first_cycle = True
         self.measurement: Measurement | None = None
         self.est_disagreement = 0.0
@@ -180,17 +191,33 @@ class ModuleAgent:
         dim = self.robot.dim
         if meas.contact and self.anchors_vertex:
             if self.anchor is None:
+                self._contact_cycles = 0
                 if self._first_cycle:
+                    # start-up: the robot file's shape, every axis (consistent for all feet)
                     self.anchor = np.array(self.robot.x0[self.vertex], dtype=float)
+                    self._anchor_axes = list(range(dim))
                 else:
+                    # touch-down (a tip): the estimate still lags the roll, so only the height
+                    # is known now; the horizontal position is fixed once the estimate settled
                     self.anchor = self.x_hat[self.vertex].copy()
+                    self._anchor_axes = []
                     if dim == 3:
                         self.anchor[2] = 0.0
+                        self._anchor_axes = [2]
+            self._contact_cycles += 1
+            if (len(self._anchor_axes) < dim
+                    and self._contact_cycles > self.settings.anchor_settle_cycles):
+                settled = self.est.x.reshape(self.robot.n, dim)[self.vertex].copy()
+                for a in range(dim):
+                    if a not in self._anchor_axes:
+                        self.anchor[a] = settled[a]
+                self._anchor_axes = list(range(dim))
         else:
             self.anchor = None
+            self._anchor_axes = []
         self._first_cycle = False
         anchors = [] if self.anchor is None else [Anchor(self.vertex, a, float(self.anchor[a]))
-                                                  for a in range(dim)]
+                                                  for a in self._anchor_axes]
         prob = relative_position_problem(self.robot.n, dim, self.vertex, meas.neighbour_vertices,
                                          meas.relative_positions, anchors)
         self.est.warm_start(prob)
