@@ -15,6 +15,7 @@ from truss_planner.gait import DISSERTATION, apply_iso2, length_ratio, load_gait
 GAITS = REPO_ROOT / 'config' / 'gaits'
 ROBOT_FILE = {'k5': 'k5.yaml', 'octahedron_lar': 'octahedron_lar.yaml', 'octahedron': 'octahedron.yaml'}
 LIBRARY = ['octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll']
+REPEATING = ['k5_roll_repeating', 'k5_evert_repeating', 'octahedron_roll_repeating']
 TOL = 1e-6
 
 
@@ -77,7 +78,7 @@ def _inside(tri, p, tol):
     return min(l1, l2, 1 - l1 - l2) >= -tol, (l1, l2, 1 - l1 - l2)
 
 
-@pytest.mark.parametrize('name', LIBRARY)
+@pytest.mark.parametrize('name', LIBRARY + REPEATING)
 def test_constraints_hold_along_primitive(name):
     prim, robot = _load(name)
     X = prim.configurations
@@ -141,3 +142,40 @@ def test_reproduces_dissertation_cost_and_ratio(name):
     ref = DISSERTATION[name]
     assert prim.cost == pytest.approx(ref['cost'], rel=0.02)
     assert length_ratio(prim) == pytest.approx(ref['ratio'], abs=0.02)
+
+
+@pytest.mark.parametrize('name', REPEATING)
+def test_repeating_gait_is_periodic_along_a_straight_strip(name):
+    """Eq. 2.39: the last knot is the first one under the stored glide reflection and node
+    correspondence; stitched periods roll along a straight strip of triangles (every second
+    triangle is the previous-but-one translated by one side) and the stored cost is one roll."""
+    prim, robot = _load(name)
+    X = prim.configurations
+    G, pi = prim.end_isometry, prim.node_correspondence
+    assert prim.periodic and prim.tip_knots == [0]
+    np.testing.assert_allclose(X[-1], apply_iso2(G, X[0][pi]), atol=1e-8)            # eq. 2.39
+    R = G[:2, :2]
+    np.testing.assert_allclose(R.T @ R, np.eye(2), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(-1.0)                                    # a reflection
+    G2 = G @ G
+    np.testing.assert_allclose(G2[:2, :2], np.eye(2), atol=1e-9)                     # glide^2 = translation
+    side = np.linalg.norm(prim.triangles[0][1] - prim.triangles[0][0])
+    assert np.linalg.norm(G2[:2, 2]) == pytest.approx(side, rel=1e-9)
+    # three periods: continuous, the tipping start of each is the end of the previous one, and the
+    # centroids of the visited triangles alternate on two lines parallel to the travel direction
+    tri_c = []
+    Gk, pk = np.eye(3), np.arange(robot.n)
+    for _ in range(3):
+        Y = apply_iso2(Gk, X[:, pk])
+        if tri_c:
+            np.testing.assert_allclose(Y[0], last, atol=1e-8)
+        last = Y[-1]
+        sup_world = apply_iso2(Gk, np.concatenate([prim.triangles[0], np.zeros((3, 1))], 1))[:, :2]
+        tri_c.append(sup_world.mean(axis=0))
+        Gk, pk = Gk @ G, pk[pi]
+    tri_c = np.array(tri_c)
+    np.testing.assert_allclose(tri_c[2] - tri_c[0], G2[:2, 2], atol=1e-9)
+    d = G2[:2, 2] / np.linalg.norm(G2[:2, 2])
+    np.testing.assert_allclose(np.dot(tri_c[1] - tri_c[0], d), 0.5 * side, atol=1e-9)   # half a side per roll
+    L = prim.lengths()
+    assert prim.cost == pytest.approx(float(np.sum((L[1:] - L[:-1]) ** 2)), rel=1e-6)

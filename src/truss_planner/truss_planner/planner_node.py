@@ -14,7 +14,14 @@ Parameters (``ros2 param describe`` gives ranges): ``robot`` (library name or YA
 (``greedy`` or ``gait``), ``objective`` (``2.28``/``2.29``), ``com_step``, ``period``,
 ``waypoints`` (flat ``[x0, y0, x1, y1, ...]``, queued at start), ``bounds`` (grid
 ``[xmin, ymin, xmax, ymax]``), ``obstacles`` (flat boxes), ``gait`` (gait file or name in
-``config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``.
+``config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``, ``start_tolerance``, ``state_wait``.
+
+Gait mode, start pose (sec. 2.7.1): before the first plan the node compares the collective's state
+with the gait's start pose placed on the current feet (:func:`truss_planner.gait.start_transition`).
+Within ``start_tolerance`` it plans from there; otherwise it computes a transition primitive (same
+NLP as the gait primitives: current configuration -> start pose on the same support, every limit
+at every knot, no tip) and prepends it to the first gait schedule. Without a state after
+``state_wait`` seconds it assumes the start pose (the behaviour before transitions existed).
 
 All decisions live in :class:`truss_planner.session.PlannerSession` (pure); this node wires topics,
 parameters and conversions.
@@ -50,7 +57,7 @@ class PlannerNode(Node):
         self._declare()
         p = {n: self.get_parameter_or(n, Parameter(n, value=None)).value for n in (
             'robot', 'mode', 'objective', 'com_step', 'period', 'waypoints', 'bounds', 'obstacles', 'gait',
-            'goal_tolerance', 'deviation_tolerance')}
+            'goal_tolerance', 'deviation_tolerance', 'start_tolerance', 'state_wait')}
         self.robot = load_robot(p['robot'])
         if p['mode'] not in ('greedy', 'gait'):
             raise ValueError(f"parameter mode: expected 'greedy' or 'gait', got {p['mode']!r}")
@@ -69,6 +76,14 @@ class PlannerNode(Node):
             objective=p['objective'], com_step=p['com_step'], period=p['period'],
             goal_tol=p['goal_tolerance'], deviation_tol=p['deviation_tolerance'], gait=gait)
         self.seq = 0
+        self.start_tolerance = float(p['start_tolerance'])
+        self.state_wait = float(p['state_wait'])
+        self.period = float(p['period'])
+        self._aligned = p['mode'] != 'gait'
+        self._wait_ticks = 0
+        self.transition = None                 # the transition prepended to the first gait plan
+        self._pending_transition = None
+        self.start_error = ''
         self.rejections: list[tuple[str, str]] = []
         self.refused: list[str] = []
         self._log_seen = 0
@@ -109,6 +124,12 @@ class PlannerNode(Node):
             'obstacle boxes [xmin, ymin, xmax, ymax, ...] [m] (default: none)'))
         self.declare_parameter('gait', '', desc('gait mode: gait file or name in config/gaits/'))
         self.declare_parameter('goal_tolerance', 1e-3, desc('goal reached within this distance [m]', (0.0, 10.0)))
+        self.declare_parameter('start_tolerance', 0.01, desc(
+            'gait mode: largest vertex distance from the gait start pose that needs no transition [m]',
+            (0.0, 10.0)))
+        self.declare_parameter('state_wait', 2.0, desc(
+            'gait mode: wait this long for a first /truss/state before assuming the start pose [s]',
+            (0.0, 3600.0)))
         self.declare_parameter('deviation_tolerance', 0.05, desc(
             'replan when the measured centre of mass deviates this much from the commanded one [m]',
             (1e-6, 10.0)))
@@ -157,7 +178,53 @@ class PlannerNode(Node):
             return
         self.session.on_tip(sup)
 
+    def _align_start(self) -> bool:
+        """Gait mode, before the first plan: place the start pose on the measured feet and plan a
+        transition into it when needed (sec. 2.7.1). Returns False while waiting for a state."""
+        from .gait import GaitError, start_transition
+        s = self.session
+        if s.x is None:
+            self._wait_ticks += 1
+            if self._wait_ticks * self.period < self.state_wait:
+                return False
+            self._aligned = True
+            self.get_logger().warning(f'no {topics.TRUSS_STATE} within {self.state_wait} s: assuming the '
+                                      f'robot is in the start pose of gait {s.prim.name!r}')
+            return True
+        self._aligned = True
+        try:
+            state, tr, tri = start_transition(s.prim, self.robot, s.x, s.support, s.grid,
+                                              tol=self.start_tolerance)
+        except GaitError as exc:
+            if 'no feasible transition' in str(exc):
+                self.start_error = str(exc)
+                self._aligned = False                  # a new goal tries again from the then state
+                s.goals.clear()
+                self.get_logger().error(f'gait start: {exc}; goals dropped')
+                return False
+            # the gait does not fit these feet (other scale/triangle): plan in the gait's own frame
+            self.get_logger().warning(f'gait start: {exc}; assuming the start pose of gait {s.prim.name!r}')
+            return True
+        s.grid_state = state
+        s.current_tri = tri
+        if tr is None:
+            self.get_logger().info(f'gait start: in the start pose of {s.prim.name!r} on triangle {tuple(tri)}')
+        else:
+            self.transition = self._pending_transition = tr
+            self.get_logger().info(
+                f"gait start: transition into the start pose ({tr.info['start_distance']:.3f} m away): "
+                f"{tr.configurations.shape[0]} knots, cost {tr.cost:.4f}, {tr.info['iterations']} it, "
+                f"{tr.info['time_s']:.2f} s")
+        return True
+
     def _tick(self) -> None:
+        if not self._aligned and self.session.plan is None and self.session.goals:
+            if not self._align_start():
+                if self.start_error:
+                    self.seq += 1
+                    self.pub_task.publish(conv.hold_msg(self.get_clock().now().to_msg(), self.seq))
+                    self.start_error = ''
+                return
         cmd = self.session.tick()
         stamp = self.get_clock().now().to_msg()
         if cmd is not None:
@@ -168,7 +235,13 @@ class PlannerNode(Node):
                 self.pub_task.publish(conv.hold_msg(stamp, self.seq))
                 self.get_logger().info(f'hold: {cmd.reason}')
             elif cmd.kind == 'gait':
-                self.pub_gait.publish(conv.gait_schedule_msg(stamp, self.seq, cmd.plan))
+                plan = cmd.plan
+                if self._pending_transition is not None:
+                    from .gait import prepend_transition
+                    plan = prepend_transition(plan, self._pending_transition, self.period)
+                    self._pending_transition = None
+                self.last_plan = plan
+                self.pub_gait.publish(conv.gait_schedule_msg(stamp, self.seq, plan))
         for line in self.session.log[self._log_seen:]:
             self.get_logger().info(line)
         self._log_seen = len(self.session.log)

@@ -1,0 +1,206 @@
+"""Transition primitive (sec. 2.7.1): from an arbitrary feasible configuration on a support triangle
+into the gait's start pose on that support, every limit met at every knot (checked independently
+with truss_kinematics.constraints and own geometry); the planner node prepends it to the first gait
+schedule when the measured state is not the start pose."""
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, ROBOTS, spin_until
+from truss_kinematics.constraints import constraints
+from truss_kinematics.isoperimetric import tube_lengths
+from truss_kinematics.model import load_robot
+from truss_planner.gait import (GaitError, apply_iso2, load_gait, place_start_pose, start_transition,
+                                transition_primitive)
+
+GAITS = REPO_ROOT / 'config' / 'gaits'
+TOL = 1e-6
+
+
+def _feasible(robot, x, rigid):
+    cs = constraints(robot, x, None, rigidity=rigid, jacobian=False)
+    return not np.any(cs.g > 0.0)
+
+
+def _project_tubes(robot, x, free, iters=30):
+    """Gauss-Newton least-norm projection of the free vertices onto the tube lengths (own code)."""
+    x = x.copy()
+    E = robot.edges
+    for _ in range(iters):
+        D = x[E[:, 0]] - x[E[:, 1]]
+        L = np.linalg.norm(D, axis=1)
+        U = D / L[:, None]
+        r = np.array([L[list(t.edge_ids)].sum() - t.length for t in robot.tubes])
+        if np.max(np.abs(r)) < 1e-13:
+            break
+        J = np.zeros((len(robot.tubes), robot.n, 3))
+        for ti, t in enumerate(robot.tubes):
+            for e in t.edge_ids:
+                J[ti, E[e, 0]] += U[e]
+                J[ti, E[e, 1]] -= U[e]
+        J[:, ~free] = 0.0
+        A = J.reshape(len(robot.tubes), -1)
+        x = x - (A.T @ np.linalg.lstsq(A @ A.T, r, rcond=None)[0]).reshape(robot.n, 3)
+    return x
+
+
+def _perturbed_start(robot, prim, seed, scale):
+    """A feasible configuration on the start support, away from the start pose (seeded)."""
+    rng = np.random.default_rng(seed)
+    sup = [int(v) for v in prim.support[0]]
+    free = np.ones(robot.n, dtype=bool)
+    free[sup] = False
+    rigid = bool(prim.info['rigidity'])
+    for _ in range(200):
+        x = prim.x0.copy()
+        x[free] += rng.normal(scale=scale, size=(int(free.sum()), 3))
+        if robot.tubes:
+            x = _project_tubes(robot, x, free)
+        if _feasible(robot, x, rigid) and x[:, 2].min() >= 0.0:
+            return x, sup
+    raise AssertionError('no feasible perturbed start found')
+
+
+def _inside(tri, p):
+    A = np.array([[tri[1, 0] - tri[0, 0], tri[2, 0] - tri[0, 0]], [tri[1, 1] - tri[0, 1], tri[2, 1] - tri[0, 1]]])
+    l1, l2 = np.linalg.solve(A, p - tri[0])
+    return min(l1, l2, 1.0 - l1 - l2)
+
+
+def _check_transition(robot, prim, tr, x_start, sup):
+    X = tr.configurations
+    assert tr.ok, tr.info
+    rigid = bool(prim.info['rigidity'])
+    move = float(prim.info['move_max'])
+    mass = robot.mass / robot.mass.sum()
+    np.testing.assert_allclose(X[0], x_start, atol=1e-12)
+    # ends in the start pose: the gait's x0 relabelled and moved rigidly onto the same feet
+    np.testing.assert_allclose(X[-1], tr.state.positions(prim.x0), atol=1e-8)
+    pi = tr.state.pi
+    D0 = np.linalg.norm(prim.x0[:, None] - prim.x0[None], axis=2)
+    DN = np.linalg.norm(X[-1][:, None] - X[-1][None], axis=2)
+    np.testing.assert_allclose(DN, D0[np.ix_(pi, pi)], atol=1e-8)
+    assert {frozenset(map(int, e)) for e in pi[robot.edges]} == {frozenset(map(int, e)) for e in robot.edges}
+    tri = x_start[sup, :2]
+    for k in range(X.shape[0]):
+        x = X[k]
+        assert list(tr.support[k]) == list(sup)
+        np.testing.assert_allclose(x[sup], x_start[sup], atol=1e-12)           # feet never slide (2.31)
+        cs = constraints(robot, x, X[k - 1] if k else None, rigidity=rigid, jacobian=False)
+        bad = cs.g > TOL
+        assert not np.any(bad), f'knot {k}: {list(zip(cs.kind[bad], cs.value[bad], cs.limit[bad]))}'
+        assert x[:, 2].min() >= -TOL                                            # ground (2.25)
+        assert _inside(tri, (mass @ x)[:2]) >= -1e-7                            # no tip (2.32)
+        if k:
+            assert np.max(np.linalg.norm(x - X[k - 1], axis=1)) <= move + TOL   # move bound (2.27)
+        if robot.tubes:
+            np.testing.assert_allclose(tube_lengths(robot, x), [t.length for t in robot.tubes], atol=1e-6)
+    L = np.linalg.norm(X[:, robot.edges[:, 0]] - X[:, robot.edges[:, 1]], axis=2)
+    assert tr.cost == pytest.approx(float(np.sum((L[1:] - L[:-1]) ** 2)), rel=1e-9)
+
+
+@pytest.mark.parametrize('gait,robot_file,scale', [('k5_roll', 'k5.yaml', 0.04),
+                                                   ('octahedron_iso_roll', 'octahedron.yaml', 0.05)])
+def test_transition_from_perturbed_start_meets_every_limit(gait, robot_file, scale):
+    prim = load_gait(GAITS / f'{gait}.yaml')
+    robot = load_robot(ROBOTS / robot_file)
+    x, sup = _perturbed_start(robot, prim, seed=7, scale=scale)
+    state, target, dist = place_start_pose(prim, x, sup)
+    assert dist > 0.01                                                          # really away from it
+    tr = transition_primitive(prim, robot, x, sup)
+    _check_transition(robot, prim, tr, x, sup)
+    assert tr.info['start_distance'] == pytest.approx(dist)
+
+
+def test_transition_from_relabelled_rotated_start_on_another_triangle():
+    """The robot stands elsewhere, rotated and with other vertices as feet: the start pose is
+    found on those feet (automorphism + isometry) and the transition reaches it."""
+    prim = load_gait(GAITS / 'k5_roll.yaml')
+    robot = load_robot(ROBOTS / 'k5.yaml')
+    x, _ = _perturbed_start(robot, prim, seed=3, scale=0.04)
+    # relabel (K5: any permutation is an automorphism) and move by a rotation + translation
+    perm = np.array([3, 4, 0, 1, 2])                  # new vertex i is old vertex perm[i]
+    c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+    G = np.array([[c, -s, 1.5], [s, c, np.sqrt(3) / 2], [0, 0, 1.0]])
+    xr = apply_iso2(G, x[perm])
+    sup = [int(np.nonzero(perm == v)[0][0]) for v in prim.support[0]]
+    tr = transition_primitive(prim, robot, xr, sup)
+    _check_transition(robot, prim, tr, xr, sup)
+
+
+def test_in_start_pose_needs_no_transition_and_rejects_bad_feet():
+    from truss_planner.grid import TriangularGrid
+    prim = load_gait(GAITS / 'k5_roll.yaml')
+    robot = load_robot(ROBOTS / 'k5.yaml')
+    tri = prim.triangles[0]
+    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), (-4.0, -4.0, 4.0, 4.0), origin=tri[0])
+    state, tr, t = start_transition(prim, robot, prim.x0, prim.support[0], grid)
+    assert tr is None and t == grid.triangle_at(tri.mean(axis=0))
+    np.testing.assert_allclose(state.positions(prim.x0), prim.x0, atol=1e-9)
+    x = prim.x0.copy()
+    x[prim.support[0][1], 0] += 0.2                                             # feet not the triangle
+    with pytest.raises(GaitError, match='not the gait .* support triangle'):
+        place_start_pose(prim, x, prim.support[0])
+    with pytest.raises(GaitError, match='not on the ground'):
+        place_start_pose(prim, prim.x0, [0, 1, 3])
+    with pytest.raises(GaitError, match='expected 3 distinct vertices'):
+        place_start_pose(prim, prim.x0, [0, 0, 1])
+    shifted = prim.x0.copy()
+    shifted[:, 0] += 0.3                                                        # congruent feet, off the grid
+    with pytest.raises(GaitError, match='not on the corners of a grid triangle'):
+        start_transition(prim, robot, shifted, prim.support[0], grid)
+
+
+def _state_msg(robot, x, support):
+    from truss_msgs.msg import TrussState
+    m = TrussState()
+    m.header.frame_id = 'world'
+    m.robot = robot.name
+    m.dim = robot.dim
+    m.positions = np.asarray(x, float).reshape(-1).tolist()
+    m.edges = np.asarray(robot.edges).reshape(-1).tolist()
+    m.support = [int(v) for v in support]
+    return m
+
+
+@pytest.mark.ros
+def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_executor):
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from truss_msgs.msg import GaitSchedule, TrussState
+    from truss_planner.planner_node import PlannerNode
+    from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
+    prim = load_gait(GAITS / 'k5_roll.yaml')
+    robot = load_robot(ROBOTS / 'k5.yaml')
+    x, sup = _perturbed_start(robot, prim, seed=11, scale=0.04)
+    params = dict(robot='k5', mode='gait', gait='k5_roll', period=0.05, bounds=[-4.0, -4.0, 4.0, 4.0])
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    peer = Node('transition_test_peer', context=ros_context)
+    ros_executor.add_node(node)
+    ros_executor.add_node(peer)
+    gaits = []
+    peer.create_subscription(GaitSchedule, '/planner/gait', gaits.append, QOS_EVENTS)
+    pub_state = peer.create_publisher(TrussState, '/truss/state', QOS_STATE)
+    pub_goal = peer.create_publisher(PointStamped, '/planner/goal', QOS_COMMAND)
+    assert spin_until(ros_executor, lambda: pub_goal.get_subscription_count() > 0
+                      and pub_state.get_subscription_count() > 0, 10.0)
+    pub_state.publish(_state_msg(robot, x, sup))
+    assert spin_until(ros_executor, lambda: node.session.x is not None, 10.0)
+    g = PointStamped()
+    g.header.frame_id = 'world'
+    g.point.x, g.point.y = 2.0, 0.5
+    pub_goal.publish(g)
+    assert spin_until(ros_executor, lambda: gaits, 30.0)
+    tr = node.transition
+    assert tr is not None and tr.ok
+    m = gaits[0]
+    X = np.array(m.configurations).reshape(m.n_knots, robot.n, 3)
+    S = np.array(m.support).reshape(m.n_knots, 3)
+    Kt = tr.configurations.shape[0]
+    np.testing.assert_allclose(X[0], x, atol=1e-9)                 # starts where the robot is
+    np.testing.assert_allclose(X[:Kt], tr.configurations, atol=1e-9)
+    np.testing.assert_allclose(X[Kt - 1], tr.state.positions(prim.x0), atol=1e-8)
+    assert np.all(S[:Kt] == np.array(sup)) and min(m.tip_knots) >= Kt - 1
+    np.testing.assert_allclose(np.diff(m.times), 0.05, atol=1e-12)
+    node.destroy_node()
+    peer.destroy_node()
