@@ -48,13 +48,17 @@ def test_planner_tasks():
 def test_gait_reference_with_position_feedback():
     g = validate_gait('g', 1, 0.0, 2, 2, 2, [0, 0, 1, 0, 0, 1, 1, 1], [0.0, 2.0],
                       robot_dim=2, robot_n=2, last_sequence=None)
-    c = CommandState(vertex=0, gait_gain=2.0)
+    c = CommandState(vertex=0, gait_gain=2.0, v_max=1.0)
     c.set_gait(g)
     x_hat = np.array([[0.0, 0.4], [1.0, 0.5]])
     a = c.active(1.0, x_hat, False)
     # x_ref(1) = [[0, .5], [1, .5]], dx_ref/dt = [0, .5]; x_dot_ref = dx + 2 (x_ref - x_hat)
     np.testing.assert_allclose(a.x_dot_ref, [[0.0, 0.7], [0.0, 0.5]])
     assert a.sources == ['gait g']
+    # each vertex's reference speed is capped at v_max (direction kept)
+    c = CommandState(vertex=0, gait_gain=2.0, v_max=0.6)
+    c.set_gait(g)
+    np.testing.assert_allclose(c.active(1.0, x_hat, False).x_dot_ref, [[0.0, 0.6], [0.0, 0.5]])
 
 
 def test_gait_schedule_waits_while_the_collective_holds():

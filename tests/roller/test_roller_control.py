@@ -183,3 +183,36 @@ def test_fast_step_equals_checked_step():
             np.testing.assert_allclose(b.x, a.x, rtol=1e-10, atol=1e-12)
             np.testing.assert_allclose(b.p, a.p, rtol=1e-12, atol=1e-14)
             np.testing.assert_allclose(b.r, a.r, rtol=1e-12, atol=1e-14)
+
+
+def test_foot_anchor_one_holder_and_settles_after_touch_down():
+    """Only the lowest-id module at a foot anchors it (one holder per vertex); at start-up it
+    anchors every axis at the robot file's shape, after a later touch-down only the height at once
+    and the horizontal axes after ``anchor_settle_cycles`` cycles, at the estimate then."""
+    robot = load_robot('octahedron')
+    v = robot.support[0]
+    here = sorted(robot.modules_at_vertex(v))
+    assert len(here) == 2
+    s = AgentSettings(est_iterations=1, ctrl_iterations=1, est=P, ctrl=P, anchor_settle_cycles=5)
+    agents = {i: ModuleAgent(robot, i, s) for i in here}
+    rows = {}
+    for i, a in agents.items():
+        a.begin_estimation(exact_measurement(robot, i, robot.x0))
+        rows[i] = a.est.problem.A.shape[0]
+    assert rows == {here[0]: 3, here[1]: 0}
+    a = agents[here[0]]
+    np.testing.assert_allclose(a.est.problem.b, robot.x0[v])
+    m = exact_measurement(robot, here[0], robot.x0)
+    lift = m.__class__(m.stamp, m.encoder, m.neighbour_vertices, m.relative_positions, False)
+    a.begin_estimation(lift)
+    assert a.est.problem.A.shape[0] == 0                      # lifted off: no anchor
+    a.est.x = a.est.x + 0.01                                 # the estimate moved meanwhile
+    counts = []
+    for _ in range(7):
+        a.begin_estimation(m)
+        counts.append(a.est.problem.A.shape[0])
+    assert counts == [1, 1, 1, 1, 1, 3, 3], counts
+    A, b = a.est.problem.A, a.est.problem.b
+    z = [r for r in range(3) if A[r, v * 3 + 2] == 1.0][0]
+    assert b[z] == 0.0                                        # the height is the ground
+    np.testing.assert_allclose(np.delete(b, z), (a.est.x.reshape(-1, 3)[v])[:2], atol=1e-12)

@@ -10,7 +10,8 @@ reference velocity for the tracking cost (gait schedules), and a hold reason (pl
 - planner task: COM_VELOCITY -> ``M_com x_dot = v``; NODE_VELOCITY -> ``x_dot_target = v``;
   NODE_POSITION -> ``x_dot_target = (p - x_hat_target) / remaining``, capped at ``v_max``; HOLD ->
   hold; each until its duration ends (0 = until replaced);
-- gait: ``x_dot_ref = dx_ref/dt + k_gait (x_ref(t) - x_hat)`` (piecewise-linear knots).
+- gait: ``x_dot_ref = dx_ref/dt + k_gait (x_ref(t) - x_hat)`` (piecewise-linear knots), each
+  vertex's reference speed capped at ``v_max``.
 
 Velocity commands are ramped with the acceleration limit ``accel`` (m/s^2): a step of the
 commanded velocity would change the consensus problem abruptly, and the warm-started ADMM needs
@@ -185,5 +186,15 @@ class CommandState:
         if self.gait is not None:
             x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
             x_dot_ref = xd_ref + self.gait_gain * (x_ref - np.asarray(x_hat))
+            # cap every vertex's reference speed at v_max: after a hold or a tip the position
+            # error (and the estimate's lag) can ask for several times the gait's own speed,
+            # and a fast motion carries the true shape further than the barrier rows' first-order
+            # prediction in one period
+            x_dot_ref = np.asarray(x_dot_ref, dtype=float).reshape(-1, np.shape(x_ref)[-1])
+            speed = np.linalg.norm(x_dot_ref, axis=1)
+            fast = speed > self.v_max
+            if np.any(fast):
+                x_dot_ref = x_dot_ref.copy()
+                x_dot_ref[fast] *= (self.v_max / speed[fast])[:, None]
             sources.append(f'gait {self.gait.name}')
         return ActiveCommands(cmds, x_dot_ref, hold, sources)
