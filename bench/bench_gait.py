@@ -3,6 +3,9 @@ IPOPT formulation of the same problem, in the same run.
 
     python bench/bench_gait.py [--only k5_roll ...] [--repeat 1]
 
+Names take the suffixes of ``spec_by_name`` (``k5_roll@periodic``: the repeating gait, eq. 2.39,
+from the interpolated tipping-shape guess).
+
 The CasADi problem is built from the same problem data (free variables, feet, tipping events,
 centre-of-mass rows, move pairs, tubes, initial guess) but with its own symbolic expressions:
 objective eq. 2.30; lengths 2.11; segment distance 2.12 in the clamped closed form (``if_else``);
@@ -53,6 +56,10 @@ def casadi_solve(nlp, max_iter=3000):
                 X[k][i] = ca.vertcat(z[int(idx[0])], z[int(idx[1])], z[int(idx[2])])
             else:
                 X[k][i] = ca.DM(nlp.x_const[k, i])
+    if nlp.periodic is not None:                      # eq. 2.39: last knot = rigid image of knot 0
+        Q, t, sig = nlp.periodic.Q, nlp.periodic.t, nlp.periodic.sigma
+        for i in range(n):
+            X[K - 1][i] = ca.mtimes(ca.DM(Q), X[0][int(sig[i])]) + ca.DM(t)
     E = nlp.edges
     lim = nlp.limits
 

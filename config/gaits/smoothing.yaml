@@ -6,10 +6,10 @@ k5_roll:
   - 0.041792
   - 0.039153
   times_s:
-  - 2.341
-  - 16.413
-  - 20.002
-  - 24.824
+  - 1.157
+  - 2.022
+  - 2.777
+  - 3.058
   status:
   - converged
   - converged
@@ -18,6 +18,8 @@ k5_roll:
   repeating_cost: 0.031236
   repeating_status: converged
   fraction: 0.4969
+  two_roll_period_cost_per_roll: 0.031236
+  two_roll_period_status: converged
   dissertation_fraction: 0.46
 k5_evert:
   per_roll:
@@ -26,10 +28,10 @@ k5_evert:
   - 0.144119
   - 0.132357
   times_s:
-  - 2.0
-  - 14.21
-  - 8.645
-  - 29.913
+  - 1.636
+  - 4.266
+  - 4.229
+  - 10.867
   status:
   - converged
   - converged
@@ -38,6 +40,8 @@ k5_evert:
   repeating_cost: 0.074011
   repeating_status: converged
   fraction: 0.3682
+  two_roll_period_cost_per_roll: 0.074011
+  two_roll_period_status: converged
   dissertation_fraction: 0.51
 octahedron_roll:
   per_roll:
@@ -46,10 +50,10 @@ octahedron_roll:
   - 0.017881
   - 0.016985
   times_s:
-  - 2.359
-  - 5.916
-  - 3.45
-  - 4.729
+  - 0.588
+  - 2.035
+  - 1.933
+  - 4.277
   status:
   - converged
   - converged
@@ -58,4 +62,6 @@ octahedron_roll:
   repeating_cost: 0.011959
   repeating_status: converged
   fraction: 0.4829
+  two_roll_period_cost_per_roll: 0.011959
+  two_roll_period_status: converged
   dissertation_fraction: 0.76

@@ -9,7 +9,10 @@ Two studies, both with the optimiser of :mod:`truss_planner.gait` (40 knots per 
   optimised too and the end is its image under the glide reflection that maps a triangle and its
   tipping edge onto the next ones, with the node correspondence (eq. 2.39 replaces 2.38). Its cost
   per roll is reported as a fraction of the one-step primitive's (dissertation: octahedron 76 %,
-  K5 everting 51 %, K5 rolling 46 %).
+  K5 everting 51 %, K5 rolling 46 %). As a check of the symmetry the same gait is also optimised
+  with a two-roll period whose end is the start translated along the strip (every glide-symmetric
+  one-roll solution is feasible for it): equal cost per roll means the glide symmetry costs
+  nothing.
 
 Notation
 --------
@@ -29,6 +32,8 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from dataclasses import replace  # noqa: E402
+
 import yaml  # noqa: E402
 
 from .gait import (GaitPrimitive, gait_dir, optimise_primitive, repo_root, save_gait,  # noqa: E402
@@ -46,9 +51,15 @@ def multi_roll(base: str, rolls: int, progress=None) -> GaitPrimitive:
                               progress=progress)
 
 
-def repeating_gait(base: str, progress=None) -> GaitPrimitive:
-    """Repeating straight-line gait (eq. 2.39): one period = one roll, tipping start and end."""
-    return optimise_primitive(spec_by_name(f'{base}@periodic'), progress=progress)
+def repeating_gait(base: str, progress=None, rolls: int = 1) -> GaitPrimitive:
+    """Repeating straight-line gait (eq. 2.39): one period = ``rolls`` rolls (40 knots each),
+    tipping start and end. ``rolls=1``: the end is the glide-reflected start; ``rolls=2``: the end
+    is the start translated by one triangle side along the strip (a wider search space that holds
+    every glide-symmetric solution)."""
+    spec = spec_by_name(f'{base}@periodic')
+    if rolls != 1:
+        spec = replace(spec, rolls=int(rolls), name=f'{base}_periodic{int(rolls)}')
+    return optimise_primitive(spec, progress=progress)
 
 
 def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls: int = 4, progress=None,
@@ -75,9 +86,16 @@ def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls:
         log(f'  {base}: repeating gait (eq. 2.39): cost per roll {rep.cost:.5f} = {100 * frac:.1f} % of '
             f'the one-step primitive (dissertation {100 * DISSERTATION_FRACTION.get(base, float("nan")):.0f} %), '
             f'{rep.info["iterations"]} it, {time.perf_counter() - t0:.2f} s, {rep.info["status"]}')
+        t0 = time.perf_counter()
+        rep2 = repeating_gait(base, progress, rolls=2)
+        log(f'  {base}: two-roll period (translation along the strip): cost per roll {rep2.cost / 2:.5f} = '
+            f'{100 * rep2.cost / 2 / per_roll[0]:.1f} %, {rep2.info["iterations"]} it, '
+            f'{time.perf_counter() - t0:.2f} s, {rep2.info["status"]}')
         out[base] = {'per_roll': [round(float(v), 6) for v in per_roll], 'times_s': [round(t, 3) for t in times],
                      'status': status, 'repeating_cost': round(float(rep.cost), 6),
                      'repeating_status': rep.info['status'], 'fraction': round(float(frac), 4),
+                     'two_roll_period_cost_per_roll': round(float(rep2.cost / 2), 6),
+                     'two_roll_period_status': rep2.info['status'],
                      'dissertation_fraction': DISSERTATION_FRACTION.get(base)}
     out['_primitives'] = prims
     return out
