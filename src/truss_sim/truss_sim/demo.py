@@ -270,6 +270,16 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+#: The demo's consensus settings (``--module-param NAME=VALUE`` overrides them): a 0.005 m/s
+#: disagreement tolerance with roller_node's 6 control rounds per cycle. With roller_node's 0.002 m/s
+#: most holds are a control consensus that misses the tolerance by a little (median of the failing
+#: disagreements 0.0026 m/s) and the default goal took 443 s of sim time; 0.005 m/s is 0.5 mm per
+#: 0.1 s cycle between neighbours' copies, well inside the barrier buffers of the control problem
+#: (roller_node.control_problem.ControlSettings). 12 rounds per cycle (tried) slow the cycle to
+#: about 5 Hz on this machine, and the shape estimate then lags the rolling body.
+DEMO_MODULE_PARAMS: dict[str, object] = {'consensus_tol': 0.005}
+
+
 def _kv(items: Sequence[str]) -> dict[str, object]:
     out: dict[str, object] = {}
     for it in items:
@@ -337,7 +347,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                   'relative_position_noise': noise, 'encoder_noise': enc_noise,
                   'seed': int(a.seed), 'real_time_factor': float(a.rtf), 'publish_clock': True}
     sim_params.update(_kv(a.sim_param))
-    module_params = _kv(a.module_param)
+    module_params: dict[str, object] = dict(DEMO_MODULE_PARAMS)
+    module_params.update(_kv(a.module_param))
     recorder = ProcessSpec.ros('truss_sim', 'recorder', 'recorder',
                                params={'output': str(run / 'bag'), 'use_sim_time': True})
     extra = []
