@@ -8,8 +8,8 @@ octahedron_iso_roll:
   length_ratio: 2.521
   status: converged
   iterations: 28
-  time_s: 85.266
-  max_violation: 8.166928919597916e-09
+  time_s: 2.849
+  max_violation: 8.165657936279325e-09
 k5_roll:
   file: k5_roll.yaml
   robot: k5
@@ -19,8 +19,8 @@ k5_roll:
   length_ratio: 2.8505
   status: converged
   iterations: 6
-  time_s: 6.309
-  max_violation: 2.220446049250313e-16
+  time_s: 1.664
+  max_violation: 4.440892098500626e-16
   dissertation:
     cost: 0.062
     ratio: 2.85
@@ -35,8 +35,8 @@ k5_evert:
   length_ratio: 3.1113
   status: converged
   iterations: 8
-  time_s: 6.16
-  max_violation: 1.520183978698242e-11
+  time_s: 0.34
+  max_violation: 1.518385417398349e-11
   dissertation:
     cost: 0.198
     ratio: 3.11
@@ -51,8 +51,8 @@ octahedron_roll:
   length_ratio: 1.5846
   status: converged
   iterations: 6
-  time_s: 6.991
-  max_violation: 2.220446049250313e-16
+  time_s: 0.411
+  max_violation: 8.673617379884035e-18
   dissertation:
     cost: 0.025
     ratio: 1.58

@@ -164,6 +164,10 @@ class GaitSpec:
     description : str
     knots_per_roll : int
         Knot intervals per roll (40: N_steps of sec. 2.7.2).
+    pattern : {'straight', 'vertex'}
+        Roll sequence: ``'straight'`` along a strip (the map between consecutive (triangle, tipping
+        edge) pairs is a glide reflection); ``'vertex'``: the same first triangles, but the map is the
+        rotation about the kept vertex, so the robot circles that vertex (only for comparisons).
     """
 
     name: str
@@ -177,6 +181,7 @@ class GaitSpec:
     tip_c: float = 0.01
     description: str = ''
     knots_per_roll: int = KNOTS_PER_ROLL
+    pattern: str = 'straight'
 
     @property
     def support(self) -> tuple:
@@ -325,7 +330,7 @@ def _roll_sequence(spec: GaitSpec, rolls: int):
         # one (triangle, tipping edge) to the next is the glide reflection along the straight
         # strip (eq. 2.39), not the rotation about the kept vertex (which circles a vertex)
         keep = edge[0]
-        edge = (s, keep)
+        edge = (s, keep) if spec.pattern == 'straight' else (keep, s)
         state = new_state
     return out, state
 

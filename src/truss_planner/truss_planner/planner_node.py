@@ -31,6 +31,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -205,6 +206,12 @@ class PlannerNode(Node):
             # the gait does not fit these feet (other scale/triangle): plan in the gait's own frame
             self.get_logger().warning(f'gait start: {exc}; assuming the start pose of gait {s.prim.name!r}')
             return True
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # solver trouble: never move blindly
+            self.start_error = f'transition into the start pose failed: {exc}'
+            self._aligned = False
+            s.goals.clear()
+            self.get_logger().error(f'gait start: {self.start_error}; goals dropped')
+            return False
         s.grid_state = state
         s.current_tri = tri
         if tr is None:

@@ -36,10 +36,12 @@ from dataclasses import replace  # noqa: E402
 
 import yaml  # noqa: E402
 
-from .gait import (GaitPrimitive, gait_dir, optimise_primitive, repo_root, save_gait,  # noqa: E402
-                   spec_by_name)
+from .gait import (GaitPrimitive, build_problem, gait_dir, optimise_primitive, repo_root,  # noqa: E402
+                   save_gait, spec_by_name)
+from .gait_nlp import solve_sl1qp  # noqa: E402
 
-__all__ = ['multi_roll', 'repeating_gait', 'smoothing_study', 'DISSERTATION_FRACTION', 'main']
+__all__ = ['multi_roll', 'repeating_gait', 'smoothing_study', 'formulation_checks', 'DISSERTATION_FRACTION',
+           'main']
 
 #: Sec. 2.7.4: cost of the repeating gait as a fraction of the one-step primitive.
 DISSERTATION_FRACTION = {'octahedron_roll': 0.76, 'k5_evert': 0.51, 'k5_roll': 0.46}
@@ -101,6 +103,55 @@ def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls:
     return out
 
 
+def formulation_checks(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), log=print) -> dict:
+    """Variants of the repeating gait that a reading of sec. 2.7.4 could mean, each as a fraction of
+    the one-step primitive (``python -m truss_planner.smoothing --variants``).
+
+    - ``glide``: ours (one roll per period, 40 intervals, glide reflection along the strip);
+    - ``vertex_rotation``: eq. 2.39 with the rotation about the kept vertex (circles a vertex);
+    - ``two_tips_40``: tipping start/end *and* the tip at j* = 20 kept (two rolls in 40 intervals);
+    - ``one_roll_20``: one roll in 20 intervals;
+    - ``start_<p>roll``: ours from the tip-to-tip piece of the p-roll primitive (other local optima?);
+    - ``start_tip_shape``: ours from the interpolated tipping shape instead of the stitched primitives;
+    - ``c_<c>``: ours and the one-step primitive with the tip length change bound c of eq. 2.37.
+
+    Returns ``{base: {variant: {'cost_per_roll', 'fraction', 'status'}}}``.
+    """
+    out = {}
+    for base in bases:
+        one = optimise_primitive(spec_by_name(base))
+        rep = spec_by_name(f'{base}@periodic')
+        res = {}
+
+        def run(label, spec, guess=one, z0=None, J1=one.cost):
+            nlp, _ = build_problem(spec, None, guess)
+            r = solve_sl1qp(nlp, z0=None if z0 is None else z0(nlp), max_iter=300)
+            per = r.cost / spec.rolls
+            ok = r.converged and r.max_violation <= 1e-6
+            res[label] = {'cost_per_roll': round(float(per), 6), 'fraction': round(float(per / J1), 4),
+                          'status': r.status if ok else f'{r.status} (violation {r.max_violation:.1e})'}
+            log(f'  {base}: {label:18s} cost per roll {per:.5f} = {100 * per / J1:5.1f} % of the one-step '
+                f'primitive  [{res[label]["status"]}]')
+
+        run('glide', rep)
+        run('vertex_rotation', replace(rep, pattern='vertex'))
+        run('two_tips_40', replace(rep, rolls=2, knots_per_roll=20))
+        run('one_roll_20', replace(rep, knots_per_roll=20))
+        for p in (2, 3, 4):
+            P = multi_roll(base, p)
+            half = P.tip_knots[0]
+            run(f'start_{p}roll', rep, z0=lambda nlp, P=P, half=half: nlp.z_of(P.configurations[half:half + 41]))
+        try:
+            run('start_tip_shape', rep, guess=None)
+        except Exception as exc:  # the interpolated guess may not even give a solvable start
+            res['start_tip_shape'] = {'status': f'failed: {exc}'}
+        for c in (0.005, 0.02):
+            one_c = optimise_primitive(replace(spec_by_name(base), tip_c=c))
+            run(f'c_{c}', replace(rep, tip_c=c), guess=one_c, J1=one_c.cost)
+        out[base] = res
+    return out
+
+
 def plot_study(res: dict, path_png) -> None:
     """Fig. 2.12: cost per roll against the number of rolls, the repeating gait dashed."""
     import matplotlib
@@ -131,7 +182,17 @@ def main(argv=None) -> int:
     ap.add_argument('--bases', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll'])
     ap.add_argument('--max-rolls', type=int, default=4)
     ap.add_argument('--quiet', action='store_true')
+    ap.add_argument('--variants', action='store_true',
+                    help='only the formulation checks of the repeating gait (writes runs/gaits/smoothing_variants.yaml)')
     args = ap.parse_args(argv)
+    if args.variants:
+        plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
+        plots.mkdir(parents=True, exist_ok=True)
+        print('repeating gait (eq. 2.39): formulation variants', flush=True)
+        res = formulation_checks(args.bases, log=lambda s: print(s, flush=True))
+        (plots / 'smoothing_variants.yaml').write_text(yaml.safe_dump(res, sort_keys=False))
+        print(f'wrote {plots / "smoothing_variants.yaml"}')
+        return 0
     out = Path(args.out) if args.out else gait_dir()
     plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
     out.mkdir(parents=True, exist_ok=True)
