@@ -109,6 +109,13 @@ class _EstRounds:
         return None, True, ''
 
 
+class _NullRounds(_EstRounds):
+    """The same rounds without the ADMM step (x^{k+1} = x^k): what the exchange alone costs."""
+
+    def step(self, phase, X):
+        return self.agent.x
+
+
 def _write(out: str, text: str) -> None:
     tmp = out + '.tmp'
     with open(tmp, 'w') as fh:
@@ -117,7 +124,7 @@ def _write(out: str, text: str) -> None:
 
 
 def child(agent: int, iterations: int, executor_kind: str, out: str, lease: float,
-          stall: float) -> None:
+          stall: float, null: bool = False) -> None:
     """One process of the ROS benchmark: module agent ``agent`` of the octahedron, the shared
     round machine (admm_node.rounds) over the shared transport (admm_node.exchange).
 
@@ -128,15 +135,13 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
     ``DomainParticipant::set_listener``, a discovery thread blocked in ``onWriterDiscovery``), so
     teardown runs under a watchdog that ends the process after 5 s.
     """
-    import threading
-
     import rclpy
     from rclpy.node import Node
     from truss_kinematics.model import load_robot
 
     from admm_node import estimation as est
     from admm_node.consensus import Agent
-    from admm_node.exchange import AdmmExchange
+    from admm_node.exchange import AdmmExchange, exit_watchdog
     from admm_node.graphs import module_graph
     from admm_node.rounds import RoundMachine
     r = load_robot(ROOT / 'config/robots/octahedron.yaml')
@@ -174,7 +179,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
         for cycle, k in ((0, 50), (1, iterations)):
             done.clear()
             t0, c0 = time.perf_counter(), time.process_time()
-            ex.start(cycle, _EstRounds(ag, k))
+            ex.start(cycle, (_NullRounds if null else _EstRounds)(ag, k))
             last, t_last = machine.key, time.monotonic()
             while not done:
                 executor.spin_once(timeout_sec=0.1)
@@ -199,7 +204,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
     except RuntimeError as exc:
         result = str(exc)
     _write(out, result + '\n')
-    threading.Timer(5.0, lambda: os._exit(3)).start()
+    exit_watchdog(5.0)
     executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
     rclpy.try_shutdown()
@@ -207,7 +212,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
 
 
 def run_ros(iterations: int, kind: str, env_extra: dict, lease: float, stall: float,
-            domain: int) -> dict:
+            domain: int, null: bool = False) -> dict:
     """12 child processes, one variant; returns wall/CPU numbers (NaN rate when one failed)."""
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
@@ -218,7 +223,8 @@ def run_ros(iterations: int, kind: str, env_extra: dict, lease: float, stall: fl
         procs = [subprocess.Popen([sys.executable, __file__, '--child', str(a),
                                    '--iterations', str(iterations), '--executor', kind,
                                    '--lease', str(lease), '--stall', str(stall),
-                                   '--out', f'{tmp}/{a}.txt'], env=env,
+                                   '--out', f'{tmp}/{a}.txt'] + (['--null'] if null else []),
+                                  env=env,
                                   stdout=subprocess.DEVNULL,
                                   stderr=open(f'{tmp}/{a}.err', 'w'))
                  for a in range(12)]
@@ -264,6 +270,8 @@ def bench_ros(iterations: int, lease: float, stall: float, profile: str) -> None
         variants.append(('events+profile', f'EventsExecutor, Fast DDS profile {profile}',
                          'events', {'FASTRTPS_DEFAULT_PROFILES_FILE': profile,
                                     'FASTDDS_DEFAULT_PROFILES_FILE': profile}))
+    variants.append(('exchange-only', 'EventsExecutor, exchange only (no ADMM step: the ceiling '
+                     'of the transport)', 'events', {}))
     res = {}
     env0 = {k: v for k, v in os.environ.items()}
     for i, (key, label, kind, extra) in enumerate(variants):
@@ -272,7 +280,8 @@ def bench_ros(iterations: int, lease: float, stall: float, profile: str) -> None
             for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
                 if var in env0:
                     extra[var] = ''
-        res[key] = r = run_ros(iterations, kind, extra, lease, stall, base_domain + i)
+        res[key] = r = run_ros(iterations, kind, extra, lease, stall, base_domain + i,
+                               null=key == 'exchange-only')
         print(f'[ROS] {label}: {iterations} synchronous iterations between 12 processes in '
               f'{r["wall"]:.2f} s -> {r["rate"]:.0f} it/s; CPU of the 12 processes '
               f'{r["cores"]:.2f} cores, {r["cpu"] * 1e6:.0f} us per agent-iteration')
@@ -299,9 +308,10 @@ def main() -> None:
     ap.add_argument('--profile', default=str(PROFILE) if PROFILE.exists() else '',
                     help='Fast DDS XML profile of the third ROS variant ("" to skip it)')
     ap.add_argument('--only-ros', action='store_true')
+    ap.add_argument('--null', action='store_true', help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child >= 0:
-        child(a.child, a.iterations, a.executor, a.out, a.lease, a.stall)
+        child(a.child, a.iterations, a.executor, a.out, a.lease, a.stall, a.null)
         return
     if not a.only_ros:
         bench_estimation()

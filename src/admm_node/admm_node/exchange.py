@@ -27,6 +27,7 @@ events executor costs far less CPU per message (see README, ``bench/bench_admm.p
 """
 from __future__ import annotations
 
+import faulthandler
 import math
 import time
 from dataclasses import dataclass
@@ -43,7 +44,22 @@ from . import wire
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 
 __all__ = ['AdmmExchange', 'ExchangeStats', 'publisher_qos', 'admm_topic', 'RoundKey',
-           'PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT']
+           'PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'exit_watchdog']
+
+
+def exit_watchdog(seconds: float = 3.0) -> None:
+    """End the process (exit status 1, thread tracebacks on stderr) if it still runs ``seconds``
+    after this call.
+
+    Call it right before tearing ROS down at the end of ``main()``. Fast DDS 2.14 (rmw_fastrtps,
+    Jazzy) can deadlock while destroying a participant when the participants of the neighbours
+    leave at the same moment -- as a whole collective does on Ctrl-C: the main thread spins in
+    ``DomainParticipant::set_listener`` (100 % CPU, forever, holding the GIL) while a discovery
+    thread waits in ``onWriterDiscovery`` for a lock it holds (seen with gdb in the 12-process
+    benchmark). A Python timer thread cannot fire then (no GIL); ``faulthandler``'s watchdog is a
+    C thread and can.
+    """
+    faulthandler.dump_traceback_later(seconds, exit=True)
 
 
 def admm_topic(agent_name: str) -> str:
@@ -124,6 +140,8 @@ class AdmmExchange:
             clock = node.get_clock()
             now = lambda: clock.now().nanoseconds * 1e-9   # noqa: E731
         self._now = now
+        if machine.clock is None:
+            machine.clock = now
         self._clock = node.get_clock()
         self._use_wall_stamp = not node.get_parameter('use_sim_time').value \
             if node.has_parameter('use_sim_time') else True
@@ -204,7 +222,7 @@ class AdmmExchange:
             self._not_alive.discard(j)
             if self.on_heard is not None:
                 self.on_heard(j)
-            outs, dones = machine.receive(j, cycle, phase, it, x, self._now())
+            outs, dones = machine.receive(j, cycle, phase, it, x, None)
             if outs:
                 self.send(outs)
             for d in dones:

@@ -244,11 +244,15 @@ class RoundMachine:
         ``name(j)`` for hold reasons (default ``agent_<j>``).
     agent_word : str
         What an agent is called in hold reasons ('module', 'vertex', ...).
+    clock : callable, optional
+        ``clock()`` in seconds, read only when a round completes if :meth:`receive` gets
+        ``now=None`` (saves a clock read per message; the transport passes its clock here).
     """
 
     def __init__(self, own_id: int, neighbours: Sequence[int], *, nv: Optional[int] = None,
                  round_timeout: float = 0.5, verdict_rounds: int = 0,
-                 name: Optional[Callable[[int], str]] = None, agent_word: str = 'agent') -> None:
+                 name: Optional[Callable[[int], str]] = None, agent_word: str = 'agent',
+                 clock: Optional[Callable[[], float]] = None) -> None:
         if not (isinstance(round_timeout, (int, float)) and math.isfinite(round_timeout)
                 and round_timeout > 0):
             raise ValueError(f'round_timeout must be positive, got {round_timeout!r}')
@@ -263,6 +267,7 @@ class RoundMachine:
         self.verdict_rounds = int(verdict_rounds)
         self.name = name or (lambda j: f'agent_{j}')
         self.agent_word = agent_word
+        self.clock = clock
         self.buffer = RoundBuffer(self.neighbours)
         self.cycle = -1
         self.phase = PHASE_ESTIMATION
@@ -327,8 +332,9 @@ class RoundMachine:
         return out + o2, fin
 
     def receive(self, sender: int, cycle: int, phase: int, iteration: int, x: np.ndarray,
-                now: float) -> tuple[list, list]:
-        """Handle one neighbour message; returns what to send and any finished cycle."""
+                now: Optional[float] = None) -> tuple[list, list]:
+        """Handle one neighbour message; returns what to send and any finished cycle
+        (``now=None``: read ``clock`` only if a round completes)."""
         if iteration != ABORT_ITERATION:
             want = 1 if phase == PHASE_VERDICT else self.nv
             if want is not None and len(x) != want:
@@ -414,6 +420,8 @@ class RoundMachine:
                     return out + o, f
                 return out, []
             X = buf.take(key)
+            if now is None:
+                now = self.clock()
             self.waiting_since = now
             try:
                 if self.phase == PHASE_VERDICT:

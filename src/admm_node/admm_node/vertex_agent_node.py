@@ -53,7 +53,7 @@ from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent
 from .conversions import (MessageError, actuator_command, status_msg, task_from_msg,
                           vertex_measurement_from_msg)
-from .exchange import AdmmExchange
+from .exchange import AdmmExchange, exit_watchdog
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, Done, PhaseSpec, RoundMachine
 
@@ -421,6 +421,7 @@ def main(args=None) -> None:
         print(f'admm_node: {exc}', file=sys.stderr)
         raise SystemExit(2) from None
     finally:
+        exit_watchdog(3.0)        # Fast DDS can deadlock in teardown
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

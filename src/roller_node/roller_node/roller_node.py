@@ -44,7 +44,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
-from admm_node.exchange import AdmmExchange
+from admm_node.exchange import AdmmExchange, exit_watchdog
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
@@ -453,6 +453,7 @@ def main(args: list[str] | None = None) -> None:
         print(f'roller_node: {exc}', file=sys.stderr)
         sys.exit(2)
     finally:
+        exit_watchdog(3.0)        # Fast DDS can deadlock in teardown
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
