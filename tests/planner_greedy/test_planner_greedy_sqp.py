@@ -106,3 +106,47 @@ def test_first_order_stop_keeps_the_known_optimum(kkt_tol):
     np.testing.assert_allclose(r0.z, [0.7, np.sqrt(0.51)], atol=1e-8)
     assert r1.iterations <= r0.iterations
     assert r1.max_violation <= 1e-9
+
+
+def test_active_set_kkt_solve_matches_osqp_and_rejects_wrong_sets():
+    """The compiled active-set solve returns the QP optimum when given the optimal active set
+    (checked against OSQP, polished) and refuses sets that break a bound or a multiplier sign."""
+    import osqp
+    import scipy.sparse as sp
+    from truss_planner.greedy_kernels import active_set_qp
+
+    rng = np.random.default_rng(7)
+    hits = 0
+    for trial in range(20):
+        n, m = 5, 12
+        L = rng.normal(size=(n, n))
+        B = L @ L.T + 0.5 * np.eye(n)
+        g = rng.normal(size=n)
+        A = rng.normal(size=(m, n))
+        x0 = rng.normal(size=n)                             # a feasible point: bounds around it
+        l = np.full(m, -1e30)
+        u = A @ x0 + rng.uniform(0.0, 0.5, m)
+        l[0] = u[0] = A[0] @ x0                             # one equality row
+        solver = osqp.OSQP()
+        solver.setup(sp.csc_matrix(B), g, sp.csc_matrix(A), l, u, verbose=False, polishing=True,
+                     eps_abs=1e-10, eps_rel=1e-10, max_iter=20000)
+        res = solver.solve(raise_error=False)
+        assert res.info.status == 'solved'
+        act = np.sign(res.y) * (np.abs(res.y) > 1e-8)
+        ok, p, y = active_set_qp(B, g, A, l, u, act, 1e30)
+        assert ok
+        hits += 1
+        np.testing.assert_allclose(p, res.x, atol=1e-7)
+        np.testing.assert_allclose(B @ p + g + A.T @ y, 0.0, atol=1e-9)        # stationarity
+        assert np.all(A @ p <= u + 1e-9)
+        # the empty set (only the equality): accepted only if that point happens to be feasible
+        ok0, p0, _ = active_set_qp(B, g, A, l, u, np.zeros(m), 1e30)
+        assert ok0 == bool(np.all(A @ p0 <= u + 1e-9 * (1 + np.abs(A @ p0))))
+        if np.any(act[1:] != 0):
+            assert not ok0 or np.allclose(p0, res.x, atol=1e-7)
+            # flipping the side of an active inequality breaks a multiplier sign or a bound
+            bad = act.copy()
+            k = 1 + int(np.flatnonzero(act[1:] != 0)[0])
+            bad[k] = -bad[k]
+            assert not active_set_qp(B, g, A, l, u, bad, 1e30)[0]
+    assert hits == 20

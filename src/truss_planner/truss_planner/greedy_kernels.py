@@ -347,3 +347,95 @@ def eval_problem(x, z_prev_free, edges, L_ref, pair_v, triples, rig, tube_ptr, t
             J[nk + a, colmap[v * dim + c]] = 2.0 * d
         cvec[nk + a] = s
     return f, g, B, cvec, J, L, U
+
+
+@njit(cache=True)
+def active_set_qp(B, g, A, l, u, active, inf):
+    """Solve ``min 1/2 p^T B p + g^T p`` s.t. ``l <= A p <= u`` on a guessed active set.
+
+    Rows with ``l == u`` and rows with ``active != 0`` (+1: upper bound, -1: lower bound, the
+    OSQP sign convention of the multipliers) are held at their bound; linearly dependent ones are
+    dropped (Gram-Schmidt, relative tolerance 1e-10). The KKT system is solved densely and the
+    point accepted only when every row satisfies its bounds (1e-9 relative) and every held
+    inequality multiplier has its sign (1e-10): the KKT conditions of the strictly convex QP.
+
+    Returns
+    -------
+    ok : bool
+    p : (n,) solution; y : (m,) multipliers (``B p + g + A^T y = 0``, zero off the set)
+    """
+    m, n = A.shape
+    p = np.zeros(n)
+    y = np.zeros(m)
+    rows = np.empty(n, dtype=np.int64)
+    Q = np.zeros((n, n))
+    k = 0
+    for i in range(m):
+        eq = l[i] == u[i]
+        if not (eq or active[i] != 0.0):
+            continue
+        b = u[i] if (eq or active[i] > 0.0) else l[i]
+        if abs(b) >= inf:
+            return False, p, y
+        nrm0 = 0.0
+        v = np.empty(n)
+        for c in range(n):
+            v[c] = A[i, c]
+            nrm0 += v[c] * v[c]
+        nrm0 = math.sqrt(nrm0)
+        if nrm0 == 0.0:
+            continue
+        for r in range(k):                      # project out the rows already held
+            d = 0.0
+            for c in range(n):
+                d += Q[r, c] * v[c]
+            for c in range(n):
+                v[c] -= d * Q[r, c]
+        nrm = 0.0
+        for c in range(n):
+            nrm += v[c] * v[c]
+        nrm = math.sqrt(nrm)
+        if nrm <= 1e-10 * nrm0:
+            continue                            # dependent: the primal check covers it
+        if k == n:
+            return False, p, y
+        for c in range(n):
+            Q[k, c] = v[c] / nrm
+        rows[k] = i
+        k += 1
+    K = np.zeros((n + k, n + k))
+    rhs = np.zeros(n + k)
+    for a in range(n):
+        for c in range(n):
+            K[a, c] = B[a, c]
+        rhs[a] = -g[a]
+    for r in range(k):
+        i = rows[r]
+        for c in range(n):
+            K[n + r, c] = A[i, c]
+            K[c, n + r] = A[i, c]
+        eq = l[i] == u[i]
+        rhs[n + r] = u[i] if (eq or active[i] > 0.0) else l[i]
+    sol = np.linalg.solve(K, rhs)
+    for a in range(n + k):
+        if not np.isfinite(sol[a]):
+            return False, p, y
+    for a in range(n):
+        p[a] = sol[a]
+    for r in range(k):
+        i = rows[r]
+        yi = sol[n + r]
+        if l[i] != u[i]:
+            if active[i] > 0.0 and yi < -1e-10:
+                return False, p, y
+            if active[i] < 0.0 and yi > 1e-10:
+                return False, p, y
+        y[i] = yi
+    for i in range(m):
+        ap = 0.0
+        for c in range(n):
+            ap += A[i, c] * p[c]
+        tol = 1e-9 * (1.0 + min(abs(ap), 1e6))
+        if ap < l[i] - tol or ap > u[i] + tol:
+            return False, p, y
+    return True, p, y

@@ -90,6 +90,12 @@ class SQPSettings:
         excluded, so an active trust box never passes) and complementarity
         ``|y_i| * distance of row i to its bound <= kkt_tol``. Saves the confirming subproblem
         whose only purpose is to return a step below ``step_tol``.
+    reuse_active_set : bool
+        Before calling OSQP, solve the subproblem's KKT system on the active set of the last
+        polished OSQP solution (equalities always included) and accept that point only when it
+        is primal feasible for every row and its multipliers have the right signs: then it *is*
+        the unique optimum of the strictly convex subproblem. Otherwise (or when the KKT matrix
+        is singular) OSQP solves it, warm-started, and its active set is remembered.
     """
 
     max_iter: int = 30
@@ -102,6 +108,7 @@ class SQPSettings:
     max_backtracks: int = 12
     obj_tol: float = 1e-9
     kkt_tol: float = 0.0
+    reuse_active_set: bool = True
 
 
 @dataclass
@@ -165,6 +172,16 @@ class _QPOut:
         self.iter = int(info.iter)
         self.x = np.array(ext.solution.x, dtype=float)
         self.y = np.array(ext.solution.y, dtype=float)
+
+
+class _KKTOut:
+    """A subproblem solution from the remembered active set (same fields as :class:`_QPOut`)."""
+
+    __slots__ = ('x', 'y', 'status', 'status_polish', 'iter')
+
+    def __init__(self, x: np.ndarray, y: np.ndarray) -> None:
+        self.x, self.y = x, y
+        self.status, self.status_polish, self.iter = 'solved', 1, 0
 
 
 def _fast_solve(solver: osqp.OSQP, q, l, u, Px, Ax) -> _QPOut:
@@ -239,6 +256,10 @@ class SQPSolver:
         indptr = np.arange(n + 1) * (qp + 1)
         self._A_indices, self._A_indptr = indices.astype(np.int64), indptr.astype(np.int64)
         self._A_buf = np.vstack([A_lin, np.zeros((self.p, n)), np.ones((1, n))])
+        self._A_full = np.vstack([A_lin, np.zeros((self.p, n)), np.eye(n)])    # [A_lin; J; I]
+        self._active: np.ndarray | None = None       # rows active in the last polished solution
+        self.active_set_hits = 0
+        self.polish_rescues = 0
         self._solver: osqp.OSQP | None = None
         self._esolver: osqp.OSQP | None = None
         self.elastic_steps = 0
@@ -255,7 +276,31 @@ class SQPSolver:
         M[self.q:self.q + self.p] = J
         return M.T.flatten()             # column-major data of the dense pattern
 
+    def _active_set_qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
+        """The subproblem solved on the remembered active set, or None when that point is not
+        its optimum (KKT conditions of the strictly convex QP checked on every row; compiled,
+        :func:`truss_planner.greedy_kernels.active_set_qp`)."""
+        from .greedy_kernels import active_set_qp
+
+        A = self._A_full
+        A[self.q:self.q + self.p] = J
+        ok, p, y = active_set_qp(B, g, A, l, u, self._active, _INF)
+        return _KKTOut(p, y) if ok else None
+
     def _qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
+        if self.settings.reuse_active_set and self._active is not None:
+            out = self._active_set_qp(B, g, J, l, u)
+            if out is not None:
+                self.active_set_hits += 1
+                return out
+        res = self._osqp(B, g, J, l, u)
+        if res.status_polish == 1 and res.status in _USABLE and np.all(np.isfinite(res.y)):
+            self._active = np.sign(res.y) * (res.y != 0.0)
+        else:
+            self._active = None
+        return res
+
+    def _osqp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
         Px, Ax = self._P_data(B), self._A_data(J)
         if self._solver is None:
             P = sp.csc_matrix((Px, self._P_indices, self._P_indptr), shape=(self.n, self.n))
@@ -270,6 +315,24 @@ class SQPSolver:
             res = _QPOut(self._solver._solver)
         else:
             res = _fast_solve(self._solver, g, l, u, Px, Ax)
+        if res.status_polish != 1 and res.status in _USABLE and self.settings.reuse_active_set:
+            # polishing failed: try the active set the ADMM point suggests (rows within eps of a
+            # bound, multiplier sign as OSQP reports it) before an expensive tight re-solve
+            A = self._A_full
+            A[self.q:self.q + self.p] = J
+            from .greedy_kernels import active_set_qp
+            yv = res.y
+            big = np.abs(yv) > 1e-6 * max(1.0, float(np.max(np.abs(yv), initial=0.0)))
+            Ap = A @ res.x
+            tol = 10.0 * self.settings.qp_eps * (1.0 + np.abs(Ap))
+            near = np.where(u - Ap <= tol, 1.0, 0.0) - np.where(Ap - l <= tol, 1.0, 0.0)
+            for guess in (np.sign(yv) * big, near):       # multipliers first, then primal rows
+                guess[l == u] = 0.0
+                ok, p_, y_ = active_set_qp(B, g, A, l, u, guess, _INF)
+                if ok:
+                    self.polish_rescues += 1
+                    self._active = np.sign(y_) * (y_ != 0.0)
+                    return _KKTOut(p_, y_)
         if res.status_polish != 1:
             # polishing failed (the ADMM point is only eps-accurate) or the subproblem looks
             # infeasible (OSQP's certificate test is loose): re-solve tightly, warm-started

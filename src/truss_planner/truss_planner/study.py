@@ -237,13 +237,21 @@ def common_start(robot: Robot, methods: list[TwoTieredMethod]) -> tuple[Robot, s
 
 
 def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0, com_step: float = 0.005,
-              out: Path | str = 'runs/study', progress=_progress) -> dict:
-    """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``."""
+              out: Path | str = 'runs/study', progress=_progress, first: int = 0, last: int | None = None) -> dict:
+    """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``.
+
+    ``first``/``last`` run only the sequences ``first..last-1`` of the ``trials`` seeded ones
+    (to split a study over processes; ``study merge`` joins the parts in order)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     sequences = [random_waypoints(rng) for _ in range(trials)]
-    results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'robots': {}}
+    last = trials if last is None else min(int(last), trials)
+    if not 0 <= first < last:
+        raise ValueError(f'need 0 <= first < last <= trials, got first={first}, last={last}, trials={trials}')
+    sequences = sequences[first:last]
+    trials = len(sequences)
+    results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'first': first, 'robots': {}}
     t_start = time.perf_counter()
     for name in robots:
         robot = load_robot(name)
@@ -267,7 +275,7 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
                 methods[m.name].append(two_tiered_trial(m, wp))
             elapsed = time.perf_counter() - t_start
             summary = ', '.join(f"{lab}: {sum(r['success'] for r in rs)}/{len(rs)}" for lab, rs in methods.items())
-            progress(f'[{name} {i + 1}/{trials}] {summary}  ({elapsed:.0f} s)')
+            progress(f'[{name} {i + 1}/{trials} (sequence {first + i})] {summary}  ({elapsed:.0f} s)')
             results['robots'][name] = methods
             if (i + 1) % 5 == 0:                      # partial results survive an interrupted run
                 _write(results, out, partial=True)
@@ -292,17 +300,35 @@ def merge_results(dirs, out: Path | str) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     merged: dict = {'robots': {}}
+    parts: dict = {}                       # robot -> [(first, methods, n)]
     for d in dirs:
         with open(Path(d) / 'results.json') as fh:
             r = json.load(fh)
-        for k in ('trials', 'seed', 'com_step'):
+        for k in ('seed', 'com_step'):
             if k in merged and merged[k] != r[k]:
                 raise ValueError(f'{d}: {k} {r[k]} differs from {merged[k]}')
             merged[k] = r[k]
         if r.get('partial'):
             merged['partial'] = True
-        merged['robots'].update(r['robots'])
+        for name, methods in r['robots'].items():
+            n = min(len(v) for v in methods.values()) if methods else 0
+            parts.setdefault(name, []).append((int(r.get('first', 0)), methods, n))
+        for name, lab in r.get('start_shape', {}).items():
+            merged.setdefault('start_shape', {})[name] = lab
         merged['wall_s'] = merged.get('wall_s', 0.0) + float(r.get('wall_s', 0.0))
+    for name, plist in parts.items():
+        plist.sort(key=lambda t: t[0])
+        expect = plist[0][0]
+        methods: dict = {}
+        for first, ms, n in plist:
+            if first != expect:
+                raise ValueError(f'{name}: sequences {expect}..{first - 1} missing between the parts')
+            for lab, rs in ms.items():
+                methods.setdefault(lab, []).extend(rs[:n])      # complete trials only
+            expect = first + n
+        merged['robots'][name] = methods
+    counts = {len(rs) for ms in merged['robots'].values() for rs in ms.values()}
+    merged['trials'] = max(counts) if counts else 0
     _write(merged, out, partial=bool(merged.get('partial')))
     return merged
 
@@ -523,6 +549,8 @@ def main(argv=None) -> int:
         p.add_argument('--seed', type=int, default=0)
         p.add_argument('--com-step', type=float, default=0.005, help='greedy centre-of-mass step [m]')
         p.add_argument('--out', default='runs/study')
+        p.add_argument('--first', type=int, default=0, help='run sequences first..last-1 only (split a study)')
+        p.add_argument('--last', type=int, default=None)
     f = sub.add_parser('figs', help='figs. 2.4-2.6 of the greedy planner')
     f.add_argument('--out', default='runs/greedy_figs')
     f.add_argument('--com-step', type=float, default=0.005, help='centre-of-mass step [m]')
@@ -545,7 +573,7 @@ def main(argv=None) -> int:
         ap.error('--trials must be at least 1')
     if not args.com_step > 0:
         ap.error('--com-step must be positive')
-    res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out)
+    res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out, first=args.first, last=args.last)
     print(summarize(res))
     print(f"written: {args.out}/table.md, results.json, fig2_14.png ({res['wall_s']:.0f} s)")
     return 0
