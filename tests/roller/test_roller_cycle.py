@@ -1,12 +1,13 @@
-"""Synchronous rounds of the modules (pure CycleMachine): late/duplicate messages dropped, a dead
-module makes its neighbours abort, and the abort reaches the whole collective."""
+"""roller_node's glue on the shared round machine (pure CycleMachine over admm_node.rounds, whose
+own unit tests are tests/admm/test_admm_rounds.py): the module agents finish every cycle under
+random delivery, a dead module makes its neighbours abort and the abort reaches the whole
+collective naming the root cause, verdict flooding."""
 import numpy as np
 import pytest
 
 from admm_node.consensus import AdmmParams
 from roller_node.agent import AgentSettings, ModuleAgent
-from roller_node.cycle import (ABORT_ITERATION, PHASE_CONTROL, PHASE_ESTIMATION, CycleMachine,
-                               RoundBuffer)
+from roller_node.cycle import ABORT_ITERATION, PHASE_ESTIMATION, CycleMachine
 from truss_kinematics.model import load_robot
 
 from roller_testkit import exact_measurement, run_network_cycle
@@ -17,24 +18,6 @@ P = AdmmParams(alpha_p=0.3, alpha_r=3.0)
 def _machines(robot, timeout=0.5):
     s = AgentSettings(est_iterations=3, ctrl_iterations=5, est=P, ctrl=P)
     return [CycleMachine(ModuleAgent(robot, i, s), round_timeout=timeout) for i in range(robot.n_modules)]
-
-
-def test_round_buffer_drops_late_duplicate_and_strangers():
-    b = RoundBuffer([2, 5])
-    cur = (3, PHASE_ESTIMATION, 1)
-    assert b.add(2, 3, PHASE_ESTIMATION, 1, np.ones(2), cur)
-    assert not b.add(2, 3, PHASE_ESTIMATION, 1, np.ones(2), cur)     # duplicate
-    assert not b.add(2, 3, PHASE_ESTIMATION, 0, np.ones(2), cur)     # late
-    assert not b.add(2, 2, PHASE_CONTROL, 4, np.ones(2), cur)        # older cycle
-    assert not b.add(7, 3, PHASE_ESTIMATION, 1, np.ones(2), cur)     # not a neighbour
-    assert b.add(5, 4, PHASE_ESTIMATION, 0, np.ones(2), cur)         # future: kept
-    assert b.dropped == 4
-    assert b.missing((3, PHASE_ESTIMATION, 1)) == [5]
-    assert b.add(5, 3, PHASE_ESTIMATION, 1, 2 * np.ones(2), cur)
-    np.testing.assert_array_equal(b.take((3, PHASE_ESTIMATION, 1)), [[1, 1], [2, 2]])
-    assert b.add(5, 3, PHASE_CONTROL, ABORT_ITERATION, np.zeros(0), cur)
-    assert b.aborts == {3: (5, ())}
-    assert b.latest_cycle == {2: 3, 5: 4}
 
 
 def test_all_modules_finish_every_cycle_with_random_delivery():
