@@ -66,8 +66,10 @@ class ControlSettings:
         The barrier aims this far (same units) inside the limit, so estimation noise, the
         not-quite-converged consensus and the first-order prediction do not carry the true shape
         over the limit. The angle and rigidity buffers are the largest: the demo crossed those
-        limits (by 0.15 deg and 0.0011) with buffers of 0.5 deg and 5e-4, i.e. the estimate
-        error there reaches about 0.7 deg and 0.0016 (relative-position noise 0.01 m).
+        limits (by 0.15 deg and 0.0011) with buffers of 0.5 deg and 5e-4, and with 2 deg / 0.002
+        a run still came within 0.0009 of the rigidity limit: while the shape moves towards a
+        limit the estimate (relative-position noise 0.01 m) lags it and over-estimates the
+        margin by up to about 1 deg and 0.002. The gait's tipping shape keeps 4.7 deg and 0.0042.
     """
 
     w_edge: float = 1.0
@@ -81,8 +83,8 @@ class ControlSettings:
     margin_ground: float = 0.05
     buffer_length: float = 0.005
     buffer_collision: float = 0.01
-    buffer_angle: float = 2.0
-    buffer_rigidity: float = 0.002
+    buffer_angle: float = 2.5
+    buffer_rigidity: float = 0.003
     buffer_ground: float = 0.005
 
 
