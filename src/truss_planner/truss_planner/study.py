@@ -318,15 +318,16 @@ def merge_results(dirs, out: Path | str) -> dict:
         merged['wall_s'] = merged.get('wall_s', 0.0) + float(r.get('wall_s', 0.0))
     for name, plist in parts.items():
         plist.sort(key=lambda t: t[0])
-        expect = plist[0][0]
         methods: dict = {}
+        covered: list[int] = []
         for first, ms, n in plist:
-            if first != expect:
-                raise ValueError(f'{name}: sequences {expect}..{first - 1} missing between the parts')
+            if covered and first < covered[-1] + 1:
+                raise ValueError(f'{name}: parts overlap at sequence {first}')
             for lab, rs in ms.items():
                 methods.setdefault(lab, []).extend(rs[:n])      # complete trials only
-            expect = first + n
+            covered.extend(range(first, first + n))
         merged['robots'][name] = methods
+        merged.setdefault('sequences', {})[name] = covered
     counts = {len(rs) for ms in merged['robots'].values() for rs in ms.values()}
     merged['trials'] = max(counts) if counts else 0
     _write(merged, out, partial=bool(merged.get('partial')))
@@ -340,6 +341,14 @@ def summarize(results: dict) -> str:
              '| robot | method | success | cost median | cost mean | cost std | greedy steps (mean) | SLSQP fallback steps |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
     for name, methods in results['robots'].items():
+        cov = results.get('sequences', {}).get(name)
+        if cov is not None and len(cov) != cov[-1] + 1:
+            runs_, start = [], cov[0]
+            for a, b in zip(cov, cov[1:] + [None]):
+                if b != a + 1:
+                    runs_.append(f'{start}-{a}')
+                    start = b
+            lines.insert(1, f'{name}: {len(cov)} sequences of the seeded list (indices {", ".join(runs_)})')
         for label, rs in methods.items():
             ok = [r for r in rs if r['success']]
             c = np.array([r['cost'] for r in ok], dtype=float)

@@ -1,0 +1,75 @@
+"""Comparison study (sec. 2.8): the cost 2.40 is the same quantity for greedy runs and gait
+primitives (closed forms), split runs merge back into the single run, waypoints as described."""
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from truss_planner.greedy import trajectory_cost
+from truss_planner.study import (merge_results, path_length, primitive_interval_cost, random_waypoints,
+                                 rigid_align)
+
+EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
+X0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.7]])
+
+
+def _lengths(x):
+    return np.linalg.norm(x[EDGES[:, 0]] - x[EDGES[:, 1]], axis=1)
+
+
+def _rot(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def test_uniform_scaling_closed_form():
+    # x(t) = (1 + a t) x0 over N equal intervals in unit time: L_dot = a L0 exactly, so
+    # J = int_0^1 a^2 ||L0||^2 dt / d = a^2 ||L0||^2 / d, whatever N
+    a, d = 0.3, 2.5
+    for N in (1, 4, 9):
+        X = [(1.0 + a * j / N) * X0 for j in range(N + 1)]
+        assert trajectory_cost(X, EDGES, d) == pytest.approx(a * a * _lengths(X0) @ _lengths(X0) / d, rel=1e-12)
+
+
+def test_rigid_motion_is_free_and_rolls_are_taken_out():
+    X = [X0, X0 @ _rot(0.4).T + [0.2, 0.0, 0.0]]
+    assert trajectory_cost(X, EDGES, 1.0, [False, True], [X0, X0]) == pytest.approx(0.0, abs=1e-28)
+    np.testing.assert_allclose(rigid_align(X[1], X0), X0, atol=1e-12)
+
+
+def test_primitive_interval_cost_matches_eq_2_30_for_length_linear_intervals():
+    # knots: scale up by 10 % in 3 intervals, roll rigidly (tip interval with a 2 % scaling),
+    # scale back: every interval scales uniformly, so its integral equals ||dL||^2 (eq. 2.30)
+    s = [1.0, 1.033, 1.066, 1.1, 1.122, 1.08, 1.04, 1.0]
+    X = [f * X0 for f in s]
+    for j in range(4, len(X)):
+        X[j] = X[j] @ _rot(1.1).T + [0.0, 0.7, 0.0]          # knots after the tip: rolled
+    prim = SimpleNamespace(configurations=np.array(X), edges=EDGES, tip_knots=[3])
+    L = np.array([_lengths(x) for x in X])
+    eq_2_30 = float(np.sum(np.diff(L, axis=0) ** 2))
+    assert primitive_interval_cost(prim) == pytest.approx(eq_2_30, rel=1e-10)
+
+
+def test_waypoints_and_distance():
+    w = random_waypoints(np.random.default_rng(0))
+    assert w.shape == (5, 2) and np.all((w >= 0.0) & (w <= 5.0))
+    assert path_length([[0, 0], [3, 4], [3, 0]]) == pytest.approx(9.0)
+
+
+def test_split_runs_merge_into_the_single_run(tmp_path):
+    def part(first, n, tag):
+        rs = [{'success': bool(k % 2), 'cost': float(first + k), 'steps': 10} for k in range(n)]
+        return {'trials': n, 'seed': 0, 'com_step': 0.01, 'first': first,
+                'robots': {'k5': {'greedy 2.28': rs, 'two-tiered x': [dict(r, steps=0) for r in rs]}}}
+    for first, n, tag in ((0, 3, 'a'), (3, 4, 'b')):
+        (tmp_path / tag).mkdir()
+        (tmp_path / tag / 'results.json').write_text(json.dumps(part(first, n, tag)))
+    m = merge_results([tmp_path / 'b', tmp_path / 'a'], tmp_path / 'out')
+    assert m['trials'] == 7 and m['sequences']['k5'] == list(range(7))
+    assert [r['cost'] for r in m['robots']['k5']['greedy 2.28']] == [float(k) for k in range(7)]
+    assert (tmp_path / 'out' / 'fig2_14.png').stat().st_size > 0
+    (tmp_path / 'c').mkdir()
+    (tmp_path / 'c' / 'results.json').write_text(json.dumps(part(2, 2, 'c')))
+    with pytest.raises(ValueError, match='overlap'):
+        merge_results([tmp_path / 'a', tmp_path / 'c'], tmp_path / 'out2')
