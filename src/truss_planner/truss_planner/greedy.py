@@ -743,6 +743,7 @@ class GreedyPlanner:
                 raise ValueError('nominal_lengths must be positive and finite')
             self.l_N = l_N
         self._problems: dict[tuple[int, ...], _SupportProblem] = {}
+        self._last_support, self._last_key = None, None
 
     def reference_lengths(self, x_prev: np.ndarray) -> np.ndarray:
         """The lengths the objective pulls towards: L(x^{j-1}) for (2.28), l_N for (2.29)."""
@@ -763,9 +764,13 @@ class GreedyPlanner:
         return (self.M @ np.asarray(x, dtype=float).reshape(-1))
 
     def problem(self, support) -> _SupportProblem:
+        if support is self._last_support:               # fast path: the same (immutable) tuple
+            return self._problems[self._last_key]
         key = tuple(int(v) for v in support)
         if key not in self._problems:
             self._problems[key] = _SupportProblem(self, key)
+        if type(support) is tuple:
+            self._last_support, self._last_key = support, key
         return self._problems[key]
 
     def step(self, x_prev: np.ndarray, support, com_target: np.ndarray) -> GreedyStep:

@@ -294,7 +294,7 @@ class SQPSolver:
                 self.active_set_hits += 1
                 return out
         res = self._osqp(B, g, J, l, u)
-        if res.status_polish == 1 and res.status in _USABLE and np.all(np.isfinite(res.y)):
+        if res.status_polish == 1 and res.status in _USABLE and np.isfinite(res.y).all():
             self._active = np.sign(res.y) * (res.y != 0.0)
         else:
             self._active = None
@@ -392,11 +392,13 @@ class SQPSolver:
         if float(np.max(np.abs(r), initial=0.0)) > tol:
             return False
         Az = self.A_lin @ z
-        gap_c = np.where(y_c > 0.0, c_upper - c, c - c_lower)
-        gap_l = np.where(y_lin > 0.0, self.lin_upper - Az, Az - self.lin_lower)
-        comp = max(float(np.max(np.abs(y_c) * np.abs(np.nan_to_num(gap_c, posinf=1e30)), initial=0.0)),
-                   float(np.max(np.abs(y_lin) * np.abs(np.nan_to_num(gap_l, posinf=1e30)), initial=0.0)))
-        return comp <= tol
+        on_c = y_c != 0.0
+        on_l = y_lin != 0.0
+        gap_c = np.where(y_c[on_c] > 0.0, c_upper[on_c] - c[on_c], c[on_c] - c_lower[on_c])
+        gap_l = np.where(y_lin[on_l] > 0.0, self.lin_upper[on_l] - Az[on_l], Az[on_l] - self.lin_lower[on_l])
+        comp = max(float(np.max(np.abs(y_c[on_c] * gap_c), initial=0.0)),
+                   float(np.max(np.abs(y_lin[on_l] * gap_l), initial=0.0)))
+        return comp <= tol                               # (an infinite gap: inf > tol, not converged)
 
     # -- the solve ----------------------------------------------------------------------------
     def violation(self, z: np.ndarray, c: np.ndarray, c_lower: np.ndarray, c_upper: np.ndarray) -> np.ndarray:
@@ -490,7 +492,7 @@ class SQPSolver:
                     break
                 # an elastic step only needs to be a descent direction of the merit (the line
                 # search checks it), so an unpolished ADMM point is acceptable here
-                if res.x is None or not np.all(np.isfinite(res.x)):
+                if res.x is None or not np.isfinite(res.x).all():
                     status = 'stalled'
                     message = f'elastic subproblem {it} failed ({res.status})'
                     break
@@ -504,7 +506,7 @@ class SQPSolver:
                 lin_mult_max = float(np.max(np.abs(y), initial=0.0))
             else:
                 usable = res.status_polish == 1 or res.status in _USABLE
-                if res.x is None or not np.all(np.isfinite(res.x)) or not usable:
+                if res.x is None or not np.isfinite(res.x).all() or not usable:
                     status = 'stalled'
                     message = f'subproblem {it} failed ({res.status})'
                     break
