@@ -6,7 +6,8 @@
 2. 200 iterations of distance-based estimation (eq. 4.22): vectorised LM harness vs per-agent
    LM agents (baseline). Dissertation: 9.43 s; target <= 100 ms.
 3. Synchronous ADMM iterations per second over ROS between 12 processes on the octahedron's module
-   graph, one estimation agent per process, the shared round machine (admm_node.rounds) over the
+   graph, one estimation agent per process (``Agent.fast_step``, as roller_node steps), the shared
+   round machine (admm_node.rounds) over the
    shared transport (admm_node.exchange): SingleThreadedExecutor (baseline) vs EventsExecutor vs
    EventsExecutor with the shipped Fast DDS profile (config/fastdds_admm.xml). Printed: it/s, CPU
    per agent-iteration (all threads of the 12 processes), ratios. A child that waits ``--stall``
@@ -91,7 +92,8 @@ def bench_estimation() -> None:
 
 class _EstRounds:
     """Round agent of the benchmark: ``k`` estimation rounds (eq. 4.21) of one
-    admm_node.consensus.Agent, the estimation phase of the vertex/module nodes."""
+    admm_node.consensus.Agent stepped with ``fast_step`` as roller_node's ModuleAgent does on this
+    module graph (the same iteration without per-round residuals)."""
 
     def __init__(self, agent, k: int) -> None:
         from admm_node.rounds import PHASE_ESTIMATION, PhaseSpec
@@ -102,8 +104,7 @@ class _EstRounds:
         return self.agent.x.copy()
 
     def step(self, phase, X):
-        r = self.agent.step(X)
-        return self.agent.x.copy(), r.primal, r.dual, r.converged
+        return self.agent.fast_step(X).copy()
 
     def finish(self, X):
         return None, True, ''

@@ -197,3 +197,20 @@ def test_abort_of_one_agent_reaches_everyone_over_topics(ros_context):
         for n in nodes:
             n.destroy_node()
         executor.shutdown(timeout_sec=1.0)
+
+
+def test_exit_watchdog_ends_a_process_stuck_while_holding_the_gil():
+    """The teardown watchdog fires even when the main thread never releases the GIL (as in the
+    Fast DDS participant-destruction deadlock); a threading.Timer could not."""
+    import subprocess
+    import sys
+
+    from conftest import child_env
+    code = ('from admm_node.exchange import exit_watchdog\n'
+            'exit_watchdog(0.5)\n'
+            'sum(range(10 ** 12))        # one C call: holds the GIL for minutes\n')
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       env=child_env(), timeout=60)
+    assert r.returncode == 1 and 'Timeout' in r.stderr, (r.returncode, r.stderr[-300:])
+    assert time.monotonic() - t0 < 20.0

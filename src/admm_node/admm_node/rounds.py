@@ -141,6 +141,7 @@ class RoundBuffer:
         self._store: dict[tuple, list] = {}        # key -> [X (d, n), filled flags, count]
         self.aborts: dict[int, tuple] = {}         # cycle -> (first neighbour that aborted it, causes)
         self.latest_cycle: dict[int, int] = {}     # sender -> latest cycle it sent anything for
+        self.max_cycle = -1                        # max of latest_cycle (-1: nothing yet)
         self.late = 0
         self.duplicate = 0
         self.stranger = 0
@@ -168,6 +169,8 @@ class RoundBuffer:
             return False
         if self.latest_cycle.get(sender, -1) < cycle:
             self.latest_cycle[sender] = cycle
+            if cycle > self.max_cycle:
+                self.max_cycle = cycle
         if iteration == ABORT_ITERATION:
             if cycle >= current[0]:
                 xs = np.asarray(x, dtype=float).reshape(-1)
@@ -291,7 +294,7 @@ class RoundMachine:
     @property
     def max_cycle_seen(self) -> int:
         """The latest cycle any neighbour sent anything for (-1: none yet)."""
-        return max(self.buffer.latest_cycle.values(), default=-1)
+        return self.buffer.max_cycle
 
     def _names(self, ids) -> str:
         return ', '.join(self.name(j) for j in ids)
@@ -410,6 +413,8 @@ class RoundMachine:
                 return out + o, f
             key = (self.cycle, self.phase, self.iteration)
             if not buf.ready(key):
+                if buf.max_cycle <= self.cycle:
+                    return out, []          # wait for the rest of this round
                 missing = buf.missing(key)
                 gone = [j for j in missing if buf.latest_cycle.get(j, -1) > self.cycle]
                 if gone:
