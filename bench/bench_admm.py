@@ -13,6 +13,9 @@
    per agent-iteration (all threads of the 12 processes), ratios. A child that waits ``--stall``
    s for one round reports the round and the missing neighbours instead of hanging the run.
    Target >= 400 it/s.
+4. The middleware floor: CPU per received message (empty raw callback, EventsExecutor) and per
+   publish to 3 readers, between 4 processes, and what that alone costs per round of the module
+   graph.
 
 Run: ``source scripts/env.sh && python bench/bench_admm.py [--skip-ros | --only-ros]
 [--iterations 500] [--lease 0.5]``.
@@ -263,6 +266,96 @@ def run_ros(iterations: int, kind: str, env_extra: dict, lease: float, stall: fl
                 cores=sum(cpus) / wall)
 
 
+def floor_child(role: str, n: int, readers: int, out: str) -> None:
+    """Per-message cost of the middleware: ``pub`` publishes ``n`` serialized AdmmExchange
+    messages (18 doubles, 2 ms apart) to ``readers`` subscriber processes; ``sub`` takes them
+    with an empty raw callback (EventsExecutor). Writes CPU seconds per message to ``out``."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from truss_msgs.msg import AdmmExchange as AdmmMsg
+
+    from admm_node import wire
+    from admm_node.exchange import exit_watchdog, publisher_qos
+    rclpy.init()
+    node = Node(f'floor_{role}_{os.getpid()}')
+    qos = publisher_qos(0.0)
+    ex = EventsExecutor()
+    result = 'nan'
+    if role == 'pub':
+        pub = node.create_publisher(AdmmMsg, '/floor/admm', qos)
+        ex.add_node(node)
+        t_end = time.monotonic() + 60
+        while pub.get_subscription_count() < readers and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        time.sleep(1.0)
+        enc, x = wire.Encoder('module_1', 1), np.random.default_rng(0).standard_normal(18)
+        spent = 0.0
+        for i in range(n):
+            c0 = time.process_time()
+            pub.publish(enc.encode(0, 0, i, x))
+            spent += time.process_time() - c0
+            time.sleep(0.002)
+        result = f'{spent / n}'
+        time.sleep(1.0)
+    else:
+        got = [0]
+        node.create_subscription(AdmmMsg, '/floor/admm', lambda raw: got.__setitem__(0, got[0] + 1),
+                                 qos, raw=True)
+        ex.add_node(node)
+        t_end = time.monotonic() + 60
+        while got[0] == 0 and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        k0, c0, t_end = got[0], time.process_time(), time.monotonic() + 60
+        while got[0] < n and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+        if got[0] > k0:
+            result = f'{(time.process_time() - c0) / (got[0] - k0)}'
+    _write(out, result + '\n')
+    exit_watchdog(5.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    os._exit(0)
+
+
+def bench_floor(n: int = 2000) -> None:
+    """What the middleware alone costs per synchronous round of the module graph."""
+    import tempfile
+
+    from truss_kinematics.model import load_robot
+
+    from admm_node.graphs import module_graph
+    g = module_graph(load_robot(ROOT / 'config/robots/octahedron.yaml'))
+    deg = sum(g.degree(a) for a in range(g.N)) / g.N
+    readers = 3
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(85 + os.getpid() % 10)
+        roles = ['sub'] * readers + ['pub']
+        procs = [subprocess.Popen([sys.executable, __file__, '--floor-role', r, '--iterations',
+                                   str(n), '--out', f'{tmp}/{k}.txt'], env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                 for k, r in enumerate(roles)]
+        for p in procs:
+            try:
+                p.wait(180)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        vals = []
+        for k in range(len(roles)):
+            try:
+                vals.append(float(open(f'{tmp}/{k}.txt').read()))
+            except (OSError, ValueError):
+                vals.append(float('nan'))
+    rx, tx = float(np.mean(vals[:readers])), vals[-1]
+    per_round = g.N * (deg * rx + tx)
+    print(f'[ROS floor] EventsExecutor, empty raw callback: {rx * 1e6:.0f} us CPU per received '
+          f'message, {tx * 1e6:.0f} us per publish to {readers} readers -> a round of the module '
+          f'graph ({g.N} agents, mean degree {deg:.2f}) costs {per_round * 1e3:.1f} ms CPU in the '
+          f'middleware alone: at most {2.0 / per_round:.0f} it/s on 2 free cores')
+
+
 def bench_ros(iterations: int, lease: float, stall: float, profile: str) -> None:
     base_domain = 20 + os.getpid() % 60
     variants = [('single', 'SingleThreadedExecutor, default Fast DDS (baseline)', 'single', {}),
@@ -310,7 +403,11 @@ def main() -> None:
                     help='Fast DDS XML profile of the third ROS variant ("" to skip it)')
     ap.add_argument('--only-ros', action='store_true')
     ap.add_argument('--null', action='store_true', help=argparse.SUPPRESS)
+    ap.add_argument('--floor-role', default='', help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.floor_role:
+        floor_child(a.floor_role, a.iterations, 3, a.out)
+        return
     if a.child >= 0:
         child(a.child, a.iterations, a.executor, a.out, a.lease, a.stall, a.null)
         return
@@ -318,6 +415,7 @@ def main() -> None:
         bench_estimation()
     if not a.skip_ros:
         bench_ros(a.iterations, a.lease, a.stall, a.profile)
+        bench_floor()
 
 
 if __name__ == '__main__':
