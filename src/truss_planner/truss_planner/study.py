@@ -357,6 +357,8 @@ def summarize(results: dict) -> str:
                          + (f'{np.median(c):.4g} | {c.mean():.4g} | {c.std():.4g}' if c.size else 'n/a | n/a | n/a')
                          + (f' | {np.nanmean(steps):.0f}' if np.isfinite(steps).any() else ' | -')
                          + (f" | {sum(r.get('fallback_steps', 0) for r in rs)} |" if 'fallback_steps' in rs[0] else ' | - |'))
+    for name, lab in results.get('start_shape', {}).items():
+        lines.append(f'\n{name}: greedy trials start from the {lab} configuration (nominal lengths of 2.29 from it)')
     lines += ['', 'Dissertation (fig. 2.14 and text): K5 greedy success 12 % (2.28) and 70 % (2.29), octahedron '
               '85 % and 75 %; the two-tiered planner always succeeds when a path exists and has the lowest cost.']
     return '\n'.join(lines) + '\n'
@@ -381,7 +383,7 @@ def plot_study(results: dict, path: Path) -> None:
         ax.boxplot(data, tick_labels=labels, showfliers=True)
         ax.set_yscale('log')
         ax.set_ylabel('cost (2.40) of successful trials')
-        ax.set_title(f'{name}')
+        ax.set_title(f'{name}', pad=18)
         for k, rate in enumerate(rates):
             ax.text(k + 1, 1.02, f'{rate:.0f} %', transform=ax.get_xaxis_transform(), ha='center', fontsize=9)
         ax.tick_params(axis='x', labelsize=8)
