@@ -73,3 +73,26 @@ def test_malformed_measurement_is_rejected(ros_context):
             assert node.meas is None
     finally:
         node.destroy_node()
+
+
+def test_a_node_far_behind_the_clock_catches_up_without_recursion(ros_context):
+    """Every due cycle holds at once (no measurement yet); they are handled in a loop, so a node
+    3000 cycles behind the clock runs them all (no RecursionError) and ends on the current one."""
+    import math
+    import sys
+    from rclpy.parameter import Parameter
+    from roller_node.roller_node import RollerNode
+    node = RollerNode('module_2', context=ros_context, parameter_overrides=[
+        Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('module_id', value=2)])
+    try:
+        behind = 3000
+        assert behind * 3 > sys.getrecursionlimit()
+        now = node._now()
+        node._maybe_start(now - behind * node.period, 0.0)
+        due = int(math.floor(node._now() / node.period + 1e-6))
+        assert due - 1 <= node.machine.cycle <= due + 1
+        assert node.cycles_held >= behind - 1 and node.cycles_run == 0
+        assert not node._pending and not node._draining
+    finally:
+        node.destroy_node()

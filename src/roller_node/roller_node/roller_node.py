@@ -28,6 +28,7 @@ Publishes: ``/module_<i>/admm``, ``/module_<i>/motor_cmd``, ``/module_<i>/status
 """
 from __future__ import annotations
 
+import collections
 import math
 import re
 from dataclasses import replace
@@ -172,6 +173,11 @@ class RollerNode(Node):
         self._last_gait_seq: int | None = None
         self._s_ref: float | None = None
         self._prev_start: float | None = None      # node-clock start of the previous cycle
+        # finished cycles not handled yet: _finish starts the next due cycle, which may finish at
+        # once (a hold), so they are handled in a loop, not by recursion (a node many cycles
+        # behind the clock would otherwise exceed the recursion limit)
+        self._pending: collections.deque[Finished] = collections.deque()
+        self._draining = False
         self._prev_result = None                   # CycleResult of the previous cycle if it moved
         self._cycle_start_wall = 0.0
         self._cycle_start = 0.0
@@ -198,7 +204,7 @@ class RollerNode(Node):
         self.exchange = AdmmExchange(
             self, self.agent_name, self.module_id,
             {j: topics.module_name(j) for j in self.agent.neighbours}, self.machine.rounds,
-            lambda d: self._finish(CycleMachine.finished(d)), liveliness_lease=0.0,
+            lambda d: self._handle([], [CycleMachine.finished(d)]), liveliness_lease=0.0,
             now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()))
         self.pub_admm = self.exchange.publisher
         self._nb_subs = self.exchange.subscriptions
@@ -220,8 +226,15 @@ class RollerNode(Node):
 
     def _handle(self, outs: list[Out], fins: list[Finished]) -> None:
         self.exchange.send(outs)
-        for f in fins:
-            self._finish(f)
+        self._pending.extend(fins)
+        if self._draining:
+            return                      # the loop below (further up the stack) takes them
+        self._draining = True
+        try:
+            while self._pending:
+                self._finish(self._pending.popleft())
+        finally:
+            self._draining = False
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_measurement(self, msg: ModuleMeasurement) -> None:
