@@ -71,3 +71,17 @@ def ros_executor(ros_context):
         yield executor
     finally:
         executor.shutdown(timeout_sec=1.0)
+
+
+def truss_state_msg(robot, x, support):
+    """A truss_msgs/TrussState of ``robot`` in shape ``x`` (n, dim) on ``support`` (test input)."""
+    import numpy as np
+    from truss_msgs.msg import TrussState
+    m = TrussState()
+    m.header.frame_id = 'world'
+    m.robot = robot.name
+    m.dim = robot.dim
+    m.positions = np.asarray(x, float).reshape(-1).tolist()
+    m.edges = np.asarray(robot.edges).reshape(-1).tolist()
+    m.support = [int(v) for v in support]
+    return m

@@ -7,6 +7,7 @@ import pytest
 from truss_kinematics import isoperimetric as iso
 from truss_kinematics import offsets as off
 from truss_kinematics.loads import motor_torques
+from truss_kinematics.offsets_study import generic_shape
 
 from .conftest import central_fd, robot
 
@@ -69,22 +70,12 @@ def test_J_theta_full_realises_the_roller_rates(name):
     assert np.max(np.abs(C @ X_dot)) < 1e-12                        # feet stay put
 
 
-def _shape(r, seed):
-    """A seeded generic shape near x0 (feet kept on the ground)."""
-    if seed is None:
-        return r.x0
-    x = r.x0 + 0.08 * np.random.default_rng(seed).standard_normal(r.x0.shape)
-    if r.dim == 3:
-        x[list(r.support), 2] = 0.0
-    return x
-
-
 @pytest.mark.parametrize('name, seed', [('single_tube_2d', None), ('single_tube_2d', 1),
                                         ('octahedron', 0), ('octahedron', 2), ('triangle3_2d', 0)])
 def test_converges_to_the_ideal_model_linearly_in_delta(name, seed):
     """The joint velocities approach eq. 3.15's as the offsets vanish, at first order in delta."""
     r = robot(name)
-    x = _shape(r, seed)
+    x = generic_shape(r, seed)
     Ji = iso.J_theta(r, x)
     err = []
     for delta in (0.02, 0.01, 0.005):

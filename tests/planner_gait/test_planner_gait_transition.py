@@ -5,7 +5,7 @@ schedule when the measured state is not the start pose."""
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT, ROBOTS, spin_until
+from conftest import REPO_ROOT, ROBOTS, spin_until, truss_state_msg
 from truss_kinematics.constraints import constraints
 from truss_kinematics.isoperimetric import tube_lengths
 from truss_kinematics.model import load_robot
@@ -150,18 +150,6 @@ def test_in_start_pose_needs_no_transition_and_rejects_bad_feet():
         start_transition(prim, robot, shifted, prim.support[0], grid)
 
 
-def _state_msg(robot, x, support):
-    from truss_msgs.msg import TrussState
-    m = TrussState()
-    m.header.frame_id = 'world'
-    m.robot = robot.name
-    m.dim = robot.dim
-    m.positions = np.asarray(x, float).reshape(-1).tolist()
-    m.edges = np.asarray(robot.edges).reshape(-1).tolist()
-    m.support = [int(v) for v in support]
-    return m
-
-
 @pytest.mark.ros
 def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_executor):
     from geometry_msgs.msg import PointStamped
@@ -184,7 +172,7 @@ def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_e
     pub_goal = peer.create_publisher(PointStamped, '/planner/goal', QOS_COMMAND)
     assert spin_until(ros_executor, lambda: pub_goal.get_subscription_count() > 0
                       and pub_state.get_subscription_count() > 0, 10.0)
-    pub_state.publish(_state_msg(robot, x, sup))
+    pub_state.publish(truss_state_msg(robot, x, sup))
     assert spin_until(ros_executor, lambda: node.session.x is not None, 10.0)
     g = PointStamped()
     g.header.frame_id = 'world'

@@ -3,21 +3,9 @@ replanning on deviation, gait schedules from A* (private rclpy context, spin_unt
 import numpy as np
 import pytest
 
-from conftest import ROBOTS, spin_until
+from conftest import ROBOTS, spin_until, truss_state_msg
 
 pytestmark = pytest.mark.ros
-
-
-def _state_msg(robot, x, support):
-    from truss_msgs.msg import TrussState
-    m = TrussState()
-    m.header.frame_id = 'world'
-    m.robot = robot.name
-    m.dim = robot.dim
-    m.positions = np.asarray(x, float).reshape(-1).tolist()
-    m.edges = np.asarray(robot.edges).reshape(-1).tolist()
-    m.support = [int(v) for v in support]
-    return m
 
 
 def _goal(x, y, frame='world'):
@@ -62,7 +50,7 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     assert 'inside the obstacle' in node.refused[1]
     assert "frame_id 'map'" in node.rejections[0][1]
     # accepted goal: a centre-of-mass velocity towards +x of com_step / period
-    pub_state.publish(_state_msg(robot, robot.x0, robot.support))
+    pub_state.publish(truss_state_msg(robot, robot.x0, robot.support))
     pub_goal.publish(_goal(0.3, 0.0))
     assert spin_until(ros_executor, lambda: any(t.kind == TaskCommand.KIND_COM_VELOCITY for t in tasks), 20.0)
     t = next(t for t in tasks if t.kind == TaskCommand.KIND_COM_VELOCITY)
@@ -72,11 +60,11 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     # the measured centre of mass jumps away from the commanded one: replan is logged
     x = robot.x0.copy()
     x[:, 1] += 0.3
-    pub_state.publish(_state_msg(robot, x, robot.support))
+    pub_state.publish(truss_state_msg(robot, x, robot.support))
     assert spin_until(ros_executor, lambda: node.session.replans >= 1, 10.0)
     assert any(line.startswith('replan: deviation') for line in node.session.log)
     # a malformed state is rejected with the topic named
-    bad = _state_msg(robot, robot.x0, robot.support)
+    bad = truss_state_msg(robot, robot.x0, robot.support)
     bad.positions = bad.positions[:-1]
     pub_state.publish(bad)
     assert spin_until(ros_executor, lambda: any(r[0] == '/truss/state' for r in node.rejections), 10.0)

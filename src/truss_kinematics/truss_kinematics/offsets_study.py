@@ -27,16 +27,18 @@ from . import offsets as off
 from .loads import motor_torques
 from .model import load_robot, library_path
 
-__all__ = ['compare', 'main']
+__all__ = ['compare', 'generic_shape', 'main']
 
 ROBOTS = ('octahedron', 'triangle3_2d', 'single_tube_2d')
 DELTAS = (0.005, 0.01, 0.02, 0.04, 0.08)
 
 
-def _shape(robot, seed):
+def generic_shape(robot, seed: int | None, scale: float = 0.08) -> np.ndarray:
+    """``robot.x0`` (seed None) or a seeded generic shape near it (``scale`` m normal
+    perturbations, feet kept on the ground); shape (n, dim)."""
     if seed is None:
         return robot.x0
-    x = robot.x0 + 0.08 * np.random.default_rng(seed).standard_normal(robot.x0.shape)
+    x = robot.x0 + scale * np.random.default_rng(seed).standard_normal(robot.x0.shape)
     if robot.dim == 3:
         x[list(robot.support), 2] = 0.0
     return x
@@ -82,7 +84,7 @@ def main(argv=None) -> int:
         robot = load_robot(library_path(name))
         for seed in [None] + list(range(a.seeds)):
             label = 'x0' if seed is None else f'seed {seed}'
-            rows = [compare(robot, _shape(robot, seed), d) for d in DELTAS]
+            rows = [compare(robot, generic_shape(robot, seed), d) for d in DELTAS]
             results.setdefault(name, {})[label] = dict(zip([str(d) for d in DELTAS], rows))
             print(f'{name:16s} {label:9s} ' + ' '.join(f'{r["err_J"]:8.2e}' for r in rows)
                   + f'  flexes {rows[0]["flexes"]}')
