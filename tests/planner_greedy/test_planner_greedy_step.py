@@ -10,7 +10,7 @@ import pytest
 from conftest import ROBOTS
 from truss_kinematics.model import load_robot
 from truss_planner.greedy import GreedyPlanner, slsqp_step, trajectory_cost
-from truss_planner.tipping import inside_support, settle
+from truss_kinematics.tipping import com_inside, settle
 
 
 # ------------------------------------------------------------------ independent evaluation
@@ -195,7 +195,7 @@ def test_follow_reaches_waypoints_and_rolls():
     for x, sup in zip(run.configurations, run.supports):
         assert np.all(np.abs(x[list(sup), 2]) < 1e-12)
         assert np.all(x[:, 2] >= -1e-12)
-        assert inside_support(x, sup, (np.asarray(robot.mass) / robot.mass.sum()) @ x[:, :2], tol=1e-9)
+        assert com_inside(x, sup, robot.mass, tol=1e-9)
 
 
 def test_slsqp_agrees_on_a_step():
@@ -230,15 +230,14 @@ def test_roll_is_rigid_and_lands_on_new_support():
     x = robot.x0.copy()
     x[3, 0] += 2.0                                   # free vertices far out in +x: the centre of
     x[4, 0] += 1.5                                   # mass (x = 0.7) is beyond the edge 0-1
-    w = np.asarray(robot.mass) / robot.mass.sum()
-    assert not inside_support(x, robot.support, w @ x[:, :2])
+    assert not com_inside(x, robot.support, robot.mass)
     x2, sup, events = settle(x, robot.support, robot.mass)
     assert events
     E = robot.edges
     np.testing.assert_allclose(np.linalg.norm(x2[E[:, 0]] - x2[E[:, 1]], axis=1),
                                np.linalg.norm(x[E[:, 0]] - x[E[:, 1]], axis=1), atol=1e-12)
     assert np.all(np.abs(x2[list(sup), 2]) < 1e-12) and np.all(x2[:, 2] >= -1e-12)
-    assert inside_support(x2, sup, w @ x2[:, :2])
+    assert com_inside(x2, sup, robot.mass)
     assert set(events[0].pivot) <= set(robot.support)
 
 

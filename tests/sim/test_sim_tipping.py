@@ -7,7 +7,7 @@ import pytest
 from truss_kinematics.model import robot_from_dict
 from truss_kinematics.rigidity import edge_lengths
 from truss_sim.core import SimConfig, Simulator
-from truss_sim.tipping import TippingError, center_of_mass, com_inside, settle, tip_once
+from truss_kinematics.tipping import TippingError, center_of_mass, com_inside, settle, tip_once
 
 TETRA_EDGES = [[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]]
 

@@ -7,6 +7,7 @@ rigidity       L, R (2.3), C (sec. 2.4.3), H (2.4), node velocities (2.5), rigid
                master-slave split (2.6-2.10), rigidity index (2.17), signed volume (2.18)
 mass           mass matrix and centre of mass (2.21-2.22)
 isoperimetric  B (3.14), encoder positions, tube-length rows, J_theta (3.15)
+tipping        quasistatic rolling over a support edge (sec. 2.4.3), shared by simulator and planner
 offsets        the offset model of sec. 3.4.1: joints A plus roller points B, D per module,
                R_node, R_bisect (3.16), R_planar (3.17-3.18), H_full (3.19), J_theta_full (3.20)
 loads          J_L (3.12), axial loads (3.13), motor torques, manipulability (sec. 3.6.1)

@@ -15,7 +15,7 @@ Each step solves (eqs. 2.23-2.27)
 
 by SQP (:mod:`truss_planner.sqp`) over the coordinates of the free (non-support) vertices, with
 warm-started OSQP subproblems and analytic gradients. After the step the robot settles: if the
-centre of mass left the support triangle it rolls (:mod:`truss_planner.tipping`, sec. 2.4.3).
+centre of mass left the support triangle it rolls (:mod:`truss_kinematics.tipping`, sec. 2.4.3, the same rolls as the simulator's).
 
 A step is accepted only when the solver converged *and* an evaluation of every constraint at the
 returned configuration with the true limits passes; otherwise its status says why and the planner
@@ -46,7 +46,7 @@ from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import rigidity_index_gradient
 
 from .sqp import SQPSettings, SQPSolver
-from .tipping import settle
+from truss_kinematics.tipping import TippingError, settle
 
 __all__ = [
     'OBJECTIVES', 'FeasibilityRows', 'GreedyStep', 'GreedyRun', 'GreedyPlanner', 'constraint_report',
@@ -649,7 +649,7 @@ class GreedyRun:
         not roll).
     steps : list of GreedyStep
         Every solve (the last one is the failed one when ``success`` is False).
-    rolls : list of (int, RollEvent)
+    rolls : list of (int, truss_kinematics.tipping.TipEvent)
     waypoints_reached : int
     success : bool
     reason : str
@@ -872,7 +872,13 @@ class GreedyPlanner:
                 x_pre = st.x
                 rolled = False
                 if dim == 3:
-                    x_new, support_new, events = settle(x_pre, support, robot.mass)
+                    try:
+                        x_new, support_new, events = settle(x_pre, support, robot.mass,
+                                                            tol=1e-12, max_tips=12)
+                    except TippingError as exc:
+                        run.reason = f'step {k} towards waypoint {wi}: {exc}'
+                        run.waypoints_reached = wi
+                        return run
                     if events:
                         rolled = True
                         for ev in events:

@@ -11,7 +11,7 @@ module_measurement_to_msg / _from_msg    truss_sim.sensors.ModuleMeasurement <->
 vertex_measurement_to_msg / _from_msg    truss_sim.sensors.VertexMeasurement <-> truss_msgs/VertexMeasurement
 truss_state_to_msg, truss_state_from_msg truss_sim.core.SimState <-> truss_msgs/TrussState (dict back)
 joint_state_msg                   sensor_msgs/JointState of every roller (or actuator)
-tip_event_to_msg                  truss_sim.tipping.TipEvent -> truss_msgs/TipEvent
+tip_event_to_msg                  truss_kinematics.tipping.TipEvent -> truss_msgs/TipEvent
 markers_msg                       visualization_msgs/MarkerArray of edges, vertices, COM, support
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from truss_sim.core import SimState
 from truss_sim.sensors import ModuleMeasurement, VertexMeasurement
-from truss_sim.tipping import TipEvent
+from truss_kinematics.tipping import TipEvent
 
 FRAME_ID = 'world'
 

@@ -25,7 +25,7 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
 3. Geometry (:mod:`truss_sim.solver`): Newton, warm-started from the current shape moved by the
    previous step's displacement (when that is closer), finds the vertex positions that meet
    the new lengths to ``length_tolerance`` (relative) with the support held (``support_mode``).
-4. Contact (:mod:`truss_sim.tipping`, 3D only): a vertex may not go below the ground; when the
+4. Contact (:mod:`truss_kinematics.tipping`, 3D only): a vertex may not go below the ground; when the
    centre of mass leaves the support triangle the body tips about the nearest support edge until the
    next vertex lands, repeated until it is inside. Each tip is a :class:`TipEvent` in the result.
 5. When any of 2-4 fails the step is **refused**: the result says why, vertex positions, module
@@ -64,7 +64,7 @@ from truss_sim.motors import MotorParams, lag_step, quantise, saturate
 from truss_sim.sensors import (ModuleMeasurement, NoiseParams, VertexMeasurement, measure_modules,
                                measure_vertices)
 from truss_sim.solver import SUPPORT_MODES, NewtonSystem, newton_system, solve_positions
-from truss_sim.tipping import TipEvent, TippingError, com_inside, settle, support_margins
+from truss_kinematics.tipping import TipEvent, TippingError, com_inside, settle, support_margins
 
 __all__ = ['SimConfig', 'SimState', 'StepResult', 'Simulator', 'CommandError', 'TipEvent',
            'ModuleMeasurement', 'VertexMeasurement', 'MOTOR_ROLLER', 'MOTOR_LINEAR_ACTUATOR']

@@ -15,7 +15,7 @@ import numpy as np
 from truss_kinematics.model import Robot, robot_from_dict
 
 from truss_sim.solver import displacement_basis
-from truss_sim.tipping import com_inside
+from truss_kinematics.tipping import com_inside
 
 __all__ = ['random_lar']
 

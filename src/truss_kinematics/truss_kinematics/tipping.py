@@ -1,5 +1,8 @@
 """Quasistatic tipping over a support edge (sec. 2.4.3; pure, no rclpy).
 
+The one implementation of rolling: the simulator (``truss_sim.core``) and the greedy planner
+(``truss_planner.greedy``) both settle the robot with :func:`settle`.
+
 The robot stands on three feet (the support) on the ground plane ``z = g``. When the ground
 projection of the centre of mass ``x_com = M x`` (eq. 2.21) leaves the support triangle, the body
 rotates rigidly about the support edge nearest to the centre of mass until the next vertex touches
