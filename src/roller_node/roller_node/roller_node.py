@@ -49,6 +49,7 @@ from admm_node.exchange import AdmmExchange, exit_watchdog
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
+from truss_sim.executors import make_executor
 
 from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
@@ -448,15 +449,7 @@ def main(args: list[str] | None = None) -> None:
     try:
         mid = _module_id_from_args(list(argv))
         node = RollerNode(topics.module_name(mid) if mid is not None else None)
-        kind = node.get_parameter('executor').value
-        if kind == 'events':
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        elif kind == 'single':
-            from rclpy.executors import SingleThreadedExecutor
-            executor = SingleThreadedExecutor()
-        else:
-            raise ValueError(f"parameter executor: expected 'events' or 'single', got {kind!r}")
+        executor = make_executor(node.get_parameter('executor').value)
         executor.add_node(node)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

@@ -42,6 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange, IntegerRange
 
 from truss_sim.bag import BagWriter, TypeRegistry, qos_from_fields
+from truss_sim.executors import make_executor
 
 __all__ = ['RecorderNode', 'main', 'message_class']
 
@@ -212,7 +213,6 @@ def main(args: list[str] | None = None) -> None:
     """
     import signal
     import threading
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -229,15 +229,8 @@ def main(args: list[str] | None = None) -> None:
     executor = None
     try:
         node = RecorderNode()
-        kind = node.get_parameter('executor').value
-        if kind == 'events':
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        elif kind == 'single':
-            executor = SingleThreadedExecutor()
-        else:
-            raise ValueError(f"recorder: parameter executor: expected 'events' or 'single', "
-                             f'got {kind!r}')
+        executor = make_executor(node.get_parameter('executor').value,
+                                 'recorder: parameter executor')
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)

@@ -60,6 +60,7 @@ from visualization_msgs.msg import MarkerArray
 
 from truss_sim import conversions as conv
 from truss_sim import qos, topics
+from truss_sim.executors import make_executor
 from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
 
 # (description, float range or None) of the SimConfig fields exposed as parameters
@@ -373,15 +374,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = TrussSimNode()
-        kind = node.get_parameter('executor').value
-        if kind == 'events':
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        elif kind == 'single':
-            from rclpy.executors import SingleThreadedExecutor
-            executor = SingleThreadedExecutor()
-        else:
-            raise ValueError(f"parameter executor: expected 'events' or 'single', got {kind!r}")
+        executor = make_executor(node.get_parameter('executor').value)
         executor.add_node(node)
         while rclpy.ok():                                   # spin_once: returns on SIGINT
             executor.spin_once(timeout_sec=0.1)
