@@ -7,18 +7,23 @@
    LM agents (baseline). Dissertation: 9.43 s; target <= 100 ms.
 3. Synchronous ADMM iterations per second over ROS between 12 processes on the octahedron's module
    graph, one estimation agent per process (``Agent.fast_step``, as roller_node steps), the shared
-   round machine (admm_node.rounds) over the
-   shared transport (admm_node.exchange): SingleThreadedExecutor (baseline) vs EventsExecutor vs
-   EventsExecutor with the shipped Fast DDS profile (config/fastdds_admm.xml). Printed: it/s, CPU
-   per agent-iteration (all threads of the 12 processes), ratios. A child that waits ``--stall``
-   s for one round reports the round and the missing neighbours instead of hanging the run.
+   round machine (admm_node.rounds) over the shared transport (admm_node.exchange). Variants:
+   SingleThreadedExecutor with the default Fast DDS settings (the baseline: a plain rclpy
+   exchange), EventsExecutor, EventsExecutor with the shipped Fast DDS profile
+   (config/fastdds_admm.xml, what scripts/env.sh sets), and that with ``cpu_policy`` 'batch'
+   (SCHED_BATCH, truss_sim.cpu_policy) -- the configuration of a collective on one machine --
+   plus the exchange alone in that configuration (no ADMM step). This machine's speed drifts by
+   30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times interleaved
+   (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU per
+   agent-iteration (all threads of the 12 processes), ratios to the baseline. A child that waits
+   ``--stall`` s for one round reports the round and the missing neighbours instead of hanging.
    Target >= 400 it/s.
-4. The middleware floor: CPU per received message (empty raw callback, EventsExecutor) and per
-   publish to 3 readers, between 4 processes, and what that alone costs per round of the module
-   graph.
+4. The middleware floor: CPU per received message (empty raw callback, EventsExecutor spun as the
+   nodes spin it) and per publish to 3 readers, between 4 processes, and what that alone costs
+   per round of the module graph.
 
 Run: ``source scripts/env.sh && python bench/bench_admm.py [--skip-ros | --only-ros]
-[--iterations 500] [--lease 0.5]``.
+[--iterations 500] [--repeat 3] [--lease 0.5]``.
 """
 from __future__ import annotations
 
@@ -128,7 +133,7 @@ def _write(out: str, text: str) -> None:
 
 
 def child(agent: int, iterations: int, executor_kind: str, out: str, lease: float,
-          stall: float, null: bool = False) -> None:
+          stall: float, null: bool = False, cpu_policy: str = 'normal') -> None:
     """One process of the ROS benchmark: module agent ``agent`` of the octahedron, the shared
     round machine (admm_node.rounds) over the shared transport (admm_node.exchange).
 
@@ -148,24 +153,28 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
     from admm_node.exchange import AdmmExchange, exit_watchdog
     from admm_node.graphs import module_graph
     from admm_node.rounds import RoundMachine
+    from truss_sim.cpu_policy import apply_cpu_policy
+    from truss_sim.executors import make_executor
     r = load_robot(ROOT / 'config/robots/octahedron.yaml')
     g = module_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.02, np.random.default_rng(1))
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
     rclpy.init()
     node = Node(f'bench_{g.names[agent]}')
+    from rclpy.task import Future
     done = []
+    cycle_end = [Future()]
+
+    def on_done(d) -> None:
+        done.append(d)
+        cycle_end[0].set_result(True)
     machine = RoundMachine(agent, g.neighbours[agent], nv=g.nv, round_timeout=3600.0,
                            name=g.names.__getitem__)
     ex = AdmmExchange(node, g.names[agent], agent, {j: g.names[j] for j in g.neighbours[agent]},
-                      machine, done.append, liveliness_lease=lease, now=time.monotonic)
+                      machine, on_done, liveliness_lease=lease, now=time.monotonic)
     ag = Agent(probs[agent], g.degree(agent), est.ESTIMATION_PARAMS)
-    if executor_kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-    else:
-        from rclpy.executors import SingleThreadedExecutor
-        executor = SingleThreadedExecutor()
+    executor = make_executor(executor_kind, 'bench --executor')   # as the nodes' main()
+    apply_cpu_policy(cpu_policy, 'bench --cpu-policy')
     executor.add_node(node)
     result = 'STALL before the start: neighbours never matched'
     try:
@@ -182,11 +191,13 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
         # of cycle 1 from faster neighbours are buffered by the machine
         for cycle, k in ((0, 50), (1, iterations)):
             done.clear()
+            cycle_end[0] = Future()
             t0, c0 = time.perf_counter(), time.process_time()
             ex.start(cycle, (_NullRounds if null else _EstRounds)(ag, k))
             last, t_last = machine.key, time.monotonic()
             while not done:
-                executor.spin_once(timeout_sec=0.1)
+                # as truss_sim.executors.spin_until_shutdown: no return to Python per callback
+                executor.spin_until_future_complete(cycle_end[0], timeout_sec=1.0)
                 if machine.key != last:
                     last, t_last = machine.key, time.monotonic()
                 elif time.monotonic() - t_last > stall:
@@ -216,7 +227,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
 
 
 def run_ros(iterations: int, kind: str, env_extra: dict, lease: float, stall: float,
-            domain: int, null: bool = False) -> dict:
+            domain: int, null: bool = False, cpu_policy: str = 'normal') -> dict:
     """12 child processes, one variant; returns wall/CPU numbers (NaN rate when one failed)."""
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
@@ -227,6 +238,7 @@ def run_ros(iterations: int, kind: str, env_extra: dict, lease: float, stall: fl
         procs = [subprocess.Popen([sys.executable, __file__, '--child', str(a),
                                    '--iterations', str(iterations), '--executor', kind,
                                    '--lease', str(lease), '--stall', str(stall),
+                                   '--cpu-policy', cpu_policy,
                                    '--out', f'{tmp}/{a}.txt'] + (['--null'] if null else []),
                                   env=env,
                                   stdout=subprocess.DEVNULL,
@@ -299,16 +311,21 @@ def floor_child(role: str, n: int, readers: int, out: str) -> None:
         result = f'{spent / n}'
         time.sleep(1.0)
     else:
-        got = [0]
-        node.create_subscription(AdmmMsg, '/floor/admm', lambda raw: got.__setitem__(0, got[0] + 1),
-                                 qos, raw=True)
+        from rclpy.task import Future
+        got, first, last = [0], Future(), Future()
+
+        def on_raw(raw: bytes) -> None:
+            got[0] += 1
+            if got[0] == 1:
+                first.set_result(True)
+            if got[0] >= n:
+                last.set_result(True)
+        node.create_subscription(AdmmMsg, '/floor/admm', on_raw, qos, raw=True)
         ex.add_node(node)
-        t_end = time.monotonic() + 60
-        while got[0] == 0 and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        k0, c0, t_end = got[0], time.process_time(), time.monotonic() + 60
-        while got[0] < n and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.1)
+        ex.spin_until_future_complete(first, timeout_sec=60.0)
+        k0, c0 = got[0], time.process_time()
+        # as the nodes spin (truss_sim.executors.spin_until_shutdown)
+        ex.spin_until_future_complete(last, timeout_sec=60.0)
         if got[0] > k0:
             result = f'{(time.process_time() - c0) / (got[0] - k0)}'
     _write(out, result + '\n')
@@ -356,35 +373,52 @@ def bench_floor(n: int = 2000) -> None:
           f'middleware alone: at most {2.0 / per_round:.0f} it/s on 2 free cores')
 
 
-def bench_ros(iterations: int, lease: float, stall: float, profile: str) -> None:
-    base_domain = 20 + os.getpid() % 60
-    variants = [('single', 'SingleThreadedExecutor, default Fast DDS (baseline)', 'single', {}),
-                ('events', 'EventsExecutor, default Fast DDS', 'events', {})]
+def bench_ros(iterations: int, lease: float, stall: float, profile: str, repeat: int) -> None:
+    base_domain = 20 + os.getpid() % 40
+    off = {'FASTRTPS_DEFAULT_PROFILES_FILE': '', 'FASTDDS_DEFAULT_PROFILES_FILE': ''}
+    on = {'FASTRTPS_DEFAULT_PROFILES_FILE': profile, 'FASTDDS_DEFAULT_PROFILES_FILE': profile}
+    # key: (label, executor, Fast DDS env, cpu policy, exchange only)
+    variants = {
+        'single': ('SingleThreadedExecutor, default Fast DDS (baseline)', 'single', off,
+                   'normal', False),
+        'events': ('EventsExecutor, default Fast DDS', 'events', off, 'normal', False)}
     if profile:
-        variants.append(('events+profile', f'EventsExecutor, Fast DDS profile {profile}',
-                         'events', {'FASTRTPS_DEFAULT_PROFILES_FILE': profile,
-                                    'FASTDDS_DEFAULT_PROFILES_FILE': profile}))
-    variants.append(('exchange-only', 'EventsExecutor, exchange only (no ADMM step: the ceiling '
-                     'of the transport)', 'events', {}))
-    res = {}
-    env0 = {k: v for k, v in os.environ.items()}
-    for i, (key, label, kind, extra) in enumerate(variants):
-        extra = dict(extra)
-        if key != 'events+profile':          # the baseline runs without the shipped profile
-            for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
-                if var in env0:
-                    extra[var] = ''
-        res[key] = r = run_ros(iterations, kind, extra, lease, stall, base_domain + i,
-                               null=key == 'exchange-only')
-        print(f'[ROS] {label}: {iterations} synchronous iterations between 12 processes in '
-              f'{r["wall"]:.2f} s -> {r["rate"]:.0f} it/s; CPU of the 12 processes '
-              f'{r["cores"]:.2f} cores, {r["cpu"] * 1e6:.0f} us per agent-iteration')
-    b = res['single']
-    for key, label, _, _ in variants[1:]:
-        r = res[key]
+        variants['profile'] = (f'EventsExecutor, Fast DDS profile {Path(profile).name}',
+                               'events', on, 'normal', False)
+        variants['profile+batch'] = (f'EventsExecutor, Fast DDS profile {Path(profile).name}, '
+                                     'cpu_policy batch', 'events', on, 'batch', False)
+    last = list(variants)[-1]
+    variants['exchange-only'] = (f'exchange only (no ADMM step), as {last}', 'events',
+                                 variants[last][2], variants[last][3], True)
+    runs: dict = {k: [] for k in variants}
+    order = ['single'] + [k for k in variants if k != 'single'] * max(1, repeat)
+    for n, key in enumerate(order):
+        label, kind, extra, policy, null = variants[key]
+        r = run_ros(iterations, kind, extra, lease, stall, base_domain + n % 40, null=null,
+                    cpu_policy=policy)
+        runs[key].append(r)
+        print(f'[ROS] run {n + 1}/{len(order)} {key}: {r["rate"]:.0f} it/s, '
+              f'{r["cpu"] * 1e6:.0f} us CPU per agent-iteration', flush=True)
+    med = {k: dict(rate=float(np.median([r['rate'] for r in v])),
+                   cpu=float(np.median([r['cpu'] for r in v])),
+                   cores=float(np.median([r['cores'] for r in v]))) for k, v in runs.items()}
+    for key, (label, *_r) in variants.items():
+        m, rates = med[key], ' '.join(f'{r["rate"]:.0f}' for r in runs[key])
+        print(f'[ROS] {label}: {iterations} synchronous iterations between 12 processes -> '
+              f'median {m["rate"]:.0f} it/s (runs: {rates}); CPU {m["cores"]:.2f} cores, '
+              f'{m["cpu"] * 1e6:.0f} us per agent-iteration')
+    b = med['single']
+    for key in list(variants)[1:]:
+        r = med[key]
         print(f'[ROS] {key} / SingleThreadedExecutor baseline: {r["rate"] / b["rate"]:.2f}x '
               f'it/s, {b["cpu"] / r["cpu"]:.2f}x less CPU per agent-iteration '
               f'(target >= 400 it/s)')
+    if 'profile+batch' in med:
+        e = med['events']
+        for key in ('profile', 'profile+batch'):
+            r = med[key]
+            print(f'[ROS] {key} / EventsExecutor with default Fast DDS: '
+                  f'{r["rate"] / e["rate"]:.2f}x it/s')
     print(f'[ROS] load average during the run: {os.getloadavg()[0]:.1f} (2 cores)')
 
 
@@ -402,6 +436,9 @@ def main() -> None:
     ap.add_argument('--profile', default=str(PROFILE) if PROFILE.exists() else '',
                     help='Fast DDS XML profile of the third ROS variant ("" to skip it)')
     ap.add_argument('--only-ros', action='store_true')
+    ap.add_argument('--repeat', type=int, default=3,
+                    help='interleaved runs of every EventsExecutor variant (medians printed)')
+    ap.add_argument('--cpu-policy', default='normal', help=argparse.SUPPRESS)
     ap.add_argument('--null', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--floor-role', default='', help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -409,12 +446,12 @@ def main() -> None:
         floor_child(a.floor_role, a.iterations, 3, a.out)
         return
     if a.child >= 0:
-        child(a.child, a.iterations, a.executor, a.out, a.lease, a.stall, a.null)
+        child(a.child, a.iterations, a.executor, a.out, a.lease, a.stall, a.null, a.cpu_policy)
         return
     if not a.only_ros:
         bench_estimation()
     if not a.skip_ros:
-        bench_ros(a.iterations, a.lease, a.stall, a.profile)
+        bench_ros(a.iterations, a.lease, a.stall, a.profile, a.repeat)
         bench_floor()
 
 

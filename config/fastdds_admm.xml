@@ -13,6 +13,14 @@
   the writer's receive thread per message and reader. Here a writer announces its state with a
   periodic HEARTBEAT only (every 50 ms), so a lost sample (rare over shared memory: a full port
   queue) is repaired within about 50 ms instead of costing an ACKNACK per message.
+
+  nackSupressionDuration (default 0): a reliable writer restarts its NACK-suppression timer on
+  every sample it sends, and with a zero duration the timer fires at once, so every publish wakes
+  the writer's event thread (dds.ev) and contends for the writer's mutex. With 20 ms the timer is
+  still pending at the next publish of a 100+ Hz round loop: in a 1-writer/3-reader test here the
+  writer's CPU per publish fell from 117-123 us to 85-87 us and the event thread's from 18-20 us
+  to 1-2 us. The cost: a retransmission request that arrives within 20 ms of a sample is served
+  after the 20 ms.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="trussbot_default_writer" is_default_profile="true">
@@ -20,6 +28,10 @@
       <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
     </qos>
     <times>
+      <nackSupressionDuration>
+        <sec>0</sec>
+        <nanosec>20000000</nanosec>
+      </nackSupressionDuration>
       <heartbeatPeriod>
         <sec>0</sec>
         <nanosec>50000000</nanosec>
@@ -31,6 +43,10 @@
       <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
     </qos>
     <times>
+      <nackSupressionDuration>
+        <sec>0</sec>
+        <nanosec>20000000</nanosec>
+      </nackSupressionDuration>
       <heartbeatPeriod>
         <sec>0</sec>
         <nanosec>50000000</nanosec>

@@ -154,3 +154,43 @@ def test_rejected_inputs():
         ag.step(np.array([[np.nan, 0.0], [0.0, 0.0]]))
     with pytest.raises(AdmmError, match='not symmetric'):
         Harness([LocalProblem(1, [[1.0]], [0.0])] * 3, [(1,), (0, 2), (0,)], AdmmParams())
+
+
+@pytest.mark.parametrize('eq_at', [(0, 3), ()])
+def test_fast_step_fused_map_equals_checked_step(eq_at):
+    """Agent.fast_step's fused affine map (one mat-vec) is the iteration 4.15-4.17 of
+    Agent.step, for agents with and without equality rows (max difference stated)."""
+    rng = np.random.default_rng(11)
+    probs = random_problems(rng, eq_at=eq_at)
+    params = AdmmParams(alpha_p=0.8, alpha_r=2.0)
+    worst = 0.0
+    for i, pr in enumerate(probs):
+        d = len(RING6_CHORD[i])
+        a, b = Agent(pr, d, params), Agent(pr, d, params)
+        assert b._F is not None                      # the fused path is the one under test
+        x0 = rng.standard_normal(pr.nv)
+        a.x, b.x = x0.copy(), x0.copy()
+        for _ in range(30):
+            X = rng.standard_normal((d, pr.nv))
+            a.step(X)
+            b.fast_step(X)
+            for u, v in ((a.x, b.x), (a.p, b.p), (a.r, b.r)):
+                worst = max(worst, float(np.max(np.abs(u - v), initial=0.0)))
+                np.testing.assert_allclose(v, u, rtol=1e-11, atol=1e-12)
+        assert b.iteration == 30
+    print(f'max |fast_step - step| over x, p, r: {worst:.1e}')
+
+
+def test_fast_step_follows_a_new_problem_and_an_assigned_x():
+    """The fused map is rebuilt by warm_start (new problem) and reads x as assigned."""
+    rng = np.random.default_rng(12)
+    p1, p2 = random_problems(rng, N=2)
+    params = AdmmParams(alpha_p=1.0, alpha_r=2.0)
+    a, b = Agent(p1, 2, params), Agent(p1, 2, params)
+    X = rng.standard_normal((2, p1.nv))
+    a.step(X), b.fast_step(X)
+    for ag in (a, b):
+        ag.warm_start(p2, x=np.arange(p2.nv, dtype=float))
+    a.step(X), b.fast_step(X)
+    np.testing.assert_allclose(b.x, a.x, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(b.p, a.p, rtol=1e-11, atol=1e-12)

@@ -232,3 +232,18 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait(5)
         node.destroy_node()
+
+
+@pytest.mark.parametrize('param,value,match', [
+    ('executor', 'fancy', "parameter executor: expected 'events' or 'single', got 'fancy'"),
+    ('cpu_policy', 'fifo', r"parameter cpu_policy: expected one of \['batch', 'normal'\], got "
+                           r"'fifo'"),
+    ('vertex', 6, 'parameter vertex: 6 outside 0..5'),
+])
+def test_bad_parameters_are_rejected_with_the_parameter_named(ros_context, param, value, match):
+    from rclpy.parameter import Parameter
+
+    from admm_node.vertex_agent_node import VertexAgentNode
+    with pytest.raises(ValueError, match=match):
+        VertexAgentNode(node_name='vertex_bad', context=ros_context, parameter_overrides=[
+            Parameter('robot', value=ROBOT), Parameter(param, value=value)])

@@ -23,6 +23,7 @@ def _run(*params):
     ((f'robot_file:={ROBOTS}/octahedron_lar.yaml',), 'has no tubes'),
     (('robot_file:=/nonexistent/robot.yaml',), r'cannot read robot file'),
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'executor:=fancy'), "parameter executor: expected 'events' or 'single'"),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cpu_policy:=fifo'), "parameter cpu_policy: expected one of ['batch', 'normal'], got 'fifo'"),
 ])
 def test_bad_parameters_exit_with_a_clear_error(params, match):
     r = _run(*params)

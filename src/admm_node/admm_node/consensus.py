@@ -44,7 +44,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-__all__ = [
+__all__ = ['affine_x_blocks', 
     'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'QpStep', 'local_step_matrix',
     'local_rhs_constant', 'constraint_violation', 'AdmmError',
 ]
@@ -196,6 +196,25 @@ class AdmmParams:
                 and constraint <= self.eps_constraint)
 
 
+_ONE = np.ones(1)
+
+
+def affine_x_blocks(M_inv: np.ndarray, A: np.ndarray, b: np.ndarray, c: np.ndarray,
+                    alpha_p: float, alpha_r: float) -> tuple:
+    """Blocks of the closed-form local step (4.17) with 4.15 and 4.16 substituted::
+
+        x' = xx x + xp p + xr r + xn sum_j x_j + x1
+
+    ``xx = -alpha_r M^-1 A^T A``, ``xp = -M^-1``, ``xr = -M^-1 A^T``, ``xn = 2 alpha_p M^-1``,
+    ``x1 = M^-1 (c + alpha_r A^T b)`` (``c``: :func:`local_rhs_constant`); shapes (nv, nv),
+    (nv, nv), (nv, m), (nv, nv), (nv,). Shared by :meth:`Agent.fast_step` and the in-process
+    harness's global map.
+    """
+    MiAT = M_inv @ A.T
+    return (-alpha_r * MiAT @ A, -M_inv, -MiAT, 2.0 * alpha_p * M_inv,
+            M_inv @ (c + alpha_r * A.T @ b))
+
+
 def local_step_matrix(problem: LocalProblem, degree: int, params: AdmmParams) -> np.ndarray:
     """``M_i = 2 D^T D + 2 alpha_r A^T A + 2 alpha_p d_i I`` (corrected eq. 4.20), shape (nv, nv)."""
     nv = problem.nv
@@ -315,7 +334,41 @@ class Agent:
         self._qp = (QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
                            max_iter=self.params.qp_max_iter)
                     if problem.has_inequalities else None)
+        self._F = (self._fused_map() if self._qp is None and self.local_solver is None
+                   else None)
         self.iteration = 0
+
+    def _fused_map(self) -> np.ndarray:
+        """The closed-form iteration (4.15)-(4.17) as one affine map, shape (2 nv + m, 2 nv + m +
+        d nv + 1): ``[x'; p'; r'] = F [x; p; r; x_1; ...; x_d; 1]`` (neighbour rows stacked).
+
+        Substituting 4.15 and 4.16 into the right-hand side of 4.17 (the ``alpha_p d x`` terms
+        cancel)::
+
+            x' = M^-1 (c + alpha_r A^T b) - M^-1 p - M^-1 A^T r - alpha_r M^-1 A^T A x
+                 + 2 alpha_p M^-1 sum_j x_j
+            p' = p + alpha_p d x - alpha_p sum_j x_j
+            r' = r + alpha_r A x - alpha_r b
+
+        with ``c`` the constant of the closed form (:func:`local_rhs_constant`).
+        """
+        pr, a_p, a_r, d = self.problem, self.params.alpha_p, self.params.alpha_r, self.degree
+        nv, m, A = pr.nv, pr.A.shape[0], pr.A
+        xx, xp, xr, xn, x1 = affine_x_blocks(self._M_inv, A, pr.b, self._c, a_p, a_r)
+        I = np.eye(nv)
+        F = np.zeros((2 * nv + m, 2 * nv + m + d * nv + 1))
+        X0, P0, R0, N0 = 0, nv, 2 * nv, 2 * nv + m            # column blocks
+        F[:nv, X0:P0], F[:nv, P0:R0], F[:nv, R0:N0], F[:nv, -1] = xx, xp, xr, x1
+        F[nv:2 * nv, X0:P0] = a_p * d * I                      # (4.15)
+        F[nv:2 * nv, P0:R0] = I
+        F[2 * nv:, X0:P0] = a_r * A                            # (4.16)
+        F[2 * nv:, R0:N0] = np.eye(m)
+        F[2 * nv:, -1] = -a_r * pr.b
+        for j in range(d):
+            cols = slice(N0 + j * nv, N0 + (j + 1) * nv)
+            F[:nv, cols] = xn
+            F[nv:2 * nv, cols] = -a_p * I
+        return F
 
     def warm_start(self, problem: LocalProblem, x: Optional[np.ndarray] = None) -> None:
         """Install the next cycle's problem keeping the multipliers (and ``x``, unless given)."""
@@ -401,10 +454,21 @@ class Agent:
     def fast_step(self, x_neighbours: np.ndarray) -> np.ndarray:
         """:meth:`step` without input checks and residuals; returns the new ``x`` (a view).
 
-        The same iteration (4.15)-(4.17) bit for bit; for control loops that validate their
-        inputs at the message boundary and measure agreement themselves (about 20 us instead of
-        0.7 ms per step for the octahedron when no QP is needed).
+        The same iteration (4.15)-(4.17), for control loops that validate their inputs at the
+        message boundary and measure agreement themselves. With the closed-form local step it is
+        one matrix-vector product with the fused affine map (:meth:`_fused_map`; equal to
+        :meth:`step` up to rounding, about 1e-15 relative): two numpy calls instead of a dozen,
+        which matters more than the flops inside a busy 12-process round. With the OSQP step or
+        a ``local_solver`` the multipliers are updated as in :meth:`step`.
+        ``x_neighbours`` has shape (d_i, nv), C-contiguous float64.
         """
+        F = self._F
+        if F is not None:
+            nv = self.problem.nv
+            s = F @ np.concatenate((self.x, self.p, self.r, x_neighbours.reshape(-1), _ONE))
+            self.x, self.p, self.r = s[:nv], s[nv:2 * nv], s[2 * nv:]
+            self.iteration += 1
+            return self.x
         a_p, a_r, d = self.params.alpha_p, self.params.alpha_r, self.degree
         x_old = self.x
         nbr_sum = x_neighbours.sum(axis=0)

@@ -203,26 +203,29 @@ class AdmmExchange:
             self._not_alive.discard(j)
 
     def _make_callback(self, j: int, decoder: wire.Decoder):
-        decode = decoder.decode
+        decode = decoder.decode_round
         stats = self.stats
-        machine = self.machine
+        receive = self.machine.receive
         isfinite = math.isfinite
+        not_alive = self._not_alive
+        malformed = wire.WireError
 
         def on_raw(raw: bytes) -> None:
             try:
-                sid, cycle, phase, it, x, _p, _d, _c = decode(raw)
-            except wire.WireError:
+                sid, cycle, phase, it, x = decode(raw)
+            except malformed:
                 stats.malformed += 1
                 return
             # x.x is finite iff every element is (inf/NaN propagate; |x| > 1e154 is garbage too)
-            if sid != j or (len(x) and not isfinite(x.dot(x))):
+            if sid != j or not isfinite(x.dot(x)):
                 stats.malformed += 1
                 return
             stats.received += 1
-            self._not_alive.discard(j)
+            if not_alive:
+                not_alive.discard(j)
             if self.on_heard is not None:
                 self.on_heard(j)
-            outs, dones = machine.receive(j, cycle, phase, it, x, None)
+            outs, dones = receive(j, cycle, phase, it, x, None)
             if outs:
                 self.send(outs)
             for d in dones:

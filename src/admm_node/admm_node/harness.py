@@ -23,7 +23,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .consensus import (AdmmError, AdmmParams, Agent, LocalProblem, QpStep, local_rhs_constant,
+from .consensus import (AdmmError, affine_x_blocks, AdmmParams, Agent, LocalProblem, QpStep, local_rhs_constant,
                         local_step_matrix)
 from .estimation import DistanceBatch, DistanceProblem
 from .graphs import AgentGraph
@@ -184,14 +184,14 @@ class Harness:
             T[ri, xi] = a_r * self.A[i]
             T[ri, ri] = np.eye(a)
             c[ri] = -a_r * self.b[i]
-            Mi = self.M_inv[i]
-            AtA = self.AT[i] @ self.A[i]
-            T[xi, xi] = -a_r * Mi @ AtA
+            xx, xp, xr, xn, x1 = affine_x_blocks(self.M_inv[i], self.A[i], self.b[i], self.C[i],
+                                                 a_p, a_r)
+            T[xi, xi] = xx
             for j in self.neighbours[i]:
-                T[xi, j * nv:(j + 1) * nv] = 2.0 * a_p * Mi
-            T[xi, nx + i * nv:nx + (i + 1) * nv] = -Mi
-            T[xi, ri] = -Mi @ self.AT[i]
-            c[xi] = Mi @ (self.C[i] + a_r * self.AT[i] @ self.b[i])
+                T[xi, j * nv:(j + 1) * nv] = xn
+            T[xi, nx + i * nv:nx + (i + 1) * nv] = xp
+            T[xi, ri] = xr
+            c[xi] = x1
         self._T, self._c = T, c
         return T, c
 

@@ -207,13 +207,13 @@ class RoundBuffer:
         return [j for j, f in zip(self.neighbours, slot[1]) if not f]
 
     def ready(self, key: tuple) -> bool:
-        slot = self._store.get(tuple(key))
+        slot = self._store.get(key)
         return slot is not None and slot[2] == self._d
 
     def take(self, key: tuple) -> np.ndarray:
         """The neighbours' vectors for ``key`` as rows (neighbour order), shape (d, n); removes
         them (a later copy of this round counts as late once the caller moved past it)."""
-        return self._store.pop(tuple(key))[0]
+        return self._store.pop(key)[0]
 
     def prune(self, before: tuple) -> None:
         """Forget every round before ``before`` (counted as late) and aborts of earlier cycles."""
@@ -344,12 +344,15 @@ class RoundMachine:
                 self.buffer.malformed += 1
                 return [], []
         if self.active:
-            if not self.buffer.add(sender, cycle, phase, iteration, x,
-                                   (self.cycle, self.phase, self.iteration)):
+            buf = self.buffer
+            key = (self.cycle, self.phase, self.iteration)
+            if not buf.add(sender, cycle, phase, iteration, x, key):
                 return [], []
-            if cycle == self.cycle and iteration != ABORT_ITERATION and \
-                    (phase != self.phase or iteration != self.iteration):
-                return [], []          # a future round of this cycle: nothing changes yet
+            if cycle == self.cycle and iteration != ABORT_ITERATION:
+                if phase != self.phase or iteration != self.iteration:
+                    return [], []      # a future round of this cycle: nothing changes yet
+                if buf.max_cycle <= cycle and not buf.ready(key):
+                    return [], []      # this round still waits for other neighbours
             return self._advance(now)
         self.buffer.add(sender, cycle, phase, iteration, x, (self.cycle + 1, -1, 0))
         return [], []

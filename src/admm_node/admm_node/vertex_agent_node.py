@@ -47,6 +47,8 @@ from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasur
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
+from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
+from truss_sim.executors import EXECUTOR_KINDS, make_executor, spin_until_shutdown
 
 from . import control as ctl
 from . import estimation as est
@@ -160,6 +162,10 @@ class VertexAgentNode(Node):
             raise ValueError("parameter feet: must be 'pinned' or 'minimal'")
         if p['cost'] not in ('rate', 'nominal'):
             raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
+        if p['executor'] not in EXECUTOR_KINDS:
+            raise ValueError(f"parameter executor: expected 'events' or 'single', got "
+                             f"{p['executor']!r}")
+        check_cpu_policy(p['cpu_policy'])
         self.p = p
         self.name_ = topics.vertex_name(self.vertex)
         self.graph = vertex_graph(self.robot)
@@ -257,6 +263,11 @@ class VertexAgentNode(Node):
                                 fr=(1e-6, 100.0))),
             ('command_period', 0.1, d('re-send the last agreed actuator rates this often while '
                                       'the next cycle runs [s]', True, fr=(1e-3, 60.0))),
+            ('executor', 'events', d("'events' (rclpy.experimental.EventsExecutor, about 3x the "
+                                     "ADMM rounds per second here) or 'single' "
+                                     "(SingleThreadedExecutor)", True)),
+            ('cpu_policy', 'normal', d("Linux scheduling policy of the process: 'normal' or "
+                                       "'batch' (truss_sim.cpu_policy)", True)),
             ('command_max_age', 3.0, d('hold when the last agreed rates are older than this [s] '
                                        '(cycle too slow)', fr=(1e-3, 600.0))),
         ]
@@ -405,16 +416,10 @@ def main(args=None) -> None:
     try:
         node = VertexAgentNode(
             node_name=topics.vertex_name(int(found.group(1))) if found else 'vertex_agent')
-        try:                       # the events executor runs the ADMM rounds ~4x faster
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        except ImportError:        # pragma: no cover - older rclpy
-            from rclpy.executors import SingleThreadedExecutor
-            executor = SingleThreadedExecutor()
+        executor = make_executor(node.get_parameter('executor').value)
+        apply_cpu_policy(node.get_parameter('cpu_policy').value)
         executor.add_node(node)
-        # spin_once in a loop: EventsExecutor.spin() does not return on SIGINT here
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.2)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

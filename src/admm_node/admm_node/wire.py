@@ -204,3 +204,30 @@ class Decoder:
         except (struct.error, ValueError) as exc:
             raise WireError(f'malformed AdmmExchange from {self.sender}: {exc}') from None
         return sid, cycle, phase, it, x, primal, dual, bool(conv)
+
+    def decode_round(self, buf: bytes):
+        """What a synchronous round needs: ``(sender_id, cycle, phase, iteration, x)``.
+
+        The same checks as :meth:`decode` (sender name, encapsulation, every field inside the
+        buffer), without unpacking the residual tail; ``x`` is a read-only view of ``buf``
+        (``np.zeros(0)`` when empty).
+        """
+        p = self._prefix
+        if buf[12:12 + len(p)] != p or buf[:2] != b'\x00\x01':
+            raise WireError(f'not an AdmmExchange of {self.sender}')
+        try:
+            sid, cycle, phase, it, n = self._mid.unpack_from(buf, self._id_off)
+        except struct.error as exc:
+            raise WireError(f'malformed AdmmExchange from {self.sender}: {exc}') from None
+        if n:
+            to = self._x_off + 8 * n
+            end = to + _pad(to - 4, 8) + self._tail.size
+            if len(buf) < end:
+                raise WireError(f'malformed AdmmExchange from {self.sender}: {len(buf)} bytes, '
+                                f'{end} needed for {n} elements')
+            return sid, cycle, phase, it, np.frombuffer(buf, dtype='<f8', count=n,
+                                                        offset=self._x_off)
+        to = self._x_off0
+        if len(buf) < to + _pad(to - 4, 8) + self._tail.size:
+            raise WireError(f'malformed AdmmExchange from {self.sender}: {len(buf)} bytes')
+        return sid, cycle, phase, it, np.zeros(0)

@@ -49,7 +49,8 @@ from admm_node.exchange import AdmmExchange, exit_watchdog
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
-from truss_sim.executors import make_executor
+from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
+from truss_sim.executors import make_executor, spin_until_shutdown
 
 from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
@@ -106,6 +107,10 @@ PARAMS = {
     'executor': ('events', ParameterDescriptor(
         description="'events' (rclpy.experimental.EventsExecutor, about 2x the cycle rate here) or "
                     "'single' (SingleThreadedExecutor)", read_only=True)),
+    'cpu_policy': ('normal', ParameterDescriptor(
+        description="Linux scheduling policy of the process: 'normal' or 'batch' (SCHED_BATCH: "
+                    "more ADMM rounds per second when a whole collective shares a small machine; "
+                    "truss_sim.cpu_policy)", read_only=True)),
     'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
 }
 
@@ -118,6 +123,7 @@ class RollerNode(Node):
         for name, (default, desc) in PARAMS.items():
             self.declare_parameter(name, default, desc)
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        check_cpu_policy(gp('cpu_policy'))
         robot_file = gp('robot_file')
         if not robot_file:
             raise ValueError('parameter robot_file: empty (give -p robot_file:=<yaml>)')
@@ -450,9 +456,9 @@ def main(args: list[str] | None = None) -> None:
         mid = _module_id_from_args(list(argv))
         node = RollerNode(topics.module_name(mid) if mid is not None else None)
         executor = make_executor(node.get_parameter('executor').value)
+        apply_cpu_policy(node.get_parameter('cpu_policy').value)
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

@@ -1,12 +1,13 @@
-"""The executor behind every node's ``executor`` parameter (one place for the choice)."""
+"""The executor behind every node's ``executor`` parameter, and how a node's ``main()`` spins it
+(one place for both)."""
 from __future__ import annotations
 
-__all__ = ['EXECUTOR_KINDS', 'make_executor']
+__all__ = ['EXECUTOR_KINDS', 'make_executor', 'spin_until_shutdown']
 
 EXECUTOR_KINDS = ('events', 'single')
 
 
-def make_executor(kind: str, what: str = 'parameter executor'):
+def make_executor(kind: str, what: str = 'parameter executor', context=None):
     """``'events'``: ``rclpy.experimental.EventsExecutor``; ``'single'``: ``SingleThreadedExecutor``.
 
     Raises
@@ -16,8 +17,39 @@ def make_executor(kind: str, what: str = 'parameter executor'):
     """
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     if kind == 'single':
         from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     raise ValueError(f"{what}: expected 'events' or 'single', got {kind!r}")
+
+
+def spin_until_shutdown(executor, context=None, period: float = 0.1) -> None:
+    """Run ``executor`` until ``context`` (default: rclpy's) is shut down (Ctrl-C, ``rclpy.shutdown``).
+
+    The EventsExecutor spins ``spin_until_future_complete`` on a future that never completes,
+    ``period`` s at a time, checking ``context.ok()`` in between; the SingleThreadedExecutor
+    spins ``spin_once(period)`` in a loop (its ``spin_until_future_complete`` adds two done
+    callbacks to the future per call: a leak here). Returns (no ExternalShutdownException) once
+    the context is shut down. Why not the simpler forms:
+
+    - ``executor.spin()``: the EventsExecutor's does not return on SIGINT here;
+    - the EventsExecutor's ``spin_once()`` in a loop: a return to Python per callback, which cost
+      57 us of main-thread CPU per received message against 42 us for this form (1 writer,
+      3 readers, empty raw callback, back-to-back runs on this machine) -- and a synchronous
+      ADMM round takes three messages per agent.
+    """
+    import rclpy
+    from rclpy.executors import Executor, ExternalShutdownException
+    from rclpy.task import Future
+    ctx = context if context is not None else rclpy.get_default_context()
+    try:
+        if isinstance(executor, Executor):          # the Python executors
+            while ctx.ok():
+                executor.spin_once(timeout_sec=period)
+            return
+        never = Future()
+        while ctx.ok():
+            executor.spin_until_future_complete(never, timeout_sec=period)
+    except ExternalShutdownException:             # the context was shut down while waiting
+        return

@@ -60,7 +60,7 @@ from visualization_msgs.msg import MarkerArray
 
 from truss_sim import conversions as conv
 from truss_sim import qos, topics
-from truss_sim.executors import make_executor
+from truss_sim.executors import make_executor, spin_until_shutdown
 from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
 
 # (description, float range or None) of the SimConfig fields exposed as parameters
@@ -376,8 +376,7 @@ def main(args=None) -> None:
         node = TrussSimNode()
         executor = make_executor(node.get_parameter('executor').value)
         executor.add_node(node)
-        while rclpy.ok():                                   # spin_once: returns on SIGINT
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:                               # bad parameter / robot file

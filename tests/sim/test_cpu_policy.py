@@ -1,0 +1,45 @@
+"""truss_sim.cpu_policy: the nodes' cpu_policy parameter (every thread of the process)."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from truss_sim.cpu_policy import CPU_POLICIES, apply_cpu_policy, thread_policies
+
+
+def test_rejects_an_unknown_policy_naming_the_parameter():
+    with pytest.raises(ValueError, match=r"parameter cpu_policy: expected one of \['batch', "
+                                         r"'normal'\], got 'fifo'"):
+        apply_cpu_policy('fifo')
+    with pytest.raises(ValueError, match="bench --cpu-policy: expected"):
+        apply_cpu_policy('', 'bench --cpu-policy')
+
+
+def test_batch_reaches_every_thread_and_threads_started_later_and_normal_restores():
+    """Run in a child process (the policy is process-wide; the test process keeps its own):
+    threads that exist before the call and a thread started after it all run SCHED_BATCH, and
+    'normal' sets SCHED_OTHER on all of them again."""
+    code = textwrap.dedent('''
+        import os, threading
+        from truss_sim.cpu_policy import apply_cpu_policy, thread_policies
+        stop = threading.Event()
+        before = [threading.Thread(target=stop.wait) for _ in range(3)]
+        for t in before:
+            t.start()
+        n = apply_cpu_policy('batch')
+        late = threading.Thread(target=stop.wait)
+        late.start()
+        batch = thread_policies()
+        apply_cpu_policy('normal')
+        normal = thread_policies()
+        stop.set()
+        print(n, len(batch), sorted(set(batch.values())), sorted(set(normal.values())))
+    ''')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.split(maxsplit=2)
+    n, total, rest = int(out[0]), int(out[1]), out[2]
+    assert n >= 4 and total == n + 1            # main + 3 before; plus the late thread
+    assert rest.strip() == f'[{os.SCHED_BATCH}] [{os.SCHED_OTHER}]'
+
