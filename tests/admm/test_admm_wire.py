@@ -70,3 +70,29 @@ def test_fast_decoder_rejects_other_senders_and_truncated_bytes():
         Decoder('vertex_2').decode(good)
     with pytest.raises(WireError, match='malformed AdmmExchange from vertex_1'):
         Decoder('vertex_1').decode(good[:60])
+
+
+@pytest.mark.parametrize('sender,n', [('vertex_2', 18), ('module_11', 0), ('m', 5),
+                                      ('abcdefghijklm', 3)])
+def test_decode_round_equals_decode_and_rejects_every_truncation(sender, n):
+    """The round fast path returns decode's first five fields for rclpy-serialized messages and
+    rejects every truncated prefix, as decode does."""
+    from rclpy.serialization import serialize_message
+    from truss_msgs.msg import AdmmExchange
+
+    from admm_node.wire import Decoder, WireError
+    m = AdmmExchange()
+    m.sender, m.sender_id, m.cycle, m.phase, m.iteration = sender, 4, 2 ** 33 + 1, 1, 77
+    m.x = np.random.default_rng(n).standard_normal(n).tolist()
+    m.primal_residual, m.dual_residual, m.converged = 0.25, 2.0, False
+    raw = serialize_message(m)
+    dec = Decoder(sender)
+    sid, c, p, i, x = dec.decode_round(raw)
+    full = dec.decode(raw)
+    assert (sid, c, p, i) == full[:4] == (4, 2 ** 33 + 1, 1, 77)
+    np.testing.assert_array_equal(x, full[4])
+    for k in range(len(raw)):
+        with pytest.raises(WireError, match=f'AdmmExchange (of|from) {sender}'):
+            dec.decode_round(raw[:k])
+        with pytest.raises(WireError):
+            dec.decode(raw[:k])
