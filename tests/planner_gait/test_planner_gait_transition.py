@@ -192,3 +192,106 @@ def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_e
     np.testing.assert_allclose(np.diff(m.times), 0.05, atol=1e-12)
     node.destroy_node()
     peer.destroy_node()
+
+
+def _node_after_first_plan(ros_context, ros_executor, name):
+    """A K5 gait-mode planner node that has published its first schedule from the start pose,
+    and a peer with the publishers the tests need; returns a namespace of both."""
+    from types import SimpleNamespace
+
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
+    from truss_planner.planner_node import PlannerNode
+    from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
+    t = SimpleNamespace(prim=load_gait(GAITS / 'k5_roll.yaml'), robot=load_robot(ROBOTS / 'k5.yaml'),
+                        gaits=[], tasks=[])
+    params = dict(robot='k5', mode='gait', gait='k5_roll', period=0.05, bounds=[-4.0, -4.0, 4.0, 4.0])
+    t.node = PlannerNode(context=ros_context,
+                         parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    t.peer = Node(name, context=ros_context)
+    ros_executor.add_node(t.node)
+    ros_executor.add_node(t.peer)
+    t.peer.create_subscription(GaitSchedule, '/planner/gait', t.gaits.append, QOS_EVENTS)
+    t.peer.create_subscription(TaskCommand, '/planner/task', t.tasks.append, QOS_COMMAND)
+    t.pub_state = t.peer.create_publisher(TrussState, '/truss/state', QOS_STATE)
+    pub_goal = t.peer.create_publisher(PointStamped, '/planner/goal', QOS_COMMAND)
+    t.pub_tip = t.peer.create_publisher(TipEvent, '/truss/tip_events', QOS_EVENTS)
+    assert spin_until(ros_executor, lambda: pub_goal.get_subscription_count() > 0
+                      and t.pub_state.get_subscription_count() > 0
+                      and t.pub_tip.get_subscription_count() > 0, 10.0)
+    t.start_sup = [int(v) for v in t.prim.support[0]]
+    t.pub_state.publish(truss_state_msg(t.robot, t.prim.x0, t.start_sup))    # in the start pose
+    assert spin_until(ros_executor, lambda: t.node.session.x is not None, 10.0)
+    g = PointStamped()
+    g.header.frame_id = 'world'
+    g.point.x, g.point.y = 2.0, 0.5
+    pub_goal.publish(g)
+    assert spin_until(ros_executor, lambda: t.gaits, 30.0)
+    assert t.node.transition is None                                    # started in the pose
+    t.planned = t.node.session.plan.supports_planned
+    return t
+
+
+def _tip_onto(t, ros_executor, x, sup):
+    """Publish an unplanned tip onto ``sup``, then the state ``x`` on it."""
+    from truss_msgs.msg import TipEvent
+    assert tuple(sorted(sup)) != t.planned[0]                           # an unplanned tip
+    tip = TipEvent()
+    tip.old_support, tip.new_support = t.start_sup, [int(v) for v in sup]
+    t.pub_tip.publish(tip)
+    assert spin_until(ros_executor, lambda: t.node.session.needs_alignment, 10.0)
+    assert len(t.gaits) == 1                                # no schedule from the stale placement
+    t.pub_state.publish(truss_state_msg(t.robot, x, sup))
+
+
+@pytest.mark.ros
+def test_planner_node_replans_with_a_transition_after_an_unplanned_tip(ros_context, ros_executor):
+    """A tip onto a support the schedule did not plan: once a state on that support arrives, the
+    node publishes a new schedule that starts at the measured shape with a transition into the
+    start pose on the new feet (checked knot by knot against the transition's own limits)."""
+    t = _node_after_first_plan(ros_context, ros_executor, 'replan_test_peer')
+    prim, robot = t.prim, t.robot
+    try:
+        # the body ends up elsewhere: relabelled, rotated onto another grid triangle, perturbed
+        x, _ = _perturbed_start(robot, prim, seed=3, scale=0.04)
+        perm = np.array([3, 4, 0, 1, 2])
+        c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+        xr = apply_iso2(np.array([[c, -s, 1.5], [s, c, np.sqrt(3) / 2], [0, 0, 1.0]]), x[perm])
+        sup = [int(np.nonzero(perm == v)[0][0]) for v in prim.support[0]]
+        _tip_onto(t, ros_executor, xr, sup)
+        assert spin_until(ros_executor, lambda: len(t.gaits) >= 2, 60.0)
+        tr = t.node.transition
+        assert tr is not None
+        _check_transition(robot, prim, tr, xr, sup)
+        m = t.gaits[1]
+        X = np.array(m.configurations).reshape(m.n_knots, robot.n, 3)
+        Kt = tr.configurations.shape[0]
+        np.testing.assert_allclose(X[0], xr, atol=1e-9)                  # starts where the robot is
+        np.testing.assert_allclose(X[:Kt], tr.configurations, atol=1e-9)
+        assert min(m.tip_knots) >= Kt - 1
+        assert any(line.startswith('replan: tipped onto') for line in t.node.session.log)
+    finally:
+        t.node.destroy_node()
+        t.peer.destroy_node()
+
+
+@pytest.mark.ros
+def test_planner_node_holds_when_the_gait_does_not_fit_the_feet_after_a_tip(ros_context, ros_executor):
+    """After an unplanned tip onto feet that are not a grid triangle of the gait, the node holds
+    and drops its goals instead of publishing a schedule from the old placement."""
+    from truss_msgs.msg import TaskCommand
+    t = _node_after_first_plan(ros_context, ros_executor, 'replan_hold_peer')
+    try:
+        perm = np.array([3, 4, 0, 1, 2])
+        x = t.prim.x0[perm].copy()
+        x[:, 0] += 0.3                                                  # congruent feet, off the grid
+        sup = [int(np.nonzero(perm == v)[0][0]) for v in t.prim.support[0]]
+        _tip_onto(t, ros_executor, x, sup)
+        assert spin_until(ros_executor, lambda: any(m.kind == TaskCommand.KIND_HOLD
+                                                    for m in t.tasks), 10.0)
+        assert not t.node.session.goals and len(t.gaits) == 1
+    finally:
+        t.node.destroy_node()
+        t.peer.destroy_node()

@@ -127,3 +127,8 @@ def test_gait_session_correspondence_and_tip_replan():
     s.on_tip(wrong)
     assert s.replans == 1
     assert any(line.startswith('replan: tipped onto') for line in s.log)
+    assert s.needs_alignment and s.tip_support == tuple(sorted(wrong)) and s.plan is None
+    # the next tick broadcasts the replanned schedule (it used to be planned and never returned)
+    cmd2 = s.tick()
+    assert cmd2 is not None and cmd2.kind == 'gait' and cmd2.plan is s.plan
+    assert cmd2.plan is not plan

@@ -22,6 +22,10 @@ Within ``start_tolerance`` it plans from there; otherwise it computes a transiti
 NLP as the gait primitives: current configuration -> start pose on the same support, every limit
 at every knot, no tip) and prepends it to the first gait schedule. Without a state after
 ``state_wait`` seconds it assumes the start pose (the behaviour before transitions existed).
+After a tip onto an unplanned support (the session's ``needs_alignment``) it does the same once a
+state on that support arrives: the replanned schedule starts with a transition from the measured
+shape into the start pose on the new feet (without such a state within ``state_wait`` s it
+replans from the last placement).
 
 All decisions live in :class:`truss_planner.session.PlannerSession` (pure); this node wires topics,
 parameters and conversions.
@@ -82,7 +86,8 @@ class PlannerNode(Node):
         self.period = float(p['period'])
         self._aligned = p['mode'] != 'gait'
         self._wait_ticks = 0
-        self.transition = None                 # the transition prepended to the first gait plan
+        self._realign_ticks = 0
+        self.transition = None                 # the last transition prepended to a gait plan
         self._pending_transition = None
         self.start_error = ''
         self.rejections: list[tuple[str, str]] = []
@@ -179,9 +184,10 @@ class PlannerNode(Node):
             return
         self.session.on_tip(sup)
 
-    def _align_start(self) -> bool:
-        """Gait mode, before the first plan: place the start pose on the measured feet and plan a
-        transition into it when needed (sec. 2.7.1). Returns False while waiting for a state."""
+    def _align_start(self, after_tip: bool = False) -> bool:
+        """Gait mode, before the first plan (or after an unplanned tip, ``after_tip``): place the
+        start pose on the measured feet and plan a transition into it when needed (sec. 2.7.1).
+        Returns False while waiting for a state or when the goals were dropped."""
         from .gait import GaitError, start_transition
         s = self.session
         if s.x is None:
@@ -193,6 +199,7 @@ class PlannerNode(Node):
                                       f'robot is in the start pose of gait {s.prim.name!r}')
             return True
         self._aligned = True
+        s.needs_alignment = False
         try:
             state, tr, tri = start_transition(s.prim, self.robot, s.x, s.support, s.grid,
                                               tol=self.start_tolerance)
@@ -202,6 +209,13 @@ class PlannerNode(Node):
                 self._aligned = False                  # a new goal tries again from the then state
                 s.goals.clear()
                 self.get_logger().error(f'gait start: {exc}; goals dropped')
+                return False
+            if after_tip:
+                # a schedule from the old placement would not match the body's new feet: hold
+                self.start_error = f'cannot re-place gait {s.prim.name!r} after the tip: {exc}'
+                self._aligned = False
+                s.goals.clear()
+                self.get_logger().error(f'gait replan: {self.start_error}; goals dropped')
                 return False
             # the gait does not fit these feet (other scale/triangle): plan in the gait's own frame
             self.get_logger().warning(f'gait start: {exc}; assuming the start pose of gait {s.prim.name!r}')
@@ -215,6 +229,7 @@ class PlannerNode(Node):
         s.grid_state = state
         s.current_tri = tri
         if tr is None:
+            self.transition = None
             self.get_logger().info(f'gait start: in the start pose of {s.prim.name!r} on triangle {tuple(tri)}')
         else:
             self.transition = self._pending_transition = tr
@@ -225,6 +240,25 @@ class PlannerNode(Node):
         return True
 
     def _tick(self) -> None:
+        s = self.session
+        if s.mode == 'gait' and s.needs_alignment and s.plan is None and s.goals:
+            # after an unplanned tip: re-place the gait on the state of the new support
+            if s.x is not None and s.support is not None and \
+                    tuple(sorted(s.support)) == s.tip_support:
+                self._realign_ticks = 0
+                if not self._align_start(after_tip=True):
+                    if self.start_error:
+                        self.seq += 1
+                        self.pub_task.publish(conv.hold_msg(self.get_clock().now().to_msg(), self.seq))
+                        self.start_error = ''
+                    return
+            else:
+                self._realign_ticks += 1
+                if self._realign_ticks * self.period < self.state_wait:
+                    return                      # wait for the state after the tip
+                s.needs_alignment = False
+                self.get_logger().warning(f'no {topics.TRUSS_STATE} on support {s.tip_support} within '
+                                          f'{self.state_wait} s: replanning from the last placement')
         if not self._aligned and self.session.plan is None and self.session.goals:
             if not self._align_start():
                 if self.start_error:

@@ -11,8 +11,13 @@ Two modes (sec. 2.6 and 2.7):
 - ``gait``: a goal is planned with A* over the triangular grid of support triangles using a stored
   gait primitive (:mod:`truss_planner.grid`, :mod:`truss_planner.gait`); the result is a gait
   schedule (knot configurations, times, supports, tip knots). Tip events advance along the
-  planned supports; a tip onto a support that is not the planned one is a deviation: A* replans
-  from the triangle under the new support.
+  planned supports; a tip onto a support that is not the planned one is a deviation: the plan is
+  dropped, ``needs_alignment`` is set (the primitive's placement ``grid_state`` no longer matches
+  the robot; ``tip_support`` is the support it rolled onto) and the next tick plans with A* from
+  the triangle under the new support and returns the new schedule. The planner node first
+  re-places the start pose on the measured feet and prepends a transition from the measured shape
+  (:meth:`truss_planner.planner_node.PlannerNode`), as before the first plan; a session used
+  alone plans with its last placement.
 
 Goals outside the grid bounds, inside an obstacle, or (gait mode) without a collision-free path
 are refused with a reason.
@@ -133,6 +138,8 @@ class PlannerSession:
             self.plan: GaitPlan | None = None
             self.tips_done = 0
             self.current_tri = self.grid.triangle_at(tri.mean(axis=0))
+            self.needs_alignment = False          # an unplanned tip: grid_state is stale
+            self.tip_support: tuple | None = None  # the support of that tip (sorted)
 
     # -- inputs -------------------------------------------------------------------------------
     def com(self) -> np.ndarray | None:
@@ -167,9 +174,9 @@ class PlannerSession:
         self._replan(f'tipped onto {sup}, planned {planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
         if self.x is not None:
             self.current_tri = self.grid.triangle_at(self.x[list(new_support), :2].mean(axis=0))
-        self.plan = None
-        if self.goals:
-            self._plan_gait(self.goals[0])
+        self.plan = None                        # the next tick plans and returns the new schedule
+        self.needs_alignment = True
+        self.tip_support = sup
 
     def _replan(self, why: str) -> None:
         self.replans += 1

@@ -154,6 +154,9 @@ def primitive_interval_cost(prim) -> float:
     return trajectory_cost(X, prim.edges, 1.0, rigid, pre) / N
 
 
+_GAIT_REPORTS = ('index.yaml', 'smoothing.yaml')
+
+
 def load_two_tiered_methods(robot_name: str, gait_dir: Path | None = None) -> list[TwoTieredMethod]:
     """The stored single-roll, non-periodic primitives of ``robot_name`` in ``config/gaits/``.
 
@@ -166,7 +169,8 @@ def load_two_tiered_methods(robot_name: str, gait_dir: Path | None = None) -> li
         return []
     gdir = Path(gait_dir) if gait_dir is not None else _gait_dir()
     out = []
-    for path in sorted(gdir.glob('*.yaml')):
+    # every yaml but the directory's two reports (gaits_cli's index, the smoothing study)
+    for path in sorted(p for p in gdir.glob('*.yaml') if p.name not in _GAIT_REPORTS):
         try:
             prim = load_gait(path)
         except Exception as exc:                    # a broken file is reported, not fatal
