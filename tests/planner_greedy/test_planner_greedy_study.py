@@ -73,3 +73,17 @@ def test_split_runs_merge_into_the_single_run(tmp_path):
     (tmp_path / 'c' / 'results.json').write_text(json.dumps(part(2, 2, 'c')))
     with pytest.raises(ValueError, match='overlap'):
         merge_results([tmp_path / 'a', tmp_path / 'c'], tmp_path / 'out2')
+
+
+@pytest.mark.parametrize('argv,cmd,out,trials,seed', [
+    (['--out', '/tmp/x', 'figs'], 'figs', '/tmp/x', 100, 0),       # was silently runs/greedy_figs
+    (['figs', '--out', '/tmp/y'], 'figs', '/tmp/y', 100, 0),
+    (['figs'], 'figs', 'runs/greedy_figs', 100, 0),
+    (['--trials', '7', 'compare', '--seed', '3'], 'compare', 'runs/study', 7, 3),
+    (['compare', '--trials', '9', '--out', 'o'], 'compare', 'o', 9, 0),
+    (['--trials', '5'], None, 'runs/study', 5, 0),
+])
+def test_study_options_before_or_after_the_subcommand(argv, cmd, out, trials, seed):
+    from truss_planner.study import parse_args
+    a = parse_args(argv)
+    assert (a.cmd, a.out, a.trials, a.seed) == (cmd, out, trials, seed)
