@@ -194,6 +194,31 @@ def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_e
     peer.destroy_node()
 
 
+
+def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_feet():
+    """Within start_tolerance (1 cm) of the pose, feet included (the demo's collective settles
+    about 1 mm away before its first plan), the robot is in the start pose: no transition and no
+    GaitError. Farther away with such feet, the transition (feet held) is refused clearly."""
+    from truss_planner.grid import TriangularGrid
+    prim = load_gait(GAITS / 'k5_roll.yaml')
+    robot = load_robot(ROBOTS / 'k5.yaml')
+    tri = prim.triangles[0]
+    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), (-4.0, -4.0, 4.0, 4.0), origin=tri[0])
+    rng = np.random.default_rng(5)
+    x = prim.x0 + rng.uniform(-8e-4, 8e-4, prim.x0.shape)
+    sup = [int(v) for v in prim.support[0]]
+    x[sup, 2] = 0.0
+    with pytest.raises(GaitError, match='not the gait'):                     # exact congruence
+        place_start_pose(prim, x, sup)
+    state, tr, t = start_transition(prim, robot, x, sup, grid, tol=0.01)
+    assert tr is None and t == grid.triangle_at(tri.mean(axis=0))
+    assert np.max(np.linalg.norm(state.positions(prim.x0) - x, axis=1)) < 0.01
+    free = [v for v in range(robot.n) if v not in sup]
+    far = x.copy()
+    far[free[0], 2] += 0.05                                                   # 5 cm off: a transition
+    with pytest.raises(GaitError, match='not the gait'):
+        start_transition(prim, robot, far, sup, grid, tol=0.01)
+
 def _node_after_first_plan(ros_context, ros_executor, name):
     """A K5 gait-mode planner node that has published its first schedule from the start pose,
     and a peer with the publishers the tests need; returns a namespace of both."""

@@ -77,13 +77,15 @@ def gait_dir() -> Path:
 # ---------------------------------------------------------------------------------------------
 # planar isometries (3x3 homogeneous, acting on x, y; z is untouched)
 
-def iso2(points_from: np.ndarray, points_to: np.ndarray) -> np.ndarray:
+def iso2(points_from: np.ndarray, points_to: np.ndarray, tol: float = 1e-6) -> np.ndarray:
     """Planar isometry mapping three points onto three congruent points (least squares, exact
     for congruent triangles).
 
     Parameters
     ----------
     points_from, points_to : ndarray, shape (3, 2)
+    tol : float
+        Largest fit residual, relative to ``max(1, |points_from|)``, of congruent triangles.
 
     Returns
     -------
@@ -104,7 +106,7 @@ def iso2(points_from: np.ndarray, points_to: np.ndarray) -> np.ndarray:
     G = np.eye(3)
     G[:2, :2] = R
     G[:2, 2] = qc - R @ pc
-    if best[0] > 1e-6 * max(1.0, np.abs(P).max()):
+    if best[0] > tol * max(1.0, np.abs(P).max()):
         raise GaitError(f'triangles are not congruent (residual {best[0]:.3g})')
     return G
 
@@ -957,7 +959,7 @@ def place_start_pose(prim: GaitPrimitive, x: np.ndarray, support: Sequence[int],
         if {int(p[f]) for f in feet} != canon:
             continue
         try:
-            G = iso2(prim.x0[p[feet], :2], x[feet, :2])
+            G = iso2(prim.x0[p[feet], :2], x[feet, :2], tol=max(tol, 1e-6) * 2.0)
         except GaitError:
             continue
         target = apply_iso2(G, prim.x0[p])
@@ -1043,7 +1045,11 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
     grid : truss_planner.grid.TriangularGrid, optional
         When given, the feet must sit on the corners of one of its triangles.
     tol : float
-        Largest vertex distance [m] from the start pose that counts as being in it.
+        Largest vertex distance [m] from the start pose that counts as being in it. The feet
+        triangle may differ from the gait's by as much (and the feet from the grid corners by
+        ``max(tol, 1e-3 side)``): a robot that settled a millimetre away from the pose is in it.
+        A transition keeps the feet where they are, so it needs feet congruent to the gait's
+        triangle within 1e-6 m (:func:`transition_primitive` raises GaitError otherwise).
 
     Returns
     -------
@@ -1059,14 +1065,15 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
     GaitError
         Feet not on the gait's support triangle / the grid, or no feasible transition found.
     """
-    state, target, dist = place_start_pose(prim, x, support, [list(t.edge_ids) for t in robot.tubes])
+    state, target, dist = place_start_pose(prim, x, support, [list(t.edge_ids) for t in robot.tubes],
+                                           tol=max(float(tol), 1e-6))
     tri = None
     if grid is not None:
         feet = np.asarray(x, float)[list(support), :2]
         tri = grid.triangle_at(feet.mean(axis=0))
         corners = grid.corners(tri)
         dmin = np.min(np.linalg.norm(feet[:, None, :] - corners[None, :, :], axis=2), axis=1)
-        if np.max(dmin) > 1e-3 * max(1.0, grid.side):
+        if np.max(dmin) > max(1e-3 * max(1.0, grid.side), float(tol)):
             raise GaitError(f'support: the feet {list(support)} are not on the corners of a grid triangle '
                             f'(off by {np.max(dmin):.4f} m)')
     if dist <= tol:
