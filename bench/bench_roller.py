@@ -14,6 +14,7 @@ one Python process; the ratio ROS / in-process shows what the middleware costs.
 Usage::
 
     python bench/bench_roller.py [--duration 30] [--est 1] [--ctrl 6] [--executor events|single]
+                                 [--cpu-policy normal|batch]
 
 Prints the numbers and writes ``runs/bench_roller/bench_roller.png`` and ``.json``.
 Targets (issue 6): >= 10 Hz with disagreement <= 1e-3 m/s.
@@ -64,14 +65,15 @@ def in_process(est: int, ctrl: int, cycles: int, seed: int = 0, noise: float = 0
 
 
 def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float,
-             run_dir: Path, sim_params: dict | None = None, executor: str = 'single') -> dict:
+             run_dir: Path, sim_params: dict | None = None, executor: str = 'single',
+             cpu_policy: str = 'normal') -> dict:
     from geometry_msgs.msg import Twist
     from truss_sim import qos, topics
     from roller_testkit import LiveCollective
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     mp = {'est_iterations': est, 'ctrl_iterations': ctrl, 'cycle_rate': cycle_rate,
-          'executor': executor}
+          'executor': executor, 'cpu_policy': cpu_policy}
     sp = {'command_timeout': 0.5}
     sp.update(sim_params or {})
     with LiveCollective('octahedron', run_dir, dict(os.environ), rtf=rtf, module_params=mp,
@@ -120,18 +122,20 @@ def main(argv=None) -> int:
     ap.add_argument('--baseline-cycles', type=int, default=60)
     ap.add_argument('--executor', default='events', choices=('single', 'events'),
                     help='executor of the roller_node processes')
+    ap.add_argument('--cpu-policy', default='normal', choices=('normal', 'batch'),
+                    help='cpu_policy of the roller_node processes (truss_sim.cpu_policy)')
     ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE',
                     help='extra truss_sim parameter (e.g. step_rate=20)')
     a = ap.parse_args(argv)
     out = ROOT / 'runs' / 'bench_roller'
     out.mkdir(parents=True, exist_ok=True)
     print(f'bench_roller: octahedron, {a.est} estimation + {a.ctrl} control rounds per cycle, '
-          f'{a.executor} executor', flush=True)
+          f'{a.executor} executor, cpu_policy {a.cpu_policy}', flush=True)
     base = in_process(a.est, a.ctrl, a.baseline_cycles)
     print(f'  in-process baseline (12 agents, one process): {base["rate_hz"]:.1f} cycles/s', flush=True)
     from roller_node.bringup import _parse_params
     ros = over_ros(a.est, a.ctrl, a.duration, a.rtf, a.cycle_rate, out / 'logs',
-                   _parse_params(a.sim_param, '--sim-param'), a.executor)
+                   _parse_params(a.sim_param, '--sim-param'), a.executor, a.cpu_policy)
     dis = np.array(ros['disagreement'])
     bd = np.array(base['disagreement'][a.baseline_cycles // 3:])
     ok = dis[dis >= 0]
@@ -154,7 +158,7 @@ def main(argv=None) -> int:
     res = {'baseline': {'rate_hz': base['rate_hz'], 'disagreement_median': float(np.median(bd))},
            'ros': {k: v for k, v in ros.items() if k != 'disagreement'},
            'disagreement': ok.tolist(), 'ratio': ros['rate_hz'] / base['rate_hz'],
-           'est': a.est, 'ctrl': a.ctrl, 'load': load[0]}
+           'est': a.est, 'ctrl': a.ctrl, 'cpu_policy': a.cpu_policy, 'load': load[0]}
     (out / 'bench_roller.json').write_text(json.dumps(res, indent=1))
     try:
         import matplotlib
