@@ -196,8 +196,8 @@ def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_e
 
 
 def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_feet():
-    """Within start_tolerance (1 cm) of the pose, feet included (the demo's collective settles
-    about 1 mm away before its first plan), the robot is in the start pose: no transition and no
+    """Within start_tolerance (1 cm) of the pose, feet included (a collective that settled a
+    millimetre away before its first plan), the robot is in the start pose: no transition and no
     GaitError. Farther away with such feet, the transition (feet held) is refused clearly."""
     from truss_planner.grid import TriangularGrid
     prim = load_gait(GAITS / 'k5_roll.yaml')

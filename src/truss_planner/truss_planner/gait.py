@@ -1048,6 +1048,8 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
         Largest vertex distance [m] from the start pose that counts as being in it. The feet
         triangle may differ from the gait's by as much (and the feet from the grid corners by
         ``max(tol, 1e-3 side)``): a robot that settled a millimetre away from the pose is in it.
+        (The demo's collective is not: with the simulator's sliding feet its feet are about 1 cm
+        off the grid corners by the first plan, so the planner node assumes the start pose.)
         A transition keeps the feet where they are, so it needs feet congruent to the gait's
         triangle within 1e-6 m (:func:`transition_primitive` raises GaitError otherwise).
 
