@@ -167,7 +167,6 @@ def test_fast_step_fused_map_equals_checked_step(eq_at):
     for i, pr in enumerate(probs):
         d = len(RING6_CHORD[i])
         a, b = Agent(pr, d, params), Agent(pr, d, params)
-        assert b._F is not None                      # the fused path is the one under test
         x0 = rng.standard_normal(pr.nv)
         a.x, b.x = x0.copy(), x0.copy()
         for _ in range(30):
@@ -178,6 +177,7 @@ def test_fast_step_fused_map_equals_checked_step(eq_at):
                 worst = max(worst, float(np.max(np.abs(u - v), initial=0.0)))
                 np.testing.assert_allclose(v, u, rtol=1e-11, atol=1e-12)
         assert b.iteration == 30
+        assert b._F is not None                      # the fused path is the one under test
     print(f'max |fast_step - step| over x, p, r: {worst:.1e}')
 
 

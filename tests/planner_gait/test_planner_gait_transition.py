@@ -152,47 +152,25 @@ def test_in_start_pose_needs_no_transition_and_rejects_bad_feet():
 
 @pytest.mark.ros
 def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_executor):
-    from geometry_msgs.msg import PointStamped
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from truss_msgs.msg import GaitSchedule, TrussState
-    from truss_planner.planner_node import PlannerNode
-    from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
     prim = load_gait(GAITS / 'k5_roll.yaml')
     robot = load_robot(ROBOTS / 'k5.yaml')
     x, sup = _perturbed_start(robot, prim, seed=11, scale=0.04)
-    params = dict(robot='k5', mode='gait', gait='k5_roll', period=0.05, bounds=[-4.0, -4.0, 4.0, 4.0])
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-    peer = Node('transition_test_peer', context=ros_context)
-    ros_executor.add_node(node)
-    ros_executor.add_node(peer)
-    gaits = []
-    peer.create_subscription(GaitSchedule, '/planner/gait', gaits.append, QOS_EVENTS)
-    pub_state = peer.create_publisher(TrussState, '/truss/state', QOS_STATE)
-    pub_goal = peer.create_publisher(PointStamped, '/planner/goal', QOS_COMMAND)
-    assert spin_until(ros_executor, lambda: pub_goal.get_subscription_count() > 0
-                      and pub_state.get_subscription_count() > 0, 10.0)
-    pub_state.publish(truss_state_msg(robot, x, sup))
-    assert spin_until(ros_executor, lambda: node.session.x is not None, 10.0)
-    g = PointStamped()
-    g.header.frame_id = 'world'
-    g.point.x, g.point.y = 2.0, 0.5
-    pub_goal.publish(g)
-    assert spin_until(ros_executor, lambda: gaits, 30.0)
-    tr = node.transition
-    assert tr is not None and tr.ok
-    m = gaits[0]
-    X = np.array(m.configurations).reshape(m.n_knots, robot.n, 3)
-    S = np.array(m.support).reshape(m.n_knots, 3)
-    Kt = tr.configurations.shape[0]
-    np.testing.assert_allclose(X[0], x, atol=1e-9)                 # starts where the robot is
-    np.testing.assert_allclose(X[:Kt], tr.configurations, atol=1e-9)
-    np.testing.assert_allclose(X[Kt - 1], tr.state.positions(prim.x0), atol=1e-8)
-    assert np.all(S[:Kt] == np.array(sup)) and min(m.tip_knots) >= Kt - 1
-    np.testing.assert_allclose(np.diff(m.times), 0.05, atol=1e-12)
-    node.destroy_node()
-    peer.destroy_node()
-
+    t = _node_after_first_plan(ros_context, ros_executor, 'transition_test_peer', x, sup)
+    try:
+        tr = t.node.transition
+        assert tr is not None and tr.ok
+        m = t.gaits[0]
+        X = np.array(m.configurations).reshape(m.n_knots, robot.n, 3)
+        S = np.array(m.support).reshape(m.n_knots, 3)
+        Kt = tr.configurations.shape[0]
+        np.testing.assert_allclose(X[0], x, atol=1e-9)                 # starts where the robot is
+        np.testing.assert_allclose(X[:Kt], tr.configurations, atol=1e-9)
+        np.testing.assert_allclose(X[Kt - 1], tr.state.positions(prim.x0), atol=1e-8)
+        assert np.all(S[:Kt] == np.array(sup)) and min(m.tip_knots) >= Kt - 1
+        np.testing.assert_allclose(np.diff(m.times), 0.05, atol=1e-12)
+    finally:
+        t.node.destroy_node()
+        t.peer.destroy_node()
 
 
 def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_feet():
@@ -219,9 +197,10 @@ def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_
     with pytest.raises(GaitError, match='not the gait'):
         start_transition(prim, robot, far, sup, grid, tol=0.01)
 
-def _node_after_first_plan(ros_context, ros_executor, name):
-    """A K5 gait-mode planner node that has published its first schedule from the start pose,
-    and a peer with the publishers the tests need; returns a namespace of both."""
+def _node_after_first_plan(ros_context, ros_executor, name, x=None, sup=None):
+    """A K5 gait-mode planner node that has published its first schedule from the state ``x`` on
+    ``sup`` (default: the gait's start pose), and a peer with the publishers the tests need;
+    returns a namespace of both."""
     from types import SimpleNamespace
 
     from geometry_msgs.msg import PointStamped
@@ -246,15 +225,17 @@ def _node_after_first_plan(ros_context, ros_executor, name):
     assert spin_until(ros_executor, lambda: pub_goal.get_subscription_count() > 0
                       and t.pub_state.get_subscription_count() > 0
                       and t.pub_tip.get_subscription_count() > 0, 10.0)
-    t.start_sup = [int(v) for v in t.prim.support[0]]
-    t.pub_state.publish(truss_state_msg(t.robot, t.prim.x0, t.start_sup))    # in the start pose
+    in_pose = x is None
+    t.start_sup = [int(v) for v in (t.prim.support[0] if sup is None else sup)]
+    t.pub_state.publish(truss_state_msg(t.robot, t.prim.x0 if in_pose else x, t.start_sup))
     assert spin_until(ros_executor, lambda: t.node.session.x is not None, 10.0)
     g = PointStamped()
     g.header.frame_id = 'world'
     g.point.x, g.point.y = 2.0, 0.5
     pub_goal.publish(g)
     assert spin_until(ros_executor, lambda: t.gaits, 30.0)
-    assert t.node.transition is None                                    # started in the pose
+    if in_pose:
+        assert t.node.transition is None                                # started in the pose
     t.planned = t.node.session.plan.supports_planned
     return t
 

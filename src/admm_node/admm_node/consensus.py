@@ -334,8 +334,10 @@ class Agent:
         self._qp = (QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
                            max_iter=self.params.qp_max_iter)
                     if problem.has_inequalities else None)
-        self._F = (self._fused_map() if self._qp is None and self.local_solver is None
-                   else None)
+        # the fused map of fast_step, built at its first call for this problem (agents stepped
+        # only with step(), e.g. by the harness, never need it)
+        self._fusable = self._qp is None and self.local_solver is None
+        self._F = None
         self.iteration = 0
 
     def _fused_map(self) -> np.ndarray:
@@ -462,8 +464,10 @@ class Agent:
         a ``local_solver`` the multipliers are updated as in :meth:`step`.
         ``x_neighbours`` has shape (d_i, nv), C-contiguous float64.
         """
-        F = self._F
-        if F is not None:
+        if self._fusable:
+            F = self._F
+            if F is None:
+                F = self._F = self._fused_map()
             nv = self.problem.nv
             s = F @ np.concatenate((self.x, self.p, self.r, x_neighbours.reshape(-1), _ONE))
             self.x, self.p, self.r = s[:nv], s[nv:2 * nv], s[2 * nv:]

@@ -48,7 +48,7 @@ from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasur
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
 from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_sim.executors import EXECUTOR_KINDS, make_executor, spin_until_shutdown
+from truss_sim.executors import check_executor, make_executor, spin_until_shutdown
 
 from . import control as ctl
 from . import estimation as est
@@ -162,9 +162,7 @@ class VertexAgentNode(Node):
             raise ValueError("parameter feet: must be 'pinned' or 'minimal'")
         if p['cost'] not in ('rate', 'nominal'):
             raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
-        if p['executor'] not in EXECUTOR_KINDS:
-            raise ValueError(f"parameter executor: expected 'events' or 'single', got "
-                             f"{p['executor']!r}")
+        check_executor(p['executor'])
         check_cpu_policy(p['cpu_policy'])
         self.p = p
         self.name_ = topics.vertex_name(self.vertex)

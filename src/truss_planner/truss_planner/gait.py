@@ -937,13 +937,14 @@ def place_start_pose(prim: GaitPrimitive, x: np.ndarray, support: Sequence[int],
         When the feet do not form the gait's support triangle or no automorphism fits.
     """
     x = np.asarray(x, float)
+    tol = max(float(tol), 1e-6)
     n = prim.x0.shape[0]
     if x.shape != (n, 3) or not np.all(np.isfinite(x)):
         raise GaitError(f'configuration: expected a finite ({n}, 3) array, got shape {x.shape}')
     feet = [int(v) for v in support]
     if len(set(feet)) != 3 or min(feet) < 0 or max(feet) >= n:
         raise GaitError(f'support: expected 3 distinct vertices < {n}, got {list(support)}')
-    if np.max(np.abs(x[feet, 2])) > max(tol, 1e-6):
+    if np.max(np.abs(x[feet, 2])) > tol:
         raise GaitError(f'support: feet {feet} are not on the ground (z = {x[feet, 2].tolist()})')
     tri = prim.triangles[0]
     side = np.sort(np.linalg.norm(tri - np.roll(tri, 1, axis=0), axis=1))
@@ -959,7 +960,7 @@ def place_start_pose(prim: GaitPrimitive, x: np.ndarray, support: Sequence[int],
         if {int(p[f]) for f in feet} != canon:
             continue
         try:
-            G = iso2(prim.x0[p[feet], :2], x[feet, :2], tol=max(tol, 1e-6) * 2.0)
+            G = iso2(prim.x0[p[feet], :2], x[feet, :2], tol=2.0 * tol)
         except GaitError:
             continue
         target = apply_iso2(G, prim.x0[p])
@@ -1068,7 +1069,7 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
         Feet not on the gait's support triangle / the grid, or no feasible transition found.
     """
     state, target, dist = place_start_pose(prim, x, support, [list(t.edge_ids) for t in robot.tubes],
-                                           tol=max(float(tol), 1e-6))
+                                           tol=tol)
     tri = None
     if grid is not None:
         feet = np.asarray(x, float)[list(support), :2]

@@ -239,6 +239,13 @@ class PlannerNode(Node):
                 f"{tr.info['time_s']:.2f} s")
         return True
 
+    def _hold_on_start_error(self) -> None:
+        """Broadcast a hold once for the start error :meth:`_align_start` left (if any)."""
+        if self.start_error:
+            self.seq += 1
+            self.pub_task.publish(conv.hold_msg(self.get_clock().now().to_msg(), self.seq))
+            self.start_error = ''
+
     def _tick(self) -> None:
         s = self.session
         if s.mode == 'gait' and s.needs_alignment and s.plan is None and s.goals:
@@ -247,10 +254,7 @@ class PlannerNode(Node):
                     tuple(sorted(s.support)) == s.tip_support:
                 self._realign_ticks = 0
                 if not self._align_start(after_tip=True):
-                    if self.start_error:
-                        self.seq += 1
-                        self.pub_task.publish(conv.hold_msg(self.get_clock().now().to_msg(), self.seq))
-                        self.start_error = ''
+                    self._hold_on_start_error()
                     return
             else:
                 self._realign_ticks += 1
@@ -261,10 +265,7 @@ class PlannerNode(Node):
                                           f'{self.state_wait} s: replanning from the last placement')
         if not self._aligned and self.session.plan is None and self.session.goals:
             if not self._align_start():
-                if self.start_error:
-                    self.seq += 1
-                    self.pub_task.publish(conv.hold_msg(self.get_clock().now().to_msg(), self.seq))
-                    self.start_error = ''
+                self._hold_on_start_error()
                 return
         cmd = self.session.tick()
         stamp = self.get_clock().now().to_msg()

@@ -554,10 +554,8 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
     return numbers
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    """Command line of ``python -m truss_planner.study``. Options may come before or after the
-    subcommand (``--out X figs`` and ``figs --out X`` are the same); without one, ``--out`` is
-    ``runs/greedy_figs`` for ``figs`` and ``runs/study`` otherwise."""
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m truss_planner.study`` (see :func:`parse_args`)."""
     ap = argparse.ArgumentParser(prog='python -m truss_planner.study', description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest='cmd')
     c = sub.add_parser('compare', help='greedy vs two-tiered study (sec. 2.8, fig. 2.14)')
@@ -566,29 +564,40 @@ def parse_args(argv=None) -> argparse.Namespace:
     mg.add_argument('dirs', nargs='+')
     # the parent holds the defaults; a subcommand's copy of an option only overrides when given
     # (argparse lets a subparser's defaults overwrite what was parsed before the subcommand)
-    for p, sup in ((ap, False), (c, True)):
-        d = (lambda v: argparse.SUPPRESS) if sup else (lambda v: v)
-        p.add_argument('--trials', type=int, default=d(100), help='random waypoint sequences (default 100)')
-        p.add_argument('--robots', nargs='+', default=d(['k5', 'octahedron_lar']), help='library robots')
-        p.add_argument('--seed', type=int, default=d(0))
-        p.add_argument('--first', type=int, default=d(0), help='run sequences first..last-1 only (split a study)')
-        p.add_argument('--last', type=int, default=d(None))
-    for p, sup in ((ap, False), (c, True), (f, True), (mg, True)):
-        d = (lambda v: argparse.SUPPRESS) if sup else (lambda v: v)
-        p.add_argument('--out', default=d(None),
+    hide = argparse.SUPPRESS
+    for p in (ap, c):
+        sup = p is not ap
+        p.add_argument('--trials', type=int, default=hide if sup else 100,
+                       help='random waypoint sequences (default 100)')
+        p.add_argument('--robots', nargs='+', default=hide if sup else ['k5', 'octahedron_lar'],
+                       help='library robots')
+        p.add_argument('--seed', type=int, default=hide if sup else 0)
+        p.add_argument('--first', type=int, default=hide if sup else 0,
+                       help='run sequences first..last-1 only (split a study)')
+        p.add_argument('--last', type=int, default=hide if sup else None)
+    for p in (ap, c, f, mg):
+        sup = p is not ap
+        p.add_argument('--out', default=hide if sup else None,
                        help='output folder (default runs/study; figs: runs/greedy_figs)')
         if p is not mg:
-            p.add_argument('--com-step', type=float, default=d(0.005), help='greedy centre-of-mass step [m]')
-    args = ap.parse_args(argv)
+            p.add_argument('--com-step', type=float, default=hide if sup else 0.005,
+                           help='greedy centre-of-mass step [m]')
+    return ap
+
+
+def parse_args(argv=None, parser: argparse.ArgumentParser | None = None) -> argparse.Namespace:
+    """Command line of ``python -m truss_planner.study``. Options may come before or after the
+    subcommand (``--out X figs`` and ``figs --out X`` are the same); without one, ``--out`` is
+    ``runs/greedy_figs`` for ``figs`` and ``runs/study`` otherwise."""
+    args = (parser or build_parser()).parse_args(argv)
     if args.out is None:
         args.out = 'runs/greedy_figs' if args.cmd == 'figs' else 'runs/study'
-    args._parser = ap
     return args
 
 
 def main(argv=None) -> int:
-    args = parse_args(argv)
-    ap = args._parser
+    ap = build_parser()
+    args = parse_args(argv, ap)
     if args.cmd == 'merge':
         res = merge_results(args.dirs, args.out)
         print(summarize(res))

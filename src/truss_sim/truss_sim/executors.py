@@ -2,9 +2,16 @@
 (one place for both)."""
 from __future__ import annotations
 
-__all__ = ['EXECUTOR_KINDS', 'make_executor', 'spin_until_shutdown']
+__all__ = ['EXECUTOR_KINDS', 'check_executor', 'make_executor', 'spin_until_shutdown']
 
 EXECUTOR_KINDS = ('events', 'single')
+
+
+def check_executor(kind: str, what: str = 'parameter executor') -> str:
+    """``kind`` if it is one of :data:`EXECUTOR_KINDS`, else ValueError naming ``what``."""
+    if kind not in EXECUTOR_KINDS:
+        raise ValueError(f"{what}: expected 'events' or 'single', got {kind!r}")
+    return kind
 
 
 def make_executor(kind: str, what: str = 'parameter executor', context=None):
@@ -15,13 +22,11 @@ def make_executor(kind: str, what: str = 'parameter executor', context=None):
     ValueError
         For any other ``kind``, naming ``what`` (the parameter) and the value.
     """
-    if kind == 'events':
+    if check_executor(kind, what) == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
-    if kind == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor(context=context)
-    raise ValueError(f"{what}: expected 'events' or 'single', got {kind!r}")
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
 
 
 def spin_until_shutdown(executor, context=None, period: float = 0.1) -> None:
