@@ -197,7 +197,7 @@ def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_
     with pytest.raises(GaitError, match='not the gait'):
         start_transition(prim, robot, far, sup, grid, tol=0.01)
 
-def _node_after_first_plan(ros_context, ros_executor, name, x=None, sup=None):
+def _node_after_first_plan(ros_context, ros_executor, name, x=None, sup=None, wait_gait=True):
     """A K5 gait-mode planner node that has published its first schedule from the state ``x`` on
     ``sup`` (default: the gait's start pose), and a peer with the publishers the tests need;
     returns a namespace of both."""
@@ -233,6 +233,8 @@ def _node_after_first_plan(ros_context, ros_executor, name, x=None, sup=None):
     g.header.frame_id = 'world'
     g.point.x, g.point.y = 2.0, 0.5
     pub_goal.publish(g)
+    if not wait_gait:
+        return t
     assert spin_until(ros_executor, lambda: t.gaits, 30.0)
     if in_pose:
         assert t.node.transition is None                                # started in the pose
@@ -298,6 +300,67 @@ def test_planner_node_holds_when_the_gait_does_not_fit_the_feet_after_a_tip(ros_
         assert spin_until(ros_executor, lambda: any(m.kind == TaskCommand.KIND_HOLD
                                                     for m in t.tasks), 10.0)
         assert not t.node.session.goals and len(t.gaits) == 1
+    finally:
+        t.node.destroy_node()
+        t.peer.destroy_node()
+
+
+@pytest.mark.parametrize('robot_name, gait_name', [('k5', 'k5_roll'), ('octahedron', 'octahedron_iso_roll')])
+def test_a_start_pose_off_the_grid_by_millimetres_plans_its_moves(robot_name, gait_name):
+    """The placement start_transition accepts within start_tolerance has its feet a few mm off the
+    grid corners; the session plans every A* move from it (the demo's planner died here with
+    'cannot make the requested move'), the schedule starting where the robot is and keeping that
+    offset rigidly: each knot is the exactly placed schedule moved by the start placement's error."""
+    from truss_planner.grid import TriangularGrid
+    from truss_planner.session import PlannerSession
+    prim = load_gait(GAITS / f'{gait_name}.yaml')
+    robot = load_robot(ROBOTS / f'{robot_name}.yaml')
+    tri = prim.triangles[0]
+    bounds = (-6.0, -6.0, 6.0, 6.0)
+    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), bounds, origin=tri[0])
+    c, s_ = np.cos(2e-3), np.sin(2e-3)                                   # 2 mrad, (4, -3) mm
+    x = prim.x0 @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]]) + [0.004, -0.003, 0.0]
+    sup = [int(v) for v in prim.support[0]]
+    state, tr, t = start_transition(prim, robot, x, sup, grid, tol=0.01)
+    assert tr is None and t == grid.triangle_at(tri.mean(axis=0))
+    exact = PlannerSession(robot, 'gait', bounds=bounds, gait=prim)
+    off = PlannerSession(robot, 'gait', bounds=bounds, gait=prim)
+    off.grid_state, off.current_tri = state, t
+    for s in (exact, off):
+        ok, why = s.add_goal([3.0, 1.2])
+        assert ok, why
+    plans = [s.tick() for s in (exact, off)]
+    assert all(p is not None and p.kind == 'gait' for p in plans)
+    X_exact, X_off = plans[0].plan.configurations, plans[1].plan.configurations
+    assert X_off.shape == X_exact.shape and len(plans[1].plan.supports_planned) >= 3
+    np.testing.assert_allclose(X_off[0], x, atol=1e-9)                  # starts where the robot is
+    err = X_off - X_exact
+    assert np.max(np.linalg.norm(err, axis=2)) < 0.02                  # the offset does not grow
+    np.testing.assert_array_equal(plans[1].plan.support, plans[0].plan.support)
+    # the off placement is not the exact one (the test would pass trivially otherwise)
+    assert np.max(np.linalg.norm(err[0], axis=1)) > 1e-3
+
+
+@pytest.mark.ros
+def test_planner_node_holds_and_lives_when_a_move_cannot_be_made(ros_context, ros_executor, monkeypatch):
+    """A GaitError while planning in a tick (here forced at the edge: apply_primitive raises) used
+    to end the node (exit 2, the demo's 'process died: truss_planner'); it now holds, drops the
+    goal, says why, and plans the next goal."""
+    import truss_planner.gait as gait_mod
+    from truss_msgs.msg import TaskCommand
+    real = gait_mod.apply_primitive
+
+    def refuse(prim, *args, **kwargs):
+        raise gait_mod.GaitError(f'primitive {prim.name} cannot make the requested move from this state')
+    monkeypatch.setattr(gait_mod, 'apply_primitive', refuse)
+    t = _node_after_first_plan(ros_context, ros_executor, 'move_error_peer', wait_gait=False)
+    try:
+        assert spin_until(ros_executor, lambda: any(m.kind == TaskCommand.KIND_HOLD
+                                                    for m in t.tasks), 10.0)
+        assert not t.node.session.goals and not t.gaits and t.node.session.plan is None
+        monkeypatch.setattr(gait_mod, 'apply_primitive', real)
+        t.node._add_goal([2.0, 0.5], 'test')
+        assert spin_until(ros_executor, lambda: t.gaits, 30.0)           # alive: the next goal plans
     finally:
         t.node.destroy_node()
         t.peer.destroy_node()

@@ -793,14 +793,22 @@ def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray
         edge_nodes = {int(inv[prim.support[0][1]]), int(inv[prim.support[0][2]])}
         cands.append((h, rho, cen, edge_nodes, np.linalg.det(d[:2, :2]) < 0))
     chosen = None
-    for h, rho, cen, edge_nodes, refl in cands:
-        if want is not None:
-            if np.allclose(cen, want, atol=1e-6 * max(1.0, np.abs(want).max())):
+    if want is not None:
+        # the first placement whose triangles are the asked ones within a tenth of a side: a robot
+        # placed within the start tolerance of the grid (feet a few mm off its corners, sec. 2.7.1)
+        # still makes the move. Distinct grid triangles have centroids side/sqrt(3) apart, so this
+        # picks the same triangles as an exact match would (the first of equals, as before).
+        side = float(np.linalg.norm(prim.triangles[0][1] - prim.triangles[0][0]))
+        errs = [float(np.max(np.linalg.norm(c[2] - want, axis=1))) for c in cands]
+        if errs and min(errs) <= 0.1 * side:
+            lim = min(errs) + 1e-6 * max(1.0, side)
+            h, rho = next((c[0], c[1]) for c, e in zip(cands, errs) if e <= lim)
+            chosen = (h, rho)
+    else:
+        for h, rho, cen, edge_nodes, refl in cands:
+            if tip_edge is not None and edge_nodes == set(tip_edge) and (prim.rolls == 1 or refl == mirror):
                 chosen = (h, rho)
                 break
-        elif tip_edge is not None and edge_nodes == set(tip_edge) and (prim.rolls == 1 or refl == mirror):
-            chosen = (h, rho)
-            break
     if chosen is None:
         raise GaitError(f'primitive {prim.name} cannot make the requested move from this state')
     h, rho = chosen
@@ -1048,9 +1056,11 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
     tol : float
         Largest vertex distance [m] from the start pose that counts as being in it. The feet
         triangle may differ from the gait's by as much (and the feet from the grid corners by
-        ``max(tol, 1e-3 side)``): a robot that settled a millimetre away from the pose is in it.
-        (The demo's collective is not: with the simulator's sliding feet its feet are about 1 cm
-        off the grid corners by the first plan, so the planner node assumes the start pose.)
+        ``max(tol, 1e-3 side)``): a robot that settled a millimetre away from the pose is in it,
+        and its schedule starts from this placement (:func:`apply_primitive` accepts it).
+        (The demo's collective is usually just outside: with the simulator's sliding feet its feet
+        are about 1 cm off the grid corners by the first plan, and the planner node then assumes
+        the start pose; some runs settle within ``tol`` and plan from the placement.)
         A transition keeps the feet where they are, so it needs feet congruent to the gait's
         triangle within 1e-6 m (:func:`transition_primitive` raises GaitError otherwise).
 

@@ -49,6 +49,7 @@ from truss_sim import topics
 from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
 
 from . import conversions as conv
+from .gait import GaitError
 from .session import PlannerSession
 
 __all__ = ['PlannerNode', 'main']
@@ -188,7 +189,7 @@ class PlannerNode(Node):
         """Gait mode, before the first plan (or after an unplanned tip, ``after_tip``): place the
         start pose on the measured feet and plan a transition into it when needed (sec. 2.7.1).
         Returns False while waiting for a state or when the goals were dropped."""
-        from .gait import GaitError, start_transition
+        from .gait import start_transition
         s = self.session
         if s.x is None:
             self._wait_ticks += 1
@@ -267,7 +268,15 @@ class PlannerNode(Node):
             if not self._align_start():
                 self._hold_on_start_error()
                 return
-        cmd = self.session.tick()
+        try:
+            cmd = self.session.tick()
+        except GaitError as exc:             # a move the gait cannot make here: hold, never die
+            s.plan = None
+            s.goals.clear()
+            self.start_error = f'gait plan failed: {exc}'
+            self.get_logger().error(f'{self.start_error}; goals dropped')
+            self._hold_on_start_error()
+            return
         stamp = self.get_clock().now().to_msg()
         if cmd is not None:
             self.seq += 1
