@@ -802,8 +802,7 @@ def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray
         errs = [float(np.max(np.linalg.norm(c[2] - want, axis=1))) for c in cands]
         if errs and min(errs) <= 0.1 * side:
             lim = min(errs) + 1e-6 * max(1.0, side)
-            h, rho = next((c[0], c[1]) for c, e in zip(cands, errs) if e <= lim)
-            chosen = (h, rho)
+            chosen = next((c[0], c[1]) for c, e in zip(cands, errs) if e <= lim)
     else:
         for h, rho, cen, edge_nodes, refl in cands:
             if tip_edge is not None and edge_nodes == set(tip_edge) and (prim.rolls == 1 or refl == mirror):

@@ -206,26 +206,20 @@ class PlannerNode(Node):
                                               tol=self.start_tolerance)
         except GaitError as exc:
             if 'no feasible transition' in str(exc):
-                self.start_error = str(exc)
                 self._aligned = False                  # a new goal tries again from the then state
-                s.goals.clear()
-                self.get_logger().error(f'gait start: {exc}; goals dropped')
+                self._drop_goals('gait start', str(exc))
                 return False
             if after_tip:
                 # a schedule from the old placement would not match the body's new feet: hold
-                self.start_error = f'cannot re-place gait {s.prim.name!r} after the tip: {exc}'
                 self._aligned = False
-                s.goals.clear()
-                self.get_logger().error(f'gait replan: {self.start_error}; goals dropped')
+                self._drop_goals('gait replan', f'cannot re-place gait {s.prim.name!r} after the tip: {exc}')
                 return False
             # the gait does not fit these feet (other scale/triangle): plan in the gait's own frame
             self.get_logger().warning(f'gait start: {exc}; assuming the start pose of gait {s.prim.name!r}')
             return True
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # solver trouble: never move blindly
-            self.start_error = f'transition into the start pose failed: {exc}'
             self._aligned = False
-            s.goals.clear()
-            self.get_logger().error(f'gait start: {self.start_error}; goals dropped')
+            self._drop_goals('gait start', f'transition into the start pose failed: {exc}')
             return False
         s.grid_state = state
         s.current_tri = tri
@@ -240,8 +234,15 @@ class PlannerNode(Node):
                 f"{tr.info['time_s']:.2f} s")
         return True
 
+    def _drop_goals(self, stage: str, why: str) -> None:
+        """Drop the queued goals, log ``why`` as an error and leave it for
+        :meth:`_hold_on_start_error` to broadcast a hold."""
+        self.start_error = why
+        self.session.goals.clear()
+        self.get_logger().error(f'{stage}: {why}; goals dropped')
+
     def _hold_on_start_error(self) -> None:
-        """Broadcast a hold once for the start error :meth:`_align_start` left (if any)."""
+        """Broadcast a hold once for the error :meth:`_drop_goals` left (if any)."""
         if self.start_error:
             self.seq += 1
             self.pub_task.publish(conv.hold_msg(self.get_clock().now().to_msg(), self.seq))
@@ -271,10 +272,7 @@ class PlannerNode(Node):
         try:
             cmd = self.session.tick()
         except GaitError as exc:             # a move the gait cannot make here: hold, never die
-            s.plan = None
-            s.goals.clear()
-            self.start_error = f'gait plan failed: {exc}'
-            self.get_logger().error(f'{self.start_error}; goals dropped')
+            self._drop_goals('gait plan failed', str(exc))
             self._hold_on_start_error()
             return
         stamp = self.get_clock().now().to_msg()
