@@ -27,8 +27,8 @@ def _centralised(problems):
     return np.linalg.lstsq(K, np.concatenate([-2 * D.T @ f, b]), rcond=None)[0][:nv]
 
 
-def _agents(robot, est=4, ctrl=12):
-    s = AgentSettings(est_iterations=est, ctrl_iterations=ctrl, est=P, ctrl=P)
+def _agents(robot, est=4, ctrl=12, agreement=False):
+    s = AgentSettings(est_iterations=est, ctrl_iterations=ctrl, est=P, ctrl=P, agreement=agreement)
     return [ModuleAgent(robot, i, s) for i in range(robot.n_modules)]
 
 
@@ -138,26 +138,34 @@ def test_barrier_row_near_length_limit_is_respected():
     assert np.abs(X - x_dot).max() < 1e-4       # still agreed
 
 
-def test_network_cycles_warm_start_agree_and_track():
-    """Full cycles through CycleMachine with random message order: after the transient of a new
-    command the agents agree within 1e-3 m/s at the end of every cycle."""
+@pytest.mark.parametrize('agreement', [False, True])
+def test_network_cycles_warm_start_agree_and_track(agreement):
+    """Full cycles through CycleMachine with random message order. Plain ADMM: after the
+    transient of a new command the agents agree within 1e-3 m/s at the end of every cycle. With
+    the agreement rounds: every cycle ends with the same vector on every module (the transient is
+    still there in the ADMM copies before them), equal to the mean of the ADMM copies."""
     robot = load_robot('octahedron')
-    agents = _agents(robot)
-    machines = [CycleMachine(a) for a in agents]
+    agents = _agents(robot, agreement=agreement)
+    machines = [CycleMachine(a, verdict_rounds=3) for a in agents]
     rng = np.random.default_rng(1)
     x = robot.x0.copy()
     cmds = {3: [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))]}
-    dis = []
+    dis, admm_dis = [], []
     for c in range(40):
         fins = run_network_cycle(machines, robot, x, c, cmds, rng)
         assert len(fins) == robot.n_modules and all(f.result is not None for f in fins.values())
         dis.append(max(f.result.disagreement for f in fins.values()))
+        admm_dis.append(max(f.result.admm_disagreement for f in fins.values()))
         x_dot = np.mean([f.result.x_dot for f in fins.values()], axis=0)
         for i, f in fins.items():
             agents[i].predict(f.result.x_dot, 0.1)
         x = x + 0.1 * x_dot
     assert max(dis[15:]) < 1e-3
-    assert dis[0] > 1e-3          # the transient is real: cold start of a new command
+    assert admm_dis[0] > 1e-3          # the transient is real: cold start of a new command
+    if agreement:
+        assert max(dis) < 1e-12        # agreed from the first cycle on
+    else:
+        assert dis[0] > 1e-3
 
 
 def test_fast_step_equals_checked_step():

@@ -12,8 +12,11 @@ control cycle as the neighbours' vectors arrive. Rounds are tagged ``(cycle, pha
 - after the last phase: ``agent.finish(X)`` with the neighbours' final ``x^K`` (``None`` when the
   last phase does not exchange it) returns ``(result, ok, reason)``: this agent's verdict;
 - verdict (``PHASE_VERDICT``): ``verdict_rounds`` rounds (at least the diameter of the
-  communication graph) flood the AND of the verdicts (``x = [1.0]`` ok / ``[0.0]`` failed), so
-  every agent learns whether *any* agent failed: the collective moves together or holds together.
+  communication graph) flood the AND of the verdicts and the minimum of the agents' motion scales
+  (``x = [ok, t]``, ok 1.0 / 0.0, ``t`` in [0, 1]; an agent's ``finish`` may return a fourth
+  value, its largest safe scale of the agreed motion, default 1), so every agent learns whether
+  *any* agent failed and the smallest scale: the collective moves together (each agent applying
+  the same ``t``) or holds together.
 
 Every round needs every neighbour's vector of *that* round (synchronous semantics). Messages of
 rounds already passed are dropped (*late*), a second copy of a round from the same sender is
@@ -41,7 +44,7 @@ Agent protocol (duck-typed, :class:`RoundAgent`)::
     phases: sequence of PhaseSpec
     begin_phase(phase) -> x^0                     (may raise CycleAbort)
     step(phase, X) -> x^{k+1} or (x^{k+1}, primal, dual, converged)
-    finish(X_final or None) -> (result, ok, reason)
+    finish(X_final or None) -> (result, ok, reason) or (result, ok, reason, scale)
 """
 from __future__ import annotations
 
@@ -51,12 +54,13 @@ from typing import Any, Callable, NamedTuple, Optional, Protocol, Sequence
 import numpy as np
 
 __all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'PHASE_NAMES',
-           'RoundKey', 'Out', 'PhaseSpec', 'Done', 'CycleAbort', 'RoundAgent', 'RoundBuffer',
+           'VERDICT_LEN', 'RoundKey', 'Out', 'PhaseSpec', 'Done', 'CycleAbort', 'RoundAgent', 'RoundBuffer',
            'RoundMachine']
 
 PHASE_ESTIMATION = 0    # truss_msgs/AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1       # truss_msgs/AdmmExchange.PHASE_CONTROL
-PHASE_VERDICT = 2       # flooding of the agreement verdict (x = [1.0] ok / [0.0] failed)
+PHASE_VERDICT = 2       # flooding of the verdict and common scale (x = [ok, t])
+VERDICT_LEN = 2         # length of a verdict vector
 ABORT_ITERATION = 2 ** 32 - 1   # iteration value of an abort marker (uint32 max)
 PHASE_NAMES = {PHASE_ESTIMATION: 'estimation', PHASE_CONTROL: 'control', PHASE_VERDICT: 'verdict'}
 
@@ -93,13 +97,15 @@ class PhaseSpec(NamedTuple):
 class Done(NamedTuple):
     """A cycle ended. ``result`` is ``agent.finish``'s result (None when the cycle was aborted);
     ``reason`` is empty when the collective agreed, else why this agent holds; ``iterations``
-    the steps done per phase (in the order of ``agent.phases``); ``causes`` the root-cause ids."""
+    the steps done per phase (in the order of ``agent.phases``); ``causes`` the root-cause ids;
+    ``scale`` the collective's common motion scale (the flooded minimum, 1.0 without one)."""
 
     cycle: int
     result: Any
     reason: str
     iterations: tuple
     causes: tuple = ()
+    scale: float = 1.0
 
 
 class CycleAbort(Exception):
@@ -284,6 +290,7 @@ class RoundMachine:
         self._final = False          # waiting for the neighbours' final x^K of the last phase
         self._result = None
         self._verdict = True
+        self._scale = 1.0
         self._own_reason = ''
 
     # -- state ---------------------------------------------------------------------------------
@@ -325,6 +332,7 @@ class RoundMachine:
         self.active = True
         self.waiting_since = now
         self._result, self._verdict, self._own_reason = None, True, ''
+        self._scale = 1.0
         if hold_reason:
             return self._abort(hold_reason, True, (self.own_id,) if causes is None else causes)
         try:
@@ -339,7 +347,7 @@ class RoundMachine:
         """Handle one neighbour message; returns what to send and any finished cycle
         (``now=None``: read ``clock`` only if a round completes)."""
         if iteration != ABORT_ITERATION:
-            want = 1 if phase == PHASE_VERDICT else self.nv
+            want = VERDICT_LEN if phase == PHASE_VERDICT else self.nv
             if want is not None and len(x) != want:
                 self.buffer.malformed += 1
                 return [], []
@@ -433,12 +441,15 @@ class RoundMachine:
             self.waiting_since = now
             try:
                 if self.phase == PHASE_VERDICT:
-                    self._verdict = self._verdict and bool(np.all(X > 0.5))
+                    self._verdict = self._verdict and bool(np.all(X[:, 0] > 0.5))
+                    t = float(np.min(X[:, 1]))
+                    if not (t >= 0.0):          # NaN or negative: the safe scale is 0
+                        t = 0.0
+                    self._scale = min(self._scale, t)
                     self.iteration += 1
                     if self.iteration >= self.verdict_rounds:
                         return out, [self._end()]
-                    out.append(Out(self.cycle, PHASE_VERDICT, self.iteration,
-                                   np.array([1.0 if self._verdict else 0.0])))
+                    out.append(Out(self.cycle, PHASE_VERDICT, self.iteration, self._verdict_x()))
                     continue
                 spec = self._phases[self._pi]
                 if self._final:
@@ -473,7 +484,10 @@ class RoundMachine:
     def _finish(self, X: Optional[np.ndarray]) -> list:
         """The agent's verdict after the last phase; starts the verdict flooding if any."""
         self._final = False
-        result, ok, reason = self.agent.finish(X)
+        res = self.agent.finish(X)
+        result, ok, reason = res[:3]
+        t = float(res[3]) if len(res) > 3 else 1.0
+        self._scale = min(1.0, t) if t >= 0.0 else 0.0
         self._result = result
         self._verdict = bool(ok)
         self._own_reason = '' if ok else (reason or 'consensus failed')
@@ -481,7 +495,10 @@ class RoundMachine:
             self.active = False
             return []
         self.phase, self.iteration = PHASE_VERDICT, 0
-        return [Out(self.cycle, PHASE_VERDICT, 0, np.array([1.0 if self._verdict else 0.0]))]
+        return [Out(self.cycle, PHASE_VERDICT, 0, self._verdict_x())]
+
+    def _verdict_x(self) -> np.ndarray:
+        return np.array([1.0 if self._verdict else 0.0, self._scale])
 
     def _end(self) -> Done:
         self.active = False
@@ -489,4 +506,4 @@ class RoundMachine:
         if not reason and not self._verdict:
             reason = f'consensus failed at another {self.agent_word} (flooded verdict)'
         return Done(self.cycle, self._result, reason, tuple(self._steps),
-                    (self.own_id,) if self._own_reason else ())
+                    (self.own_id,) if self._own_reason else (), self._scale)

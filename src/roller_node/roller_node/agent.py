@@ -27,6 +27,24 @@ feet keep their anchors through the tip, so the translation stays fixed meanwhil
 Both ADMM agents are plain :class:`admm_node.consensus.Agent` objects driven through their public
 control-loop API (``warm_start``, ``fast_step``; the OSQP local step when barrier rows are active).
 
+Agreement every cycle. A few ADMM rounds leave the copies close but not equal (on the octahedron
+plain ADMM needs 80-150 rounds for 1e-4 from a cold start), and modules acting on different
+copies do not move as one body. With ``agreement`` on (the default), each phase ends with the
+K rounds of finite-time exact averaging of :mod:`admm_node.finite_time` (K = the number of
+distinct non-zero eigenvalues of the module graph's Laplacian, 4 on the octahedron): every module
+ends the estimation phase with the same ``x_hat`` (the mean of the ADMM copies) and builds its
+control problem from it, and ends the control phase with the same ``x_dot``. The copy is then set
+to that mean, so the next cycle warm-starts ADMM from a consensus point with the multipliers
+kept. ADMM decides how good the agreed vector is (its distance from the centralised optimum);
+the averaging only makes it common.
+
+Safety of the agreed motion. The mean of the control copies need not satisfy each module's own
+barrier rows ``G_i x_dot <= h_i`` (each copy satisfies its own rows; ``h_i >= 0``, so holding
+still always does). :meth:`ModuleAgent.finish` returns the largest ``t`` in [0, 1] for which
+``t x_dot`` satisfies this module's rows and its roller speed limit; the verdict rounds flood
+the minimum over the collective (:mod:`admm_node.rounds`), and every module applies
+``t_min x_dot``: one common slow-down instead of a failed consensus.
+
 Notation
 --------
 x_hat  (n, dim) agreed shape estimate [m]; est agent vector = x_hat.reshape(-1)
@@ -35,6 +53,7 @@ s_dot  module velocity along its tube [m/s]
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Sequence
 
@@ -42,6 +61,7 @@ import numpy as np
 
 from admm_node.consensus import AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
+from admm_node.finite_time import average_step, steps_for_neighbours
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
@@ -89,16 +109,22 @@ class AgentSettings:
     anchor_settle_cycles : int
         After a touch-down (not at start-up) the foot is anchored in height only (3D: z = 0) for
         this many cycles, then also horizontally at the settled estimate (see module docstring).
+    agreement : bool
+        End each phase with the finite-time exact average (module docstring).
+    speed_limit : float
+        Roller speed limit [m/s] the common scale keeps ``|s_dot|`` under (inf: none).
     """
 
-    est_iterations: int = 1
-    ctrl_iterations: int = 6
+    est_iterations: int = 4
+    ctrl_iterations: int = 10
     est: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     ctrl: AdmmParams = AdmmParams(alpha_p=1.0, alpha_r=1.0)
     control: ControlSettings = field(default_factory=ControlSettings)
     qp_eps: float = 1e-7
     qp_max_iter: int = 4000
     anchor_settle_cycles: int = 20
+    agreement: bool = True
+    speed_limit: float = float('inf')
 
 
 @dataclass
@@ -117,7 +143,14 @@ class CycleResult:
     primal : float
         ``||x_dot_i - mean_j x_dot_j||`` at the end of the control phase [m/s].
     est_disagreement : float
-        Same as ``disagreement`` for the shape estimate at its last round [m].
+        ``max_j ||x_hat_i - x_hat_j||_inf`` of the estimation ADMM copies before the agreement
+        rounds (after them, the copies are equal) [m].
+    admm_disagreement : float
+        The same for the control ADMM copies before the agreement rounds [m/s] (equal to
+        ``disagreement`` without agreement rounds).
+    scale : float
+        Largest ``t`` in [0, 1] with ``t x_dot`` inside this module's barrier rows and speed limit
+        (the collective applies the minimum over all modules, :mod:`admm_node.rounds`).
     """
 
     x_hat: np.ndarray
@@ -126,12 +159,36 @@ class CycleResult:
     disagreement: float
     primal: float
     est_disagreement: float = 0.0
+    admm_disagreement: float = 0.0
+    scale: float = 1.0
+
+    def scaled(self, t: float) -> 'CycleResult':
+        """The result with the motion scaled by ``t`` (the collective's common scale)."""
+        if t >= 1.0:
+            return self
+        return replace(self, x_dot=self.x_dot * t, s_dot=self.s_dot * t)
 
 
 def _disagreement(x: np.ndarray, X: np.ndarray) -> float:
     if X.size == 0:
         return 0.0
     return float(np.max(np.abs(X - x[None, :])))
+
+
+def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray) -> float:
+    """Largest ``t`` in [0, 1] with ``G (t x) <= h`` for the rows with ``h >= 0`` (for those,
+    ``t = 0`` is feasible and the feasible ``t`` form an interval ``[0, t_max]``).
+
+    Rows with ``h < 0`` (the motion must leave a violated region) cannot be met by scaling and
+    are left to the barrier of the next cycle. Shapes: G (g, nv), h (g,), x (nv,).
+    """
+    if G.shape[0] == 0:
+        return 1.0
+    Gx = G @ x
+    viol = (Gx > h) & (h >= 0.0)
+    if not np.any(viol):
+        return 1.0
+    return float(max(0.0, min(1.0, np.min(h[viol] / Gx[viol]))))
 
 
 class ModuleAgent:
@@ -172,6 +229,36 @@ class ModuleAgent:
         self._first_cycle = True
         self.measurement: Measurement | None = None
         self.est_disagreement = 0.0
+        self.admm_disagreement = 0.0
+        # finite-time averaging steps (same on every module: the graph is in the robot file)
+        self.avg_steps = (steps_for_neighbours(tuple(tuple(robot.module_neighbours(j))
+                                                     for j in range(robot.n_modules)))
+                          if settings.agreement else np.zeros(0))
+        self._est_k = 0
+        self._ctrl_k = 0
+        self._y: np.ndarray | None = None
+
+    @property
+    def agreement_rounds(self) -> int:
+        """Rounds of finite-time averaging ending each phase (0: agreement off)."""
+        return len(self.avg_steps)
+
+    def _phase_step(self, admm: Agent, k: int, K: int, X: np.ndarray) -> tuple[np.ndarray, float]:
+        """Round ``k`` of a phase: ADMM while ``k < K``, then the averaging rounds; at the last
+        averaging round the ADMM copy becomes the mean (the next warm start). Returns the new
+        vector and, at the first averaging round, the ADMM copies' spread (else -1). Rounds past
+        the averaging ones (callers stepping the agent by hand) are plain ADMM again."""
+        if k < K or k >= K + len(self.avg_steps):
+            return admm.fast_step(X).copy(), -1.0
+        j = k - K
+        spread = -1.0
+        if j == 0:
+            spread = _disagreement(admm.x, X)
+            self._y = admm.x.copy()
+        self._y = average_step(self._y, X, float(self.avg_steps[j]))
+        if j == len(self.avg_steps) - 1:
+            admm.x = self._y.copy()
+        return self._y.copy(), spread
 
     # ------------------------------------------------------------------------------------------
     @staticmethod
@@ -222,13 +309,22 @@ class ModuleAgent:
                                          meas.relative_positions, anchors)
         self.est.warm_start(prob)
         self.measurement = meas
+        self._est_k = 0
+        self.est_disagreement = 0.0
         return self.est.x.copy()
 
     def estimation_step(self, X_nbrs: np.ndarray) -> np.ndarray:
-        """One estimation round from the neighbours' vectors (rows in ``self.neighbours`` order)."""
+        """One estimation round from the neighbours' vectors (rows in ``self.neighbours`` order):
+        ADMM for ``est_iterations`` rounds, then the agreement rounds."""
         X = np.asarray(X_nbrs, dtype=float)
-        self.est_disagreement = _disagreement(self.est.x, X)
-        return self.est.fast_step(X).copy()
+        K = self.settings.est_iterations
+        if self._est_k < K or not self.agreement_rounds:
+            self.est_disagreement = _disagreement(self.est.x, X)
+        y, spread = self._phase_step(self.est, self._est_k, K, X)
+        if spread >= 0.0:
+            self.est_disagreement = spread
+        self._est_k += 1
+        return y
 
     def begin_control(self, commands: Sequence[VertexCommand] = (),
                       x_dot_ref: np.ndarray | None = None) -> np.ndarray:
@@ -242,22 +338,37 @@ class ModuleAgent:
         if params != self.ctrl.params:
             self.ctrl.params = params
         self.ctrl.warm_start(prob)
+        self._ctrl_k = 0
+        self.admm_disagreement = math.nan
         return self.ctrl.x.copy()
 
     def control_step(self, X_nbrs: np.ndarray) -> np.ndarray:
-        """One control round from the neighbours' vectors."""
-        return self.ctrl.fast_step(np.asarray(X_nbrs, dtype=float)).copy()
+        """One control round from the neighbours' vectors: ADMM for ``ctrl_iterations`` rounds,
+        then the agreement rounds."""
+        X = np.asarray(X_nbrs, dtype=float)
+        y, spread = self._phase_step(self.ctrl, self._ctrl_k, self.settings.ctrl_iterations, X)
+        if spread >= 0.0:
+            self.admm_disagreement = spread
+        self._ctrl_k += 1
+        return y
 
     def finish(self, X_nbrs_final: np.ndarray) -> CycleResult:
-        """End of the cycle: agreement check against the neighbours' final copies and own s_dot."""
+        """End of the cycle: agreement check against the neighbours' final copies, own s_dot and
+        the largest safe scale of the agreed motion (module docstring)."""
         X = np.asarray(X_nbrs_final, dtype=float)
         x = self.ctrl.x
         dis = _disagreement(x, X)
         primal = float(np.linalg.norm(x - X.mean(axis=0))) if X.size else 0.0
         x_dot = x.reshape(self.robot.n, self.robot.dim).copy()
         s_dot = module_rate(self.robot, self.module_id, self.x_hat, x_dot)
+        pr = self.ctrl.problem
+        t = feasible_scale(pr.G, pr.h, x)
+        if abs(s_dot) * t > self.settings.speed_limit:
+            t = self.settings.speed_limit / abs(s_dot)
+        admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
-                           primal=primal, est_disagreement=self.est_disagreement)
+                           primal=primal, est_disagreement=self.est_disagreement,
+                           admm_disagreement=admm_dis, scale=t)
 
     def predict(self, x_dot: np.ndarray, dt: float) -> None:
         """Warm start of the next estimation: move the estimate along the agreed ``x_dot`` for

@@ -2,6 +2,8 @@
 the ADMM exchange itself goes through the serialized codec :mod:`admm_node.wire`)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from builtin_interfaces.msg import Time
@@ -89,8 +91,10 @@ def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool, reason:
 
 
 def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: int, ctrl_it: int,
-               disagreement: float, primal: float, cycle_time: float) -> ModuleStatus:
-    """A ModuleStatus (STATE_HOLD when ``hold_reason`` is not empty)."""
+               disagreement: float, primal: float, cycle_time: float,
+               admm_disagreement: float = math.nan, est_disagreement: float = math.nan,
+               scale: float = math.nan) -> ModuleStatus:
+    """A ModuleStatus (STATE_HOLD when ``hold_reason`` is not empty; -1 for unknown values)."""
     m = ModuleStatus()
     m.header.stamp = sec_to_time(stamp)
     m.agent = agent
@@ -102,4 +106,7 @@ def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: i
     m.disagreement = float(disagreement) if np.isfinite(disagreement) else -1.0
     m.primal_residual = float(primal) if np.isfinite(primal) else -1.0
     m.cycle_time = float(cycle_time)
+    m.admm_disagreement = float(admm_disagreement) if np.isfinite(admm_disagreement) else -1.0
+    m.estimation_disagreement = float(est_disagreement) if np.isfinite(est_disagreement) else -1.0
+    m.scale = float(scale) if np.isfinite(scale) else -1.0
     return m

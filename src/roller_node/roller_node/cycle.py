@@ -5,10 +5,11 @@ markers carrying the root-cause ids, verdict flooding) is :class:`admm_node.roun
 the same machine admm_node's vertex agents run. This module is the roller-specific glue:
 
 - :class:`ModuleCycle` adapts a :class:`~roller_node.agent.ModuleAgent` to the machine's agent
-  protocol for one cycle: ``K_est`` estimation rounds (eq. 4.21; the last estimation vector is not
-  sent, control starts right away), then ``K_ctrl`` control rounds whose final ``x_dot`` is
-  exchanged for the agreement check of :meth:`ModuleAgent.finish` (this module's verdict:
-  disagreement <= ``consensus_tol``);
+  protocol for one cycle: ``K_est`` estimation rounds (eq. 4.21) and the agreement rounds (the
+  last estimation vector is not sent, control starts right away), then ``K_ctrl`` control rounds
+  and the agreement rounds, whose final ``x_dot`` is exchanged for the agreement check of
+  :meth:`ModuleAgent.finish` (this module's verdict: disagreement <= ``consensus_tol``; its safe
+  scale joins the verdict flooding);
 - :class:`CycleMachine` keeps roller_node's interface (``start(cycle, meas, ...)``, ``receive``,
   ``check_timeout``, ``abort`` returning ``(outs, fins)`` with :class:`Finished` tuples).
 
@@ -37,13 +38,16 @@ def module_name(j: int) -> str:
 
 
 class Finished(NamedTuple):
-    """A cycle ended: ``result`` is None when it was aborted (``reason`` says why)."""
+    """A cycle ended: ``result`` is None when it was aborted (``reason`` says why); its motion
+    is already scaled by the collective's common ``scale``. The iteration counts are the rounds
+    of each phase, agreement rounds included."""
 
     cycle: int
     result: CycleResult | None
     reason: str
     est_iterations: int
     ctrl_iterations: int
+    scale: float = 1.0
 
 
 class ModuleCycle:
@@ -58,8 +62,9 @@ class ModuleCycle:
         self.x_dot_ref = x_dot_ref
         self.consensus_tol = float(consensus_tol)
         s = agent.settings
-        self.phases = (PhaseSpec(PHASE_ESTIMATION, s.est_iterations),
-                       PhaseSpec(PHASE_CONTROL, s.ctrl_iterations, True))
+        K = agent.agreement_rounds
+        self.phases = (PhaseSpec(PHASE_ESTIMATION, s.est_iterations + K),
+                       PhaseSpec(PHASE_CONTROL, s.ctrl_iterations + K, True))
 
     def begin_phase(self, phase: int) -> np.ndarray:
         if phase == PHASE_ESTIMATION:
@@ -76,7 +81,7 @@ class ModuleCycle:
         ok = bool(math.isfinite(res.disagreement) and res.disagreement <= self.consensus_tol)
         reason = '' if ok else (f'consensus failed (disagreement {res.disagreement:.3g} > '
                                 f'tolerance {self.consensus_tol:.3g})')
-        return res, ok, reason
+        return res, ok, reason, res.scale
 
 
 class CycleMachine:
@@ -124,7 +129,8 @@ class CycleMachine:
     def finished(d: Done) -> Finished:
         """The machine's :class:`~admm_node.rounds.Done` as roller_node's :class:`Finished`."""
         it = tuple(d.iterations) + (0, 0)
-        return Finished(d.cycle, d.result, d.reason, int(it[0]), int(it[1]))
+        res = d.result.scaled(d.scale) if d.result is not None else None
+        return Finished(d.cycle, res, d.reason, int(it[0]), int(it[1]), float(d.scale))
 
     def _conv(self, res) -> tuple[list[Out], list[Finished]]:
         outs, dones = res

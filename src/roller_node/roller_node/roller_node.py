@@ -79,10 +79,12 @@ PARAMS = {
                                            read_only=True)),
     'module_id': (0, _int('this module id (tube by tube, stop by stop)', 0, 100000, read_only=True)),
     'cycle_rate': (10.0, _fp('control cycle rate on the node clock [Hz]', 0.1, 200.0)),
-    'est_iterations': (1, _int('ADMM estimation rounds per cycle', 0, 1000)),
-    'ctrl_iterations': (6, _int('ADMM control rounds per cycle', 1, 1000)),
-    'est_alpha_p': (0.3, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
-    'est_alpha_r': (3.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
+    'est_iterations': (4, _int('ADMM estimation rounds per cycle (before the agreement rounds)', 0, 1000)),
+    'ctrl_iterations': (10, _int('ADMM control rounds per cycle (before the agreement rounds)', 1, 1000)),
+    'agreement': (True, ParameterDescriptor(description='end each ADMM phase with finite-time exact averaging (admm_node.finite_time), so every module applies the same estimate and motion', read_only=True)),
+    'speed_margin': (0.9, _fp('the common motion scale keeps every roller under speed_margin * max_speed', 0.05, 1.0)),
+    'est_alpha_p': (1.0, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
+    'est_alpha_r': (10.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
     'ctrl_alpha_p': (0.3, _fp('control consensus penalty alpha_p', 1e-6, 1e6)),
     'ctrl_alpha_r': (3.0, _fp('control constraint penalty alpha_r', 1e-6, 1e6)),
     'consensus_tol': (2e-3, _fp('hold when the final disagreement with a neighbour exceeds this [m/s]', 1e-9, 10.0)),
@@ -147,7 +149,8 @@ class RollerNode(Node):
         settings = AgentSettings(
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
             est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
-            ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl)
+            ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
+            agreement=bool(gp('agreement')), speed_limit=gp('speed_margin') * gp('max_speed'))
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
         if vr < 0:
@@ -225,7 +228,8 @@ class RollerNode(Node):
             f'{self.agent_name}: vertex {v}, tube {self.module.tube} stop {self.module.stop}'
             f'{" (passive)" if self.module.passive else ""}, neighbours '
             f'{[f"module_{j}" for j in self.agent.neighbours]}, cycle {1.0 / self.period:g} Hz, '
-            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, {vr} verdict rounds')
+            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, '
+            f'{self.agent.agreement_rounds} agreement rounds per phase, {vr} verdict rounds')
 
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
@@ -400,7 +404,7 @@ class RollerNode(Node):
                 self.get_logger().info(f'{self.agent_name}: running again (was holding: {self._logged_reason})')
                 self._logged_reason = None
             self._status(now, f.cycle, '', f.est_iterations, f.ctrl_iterations, res.disagreement,
-                         res.primal, dt_wall)
+                         res.primal, dt_wall, res.admm_disagreement, res.est_disagreement, f.scale)
             self.cycles_run += 1
         # a cycle that overran: start the one that is due right away
         self._maybe_start(now, time.monotonic())
@@ -414,9 +418,10 @@ class RollerNode(Node):
             self._logged_reason = reason
             self.get_logger().warning(f'{self.agent_name}: HOLD: {reason}')
 
-    def _status(self, now, cycle, reason, est_it, ctrl_it, dis, prim, dt_wall) -> None:
+    def _status(self, now, cycle, reason, est_it, ctrl_it, dis, prim, dt_wall,
+                admm_dis=math.nan, est_dis=math.nan, scale=math.nan) -> None:
         self.pub_status.publish(cv.status_msg(self.agent_name, now, cycle, reason, est_it, ctrl_it,
-                                              dis, prim, dt_wall))
+                                              dis, prim, dt_wall, admm_dis, est_dis, scale))
 
     def _on_watchdog(self) -> None:
         if not self._ready:

@@ -12,3 +12,6 @@ uint32 control_iterations    # ADMM control iterations used this cycle
 float64 disagreement         # max |x_i - x_j| over neighbours at the end of the cycle [m/s]
 float64 primal_residual      # final primal residual of the control phase
 float64 cycle_time           # wall time spent in the cycle [s]
+float64 admm_disagreement    # max |x_i - x_j| of the control ADMM copies before the agreement rounds [m/s]
+float64 estimation_disagreement  # the same for the shape-estimate copies [m]
+float64 scale                # common motion scale the collective applied this cycle (1: unscaled)
