@@ -29,8 +29,8 @@ def test_all_modules_finish_every_cycle_with_random_delivery():
         assert sorted(fins) == list(range(12))
         assert all(f.result is not None and f.reason == '' for f in fins.values())
         # the phases' rounds: ADMM, then the 4 agreement rounds of the octahedron's module graph
-            assert all((f.est_iterations, f.ctrl_iterations) == (3 + 4, 5 + 4) for f in fins.values())
-            assert max(f.result.disagreement for f in fins.values()) < 1e-12
+        assert all((f.est_iterations, f.ctrl_iterations) == (3 + 4, 5 + 4) for f in fins.values())
+        assert max(f.result.disagreement for f in fins.values()) < 1e-12
 
 
 def test_dead_module_neighbours_time_out_and_everyone_aborts():
