@@ -23,7 +23,11 @@ order (each next eigenvalue the farthest, in product, from those already used), 
 intermediate growth of the non-mean components, and so the rounding, small.
 
 Each step preserves the mean exactly in exact arithmetic (``1^T L = 0``); in floating point the
-agents end within a few ulps of the mean times the growth factor (about 1e-15 relative here).
+agents end within rounding times the growth of the non-mean components: about 1e-16 relative on
+the library robots (K <= 8), up to about 1e-9 on irregular graphs with K ~ 20 distinct
+eigenvalues. K is at most N - 1 and at least the graph's diameter; a graph with many distinct
+eigenvalues and a small diameter would agree in fewer rounds by flooding every copy
+(diameter rounds, messages growing to N vectors), which this module does not do.
 
 Notation
 --------

@@ -94,7 +94,7 @@ PARAMS = {
     'pid_kd': (0.0, _fp('PID derivative gain (on measurement) [-]', 0.0, 1e3)),
     'pid_tau_d': (0.0, _fp('PID derivative filter time constant [s]', 0.0, 10.0)),
     'max_speed': (0.1, _fp('roller speed limit (PID output saturation) [m/s]', 1e-4, 10.0)),
-    'max_vertex_speed': (0.1, _fp('largest accepted commanded vertex / COM speed [m/s]', 1e-4, 10.0)),
+    'max_vertex_speed': (0.3, _fp('largest accepted commanded vertex / COM speed [m/s]', 1e-4, 10.0)),
     'teleop_timeout': (0.5, _fp('a teleop Twist is valid this long after it arrived [s, node clock]', 0.01, 60.0)),
     'command_max_age': (1.0, _fp('planner commands stamped longer ago are stale [s, node clock]', 0.01, 3600.0)),
     'measurement_timeout': (0.5, _fp('hold when the measurement is older than this [s, node clock]', 0.01, 60.0)),

@@ -63,7 +63,8 @@ class PlannerNode(Node):
         self._declare()
         p = {n: self.get_parameter_or(n, Parameter(n, value=None)).value for n in (
             'robot', 'mode', 'objective', 'com_step', 'period', 'waypoints', 'bounds', 'obstacles', 'gait',
-            'goal_tolerance', 'deviation_tolerance', 'start_tolerance', 'state_wait')}
+            'goal_tolerance', 'deviation_tolerance', 'start_tolerance', 'state_wait', 'schedule',
+            'max_actuator_speed', 'max_vertex_speed', 'max_accel', 'speed_margin')}
         self.robot = load_robot(p['robot'])
         if p['mode'] not in ('greedy', 'gait'):
             raise ValueError(f"parameter mode: expected 'greedy' or 'gait', got {p['mode']!r}")
@@ -77,10 +78,18 @@ class PlannerNode(Node):
         if p['mode'] == 'gait':
             gait = self._load_gait(p['gait'])
         boxes = [obs[i:i + 4] for i in range(0, len(obs), 4)]
+        if p['schedule'] not in ('retimed', 'fixed'):
+            raise ValueError(f"parameter schedule: expected 'retimed' or 'fixed', got {p['schedule']!r}")
+        timing = None
+        if p['schedule'] == 'retimed':
+            from .retime import SpeedLimits
+            timing = SpeedLimits(v_max=p['max_actuator_speed'], v_vertex=p['max_vertex_speed'],
+                                 a_max=p['max_accel'], margin=p['speed_margin'])
         self.session = PlannerSession(
             self.robot, p['mode'], bounds=bounds, obstacles=boxes,
             objective=p['objective'], com_step=p['com_step'], period=p['period'],
-            goal_tol=p['goal_tolerance'], deviation_tol=p['deviation_tolerance'], gait=gait)
+            goal_tol=p['goal_tolerance'], deviation_tol=p['deviation_tolerance'], gait=gait,
+            timing=timing)
         self.seq = 0
         self.start_tolerance = float(p['start_tolerance'])
         self.state_wait = float(p['state_wait'])
@@ -122,8 +131,19 @@ class PlannerNode(Node):
         self.declare_parameter('objective', '2.29', desc("greedy objective: '2.28' (length change) or "
                                                          "'2.29' (nominal lengths)"))
         self.declare_parameter('com_step', 0.01, desc('greedy centre-of-mass step per tick [m]', (1e-6, 1.0)))
-        self.declare_parameter('period', 0.5, desc('planner tick [s] (gait: time per knot interval)',
-                                                   (1e-3, 100.0)))
+        self.declare_parameter('period', 0.5, desc("planner tick [s] (gait, schedule 'fixed': time "
+                                                   'per knot interval)', (1e-3, 100.0)))
+        self.declare_parameter('schedule', 'retimed', desc(
+            "gait schedule timing: 'retimed' (each knot interval as short as the actuator speed "
+            "and acceleration limits allow, truss_planner.retime) or 'fixed' (period per interval)"))
+        self.declare_parameter('max_actuator_speed', 0.1, desc(
+            'retimed schedule: roller speed along the tube / member length rate limit [m/s]', (1e-4, 10.0)))
+        self.declare_parameter('max_vertex_speed', 0.3, desc(
+            'retimed schedule: vertex speed limit outside tips [m/s]', (1e-4, 10.0)))
+        self.declare_parameter('max_accel', 0.25, desc(
+            'retimed schedule: actuator acceleration limit [m/s^2]', (1e-4, 100.0)))
+        self.declare_parameter('speed_margin', 0.85, desc(
+            'retimed schedule: fraction of the speed and acceleration limits used', (0.05, 1.0)))
         self.declare_parameter('waypoints', Parameter.Type.DOUBLE_ARRAY,
                                desc('goals queued at start: [x0, y0, x1, y1, ...] [m] (default: none)'))
         self.declare_parameter('bounds', [-10.0, -10.0, 10.0, 10.0], desc('grid bounds [xmin, ymin, xmax, ymax] [m]'))
@@ -287,7 +307,8 @@ class PlannerNode(Node):
                 plan = cmd.plan
                 if self._pending_transition is not None:
                     from .gait import prepend_transition
-                    plan = prepend_transition(plan, self._pending_transition, self.period)
+                    plan = self.session.retimed(
+                        prepend_transition(plan, self._pending_transition, self.period))
                     self._pending_transition = None
                 self.last_plan = plan
                 self.pub_gait.publish(conv.gait_schedule_msg(stamp, self.seq, plan))

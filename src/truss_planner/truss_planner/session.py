@@ -91,11 +91,15 @@ class PlannerSession:
         Deviation of the measured from the commanded centre of mass that triggers a replan [m].
     gait : GaitPrimitive, optional
         Required for ``mode='gait'``.
+    timing : SpeedLimits, optional
+        Gait mode: time every knot interval for these actuator limits
+        (:mod:`truss_planner.retime`); None: ``period`` seconds per knot interval.
     """
 
     def __init__(self, robot: Robot, mode: str = 'greedy', bounds: Sequence[float] = (-10.0, -10.0, 10.0, 10.0),
                  obstacles: Sequence[Sequence[float]] = (), objective: str = '2.29', com_step: float = 0.02,
-                 period: float = 0.5, goal_tol: float = 1e-3, deviation_tol: float = 0.05, gait=None) -> None:
+                 period: float = 0.5, goal_tol: float = 1e-3, deviation_tol: float = 0.05, gait=None,
+                 timing=None) -> None:
         if mode not in ('greedy', 'gait'):
             raise ValueError(f"mode must be 'greedy' or 'gait', got {mode!r}")
         b = [float(v) for v in bounds]
@@ -111,6 +115,7 @@ class PlannerSession:
             if len(o) != 4 or o[2] < o[0] or o[3] < o[1]:
                 raise ValueError(f'obstacle must be (xmin, ymin, xmax, ymax), got {o}')
         self.period = float(period)
+        self.timing = timing
         self.goal_tol = float(goal_tol)
         self.deviation_tol = float(deviation_tol)
         self.goals: deque = deque()
@@ -255,7 +260,7 @@ class PlannerSession:
         else:
             X = np.concatenate(Xs)
             S = np.concatenate(sups)
-        times = np.arange(X.shape[0]) * self.period
+        times = self.knot_times(X, tips)
         # end vertex i plays canonical role state.pi[i], which start vertex inv(pi_start)[role] played
         corr = np.argsort(np.asarray(self.grid_state.pi))[np.asarray(state.pi)]
         self.plan = GaitPlan(name=prim.name, configurations=X, times=times, support=S, tip_knots=tips,
@@ -266,6 +271,19 @@ class PlannerSession:
         self._pending_state = state
         self.log.append(f'gait plan: {len(res.moves)} moves to ({p[0]:.3f}, {p[1]:.3f}), {X.shape[0]} knots')
         return self.plan
+
+    def knot_times(self, X: np.ndarray, tip_knots=()) -> np.ndarray:
+        """Times of the knots ``X`` (shape (K+1, n, dim)): timed for :attr:`timing`
+        (:func:`truss_planner.retime.knot_times`) or ``period`` per interval; shape (K+1,)."""
+        if self.timing is None:
+            return np.arange(np.shape(X)[0]) * self.period
+        from .retime import knot_times
+        return knot_times(self.robot, X, self.timing, tip_knots)
+
+    def retimed(self, plan: 'GaitPlan') -> 'GaitPlan':
+        """``plan`` with its knot times recomputed (e.g. after a transition was prepended)."""
+        from dataclasses import replace as _replace
+        return _replace(plan, times=self.knot_times(plan.configurations, plan.tip_knots))
 
     # -- the tick -----------------------------------------------------------------------------
     def tick(self) -> Command | None:
