@@ -20,7 +20,9 @@ gradient of 4.17 to zero gives (derived here; the printed 4.19/4.20 drops the li
 
 ``M_i`` is constant for a problem, so its inverse is computed once per problem (cached). With
 inequalities the same quadratic (Hessian ``M_i``, linear term ``-rhs``) is minimised subject to
-``G_i x <= h_i`` by OSQP, set up once per problem and warm-started every iteration.
+``G_i x <= h_i`` exactly through its dual (:class:`DualQpStep`, the default: a non-negative least
+squares problem in the few multipliers of the active barrier rows, solved by the Lawson-Hanson
+active-set method in microseconds), or by OSQP (:class:`QpStep`, ``qp_method='osqp'``).
 
 Notation
 --------
@@ -44,8 +46,8 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-__all__ = ['affine_x_blocks', 
-    'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'QpStep', 'local_step_matrix',
+__all__ = ['affine_x_blocks',
+    'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'QpStep', 'DualQpStep', 'local_step_matrix',
     'local_rhs_constant', 'constraint_violation', 'AdmmError',
 ]
 
@@ -161,6 +163,8 @@ class AdmmParams:
         (0 disables residual stopping).
     qp_eps, qp_max_iter : float, int
         OSQP tolerance and iteration cap of the inequality-constrained local step.
+    qp_method : {'dual', 'osqp'}
+        Inequality-constrained local step: exact dual active set (:class:`DualQpStep`) or OSQP.
     """
 
     alpha_p: float = 1.0
@@ -171,8 +175,11 @@ class AdmmParams:
     eps_constraint: float = 0.0
     qp_eps: float = 1e-9
     qp_max_iter: int = 20000
+    qp_method: str = 'dual'
 
     def __post_init__(self) -> None:
+        if self.qp_method not in ('dual', 'osqp'):
+            raise AdmmError(f"qp_method must be 'dual' or 'osqp', got {self.qp_method!r}")
         for name in ('alpha_p', 'alpha_r'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -258,6 +265,50 @@ class QpStep:
         return np.asarray(res.x, dtype=float)
 
 
+class DualQpStep:
+    """Exact solve of ``min 1/2 x^T M x - rhs^T x  s.t.  G x <= h`` through its dual.
+
+    With ``x(lam) = M^-1 (rhs - G^T lam)`` the dual is ``min_{lam >= 0} 1/2 lam^T Q lam - c^T lam``,
+    ``Q = G M^-1 G^T``, ``c = G M^-1 rhs - h``; with the Cholesky factor ``Q + delta I = L L^T``
+    it is the non-negative least-squares problem ``min_{lam >= 0} ||L^T lam - L^-1 c||^2``, which
+    the Lawson-Hanson active-set method (scipy.optimize.nnls) solves exactly in a few steps for the
+    handful of barrier rows a local step has. ``delta`` (1e-12 of the trace) keeps ``Q``
+    definite when rows are dependent; it shifts the solution by about ``delta * lam``.
+    ``M^-1`` is the agent's cached inverse; everything but ``c`` is set up once per problem.
+    """
+
+    def __init__(self, M_inv: np.ndarray, G: np.ndarray, h: np.ndarray) -> None:
+        from scipy.linalg import cho_factor
+        if not (np.all(np.isfinite(M_inv)) and np.all(np.isfinite(G)) and np.all(np.isfinite(h))):
+            raise AdmmError('local QP step: non-finite M, G or h')
+        self._M_inv = M_inv
+        self._G = np.asarray(G, dtype=float)
+        self._h = np.asarray(h, dtype=float)
+        self._GMi = self._G @ M_inv                      # (g, nv)
+        Q = self._GMi @ self._G.T
+        Q = 0.5 * (Q + Q.T)
+        delta = 1e-12 * max(float(np.trace(Q)), 1e-300)
+        self._cho = cho_factor(Q + delta * np.eye(Q.shape[0]), lower=True)
+        self._Lt = np.tril(self._cho[0]).T               # L^T
+        self.last_status = ''
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        from scipy.linalg import solve_triangular
+        from scipy.optimize import nnls
+        x_free = self._M_inv @ rhs
+        c = self._G @ x_free - self._h
+        if np.all(c <= 0.0):                             # the unconstrained minimiser is feasible
+            self.last_status = 'solved'
+            return x_free
+        b = solve_triangular(self._cho[0], c, lower=True)
+        lam, _ = nnls(self._Lt, b, maxiter=50 * max(1, len(c)))
+        x = x_free - self._GMi.T @ lam
+        viol = float(np.max(self._G @ x - self._h))
+        self.last_status = 'solved' if viol <= 1e-9 * (1.0 + float(np.max(np.abs(self._h)))) \
+            else f'inaccurate (violation {viol:.2e})'
+        if not np.all(np.isfinite(x)):
+            raise AdmmError('local QP step failed: non-finite solution')
+        return x
 
 
 @dataclass
@@ -331,9 +382,13 @@ class Agent:
         self._M = M
         self._M_inv = np.linalg.inv(M)       # once per problem (M is SPD: 2 alpha_p d I > 0)
         self._c = local_rhs_constant(problem, self.params)
-        self._qp = (QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
-                           max_iter=self.params.qp_max_iter)
-                    if problem.has_inequalities else None)
+        if not problem.has_inequalities:
+            self._qp = None
+        elif self.params.qp_method == 'dual':
+            self._qp = DualQpStep(self._M_inv, problem.G, problem.h)
+        else:
+            self._qp = QpStep(M, problem.G, problem.h, eps=self.params.qp_eps,
+                              max_iter=self.params.qp_max_iter)
         # the fused map of fast_step, built at its first call for this problem (agents stepped
         # only with step(), e.g. by the harness, never need it)
         self._fusable = self._qp is None and self.local_solver is None

@@ -1,0 +1,137 @@
+"""Agreement every cycle (finite-time averaging after each ADMM phase) and the common safe scale,
+checked against independent answers: the mean of the ADMM copies, the centralised solve of the
+same cycle, every module's own constraint rows."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from admm_node.centralized import solve_qp, stack_constraints
+from admm_node.consensus import AdmmParams
+from admm_node.graphs import module_graph
+from roller_node.agent import AgentSettings, ModuleAgent, feasible_scale
+from roller_node.control_problem import ControlSettings, VertexCommand
+from roller_node.cycle import CycleMachine
+from truss_kinematics.model import load_robot
+
+from roller_testkit import exact_measurement, run_network_cycle
+
+EST = AdmmParams(alpha_p=1.0, alpha_r=10.0)
+CTRL = AdmmParams(alpha_p=0.3, alpha_r=3.0)
+
+
+def _central(problems):
+    H = sum(2 * p.D.T @ p.D for p in problems)
+    g = sum(2 * p.D.T @ p.f for p in problems)
+    A, b, G, h = stack_constraints(problems)
+    return solve_qp(H, g, A, b, G, h)
+
+
+def _agents(robot, **kw):
+    s = AgentSettings(est_iterations=4, ctrl_iterations=10, est=EST, ctrl=CTRL, **kw)
+    return [ModuleAgent(robot, i, s) for i in range(robot.n_modules)]
+
+
+@pytest.mark.parametrize('name', ['octahedron', 'triangle3_2d'])
+def test_agreed_vectors_are_the_means_of_the_admm_copies(name):
+    """Driving the phases by hand: after the agreement rounds every module holds exactly the mean
+    of the ADMM copies it started them from (estimate, then motion)."""
+    robot = load_robot(name)
+    agents = _agents(robot)
+    rng = np.random.default_rng(2)
+    K = agents[0].agreement_rounds
+    assert K > 0
+    nb = [list(a.neighbours) for a in agents]
+    v = np.zeros(robot.dim)
+    v[0] = 0.05
+    cmds = {3: [VertexCommand('teleop', robot.modules[3].vertex, v)]}
+    X = np.array([a.begin_estimation(exact_measurement(robot, i, robot.x0, noise=0.01, rng=rng))
+                  for i, a in enumerate(agents)])
+    for _ in range(4):
+        X = np.array([a.estimation_step(X[nb[i]]) for i, a in enumerate(agents)])
+    est_mean = X.mean(axis=0)
+    assert np.abs(X - est_mean).max() > 1e-4          # the ADMM copies do differ
+    for _ in range(K):
+        X = np.array([a.estimation_step(X[nb[i]]) for i, a in enumerate(agents)])
+    np.testing.assert_allclose(X, np.broadcast_to(est_mean, X.shape), atol=1e-12)
+    X = np.array([a.begin_control(cmds.get(i, ())) for i, a in enumerate(agents)])
+    for a in agents:
+        np.testing.assert_allclose(a.x_hat.reshape(-1), est_mean, atol=1e-12)
+    for _ in range(10):
+        X = np.array([a.control_step(X[nb[i]]) for i, a in enumerate(agents)])
+    ctrl_mean = X.mean(axis=0)
+    for _ in range(K):
+        X = np.array([a.control_step(X[nb[i]]) for i, a in enumerate(agents)])
+    np.testing.assert_allclose(X, np.broadcast_to(ctrl_mean, X.shape), atol=1e-12)
+
+
+def test_warm_started_cycles_agree_exactly_and_stay_near_the_centralised_motion():
+    """Forty cycles with noisy measurements and random message order: every cycle ends with one
+    estimate and one motion on all twelve modules; after the first cycles the motion is within
+    1e-3 m/s of the centralised solve of the same cycle (median well below)."""
+    robot = load_robot('octahedron')
+    agents = _agents(robot)
+    machines = [CycleMachine(a, verdict_rounds=module_graph(robot).diameter()) for a in agents]
+    rng = np.random.default_rng(4)
+    cmds = {3: [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))]}
+    x = robot.x0.copy()
+    err = []
+    for c in range(40):
+        fins = run_network_cycle(machines, robot, x, c, cmds, rng, noise=0.01)
+        res = [fins[i].result for i in range(robot.n_modules)]
+        assert all(f.reason == '' for f in fins.values())
+        X_hat = np.array([r.x_hat.reshape(-1) for r in res])
+        X_dot = np.array([r.x_dot.reshape(-1) for r in res])
+        assert np.abs(X_hat - X_hat[0]).max() < 1e-12
+        assert np.abs(X_dot - X_dot[0]).max() < 1e-12
+        err.append(np.abs(X_dot[0] - _central([a.ctrl.problem for a in agents])).max())
+        for a, r in zip(agents, res):
+            a.predict(r.x_dot, 0.1)
+        x = x + 0.1 * res[0].x_dot
+    assert max(err[10:]) < 1e-3
+    assert np.median(err[10:]) < 3e-4
+
+
+def test_feasible_scale_closed_form():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        G = rng.normal(size=(5, 4))
+        h = np.abs(rng.normal(size=5)) * (rng.random(5) < 0.7)
+        x = rng.normal(size=4) * 3
+        t = feasible_scale(G, h, x)
+        assert 0.0 <= t <= 1.0
+        assert np.all(G @ (t * x) <= h + 1e-12)
+        if t < 1.0:       # the largest such t: one row is tight
+            assert np.isclose(np.max(G @ (t * x) - h), 0.0, atol=1e-12)
+    assert feasible_scale(np.zeros((0, 3)), np.zeros(0), np.ones(3)) == 1.0
+    # a row with h < 0 cannot be met by scaling and does not pull t down
+    assert feasible_scale(np.array([[1.0, 0.0]]), np.array([-1.0]), np.array([1.0, 0.0])) == 1.0
+
+
+def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_limit():
+    """An edge close to its maximum length and a teleop command pushing it longer, with only
+    two ADMM control rounds (far from converged): the mean of the copies violates the holder's
+    barrier row, the scale flooded with the verdict brings it back, the same on every module,
+    and no roller exceeds the speed limit."""
+    robot = load_robot('single_tube_2d')
+    L = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
+    robot2 = replace(robot, limits=replace(robot.limits, length_max=float(L[8]) + 0.02))
+    s = AgentSettings(est_iterations=2, ctrl_iterations=2, est=EST, ctrl=CTRL,
+                      control=ControlSettings(gamma=2.0), speed_limit=0.03)
+    agents = [ModuleAgent(robot2, i, s) for i in range(robot2.n_modules)]
+    machines = [CycleMachine(a, verdict_rounds=module_graph(robot2).diameter()) for a in agents]
+    cmds = {4: [VertexCommand('teleop', 4, np.array([0.0, 0.1]))]}
+    rng = np.random.default_rng(0)
+    scales = []
+    for c in range(5):
+        fins = run_network_cycle(machines, robot2, robot2.x0, c, cmds, rng)
+        assert all(f.reason == '' for f in fins.values())
+        sc = {f.scale for f in fins.values()}
+        assert len(sc) == 1                              # one common scale
+        scales.append(sc.pop())
+        x_dot = fins[0].result.x_dot.reshape(-1)
+        for i, a in enumerate(agents):
+            pr = a.ctrl.problem
+            assert np.all(pr.G @ x_dot <= pr.h + 1e-9), (c, i)
+            assert abs(fins[i].result.s_dot) <= 0.03 + 1e-12
+    assert min(scales) < 1.0                             # the scale did act
