@@ -92,16 +92,18 @@ def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp:
 
 
 def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, drop=(),
-                      now_wall: float = 0.0, x_dot_ref=None, noise: float = 0.0):
+                      now_wall: float = 0.0, x_dot_ref=None, noise: float = 0.0, support=None):
     """One synchronous cycle of all machines with messages delivered in random order.
 
-    ``drop``: module ids whose outgoing messages are lost (a dead module). Returns the dict
+    ``drop``: module ids whose outgoing messages are lost (a dead module); ``support``: the
+    feet the contact sensors report (default the robot file's). Returns the dict
     module -> Finished (modules that did not finish are missing)."""
     rng = rng or np.random.default_rng(0)
     commands = commands or {}
     queue, fins = [], {}
     for i in rng.permutation(len(machines)):
-        out, fin = machines[i].start(cycle, exact_measurement(robot, int(i), x, noise=noise, rng=rng), now_wall,
+        meas = exact_measurement(robot, int(i), x, support=support, noise=noise, rng=rng)
+        out, fin = machines[i].start(cycle, meas, now_wall,
                                      commands.get(int(i), ()), x_dot_ref)
         queue += [(int(i), o) for o in out]
         fins.update({int(i): f for f in fin})

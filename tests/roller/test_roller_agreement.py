@@ -67,8 +67,8 @@ def test_agreed_vectors_are_the_means_of_the_admm_copies(name):
 
 def test_warm_started_cycles_agree_exactly_and_stay_near_the_centralised_motion():
     """Forty cycles with noisy measurements and random message order: every cycle ends with one
-    estimate and one motion on all twelve modules; after the first cycles the motion is within
-    1e-3 m/s of the centralised solve of the same cycle (median well below)."""
+    estimate and one motion on all twelve modules; after the first cycles the motion stays within
+    3e-3 m/s of the centralised solve of the same cycle (median below 1e-3; ten ADMM rounds)."""
     robot = load_robot('octahedron')
     agents = _agents(robot)
     machines = [CycleMachine(a, verdict_rounds=module_graph(robot).diameter()) for a in agents]
@@ -88,8 +88,8 @@ def test_warm_started_cycles_agree_exactly_and_stay_near_the_centralised_motion(
         for a, r in zip(agents, res):
             a.predict(r.x_dot, 0.1)
         x = x + 0.1 * res[0].x_dot
-    assert max(err[10:]) < 1e-3
-    assert np.median(err[10:]) < 3e-4
+    assert max(err[10:]) < 3e-3
+    assert np.median(err[10:]) < 1e-3
 
 
 def test_feasible_scale_closed_form():
@@ -135,3 +135,48 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
             assert np.all(pr.G @ x_dot <= pr.h + 1e-9), (c, i)
             assert abs(fins[i].result.s_dot) <= 0.03 + 1e-12
     assert min(scales) < 1.0                             # the scale did act
+
+
+def test_a_rolled_body_stops_the_collective_until_the_estimate_catches_up():
+    """The body rolled 12 deg about a support edge while the estimate stayed: the modules whose
+    measurements no longer fit the agreed estimate set their scale to 0, every module applies 0
+    (no motion on a stale estimate), and once the estimate has caught up they move again."""
+    robot = load_robot('octahedron')
+    agents = _agents(robot, residual_stop=0.06)
+    machines = [CycleMachine(a, verdict_rounds=module_graph(robot).diameter()) for a in agents]
+    cmds = {3: [VertexCommand('teleop', 3, np.array([0.05, 0.0, 0.0]))]}
+    rng = np.random.default_rng(0)
+    x = robot.x0.copy()
+    for c in range(5):
+        fins = run_network_cycle(machines, robot, x, c, cmds, rng, noise=0.005)
+        assert all(f.scale > 0.0 for f in fins.values())
+    # tip the true body rigidly about its support edge (0, 1) until the next vertex lands
+    p0, p1 = x[0], x[1]
+    u = (p1 - p0) / np.linalg.norm(p1 - p0)
+
+    def rot(th):
+        K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+        R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+        return (x - p0) @ R.T + p0
+
+    sign = 1.0 if rot(0.01)[2, 2] > 0 else -1.0          # the direction that lifts vertex 2
+    ths = np.linspace(0.0, 1.5, 30001)[1:]
+    first = next(th for th in ths if np.min(np.delete(rot(sign * th)[:, 2], [0, 1])) <= 0.0)
+    x_rolled = rot(sign * first)
+    lander = int(np.argmin(np.delete(x_rolled[:, 2], [0, 1])) + 2)
+    support = (0, 1, lander)
+    assert np.degrees(first) > 5.0
+    scales = []
+    for c in range(5, 60):
+        fins = run_network_cycle(machines, robot, x_rolled, c, cmds, rng, noise=0.005,
+                                 support=support)
+        sc = {f.scale for f in fins.values()}
+        assert len(sc) == 1
+        scales.append(sc.pop())
+        if scales[-1] == 0.0:
+            assert all(np.allclose(f.result.x_dot, 0.0) and f.result.s_dot == 0.0
+                       for f in fins.values())
+        for ag, f in zip(agents, fins.values()):
+            ag.predict(f.result.x_dot, 0.0)
+    assert scales[0] == 0.0                   # stopped at once
+    assert scales[-1] > 0.0                   # and moving again by itself

@@ -45,6 +45,13 @@ still always does). :meth:`ModuleAgent.finish` returns the largest ``t`` in [0, 
 the minimum over the collective (:mod:`admm_node.rounds`), and every module applies
 ``t_min x_dot``: one common slow-down instead of a failed consensus.
 
+Moving only on an estimate that explains the measurements. After a tip the body has rolled
+rigidly by 10-15 deg while the warm-started estimate has not (about 0.25 m off on the
+octahedron), and a motion planned on that estimate carried the true shape over the angle and
+rigidity limits. Each module checks its own relative-position measurements against the agreed
+estimate; when a residual exceeds ``residual_stop`` its safe scale is 0, so the collective
+stops in agreement until the estimate has caught up (a few cycles) and then moves on by itself.
+
 Notation
 --------
 x_hat  (n, dim) agreed shape estimate [m]; est agent vector = x_hat.reshape(-1)
@@ -113,6 +120,9 @@ class AgentSettings:
         End each phase with the finite-time exact average (module docstring).
     speed_limit : float
         Roller speed limit [m/s] the common scale keeps ``|s_dot|`` under (inf: none).
+    residual_stop : float
+        Largest accepted difference between a measured relative position and the agreed
+        estimate's [m] (per coordinate); beyond it the module's safe scale is 0 (inf: never).
     """
 
     est_iterations: int = 4
@@ -125,6 +135,7 @@ class AgentSettings:
     anchor_settle_cycles: int = 20
     agreement: bool = True
     speed_limit: float = float('inf')
+    residual_stop: float = float('inf')
 
 
 @dataclass
@@ -151,6 +162,11 @@ class CycleResult:
     scale : float
         Largest ``t`` in [0, 1] with ``t x_dot`` inside this module's barrier rows and speed limit
         (the collective applies the minimum over all modules, :mod:`admm_node.rounds`).
+    residual : float
+        Largest difference between this module's measured relative positions and the agreed
+        estimate's [m].
+    stop_reason : str
+        Why this module's scale is 0 ('' otherwise).
     """
 
     x_hat: np.ndarray
@@ -161,6 +177,8 @@ class CycleResult:
     est_disagreement: float = 0.0
     admm_disagreement: float = 0.0
     scale: float = 1.0
+    residual: float = 0.0
+    stop_reason: str = ''
 
     def scaled(self, t: float) -> 'CycleResult':
         """The result with the motion scaled by ``t`` (the collective's common scale)."""
@@ -366,9 +384,26 @@ class ModuleAgent:
         if abs(s_dot) * t > self.settings.speed_limit:
             t = self.settings.speed_limit / abs(s_dot)
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
+        residual = self.measurement_residual()
+        stop = ''
+        if residual > self.settings.residual_stop:
+            t = 0.0
+            stop = (f'measurement residual {residual:.3f} m > residual_stop '
+                    f'{self.settings.residual_stop:.3f} m: the estimate has not caught up')
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
                            primal=primal, est_disagreement=self.est_disagreement,
-                           admm_disagreement=admm_dis, scale=t)
+                           admm_disagreement=admm_dis, scale=t, residual=residual,
+                           stop_reason=stop)
+
+    def measurement_residual(self) -> float:
+        """``max |(x_hat_j - x_hat_v) - v_vj|`` over this cycle's relative-position measurements at
+        the agreed estimate ``x_hat`` [m] (0 without measurements)."""
+        m = self.measurement
+        if m is None or not len(m.neighbour_vertices):
+            return 0.0
+        nb = list(m.neighbour_vertices)
+        pred = self.x_hat[nb] - self.x_hat[self.vertex][None, :]
+        return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
 
     def predict(self, x_dot: np.ndarray, dt: float) -> None:
         """Warm start of the next estimation: move the estimate along the agreed ``x_dot`` for

@@ -82,6 +82,7 @@ PARAMS = {
     'est_iterations': (4, _int('ADMM estimation rounds per cycle (before the agreement rounds)', 0, 1000)),
     'ctrl_iterations': (10, _int('ADMM control rounds per cycle (before the agreement rounds)', 1, 1000)),
     'agreement': (True, ParameterDescriptor(description='end each ADMM phase with finite-time exact averaging (admm_node.finite_time), so every module applies the same estimate and motion', read_only=True)),
+    'residual_stop': (0.06, _fp('stop the collective (common scale 0) while a measured relative position differs from the agreed estimate by more than this [m]; about 6 sigma of the default sensor noise', 1e-4, 100.0)),
     'speed_margin': (0.9, _fp('the common motion scale keeps every roller under speed_margin * max_speed', 0.05, 1.0)),
     'est_alpha_p': (1.0, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
     'est_alpha_r': (10.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
@@ -100,6 +101,7 @@ PARAMS = {
     'measurement_timeout': (0.5, _fp('hold when the measurement is older than this [s, node clock]', 0.01, 60.0)),
     'measurement_timeout_wall': (2.0, _fp('hold when no measurement arrived for this long [s, wall] (catches a stalled sensor or simulator clock)', 0.01, 600.0)),
     'neighbour_timeout': (0.5, _fp('a neighbour not heard for this long is silent [s, wall]', 0.01, 60.0)),
+    'overrun_stop': (2.0, _fp('stop the motor (zero command) while a cycle has run longer than this many periods on the node clock; the next agreed cycle moves again', 1.0, 1000.0)),
     'round_timeout': (0.5, _fp('abort the cycle when a round waits longer than this [s, wall]', 0.01, 60.0)),
     'w_edge': (1.0, _fp('weight of ||R x_dot||^2 (eq. 4.23)', 0.0, 1e6)),
     'w_edge_tracking': (0.01, _fp('weight of ||R x_dot||^2 while tracking a gait', 0.0, 1e6)),
@@ -150,7 +152,8 @@ class RollerNode(Node):
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
             est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
             ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
-            agreement=bool(gp('agreement')), speed_limit=gp('speed_margin') * gp('max_speed'))
+            agreement=bool(gp('agreement')), speed_limit=gp('speed_margin') * gp('max_speed'),
+            residual_stop=gp('residual_stop'))
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
         if vr < 0:
@@ -189,6 +192,7 @@ class RollerNode(Node):
         self._pending: collections.deque[Finished] = collections.deque()
         self._draining = False
         self._prev_result = None                   # CycleResult of the previous cycle if it moved
+        self._prev_scale = 1.0                     # the common scale applied in that cycle
         self._cycle_start_wall = 0.0
         self._cycle_start = 0.0
         self._cycle_meas = None
@@ -198,6 +202,8 @@ class RollerNode(Node):
         self._warned: dict[str, float] = {}
         self._meas_wall = -math.inf
         self._meas_timeout_wall = gp('measurement_timeout_wall')
+        self._overrun_stop = gp('overrun_stop') * self.period
+        self._stopped_cycle = -1                   # cycle whose overrun stopped the motor
         self._stall_hold_wall = -math.inf
         self.cycles_run = 0
         self.cycles_held = 0
@@ -354,6 +360,10 @@ class RollerNode(Node):
                 self.agent.predict(self._prev_result.x_dot, dt)
                 if self._s_ref is not None:
                     self._s_ref += self._prev_result.s_dot * dt
+                if self._prev_scale < 1.0:
+                    # the collective moved at this fraction of the planned motion: the gait
+                    # schedule's clock advances by as much
+                    self.cmds.pause_gait((1.0 - self._prev_scale) * dt)
             elif dt > 0.0:
                 self.cmds.pause_gait(dt)      # the previous cycle held: the schedule waits
         meas = self.meas
@@ -389,6 +399,9 @@ class RollerNode(Node):
             self.cycles_held += 1
         else:
             self._prev_result = res
+            self._prev_scale = f.scale
+            if res.stop_reason:
+                self._warn_once_per_second(f'{self.agent_name}: collective stopped: {res.stop_reason}')
             u = 0.0
             if self.pub_motor is not None:
                 s_meas = self._cycle_meas.encoder
@@ -442,6 +455,23 @@ class RollerNode(Node):
             return
         silent = self.monitor.silent_neighbours(now_wall)
         self._handle(*self.machine.check_timeout(now_wall, silent))
+        self._check_overrun()
+
+    def _check_overrun(self) -> None:
+        """A cycle still agreeing long after its start: the last motor command was computed for
+        a shape that has moved on since, so the motor stops until the next cycle agrees."""
+        if not self.machine.active or self.machine.cycle == self._stopped_cycle:
+            return
+        now = self._now()
+        late = now - self._cycle_start
+        if late > self._overrun_stop and self.pub_motor is not None:
+            self._stopped_cycle = self.machine.cycle
+            self._s_ref = None
+            self.pid.reset()
+            reason = (f'cycle {self.machine.cycle} overran ({late:.2f} s > '
+                      f'{self._overrun_stop:.2f} s): motor stopped until it agrees')
+            self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason))
+            self._warn_once_per_second(f'{self.agent_name}: {reason}')
 
 
 def _module_id_from_args(argv: list[str]) -> int | None:

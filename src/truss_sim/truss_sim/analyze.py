@@ -158,7 +158,11 @@ def load_run(run: str | Path) -> RunData:
                                     'primal_residual': float(m.primal_residual),
                                     'estimation_iterations': int(m.estimation_iterations),
                                     'control_iterations': int(m.control_iterations),
-                                    'cycle_time': float(m.cycle_time)})
+                                    'cycle_time': float(m.cycle_time),
+                                    'admm_disagreement': float(getattr(m, 'admm_disagreement', -1.0)),
+                                    'estimation_disagreement': float(
+                                        getattr(m, 'estimation_disagreement', -1.0)),
+                                    'scale': float(getattr(m, 'scale', -1.0))})
             elif leaf == 'admm':
                 key, it = (int(m.phase), int(m.cycle)), int(m.iteration)
                 if it >= ABORT_ITERATION:       # abort marker of a cycle, no iterate
