@@ -45,6 +45,13 @@ still always does). :meth:`ModuleAgent.finish` returns the largest ``t`` in [0, 
 the minimum over the collective (:mod:`admm_node.rounds`), and every module applies
 ``t_min x_dot``: one common slow-down instead of a failed consensus.
 
+Latency. A measurement is sensed up to one sensor period before the cycle starts, and the
+cycle's motion is applied about one cycle after it starts; at 0.1-0.2 m/s vertex speeds the
+shape moves 1-3 cm meanwhile, as much as the barrier buffers. Each cycle's estimate therefore
+targets the time the motion is applied: the warm start is moved along the last agreed motion
+(:meth:`ModuleAgent.predict`) and each measurement is carried forward along it from its stamp
+to that time (:meth:`ModuleAgent.begin_estimation`), a first-order latency compensation.
+
 Moving only on an estimate that explains the measurements. After a tip the body has rolled
 rigidly by 10-15 deg while the warm-started estimate has not (about 0.25 m off on the
 octahedron), and a motion planned on that estimate carried the true shape over the angle and
@@ -123,6 +130,8 @@ class AgentSettings:
     residual_stop : float
         Largest accepted difference between a measured relative position and the agreed
         estimate's [m] (per coordinate); beyond it the module's safe scale is 0 (inf: never).
+    max_lead : float
+        Longest time [s] a measurement is carried forward along the agreed motion.
     """
 
     est_iterations: int = 4
@@ -136,6 +145,7 @@ class AgentSettings:
     agreement: bool = True
     speed_limit: float = float('inf')
     residual_stop: float = float('inf')
+    max_lead: float = 0.5
 
 
 @dataclass
@@ -255,6 +265,7 @@ class ModuleAgent:
         self._est_k = 0
         self._ctrl_k = 0
         self._y: np.ndarray | None = None
+        self._x_dot_last: np.ndarray | None = None   # the last applied agreed motion (n, dim)
 
     @property
     def agreement_rounds(self) -> int:
@@ -291,9 +302,23 @@ class ModuleAgent:
         return control_problem(self.robot, self.module_id, self.robot.x0, False, (),
                                settings=self.settings.control)
 
-    def begin_estimation(self, meas: Measurement) -> np.ndarray:
-        """Install this cycle's estimation problem (eq. 4.21 + own anchor); returns ``x^0``."""
+    def begin_estimation(self, meas: Measurement, t_target: float | None = None) -> np.ndarray:
+        """Install this cycle's estimation problem (eq. 4.21 + own anchor); returns ``x^0``.
+
+        With ``t_target`` (node clock [s]) the measurement, taken at ``meas.stamp``, is carried
+        forward to that time along the last agreed motion,
+        ``v_vj + (t_target - stamp) (x_dot_j - x_dot_v)``: the estimate then describes the shape
+        when the cycle's motion is applied (module docstring), not when it was sensed.
+        """
         dim = self.robot.dim
+        if t_target is not None and self._x_dot_last is not None and len(meas.neighbour_vertices):
+            lag = float(np.clip(t_target - meas.stamp, 0.0, self.settings.max_lead))
+            if lag > 0.0:
+                xd = self._x_dot_last
+                nb = list(meas.neighbour_vertices)
+                rel = (np.asarray(meas.relative_positions, dtype=float)
+                       + lag * (xd[nb] - xd[self.vertex][None, :]))
+                meas = replace(meas, relative_positions=rel)
         if meas.contact and self.anchors_vertex:
             if self.anchor is None:
                 self._contact_cycles = 0
@@ -406,9 +431,16 @@ class ModuleAgent:
         return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
 
     def predict(self, x_dot: np.ndarray, dt: float) -> None:
-        """Warm start of the next estimation: move the estimate along the agreed ``x_dot`` for
-        ``dt`` seconds (call only when the collective actually moved)."""
-        self.est.x = self.est.x + dt * np.asarray(x_dot, dtype=float).reshape(-1)
+        """Warm start of the next estimation: move the estimate along the agreed (applied)
+        ``x_dot`` for ``dt`` seconds (call only when the collective actually moved); ``x_dot`` is
+        also the motion measurements are carried forward with (:meth:`begin_estimation`)."""
+        xd = np.asarray(x_dot, dtype=float)
+        self.est.x = self.est.x + dt * xd.reshape(-1)
+        self._x_dot_last = xd.reshape(self.robot.n, self.robot.dim).copy()
+
+    def forget_motion(self) -> None:
+        """The collective held: no motion to carry measurements forward with."""
+        self._x_dot_last = None
 
     def reset_control(self) -> None:
         """Cold start of the control agent (after a hold that invalidated the warm start)."""

@@ -55,9 +55,11 @@ class ModuleCycle:
     :class:`admm_node.rounds.RoundMachine`."""
 
     def __init__(self, agent: ModuleAgent, meas: Measurement, commands: Sequence[VertexCommand] = (),
-                 x_dot_ref: np.ndarray | None = None, consensus_tol: float = float('inf')) -> None:
+                 x_dot_ref: np.ndarray | None = None, consensus_tol: float = float('inf'),
+                 t_target: float | None = None) -> None:
         self.agent = agent
         self.meas = meas
+        self.t_target = t_target
         self.commands = tuple(commands)
         self.x_dot_ref = x_dot_ref
         self.consensus_tol = float(consensus_tol)
@@ -68,7 +70,7 @@ class ModuleCycle:
 
     def begin_phase(self, phase: int) -> np.ndarray:
         if phase == PHASE_ESTIMATION:
-            return self.agent.begin_estimation(self.meas)
+            return self.agent.begin_estimation(self.meas, self.t_target)
         return self.agent.begin_control(self.commands, self.x_dot_ref)
 
     def step(self, phase: int, X: np.ndarray) -> np.ndarray:
@@ -137,21 +139,23 @@ class CycleMachine:
         return outs, [self.finished(d) for d in dones]
 
     def cycle_agent(self, meas: Measurement, commands: Sequence[VertexCommand] = (),
-                    x_dot_ref: np.ndarray | None = None) -> ModuleCycle:
-        return ModuleCycle(self.agent, meas, commands, x_dot_ref, self.consensus_tol)
+                    x_dot_ref: np.ndarray | None = None,
+                    t_target: float | None = None) -> ModuleCycle:
+        return ModuleCycle(self.agent, meas, commands, x_dot_ref, self.consensus_tol, t_target)
 
     def start(self, cycle: int, meas: Measurement | None, now_wall: float,
               commands: Sequence[VertexCommand] = (), x_dot_ref: np.ndarray | None = None,
-              hold_reason: str = '') -> tuple[list[Out], list[Finished]]:
-        """Begin ``cycle`` (must be later than the last one).
+              hold_reason: str = '', t_target: float | None = None) -> tuple[list[Out], list[Finished]]:
+        """Begin ``cycle`` (must be later than the last one); ``t_target``: the node-clock time
+        the estimate is for (:meth:`ModuleAgent.begin_estimation`).
 
         With a ``hold_reason`` (or no measurement) the cycle is started and aborted at once, and
         the abort marker (naming this module as the cause) tells the neighbours.
         """
         if not hold_reason and meas is None:
             hold_reason = 'no measurement received yet'
-        return self._conv(self.rounds.start(cycle, self.cycle_agent(meas, commands, x_dot_ref),
-                                            now_wall, hold_reason))
+        return self._conv(self.rounds.start(
+            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target), now_wall, hold_reason))
 
     def receive(self, sender: int, cycle: int, phase: int, iteration: int, x: np.ndarray,
                 now_wall: float) -> tuple[list[Out], list[Finished]]:

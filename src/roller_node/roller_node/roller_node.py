@@ -82,6 +82,7 @@ PARAMS = {
     'est_iterations': (4, _int('ADMM estimation rounds per cycle (before the agreement rounds)', 0, 1000)),
     'ctrl_iterations': (10, _int('ADMM control rounds per cycle (before the agreement rounds)', 1, 1000)),
     'agreement': (True, ParameterDescriptor(description='end each ADMM phase with finite-time exact averaging (admm_node.finite_time), so every module applies the same estimate and motion', read_only=True)),
+    'estimate_lead': (1.0, _fp('the estimate targets the time the motion is applied: this many cycle periods after the cycle start (measurements carried forward along the agreed motion; 0: off)', 0.0, 10.0)),
     'residual_stop': (0.06, _fp('stop the collective (common scale 0) while a measured relative position differs from the agreed estimate by more than this [m]; about 6 sigma of the default sensor noise', 1e-4, 100.0)),
     'speed_margin': (0.9, _fp('the common motion scale keeps every roller under speed_margin * max_speed', 0.05, 1.0)),
     'est_alpha_p': (1.0, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
@@ -203,6 +204,7 @@ class RollerNode(Node):
         self._meas_wall = -math.inf
         self._meas_timeout_wall = gp('measurement_timeout_wall')
         self._overrun_stop = gp('overrun_stop') * self.period
+        self._lead = gp('estimate_lead') * self.period
         self._stopped_cycle = -1                   # cycle whose overrun stopped the motor
         self._stall_hold_wall = -math.inf
         self.cycles_run = 0
@@ -366,6 +368,7 @@ class RollerNode(Node):
                     self.cmds.pause_gait((1.0 - self._prev_scale) * dt)
             elif dt > 0.0:
                 self.cmds.pause_gait(dt)      # the previous cycle held: the schedule waits
+                self.agent.forget_motion()
         meas = self.meas
         contact = bool(meas.contact) if meas is not None else False
         reason = self.monitor.measurement_reason(now)
@@ -379,7 +382,8 @@ class RollerNode(Node):
         self._cycle_start_wall = now_wall
         self._cycle_meas = meas
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
-                                         hold_reason=reason))
+                                         hold_reason=reason,
+                                         t_target=now + self._lead if self._lead > 0.0 else None))
 
     def _finish(self, f: Finished) -> None:
         now = self._now()
