@@ -97,7 +97,10 @@ def test_estimate_anchored_at_feet_with_noisy_measurements_matches_centralised()
     sol = _centralised([a.est.problem for a in agents])
     assert np.abs(X - sol).max() < 1e-6
     est = sol.reshape(robot.n, 3)
-    np.testing.assert_allclose(est[list(robot.support)], x[list(robot.support)], atol=1e-9)  # anchors
+    # anchors (one-foot mode): every foot's height, the lowest-index foot's whole position
+    np.testing.assert_allclose(est[list(robot.support), 2], 0.0, atol=1e-9)
+    f0 = min(robot.support)
+    np.testing.assert_allclose(est[f0], x[f0], atol=1e-9)
     assert np.abs(est - x).max() < 0.03        # noise 0.01 m per coordinate
 
 
@@ -201,7 +204,8 @@ def test_foot_anchor_one_holder_and_settles_after_touch_down():
     v = robot.support[0]
     here = sorted(robot.modules_at_vertex(v))
     assert len(here) == 2
-    s = AgentSettings(est_iterations=1, ctrl_iterations=1, est=P, ctrl=P, anchor_settle_cycles=5)
+    s = AgentSettings(est_iterations=1, ctrl_iterations=1, est=P, ctrl=P, anchor_settle_cycles=5,
+                      anchor_mode='every_foot')
     agents = {i: ModuleAgent(robot, i, s) for i in here}
     rows = {}
     for i, a in agents.items():
@@ -224,3 +228,32 @@ def test_foot_anchor_one_holder_and_settles_after_touch_down():
     z = [r for r in range(3) if A[r, v * 3 + 2] == 1.0][0]
     assert b[z] == 0.0                                        # the height is the ground
     np.testing.assert_allclose(np.delete(b, z), (a.est.x.reshape(-1, 3)[v])[:2], atol=1e-12)
+
+
+def test_one_foot_anchor_mode_pins_one_horizontal_position_and_hands_it_over():
+    """'one_foot' (the 3D default): every foot holds its height, only the lowest-index foot on
+    the ground (in the agreed estimate) holds its horizontal position; when that foot lifts,
+    the next foot takes over at its agreed estimate (no jump)."""
+    robot = load_robot('octahedron')
+    s = AgentSettings(est_iterations=1, ctrl_iterations=1, est=P, ctrl=P)
+    assert s.anchor_mode == 'one_foot'
+    feet = sorted(robot.support)
+    holders = {v: min(robot.modules_at_vertex(v)) for v in feet}
+    agents = {v: ModuleAgent(robot, holders[v], s) for v in feet}
+    for v, a in agents.items():
+        a.begin_estimation(exact_measurement(robot, holders[v], robot.x0))
+    assert agents[feet[0]].est.problem.A.shape[0] == 3            # x, y, z of the first foot
+    np.testing.assert_allclose(agents[feet[0]].est.problem.b, robot.x0[feet[0]])
+    for v in feet[1:]:
+        A, b = agents[v].est.problem.A, agents[v].est.problem.b
+        assert A.shape[0] == 1 and A[0, v * 3 + 2] == 1.0 and b[0] == 0.0   # height only
+    # the first foot lifted (the agreed estimate has it in the air): the next foot takes over
+    a = agents[feet[1]]
+    x_hat = robot.x0.copy()
+    x_hat[feet[0], 2] = 0.2
+    x_hat[feet[1], :2] += 0.003                        # the agreed estimate of the new holder
+    a.x_hat = x_hat
+    a.begin_estimation(exact_measurement(robot, holders[feet[1]], robot.x0))
+    A, b = a.est.problem.A, a.est.problem.b
+    assert A.shape[0] == 3
+    np.testing.assert_allclose(sorted(b), sorted([*x_hat[feet[1], :2], 0.0]), atol=1e-12)

@@ -76,6 +76,7 @@ import numpy as np
 from admm_node.consensus import AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
 from admm_node.finite_time import average_step, steps_for_neighbours
+from admm_node.safe_scale import feasible_scale
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
@@ -132,6 +133,12 @@ class AgentSettings:
         estimate's [m] (per coordinate); beyond it the module's safe scale is 0 (inf: never).
     max_lead : float
         Longest time [s] a measurement is carried forward along the agreed motion.
+    anchor_mode : {'one_foot', 'every_foot'}
+        3D estimation anchors: every foot's height and one foot's horizontal position
+        (:meth:`ModuleAgent._one_foot_anchor`), or every foot in every axis (horizontal axes
+        after ``anchor_settle_cycles`` following a touch-down). 2D robots use 'every_foot'.
+    foot_height_tol : float
+        'one_foot': a vertex whose estimated height is below this [m] counts as on the ground.
     """
 
     est_iterations: int = 4
@@ -146,6 +153,8 @@ class AgentSettings:
     speed_limit: float = float('inf')
     residual_stop: float = float('inf')
     max_lead: float = 0.5
+    anchor_mode: str = 'one_foot'
+    foot_height_tol: float = 0.02
 
 
 @dataclass
@@ -201,22 +210,6 @@ def _disagreement(x: np.ndarray, X: np.ndarray) -> float:
     if X.size == 0:
         return 0.0
     return float(np.max(np.abs(X - x[None, :])))
-
-
-def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray) -> float:
-    """Largest ``t`` in [0, 1] with ``G (t x) <= h`` for the rows with ``h >= 0`` (for those,
-    ``t = 0`` is feasible and the feasible ``t`` form an interval ``[0, t_max]``).
-
-    Rows with ``h < 0`` (the motion must leave a violated region) cannot be met by scaling and
-    are left to the barrier of the next cycle. Shapes: G (g, nv), h (g,), x (nv,).
-    """
-    if G.shape[0] == 0:
-        return 1.0
-    Gx = G @ x
-    viol = (Gx > h) & (h >= 0.0)
-    if not np.any(viol):
-        return 1.0
-    return float(max(0.0, min(1.0, np.min(h[viol] / Gx[viol]))))
 
 
 class ModuleAgent:
@@ -319,7 +312,9 @@ class ModuleAgent:
                 rel = (np.asarray(meas.relative_positions, dtype=float)
                        + lag * (xd[nb] - xd[self.vertex][None, :]))
                 meas = replace(meas, relative_positions=rel)
-        if meas.contact and self.anchors_vertex:
+        if dim == 3 and self.settings.anchor_mode == 'one_foot':
+            self._one_foot_anchor(meas)
+        elif meas.contact and self.anchors_vertex:
             if self.anchor is None:
                 self._contact_cycles = 0
                 if self._first_cycle:
@@ -355,6 +350,32 @@ class ModuleAgent:
         self._est_k = 0
         self.est_disagreement = 0.0
         return self.est.x.copy()
+
+    def _one_foot_anchor(self, meas: Measurement) -> None:
+        """Anchors of ``anchor_mode='one_foot'`` (3D): every foot in contact holds its height
+        (z = 0, known physically); exactly one foot holds the horizontal position, which only
+        fixes the translation the relative measurements cannot see: the lowest-index vertex
+        whose agreed estimate is on the ground (every module has the same estimate, so they
+        agree on it without a message), at its agreed estimate when it becomes the holder (the
+        robot file's position at start-up). One horizontal anchor cannot contradict the
+        measurements; several, each set from a lagging estimate at its touch-down, did, and the
+        shape error grew tip after tip."""
+        if not (meas.contact and self.anchors_vertex):
+            self.anchor, self._anchor_axes = None, []
+            return
+        xh = self.robot.x0 if self._first_cycle else self.x_hat
+        on_ground = np.flatnonzero(np.abs(xh[:, 2]) < self.settings.foot_height_tol)
+        holder = len(on_ground) > 0 and int(on_ground.min()) == self.vertex
+        if self.anchor is None:
+            self.anchor = np.array(xh[self.vertex], dtype=float)
+            self._anchor_axes = []
+        self.anchor[2] = 0.0
+        if holder:
+            if 0 not in self._anchor_axes:             # becomes the holder: no jump
+                self.anchor[:2] = xh[self.vertex, :2]
+            self._anchor_axes = [0, 1, 2]
+        else:
+            self._anchor_axes = [2]
 
     def estimation_step(self, X_nbrs: np.ndarray) -> np.ndarray:
         """One estimation round from the neighbours' vectors (rows in ``self.neighbours`` order):

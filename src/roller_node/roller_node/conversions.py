@@ -93,7 +93,7 @@ def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool, reason:
 def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: int, ctrl_it: int,
                disagreement: float, primal: float, cycle_time: float,
                admm_disagreement: float = math.nan, est_disagreement: float = math.nan,
-               scale: float = math.nan) -> ModuleStatus:
+               scale: float = math.nan, x_dot_ref=None, residual: float = math.nan) -> ModuleStatus:
     """A ModuleStatus (STATE_HOLD when ``hold_reason`` is not empty; -1 for unknown values)."""
     m = ModuleStatus()
     m.header.stamp = sec_to_time(stamp)
@@ -109,4 +109,7 @@ def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: i
     m.admm_disagreement = float(admm_disagreement) if np.isfinite(admm_disagreement) else -1.0
     m.estimation_disagreement = float(est_disagreement) if np.isfinite(est_disagreement) else -1.0
     m.scale = float(scale) if np.isfinite(scale) else -1.0
+    if x_dot_ref is not None:
+        m.x_dot_ref = [float(v) for v in np.asarray(x_dot_ref, dtype=float).reshape(-1)]
+    m.residual = float(residual) if np.isfinite(residual) else -1.0
     return m

@@ -197,6 +197,7 @@ class RollerNode(Node):
         self._cycle_start_wall = 0.0
         self._cycle_start = 0.0
         self._cycle_meas = None
+        self._cycle_x_dot_ref = None
         self._hold_reason = 'starting (waiting for neighbours and a measurement)'
         self._logged_reason = None
         self._last_teleop_logged = None
@@ -381,6 +382,7 @@ class RollerNode(Node):
         self._cycle_start = now
         self._cycle_start_wall = now_wall
         self._cycle_meas = meas
+        self._cycle_x_dot_ref = active.x_dot_ref
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason,
                                          t_target=now + self._lead if self._lead > 0.0 else None))
@@ -392,6 +394,11 @@ class RollerNode(Node):
         reason = f.reason
         if res is not None and not reason:
             reason = self.monitor.consensus_reason(res.disagreement, True)
+        if res is not None and not reason and f.scale <= 0.0:
+            # an agreed stop (a module's measurements contradict the estimate, or a barrier row
+            # allows no motion): the motor stops, the PID does not pull towards a stale reference
+            reason = ('collective stopped: ' + res.stop_reason if res.stop_reason
+                      else 'collective stopped (common motion scale 0)')
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
         if reason:
@@ -421,7 +428,8 @@ class RollerNode(Node):
                 self.get_logger().info(f'{self.agent_name}: running again (was holding: {self._logged_reason})')
                 self._logged_reason = None
             self._status(now, f.cycle, '', f.est_iterations, f.ctrl_iterations, res.disagreement,
-                         res.primal, dt_wall, res.admm_disagreement, res.est_disagreement, f.scale)
+                         res.primal, dt_wall, res.admm_disagreement, res.est_disagreement, f.scale,
+                         self._cycle_x_dot_ref, res.residual)
             self.cycles_run += 1
         # a cycle that overran: start the one that is due right away
         self._maybe_start(now, time.monotonic())
@@ -436,9 +444,11 @@ class RollerNode(Node):
             self.get_logger().warning(f'{self.agent_name}: HOLD: {reason}')
 
     def _status(self, now, cycle, reason, est_it, ctrl_it, dis, prim, dt_wall,
-                admm_dis=math.nan, est_dis=math.nan, scale=math.nan) -> None:
+                admm_dis=math.nan, est_dis=math.nan, scale=math.nan, x_dot_ref=None,
+                residual=math.nan) -> None:
         self.pub_status.publish(cv.status_msg(self.agent_name, now, cycle, reason, est_it, ctrl_it,
-                                              dis, prim, dt_wall, admm_dis, est_dis, scale))
+                                              dis, prim, dt_wall, admm_dis, est_dis, scale,
+                                              x_dot_ref, residual))
 
     def _on_watchdog(self) -> None:
         if not self._ready:

@@ -15,3 +15,5 @@ float64 cycle_time           # wall time spent in the cycle [s]
 float64 admm_disagreement    # max |x_i - x_j| of the control ADMM copies before the agreement rounds [m/s]
 float64 estimation_disagreement  # the same for the shape-estimate copies [m]
 float64 scale                # common motion scale the collective applied this cycle (1: unscaled)
+float64[] x_dot_ref          # the gait tracking reference of this cycle, row-major n*dim [m/s] (empty: none)
+float64 residual             # largest difference of this agent's measurements from the agreed estimate [m]
