@@ -57,7 +57,14 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
         node = VertexAgentNode(node_name=f'vertex_{i}', context=ros_context, parameter_overrides=[
             Parameter('robot', value=ROBOT), Parameter('vertex', value=i),
             Parameter('rate', value=5.0), Parameter('timeout', value=5.0),
-            Parameter('estimation', value=estimation)])
+            Parameter('estimation', value=estimation),
+            # a cold start needs far more rounds than the warm-started collective's budget
+            Parameter('estimation_iterations', value=200),
+            Parameter('control_iterations', value=300),
+            # the measurements below are static: the estimate must not move with the motion
+            Parameter('predict', value=False), Parameter('estimate_lead', value=0.0),
+            # the anchors of the centralised reference below (sec. 4.6.1)
+            Parameter('anchor_mode', value='every_foot')])
         agents.append(node)
         executor.add_node(node)
     cmd = ctl.NodeVelocity(4, (0.0, 0.05, 0.0))

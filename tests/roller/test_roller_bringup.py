@@ -141,4 +141,5 @@ def test_cli_starts_waits_and_stops_on_sigint(tmp_path):
 def test_cli_rejects_bad_module_list(tmp_path):
     from roller_node.bringup import main
     assert main(['--modules', 'a,b', '--run-dir', str(tmp_path)]) == 2
-    assert main(['--robot', 'octahedron_lar', '--run-dir', str(tmp_path)]) == 2
+    # a linear-actuator truss runs vertex agents: a vertex that does not exist is refused
+    assert main(['--robot', 'octahedron_lar', '--modules', '6', '--run-dir', str(tmp_path)]) == 2

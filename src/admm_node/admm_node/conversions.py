@@ -5,13 +5,14 @@ from typing import Optional
 
 import numpy as np
 from geometry_msgs.msg import Vector3
-from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
+from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
 from .control import ComVelocity, HoldCommand, NodeVelocity
 from .estimation import AgentMeasurement
 
 __all__ = ['MessageError', 'vertex_measurement_from_msg', 'vertex_measurement_to_msg',
-           'task_from_msg', 'actuator_command', 'status_msg']
+           'task_from_msg', 'actuator_command', 'status_msg', 'stamp_to_sec', 'gait_fields',
+           'twist_components']
 
 
 class MessageError(ValueError):
@@ -106,8 +107,10 @@ def actuator_command(edge: int, velocity: float, stamp, hold: bool = False,
 
 def status_msg(agent: str, cycle: int, stamp, hold: bool, reason: str, est_iters: int,
                ctl_iters: int, disagreement: float, primal: float,
-               cycle_time: float) -> ModuleStatus:
-    """``truss_msgs/ModuleStatus`` of a vertex agent."""
+               cycle_time: float, admm_disagreement: float = -1.0,
+               est_disagreement: float = -1.0, scale: float = -1.0, x_dot_ref=None,
+               residual: float = -1.0) -> ModuleStatus:
+    """``truss_msgs/ModuleStatus`` of a vertex agent (-1 for values not known)."""
     m = ModuleStatus()
     m.header.stamp = stamp
     m.agent = agent
@@ -119,4 +122,28 @@ def status_msg(agent: str, cycle: int, stamp, hold: bool, reason: str, est_iters
     m.disagreement = float(disagreement)
     m.primal_residual = float(primal)
     m.cycle_time = float(cycle_time)
+    for name, v in (('admm_disagreement', admm_disagreement),
+                    ('estimation_disagreement', est_disagreement), ('scale', scale),
+                    ('residual', residual)):
+        setattr(m, name, float(v) if np.isfinite(v) else -1.0)
+    if x_dot_ref is not None:
+        m.x_dot_ref = [float(v) for v in np.asarray(x_dot_ref, dtype=float).reshape(-1)]
     return m
+
+
+def stamp_to_sec(stamp) -> float:
+    """``builtin_interfaces/Time`` -> seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def gait_fields(msg: GaitSchedule) -> dict:
+    """Keyword arguments of :func:`admm_node.gait_tracking.validate_gait` from a GaitSchedule."""
+    return dict(name=msg.name, sequence=int(msg.sequence), start=stamp_to_sec(msg.header.stamp),
+                dim=int(msg.dim), n_vertices=int(msg.n_vertices), n_knots=int(msg.n_knots),
+                configurations=list(msg.configurations), times=list(msg.times))
+
+
+def twist_components(msg) -> tuple[list[float], list[float]]:
+    """(linear, angular) of a geometry_msgs/Twist as lists."""
+    return ([msg.linear.x, msg.linear.y, msg.linear.z],
+            [msg.angular.x, msg.angular.y, msg.angular.z])

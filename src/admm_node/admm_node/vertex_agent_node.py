@@ -1,49 +1,64 @@
 """``admm_node``: one consensus-ADMM agent per vertex of a linear-actuator truss (Algorithm 1).
 
 Run: ``ros2 run admm_node admm_node --ros-args -p robot:=octahedron_lar -p vertex:=2`` (here:
-``install/admm_node/lib/admm_node/admm_node --ros-args ...``), one process per vertex.
+``install/admm_node/lib/admm_node/admm_node --ros-args ...``), one process per vertex;
+``./trussbot bringup --robot k5`` starts one per vertex with the simulator.
 
-Every control cycle (timer at ``rate`` Hz, cycles tagged and re-synchronised from the neighbours'
-messages):
+Every control cycle (cycle ``c`` starts at ``c / rate`` on the node clock, the same numbering on
+every agent, so ``use_sim_time`` works) the agent runs :class:`admm_node.vertex_agent.VertexCycle`
+over the shared round machine (:mod:`admm_node.rounds`, transport :mod:`admm_node.exchange`),
+the cycle a roller module runs:
 
 1. take the latest measurement of this vertex (relative positions / lengths of its incident
    actuators, contact flag);
 2. ``estimation_iterations`` synchronous ADMM rounds with the neighbours on the stacked positions
-   (eq. 4.21, or 4.22 with ``estimation:=distances``), anchors held only when in contact;
+   (eq. 4.21, or 4.22 with ``estimation:=distances``; warm-started and predicted along the last
+   agreed motion), then the finite-time averaging rounds: every agent holds the same estimate;
 3. ``control_iterations`` rounds on the node velocities (eqs. 4.23/4.25 with the feet, the
-   commands this agent received, the active length/ground inequalities);
-4. command ``L_dot_k = R_k(x_hat) x_dot`` for the edges it owns (``edges[k][0] == vertex``).
-
-Rounds are synchronous (:mod:`admm_node.rounds`, the same machine as roller_node's, over the
-transport :mod:`admm_node.exchange`): a hold of one agent aborts the cycle of its neighbours too
-(abort markers carrying the root cause), so the whole truss holds together.
+   commands this agent received, the gait tracking term, the active barrier rows), then the
+   averaging rounds: every agent holds the same motion;
+4. ``verdict_rounds`` rounds flood the verdict and the smallest safe scale (barrier rows, actuator
+   speed limit ``speed_margin * max_speed``, ``residual_stop``); every agent commands
+   ``L_dot_k = t R_k(x_hat) x_dot`` for the edges it owns (``edges[k][0] == vertex``) or, when any
+   agent failed, holds.
 
 Between cycles the last agreed rates are re-sent every ``command_period`` s (motor commands
-expire at the simulator), for at most ``command_max_age`` s. A neighbour that falls silent (no message for ``timeout`` s, or QoS liveliness lost), a stale or
-invalid measurement, or a non-finite / too fast command makes the agent hold: zero velocity with
-``hold=true`` and the reason on every owned actuator, STATE_HOLD on its status.
+expire at the simulator), for at most ``command_max_age`` s; a cycle still running
+``overrun_stop`` periods after its start stops the actuators (zero command) until it agrees. A
+neighbour that falls silent (QoS liveliness lost, or a round waiting longer than ``timeout`` s),
+a stale or invalid measurement, or a non-finite / too fast command makes the agent hold: zero
+velocity with ``hold=true`` and the reason on every owned actuator, STATE_HOLD on its status; a
+hold aborts the cycle of the neighbours too (abort markers carrying the root cause).
 
 Topics (``i`` = vertex)
 -----------------------
 subscribes  /vertex_<i>/measurement  truss_msgs/VertexMeasurement  QOS_SENSOR
             /vertex_<j>/admm         truss_msgs/AdmmExchange       QOS_ADMM   (each neighbour j)
+            /vertex_<i>/cmd_vel      geometry_msgs/Twist           QOS_COMMAND (teleop, own vertex)
             /planner/task            truss_msgs/TaskCommand        QOS_COMMAND
+            /planner/gait            truss_msgs/GaitSchedule       QOS_EVENTS
 publishes   /vertex_<i>/admm         truss_msgs/AdmmExchange       QOS_ADMM (+ liveliness lease)
             /vertex_<i>/actuator_cmd truss_msgs/MotorCommand       QOS_COMMAND (one per owned edge)
             /vertex_<i>/status       truss_msgs/ModuleStatus       QOS_STATUS (every cycle)
 """
 from __future__ import annotations
 
+import collections
+import math
+import re
 import sys
 import time
+from dataclasses import replace
 from typing import Optional
 
 import numpy as np
 import rclpy
+from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
+from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_sim import qos, topics
@@ -52,83 +67,17 @@ from truss_sim.executors import check_executor, make_executor, spin_until_shutdo
 
 from . import control as ctl
 from . import estimation as est
-from .consensus import AdmmError, AdmmParams, Agent
-from .conversions import (MessageError, actuator_command, status_msg, task_from_msg,
-                          vertex_measurement_from_msg)
+from .consensus import AdmmParams
+from .conversions import (MessageError, actuator_command, gait_fields, stamp_to_sec, status_msg,
+                          task_from_msg, twist_components, vertex_measurement_from_msg)
 from .exchange import AdmmExchange, exit_watchdog
+from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
-from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, Done, PhaseSpec, RoundMachine
+from .rounds import Done, RoundMachine
+from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
+from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
 
 __all__ = ['VertexAgentNode', 'VertexCycle', 'main']
-
-
-class VertexCycle:
-    """One control cycle of a vertex agent for :class:`admm_node.rounds.RoundMachine` (the
-    round agent protocol): estimation rounds (eq. 4.21/4.22), then control rounds (4.23/4.25)
-    whose final ``x_dot`` is exchanged once more for the agreement check."""
-
-    def __init__(self, node: 'VertexAgentNode', measurement, commands) -> None:
-        self.node = node
-        self.measurement = measurement
-        self.commands = list(commands)
-        p = node.p
-        self.phases = (PhaseSpec(PHASE_ESTIMATION, p['estimation_iterations']),
-                       PhaseSpec(PHASE_CONTROL, p['control_iterations'], True))
-        self.disagreement = 0.0
-        self.last_result = None
-
-    def begin_phase(self, phase: int) -> np.ndarray:
-        nd = self.node
-        m = self.measurement
-        if phase == PHASE_ESTIMATION:
-            n, dim = nd.robot.n, nd.robot.dim
-            anchors = nd.anchors if m.contact else []
-            try:
-                if nd.p['estimation'] == 'relative_positions':
-                    prob = est.relative_position_problem(n, dim, nd.vertex, m.neighbour_vertices,
-                                                         m.relative_positions, anchors)
-                    solver = None
-                else:
-                    prob = est.distance_problem(n, dim, nd.vertex, m.neighbour_vertices,
-                                                m.lengths, anchors)
-                    solver = est.LMLocalSolver(max_iter=1)
-                if nd.est_agent is None or solver is not None and nd.est_agent.local_solver is None:
-                    nd.est_agent = Agent(prob, nd.graph.degree(nd.vertex), nd.est_params,
-                                         x0=nd.x_hat.reshape(-1), local_solver=solver)
-                else:
-                    nd.est_agent.set_problem(prob)                     # warm start
-            except AdmmError as exc:
-                raise CycleAbort(f'estimation problem: {exc}') from None
-            return nd.est_agent.x.copy()
-        nd.x_hat = nd.est_agent.x.reshape(nd.robot.n, nd.robot.dim).copy()
-        try:
-            prob = ctl.agent_control_problem(
-                nd.spec, nd.graph, nd.vertex, nd.x_hat, support=nd.robot.support,
-                contact=bool(m.contact), commands=self.commands)
-            if nd.ctl_agent is None:
-                nd.ctl_agent = Agent(prob, nd.graph.degree(nd.vertex), nd.ctl_params)
-            else:
-                nd.ctl_agent.set_problem(prob)                         # warm start
-        except AdmmError as exc:
-            raise CycleAbort(f'control problem: {exc}') from None
-        return nd.ctl_agent.x.copy()
-
-    def step(self, phase: int, X: np.ndarray):
-        agent = self.node.est_agent if phase == PHASE_ESTIMATION else self.node.ctl_agent
-        # max |x_i^k - x_j^k| over the neighbours, before the step (ModuleStatus.disagreement)
-        self.disagreement = float(np.max(np.abs(X - agent.x)))
-        try:
-            res = agent.step(X)
-        except AdmmError as exc:
-            raise CycleAbort(f'local step: {exc}') from None
-        if phase == PHASE_CONTROL:
-            self.last_result = res
-        return agent.x.copy(), res.primal, res.dual, res.converged
-
-    def finish(self, X_final: np.ndarray):
-        x_dot = self.node.ctl_agent.x.copy()
-        self.disagreement = float(np.max(np.abs(X_final - x_dot)))
-        return x_dot, True, ''
 
 
 def _float_range(lo: float, hi: float) -> list:
@@ -160,50 +109,73 @@ class VertexAgentNode(Node):
             raise ValueError("parameter estimation: must be 'relative_positions' or 'distances'")
         if p['feet'] not in ('pinned', 'minimal'):
             raise ValueError("parameter feet: must be 'pinned' or 'minimal'")
+        if p['anchor_mode'] not in ('one_foot', 'every_foot'):
+            raise ValueError("parameter anchor_mode: must be 'one_foot' or 'every_foot'")
         if p['cost'] not in ('rate', 'nominal'):
             raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
         check_executor(p['executor'])
         check_cpu_policy(p['cpu_policy'])
         self.p = p
         self.name_ = topics.vertex_name(self.vertex)
+        self.period = 1.0 / p['rate']
         self.graph = vertex_graph(self.robot)
         g = self.graph
-        self.owned = [k for k in range(self.robot.m) if self.robot.edge_owner(k) == self.vertex]
-        self.anchors = est.anchors_at(
-            est.foot_anchors(self.robot.support, self.robot.x0, self.robot.dim), self.vertex)
-        self.spec = ctl.control_spec(self.robot, cost=p['cost'], k=p['k'], feet=p['feet'])
-        sup = set(int(v) for v in self.robot.support)
-        # an actuator between two pinned feet cannot change length: command exactly 0
-        self.frozen = [k in self.owned and p['feet'] == 'pinned' and
-                       int(self.robot.edges[k, 0]) in sup and int(self.robot.edges[k, 1]) in sup
-                       for k in range(self.robot.m)]
-        self.est_params = AdmmParams(alpha_p=p['est_alpha_p'], alpha_r=p['est_alpha_r'],
-                                     iterations=p['estimation_iterations'])
-        self.ctl_params = AdmmParams(alpha_p=p['ctl_alpha_p'], alpha_r=p['ctl_alpha_r'],
-                                     iterations=p['control_iterations'])
+        spec = ctl.control_spec(self.robot, cost=p['cost'], k=p['k'], feet=p['feet'],
+                                w_edge=p['w_edge'], w_track=p['w_track'], eps=1e-6,
+                                gamma=p['barrier_gamma'], **BARRIER_SETTINGS)
+        est_default = est.DISTANCE_PARAMS if p['estimation'] == 'distances' else \
+            est.ESTIMATION_PARAMS
+        settings = VertexSettings(
+            est_iterations=int(p['estimation_iterations']),
+            ctrl_iterations=int(p['control_iterations']),
+            est=replace(est_default, alpha_p=p['est_alpha_p'], alpha_r=p['est_alpha_r']),
+            ctrl=AdmmParams(alpha_p=p['ctl_alpha_p'], alpha_r=p['ctl_alpha_r']),
+            estimation=p['estimation'], agreement=bool(p['agreement']),
+            speed_limit=p['speed_margin'] * p['max_speed'], residual_stop=p['residual_stop'],
+            anchor_settle_cycles=int(p['anchor_settle_cycles']), gait_gain=p['gait_gain'],
+            v_max=p['max_vertex_speed'], anchor_mode=p['anchor_mode'])
+        self.agent = VertexAgent(self.robot, self.vertex, spec, settings,
+                                 tracking_spec=replace(spec, w_edge=p['w_edge_tracking']))
+        self.owned = self.agent.owned
+        self.cmds = VertexCommands(vertex=self.vertex, teleop_timeout=p['teleop_timeout'],
+                                   accel=p['command_accel'])
+        vr = int(p['verdict_rounds'])
+        self.verdict_rounds = g.diameter() if vr < 0 else vr
         # state
         self.cycle = -1
         self.hold_reason = ''
         self.measurement: Optional[est.AgentMeasurement] = None
         self.measurement_time = None
-        self.commands: list = []
-        self.commands_expire = None
-        self.x_hat = np.asarray(self.robot.x0, dtype=float).copy()
+        self.measurement_stamp: Optional[float] = None      # sample time (header, node clock)
         self.x_dot = np.zeros(g.nv)
         self.L_dot = np.zeros(len(self.owned))
-        self.cycle_start = 0.0
+        self.disagreement = 0.0
+        self.cycle_start = 0.0                 # wall (perf_counter) start of the running cycle
+        self._cycle_start_node = 0.0           # node-clock start of the running cycle
         self.cycles_done = 0
-        self.est_agent: Optional[Agent] = None
-        self.ctl_agent: Optional[Agent] = None
+        self.overruns = 0
+        self._ready = False
+        self._prev_t: Optional[float] = None   # nominal time of the previous cycle
+        self._prev_result = None               # scaled result of the previous cycle if it moved
+        self._prev_scale = 1.0
+        self._pending: collections.deque = collections.deque()
+        self._draining = False
+        self._stopped_cycle = -1
+        self._last_task_seq: Optional[int] = None
+        self._last_gait_seq: Optional[int] = None
+        self._last_teleop_logged = None
+        self._warned: dict = {}
+        self.last_done: Optional[Done] = None
+        self.last_result = None
+        self.current: Optional[VertexCycle] = None
         # wiring
         nbrs = {j: topics.vertex_name(j) for j in g.neighbours[self.vertex]}
         self.rounds = RoundMachine(self.vertex, sorted(nbrs), nv=g.nv, round_timeout=p['timeout'],
-                                   name=topics.vertex_name, agent_word='vertex')
+                                   verdict_rounds=self.verdict_rounds, name=topics.vertex_name,
+                                   agent_word='vertex')
         self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, self.rounds,
-                                     self._on_cycle_done, liveliness_lease=p['liveliness_lease'])
-        self.current: Optional[VertexCycle] = None
-        self.last_done: Optional[Done] = None
-        self.disagreement = 0.0
+                                     self._on_done, liveliness_lease=p['liveliness_lease'],
+                                     now=time.monotonic)
         self.cmd_pub = self.create_publisher(
             MotorCommand, topics.vertex_topic(self.vertex, 'actuator_cmd'), qos.QOS_COMMAND)
         self.status_pub = self.create_publisher(
@@ -211,14 +183,20 @@ class VertexAgentNode(Node):
         self._meas_topic = topics.vertex_topic(self.vertex, 'measurement')
         self.create_subscription(VertexMeasurement, self._meas_topic, self._on_measurement,
                                  qos.QOS_SENSOR)
+        self._cmd_vel_topic = topics.vertex_topic(self.vertex, 'cmd_vel')
+        self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
         self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
-        self.create_timer(1.0 / p['rate'], self._on_tick)
-        self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check)
+        self.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_gait, qos.QOS_EVENTS)
+        self.create_timer(self.period, self._on_tick)
+        self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(p['command_period'], self._on_repeat)
         self.last_cmd_time = None
         self.get_logger().info(
             f'{self.name_}: robot {self.robot.name}, neighbours {sorted(nbrs)}, owns edges '
-            f'{self.owned}, anchors {[(a.vertex, a.axis) for a in self.anchors]}')
+            f'{self.owned}, cycle {p["rate"]:g} Hz, ADMM {settings.est_iterations}+'
+            f'{settings.ctrl_iterations} rounds, {self.agent.agreement_rounds} agreement rounds '
+            f'per phase, {self.verdict_rounds} verdict rounds')
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> None:
@@ -232,13 +210,46 @@ class VertexAgentNode(Node):
         spec = [
             ('robot', 'octahedron_lar', d('robot file or library name (LAR)', True)),
             ('vertex', 0, d('vertex this agent sits at (0-based)', True, ir=(0, 100000))),
-            ('rate', 5.0, d('control cycles per second [Hz]', fr=(0.01, 1000.0))),
+            ('rate', 10.0, d('control cycles per second on the node clock [Hz]',
+                             True, fr=(0.01, 1000.0))),
             ('estimation', 'relative_positions',
              d("'relative_positions' (eq. 4.21) or 'distances' (eq. 4.22)", True)),
-            ('estimation_iterations', 200, d('ADMM rounds of the estimation phase', True,
-                                             ir=(1, 100000))),
-            ('control_iterations', 300, d('ADMM rounds of the control phase', True,
-                                          ir=(1, 100000))),
+            ('estimation_iterations', 10, d('ADMM rounds of the estimation phase per cycle '
+                                            '(before the agreement rounds)', True,
+                                            ir=(0, 100000))),
+            ('control_iterations', 20, d('ADMM rounds of the control phase per cycle (before '
+                                         'the agreement rounds)', True, ir=(1, 100000))),
+            ('agreement', True, d('end each ADMM phase with finite-time exact averaging '
+                                  '(admm_node.finite_time), so every agent applies the same '
+                                  'estimate and motion', True)),
+            ('verdict_rounds', -1, d('rounds flooding the verdict and the common scale (-1: the '
+                                     'vertex graph diameter)', True, ir=(-1, 1000))),
+            ('consensus_tol', 2e-3, d('hold when the final disagreement with a neighbour exceeds '
+                                      'this [m/s]', fr=(1e-12, 10.0))),
+            ('residual_stop', 0.06, d('stop the collective (common scale 0) while a measured '
+                                      'relative position differs from the agreed estimate by '
+                                      'more than this [m]', True, fr=(1e-4, 100.0))),
+            ('max_speed', 0.1, d('actuator speed limit [m/s]', True, fr=(1e-4, 10.0))),
+            ('speed_margin', 0.9, d('the common scale keeps every actuator under speed_margin * '
+                                    'max_speed', True, fr=(0.05, 1.0))),
+            ('max_vertex_speed', 0.3, d('largest accepted teleop speed and gait tracking speed '
+                                        '[m/s]', True, fr=(1e-4, 10.0))),
+            ('teleop_timeout', 0.5, d('a teleop Twist is valid this long after it arrived [s]',
+                                      True, fr=(0.01, 60.0))),
+            ('command_accel', 0.05, d('acceleration limit (ramp) of commanded velocities '
+                                      '[m/s^2]; 0: none', True, fr=(0.0, 100.0))),
+            ('gait_gain', 1.0, d('gait position gain [1/s]', True, fr=(0.0, 100.0))),
+            ('anchor_mode', 'one_foot', d("estimation anchors: 'one_foot' (every foot's height, "
+                                          "one foot's horizontal position; 3D) or 'every_foot' "
+                                          '(admm_node.vertex_agent)', True)),
+            ('estimate_lead', 1.0, d('the estimate targets the time the motion is applied: this '
+                                     'many cycle periods after the cycle start (measurements '
+                                     'carried forward along the agreed motion; 0: off)', True,
+                                     fr=(0.0, 10.0))),
+            ('predict', True, d('warm-start each estimation from the last estimate moved along '
+                                'the last agreed motion for the time since the last cycle', True)),
+            ('anchor_settle_cycles', 20, d('after a touch-down the foot is anchored in height '
+                                           'only for this many cycles', True, ir=(0, 100000))),
             ('est_alpha_p', est.ESTIMATION_PARAMS.alpha_p,
              d('consensus penalty alpha_p of the estimation (eq. 4.15)', True, fr=(1e-9, 1e9))),
             ('est_alpha_r', est.ESTIMATION_PARAMS.alpha_r,
@@ -249,9 +260,15 @@ class VertexAgentNode(Node):
              d('constraint penalty alpha_r of the control (eq. 4.16)', True, fr=(1e-9, 1e9))),
             ('cost', 'rate', d("control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)", True)),
             ('k', 1.0, d('gain k of eq. 4.25 [1/s]', True, fr=(0.0, 1e6))),
+            ('w_edge', 1.0, d('weight of ||R x_dot||^2 (eq. 4.23)', True, fr=(0.0, 1e6))),
+            ('w_edge_tracking', 0.01, d('weight of ||R x_dot||^2 while tracking a gait', True,
+                                        fr=(0.0, 1e6))),
+            ('w_track', 1.0, d('weight of the gait tracking term', True, fr=(0.0, 1e6))),
+            ('barrier_gamma', 2.0, d('feasibility barrier rate: J_g x_dot <= -gamma (g + b) '
+                                     '[1/s]', True, fr=(0.0, 100.0))),
             ('feet', 'pinned', d("feet in the control problem: 'pinned' (every coordinate, feet "
                                  "do not slide) or 'minimal' (sec. 2.4.3)", True)),
-            ('timeout', 0.5, d('a neighbour silent this long in a round is lost [s]',
+            ('timeout', 0.5, d('a neighbour silent this long in a round is lost [s, wall]',
                                fr=(1e-3, 60.0))),
             ('liveliness_lease', 0.5, d('QoS liveliness lease of the ADMM publisher [s] (0: off)',
                                         True, fr=(0.0, 60.0))),
@@ -261,6 +278,9 @@ class VertexAgentNode(Node):
                                 fr=(1e-6, 100.0))),
             ('command_period', 0.1, d('re-send the last agreed actuator rates this often while '
                                       'the next cycle runs [s]', True, fr=(1e-3, 60.0))),
+            ('overrun_stop', 2.0, d('stop the actuators (zero command) while a cycle has run '
+                                    'longer than this many periods; the next agreed cycle moves '
+                                    'again', True, fr=(1.0, 1000.0))),
             ('executor', 'events', d("'events' (rclpy.experimental.EventsExecutor, about 3x the "
                                      "ADMM rounds per second here) or 'single' "
                                      "(SingleThreadedExecutor)", True)),
@@ -275,97 +295,220 @@ class VertexAgentNode(Node):
             self._param_names.append(name)
 
     # -- inputs -------------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _warn(self, text: str) -> None:
+        """Log a rejection; the same reason (up to its numbers) at most once per wall second."""
+        key = re.sub(r'[-+0-9.e()]+', '#', text)
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= 1.0:
+            self._warned[key] = now
+            self.get_logger().warning(text)
+
     def _on_measurement(self, msg: VertexMeasurement) -> None:
         try:
             self.measurement = vertex_measurement_from_msg(msg, self._meas_topic, self.robot,
                                                            self.vertex)
             self.measurement_time = self.get_clock().now()
+            stamp = stamp_to_sec(msg.header.stamp)
+            self.measurement_stamp = stamp if stamp > 0.0 else self._now()
         except MessageError as exc:
-            self.get_logger().warning(str(exc), throttle_duration_sec=2.0)
+            self._warn(str(exc))
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        lin, ang = twist_components(msg)
+        contact = bool(self.measurement.contact) if self.measurement is not None else False
+        try:
+            v = validate_velocity(lin, ang, self.robot.dim, self.p['max_vertex_speed'],
+                                  what=self._cmd_vel_topic)
+            self.cmds.set_teleop(v, self._now(), contact)
+        except CommandRejected as exc:
+            self._warn(str(exc))
+            return
+        key = tuple(np.round(v, 6))
+        if key != self._last_teleop_logged:
+            self._last_teleop_logged = key
+            self.get_logger().info(f'teleop command received on {self._cmd_vel_topic}: vertex '
+                                   f'{self.vertex} velocity {list(key)} m/s')
 
     def _on_task(self, msg: TaskCommand) -> None:
         try:
             cmds = task_from_msg(msg, topics.PLANNER_TASK, self.robot, self.vertex)
         except MessageError as exc:
-            self.get_logger().warning(str(exc), throttle_duration_sec=2.0)
+            self._warn(str(exc))
             return
-        self.commands = cmds
-        self.commands_expire = (self.get_clock().now().nanoseconds * 1e-9 + msg.duration
-                                if msg.duration > 0 else None)
+        stamp = stamp_to_sec(msg.header.stamp)
+        if not stamp > 0.0:
+            stamp = self._now()
+        self.cmds.set_task(cmds, (int(msg.kind), int(msg.target)), stamp, float(msg.duration))
+
+    def _on_gait(self, msg: GaitSchedule) -> None:
+        try:
+            g = validate_gait(**gait_fields(msg), robot_dim=self.robot.dim, robot_n=self.robot.n,
+                              last_sequence=self._last_gait_seq)
+        except GaitRejected as exc:
+            self._warn(str(exc))
+            return
+        self._last_gait_seq = g.sequence
+        self.cmds.set_gait(g)
+        self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, '
+                               f'{len(g.times)} knots)')
 
     def set_commands(self, commands: list) -> None:
         """Replace the commands this agent holds (research/test use; normally /planner/task)."""
-        self.commands = list(commands)
-        self.commands_expire = None
+        self.cmds.set_commands(commands)
+
+    @property
+    def x_hat(self) -> np.ndarray:
+        """The agreed shape estimate of the last control phase, shape (n, dim)."""
+        return self.agent.x_hat
 
     # -- cycle --------------------------------------------------------------------------------
-    def _on_tick(self) -> None:
-        if self.rounds.active:
-            return
-        now = self.get_clock().now()
-        reason = ''
-        if self.measurement is None:
-            reason = 'no measurement yet'
-        else:
-            age = (now - self.measurement_time).nanoseconds * 1e-9
-            if age > self.p['measurement_timeout']:
-                reason = f'measurement {age:.2f} s old'
-        causes = None
-        lost = self.exchange.not_alive()
-        if not reason and lost:
-            names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
-            reason, causes = f'neighbour silent: {names} (liveliness lost)', lost
-        if self.commands_expire is not None and now.nanoseconds * 1e-9 > self.commands_expire:
-            self.commands, self.commands_expire = [], None
-        # never reuse a cycle number; join neighbours that are already further
-        cycle = max(self.rounds.cycle + 1, self.rounds.max_cycle_seen)
-        self.cycle = cycle
-        self.cycle_start = time.perf_counter()
-        self.current = VertexCycle(self, self.measurement, self.commands)
-        # a hold of this agent starts the cycle only to abort it: the neighbours hold too
-        self.exchange.start(cycle, self.current, hold_reason=reason, causes=causes)
-
     @property
     def busy(self) -> bool:
         return self.rounds.active
 
-    def _on_cycle_done(self, done: Done) -> None:
+    def _check_ready(self) -> bool:
+        if not self._ready and self.measurement is not None and self.exchange.matched():
+            self._ready = True
+            self.get_logger().info(f'{self.name_}: all {len(self.exchange.subscriptions)} '
+                                   'neighbours present, starting control cycles')
+        return self._ready
+
+    def _on_tick(self) -> None:
+        if not self._check_ready():
+            self._status(True, 'starting (waiting for neighbours and a measurement)')
+            return
+        if self.rounds.active:
+            self.overruns += 1
+            return
+        self._maybe_start()
+
+    def _maybe_start(self) -> None:
+        if self.rounds.active or not self._ready:
+            return
+        now = self._now()
+        if self.rounds.cycle < 0:
+            cycle = int(math.floor(now / self.period + 1e-6))   # first cycle: the shared clock
+        else:
+            # never skip a cycle number (every agent runs the same sequence); back to back when
+            # late, wait for the clock when early
+            cycle = self.rounds.cycle + 1
+            if now + 1e-6 < cycle * self.period:
+                return
+        cycle = max(cycle, self.rounds.max_cycle_seen)   # neighbours already there
+        # the nominal start time, the same on every agent: the prediction, the gait clock and the
+        # command ramps advance identically everywhere
+        t_cycle = cycle * self.period
+        if self._prev_t is not None:
+            dt = t_cycle - self._prev_t
+            if dt > 0.0 and self._prev_result is not None:
+                if self.p['predict']:
+                    self.agent.predict(self._prev_result.x_dot, dt)
+                if self._prev_scale < 1.0:
+                    self.cmds.pause_gait((1.0 - self._prev_scale) * dt)
+            elif dt > 0.0:
+                self.cmds.pause_gait(dt)          # the previous cycle held: the schedule waits
+                self.agent.forget_motion()
+        self._prev_t = t_cycle
+        reason, causes = '', None
+        m = self.measurement
+        age = (self.get_clock().now() - self.measurement_time).nanoseconds * 1e-9
+        if age > self.p['measurement_timeout']:
+            reason = f'measurement {age:.2f} s old'
+        lost = self.exchange.not_alive()
+        if not reason and lost:
+            names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
+            reason, causes = f'neighbour silent: {names} (liveliness lost)', lost
+        active = self.cmds.active(t_cycle, bool(m.contact))
+        self.cycle = cycle
+        self.cycle_start = time.perf_counter()
+        self._cycle_start_node = now
+        lead = self.p['estimate_lead'] * self.period
+        self.current = VertexCycle(self.agent, m, active.commands, active.gait,
+                                   self.p['consensus_tol'], stamp=self.measurement_stamp,
+                                   t_target=now + lead if lead > 0.0 else None)
+        # a hold of this agent starts the cycle only to abort it: the neighbours hold too
+        self.exchange.start(cycle, self.current, hold_reason=reason, causes=causes)
+
+    def _on_done(self, done: Done) -> None:
+        self._pending.append(done)
+        if self._draining:
+            return                  # the loop below (further up the stack) takes it
+        self._draining = True
+        try:
+            while self._pending:
+                self._finish(self._pending.popleft())
+                self._maybe_start()           # a cycle that overran: start the due one now
+        finally:
+            self._draining = False
+
+    def _finish(self, done: Done) -> None:
         self.last_done = done
-        if self.current is not None:
-            self.disagreement = self.current.disagreement
-        if done.reason or done.result is None:
-            # the multipliers of an aborted phase are meaningless: start the next cycle cold
-            self.est_agent = None
-            self.ctl_agent = None
-            self._hold(done.reason)
+        res = done.result
+        if res is not None:
+            self.disagreement = res.disagreement
+        if done.reason or res is None:
+            # the rounds of an aborted cycle ended at different iterations on different agents:
+            # start the next cycle cold (the estimate is kept)
+            self.agent.reset()
+            self._prev_result = None
+            self._hold(done.reason or 'cycle aborted')
             return
-        x_dot = done.result
-        self.x_dot = x_dot.copy()
-        L_dot = ctl.actuator_rates(self.x_hat, self.robot.edges, x_dot, self.owned)
-        L_dot[[self.frozen[k] for k in self.owned]] = 0.0
-        if not np.all(np.isfinite(L_dot)):
-            self._hold('non-finite actuator command')
+        res = res.scaled(done.scale)
+        self.last_result = res
+        if done.scale <= 0.0:
+            # an agreed stop (an agent's measurements contradict the estimate, or a barrier row
+            # allows no motion): every agent stands still in the same cycle
+            self._prev_result = None
+            self._hold('collective stopped: ' + res.stop_reason if res.stop_reason
+                       else 'collective stopped (common motion scale 0)', res, done.scale)
             return
+        L_dot = res.L_dot
         if len(L_dot) and np.max(np.abs(L_dot)) > self.p['max_rate']:
+            self._prev_result = None
             self._hold(f'actuator command {np.max(np.abs(L_dot)):.3f} m/s above max_rate')
             return
-        self.L_dot = L_dot
+        self._prev_result = res
+        self._prev_scale = float(done.scale)
+        if res.stop_reason:
+            self._warn(f'{self.name_}: collective stopped: {res.stop_reason}')
+        self.x_dot = res.x_dot.copy()
+        self.L_dot = L_dot.copy()
         now = self.get_clock().now()
         self.last_cmd_time = now
         stamp = now.to_msg()
         for k, v in zip(self.owned, L_dot):
             self.cmd_pub.publish(actuator_command(k, v, stamp))
+        if self.hold_reason:
+            self.get_logger().info(f'{self.name_}: running again (was holding: '
+                                   f'{self.hold_reason})')
         self.hold_reason = ''
         self.cycles_done += 1
-        self._status(False, '')
+        self._status(False, '', res, done.scale)
 
     def _on_repeat(self) -> None:
         """Keep the last agreed rates alive at the actuators while the next cycle runs (a motor
         command expires at the simulator after its ``command_timeout``), for at most
-        ``command_max_age`` s."""
+        ``command_max_age`` s; stop them while a cycle overruns ``overrun_stop`` periods."""
         if self.hold_reason or self.last_cmd_time is None:
             return
         now = self.get_clock().now()
+        if self.rounds.active and self.rounds.cycle != self._stopped_cycle:
+            late = now.nanoseconds * 1e-9 - self._cycle_start_node
+            if late > self.p['overrun_stop'] * self.period:
+                # the last rates were computed for a shape that has moved on since
+                self._stopped_cycle = self.rounds.cycle
+                self.last_cmd_time = None
+                self.L_dot = np.zeros(len(self.owned))
+                reason = (f'cycle {self.rounds.cycle} overran ({late:.2f} s): actuators stopped '
+                          'until it agrees')
+                stamp = now.to_msg()
+                for k in self.owned:
+                    self.cmd_pub.publish(actuator_command(k, 0.0, stamp, hold=True, reason=reason))
+                self._warn(f'{self.name_}: {reason}')
+                return
         age = (now - self.last_cmd_time).nanoseconds * 1e-9
         if age > self.p['command_max_age']:
             self.last_cmd_time = None
@@ -378,35 +521,40 @@ class VertexAgentNode(Node):
     def _on_check(self) -> None:
         if self.rounds.active:
             self.exchange.check()
-        else:
+        elif self._ready:
             lost = self.exchange.not_alive()       # between cycles: QoS liveliness only
             if lost:
                 names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
                 self._hold(f'neighbour silent: {names} (liveliness lost)')
 
-    def _hold(self, reason: str) -> None:
+    def _hold(self, reason: str, res=None, scale: float = math.nan) -> None:
         self.last_cmd_time = None
         if reason != self.hold_reason:
             self.get_logger().warning(f'{self.name_}: hold: {reason}')
         self.hold_reason = reason
+        self.x_dot = np.zeros(self.graph.nv)
         self.L_dot = np.zeros(len(self.owned))
         stamp = self.get_clock().now().to_msg()
         for k in self.owned:
             self.cmd_pub.publish(actuator_command(k, 0.0, stamp, hold=True, reason=reason))
-        self._status(True, reason)
+        self._status(True, reason, res, scale)
 
-    def _status(self, hold: bool, reason: str) -> None:
-        res = self.current.last_result if self.current is not None else None
+    def _status(self, hold: bool, reason: str, res=None, scale: float = math.nan) -> None:
         it = self.last_done.iterations if self.last_done is not None else (0, 0)
+        it = tuple(it) + (0, 0)
+        dis = res.disagreement if res is not None else math.nan
         self.status_pub.publish(status_msg(
             self.name_, max(self.cycle, 0), self.get_clock().now().to_msg(), hold, reason,
-            it[0], it[1], self.disagreement, 0.0 if res is None else res.primal,
-            time.perf_counter() - self.cycle_start if self.cycle_start else 0.0))
+            it[0], it[1], dis, res.primal if res is not None else math.nan,
+            time.perf_counter() - self.cycle_start if self.cycle_start else 0.0,
+            res.admm_disagreement if res is not None else math.nan,
+            res.est_disagreement if res is not None else math.nan, scale,
+            self.agent.x_dot_ref if res is not None else None,
+            res.residual if res is not None else math.nan))
 
 
 def main(args=None) -> None:
     """Entry point of the ``admm_node`` executable."""
-    import re
     argv = sys.argv if args is None else args
     found = re.search(r'(?:^|\s)vertex:=(\d+)', ' '.join(argv))
     rclpy.init(args=args)

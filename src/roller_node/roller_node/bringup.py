@@ -1,4 +1,5 @@
-"""Bring up the collective: the simulator plus one ``roller_node`` process per module.
+"""Bring up the collective: the simulator plus one ``roller_node`` process per module (or, for a
+linear-actuator truss, one ``admm_node`` vertex agent per vertex).
 
 Command (``./trussbot bringup`` or ``python -m roller_node.bringup``)::
 
@@ -6,7 +7,7 @@ Command (``./trussbot bringup`` or ``python -m roller_node.bringup``)::
         [--sim-param name=value ...] [--module-param name=value ...] [--duration S] [--no-sim]
         [--modules 0,1,...]
 
-starts ``truss_sim`` and ``roller_node`` x N from the installed executables
+starts ``truss_sim`` and ``roller_node`` x N (``admm_node`` x n for a LAR) from the installed executables
 (``install/<pkg>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts), waits until every
 node is in the ROS graph, streams each process's stdout/stderr to ``<run-dir>/<name>.log``, reports
 any process that dies, and on Ctrl-C (or after ``--duration``) shuts everything down: SIGINT, then
@@ -39,7 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
-__all__ = ['ProcessSpec', 'Collective', 'BringupError', 'executable_path', 'module_specs', 'main']
+__all__ = ['ProcessSpec', 'Collective', 'BringupError', 'executable_path', 'module_specs',
+           'vertex_specs', 'agent_specs', 'main']
 
 
 class BringupError(RuntimeError):
@@ -163,6 +165,40 @@ def module_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | N
     return out
 
 
+def vertex_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | None = None,
+                 vertices: Sequence[int] | None = None) -> list[ProcessSpec]:
+    """One ``admm_node`` vertex-agent ProcessSpec per vertex of the linear-actuator truss
+    ``robot_file`` (or the listed ``vertices``)."""
+    from truss_kinematics.model import load_robot
+    path = _robot_path(robot_file)
+    robot = load_robot(path)
+    if robot.is_isoperimetric:
+        raise BringupError(f'{path}: has tubes: admm_node vertex agents run linear-actuator '
+                           'trusses only (roller_node runs isoperimetric robots)')
+    ids = range(robot.n) if vertices is None else vertices
+    bad = [i for i in ids if not 0 <= int(i) < robot.n]
+    if bad:
+        raise BringupError(f'{path}: vertex {bad[0]} does not exist (vertices are 0..'
+                           f'{robot.n - 1})')
+    out = []
+    for i in ids:
+        p = {'robot': str(path), 'vertex': int(i)}
+        p.update(params or {})
+        out.append(ProcessSpec.ros('admm_node', 'admm_node', f'vertex_{int(i)}', params=p))
+    return out
+
+
+def agent_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | None = None,
+                agents: Sequence[int] | None = None) -> list[ProcessSpec]:
+    """The agent processes of ``robot_file``: roller modules (isoperimetric robot) or vertex
+    agents (linear-actuator truss); ``agents`` selects module or vertex ids."""
+    from truss_kinematics.model import load_robot
+    path = _robot_path(robot_file)
+    if load_robot(path).is_isoperimetric:
+        return module_specs(path, params, agents)
+    return vertex_specs(path, params, agents)
+
+
 def _pdeathsig() -> None:  # runs in the child between fork and exec
     try:
         libc = ctypes.CDLL('libc.so.6', use_errno=True)
@@ -172,7 +208,8 @@ def _pdeathsig() -> None:  # runs in the child between fork and exec
 
 
 class Collective:
-    """Supervisor of the simulator, the module processes and any extra processes.
+    """Supervisor of the simulator, the agent processes (roller modules, or vertex agents for a
+    linear-actuator truss) and any extra processes.
 
     Parameters
     ----------
@@ -186,7 +223,7 @@ class Collective:
         Extra ROS parameters (``use_sim_time`` is set for the modules when ``sim`` and the sim
         publishes the clock, unless given).
     modules : sequence of int, optional
-        Only these module ids (default: all).
+        Only these module ids (vertex ids for a linear-actuator truss; default: all).
     extra : sequence of ProcessSpec
         Further processes (planner, recorder, ...), started after the modules.
     env : mapping, optional
@@ -221,7 +258,7 @@ class Collective:
         self.specs: list[ProcessSpec] = []
         if sim:
             self.specs.append(ProcessSpec.ros('truss_sim', 'truss_sim', 'truss_sim', params=sp))
-        self.specs += module_specs(self.robot_file, mp, modules)
+        self.specs += agent_specs(self.robot_file, mp, modules)
         self.specs += list(extra)
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, object] = {}
@@ -393,14 +430,15 @@ def _parse_params(items: Sequence[str], what: str) -> dict[str, object]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (see the module docstring)."""
     ap = argparse.ArgumentParser(prog='bringup', description='Start truss_sim and one roller_node '
-                                 'process per module; Ctrl-C shuts everything down.')
+                                 'process per module (one admm_node vertex agent per vertex for '
+                                 'a linear-actuator truss); Ctrl-C shuts everything down.')
     ap.add_argument('--robot', default='octahedron', help='robot file or library name (default octahedron)')
     ap.add_argument('--run-dir', default=None, help='log folder (default runs/bringup_<UTC stamp>)')
     ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE')
     ap.add_argument('--module-param', action='append', default=[], metavar='NAME=VALUE')
     ap.add_argument('--no-sim', action='store_true', help='do not start truss_sim (hardware or own sim)')
     ap.add_argument('--modules', default=None,
-                    help='comma-separated module ids to start (default: all)')
+                    help='comma-separated module (LAR: vertex) ids to start (default: all)')
     ap.add_argument('--duration', type=float, default=None, help='shut down after this many seconds')
     ap.add_argument('--timeout', type=float, default=60.0, help='start-up timeout [s]')
     a = ap.parse_args(argv)

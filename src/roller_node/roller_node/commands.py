@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from admm_node.gait_tracking import tracking_velocity
+
 from .control_problem import VertexCommand
 from .safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION, TASK_NODE_VELOCITY,
                      CommandRejected, GaitData, TaskData)
@@ -185,16 +187,8 @@ class CommandState:
         x_dot_ref = None
         if self.gait is not None:
             x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
-            x_dot_ref = xd_ref + self.gait_gain * (x_ref - np.asarray(x_hat))
-            # cap every vertex's reference speed at v_max: after a hold or a tip the position
-            # error (and the estimate's lag) can ask for several times the gait's own speed,
-            # and a fast motion carries the true shape further than the barrier rows' first-order
-            # prediction in one period
-            x_dot_ref = np.asarray(x_dot_ref, dtype=float).reshape(-1, np.shape(x_ref)[-1])
-            speed = np.linalg.norm(x_dot_ref, axis=1)
-            fast = speed > self.v_max
-            if np.any(fast):
-                x_dot_ref = x_dot_ref.copy()
-                x_dot_ref[fast] *= (self.v_max / speed[fast])[:, None]
+            # eq. (GT) of admm_node.gait_tracking: position feedback, each vertex's reference
+            # speed capped at v_max
+            x_dot_ref = tracking_velocity(x_ref, xd_ref, x_hat, self.gait_gain, self.v_max)
             sources.append(f'gait {self.gait.name}')
         return ActiveCommands(cmds, x_dot_ref, hold, sources)

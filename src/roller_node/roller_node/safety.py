@@ -19,6 +19,9 @@ from typing import Sequence
 
 import numpy as np
 
+from admm_node.gait_tracking import GaitRejected, interpolate
+from admm_node.gait_tracking import validate_gait as _validate_gait
+
 __all__ = [
     'CommandRejected', 'validate_vertex_velocity', 'TaskData', 'validate_task', 'GaitData',
     'validate_gait', 'HoldMonitor', 'TASK_COM_VELOCITY', 'TASK_NODE_VELOCITY', 'TASK_NODE_POSITION',
@@ -232,17 +235,7 @@ class GaitData:
         x_dot_ref : ndarray, shape (n, dim)
             Its time derivative (0 outside the schedule).
         """
-        t = now - self.start
-        ts = self.times
-        if t <= ts[0]:
-            return self.configurations[0].copy(), np.zeros_like(self.configurations[0])
-        if t >= ts[-1] or len(ts) == 1:
-            return self.configurations[-1].copy(), np.zeros_like(self.configurations[0])
-        k = int(np.searchsorted(ts, t, side='right')) - 1
-        h = ts[k + 1] - ts[k]
-        a = (t - ts[k]) / h
-        x0, x1 = self.configurations[k], self.configurations[k + 1]
-        return (1.0 - a) * x0 + a * x1, (x1 - x0) / h
+        return interpolate(self.times, self.configurations, now - self.start)
 
 
 def validate_gait(name: str, sequence: int, start: float, dim: int, n_vertices: int,
@@ -257,37 +250,14 @@ def validate_gait(name: str, sequence: int, start: float, dim: int, n_vertices: 
         Wrong dimension or vertex count, inconsistent array sizes, non-finite values, knot times
         not strictly increasing or negative, or a non-increasing sequence.
     """
-    if last_sequence is not None and sequence <= last_sequence:
-        raise CommandRejected(f'{what}.sequence: {sequence} is not newer than the last accepted '
-                              f'{last_sequence}; schedule rejected')
-    if dim != robot_dim:
-        raise CommandRejected(f'{what}.dim: {dim} does not match the robot (dim {robot_dim}); '
-                              'schedule rejected')
-    if n_vertices != robot_n:
-        raise CommandRejected(f'{what}.n_vertices: {n_vertices} does not match the robot '
-                              f'({robot_n} vertices); schedule rejected')
-    if n_knots < 1:
-        raise CommandRejected(f'{what}.n_knots: need at least one knot; schedule rejected')
-    conf = np.asarray(configurations, dtype=float)
-    if conf.size != n_knots * n_vertices * dim:
-        raise CommandRejected(f'{what}.configurations: {conf.size} values, expected n_knots*'
-                              f'n_vertices*dim = {n_knots * n_vertices * dim}; schedule rejected')
-    ts = np.asarray(times, dtype=float)
-    if ts.size != n_knots:
-        raise CommandRejected(f'{what}.times: {ts.size} values, expected n_knots = {n_knots}; '
-                              'schedule rejected')
-    _finite_vector(conf, f'{what}.configurations')
-    _finite_vector(ts, f'{what}.times')
-    if not math.isfinite(start):
-        raise CommandRejected(f'{what}.header.stamp: not finite; schedule rejected')
-    if ts[0] < 0.0:
-        raise CommandRejected(f'{what}.times: first knot time {ts[0]} is negative; schedule rejected')
-    if n_knots > 1 and np.any(np.diff(ts) <= 0.0):
-        k = int(np.flatnonzero(np.diff(ts) <= 0.0)[0])
-        raise CommandRejected(f'{what}.times: not strictly increasing at knot {k + 1} '
-                              f'({ts[k]} -> {ts[k + 1]}); schedule rejected')
-    return GaitData(name=str(name), sequence=int(sequence), start=float(start), times=ts,
-                    configurations=conf.reshape(n_knots, n_vertices, dim))
+    try:        # one validation for both agent kinds (admm_node.gait_tracking)
+        g = _validate_gait(name, sequence, start, dim, n_vertices, n_knots, configurations,
+                           times, robot_dim=robot_dim, robot_n=robot_n,
+                           last_sequence=last_sequence, what=what)
+    except GaitRejected as exc:
+        raise CommandRejected(str(exc)) from None
+    return GaitData(name=g.name, sequence=g.sequence, start=g.start, times=g.times,
+                    configurations=g.configurations)
 
 
 @dataclass

@@ -1,4 +1,6 @@
-"""The main demo: the isoperimetric octahedron collective rolls to a goal; record, analyse, show.
+"""The main demo: a collective rolls to a goal (the isoperimetric octahedron by default, or any
+robot file: roller modules for an isoperimetric robot, one vertex agent per vertex for a
+linear-actuator truss such as k5 or octahedron_lar); record, analyse, show.
 
 ``python -m truss_sim.demo [--robot R] [--goal X Y] [--mode gait|greedy|teleop] [--noise SIGMA]
 [--rolls N] [--sim-time T] [--run-dir DIR] [--rtf F] [--seed S] [--rerun spawn|serve]``
@@ -9,11 +11,13 @@ What it does:
 1. Creates the run folder ``runs/demo_<UTC stamp>/`` (or ``--run-dir``) and writes ``run.json``.
 2. Starts the ``recorder`` (all topics to ``bag/``, rosbag2 MCAP), then through
    :class:`roller_node.bringup.Collective` the simulator ``truss_sim`` (sensor noise on unless
-   ``--noise 0``), one ``roller_node`` process per module and the planner ``truss_planner``
+   ``--noise 0``), one ``roller_node`` process per module (``admm_node`` per vertex for a LAR)
+   and the planner ``truss_planner``
    (mode ``gait``: punctuated rolling gait primitives + A* over the triangular grid; ``greedy``:
    centre-of-mass steps); process logs go to ``logs/``. Optionally a live Rerun viewer.
 3. Sends the goal on ``/planner/goal`` (``teleop`` mode instead drives one module's vertex with
-   ``geometry_msgs/Twist`` on ``/module_<i>/cmd_vel``) and follows ``/truss/state``: it stops when
+   ``geometry_msgs/Twist`` on ``/module_<i>/cmd_vel``, a LAR's vertex on ``/vertex_<i>/cmd_vel``)
+   and follows ``/truss/state``: it stops when
    the goal lies in the support polygon (and the robot has settled), after ``--rolls`` tips, when
    ``--sim-time`` seconds of sim time have passed, or when a process dies.
 4. Shuts every process down (SIGINT first: the recorder closes its bag), then analyses the *bag*
@@ -111,6 +115,13 @@ def _executable_exists(package: str, exe: str) -> bool:
         return False
 
 
+def _agent_names(robot: Any) -> list[str]:
+    """The agents of the collective: roller modules, or one vertex agent per vertex (LAR)."""
+    if robot.is_isoperimetric:
+        return [topics.module_name(m.id) for m in robot.modules]
+    return [topics.vertex_name(v) for v in range(robot.n)]
+
+
 class _Monitor:
     """Follows the run from a node in this process (private context)."""
 
@@ -142,7 +153,7 @@ class _Monitor:
         n.create_subscription(TrussState, topics.TRUSS_STATE, self._on_state, qos.QOS_STATE)
         n.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_plan, qos.QOS_COMMAND)
         n.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_plan, qos.QOS_EVENTS)
-        agents = [topics.module_name(m.id) for m in robot.modules]
+        agents = _agent_names(robot)
         for a in agents:
             n.create_subscription(ModuleStatus, f'/{a}/status',
                                   lambda m, a=a: self._on_status(a, m), qos.QOS_STATUS)
@@ -203,8 +214,9 @@ class _Monitor:
     def send_teleop(self, module: int, velocity: Sequence[float]) -> None:
         from truss_sim import qos
         if self._teleop_pub is None:
-            self._teleop_pub = self.node.create_publisher(
-                self.Twist, topics.module_topic(module, 'cmd_vel'), qos.QOS_COMMAND)
+            topic = (topics.module_topic(module, 'cmd_vel') if self.robot.is_isoperimetric
+                     else topics.vertex_topic(module, 'cmd_vel'))
+            self._teleop_pub = self.node.create_publisher(self.Twist, topic, qos.QOS_COMMAND)
         m = self.Twist()
         m.linear.x, m.linear.y, m.linear.z = (float(v) for v in velocity)
         self._teleop_pub.publish(m)
@@ -253,7 +265,8 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--seed', type=int, default=1, help='sensor noise seed')
     ap.add_argument('--run-dir', default=None, help='run folder (default runs/demo_<UTC stamp>)')
     ap.add_argument('--teleop-module', type=int, default=3,
-                    help='teleop mode: module whose vertex is driven (default 3)')
+                    help='teleop mode: module whose vertex is driven (a LAR: the vertex; '
+                    'default 3)')
     ap.add_argument('--teleop-velocity', type=float, nargs=3, default=(0.05, 0.0, 0.0),
                     metavar=('VX', 'VY', 'VZ'), help='teleop mode: vertex velocity [m/s]')
     ap.add_argument('--rerun', choices=('spawn', 'serve'), default=None,
@@ -380,16 +393,21 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
         extra.append(ProcessSpec.ros('truss_sim', 'rerun_viewer', 'rerun_viewer',
                                      params={'robot': str(robot_path), 'sink': a.rerun,
                                              'use_sim_time': True}))
-    if not _executable_exists('roller_node', 'roller_node'):
-        missing.append('roller_node/roller_node')
+    agent_exe = ('roller_node', 'roller_node') if robot.is_isoperimetric else \
+        ('admm_node', 'admm_node')
+    if not _executable_exists(*agent_exe):
+        missing.append('/'.join(agent_exe))
     if missing:
         print('demo: cannot run the collective, missing executables: ' + ', '.join(missing) +
               ' (build with `bash scripts/build.sh`)', file=sys.stderr)
         return 2
 
-    target = ('teleop of module %d at %s m/s' % (a.teleop_module, list(a.teleop_velocity))
+    agent_word = 'module' if robot.is_isoperimetric else 'vertex'
+    target = (f'teleop of {agent_word} {a.teleop_module} at {list(a.teleop_velocity)} m/s'
               if goal is None else f'to goal ({goal[0]:.2f}, {goal[1]:.2f}) m')
-    print(f'demo: {robot.name} ({robot.n_modules} modules) {target}, mode {a.mode}, '
+    agents = (f'{robot.n_modules} modules' if robot.is_isoperimetric
+              else f'{robot.n} vertex agents')
+    print(f'demo: {robot.name} ({agents}) {target}, mode {a.mode}, '
           f'noise {noise} m, run folder {run}', flush=True)
     try:
         col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,
