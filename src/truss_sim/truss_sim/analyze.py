@@ -16,7 +16,9 @@ Everything is computed from the recorded messages (never from a process's memory
 - ``/planner/gait``, ``/planner/goal``: planned path and goal.
 
 Outputs in ``RUN_FOLDER/analysis/`` (or ``--out``): ``summary.json``, ``com_path.png`` (like
-fig. 2.13), ``constraints.png`` (like fig. 2.6), ``admm.png`` (like fig. 4.4), ``rollers.png``.
+fig. 2.13), ``constraints.png`` (like fig. 2.6), ``admm.png`` (like fig. 4.4), ``rollers.png``,
+``convergence.png`` (per cycle: agreement, distance from the centralised solution, estimation
+error; :mod:`truss_sim.convergence`, also in ``summary.json`` under ``convergence``).
 
 Margins are in physical units and positive when feasible: length [m] (``L - L_min``,
 ``L_max - L``), collision distance [m] (``d - d_min``), angle [deg] (``theta - theta_min``),
@@ -752,6 +754,12 @@ def analyze_run(run: str | Path, robot: str | None = None, goal: Sequence[float]
                                  / 'analysis')
     out.mkdir(parents=True, exist_ok=True)
     files = write_plots(data, rob, summary, out) if plots else []
+    try:        # per-cycle agreement and distance from the centralised solution
+        from truss_sim.convergence import analyze_convergence
+        summary['convergence'] = analyze_convergence(run, rob, out if plots else None)[0]
+        files += [Path(summary['convergence']['plot'])] if plots else []
+    except (BagError, ValueError) as err:
+        summary['convergence'] = {'error': str(err)}
     hist = summary.pop('_history')
     summary['plots'] = [str(f) for f in files]
     (out / 'summary.json').write_text(json.dumps(summary, indent=1, default=_json_default))
@@ -818,6 +826,9 @@ def format_summary(s: dict) -> str:
                          f"t={min(h['t_start'] for h in hs):.2f}..{max(h['t_end'] for h in hs):.2f}"
                          f" s, {sum(h['cycles'] for h in hs)} cycles]")
         lines.append('    (every hold with agent, times and exact reason: summary.json "holds")')
+    if s.get('convergence'):
+        from truss_sim.convergence import format_convergence
+        lines += format_convergence(s['convergence'])
     return '\n'.join(lines)
 
 
