@@ -4,6 +4,8 @@ is documented and reproducible: ``python -m truss_kinematics.library --write con
 - ``octahedron``: regular octahedron from four 3.4 m triangular tubes (sec. 3.5.2), standing on a
   tube face. The four tubes are one colour class of the octahedron's 2-colourable faces, so every
   edge is in exactly one tube and every vertex carries two modules (12 modules, 4 passive).
+- ``octahedron_small``: the same isoperimetric octahedron from four 2.4 m tubes (another size, same
+  roller modules: the same minimum edge and collision distance).
 - ``octahedron_lar``: the same shape as a linear-actuator truss.
 - ``k5``: regular unit tetrahedron standing on a face plus a centre vertex at its centroid (sec. 2.7,
   DESIGN.md), complete graph (10 edges).
@@ -72,6 +74,13 @@ def library_dicts() -> dict[str, dict]:
         'tubes': [{'stops': s, 'length': 3.4} for s in OCTA_TUBES],
         'support': [0, 1, 2],
         'limits': _limits(ISO_LMIN, 3.4 - 2 * ISO_LMIN, 0.1, move=0.05),
+    }
+    t_small = 2.4
+    out['octahedron_small'] = {
+        'name': 'octahedron_small', 'dim': 3, 'nodes': _round(octahedron_nodes(t_small / 3.0)),
+        'edges': OCTA_EDGES, 'tubes': [{'stops': s, 'length': t_small} for s in OCTA_TUBES],
+        'support': [0, 1, 2],
+        'limits': _limits(ISO_LMIN, round(t_small - 2 * ISO_LMIN, 12), 0.1, move=0.05),
     }
     out['octahedron_lar'] = {
         'name': 'octahedron_lar', 'dim': 3, 'nodes': _round(x), 'edges': OCTA_EDGES, 'support': [0, 1, 2],

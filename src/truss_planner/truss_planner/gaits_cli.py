@@ -5,6 +5,11 @@ Writes ``config/gaits/<name>.yaml`` (loadable with :func:`truss_planner.gait.loa
 (fig. 2.8-style snapshots, edge lengths per knot) under ``runs/gaits/``. With ``--smoothing`` it
 also runs sec. 2.7.4 (primitives over 1 to 4 rolls, fig. 2.12; the repeating straight-line gait,
 eq. 2.39) through :mod:`truss_planner.smoothing`.
+
+``--robot FILE_OR_NAME`` makes the rolling primitive of any 3D robot file instead
+(:mod:`truss_planner.gait_auto` derives its roll and node correspondence), checks it at every knot
+and writes it to ``runs/gaits/<robot>/`` (``--out DIR``; ``--library``: ``config/gaits`` and its
+index, where the demo finds it by the robot name).
 """
 from __future__ import annotations
 
@@ -120,7 +125,24 @@ def main(argv=None) -> int:
     ap.add_argument('--plots', default=None, help='plot directory (default runs/gaits)')
     ap.add_argument('--smoothing', action='store_true', help='also run sec. 2.7.4 (multi-roll and periodic)')
     ap.add_argument('--quiet', action='store_true', help='no per-iteration progress')
+    ap.add_argument('--robot', default=None, metavar='FILE_OR_NAME',
+                    help='make the rolling primitive of this robot (a file the inspector accepts, '
+                    'or a library name): roll and node correspondence derived from the file; '
+                    'written to --out (default runs/gaits/<robot>/)')
+    ap.add_argument('--name', default=None, help='with --robot: gait name (default <robot>_roll)')
+    ap.add_argument('--library', action='store_true',
+                    help='with --robot: write into config/gaits and its index.yaml (the demo and '
+                    'planner then find the gait by the robot name)')
+    ap.add_argument('--unit-edges', action='store_true',
+                    help='with --robot: scale the start pose to a longest edge of 1 (sec. 2.7.1); '
+                    'default the file\'s size, which the demo needs')
+    ap.add_argument('--knots-per-roll', type=int, default=None, metavar='N',
+                    help='with --robot: knot intervals per roll (even; default 40, more for a '
+                    'large robot)')
+    ap.add_argument('--no-plot', action='store_true', help='with --robot: no PNG of the primitive')
     args = ap.parse_args(argv)
+    if args.robot is not None:
+        return robot_main(args)
     out = Path(args.out) if args.out else gait_dir()
     plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
     out.mkdir(parents=True, exist_ok=True)
@@ -160,6 +182,91 @@ def main(argv=None) -> int:
         from . import smoothing
         smoothing.main(['--out', str(out), '--plots', str(plots)] + (['--quiet'] if args.quiet else []))
     print(f'done in {time.perf_counter() - t_all:.1f} s; index {index_path}')
+    return 0
+
+
+def robot_main(args) -> int:
+    """``--robot``: derive, optimise, check and store the rolling primitive of one robot.
+
+    Exit status 0 when a feasible primitive was written, 2 when the robot file is invalid or has no
+    rolling primitive (the reason in one line on stderr), 1 when the optimiser found no feasible
+    primitive (nothing written).
+    """
+    from truss_kinematics.model import RobotModelError, load_robot
+
+    from .gait import GaitError
+    from .gait_auto import derive_spec, knot_violations
+
+    t_all = time.perf_counter()
+    try:
+        robot = load_robot(args.robot)
+    except RobotModelError as exc:
+        print(f'invalid robot file: {exc}', file=sys.stderr)
+        return 2
+    kind = f'{len(robot.tubes)} tubes' if robot.tubes else 'LAR'
+    print(f'[1/4] deriving the roll of {robot.name} ({robot.source}): {robot.n} vertices, '
+          f'{robot.m} edges, {kind}', flush=True)
+    try:
+        der = derive_spec(robot, name=args.name, unit_edges=args.unit_edges,
+                          knots_per_roll=args.knots_per_roll)
+    except GaitError as exc:
+        print(f'gaits: no rolling primitive: {exc}', file=sys.stderr)
+        return 2
+    spec = der.spec
+    print(f'  {der.summary()}', flush=True)
+    if args.library:
+        out = Path(args.out) if args.out else gait_dir()
+    else:
+        out = Path(args.out) if args.out else repo_root() / 'runs' / 'gaits' / robot.name
+    plots = Path(args.plots) if args.plots else out
+    target = out / f'{spec.name}.yaml'
+    if target.exists():
+        old = yaml.safe_load(target.read_text()) or {}
+        if isinstance(old, dict) and old.get('robot') not in (None, robot.name):
+            print(f'gaits: {target} holds a gait of robot {old.get("robot")!r}; choose another '
+                  '--name or --out', file=sys.stderr)
+            return 2
+    knots = spec.rolls * spec.knots_per_roll + 1
+    print(f'[2/4] optimising {spec.name}: {spec.rolls} roll(s), {knots} knots, eqs. 2.30-2.38 '
+          '(S-l1-QP)', flush=True)
+    def prog(line: str) -> None:            # --quiet: the stage lines, not every SQP iteration
+        if not (args.quiet and line.lstrip().startswith('it ')):
+            print(line, flush=True)
+
+    prim = optimise_primitive(spec, progress=prog)
+    print(f'  status {prim.info["status"]}, {prim.info["iterations"]} it, solve '
+          f'{prim.info["solve_time_s"]:.2f} s (total {prim.info["total_time_s"]:.2f} s), cost '
+          f'{prim.cost:.6f} (eq. 2.30), longest/shortest {length_ratio(prim):.3f}', flush=True)
+    print('[3/4] checking every knot against the constraints (truss_kinematics.constraints, '
+          'eqs. 2.11-2.37, tube lengths)', flush=True)
+    viol, kind = knot_violations(prim, spec.robot)
+    worst = int(np.argmax(viol))
+    ok = bool(prim.info['converged']) and float(viol.max()) <= 1e-6
+    prim.info['knot_max_violation'] = [float(f'{v:.3g}') for v in viol]
+    prim.info['derived'] = {'edge': list(der.edge), 'landing': int(der.landing),
+                            'sigma': der.sigma.tolist(), 'scale': float(der.scale)}
+    print(f'  max violation {viol.max():.2e} at knot {worst} ({kind[worst] or "none"}), '
+          f'{int(np.sum(viol > 1e-6))} of {viol.size} knots above 1e-6: '
+          + ('feasible at every knot' if ok else 'NOT feasible'), flush=True)
+    if not ok:
+        print(f'gaits: {spec.name}: the optimiser found no feasible primitive (status '
+              f'{prim.info["status"]}); nothing written', file=sys.stderr)
+        return 1
+    print(f'[4/4] writing {target}', flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    save_gait(prim, target)
+    if not args.no_plot:
+        plots.mkdir(parents=True, exist_ok=True)
+        plot_primitive(prim, plots / f'{spec.name}.png')
+    index_path = out / 'index.yaml'
+    index = (yaml.safe_load(index_path.read_text()) or {}) if index_path.exists() else {}
+    index[spec.name] = _row(prim)
+    index_path.write_text('# gait primitives in this directory (written by '
+                          'truss_planner.gaits_cli)\n' + yaml.safe_dump(index, sort_keys=False))
+    hint = (f'; demo: ./trussbot demo --robot {args.robot} --gait {target}'
+            if der.scale == 1.0 else '')
+    print(f'done in {time.perf_counter() - t_all:.1f} s: {target} (cost {prim.cost:.6f}, max '
+          f'violation {viol.max():.1e}){hint}', flush=True)
     return 0
 
 

@@ -46,7 +46,8 @@ import numpy as np
 
 from truss_sim import topics
 
-__all__ = ['default_goal', 'default_gait', 'grid_centroids', 'main', 'run_demo']
+__all__ = ['default_goal', 'default_gait', 'grid_centroids', 'gait_mismatch', 'main',
+           'resolve_gait', 'run_demo']
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
@@ -91,16 +92,67 @@ def default_goal(robot: Any, body_lengths: float = 3.0,
 
 
 def default_gait(robot: Any) -> str | None:
-    """Name of the first gait primitive in ``config/gaits/index.yaml`` made for ``robot``."""
+    """The first gait primitive made for ``robot`` that fits it (:func:`gait_mismatch`): a name in
+    ``config/gaits/index.yaml``, else a file ``trussbot gaits --robot`` wrote to
+    ``runs/gaits/<robot>/``."""
     import yaml
-    index = REPO_ROOT / 'config' / 'gaits' / 'index.yaml'
-    if not index.is_file():
-        return None
-    entries = yaml.safe_load(index.read_text()) or {}
-    for name, e in entries.items():
-        if isinstance(e, dict) and e.get('robot') == robot.name:
-            return str(name)
+    lib = REPO_ROOT / 'config' / 'gaits' / 'index.yaml'
+    own = REPO_ROOT / 'runs' / 'gaits' / robot.name / 'index.yaml'
+    for index in (lib, own):
+        if not index.is_file():
+            continue
+        entries = yaml.safe_load(index.read_text()) or {}
+        for name, e in entries.items():
+            if not (isinstance(e, dict) and e.get('robot') == robot.name):
+                continue
+            path = index.parent / str(e.get('file', f'{name}.yaml'))
+            if path.is_file() and gait_mismatch(robot, path) is None:
+                return str(name) if index == lib else str(path)
     return None
+
+
+def gait_mismatch(robot: Any, path: Path) -> str | None:
+    """Why the gait file ``path`` does not fit ``robot`` as it stands (other edges, or another
+    support triangle: a gait of another size), or None when it fits."""
+    from truss_planner.gait import GaitError, load_gait
+    try:
+        prim = load_gait(path)
+    except GaitError as exc:
+        return str(exc)
+    if prim.edges.shape != np.shape(robot.edges) or not np.array_equal(prim.edges, robot.edges):
+        return (f'{path}: gait {prim.name!r} was made for robot {prim.robot!r}, whose edges are '
+                f'not those of {robot.name!r}')
+    tri = np.asarray(prim.triangles[0], dtype=float)
+    feet = np.asarray(robot.x0, dtype=float)[list(robot.support), :2]
+    side = np.sort(np.linalg.norm(tri - np.roll(tri, 1, axis=0), axis=1))
+    have = np.sort(np.linalg.norm(feet - np.roll(feet, 1, axis=0), axis=1))
+    if np.max(np.abs(side - have)) > 1e-3 * max(1.0, float(have.max())):
+        return (f'{path}: gait {prim.name!r} stands on a triangle of sides '
+                f'{np.round(side, 4).tolist()} m, robot {robot.name!r} on '
+                f'{np.round(have, 4).tolist()} m (a gait of another size)')
+    return None
+
+
+def resolve_gait(robot: Any, gait: str) -> str:
+    """The planner's ``gait`` parameter for ``--gait``: a file as an absolute path (the planner
+    runs in another directory), a name of ``config/gaits/`` as is; either checked to fit ``robot``
+    (:func:`gait_mismatch`).
+
+    Raises
+    ------
+    ValueError
+        When the gait does not fit the robot.
+    """
+    path = Path(gait)
+    named = not path.is_file()
+    if named:
+        path = REPO_ROOT / 'config' / 'gaits' / (gait if gait.endswith('.yaml') else f'{gait}.yaml')
+        if not path.is_file():
+            return gait                      # the planner reports an unknown gait
+    why = gait_mismatch(robot, path)
+    if why is not None:
+        raise ValueError(why)
+    return gait if named else str(path.resolve())
 
 
 def _executable_exists(package: str, exe: str) -> bool:
@@ -374,7 +426,13 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                 if gait is None:
                     print(f'demo: no gait primitive for robot {robot.name!r} in '
                           f'{REPO_ROOT / "config" / "gaits" / "index.yaml"}; give --gait or '
-                          'compute one with ./trussbot gaits', file=sys.stderr)
+                          f'compute one with ./trussbot gaits --robot {robot_path}',
+                          file=sys.stderr)
+                    return 2
+                try:
+                    gait = resolve_gait(robot, gait)
+                except ValueError as exc:
+                    print(f'demo: --gait: {exc}', file=sys.stderr)
                     return 2
                 pp['gait'] = gait
                 meta['gait'] = gait
