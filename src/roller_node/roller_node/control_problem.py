@@ -39,6 +39,8 @@ from admm_node.graphs import AgentGraph, module_graph
 from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import rigidity_matrix
 
+from .stability import support_rows
+
 __all__ = ['ControlSettings', 'VertexCommand', 'control_problem', 'module_rate', 'control_spec',
            'to_admm_commands']
 
@@ -70,6 +72,10 @@ class ControlSettings:
         a run still came within 0.0009 of the rigidity limit: while the shape moves towards a
         limit the estimate (relative-position noise 0.01 m) lags it and over-estimates the
         margin by up to about 1 deg and 0.002. The gait's tipping shape keeps 4.7 deg and 0.0042.
+    support : bool
+        Keep the centre of mass over the feet (:mod:`roller_node.stability`; 3D robots; the
+        node turns it on while no gait is tracked), with ``margin_support`` / ``buffer_support``
+        [m].
     """
 
     w_edge: float = 1.0
@@ -86,6 +92,9 @@ class ControlSettings:
     buffer_angle: float = 2.5
     buffer_rigidity: float = 0.003
     buffer_ground: float = 0.005
+    support: bool = False
+    margin_support: float = 0.15
+    buffer_support: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -169,11 +178,20 @@ def control_problem(robot: Robot, module_id: int, x_hat: np.ndarray, contact: bo
         ``labels`` name every equality row then every inequality row.
     """
     spec, graph = control_spec(robot, settings)
-    return ctl.agent_control_problem(
+    prob = ctl.agent_control_problem(
         spec, graph, int(module_id), np.asarray(x_hat, dtype=float).reshape(robot.n, robot.dim),
         support=tuple(feet) if feet is not None else (), contact=bool(contact),
         commands=to_admm_commands(commands, robot.dim),
         x_dot_ref=None if x_dot_ref is None else np.asarray(x_dot_ref, dtype=float).reshape(-1))
+    if settings.support and robot.dim == 3 and int(module_id) == 0:
+        G, h, labels = support_rows(np.asarray(x_hat, dtype=float).reshape(robot.n, 3),
+                                    robot.mass, settings.gamma, settings.margin_support,
+                                    settings.buffer_support)
+        if len(h):
+            prob = LocalProblem(prob.nv, prob.D, prob.f, prob.A, prob.b,
+                                np.vstack([prob.G, G]), np.concatenate([prob.h, h]),
+                                list(prob.labels) + labels)
+    return prob
 
 
 def module_rate(robot: Robot, module_id: int, x_hat: np.ndarray, x_dot: np.ndarray) -> float:

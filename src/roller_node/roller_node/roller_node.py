@@ -147,7 +147,7 @@ class RollerNode(Node):
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
         ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'), gamma=gp('barrier_gamma'))
-        self._ctrl_normal = ctrl
+        self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
         self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
         settings = AgentSettings(
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
