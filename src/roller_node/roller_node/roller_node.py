@@ -148,6 +148,7 @@ class RollerNode(Node):
         self.period = 1.0 / gp('cycle_rate')
         ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'), gamma=gp('barrier_gamma'))
         self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
+        self._ctrl_tipping = ctrl
         self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
         settings = AgentSettings(
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
@@ -194,6 +195,7 @@ class RollerNode(Node):
         self._draining = False
         self._prev_result = None                   # CycleResult of the previous cycle if it moved
         self._prev_scale = 1.0                     # the common scale applied in that cycle
+        self._task_allow_tip = False               # the current task may tip the robot
         self._cycle_start_wall = 0.0
         self._cycle_start = 0.0
         self._cycle_meas = None
@@ -300,6 +302,7 @@ class RollerNode(Node):
             self._warn_once_per_second(str(exc))
             return
         self._last_task_seq = t.sequence
+        self._task_allow_tip = bool(getattr(msg, 'allow_tip', False))
         prev = self.cmds.task
         self.cmds.set_task(t)
         if prev is None or (prev.kind, prev.target) != (t.kind, t.target) or \
@@ -376,7 +379,12 @@ class RollerNode(Node):
         active = self.cmds.active(now, self.agent.x_hat, contact)
         if not reason:
             reason = active.hold_reason
-        ctrl = self._ctrl_tracking if active.x_dot_ref is not None else self._ctrl_normal
+        if active.x_dot_ref is not None:
+            ctrl = self._ctrl_tracking
+        elif self.cmds.task is not None and self._task_allow_tip:
+            ctrl = self._ctrl_tipping               # a greedy step may leave the support
+        else:
+            ctrl = self._ctrl_normal
         if self.agent.settings.control is not ctrl:
             self.agent.settings = replace(self.agent.settings, control=ctrl)
         self._cycle_start = now

@@ -10,3 +10,5 @@ uint8 kind                   # one of the KIND_* constants
 int32 target                 # vertex index for node commands, -1 otherwise
 geometry_msgs/Vector3 value  # velocity [m/s] or position [m] (world frame), by kind
 float64 duration             # how long the command is valid [s]; 0 = until replaced
+bool allow_tip               # the motion is meant to tip the robot over a support edge (greedy steps):
+                             # receivers do not keep the centre of mass over the feet

@@ -46,8 +46,10 @@ def support_from_tip(msg, n: int, topic: str = '/truss/tip_events') -> tuple:
     return sup
 
 
-def com_velocity_msg(stamp, sequence: int, v: np.ndarray, duration: float):
-    """truss_msgs/TaskCommand KIND_COM_VELOCITY (refuses non-finite values)."""
+def com_velocity_msg(stamp, sequence: int, v: np.ndarray, duration: float,
+                     allow_tip: bool = True):
+    """truss_msgs/TaskCommand KIND_COM_VELOCITY (refuses non-finite values); ``allow_tip``:
+    the greedy planner's steps are meant to tip the robot when they leave the support."""
     from truss_msgs.msg import TaskCommand
 
     v = np.asarray(v, dtype=float).reshape(-1)
@@ -61,6 +63,7 @@ def com_velocity_msg(stamp, sequence: int, v: np.ndarray, duration: float):
     m.target = -1
     m.value.x, m.value.y, m.value.z = (float(c) for c in v)
     m.duration = float(duration)
+    m.allow_tip = bool(allow_tip)
     return m
 
 
