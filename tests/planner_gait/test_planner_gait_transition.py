@@ -167,7 +167,13 @@ def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_e
         np.testing.assert_allclose(X[:Kt], tr.configurations, atol=1e-9)
         np.testing.assert_allclose(X[Kt - 1], tr.state.positions(prim.x0), atol=1e-8)
         assert np.all(S[:Kt] == np.array(sup)) and min(m.tip_knots) >= Kt - 1
-        np.testing.assert_allclose(np.diff(m.times), 0.05, atol=1e-12)
+        # the whole schedule, transition included, timed from the actuator limits (the node's
+        # defaults: 0.1 m/s, vertex 0.3 m/s, 0.25 m/s^2, margin 0.85)
+        from truss_planner.retime import SpeedLimits, knot_times
+        lim = SpeedLimits(v_max=0.1, v_vertex=0.3, a_max=0.25, margin=0.85)
+        np.testing.assert_allclose(m.times, knot_times(robot, X, lim, list(m.tip_knots)),
+                                   rtol=1e-9, atol=1e-9)
+        assert np.all(np.diff(m.times) > 0.0)
     finally:
         t.node.destroy_node()
         t.peer.destroy_node()
