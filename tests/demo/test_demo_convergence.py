@@ -85,11 +85,13 @@ def test_agreed_motion_equal_to_centralised_has_zero_distance(octa, case):
     assert table['motion_distance'][0] < 1e-6
     assert table['motion_distance_scaled'][0] < 1e-6
     assert table['applied_vs_centralised'][0] < 1e-6
+    assert table['admm_gap'][0] < 1e-6
     assert table['tracking'][0] == 1.0
     assert table['centralised_speed'][0] == pytest.approx(np.abs(x_star).max(), abs=1e-6)
     assert table['estimation_error'][0] == pytest.approx(0.0, abs=1e-15)
     assert table['control_spread'][0] == 0.0
     assert table['t_start'][0] == T_START
+    assert table['reference_spread'][0] == 0.0
     assert table['solver_failures'] == 0
 
 
@@ -113,6 +115,26 @@ def test_estimation_error_is_the_inf_norm_against_the_true_shape(octa, case):
     e[4] = -0.02
     table = cv.cycle_table(_log(octa, x_star, ref, est=octa.x0.reshape(-1) + e), octa, params)
     assert table['estimation_error'][0] == pytest.approx(0.02, abs=1e-12)
+    # one coordinate of one vertex off: the mean offset is e / n on that axis
+    n = octa.n
+    assert table['shape_error'][0] == pytest.approx(0.02 * (1 - 1 / n), abs=1e-12)
+    t = cv.cycle_table(_log(octa, x_star, ref, est=(octa.x0 + [0.05, -0.02, 0.0]).reshape(-1)),
+                       octa, params)
+    assert t['estimation_error'][0] == pytest.approx(0.05)
+    assert t['shape_error'][0] == pytest.approx(0.0, abs=1e-15)
+
+
+def test_admm_gap_is_measured_at_the_agreed_estimate(octa, case):
+    """Modules that agree on the optimum of their own (estimated) problem: no ADMM gap (D4),
+    and the whole distance from the true-state optimum (D1) is the estimation error's."""
+    ref, params, x_star = case
+    x_hat = octa.x0 + np.random.default_rng(5).uniform(-0.01, 0.01, octa.x0.shape)
+    x_hat[list(octa.support), 2] = 0.0
+    x_opt = _independent(octa, x_hat, np.array([0.02, 0.0, 0.0]), ref, params)
+    table = cv.cycle_table(_log(octa, x_opt, ref, est=x_hat.reshape(-1)), octa, params)
+    assert table['admm_gap'][0] < 1e-6
+    assert table['motion_distance'][0] == pytest.approx(np.abs(x_opt - x_star).max(), abs=1e-6)
+    assert table['motion_distance'][0] > 1e-4
 
 
 def test_without_the_task_the_centralised_motion_differs(octa, case):
@@ -132,6 +154,16 @@ def test_held_cycle_applies_nothing(octa, case):
     assert table['scale'][0] == 0.0
     assert table['held_agents'][0] == octa.n_modules
     assert table['applied_vs_centralised'][0] == pytest.approx(np.abs(x_star).max(), abs=1e-6)
+
+
+def test_reference_spread_of_the_modules_references(octa, case):
+    ref, params, x_star = case
+    log = _log(octa, x_star, ref)
+    delta = np.zeros_like(ref)
+    delta[7] = -0.004
+    log.status[5] = replace(log.status[5], x_dot_ref=ref + delta)
+    table = cv.cycle_table(log, octa, params)
+    assert table['reference_spread'][0] == pytest.approx(0.004, abs=1e-15)
 
 
 def test_agreed_vector_needs_every_agent_at_one_iteration():

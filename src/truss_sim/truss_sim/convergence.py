@@ -25,10 +25,21 @@
       applied_vs_centralised = ||t x_dot_a - x_dot_*||_inf               (what the common
                                slow-down and the stops add)                               (D3)
 
-  ``t`` is ModuleStatus.scale (0 in a cycle the collective held: nothing was applied);
+  ``t`` is ModuleStatus.scale (0 in a cycle the collective held: nothing was applied). To tell
+  the ADMM rounds' share of (D1) from the estimation error's, also::
+
+      admm_gap = ||x_dot_a - x_dot_*(x_hat)||_inf                                         (D4)
+
+  with ``x_dot_*(x_hat)`` the same centralised solve at the agreed estimate instead of the true
+  state (the optimum the modules' ADMM approaches in that cycle);
 - **estimation error** -- the agreed estimate (the mean of the modules' last exchanged
   estimation vectors: the averaging rounds preserve the mean, so it equals the vector every module
-  ends the phase with) against the true positions, ``||x_hat - x||_inf`` [m];
+  ends the phase with) against the true positions, ``||x_hat - x||_inf`` [m], and the same with
+  the mean offset removed, ``||e - mean_v e_v||_inf`` for ``e = x_hat - x`` (the shape error; the
+  relative measurements do not see a translation, only the foot anchors fix it);
+- **reference spread** -- how far the modules' own gait references differ,
+  ``max_k (max_i r_i[k] - min_i r_i[k])`` [m/s] (each module runs its own gait clock: a schedule
+  received at different times, or pauses measured from different cycle starts, shift it);
 - **holds** -- agent-cycles held, grouped by reason (numbers and agent names abstracted).
 
 The true state is taken at the time the cycle's estimate describes, ``t_start + estimate_lead /
@@ -208,8 +219,9 @@ def cycle_starts(log: CycleLog, robot: Any) -> dict[tuple, float]:
 
 _COLUMNS = ('cycle', 't_start', 'agents', 'held_agents', 'disagreement', 'admm_disagreement',
             'estimation_disagreement', 'scale', 'tracking', 'control_spread', 'estimation_spread',
-            'motion_distance', 'motion_distance_scaled', 'applied_vs_centralised',
-            'centralised_speed', 'agreed_speed', 'estimation_error')
+            'motion_distance', 'motion_distance_scaled', 'applied_vs_centralised', 'admm_gap',
+            'centralised_speed', 'agreed_speed', 'estimation_error', 'shape_error',
+            'reference_spread')
 
 
 def _fmax(values) -> float:
@@ -276,21 +288,30 @@ def cycle_table(log: CycleLog, robot: Any, params: Mapping[str, object]) -> dict
         else:
             refs = {m: active[(m, c)].x_dot_ref for m, _ in mods if (m, c) in active}
         ref = reference_of_cycle(robot, refs)
+        have = [np.asarray(r, dtype=float).reshape(-1) for r in refs.values() if r is not None]
+        ref_spread = float(np.max(np.ptp(np.stack(have), axis=0))) if have else math.nan
         state = log.state_at(t0 + lead)
         d = {'unscaled': math.nan, 'scaled': math.nan, 'applied': math.nan}
-        speed_c = est_err = math.nan
+        speed_c = est_err = gap = math.nan
         if state is not None and x_ctrl is not None:
             cmds = commands_of_cycle(robot, {m: active[(m, c)].commands for m, _ in mods
                                              if (m, c) in active})
+            cs = control_settings(params, ref is not None)
             try:
-                xc = centralised_motion(robot, state[0], state[1], cmds, ref,
-                                        control_settings(params, ref is not None))
+                xc = centralised_motion(robot, state[0], state[1], cmds, ref, cs)
                 d = motion_distances(x_ctrl, xc, min(max(scale, 0.0), 1.0))
                 speed_c = float(np.max(np.abs(xc)))
+                if x_est is not None:
+                    xe = centralised_motion(robot, x_est.reshape(robot.n, robot.dim), state[1],
+                                            cmds, ref, cs)
+                    gap = float(np.max(np.abs(x_ctrl - xe)))
             except AdmmError:
                 failures += 1
+        shape_err = math.nan
         if state is not None and x_est is not None:
-            est_err = float(np.max(np.abs(x_est - state[0].reshape(-1))))
+            e = x_est.reshape(robot.n, robot.dim) - state[0]
+            est_err = float(np.max(np.abs(e)))
+            shape_err = float(np.max(np.abs(e - e.mean(axis=0))))
         vals = {'cycle': c, 't_start': t0, 'agents': len(mods), 'held_agents': len(held),
                 'disagreement': _fmax(s.disagreement for _, s in mods),
                 'admm_disagreement': _fmax(s.admm_disagreement for _, s in mods),
@@ -298,9 +319,11 @@ def cycle_table(log: CycleLog, robot: Any, params: Mapping[str, object]) -> dict
                 'scale': scale, 'tracking': float(ref is not None),
                 'control_spread': spread_c, 'estimation_spread': spread_e,
                 'motion_distance': d['unscaled'], 'motion_distance_scaled': d['scaled'],
-                'applied_vs_centralised': d['applied'], 'centralised_speed': speed_c,
+                'applied_vs_centralised': d['applied'], 'admm_gap': gap,
+                'centralised_speed': speed_c,
                 'agreed_speed': float(np.max(np.abs(x_ctrl))) if x_ctrl is not None else math.nan,
-                'estimation_error': est_err}
+                'estimation_error': est_err, 'shape_error': shape_err,
+                'reference_spread': ref_spread}
         for k in _COLUMNS:
             rows[k].append(vals[k])
     out: dict = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
@@ -369,8 +392,11 @@ _REPORTED = (('disagreement', 'm/s', 'end-of-cycle disagreement (after the agree
              ('motion_distance', 'm/s', 'agreed motion - centralised motion, unscaled (D1)'),
              ('motion_distance_scaled', 'm/s', 'both scaled by the common scale (D2)'),
              ('applied_vs_centralised', 'm/s', 'applied motion - unscaled centralised (D3)'),
+             ('admm_gap', 'm/s', 'agreed motion - centralised on the agreed estimate (D4)'),
              ('centralised_speed', 'm/s', '|centralised motion|_inf, for scale'),
-             ('estimation_error', 'm', 'agreed estimate - true positions'))
+             ('estimation_error', 'm', 'agreed estimate - true positions'),
+             ('shape_error', 'm', 'the same without the mean offset (shape error)'),
+             ('reference_spread', 'm/s', "spread of the modules' own gait references"))
 
 
 def summarize_convergence(table: Mapping, log: CycleLog, params: Mapping[str, object],
@@ -436,9 +462,11 @@ def plot_convergence(table: Mapping, path: str | Path) -> Path:
          'disagreement between modules'),
         (axes[1], (('motion_distance', 'agreed - centralised, unscaled (D1) [m/s]', '.'),
                    ('motion_distance_scaled', 'both scaled by the common scale (D2) [m/s]', '.'),
+                   ('admm_gap', 'agreed - centralised on the agreed estimate (D4) [m/s]', '.'),
                    ('centralised_speed', '|centralised motion| (for scale) [m/s]', '-')),
          'agreed motion against the centralised solution from the true state'),
-        (axes[2], (('estimation_error', 'agreed estimate - true positions [m]', '.'),),
+        (axes[2], (('estimation_error', 'agreed estimate - true positions [m]', '.'),
+                   ('shape_error', 'the same without the mean offset [m]', '.')),
          'estimation error'))
     for ax, curves, title in panels:
         for key, label, style in curves:
