@@ -20,7 +20,6 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder = truss_sim.recorder_node:main',
-            'rerun_viewer = truss_sim.rerun_node:main',
             'truss_sim = truss_sim.sim_node:main',
 
         ],

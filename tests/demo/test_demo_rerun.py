@@ -1,4 +1,4 @@
-"""truss_sim.rerun_log: a run's bag becomes a valid .rrd holding every entity, one row per
+"""truss_bringup.rerun_log: a run's bag becomes a valid .rrd holding every entity, one row per
 recorded message; checked with the rerun CLI (``rerun rrd verify`` / ``rerun rrd print``)."""
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def _rows_per_entity(rrd) -> Counter:
 def test_bag_to_rrd(tmp_path):
     from test_demo_analyze import _write_bag
     from truss_kinematics.model import load_robot
-    from truss_sim.rerun_log import bag_to_rrd
+    from truss_bringup.rerun_log import bag_to_rrd
 
     octa = load_robot(ROBOTS / 'octahedron.yaml')
     T = 12
@@ -88,7 +88,7 @@ def test_live_viewer_node_logs_published_state(ros_context, tmp_path):
     from truss_kinematics.model import load_robot
     from truss_kinematics.mass import center_of_mass
     from truss_sim import qos, topics
-    from truss_sim.rerun_node import RerunViewerNode
+    from truss_bringup.rerun_node import RerunViewerNode
 
     octa = load_robot(ROBOTS / 'octahedron.yaml')
     rrd = tmp_path / 'live.rrd'
@@ -136,7 +136,7 @@ def test_bag_to_rrd_with_precomputed_margins(tmp_path):
     from test_demo_analyze import _write_bag
     from truss_kinematics.model import load_robot
     from truss_sim.analyze import analyze_run
-    from truss_sim.rerun_log import bag_to_rrd
+    from truss_bringup.rerun_log import bag_to_rrd
     octa = load_robot(ROBOTS / 'octahedron.yaml')
     T = 9
     states = [(0.5 * k, octa.x0 + np.array([0.03 * k, 0.0, 0.0]), (0, 1, 2)) for k in range(T)]

@@ -18,7 +18,7 @@ What it does:
    ``--sim-time`` seconds of sim time have passed, or when a process dies.
 4. Shuts every process down (SIGINT first: the recorder closes its bag), then analyses the *bag*
    (:mod:`truss_sim.analyze`: ``analysis/summary.json`` + PNG plots), writes ``recording.rrd``
-   (:mod:`truss_sim.rerun_log`) and prints the summary: distance, body lengths per minute of sim
+   (:mod:`truss_bringup.rerun_log`) and prints the summary: distance, body lengths per minute of sim
    time against the hardware's 2.14, tips, the smallest margin to every feasibility limit, ADMM
    disagreement per cycle (median / worst) and every hold with its reason.
 
@@ -311,7 +311,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     from truss_kinematics.model import load_robot
     from roller_node.bringup import BringupError, Collective, ProcessSpec
     from truss_sim.analyze import analyze_run, format_summary
-    from truss_sim.rerun_log import bag_to_rrd
+    from truss_bringup.rerun_log import bag_to_rrd
     from truss_msgs.msg import TaskCommand
 
     robot_path = Path(a.robot)
@@ -377,7 +377,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
             meta['mode'] = a.mode = 'com'
             (run / 'run.json').write_text(json.dumps(meta, indent=1))
     if a.rerun:
-        extra.append(ProcessSpec.ros('truss_sim', 'rerun_viewer', 'rerun_viewer',
+        extra.append(ProcessSpec.ros('truss_bringup', 'rerun_viewer', 'rerun_viewer',
                                      params={'robot': str(robot_path), 'sink': a.rerun,
                                              'use_sim_time': True}))
     if not _executable_exists('roller_node', 'roller_node'):

@@ -2,7 +2,7 @@
 
 Subscribes to ``/truss/state``, ``/truss/tip_events``, ``/planner/gait``, ``/planner/goal`` and
 every agent's ``status`` (and, with ``admm:=true``, its ``admm`` exchange), and feeds them to
-:class:`truss_sim.rerun_log.RerunLogger`.
+:class:`truss_bringup.rerun_log.RerunLogger`.
 
 Parameters
 ----------
@@ -52,7 +52,7 @@ class RerunViewerNode(Node):
             description='log constraint margins recomputed from each state', **ro))
         import rerun as rr
         from truss_kinematics.model import load_robot
-        from truss_sim.rerun_log import RerunLogger, open_stream
+        from truss_bringup.rerun_log import RerunLogger, open_stream
 
         robot = load_robot(self.get_parameter('robot').value)
         sink = str(self.get_parameter('sink').value)

@@ -1,10 +1,10 @@
 """Rerun visualisation of a run (no rclpy): the truss in 3D, support polygon, centre-of-mass trail,
 planned path, and time series of constraint margins and ADMM residuals.
 
-``python -m truss_sim.rerun_log RUN_FOLDER [--out FILE.rrd] [--spawn | --serve]`` converts the run's
+``python -m truss_bringup.rerun_log RUN_FOLDER [--out FILE.rrd] [--spawn | --serve]`` converts the run's
 bag to a Rerun recording (default ``RUN_FOLDER/recording.rrd``; open it with ``rerun FILE.rrd``).
 ``--spawn`` also opens a native viewer, ``--serve`` serves it over gRPC for a viewer to connect to.
-Live viewing while a run goes on: ``truss_sim.rerun_node`` (executable ``rerun_viewer``) feeds the
+Live viewing while a run goes on: ``truss_bringup.rerun_node`` (executable ``rerun_viewer``) feeds the
 same :class:`RerunLogger` from the topics as they arrive.
 
 Entities (timeline ``sim_time``, seconds of the message stamps):
@@ -388,7 +388,7 @@ def bag_to_rrd(run: str | Path, out: str | Path | None = None, robot: str | None
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog='python -m truss_sim.rerun_log',
+    ap = argparse.ArgumentParser(prog='python -m truss_bringup.rerun_log',
                                  description='Convert a run bag to a Rerun .rrd recording.')
     ap.add_argument('run', help='run folder (holding bag/) or bag directory')
     ap.add_argument('--out', help='output .rrd (default RUN/recording.rrd)')

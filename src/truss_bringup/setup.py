@@ -1,0 +1,25 @@
+"""Packaging for truss_bringup (ament_python)."""
+from setuptools import find_packages, setup
+
+package_name = 'truss_bringup'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='trussbot developers',
+    maintainer_email='dev@trussbot.invalid',
+    description='System tools: demo, collective bring-up, recorder and bag I/O, analysis, Rerun.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'rerun_viewer = truss_bringup.rerun_node:main',
+        ],
+    },
+)
