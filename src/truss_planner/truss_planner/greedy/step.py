@@ -45,7 +45,7 @@ from truss_kinematics.mass import mass_matrix
 from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import rigidity_index_gradient
 
-from .sqp import SQPSettings, SQPSolver
+from ..sqp import SQPSettings, SQPSolver
 from truss_kinematics.tipping import TippingError, settle
 
 __all__ = [
@@ -447,7 +447,7 @@ class _SupportProblem:
 
         cache = {'z': None}
         if planner.compiled:
-            from .greedy_kernels import eval_problem
+            from ..greedy_kernels import eval_problem
             kargs = planner.kernel_args
 
             def evaluate(z):

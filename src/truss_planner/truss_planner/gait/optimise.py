@@ -36,7 +36,7 @@ import yaml
 
 from truss_kinematics.model import Robot, load_robot
 
-from .gait_nlp import PeriodicLink, PrimitiveNLP, SQPResult, TipSpec, solve_sl1qp
+from .nlp import PeriodicLink, PrimitiveNLP, SQPResult, TipSpec, solve_sl1qp
 
 __all__ = [
     'GaitError', 'GaitSpec', 'GaitPrimitive', 'GridState', 'gait_specs', 'spec_by_name',
