@@ -11,7 +11,7 @@
    SingleThreadedExecutor with the default Fast DDS settings (the baseline: a plain rclpy
    exchange), EventsExecutor, EventsExecutor with the shipped Fast DDS profile
    (config/fastdds_admm.xml, what scripts/env.sh sets), and that with ``cpu_policy`` 'batch'
-   (SCHED_BATCH, truss_sim.cpu_policy) -- the configuration of a collective on one machine --
+   (SCHED_BATCH, truss_util.cpu_policy) -- the configuration of a collective on one machine --
    plus the exchange alone in that configuration (no ADMM step). This machine's speed drifts by
    30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times interleaved
    (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU per
@@ -38,7 +38,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / 'config' / 'fastdds_admm.xml'
-for p in ('src/truss_kinematics', 'src/truss_sim', 'src/admm_node'):
+for p in ('src/truss_util', 'src/truss_kinematics', 'src/truss_sim', 'src/admm_node'):
     sys.path.insert(0, str(ROOT / p))
 
 
@@ -153,8 +153,8 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
     from admm_node.exchange import AdmmExchange, exit_watchdog
     from admm_node.graphs import module_graph
     from admm_node.rounds import RoundMachine
-    from truss_sim.cpu_policy import apply_cpu_policy
-    from truss_sim.executors import make_executor
+    from truss_util.cpu_policy import apply_cpu_policy
+    from truss_util.executors import make_executor
     r = load_robot(ROOT / 'config/robots/octahedron.yaml')
     g = module_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.02, np.random.default_rng(1))
@@ -196,7 +196,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
             ex.start(cycle, (_NullRounds if null else _EstRounds)(ag, k))
             last, t_last = machine.key, time.monotonic()
             while not done:
-                # as truss_sim.executors.spin_until_shutdown: no return to Python per callback
+                # as truss_util.executors.spin_until_shutdown: no return to Python per callback
                 executor.spin_until_future_complete(cycle_end[0], timeout_sec=1.0)
                 if machine.key != last:
                     last, t_last = machine.key, time.monotonic()
@@ -324,7 +324,7 @@ def floor_child(role: str, n: int, readers: int, out: str) -> None:
         ex.add_node(node)
         ex.spin_until_future_complete(first, timeout_sec=60.0)
         k0, c0 = got[0], time.process_time()
-        # as the nodes spin (truss_sim.executors.spin_until_shutdown)
+        # as the nodes spin (truss_util.executors.spin_until_shutdown)
         ex.spin_until_future_complete(last, timeout_sec=60.0)
         if got[0] > k0:
             result = f'{(time.process_time() - c0) / (got[0] - k0)}'

@@ -26,11 +26,11 @@ def run_once(executor: str, n_topics: int, n_msgs: int, workdir: Path) -> tuple[
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from truss_msgs.msg import AdmmExchange
-    from truss_sim import qos
-    from truss_sim.bag import bag_topics, read_messages
+    from truss_util import qos
+    from truss_bringup.bag import bag_topics, read_messages
 
     bag = workdir / f'bag_{executor}'
-    exe = REPO / 'install' / 'truss_sim' / 'lib' / 'truss_sim' / 'recorder'
+    exe = REPO / 'install' / 'truss_bringup' / 'lib' / 'truss_bringup' / 'recorder'
     proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'output:={bag}', '-p',
                              f'executor:={executor}', '-p', 'exclude:=[/parameter_events,/rosout]'],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

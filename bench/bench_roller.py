@@ -1,7 +1,7 @@
 """Benchmark: control-cycle rate and end-of-cycle disagreement of the octahedron roller collective.
 
 Runs ``truss_sim`` + 12 ``roller_node`` processes (the installed executables, via
-``roller_node.bringup.Collective``) with warm-started ADMM estimation and control every cycle, one
+``truss_bringup.bringup.Collective``) with warm-started ADMM estimation and control every cycle, one
 module teleoperated (so the control problem is not trivial), the cycle rate set high so the
 modules run cycles back to back: the measured rate is what the collective sustains on this
 machine. The disagreement is each module's ``max_j ||x_dot_i - x_dot_j||_inf`` over its neighbours
@@ -68,7 +68,7 @@ def over_ros(est: int, ctrl: int, duration: float, rtf: float, cycle_rate: float
              run_dir: Path, sim_params: dict | None = None, executor: str = 'single',
              cpu_policy: str = 'normal') -> dict:
     from geometry_msgs.msg import Twist
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from roller_testkit import LiveCollective
     os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 90))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -123,7 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument('--executor', default='events', choices=('single', 'events'),
                     help='executor of the roller_node processes')
     ap.add_argument('--cpu-policy', default='normal', choices=('normal', 'batch'),
-                    help='cpu_policy of the roller_node processes (truss_sim.cpu_policy)')
+                    help='cpu_policy of the roller_node processes (truss_util.cpu_policy)')
     ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE',
                     help='extra truss_sim parameter (e.g. step_rate=20)')
     a = ap.parse_args(argv)
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
           f'{a.executor} executor, cpu_policy {a.cpu_policy}', flush=True)
     base = in_process(a.est, a.ctrl, a.baseline_cycles)
     print(f'  in-process baseline (12 agents, one process): {base["rate_hz"]:.1f} cycles/s', flush=True)
-    from roller_node.bringup import _parse_params
+    from truss_bringup.bringup import _parse_params
     ros = over_ros(a.est, a.ctrl, a.duration, a.rtf, a.cycle_rate, out / 'logs',
                    _parse_params(a.sim_param, '--sim-param'), a.executor, a.cpu_policy)
     dis = np.array(ros['disagreement'])

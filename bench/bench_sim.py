@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import root  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('truss_kinematics', 'truss_sim'):
+for pkg in ('truss_util', 'truss_kinematics', 'truss_sim'):
     sys.path.insert(0, str(ROOT / 'src' / pkg))
 
 from truss_kinematics.model import load_robot  # noqa: E402

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The README's first command: set up what is missing (scripts/bootstrap.sh), then run the main demo
-# (python -m truss_sim.demo: isoperimetric octahedron collective rolling to a goal, recorded to a
+# (python -m truss_bringup.demo: isoperimetric octahedron collective rolling to a goal, recorded to a
 # rosbag2 MCAP bag, analysed, with a Rerun recording). Arguments go to the demo (see --help).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -11,4 +11,4 @@ set +u
 source scripts/env.sh
 set -u
 export MPLBACKEND=Agg
-exec python -m truss_sim.demo "$@"
+exec python -m truss_bringup.demo "$@"

@@ -19,6 +19,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'bringup = truss_bringup.bringup:main',
+            'recorder = truss_bringup.recorder_node:main',
             'rerun_viewer = truss_bringup.rerun_node:main',
         ],
     },

@@ -19,9 +19,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = truss_sim.recorder_node:main',
             'truss_sim = truss_sim.sim_node:main',
-
         ],
     },
 )

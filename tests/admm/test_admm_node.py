@@ -29,7 +29,7 @@ def _measurements(seed=7, sigma=0.02):
 def _measurement_publisher(node, meas):
     from admm_node.conversions import vertex_measurement_to_msg
     from truss_msgs.msg import VertexMeasurement
-    from truss_sim.qos import QOS_SENSOR
+    from truss_util.qos import QOS_SENSOR
     pubs = [node.create_publisher(VertexMeasurement, f'/vertex_{i}/measurement', QOS_SENSOR)
             for i in range(len(meas))]
 
@@ -106,7 +106,7 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         pytest.skip('admm_node not built (bash scripts/build.sh)')
     from rclpy.node import Node
     from truss_msgs.msg import ModuleStatus
-    from truss_sim.qos import QOS_STATUS
+    from truss_util.qos import QOS_STATUS
     r, g, meas = _measurements()
     procs = []
     env = child_env()
@@ -176,7 +176,7 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
         pytest.skip('workspace not built (bash scripts/build.sh)')
     from rclpy.node import Node
     from truss_msgs.msg import ModuleStatus, TaskCommand, TrussState
-    from truss_sim.qos import QOS_COMMAND, QOS_STATE, QOS_STATUS
+    from truss_util.qos import QOS_COMMAND, QOS_STATE, QOS_STATUS
     env = child_env()
     procs = [subprocess.Popen([str(SIM_EXE), '--ros-args', '-p', f'robot:={ROBOT}',
                                '-p', 'publish_clock:=false'], env=env,

@@ -1,4 +1,4 @@
-"""truss_sim.analyze on a bag written from a known trajectory: every number of the summary is
+"""truss_bringup.analysis on a bag written from a known trajectory: every number of the summary is
 checked against a closed form computed here from the same trajectory."""
 from __future__ import annotations
 
@@ -22,8 +22,8 @@ def _write_bag(path, robot, states, statuses, tips, admm=(), scale_last=None):
     from rclpy.serialization import serialize_message
     from truss_msgs.msg import AdmmExchange, ModuleStatus, TipEvent, TrussState
     from truss_kinematics.mass import center_of_mass
-    from truss_sim.bag import BagWriter
-    from truss_sim import topics
+    from truss_bringup.bag import BagWriter
+    from truss_util import topics
 
     with BagWriter(path) as bag:
         bag.add_topic(topics.TRUSS_STATE, 'truss_msgs/msg/TrussState')
@@ -72,7 +72,7 @@ def octa():
 
 
 def test_analyze_rigid_translation(octa, tmp_path):
-    from truss_sim.analyze import analyze_run, format_summary
+    from truss_bringup.analysis import analyze_run, format_summary
     x0 = octa.x0
     T = 31
     states = [(0.5 * k, x0 + np.array([0.04 * k, 0.0, 0.0]), (0, 1, 2)) for k in range(T)]
@@ -129,7 +129,7 @@ def test_analyze_rigid_translation(octa, tmp_path):
 
 
 def test_analyze_detects_violation(octa, tmp_path):
-    from truss_sim.analyze import analyze_run
+    from truss_bringup.analysis import analyze_run
     x0 = octa.x0
     c = x0.mean(axis=0) * np.array([1, 1, 0])
     big = (x0 - c) * 2.6 + c          # edges 2.6 * 1.1333 = 2.947 m > length_max 2.84 m
@@ -149,8 +149,8 @@ def test_analyze_detects_violation(octa, tmp_path):
 
 
 def test_analyze_rejects_bad_input(octa, tmp_path):
-    from truss_sim.analyze import analyze_run
-    from truss_sim.bag import BagError
+    from truss_bringup.analysis import analyze_run
+    from truss_bringup.bag import BagError
     with pytest.raises(BagError, match='not a rosbag2 bag'):
         analyze_run(tmp_path)
     _write_bag(tmp_path / 'bag', octa, [], [], [])
@@ -166,7 +166,7 @@ def test_analyze_rejects_bad_input(octa, tmp_path):
 def test_exchange_disagreement_closed_form(octa, tmp_path):
     """Disagreement from the recorded exchange: per cycle, max over physical-neighbour module
     pairs of the inf-norm difference of their last-iteration x (earlier iterations ignored)."""
-    from truss_sim.analyze import analyze_run
+    from truss_bringup.analysis import analyze_run
     rng = np.random.default_rng(11)
     n_mod = octa.n_modules
     admm, expected = [], []
@@ -187,7 +187,7 @@ def test_exchange_disagreement_closed_form(octa, tmp_path):
 
 def test_state_coverage_closed_form():
     """Recorded / published states, with the sim publishing every k-th step."""
-    from truss_sim.analyze import _coverage
+    from truss_bringup.analysis import _coverage
     assert _coverage(np.arange(0, 1000, 2)) == 1.0
     assert _coverage(np.arange(5, 500, 5)) == 1.0
     lost = np.r_[np.arange(0, 100, 2), np.arange(120, 200, 2)]   # steps 100..118 lost: 10 states

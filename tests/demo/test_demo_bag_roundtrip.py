@@ -1,5 +1,5 @@
 """Round trip of one message of every truss_msgs type (and the standard types the stack records)
-through a rosbag2 MCAP bag written by truss_sim.bag.
+through a rosbag2 MCAP bag written by truss_bringup.bag.
 
 Written: rclpy messages serialised by rclpy (the middleware's own CDR). Read back twice,
 independently: with the rosbags reader (types rebuilt only from the definitions stored in the bag)
@@ -121,7 +121,7 @@ def _json_hash(msgtype: str) -> str | None:
 
 @pytest.fixture(scope='module')
 def written_bag(tmp_path_factory):
-    from truss_sim.bag import BagWriter, qos_from_fields
+    from truss_bringup.bag import BagWriter, qos_from_fields
     rng = np.random.default_rng(7)
     bag = tmp_path_factory.mktemp('rt') / 'bag'
     sent = {}
@@ -166,7 +166,7 @@ def test_metadata_is_rosbag2_mcap(written_bag):
 def test_reader_roundtrip(written_bag, engine):
     """rosbags engine: AnyReader (metadata.yaml, stored hashes checked against the stored
     definitions); mcap engine: the mcap library with types built from the MCAP schemas."""
-    from truss_sim.bag import bag_topics, read_messages
+    from truss_bringup.bag import bag_topics, read_messages
     bag, sent = written_bag
     info = bag_topics(bag, engine=engine)
     assert {t: (i.msgtype, i.count) for t, i in info.items()} == {
@@ -209,7 +209,7 @@ def test_mcap_library_roundtrip(written_bag):
 
 
 def test_writer_rejects_bad_input(tmp_path):
-    from truss_sim.bag import BagError, BagWriter, TypeRegistry, bag_topics
+    from truss_bringup.bag import BagError, BagWriter, TypeRegistry, bag_topics
     with BagWriter(tmp_path / 'b') as writer:
         writer.add_topic('/a', 'truss_msgs/msg/TipEvent')
         with pytest.raises(BagError, match="topic '/a' already recorded as"):
@@ -229,7 +229,7 @@ def test_writer_rejects_bad_input(tmp_path):
 def test_default_messages_roundtrip(tmp_path):
     """Default messages (empty sequences): rclpy's serialize_message pads them past their
     content; the reader must still return every field."""
-    from truss_sim.bag import BagWriter, read_messages
+    from truss_bringup.bag import BagWriter, read_messages
     sent = {}
     with BagWriter(tmp_path / 'bag') as writer:
         for t in TRUSS_TYPES:

@@ -29,11 +29,11 @@ def _need(pkg, exe):
 @pytest.fixture(scope='module')
 def demo_run(tmp_path_factory):
     # without truss_planner/planner_node the demo falls back to mode 'com' (it says so)
-    for pkg, exe in (('truss_sim', 'truss_sim'), ('truss_sim', 'recorder'),
+    for pkg, exe in (('truss_sim', 'truss_sim'), ('truss_bringup', 'recorder'),
                      ('roller_node', 'roller_node')):
         _need(pkg, exe)
     run = tmp_path_factory.mktemp('demo') / 'run'
-    cmd = [sys.executable, '-m', 'truss_sim.demo', '--rolls', str(ROLLS), '--sim-time',
+    cmd = [sys.executable, '-m', 'truss_bringup.demo', '--rolls', str(ROLLS), '--sim-time',
            str(SIM_TIME), '--run-dir', str(run)]
     proc = subprocess.run(cmd, env=child_env(MPLBACKEND='Agg'), cwd=str(REPO_ROOT),
                           capture_output=True, text=True, timeout=1800)
@@ -55,8 +55,8 @@ def test_demo_exits_ok_and_prints_summary(demo_run):
 
 def test_bag_topics_and_counts(demo_run):
     from truss_kinematics.model import load_robot
-    from truss_sim import topics
-    from truss_sim.bag import bag_topics
+    from truss_util import topics
+    from truss_bringup.bag import bag_topics
     run, proc = demo_run
     # the demo ran to its end (0: success, 1: goal/limits/rolls failed, judged in the tests);
     # 2 would be a start-up failure
@@ -102,8 +102,8 @@ def test_roll_displacement_and_no_violation_from_true_state(demo_run):
     from truss_kinematics.constraints import constraints
     from truss_kinematics.mass import center_of_mass
     from truss_kinematics.model import load_robot
-    from truss_sim import topics
-    from truss_sim.bag import read_messages
+    from truss_util import topics
+    from truss_bringup.bag import read_messages
     run, proc = demo_run
     # the demo ran to its end (0: success, 1: goal/limits/rolls failed, judged in the tests);
     # 2 would be a start-up failure

@@ -9,7 +9,7 @@ from conftest import ROBOTS
 
 
 def test_grid_centroids_are_triangle_centroids():
-    from truss_sim.demo import grid_centroids
+    from truss_bringup.demo import grid_centroids
     tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3) / 2]])
     c = grid_centroids(tri, extent=2)
     assert c.shape == (2 * 25, 2)
@@ -26,8 +26,8 @@ def test_grid_centroids_are_triangle_centroids():
 
 def test_default_goal_octahedron():
     from truss_kinematics.model import load_robot
-    from truss_sim.analyze import body_length
-    from truss_sim.demo import default_goal, grid_centroids
+    from truss_bringup.analysis import body_length
+    from truss_bringup.demo import default_goal, grid_centroids
     robot = load_robot(ROBOTS / 'octahedron.yaml')
     g = default_goal(robot)
     sup = robot.x0[list(robot.support), :2]

@@ -19,7 +19,7 @@ def _publisher_node(context, name='rec_test_pub'):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from truss_msgs.msg import ModuleMeasurement, TipEvent, TrussState
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
 
     node = Node(name, context=context)
     pubs = {
@@ -54,9 +54,9 @@ def _make(cls, k: int):
 def test_recorder_records_every_topic_in_process(ros_context, tmp_path):
     from rclpy.executors import SingleThreadedExecutor
     from truss_msgs.msg import TipEvent
-    from truss_sim import topics
-    from truss_sim.bag import bag_topics, read_messages
-    from truss_sim.recorder_node import RecorderNode
+    from truss_util import topics
+    from truss_bringup.bag import bag_topics, read_messages
+    from truss_bringup.recorder_node import RecorderNode
     from rclpy.parameter import Parameter
 
     pub_node, pubs, tip_pub = _publisher_node(ros_context)
@@ -129,11 +129,11 @@ def test_recorder_records_every_topic_in_process(ros_context, tmp_path):
 def test_recorder_process_closes_bag_on_sigint(ros_context, tmp_path):
     """The installed ``recorder`` executable, stopped with SIGINT, leaves a complete bag."""
     from rclpy.executors import SingleThreadedExecutor
-    from truss_sim import topics
-    from truss_sim.bag import bag_topics
+    from truss_util import topics
+    from truss_bringup.bag import bag_topics
 
-    exe = REPO_ROOT / 'install' / 'truss_sim' / 'lib' / 'truss_sim' / 'recorder'
-    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'truss_sim.recorder_node']
+    exe = REPO_ROOT / 'install' / 'truss_bringup' / 'lib' / 'truss_bringup' / 'recorder'
+    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'truss_bringup.recorder_node']
     bag = tmp_path / 'bag'
     proc = subprocess.Popen(cmd + ['--ros-args', '-p', f'output:={bag}'], env=child_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

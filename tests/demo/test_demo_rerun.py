@@ -87,7 +87,7 @@ def test_live_viewer_node_logs_published_state(ros_context, tmp_path):
     from truss_msgs.msg import ModuleStatus, TrussState
     from truss_kinematics.model import load_robot
     from truss_kinematics.mass import center_of_mass
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from truss_bringup.rerun_node import RerunViewerNode
 
     octa = load_robot(ROBOTS / 'octahedron.yaml')
@@ -135,7 +135,7 @@ def test_bag_to_rrd_with_precomputed_margins(tmp_path):
     """The demo passes the analyser's margin history instead of recomputing it: same rows."""
     from test_demo_analyze import _write_bag
     from truss_kinematics.model import load_robot
-    from truss_sim.analyze import analyze_run
+    from truss_bringup.analysis import analyze_run
     from truss_bringup.rerun_log import bag_to_rrd
     octa = load_robot(ROBOTS / 'octahedron.yaml')
     T = 9

@@ -208,7 +208,7 @@ def _node_after_first_plan(ros_context, ros_executor, name, x=None, sup=None, wa
     from rclpy.parameter import Parameter
     from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
     from truss_planner.planner_node import PlannerNode
-    from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
+    from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
     t = SimpleNamespace(prim=load_gait(GAITS / 'k5_roll.yaml'), robot=load_robot(ROBOTS / 'k5.yaml'),
                         gaits=[], tasks=[])
     params = dict(robot='k5', mode='gait', gait='k5_roll', period=0.05, bounds=[-4.0, -4.0, 4.0, 4.0])

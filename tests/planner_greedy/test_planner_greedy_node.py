@@ -31,7 +31,7 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     from truss_kinematics.model import load_robot
     from truss_msgs.msg import TaskCommand, TrussState
     from geometry_msgs.msg import PointStamped
-    from truss_sim.qos import QOS_COMMAND, QOS_STATE
+    from truss_util.qos import QOS_COMMAND, QOS_STATE
     robot = load_robot(ROBOTS / 'k5.yaml')
     node, peer = _make(ros_context, ros_executor, robot='k5', mode='greedy', objective='2.29', com_step=0.01,
                        period=0.05, bounds=[-3.0, -3.0, 3.0, 3.0], obstacles=[1.0, 1.0, 2.0, 2.0])
@@ -75,7 +75,7 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
 def test_gait_mode_publishes_schedule_and_refuses_blocked_goal(ros_context, ros_executor):
     from truss_msgs.msg import GaitSchedule
     from geometry_msgs.msg import PointStamped
-    from truss_sim.qos import QOS_COMMAND, QOS_EVENTS
+    from truss_util.qos import QOS_COMMAND, QOS_EVENTS
     node, peer = _make(ros_context, ros_executor, robot='k5', mode='gait', gait='k5_roll', period=0.1,
                        bounds=[-4.0, -4.0, 4.0, 4.0], obstacles=[-4.0, 2.0, 4.0, 4.0])
     gaits = []

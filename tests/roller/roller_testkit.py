@@ -1,6 +1,6 @@
 """Helpers of the roller_node integration tests and the benchmark: an observer node that records
 what the collective does (statuses, motor commands, teleop topics, true state), and a runner that
-brings up the simulator and the module processes with :class:`roller_node.bringup.Collective`."""
+brings up the simulator and the module processes with :class:`truss_bringup.bringup.Collective`."""
 from __future__ import annotations
 
 import time
@@ -22,7 +22,7 @@ def make_observer(context, robot, record: Record):
     from rclpy.node import Node
     from geometry_msgs.msg import Twist
     from truss_msgs.msg import ModuleStatus, MotorCommand, TrussState
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
 
     node = Node('roller_test_observer', context=context)
     dim = robot.dim
@@ -125,7 +125,7 @@ class LiveCollective:
 
     def __init__(self, robot_name: str, run_dir, env: dict, rtf: float = 0.5,
                  sim_params: dict | None = None, module_params: dict | None = None):
-        from roller_node.bringup import Collective
+        from truss_bringup.bringup import Collective
         from truss_kinematics.model import load_robot
         self.robot = load_robot(robot_name)
         sp = {'real_time_factor': rtf}

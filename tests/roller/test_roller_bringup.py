@@ -8,7 +8,7 @@ import time
 import pytest
 
 from conftest import REPO_ROOT, child_env
-from roller_node.bringup import BringupError, Collective, ProcessSpec, executable_path, module_specs
+from truss_bringup.bringup import BringupError, Collective, ProcessSpec, executable_path, module_specs
 
 
 def _gone(pid: int) -> bool:
@@ -109,7 +109,7 @@ def test_shutdown_escalates_to_sigterm_and_sigkill(tmp_path):
 
 @pytest.mark.ros
 def test_cli_starts_waits_and_stops_on_sigint(tmp_path):
-    proc = subprocess.Popen([sys.executable, '-m', 'roller_node.bringup', '--robot', 'single_tube_2d',
+    proc = subprocess.Popen([sys.executable, '-m', 'truss_bringup.bringup', '--robot', 'single_tube_2d',
                              '--modules', '0', '--run-dir', str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=child_env(), cwd=str(REPO_ROOT))
@@ -139,6 +139,6 @@ def test_cli_starts_waits_and_stops_on_sigint(tmp_path):
 
 
 def test_cli_rejects_bad_module_list(tmp_path):
-    from roller_node.bringup import main
+    from truss_bringup.bringup import main
     assert main(['--modules', 'a,b', '--run-dir', str(tmp_path)]) == 2
     assert main(['--robot', 'octahedron_lar', '--run-dir', str(tmp_path)]) == 2

@@ -1,5 +1,5 @@
 """Launch-free integration tests: truss_sim + one roller_node process per module (child processes
-started with roller_node.bringup.Collective from the installed executables)."""
+started with truss_bringup.bringup.Collective from the installed executables)."""
 import os
 import time
 
@@ -39,7 +39,7 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
     of latency); lateral drift below 0.02 m; feet within 2 mm; tube lengths within 1e-6 m; no
     feasibility limit violated; only module 3 ever receives a teleop message."""
     from geometry_msgs.msg import Twist
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
         robot = live.robot
         live.wait_running()
@@ -101,7 +101,7 @@ def test_com_velocity_moves_com_until_tip(tmp_path):
     mass moves at that velocity (each component within 30 % + 0.003 m/s, fitted over the motion
     before the tip, after a 2 s transient) until the robot tips over that edge."""
     from truss_msgs.msg import TaskCommand
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from roller_node.conversions import sec_to_time
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
         live.wait_running()
@@ -147,7 +147,7 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
     'silent neighbour module_4' within 1 s (wall), every module holds, and no motor command after
     that is non-zero; the true shape stops changing."""
     from geometry_msgs.msg import Twist
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     timeout = 0.5      # truss_sim command_timeout [sim s]: the dead module's motor stops after it
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF,
                         sim_params={'command_timeout': timeout}) as live:
@@ -205,7 +205,7 @@ def test_single_tube_lengthening_an_edge_makes_intermediate_modules_roll(tmp_pat
     pass through the tube: the modules at stops 3..6, whose own two edges do not change length,
     roll by about the same 0.08 m; the modules outside stops 2..7 do not roll."""
     from truss_msgs.msg import GaitSchedule
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from truss_sim.core import SimConfig, Simulator
     from truss_kinematics.model import load_robot
     from roller_node.conversions import sec_to_time

@@ -10,7 +10,7 @@ pytestmark = pytest.mark.ros
 
 
 def _run(*params):
-    from roller_node.bringup import executable_path
+    from truss_bringup.bringup import executable_path
     argv = [str(executable_path('roller_node', 'roller_node')), '--ros-args']
     for p in params:
         argv += ['-p', p]

@@ -39,7 +39,7 @@ def test_key_bindings():
 def _subscribe(ctx, module):
     from rclpy.node import Node
     from geometry_msgs.msg import Twist
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     node = Node('teleop_test_listener', context=ctx)
     got = []
     node.create_subscription(Twist, topics.module_topic(module, 'cmd_vel'),
@@ -49,7 +49,7 @@ def _subscribe(ctx, module):
 
 @pytest.mark.ros
 def test_teleop_keyboard_executable_in_a_terminal(ros_context, ros_executor):
-    from roller_node.bringup import executable_path
+    from truss_bringup.bringup import executable_path
     node, got = _subscribe(ros_context, 2)
     ros_executor.add_node(node)
     master, slave = pty.openpty()
@@ -83,7 +83,7 @@ def test_teleop_keyboard_executable_in_a_terminal(ros_context, ros_executor):
 
 @pytest.mark.ros
 def test_teleop_keyboard_refuses_without_a_terminal():
-    from roller_node.bringup import executable_path
+    from truss_bringup.bringup import executable_path
     r = subprocess.run([str(executable_path('roller_node', 'teleop_keyboard')), '--module', '1'],
                        stdin=subprocess.DEVNULL, capture_output=True, text=True, env=child_env(), timeout=60)
     assert r.returncode == 2

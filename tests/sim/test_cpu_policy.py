@@ -1,4 +1,4 @@
-"""truss_sim.cpu_policy: the nodes' cpu_policy parameter (every thread of the process)."""
+"""truss_util.cpu_policy: the nodes' cpu_policy parameter (every thread of the process)."""
 import os
 import subprocess
 import sys
@@ -6,7 +6,7 @@ import textwrap
 
 import pytest
 
-from truss_sim.cpu_policy import CPU_POLICIES, apply_cpu_policy, thread_policies
+from truss_util.cpu_policy import CPU_POLICIES, apply_cpu_policy, thread_policies
 
 
 def test_rejects_an_unknown_policy_naming_the_parameter():
@@ -23,7 +23,7 @@ def test_batch_reaches_every_thread_and_threads_started_later_and_normal_restore
     'normal' sets SCHED_OTHER on all of them again."""
     code = textwrap.dedent('''
         import os, threading
-        from truss_sim.cpu_policy import apply_cpu_policy, thread_policies
+        from truss_util.cpu_policy import apply_cpu_policy, thread_policies
         stop = threading.Event()
         before = [threading.Thread(target=stop.wait) for _ in range(3)]
         for t in before:

@@ -1,10 +1,10 @@
-"""truss_sim.executors: the nodes' executor parameter and their main() spin loop."""
+"""truss_util.executors: the nodes' executor parameter and their main() spin loop."""
 import threading
 import time
 
 import pytest
 
-from truss_sim.executors import EXECUTOR_KINDS, make_executor, spin_until_shutdown
+from truss_util.executors import EXECUTOR_KINDS, make_executor, spin_until_shutdown
 
 pytestmark = pytest.mark.ros
 

@@ -50,7 +50,7 @@ PARAMS = dict(robot='octahedron', step_rate=50.0, real_time_factor=2.0, seed=3, 
 def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
     m = _imports()
     from truss_kinematics.model import load_robot
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from truss_sim.conversions import time_from_msg, time_to_msg, truss_state_from_msg
     from truss_sim.core import SimConfig, Simulator
 
@@ -129,7 +129,7 @@ def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
 
 def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
     m = _imports()
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from std_msgs.msg import Header
     from truss_sim.conversions import time_to_msg
 
@@ -176,7 +176,7 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
 
 def test_reset_service_and_lar_actuators(ros_context, ros_executor):
     m = _imports()
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
     from truss_sim.conversions import truss_state_from_msg
 
     sim_node = _sim_node(ros_context, robot='octahedron_lar', real_time_factor=4.0, command_timeout=10.0)

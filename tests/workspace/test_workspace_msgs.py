@@ -30,7 +30,7 @@ def test_all_message_types_import_and_carry_their_constants():
 
 def test_two_nodes_in_one_process_exchange_admm_message(ros_context, ros_executor):
     from rclpy.node import Node
-    from truss_sim.qos import QOS_ADMM
+    from truss_util.qos import QOS_ADMM
 
     talker = Node('talker', context=ros_context)
     listener = Node('listener', context=ros_context)
@@ -67,7 +67,7 @@ CHILD_PUBLISHER = textwrap.dedent('''
     from rclpy.node import Node
     from geometry_msgs.msg import Vector3
     from truss_msgs.msg import ModuleMeasurement
-    from truss_sim.qos import QOS_COMMAND
+    from truss_util.qos import QOS_COMMAND
 
     rclpy.init()
     node = Node('child_publisher')
@@ -93,7 +93,7 @@ CHILD_PUBLISHER = textwrap.dedent('''
 
 def test_publisher_in_child_process(ros_context, ros_executor):
     from rclpy.node import Node
-    from truss_sim.qos import QOS_COMMAND
+    from truss_util.qos import QOS_COMMAND
 
     listener = Node('listener', context=ros_context)
     ros_executor.add_node(listener)

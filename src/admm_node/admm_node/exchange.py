@@ -5,7 +5,7 @@ round keys, buffering, late/duplicate drop, abort markers with root causes, verd
 :class:`AdmmExchange` only moves its messages over rclpy:
 
 - every agent publishes on its own topic ``/<agent>/admm`` (truss_msgs/AdmmExchange, QoS
-  ``truss_sim.qos.QOS_ADMM``, plus an AUTOMATIC liveliness lease when ``liveliness_lease > 0``)
+  ``truss_util.qos.QOS_ADMM``, plus an AUTOMATIC liveliness lease when ``liveliness_lease > 0``)
   and subscribes to its neighbours' topics;
 - messages are *serialized* on both sides (``raw=True`` subscriptions, ``publish(bytes)``, the
   fixed-layout CDR codec :class:`admm_node.wire.Encoder` / :class:`~admm_node.wire.Decoder`), so
@@ -38,7 +38,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.qos import LivelinessPolicy, QoSProfile
 
 from truss_msgs.msg import AdmmExchange as AdmmMsg
-from truss_sim.qos import QOS_ADMM
+from truss_util.qos import QOS_ADMM
 
 from . import wire
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine

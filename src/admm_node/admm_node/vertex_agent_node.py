@@ -46,9 +46,9 @@ from rclpy.node import Node
 from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
 from truss_kinematics.model import RobotModelError, load_robot
-from truss_sim import qos, topics
-from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_sim.executors import check_executor, make_executor, spin_until_shutdown
+from truss_util import qos, topics
+from truss_util.cpu_policy import apply_cpu_policy, check_cpu_policy
+from truss_util.executors import check_executor, make_executor, spin_until_shutdown
 
 from . import control as ctl
 from . import estimation as est
@@ -265,7 +265,7 @@ class VertexAgentNode(Node):
                                      "ADMM rounds per second here) or 'single' "
                                      "(SingleThreadedExecutor)", True)),
             ('cpu_policy', 'normal', d("Linux scheduling policy of the process: 'normal' or "
-                                       "'batch' (truss_sim.cpu_policy)", True)),
+                                       "'batch' (truss_util.cpu_policy)", True)),
             ('command_max_age', 3.0, d('hold when the last agreed rates are older than this [s] '
                                        '(cycle too slow)', fr=(1e-3, 600.0))),
         ]

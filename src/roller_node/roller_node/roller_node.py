@@ -48,9 +48,9 @@ from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorC
 from admm_node.exchange import AdmmExchange, exit_watchdog
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
-from truss_sim import qos, topics
-from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_sim.executors import make_executor, spin_until_shutdown
+from truss_util import qos, topics
+from truss_util.cpu_policy import apply_cpu_policy, check_cpu_policy
+from truss_util.executors import make_executor, spin_until_shutdown
 
 from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
@@ -110,7 +110,7 @@ PARAMS = {
     'cpu_policy': ('normal', ParameterDescriptor(
         description="Linux scheduling policy of the process: 'normal' or 'batch' (SCHED_BATCH: "
                     "more ADMM rounds per second when a whole collective shares a small machine; "
-                    "truss_sim.cpu_policy)", read_only=True)),
+                    "truss_util.cpu_policy)", read_only=True)),
     'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
 }
 

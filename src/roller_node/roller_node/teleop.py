@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from geometry_msgs.msg import Twist
 
-from truss_sim import qos, topics
+from truss_util import qos, topics
 
 from .teleop_keys import HELP, TeleopState
 

@@ -37,7 +37,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from truss_sim import topics
+from truss_util import topics
 
 __all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'default_blueprint', 'log_margin_history', 'triangular_grid', 'main']
 
@@ -231,7 +231,7 @@ class RerunLogger:
                        recording=rec)
         self._n_states += 1
         if self.margins:
-            from truss_sim.analyze import margins_of
+            from truss_bringup.analysis import margins_of
             for kind, (mg, _where) in margins_of(robot, x[:, :robot.dim], support).items():
                 rr.log(f'margins/{kind}', rr.Scalars(mg), recording=rec)
 
@@ -354,12 +354,12 @@ def bag_to_rrd(run: str | Path, out: str | Path | None = None, robot: str | None
                margin_history: dict | None = None) -> Path:
     """Convert a run folder's bag into a Rerun recording; return the .rrd path.
 
-    ``margin_history``: margins already computed by :func:`truss_sim.analyze.summarize` (its
+    ``margin_history``: margins already computed by :func:`truss_bringup.analysis.summarize` (its
     ``'_history'``); they are sent as columns instead of being recomputed per state.
     """
     import rerun as rr
-    from truss_sim.analyze import resolve_robot
-    from truss_sim.bag import bag_topics, read_messages
+    from truss_bringup.analysis import resolve_robot
+    from truss_bringup.bag import bag_topics, read_messages
 
     run = Path(run)
     bag = run / 'bag' if (run / 'bag' / 'metadata.yaml').is_file() else run

@@ -29,7 +29,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from geometry_msgs.msg import PointStamped
 from truss_msgs.msg import AdmmExchange, GaitSchedule, ModuleStatus, TipEvent, TrussState
-from truss_sim import qos, topics
+from truss_util import qos, topics
 
 __all__ = ['RerunViewerNode', 'main']
 

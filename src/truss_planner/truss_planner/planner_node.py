@@ -45,8 +45,8 @@ from rclpy.parameter import Parameter
 from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
 
 from truss_kinematics.model import load_robot
-from truss_sim import topics
-from truss_sim.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
+from truss_util import topics
+from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
 
 from . import conversions as conv
 from .gait import GaitError

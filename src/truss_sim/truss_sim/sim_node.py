@@ -8,7 +8,7 @@ time by ``1 / step_rate`` s and (when ``publish_clock``) publishes it on ``/cloc
 ``use_sim_time:=true`` follow the simulator. Every stamp the node publishes is sim time. The node's
 own ``use_sim_time`` is ignored: the sim is the clock.
 
-Interfaces (names from :mod:`truss_sim.topics`, QoS from :mod:`truss_sim.qos`)::
+Interfaces (names from :mod:`truss_util.topics`, QoS from :mod:`truss_util.qos`)::
 
     publishes   /clock                    rosgraph_msgs/Clock          QOS_CLOCK   every step (publish_clock)
                 /module_<i>/measurement   truss_msgs/ModuleMeasurement QOS_SENSOR  every measurement_every steps
@@ -59,8 +59,8 @@ from truss_msgs.msg import MotorCommand, TipEvent, TrussState, VertexMeasurement
 from visualization_msgs.msg import MarkerArray
 
 from truss_sim import conversions as conv
-from truss_sim import qos, topics
-from truss_sim.executors import make_executor, spin_until_shutdown
+from truss_util import qos, topics
+from truss_util.executors import make_executor, spin_until_shutdown
 from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
 
 # (description, float range or None) of the SimConfig fields exposed as parameters

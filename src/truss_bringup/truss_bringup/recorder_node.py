@@ -41,8 +41,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange, IntegerRange
 
-from truss_sim.bag import BagWriter, TypeRegistry, qos_from_fields
-from truss_sim.executors import make_executor
+from truss_bringup.bag import BagWriter, TypeRegistry, qos_from_fields
+from truss_util.executors import make_executor
 
 __all__ = ['RecorderNode', 'main', 'message_class']
 

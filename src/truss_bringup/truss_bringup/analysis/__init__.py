@@ -1,6 +1,6 @@
 """Analyse a run from its rosbag2 bag: PNG plots and a JSON summary (``trussbot analyze RUN``).
 
-``python -m truss_sim.analyze RUN_FOLDER [--robot FILE] [--goal X Y] [--out DIR]``
+``python -m truss_bringup.analysis RUN_FOLDER [--robot FILE] [--goal X Y] [--out DIR]``
 
 Everything is computed from the recorded messages (never from a process's memory):
 
@@ -42,8 +42,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from truss_sim import topics
-from truss_sim.bag import BagError, bag_topics, read_messages
+from truss_util import topics
+from truss_bringup.bag import BagError, bag_topics, read_messages
 
 __all__ = ['RunData', 'load_run', 'summarize', 'margins_of', 'body_length', 'write_plots',
            'analyze_run', 'main', 'HARDWARE_BODY_LENGTHS_PER_MIN', 'MARGIN_UNITS']

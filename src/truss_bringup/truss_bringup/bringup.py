@@ -1,8 +1,8 @@
 """Bring up the collective: the simulator plus one ``roller_node`` process per module.
 
-Command (``./trussbot bringup`` or ``python -m roller_node.bringup``)::
+Command (``./trussbot bringup`` or ``python -m truss_bringup.bringup``)::
 
-    python -m roller_node.bringup [--robot octahedron] [--run-dir runs/bringup_<stamp>]
+    python -m truss_bringup.bringup [--robot octahedron] [--run-dir runs/bringup_<stamp>]
         [--sim-param name=value ...] [--module-param name=value ...] [--duration S] [--no-sim]
         [--modules 0,1,...]
 
@@ -15,7 +15,7 @@ one died, 2 if start-up failed.
 
 As a library (used by the demo helper and the tests)::
 
-    from roller_node.bringup import Collective, ProcessSpec
+    from truss_bringup.bringup import Collective, ProcessSpec
     with Collective('octahedron', extra=[ProcessSpec.ros('truss_planner', 'truss_planner', 'truss_planner')]) as c:
         c.wait_until_up()
         ...                      # c.poll() lists dead processes, c.kill('module_3') kills one

@@ -1,6 +1,6 @@
 """The main demo: the isoperimetric octahedron collective rolls to a goal; record, analyse, show.
 
-``python -m truss_sim.demo [--robot R] [--goal X Y] [--mode gait|greedy|teleop] [--noise SIGMA]
+``python -m truss_bringup.demo [--robot R] [--goal X Y] [--mode gait|greedy|teleop] [--noise SIGMA]
 [--rolls N] [--sim-time T] [--run-dir DIR] [--rtf F] [--seed S] [--rerun spawn|serve]``
 (``./trussbot demo``, ``bash scripts/demo.sh``).
 
@@ -8,7 +8,7 @@ What it does:
 
 1. Creates the run folder ``runs/demo_<UTC stamp>/`` (or ``--run-dir``) and writes ``run.json``.
 2. Starts the ``recorder`` (all topics to ``bag/``, rosbag2 MCAP), then through
-   :class:`roller_node.bringup.Collective` the simulator ``truss_sim`` (sensor noise on unless
+   :class:`truss_bringup.bringup.Collective` the simulator ``truss_sim`` (sensor noise on unless
    ``--noise 0``), one ``roller_node`` process per module and the planner ``truss_planner``
    (mode ``gait``: punctuated rolling gait primitives + A* over the triangular grid; ``greedy``:
    centre-of-mass steps); process logs go to ``logs/``. Optionally a live Rerun viewer.
@@ -17,7 +17,7 @@ What it does:
    the goal lies in the support polygon (and the robot has settled), after ``--rolls`` tips, when
    ``--sim-time`` seconds of sim time have passed, or when a process dies.
 4. Shuts every process down (SIGINT first: the recorder closes its bag), then analyses the *bag*
-   (:mod:`truss_sim.analyze`: ``analysis/summary.json`` + PNG plots), writes ``recording.rrd``
+   (:mod:`truss_bringup.analysis`: ``analysis/summary.json`` + PNG plots), writes ``recording.rrd``
    (:mod:`truss_bringup.rerun_log`) and prints the summary: distance, body lengths per minute of sim
    time against the hardware's 2.14, tips, the smallest margin to every feasibility limit, ADMM
    disagreement per cycle (median / worst) and every hold with its reason.
@@ -40,7 +40,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from truss_sim import topics
+from truss_util import topics
 
 __all__ = ['default_goal', 'default_gait', 'grid_centroids', 'main', 'run_demo']
 
@@ -76,7 +76,7 @@ def default_goal(robot: Any, body_lengths: float = 3.0,
     The goal is the centroid of the triangular-grid cell (sec. 2.7) nearest to
     ``start + body_lengths * L_body * direction``, with ``start`` the initial support centroid.
     """
-    from truss_sim.analyze import body_length
+    from truss_bringup.analysis import body_length
     sup = robot.x0[list(robot.support), :2]
     start = sup.mean(axis=0)
     d = np.asarray(direction, dtype=float)
@@ -101,7 +101,7 @@ def default_gait(robot: Any) -> str | None:
 
 def _executable_exists(package: str, exe: str) -> bool:
     try:
-        from roller_node.bringup import BringupError, executable_path
+        from truss_bringup.bringup import BringupError, executable_path
     except ImportError:
         return False
     try:
@@ -120,7 +120,7 @@ class _Monitor:
         from rclpy.node import Node
         from geometry_msgs.msg import PointStamped, Twist
         from truss_msgs.msg import GaitSchedule, ModuleStatus, TaskCommand, TrussState
-        from truss_sim import qos
+        from truss_util import qos
 
         self.rclpy = rclpy
         self.ctx = rclpy.context.Context()
@@ -185,7 +185,7 @@ class _Monitor:
     def send_task(self, kind: int, value: Sequence[float] = (0.0, 0.0, 0.0),
                   duration: float = 1.0) -> None:
         """Broadcast a TaskCommand on /planner/task (mode 'com': the demo is the planner)."""
-        from truss_sim import qos
+        from truss_util import qos
         if self._task_pub is None:
             self._task_pub = self.node.create_publisher(self.TaskCommand, topics.PLANNER_TASK,
                                                         qos.QOS_COMMAND)
@@ -201,7 +201,7 @@ class _Monitor:
         self._task_pub.publish(m)
 
     def send_teleop(self, module: int, velocity: Sequence[float]) -> None:
-        from truss_sim import qos
+        from truss_util import qos
         if self._teleop_pub is None:
             self._teleop_pub = self.node.create_publisher(
                 self.Twist, topics.module_topic(module, 'cmd_vel'), qos.QOS_COMMAND)
@@ -301,7 +301,7 @@ def _kv(items: Sequence[str]) -> dict[str, object]:
 
 
 def _point_in_triangle(p: np.ndarray, tri: np.ndarray) -> bool:
-    from truss_sim.analyze import _point_in_polygon
+    from truss_bringup.analysis import _point_in_polygon
     return _point_in_polygon(p, tri)
 
 
@@ -309,8 +309,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     """Run the demo (see module docstring); return the exit status."""
     a = _parse(argv)
     from truss_kinematics.model import load_robot
-    from roller_node.bringup import BringupError, Collective, ProcessSpec
-    from truss_sim.analyze import analyze_run, format_summary
+    from truss_bringup.bringup import BringupError, Collective, ProcessSpec
+    from truss_bringup.analysis import analyze_run, format_summary
     from truss_bringup.rerun_log import bag_to_rrd
     from truss_msgs.msg import TaskCommand
 
@@ -349,7 +349,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     sim_params.update(_kv(a.sim_param))
     module_params: dict[str, object] = dict(DEMO_MODULE_PARAMS)
     module_params.update(_kv(a.module_param))
-    recorder = ProcessSpec.ros('truss_sim', 'recorder', 'recorder',
+    recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder',
                                params={'output': str(run / 'bag'), 'use_sim_time': True})
     extra = []
     missing = []
