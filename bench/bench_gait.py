@@ -38,7 +38,7 @@ for p in ('src/truss_kinematics', 'src/truss_planner'):
 
 from truss_kinematics.rigidity import rigidity_index  # noqa: E402
 from truss_planner.gait import build_problem, spec_by_name  # noqa: E402
-from truss_planner.gait.nlp import solve_sl1qp  # noqa: E402
+from truss_planner.gait.sl1qp import solve_sl1qp  # noqa: E402
 
 
 def casadi_solve(nlp, max_iter=3000):

@@ -60,7 +60,7 @@ def record_problems(robot, objective: str, n_steps: int, com_step: float):
 
 def plain_slsqp_step(robot, x_prev, support, target, L_ref, rigidity: bool, jac: bool = True,
                      maxiter: int = 200, ftol: float = 1e-10):
-    """A plain scipy SLSQP formulation of the greedy step (2.23-2.27), independent of greedy.py.
+    """A plain scipy SLSQP formulation of the greedy step (2.23-2.27), independent of the planner.
 
     Variables: all coordinates ``x.reshape(-1)``. Objective ``||L(x) - L_ref||^2`` (2.28/2.29) with
     gradient ``2 R(x)^T (L - L_ref)`` (R the scaled rigidity matrix, eq. 2.3). Equalities: support

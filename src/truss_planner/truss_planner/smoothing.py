@@ -38,7 +38,7 @@ import yaml  # noqa: E402
 
 from .gait import (GaitPrimitive, build_problem, gait_dir, optimise_primitive, repo_root,  # noqa: E402
                    save_gait, spec_by_name)
-from .gait.nlp import solve_sl1qp  # noqa: E402
+from .gait.sl1qp import solve_sl1qp  # noqa: E402
 
 __all__ = ['multi_roll', 'repeating_gait', 'smoothing_study', 'formulation_checks', 'DISSERTATION_FRACTION',
            'main']
