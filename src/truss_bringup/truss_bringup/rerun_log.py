@@ -1,30 +1,52 @@
 """Rerun visualisation of a run (no rclpy): the truss in 3D, support polygon, centre-of-mass trail,
 planned path, and time series of constraint margins and ADMM residuals.
 
-``python -m truss_bringup.rerun_log RUN_FOLDER [--out FILE.rrd] [--spawn | --serve]`` converts the run's
-bag to a Rerun recording (default ``RUN_FOLDER/recording.rrd``; open it with ``rerun FILE.rrd``).
-``--spawn`` also opens a native viewer, ``--serve`` serves it over gRPC for a viewer to connect to.
-Live viewing while a run goes on: ``truss_bringup.rerun_node`` (executable ``rerun_viewer``) feeds the
-same :class:`RerunLogger` from the topics as they arrive.
+``python -m truss_bringup.rerun_log RUN_FOLDER [--out FILE.rrd] [--spawn | --serve] [--labels]``
+converts the run's bag to a Rerun recording (default ``RUN_FOLDER/recording.rrd``; open it with
+``rerun FILE.rrd``). ``--spawn`` also opens a native viewer, ``--serve`` serves it over gRPC for a
+viewer to connect to. The conversion keeps every entity's rows and sends each series as columns
+at the end (:class:`truss_bringup.rerun_columns.ColumnBuffer`): one chunk per entity and about
+1.5 MiB, so ``rerun rrd stats`` finds nothing to compact. Live viewing while a run goes on:
+``truss_bringup.rerun_node`` (executable ``rerun_viewer``) feeds the same :class:`RerunLogger`
+from the topics as they arrive, logging each row at once.
 
-Entities (timeline ``sim_time``, seconds of the message stamps):
+The recording carries :func:`default_blueprint`: the 3D view's eye starts beside the robot,
+looking across its heading, and follows it (it tracks ``world/truss/vertices``); vertex and module
+labels are in the data but drawn only with ``--labels`` (hover or select to read them).
 
-| entity | archetype | from |
-| --- | --- | --- |
-| ``world/truss/edges`` | LineStrips3D, coloured per tube (grey for LAR actuators) | /truss/state |
-| ``world/truss/vertices`` | Points3D, labelled with the vertex index | /truss/state |
-| ``world/truss/modules`` | Points3D near their vertex, towards their next stop; red while holding | /truss/state, /module_*/status |
-| ``world/support`` | LineStrips3D, closed support polygon at z = 0 | /truss/state |
-| ``world/com``, ``world/com_trail`` | Points3D, LineStrips3D | /truss/state |
-| ``world/planned_path`` | LineStrips3D through the centre of mass of each gait knot | /planner/gait |
-| ``world/goal`` | Points3D | /planner/goal or given |
-| ``world/grid`` | LineStrips3D, the triangular grid of support polygons (static) | initial support |
-| ``margins/<kind>`` | Scalars, margin to each feasibility limit (>0 feasible) | /truss/state |
-| ``admm/disagreement/<agent>``, ``admm/control_iterations/<agent>`` | Scalars | /*/status |
-| ``admm/primal_residual/<agent>`` | Scalars, the agent's final primal residual per cycle | /*/status |
-| ``admm/neighbour_diff/<phase>/<agent>`` | Scalars, max inf-norm difference of the exchanged iterate to the neighbours' of the same round; also on timeline ``admm_iteration`` | /*/admm |
-| ``admm/residual/<phase>/<agent>`` | Scalars, the residual an agent publishes with its iterate (when non-zero) | /*/admm |
-| ``events`` | TextLog: tips and holds | /truss/tip_events, /*/status |
+Entities (timeline ``sim_time``, seconds of the message stamps; source topic in brackets):
+
+``world/truss/edges``
+    LineStrips3D, coloured per tube, grey for LAR actuators (/truss/state).
+``world/truss/vertices``
+    Points3D, labelled with the vertex index (/truss/state).
+``world/truss/modules``
+    Points3D near their vertex, towards their next stop, red while holding, labelled ``m<id>``
+    (/truss/state, /module_*/status).
+``world/support``
+    LineStrips3D, the closed support polygon at z = 0 (/truss/state).
+``world/com``, ``world/com_ground``, ``world/com_trail``
+    Points3D, its projection to z = 0, LineStrips3D of every ``trail_every``-th one
+    (/truss/state).
+``world/planned_path``
+    LineStrips3D through the centre of mass of each gait knot (/planner/gait).
+``world/goal``
+    Points3D, static (/planner/goal or given).
+``world/grid``
+    LineStrips3D, the triangular grid of support polygons, static (initial support).
+``margins/<kind>``
+    Scalars, margin to each feasibility limit, > 0 feasible (/truss/state).
+``admm/disagreement/<agent>``, ``admm/control_iterations/<agent>``
+    Scalars (/*/status).
+``admm/primal_residual/<agent>``
+    Scalars, the agent's final primal residual per cycle (/*/status).
+``admm/neighbour_diff/<phase>/<agent>``
+    Scalars, max inf-norm difference of the exchanged iterate to the neighbours' of the same
+    round; also on timeline ``admm_iteration`` (/*/admm).
+``admm/residual/<phase>/<agent>``
+    Scalars, the residual an agent publishes with its iterate, when non-zero (/*/admm).
+``events``
+    TextLog: tips and holds (/truss/tip_events, /*/status).
 """
 from __future__ import annotations
 
@@ -39,9 +61,26 @@ import numpy as np
 
 from truss_util import topics
 
-__all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'default_blueprint', 'log_margin_history', 'triangular_grid', 'main']
+from truss_bringup.rerun_columns import ColumnBuffer, Index
+
+__all__ = ['RerunLogger', 'bag_to_rrd', 'open_stream', 'default_blueprint', 'eye_pose',
+           'log_margin_history', 'triangular_grid', 'main', 'TRACKED_ENTITY']
+
+#: The entity the 3D view's eye follows: its bounding box is the robot's.
+TRACKED_ENTITY = '/world/truss/vertices'
 
 _AGENT_RE = re.compile(r'^/(module|vertex)_(\d+)/(status|admm)$')
+
+
+def _at_root(name: str) -> str:
+    """A topic name resolved at the root namespace (as recorded in a bag): ``truss/state`` and
+    ``/truss/state`` both give ``/truss/state``."""
+    return name if name.startswith('/') else '/' + name
+
+
+def _system_topics() -> dict[str, str]:
+    return {_at_root(topics.TRUSS_STATE): 'state', _at_root(topics.TIP_EVENTS): 'tip',
+            _at_root(topics.PLANNER_GAIT): 'gait', _at_root(topics.PLANNER_GOAL): 'goal'}
 _TUBE_COLOURS = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
                           [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
                           [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
@@ -79,13 +118,67 @@ def triangular_grid(support_xy: np.ndarray, extent: int = 6) -> list[np.ndarray]
     return lines
 
 
-def default_blueprint() -> Any:
-    """Viewer layout: the 3D world on the left; margins, ADMM disagreement / residuals and the
-    event log stacked on the right."""
+def eye_pose(x: np.ndarray, heading: Sequence[float] | None = None,
+             distance: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Where the 3D eye starts: beside the robot, slightly behind and above it, looking across its
+    heading (the robot then moves left to right), so that it fills the view.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, 2) or (n, 3)
+        Vertex positions the view should frame.
+    heading : sequence of float, optional
+        Direction of travel in the ground plane (default +x).
+    distance : float
+        Eye distance in bounding-sphere radii of ``x``.
+
+    Returns
+    -------
+    position, look_target : ndarray, shape (3,)
+    """
+    x = np.asarray(x, dtype=float)
+    if x.shape[1] == 2:
+        x = np.c_[x, np.zeros(len(x))]
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.1)
+    u = np.asarray(heading if heading is not None else (1.0, 0.0), dtype=float)[:2]
+    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-9 else np.array([1.0, 0.0])
+    v = np.array([-u[1], u[0]])                       # left of the heading
+    d = np.r_[-0.35 * u - 0.9 * v, 0.55]
+    return centre + distance * radius * d / np.linalg.norm(d), centre
+
+
+def default_blueprint(robot: Any | None = None, start: np.ndarray | None = None,
+                      heading: Sequence[float] | None = None) -> Any:
+    """Viewer layout: the 3D world on the left; margins, ADMM disagreement / neighbour differences
+    and the event log stacked on the right; the time panel on ``sim_time``.
+
+    The 3D view's eye starts at :func:`eye_pose` of ``start`` (default ``robot.x0``) and tracks
+    :data:`TRACKED_ENTITY` (the truss vertices): the viewer keeps it at about 1.5 bounding-sphere
+    radii of the truss and moves it with the robot. Dragging or zooming stops the tracking (the
+    entity's selection panel starts it again).
+
+    Parameters
+    ----------
+    robot : truss_kinematics.model.Robot, optional
+        Without it (and without ``start``) the eye is left to the viewer.
+    start : ndarray, shape (n, dim), optional
+        The first recorded vertex positions.
+    heading : sequence of float, optional
+        Direction of travel in the ground plane, e.g. towards the goal.
+    """
     import rerun.blueprint as rrb
+    if start is None and robot is not None:
+        start = robot.x0
+    eye = None
+    if start is not None:
+        position, target = eye_pose(start, heading)
+        eye = rrb.EyeControls3D(position=position, look_target=target, eye_up=[0.0, 0.0, 1.0],
+                                tracking_entity=TRACKED_ENTITY)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin='/world', name='truss'),
+            rrb.Spatial3DView(origin='/world', name='truss', eye_controls=eye),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin='/margins', name='margins to the limits (> 0 feasible)'),
                 rrb.TimeSeriesView(origin='/admm/disagreement', name='ADMM disagreement'),
@@ -95,6 +188,7 @@ def default_blueprint() -> Any:
             ),
             column_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline='sim_time'),
         collapse_panels=False,
     )
 
@@ -111,16 +205,30 @@ class RerunLogger:
         Log the constraint margins (recomputed from every state).
     trail_every : int
         Add every ``trail_every``-th centre of mass to the trail.
+    goal : sequence of float, optional
+        Logged as ``world/goal`` (static); also the heading of the 3D eye.
+    buffered : bool
+        Keep the temporal rows and send each entity's series as columns at :meth:`flush` (for
+        converting a recorded run: large chunks). Default: log each row at once (live viewing).
+    labels : bool
+        Draw the vertex and module labels (they are logged either way).
+    start : ndarray, shape (n, dim), optional
+        First vertex positions, framed by the 3D eye (default ``robot.x0``).
     """
 
     def __init__(self, robot: Any, recording: Any, margins: bool = True, trail_every: int = 5,
-                 goal: Sequence[float] | None = None) -> None:
+                 goal: Sequence[float] | None = None, buffered: bool = False,
+                 labels: bool = False, start: np.ndarray | None = None) -> None:
         import rerun as rr
         self.rr = rr
         self.robot = robot
         self.rec = recording
         self.margins = margins
         self.trail_every = max(1, int(trail_every))
+        self.labels = bool(labels)
+        self._buffer = ColumnBuffer(recording) if buffered else None
+        self._system = _system_topics()
+        self._index: Index = (('sim_time', 'duration', 0.0),)
         self._trail: list[list[float]] = []
         self._n_states = 0
         self._holding: dict[int, str] = {}
@@ -136,7 +244,11 @@ class RerunLogger:
             self._neighbours = {f'vertex_{i}': [f'vertex_{j}' for j in robot.vertex_neighbours(i)]
                                 for i in range(robot.n)}
         rec = recording
-        rec.send_blueprint(default_blueprint())
+        x0 = start if start is not None else robot.x0
+        heading = None
+        if goal is not None:
+            heading = np.asarray(list(goal)[:2], dtype=float) - np.asarray(x0)[:, :2].mean(axis=0)
+        rec.send_blueprint(default_blueprint(robot, x0, heading))
         rr.log('world', rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
         if goal is not None:
             self.log_goal(goal)
@@ -147,19 +259,48 @@ class RerunLogger:
             c[list(tube.edge_ids)] = _TUBE_COLOURS[tube.index % len(_TUBE_COLOURS)]
         return c
 
-    def _time(self, t: float) -> None:
-        self.rr.set_time('sim_time', duration=float(t), recording=self.rec)
+    def _time(self, t: float, iteration: int | None = None) -> None:
+        """The time of the next rows: ``sim_time`` (and ``admm_iteration`` until
+        :meth:`_end_iteration`)."""
+        self._index = (('sim_time', 'duration', float(t)),)
+        if iteration is not None:
+            self._index += (('admm_iteration', 'sequence', int(iteration)),)
+        if self._buffer is None:
+            if iteration is not None:
+                self.rr.set_time('admm_iteration', sequence=int(iteration), recording=self.rec)
+            self.rr.set_time('sim_time', duration=float(t), recording=self.rec)
+
+    def _end_iteration(self) -> None:
+        self._index = self._index[:1]
+        if self._buffer is None:
+            self.rr.reset_time(recording=self.rec)   # later entities are on sim_time only
+
+    def _log(self, entity: str, archetype: type, **fields: Any) -> None:
+        """One temporal row of ``entity`` at the current time: logged now, or kept for
+        :meth:`flush` when buffered."""
+        if self._buffer is None:
+            self.rr.log(entity, archetype(**fields), recording=self.rec)
+        else:
+            self._buffer.add(entity, archetype, self._index, fields)
+
+    def flush(self) -> None:
+        """Send the kept rows (buffered) and flush the recording stream."""
+        if self._buffer is not None:
+            self._buffer.send()
+        self.rec.flush()
 
     # -- messages -------------------------------------------------------------------------------
     def on_message(self, topic: str, msg: Any) -> None:
-        """Dispatch one message by topic."""
-        if topic == topics.TRUSS_STATE:
+        """Dispatch one message by topic (relative names are taken at the root namespace)."""
+        topic = _at_root(topic)
+        kind = self._system.get(topic)
+        if kind == 'state':
             self.log_state(msg)
-        elif topic == topics.TIP_EVENTS:
+        elif kind == 'tip':
             self.log_tip(msg)
-        elif topic == topics.PLANNER_GAIT:
+        elif kind == 'gait':
             self.log_gait(msg)
-        elif topic == topics.PLANNER_GOAL:
+        elif kind == 'goal':
             self.log_goal([msg.point.x, msg.point.y, msg.point.z])
         else:
             m = _AGENT_RE.match(topic)
@@ -181,11 +322,11 @@ class RerunLogger:
         edges = robot.edges
         strips = np.stack([x[edges[:, 0]], x[edges[:, 1]]], axis=1)
         radius = 0.02 if robot.tubes else 0.012
-        rr.log('world/truss/edges', rr.LineStrips3D(strips, colors=self._edge_colours,
-                                                    radii=radius), recording=rec)
-        rr.log('world/truss/vertices', rr.Points3D(
-            x, radii=0.035, colors=[40, 40, 40], labels=[str(i) for i in range(len(x))]),
-            recording=rec)
+        self._log('world/truss/edges', rr.LineStrips3D, strips=strips,
+                  colors=self._edge_colours, radii=radius)
+        self._log('world/truss/vertices', rr.Points3D, positions=x, radii=0.035,
+                  colors=np.array([[40, 40, 40]], dtype=np.uint8),
+                  labels=[str(i) for i in range(len(x))], show_labels=self.labels)
         if robot.modules:
             pts, cols, labels = [], [], []
             for mod in robot.modules:
@@ -201,8 +342,9 @@ class RerunLogger:
                 else:
                     cols.append(_TUBE_COLOURS[mod.tube % len(_TUBE_COLOURS)].tolist())
                 labels.append(f'm{mod.id}')
-            rr.log('world/truss/modules', rr.Points3D(np.array(pts), colors=cols, radii=0.05,
-                                                      labels=labels), recording=rec)
+            self._log('world/truss/modules', rr.Points3D, positions=np.array(pts),
+                      colors=np.array(cols, dtype=np.uint8), radii=0.05, labels=labels,
+                      show_labels=self.labels)
         support = tuple(int(v) for v in msg.support)
         if support != self._last_support and len(support) >= 2:
             poly = x[list(support)]
@@ -210,8 +352,8 @@ class RerunLogger:
                 c = poly[:, :2].mean(axis=0)
                 poly = poly[np.argsort(np.arctan2(poly[:, 1] - c[1], poly[:, 0] - c[0]))]
             loop = np.vstack([poly, poly[:1]])
-            rr.log('world/support', rr.LineStrips3D([loop], colors=[[0, 160, 0]], radii=0.015),
-                   recording=rec)
+            self._log('world/support', rr.LineStrips3D, strips=[loop],
+                      colors=np.array([[0, 160, 0]], dtype=np.uint8), radii=0.015)
             self._last_support = support
             if not self._logged_grid and dim == 3 and len(support) == 3:
                 rr.log('world/grid', rr.LineStrips3D(triangular_grid(x[list(support), :2]),
@@ -220,27 +362,27 @@ class RerunLogger:
                 self._logged_grid = True
         c = msg.center_of_mass
         com = [c.x, c.y, c.z]
-        rr.log('world/com', rr.Points3D([com], colors=[[220, 20, 60]], radii=0.05), recording=rec)
-        rr.log('world/com_ground', rr.Points3D([[c.x, c.y, 0.0]], colors=[[220, 20, 60]],
-                                               radii=0.025), recording=rec)
+        crimson = np.array([[220, 20, 60]], dtype=np.uint8)
+        self._log('world/com', rr.Points3D, positions=np.array([com], dtype=float),
+                  colors=crimson, radii=0.05)
+        self._log('world/com_ground', rr.Points3D, positions=np.array([[c.x, c.y, 0.0]]),
+                  colors=crimson, radii=0.025)
         if self._n_states % self.trail_every == 0:
             self._trail.append([c.x, c.y, 0.0])
             if len(self._trail) >= 2:
-                rr.log('world/com_trail', rr.LineStrips3D([np.array(self._trail)],
-                                                          colors=[[220, 20, 60]], radii=0.01),
-                       recording=rec)
+                self._log('world/com_trail', rr.LineStrips3D, strips=[np.array(self._trail)],
+                          colors=crimson, radii=0.01)
         self._n_states += 1
         if self.margins:
             from truss_bringup.analysis import margins_of
             for kind, (mg, _where) in margins_of(robot, x[:, :robot.dim], support).items():
-                rr.log(f'margins/{kind}', rr.Scalars(mg), recording=rec)
+                self._log(f'margins/{kind}', rr.Scalars, scalars=float(mg))
 
     def log_tip(self, msg: Any) -> None:
         self._time(_stamp(msg))
-        self.rr.log('events', self.rr.TextLog(
-            f'tip: support {list(msg.old_support)} -> {list(msg.new_support)} about '
-            f'{list(msg.pivot)}, {np.degrees(float(msg.angle)):.1f} deg', level='INFO'),
-            recording=self.rec)
+        self._log('events', self.rr.TextLog,
+                  text=f'tip: support {list(msg.old_support)} -> {list(msg.new_support)} about '
+                  f'{list(msg.pivot)}, {np.degrees(float(msg.angle)):.1f} deg', level='INFO')
 
     def log_gait(self, msg: Any) -> None:
         from truss_kinematics.mass import center_of_mass
@@ -255,8 +397,8 @@ class RerunLogger:
         ground = path.copy()
         ground[:, 2] = 0.0
         self._time(_stamp(msg))
-        self.rr.log('world/planned_path', self.rr.LineStrips3D(
-            [ground], colors=[[255, 165, 0]], radii=0.012), recording=self.rec)
+        self._log('world/planned_path', self.rr.LineStrips3D, strips=[ground],
+                  colors=np.array([[255, 165, 0]], dtype=np.uint8), radii=0.012)
 
     def log_goal(self, goal: Sequence[float]) -> None:
         g = list(goal) + [0.0] * (3 - len(goal))
@@ -265,29 +407,29 @@ class RerunLogger:
                     recording=self.rec)
 
     def log_status(self, msg: Any) -> None:
-        rr, rec = self.rr, self.rec
+        rr = self.rr
         self._time(_stamp(msg))
         agent = str(msg.agent)
-        rr.log(f'admm/disagreement/{agent}', rr.Scalars(float(msg.disagreement)), recording=rec)
-        rr.log(f'admm/control_iterations/{agent}', rr.Scalars(float(msg.control_iterations)),
-               recording=rec)
+        self._log(f'admm/disagreement/{agent}', rr.Scalars, scalars=float(msg.disagreement))
+        self._log(f'admm/control_iterations/{agent}', rr.Scalars,
+                  scalars=float(msg.control_iterations))
         if float(msg.primal_residual) > 0.0:
-            rr.log(f'admm/primal_residual/{agent}', rr.Scalars(float(msg.primal_residual)),
-                   recording=rec)
+            self._log(f'admm/primal_residual/{agent}', rr.Scalars,
+                      scalars=float(msg.primal_residual))
         idx = int(agent.split('_')[-1]) if agent.split('_')[-1].isdigit() else -1
         if int(msg.state) == 1:
             if self._holding.get(idx) != msg.reason:
-                rr.log('events', rr.TextLog(f'{agent} holds: {msg.reason}', level='WARN'),
-                       recording=rec)
+                self._log('events', rr.TextLog, text=f'{agent} holds: {msg.reason}',
+                          level='WARN')
             self._holding[idx] = str(msg.reason)
         elif idx in self._holding:
             del self._holding[idx]
-            rr.log('events', rr.TextLog(f'{agent} running again', level='INFO'), recording=rec)
+            self._log('events', rr.TextLog, text=f'{agent} running again', level='INFO')
 
     def log_admm(self, msg: Any) -> None:
         """Per exchanged iterate: the largest ``||x_i - x_j||_inf`` to the neighbours whose iterate
         of the same (cycle, phase, iteration) arrived already (``admm/neighbour_diff/...``)."""
-        rr, rec = self.rr, self.rec
+        rr = self.rr
         it, cycle, ph = int(msg.iteration), int(msg.cycle), int(msg.phase)
         if it >= 2 ** 32 - 1:          # abort marker
             return
@@ -302,15 +444,14 @@ class RerunLogger:
         diffs = [float(np.max(np.abs(x - bucket[nb]))) for nb in self._neighbours.get(agent, ())
                  if nb in bucket and bucket[nb].shape == x.shape and x.size]
         phase = 'estimation' if ph == 0 else 'control'
-        rr.set_time('admm_iteration', sequence=it, recording=rec)
-        self._time(_stamp(msg))
+        self._time(_stamp(msg), iteration=it)
         if diffs:
-            rr.log(f'admm/neighbour_diff/{phase}/{agent}', rr.Scalars(max(max(diffs), 1e-16)),
-                   recording=rec)
+            self._log(f'admm/neighbour_diff/{phase}/{agent}', rr.Scalars,
+                      scalars=max(max(diffs), 1e-16))
         if float(msg.primal_residual) > 0.0:
-            rr.log(f'admm/residual/{phase}/{agent}', rr.Scalars(float(msg.primal_residual)),
-                   recording=rec)
-        rr.reset_time(recording=rec)   # later entities are on sim_time only
+            self._log(f'admm/residual/{phase}/{agent}', rr.Scalars,
+                      scalars=float(msg.primal_residual))
+        self._end_iteration()
 
 
 def open_stream(name: str, file: str | Path | None = None, spawn: bool = False,
@@ -351,13 +492,14 @@ def log_margin_history(rec: Any, history: dict) -> None:
 
 def bag_to_rrd(run: str | Path, out: str | Path | None = None, robot: str | None = None,
                spawn: bool = False, serve: bool = False, margins: bool = True,
-               margin_history: dict | None = None) -> Path:
+               margin_history: dict | None = None, labels: bool = False) -> Path:
     """Convert a run folder's bag into a Rerun recording; return the .rrd path.
 
-    ``margin_history``: margins already computed by :func:`truss_bringup.analysis.summarize` (its
-    ``'_history'``); they are sent as columns instead of being recomputed per state.
+    Every entity's rows are sent as columns once the bag is read (one chunk per entity and about
+    1.5 MiB). ``margin_history``: margins already computed by
+    :func:`truss_bringup.analysis.summarize` (its ``'_history'``); they are sent as columns instead
+    of being recomputed per state. ``labels``: draw the vertex and module labels.
     """
-    import rerun as rr
     from truss_bringup.analysis import resolve_robot
     from truss_bringup.bag import bag_topics, read_messages
 
@@ -366,24 +508,32 @@ def bag_to_rrd(run: str | Path, out: str | Path | None = None, robot: str | None
     folder = run if bag != run else run.parent
     out = Path(out) if out else folder / 'recording.rrd'
     info = bag_topics(bag)
-    name = ''
-    for bm in read_messages(bag, [topics.TRUSS_STATE]):
+    name, start = '', None
+    for bm in read_messages(bag, [_at_root(topics.TRUSS_STATE)]):
         name = str(bm.msg.robot)
+        dim = int(bm.msg.dim)
+        if dim in (2, 3) and len(bm.msg.positions) and len(bm.msg.positions) % dim == 0:
+            start = np.asarray(bm.msg.positions, dtype=float).reshape(-1, dim)
         break
     rob = resolve_robot(folder, robot, name)
+    if start is not None and start.shape[0] != rob.n:
+        start = None
     goal = None
     if (folder / 'run.json').is_file():
         goal = json.loads((folder / 'run.json').read_text()).get('goal')
     rec = open_stream(f'trussbot_{folder.name}', file=None if serve else out,
                       spawn=spawn, serve=serve)
-    logger = RerunLogger(rob, rec, margins=margins and margin_history is None, goal=goal)
+    logger = RerunLogger(rob, rec, margins=margins and margin_history is None, goal=goal,
+                         buffered=True, labels=labels, start=start)
     if margins and margin_history is not None:
         log_margin_history(rec, margin_history)
-    wanted = [t for t in info if t in (topics.TRUSS_STATE, topics.TIP_EVENTS, topics.PLANNER_GAIT,
-                                       topics.PLANNER_GOAL) or _AGENT_RE.match(t)]
+    system = _system_topics()
+    wanted = [t for t in info if t in system or _AGENT_RE.match(t)]
     for bm in read_messages(bag, wanted):
         logger.on_message(bm.topic, bm.msg)
-    rec.flush()
+    logger.flush()
+    if not serve:
+        rec.disconnect()        # closes the file: its footer (chunk index) is written now
     return out
 
 
@@ -397,9 +547,11 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument('--spawn', action='store_true', help='also open a native Rerun viewer')
     g.add_argument('--serve', action='store_true', help='serve over gRPC instead of a file')
     ap.add_argument('--no-margins', action='store_true', help='skip the margin time series')
+    ap.add_argument('--labels', action='store_true',
+                    help='draw the vertex and module labels in the 3D view')
     args = ap.parse_args(argv)
     out = bag_to_rrd(args.run, args.out, args.robot, spawn=args.spawn, serve=args.serve,
-                     margins=not args.no_margins)
+                     margins=not args.no_margins, labels=args.labels)
     print(f'wrote {out}  (open with: rerun {out})')
     return 0
 
