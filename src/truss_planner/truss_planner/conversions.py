@@ -52,7 +52,8 @@ def com_velocity_msg(stamp, sequence: int, v: np.ndarray, duration: float):
 
     v = np.asarray(v, dtype=float).reshape(-1)
     if v.size != 3 or not np.all(np.isfinite(v)) or not math.isfinite(duration) or duration < 0.0:
-        raise ValueError(f'refusing to send a non-finite task command (v={v.tolist()}, duration={duration})')
+        raise ValueError(f'refusing to send a non-finite task command (v={v.tolist()}, '
+                         f'duration={duration})')
     m = TaskCommand()
     m.header.stamp = stamp
     m.header.frame_id = 'world'

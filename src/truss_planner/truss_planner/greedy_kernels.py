@@ -13,7 +13,8 @@ tests compare against this kernel and against central differences):
 
 Notation
 --------
-x        (n, dim) positions; z the free coordinates, ``colmap[c]`` the z index of full column c or -1
+x        (n, dim) positions; z the free coordinates, ``colmap[c]`` the z index of full column c or
+         -1
 newrow   (n_rows,) index of a feasibility row in the kept set, or -1 (rows of fixed vertices only)
 pair_v   (n_pairs, 4) vertices (i, j, k, l) of two edges without a common vertex
 triples  (n_triples, 3) (centre i, j, k) of two edges meeting at i
@@ -96,7 +97,8 @@ def _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gve
         vals[r] = dist
         inv = 1.0 / max(dist, 1e-300)
         for c in range(dim):
-            u = ((x[a0, c] + s * (x[a1, c] - x[a0, c])) - (x[b0, c] + t * (x[b1, c] - x[b0, c]))) * inv
+            u = ((x[a0, c] + s * (x[a1, c] - x[a0, c]))
+                 - (x[b0, c] + t * (x[b1, c] - x[b0, c]))) * inv
             grads[r, 0, c] = (1.0 - s) * u
             grads[r, 1, c] = s * u
             grads[r, 2, c] = -(1.0 - t) * u

@@ -8,7 +8,8 @@ boxes, inflated by a clearance) and inside the grid's bounds.
 
 Notation
 --------
-e1, e2       lattice vectors ``(side, 0)``, ``(side/2, side*sqrt(3)/2)``; vertex ``v(i, j) = i e1 + j e2``
+e1, e2       lattice vectors ``(side, 0)``, ``(side/2, side*sqrt(3)/2)``; vertex
+             ``v(i, j) = i e1 + j e2``
 Tri(i,j,0)   "up" triangle ``v(i,j), v(i+1,j), v(i,j+1)``
 Tri(i,j,1)   "down" triangle ``v(i+1,j), v(i+1,j+1), v(i,j+1)``
 g, h         A* cost so far (sum of primitive costs, eq. 2.30) and admissible heuristic
@@ -18,7 +19,8 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, field
-from typing import Iterable, NamedTuple, Sequence
+from collections.abc import Iterable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,7 +64,8 @@ def polygon_hits_box(poly: np.ndarray, box: Sequence[float], clearance: float = 
     poly = np.asarray(poly, float)
     x0, y0, x1, y1 = box
     x0, y0, x1, y1 = x0 - clearance, y0 - clearance, x1 + clearance, y1 + clearance
-    if poly[:, 0].max() < x0 or poly[:, 0].min() > x1 or poly[:, 1].max() < y0 or poly[:, 1].min() > y1:
+    if (poly[:, 0].max() < x0 or poly[:, 0].min() > x1 or poly[:, 1].max() < y0
+        or poly[:, 1].min() > y1):
         return False
     corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
     k = len(poly)
@@ -95,13 +98,15 @@ class TriangularGrid:
         Position of lattice vertex ``v(0, 0)``.
     """
 
-    def __init__(self, side: float, bounds: Sequence[float], obstacles: Iterable[Sequence[float]] = (),
+    def __init__(self, side: float, bounds: Sequence[float],
+                 obstacles: Iterable[Sequence[float]] = (),
                  clearance: float = 0.0, origin: Sequence[float] = (0.0, 0.0)):
         if not side > 0.0:
             raise ValueError(f'grid side must be positive (got {side})')
         b = [float(v) for v in bounds]
         if len(b) != 4 or b[2] <= b[0] or b[3] <= b[1]:
-            raise ValueError(f'bounds must be (xmin, ymin, xmax, ymax) with xmax > xmin, ymax > ymin (got {bounds})')
+            raise ValueError('bounds must be (xmin, ymin, xmax, ymax) with xmax > xmin, ymax > '
+                             f'ymin (got {bounds})')
         self.side = float(side)
         self.bounds = tuple(b)
         self.obstacles = [tuple(float(v) for v in o) for o in obstacles]
@@ -114,7 +119,8 @@ class TriangularGrid:
         self.e2 = np.array([0.5 * self.side, 0.5 * math.sqrt(3.0) * self.side])
 
     @classmethod
-    def aligned_with(cls, triangle: np.ndarray, bounds: Sequence[float], obstacles=(), clearance: float = 0.0):
+    def aligned_with(cls, triangle: np.ndarray, bounds: Sequence[float], obstacles=(),
+                     clearance: float = 0.0):
         """Grid whose lattice contains the given support triangle (e.g. a primitive's
         ``triangles[0]``, where the robot stands in its symmetric configuration)."""
         tri = np.asarray(triangle, float)
@@ -133,7 +139,8 @@ class TriangularGrid:
         """Corner positions, shape (3, 2)."""
         i, j, dn = t
         if dn:
-            return np.array([self.vertex(i + 1, j), self.vertex(i + 1, j + 1), self.vertex(i, j + 1)])
+            return np.array([self.vertex(i + 1, j), self.vertex(i + 1, j + 1),
+                             self.vertex(i, j + 1)])
         return np.array([self.vertex(i, j), self.vertex(i + 1, j), self.vertex(i, j + 1)])
 
     def centroid(self, t: Tri) -> np.ndarray:
@@ -162,7 +169,8 @@ class TriangularGrid:
 
     def footprint_free(self, poly: np.ndarray) -> bool:
         """Polygon inside the bounds and clear of every obstacle."""
-        return self.inside(poly) and not any(polygon_hits_box(poly, o, self.clearance) for o in self.obstacles)
+        return self.inside(poly) and not any(polygon_hits_box(poly, o, self.clearance)
+                                             for o in self.obstacles)
 
     def triangle_free(self, t: Tri) -> bool:
         return self.footprint_free(self.corners(t))
@@ -221,12 +229,12 @@ class MoveModel:
     name: str = 'gait'
 
     @classmethod
-    def from_primitive(cls, prim) -> 'MoveModel':
+    def from_primitive(cls, prim) -> MoveModel:
         pts = np.asarray(prim.configurations, float)[:, :, :2].reshape(-1, 2)
         return cls(np.asarray(prim.triangles, float), convex_hull(pts), float(prim.cost), prim.name)
 
     @classmethod
-    def single_roll(cls, side: float, cost: float = 1.0) -> 'MoveModel':
+    def single_roll(cls, side: float, cost: float = 1.0) -> MoveModel:
         """A bare one-roll move (footprint = the two triangles), e.g. for tests."""
         h = 0.5 * math.sqrt(3.0) * side
         t0 = np.array([[0.0, 0.0], [side, 0.0], [0.5 * side, h]])
@@ -249,7 +257,8 @@ class MoveModel:
             cache[key] = [(tuple((v.i, v.j, v.down) for v in vis), fp - o)
                           for vis, fp in self._moves_exact(grid, base)]
         off = grid.vertex(t.i, t.j)
-        return [(tuple(Tri(i + t.i, j + t.j, d) for i, j, d in vis), fp + off) for vis, fp in cache[key]]
+        return [(tuple(Tri(i + t.i, j + t.j, d) for i, j, d in vis), fp + off)
+                for vis, fp in cache[key]]
 
     def _moves_exact(self, grid: TriangularGrid, t: Tri) -> list[tuple[tuple, np.ndarray]]:
         C = grid.corners(t)
@@ -299,7 +308,8 @@ class PlanResult:
     reason: str = ''
 
 
-def astar(grid: TriangularGrid, model: MoveModel, start: Tri, goal, max_expansions: int = 200000) -> PlanResult:
+def astar(grid: TriangularGrid, model: MoveModel, start: Tri, goal,
+          max_expansions: int = 200000) -> PlanResult:
     """A* over support triangles with the moves of a gait primitive.
 
     Parameters
@@ -326,7 +336,8 @@ def astar(grid: TriangularGrid, model: MoveModel, start: Tri, goal, max_expansio
         is_goal = gs.__contains__
         goal_pts = np.array([grid.centroid(g) for g in gs])
     if not grid.triangle_free(start):
-        return PlanResult(False, [], [], math.inf, reason=f'start triangle {tuple(start)} is blocked or outside the grid')
+        return PlanResult(False, [], [], math.inf,
+                          reason=f'start triangle {tuple(start)} is blocked or outside the grid')
     step = max(model.max_step(), 1e-12)
     cost_per_m = model.cost / step
 
@@ -390,14 +401,17 @@ def plot_search(grid: TriangularGrid, result: PlanResult, path_png, start: Tri |
     for t in grid.triangles():
         ax.add_patch(Polygon(grid.corners(t), closed=True, fill=False, lw=0.3, ec='0.75'))
     for t in result.closed:
-        ax.add_patch(Polygon(grid.corners(t), closed=True, fc=(0.9, 0.3, 0.3, 0.55), ec='0.5', lw=0.3))
+        ax.add_patch(Polygon(grid.corners(t), closed=True, fc=(0.9, 0.3, 0.3, 0.55), ec='0.5',
+                             lw=0.3))
     for t in result.open:
-        ax.add_patch(Polygon(grid.corners(t), closed=True, fc=(0.3, 0.8, 0.3, 0.55), ec='0.5', lw=0.3))
+        ax.add_patch(Polygon(grid.corners(t), closed=True, fc=(0.3, 0.8, 0.3, 0.55), ec='0.5',
+                             lw=0.3))
     for o in grid.obstacles:
         ax.add_patch(Rectangle((o[0], o[1]), o[2] - o[0], o[3] - o[1], fc='k'))
     if result.path:
         c = np.array([grid.centroid(t) for t in result.path])
-        ax.plot(c[:, 0], c[:, 1], '-o', color='tab:blue', ms=3, lw=1.5, label=f'path, cost {result.cost:.3f}')
+        ax.plot(c[:, 0], c[:, 1], '-o', color='tab:blue', ms=3, lw=1.5,
+                label=f'path, cost {result.cost:.3f}')
     if start is not None:
         ax.add_patch(Polygon(grid.corners(start), closed=True, fc='tab:blue', alpha=0.8))
     if goal is not None and isinstance(goal, Tri):

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,7 +55,7 @@ class Command:
     value: np.ndarray | None = None
     duration: float = 0.0
     reason: str = ''
-    plan: 'GaitPlan | None' = None
+    plan: GaitPlan | None = None
 
 
 @dataclass
@@ -93,14 +93,18 @@ class PlannerSession:
         Required for ``mode='gait'``.
     """
 
-    def __init__(self, robot: Robot, mode: str = 'greedy', bounds: Sequence[float] = (-10.0, -10.0, 10.0, 10.0),
-                 obstacles: Sequence[Sequence[float]] = (), objective: str = '2.29', com_step: float = 0.02,
-                 period: float = 0.5, goal_tol: float = 1e-3, deviation_tol: float = 0.05, gait=None) -> None:
+    def __init__(self, robot: Robot, mode: str = 'greedy',
+                 bounds: Sequence[float] = (-10.0, -10.0, 10.0, 10.0),
+                 obstacles: Sequence[Sequence[float]] = (), objective: str = '2.29',
+                 com_step: float = 0.02,
+                 period: float = 0.5, goal_tol: float = 1e-3, deviation_tol: float = 0.05,
+                 gait=None) -> None:
         if mode not in ('greedy', 'gait'):
             raise ValueError(f"mode must be 'greedy' or 'gait', got {mode!r}")
         b = [float(v) for v in bounds]
         if len(b) != 4 or not (b[2] > b[0] and b[3] > b[1]) or not np.all(np.isfinite(b)):
-            raise ValueError(f'bounds must be finite (xmin, ymin, xmax, ymax) with max > min, got {bounds}')
+            raise ValueError('bounds must be finite (xmin, ymin, xmax, ymax) with max > min, got '
+                             f'{bounds}')
         if not period > 0.0:
             raise ValueError(f'period must be positive, got {period}')
         self.robot = robot
@@ -171,7 +175,8 @@ class PlannerSession:
         if self.tips_done < len(planned) and planned[self.tips_done] == sup:
             self.tips_done += 1
             return
-        self._replan(f'tipped onto {sup}, planned {planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
+        self._replan(f'tipped onto {sup}, planned '
+                     f'{planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
         if self.x is not None:
             self.current_tri = self.grid.triangle_at(self.x[list(new_support), :2].mean(axis=0))
         self.plan = None                        # the next tick plans and returns the new schedule
@@ -256,15 +261,18 @@ class PlannerSession:
             X = np.concatenate(Xs)
             S = np.concatenate(sups)
         times = np.arange(X.shape[0]) * self.period
-        # end vertex i plays canonical role state.pi[i], which start vertex inv(pi_start)[role] played
+        # end vertex i plays canonical role state.pi[i], which start vertex inv(pi_start)[role]
+        # played
         corr = np.argsort(np.asarray(self.grid_state.pi))[np.asarray(state.pi)]
-        self.plan = GaitPlan(name=prim.name, configurations=X, times=times, support=S, tip_knots=tips,
+        self.plan = GaitPlan(name=prim.name, configurations=X, times=times, support=S,
+                             tip_knots=tips,
                              node_correspondence=corr, cost=float(prim.cost) * len(res.moves),
                              supports_planned=planned)
         self.tips_done = 0
         self._plan_end = res.path[-1]
         self._pending_state = state
-        self.log.append(f'gait plan: {len(res.moves)} moves to ({p[0]:.3f}, {p[1]:.3f}), {X.shape[0]} knots')
+        self.log.append(f'gait plan: {len(res.moves)} moves to ({p[0]:.3f}, {p[1]:.3f}), '
+                        f'{X.shape[0]} knots')
         return self.plan
 
     # -- the tick -----------------------------------------------------------------------------
@@ -322,7 +330,8 @@ class PlannerSession:
         st = self.greedy.step(self.x, self.support, target)
         if not st.success:
             self.goals.popleft()
-            why = f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): {st.status} ({st.message}); goal dropped'
+            why = (f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): {st.status} '
+                   f'({st.message}); goal dropped')
             self.log.append(why)
             self.expected_com = None
             return Command('hold', reason=why)

@@ -4,7 +4,8 @@ Solves small dense nonlinear programs of the form
 
     min_z  f(z)
     s.t.   lin_lower <= A_lin z <= lin_upper        (fixed linear rows, e.g. eq. 2.24, 2.25)
-           c_lower   <= c(z)    <= c_upper          (nonlinear rows with analytic Jacobian, eq. 2.26)
+           c_lower   <= c(z)    <= c_upper          (nonlinear rows with analytic Jacobian, eq.
+                                                    2.26)
 
 Each iteration linearises ``c`` at the iterate ``z_k`` and solves the quadratic subproblem
 
@@ -39,7 +40,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import osqp
@@ -237,8 +238,10 @@ class SQPSolver:
         A_lin = np.zeros((0, n)) if A_lin is None else np.asarray(A_lin, dtype=float).reshape(-1, n)
         self.q = A_lin.shape[0]
         self.A_lin = A_lin
-        self.lin_lower = np.full(self.q, -np.inf) if lin_lower is None else np.asarray(lin_lower, float).copy()
-        self.lin_upper = np.full(self.q, np.inf) if lin_upper is None else np.asarray(lin_upper, float).copy()
+        self.lin_lower = (np.full(self.q, -np.inf) if lin_lower is None
+                          else np.asarray(lin_lower, float).copy())
+        self.lin_upper = (np.full(self.q, np.inf) if lin_upper is None
+                          else np.asarray(lin_upper, float).copy())
         if self.lin_lower.shape != (self.q,) or self.lin_upper.shape != (self.q,):
             raise ValueError(f'lin_lower/lin_upper must have shape ({self.q},)')
         self._triu = np.triu_indices(n)
@@ -276,7 +279,8 @@ class SQPSolver:
         M[self.q:self.q + self.p] = J
         return M.T.flatten()             # column-major data of the dense pattern
 
-    def _active_set_qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
+    def _active_set_qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray,
+                       u: np.ndarray):
         """The subproblem solved on the remembered active set, or None when that point is not
         its optimum (KKT conditions of the strictly convex QP checked on every row; compiled,
         :func:`truss_planner.greedy_kernels.active_set_qp`)."""
@@ -338,7 +342,8 @@ class SQPSolver:
             # infeasible (OSQP's certificate test is loose): re-solve tightly, warm-started
             tight = min(self.settings.qp_eps, 1e-9)
             self._solver.update_settings(eps_abs=tight, eps_rel=tight, eps_prim_inf=1e-10,
-                                         eps_dual_inf=1e-10, max_iter=10 * self.settings.qp_max_iter)
+                                         eps_dual_inf=1e-10,
+                                         max_iter=10 * self.settings.qp_max_iter)
             self._solver._solver.solve()
             res2 = _QPOut(self._solver._solver)
             self._solver.update_settings(eps_abs=self.settings.qp_eps, eps_rel=self.settings.qp_eps,
@@ -349,14 +354,16 @@ class SQPSolver:
             res = res2
         return res
 
-    def _elastic_qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l_lin, u_lin, l_c, u_c, tl, tu,
+    def _elastic_qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l_lin, u_lin, l_c, u_c, tl,
+                    tu,
                     penalty: float):
         """Elastic subproblem (Sl1QP): the nonlinear rows may be violated by slacks ``s >= 0``
         at the cost ``penalty * sum(s)``; linear rows and the trust box stay hard.
 
-        Variables ``w = [p (n), s (p)]`` with cost ``1/2 p^T B p + g^T p + penalty sum(s) + 1/2 s^T s``
-        (the small quadratic term on ``s`` keeps OSQP away from a pure LP); rows ``[A_lin 0]``, ``[J I] >= l_c``, ``[J -I] <= u_c``,
-        ``[I 0]`` (trust box), ``[0 I] >= 0``.
+        Variables ``w = [p (n), s (p)]`` with cost ``1/2 p^T B p + g^T p + penalty sum(s) + 1/2 s^T
+        s``
+        (the small quadratic term on ``s`` keeps OSQP away from a pure LP); rows ``[A_lin 0]``,
+        ``[J I] >= l_c``, ``[J -I] <= u_c``, ``[I 0]`` (trust box), ``[0 I] >= 0``.
         """
         n, p, q = self.n, self.p, self.q
         Px = np.concatenate([self._P_data(B), np.full(p, 1.0)])
@@ -395,13 +402,15 @@ class SQPSolver:
         on_c = y_c != 0.0
         on_l = y_lin != 0.0
         gap_c = np.where(y_c[on_c] > 0.0, c_upper[on_c] - c[on_c], c[on_c] - c_lower[on_c])
-        gap_l = np.where(y_lin[on_l] > 0.0, self.lin_upper[on_l] - Az[on_l], Az[on_l] - self.lin_lower[on_l])
+        gap_l = np.where(y_lin[on_l] > 0.0, self.lin_upper[on_l] - Az[on_l],
+                         Az[on_l] - self.lin_lower[on_l])
         comp = max(float(np.max(np.abs(y_c[on_c] * gap_c), initial=0.0)),
                    float(np.max(np.abs(y_lin[on_l] * gap_l), initial=0.0)))
-        return comp <= tol                               # (an infinite gap: inf > tol, not converged)
+        return comp <= tol  # (an infinite gap: inf > tol, not converged)
 
     # -- the solve ----------------------------------------------------------------------------
-    def violation(self, z: np.ndarray, c: np.ndarray, c_lower: np.ndarray, c_upper: np.ndarray) -> np.ndarray:
+    def violation(self, z: np.ndarray, c: np.ndarray, c_lower: np.ndarray,
+                  c_upper: np.ndarray) -> np.ndarray:
         """Violations of all rows (linear then nonlinear) at ``z`` with nonlinear values ``c``."""
         lin = constraint_violation(self.A_lin @ z, self.lin_lower, self.lin_upper)
         return np.concatenate([lin, constraint_violation(c, c_lower, c_upper)])
@@ -470,8 +479,10 @@ class SQPSolver:
             else:
                 tl = np.maximum(bounds[0] - z, -radius)
                 tu = np.minimum(bounds[1] - z, radius)
-            l = np.concatenate([np.maximum(self.lin_lower - Az, -_INF), np.maximum(c_lower - c, -_INF), tl])
-            u = np.concatenate([np.minimum(self.lin_upper - Az, _INF), np.minimum(c_upper - c, _INF), tu])
+            l = np.concatenate([np.maximum(self.lin_lower - Az, -_INF),
+                                np.maximum(c_lower - c, -_INF), tl])
+            u = np.concatenate([np.minimum(self.lin_upper - Az, _INF),
+                                np.minimum(c_upper - c, _INF), tu])
             Bk = B + hess_c(z, y_nl) if (hess_c is not None and (it > 1 or warm_y)) else B
             Bk = _psd(Bk, s.hessian_reg)
             res = self._qp(Bk, g, J, l, u)
@@ -481,14 +492,15 @@ class SQPSolver:
                 # inconsistent linearisation: take an elastic (l1-relaxed) step instead
                 q, pn = self.q, self.p
                 pen = max(100.0, 10.0 * nu)
-                res = self._elastic_qp(Bk, g, J, l[:q], u[:q], l[q:q + pn], u[q:q + pn], l[q + pn:], u[q + pn:], pen)
+                res = self._elastic_qp(Bk, g, J, l[:q], u[:q], l[q:q + pn], u[q:q + pn], l[q + pn:],
+                                       u[q + pn:], pen)
                 qp_iters += int(res.iter)
                 self.elastic_steps += 1
                 elastic_used = True
                 if res.status in _INFEASIBLE:
                     status = 'infeasible'
-                    message = (f'subproblem {it} infeasible: the linear rows (support, ground, centre of '
-                               f'mass) and the step box have no common point')
+                    message = (f'subproblem {it} infeasible: the linear rows (support, ground, '
+                               'centre of mass) and the step box have no common point')
                     break
                 # an elastic step only needs to be a descent direction of the merit (the line
                 # search checks it), so an unpolished ADMM point is acceptable here
@@ -526,8 +538,8 @@ class SQPSolver:
                 break
             if slack > 0.0 and step <= s.step_tol:
                 status = 'infeasible'
-                message = (f'locally infeasible: the SQP stalled at a point violating the constraints '
-                           f'by {float(viol.max(initial=0.0)):.3g}')
+                message = ('locally infeasible: the SQP stalled at a point violating the '
+                           f'constraints by {float(viol.max(initial=0.0)):.3g}')
                 break
             nu = max(nu, 1.1 * lin_mult_max + 1e-6)
             phi = f + nu * total_viol
@@ -555,20 +567,24 @@ class SQPSolver:
                     res2 = self._qp(Bk, g, J, l2, u2)
                     qp_iters += int(res2.iter)
                     self.soc_steps += 1
-                    if res2.status not in _INFEASIBLE and (res2.status_polish == 1 or res2.status in _USABLE):
+                    if res2.status not in _INFEASIBLE and (res2.status_polish == 1
+                                                           or res2.status in _USABLE):
                         p2 = np.asarray(res2.x, dtype=float)
                         z2 = z + p2
                         f2, g2, B2 = fun(z2)
                         c2, J2 = cons(z2)
                         v2 = self.violation(z2, c2, c_lower, c_upper)
-                        if f2 + nu * float(v2.sum()) <= phi + 1e-4 * min(D, 0.0) + 1e-14 * (1.0 + abs(phi)):
-                            z_new, f_new, g_new, B_new, c_new, J_new, viol_new = z2, f2, g2, B2, c2, J2, v2
+                        if (f2 + nu * float(v2.sum())
+                            <= phi + 1e-4 * min(D, 0.0) + 1e-14 * (1.0 + abs(phi))):
+                            z_new, f_new, g_new, B_new = z2, f2, g2, B2
+                            c_new, J_new, viol_new = c2, J2, v2
                             p = p2
                             accepted = True
                             corrected = True
                             break
                 alpha *= 0.5
-            if not accepted and float(viol.max(initial=0.0)) > s.feas_tol and radius > 1e-3 * s.trust_radius:
+            if (not accepted and float(viol.max(initial=0.0)) > s.feas_tol
+                and radius > 1e-3 * s.trust_radius):
                 # no merit decrease along this step: retry with a much smaller trust region
                 radius = max(0.1 * min(step, radius), 1e-3 * s.trust_radius)
                 continue
@@ -576,11 +592,13 @@ class SQPSolver:
                 if float(viol.max(initial=0.0)) <= s.feas_tol and step <= 1e3 * s.step_tol:
                     status, message = 'solved', 'converged (merit flat)'
                 elif float(viol.max(initial=0.0)) <= s.feas_tol:
-                    status, message = 'stalled', f'line search failed at a feasible point (SQP iteration {it})'
+                    status, message = ('stalled', 'line search failed at a feasible point (SQP '
+                                                  f'iteration {it})')
                 elif elastic_used:
                     status = 'infeasible'
-                    message = (f'locally infeasible: inconsistent linearisations, and the elastic SQP '
-                               f'cannot reduce the violation {float(viol.max(initial=0.0)):.3g} further')
+                    message = ('locally infeasible: inconsistent linearisations, and the '
+                               'elastic SQP cannot reduce the violation '
+                               f'{float(viol.max(initial=0.0)):.3g} further')
                 else:
                     status, message = 'stalled', f'line search failed at SQP iteration {it}'
                 break
@@ -608,7 +626,8 @@ class SQPSolver:
         max_v = float(viol.max(initial=0.0))
         if status == 'max_iter' and elastic_used and max_v > s.feas_tol:
             status = 'infeasible'
-            message = f'locally infeasible: {s.max_iter} elastic SQP iterations end at violation {max_v:.3g}'
+            message = (f'locally infeasible: {s.max_iter} elastic SQP iterations end at violation '
+                       f'{max_v:.3g}')
         if status == 'solved' and max_v > s.feas_tol:
             status, message = 'stalled', f'converged to an infeasible point (violation {max_v:.3g})'
         return SQPResult(z=z, status=status, f=float(f), max_violation=max_v, iterations=it,

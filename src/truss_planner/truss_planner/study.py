@@ -1,4 +1,4 @@
-"""Greedy planner figures (figs. 2.4-2.6) and the greedy vs two-tiered comparison (sec. 2.8, fig. 2.14).
+"""Greedy planner figures (figs. 2.4-2.6), greedy vs two-tiered comparison (sec. 2.8, fig. 2.14).
 
 Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
 
@@ -70,7 +70,8 @@ def path_length(waypoints) -> float:
 
 
 def placed_start(robot: Robot, com_xy) -> np.ndarray:
-    """The robot's library configuration translated so its horizontal centre of mass is ``com_xy``."""
+    """The robot's library configuration translated so its horizontal centre of mass is
+    ``com_xy``."""
     w = np.asarray(robot.mass, dtype=float)
     w = w / w.sum()
     x = np.array(robot.x0, dtype=float)
@@ -94,7 +95,8 @@ def greedy_trial(planner: GreedyPlanner, waypoints, progress=None) -> dict:
     cost = (trajectory_cost(run.configurations, robot.edges, d, run.rolled, run.pre_roll)
             if run.success else float('nan'))
     times = run.solve_times
-    return {'success': bool(run.success), 'cost': cost, 'steps': len(run.steps), 'rolls': len(run.rolls),
+    return {'success': bool(run.success), 'cost': cost, 'steps': len(run.steps),
+            'rolls': len(run.rolls),
             'waypoints_reached': run.waypoints_reached, 'reason': run.reason, 'wall_s': wall,
             'fallback_steps': int(sum(s.fallback for s in run.steps)),
             'feasible_steps': int(sum(s.status == 'feasible' for s in run.steps)),
@@ -185,7 +187,8 @@ def load_two_tiered_methods(robot_name: str, gait_dir: Path | None = None) -> li
     return out
 
 
-def two_tiered_trial(method: TwoTieredMethod, waypoints, region: float = 5.0, margin: float = 3.0) -> dict:
+def two_tiered_trial(method: TwoTieredMethod, waypoints, region: float = 5.0,
+                     margin: float = 3.0) -> dict:
     """One two-tiered trial: A* legs between the grid triangles of consecutive waypoints."""
     from .grid import TriangularGrid, astar
 
@@ -198,7 +201,8 @@ def two_tiered_trial(method: TwoTieredMethod, waypoints, region: float = 5.0, ma
         goal = grid.triangle_at(p)
         res = astar(grid, method.model, current, goal)
         if not res.found:
-            return {'success': False, 'cost': float('nan'), 'rolls': rolls, 'waypoints_reached': k - 1,
+            return {'success': False, 'cost': float('nan'), 'rolls': rolls,
+                    'waypoints_reached': k - 1,
                     'reason': f'leg {k}: {res.reason}', 'wall_s': time.perf_counter() - t0}
         rolls += len(res.moves) * method.prim.rolls
         current = res.path[-1]
@@ -233,15 +237,18 @@ def common_start(robot: Robot, methods: list[TwoTieredMethod]) -> tuple[Robot, s
     if not methods:
         return robot, 'library'
     x0 = np.asarray(methods[0].prim.x0, dtype=float)
-    if x0.shape != robot.x0.shape or any(not np.allclose(m.prim.x0, x0, atol=1e-9) for m in methods[1:]):
+    if x0.shape != robot.x0.shape or any(not np.allclose(m.prim.x0, x0, atol=1e-9)
+                                         for m in methods[1:]):
         return robot, 'library'
     if tuple(int(v) for v in methods[0].prim.support[0]) != tuple(robot.support):
         return robot, 'library'
     return dataclasses.replace(robot, x0=x0.copy()), f'primitive ({methods[0].prim.name}) symmetric'
 
 
-def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0, com_step: float = 0.005,
-              out: Path | str = 'runs/study', progress=_progress, first: int = 0, last: int | None = None) -> dict:
+def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
+              com_step: float = 0.005,
+              out: Path | str = 'runs/study', progress=_progress, first: int = 0,
+              last: int | None = None) -> dict:
     """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``.
 
     ``first``/``last`` run only the sequences ``first..last-1`` of the ``trials`` seeded ones
@@ -252,18 +259,20 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
     sequences = [random_waypoints(rng) for _ in range(trials)]
     last = trials if last is None else min(int(last), trials)
     if not 0 <= first < last:
-        raise ValueError(f'need 0 <= first < last <= trials, got first={first}, last={last}, trials={trials}')
+        raise ValueError(f'need 0 <= first < last <= trials, got first={first}, last={last}, '
+                         f'trials={trials}')
     sequences = sequences[first:last]
     trials = len(sequences)
-    results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'first': first, 'robots': {}}
+    results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'first': first,
+                     'robots': {}}
     t_start = time.perf_counter()
     for name in robots:
         robot = load_robot(name)
         methods: dict = {}
         tt = load_two_tiered_methods(robot.name)
         if not tt:
-            progress(f'study: no stored single-roll gait primitive for {robot.name} in config/gaits/: '
-                     f'two-tiered not run for this robot')
+            progress(f'study: no stored single-roll gait primitive for {robot.name} in '
+                     'config/gaits/: two-tiered not run for this robot')
         robot, start = common_start(robot, tt)
         results.setdefault('start_shape', {})[name] = start
         progress(f'study: {name}: greedy starts from the {start} configuration')
@@ -278,8 +287,10 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
             for m in tt:
                 methods[m.name].append(two_tiered_trial(m, wp))
             elapsed = time.perf_counter() - t_start
-            summary = ', '.join(f"{lab}: {sum(r['success'] for r in rs)}/{len(rs)}" for lab, rs in methods.items())
-            progress(f'[{name} {i + 1}/{trials} (sequence {first + i})] {summary}  ({elapsed:.0f} s)')
+            summary = ', '.join(f"{lab}: {sum(r['success'] for r in rs)}/{len(rs)}"
+                                for lab, rs in methods.items())
+            progress(f'[{name} {i + 1}/{trials} (sequence {first + i})] {summary}  '
+                     f'({elapsed:.0f} s)')
             results['robots'][name] = methods
             if (i + 1) % 5 == 0:                      # partial results survive an interrupted run
                 _write(results, out, partial=True)
@@ -340,9 +351,11 @@ def merge_results(dirs, out: Path | str) -> dict:
 
 def summarize(results: dict) -> str:
     """Markdown table: success rate, cost (2.40) median / mean / std over successful trials."""
-    lines = [f"Comparison study (sec. 2.8): {results['trials']} sequences of 5 random waypoints in a 5 x 5 m "
-             f"region, seed {results['seed']}, greedy com_step {results['com_step']} m", '',
-             '| robot | method | success | cost median | cost mean | cost std | greedy steps (mean) | SLSQP fallback steps |',
+    lines = [f"Comparison study (sec. 2.8): {results['trials']} sequences of 5 random waypoints in "
+             f"a 5 x 5 m region, seed {results['seed']}, greedy com_step "
+             f"{results['com_step']} m", '',
+             '| robot | method | success | cost median | cost mean | cost std | greedy steps '
+             '(mean) | SLSQP fallback steps |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
     for name, methods in results['robots'].items():
         cov = results.get('sequences', {}).get(name)
@@ -352,24 +365,31 @@ def summarize(results: dict) -> str:
                 if b != a + 1:
                     runs_.append(f'{start}-{a}')
                     start = b
-            lines.insert(1, f'{name}: {len(cov)} sequences of the seeded list (indices {", ".join(runs_)})')
+            lines.insert(1, f'{name}: {len(cov)} sequences of the seeded list (indices '
+                            f'{", ".join(runs_)})')
         for label, rs in methods.items():
             ok = [r for r in rs if r['success']]
             c = np.array([r['cost'] for r in ok], dtype=float)
             steps = np.array([r.get('steps', np.nan) for r in rs], dtype=float)
-            lines.append(f"| {name} | {label} | {len(ok)}/{len(rs)} ({100.0 * len(ok) / max(len(rs), 1):.0f} %) | "
-                         + (f'{np.median(c):.4g} | {c.mean():.4g} | {c.std():.4g}' if c.size else 'n/a | n/a | n/a')
+            lines.append(f"| {name} | {label} | {len(ok)}/{len(rs)} "
+                         f"({100.0 * len(ok) / max(len(rs), 1):.0f} %) | "
+                         + (f'{np.median(c):.4g} | {c.mean():.4g} | {c.std():.4g}' if c.size
+                            else 'n/a | n/a | n/a')
                          + (f' | {np.nanmean(steps):.0f}' if np.isfinite(steps).any() else ' | -')
-                         + (f" | {sum(r.get('fallback_steps', 0) for r in rs)} |" if 'fallback_steps' in rs[0] else ' | - |'))
+                         + (f" | {sum(r.get('fallback_steps', 0) for r in rs)} |"
+                            if 'fallback_steps' in rs[0] else ' | - |'))
     for name, lab in results.get('start_shape', {}).items():
-        lines.append(f'\n{name}: greedy trials start from the {lab} configuration (nominal lengths of 2.29 from it)')
-    lines += ['', 'Dissertation (fig. 2.14 and text): K5 greedy success 12 % (2.28) and 70 % (2.29), octahedron '
-              '85 % and 75 %; the two-tiered planner always succeeds when a path exists and has the lowest cost.']
+        lines.append(f'\n{name}: greedy trials start from the {lab} configuration (nominal lengths '
+                     'of 2.29 from it)')
+    lines += ['', 'Dissertation (fig. 2.14 and text): K5 greedy success 12 % (2.28) and 70 % '
+                  '(2.29), octahedron 85 % and 75 %; the two-tiered planner always succeeds when a '
+              'path exists and has the lowest cost.']
     return '\n'.join(lines) + '\n'
 
 
 def plot_study(results: dict, path: Path) -> None:
-    """Fig. 2.14: cost (2.40) per method and robot (box plots of successful trials) + success rates."""
+    """Fig. 2.14: cost (2.40) per method and robot (box plots of successful trials) + success
+    rates."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -389,9 +409,11 @@ def plot_study(results: dict, path: Path) -> None:
         ax.set_ylabel('cost (2.40) of successful trials')
         ax.set_title(f'{name}', pad=18)
         for k, rate in enumerate(rates):
-            ax.text(k + 1, 1.02, f'{rate:.0f} %', transform=ax.get_xaxis_transform(), ha='center', fontsize=9)
+            ax.text(k + 1, 1.02, f'{rate:.0f} %', transform=ax.get_xaxis_transform(), ha='center',
+                    fontsize=9)
         ax.tick_params(axis='x', labelsize=8)
-    fig.suptitle(f"greedy vs two-tiered, {results['trials']} random 5-waypoint sequences (success rate above)",
+    fig.suptitle(f"greedy vs two-tiered, {results['trials']} random 5-waypoint sequences (success "
+                 "rate above)",
                  fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -405,14 +427,16 @@ def _history(robot: Robot, planner: GreedyPlanner, run) -> dict:
     """Constraint history (fig. 2.6) over a run, with an independent check by truss_kinematics."""
     from truss_kinematics.constraints import is_feasible
 
-    hist = {'length_max': [], 'length_min': [], 'distance_min': [], 'angle_min_deg': [], 'rigidity_index': []}
+    hist = {'length_max': [], 'length_min': [], 'distance_min': [], 'angle_min_deg': [],
+            'rigidity_index': []}
     tk_violations = 0
     for j, x in enumerate(run.configurations):
         rep = constraint_report(robot, x, None, run.supports[j], rows=planner.rows)
         for k in hist:
             hist[k].append(rep[k])
         prev = run.configurations[j - 1] if j > 0 else None
-        if not is_feasible(robot, run.pre_roll[j], prev, tol=0.0, rigidity=planner.rows.enforce_rigidity):
+        if not is_feasible(robot, run.pre_roll[j], prev, tol=0.0,
+                           rigidity=planner.rows.enforce_rigidity):
             tk_violations += 1
     return {k: np.array(v) for k, v in hist.items()} | {'tk_violations': tk_violations}
 
@@ -424,7 +448,8 @@ def _time_stats(run) -> dict:
             'total_s': float(t.sum())}
 
 
-def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005, progress=_progress) -> dict:
+def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005,
+                   progress=_progress) -> dict:
     """Figs. 2.4, 2.5, 2.6 as PNGs plus ``figs.json`` with steps and time per step."""
     import matplotlib
     matplotlib.use('Agg')
@@ -450,9 +475,13 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
     planner = GreedyPlanner(robot, '2.28', com_step=com_step)
     run = planner.follow([target], progress=prog('fig 2.4 random7'))
     hist = _history(robot, planner, run)
-    numbers['fig2_4_random7'] = {'success': run.success, 'reason': run.reason, 'rolls': len(run.rolls),
-                                 'com_travel_m': float(np.linalg.norm(planner.com(run.configurations[-1])[:2] - c0)),
-                                 'tk_violations': hist['tk_violations'], 'rigidity_index_min': float(hist['rigidity_index'].min())
+    numbers['fig2_4_random7'] = {'success': run.success, 'reason': run.reason,
+                                 'rolls': len(run.rolls),
+                                 'com_travel_m':
+                                     float(np.linalg.norm(planner.com(run.configurations[-1])[:2]
+                                                          - c0)),
+                                 'tk_violations': hist['tk_violations'],
+                                 'rigidity_index_min': float(hist['rigidity_index'].min())
                                  } | _time_stats(run)
     fig = plt.figure(figsize=(12, 4.5))
     ax = fig.add_subplot(1, 2, 1, projection='3d')
@@ -499,12 +528,14 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
         hist = _history(robot, planner, run)
         runs[obj] = (run, hist, planner)
         numbers[f'fig2_5_k5_{obj}'] = {'success': run.success, 'reason': run.reason,
-                                       'waypoints_reached': run.waypoints_reached, 'rolls': len(run.rolls),
+                                       'waypoints_reached': run.waypoints_reached,
+                                       'rolls': len(run.rolls),
                                        'tk_violations': hist['tk_violations'],
                                        'length_min': float(hist['length_min'].min()),
                                        'length_max': float(hist['length_max'].max()),
                                        'distance_min': float(hist['distance_min'].min()),
-                                       'angle_min_deg': float(hist['angle_min_deg'].min())} | _time_stats(run)
+                                       'angle_min_deg':
+                                           float(hist['angle_min_deg'].min())} | _time_stats(run)
         progress(f"fig 2.5 K5 {obj}: {numbers[f'fig2_5_k5_{obj}']}")
     colours = {'2.28': 'tab:blue', '2.29': 'tab:red'}
     fig, ax = plt.subplots(figsize=(6, 7))
@@ -512,10 +543,11 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
     S = np.array([c0 + np.asarray(w) for w in S_WAYPOINTS])
     ax.plot(S[:, 0], S[:, 1], 'k--', lw=0.8, label='S waypoints')
     ax.plot(S[:, 0], S[:, 1], 'ko', ms=4)
-    for obj, (run, hist, planner) in runs.items():
+    for obj, (run, _hist, _planner) in runs.items():
         com = run.com_path(robot.mass)
         ax.plot(com[:, 0], com[:, 1], color=colours[obj], lw=1.2,
-                label=f"objective ({obj}): {'completes' if run.success else 'stops (no feasible step)'}")
+                label=f"objective ({obj}): "
+                      f"{'completes' if run.success else 'stops (no feasible step)'}")
         if not run.success:
             ax.plot(com[-1, 0], com[-1, 1], 'x', color=colours[obj], ms=10, mew=2)
     ax.set_aspect('equal')
@@ -529,10 +561,11 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
 
     lim = robot.limits
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=False)
-    for obj, (run, hist, planner) in runs.items():
+    for obj, (run, hist, _planner) in runs.items():
         s = np.arange(len(run.configurations))
         axes[0].plot(s, hist['length_max'], color=colours[obj], lw=1, label=f'({obj}) longest')
-        axes[0].plot(s, hist['length_min'], color=colours[obj], lw=1, ls='-.', label=f'({obj}) shortest')
+        axes[0].plot(s, hist['length_min'], color=colours[obj], lw=1, ls='-.',
+                     label=f'({obj}) shortest')
         axes[1].plot(s, hist['distance_min'], color=colours[obj], lw=1, label=f'({obj})')
         axes[2].plot(s, hist['angle_min_deg'], color=colours[obj], lw=1, label=f'({obj})')
     axes[0].axhline(lim.length_min, color='k', ls='--', lw=0.8)
@@ -545,7 +578,8 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
     axes[2].set_xlabel('step')
     for a in axes:
         a.legend(fontsize=7, ncol=2)
-    fig.suptitle('fig. 2.6: constraint history of the K5 "S" runs (limits dashed): active, never violated')
+    fig.suptitle('fig. 2.6: constraint history of the K5 "S" runs (limits dashed): active, never '
+                 'violated')
     fig.tight_layout()
     fig.savefig(out / 'fig2_6_k5_constraints.png', dpi=120)
     plt.close(fig)
@@ -556,7 +590,8 @@ def greedy_figures(out: Path | str = 'runs/greedy_figs', com_step: float = 0.005
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of ``python -m truss_planner.study`` (see :func:`parse_args`)."""
-    ap = argparse.ArgumentParser(prog='python -m truss_planner.study', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog='python -m truss_planner.study',
+                                 description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest='cmd')
     c = sub.add_parser('compare', help='greedy vs two-tiered study (sec. 2.8, fig. 2.14)')
     f = sub.add_parser('figs', help='figs. 2.4-2.6 of the greedy planner')
@@ -613,7 +648,8 @@ def main(argv=None) -> int:
         ap.error('--trials must be at least 1')
     if not args.com_step > 0:
         ap.error('--com-step must be positive')
-    res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out, first=args.first, last=args.last)
+    res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out, first=args.first,
+                    last=args.last)
     print(summarize(res))
     print(f"written: {args.out}/table.md, results.json, fig2_14.png ({res['wall_s']:.0f} s)")
     return 0

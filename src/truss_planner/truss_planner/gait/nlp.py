@@ -195,7 +195,8 @@ class PrimitiveNLP:
     # ------------------------------------------------------------------ static structure
     def _build_static(self):
         K, N = self.K, self.K - 1
-        ck = [k for k in range(K) if k not in self.fixed and not (self.periodic is not None and k == N)]
+        ck = [k for k in range(K) if k not in self.fixed
+              and not (self.periodic is not None and k == N)]
         self.cknots = np.array(ck, dtype=np.int64)
         tipk = {t.knot for t in self.tips}
         self.tip_knots = tipk
@@ -203,7 +204,8 @@ class PrimitiveNLP:
         for k in range(N):
             if k in tipk:
                 continue
-            nodes = np.nonzero(self.free[k] | self.free[k + 1] | (~self.const_mask[k + 1].all(axis=1)))[0]
+            nodes = np.nonzero(self.free[k] | self.free[k + 1]
+                               | (~self.const_mask[k + 1].all(axis=1)))[0]
             for i in nodes:
                 mv.append((k, i))
         self.move_pairs = np.array(mv, dtype=np.int64).reshape(-1, 2)
@@ -336,10 +338,12 @@ class PrimitiveNLP:
             sel = cr['eq'] == eq
             if np.any(sel):
                 ks = cr['knot'][sel]
-                gg = self.mass[None, :, None] * np.concatenate([cr['normal'][sel], np.zeros((ks.size, 1))], 1)[:, None, :]
+                gg = self.mass[None, :, None] * np.concatenate([cr['normal'][sel],
+                                                                np.zeros((ks.size, 1))],
+                                                               1)[:, None, :]
                 box.add(fam, val[sel], col(ks[:, None], np.arange(self.n)[None, :], 0), gg)
         # tube lengths (isoperimetric)
-        for ti, (tube, tl) in enumerate(zip(self.tubes, self.tube_lengths)):
+        for tube, tl in zip(self.tubes, self.tube_lengths):
             val = L[ck][:, tube].sum(axis=1) - tl
             kk = ck[:, None].repeat(tube.size, 1)
             vv = np.concatenate([col(kk, self.edges[tube, 0][None, :], 0),
@@ -362,8 +366,10 @@ class PrimitiveNLP:
                 dv = X[k, s] - X[k, cnode]
                 E.add('tip_dist', np.array([dv @ dv - ell2]),
                       np.array([[col(k, s, 0), col(k, cnode, 0)]]), np.array([[2 * dv, -2 * dv]]))
-            vv = np.concatenate([col(k + 1, self.edges[:, 0], 0)[:, None], col(k + 1, self.edges[:, 1], 0)[:, None],
-                                 col(k, self.edges[:, 0], 0)[:, None], col(k, self.edges[:, 1], 0)[:, None]], axis=1)
+            vv = np.concatenate([col(k + 1, self.edges[:, 0], 0)[:, None],
+                                 col(k + 1, self.edges[:, 1], 0)[:, None],
+                                 col(k, self.edges[:, 0], 0)[:, None],
+                                 col(k, self.edges[:, 1], 0)[:, None]], axis=1)
             dl = L[k + 1] - L[k]
             gr = np.stack([U[k + 1], -U[k + 1], -U[k], U[k]], axis=1)
             G.add('tip_len', dl - self.tip_c, vv, gr)
@@ -415,7 +421,8 @@ class _Null:
         pass
 
     def build(self, T):
-        return np.zeros(0), (sp.csr_matrix((0, T.shape[1])) if T is not None else None), np.zeros(0, dtype=object)
+        return np.zeros(0), (sp.csr_matrix((0, T.shape[1])) if T is not None
+                             else None), np.zeros(0, dtype=object)
 
 
 class _Rows:
@@ -483,7 +490,8 @@ class _Rows:
         if plan['count'] != self.count:
             raise RuntimeError('constraint row layout changed between calls')
         if self.count == 0:
-            return np.zeros(0), (sp.csr_matrix((0, plan['nz'])) if T is not None else None), plan['fam']
+            return np.zeros(0), (sp.csr_matrix((0, plan['nz'])) if T is not None
+                                 else None), plan['fam']
         val = np.concatenate(self.vals)
         J = None
         if T is not None:
@@ -494,7 +502,8 @@ class _Rows:
 
 
 def _rigidity_batch(X, edges):
-    """Worst-case rigidity index (eq. 2.17 as corrected in docs/errata.md) and gradient for stacked knots.
+    """Worst-case rigidity index (eq. 2.17 as corrected in docs/errata.md) and gradient for stacked
+    knots.
 
     Parameters
     ----------
@@ -520,7 +529,7 @@ def _rigidity_batch(X, edges):
     w = np.sum(D * dv, axis=2)
     ge = 2.0 * w[..., None] * dv
     S = np.sum(D * D, axis=(1, 2))
-    inc = np.zeros((m, n))                                    # signed incidence, edge e: +1 at e0, -1 at e1
+    inc = np.zeros((m, n))  # signed incidence, edge e: +1 at e0, -1 at e1
     inc[ar, edges[:, 0]] = 1.0
     inc[ar, edges[:, 1]] = -1.0
     dlam = np.einsum('en,kec->knc', inc, ge)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -37,7 +37,8 @@ from .spec import GaitSpec
 __all__ = ['build_problem', 'optimise_primitive']
 
 
-def _rigid_roll(X: np.ndarray, c1: np.ndarray, c2: np.ndarray, s: int, towards: np.ndarray) -> np.ndarray:
+def _rigid_roll(X: np.ndarray, c1: np.ndarray, c2: np.ndarray, s: int,
+                towards: np.ndarray) -> np.ndarray:
     """Rotate ``X`` about the ground line c1-c2 until vertex ``s`` touches z = 0 on the side of
     ``towards`` (a ground point of the next triangle)."""
     u = np.asarray(c2, float) - np.asarray(c1, float)
@@ -107,7 +108,8 @@ def _stitched(one_step: GaitPrimitive, seq) -> list[np.ndarray]:
     for rr in seq:
         Y, _, new_state = apply_primitive(one_step, rr['state_before'], tip_edge=tuple(rr['edge']))
         if not np.allclose(Y[-1], rr['state_after'].positions(one_step.x0), atol=1e-8):
-            raise GaitError('stitched one-step primitive does not end in the expected configuration')
+            raise GaitError('stitched one-step primitive does not end in the expected '
+                            'configuration')
         out.append(Y)
     return out
 
@@ -116,7 +118,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
     """Build the NLP (eqs. 2.30-2.38, or 2.39 when periodic) and its initial guess.
 
     Without ``one_step`` the guess is the feasible tipping shape rolled rigidly onto the next
-    support and interpolated (docs/errata.md). With ``one_step`` (the optimised one-roll primitive of
+    support and interpolated (docs/errata.md). With ``one_step``
+    (the optimised one-roll primitive of
     the same gait) multi-roll and periodic problems start from the stitched one-step primitives,
     which are feasible for them.
 
@@ -145,7 +148,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
         tips = []
         for r in range(P):
             s = seq[r]['landing']
-            tips.append(TipSpec(r * kpr, tuple(seq[r]['edge']), s, ph_tri[r + 1][list(ph_sup[r + 1]).index(s)]))
+            tips.append(TipSpec(r * kpr, tuple(seq[r]['edge']), s,
+                                ph_tri[r + 1][list(ph_sup[r + 1]).index(s)]))
         hP, rhoP = seq[P]['h'], seq[P]['rho']
         Q = np.eye(3)
         Q[:2, :2] = hP[:2, :2]
@@ -156,7 +160,7 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
             Ys = _stitched(one_step, seq)
             half = (one_step.n_knots - 1) // 2
             for r in range(P):
-                piece = np.concatenate([Ys[r][half:], Ys[r + 1][1:half + 1]])      # 41 knots, tip first
+                piece = np.concatenate([Ys[r][half:], Ys[r + 1][1:half + 1]])  # 41 knots, tip first
                 guess[r * kpr] = piece[0]
                 src = np.linspace(1.0, piece.shape[0] - 1.0, kpr)
                 for q, t in enumerate(src):
@@ -170,7 +174,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
                 w = (k - 1) / (K - 2)
                 guess[k] = (1 - w) * Xr + w * XN
         else:
-            raise GaitError(f'{spec.name}: a periodic gait over {P} rolls needs the one-step primitive as a guess')
+            raise GaitError(f'{spec.name}: a periodic gait over {P} rolls needs the one-step '
+                            'primitive as a guess')
         nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles, {}, guess,
                            tips, _tube_edges(robot), _tube_lengths(robot), rigidity=spec.rigidity,
                            move_max=spec.move_max, tip_c=spec.tip_c, periodic=link)
@@ -200,7 +205,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
         anchors[tip_knots[r] + 1] = apply_iso2(h, Xr[rho])
         tri_next = phase_tri[r + 1]
         s = rr['landing']
-        tips.append(TipSpec(tip_knots[r], tuple(rr['edge']), s, tri_next[list(phase_sup[r + 1]).index(s)]))
+        tips.append(TipSpec(tip_knots[r], tuple(rr['edge']), s,
+                            tri_next[list(phase_sup[r + 1]).index(s)]))
     anchors[K - 1] = xf
     keys = sorted(anchors)
     guess = np.empty((K, n, 3))
@@ -239,7 +245,8 @@ def optimise_primitive(spec: GaitSpec, progress: Callable[[str], None] | None = 
     one_step = None
     if (spec.rolls > 1 or spec.periodic) and not spec.robot.is_isoperimetric:
         # start from the stitched one-step primitives (feasible for the longer problem)
-        one_step = optimise_primitive(replace(spec, rolls=1, periodic=False, knots_per_roll=KNOTS_PER_ROLL,
+        one_step = optimise_primitive(replace(spec, rolls=1, periodic=False,
+                                              knots_per_roll=KNOTS_PER_ROLL,
                                               name=spec.name + '_1'), max_iter=max_iter)
     nlp, meta = build_problem(spec, progress, one_step)
     res = solve_sl1qp(nlp, max_iter=max_iter, progress=progress)

@@ -15,7 +15,7 @@ J            cost of eq. 2.30, summed over the moves
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,7 +55,6 @@ def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray
         The symmetric state at the end.
     """
     X0 = prim.configurations
-    n = X0.shape[1]
     pos = state.positions(prim.x0)
     tol = 1e-6 * max(1.0, float(np.abs(prim.x0).max()))
     want = None
@@ -72,8 +71,8 @@ def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray
             rho = _match(pos, apply_iso2(h, prim.x0), tol)
         except GaitError:
             continue
-        cen = apply_iso2(h, np.concatenate([prim.triangles.mean(axis=1), np.zeros((prim.triangles.shape[0], 1))], 1))[:, :2]
-        sup0 = prim.support[0]
+        cen = apply_iso2(h, np.concatenate([prim.triangles.mean(axis=1),
+                                            np.zeros((prim.triangles.shape[0], 1))], 1))[:, :2]
         inv = np.argsort(rho)
         edge_nodes = {int(inv[prim.support[0][1]]), int(inv[prim.support[0][2]])}
         cands.append((h, rho, cen, edge_nodes, np.linalg.det(d[:2, :2]) < 0))
@@ -89,8 +88,9 @@ def apply_primitive(prim: GaitPrimitive, state: GridState, triangles: np.ndarray
             lim = min(errs) + 1e-6 * max(1.0, side)
             chosen = next((c[0], c[1]) for c, e in zip(cands, errs) if e <= lim)
     else:
-        for h, rho, cen, edge_nodes, refl in cands:
-            if tip_edge is not None and edge_nodes == set(tip_edge) and (prim.rolls == 1 or refl == mirror):
+        for h, rho, _cen, edge_nodes, refl in cands:
+            if (tip_edge is not None and edge_nodes == set(tip_edge)
+                and (prim.rolls == 1 or refl == mirror)):
                 chosen = (h, rho)
                 break
     if chosen is None:

@@ -113,7 +113,8 @@ def save_gait(prim: GaitPrimitive, path: str | Path) -> Path:
         'x0': _lst(prim.x0, 12),
         'triangles': _lst(prim.triangles, 12),
         'support': prim.support.tolist(),
-        'info': {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in prim.info.items()},
+        'info': {k: (float(v) if isinstance(v, (np.floating, float)) else v)
+                 for k, v in prim.info.items()},
         'configurations': _lst(prim.configurations, 10),
     }
     with open(path, 'w') as fh:
@@ -158,7 +159,8 @@ def load_gait(path: str | Path) -> GaitPrimitive:
         raise GaitError(f'{path}: n_knots/n_vertices do not match configurations {X.shape[:2]}')
     sup = np.asarray(need('support'), dtype=np.int64)
     if sup.shape != (K, 3) or sup.min() < 0 or sup.max() >= n:
-        raise GaitError(f'{path}: support: expected (K, 3) vertex indices < {n}, got shape {sup.shape}')
+        raise GaitError(f'{path}: support: expected (K, 3) vertex indices < {n}, got shape '
+                        f'{sup.shape}')
     corr = np.asarray(need('node_correspondence'), dtype=np.int64)
     if corr.shape != (n,) or sorted(corr.tolist()) != list(range(n)):
         raise GaitError(f'{path}: node_correspondence: expected a permutation of 0..{n - 1}')

@@ -16,7 +16,7 @@ s            landing vertex: the vertex that touches the ground after the tip
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,7 +55,8 @@ def identity_state(n: int) -> GridState:
     return GridState(np.eye(3), np.arange(n))
 
 
-def _virtual_roll(spec: GaitSpec, state: GridState, edge: tuple) -> tuple[GridState, np.ndarray, np.ndarray, int]:
+def _virtual_roll(spec: GaitSpec, state: GridState,
+                  edge: tuple) -> tuple[GridState, np.ndarray, np.ndarray, int]:
     """Roll a symmetric state over its support edge ``edge`` (robot vertices) with the one-roll
     correspondence ``sigma``. Returns (new state, h, rho, landing vertex)."""
     x0 = spec.x0
@@ -82,7 +83,7 @@ def _roll_sequence(spec: GaitSpec, rolls: int):
     a, b, c = spec.support
     edge = (b, c)
     out = []
-    for r in range(rolls):
+    for _ in range(rolls):
         sup = state.support(spec.support)
         new_state, h, rho, s = _virtual_roll(spec, state, edge)
         out.append({'edge': edge, 'landing': s, 'support_before': sup, 'h': h, 'rho': rho,

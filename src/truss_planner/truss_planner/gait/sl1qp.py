@@ -122,7 +122,6 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
             ns = int(keep.sum())
             yg = np.zeros(g.size)
             yg[keep] = np.maximum(y[:ns], 0.0)
-            yh = y[ns:]
             rho_y = 1.5 * float(np.max(np.abs(y), initial=0.0))
             if rho_y > rho:
                 rho = min(rho_y, 1e8)
@@ -166,8 +165,10 @@ def solve_sl1qp(nlp: PrimitiveNLP, z0=None, *, max_iter: int = 200, delta0: floa
         history.append((it, f, viol, delta, rho, ratio, int(keep.sum()) + h.size))
         if progress is not None:
             progress(f'  it {it:3d}  cost {f:.6f}  viol {viol:.2e}  step {step:.2e}  '
-                     f'delta {delta:.2e}  rho {rho:.1e}  ratio {ratio:+.2f}  rows {int(keep.sum()) + h.size}')
-        if accepted and viol <= ctol and ((step < 1e-5 and abs(pred) < 1e-9 * (1 + f)) or flat >= 3):
+                     f'delta {delta:.2e}  rho {rho:.1e}  ratio {ratio:+.2f}  rows '
+                     f'{int(keep.sum()) + h.size}')
+        if accepted and viol <= ctol and ((step < 1e-5 and abs(pred) < 1e-9 * (1 + f))
+                                          or flat >= 3):
             converged, status = True, 'converged'
             break
         if delta < 1e-9:
@@ -213,7 +214,8 @@ def _qp_step(H, grad, g, Jg, h, Jh, delta, rho):
     if lv0 <= 1e-6:
         # (nearly) feasible: the plain QP is (nearly) feasible too; short iteration budget, the
         # elastic QP below catches the rest
-        res = _piqp(P, grad, Jh.tocsc(), -h, Jg.tocsc(), -g, np.full(nz, -delta), np.full(nz, delta),
+        res = _piqp(P, grad, Jh.tocsc(), -h, Jg.tocsc(), -g, np.full(nz, -delta),
+                    np.full(nz, delta),
                     max_iter=40)
         if res is not None:
             d = np.clip(res.x, -delta, delta)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -65,10 +65,12 @@ class Transition:
 
     @property
     def ok(self) -> bool:
-        return bool(self.info.get('converged')) and float(self.info.get('max_violation', np.inf)) <= 1e-6
+        return (bool(self.info.get('converged')) and float(self.info.get('max_violation', np.inf))
+                <= 1e-6)
 
 
-def _automorphisms(edges: np.ndarray, n: int, tubes: Sequence[Sequence[int]] = ()) -> list[np.ndarray]:
+def _automorphisms(edges: np.ndarray, n: int,
+                   tubes: Sequence[Sequence[int]] = ()) -> list[np.ndarray]:
     """Vertex permutations ``p`` that map the edge set onto itself (and tubes onto tubes)."""
     import itertools
     E = {frozenset(map(int, e)) for e in edges}
@@ -78,7 +80,8 @@ def _automorphisms(edges: np.ndarray, n: int, tubes: Sequence[Sequence[int]] = (
         p = np.array(p)
         if {frozenset((int(p[a]), int(p[b]))) for a, b in edges} != E:
             continue
-        if tube_sets and {frozenset(frozenset((int(p[edges[k][0]]), int(p[edges[k][1]]))) for k in t)
+        if tube_sets and {frozenset(frozenset((int(p[edges[k][0]]), int(p[edges[k][1]])))
+                                    for k in t)
                           for t in tubes} != tube_sets:
             continue
         out.append(p)
@@ -133,8 +136,9 @@ def place_start_pose(prim: GaitPrimitive, x: np.ndarray, support: Sequence[int],
     side = np.sort(np.linalg.norm(tri - np.roll(tri, 1, axis=0), axis=1))
     have = np.sort(np.linalg.norm(x[feet, :2] - np.roll(x[feet, :2], 1, axis=0), axis=1))
     if np.max(np.abs(side - have)) > tol:
-        raise GaitError(f'support: the feet triangle (sides {np.round(have, 6).tolist()}) is not the gait '
-                        f'{prim.name!r} support triangle (sides {np.round(side, 6).tolist()})')
+        raise GaitError(f'support: the feet triangle (sides {np.round(have, 6).tolist()}) is not '
+                        f'the gait {prim.name!r} support triangle (sides '
+                        f'{np.round(side, 6).tolist()})')
     canon = set(int(v) for v in prim.support[0])
     tubes = prim.tubes if tubes is None else tubes
     L = np.linalg.norm(x[prim.edges[:, 0]] - x[prim.edges[:, 1]], axis=1)
@@ -153,7 +157,8 @@ def place_start_pose(prim: GaitPrimitive, x: np.ndarray, support: Sequence[int],
         if best is None or score < best[0] - 1e-12:
             best = (score, GridState(G, p.copy()), target)
     if best is None:
-        raise GaitError(f'no relabelling of gait {prim.name!r} puts its start pose on the feet {feet}')
+        raise GaitError(f'no relabelling of gait {prim.name!r} puts its start pose on the '
+                        f'feet {feet}')
     _, state, target = best
     return state, target, float(np.max(np.linalg.norm(target - x, axis=1)))
 
@@ -209,14 +214,17 @@ def transition_primitive(prim: GaitPrimitive, robot: Robot, x: np.ndarray, suppo
                        rigidity=rigid, move_max=move, tip_c=1.0)
     res = solve_sl1qp(nlp, max_iter=max_iter, progress=progress)
     X = nlp.x_of(res.z)
-    cost, viol, status, conv, it = res.cost, res.max_violation, res.status, res.converged, res.iterations
-    return Transition(configurations=X, support=np.array([feet] * K, dtype=np.int64), state=state, cost=float(cost),
+    cost, viol, status, conv, it = (res.cost, res.max_violation, res.status, res.converged,
+                                    res.iterations)
+    return Transition(configurations=X, support=np.array([feet] * K, dtype=np.int64), state=state,
+                      cost=float(cost),
                       info={'status': status, 'converged': bool(conv), 'max_violation': float(viol),
                             'iterations': int(it), 'knots': K, 'start_distance': dist,
                             'time_s': float(time.perf_counter() - t0)})
 
 
-def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: Sequence[int], grid=None,
+def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: Sequence[int],
+                     grid=None,
                      tol: float = 1e-2, progress: Callable[[str], None] | None = None):
     """What the robot must do before the first roll of a gait, from its measured state.
 
@@ -253,7 +261,8 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
     GaitError
         Feet not on the gait's support triangle / the grid, or no feasible transition found.
     """
-    state, target, dist = place_start_pose(prim, x, support, [list(t.edge_ids) for t in robot.tubes],
+    state, target, dist = place_start_pose(prim, x, support,
+                                           [list(t.edge_ids) for t in robot.tubes],
                                            tol=tol)
     tri = None
     if grid is not None:
@@ -262,8 +271,8 @@ def start_transition(prim: GaitPrimitive, robot: Robot, x: np.ndarray, support: 
         corners = grid.corners(tri)
         dmin = np.min(np.linalg.norm(feet[:, None, :] - corners[None, :, :], axis=2), axis=1)
         if np.max(dmin) > max(1e-3 * max(1.0, grid.side), float(tol)):
-            raise GaitError(f'support: the feet {list(support)} are not on the corners of a grid triangle '
-                            f'(off by {np.max(dmin):.4f} m)')
+            raise GaitError(f'support: the feet {list(support)} are not on the corners of a grid '
+                            f'triangle (off by {np.max(dmin):.4f} m)')
     if dist <= tol:
         return state, None, tri
     tr = transition_primitive(prim, robot, x, support, progress=progress)
@@ -283,5 +292,7 @@ def prepend_transition(plan, tr: Transition, period: float):
     off = tr.configurations.shape[0] - 1
     Xc = np.concatenate([tr.configurations, X[1:]])
     S = np.concatenate([tr.support, np.asarray(plan.support)[1:]])
-    return _replace(plan, configurations=Xc, times=np.arange(Xc.shape[0]) * float(period), support=S,
-                    tip_knots=[int(k) + off for k in plan.tip_knots], cost=float(plan.cost) + tr.cost)
+    return _replace(plan, configurations=Xc, times=np.arange(Xc.shape[0]) * float(period),
+                    support=S,
+                    tip_knots=[int(k) + off for k in plan.tip_knots],
+                    cost=float(plan.cost) + tr.cost)

@@ -48,6 +48,7 @@ from .slsqp import slsqp_step
 from .step import GreedyStep
 
 __all__ = [
-    'OBJECTIVES', 'FeasibilityRows', 'GreedyStep', 'GreedyRun', 'GreedyPlanner', 'constraint_report',
+    'OBJECTIVES', 'FeasibilityRows', 'GreedyStep', 'GreedyRun', 'GreedyPlanner',
+    'constraint_report',
     'is_complete_graph', 'trajectory_cost', 'slsqp_step',
 ]

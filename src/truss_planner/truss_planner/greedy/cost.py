@@ -10,7 +10,7 @@ J            ``int_0^1 ||L_dot(x(t))||^2 dt / d`` (2.40)
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -18,7 +18,8 @@ __all__ = ['trajectory_cost']
 
 
 def trajectory_cost(configurations: Sequence[np.ndarray], edges: np.ndarray, distance: float,
-                    rigid_intervals: Sequence[bool] | None = None, pre_roll: Sequence[np.ndarray] | None = None,
+                    rigid_intervals: Sequence[bool] | None = None,
+                    pre_roll: Sequence[np.ndarray] | None = None,
                     n_gauss: int = 3) -> float:
     """Cost (2.40): ``J = int_0^1 ||L_dot(x(t))||^2 dt / d``.
 

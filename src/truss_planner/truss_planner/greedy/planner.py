@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -141,7 +141,8 @@ class GreedyPlanner:
         self.M = mass_matrix(robot)
         d_move = robot.limits.move_max
         self.settings = settings or SQPSettings(trust_radius=2.0 * d_move, step_tol=1e-6,
-                                                feas_tol=min(1e-8, 0.5 * margin), max_iter=40, kkt_tol=1e-6)
+                                                feas_tol=min(1e-8, 0.5 * margin), max_iter=40,
+                                                kkt_tol=1e-6)
         L0 = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
         if nominal_lengths is None:
             self.l_N = L0
@@ -201,7 +202,8 @@ class GreedyPlanner:
             raise ValueError(f'x_prev must be a finite ({self.robot.n}, {self.robot.dim}) array')
         target = np.asarray(com_target, dtype=float).reshape(-1)
         if target.size < self.robot.dim - 1 or not np.all(np.isfinite(target)):
-            raise ValueError(f'com_target must hold {self.robot.dim - 1} finite horizontal coordinates')
+            raise ValueError(f'com_target must hold {self.robot.dim - 1} finite horizontal '
+                             'coordinates')
         t0 = time.perf_counter()
         prob = self.problem(support)
         out = prob.solve(x_prev, target)
@@ -211,7 +213,8 @@ class GreedyPlanner:
             alt = slsqp_step(self, x_prev, support, target)
             self.fallbacks += 1
             if alt.success:
-                alt.message = f'SLSQP fallback after SQP {out.status} ({out.message}): {alt.message}'
+                alt.message = (f'SLSQP fallback after SQP {out.status} ({out.message}): '
+                               f'{alt.message}')
                 alt.fallback = True
                 prob._last = None
                 out = alt
@@ -249,10 +252,12 @@ class GreedyPlanner:
         x = np.array(robot.x0 if x0 is None else x0, dtype=float)
         support = tuple(robot.support if support is None else support)
         wps = [np.asarray(w, dtype=float).reshape(-1)[:dim - 1] for w in waypoints]
-        run = GreedyRun(configurations=[x.copy()], supports=[support], rolled=[False], pre_roll=[x.copy()])
+        run = GreedyRun(configurations=[x.copy()], supports=[support], rolled=[False],
+                        pre_roll=[x.copy()])
         rep = constraint_report(robot, x, None, support, rows=self.rows)
         if rep['max_violation'] > 0.0:
-            run.reason = f"start configuration violates the limits ({rep['worst']}: {rep['max_violation']:.3g})"
+            run.reason = (f"start configuration violates the limits ({rep['worst']}: "
+                          f"{rep['max_violation']:.3g})")
             return run
         c = self.com(x)[:dim - 1]
         path = sum(float(np.linalg.norm(b - a)) for a, b in zip([c] + wps[:-1], wps))

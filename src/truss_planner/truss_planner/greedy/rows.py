@@ -1,4 +1,4 @@
-"""Feasibility rows of the greedy step with analytic Jacobians, and the constraint report (sec. 2.6).
+"""Feasibility rows of the greedy step with analytic Jacobians; the constraint report (sec. 2.6).
 
 The constraints ``f(x) <= 0`` of eq. 2.26 and the tube-length rows, vectorised over the rows,
 with Jacobians with respect to ``x.reshape(-1)``; :func:`constraint_report` evaluates every
@@ -87,12 +87,15 @@ class FeasibilityRows:
             vt.append(np.arange(robot.n))
         vt += [np.unique(E[ids].reshape(-1)) for ids in self.tubes]
         self.row_vertices = vt
-        self.groups = (['length'] * len(E) + ['distance'] * len(self.pairs) + ['angle'] * len(self.triples)
-                       + (['rigidity'] if self.enforce_rigidity else []) + ['tube'] * len(self.tubes))
+        self.groups = (['length'] * len(E) + ['distance'] * len(self.pairs)
+                       + ['angle'] * len(self.triples)
+                       + (['rigidity'] if self.enforce_rigidity else [])
+                       + ['tube'] * len(self.tubes))
         self.groups = np.array(self.groups)
         lower = np.concatenate([
             np.full(len(E), lim.length_min ** 2), np.full(len(self.pairs), lim.collision_distance),
-            np.full(len(self.triples), -np.inf), [lim.rigidity_index_min] if self.enforce_rigidity else [],
+            np.full(len(self.triples), -np.inf),
+            [lim.rigidity_index_min] if self.enforce_rigidity else [],
             self.tube_lengths])
         upper = np.concatenate([
             np.full(len(E), lim.length_max ** 2), np.full(len(self.pairs), np.inf),
@@ -109,11 +112,13 @@ class FeasibilityRows:
     def kernel_args(self) -> tuple:
         """(pair_v, triples, rig, tube_ptr, tube_edges, n_rows) for :mod:`greedy_kernels`."""
         E = self.edges
-        pair_v = (np.concatenate([E[self.pairs[:, 0]], E[self.pairs[:, 1]]], axis=1) if len(self.pairs)
+        pair_v = (np.concatenate([E[self.pairs[:, 0]], E[self.pairs[:, 1]]], axis=1)
+                  if len(self.pairs)
                   else np.zeros((0, 4), dtype=np.int64))
         tube_ptr = np.concatenate([[0], np.cumsum([len(t) for t in self.tubes])]).astype(np.int64)
         tube_edges = (np.concatenate(self.tubes) if self.tubes else np.zeros(0)).astype(np.int64)
-        return (np.ascontiguousarray(pair_v, dtype=np.int64), np.ascontiguousarray(self.triples, dtype=np.int64),
+        return (np.ascontiguousarray(pair_v, dtype=np.int64),
+                np.ascontiguousarray(self.triples, dtype=np.int64),
                 bool(self.enforce_rigidity), tube_ptr, tube_edges, int(self.n_rows))
 
     def _build_structure(self) -> None:
@@ -122,8 +127,10 @@ class FeasibilityRows:
         E = self.edges
         rows, verts = [], []
         r0 = 0
-        blocks = [E, np.concatenate([E[self.pairs[:, 0]], E[self.pairs[:, 1]]], axis=1) if len(self.pairs)
-                  else np.zeros((0, 4), int), self.triples]
+        blocks = [E,
+                  np.concatenate([E[self.pairs[:, 0]], E[self.pairs[:, 1]]], axis=1)
+                  if len(self.pairs) else np.zeros((0, 4), int),
+                  self.triples]
         for blk in blocks:
             k, nv = blk.shape
             rows.append(np.repeat(np.arange(r0, r0 + k), nv))
@@ -144,7 +151,8 @@ class FeasibilityRows:
         self.jac_cols = (vv[:, None] * dim + np.arange(dim)[None, :]).reshape(-1)
 
     def evaluate_data(self, x: np.ndarray, jacobian: bool = True):
-        """Row values (n_rows,) and the Jacobian entries at ``(jac_rows, jac_cols)`` (duplicates add).
+        """Row values (n_rows,) and the Jacobian entries at ``(jac_rows, jac_cols)``
+        (duplicates add).
 
         Parameters
         ----------
@@ -197,7 +205,8 @@ class FeasibilityRows:
         return v, (np.concatenate(data) if jacobian else None)
 
     def evaluate(self, x: np.ndarray, jacobian: bool = True):
-        """Row values (n_rows,) and, when asked, the dense Jacobian (n_rows, n*dim) at ``x`` (n, dim)."""
+        """Row values (n_rows,) and, when asked, the dense Jacobian (n_rows, n*dim) at ``x``
+        (n, dim)."""
         x = np.asarray(x, dtype=float)
         v, data = self.evaluate_data(x, jacobian)
         if not jacobian:
@@ -209,7 +218,8 @@ class FeasibilityRows:
 
 
 def constraint_report(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None, support,
-                      rows: FeasibilityRows | None = None, enforce_rigidity: bool | None = None) -> dict:
+                      rows: FeasibilityRows | None = None,
+                      enforce_rigidity: bool | None = None) -> dict:
     """Evaluate every constraint of 2.24-2.27 at ``x`` with the true limits.
 
     Returns
@@ -234,13 +244,15 @@ def constraint_report(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None, su
         if np.any(g == 'angle') else 180.0,
         'rigidity_index': float(v[g == 'rigidity'][0]) if rows.enforce_rigidity else float('nan'),
         'ground_min': float(x[:, -1].min()),
-        'tube_error': float(np.max(np.abs(v[g == 'tube'] - rows.tube_lengths))) if rows.tubes else 0.0,
+        'tube_error':
+            float(np.max(np.abs(v[g == 'tube'] - rows.tube_lengths))) if rows.tubes else 0.0,
     }
     viol = {
         'length': max(lim.length_min - out['length_min'], out['length_max'] - lim.length_max),
         'distance': lim.collision_distance - out['distance_min'],
         'angle': lim.angle_min_deg - out['angle_min_deg'],
-        'rigidity': (lim.rigidity_index_min - out['rigidity_index']) if rows.enforce_rigidity else -np.inf,
+        'rigidity':
+            (lim.rigidity_index_min - out['rigidity_index']) if rows.enforce_rigidity else -np.inf,
         'ground': -out['ground_min'],
         'tube': out['tube_error'] - 1e-8 * max(1.0, float(rows.tube_lengths.max(initial=1.0))),
     }

@@ -28,7 +28,8 @@ __all__ = ['slsqp_step']
 
 
 def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: np.ndarray,
-               maxiter: int = 200, ftol: float = 1e-12, x_start: np.ndarray | None = None) -> GreedyStep:
+               maxiter: int = 200, ftol: float = 1e-12,
+               x_start: np.ndarray | None = None) -> GreedyStep:
     """The same one-step problem (2.23-2.27) solved by scipy's SLSQP (baseline and cross-check).
 
     Same variables (free vertex coordinates), objective, analytic gradients (the same callbacks,
@@ -78,7 +79,8 @@ def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: 
         return np.vstack([Mh_free, J[eq]])
 
     t0 = time.perf_counter()
-    z0 = cb.z_prev.copy() if x_start is None else np.asarray(x_start, dtype=float).reshape(-1)[prob.cols].copy()
+    z0 = (cb.z_prev.copy() if x_start is None
+          else np.asarray(x_start, dtype=float).reshape(-1)[prob.cols].copy())
     res = minimize(f, z0, jac=df, method='SLSQP',
                    constraints=[{'type': 'ineq', 'fun': g_ineq, 'jac': dg_ineq},
                                 {'type': 'eq', 'fun': h_eq, 'jac': dh_eq}],
@@ -94,9 +96,11 @@ def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: 
     if res.success and max_viol <= 0.0 and com_err <= planner.com_tol:
         status, message = 'solved', str(res.message)
     elif res.success:
-        status, message = 'violates_limits', f'{res.message}; violation {max_viol:.3g}, COM error {com_err:.3g}'
+        status, message = ('violates_limits', f'{res.message}; violation {max_viol:.3g}, COM error '
+                                              f'{com_err:.3g}')
     else:
         status, message = ('infeasible' if res.status == 4 else 'failed'), str(res.message)
-    return GreedyStep(status=status, x=x_new if status == 'solved' else x_prev.copy(), objective=float(res.fun),
+    return GreedyStep(status=status, x=x_new if status == 'solved' else x_prev.copy(),
+                      objective=float(res.fun),
                       iterations=int(res.nit), qp_iterations=0, solve_time=solve_time,
                       max_violation=max_viol, message=message)

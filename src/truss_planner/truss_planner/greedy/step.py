@@ -42,7 +42,8 @@ class GreedyStep:
     ----------
     status : str
         ``'solved'`` (accepted), ``'feasible'`` (accepted: feasible, but the SQP iteration limit
-        came before optimality was certified), ``'infeasible'`` (no feasible step found), ``'violates_limits'`` (the solver's point fails the independent check
+        came before optimality was certified), ``'infeasible'`` (no feasible step found),
+        ``'violates_limits'`` (the solver's point fails the independent check
         with the true limits), or the solver's ``'max_iter'`` / ``'stalled'``.
     x : ndarray, shape (n, dim)
         The new configuration (before any roll) when solved; otherwise ``x_prev`` unchanged.
@@ -82,7 +83,7 @@ class _SupportProblem:
     objective Hessian are precomputed here, so an SQP iteration is a handful of vectorised calls.
     """
 
-    def __init__(self, planner: 'GreedyPlanner', support: tuple[int, ...]) -> None:
+    def __init__(self, planner: GreedyPlanner, support: tuple[int, ...]) -> None:
         self.planner = planner
         robot = planner.robot
         n, dim = robot.n, robot.dim
@@ -101,7 +102,8 @@ class _SupportProblem:
         vfree = np.zeros(n, dtype=bool)
         vfree[self.free] = True
         rows = planner.rows
-        keep = np.array([bool(vfree[np.atleast_1d(v)].any()) for v in rows.row_vertices], dtype=bool)
+        keep = np.array([bool(vfree[np.atleast_1d(v)].any()) for v in rows.row_vertices],
+                        dtype=bool)
         self.keep = np.flatnonzero(keep)
         nk = len(self.keep)
         newrow = np.full(rows.n_rows, -1)
@@ -128,7 +130,8 @@ class _SupportProblem:
         self.length_rows = np.flatnonzero(rows.groups[self.keep] == 'length')
         self.tube_rows = np.flatnonzero(rows.groups[self.keep] == 'tube')
         tube_ids = np.flatnonzero(rows.groups == 'tube')
-        self.tube_edges = [rows.tubes[int(np.flatnonzero(tube_ids == self.keep[r])[0])] for r in self.tube_rows]
+        self.tube_edges = [rows.tubes[int(np.flatnonzero(tube_ids == self.keep[r])[0])]
+                           for r in self.tube_rows]
         # linear rows: ground (2.25) for the free vertices, horizontal COM (2.21)
         Mh = planner.M[:dim - 1]
         ground = np.zeros((nfree, nz))
@@ -137,7 +140,8 @@ class _SupportProblem:
         self.Mh_fixed = Mh[:, self.fixed_cols]
         A_lin = np.vstack([ground, Mh[:, self.cols]])
         self._Mh_free = Mh[:, self.cols]
-        self._m_free = float(planner.M[0, self.cols[::dim]].sum())     # mass fraction of the free vertices
+        # mass fraction of the free vertices
+        self._m_free = float(planner.M[0, self.cols[::dim]].sum())
         self.n_ground = nfree
         lin_lo = np.concatenate([np.full(nfree, margin), np.zeros(dim - 1)])
         lin_hi = np.concatenate([np.full(nfree, np.inf), np.zeros(dim - 1)])
@@ -151,7 +155,7 @@ class _SupportProblem:
         self._rflat = rk[rsel] * nz + colmap[ck[rsel]]
         del vk
         # objective curvature sum_k w_k d2 L_k: blocks (i,i)+K, (j,j)+K, (i,j)-K, (j,i)-K
-        he, ha, hb, hflat, hsign = [], [], [], [], []
+        he, ha, hflat, hsign = [], [], [], []
         for k in range(m):
             i, j = int(E[k, 0]), int(E[k, 1])
             for va, vb, sg in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
@@ -243,9 +247,10 @@ class _SupportProblem:
                 key = z.tobytes()
                 if key == cache['z']:
                     return cache['out']          # fun and cons at the same point: one evaluation
-                out = eval_problem(to_x(z), zp_free, rows.edges, L_ref, kargs[0], kargs[1], kargs[2], kargs[3],
+                out = eval_problem(to_x(z), zp_free, rows.edges, L_ref, kargs[0], kargs[1],
+                                   kargs[2], kargs[3],
                                    kargs[4], kargs[5], self.keep, self._colmap, self.free, nz)
-                cache['z'], cache['out'] = key, out      # keyed by value: callers may reuse z's buffer
+                cache['z'], cache['out'] = key, out  # keyed by value: callers may reuse z's buffer
                 return out
 
             def fun(z):
@@ -266,14 +271,16 @@ class _SupportProblem:
                 L, u = length_terms(x)
                 res = L - L_ref
                 rdata = np.stack([u, -u], axis=1).reshape(-1)
-                Rf = np.bincount(self._rflat, weights=rdata[self._rsel], minlength=m * nz).reshape(m, nz)
+                Rf = np.bincount(self._rflat, weights=rdata[self._rsel],
+                                 minlength=m * nz).reshape(m, nz)
                 return (float(res @ res), 2.0 * (Rf.T @ res),
                         2.0 * (Rf.T @ Rf) + lengths_hessian(L, u, 2.0 * res))
 
             def cons(z):
                 x = to_x(z)
                 v, data = rows.evaluate_data(x)
-                J = np.bincount(self._jflat, weights=data[self._jsel], minlength=nk * nz).reshape(nk, nz)
+                J = np.bincount(self._jflat, weights=data[self._jsel],
+                                minlength=nk * nz).reshape(nk, nz)
                 dz = (z - z_prev).reshape(nfree, dim)
                 mv = np.einsum('ij,ij->i', dz, dz)
                 Jm = np.bincount(self._move_flat.reshape(-1), weights=2.0 * dz.reshape(-1),
@@ -285,7 +292,7 @@ class _SupportProblem:
 
         def hess_c(z, y):
             H = (y @ self._hc_const).reshape(nz, nz)          # length (2.11) and move (2.27) rows
-            if len(self.tube_rows):                                            # tube rows (sec. 3.4)
+            if len(self.tube_rows):  # tube rows (sec. 3.4)
                 w = np.zeros(m)
                 for r, ids in zip(self.tube_rows, self.tube_edges):
                     w[ids] += y[r]
@@ -334,29 +341,36 @@ class _SupportProblem:
                 res.iterations += first.iterations
                 res.qp_iterations += first.qp_iterations
         if res is None:
-            res = self.sqp.solve(z_prev, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi, hess_c=hess_c,
+            res = self.sqp.solve(z_prev, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
+                                 hess_c=hess_c,
                                  bounds=box)
         x_new = to_x(res.z)
         # acceptance check with the *true* limits (no margin) at the returned point
         c = res.c
         viol = np.maximum(0.0, np.maximum(self.true_lower - c, c - self.true_upper))
-        viol[self.true_eq] = np.maximum(0.0, np.abs(c - self.true_lower)[self.true_eq] - planner.eq_tol)
+        viol[self.true_eq] = np.maximum(0.0,
+                                        np.abs(c - self.true_lower)[self.true_eq] - planner.eq_tol)
         ground = float(max(0.0, -res.z.reshape(nfree, dim)[:, -1].min(initial=0.0)))
         max_viol = float(max(viol.max(initial=0.0), ground))
-        com_err = float(np.max(np.abs(planner.M[:dim - 1] @ x_new.reshape(-1) - target), initial=0.0))
+        com_err = float(np.max(np.abs(planner.M[:dim - 1] @ x_new.reshape(-1) - target),
+                               initial=0.0))
         status, message = res.status, res.message
         if status in ('max_iter', 'stalled') and res.max_violation <= planner.settings.feas_tol:
             # feasible but optimality not certified within the iteration limit: accepted as a
             # feasible step (reported as such), if it passes the check below
             status = 'feasible'
-            message = f'feasible after {res.iterations} SQP iterations, optimality not certified ({res.message})'
+            message = (f'feasible after {res.iterations} SQP iterations, optimality not certified '
+                       f'({res.message})')
         if status in ('solved', 'feasible') and (max_viol > 0.0 or com_err > planner.com_tol):
-            worst = self.row_names[int(np.argmax(viol))] if viol.max(initial=0.0) >= ground else 'ground'
+            worst = (self.row_names[int(np.argmax(viol))] if viol.max(initial=0.0) >= ground
+                     else 'ground')
             status = 'violates_limits'
-            message = f'solver point fails the check: violation {max_viol:.3g} ({worst}), COM error {com_err:.3g}'
+            message = (f'solver point fails the check: violation {max_viol:.3g} ({worst}), COM '
+                       f'error {com_err:.3g}')
         if status in ('solved', 'feasible'):
             self._last = (x_new.copy(), res.z - z_prev)
-            self._last_y = res.y_nonlinear.copy() if res.y_nonlinear.shape == (self.sqp.p,) else None
+            self._last_y = (res.y_nonlinear.copy() if res.y_nonlinear.shape == (self.sqp.p,)
+                            else None)
         else:
             self._last_y = None
             x_new = x_prev.copy()
