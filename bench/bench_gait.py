@@ -88,7 +88,8 @@ def casadi_solve(nlp, max_iter=3000):
             p1, q1 = X[k][int(E[ea, 0])], X[k][int(E[ea, 1])]
             p2, q2 = X[k][int(E[eb, 0])], X[k][int(E[eb, 1])]
             d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-            aa, ee, ff, cc, bb = ca.dot(d1, d1), ca.dot(d2, d2), ca.dot(d2, r), ca.dot(d1, r), ca.dot(d1, d2)
+            aa, ee, ff, cc, bb = (ca.dot(d1, d1), ca.dot(d2, d2), ca.dot(d2, r), ca.dot(d1, r),
+                                  ca.dot(d1, d2))
             den = aa * ee - bb * bb
             s0 = ca.fmin(ca.fmax((bb * ff - cc * ee) / (den + 1e-12), 0), 1)
             tt = (bb * s0 + ff) / ee
@@ -132,11 +133,13 @@ def casadi_solve(nlp, max_iter=3000):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--only', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll', 'octahedron_iso_roll'])
+    ap.add_argument('--only', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll',
+                                                  'octahedron_iso_roll'])
     ap.add_argument('--repeat', type=int, default=3)
     args = ap.parse_args(argv)
-    print(f'load average {os.getloadavg()[0]:.1f} (2 cores); CPU times [s], best of --repeat; "ours" = S-l1-QP solve, "ours+guess" adds the initial guess '
-          '(tipping-shape solve) both solvers start from; "ipopt" = IPOPT solve, "ipopt+build" adds the '
+    print(f'load average {os.getloadavg()[0]:.1f} (2 cores); CPU times [s], best of --repeat; '
+          '"ours" = S-l1-QP solve, "ours+guess" adds the initial guess (tipping-shape solve) both '
+          'solvers start from; "ipopt" = IPOPT solve, "ipopt+build" adds the '
           'CasADi symbolic build')
     print(f'{"primitive":22s} {"ours":>9s} {"ours+guess":>9s} {"ipopt":>11s} {"ipopt+build":>11s} '
           f'{"ipopt/ours":>11s} {"ipopt/o+g":>11s} {"cost ours":>10s} {"cost ipopt":>10s} '
@@ -162,8 +165,9 @@ def main(argv=None) -> int:
         X = nlp.x_of(res.z)
         rig = min(rigidity_index(x, nlp.edges) for x in X)
         ratios.append(ips / ours)
-        print(f'{name:22s} {ours:9.2f} {tot:9.2f} {ips:11.2f} {ipt:11.2f} {ips / ours:11.2f} {ips / tot:11.2f} '
-              f'{res.cost:10.5f} {cost_ip:10.5f} {res.max_violation:9.1e} {viol_ip:10.1e}  '
+        print(f'{name:22s} {ours:9.2f} {tot:9.2f} {ips:11.2f} {ipt:11.2f} {ips / ours:11.2f} '
+              f'{ips / tot:11.2f} {res.cost:10.5f} {cost_ip:10.5f} {res.max_violation:9.1e} '
+              f'{viol_ip:10.1e}  '
               f'{rig:.4f}  [{res.status} {res.iterations} it, ipopt {status}]', flush=True)
     print(f'ratio IPOPT solve / ours: median {np.median(ratios):.2f}, min {np.min(ratios):.2f} '
           f'(> 1: ours faster); load average at the end {os.getloadavg()[0]:.1f}')

@@ -27,7 +27,7 @@ def run_once(executor: str, n_topics: int, n_msgs: int, workdir: Path) -> tuple[
     from rclpy.node import Node
     from truss_msgs.msg import AdmmExchange
     from truss_util import qos
-    from truss_bringup.bag import bag_topics, read_messages
+    from truss_bringup.bag import read_messages
 
     bag = workdir / f'bag_{executor}'
     exe = REPO / 'install' / 'truss_bringup' / 'lib' / 'truss_bringup' / 'recorder'
@@ -67,7 +67,8 @@ def run_once(executor: str, n_topics: int, n_msgs: int, workdir: Path) -> tuple[
         node.destroy_node()
         ex.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=ctx)
-    stamps = [m.timestamp for m in read_messages(bag, [f'/bench_{i}/admm' for i in range(n_topics)])]
+    stamps = [m.timestamp for m in read_messages(bag,
+                                                 [f'/bench_{i}/admm' for i in range(n_topics)])]
     written = len(stamps)
     span = (max(stamps) - min(stamps)) * 1e-9 if written > 1 else float('nan')
     return written / span, written, sent

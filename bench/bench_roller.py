@@ -132,7 +132,8 @@ def main(argv=None) -> int:
     print(f'bench_roller: octahedron, {a.est} estimation + {a.ctrl} control rounds per cycle, '
           f'{a.executor} executor, cpu_policy {a.cpu_policy}', flush=True)
     base = in_process(a.est, a.ctrl, a.baseline_cycles)
-    print(f'  in-process baseline (12 agents, one process): {base["rate_hz"]:.1f} cycles/s', flush=True)
+    print(f'  in-process baseline (12 agents, one process): {base["rate_hz"]:.1f} cycles/s',
+          flush=True)
     from truss_bringup.bringup import _parse_params
     ros = over_ros(a.est, a.ctrl, a.duration, a.rtf, a.cycle_rate, out / 'logs',
                    _parse_params(a.sim_param, '--sim-param'), a.executor, a.cpu_policy)
@@ -140,16 +141,19 @@ def main(argv=None) -> int:
     bd = np.array(base['disagreement'][a.baseline_cycles // 3:])
     ok = dis[dis >= 0]
     print(f'  over ROS (13 processes): {ros["rate_hz"]:.2f} cycles/s per module (wall), '
-          f'{ros["rate_sim_hz"]:.2f} per sim second; median cycle time {ros["cycle_time_median_s"] * 1e3:.0f} ms')
+          f'{ros["rate_sim_hz"]:.2f} per sim second; median cycle time '
+          f'{ros["cycle_time_median_s"] * 1e3:.0f} ms')
     print(f'  ratio ROS / in-process: {ros["rate_hz"] / base["rate_hz"]:.3f}')
     if ok.size:
         print(f'  end-of-cycle disagreement (max over modules) over {ok.size} running cycles: '
-              f'median {np.median(ok):.2e}, 95th pct {np.percentile(ok, 95):.2e}, max {ok.max():.2e} m/s; '
-              f'{np.mean(ok <= 1e-3) * 100:.0f} % of cycles <= 1e-3')
-    print(f'  baseline disagreement after the transient: median {np.median(bd):.2e}, max {bd.max():.2e}')
+              f'median {np.median(ok):.2e}, 95th pct {np.percentile(ok, 95):.2e}, max '
+              f'{ok.max():.2e} m/s; {np.mean(ok <= 1e-3) * 100:.0f} % of cycles <= 1e-3')
+    print(f'  baseline disagreement after the transient: median {np.median(bd):.2e}, max '
+          f'{bd.max():.2e}')
     print(f'  cycles held: {ros["holds"]} module-cycles {ros["hold_examples"]}')
     print(f'  targets: rate >= 10 Hz: {"MET" if ros["rate_hz"] >= 10 else "NOT MET"}; '
-          f'disagreement <= 1e-3: {"MET" if ok.size and np.percentile(ok, 95) <= 1e-3 else "NOT MET"} (95th pct)')
+          'disagreement <= 1e-3: '
+          f'{"MET" if ok.size and np.percentile(ok, 95) <= 1e-3 else "NOT MET"} (95th pct)')
     try:
         load = os.getloadavg()
         print(f'  load average during the run: {load[0]:.1f} (2 cores shared)')
@@ -176,7 +180,8 @@ def main(argv=None) -> int:
         ax[1].set_ylabel('control cycles per second')
         ax[1].set_yscale('log')
         ax[1].legend()
-        fig.suptitle(f'octahedron collective, {a.est}+{a.ctrl} ADMM rounds/cycle, load {load[0]:.1f}')
+        fig.suptitle(f'octahedron collective, {a.est}+{a.ctrl} ADMM rounds/cycle, load '
+                     f'{load[0]:.1f}')
         fig.tight_layout()
         fig.savefig(out / 'bench_roller.png', dpi=100)
         print(f'  plot: {out / "bench_roller.png"}')

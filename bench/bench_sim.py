@@ -7,7 +7,8 @@ For the isoperimetric octahedron and a 50-vertex random minimally rigid LAR
 
 - ``Simulator.step`` per second (motors + Newton position solve + contact/tipping), and the real
   time factor this allows at a 50 Hz step rate (steps/s / 50);
-- the position solve alone (``truss_sim.solver.solve_positions``: Newton with warm start) against the
+- the position solve alone (``truss_sim.solver.solve_positions``: Newton with warm start) against
+  the
   reference solve ``scipy.optimize.root`` (method ``hybr``, same parametrisation, same warm starts,
   same targets recorded from the simulation), printed as a ratio, with the largest position
   difference between the two as a check;
@@ -82,7 +83,8 @@ def run_sim(sim: Simulator, steps: int, seed: int, dt: float = 0.02):
         q = sim.motor_positions
         t = k * dt
         if sim.motor_kind == 'roller':
-            cmd = {m: float(amp * np.sin(2 * np.pi * freq[i] * t + phase[i]) - (q[index[m]] - q0[index[m]]))
+            cmd = {m: float(amp * np.sin(2 * np.pi * freq[i] * t + phase[i])
+                            - (q[index[m]] - q0[index[m]]))
                    for i, m in enumerate(ids)}
         else:
             x = sim.x
@@ -115,7 +117,8 @@ def time_solvers(robot, problems, mode, limit):
         active = np.array([not (i in fixed and j in fixed) for i, j in robot.edges])
 
         def fun(theta, x=x, L=L, P=P, active=active):
-            return edge_lengths((x.reshape(-1) + P @ theta).reshape(n, dim), robot.edges[active]) - L[active]
+            return edge_lengths((x.reshape(-1) + P @ theta).reshape(n, dim),
+                                robot.edges[active]) - L[active]
         sol = root(fun, np.zeros(P.shape[1]), method='hybr', options={'xtol': 1e-13})
         xs = (x.reshape(-1) + P @ sol.x).reshape(n, dim)
         diffs.append(float(np.abs(xs - mine.x).max()))
@@ -156,7 +159,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--steps', type=int, default=1000, help='simulator steps per robot')
     ap.add_argument('--solves', type=int, default=200, help='solves timed per solver')
-    ap.add_argument('--node-seconds', type=float, default=5.0, help='wall seconds of the node run (0: skip)')
+    ap.add_argument('--node-seconds', type=float, default=5.0,
+                    help='wall seconds of the node run (0: skip)')
     ap.add_argument('--out', default=str(ROOT / 'runs' / 'bench_sim'))
     args = ap.parse_args(argv)
 
@@ -168,7 +172,8 @@ def main(argv=None) -> int:
         sim = Simulator(robot, SimConfig(support_mode=mode, max_speed=vmax), seed=0)
         print(f'[{label}] stepping {args.steps} steps ...', flush=True)
         rate, accepted, problems = run_sim(sim, args.steps, seed=1)
-        print(f'[{label}] timing {min(args.solves, len(problems))} solves: Newton vs scipy.optimize.root ...',
+        print(f'[{label}] timing {min(args.solves, len(problems))} solves: Newton vs '
+              'scipy.optimize.root ...',
               flush=True)
         t_newton, t_scipy, diff, ok = time_solvers(robot, problems, mode, args.solves)
         rows.append((label, rate, accepted, t_newton, t_scipy, diff))
@@ -180,8 +185,9 @@ def main(argv=None) -> int:
     for kind in ('events', 'single'):
         rtf = node_rtf(args.node_seconds, kind) if args.node_seconds > 0 else None
         if rtf is not None:
-            print(f'[node] truss_sim node ({kind} executor), octahedron at 50 Hz, everything published: '
-                  f'real-time factor {rtf:.1f} (pure core alone: {rows[0][1] / 50.0:.1f}; ratio node/core '
+            print(f'[node] truss_sim node ({kind} executor), octahedron at 50 Hz, everything '
+                  f'published: real-time factor {rtf:.1f} (pure core alone: '
+                  f'{rows[0][1] / 50.0:.1f}; ratio node/core '
                   f'{rtf / (rows[0][1] / 50.0):.2f})', flush=True)
     try:
         import matplotlib

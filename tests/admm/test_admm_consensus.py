@@ -131,7 +131,8 @@ def test_residual_stopping_and_fixed_iterations():
 
 def test_step_matrix_formula():
     rng = np.random.default_rng(7)
-    pr = LocalProblem(3, rng.standard_normal((2, 3)), np.zeros(2), rng.standard_normal((1, 3)), [0.])
+    pr = LocalProblem(3, rng.standard_normal((2, 3)), np.zeros(2), rng.standard_normal((1, 3)),
+                      [0.])
     M = local_step_matrix(pr, 4, AdmmParams(alpha_p=0.5, alpha_r=2.0))
     np.testing.assert_allclose(M, 2 * pr.D.T @ pr.D + 4.0 * pr.A.T @ pr.A + 4.0 * np.eye(3))
 

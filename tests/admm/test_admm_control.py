@@ -96,7 +96,8 @@ def test_length_limit_inequality_held_at_convergence():
     r2 = replace(r, limits=replace(r.limits, length_max=1.02))
     x_star = solve_control(r2, x, r.support, [cmd], cost='rate', margin_length=0.05, gamma=5.0)
     x_free = solve_control(r2, x, r.support, [cmd], cost='rate', inequalities=False)
-    # barrier on g = L^2 - L_max^2: d(L^2)/dt = 2 L R x_dot <= -gamma (L^2 - L_max^2)  (clipped >= 0)
+    # barrier on g = L^2 - L_max^2: d(L^2)/dt = 2 L R x_dot <= -gamma (L^2 - L_max^2)  (clipped >=
+    # 0)
     L = edge_lengths(x, r.edges)
     R = rigidity_matrix(x, r.edges)
     act = L > 1.02 - 0.05
@@ -313,7 +314,7 @@ def test_rigidity_and_angle_rows_match_finite_differences():
         k = int(lab[len('rigidity['):-1])
         np.testing.assert_allclose(by[lab][0], fd(lambda z, k=k: -rho_k(z, k)), atol=1e-6)
     n_angle = 0
-    for kind, where, row, hv, lab in rows:
+    for kind, where, row, _hv, _lab in rows:
         if kind != 'angle':
             continue
         i, j, k = where
@@ -332,7 +333,6 @@ def test_barrier_keeps_true_state_inside_within_one_period():
     values after the step (exact kinematics x + T x_dot) stay above the limits."""
     from truss_kinematics.constraints import constraints
     r, x = _tight_octahedron(seed=4)
-    g = module_graph(r)
     T = 0.1
     spec = ctl.control_spec(r, feet='pinned', gamma=2.0, eps=1e-6, buffer_angle=2.0, w_edge=0.01,
                             buffer_rigidity=2e-3, margin_angle=8.0, margin_rigidity=0.008)

@@ -85,7 +85,8 @@ def _run(ms, ags, cycle, rng, drop=(), now=0.0, hold=None):
             out, fin = ms[j].receive(i, o.cycle, o.phase, o.iteration, o.x, now)
             queue += [(j, oo) for oo in out]
             sent += [(j, oo) for oo in out]
-            dones.update({j: d for d in fin})
+            for d in fin:
+                dones[j] = d
     return dones, sent
 
 

@@ -21,8 +21,10 @@ def _seg_dist_brute(p1, q1, p2, q2, k=401):
     D = np.linalg.norm(A[:, None] - Bp[None], axis=2)
     i, j = np.unravel_index(np.argmin(D), D.shape)
     from scipy.optimize import minimize
-    f = lambda st: np.linalg.norm(p1 + st[0] * (q1 - p1) - p2 - st[1] * (q2 - p2))
-    res = minimize(f, [s[i], s[j]], bounds=[(0, 1), (0, 1)], method='L-BFGS-B', options={'ftol': 1e-15, 'gtol': 1e-12})
+    def f(st):
+        return np.linalg.norm(p1 + st[0] * (q1 - p1) - p2 - st[1] * (q2 - p2))
+    res = minimize(f, [s[i], s[j]], bounds=[(0, 1), (0, 1)], method='L-BFGS-B',
+                   options={'ftol': 1e-15, 'gtol': 1e-12})
     return min(res.fun, D.min())
 
 
@@ -37,7 +39,8 @@ def test_segment_distance_random(seed):
 
 
 def test_segment_distance_special_cases():
-    e = lambda *v: np.array([v], dtype=float)
+    def e(*v):
+        return np.array([v], dtype=float)
     # parallel overlapping
     d, *_ = cn.segment_distances(e(0, 0, 0), e(2, 0, 0), e(1, 1, 0), e(3, 1, 0))
     assert d[0] == pytest.approx(1.0)
@@ -55,7 +58,8 @@ def test_segment_distance_special_cases():
     assert d[0] == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize('name', ['k5', 'octahedron', 'octahedron_lar', 'random7', 'truss_fig45_2d', 'single_tube_2d'])
+@pytest.mark.parametrize('name', ['k5', 'octahedron', 'octahedron_lar', 'random7', 'truss_fig45_2d',
+                                  'single_tube_2d'])
 def test_counts_match_eq_2_13_and_2_15(name):
     r = robot(name)
     pairs = cn.collision_pairs(r.edges, r.n)
@@ -121,9 +125,11 @@ def test_values_and_violations():
                           'support': [0, 1, 2], 'limits': dict(vars(lim))})
     v = cn.violations(r2, x)
     longs = [d for d in v if d['constraint'] == 'length_max']
-    assert {tuple(d['where']) for d in longs} == {(2,), (5,), (7,), (9,)}          # edges with vertex 3
+    assert {tuple(d['where']) for d in longs} == {(2,), (5,), (7,), (9,)}  # edges with vertex 3
     d = longs[0]
-    assert d['limit'] == 2.0 and d['value'] == pytest.approx(np.linalg.norm(x[3] - x[r2.edges[d['where'][0]][1 - list(r2.edges[d['where'][0]]).index(3)]]))
+    e = r2.edges[d['where'][0]]
+    other = e[1 - list(e).index(3)]
+    assert d['limit'] == 2.0 and d['value'] == pytest.approx(np.linalg.norm(x[3] - x[other]))
     # ground and move
     x = r.x0.copy()
     x[4, 2] = -0.1

@@ -165,5 +165,7 @@ def test_tube_length_rows_fd(name):
     from .conftest import central_fd
     r = robot(name)
     x = perturbed(r.x0, 41, 0.03)
-    np.testing.assert_allclose(iso.tube_length_rows(r, x), central_fd(lambda y: iso.tube_lengths(r, y), x), atol=1e-7)
-    np.testing.assert_allclose(mass_matrix(r), central_fd(lambda y: center_of_mass(y, r), x), atol=1e-8)
+    np.testing.assert_allclose(iso.tube_length_rows(r, x),
+                               central_fd(lambda y: iso.tube_lengths(r, y), x), atol=1e-7)
+    np.testing.assert_allclose(mass_matrix(r), central_fd(lambda y: center_of_mass(y, r), x),
+                               atol=1e-8)

@@ -63,7 +63,8 @@ def test_octahedron_structure():
     assert len(r.active_modules) == 8 and len(r.passive_modules) == 4
     assert all(len(r.modules_at_vertex(i)) == 2 for i in range(r.n))
     assert all(t.length == pytest.approx(3.4) for t in r.tubes)
-    # module 1 = tube 0 stop 1 (vertex 1): tube neighbours 0 and 2, plus the other module at vertex 1
+    # module 1 = tube 0 stop 1 (vertex 1): tube neighbours 0 and 2, plus the other module at vertex
+    # 1
     other = [mm for mm in r.modules_at_vertex(1) if mm != 1]
     assert r.module_neighbours(1) == tuple(sorted({0, 2, *other}))
     # neighbour relation is symmetric
@@ -89,19 +90,28 @@ def test_graph_queries():
 CASES = [
     (_bad(edges=[[0, 1], [1, 7], [2, 0], [0, 3], [1, 3], [2, 3]]), r'edges\[1\]: unknown vertex 7'),
     (_bad(edges=[[0, 1], [1, 1], [2, 0]]), r'edges\[1\]: self-loop'),
-    (_bad(edges=[[0, 1], [1, 2], [2, 0], [1, 0]]), r'edges\[3\]: duplicate edge \[1, 0\] \(same as edges\[0\]\)'),
-    (_bad(nodes=[[0.0, 0.0, 0.0], [1.0, 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]), r'nodes\[1\]: wrong coordinate count'),
-    (_bad(nodes=[[0.0, 0.0, 0.0], [1.0, float('nan'), 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]), r'nodes\[1\]\[1\]: .*NaN/inf'),
-    (_bad(nodes=[[0.0, 0.0, 0.0], [1.0, 0.0, float('inf')], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]), r'nodes\[1\]\[2\]: .*not finite'),
-    (_bad(nodes=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]), r'edges\[0\]: zero-length edge'),
+    (_bad(edges=[[0, 1], [1, 2], [2, 0], [1, 0]]),
+     r'edges\[3\]: duplicate edge \[1, 0\] \(same as edges\[0\]\)'),
+    (_bad(nodes=[[0.0, 0.0, 0.0], [1.0, 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]),
+     r'nodes\[1\]: wrong coordinate count'),
+    (_bad(nodes=[[0.0, 0.0, 0.0], [1.0, float('nan'), 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]),
+     r'nodes\[1\]\[1\]: .*NaN/inf'),
+    (_bad(nodes=[[0.0, 0.0, 0.0], [1.0, 0.0, float('inf')], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]),
+     r'nodes\[1\]\[2\]: .*not finite'),
+    (_bad(nodes=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.8]]),
+     r'edges\[0\]: zero-length edge'),
     (_bad(tubes=[{'stops': [0, 1, 9]}]), r'tubes\[0\]\.stops\[2\]: unknown vertex 9'),
-    (_bad(edges=[[0, 1], [1, 2], [0, 3], [1, 3], [2, 3]]), r'tubes\[0\]\.stops: stops 2 -> 0 \(vertices 2 -> 0\) are not an edge'),
-    (_bad(tubes=[{'stops': [0, 1, 2]}, {'stops': [0, 1, 3]}]), r'tubes\[1\]\.stops: edge 0 .* an edge is in two tubes'),
-    (_bad(tubes=[{'stops': [0, 1, 2], 'length': 3.4}]), r'tubes\[0\]\.length: tube length 3.4 disagrees'),
+    (_bad(edges=[[0, 1], [1, 2], [0, 3], [1, 3], [2, 3]]),
+     r'tubes\[0\]\.stops: stops 2 -> 0 \(vertices 2 -> 0\) are not an edge'),
+    (_bad(tubes=[{'stops': [0, 1, 2]}, {'stops': [0, 1, 3]}]),
+     r'tubes\[1\]\.stops: edge 0 .* an edge is in two tubes'),
+    (_bad(tubes=[{'stops': [0, 1, 2], 'length': 3.4}]),
+     r'tubes\[0\]\.length: tube length 3.4 disagrees'),
     (_bad(support=[0, 1, 5]), r'support\[2\]: support vertex 5 does not exist'),
     (_bad(support=[0, 1]), r'support: expected 3 vertices'),
     (_bad(limits={'length_min': 2.0, 'length_max': 1.0}), r'limits\.length_max: inverted limits'),
-    (_bad(limits={'collision_distance': -0.1}), r'limits\.collision_distance: must not be negative'),
+    (_bad(limits={'collision_distance': -0.1}), r'limits\.collision_distance: must not be '
+                                                r'negative'),
     (_bad(limits={'length_min': -0.5}), r'limits\.length_min: must not be negative'),
     (_bad(limits={'move_max': 0.0}), r'limits\.move_max: must be positive'),
     (_bad(limits={'lenght_max': 3.0}), r'limits\.lenght_max: unknown limit'),
@@ -128,7 +138,8 @@ FILE_CASES = [
     ('- 1\n- 2\n', r'expected a mapping at the top level, got list'),
     ('just a string\n', r'expected a mapping at the top level, got str'),
     ('name: [unclosed\n', r'YAML syntax error at line'),
-    ('name: x\ndim: 2\nnodes: [[0.0, 0.0], [1.0, .nan]]\nedges: [[0, 1]]\nsupport: [0, 1]\n', r'nodes\[1\]\[1\]: .*NaN'),
+    ('name: x\ndim: 2\nnodes: [[0.0, 0.0], [1.0, .nan]]\nedges: [[0, 1]]\nsupport: [0, 1]\n',
+     r'nodes\[1\]\[1\]: .*NaN'),
 ]
 
 

@@ -1,4 +1,5 @@
-"""Offset model of sec. 3.4.1 (eqs. 3.16-3.20): assembly, gradients, J_theta_full, flexes, limits."""
+"""Offset model of sec. 3.4.1 (eqs. 3.16-3.20): assembly, gradients, J_theta_full, flexes, limits.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -112,7 +113,8 @@ def test_symmetric_octahedron_has_one_out_of_plane_flex_per_module():
         a, b, c = (r.x0[v] for v in t.stops)
         nrm = np.cross(b - a, c - a)
         normals.append(nrm / np.linalg.norm(nrm))
-    out = sum(float(((V[:, [model.B_index(mod.id), model.D_index(mod.id)]] @ normals[mod.tube]) ** 2).sum())
+    out = sum(float(((V[:, [model.B_index(mod.id), model.D_index(mod.id)]]
+                      @ normals[mod.tube]) ** 2).sum())
               for mod in r.modules)
     assert out > (1.0 - 1e-9) * float((V ** 2).sum())               # all out of the tube planes
     for name in ('triangle3_2d', 'single_tube_2d'):

@@ -25,7 +25,8 @@ def _cases():
         rng = np.random.default_rng(1000 + seed)
         dim = 2 + seed % 2
         n = int(rng.integers(5, 8))
-        kind = ['henneberg', 'henneberg_plus', 'henneberg_minus', 'random', 'degenerate', 'complete'][seed % 6]
+        kind = ['henneberg', 'henneberg_plus', 'henneberg_minus', 'random', 'degenerate',
+                'complete'][seed % 6]
         if kind == 'complete':
             edges = np.array(list(itertools.combinations(range(n), 2)))
         elif kind == 'random':
@@ -35,7 +36,8 @@ def _cases():
         else:
             edges = random_minimally_rigid_graph(n, dim, rng)
             if kind == 'henneberg_plus':
-                allp = set(itertools.combinations(range(n), 2)) - {tuple(sorted(e)) for e in edges.tolist()}
+                allp = set(itertools.combinations(range(n), 2)) - {tuple(sorted(e))
+                                                                   for e in edges.tolist()}
                 extra = sorted(allp)[int(rng.integers(len(allp)))]
                 edges = np.vstack([edges, extra])
             elif kind == 'henneberg_minus':
@@ -52,7 +54,8 @@ def _cases():
 CASES = _cases()
 
 
-@pytest.mark.parametrize('seed, kind, x, edges', CASES, ids=[f'{c[0]}-{c[1]}-{c[2].shape[1]}d' for c in CASES])
+@pytest.mark.parametrize('seed, kind, x, edges', CASES,
+                         ids=[f'{c[0]}-{c[1]}-{c[2].shape[1]}d' for c in CASES])
 def test_verdicts_match_pyrigi(seed, kind, x, edges):
     inf, mini, rank = _pyrigi(x, edges)
     assert is_infinitesimally_rigid(x, edges) == inf

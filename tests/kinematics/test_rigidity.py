@@ -63,7 +63,8 @@ def test_node_velocities_minimally_rigid(name):
     x = perturbed(r.x0, 2, 0.02)
     L_dot = np.random.default_rng(3).standard_normal(r.m)
     x_dot = rg.node_velocities(x, r.edges, r.support, L_dot)
-    np.testing.assert_allclose(rg.rigidity_matrix(x, r.edges) @ x_dot.reshape(-1), L_dot, atol=1e-10)
+    np.testing.assert_allclose(rg.rigidity_matrix(x, r.edges) @ x_dot.reshape(-1), L_dot,
+                               atol=1e-10)
     C = rg.contact_matrix(r.support, r.n, r.dim, x=x)
     np.testing.assert_allclose(C @ x_dot.reshape(-1), 0.0, atol=1e-12)
     # the support feet do not move in the fixed coordinates; foot a not at all
@@ -104,7 +105,8 @@ def test_over_constrained_k5_master_slave():
 def test_rigidity_verdicts_library():
     assert rg.is_minimally_rigid(robot('octahedron').x0, robot('octahedron').edges)
     k5 = robot('k5')
-    assert rg.is_infinitesimally_rigid(k5.x0, k5.edges) and not rg.is_minimally_rigid(k5.x0, k5.edges)
+    assert (rg.is_infinitesimally_rigid(k5.x0, k5.edges)
+            and not rg.is_minimally_rigid(k5.x0, k5.edges))
     assert rg.internal_flexes(k5.x0, k5.edges) == 0
     # removing an octahedron edge leaves one internal flex
     o = robot('octahedron_lar')
@@ -117,7 +119,8 @@ def test_rigidity_verdicts_library():
 
 
 def test_max_rank_small():
-    assert rg.max_rigidity_rank(2, 3) == 1 and rg.max_rigidity_rank(4, 3) == 6 and rg.max_rigidity_rank(3, 2) == 3
+    assert (rg.max_rigidity_rank(2, 3) == 1 and rg.max_rigidity_rank(4, 3) == 6
+            and rg.max_rigidity_rank(3, 2) == 3)
     x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     assert rg.is_infinitesimally_rigid(x, np.array([[0, 1]]))
 
@@ -132,7 +135,8 @@ def test_rigidity_index_gradient_fd(seed, dim):
     x = rng.uniform(-1.0, 1.0, (n, dim))
     rho, g = rg.rigidity_index_gradient(x, edges)
     assert rho == pytest.approx(rg.rigidity_index(x, edges), rel=1e-12)
-    np.testing.assert_allclose(g.reshape(1, -1), central_fd(lambda y: rg.rigidity_index(y, edges), x), atol=1e-7)
+    np.testing.assert_allclose(g.reshape(1, -1), central_fd(lambda y: rg.rigidity_index(y, edges),
+                                                            x), atol=1e-7)
 
 
 def test_rigidity_index_is_scale_invariant_and_bounded():
@@ -188,6 +192,7 @@ def test_tetrahedra_and_orientations():
 
 def test_singular_H_raises():
     r = robot('truss_fig45_2d')
-    x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0]])   # collinear
+    # collinear
+    x = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0]])
     with pytest.raises(np.linalg.LinAlgError, match='[Ss]ingular'):
         rg.node_velocities(x, r.edges, r.support, np.ones(r.m))

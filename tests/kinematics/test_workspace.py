@@ -1,4 +1,4 @@
-"""Fig. 3.14 workspace comparison: areas, nesting, batched manipulability vs the library Jacobians."""
+"""Fig. 3.14 workspace comparison: areas, nesting, batched manipulability vs library Jacobians."""
 from __future__ import annotations
 
 import numpy as np
@@ -46,7 +46,8 @@ def test_closed_form_base_length_solves_the_tube_constraint():
     assert 20 < ok.sum() < 200
     for p, o, l3 in zip(pts, ok, L3):
         L1 = np.hypot(*p)
-        f = lambda b: L1 + np.hypot(p[0] - b, p[1]) + b - 3.0
+        def f(b):
+            return L1 + np.hypot(p[0] - b, p[1]) + b - 3.0
         if f(0.5) > 0:                       # even the shortest base overfills the tube
             assert not o
             continue
@@ -65,7 +66,8 @@ def test_batched_manipulability_matches_library(seed):
     muA = ws.manipulability_A(p[None], np.array([L3]))[0]
     assert muA == pytest.approx(manipulability_from_jacobian(J_theta(a, x), 2, 2), rel=1e-9)
     muC = ws.manipulability_truss(p[None], np.array([L3]), True)[0]
-    assert muC == pytest.approx(manipulability_from_jacobian(J_L(x, c.edges, c.support), 2, 2), rel=1e-9)
+    assert muC == pytest.approx(manipulability_from_jacobian(J_L(x, c.edges, c.support), 2, 2),
+                                rel=1e-9)
     # B: base pinned: full contact (both base nodes fixed in x and y)
     from truss_kinematics.rigidity import contact_matrix, rigidity_matrix
     H = np.vstack([rigidity_matrix(x, b.edges), contact_matrix([0, 1], 3, 2, minimal=False)])

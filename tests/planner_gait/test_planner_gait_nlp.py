@@ -26,7 +26,8 @@ def _fd_check(nlp, z, rng, n_dirs=6, h=1e-6):
         np.testing.assert_allclose(Je @ v, (ep - em) / (2 * h), atol=1e-6)
 
 
-@pytest.mark.parametrize('name', ['k5_roll', 'octahedron_roll', 'octahedron_iso_roll', 'k5_roll@periodic'])
+@pytest.mark.parametrize('name', ['k5_roll', 'octahedron_roll', 'octahedron_iso_roll',
+                                  'k5_roll@periodic'])
 def test_jacobians_match_central_differences(name):
     rng = np.random.default_rng(7)
     nlp, _ = build_problem(spec_by_name(name))
@@ -52,7 +53,8 @@ def test_periodic_gait_satisfies_eq_2_39():
     assert prim.info['converged'], prim.info
     X = prim.configurations
     # x^N = A x^0 + b with the node correspondence (eq. 2.39)
-    np.testing.assert_allclose(X[-1], apply_iso2(prim.end_isometry, X[0][prim.node_correspondence]), atol=1e-8)
+    np.testing.assert_allclose(X[-1], apply_iso2(prim.end_isometry, X[0][prim.node_correspondence]),
+                               atol=1e-8)
     # A is orientation reversing: the glide reflection along the straight strip of triangles
     assert np.linalg.det(prim.end_isometry[:2, :2]) == pytest.approx(-1.0)
     assert prim.tip_knots == [0]

@@ -20,7 +20,8 @@ def _make(ros_context, ros_executor, **params):
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from truss_planner.planner_node import PlannerNode
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter(k, value=v)
+                                                                 for k, v in params.items()])
     peer = Node('planner_test_peer', context=ros_context)
     ros_executor.add_node(node)
     ros_executor.add_node(peer)
@@ -33,7 +34,8 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     from geometry_msgs.msg import PointStamped
     from truss_util.qos import QOS_COMMAND, QOS_STATE
     robot = load_robot(ROBOTS / 'k5.yaml')
-    node, peer = _make(ros_context, ros_executor, robot='k5', mode='greedy', objective='2.29', com_step=0.01,
+    node, peer = _make(ros_context, ros_executor, robot='k5', mode='greedy', objective='2.29',
+                       com_step=0.01,
                        period=0.05, bounds=[-3.0, -3.0, 3.0, 3.0], obstacles=[1.0, 1.0, 2.0, 2.0])
     tasks = []
     peer.create_subscription(TaskCommand, '/planner/task', tasks.append, QOS_COMMAND)
@@ -52,7 +54,8 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     # accepted goal: a centre-of-mass velocity towards +x of com_step / period
     pub_state.publish(truss_state_msg(robot, robot.x0, robot.support))
     pub_goal.publish(_goal(0.3, 0.0))
-    assert spin_until(ros_executor, lambda: any(t.kind == TaskCommand.KIND_COM_VELOCITY for t in tasks), 20.0)
+    assert spin_until(ros_executor, lambda: any(t.kind == TaskCommand.KIND_COM_VELOCITY
+                                                for t in tasks), 20.0)
     t = next(t for t in tasks if t.kind == TaskCommand.KIND_COM_VELOCITY)
     v = np.array([t.value.x, t.value.y, t.value.z])
     np.testing.assert_allclose(v, [0.01 / 0.05, 0.0, 0.0], atol=1e-9)
@@ -67,7 +70,8 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     bad = truss_state_msg(robot, robot.x0, robot.support)
     bad.positions = bad.positions[:-1]
     pub_state.publish(bad)
-    assert spin_until(ros_executor, lambda: any(r[0] == '/truss/state' for r in node.rejections), 10.0)
+    assert spin_until(ros_executor, lambda: any(r[0] == '/truss/state' for r in node.rejections),
+                      10.0)
     node.destroy_node()
     peer.destroy_node()
 
@@ -76,7 +80,8 @@ def test_gait_mode_publishes_schedule_and_refuses_blocked_goal(ros_context, ros_
     from truss_msgs.msg import GaitSchedule
     from geometry_msgs.msg import PointStamped
     from truss_util.qos import QOS_COMMAND, QOS_EVENTS
-    node, peer = _make(ros_context, ros_executor, robot='k5', mode='gait', gait='k5_roll', period=0.1,
+    node, peer = _make(ros_context, ros_executor, robot='k5', mode='gait', gait='k5_roll',
+                       period=0.1,
                        bounds=[-4.0, -4.0, 4.0, 4.0], obstacles=[-4.0, 2.0, 4.0, 4.0])
     gaits = []
     peer.create_subscription(GaitSchedule, '/planner/gait', gaits.append, QOS_EVENTS)
@@ -95,7 +100,8 @@ def test_gait_mode_publishes_schedule_and_refuses_blocked_goal(ros_context, ros_
     assert np.all(np.isfinite(X)) and X[:, :, 2].min() > -1e-6
     tri = node.session.grid.triangle_at([2.0, 0.5])
     sup_end = X[-1][np.array(g.support[-3:])]
-    assert node.session.grid.triangle_at(sup_end[:, :2].mean(axis=0)) == tri   # ends on the goal triangle
+    # ends on the goal triangle
+    assert node.session.grid.triangle_at(sup_end[:, :2].mean(axis=0)) == tri
     node.destroy_node()
     peer.destroy_node()
 

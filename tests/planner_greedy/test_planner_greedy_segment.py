@@ -28,7 +28,8 @@ def _old_greedy_closed_form(P0, P1, Q0, Q1):
     diff = (P0 + s[:, None] * d1) - (Q0 + t[:, None] * d2)
     dist = np.linalg.norm(diff, axis=1)
     u = diff / np.maximum(dist, 1e-300)[:, None]
-    grad = np.stack([(1.0 - s)[:, None] * u, s[:, None] * u, -(1.0 - t)[:, None] * u, -t[:, None] * u], axis=1)
+    grad = np.stack([(1.0 - s)[:, None] * u, s[:, None] * u, -(1.0 - t)[:, None] * u,
+                     -t[:, None] * u], axis=1)
     return dist, grad
 
 
@@ -36,7 +37,8 @@ def _cases(rng, k=400, dim=3):  # 3D; 2D callers drop z
     P = rng.normal(size=(4, k, dim))
     # special cases: parallel, collinear overlapping, end point minima, perpendicular crossings
     base = np.array([1.0, 0.0, 0.0][:dim])
-    for q, (o2, l2) in enumerate([((0.0, 1.0, 0.0), 2.0), ((0.5, 0.0, 0.0), 1.0), ((3.0, 1.0, 0.0), 1.0),
+    for q, (o2, l2) in enumerate([((0.0, 1.0, 0.0), 2.0), ((0.5, 0.0, 0.0), 1.0),
+                                  ((3.0, 1.0, 0.0), 1.0),
                                   ((-2.0, 0.3, 0.2), 0.5), ((0.2, 1e-3, 0.0), 3.0)]):
         P[0, q] = 0.0
         P[1, q] = base
@@ -52,7 +54,7 @@ def test_shared_segment_distance_matches_the_old_greedy_form(dim):
     P = _cases(np.random.default_rng(11))
     if dim == 2:
         P = P[..., :2].copy()
-        P[:, 5] = [[-1, 0.5], [1, 0.5], [0, -1], [0, -0.5]]       # no crossing in 2D (d = 0 plateau)
+        P[:, 5] = [[-1, 0.5], [1, 0.5], [0, -1], [0, -0.5]]  # no crossing in 2D (d = 0 plateau)
     d, g = cn.segment_distance_gradient(*P)
     d0, g0 = _old_greedy_closed_form(*P)
     np.testing.assert_allclose(d, d0, rtol=0, atol=1e-12)
@@ -77,7 +79,8 @@ def test_shared_segment_gradient_matches_central_differences():
             Pp, Pm = P.copy(), P.copy()
             Pp[e, :, c] += h
             Pm[e, :, c] -= h
-            num = (cn.segment_distance_gradient(*Pp)[0] - cn.segment_distance_gradient(*Pm)[0]) / (2 * h)
+            num = (cn.segment_distance_gradient(*Pp)[0]
+                   - cn.segment_distance_gradient(*Pm)[0]) / (2 * h)
             np.testing.assert_allclose(g[:, e, c], num, atol=1e-6)
 
 

@@ -11,7 +11,8 @@ def _disk(z):
 
 def test_projection_onto_disk_closed_form():
     # min ||z - (2, 2)||^2 s.t. ||z||^2 <= 1  ->  z* = (1, 1)/sqrt(2)
-    fun = lambda z: (float(((z - 2.0) ** 2).sum()), 2.0 * (z - 2.0), 2.0 * np.eye(2))
+    def fun(z):
+        return (float(((z - 2.0) ** 2).sum()), 2.0 * (z - 2.0), 2.0 * np.eye(2))
     res = SQPSolver(2, 1).solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([1.0]))
     assert res.success, res.message
     np.testing.assert_allclose(res.z, np.full(2, 1.0 / np.sqrt(2.0)), atol=1e-8)
@@ -20,7 +21,8 @@ def test_projection_onto_disk_closed_form():
 
 def test_equality_on_circle_closed_form():
     # min z0 + z1 s.t. ||z||^2 = 2  ->  z* = (-1, -1)
-    fun = lambda z: (float(z.sum()), np.ones(2), np.zeros((2, 2)))
+    def fun(z):
+        return (float(z.sum()), np.ones(2), np.zeros((2, 2)))
     solver = SQPSolver(2, 1, settings=SQPSettings(trust_radius=5.0, max_iter=60))
     # the objective is linear: the curvature comes from the constraint (hess_c = 2 y I)
     res = solver.solve(np.array([0.5, -0.9]), fun, _disk, np.array([2.0]), np.array([2.0]),
@@ -43,7 +45,8 @@ def test_hs071_known_optimum():
 
     solver = SQPSolver(4, 2, A_lin=np.eye(4), lin_lower=np.ones(4), lin_upper=np.full(4, 5.0),
                        settings=SQPSettings(max_iter=300))
-    res = solver.solve(np.array([1.0, 5.0, 5.0, 1.0]), fun, cons, np.array([25.0, 40.0]), np.array([np.inf, 40.0]))
+    res = solver.solve(np.array([1.0, 5.0, 5.0, 1.0]), fun, cons, np.array([25.0, 40.0]),
+                       np.array([np.inf, 40.0]))
     assert res.success, res.message
     assert res.f == pytest.approx(17.0140173, abs=1e-5)
     np.testing.assert_allclose(res.z, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-4)
@@ -51,8 +54,10 @@ def test_hs071_known_optimum():
 
 def test_inconsistent_linearisation_uses_elastic_step():
     # z0^2 >= 1 from z0 = 0.1: the linearisation asks for p >= 4.95 but the box allows 1
-    fun = lambda z: (float(z @ z), 2.0 * z, 2.0 * np.eye(1))
-    cons = lambda z: (np.array([z[0] ** 2]), np.array([[2.0 * z[0]]]))
+    def fun(z):
+        return (float(z @ z), 2.0 * z, 2.0 * np.eye(1))
+    def cons(z):
+        return (np.array([z[0] ** 2]), np.array([[2.0 * z[0]]]))
     solver = SQPSolver(1, 1, settings=SQPSettings(trust_radius=1.0))
     res = solver.solve(np.array([0.1]), fun, cons, np.array([1.0]), np.array([np.inf]))
     assert res.success, res.message
@@ -61,8 +66,10 @@ def test_inconsistent_linearisation_uses_elastic_step():
 
 
 def test_infeasible_linear_rows_reported():
-    fun = lambda z: (float(z @ z), 2.0 * z, 2.0 * np.eye(2))
-    solver = SQPSolver(2, 1, A_lin=np.array([[1.0, 0.0]]), lin_lower=np.array([3.0]), lin_upper=np.array([np.inf]))
+    def fun(z):
+        return (float(z @ z), 2.0 * z, 2.0 * np.eye(2))
+    solver = SQPSolver(2, 1, A_lin=np.array([[1.0, 0.0]]), lin_lower=np.array([3.0]),
+                       lin_upper=np.array([np.inf]))
     res = solver.solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([1.0]))
     assert res.status == 'infeasible'
     assert not res.success
@@ -71,17 +78,21 @@ def test_infeasible_linear_rows_reported():
 
 def test_infeasible_nonlinear_problem_not_accepted():
     # ||z||^2 <= 1 and ||z||^2 >= 4 cannot both hold
-    fun = lambda z: (float(z @ z), 2.0 * z, 2.0 * np.eye(2))
-    cons = lambda z: (np.array([z @ z, z @ z]), np.vstack([2.0 * z, 2.0 * z]))
+    def fun(z):
+        return (float(z @ z), 2.0 * z, 2.0 * np.eye(2))
+    def cons(z):
+        return (np.array([z @ z, z @ z]), np.vstack([2.0 * z, 2.0 * z]))
     solver = SQPSolver(2, 2, settings=SQPSettings(trust_radius=0.5, max_iter=40))
-    res = solver.solve(np.array([0.5, 0.5]), fun, cons, np.array([-np.inf, 4.0]), np.array([1.0, np.inf]))
+    res = solver.solve(np.array([0.5, 0.5]), fun, cons, np.array([-np.inf, 4.0]),
+                       np.array([1.0, np.inf]))
     assert not res.success
     assert res.status in ('infeasible', 'stalled', 'max_iter')
     assert res.max_violation > 0.1
 
 
 def test_warm_start_reuses_workspace():
-    fun = lambda z: (float(((z - 2.0) ** 2).sum()), 2.0 * (z - 2.0), 2.0 * np.eye(2))
+    def fun(z):
+        return (float(((z - 2.0) ** 2).sum()), 2.0 * (z - 2.0), 2.0 * np.eye(2))
     solver = SQPSolver(2, 1)
     for r in (1.0, 1.1, 1.2):
         res = solver.solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([r * r]))
@@ -94,13 +105,17 @@ def test_warm_start_reuses_workspace():
 def test_first_order_stop_keeps_the_known_optimum(kkt_tol):
     # projection of (2, 2.5) onto the disk ||z||^2 <= 1 intersected with z0 >= 0.7 (linear row):
     # z* = (0.7, sqrt(0.51)); the first-order stop may save the confirming subproblem only
-    fun = lambda z: (float(((z - [2.0, 2.5]) ** 2).sum()), 2.0 * (z - [2.0, 2.5]), 2.0 * np.eye(2))
-    hc = lambda z, y: 2.0 * y[0] * np.eye(2)
+    def fun(z):
+        return (float(((z - [2.0, 2.5]) ** 2).sum()), 2.0 * (z - [2.0, 2.5]), 2.0 * np.eye(2))
+    def hc(z, y):
+        return 2.0 * y[0] * np.eye(2)
     ref = SQPSolver(2, 1, np.array([[1.0, 0.0]]), np.array([0.7]), np.array([np.inf]))
-    r0 = ref.solve(np.array([0.8, 0.1]), fun, _disk, np.array([-np.inf]), np.array([1.0]), hess_c=hc)
+    r0 = ref.solve(np.array([0.8, 0.1]), fun, _disk, np.array([-np.inf]), np.array([1.0]),
+                   hess_c=hc)
     fast = SQPSolver(2, 1, np.array([[1.0, 0.0]]), np.array([0.7]), np.array([np.inf]),
                      settings=SQPSettings(kkt_tol=kkt_tol))
-    r1 = fast.solve(np.array([0.8, 0.1]), fun, _disk, np.array([-np.inf]), np.array([1.0]), hess_c=hc)
+    r1 = fast.solve(np.array([0.8, 0.1]), fun, _disk, np.array([-np.inf]), np.array([1.0]),
+                    hess_c=hc)
     assert r0.success and r1.success, (r0.message, r1.message)
     np.testing.assert_allclose(r1.z, [0.7, np.sqrt(0.51)], atol=1e-6)
     np.testing.assert_allclose(r0.z, [0.7, np.sqrt(0.51)], atol=1e-8)
@@ -117,7 +132,7 @@ def test_active_set_kkt_solve_matches_osqp_and_rejects_wrong_sets():
 
     rng = np.random.default_rng(7)
     hits = 0
-    for trial in range(20):
+    for _ in range(20):
         n, m = 5, 12
         L = rng.normal(size=(n, n))
         B = L @ L.T + 0.5 * np.eye(n)

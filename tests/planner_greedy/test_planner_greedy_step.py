@@ -51,7 +51,9 @@ def independent_check(robot, x, x_prev, support, com_target, enforce_rigidity):
         nb = [j for e in E for j in e if i in e and j != i]
         for j, k in itertools.combinations(nb, 2):
             u, v = x[j] - x[i], x[k] - x[i]
-            amin = min(amin, math.degrees(math.acos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))))
+            amin = min(amin,
+                       math.degrees(math.acos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v),
+                                                      -1, 1))))
     out['angle'] = amin - lim.angle_min_deg
     if enforce_rigidity:                                                             # (2.17)
         Ru = np.zeros((len(E), robot.n * robot.dim))
@@ -62,12 +64,14 @@ def independent_check(robot, x, x_prev, support, com_target, enforce_rigidity):
         out['rigidity'] = lam[6] / sum(l * l for l in L) - lim.rigidity_index_min
     out['ground'] = min(x[:, 2])                                                     # (2.25)
     out['support'] = -max(np.linalg.norm(x[s] - x_prev[s]) for s in support)        # (2.24)
-    out['move'] = lim.move_max - max(np.linalg.norm(x[i] - x_prev[i]) for i in range(robot.n))  # (2.27)
+    # (2.27)
+    out['move'] = lim.move_max - max(np.linalg.norm(x[i] - x_prev[i]) for i in range(robot.n))
     w = np.asarray(robot.mass) / np.sum(robot.mass)
     com = sum(w[i] * x[i] for i in range(robot.n))
     out['com'] = -float(np.max(np.abs(com[:2] - com_target)))
     for t in robot.tubes:
-        tl = sum(math.dist(x[t.stops[k]], x[t.stops[(k + 1) % len(t.stops)]]) for k in range(len(t.stops)))
+        tl = sum(math.dist(x[t.stops[k]], x[t.stops[(k + 1) % len(t.stops)]])
+                 for k in range(len(t.stops)))
         out[f'tube{t.index}'] = -abs(tl - t.length)
     return out
 
@@ -97,19 +101,21 @@ def _run_steps(planner, robot, n_steps, direction, seed=0):
     return results
 
 
-@pytest.mark.parametrize('name, objective', [('k5', '2.28'), ('k5', '2.29'), ('octahedron_lar', '2.28'),
+@pytest.mark.parametrize('name, objective', [('k5', '2.28'), ('k5', '2.29'),
+                                             ('octahedron_lar', '2.28'),
                                              ('octahedron', '2.29')])
 def test_greedy_steps_meet_every_constraint(name, objective):
     robot = load_robot(ROBOTS / f'{name}.yaml')
     # the isoperimetric octahedron moves slower: its tubes keep their lengths, d_move is 0.05 m
     planner = GreedyPlanner(robot, objective, com_step=0.01 if robot.is_isoperimetric else 0.02)
     for x_prev, support, target, st in _run_steps(planner, robot, 25, (1.0, 0.3)):
-        slack = independent_check(robot, st.x, x_prev, support, target, planner.rows.enforce_rigidity)
+        slack = independent_check(robot, st.x, x_prev, support, target,
+                                  planner.rows.enforce_rigidity)
         _assert_feasible(slack)
 
 
 def test_k5_skips_rigidity_octahedron_enforces_it():
-    assert not GreedyPlanner(load_robot(ROBOTS / 'k5.yaml')).rows.enforce_rigidity          # Theorem 2
+    assert not GreedyPlanner(load_robot(ROBOTS / 'k5.yaml')).rows.enforce_rigidity  # Theorem 2
     assert GreedyPlanner(load_robot(ROBOTS / 'octahedron_lar.yaml')).rows.enforce_rigidity
     rows = GreedyPlanner(load_robot(ROBOTS / 'k5.yaml')).rows
     g = np.bincount(np.asarray(rows.edges).reshape(-1))
@@ -130,7 +136,8 @@ def test_constraint_jacobians_match_central_differences():
         xp, xm = x.copy().reshape(-1), x.copy().reshape(-1)
         xp[c] += h
         xm[c] -= h
-        Jn[:, c] = (rows.evaluate(xp.reshape(x.shape), False) - rows.evaluate(xm.reshape(x.shape), False)) / (2 * h)
+        Jn[:, c] = (rows.evaluate(xp.reshape(x.shape), False)
+                    - rows.evaluate(xm.reshape(x.shape), False)) / (2 * h)
     np.testing.assert_allclose(J, Jn, atol=1e-6, rtol=1e-5)
 
 
@@ -337,6 +344,7 @@ def test_planar_robots_step_feasibly(name):
         assert is_feasible(robot, st.x, x, tol=0.0, rigidity=True, ground=True)
         assert np.all(st.x[list(robot.support)] == x[list(robot.support)])
         for t in robot.tubes:
-            tl = sum(math.dist(st.x[t.stops[k]], st.x[t.stops[(k + 1) % len(t.stops)]]) for k in range(len(t.stops)))
+            tl = sum(math.dist(st.x[t.stops[k]], st.x[t.stops[(k + 1) % len(t.stops)]])
+                     for k in range(len(t.stops)))
             assert tl == pytest.approx(t.length, abs=1e-7)
         x = st.x

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from truss_planner.greedy import trajectory_cost
-from truss_planner.study import (merge_results, path_length, primitive_interval_cost, random_waypoints,
+from truss_planner.study import (merge_results, path_length, primitive_interval_cost,
+                                 random_waypoints,
                                  rigid_align)
 
 EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
@@ -29,7 +30,8 @@ def test_uniform_scaling_closed_form():
     a, d = 0.3, 2.5
     for N in (1, 4, 9):
         X = [(1.0 + a * j / N) * X0 for j in range(N + 1)]
-        assert trajectory_cost(X, EDGES, d) == pytest.approx(a * a * _lengths(X0) @ _lengths(X0) / d, rel=1e-12)
+        assert (trajectory_cost(X, EDGES, d)
+                == pytest.approx(a * a * _lengths(X0) @ _lengths(X0) / d, rel=1e-12))
 
 
 def test_rigid_motion_is_free_and_rolls_are_taken_out():
@@ -61,7 +63,8 @@ def test_split_runs_merge_into_the_single_run(tmp_path):
     def part(first, n, tag):
         rs = [{'success': bool(k % 2), 'cost': float(first + k), 'steps': 10} for k in range(n)]
         return {'trials': n, 'seed': 0, 'com_step': 0.01, 'first': first,
-                'robots': {'k5': {'greedy 2.28': rs, 'two-tiered x': [dict(r, steps=0) for r in rs]}}}
+                'robots': {'k5': {'greedy 2.28': rs,
+                                  'two-tiered x': [dict(r, steps=0) for r in rs]}}}
     for first, n, tag in ((0, 3, 'a'), (3, 4, 'b')):
         (tmp_path / tag).mkdir()
         (tmp_path / tag / 'results.json').write_text(json.dumps(part(first, n, tag)))

@@ -11,10 +11,12 @@ import numpy as np
 
 @dataclass
 class Record:
-    status: list = field(default_factory=list)     # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time)
+    # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time)
+    status: list = field(default_factory=list)
     motor: list = field(default_factory=list)      # (wall, module, stamp, velocity, hold, reason)
     cmd_vel: list = field(default_factory=list)    # (wall, module)
-    state: list = field(default_factory=list)      # (wall, t_sim, positions (n, dim), module_positions, tube_lengths, support, com, tips)
+    # (wall, t_sim, positions (n, dim), module_positions, tube_lengths, support, com, tips)
+    state: list = field(default_factory=list)
 
 
 def make_observer(context, robot, record: Record):
@@ -47,8 +49,10 @@ def make_observer(context, robot, record: Record):
                                        msg.center_of_mass.z])[:dim], int(msg.tip_count)))
 
     for i in range(robot.n_modules):
-        node.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status, qos.QOS_STATUS)
-        node.create_subscription(MotorCommand, topics.module_topic(i, 'motor_cmd'), on_motor, qos.QOS_COMMAND)
+        node.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status,
+                                 qos.QOS_STATUS)
+        node.create_subscription(MotorCommand, topics.module_topic(i, 'motor_cmd'), on_motor,
+                                 qos.QOS_COMMAND)
         node.create_subscription(Twist, topics.module_topic(i, 'cmd_vel'),
                                  lambda msg, i=i: record.cmd_vel.append((time.monotonic(), i)),
                                  qos.QOS_COMMAND)
@@ -101,7 +105,9 @@ def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, d
     commands = commands or {}
     queue, fins = [], {}
     for i in rng.permutation(len(machines)):
-        out, fin = machines[i].start(cycle, exact_measurement(robot, int(i), x, noise=noise, rng=rng), now_wall,
+        out, fin = machines[i].start(cycle,
+                                     exact_measurement(robot, int(i), x, noise=noise, rng=rng),
+                                     now_wall,
                                      commands.get(int(i), ()), x_dot_ref)
         queue += [(int(i), o) for o in out]
         fins.update({int(i): f for f in fin})
@@ -113,7 +119,8 @@ def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, d
         for j in robot.module_neighbours(i):
             out, fin = machines[j].receive(i, o.cycle, o.phase, o.iteration, o.x, now_wall)
             queue += [(j, oo) for oo in out]
-            fins.update({j: f for f in fin})
+            for f in fin:
+                fins[j] = f
     return fins
 
 

@@ -87,7 +87,8 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
         assert _violations(robot, states) == []
         # only module 3 got the command: on the topics and in the module logs
         assert {i for _, i in live.record.cmd_vel} == {3}
-        logs = {i: (live.col.run_dir / f'module_{i}.log').read_text() for i in range(robot.n_modules)}
+        logs = {i: (live.col.run_dir / f'module_{i}.log').read_text()
+                for i in range(robot.n_modules)}
         assert [i for i, t in logs.items() if 'teleop command received' in t] == [3]
         # passive modules (3 among them, the one teleoperated) never command a motor
         assert {m[1] for m in live.record.motor} <= set(robot.active_modules)
@@ -250,8 +251,9 @@ def test_single_tube_lengthening_an_edge_makes_intermediate_modules_roll(tmp_pat
         assert L[e_short] - L0[e_short] == pytest.approx(-d, abs=0.025)
         others = [e for e in range(robot.m) if e not in (e_long, e_short)]
         assert np.abs(L[others] - L0[others]).max() < 0.02
-        print(f'single tube: edge 1 {L[e_long] - L0[e_long]:+.4f} m, edge 7 {L[e_short] - L0[e_short]:+.4f} m, '
-              f'other edges max {np.abs(L[others] - L0[others]).max():.4f} m, module rolls {np.round(ds, 4)}')
+        print(f'single tube: edge 1 {L[e_long] - L0[e_long]:+.4f} m, edge 7 '
+              f'{L[e_short] - L0[e_short]:+.4f} m, other edges max '
+              f'{np.abs(L[others] - L0[others]).max():.4f} m, module rolls {np.round(ds, 4)}')
         for m in robot.modules:
             if 3 <= m.stop <= 6:      # intermediate: both own edges keep their length
                 assert ds[m.id] == pytest.approx(d, abs=0.025), (m.id, ds)
@@ -273,7 +275,8 @@ def test_stalled_simulator_makes_every_module_hold_then_resume(tmp_path):
         t_stop = time.monotonic()
         try:
             ok = live.spin(8.0, until=lambda: all(
-                any(s[1] == i and s[0] > t_stop and 'no measurement' in s[4] for s in live.record.status)
+                any(s[1] == i and s[0] > t_stop and 'no measurement' in s[4]
+                    for s in live.record.status)
                 for i in range(robot.n_modules)))
             assert ok, [s[4] for s in live.record.status if s[0] > t_stop][-12:]
             first = {i: min(s[0] for s in live.record.status

@@ -38,10 +38,12 @@ def test_planner_tasks():
     assert [(k.kind, k.vertex) for k in a.commands] == [('com', -1)] and a.hold_reason == ''
     assert c.active(2.5, X, False).commands == []         # expired
     # NODE_POSITION: velocity to reach the target by the end, capped at v_max
-    c.set_task(_task(TASK_NODE_POSITION, target=4, value=(0.2, 0.0, 0.0), stamp=0.0, duration=4.0, seq=3))
+    c.set_task(_task(TASK_NODE_POSITION, target=4, value=(0.2, 0.0, 0.0), stamp=0.0, duration=4.0,
+                     seq=3))
     v = c.active(2.0, X, False).commands[0].value
     np.testing.assert_allclose(v, [0.1, 0.0, 0.0])        # 0.2 m in the remaining 2 s
-    c.set_task(_task(TASK_NODE_POSITION, target=4, value=(1.0, 0.0, 0.0), stamp=0.0, duration=4.0, seq=4))
+    c.set_task(_task(TASK_NODE_POSITION, target=4, value=(1.0, 0.0, 0.0), stamp=0.0, duration=4.0,
+                     seq=4))
     np.testing.assert_allclose(np.linalg.norm(c.active(2.0, X, False).commands[0].value), 0.1)
 
 
@@ -113,6 +115,8 @@ def test_task_ramp_survives_steering_but_restarts_for_a_new_series():
     c = CommandState(vertex=1, accel=0.05)
     c.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=0.0, duration=1.0, seq=1))
     c.set_task(_task(TASK_COM_VELOCITY, value=(0.0, 0.03, 0.0), stamp=0.5, duration=1.0, seq=2))
-    np.testing.assert_allclose(c.active(0.6, X, False).commands[0].value, [0.0, 0.03, 0.0])  # 0.05*0.6 >= 0.03
-    c.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=5.0, duration=1.0, seq=3))  # prev expired
+    # 0.05*0.6 >= 0.03
+    np.testing.assert_allclose(c.active(0.6, X, False).commands[0].value, [0.0, 0.03, 0.0])
+    # prev expired
+    c.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=5.0, duration=1.0, seq=3))
     np.testing.assert_allclose(c.active(5.2, X, False).commands[0].value, [0.01, 0.0, 0.0])

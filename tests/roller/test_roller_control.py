@@ -42,7 +42,8 @@ def _run(agents, robot, x, commands, k_est, k_ctrl):
     return X
 
 
-@pytest.mark.parametrize('robot_name,vertex,teleop_module', [('octahedron', 3, 3), ('octahedron', 5, 7),
+@pytest.mark.parametrize('robot_name,vertex,teleop_module',
+                         [('octahedron', 3, 3), ('octahedron', 5, 7),
                                                              ('single_tube_2d', 4, 4)])
 def test_teleop_known_to_one_module_matches_centralised(robot_name, vertex, teleop_module):
     robot = load_robot(robot_name)
@@ -89,7 +90,8 @@ def test_estimate_anchored_at_feet_with_noisy_measurements_matches_centralised()
     for i in range(robot.n_modules):
         m = exact_measurement(robot, i, x)
         meas.append(m.__class__(m.stamp, m.encoder, m.neighbour_vertices,
-                                m.relative_positions + 0.01 * rng.standard_normal(m.relative_positions.shape),
+                                m.relative_positions
+                                + 0.01 * rng.standard_normal(m.relative_positions.shape),
                                 m.contact))
     X = np.array([a.begin_estimation(meas[i]) for i, a in enumerate(agents)])
     for _ in range(1500):
@@ -97,7 +99,8 @@ def test_estimate_anchored_at_feet_with_noisy_measurements_matches_centralised()
     sol = _centralised([a.est.problem for a in agents])
     assert np.abs(X - sol).max() < 1e-6
     est = sol.reshape(robot.n, 3)
-    np.testing.assert_allclose(est[list(robot.support)], x[list(robot.support)], atol=1e-9)  # anchors
+    # anchors
+    np.testing.assert_allclose(est[list(robot.support)], x[list(robot.support)], atol=1e-9)
     assert np.abs(est - x).max() < 0.03        # noise 0.01 m per coordinate
 
 
@@ -122,7 +125,8 @@ def test_barrier_row_near_length_limit_is_respected():
     # one holder: the lowest-id module sensing edge 8 (the module at its first stop)
     sensing = [i for i in range(robot2.n_modules) if 8 in robot2.module_edge_ids(i)]
     holders = [i for i in range(robot2.n_modules)
-               if 'length_max[8]' in control_problem(robot2, i, robot2.x0, False, (), settings=cs).labels]
+               if 'length_max[8]' in control_problem(robot2, i, robot2.x0, False, (),
+                                                     settings=cs).labels]
     assert len(sensing) == 2 and holders == [min(sensing)], (sensing, holders)
     s = AgentSettings(est_iterations=0, ctrl_iterations=1, ctrl=P, control=cs)
     agents = [ModuleAgent(robot2, i, s) for i in range(robot2.n_modules)]

@@ -17,7 +17,8 @@ P = AdmmParams(alpha_p=0.3, alpha_r=3.0)
 
 def _machines(robot, timeout=0.5):
     s = AgentSettings(est_iterations=3, ctrl_iterations=5, est=P, ctrl=P)
-    return [CycleMachine(ModuleAgent(robot, i, s), round_timeout=timeout) for i in range(robot.n_modules)]
+    return [CycleMachine(ModuleAgent(robot, i, s), round_timeout=timeout)
+            for i in range(robot.n_modules)]
 
 
 def test_all_modules_finish_every_cycle_with_random_delivery():
@@ -73,14 +74,16 @@ def test_round_timeout_without_silence():
     ms[0].start(0, exact_measurement(robot, 0, robot.x0), 0.0)
     assert ms[0].check_timeout(0.2) == ([], [])
     out, fin = ms[0].check_timeout(0.4)
-    assert fin[0].reason.startswith('consensus incomplete: no estimation round 0 of cycle 0 from module_')
+    assert fin[0].reason.startswith('consensus incomplete: no estimation round 0 of cycle 0 '
+                                    'from module_')
     assert out[0].iteration == ABORT_ITERATION
 
 
 def test_hold_reason_starts_and_aborts_the_cycle():
     robot = load_robot('octahedron')
     ms = _machines(robot)
-    out, fin = ms[5].start(7, exact_measurement(robot, 5, robot.x0), 0.0, hold_reason='stale measurement')
+    out, fin = ms[5].start(7, exact_measurement(robot, 5, robot.x0), 0.0,
+                           hold_reason='stale measurement')
     assert fin[0].reason == 'stale measurement' and fin[0].cycle == 7
     assert [o.iteration for o in out] == [ABORT_ITERATION]
     with pytest.raises(ValueError, match='cycle 7 is not after the current cycle 7'):

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from roller_node.safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION, TASK_NODE_VELOCITY,
+from roller_node.safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION,
+                                TASK_NODE_VELOCITY,
                                 CommandRejected, HoldMonitor, validate_gait, validate_task,
                                 validate_vertex_velocity)
 

@@ -43,7 +43,8 @@ def _subscribe(ctx, module):
     node = Node('teleop_test_listener', context=ctx)
     got = []
     node.create_subscription(Twist, topics.module_topic(module, 'cmd_vel'),
-                             lambda m: got.append((m.linear.x, m.linear.y, m.linear.z)), qos.QOS_COMMAND)
+                             lambda m: got.append((m.linear.x, m.linear.y, m.linear.z)),
+                             qos.QOS_COMMAND)
     return node, got
 
 
@@ -53,8 +54,10 @@ def test_teleop_keyboard_executable_in_a_terminal(ros_context, ros_executor):
     node, got = _subscribe(ros_context, 2)
     ros_executor.add_node(node)
     master, slave = pty.openpty()
-    proc = subprocess.Popen([str(executable_path('roller_node', 'teleop_keyboard')), '--module', '2'],
-                            stdin=slave, stdout=slave, stderr=slave, env=child_env(), close_fds=True)
+    proc = subprocess.Popen([str(executable_path('roller_node', 'teleop_keyboard')), '--module',
+                             '2'],
+                            stdin=slave, stdout=slave, stderr=slave, env=child_env(),
+                            close_fds=True)
     os.close(slave)
     try:
         assert spin_until(ros_executor, lambda: len(got) > 0, 30.0), 'no Twist from teleop_keyboard'
@@ -85,7 +88,8 @@ def test_teleop_keyboard_executable_in_a_terminal(ros_context, ros_executor):
 def test_teleop_keyboard_refuses_without_a_terminal():
     from truss_bringup.bringup import executable_path
     r = subprocess.run([str(executable_path('roller_node', 'teleop_keyboard')), '--module', '1'],
-                       stdin=subprocess.DEVNULL, capture_output=True, text=True, env=child_env(), timeout=60)
+                       stdin=subprocess.DEVNULL, capture_output=True, text=True, env=child_env(),
+                       timeout=60)
     assert r.returncode == 2
     assert 'stdin is not a terminal' in r.stderr and 'send_vertex_velocity' in r.stderr
 

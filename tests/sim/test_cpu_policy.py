@@ -6,7 +6,7 @@ import textwrap
 
 import pytest
 
-from truss_util.cpu_policy import CPU_POLICIES, apply_cpu_policy, thread_policies
+from truss_util.cpu_policy import apply_cpu_policy
 
 
 def test_rejects_an_unknown_policy_naming_the_parameter():

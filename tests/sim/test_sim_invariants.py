@@ -52,7 +52,8 @@ def run_random_sequence(sim, steps, seed, spare_support=0.9, dt=0.02):
             support_edges = {e for e, (i, j) in enumerate(robot.edges) if i in sup and j in sup}
             spare = rng.random() < spare_support
             ids = [m for m in sim.motor_ids
-                   if not (spare and sim.config.support_mode == 'pinned' and motor_edges[m] & support_edges)]
+                   if not (spare and sim.config.support_mode == 'pinned'
+                           and motor_edges[m] & support_edges)]
             chosen = rng.choice(ids, size=max(1, len(ids) // 2), replace=False) if ids else []
             cmd = {int(m): float(rng.uniform(-1.5, 1.5) * vmax) for m in chosen}
         before = sim.state
@@ -116,8 +117,9 @@ def test_invariants_over_random_commands(name, mode):
 
 
 def test_refused_step_keeps_the_state_and_stalls_the_motors():
-    sim = Simulator(load_robot('octahedron'), SimConfig(min_edge_length=1.0, motor_time_constant=0.05))
-    mid = 4                                               # shortens edge 4 -> 5 of tube 1 (1.1333 m)
+    sim = Simulator(load_robot('octahedron'), SimConfig(min_edge_length=1.0,
+                                                        motor_time_constant=0.05))
+    mid = 4  # shortens edge 4 -> 5 of tube 1 (1.1333 m)
     while True:
         before = sim.state
         res = sim.step({mid: 0.2}, 0.02)
@@ -134,7 +136,8 @@ def test_refused_step_keeps_the_state_and_stalls_the_motors():
 
 
 def test_invariants_random_lar_sliding():
-    sim = Simulator(random_lar(12, seed=2), SimConfig(support_mode='sliding', max_speed=0.1), seed=1)
+    sim = Simulator(random_lar(12, seed=2), SimConfig(support_mode='sliding', max_speed=0.1),
+                    seed=1)
     stats = run_random_sequence(sim, 1000, seed=8)
     assert stats['accepted'] > 300, stats
 
@@ -144,10 +147,11 @@ def test_invariants_through_tips(mode):
     """Drive the LAR octahedron over and over (vertex velocities mapped to actuator rates)."""
     from truss_kinematics.rigidity import rigidity_matrix
     robot = load_robot('octahedron_lar')
-    sim = Simulator(robot, SimConfig(support_mode=mode, max_speed=0.3, motor_time_constant=0.0), seed=0)
+    sim = Simulator(robot, SimConfig(support_mode=mode, max_speed=0.3, motor_time_constant=0.0),
+                    seed=0)
     rng = np.random.default_rng(4)
     tips = refused = 0
-    for attempt in range(8):
+    for _ in range(8):
         # push the upper vertices horizontally in one random direction (feet still) until it tips
         direction = rng.normal(size=2)
         direction /= np.linalg.norm(direction)
@@ -188,7 +192,7 @@ def test_determinism_same_seed_same_everything():
         sim = Simulator(load_robot('octahedron'), cfg, seed=seed)
         rng = np.random.default_rng(99)
         out = []
-        for k in range(200):
+        for _ in range(200):
             sim.step({m: float(rng.normal(0.0, 0.1)) for m in (4, 5, 7, 8, 10, 11)}, 0.02)
             meas = sim.measurements()
             out.append((sim.state.x.copy(), [m.encoder_position for m in meas],
@@ -196,7 +200,7 @@ def test_determinism_same_seed_same_everything():
         return out
 
     a, b, c = run(5), run(5), run(6)
-    for (xa, ea, ra, ca), (xb, eb, rb, cb), (xc, ec, rc, cc) in zip(a, b, c):
+    for (xa, ea, ra, ca), (xb, eb, rb, cb), (xc, _ec, _rc, _cc) in zip(a, b, c):
         np.testing.assert_array_equal(xa, xb)
         assert ea == eb and ca == cb
         np.testing.assert_array_equal(ra, rb)

@@ -18,7 +18,8 @@ def test_saturate_clips_symmetrically():
 def test_lag_matches_ode_integration():
     tau, u, v0, T = 0.07, 0.15, -0.05, 0.3
     v, dq = lag_step(np.array([v0]), np.array([u]), T, tau)
-    sol = solve_ivp(lambda t, y: [(u - y[0]) / tau, y[0]], (0.0, T), [v0, 0.0], rtol=1e-12, atol=1e-14)
+    sol = solve_ivp(lambda t, y: [(u - y[0]) / tau, y[0]], (0.0, T), [v0, 0.0], rtol=1e-12,
+                    atol=1e-14)
     assert v[0] == pytest.approx(sol.y[0, -1], abs=1e-10)
     assert dq[0] == pytest.approx(sol.y[1, -1], abs=1e-10)
 
@@ -89,7 +90,8 @@ def test_sim_motor_saturates_and_lags(octa):
     assert res.accepted and res.saturated == (mid,)
     a = math.exp(-0.02 / 0.05)
     assert sim.state.motor_velocities[k] == pytest.approx(0.1 * (1 - a), rel=1e-12)
-    assert sim.state.motor_positions[k] - q0 == pytest.approx(0.1 * 0.02 - 0.1 * 0.05 * (1 - a), rel=1e-12)
+    assert sim.state.motor_positions[k] - q0 == pytest.approx(0.1 * 0.02 - 0.1 * 0.05 * (1 - a),
+                                                              rel=1e-12)
     for _ in range(30):
         sim.step({mid: 0.5}, 0.02)
     assert sim.state.motor_velocities[k] == pytest.approx(0.1, rel=1e-4)
@@ -129,5 +131,6 @@ def test_sim_rejects_bad_dt(octa, dt):
 
 def test_lar_unknown_actuator():
     sim = Simulator(load_robot('octahedron_lar'))
-    assert sim.validate_command(12, 0.1) == "unknown actuator 12 (robot 'octahedron_lar' has edges 0..11)"
+    assert (sim.validate_command(12, 0.1) == "unknown actuator 12 (robot 'octahedron_lar' has "
+                                             "edges 0..11)")
     assert sim.validate_command(11, 0.1) is None

@@ -21,7 +21,8 @@ def test_noise_free_module_samples_are_exact():
         N = len(stops)
         assert mm.vertex == mod.vertex
         assert mm.neighbour_vertices == (stops[(mod.stop - 1) % N], stops[(mod.stop + 1) % N])
-        np.testing.assert_array_equal(mm.relative_positions, st.x[list(mm.neighbour_vertices)] - st.x[mod.vertex])
+        np.testing.assert_array_equal(mm.relative_positions,
+                                      st.x[list(mm.neighbour_vertices)] - st.x[mod.vertex])
         assert mm.encoder_position == (0.0 if mod.passive else st.module_positions[mod.id])
         assert mm.contact == (mod.vertex in st.support)
         assert mm.time == st.time
@@ -31,7 +32,8 @@ def test_noise_statistics_match_the_configuration():
     robot = load_robot('octahedron')
     sig_rel, sig_enc, p_flip = 0.25, 0.01, 0.2
     sim = Simulator(robot, SimConfig(relative_position_noise=sig_rel, encoder_noise=sig_enc,
-                                     contact_flip_probability=p_flip, encoder_resolution=0.0), seed=12)
+                                     contact_flip_probability=p_flip, encoder_resolution=0.0),
+                    seed=12)
     st = sim.state
     rel_err, enc_err, flips, passive = [], [], [], []
     for _ in range(400):

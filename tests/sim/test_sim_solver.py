@@ -33,7 +33,7 @@ def test_solve_meets_lengths_and_matches_scipy(name, mode):
     x, edges = np.array(robot.x0), robot.edges
     rng = np.random.default_rng(11)
     P = displacement_basis(x, robot.support, mode)
-    for trial in range(5):
+    for _ in range(5):
         # a realisable target: lengths of a nearby shape that respects the contact
         x_target = x + (P @ rng.normal(0.0, 0.005, P.shape[1])).reshape(x.shape)
         L = edge_lengths(x_target, edges)
@@ -192,12 +192,14 @@ def test_pinned_feet_without_support_edges_explain_the_refusal():
     robot = robot_from_dict({'name': 'open_feet', 'dim': 3, 'support': [0, 1, 2],
                              'nodes': [[0.0, -0.577, 0.0], [0.5, 0.289, 0.0], [-0.5, 0.289, 0.0],
                                        [0.0, 0.0, 0.816], [0.1, 0.05, 0.3]],
-                             'edges': [[0, 1], [0, 2], [0, 3], [0, 4], [1, 3], [1, 4], [2, 3], [2, 4],
+                             'edges': [[0, 1], [0, 2], [0, 3], [0, 4], [1, 3], [1, 4], [2, 3],
+                                       [2, 4],
                                        [3, 4]]})
     sim = Simulator(robot, SimConfig(support_mode='pinned'))
     res = sim.step({8: 0.1}, 0.02)
     assert not res.accepted
-    assert 'inconsistent lengths' in res.reason and "support_mode 'sliding' lets feet slide" in res.reason
+    assert ('inconsistent lengths' in res.reason and "support_mode 'sliding' lets "
+                                                     "feet slide" in res.reason)
     assert Simulator(robot, SimConfig(support_mode='sliding')).step({8: 0.1}, 0.02).accepted
 
 
@@ -205,7 +207,8 @@ def test_sliding_basis_follows_the_heading_of_the_support():
     sim = Simulator(load_robot('octahedron_lar'), SimConfig(support_mode='sliding'))
     x = np.array(sim.x)
     c, s_ = np.cos(0.7), np.sin(0.7)
-    turned = x @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])   # same support, new heading
+    # same support, new heading
+    turned = x @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
     P0 = sim._system(x, sim.support).P
     P1 = sim._system(turned, sim.support).P
     a, b = sim.support[:2]

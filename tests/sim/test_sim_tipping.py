@@ -31,7 +31,8 @@ def test_hand_built_tip_rotates_about_edge_ab_and_lands_on_the_apex():
     assert ev.angle == pytest.approx(phi, abs=1e-12)
     # closed form of the rotated shape: apex on the ground at its distance from ab, c lifted
     np.testing.assert_allclose(x_new[3], [0.5, -math.hypot(0.6, 0.5), 0.0], atol=1e-12)
-    np.testing.assert_allclose(x_new[2], [0.5, 0.8 * math.cos(phi), 0.8 * math.sin(phi)], atol=1e-12)
+    np.testing.assert_allclose(x_new[2], [0.5, 0.8 * math.cos(phi), 0.8 * math.sin(phi)],
+                               atol=1e-12)
     np.testing.assert_array_equal(x_new[:2], x[:2])
     np.testing.assert_allclose(ev.center_of_mass, center_of_mass(x_new, mass), atol=1e-15)
     assert com_inside(x_new, support, mass)
@@ -76,7 +77,8 @@ def test_settle_invariants_on_random_rigid_bodies():
         assert com_inside(x_new, support, mass)
         sup = (0, 1, 2)
         for ev in events:                                               # a chain of tips
-            assert ev.old_support == sup and set(ev.pivot) <= set(sup) and 0.0 <= ev.angle <= math.pi
+            assert (ev.old_support == sup and set(ev.pivot) <= set(sup)
+                    and 0.0 <= ev.angle <= math.pi)
             sup = ev.new_support
         assert sup == support
     assert tipped > 50

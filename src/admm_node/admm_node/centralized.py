@@ -13,7 +13,8 @@ H = 2 sum D_i^T D_i, g = 2 sum D_i^T f_i: the centralised quadratic ``1/2 x^T H 
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
+from typing import Optional
 
 import numpy as np
 

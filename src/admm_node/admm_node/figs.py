@@ -33,7 +33,6 @@ import numpy as np
 from . import control as ctl
 from . import estimation as est
 from .centralized import solve_control, solve_distance, solve_quadratic, total_cost
-from .consensus import AdmmParams
 from .graphs import vertex_graph
 from .harness import Harness
 
@@ -106,7 +105,7 @@ def fig42(out: Path, seed: int = 0) -> dict:
     plt = _plt()
     fig = plt.figure(figsize=(12, 7.5))
     for row, key in enumerate(('distances', 'relative_positions')):
-        for col, (sigma, err, dt, x_est, dcen) in enumerate(rows[key]):
+        for col, (sigma, err, _dt, x_est, _dcen) in enumerate(rows[key]):
             ax = fig.add_subplot(2, 3, row * 3 + col + 1, projection='3d')
             _draw3d(ax, x_true, r.edges, 'k--', 'true')
             _draw3d(ax, x_est.reshape(-1, 3), r.edges, 'C0-' if row else 'C3-', 'estimate')
@@ -221,7 +220,8 @@ def fig44(out: Path, seed: int = 0, iterations: int = 300) -> dict:
     diff = float(np.max(np.abs(res.X - x_star)))
     print(f'fig 4.4: 2D truss, node 6 at 1 m/s in x (known to agent 6 only), cost 4.23, '
           f'{iterations} iterations:')
-    print(f'  centralised: node 6 velocity {x_star[10]:.6f}, {x_star[11]:.6f} m/s, cost {J_star:.6f}')
+    print(f'  centralised: node 6 velocity {x_star[10]:.6f}, {x_star[11]:.6f} m/s, cost '
+          f'{J_star:.6f}')
     print(f'  distributed: node 6 x velocity per agent {np.round(v6[-1], 6).tolist()}, '
           f'max |x_dot_i - x_dot*| {diff:.2e}, max constraint violation {viol[-1].max():.2e}, '
           f'cost per agent {np.round(cost[-1], 6).tolist()}')
@@ -321,12 +321,13 @@ def fig45(out: Path, seed: int = 0) -> dict:
     print('fig 4.5: top node 1 m/s in x for 2 s then back, 0.05 s cycles (100 est + 200 control '
           'iterations, warm-started), cost 4.25:')
     out_rows = {}
-    for noise, (t, v, tr, xf, _, r) in runs.items():
+    for noise, (t, v, tr, _xf, _, _r) in runs.items():
         err_v = float(np.sqrt(np.mean((v - np.where(t[:, None] < 2.0, [1.0, 0.0], [-1.0, 0.0]))
                                       ** 2)))
         ret = float(np.linalg.norm(tr[-1] - tr[0]))
         print(f'  noise {noise:4.2f} m: rms top-velocity error {err_v:.3f} m/s, top node ends '
-              f'{ret:.3f} m from its start, max |y| excursion {np.max(np.abs(tr[:, 1] - tr[0, 1])):.3f} m')
+              f'{ret:.3f} m from its start, max |y| excursion '
+              f'{np.max(np.abs(tr[:, 1] - tr[0, 1])):.3f} m')
         out_rows[noise] = (err_v, ret)
     return out_rows
 
@@ -344,7 +345,8 @@ def main(argv=None) -> None:
     for f in todo:
         t = time.perf_counter()
         {'4.2': fig42, '4.3': fig43, '4.4': fig44, '4.5': fig45}[f](out, a.seed)
-        print(f'  -> {out / ("fig" + f.replace(".", "_") + ".png")} ({time.perf_counter() - t:.1f} s)')
+        print(f'  -> {out / ("fig" + f.replace(".", "_") + ".png")} '
+              f'({time.perf_counter() - t:.1f} s)')
 
 
 if __name__ == '__main__':

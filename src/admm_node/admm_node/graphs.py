@@ -20,7 +20,7 @@ edges_of   edges each agent measures (the rows of eqs. 4.21/4.22 it holds)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

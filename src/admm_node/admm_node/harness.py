@@ -18,12 +18,14 @@ W  (N, N)   adjacency matrix; d (N,) degrees
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
+from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from typing import Optional
 
 import numpy as np
 
-from .consensus import (AdmmError, affine_x_blocks, AdmmParams, Agent, LocalProblem, QpStep, local_rhs_constant,
+from .consensus import (AdmmError, affine_x_blocks, AdmmParams, Agent, LocalProblem, QpStep,
+                        local_rhs_constant,
                         local_step_matrix)
 from .estimation import DistanceBatch, DistanceProblem
 from .graphs import AgentGraph
@@ -39,7 +41,7 @@ class AdmmState:
     P: np.ndarray
     R: np.ndarray
 
-    def copy(self) -> 'AdmmState':
+    def copy(self) -> AdmmState:
         return AdmmState(self.X.copy(), self.P.copy(), self.R.copy())
 
 
@@ -248,7 +250,7 @@ class Harness:
             nx = self.N * self.nv
             z = np.concatenate([X.ravel(), P.ravel(), R.ravel()])
             if not (residuals or record or callback is not None or stop_rule):
-                for k in range(1, K + 1):
+                for _ in range(1, K + 1):
                     z = T @ z + c
                 X = z[:nx].reshape(self.N, self.nv)
                 P = z[nx:2 * nx].reshape(self.N, self.nv)

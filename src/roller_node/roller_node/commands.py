@@ -172,7 +172,8 @@ class CommandState:
                 cmds.append(VertexCommand('com', -1, t.value * self._ramp_factor(t.value, now)))
                 sources.append('task COM_VELOCITY')
             elif t.kind == TASK_NODE_VELOCITY:
-                cmds.append(VertexCommand('node', t.target, t.value * self._ramp_factor(t.value, now)))
+                cmds.append(VertexCommand('node', t.target,
+                                          t.value * self._ramp_factor(t.value, now)))
                 sources.append(f'task NODE_VELOCITY {t.target}')
             elif t.kind == TASK_NODE_POSITION:
                 remaining = max(t.stamp + t.duration - now, 1e-3)

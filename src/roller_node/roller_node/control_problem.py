@@ -29,7 +29,7 @@ s_dot    module rates; module at stop k of a tube: ``s_dot_k = sum_{j<k} (R x_do
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -137,7 +137,8 @@ def to_admm_commands(commands: Sequence[VertexCommand], dim: int) -> list:
     out = []
     for cmd in commands:
         val = tuple(float(v) for v in np.asarray(cmd.value, dtype=float).reshape(dim))
-        out.append(ctl.ComVelocity(val) if cmd.vertex < 0 else ctl.NodeVelocity(int(cmd.vertex), val))
+        out.append(ctl.ComVelocity(val) if cmd.vertex < 0
+                   else ctl.NodeVelocity(int(cmd.vertex), val))
     return out
 
 

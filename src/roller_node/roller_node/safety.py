@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -25,7 +25,8 @@ __all__ = [
     'TASK_HOLD',
 ]
 
-# TaskCommand.KIND_* (truss_msgs/TaskCommand.msg), repeated here so pure code needs no message import
+# TaskCommand.KIND_* (truss_msgs/TaskCommand.msg), repeated here so pure code needs no message
+# import
 TASK_COM_VELOCITY = 0
 TASK_NODE_VELOCITY = 1
 TASK_NODE_POSITION = 2
@@ -155,7 +156,8 @@ def validate_task(kind: int, target: int, value: Sequence[float], stamp: float, 
     """
     if kind not in _TASK_KINDS:
         raise CommandRejected(f'{what}.kind: unknown kind {kind} (known: '
-                              f'{", ".join(f"{k}={n}" for k, n in _TASK_KINDS.items())}); command rejected')
+                              f'{", ".join(f"{k}={n}" for k, n in _TASK_KINDS.items())}); command '
+                              'rejected')
     name = _TASK_KINDS[kind]
     if last_sequence is not None and sequence <= last_sequence:
         raise CommandRejected(f'{what}.sequence: {sequence} is not newer than the last accepted '
@@ -281,7 +283,8 @@ def validate_gait(name: str, sequence: int, start: float, dim: int, n_vertices: 
     if not math.isfinite(start):
         raise CommandRejected(f'{what}.header.stamp: not finite; schedule rejected')
     if ts[0] < 0.0:
-        raise CommandRejected(f'{what}.times: first knot time {ts[0]} is negative; schedule rejected')
+        raise CommandRejected(f'{what}.times: first knot time {ts[0]} is negative; schedule '
+                              'rejected')
     if n_knots > 1 and np.any(np.diff(ts) <= 0.0):
         k = int(np.flatnonzero(np.diff(ts) <= 0.0)[0])
         raise CommandRejected(f'{what}.times: not strictly increasing at knot {k + 1} '

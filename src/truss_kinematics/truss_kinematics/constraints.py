@@ -5,7 +5,8 @@ Notation
 x          (n, dim) vertex positions; Jacobians are w.r.t. ``x.reshape(-1)``
 L_k        edge length; eq. 2.11 in squared form: ``L_min^2 - L_k^2 <= 0``, ``L_k^2 - L_max^2 <= 0``
 d_ij^kl    distance between the segments of two edges that share no vertex (eq. 2.12);
-           ``d_min - d <= 0``; there are ``(N_L^2 - N_L)/2 - sum_i (g_i^2 - g_i)/2`` pairs (eq. 2.13)
+           ``d_min - d <= 0``; there are ``(N_L^2 - N_L)/2 - sum_i (g_i^2 - g_i)/2`` pairs
+           (eq. 2.13)
 cos theta  cosine of the angle at vertex i between edges (i, j), (i, k) (eq. 2.14);
            ``cos theta - cos theta_min <= 0`` (the angle must stay *above* theta_min: the printed
            inequality is reversed, DESIGN.md); ``-N_L + sum_i g_i^2 / 2`` triples (eq. 2.15)
@@ -32,9 +33,7 @@ from .rigidity import rigidity_index_gradient
 
 __all__ = [
     'KINDS', 'ConstraintSet', 'collision_pairs', 'angle_triples', 'collision_count', 'angle_count',
-    'segment_distances', 'segment_distance_gradient', 'length_constraints', 'collision_constraints', 'angle_constraints',
-    'rigidity_constraint', 'ground_constraints', 'move_constraints', 'constraints', 'violations',
-    'is_feasible',
+    'segment_distances', 'segment_distance_gradient', 'constraints', 'violations', 'is_feasible',
 ]
 
 KINDS = ('length_min', 'length_max', 'collision', 'angle', 'rigidity', 'ground', 'move')
@@ -140,7 +139,8 @@ def collision_pairs(edges, n: int | None = None) -> np.ndarray:
 
 
 def angle_triples(edges, n: int | None = None) -> np.ndarray:
-    """Vertex triples ``(i, j, k)``: edges (i, j) and (i, k) meet at i; shape (T, 3), T is eq. 2.15."""
+    """Vertex triples ``(i, j, k)``: edges (i, j) and (i, k) meet at i; shape (T, 3), T is eq.
+    2.15."""
     e = _edges64(edges)
     n = int(e.max()) + 1 if n is None else n
     return _topology(e.tobytes(), e.shape[0], n)[1]
@@ -236,7 +236,8 @@ def _plan(edges_bytes: bytes, m: int, n: int, dim: int, families: tuple):
     spec = {
         'length_min': (edges, np.arange(m)[:, None]),
         'length_max': (edges, np.arange(m)[:, None]),
-        'collision': (np.concatenate([edges[pairs[:, 0]], edges[pairs[:, 1]]], axis=1).reshape(-1, 4), pairs),
+        'collision': (np.concatenate([edges[pairs[:, 0]], edges[pairs[:, 1]]],
+                                     axis=1).reshape(-1, 4), pairs),
         'angle': (triples, triples),
         'rigidity': (np.arange(n)[None, :], np.zeros((1, 0), dtype=np.int64)),
         'ground': (ar, ar),
@@ -281,7 +282,8 @@ def _collisions(x, edges, pairs, dmin):
     e2 = edges[pairs[:, 1]]
     # touching/crossing segments (d = 0): in 2D crossing is an open set where d stays 0, so the
     # gradient there is 0 (a plateau of g = d_min); the unit vector is undefined and set to 0.
-    d, grad = segment_distance_gradient(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])   # eq. 2.12
+    # eq. 2.12
+    d, grad = segment_distance_gradient(x[e1[:, 0]], x[e1[:, 1]], x[e2[:, 0]], x[e2[:, 1]])
     return dmin - d, -grad, d, dmin                              # g = dmin - d
 
 
@@ -367,7 +369,8 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
     on = {'length_min': True, 'length_max': True, 'collision': True, 'angle': True,
           'rigidity': bool(rigidity), 'ground': bool(ground), 'move': x_prev is not None}
     families = tuple(f for f in KINDS if on[f] and f in want)
-    pairs, triples, kind, wheres, rows, cols, count = _plan(edges.tobytes(), edges.shape[0], n, dim, families)
+    pairs, triples, kind, wheres, rows, cols, count = _plan(edges.tobytes(), edges.shape[0], n, dim,
+                                                            families)
     parts = []
     if 'length_min' in families or 'length_max' in families:
         lo, hi = _lengths(x, edges, lim.length_min, lim.length_max)
@@ -387,7 +390,8 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
         parts.append(_move(x, np.asarray(x_prev, dtype=float), lim.move_max))
     g = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0)
     value = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
-    limit = np.concatenate([np.full(len(p[0]), float(p[3])) for p in parts]) if parts else np.zeros(0)
+    limit = np.concatenate([np.full(len(p[0]), float(p[3]))
+                            for p in parts]) if parts else np.zeros(0)
     J = None
     if jacobian:
         vals = np.concatenate([p[1].reshape(-1) for p in parts]) if parts else np.zeros(0)
@@ -397,7 +401,8 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
         else:
             J = np.zeros((count, n * dim))
             J[rows, cols] = vals          # (row, col) pairs are unique: a row touches a vertex once
-    return ConstraintSet(g=g, J=J, kind=kind, where=_LazyWhere(list(wheres)), value=value, limit=limit)
+    return ConstraintSet(g=g, J=J, kind=kind, where=_LazyWhere(list(wheres)), value=value,
+                         limit=limit)
 
 
 def violations(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, tol: float = 1e-9,
@@ -415,7 +420,8 @@ def violations(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, to
     return out
 
 
-def is_feasible(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, tol: float = 1e-9, **kwargs) -> bool:
+def is_feasible(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, tol: float = 1e-9,
+                **kwargs) -> bool:
     """True when every constraint holds (within ``tol``)."""
     cs = constraints(robot, x, x_prev, jacobian=False, **kwargs)
     return bool(np.all(cs.g <= tol))

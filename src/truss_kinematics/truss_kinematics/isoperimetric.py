@@ -8,7 +8,8 @@ This is the idealised model (edges meet exactly at the joints). The offset model
 Notation
 --------
 s        (n_modules,) encoder positions: arc length from the tube start to the module
-         (passive module: s = 0); edge k of a tube has length ``s_{k+1} - s_k``, ``s_N`` = tube length
+         (passive module: s = 0); edge k of a tube has length ``s_{k+1} - s_k``, ``s_N`` = tube
+         length
 B        (n_modules, m) with ``L_dot = B^T s_dot`` (eq. 3.14, signs per DESIGN.md): column of
          tube edge k has -1 at the module of stop k and +1 at the module of stop k+1 (mod N)
 B_a      rows of B of the active modules (passive modules removed, sec. 3.4)
@@ -100,7 +101,8 @@ def tube_length_rows(robot: Robot, x: np.ndarray) -> np.ndarray:
     """Rows T with ``T x_dot`` = rate of change of each tube's length (sum of the R rows of its
     edges, DESIGN.md); shape (n_tubes, n*dim). Isoperimetric motion has ``T x_dot = 0``."""
     R = rigidity_matrix(x, robot.edges)
-    return np.array([R[list(t.edge_ids)].sum(axis=0) for t in robot.tubes]).reshape(len(robot.tubes), -1)
+    return np.array([R[list(t.edge_ids)].sum(axis=0)
+                     for t in robot.tubes]).reshape(len(robot.tubes), -1)
 
 
 def J_theta(robot: Robot, x: np.ndarray, r_roller: float = 1.0, support=None) -> np.ndarray:

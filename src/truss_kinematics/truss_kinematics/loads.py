@@ -44,7 +44,8 @@ def axial_loads(x: np.ndarray, edges: np.ndarray, support, F: np.ndarray) -> np.
     return J_L(x, edges, support).T @ np.asarray(F, dtype=float).reshape(-1)
 
 
-def motor_torques(robot: Robot, x: np.ndarray, F: np.ndarray, r_roller: float = 1.0, support=None) -> np.ndarray:
+def motor_torques(robot: Robot, x: np.ndarray, F: np.ndarray, r_roller: float = 1.0,
+                  support=None) -> np.ndarray:
     """Roller motor torques ``tau_roller = J_theta^T F`` (sec. 3.4); shape (n_active,)."""
     return J_theta(robot, x, r_roller, support).T @ np.asarray(F, dtype=float).reshape(-1)
 

@@ -10,7 +10,8 @@ per module (3D; four in 2D) make the structure rigid again:
 - ``R_bisect`` (eq. 3.16): the angle CBD equals the angle EDB (geared guide arms), where C is the
   far end of the tube segment that leaves the module at B and E the far end of the one at D;
 - ``R_planar`` (eqs. 3.17, 3.18, 3D only): A stays in the plane of B, C, D and in the plane of
-  C, B, E (the guide rings); together the module's points and both of its tube segments are coplanar.
+  C, B, E (the guide rings); together the module's points and both of its tube segments are
+  coplanar.
 
 With ``R_tube`` (the scaled length rows of the tube segments) and the contact matrix C on the feet
 (joints A of the support vertices) the matrix of eq. 3.19 is square, and eq. 3.20 gives
@@ -152,8 +153,8 @@ def offset_model(robot: Robot, delta: float = 0.05, gap: float | None = None) ->
             node_len += [delta, delta, gap]
             bisect.append((B(i), D(i), D(p), B(q)))                      # (B, D, C, E)
             if robot.dim == 3:
-                planar.append((B(i), A, D(p), D(i)))                     # eq. 3.17: O=B, P=A, Q=C, R=D
-                planar.append((D(p), A, B(i), B(q)))                     # eq. 3.18: O=C, P=A, Q=B, R=E
+                planar.append((B(i), A, D(p), D(i)))  # eq. 3.17: O=B, P=A, Q=C, R=D
+                planar.append((D(p), A, B(i), B(q)))  # eq. 3.18: O=C, P=A, Q=B, R=E
         first += N
     return OffsetModel(robot=robot, delta=delta, gap=gap, n_points=n + 2 * M, seg=seg,
                        node=np.array(node, dtype=int).reshape(-1, 2),
@@ -331,8 +332,8 @@ def J_theta_full(model: OffsetModel, X: np.ndarray, r_roller: float = 1.0,
     """
     H = H_full(model, X, support)
     if H.shape[0] != H.shape[1]:
-        raise np.linalg.LinAlgError(f'H_full is {H.shape[0]} x {H.shape[1]}: the offset model needs '
-                                    f'a minimally rigid robot with minimal contact')
+        raise np.linalg.LinAlgError(f'H_full is {H.shape[0]} x {H.shape[1]}: the offset '
+                                    'model needs a minimally rigid robot with minimal contact')
     Ba = B_active(model.robot)
     rhs = np.zeros((H.shape[0], Ba.shape[0]))
     rhs[:model.robot.m] = Ba.T * float(r_roller)

@@ -1,7 +1,8 @@
 """``trussbot offsets``: how much the roller offsets of sec. 3.4.1 change the kinematics and loads.
 
 For each isoperimetric library robot and each module offset ``delta`` (``|AB| = |AD| = delta``,
-``|BD| = delta``), the roller points are placed with :func:`truss_kinematics.offsets.offset_configuration`
+``|BD| = delta``), the roller points are placed with
+:func:`truss_kinematics.offsets.offset_configuration`
 and the joints' velocities of the offset model (eq. 3.20) are compared with the idealised ones
 (eq. 3.15), column by column of the roller Jacobian:
 
@@ -79,7 +80,8 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
-    print(f'{"robot":16s} {"shape":9s} ' + ' '.join(f'd={d:<6g}' for d in DELTAS) + '  (err_J; flexes)')
+    print(f'{"robot":16s} {"shape":9s} ' + ' '.join(f'd={d:<6g}' for d in DELTAS)
+          + '  (err_J; flexes)')
     for name in ROBOTS:
         robot = load_robot(library_path(name))
         for seed in [None] + list(range(a.seeds)):
@@ -88,7 +90,8 @@ def main(argv=None) -> int:
             results.setdefault(name, {})[label] = dict(zip([str(d) for d in DELTAS], rows))
             print(f'{name:16s} {label:9s} ' + ' '.join(f'{r["err_J"]:8.2e}' for r in rows)
                   + f'  flexes {rows[0]["flexes"]}')
-    (out / 'offsets.json').write_text(json.dumps({'deltas': list(DELTAS), 'results': results}, indent=1))
+    (out / 'offsets.json').write_text(json.dumps({'deltas': list(DELTAS), 'results': results},
+                                                 indent=1))
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

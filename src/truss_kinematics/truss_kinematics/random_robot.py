@@ -96,7 +96,9 @@ def random_minimally_rigid(n: int, seed: int, dim: int = 3, limits: Limits | Non
                 if neighbours == 'local':
                     anchor = int(rng.integers(v))
                     near = np.argsort(np.linalg.norm(x - x[anchor], axis=1))[1:6]
-                    nb = sorted([anchor] + [int(u) for u in rng.choice(near, size=min(dim - 1, len(near)), replace=False)])
+                    nb = sorted([anchor] + [int(u)
+                                            for u in rng.choice(near, size=min(dim - 1, len(near)),
+                                                                replace=False)])
                 else:
                     nb = sorted(int(u) for u in rng.choice(v, size=min(dim, v), replace=False))
                 cand_edges = np.array(edges + [[u, v] for u in nb])
@@ -130,7 +132,8 @@ def random_minimally_rigid(n: int, seed: int, dim: int = 3, limits: Limits | Non
     raise RuntimeError(f'could not build a feasible random robot with n={n}, seed={seed}')
 
 
-def _new_vertex_ok(x: np.ndarray, edges: np.ndarray, nb, P: np.ndarray, limits: Limits) -> np.ndarray:
+def _new_vertex_ok(x: np.ndarray, edges: np.ndarray, nb, P: np.ndarray,
+                   limits: Limits) -> np.ndarray:
     """Which candidate positions P (c, dim) of a new vertex joined to ``nb`` keep every geometric
     constraint (lengths 2.11, collisions 2.12, angles 2.14, ground) of a framework (x, edges) that
     already satisfies them: only the constraints that involve a new edge are evaluated."""

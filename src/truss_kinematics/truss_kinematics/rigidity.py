@@ -22,7 +22,8 @@ __all__ = [
     'contact_coordinates', 'H_matrix', 'node_velocities', 'max_rigidity_rank', 'rigidity_rank',
     'is_infinitesimally_rigid', 'is_minimally_rigid', 'internal_flexes', 'rigidity_index',
     'rigidity_index_gradient', 'MasterSlave', 'master_slave_split', 'compatibility_matrix',
-    'signed_volume', 'signed_volume_gradient', 'numerical_rank', 'tetrahedra', 'simplex_orientations',
+    'signed_volume', 'signed_volume_gradient', 'numerical_rank', 'tetrahedra',
+    'simplex_orientations',
 ]
 
 
@@ -88,13 +89,15 @@ def rigidity_matrix(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def unscaled_rigidity_matrix(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Standard (unscaled) rigidity matrix R_u: rows ``p_i - p_j`` / ``p_j - p_i``; shape (m, n*dim)."""
+    """Standard (unscaled) rigidity matrix R_u: rows ``p_i - p_j`` / ``p_j - p_i``; shape
+    (m, n*dim)."""
     x = _as_x(x)
     edges = np.asarray(edges, dtype=int)
     return _fill_rows(x.shape[0], x.shape[1], edges, x[edges[:, 0]] - x[edges[:, 1]])
 
 
-def contact_coordinates(support, dim: int, minimal: bool = True, x: np.ndarray | None = None) -> list[tuple[int, int]]:
+def contact_coordinates(support, dim: int, minimal: bool = True,
+                        x: np.ndarray | None = None) -> list[tuple[int, int]]:
     """(vertex, coordinate) pairs fixed by the contact matrix (sec. 2.4.3).
 
     3D minimal: foot a in x, y, z; foot b in the vertical z and one lateral direction; foot c in z.
@@ -132,7 +135,8 @@ def contact_coordinates(support, dim: int, minimal: bool = True, x: np.ndarray |
     raise ValueError(f'dim must be 2 or 3, got {dim}')
 
 
-def contact_matrix(support, n: int, dim: int, minimal: bool = True, x: np.ndarray | None = None) -> np.ndarray:
+def contact_matrix(support, n: int, dim: int, minimal: bool = True,
+                   x: np.ndarray | None = None) -> np.ndarray:
     """Contact matrix C with ``C x_dot = 0`` (sec. 2.4.3); each row has a single 1.
 
     Parameters
@@ -232,22 +236,26 @@ def rigidity_rank(x: np.ndarray, edges: np.ndarray, rtol: float = 1e-9) -> int:
     return numerical_rank(rigidity_matrix(x, edges), rtol)
 
 
-def is_infinitesimally_rigid(x: np.ndarray, edges: np.ndarray, dim: int | None = None, rtol: float = 1e-9) -> bool:
+def is_infinitesimally_rigid(x: np.ndarray, edges: np.ndarray, dim: int | None = None,
+                             rtol: float = 1e-9) -> bool:
     """True when R(x) has the maximal rank ``dim n - dim(dim+1)/2`` (sec. 2.4.1)."""
     x = _as_x(x)
     dim = x.shape[1] if dim is None else dim
     return rigidity_rank(x, edges, rtol) == max_rigidity_rank(x.shape[0], dim)
 
 
-def is_minimally_rigid(x: np.ndarray, edges: np.ndarray, dim: int | None = None, rtol: float = 1e-9) -> bool:
+def is_minimally_rigid(x: np.ndarray, edges: np.ndarray, dim: int | None = None,
+                       rtol: float = 1e-9) -> bool:
     """Infinitesimally rigid with exactly ``dim n - dim(dim+1)/2`` edges (no redundant edge)."""
     x = _as_x(x)
     dim = x.shape[1] if dim is None else dim
-    return len(edges) == max_rigidity_rank(x.shape[0], dim) and is_infinitesimally_rigid(x, edges, dim, rtol)
+    return (len(edges) == max_rigidity_rank(x.shape[0], dim)
+            and is_infinitesimally_rigid(x, edges, dim, rtol))
 
 
 def internal_flexes(x: np.ndarray, edges: np.ndarray, rtol: float = 1e-9) -> int:
-    """Internal degrees of freedom ``dim n - dim(dim+1)/2 - rank R`` (0 when infinitesimally rigid)."""
+    """Internal degrees of freedom ``dim n - dim(dim+1)/2 - rank R``
+    (0 when infinitesimally rigid)."""
     x = _as_x(x)
     return max_rigidity_rank(x.shape[0], x.shape[1]) - rigidity_rank(x, edges, rtol)
 
@@ -332,7 +340,8 @@ class MasterSlave:
     slave: np.ndarray
 
     def slave_rates(self, H: np.ndarray, rhs_master: np.ndarray) -> np.ndarray:
-        """Slave rates ``L_s = H_s H_m^{-1} [L_m; 0]`` (eq. 2.10) from the master right-hand side."""
+        """Slave rates ``L_s = H_s H_m^{-1} [L_m; 0]`` (eq. 2.10) from the master right-hand
+        side."""
         Hm = H[self.master]
         return H[self.slave] @ np.linalg.lstsq(Hm, rhs_master, rcond=None)[0]
 

@@ -89,7 +89,8 @@ def _ccw(support: tuple[int, ...], x: np.ndarray) -> tuple[int, ...]:
     return (a, b, c) if cross >= 0.0 else (a, c, b)
 
 
-def support_margins(x: np.ndarray, support: tuple[int, ...], point: np.ndarray) -> tuple[np.ndarray, tuple]:
+def support_margins(x: np.ndarray, support: tuple[int, ...],
+                    point: np.ndarray) -> tuple[np.ndarray, tuple]:
     """Signed horizontal distances of ``point`` to the support triangle's edges (positive outside).
 
     Parameters
@@ -121,7 +122,8 @@ def support_margins(x: np.ndarray, support: tuple[int, ...], point: np.ndarray) 
     return out, order
 
 
-def com_inside(x: np.ndarray, support: tuple[int, ...], mass: np.ndarray, tol: float = 1e-9) -> bool:
+def com_inside(x: np.ndarray, support: tuple[int, ...], mass: np.ndarray,
+               tol: float = 1e-9) -> bool:
     """True when the centre of mass projects inside the support triangle (within ``tol`` m)."""
     margins, _ = support_margins(x, support, center_of_mass(x, mass))
     return bool(np.all(margins <= tol))
@@ -135,7 +137,8 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
 
 
 def tip_once(x: np.ndarray, support: tuple[int, ...], mass: np.ndarray, ground: float = 0.0,
-             tol: float = 1e-9, time: float = 0.0) -> tuple[np.ndarray, tuple[int, ...], TipEvent | None]:
+             tol: float = 1e-9,
+             time: float = 0.0) -> tuple[np.ndarray, tuple[int, ...], TipEvent | None]:
     """One tip when the centre of mass is outside the support (module docstring).
 
     Parameters
@@ -166,7 +169,8 @@ def tip_once(x: np.ndarray, support: tuple[int, ...], mass: np.ndarray, ground: 
     if not outside:
         return x.copy(), tuple(support), None
     # nearest support edge (segment distance) among those the centre of mass is beyond
-    dists = [(_segment_distance(com[:2], x[order[k], :2], x[order[(k + 1) % 3], :2]), k) for k in outside]
+    dists = [(_segment_distance(com[:2], x[order[k], :2], x[order[(k + 1) % 3], :2]), k)
+             for k in outside]
     _, k = min(dists)
     p, q = order[k], order[(k + 1) % 3]
     u = np.array([x[q, 0] - x[p, 0], x[q, 1] - x[p, 1], 0.0])

@@ -110,12 +110,15 @@ def triangle_robots():
     s3 = np.sqrt(3.0) / 2.0
     lim = {'length_min': L_MIN, 'length_max': 2.0}
     a = robot_from_dict({'name': 'fig314_A', 'dim': 2, 'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
-                         'edges': [[0, 1], [1, 2], [2, 0]], 'tubes': [{'stops': [0, 1, 2], 'length': 3.0}],
+                         'edges': [[0, 1], [1, 2], [2, 0]],
+                         'tubes': [{'stops': [0, 1, 2], 'length': 3.0}],
                          'support': [0, 1], 'limits': lim}, '<fig 3.14 A>')
     b = robot_from_dict({'name': 'fig314_B', 'dim': 2, 'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
-                         'edges': [[0, 2], [1, 2]], 'support': [0, 1], 'limits': lim}, '<fig 3.14 B>')
+                         'edges': [[0, 2], [1, 2]], 'support': [0, 1], 'limits': lim},
+                        '<fig 3.14 B>')
     c = robot_from_dict({'name': 'fig314_C', 'dim': 2, 'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
-                         'edges': [[0, 1], [1, 2], [2, 0]], 'support': [0, 1], 'limits': lim}, '<fig 3.14 C>')
+                         'edges': [[0, 1], [1, 2], [2, 0]], 'support': [0, 1], 'limits': lim},
+                        '<fig 3.14 C>')
     return a, b, c
 
 
@@ -228,15 +231,19 @@ def plot(res: WorkspaceResult, out: Path) -> Path:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    ext = [res.xs[0] - res.h / 2, res.xs[-1] + res.h / 2, res.ys[0] - res.h / 2, res.ys[-1] + res.h / 2]
+    ext = [res.xs[0] - res.h / 2, res.xs[-1] + res.h / 2, res.ys[0] - res.h / 2,
+           res.ys[-1] + res.h / 2]
     fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), constrained_layout=True)
     ax = axes[0, 0]
     colours = {'A': 'tab:blue', 'C': 'tab:orange', 'B': 'tab:green'}
     for key in ('A', 'C', 'B'):
-        ax.contourf(res.xs, res.ys, res.masks[key].astype(float), levels=[0.5, 1.5], colors=[colours[key]], alpha=0.45)
-        ax.contour(res.xs, res.ys, res.masks[key].astype(float), levels=[0.5], colors=[colours[key]])
+        ax.contourf(res.xs, res.ys, res.masks[key].astype(float), levels=[0.5, 1.5],
+                    colors=[colours[key]], alpha=0.45)
+        ax.contour(res.xs, res.ys, res.masks[key].astype(float), levels=[0.5],
+                   colors=[colours[key]])
     ax.plot([0, BASE_B], [0, 0], 'k^', ms=8)
-    ax.set_title('workspace of node 2: A {:.3f}, C {:.3f}, B {:.3f} m$^2$\nA/C = {:.2f}, A/B = {:.2f} (text: 3.4, 6.8)'.format(
+    ax.set_title('workspace of node 2: A {:.3f}, C {:.3f}, B {:.3f} m$^2$\nA/C = {:.2f}, A/B = '
+                 '{:.2f} (text: 3.4, 6.8)'.format(
         res.areas['A'], res.areas['C'], res.areas['B'], res.ratios['A/C'], res.ratios['A/B']))
     ax.set_aspect('equal')
     ax.set_xlim(-1.2, 1.7)
@@ -264,8 +271,10 @@ def plot(res: WorkspaceResult, out: Path) -> Path:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='trussbot workspace',
-                                 description='Workspace comparison of fig. 3.14: areas, ratios and a PNG.')
-    ap.add_argument('--out', type=Path, default=Path('runs') / 'workspace' / 'fig3_14.png', help='PNG path')
+                                 description='Workspace comparison of fig. 3.14: areas, ratios '
+                                             'and a PNG.')
+    ap.add_argument('--out', type=Path, default=Path('runs') / 'workspace' / 'fig3_14.png',
+                    help='PNG path')
     ap.add_argument('--grid', type=float, default=0.005, help='grid spacing [m] (default 0.005)')
     ap.add_argument('--json', action='store_true', help='print the numbers as JSON')
     ap.add_argument('--no-plot', action='store_true')
@@ -273,20 +282,23 @@ def main(argv=None) -> int:
     if not 1e-4 <= args.grid <= 0.1:
         print('workspace: --grid must be in [1e-4, 0.1] m', file=sys.stderr)
         return 2
-    res = compute_workspaces(args.grid, progress=lambda s: print(f'[workspace] {s}', file=sys.stderr))
+    res = compute_workspaces(args.grid,
+                             progress=lambda s: print(f'[workspace] {s}', file=sys.stderr))
     exact_B = annulus_intersection_area(L_MIN, L_MAX, BASE_B) / 2.0
     out = None if args.no_plot else plot(res, args.out)
-    rep = {'areas_m2': res.areas, 'ratios': res.ratios, 'exact_area_B_m2': exact_B, 'grid_m': args.grid,
+    rep = {'areas_m2': res.areas, 'ratios': res.ratios, 'exact_area_B_m2': exact_B,
+           'grid_m': args.grid,
            'reported_ratios': {'A/C': 3.4, 'A/B': 6.8}, 'png': None if out is None else str(out),
            'mu_median': {k: float(np.nanmedian(res.mu[k])) for k in 'ABC'}}
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
-        print(f"workspace areas of node 2 (grid {args.grid} m): A (isoperimetric) {res.areas['A']:.4f} m^2, "
-              f"C (3 actuators) {res.areas['C']:.4f} m^2, B (2 actuators) {res.areas['B']:.4f} m^2 "
+        print(f"workspace areas of node 2 (grid {args.grid} m): A (isoperimetric) "
+              f"{res.areas['A']:.4f} m^2, C (3 actuators) {res.areas['C']:.4f} m^2, B (2 "
+              f"actuators) {res.areas['B']:.4f} m^2 "
               f"(exact {exact_B:.4f})")
-        print(f"ratios: A/C = {res.ratios['A/C']:.2f} (dissertation 3.4), A/B = {res.ratios['A/B']:.2f} "
-              f"(dissertation 6.8), C/B = {res.ratios['C/B']:.2f}")
+        print(f"ratios: A/C = {res.ratios['A/C']:.2f} (dissertation 3.4), A/B = "
+              f"{res.ratios['A/B']:.2f} (dissertation 6.8), C/B = {res.ratios['C/B']:.2f}")
         if out is not None:
             print(f'plot: {out}')
     return 0

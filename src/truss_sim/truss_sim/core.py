@@ -10,7 +10,8 @@ Public API (stable; other packages build on it)::
     sim.motor_kind                # 'roller' or 'linear_actuator'
     result = sim.step({3: 0.05}, dt=0.02)   # motor id -> velocity command [m/s]; missing -> 0
     result.accepted, result.reason, result.tips
-    st = sim.state                # SimState snapshot: x, module_positions, support, motors, time, ...
+    st = sim.state                # SimState snapshot: x, module_positions, support, motors, time,
+                                  ...
     sim.measurements()            # [ModuleMeasurement] (isoperimetric) or [VertexMeasurement] (LAR)
     sim.reset()                   # back to the initial state (the clock keeps running)
 
@@ -20,12 +21,13 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
    passive module, NaN or infinite velocity). Missing motors are commanded 0.
 2. Motors (:mod:`truss_sim.motors`): saturate at ``max_speed``, first-order lag, integrate.
    Rollers move their module positions ``s`` (so ``L = B^T s + c``, eq. 3.14: the edge behind a
-   module grows by ``ds``, the one ahead shrinks, every tube keeps its length); linear actuators move
-   their lengths ``L`` directly.
+   module grows by ``ds``, the one ahead shrinks, every tube keeps its length); linear actuators
+   move their lengths ``L`` directly.
 3. Geometry (:mod:`truss_sim.solver`): Newton, warm-started from the current shape moved by the
    previous step's displacement (when that is closer), finds the vertex positions that meet
    the new lengths to ``length_tolerance`` (relative) with the support held (``support_mode``).
-4. Contact (:mod:`truss_kinematics.tipping`, 3D only): a vertex may not go below the ground; when the
+4. Contact (:mod:`truss_kinematics.tipping`, 3D only): a vertex may not go below the ground; when
+   the
    centre of mass leaves the support triangle the body tips about the nearest support edge until the
    next vertex lands, repeated until it is inside. Each tip is a :class:`TipEvent` in the result.
 5. When any of 2-4 fails the step is **refused**: the result says why, vertex positions, module
@@ -35,7 +37,8 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
 2D robots move in their plane; their support vertices are the configured fixed vertices (pinned,
 or vertex ``b`` sliding along ``b - a`` in ``'sliding'`` mode); they never tip.
 
-Determinism: the dynamics use no randomness; sensor noise comes from ``numpy.random.default_rng(seed)``
+Determinism: the dynamics use no randomness; sensor noise comes from
+``numpy.random.default_rng(seed)``
 (re-seeded by :meth:`Simulator.reset`), drawn in a fixed order. The same seed, command sequence and
 sequence of ``measurements()`` calls give bit-identical results.
 
@@ -52,7 +55,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from truss_kinematics.isoperimetric import B_matrix, module_positions
@@ -150,14 +153,16 @@ class SimConfig:
                     break
             raise ValueError(msg) from None
         if self.support_mode not in SUPPORT_MODES:
-            raise ValueError(f'SimConfig.support_mode: expected one of {SUPPORT_MODES}, got {self.support_mode!r}')
+            raise ValueError(f'SimConfig.support_mode: expected one of {SUPPORT_MODES}, got '
+                             f'{self.support_mode!r}')
         if not isinstance(self.tipping, bool):
             raise ValueError(f'SimConfig.tipping: expected a bool, got {self.tipping!r}')
         positive = ('length_tolerance', 'rcond_min', 'min_edge_length', 'max_vertex_step',
                     'contact_tolerance', 'com_tolerance')
         for name in positive:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0 or math.isnan(v):
+            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0
+                or math.isnan(v)):
                 raise ValueError(f'SimConfig.{name}: must be a positive number, got {v!r}')
         for name in ('max_newton_iterations', 'max_tips_per_step'):
             v = getattr(self, name)
@@ -171,7 +176,8 @@ class SimConfig:
 
     def noise_params(self) -> NoiseParams:
         """The sensor noise part of the configuration."""
-        return NoiseParams(encoder=self.encoder_noise, relative_position=self.relative_position_noise,
+        return NoiseParams(encoder=self.encoder_noise,
+                           relative_position=self.relative_position_noise,
                            contact_flip_probability=self.contact_flip_probability)
 
     @classmethod
@@ -318,13 +324,13 @@ class Simulator:
             zs = x[list(support), 2]
             self.ground = float(zs.mean())
             if float(np.ptp(zs)) > 1e-6:
-                raise ValueError(f'{robot.source}: support: support vertices {support} are not level '
-                                 f'(heights {zs.tolist()}); the ground is horizontal')
+                raise ValueError(f'{robot.source}: support: support vertices {support} are '
+                                 f'not level (heights {zs.tolist()}); the ground is horizontal')
             x[list(support), 2] = self.ground
             low = np.flatnonzero(x[:, 2] < self.ground - 1e-9)
             if low.size:
-                raise ValueError(f'{robot.source}: nodes[{int(low[0])}]: vertex is below the ground '
-                                 f'(z = {x[low[0], 2]:.6g} < {self.ground:.6g})')
+                raise ValueError(f'{robot.source}: nodes[{int(low[0])}]: vertex is below '
+                                 f'the ground (z = {x[low[0], 2]:.6g} < {self.ground:.6g})')
         L0 = edge_lengths(x, self._edges)
         check = solve_positions(x, self._edges, L0, support, self.config.support_mode,
                                 tol=self.config.length_tolerance, rcond_min=self.config.rcond_min,
@@ -335,7 +341,8 @@ class Simulator:
         self.initial_tips: tuple[TipEvent, ...] = ()
         if self.dim == 3 and self.config.tipping:
             try:
-                x, support, events = settle(x, support, robot.mass, self.ground, self.config.com_tolerance,
+                x, support, events = settle(x, support, robot.mass, self.ground,
+                                            self.config.com_tolerance,
                                             self.config.max_tips_per_step, 0.0)
             except TippingError as exc:
                 raise ValueError(f'{robot.source}: initial shape is unstable: {exc}') from None
@@ -444,8 +451,10 @@ class Simulator:
             if self.motor_kind == MOTOR_ROLLER:
                 if 0 <= mid < self.robot.n_modules:
                     return f'module {mid} is passive (no motor)'
-                return f'unknown module {mid} (robot {self.robot.name!r} has modules 0..{self.robot.n_modules - 1})'
-            return f'unknown actuator {mid} (robot {self.robot.name!r} has edges 0..{self.robot.m - 1})'
+                return (f'unknown module {mid} (robot {self.robot.name!r} has modules '
+                        f'0..{self.robot.n_modules - 1})')
+            return (f'unknown actuator {mid} (robot {self.robot.name!r} has edges '
+                    f'0..{self.robot.m - 1})')
         try:
             v = float(velocity)
         except (TypeError, ValueError):
@@ -477,7 +486,8 @@ class Simulator:
         ValueError
             ``dt`` is not a positive finite number.
         """
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt <= 0.0:
+        if (isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt)
+            or dt <= 0.0):
             raise ValueError(f'dt: must be a positive finite number of seconds, got {dt!r}')
         u = np.zeros(len(self.motor_ids))
         for mid, vel in (commands or {}).items():
@@ -487,7 +497,8 @@ class Simulator:
             u[self._index[int(mid)]] = float(vel)
         cfg = self.config
         u_sat = saturate(u, self._motor.max_speed)
-        saturated = tuple(self.motor_ids[k] for k in np.flatnonzero(np.abs(u) > self._motor.max_speed))
+        saturated = tuple(self.motor_ids[k]
+                          for k in np.flatnonzero(np.abs(u) > self._motor.max_speed))
         v_next, dq = lag_step(self._v, u_sat, float(dt), self._motor.time_constant)
         q_new = self._q + dq
         self._time += float(dt)
@@ -512,9 +523,12 @@ class Simulator:
                               x_guess=None if self._dx_last is None else self._x + self._dx_last)
         if not sol.ok:
             reason = sol.reason
-            if cfg.support_mode == 'pinned' and 'inconsistent lengths' in reason and not self._support_joined():
-                reason += (f' (support {self._support} is not joined by edges on every side, so pinned '
-                           f"feet over-constrain the truss; support_mode 'sliding' lets feet slide)")
+            if (cfg.support_mode == 'pinned' and 'inconsistent lengths' in reason
+                and not self._support_joined()):
+                reason += (f' (support {self._support} is not joined by edges on every side, '
+                           'so pinned '
+                           "feet over-constrain the truss; support_mode 'sliding' lets "
+                           "feet slide)")
             return refuse(reason, sol.iterations, sol.max_relative_error)
         x_new = sol.x
         support = self._support
@@ -525,12 +539,14 @@ class Simulator:
             low = np.flatnonzero(others & (x_new[:, 2] < self.ground - cfg.contact_tolerance))
             if low.size:
                 v = int(low[0])
-                return refuse(f'vertex {v} would go {self.ground - x_new[v, 2]:.4f} m below the ground',
+                return refuse(f'vertex {v} would go {self.ground - x_new[v, 2]:.4f} m below '
+                              'the ground',
                               sol.iterations, sol.max_relative_error)
             if cfg.tipping:
                 try:
                     x_new, support, tips = settle(x_new, support, self.robot.mass, self.ground,
-                                                  cfg.com_tolerance, cfg.max_tips_per_step, self._time)
+                                                  cfg.com_tolerance, cfg.max_tips_per_step,
+                                                  self._time)
                 except TippingError as exc:
                     return refuse(str(exc), sol.iterations, sol.max_relative_error)
         self._dx_last = sol.x - self._x if not tips else None   # predictor for the next warm start
@@ -570,7 +586,8 @@ class Simulator:
         """
         contact = self._contact(self._x, self._support)
         if self.motor_kind == MOTOR_ROLLER:
-            return measure_modules(self._module_vertex, self._module_neighbours, self._passive, self._x,
+            return measure_modules(self._module_vertex, self._module_neighbours, self._passive,
+                                   self._x,
                                    self._s_full(self._q), contact, self._motor.encoder_resolution,
                                    self._noise, self._rng, self._time)
         return measure_vertices(self._incident, self._edges, self._x, self._q, contact,
@@ -583,12 +600,14 @@ class Simulator:
         return com_inside(self._x, self._support, self.robot.mass, self.config.com_tolerance)
 
     def support_margins(self) -> np.ndarray:
-        """3D: signed distances of the centre of mass to the support edges (positive outside), (3,)."""
+        """3D: signed distances of the centre of mass to the support edges (positive outside),
+        (3,)."""
         com = center_of_mass(self._x, self.robot.mass)
         return support_margins(self._x, self._support, com)[0]
 
     def reset(self, keep_time: bool = True) -> None:
-        """Return to the initial state: shape, support, motors at rest, tip count 0, noise re-seeded.
+        """Return to the initial state: shape, support, motors at rest, tip count 0, noise
+        re-seeded.
 
         Parameters
         ----------

@@ -57,15 +57,18 @@ class MotorParams:
     def __post_init__(self) -> None:
         for name in ('max_speed', 'time_constant', 'encoder_resolution'):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                or not math.isfinite(value)):
                 raise ValueError(f'MotorParams.{name}: expected a finite number, got {value!r}')
         if self.max_speed <= 0.0:
             raise ValueError(f'MotorParams.max_speed: must be positive, got {self.max_speed}')
         if self.time_constant < 0.0:
-            raise ValueError(f'MotorParams.time_constant: must not be negative, got {self.time_constant}')
+            raise ValueError('MotorParams.time_constant: must not be negative, got '
+                             f'{self.time_constant}')
         if self.encoder_resolution < 0.0:
             raise ValueError(
-                f'MotorParams.encoder_resolution: must not be negative, got {self.encoder_resolution}')
+                'MotorParams.encoder_resolution: must not be negative, got '
+                f'{self.encoder_resolution}')
 
 
 def saturate(u: np.ndarray, max_speed: float) -> np.ndarray:
@@ -84,7 +87,8 @@ def saturate(u: np.ndarray, max_speed: float) -> np.ndarray:
     return np.clip(np.asarray(u, dtype=float), -max_speed, max_speed)
 
 
-def lag_step(v: np.ndarray, u_sat: np.ndarray, dt: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
+def lag_step(v: np.ndarray, u_sat: np.ndarray, dt: float,
+             tau: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact step of the first-order lag ``tau v_dot = u_sat - v`` over ``dt`` (module docstring).
 
     Parameters

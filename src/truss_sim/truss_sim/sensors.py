@@ -58,7 +58,8 @@ class NoiseParams:
     def __post_init__(self) -> None:
         for name in ('encoder', 'relative_position', 'contact_flip_probability'):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                or not math.isfinite(value)):
                 raise ValueError(f'NoiseParams.{name}: expected a finite number, got {value!r}')
             if value < 0.0:
                 raise ValueError(f'NoiseParams.{name}: must not be negative, got {value}')
@@ -129,7 +130,8 @@ def _flip(flags: np.ndarray, p_flip: float, rng: np.random.Generator) -> np.ndar
 
 def measure_modules(module_vertex: np.ndarray, neighbours: np.ndarray, passive: np.ndarray,
                     x: np.ndarray, s: np.ndarray, contact: np.ndarray, resolution: float,
-                    noise: NoiseParams, rng: np.random.Generator, time: float) -> list[ModuleMeasurement]:
+                    noise: NoiseParams, rng: np.random.Generator,
+                    time: float) -> list[ModuleMeasurement]:
     """Samples of every roller module (module docstring).
 
     Parameters
@@ -161,7 +163,8 @@ def measure_modules(module_vertex: np.ndarray, neighbours: np.ndarray, passive: 
     enc = np.where(passive, 0.0, enc)
     rel = x[neighbours] - x[module_vertex][:, None, :]
     rel = rel + rng.normal(0.0, 1.0, (k, 2, dim)) * noise.relative_position
-    flags = _flip(np.asarray(contact, dtype=bool)[module_vertex], noise.contact_flip_probability, rng)
+    flags = _flip(np.asarray(contact, dtype=bool)[module_vertex], noise.contact_flip_probability,
+                  rng)
     return [ModuleMeasurement(time=float(time), module_id=i, vertex=int(module_vertex[i]),
                               encoder_position=float(enc[i]),
                               neighbour_vertices=(int(neighbours[i, 0]), int(neighbours[i, 1])),
@@ -205,7 +208,8 @@ def measure_vertices(incident: tuple[tuple[int, ...], ...], edges: np.ndarray, x
     for i in range(n):
         cnt = len(incident[i])
         sl = slice(start, start + cnt)
-        out.append(VertexMeasurement(time=float(time), vertex=i, edge_ids=tuple(int(k) for k in eids[sl]),
+        out.append(VertexMeasurement(time=float(time), vertex=i,
+                                     edge_ids=tuple(int(k) for k in eids[sl]),
                                      actuator_lengths=lengths[sl].copy(),
                                      neighbour_vertices=tuple(int(v) for v in other[sl]),
                                      relative_positions=rel[sl].copy(), contact=bool(flags[i])))

@@ -1,15 +1,16 @@
-"""Vertex positions from edge lengths with the support held (Newton with warm start; pure, no rclpy).
+"""Vertex positions from edge lengths, the support held (Newton with warm start; pure, no rclpy).
 
 Given target edge lengths ``L*`` and the current configuration ``x`` (the warm start), find ``x'``
 with ``||p_i - p_j|| = L*_k`` for every edge (eq. 2.1) while the ground contact holds (sec. 2.4.3).
-The contact is imposed by parametrising the vertex positions with only the coordinates that may move::
+The contact is imposed by parametrising the vertex positions with only the coordinates that may
+move::
 
     x' = x + P theta          x, x' : (n, dim) stacked row-major, P : (n*dim, f)
 
 Support modes (``mode``):
 
-``'pinned'``  every support vertex is fixed in every coordinate (feet never slide). Edges between two
-              support vertices cannot change length; a target that changes one is refused.
+``'pinned'``  every support vertex is fixed in every coordinate (feet never slide). Edges between
+              two support vertices cannot change length; a target that changes one is refused.
 ``'sliding'`` the dissertation's minimal contact constraint ``C`` (sec. 2.4.3, eq. 2.4): foot ``a``
               fixed in all coordinates; foot ``b`` fixed vertically and across the line ``a -> b``
               (it may slide along the horizontal direction of ``b - a``); in 3D foot ``c`` is fixed
@@ -25,8 +26,8 @@ against it in the tests).
 When ``J`` is square it is LU-factorised; when there are more equations than unknowns
 (over-constrained networks, sec. 2.4.5) the Gauss-Newton normal equations are used and the residual
 must still vanish (otherwise the lengths are inconsistent). A backtracking line search keeps
-``||r||`` decreasing. The solve is refused (``SolveResult.ok`` false, with a reason) when it does not
-converge, when the configuration is singular (reciprocal condition number of ``J`` or ``J^T J``
+``||r||`` decreasing. The solve is refused (``SolveResult.ok`` false, with a reason) when it does
+not converge, when the configuration is singular (reciprocal condition number of ``J`` or ``J^T J``
 below ``rcond_min``: not infinitesimally rigid, eq. 2.5 undefined), or when a vertex would jump
 farther than ``max_vertex_step`` (a jump to another solution branch).
 
@@ -116,7 +117,8 @@ def displacement_basis(x: np.ndarray, support: tuple[int, ...], mode: str) -> np
             w[2] = 0.0
         norm = float(np.linalg.norm(w))
         if norm < 1e-12:
-            raise ValueError(f'support feet {a} and {b} coincide (horizontally): sliding direction undefined')
+            raise ValueError(f'support feet {a} and {b} coincide (horizontally): sliding direction '
+                             'undefined')
         e = np.zeros(n * dim)
         e[b * dim:(b + 1) * dim] = w / norm
         columns.append(e)
@@ -155,7 +157,8 @@ class NewtonSystem:
     D: np.ndarray
 
 
-def newton_system(x: np.ndarray, edges: np.ndarray, support: tuple[int, ...], mode: str) -> NewtonSystem:
+def newton_system(x: np.ndarray, edges: np.ndarray, support: tuple[int, ...],
+                  mode: str) -> NewtonSystem:
     """Precompute the structure of :func:`solve_positions` for one support (see NewtonSystem)."""
     n, dim = x.shape
     P = displacement_basis(x, support, mode)
@@ -260,7 +263,8 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
                       np.inf, system, None)
         iterations += res.iterations
         if not res.ok:
-            return SolveResult(False, x.copy(), res.reason, iterations, res.max_relative_error, res.rcond)
+            return SolveResult(False, x.copy(), res.reason, iterations, res.max_relative_error,
+                               res.rcond)
         x_cur = res.x
     jump = np.linalg.norm(x_cur - x, axis=1)
     if float(jump.max()) > max_vertex_step:

@@ -15,7 +15,8 @@ def check_executor(kind: str, what: str = 'parameter executor') -> str:
 
 
 def make_executor(kind: str, what: str = 'parameter executor', context=None):
-    """``'events'``: ``rclpy.experimental.EventsExecutor``; ``'single'``: ``SingleThreadedExecutor``.
+    """``'events'``: ``rclpy.experimental.EventsExecutor``; ``'single'``:
+    ``SingleThreadedExecutor``.
 
     Raises
     ------
@@ -30,7 +31,8 @@ def make_executor(kind: str, what: str = 'parameter executor', context=None):
 
 
 def spin_until_shutdown(executor, context=None, period: float = 0.1) -> None:
-    """Run ``executor`` until ``context`` (default: rclpy's) is shut down (Ctrl-C, ``rclpy.shutdown``).
+    """Run ``executor`` until ``context`` (default: rclpy's) is shut down
+    (Ctrl-C, ``rclpy.shutdown``).
 
     The EventsExecutor spins ``spin_until_future_complete`` on a future that never completes,
     ``period`` s at a time, checking ``context.ok()`` in between; the SingleThreadedExecutor
