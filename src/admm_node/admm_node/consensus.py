@@ -39,12 +39,13 @@ Residuals (per agent, per iteration): primal ``||x_i^k - mean_j x_j^k||``, dual
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
+from typing import Optional
 
 import numpy as np
 
-__all__ = ['affine_x_blocks', 
+__all__ = ['affine_x_blocks',
     'LocalProblem', 'AdmmParams', 'Agent', 'StepResult', 'QpStep', 'local_step_matrix',
     'local_rhs_constant', 'constraint_violation', 'AdmmError',
 ]
@@ -216,7 +217,8 @@ def affine_x_blocks(M_inv: np.ndarray, A: np.ndarray, b: np.ndarray, c: np.ndarr
 
 
 def local_step_matrix(problem: LocalProblem, degree: int, params: AdmmParams) -> np.ndarray:
-    """``M_i = 2 D^T D + 2 alpha_r A^T A + 2 alpha_p d_i I`` (corrected eq. 4.20), shape (nv, nv)."""
+    """``M_i = 2 D^T D + 2 alpha_r A^T A + 2 alpha_p d_i I`` (corrected eq. 4.20), shape
+    (nv, nv)."""
     nv = problem.nv
     return (2.0 * problem.D.T @ problem.D + 2.0 * params.alpha_r * problem.A.T @ problem.A
             + 2.0 * params.alpha_p * degree * np.eye(nv))

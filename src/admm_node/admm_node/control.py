@@ -67,8 +67,9 @@ gamma, b    barrier rate [1/s] and buffer (in the units of g)
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Optional, Sequence
+from typing import Optional
 
 import numpy as np
 

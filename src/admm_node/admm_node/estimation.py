@@ -31,8 +31,9 @@ w_k        weight of a distance row (1 by default)
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Optional, Sequence
+from typing import Optional
 
 import numpy as np
 
@@ -40,7 +41,8 @@ from .consensus import AdmmError, AdmmParams, LocalProblem
 from .graphs import AgentGraph, other_end
 
 __all__ = [
-    'ESTIMATION_PARAMS', 'DISTANCE_PARAMS', 'Anchor', 'foot_anchors', 'anchor_rows', 'anchors_at', 'relative_position_problem',
+    'ESTIMATION_PARAMS', 'DISTANCE_PARAMS', 'Anchor', 'foot_anchors', 'anchor_rows', 'anchors_at',
+    'relative_position_problem',
     'DistanceProblem', 'distance_problem', 'distance_residuals', 'distance_jacobian',
     'distance_cost', 'distance_gradient', 'LMLocalSolver', 'DistanceBatch',
     'measure_relative_positions', 'measure_lengths', 'relative_position_problems',

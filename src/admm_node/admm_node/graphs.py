@@ -19,8 +19,8 @@ edges_of   edges each agent measures (the rows of eqs. 4.21/4.22 it holds)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 

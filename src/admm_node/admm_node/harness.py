@@ -18,8 +18,8 @@ W  (N, N)   adjacency matrix; d (N,) degrees
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np

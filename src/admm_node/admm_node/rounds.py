@@ -46,7 +46,8 @@ Agent protocol (duck-typed, :class:`RoundAgent`)::
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, NamedTuple, Optional, Protocol, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple, Optional, Protocol
 
 import numpy as np
 
@@ -139,7 +140,7 @@ class RoundBuffer:
         self._row = {j: r for r, j in enumerate(self.neighbours)}
         self._d = len(self.neighbours)
         self._store: dict[tuple, list] = {}        # key -> [X (d, n), filled flags, count]
-        self.aborts: dict[int, tuple] = {}         # cycle -> (first neighbour that aborted it, causes)
+        self.aborts: dict[int, tuple] = {}  # cycle -> (first neighbour that aborted it, causes)
         self.latest_cycle: dict[int, int] = {}     # sender -> latest cycle it sent anything for
         self.max_cycle = -1                        # max of latest_cycle (-1: nothing yet)
         self.late = 0
@@ -174,7 +175,8 @@ class RoundBuffer:
         if iteration == ABORT_ITERATION:
             if cycle >= current[0]:
                 xs = np.asarray(x, dtype=float).reshape(-1)
-                causes = tuple(sorted({int(v) for v in xs if math.isfinite(v) and 0 <= v < 2 ** 31}))
+                causes = tuple(sorted({int(v) for v in xs
+                                       if math.isfinite(v) and 0 <= v < 2 ** 31}))
                 self.aborts.setdefault(cycle, (sender, causes))
                 self.received += 1
                 return True

@@ -35,8 +35,8 @@ s_dot  module velocity along its tube [m/s]
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Sequence
 
 import numpy as np
 
@@ -144,9 +144,11 @@ class ModuleAgent:
     settings : AgentSettings
     """
 
-    def __init__(self, robot: Robot, module_id: int, settings: AgentSettings = AgentSettings()) -> None:
+    def __init__(self, robot: Robot, module_id: int,
+                 settings: AgentSettings = AgentSettings()) -> None:
         if not robot.is_isoperimetric:
-            raise ValueError(f'{robot.source}: robot {robot.name!r} has no tubes (not isoperimetric)')
+            raise ValueError(f'{robot.source}: robot {robot.name!r} has no tubes (not '
+                             'isoperimetric)')
         if not 0 <= module_id < robot.n_modules:
             raise ValueError(f'module_id {module_id} out of range 0..{robot.n_modules - 1} '
                              f'for {robot.source}')

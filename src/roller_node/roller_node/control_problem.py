@@ -28,8 +28,8 @@ s_dot    module rates; module at stop k of a tube: ``s_dot_k = sum_{j<k} (R x_do
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -18,7 +18,8 @@ the module graph's diameter) make the collective move together or hold together.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -50,7 +51,8 @@ class ModuleCycle:
     """One control cycle of a module in the round-agent protocol of
     :class:`admm_node.rounds.RoundMachine`."""
 
-    def __init__(self, agent: ModuleAgent, meas: Measurement, commands: Sequence[VertexCommand] = (),
+    def __init__(self, agent: ModuleAgent, meas: Measurement,
+                 commands: Sequence[VertexCommand] = (),
                  x_dot_ref: np.ndarray | None = None, consensus_tol: float = float('inf')) -> None:
         self.agent = agent
         self.meas = meas
@@ -152,7 +154,8 @@ class CycleMachine:
         """Handle one neighbour message; returns what to send and any finished cycle."""
         return self._conv(self.rounds.receive(sender, cycle, phase, iteration, x, now_wall))
 
-    def check_timeout(self, now_wall: float, silent: Sequence[int] = ()) -> tuple[list[Out], list[Finished]]:
+    def check_timeout(self, now_wall: float,
+                      silent: Sequence[int] = ()) -> tuple[list[Out], list[Finished]]:
         """Abort the running cycle if the current round waited too long or a neighbour it waits
         for is silent (``silent`` from :class:`~roller_node.safety.HoldMonitor`)."""
         return self._conv(self.rounds.check_timeout(now_wall, silent))

@@ -14,8 +14,8 @@ Times are seconds on the node clock (sim time with ``use_sim_time``) unless a na
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 

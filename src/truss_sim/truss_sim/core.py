@@ -54,8 +54,8 @@ L        edge lengths, shape (m,)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
 from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from truss_kinematics.isoperimetric import B_matrix, module_positions
