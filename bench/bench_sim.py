@@ -8,9 +8,8 @@ For the isoperimetric octahedron and a 50-vertex random minimally rigid LAR
 - ``Simulator.step`` per second (motors + Newton position solve + contact/tipping), and the real
   time factor this allows at a 50 Hz step rate (steps/s / 50);
 - the position solve alone (``truss_sim.solver.solve_positions``: Newton with warm start) against
-  the
-  reference solve ``scipy.optimize.root`` (method ``hybr``, same parametrisation, same warm starts,
-  same targets recorded from the simulation), printed as a ratio, with the largest position
+  the reference solve ``scipy.optimize.root`` (method ``hybr``, same parametrisation, same warm
+  starts, same targets recorded from the simulation), printed as a ratio, with the largest position
   difference between the two as a check;
 - the ``truss_sim`` node's achieved real-time factor at 50 Hz (``real_time_factor`` set very high,
   everything published, nobody subscribed) for the octahedron, when rclpy is available.

@@ -96,8 +96,8 @@ def test_length_limit_inequality_held_at_convergence():
     r2 = replace(r, limits=replace(r.limits, length_max=1.02))
     x_star = solve_control(r2, x, r.support, [cmd], cost='rate', margin_length=0.05, gamma=5.0)
     x_free = solve_control(r2, x, r.support, [cmd], cost='rate', inequalities=False)
-    # barrier on g = L^2 - L_max^2: d(L^2)/dt = 2 L R x_dot <= -gamma (L^2 - L_max^2)  (clipped >=
-    # 0)
+    # barrier on g = L^2 - L_max^2: d(L^2)/dt = 2 L R x_dot <= -gamma (L^2 - L_max^2)
+    # (clipped >= 0)
     L = edge_lengths(x, r.edges)
     R = rigidity_matrix(x, r.edges)
     act = L > 1.02 - 0.05

@@ -63,8 +63,8 @@ def test_octahedron_structure():
     assert len(r.active_modules) == 8 and len(r.passive_modules) == 4
     assert all(len(r.modules_at_vertex(i)) == 2 for i in range(r.n))
     assert all(t.length == pytest.approx(3.4) for t in r.tubes)
-    # module 1 = tube 0 stop 1 (vertex 1): tube neighbours 0 and 2, plus the other module at vertex
-    # 1
+    # module 1 = tube 0 stop 1 (vertex 1): tube neighbours 0 and 2, plus the other
+    # module at vertex 1
     other = [mm for mm in r.modules_at_vertex(1) if mm != 1]
     assert r.module_neighbours(1) == tuple(sorted({0, 2, *other}))
     # neighbour relation is symmetric

@@ -25,8 +25,8 @@ __all__ = [
     'TASK_HOLD',
 ]
 
-# TaskCommand.KIND_* (truss_msgs/TaskCommand.msg), repeated here so pure code needs no message
-# import
+# TaskCommand.KIND_* (truss_msgs/TaskCommand.msg), repeated here so pure code needs no
+# message import
 TASK_COM_VELOCITY = 0
 TASK_NODE_VELOCITY = 1
 TASK_NODE_POSITION = 2

@@ -5,8 +5,8 @@ Notation
 x          (n, dim) vertex positions; Jacobians are w.r.t. ``x.reshape(-1)``
 L_k        edge length; eq. 2.11 in squared form: ``L_min^2 - L_k^2 <= 0``, ``L_k^2 - L_max^2 <= 0``
 d_ij^kl    distance between the segments of two edges that share no vertex (eq. 2.12);
-           ``d_min - d <= 0``; there are ``(N_L^2 - N_L)/2 - sum_i (g_i^2 - g_i)/2`` pairs
-           (eq. 2.13)
+           ``d_min - d <= 0``; there are ``(N_L^2 - N_L)/2 - sum_i (g_i^2 - g_i)/2``
+           pairs (eq. 2.13)
 cos theta  cosine of the angle at vertex i between edges (i, j), (i, k) (eq. 2.14);
            ``cos theta - cos theta_min <= 0`` (the angle must stay *above* theta_min: the printed
            inequality is reversed, DESIGN.md); ``-N_L + sum_i g_i^2 / 2`` triples (eq. 2.15)
@@ -139,8 +139,8 @@ def collision_pairs(edges, n: int | None = None) -> np.ndarray:
 
 
 def angle_triples(edges, n: int | None = None) -> np.ndarray:
-    """Vertex triples ``(i, j, k)``: edges (i, j) and (i, k) meet at i; shape (T, 3), T is eq.
-    2.15."""
+    """Vertex triples ``(i, j, k)``: edges (i, j) and (i, k) meet at i; shape (T, 3), T is
+    eq. 2.15."""
     e = _edges64(edges)
     n = int(e.max()) + 1 if n is None else n
     return _topology(e.tobytes(), e.shape[0], n)[1]

@@ -7,8 +7,8 @@ internal_flexes   ``dim n - dim(dim+1)/2 - rank R`` (infinitesimal internal moti
 over_constrained  ``rank R < m``: some edge rates must be coordinated (eqs. 2.6-2.10)
 inputs            dimension of the space of independent actuator inputs that the structure can
                   realise: LAR ``rank(R N_C)`` (every realisable edge-rate vector); isoperimetric
-                  ``dim(range(B_a^T) ∩ range(R N_C))`` (roller rates whose edge rates are
-                  realisable)
+                  ``dim(range(B_a^T) ∩ range(R N_C))`` (roller rates whose edge rates
+                  are realisable)
 mobility          rank of the input-to-node Jacobian with the support fixed: LAR
                   ``H_m^{-1} [I_master; 0]`` (master-slave, eq. 2.9), isoperimetric ``J_theta``
                   (eq. 3.15); ``None`` when H does not have full column rank (singular)

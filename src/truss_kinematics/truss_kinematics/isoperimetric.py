@@ -8,8 +8,8 @@ This is the idealised model (edges meet exactly at the joints). The offset model
 Notation
 --------
 s        (n_modules,) encoder positions: arc length from the tube start to the module
-         (passive module: s = 0); edge k of a tube has length ``s_{k+1} - s_k``, ``s_N`` = tube
-         length
+         (passive module: s = 0); edge k of a tube has length ``s_{k+1} - s_k``, ``s_N``
+         = tube length
 B        (n_modules, m) with ``L_dot = B^T s_dot`` (eq. 3.14, signs per DESIGN.md): column of
          tube edge k has -1 at the module of stop k and +1 at the module of stop k+1 (mod N)
 B_a      rows of B of the active modules (passive modules removed, sec. 3.4)

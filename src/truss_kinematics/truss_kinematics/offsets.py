@@ -10,8 +10,8 @@ per module (3D; four in 2D) make the structure rigid again:
 - ``R_bisect`` (eq. 3.16): the angle CBD equals the angle EDB (geared guide arms), where C is the
   far end of the tube segment that leaves the module at B and E the far end of the one at D;
 - ``R_planar`` (eqs. 3.17, 3.18, 3D only): A stays in the plane of B, C, D and in the plane of
-  C, B, E (the guide rings); together the module's points and both of its tube segments are
-  coplanar.
+  C, B, E (the guide rings); together the module's points and both of its tube segments
+  are coplanar.
 
 With ``R_tube`` (the scaled length rows of the tube segments) and the contact matrix C on the feet
 (joints A of the support vertices) the matrix of eq. 3.19 is square, and eq. 3.20 gives

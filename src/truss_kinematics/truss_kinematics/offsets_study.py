@@ -2,9 +2,8 @@
 
 For each isoperimetric library robot and each module offset ``delta`` (``|AB| = |AD| = delta``,
 ``|BD| = delta``), the roller points are placed with
-:func:`truss_kinematics.offsets.offset_configuration`
-and the joints' velocities of the offset model (eq. 3.20) are compared with the idealised ones
-(eq. 3.15), column by column of the roller Jacobian:
+:func:`truss_kinematics.offsets.offset_configuration` and the joints' velocities of the offset model
+(eq. 3.20) are compared with the idealised ones (eq. 3.15), column by column of the roller Jacobian:
 
     err = max |J_theta_full[joints] - J_theta| / max |J_theta|
 

@@ -340,8 +340,8 @@ class MasterSlave:
     slave: np.ndarray
 
     def slave_rates(self, H: np.ndarray, rhs_master: np.ndarray) -> np.ndarray:
-        """Slave rates ``L_s = H_s H_m^{-1} [L_m; 0]`` (eq. 2.10) from the master right-hand
-        side."""
+        """Slave rates ``L_s = H_s H_m^{-1} [L_m; 0]`` (eq. 2.10) from the master
+        right-hand side."""
         Hm = H[self.master]
         return H[self.slave] @ np.linalg.lstsq(Hm, rhs_master, rcond=None)[0]
 

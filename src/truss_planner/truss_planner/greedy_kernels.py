@@ -13,8 +13,8 @@ tests compare against this kernel and against central differences):
 
 Notation
 --------
-x        (n, dim) positions; z the free coordinates, ``colmap[c]`` the z index of full column c or
-         -1
+x        (n, dim) positions; z the free coordinates, ``colmap[c]`` the z index of full
+         column c or -1
 newrow   (n_rows,) index of a feasibility row in the kept set, or -1 (rows of fixed vertices only)
 pair_v   (n_pairs, 4) vertices (i, j, k, l) of two edges without a common vertex
 triples  (n_triples, 3) (centre i, j, k) of two edges meeting at i

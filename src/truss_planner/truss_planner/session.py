@@ -261,8 +261,8 @@ class PlannerSession:
             X = np.concatenate(Xs)
             S = np.concatenate(sups)
         times = np.arange(X.shape[0]) * self.period
-        # end vertex i plays canonical role state.pi[i], which start vertex inv(pi_start)[role]
-        # played
+        # end vertex i plays canonical role state.pi[i], which start vertex
+        # inv(pi_start)[role] played
         corr = np.argsort(np.asarray(self.grid_state.pi))[np.asarray(state.pi)]
         self.plan = GaitPlan(name=prim.name, configurations=X, times=times, support=S,
                              tip_knots=tips,

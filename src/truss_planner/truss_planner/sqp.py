@@ -4,8 +4,8 @@ Solves small dense nonlinear programs of the form
 
     min_z  f(z)
     s.t.   lin_lower <= A_lin z <= lin_upper        (fixed linear rows, e.g. eq. 2.24, 2.25)
-           c_lower   <= c(z)    <= c_upper          (nonlinear rows with analytic Jacobian, eq.
-                                                    2.26)
+           c_lower   <= c(z)    <= c_upper          (nonlinear rows with analytic
+                                                    Jacobian, eq. 2.26)
 
 Each iteration linearises ``c`` at the iterate ``z_k`` and solves the quadratic subproblem
 
@@ -361,8 +361,7 @@ class SQPSolver:
         at the cost ``penalty * sum(s)``; linear rows and the trust box stay hard.
 
         Variables ``w = [p (n), s (p)]`` with cost ``1/2 p^T B p + g^T p + penalty sum(s) + 1/2 s^T
-        s``
-        (the small quadratic term on ``s`` keeps OSQP away from a pure LP); rows ``[A_lin 0]``,
+        s`` (the small quadratic term on ``s`` keeps OSQP away from a pure LP); rows ``[A_lin 0]``,
         ``[J I] >= l_c``, ``[J -I] <= u_c``, ``[I 0]`` (trust box), ``[0 I] >= 0``.
         """
         n, p, q = self.n, self.p, self.q

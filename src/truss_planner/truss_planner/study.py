@@ -388,8 +388,8 @@ def summarize(results: dict) -> str:
 
 
 def plot_study(results: dict, path: Path) -> None:
-    """Fig. 2.14: cost (2.40) per method and robot (box plots of successful trials) + success
-    rates."""
+    """Fig. 2.14: cost (2.40) per method and robot (box plots of successful trials) +
+    success rates."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -10,8 +10,7 @@ Public API (stable; other packages build on it)::
     sim.motor_kind                # 'roller' or 'linear_actuator'
     result = sim.step({3: 0.05}, dt=0.02)   # motor id -> velocity command [m/s]; missing -> 0
     result.accepted, result.reason, result.tips
-    st = sim.state                # SimState snapshot: x, module_positions, support, motors, time,
-                                  ...
+    st = sim.state                # SimState snapshot: x, module_positions, support, motors, ...
     sim.measurements()            # [ModuleMeasurement] (isoperimetric) or [VertexMeasurement] (LAR)
     sim.reset()                   # back to the initial state (the clock keeps running)
 
@@ -27,9 +26,9 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
    previous step's displacement (when that is closer), finds the vertex positions that meet
    the new lengths to ``length_tolerance`` (relative) with the support held (``support_mode``).
 4. Contact (:mod:`truss_kinematics.tipping`, 3D only): a vertex may not go below the ground; when
-   the
-   centre of mass leaves the support triangle the body tips about the nearest support edge until the
-   next vertex lands, repeated until it is inside. Each tip is a :class:`TipEvent` in the result.
+   the centre of mass leaves the support triangle the body tips about the nearest support edge until
+   the next vertex lands, repeated until it is inside. Each tip is a :class:`TipEvent`
+   in the result.
 5. When any of 2-4 fails the step is **refused**: the result says why, vertex positions, module
    positions / actuator lengths, support and tip count stay exactly as they were, and the motors
    stall (velocity 0: the truss blocks them). Time and the step counter advance either way.
@@ -38,9 +37,8 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
 or vertex ``b`` sliding along ``b - a`` in ``'sliding'`` mode); they never tip.
 
 Determinism: the dynamics use no randomness; sensor noise comes from
-``numpy.random.default_rng(seed)``
-(re-seeded by :meth:`Simulator.reset`), drawn in a fixed order. The same seed, command sequence and
-sequence of ``measurements()`` calls give bit-identical results.
+``numpy.random.default_rng(seed)`` (re-seeded by :meth:`Simulator.reset`), drawn in a fixed order.
+The same seed, command sequence and sequence of ``measurements()`` calls give bit-identical results.
 
 Notation
 --------
@@ -600,14 +598,14 @@ class Simulator:
         return com_inside(self._x, self._support, self.robot.mass, self.config.com_tolerance)
 
     def support_margins(self) -> np.ndarray:
-        """3D: signed distances of the centre of mass to the support edges (positive outside),
-        (3,)."""
+        """3D: signed distances of the centre of mass to the support edges
+        (positive outside), (3,)."""
         com = center_of_mass(self._x, self.robot.mass)
         return support_margins(self._x, self._support, com)[0]
 
     def reset(self, keep_time: bool = True) -> None:
-        """Return to the initial state: shape, support, motors at rest, tip count 0, noise
-        re-seeded.
+        """Return to the initial state: shape, support, motors at rest, tip count 0,
+        noise re-seeded.
 
         Parameters
         ----------

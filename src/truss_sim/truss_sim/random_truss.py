@@ -3,12 +3,12 @@
 Henneberg type-1 construction (the graph part of sec. 2.6.4): start from a triangle on the ground
 (the support) and add vertices one at a time at a random point above the ground near a random
 existing vertex, each joined to its ``dim`` nearest existing vertices. Each step keeps the framework
-minimally infinitesimally
-rigid (checked with the reciprocal condition number of ``H = [R; C]``), so there are ``3n - 6``
-edges in 3D (``2n - 3`` in 2D). Unlike ``truss_kinematics.random_robot.random_minimally_rigid``
-it does not enforce the planner's feasibility limits (collision distance, angles, rigidity index),
-which makes it fast enough for 50+ vertices; it does keep edges longer than ``length_min`` and the
-centre of mass over the support so the robot stands.
+minimally infinitesimally rigid (checked with the reciprocal condition number of ``H = [R; C]``), so
+there are ``3n - 6`` edges in 3D (``2n - 3`` in 2D). Unlike
+``truss_kinematics.random_robot.random_minimally_rigid`` it does not enforce the planner's
+feasibility limits (collision distance, angles, rigidity index), which makes it fast enough for 50+
+vertices; it does keep edges longer than ``length_min`` and the centre of mass over the support so
+the robot stands.
 """
 from __future__ import annotations
 

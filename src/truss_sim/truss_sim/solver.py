@@ -2,8 +2,8 @@
 
 Given target edge lengths ``L*`` and the current configuration ``x`` (the warm start), find ``x'``
 with ``||p_i - p_j|| = L*_k`` for every edge (eq. 2.1) while the ground contact holds (sec. 2.4.3).
-The contact is imposed by parametrising the vertex positions with only the coordinates that may
-move::
+The contact is imposed by parametrising the vertex positions with only the coordinates
+that may move::
 
     x' = x + P theta          x, x' : (n, dim) stacked row-major, P : (n*dim, f)
 

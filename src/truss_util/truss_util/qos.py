@@ -1,23 +1,14 @@
 """QoS profiles of the trussbot stack, as named constants (one place for every node).
 
-| constant      | used for                                   | reliability | durability      | depth
-                                                                                             |
-| ------------- | ------------------------------------------ | ----------- | --------------- | -----
-|
-| QOS_CLOCK     | /clock                                     | best effort | volatile        | 1
-                                                                                             |
-| QOS_SENSOR    | per-module / per-vertex measurements       | best effort | volatile        | 5
-                                                                                             |
-| QOS_STATE     | true truss state, joint states, markers    | reliable    | volatile        | 10
-                                                                                             |
-| QOS_COMMAND   | motor / actuator commands, teleop, tasks   | reliable    | volatile        | 10
-                                                                                             |
-| QOS_ADMM      | consensus-ADMM exchange between neighbours | reliable    | volatile        | 100
-                                                                                             |
-| QOS_STATUS    | agent status (hold reasons)                | reliable    | volatile        | 10
-                                                                                             |
-| QOS_EVENTS    | tip events, gait schedules (latched)       | reliable    | transient local | 10
-                                                                           |
+| constant    | used for                                   | reliability | durability      | depth |
+| ----------- | ------------------------------------------ | ----------- | --------------- | ----- |
+| QOS_CLOCK   | /clock                                     | best effort | volatile        | 1     |
+| QOS_SENSOR  | per-module / per-vertex measurements       | best effort | volatile        | 5     |
+| QOS_STATE   | true truss state, joint states, markers    | reliable    | volatile        | 10    |
+| QOS_COMMAND | motor / actuator commands, teleop, tasks   | reliable    | volatile        | 10    |
+| QOS_ADMM    | consensus-ADMM exchange between neighbours | reliable    | volatile        | 100   |
+| QOS_STATUS  | agent status (hold reasons)                | reliable    | volatile        | 10    |
+| QOS_EVENTS  | tip events, gait schedules (latched)       | reliable    | transient local | 10    |
 
 ADMM exchange is reliable with a deep queue: a synchronous round needs every neighbour's message,
 and rounds are tagged (cycle, phase, iteration), so old messages are dropped by the receiver, not by

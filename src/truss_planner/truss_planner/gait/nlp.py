@@ -502,8 +502,8 @@ class _Rows:
 
 
 def _rigidity_batch(X, edges):
-    """Worst-case rigidity index (eq. 2.17 as corrected in docs/errata.md) and gradient for stacked
-    knots.
+    """Worst-case rigidity index (eq. 2.17 as corrected in docs/errata.md) and gradient for
+    stacked knots.
 
     Parameters
     ----------

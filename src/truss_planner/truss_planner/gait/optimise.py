@@ -119,9 +119,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
 
     Without ``one_step`` the guess is the feasible tipping shape rolled rigidly onto the next
     support and interpolated (docs/errata.md). With ``one_step``
-    (the optimised one-roll primitive of
-    the same gait) multi-roll and periodic problems start from the stitched one-step primitives,
-    which are feasible for them.
+    (the optimised one-roll primitive of the same gait) multi-roll and periodic problems start from
+    the stitched one-step primitives, which are feasible for them.
 
     Returns
     -------

@@ -43,8 +43,8 @@ class GreedyStep:
     status : str
         ``'solved'`` (accepted), ``'feasible'`` (accepted: feasible, but the SQP iteration limit
         came before optimality was certified), ``'infeasible'`` (no feasible step found),
-        ``'violates_limits'`` (the solver's point fails the independent check
-        with the true limits), or the solver's ``'max_iter'`` / ``'stalled'``.
+        ``'violates_limits'`` (the solver's point fails the independent check with the true limits),
+        or the solver's ``'max_iter'`` / ``'stalled'``.
     x : ndarray, shape (n, dim)
         The new configuration (before any roll) when solved; otherwise ``x_prev`` unchanged.
     objective : float
