@@ -10,8 +10,8 @@
    round machine (admm_node.rounds) over the shared transport (admm_node.exchange). Variants:
    SingleThreadedExecutor with the default Fast DDS settings (the baseline: a plain rclpy
    exchange), EventsExecutor, EventsExecutor with the shipped Fast DDS profile
-   (config/fastdds_admm.xml, what scripts/env.sh sets), and that with ``cpu_policy`` 'batch'
-   (SCHED_BATCH, truss_util.cpu_policy) -- the configuration of a collective on one machine --
+   (src/truss_util/config/fastdds_admm.xml, what scripts/env.sh sets), and that with
+   ``cpu_policy`` 'batch' (SCHED_BATCH, truss_util.cpu_policy) -- the configuration of a collective on one machine --
    plus the exchange alone in that configuration (no ADMM step). This machine's speed drifts by
    30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times interleaved
    (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU per
@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PROFILE = ROOT / 'config' / 'fastdds_admm.xml'
+PROFILE = ROOT / 'src' / 'truss_util' / 'config' / 'fastdds_admm.xml'
 for p in ('src/truss_util', 'src/truss_kinematics', 'src/truss_sim', 'src/admm_node'):
     sys.path.insert(0, str(ROOT / p))
 
@@ -60,7 +60,7 @@ def bench_estimation() -> None:
     from admm_node import estimation as est
     from admm_node.graphs import vertex_graph
     from admm_node.harness import Harness, make_agents, run_agents
-    r = load_robot(ROOT / 'config/robots/octahedron_lar.yaml')
+    r = load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron_lar.yaml')
     g = vertex_graph(r)
     rng = np.random.default_rng(0)
     meas = est.measure_relative_positions(g, r.x0, 0.05, rng)
@@ -150,12 +150,13 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
 
     from admm_node import estimation as est
     from admm_node.consensus import Agent
-    from admm_node.exchange import AdmmExchange, exit_watchdog
+    from admm_node.exchange import AdmmExchange
+    from truss_util.node_main import exit_watchdog
     from admm_node.graphs import module_graph
     from admm_node.rounds import RoundMachine
     from truss_util.cpu_policy import apply_cpu_policy
     from truss_util.executors import make_executor
-    r = load_robot(ROOT / 'config/robots/octahedron.yaml')
+    r = load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron.yaml')
     g = module_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.02, np.random.default_rng(1))
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
@@ -288,7 +289,8 @@ def floor_child(role: str, n: int, readers: int, out: str) -> None:
     from truss_msgs.msg import AdmmExchange as AdmmMsg
 
     from admm_node import wire
-    from admm_node.exchange import exit_watchdog, publisher_qos
+    from admm_node.exchange import publisher_qos
+    from truss_util.node_main import exit_watchdog
     rclpy.init()
     node = Node(f'floor_{role}_{os.getpid()}')
     qos = publisher_qos(0.0)
@@ -342,7 +344,7 @@ def bench_floor(n: int = 2000) -> None:
     from truss_kinematics.model import load_robot
 
     from admm_node.graphs import module_graph
-    g = module_graph(load_robot(ROOT / 'config/robots/octahedron.yaml'))
+    g = module_graph(load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron.yaml'))
     deg = sum(g.degree(a) for a in range(g.N)) / g.N
     readers = 3
     with tempfile.TemporaryDirectory() as tmp:

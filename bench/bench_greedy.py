@@ -127,7 +127,7 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
     from truss_kinematics.model import load_robot
     from truss_planner.greedy import GreedyPlanner, slsqp_step
 
-    robot = load_robot(ROOT / 'config' / 'robots' / f'{name}.yaml')
+    robot = load_robot(ROOT / 'src' / 'truss_kinematics' / 'config' / 'robots' / f'{name}.yaml')
     com_step = 0.01 if robot.is_isoperimetric else 0.02
     problems, run = record_problems(robot, '2.28', n_steps, com_step)
     ours = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False)

@@ -36,7 +36,7 @@ from truss_kinematics.random_robot import random_minimally_rigid  # noqa: E402
 from truss_kinematics.rigidity import (contact_coordinates, node_velocities, rigidity_index_gradient,  # noqa: E402
                                        rigidity_matrix)
 
-ROBOTS = Path(__file__).resolve().parents[1] / 'config' / 'robots'
+ROBOTS = Path(__file__).resolve().parents[1] / 'src' / 'truss_kinematics' / 'config' / 'robots'
 
 
 # ---------------------------------------------------------------------------------------------

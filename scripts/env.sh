@@ -20,9 +20,9 @@ if [ -f "$_tb_root/install/local_setup.bash" ]; then
 fi
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # The project's Fast DDS profile (reliable writers without per-sample ACKNACK and NACK-suppression
-# wake-ups; config/fastdds_admm.xml says why). A profile the user exported wins.
+# wake-ups; src/truss_util/config/fastdds_admm.xml says why). A profile the user exported wins.
 if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && [ -z "${FASTDDS_DEFAULT_PROFILES_FILE:-}" ]; then
-  export FASTRTPS_DEFAULT_PROFILES_FILE="$_tb_root/config/fastdds_admm.xml"
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$_tb_root/src/truss_util/config/fastdds_admm.xml"
 fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # A private domain per shell unless the user chose one (0..101 are valid with the default ports).

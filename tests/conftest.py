@@ -7,7 +7,7 @@ other DDS participants on the machine. ROS helpers:
 - ``ros_executor``: a ``SingleThreadedExecutor`` on that context.
 - ``spin_until(executor, predicate, timeout)``: spin until ``predicate()`` is true or time runs out.
 - ``child_env()``: the environment for a child process (same domain, localhost discovery).
-- ``REPO_ROOT``, ``ROBOTS``: paths.
+- ``REPO_ROOT``, ``ROBOTS``, ``GAITS``: paths (the source files of the installed package data).
 """
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from typing import Callable
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-ROBOTS = REPO_ROOT / 'config' / 'robots'
+ROBOTS = REPO_ROOT / 'src' / 'truss_kinematics' / 'config' / 'robots'
+GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
 
 # One private domain per pytest process, chosen before any rclpy import creates a participant.
 if 'TRUSSBOT_TEST_DOMAIN' not in os.environ:

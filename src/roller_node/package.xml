@@ -9,10 +9,10 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
-  <exec_depend>truss_kinematics</exec_depend>
-  <exec_depend>truss_sim</exec_depend>
-  <exec_depend>admm_node</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>truss_kinematics</exec_depend>
+  <exec_depend>truss_util</exec_depend>
+  <exec_depend>admm_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -8,11 +8,17 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>truss_util</exec_depend>
   <exec_depend>truss_kinematics</exec_depend>
   <exec_depend>truss_sim</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>roller_node</exec_depend>
+  <exec_depend>truss_planner</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

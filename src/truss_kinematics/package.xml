@@ -7,6 +7,7 @@
   <maintainer email="dev@trussbot.invalid">trussbot developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>truss_util</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

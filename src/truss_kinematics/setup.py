@@ -1,4 +1,6 @@
 """Packaging for truss_kinematics (ament_python)."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'truss_kinematics'
@@ -10,6 +12,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config/robots', sorted(glob('config/robots/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -9,8 +9,9 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>truss_kinematics</exec_depend>
-  <exec_depend>truss_sim</exec_depend>
+  <exec_depend>truss_util</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

@@ -1,4 +1,6 @@
 """Packaging for truss_planner (ament_python)."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'truss_planner'
@@ -10,6 +12,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/config/gaits', sorted(glob('config/gaits/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

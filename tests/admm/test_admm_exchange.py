@@ -206,7 +206,7 @@ def test_exit_watchdog_ends_a_process_stuck_while_holding_the_gil():
     import sys
 
     from conftest import child_env
-    code = ('from admm_node.exchange import exit_watchdog\n'
+    code = ('from truss_util.node_main import exit_watchdog\n'
             'exit_watchdog(0.5)\n'
             'sum(range(10 ** 12))        # one C call: holds the GIL for minutes\n')
     t0 = time.monotonic()

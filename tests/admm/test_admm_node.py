@@ -54,7 +54,7 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
     executor = SingleThreadedExecutor(context=ros_context)
     agents = []
     for i in range(r.n):
-        node = VertexAgentNode(node_name=f'vertex_{i}', context=ros_context, parameter_overrides=[
+        node = VertexAgentNode(namespace=f'vertex_{i}', context=ros_context, parameter_overrides=[
             Parameter('robot', value=ROBOT), Parameter('vertex', value=i),
             Parameter('rate', value=5.0), Parameter('timeout', value=5.0),
             Parameter('estimation', value=estimation)])
@@ -112,7 +112,8 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
     env = child_env()
     for i in range(r.n):
         procs.append(subprocess.Popen(
-            [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
+            [str(EXE), '--ros-args', '-r', f'__ns:=/vertex_{i}', '-p', f'robot:={ROBOT}',
+             '-p', f'vertex:={i}',
              '-p', 'rate:=5.0', '-p', 'estimation_iterations:=30', '-p',
              'control_iterations:=30', '-p', 'timeout:=0.3', '-p', 'liveliness_lease:=0.3'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -184,7 +185,8 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
                               start_new_session=True)]
     for i in range(6):
         procs.append(subprocess.Popen(
-            [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
+            [str(EXE), '--ros-args', '-r', f'__ns:=/vertex_{i}', '-p', f'robot:={ROBOT}',
+             '-p', f'vertex:={i}',
              '-p', 'rate:=5.0', '-p', 'estimation_iterations:=60',
              '-p', 'control_iterations:=100', '-p', 'timeout:=2.0'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -235,9 +237,10 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
 
 
 @pytest.mark.parametrize('param,value,match', [
-    ('executor', 'fancy', "parameter executor: expected 'events' or 'single', got 'fancy'"),
-    ('cpu_policy', 'fifo', r"parameter cpu_policy: expected one of \['batch', 'normal'\], got "
-                           r"'fifo'"),
+    ('executor', 'fancy', "parameter executor: expected one of 'events', 'single', got 'fancy'"),
+    ('cpu_policy', 'fifo', "parameter cpu_policy: expected one of 'normal', 'batch', got 'fifo'"),
+    ('rate', 0.0, r'parameter rate: 0.0 is outside the range \[0.01, 1000.0\]'),
+    ('rate', 'fast', r"parameter rate: expected a double, got 'fast' \(a string\)"),
     ('vertex', 6, 'parameter vertex: 6 outside 0..5'),
 ])
 def test_bad_parameters_are_rejected_with_the_parameter_named(ros_context, param, value, match):
@@ -245,5 +248,5 @@ def test_bad_parameters_are_rejected_with_the_parameter_named(ros_context, param
 
     from admm_node.vertex_agent_node import VertexAgentNode
     with pytest.raises(ValueError, match=match):
-        VertexAgentNode(node_name='vertex_bad', context=ros_context, parameter_overrides=[
+        VertexAgentNode(namespace='vertex_0', context=ros_context, parameter_overrides=[
             Parameter('robot', value=ROBOT), Parameter(param, value=value)])

@@ -26,8 +26,8 @@ def _write_bag(path, robot, states, statuses, tips, admm=(), scale_last=None):
     from truss_util import topics
 
     with BagWriter(path) as bag:
-        bag.add_topic(topics.TRUSS_STATE, 'truss_msgs/msg/TrussState')
-        bag.add_topic(topics.TIP_EVENTS, 'truss_msgs/msg/TipEvent')
+        bag.add_topic(topics.fq(topics.TRUSS_STATE), 'truss_msgs/msg/TrussState')
+        bag.add_topic(topics.fq(topics.TIP_EVENTS), 'truss_msgs/msg/TipEvent')
         for t, x, support in states:
             m = TrussState()
             _stamp(m, t)
@@ -40,12 +40,12 @@ def _write_bag(path, robot, states, statuses, tips, admm=(), scale_last=None):
             m.support = list(support)
             c = center_of_mass(x, robot)
             m.center_of_mass.x, m.center_of_mass.y, m.center_of_mass.z = map(float, c)
-            bag.write(topics.TRUSS_STATE, int(t * 1e9), serialize_message(m))
+            bag.write(topics.fq(topics.TRUSS_STATE), int(t * 1e9), serialize_message(m))
         for t, old, new in tips:
             e = TipEvent()
             _stamp(e, t)
             e.old_support, e.new_support = old, new
-            bag.write(topics.TIP_EVENTS, int(t * 1e9), serialize_message(e))
+            bag.write(topics.fq(topics.TIP_EVENTS), int(t * 1e9), serialize_message(e))
         for agent, t, cycle, state, reason, dis in statuses:
             topic = f'/{agent}/status'
             if topic not in bag.topics:
@@ -187,7 +187,7 @@ def test_exchange_disagreement_closed_form(octa, tmp_path):
 
 def test_state_coverage_closed_form():
     """Recorded / published states, with the sim publishing every k-th step."""
-    from truss_bringup.analysis import _coverage
+    from truss_bringup.analysis.consensus import _coverage
     assert _coverage(np.arange(0, 1000, 2)) == 1.0
     assert _coverage(np.arange(5, 500, 5)) == 1.0
     lost = np.r_[np.arange(0, 100, 2), np.arange(120, 200, 2)]   # steps 100..118 lost: 10 states

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT, ROBOTS, child_env
+from truss_util.topics import fq  # the names of a collective at the root namespace
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -65,24 +66,24 @@ def test_bag_topics_and_counts(demo_run):
     robot = load_robot(ROBOTS / 'octahedron.yaml')
     info = bag_topics(run)
     expected = {topics.CLOCK: 'rosgraph_msgs/msg/Clock',
-                topics.TRUSS_STATE: 'truss_msgs/msg/TrussState',
-                topics.JOINT_STATES: 'sensor_msgs/msg/JointState',
-                topics.TIP_EVENTS: 'truss_msgs/msg/TipEvent'}
+                fq(topics.TRUSS_STATE): 'truss_msgs/msg/TrussState',
+                fq(topics.JOINT_STATES): 'sensor_msgs/msg/JointState',
+                fq(topics.TIP_EVENTS): 'truss_msgs/msg/TipEvent'}
     for m in robot.modules:
-        expected[topics.module_topic(m.id, 'measurement')] = 'truss_msgs/msg/ModuleMeasurement'
-        expected[topics.module_topic(m.id, 'status')] = 'truss_msgs/msg/ModuleStatus'
-        expected[topics.module_topic(m.id, 'admm')] = 'truss_msgs/msg/AdmmExchange'
+        expected[fq(topics.module_topic(m.id, 'measurement'))] = 'truss_msgs/msg/ModuleMeasurement'
+        expected[fq(topics.module_topic(m.id, 'status'))] = 'truss_msgs/msg/ModuleStatus'
+        expected[fq(topics.module_topic(m.id, 'admm'))] = 'truss_msgs/msg/AdmmExchange'
         if not m.passive:
-            expected[topics.module_topic(m.id, 'motor_cmd')] = 'truss_msgs/msg/MotorCommand'
+            expected[fq(topics.module_topic(m.id, 'motor_cmd'))] = 'truss_msgs/msg/MotorCommand'
     for topic, msgtype in expected.items():
         assert topic in info, f'{topic} not recorded; bag has {sorted(info)}'
         assert info[topic].msgtype == msgtype, topic
         assert info[topic].count > 0, topic
-    assert topics.PLANNER_GAIT in info or topics.PLANNER_TASK in info
+    assert fq(topics.PLANNER_GAIT) in info or fq(topics.PLANNER_TASK) in info
     # the sim publishes state and joint states together, and every module is measured
-    n_state = info[topics.TRUSS_STATE].count
+    n_state = info[fq(topics.TRUSS_STATE)].count
     assert n_state > 100
-    assert abs(info[topics.JOINT_STATES].count - n_state) <= 0.05 * n_state + 5
+    assert abs(info[fq(topics.JOINT_STATES)].count - n_state) <= 0.05 * n_state + 5
     # the recorder kept up: the recorded true states cover the sim steps they span
     summary = json.loads((run / 'analysis' / 'summary.json').read_text())
     assert summary['state_coverage'] > 0.95, summary['state_coverage']
@@ -94,7 +95,7 @@ def test_bag_topics_and_counts(demo_run):
           for cid, ch in sm.channels.items()}
     assert mc == {t: i.count for t, i in bag_topics(run, engine='rosbags').items()}
     assert all(sc.encoding == 'ros2msg' for sc in sm.schemas.values())
-    statuses = [info[topics.module_topic(m.id, 'status')].count for m in robot.modules]
+    statuses = [info[fq(topics.module_topic(m.id, 'status'))].count for m in robot.modules]
     assert min(statuses) > 0.5 * max(statuses)   # every module ran its control cycle
 
 
@@ -113,7 +114,7 @@ def test_roll_displacement_and_no_violation_from_true_state(demo_run):
     goal = np.array(json.loads((run / 'run.json').read_text())['goal'][:2])
     xs = []
     worst = -np.inf
-    for bm in read_messages(run / 'bag', [topics.TRUSS_STATE]):
+    for bm in read_messages(run / 'bag', [fq(topics.TRUSS_STATE)]):
         x = np.asarray(bm.msg.positions).reshape(-1, 3)
         xs.append(x)
         cs = constraints(robot, x, jacobian=False)
@@ -125,7 +126,7 @@ def test_roll_displacement_and_no_violation_from_true_state(demo_run):
         for tube in robot.tubes:
             assert abs(L[list(tube.edge_ids)].sum() - tube.length) < 1e-6
         assert feet, 'empty support'
-    tips = sum(1 for _ in read_messages(run / 'bag', [topics.TIP_EVENTS]))
+    tips = sum(1 for _ in read_messages(run / 'bag', [fq(topics.TIP_EVENTS)]))
     assert tips >= ROLLS, f'{tips} tip events recorded, {ROLLS} rolls asked for'
     assert worst <= 1e-6, f'a feasibility constraint was violated: max g = {worst}'
     c0 = center_of_mass(xs[0], robot)[:2]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT, child_env, spin_until
+from truss_util.topics import fq  # the names of a collective at the root namespace
 
 pytestmark = pytest.mark.ros
 
@@ -23,15 +24,15 @@ def _publisher_node(context, name='rec_test_pub'):
 
     node = Node(name, context=context)
     pubs = {
-        topics.TRUSS_STATE: (node.create_publisher(TrussState, topics.TRUSS_STATE, qos.QOS_STATE),
-                             TrussState),
-        topics.JOINT_STATES: (node.create_publisher(JointState, topics.JOINT_STATES,
-                                                    qos.QOS_STATE), JointState),
-        topics.module_topic(3, 'measurement'): (
-            node.create_publisher(ModuleMeasurement, topics.module_topic(3, 'measurement'),
+        fq(topics.TRUSS_STATE): (node.create_publisher(TrussState, fq(topics.TRUSS_STATE),
+                                                       qos.QOS_STATE), TrussState),
+        fq(topics.JOINT_STATES): (node.create_publisher(JointState, fq(topics.JOINT_STATES),
+                                                        qos.QOS_STATE), JointState),
+        fq(topics.module_topic(3, 'measurement')): (
+            node.create_publisher(ModuleMeasurement, fq(topics.module_topic(3, 'measurement')),
                                   qos.QOS_SENSOR), ModuleMeasurement),
     }
-    tip_pub = node.create_publisher(TipEvent, topics.TIP_EVENTS, qos.QOS_EVENTS)
+    tip_pub = node.create_publisher(TipEvent, fq(topics.TIP_EVENTS), qos.QOS_EVENTS)
     return node, pubs, tip_pub
 
 
@@ -72,7 +73,7 @@ def test_recorder_records_every_topic_in_process(ros_context, tmp_path):
     ex.add_node(pub_node)
     ex.add_node(rec)
     try:
-        assert spin_until(ex, lambda: set(pubs) | {topics.TIP_EVENTS} <= set(rec._subs), 20.0)
+        assert spin_until(ex, lambda: set(pubs) | {fq(topics.TIP_EVENTS)} <= set(rec._subs), 20.0)
         # let the subscriptions match before publishing (discovery is asynchronous)
         assert spin_until(ex, lambda: all(p.get_subscription_count() > 0
                                           for p, _ in pubs.values()), 10.0)
@@ -86,9 +87,9 @@ def test_recorder_records_every_topic_in_process(ros_context, tmp_path):
                 sent[topic].append(msg)
             k += 1
             ex.spin_once(timeout_sec=0.005)
-        reliable = [topics.TRUSS_STATE, topics.JOINT_STATES]
+        reliable = [fq(topics.TRUSS_STATE), fq(topics.JOINT_STATES)]
         assert spin_until(ex, lambda: all(rec.counts.get(t, 0) == n for t in reliable)
-                          and rec.counts.get(topics.TIP_EVENTS, 0) == 1, 10.0), rec.counts
+                          and rec.counts.get(fq(topics.TIP_EVENTS), 0) == 1, 10.0), rec.counts
         spin_until(ex, lambda: False, 0.2)
         counts = rec.counts
     finally:
@@ -99,31 +100,31 @@ def test_recorder_records_every_topic_in_process(ros_context, tmp_path):
     info = bag_topics(bag)
     for topic in pubs:
         assert info[topic].msgtype == {
-            topics.TRUSS_STATE: 'truss_msgs/msg/TrussState',
-            topics.JOINT_STATES: 'sensor_msgs/msg/JointState'}.get(
+            fq(topics.TRUSS_STATE): 'truss_msgs/msg/TrussState',
+            fq(topics.JOINT_STATES): 'sensor_msgs/msg/JointState'}.get(
                 topic, 'truss_msgs/msg/ModuleMeasurement')
         assert info[topic].count == counts[topic]
-    assert info[topics.TIP_EVENTS].count == 1
+    assert info[fq(topics.TIP_EVENTS)].count == 1
     assert '/rosout' in info            # all topics, not a fixed list
     assert '/parameter_events' not in info   # excluded by default
     # reliable topics: exactly what was sent, in order; best-effort sensor topic: a subset, in order
     got = {t: [m.msg for m in read_messages(bag, [t])] for t in pubs}
-    states = got[topics.TRUSS_STATE]
+    states = got[fq(topics.TRUSS_STATE)]
     assert [m.step for m in states] == list(range(n))
     assert np.allclose(states[7].positions, [7.0, 3.5, -1.0]) and states[7].robot == 'octahedron'
-    assert [round(m.position[0], 9) for m in got[topics.JOINT_STATES]] == [
+    assert [round(m.position[0], 9) for m in got[fq(topics.JOINT_STATES)]] == [
         round(0.1 * k, 9) for k in range(n)]
-    meas = [m.header.stamp.sec for m in got[topics.module_topic(3, 'measurement')]]
+    meas = [m.header.stamp.sec for m in got[fq(topics.module_topic(3, 'measurement'))]]
     assert meas == sorted(meas) and set(meas) <= set(range(n)) and len(meas) >= 1
-    tips = [m.msg for m in read_messages(bag, [topics.TIP_EVENTS])]
+    tips = [m.msg for m in read_messages(bag, [fq(topics.TIP_EVENTS)])]
     assert list(tips[0].new_support) == [1, 2, 4] and tips[0].angle == pytest.approx(1.23)
     # QoS offered by the publishers is stored (latched topic -> transient_local)
     import yaml
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     qos_by_topic = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
                     for t in meta['topics_with_message_count']}
-    assert 'transient_local' in str(qos_by_topic[topics.TIP_EVENTS])
-    assert 'best_effort' in str(qos_by_topic[topics.module_topic(3, 'measurement')])
+    assert 'transient_local' in str(qos_by_topic[fq(topics.TIP_EVENTS)])
+    assert 'best_effort' in str(qos_by_topic[fq(topics.module_topic(3, 'measurement'))])
 
 
 def test_recorder_process_closes_bag_on_sigint(ros_context, tmp_path):
@@ -141,7 +142,7 @@ def test_recorder_process_closes_bag_on_sigint(ros_context, tmp_path):
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(pub_node)
     try:
-        pub, cls = pubs[topics.TRUSS_STATE]
+        pub, cls = pubs[fq(topics.TRUSS_STATE)]
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 30.0)
         for k in range(10):
             pub.publish(_make(cls, k))
@@ -158,4 +159,4 @@ def test_recorder_process_closes_bag_on_sigint(ros_context, tmp_path):
     assert proc.returncode == 0, out
     assert 'bag closed' in out
     info = bag_topics(bag)
-    assert info[topics.TRUSS_STATE].count == 10, out
+    assert info[fq(topics.TRUSS_STATE)].count == 10, out

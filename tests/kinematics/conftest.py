@@ -8,7 +8,7 @@ import pytest
 
 from truss_kinematics.model import load_robot
 
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / 'config' / 'robots'
+ROBOTS_DIR = Path(__file__).resolve().parents[2] / 'src' / 'truss_kinematics' / 'config' / 'robots'
 LIBRARY = ['octahedron', 'octahedron_lar', 'k5', 'triangle3_2d', 'single_tube_2d', 'truss_fig45_2d', 'random7']
 
 

@@ -12,7 +12,7 @@ from truss_planner.gait import GaitError, apply_primitive, identity_state, load_
 from truss_planner.grid import (MoveModel, Tri, TriangularGrid, astar, convex_hull, plot_search,
                                 polygon_hits_box)
 
-GAITS = REPO_ROOT / 'config' / 'gaits'
+GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
 
 
 def _bfs(grid, model, start, goal):

@@ -1,4 +1,4 @@
-"""Stored gait primitives (config/gaits): symmetric end with the stated node correspondence, and
+"""Stored gait primitives (src/truss_planner/config/gaits): symmetric end with the stated node correspondence, and
 every constraint of eqs. 2.31-2.38 holds along them, checked independently of the optimiser
 (truss_kinematics.constraints, an exact segment-distance minimisation, own geometry)."""
 import numpy as np
@@ -12,7 +12,7 @@ from truss_kinematics.model import load_robot
 from truss_kinematics.rigidity import rigidity_index
 from truss_planner.gait import DISSERTATION, apply_iso2, length_ratio, load_gait
 
-GAITS = REPO_ROOT / 'config' / 'gaits'
+GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
 ROBOT_FILE = {'k5': 'k5.yaml', 'octahedron_lar': 'octahedron_lar.yaml', 'octahedron': 'octahedron.yaml'}
 LIBRARY = ['octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll']
 REPEATING = ['k5_roll_repeating', 'k5_evert_repeating', 'octahedron_roll_repeating']

@@ -12,7 +12,7 @@ from truss_kinematics.model import load_robot
 from truss_planner.gait import (GaitError, apply_iso2, load_gait, place_start_pose, start_transition,
                                 transition_primitive)
 
-GAITS = REPO_ROOT / 'config' / 'gaits'
+GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
 TOL = 1e-6
 
 

@@ -4,6 +4,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -33,9 +34,13 @@ def test_executable_path():
 
 def test_module_specs():
     specs = module_specs('octahedron')
-    assert [s.node_name for s in specs] == [f'/module_{i}' for i in range(12)]
+    assert [s.node_name for s in specs] == [f'/module_{i}/roller_node' for i in range(12)]
+    assert [s.name for s in specs] == [f'module_{i}' for i in range(12)]
     assert specs[3].argv[0].endswith('install/roller_node/lib/roller_node/roller_node')
     assert '-p' in specs[3].argv and 'module_id:=3' in specs[3].argv
+    assert specs[3].argv[specs[3].argv.index('-r') + 1] == '__ns:=/module_3'
+    files = [specs[3].argv[i + 1] for i, a in enumerate(specs[3].argv) if a == '--params-file']
+    assert [Path(f).name for f in files] == ['roller_node.yaml']
     assert any(a.startswith('robot_file:=') and a.endswith('octahedron.yaml') for a in specs[3].argv)
     with pytest.raises(BringupError, match=r'module 12 does not exist \(modules are 0..11\)'):
         module_specs('octahedron', modules=[12])

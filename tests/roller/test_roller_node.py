@@ -22,23 +22,33 @@ def _run(*params):
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'module_id:=12'), 'parameter module_id: 12 out of range 0..11'),
     ((f'robot_file:={ROBOTS}/octahedron_lar.yaml',), 'has no tubes'),
     (('robot_file:=/nonexistent/robot.yaml',), r'cannot read robot file'),
-    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'executor:=fancy'), "parameter executor: expected 'events' or 'single'"),
-    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cpu_policy:=fifo'), "parameter cpu_policy: expected one of ['batch', 'normal'], got 'fifo'"),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'executor:=fancy'),
+     "parameter executor: expected one of 'events', 'single', got 'fancy'"),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cpu_policy:=fifo'),
+     "parameter cpu_policy: expected one of 'normal', 'batch', got 'fifo'"),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cycle_rate:=0.0'),
+     'parameter cycle_rate: 0.0 is outside the range [0.1, 200.0]'),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cycle_rate:=fast'),
+     "parameter cycle_rate: expected a double, got 'fast' (a string)"),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'module_id:=3'),
+     "parameter module_id: module_3 must run in the namespace module_3, not '/'"),
 ])
 def test_bad_parameters_exit_with_a_clear_error(params, match):
     r = _run(*params)
     assert r.returncode == 2, (r.returncode, r.stderr[-500:])
     assert match in r.stderr or pytest.fail(r.stderr[-800:])
+    assert 'Traceback' not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_structure_parameters_are_read_only_and_node_is_named_after_the_module(ros_context):
+def test_structure_parameters_are_read_only_and_node_runs_in_the_module_namespace(ros_context):
     from rclpy.parameter import Parameter
     from roller_node.roller_node import RollerNode
-    node = RollerNode('module_4', context=ros_context, parameter_overrides=[
+    node = RollerNode(namespace='module_4', context=ros_context, parameter_overrides=[
         Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
         Parameter('module_id', value=4)])
     try:
-        assert node.get_name() == 'module_4' and node.agent.neighbours == (3, 5, 6)
+        assert node.get_fully_qualified_name() == '/module_4/roller_node'
+        assert node.agent.neighbours == (3, 5, 6)
         res = node.set_parameters([Parameter('module_id', value=5)])
         assert not res[0].successful
         res = node.set_parameters([Parameter('robot_file', value='x.yaml')])
@@ -53,7 +63,7 @@ def test_malformed_measurement_is_rejected(ros_context):
     from rclpy.parameter import Parameter
     from truss_msgs.msg import ModuleMeasurement
     from roller_node.roller_node import RollerNode
-    node = RollerNode('module_1', context=ros_context, parameter_overrides=[
+    node = RollerNode(namespace='module_1', context=ros_context, parameter_overrides=[
         Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
         Parameter('module_id', value=1)])
     try:
@@ -83,7 +93,7 @@ def test_a_node_far_behind_the_clock_catches_up_without_recursion(ros_context):
     import sys
     from rclpy.parameter import Parameter
     from roller_node.roller_node import RollerNode
-    node = RollerNode('module_2', context=ros_context, parameter_overrides=[
+    node = RollerNode(namespace='module_2', context=ros_context, parameter_overrides=[
         Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
         Parameter('module_id', value=2)])
     try:

@@ -223,7 +223,7 @@ def test_reset_service_and_lar_actuators(ros_context, ros_executor):
 @pytest.mark.parametrize('params, match', [
     ({'robot': 'no_such_robot'}, 'parameter robot: .*no_such_robot.*cannot read robot file'),
     ({'robot_file': '/nonexistent/r.yaml'}, 'parameter robot_file: /nonexistent/r.yaml'),
-    ({'support_mode': 'glued'}, "parameter support_mode: expected 'pinned' or 'sliding'"),
+    ({'support_mode': 'glued'}, "parameter support_mode: expected one of 'pinned', 'sliding'"),
 ])
 def test_bad_parameters_name_the_parameter(ros_context, params, match):
     with pytest.raises(ValueError, match=match):

@@ -4,7 +4,8 @@ The round logic is pure and lives in :mod:`admm_node.rounds` (:class:`~admm_node
 round keys, buffering, late/duplicate drop, abort markers with root causes, verdict flooding).
 :class:`AdmmExchange` only moves its messages over rclpy:
 
-- every agent publishes on its own topic ``/<agent>/admm`` (truss_msgs/AdmmExchange, QoS
+- every agent (in the namespace ``<collective>/<agent>``) publishes on its own topic
+  ``<collective>/<agent>/admm`` (truss_msgs/AdmmExchange, QoS
   ``truss_util.qos.QOS_ADMM``, plus an AUTOMATIC liveliness lease when ``liveliness_lease > 0``)
   and subscribes to its neighbours' topics;
 - messages are *serialized* on both sides (``raw=True`` subscriptions, ``publish(bytes)``, the
@@ -27,7 +28,6 @@ events executor costs far less CPU per message (see README, ``bench/bench_admm.p
 """
 from __future__ import annotations
 
-import faulthandler
 import math
 import time
 from dataclasses import dataclass
@@ -38,33 +38,20 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.qos import LivelinessPolicy, QoSProfile
 
 from truss_msgs.msg import AdmmExchange as AdmmMsg
+from truss_util import topics
 from truss_util.qos import QOS_ADMM
 
 from . import wire
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 
 __all__ = ['AdmmExchange', 'ExchangeStats', 'publisher_qos', 'admm_topic', 'RoundKey',
-           'PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'exit_watchdog']
+           'PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT']
 
 
-def exit_watchdog(seconds: float = 3.0) -> None:
-    """End the process (exit status 1, thread tracebacks on stderr) if it still runs ``seconds``
-    after this call.
-
-    Call it right before tearing ROS down at the end of ``main()``. Fast DDS 2.14 (rmw_fastrtps,
-    Jazzy) can deadlock while destroying a participant when the participants of the neighbours
-    leave at the same moment -- as a whole collective does on Ctrl-C: the main thread spins in
-    ``DomainParticipant::set_listener`` (100 % CPU, forever, holding the GIL) while a discovery
-    thread waits in ``onWriterDiscovery`` for a lock it holds (seen with gdb in the 12-process
-    benchmark). A Python timer thread cannot fire then (no GIL); ``faulthandler``'s watchdog is a
-    C thread and can.
-    """
-    faulthandler.dump_traceback_later(seconds, exit=True)
-
-
-def admm_topic(agent_name: str) -> str:
-    """``/<agent>/admm`` (``/vertex_<i>/admm`` or ``/module_<i>/admm``, CONVENTIONS.md)."""
-    return f'/{agent_name}/admm'
+def admm_topic(agent_name: str, namespace: str = '/') -> str:
+    """``<namespace>/<agent>/admm`` (``/vertex_<i>/admm`` or ``/module_<i>/admm`` in a collective
+    at the root namespace)."""
+    return topics.fq(f'{agent_name}/admm', namespace)
 
 
 def publisher_qos(lease: float) -> QoSProfile:
@@ -146,8 +133,9 @@ class AdmmExchange:
         self._use_wall_stamp = not node.get_parameter('use_sim_time').value \
             if node.has_parameter('use_sim_time') else True
         self._enc = wire.Encoder(agent_name, self.agent_id)
+        shared = topics.collective_namespace(node.get_namespace())   # the agents' namespaces
         self.publisher = node.create_publisher(
-            AdmmMsg, admm_topic(agent_name), publisher_qos(liveliness_lease),
+            AdmmMsg, admm_topic(agent_name, shared), publisher_qos(liveliness_lease),
             event_callbacks=PublisherEventCallbacks())
         self.subscriptions = []
         sub_qos = publisher_qos(liveliness_lease)
@@ -157,8 +145,8 @@ class AdmmExchange:
                 liveliness=lambda ev, j=j: self._on_liveliness(j, ev)) if liveliness_lease > 0 \
                 else None
             self.subscriptions.append(node.create_subscription(
-                AdmmMsg, admm_topic(name), self._make_callback(j, wire.Decoder(name)), sub_qos,
-                event_callbacks=cbs, callback_group=callback_group, raw=True))
+                AdmmMsg, admm_topic(name, shared), self._make_callback(j, wire.Decoder(name)),
+                sub_qos, event_callbacks=cbs, callback_group=callback_group, raw=True))
 
     # -- sending ------------------------------------------------------------------------------
     def _stamp(self) -> tuple[int, int]:

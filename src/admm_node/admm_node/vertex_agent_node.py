@@ -1,7 +1,10 @@
 """``admm_node``: one consensus-ADMM agent per vertex of a linear-actuator truss (Algorithm 1).
 
-Run: ``ros2 run admm_node admm_node --ros-args -p robot:=octahedron_lar -p vertex:=2`` (here:
-``install/admm_node/lib/admm_node/admm_node --ros-args ...``), one process per vertex.
+Run: ``ros2 run admm_node admm_node --ros-args -r __ns:=/vertex_2 -p robot:=octahedron_lar
+-p vertex:=2`` (without ros2cli: ``<install>/lib/admm_node/admm_node --ros-args ...``), one process
+per vertex, each in its namespace ``vertex_<i>`` (the node is ``/vertex_<i>/vertex_agent``; its
+own topics are relative, the neighbours' and ``planner/task`` lie in the parent namespace).
+Defaults: ``share/admm_node/config/admm_node.yaml``.
 
 Every control cycle (timer at ``rate`` Hz, cycles tagged and re-synchronised from the neighbours'
 messages):
@@ -34,28 +37,26 @@ publishes   /vertex_<i>/admm         truss_msgs/AdmmExchange       QOS_ADMM (+ l
 """
 from __future__ import annotations
 
-import sys
 import time
 from typing import Optional
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from truss_msgs.msg import ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
-from truss_util.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_util.executors import check_executor, make_executor, spin_until_shutdown
+from truss_util.cpu_policy import CPU_POLICIES
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 
 from . import control as ctl
 from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent
 from .conversions import (MessageError, actuator_command, status_msg, task_from_msg,
                           vertex_measurement_from_msg)
-from .exchange import AdmmExchange, exit_watchdog
+from .exchange import AdmmExchange
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, Done, PhaseSpec, RoundMachine
 
@@ -131,22 +132,60 @@ class VertexCycle:
         return x_dot, True, ''
 
 
-def _float_range(lo: float, hi: float) -> list:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-def _int_range(lo: int, hi: int) -> list:
-    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+PARAMS = {
+    'robot': Param('octahedron_lar', 'robot file or library name (LAR)', read_only=True),
+    'vertex': Param(0, 'vertex this agent sits at (0-based); the node runs in the '
+                    'namespace vertex_<vertex>', (0, 100000), read_only=True),
+    'rate': Param(5.0, 'control cycles per second [Hz]', (0.01, 1000.0)),
+    'estimation': Param('relative_positions', "'relative_positions' (eq. 4.21) or "
+                        "'distances' (eq. 4.22)", choices=('relative_positions',
+                                                          'distances'), read_only=True),
+    'estimation_iterations': Param(200, 'ADMM rounds of the estimation phase',
+                                   (1, 100000), read_only=True),
+    'control_iterations': Param(300, 'ADMM rounds of the control phase', (1, 100000),
+                                read_only=True),
+    'est_alpha_p': Param(est.ESTIMATION_PARAMS.alpha_p, 'consensus penalty alpha_p of the '
+                         'estimation (eq. 4.15)', (1e-9, 1e9), read_only=True),
+    'est_alpha_r': Param(est.ESTIMATION_PARAMS.alpha_r, 'constraint penalty alpha_r of '
+                         'the estimation (eq. 4.16)', (1e-9, 1e9), read_only=True),
+    'ctl_alpha_p': Param(ctl.CONTROL_PARAMS.alpha_p, 'consensus penalty alpha_p of the '
+                         'control (eq. 4.15)', (1e-9, 1e9), read_only=True),
+    'ctl_alpha_r': Param(ctl.CONTROL_PARAMS.alpha_r, 'constraint penalty alpha_r of the '
+                         'control (eq. 4.16)', (1e-9, 1e9), read_only=True),
+    'cost': Param('rate', "control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)",
+                  choices=('rate', 'nominal'), read_only=True),
+    'k': Param(1.0, 'gain k of eq. 4.25 [1/s]', (0.0, 1e6), read_only=True),
+    'feet': Param('pinned', "feet in the control problem: 'pinned' (every coordinate, "
+                  "feet do not slide) or 'minimal' (sec. 2.4.3)",
+                  choices=('pinned', 'minimal'), read_only=True),
+    'timeout': Param(0.5, 'a neighbour silent this long in a round is lost [s]',
+                     (1e-3, 60.0)),
+    'liveliness_lease': Param(0.5, 'QoS liveliness lease of the ADMM publisher [s] '
+                              '(0: off)', (0.0, 60.0), read_only=True),
+    'measurement_timeout': Param(1.0, 'hold when the last measurement is older [s]',
+                                 (1e-3, 60.0)),
+    'max_rate': Param(0.5, 'hold instead of commanding |L_dot| above this [m/s]',
+                      (1e-6, 100.0)),
+    'command_period': Param(0.1, 're-send the last agreed actuator rates this often '
+                            'while the next cycle runs [s]', (1e-3, 60.0), read_only=True),
+    'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 3x "
+                      "the ADMM rounds per second here) or 'single' "
+                      "(SingleThreadedExecutor)", choices=EXECUTOR_KINDS, read_only=True),
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or "
+                        "'batch' (truss_util.cpu_policy)", choices=tuple(CPU_POLICIES),
+                        read_only=True),
+    'command_max_age': Param(3.0, 'hold when the last agreed rates are older than this '
+                             '[s] (cycle too slow)', (1e-3, 600.0)),
+}
 
 
 class VertexAgentNode(Node):
     """One vertex agent. Parameters are declared in :meth:`_declare`; see the module docstring."""
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(kwargs.pop('node_name', 'vertex_agent'), **kwargs)
-        # node name: vertex_<i> (CONVENTIONS.md); main() derives it from the vertex parameter
-        self._declare()
-        p = {name: self.get_parameter(name).value for name in self._param_names}
+    def __init__(self, node_name: str = topics.VERTEX_NODE, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        # runs in the namespace vertex_<i> (-r __ns:=/vertex_<i>); its own topics are relative
+        p = self._declare()
         try:
             self.robot = load_robot(p['robot'])
         except (RobotModelError, OSError, ValueError) as exc:
@@ -156,16 +195,9 @@ class VertexAgentNode(Node):
         self.vertex = int(p['vertex'])
         if not 0 <= self.vertex < self.robot.n:
             raise ValueError(f'parameter vertex: {self.vertex} outside 0..{self.robot.n - 1}')
-        if p['estimation'] not in ('relative_positions', 'distances'):
-            raise ValueError("parameter estimation: must be 'relative_positions' or 'distances'")
-        if p['feet'] not in ('pinned', 'minimal'):
-            raise ValueError("parameter feet: must be 'pinned' or 'minimal'")
-        if p['cost'] not in ('rate', 'nominal'):
-            raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
-        check_executor(p['executor'])
-        check_cpu_policy(p['cpu_policy'])
         self.p = p
         self.name_ = topics.vertex_name(self.vertex)
+        topics.check_agent_namespace(self.get_namespace(), self.name_, 'vertex')
         self.graph = vertex_graph(self.robot)
         g = self.graph
         self.owned = [k for k in range(self.robot.m) if self.robot.edge_owner(k) == self.vertex]
@@ -204,14 +236,14 @@ class VertexAgentNode(Node):
         self.current: Optional[VertexCycle] = None
         self.last_done: Optional[Done] = None
         self.disagreement = 0.0
-        self.cmd_pub = self.create_publisher(
-            MotorCommand, topics.vertex_topic(self.vertex, 'actuator_cmd'), qos.QOS_COMMAND)
-        self.status_pub = self.create_publisher(
-            ModuleStatus, topics.vertex_topic(self.vertex, 'status'), qos.QOS_STATUS)
-        self._meas_topic = topics.vertex_topic(self.vertex, 'measurement')
-        self.create_subscription(VertexMeasurement, self._meas_topic, self._on_measurement,
+        self.cmd_pub = self.create_publisher(MotorCommand, 'actuator_cmd', qos.QOS_COMMAND)
+        self.status_pub = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
+        self._meas_topic = topics.fq('measurement', self.get_namespace())
+        self.create_subscription(VertexMeasurement, 'measurement', self._on_measurement,
                                  qos.QOS_SENSOR)
-        self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
+        self._task_topic = topics.fq(topics.PLANNER_TASK,
+                                     topics.collective_namespace(self.get_namespace()))
+        self.create_subscription(TaskCommand, self._task_topic, self._on_task, qos.QOS_COMMAND)
         self.create_timer(1.0 / p['rate'], self._on_tick)
         self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check)
         self.create_timer(p['command_period'], self._on_repeat)
@@ -221,58 +253,8 @@ class VertexAgentNode(Node):
             f'{self.owned}, anchors {[(a.vertex, a.axis) for a in self.anchors]}')
 
     # -- parameters ---------------------------------------------------------------------------
-    def _declare(self) -> None:
-        def d(text, read_only=False, fr=None, ir=None):
-            desc = ParameterDescriptor(description=text, read_only=read_only)
-            if fr is not None:
-                desc.floating_point_range = _float_range(*fr)
-            if ir is not None:
-                desc.integer_range = _int_range(*ir)
-            return desc
-        spec = [
-            ('robot', 'octahedron_lar', d('robot file or library name (LAR)', True)),
-            ('vertex', 0, d('vertex this agent sits at (0-based)', True, ir=(0, 100000))),
-            ('rate', 5.0, d('control cycles per second [Hz]', fr=(0.01, 1000.0))),
-            ('estimation', 'relative_positions',
-             d("'relative_positions' (eq. 4.21) or 'distances' (eq. 4.22)", True)),
-            ('estimation_iterations', 200, d('ADMM rounds of the estimation phase', True,
-                                             ir=(1, 100000))),
-            ('control_iterations', 300, d('ADMM rounds of the control phase', True,
-                                          ir=(1, 100000))),
-            ('est_alpha_p', est.ESTIMATION_PARAMS.alpha_p,
-             d('consensus penalty alpha_p of the estimation (eq. 4.15)', True, fr=(1e-9, 1e9))),
-            ('est_alpha_r', est.ESTIMATION_PARAMS.alpha_r,
-             d('constraint penalty alpha_r of the estimation (eq. 4.16)', True, fr=(1e-9, 1e9))),
-            ('ctl_alpha_p', ctl.CONTROL_PARAMS.alpha_p,
-             d('consensus penalty alpha_p of the control (eq. 4.15)', True, fr=(1e-9, 1e9))),
-            ('ctl_alpha_r', ctl.CONTROL_PARAMS.alpha_r,
-             d('constraint penalty alpha_r of the control (eq. 4.16)', True, fr=(1e-9, 1e9))),
-            ('cost', 'rate', d("control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)", True)),
-            ('k', 1.0, d('gain k of eq. 4.25 [1/s]', True, fr=(0.0, 1e6))),
-            ('feet', 'pinned', d("feet in the control problem: 'pinned' (every coordinate, feet "
-                                 "do not slide) or 'minimal' (sec. 2.4.3)", True)),
-            ('timeout', 0.5, d('a neighbour silent this long in a round is lost [s]',
-                               fr=(1e-3, 60.0))),
-            ('liveliness_lease', 0.5, d('QoS liveliness lease of the ADMM publisher [s] (0: off)',
-                                        True, fr=(0.0, 60.0))),
-            ('measurement_timeout', 1.0, d('hold when the last measurement is older [s]',
-                                           fr=(1e-3, 60.0))),
-            ('max_rate', 0.5, d('hold instead of commanding |L_dot| above this [m/s]',
-                                fr=(1e-6, 100.0))),
-            ('command_period', 0.1, d('re-send the last agreed actuator rates this often while '
-                                      'the next cycle runs [s]', True, fr=(1e-3, 60.0))),
-            ('executor', 'events', d("'events' (rclpy.experimental.EventsExecutor, about 3x the "
-                                     "ADMM rounds per second here) or 'single' "
-                                     "(SingleThreadedExecutor)", True)),
-            ('cpu_policy', 'normal', d("Linux scheduling policy of the process: 'normal' or "
-                                       "'batch' (truss_util.cpu_policy)", True)),
-            ('command_max_age', 3.0, d('hold when the last agreed rates are older than this [s] '
-                                       '(cycle too slow)', fr=(1e-3, 600.0))),
-        ]
-        self._param_names = []
-        for name, default, desc in spec:
-            self.declare_parameter(name, default, desc)
-            self._param_names.append(name)
+    def _declare(self) -> dict:
+        return declare_parameters(self, PARAMS)
 
     # -- inputs -------------------------------------------------------------------------------
     def _on_measurement(self, msg: VertexMeasurement) -> None:
@@ -285,7 +267,7 @@ class VertexAgentNode(Node):
 
     def _on_task(self, msg: TaskCommand) -> None:
         try:
-            cmds = task_from_msg(msg, topics.PLANNER_TASK, self.robot, self.vertex)
+            cmds = task_from_msg(msg, self._task_topic, self.robot, self.vertex)
         except MessageError as exc:
             self.get_logger().warning(str(exc), throttle_duration_sec=2.0)
             return
@@ -405,29 +387,9 @@ class VertexAgentNode(Node):
 
 
 def main(args=None) -> None:
-    """Entry point of the ``admm_node`` executable."""
-    import re
-    argv = sys.argv if args is None else args
-    found = re.search(r'(?:^|\s)vertex:=(\d+)', ' '.join(argv))
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VertexAgentNode(
-            node_name=topics.vertex_name(int(found.group(1))) if found else 'vertex_agent')
-        executor = make_executor(node.get_parameter('executor').value)
-        apply_cpu_policy(node.get_parameter('cpu_policy').value)
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'admm_node: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        exit_watchdog(3.0)        # Fast DDS can deadlock in teardown
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Entry point of the ``admm_node`` executable (run it in the namespace ``vertex_<i>``)."""
+    run_node(VertexAgentNode, 'admm_node', args,
+             teardown_watchdog=3.0)        # Fast DDS can deadlock in teardown
 
 
 if __name__ == '__main__':

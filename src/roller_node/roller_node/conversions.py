@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
+
+from truss_util.stamps import from_sec as sec_to_time
+from truss_util.stamps import to_sec as time_to_sec
 
 from .agent import Measurement
 
@@ -16,17 +18,6 @@ __all__ = ['time_to_sec', 'sec_to_time', 'measurement_from_msg', 'twist_componen
 
 class MeasurementError(ValueError):
     """A ModuleMeasurement does not fit this module (wrong id, vertex, neighbours, NaN)."""
-
-
-def time_to_sec(t: Time) -> float:
-    """builtin_interfaces/Time -> seconds."""
-    return float(t.sec) + 1e-9 * float(t.nanosec)
-
-
-def sec_to_time(s: float) -> Time:
-    """Seconds -> builtin_interfaces/Time."""
-    ns = int(round(s * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def measurement_from_msg(msg: ModuleMeasurement, module_id: int, vertex: int,

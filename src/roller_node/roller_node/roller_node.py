@@ -1,8 +1,11 @@
 """``roller_node``: one ROS 2 node per roller module of an isoperimetric robot (chapters 3-4).
 
-Run one per module (``ros2 run roller_node roller_node --ros-args -p robot_file:=<yaml>
--p module_id:=<i>``); the node name is ``module_<i>``. Each control cycle (on the node clock, so
-``use_sim_time`` works) the module:
+Run one per module, in the namespace ``module_<i>`` (``ros2 run roller_node roller_node --ros-args
+-r __ns:=/module_<i> -p robot_file:=<yaml> -p module_id:=<i>``, defaults in
+``share/roller_node/config/roller_node.yaml``); the node is ``/module_<i>/roller_node``. Its own
+topics are relative (``status`` is ``/module_<i>/status``); the neighbours' and the planner's lie
+in the parent namespace. Each control cycle (on the node clock, so ``use_sim_time`` works) the
+module:
 
 1. reads its latest ``/module_<i>/measurement`` (encoder, relative positions of the vertices at the
    other ends of its two tube edges, contact);
@@ -32,25 +35,23 @@ import collections
 import math
 import re
 from dataclasses import replace
-import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
-from admm_node.exchange import AdmmExchange, exit_watchdog
+from admm_node.exchange import AdmmExchange
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
-from truss_util.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_util.executors import make_executor, spin_until_shutdown
+from truss_util.cpu_policy import CPU_POLICIES
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 
 from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
@@ -63,67 +64,66 @@ from .safety import CommandRejected, HoldMonitor, validate_gait, validate_task, 
 __all__ = ['RollerNode', 'main']
 
 
-def _fp(desc: str, lo: float, hi: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, floating_point_range=[
-        FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
-
-
-def _int(desc: str, lo: int, hi: int, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, read_only=read_only, integer_range=[
-        IntegerRange(from_value=lo, to_value=hi, step=1)])
-
-
 PARAMS = {
-    # name: (default, descriptor)
-    'robot_file': ('', ParameterDescriptor(description='robot description YAML (or library name)',
-                                           read_only=True)),
-    'module_id': (0, _int('this module id (tube by tube, stop by stop)', 0, 100000, read_only=True)),
-    'cycle_rate': (10.0, _fp('control cycle rate on the node clock [Hz]', 0.1, 200.0)),
-    'est_iterations': (1, _int('ADMM estimation rounds per cycle', 0, 1000)),
-    'ctrl_iterations': (6, _int('ADMM control rounds per cycle', 1, 1000)),
-    'est_alpha_p': (0.3, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
-    'est_alpha_r': (3.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
-    'ctrl_alpha_p': (0.3, _fp('control consensus penalty alpha_p', 1e-6, 1e6)),
-    'ctrl_alpha_r': (3.0, _fp('control constraint penalty alpha_r', 1e-6, 1e6)),
-    'consensus_tol': (2e-3, _fp('hold when the final disagreement with a neighbour exceeds this [m/s]', 1e-9, 10.0)),
-    'verdict_rounds': (-1, _int('rounds flooding the agreement verdict so all modules move or hold together (-1: the module graph diameter)', -1, 1000)),
-    'pid_kp': (2.0, _fp('PID proportional gain [1/s]', 0.0, 1e3)),
-    'pid_ki': (0.5, _fp('PID integral gain [1/s^2]', 0.0, 1e3)),
-    'pid_kd': (0.0, _fp('PID derivative gain (on measurement) [-]', 0.0, 1e3)),
-    'pid_tau_d': (0.0, _fp('PID derivative filter time constant [s]', 0.0, 10.0)),
-    'max_speed': (0.1, _fp('roller speed limit (PID output saturation) [m/s]', 1e-4, 10.0)),
-    'max_vertex_speed': (0.1, _fp('largest accepted commanded vertex / COM speed [m/s]', 1e-4, 10.0)),
-    'teleop_timeout': (0.5, _fp('a teleop Twist is valid this long after it arrived [s, node clock]', 0.01, 60.0)),
-    'command_max_age': (1.0, _fp('planner commands stamped longer ago are stale [s, node clock]', 0.01, 3600.0)),
-    'measurement_timeout': (0.5, _fp('hold when the measurement is older than this [s, node clock]', 0.01, 60.0)),
-    'measurement_timeout_wall': (2.0, _fp('hold when no measurement arrived for this long [s, wall] (catches a stalled sensor or simulator clock)', 0.01, 600.0)),
-    'neighbour_timeout': (0.5, _fp('a neighbour not heard for this long is silent [s, wall]', 0.01, 60.0)),
-    'round_timeout': (0.5, _fp('abort the cycle when a round waits longer than this [s, wall]', 0.01, 60.0)),
-    'w_edge': (1.0, _fp('weight of ||R x_dot||^2 (eq. 4.23)', 0.0, 1e6)),
-    'w_edge_tracking': (0.01, _fp('weight of ||R x_dot||^2 while tracking a gait', 0.0, 1e6)),
-    'w_track': (1.0, _fp('weight of the gait tracking term', 0.0, 1e6)),
-    'command_accel': (0.05, _fp('acceleration limit (ramp) of commanded velocities [m/s^2]; 0: none', 0.0, 100.0)),
-    'gait_gain': (1.0, _fp('gait position gain [1/s]', 0.0, 100.0)),
-    'executor': ('events', ParameterDescriptor(
-        description="'events' (rclpy.experimental.EventsExecutor, about 2x the cycle rate here) or "
-                    "'single' (SingleThreadedExecutor)", read_only=True)),
-    'cpu_policy': ('normal', ParameterDescriptor(
-        description="Linux scheduling policy of the process: 'normal' or 'batch' (SCHED_BATCH: "
-                    "more ADMM rounds per second when a whole collective shares a small machine; "
-                    "truss_util.cpu_policy)", read_only=True)),
-    'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
+    'robot_file': Param('', 'robot description YAML (or library name)', read_only=True),
+    'module_id': Param(0, 'this module id (tube by tube, stop by stop); the node runs in the '
+                       'namespace module_<id>', (0, 100000), read_only=True),
+    'cycle_rate': Param(10.0, 'control cycle rate on the node clock [Hz]', (0.1, 200.0)),
+    'est_iterations': Param(1, 'ADMM estimation rounds per cycle', (0, 1000)),
+    'ctrl_iterations': Param(6, 'ADMM control rounds per cycle', (1, 1000)),
+    'est_alpha_p': Param(0.3, 'estimation consensus penalty alpha_p', (1e-6, 1e6)),
+    'est_alpha_r': Param(3.0, 'estimation constraint penalty alpha_r', (1e-6, 1e6)),
+    'ctrl_alpha_p': Param(0.3, 'control consensus penalty alpha_p', (1e-6, 1e6)),
+    'ctrl_alpha_r': Param(3.0, 'control constraint penalty alpha_r', (1e-6, 1e6)),
+    'consensus_tol': Param(2e-3, 'hold when the final disagreement with a neighbour exceeds this '
+                           '[m/s]', (1e-9, 10.0)),
+    'verdict_rounds': Param(-1, 'rounds flooding the agreement verdict so all modules move or hold '
+                            'together (-1: the module graph diameter)', (-1, 1000)),
+    'pid_kp': Param(2.0, 'PID proportional gain [1/s]', (0.0, 1e3)),
+    'pid_ki': Param(0.5, 'PID integral gain [1/s^2]', (0.0, 1e3)),
+    'pid_kd': Param(0.0, 'PID derivative gain (on measurement) [-]', (0.0, 1e3)),
+    'pid_tau_d': Param(0.0, 'PID derivative filter time constant [s]', (0.0, 10.0)),
+    'max_speed': Param(0.1, 'roller speed limit (PID output saturation) [m/s]', (1e-4, 10.0)),
+    'max_vertex_speed': Param(0.1, 'largest accepted commanded vertex / COM speed [m/s]',
+                              (1e-4, 10.0)),
+    'teleop_timeout': Param(0.5, 'a teleop Twist is valid this long after it arrived [s, node '
+                            'clock]', (0.01, 60.0)),
+    'command_max_age': Param(1.0, 'planner commands stamped longer ago are stale [s, node clock]',
+                             (0.01, 3600.0)),
+    'measurement_timeout': Param(0.5, 'hold when the measurement is older than this [s, node '
+                                 'clock]', (0.01, 60.0)),
+    'measurement_timeout_wall': Param(2.0, 'hold when no measurement arrived for this long [s, '
+                                      'wall] (catches a stalled sensor or simulator clock)',
+                                      (0.01, 600.0)),
+    'neighbour_timeout': Param(0.5, 'a neighbour not heard for this long is silent [s, wall]',
+                               (0.01, 60.0)),
+    'round_timeout': Param(0.5, 'abort the cycle when a round waits longer than this [s, wall]',
+                           (0.01, 60.0)),
+    'w_edge': Param(1.0, 'weight of ||R x_dot||^2 (eq. 4.23)', (0.0, 1e6)),
+    'w_edge_tracking': Param(0.01, 'weight of ||R x_dot||^2 while tracking a gait', (0.0, 1e6)),
+    'w_track': Param(1.0, 'weight of the gait tracking term', (0.0, 1e6)),
+    'command_accel': Param(0.05, 'acceleration limit (ramp) of commanded velocities [m/s^2]; 0: '
+                           'none', (0.0, 100.0)),
+    'gait_gain': Param(1.0, 'gait position gain [1/s]', (0.0, 100.0)),
+    'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 2x the cycle "
+                      "rate here) or 'single' (SingleThreadedExecutor)", read_only=True,
+                      choices=EXECUTOR_KINDS),
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or 'batch' "
+                        "(SCHED_BATCH: more ADMM rounds per second when a whole collective shares "
+                        "a small machine; truss_util.cpu_policy)", read_only=True,
+                        choices=tuple(CPU_POLICIES)),
+    'barrier_gamma': Param(2.0, 'feasibility barrier rate: J_g x_dot <= -gamma g [1/s]',
+                           (0.0, 100.0)),
 }
 
 
 class RollerNode(Node):
     """One roller module (see the module docstring for the cycle and the topics)."""
 
-    def __init__(self, node_name: str | None = None, **kwargs) -> None:
-        super().__init__(node_name or 'roller_node', **kwargs)
-        for name, (default, desc) in PARAMS.items():
-            self.declare_parameter(name, default, desc)
-        gp = lambda n: self.get_parameter(n).value  # noqa: E731
-        check_cpu_policy(gp('cpu_policy'))
+    def __init__(self, node_name: str = topics.ROLLER_NODE, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        params = declare_parameters(self, PARAMS)
+        gp = params.__getitem__
         robot_file = gp('robot_file')
         if not robot_file:
             raise ValueError('parameter robot_file: empty (give -p robot_file:=<yaml>)')
@@ -139,6 +139,8 @@ class RollerNode(Node):
             raise ValueError(f'parameter module_id: {self.module_id} out of range 0..'
                              f'{self.robot.n_modules - 1} for {robot_file}')
         self.agent_name = topics.module_name(self.module_id)
+        topics.check_agent_namespace(self.get_namespace(), self.agent_name, 'module_id')
+        shared = topics.collective_namespace(self.get_namespace())   # sim, planner, neighbours
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
         ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'), gamma=gp('barrier_gamma'))
@@ -200,12 +202,13 @@ class RollerNode(Node):
         self.cycles_held = 0
         self.overruns = 0
         # wiring
-        self.pub_status = self.create_publisher(ModuleStatus, topics.module_topic(self.module_id, 'status'), qos.QOS_STATUS)
+        self.pub_status = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
         self.pub_motor = None
         if not self.module.passive:
-            self.pub_motor = self.create_publisher(MotorCommand, topics.module_topic(self.module_id, 'motor_cmd'), qos.QOS_COMMAND)
-        self._meas_topic = topics.module_topic(self.module_id, 'measurement')
-        self.create_subscription(ModuleMeasurement, self._meas_topic, self._on_measurement, qos.QOS_SENSOR)
+            self.pub_motor = self.create_publisher(MotorCommand, 'motor_cmd', qos.QOS_COMMAND)
+        self._meas_topic = topics.fq('measurement', self.get_namespace())
+        self.create_subscription(ModuleMeasurement, 'measurement', self._on_measurement,
+                                 qos.QOS_SENSOR)
         # the shared synchronous exchange (admm_node.exchange over admm_node.rounds): raw CDR,
         # round timeouts on the wall clock, every accepted message feeds the silence monitor
         self.exchange = AdmmExchange(
@@ -215,10 +218,12 @@ class RollerNode(Node):
             now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()))
         self.pub_admm = self.exchange.publisher
         self._nb_subs = self.exchange.subscriptions
-        self._cmd_vel_topic = topics.module_topic(self.module_id, 'cmd_vel')
-        self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
-        self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
-        self.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_gait, qos.QOS_EVENTS)
+        self._cmd_vel_topic = topics.fq('cmd_vel', self.get_namespace())
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, qos.QOS_COMMAND)
+        self.create_subscription(TaskCommand, topics.fq(topics.PLANNER_TASK, shared),
+                                 self._on_task, qos.QOS_COMMAND)
+        self.create_subscription(GaitSchedule, topics.fq(topics.PLANNER_GAIT, shared),
+                                 self._on_gait, qos.QOS_EVENTS)
         self.create_timer(self.period, self._on_cycle_timer)
         self.create_timer(0.05, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -439,36 +444,10 @@ class RollerNode(Node):
         self._handle(*self.machine.check_timeout(now_wall, silent))
 
 
-def _module_id_from_args(argv: list[str]) -> int | None:
-    for a in argv:
-        m = re.fullmatch(r'module_id:=(\d+)', a)
-        if m:
-            return int(m.group(1))
-    return None
-
-
 def main(args: list[str] | None = None) -> None:
-    """Entry point of the ``roller_node`` executable."""
-    argv = sys.argv if args is None else args
-    rclpy.init(args=argv)
-    node = None
-    try:
-        mid = _module_id_from_args(list(argv))
-        node = RollerNode(topics.module_name(mid) if mid is not None else None)
-        executor = make_executor(node.get_parameter('executor').value)
-        apply_cpu_policy(node.get_parameter('cpu_policy').value)
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'roller_node: {exc}', file=sys.stderr)
-        sys.exit(2)
-    finally:
-        exit_watchdog(3.0)        # Fast DDS can deadlock in teardown
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Entry point of the ``roller_node`` executable (run it in the namespace ``module_<id>``)."""
+    run_node(RollerNode, 'roller_node', args,
+             teardown_watchdog=3.0)        # Fast DDS can deadlock in teardown
 
 
 if __name__ == '__main__':

@@ -2,7 +2,7 @@
 
 Executable ``teleop_keyboard`` (``ros2 run roller_node teleop_keyboard --ros-args -p module_id:=3``,
 or ``./trussbot teleop --module 3``): reads keys (bindings in :mod:`roller_node.teleop_keys`) and
-publishes ``geometry_msgs/Twist`` on ``/module_<i>/cmd_vel`` at ``rate`` Hz (the module forgets a
+publishes ``geometry_msgs/Twist`` on ``module_<i>/cmd_vel`` at ``rate`` Hz (the module forgets a
 teleop command after its ``teleop_timeout``, so the command is repeated), and a zero Twist on exit.
 
 From a Python script (blocks for ``duration`` seconds of wall time, then sends a zero Twist)::
@@ -21,12 +21,14 @@ import time
 from typing import Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from geometry_msgs.msg import Twist
 
 from truss_util import qos, topics
+from truss_util.executors import spin_until_shutdown
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 
 from .teleop_keys import HELP, TeleopState
 
@@ -54,25 +56,21 @@ class TeleopKeyboard(Node):
 
     def __init__(self, *, read_keys: bool = True, **kwargs) -> None:
         super().__init__('teleop_keyboard', **kwargs)
-        self.declare_parameter('module_id', 0, ParameterDescriptor(
-            description='module whose /module_<i>/cmd_vel is driven', read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=10000, step=1)]))
-        self.declare_parameter('speed', 0.05, ParameterDescriptor(
-            description='initial speed [m/s]',
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1.0, step=0.0)]))
-        self.declare_parameter('max_speed', 0.1, ParameterDescriptor(
-            description='largest speed [m/s] (roller_node rejects faster commands)',
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1.0, step=0.0)]))
-        self.declare_parameter('rate', 10.0, ParameterDescriptor(
-            description='publish rate [Hz]',
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=100.0, step=0.0)]))
-        module_id = self.get_parameter('module_id').value
-        self.state = TeleopState(speed=self.get_parameter('speed').value,
-                                 max_speed=self.get_parameter('max_speed').value)
-        self.topic = topics.module_topic(module_id, 'cmd_vel')
-        self.pub = self.create_publisher(Twist, self.topic, qos.QOS_COMMAND)
+        p = declare_parameters(self, {
+            'module_id': Param(0, 'module whose module_<i>/cmd_vel is driven', (0, 10000),
+                               read_only=True),
+            'speed': Param(0.05, 'initial speed [m/s]', (0.001, 1.0)),
+            'max_speed': Param(0.1, 'largest speed [m/s] (roller_node rejects faster commands)',
+                               (0.001, 1.0)),
+            'rate': Param(10.0, 'publish rate [Hz]', (1.0, 100.0)),
+        })
+        module_id = p['module_id']
+        self.state = TeleopState(speed=p['speed'], max_speed=p['max_speed'])
+        self.pub = self.create_publisher(Twist, topics.module_topic(module_id, 'cmd_vel'),
+                                         qos.QOS_COMMAND)
+        self.topic = self.pub.topic_name
         self._read_keys = read_keys
-        self.create_timer(1.0 / self.get_parameter('rate').value, self._tick)
+        self.create_timer(1.0 / p['rate'], self._tick)
         self.get_logger().info(f'teleop on {self.topic}')
 
     def _tick(self) -> None:
@@ -166,28 +164,27 @@ def main(args: list[str] | None = None) -> None:
     import tty
     fd = sys.stdin.fileno()
     saved = termios.tcgetattr(fd)
-    rclpy.init(args=['teleop_keyboard'] + ros_args)
-    node = None
+
+    def spin(executor, node) -> None:
+        print(HELP)
+        try:
+            spin_until_shutdown(executor)
+        finally:
+            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+            try:
+                node.stop()
+            except Exception:  # noqa: BLE001 - context may already be shut down
+                pass
+            print()
+
     try:
         tty.setcbreak(fd)
         attrs = termios.tcgetattr(fd)
         attrs[3] &= ~termios.ISIG            # Ctrl-C arrives as a key (handled in _tick)
         termios.tcsetattr(fd, termios.TCSADRAIN, attrs)
-        node = TeleopKeyboard()
-        print(HELP)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        run_node(TeleopKeyboard, 'teleop_keyboard', ['teleop_keyboard'] + ros_args, spin=spin)
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-        if node is not None:
-            try:
-                node.stop()
-            except Exception:  # noqa: BLE001 - context may already be shut down
-                pass
-            node.destroy_node()
-        rclpy.try_shutdown()
-        print()
 
 
 if __name__ == '__main__':

@@ -36,10 +36,8 @@ from rosbags.typesys.store import Typestore
 
 __all__ = [
     'BagError', 'TypeRegistry', 'BagWriter', 'BagMessage', 'TopicInfo', 'read_messages',
-    'bag_topics', 'qos_from_fields', 'deserialize_cdr', 'msg_search_dirs', 'REPO_ROOT',
+    'bag_topics', 'qos_from_fields', 'deserialize_cdr', 'msg_search_dirs',
 ]
-
-REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
 class BagError(RuntimeError):
@@ -57,8 +55,8 @@ def msg_search_dirs(package: str) -> list[Path]:
     Returns
     -------
     list of Path
-        Existing ``<prefix>/share/<package>/msg`` directories of every ament prefix, then the
-        repository's ``src/<package>/msg`` (source fallback).
+        Existing ``<prefix>/share/<package>/msg`` directories of every ament prefix
+        (``AMENT_PREFIX_PATH``, the sourced install spaces).
     """
     dirs: list[Path] = []
     for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
@@ -66,9 +64,6 @@ def msg_search_dirs(package: str) -> list[Path]:
             d = Path(prefix) / 'share' / package / 'msg'
             if d.is_dir() and d not in dirs:
                 dirs.append(d)
-    src = REPO_ROOT / 'src' / package / 'msg'
-    if src.is_dir():
-        dirs.append(src)
     return dirs
 
 

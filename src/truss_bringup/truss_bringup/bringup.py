@@ -6,8 +6,10 @@ Command (``./trussbot bringup`` or ``python -m truss_bringup.bringup``)::
         [--sim-param name=value ...] [--module-param name=value ...] [--duration S] [--no-sim]
         [--modules 0,1,...]
 
-starts ``truss_sim`` and ``roller_node`` x N from the installed executables
-(``install/<pkg>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts), waits until every
+starts ``truss_sim`` and ``roller_node`` x N (module ``i`` in the namespace ``module_<i>``) from
+the installed executables (``<prefix>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts)
+with their default parameter files (``share/<pkg>/config/<node>.yaml``) and the collective's
+``share/truss_bringup/config/bringup.yaml``, waits until every
 node is in the ROS graph, streams each process's stdout/stderr to ``<run-dir>/<name>.log``, reports
 any process that dies, and on Ctrl-C (or after ``--duration``) shuts everything down: SIGINT, then
 SIGTERM, then SIGKILL, each with a timeout. Exit status 0 when every node ran until shutdown, 1 if
@@ -16,7 +18,8 @@ one died, 2 if start-up failed.
 As a library (used by the demo helper and the tests)::
 
     from truss_bringup.bringup import Collective, ProcessSpec
-    with Collective('octahedron', extra=[ProcessSpec.ros('truss_planner', 'truss_planner', 'truss_planner')]) as c:
+    with Collective('octahedron', extra=[ProcessSpec.ros('truss_planner', 'planner_node',
+                                                         'truss_planner')]) as c:
         c.wait_until_up()
         ...                      # c.poll() lists dead processes, c.kill('module_3') kills one
     # leaving the block shuts everything down
@@ -39,6 +42,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
+from truss_util import topics
+from truss_util.data import DataNotFound, fastdds_profile, params_file, runs_dir
+
 __all__ = ['ProcessSpec', 'Collective', 'BringupError', 'executable_path', 'module_specs', 'main']
 
 
@@ -46,46 +52,25 @@ class BringupError(RuntimeError):
     """Start-up failed (missing executable, node did not come up, process died while starting)."""
 
 
-def _repo_root() -> Path:
-    env = os.environ.get('TRUSSBOT_ROOT')
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / 'config' / 'robots').is_dir() and (parent / 'src').is_dir():
-            return parent
-    return Path.cwd()
-
-
 def executable_path(package: str, executable: str) -> Path:
-    """Installed executable of a package: ``<prefix>/lib/<package>/<executable>``.
-
-    The prefix comes from the ament index (the sourced install space), falling back to
-    ``<repo>/install/<package>``.
+    """Installed executable of a package: ``<prefix>/lib/<package>/<executable>``, the prefix
+    from the ament index (the sourced install space).
 
     Raises
     ------
     BringupError
-        If the executable does not exist (workspace not built?).
+        If the package is not installed or lacks the executable (workspace not built?).
     """
-    prefix: Path | None = None
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-        try:
-            prefix = Path(get_package_prefix(package))
-        except PackageNotFoundError:
-            prefix = None
-    except ImportError:  # pragma: no cover - ament_index_python ships with the ROS wheels
-        prefix = None
-    candidates = []
-    if prefix is not None:
-        candidates.append(prefix / 'lib' / package / executable)
-    candidates.append(_repo_root() / 'install' / package / 'lib' / package / executable)
-    for c in candidates:
-        if c.is_file() and os.access(c, os.X_OK):
-            return c
-    raise BringupError(f'executable {package}/{executable} not found (looked in '
-                       f'{", ".join(str(c) for c in candidates)}); run `bash scripts/build.sh`')
+        path = Path(get_package_prefix(package)) / 'lib' / package / executable
+    except PackageNotFoundError:
+        raise BringupError(f'package {package} is not installed (not on AMENT_PREFIX_PATH); '
+                           'build the workspace and source its install space') from None
+    if path.is_file() and os.access(path, os.X_OK):
+        return path
+    raise BringupError(f'executable {package}/{executable} not found ({path}); build the '
+                       'workspace')
 
 
 def _ros_value(v: object) -> str:
@@ -107,7 +92,7 @@ class ProcessSpec:
     argv : list of str
         Command line.
     node_name : str or None
-        Fully qualified ROS node name to wait for (``/module_3``); None: do not wait.
+        Fully qualified ROS node name to wait for (``/module_3/roller_node``); None: do not wait.
     """
 
     name: str
@@ -118,24 +103,49 @@ class ProcessSpec:
     @classmethod
     def ros(cls, package: str, executable: str, node_name: str, *,
             params: Mapping[str, object] | None = None, name: str | None = None,
+            namespace: str | None = None, params_files: Sequence[str | os.PathLike] = (),
             ros_args: Sequence[str] = ()) -> 'ProcessSpec':
-        """A ROS node started from its installed executable with ``--ros-args -p k:=v ...``."""
+        """A ROS node started from its installed executable with ``--ros-args -r __ns:=<namespace>
+        --params-file <file> ... -p k:=v ...`` (later files and ``-p`` win).
+
+        ``node_name`` is the node's name (``roller_node``), relative to ``namespace``;
+        ``name`` (the log file stem) defaults to the namespace's last part, else the node name.
+        """
         argv = [str(executable_path(package, executable))]
         extra: list[str] = []
+        ns = ''
+        if namespace:
+            ns = '/' + namespace.strip('/')
+            extra += ['-r', f'__ns:={ns}']
+        for f in params_files:
+            extra += ['--params-file', str(f)]
         for k, v in (params or {}).items():
             extra += ['-p', f'{k}:={_ros_value(v)}']
         extra += list(ros_args)
         if extra:
             argv += ['--ros-args'] + extra
-        fq = node_name if node_name.startswith('/') else '/' + node_name
-        return cls(name=name or node_name.strip('/').replace('/', '_'), argv=argv, node_name=fq)
+        fq = node_name if node_name.startswith('/') else f'{ns}/{node_name}'
+        default = ns.rsplit('/', 1)[-1] if ns else node_name.strip('/').replace('/', '_')
+        return cls(name=name or default, argv=argv, node_name=fq)
+
+
+def _params_file(package: str, node: str) -> Path:
+    """The installed default parameter file of a node (BringupError if missing)."""
+    try:
+        return params_file(package, node)
+    except DataNotFound as exc:
+        raise BringupError(str(exc)) from None
 
 
 def _robot_path(robot: str | os.PathLike) -> Path:
     p = Path(robot)
     if p.is_file():
         return p.resolve()
-    lib = _repo_root() / 'config' / 'robots' / f'{robot}.yaml'
+    from truss_kinematics.model import library_dir
+    try:
+        lib = library_dir() / f'{robot}.yaml'
+    except DataNotFound as exc:
+        raise BringupError(str(exc)) from None
     if lib.is_file():
         return lib
     raise BringupError(f'robot file {robot!s} not found (neither a file nor a library robot in '
@@ -143,14 +153,19 @@ def _robot_path(robot: str | os.PathLike) -> Path:
 
 
 def module_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | None = None,
-                 modules: Sequence[int] | None = None) -> list[ProcessSpec]:
-    """One ``roller_node`` ProcessSpec per module of ``robot_file`` (or the listed ``modules``)."""
+                 modules: Sequence[int] | None = None,
+                 params_files: Sequence[str | os.PathLike] | None = None) -> list[ProcessSpec]:
+    """One ``roller_node`` ProcessSpec per module of ``robot_file`` (or the listed ``modules``),
+    each in its namespace ``module_<i>``, with ``params_files`` (default: the node's
+    ``roller_node.yaml``) then ``params`` (``robot_file``, ``module_id`` first)."""
     from truss_kinematics.model import load_robot
     path = _robot_path(robot_file)
     robot = load_robot(path)
     if not robot.is_isoperimetric:
         raise BringupError(f'{path}: has no tubes: roller_node runs isoperimetric robots only')
     ids = range(robot.n_modules) if modules is None else modules
+    files = list(params_files) if params_files is not None else [
+        _params_file('roller_node', 'roller_node')]
     bad = [i for i in ids if not 0 <= int(i) < robot.n_modules]
     if bad:
         raise BringupError(f'{path}: module {bad[0]} does not exist (modules are 0..'
@@ -159,7 +174,8 @@ def module_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | N
     for i in ids:
         p = {'robot_file': str(path), 'module_id': int(i)}
         p.update(params or {})
-        out.append(ProcessSpec.ros('roller_node', 'roller_node', f'module_{int(i)}', params=p))
+        out.append(ProcessSpec.ros('roller_node', 'roller_node', topics.ROLLER_NODE, params=p,
+                                   namespace=topics.module_name(i), params_files=files))
     return out
 
 
@@ -187,6 +203,10 @@ class Collective:
         publishes the clock, unless given).
     modules : sequence of int, optional
         Only these module ids (default: all).
+    params_files : sequence of path
+        Further parameter files for the simulator and every module, after each node's defaults
+        (``share/<package>/config/<node>.yaml``) and the collective's
+        ``share/truss_bringup/config/bringup.yaml``; ``sim_params`` / ``module_params`` win.
     extra : sequence of ProcessSpec
         Further processes (planner, recorder, ...), started after the modules.
     env : mapping, optional
@@ -197,22 +217,24 @@ class Collective:
                  run_dir: str | os.PathLike | None = None, sim: bool = True,
                  sim_params: Mapping[str, object] | None = None,
                  module_params: Mapping[str, object] | None = None,
-                 modules: Sequence[int] | None = None, extra: Sequence[ProcessSpec] = (),
+                 modules: Sequence[int] | None = None,
+                 params_files: Sequence[str | os.PathLike] = (), extra: Sequence[ProcessSpec] = (),
                  env: Mapping[str, str] | None = None, echo: bool = False) -> None:
         self.robot_file = _robot_path(robot_file)
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d_%H%M%S')
-        self.run_dir = Path(run_dir) if run_dir is not None else _repo_root() / 'runs' / f'bringup_{stamp}'
+        self.run_dir = Path(run_dir) if run_dir is not None else runs_dir() / f'bringup_{stamp}'
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
+        if not (self.env.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+                or self.env.get('FASTDDS_DEFAULT_PROFILES_FILE')):
+            profile = fastdds_profile()         # what scripts/env.sh sets, for a bare install
+            if profile.is_file():
+                self.env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
         self.echo = echo
-        # 'sliding' feet (minimal contact, sec. 2.4.3): with 'pinned' feet the simulator refuses
-        # every step in which an edge between two feet changes by even 1e-9 m, which the modules'
-        # independent PIDs cannot guarantee; roller_node itself commands the feet to stay put.
-        # Lighter simulator output for a collective on few cores (every module wakes up for each
-        # /clock and measurement message): 20 steps/s, measurements and state at 10 Hz, markers
-        # at 0.2 Hz. All overridable through sim_params.
-        sp = {'robot': str(self.robot_file), 'publish_clock': True, 'support_mode': 'sliding',
-              'step_rate': 20.0, 'measurement_every': 2, 'state_every': 2, 'markers_every': 100}
+        # The collective's simulator settings (sliding feet, lighter output for few cores) are in
+        # bringup.yaml, which says why; the robot comes from robot_file.
+        collective = _params_file('truss_bringup', 'bringup')
+        sp = {'robot': str(self.robot_file)}
         sp.update(sim_params or {})
         mp: dict[str, object] = {}
         if sim and sp.get('publish_clock', True):
@@ -220,8 +242,11 @@ class Collective:
         mp.update(module_params or {})
         self.specs: list[ProcessSpec] = []
         if sim:
-            self.specs.append(ProcessSpec.ros('truss_sim', 'truss_sim', 'truss_sim', params=sp))
-        self.specs += module_specs(self.robot_file, mp, modules)
+            self.specs.append(ProcessSpec.ros(
+                'truss_sim', 'truss_sim', topics.SIM_NODE, params=sp, params_files=[
+                    _params_file('truss_sim', 'truss_sim'), collective, *params_files]))
+        self.specs += module_specs(self.robot_file, mp, modules, params_files=[
+            _params_file('roller_node', 'roller_node'), collective, *params_files])
         self.specs += list(extra)
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, object] = {}
@@ -246,7 +271,7 @@ class Collective:
         env = dict(self.env)
         env.update(spec.env)
         proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                env=env, cwd=str(_repo_root()), start_new_session=True,
+                                env=env, start_new_session=True,
                                 preexec_fn=_pdeathsig)
         self.procs[spec.name] = proc
         self._logs[spec.name] = log

@@ -41,10 +41,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from truss_util import topics
+from truss_util.data import DataNotFound, params_file, runs_dir, share_path
+from truss_util.stamps import to_sec
 
 __all__ = ['default_goal', 'default_gait', 'grid_centroids', 'main', 'run_demo']
-
-REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
 def grid_centroids(support_xy: np.ndarray, extent: int = 12) -> np.ndarray:
@@ -86,10 +86,15 @@ def default_goal(robot: Any, body_lengths: float = 3.0,
     return cents[np.argmin(np.linalg.norm(cents - target, axis=1))]
 
 
+def _gait_index():
+    """``index.yaml`` of the stored gait primitives (truss_planner's share data)."""
+    return share_path('truss_planner', 'config', 'gaits', 'index.yaml')
+
+
 def default_gait(robot: Any) -> str | None:
-    """Name of the first gait primitive in ``config/gaits/index.yaml`` made for ``robot``."""
+    """Name of the first gait primitive in the stored gaits' ``index.yaml`` made for ``robot``."""
     import yaml
-    index = REPO_ROOT / 'config' / 'gaits' / 'index.yaml'
+    index = _gait_index()
     if not index.is_file():
         return None
     entries = yaml.safe_load(index.read_text()) or {}
@@ -144,7 +149,7 @@ class _Monitor:
         n.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_plan, qos.QOS_EVENTS)
         agents = [topics.module_name(m.id) for m in robot.modules]
         for a in agents:
-            n.create_subscription(ModuleStatus, f'/{a}/status',
+            n.create_subscription(ModuleStatus, f'{a}/status',
                                   lambda m, a=a: self._on_status(a, m), qos.QOS_STATUS)
         self.goal_pub = n.create_publisher(PointStamped, topics.PLANNER_GOAL, qos.QOS_COMMAND)
         self.TaskCommand = TaskCommand
@@ -154,7 +159,7 @@ class _Monitor:
 
     def _on_state(self, msg: Any) -> None:
         self.state = msg
-        self.t_sim = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.t_sim = to_sec(msg.header.stamp)
         if self.t_first is None:
             self.t_first = self.t_sim
 
@@ -237,7 +242,7 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                     'centre-of-mass velocity towards the goal (/planner/task); teleop: Twist on '
                     'one module (default gait)')
     ap.add_argument('--gait', default=None,
-                    help='mode gait: gait primitive (name in config/gaits/ or file; default: the '
+                    help='mode gait: gait primitive (name of a stored one or a file; default: the '
                     "first one made for the robot, octahedron_iso_roll for the octahedron)")
     ap.add_argument('--com-speed', type=float, default=0.03,
                     help="mode com: centre-of-mass speed [m/s] (default 0.03)")
@@ -270,16 +275,6 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-#: The demo's consensus settings (``--module-param NAME=VALUE`` overrides them): a 0.005 m/s
-#: disagreement tolerance with roller_node's 6 control rounds per cycle. With roller_node's 0.002 m/s
-#: most holds are a control consensus that misses the tolerance by a little (median of the failing
-#: disagreements 0.0026 m/s) and the default goal took 443 s of sim time; 0.005 m/s is 0.5 mm per
-#: 0.1 s cycle between neighbours' copies, well inside the barrier buffers of the control problem
-#: (roller_node.control_problem.ControlSettings). 12 rounds per cycle (tried) slow the cycle to
-#: about 5 Hz on this machine, and the shape estimate then lags the rolling body.
-DEMO_MODULE_PARAMS: dict[str, object] = {'consensus_tol': 0.005}
-
-
 def _kv(items: Sequence[str]) -> dict[str, object]:
     out: dict[str, object] = {}
     for it in items:
@@ -301,23 +296,28 @@ def _kv(items: Sequence[str]) -> dict[str, object]:
 
 
 def _point_in_triangle(p: np.ndarray, tri: np.ndarray) -> bool:
-    from truss_bringup.analysis import _point_in_polygon
-    return _point_in_polygon(p, tri)
+    from truss_bringup.analysis import point_in_polygon
+    return point_in_polygon(p, tri)
 
 
 def run_demo(argv: Sequence[str] | None = None) -> int:
     """Run the demo (see module docstring); return the exit status."""
     a = _parse(argv)
-    from truss_kinematics.model import load_robot
+    from truss_kinematics.model import library_dir, load_robot
     from truss_bringup.bringup import BringupError, Collective, ProcessSpec
     from truss_bringup.analysis import analyze_run, format_summary
     from truss_bringup.rerun_log import bag_to_rrd
     from truss_msgs.msg import TaskCommand
 
-    robot_path = Path(a.robot)
-    if not robot_path.is_file():
-        robot_path = REPO_ROOT / 'config' / 'robots' / f'{a.robot}.yaml'
-    robot = load_robot(robot_path)
+    try:
+        robot_path = Path(a.robot)
+        if not robot_path.is_file():
+            robot_path = library_dir() / f'{a.robot}.yaml'
+        robot = load_robot(robot_path)
+        demo_params = params_file('truss_bringup', 'demo')
+    except (DataNotFound, ValueError) as exc:
+        print(f'demo: {exc}', file=sys.stderr)
+        return 2
     if robot.dim != 3:
         print(f'demo: {robot_path}: the demo rolls 3D robots; got a {robot.dim}D robot',
               file=sys.stderr)
@@ -329,7 +329,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     else:
         goal = default_goal(robot)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d_%H%M%S')
-    run = Path(a.run_dir) if a.run_dir else REPO_ROOT / 'runs' / f'demo_{stamp}'
+    run = Path(a.run_dir) if a.run_dir else runs_dir() / f'demo_{stamp}'
     if (run / 'bag').exists():
         print(f'demo: {run / "bag"} exists already; choose another --run-dir', file=sys.stderr)
         return 2
@@ -347,10 +347,10 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                   'relative_position_noise': noise, 'encoder_noise': enc_noise,
                   'seed': int(a.seed), 'real_time_factor': float(a.rtf), 'publish_clock': True}
     sim_params.update(_kv(a.sim_param))
-    module_params: dict[str, object] = dict(DEMO_MODULE_PARAMS)
-    module_params.update(_kv(a.module_param))
+    module_params = _kv(a.module_param)
     recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder',
-                               params={'output': str(run / 'bag'), 'use_sim_time': True})
+                               params={'output': str(run / 'bag'), 'use_sim_time': True},
+                               params_files=[params_file('truss_bringup', 'recorder')])
     extra = []
     missing = []
     if a.mode in ('gait', 'greedy'):
@@ -360,15 +360,16 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                 gait = a.gait or default_gait(robot)
                 if gait is None:
                     print(f'demo: no gait primitive for robot {robot.name!r} in '
-                          f'{REPO_ROOT / "config" / "gaits" / "index.yaml"}; give --gait or '
+                          f'{_gait_index()}; give --gait or '
                           'compute one with ./trussbot gaits', file=sys.stderr)
                     return 2
                 pp['gait'] = gait
                 meta['gait'] = gait
                 (run / 'run.json').write_text(json.dumps(meta, indent=1))
             pp.update(_kv(a.planner_param))
-            extra.append(ProcessSpec.ros('truss_planner', 'planner_node', 'truss_planner',
-                                         params=pp))
+            extra.append(ProcessSpec.ros(
+                'truss_planner', 'planner_node', topics.PLANNER_NODE, params=pp,
+                params_files=[params_file('truss_planner', 'planner_node')]))
         else:
             print(f'demo: WARNING: truss_planner/planner_node is not built; mode {a.mode} '
                   "needs it. Falling back to mode 'com' (the demo broadcasts a centre-of-mass "
@@ -379,7 +380,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     if a.rerun:
         extra.append(ProcessSpec.ros('truss_bringup', 'rerun_viewer', 'rerun_viewer',
                                      params={'robot': str(robot_path), 'sink': a.rerun,
-                                             'use_sim_time': True}))
+                                             'use_sim_time': True},
+                                     params_files=[params_file('truss_bringup', 'rerun_viewer')]))
     if not _executable_exists('roller_node', 'roller_node'):
         missing.append('roller_node/roller_node')
     if missing:
@@ -393,7 +395,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
           f'noise {noise} m, run folder {run}', flush=True)
     try:
         col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,
-                         module_params=module_params, extra=extra)
+                         module_params=module_params, params_files=[demo_params], extra=extra)
     except BringupError as err:
         print(f'demo: {err}', file=sys.stderr)
         return 2

@@ -36,13 +36,13 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange, IntegerRange
 
-from truss_bringup.bag import BagWriter, TypeRegistry, qos_from_fields
-from truss_util.executors import make_executor
+from truss_bringup.bag import BagError, BagWriter, TypeRegistry, qos_from_fields
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 
 __all__ = ['RecorderNode', 'main', 'message_class']
 
@@ -57,37 +57,38 @@ def _policy_name(policy: Any) -> str:
     return policy.name.lower() if hasattr(policy, 'name') else str(policy).lower()
 
 
+PARAMS = {
+    'output': Param('', 'bag directory to create (metadata.yaml + .mcap); must not exist',
+                    read_only=True),
+    'discovery_period': Param(0.25, 'seconds between topic discoveries (wall time)',
+                              (0.01, 60.0)),
+    'exclude': Param(['/parameter_events'], 'topics not to record'),
+    'depth': Param(1000, 'subscription queue depth', (1, 100000)),
+    'drain_timeout': Param(10.0, 'on SIGINT/SIGTERM, keep writing queued messages for at '
+                           'most this many wall seconds (until 0.5 s without messages)',
+                           (0.0, 600.0)),
+    'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor: per-message "
+                      "cost does not grow with the number of topics) or 'single' "
+                      "(SingleThreadedExecutor)", read_only=True, choices=EXECUTOR_KINDS),
+}
+
+
 class RecorderNode(Node):
     """Records all discovered topics into a rosbag2 MCAP bag (see module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (metadata.yaml + .mcap); must not exist',
-            read_only=True))
-        self.declare_parameter('discovery_period', 0.25, ParameterDescriptor(
-            description='seconds between topic discoveries (wall time)',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
-        self.declare_parameter('exclude', ['/parameter_events'], ParameterDescriptor(
-            description='topics not to record'))
-        self.declare_parameter('depth', 1000, ParameterDescriptor(
-            description='subscription queue depth',
-            integer_range=[IntegerRange(from_value=1, to_value=100000)]))
-        self.declare_parameter('drain_timeout', 10.0, ParameterDescriptor(
-            description='on SIGINT/SIGTERM, keep writing queued messages for at most this many '
-                        'wall seconds (until 0.5 s without messages)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)]))
-        self.declare_parameter('executor', 'events', ParameterDescriptor(
-            description="'events' (rclpy.experimental.EventsExecutor: per-message cost does not "
-                        "grow with the number of topics) or 'single' (SingleThreadedExecutor)",
-            read_only=True))
-        output = self.get_parameter('output').value
+        p = declare_parameters(self, PARAMS)
+        output = p['output']
         if not output:
-            raise ValueError('recorder: parameter "output" (bag directory) is required')
-        self._exclude = set(self.get_parameter('exclude').value or [])
-        self._depth = int(self.get_parameter('depth').value)
+            raise ValueError('parameter output: the bag directory is required')
+        self._exclude = set(p['exclude'] or [])
+        self._depth = int(p['depth'])
         self.registry = TypeRegistry()
-        self.bag = BagWriter(output, registry=self.registry).open()
+        try:
+            self.bag = BagWriter(output, registry=self.registry).open()
+        except BagError as exc:
+            raise ValueError(f'parameter output: {exc}') from None
         self._subs: dict[str, Any] = {}
         self._skipped: dict[str, str] = {}
         self._closed = False
@@ -95,7 +96,7 @@ class RecorderNode(Node):
         self._received = 0
         # Discovery on a wall (steady) clock so it runs before /clock exists.
         self._discovery = self.create_timer(
-            float(self.get_parameter('discovery_period').value), self.discover,
+            float(p['discovery_period']), self.discover,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.discover()
         self.get_logger().info(f'recording all topics to {self.bag.path}')
@@ -215,7 +216,6 @@ def main(args: list[str] | None = None) -> None:
     import threading
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
     def on_signal(signum, frame):  # noqa: ARG001
@@ -223,28 +223,20 @@ def main(args: list[str] | None = None) -> None:
             raise KeyboardInterrupt
         stop.set()
 
+    def spin(executor, node) -> None:
+        try:
+            while rclpy.ok() and not stop.is_set():
+                executor.spin_once(timeout_sec=0.1)
+            if rclpy.ok():
+                n = node.drain(executor, limit=float(node.get_parameter('drain_timeout').value))
+                node.get_logger().info(f'stopping: drained {n} queued messages')
+        finally:
+            executor.shutdown(timeout_sec=1.0)
+
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = None
-    executor = None
-    try:
-        node = RecorderNode()
-        executor = make_executor(node.get_parameter('executor').value,
-                                 'recorder: parameter executor')
-        executor.add_node(node)
-        while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-        if rclpy.ok():
-            n = node.drain(executor, limit=float(node.get_parameter('drain_timeout').value))
-            node.get_logger().info(f'stopping: drained {n} queued messages')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
+    run_node(RecorderNode, 'recorder', args, spin=spin,
+             init_kwargs={'signal_handler_options': SignalHandlerOptions.NO})
 
 
 if __name__ == '__main__':

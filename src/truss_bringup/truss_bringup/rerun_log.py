@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from truss_util import topics
+from truss_util.stamps import to_sec
 
 from truss_bringup.rerun_columns import ColumnBuffer, Index
 
@@ -88,8 +89,7 @@ _TUBE_COLOURS = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 3
 
 
 def _stamp(msg: Any) -> float:
-    s = msg.header.stamp if hasattr(msg, 'header') else msg.stamp
-    return float(s.sec) + 1e-9 * float(s.nanosec)
+    return to_sec(msg)           # the header's stamp, or the message's own stamp field
 
 
 def triangular_grid(support_xy: np.ndarray, extent: int = 6) -> list[np.ndarray]:

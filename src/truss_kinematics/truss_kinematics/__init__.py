@@ -14,7 +14,7 @@ loads          J_L (3.12), axial loads (3.13), motor torques, manipulability (se
 constraints    g(x) <= 0 with Jacobians (2.11-2.19), counts (2.13, 2.15), violations
 random_robot   seeded random minimally rigid robots (sec. 2.6.4)
 design         the analysis behind ``trussbot inspect``
-library        builders of config/robots/*.yaml
+library        builders of the library robots (config/robots/*.yaml of this package)
 inspect, workspace   the CLIs (``python -m truss_kinematics.inspect`` / ``.workspace``)
 
 Note on the contact matrix: ``H_matrix(x, ...)`` passes ``x`` to ``contact_matrix`` so that the

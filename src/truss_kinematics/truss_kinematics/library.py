@@ -1,5 +1,6 @@
-"""Builders of the shipped library robots (``config/robots/*.yaml``), so the geometry of every file
-is documented and reproducible: ``python -m truss_kinematics.library --write config/robots``.
+"""Builders of the shipped library robots (``config/robots/*.yaml`` of this package), so the
+geometry of every file is documented and reproducible:
+``python -m truss_kinematics.library --write src/truss_kinematics/config/robots``.
 
 - ``octahedron``: regular octahedron from four 3.4 m triangular tubes (sec. 3.5.2), standing on a
   tube face. The four tubes are one colour class of the octahedron's 2-colourable faces, so every
@@ -153,7 +154,8 @@ def write_library(directory: str | Path, include_random: bool = True) -> list[Pa
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description='Write the library robots (config/robots/*.yaml).')
-    ap.add_argument('--write', metavar='DIR', required=True, help='output directory, e.g. config/robots')
+    ap.add_argument('--write', metavar='DIR', required=True,
+                    help='output directory, e.g. src/truss_kinematics/config/robots')
     ap.add_argument('--no-random', action='store_true', help='skip random7 (needs the constraint checks)')
     args = ap.parse_args(argv)
     for p in write_library(args.write, include_random=not args.no_random):

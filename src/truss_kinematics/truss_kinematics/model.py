@@ -490,7 +490,7 @@ def load_robot(path: str | Path) -> Robot:
     ----------
     path : str or Path
         YAML file. A bare name like ``'octahedron'`` is looked up in the shipped library
-        (``config/robots/<name>.yaml``).
+        (:func:`library_dir`).
 
     Returns
     -------
@@ -506,7 +506,11 @@ def load_robot(path: str | Path) -> Robot:
 
     p = Path(path)
     if not p.exists() and p.suffix == '' and p.parent == Path('.'):
-        lib = library_path(str(path))
+        try:
+            lib = library_path(str(path))
+        except FileNotFoundError as exc:           # truss_kinematics not installed
+            raise RobotModelError(f'{path}: <file>: not a file, and the robot library cannot be '
+                                  f'found: {exc}') from None
         if lib.exists():
             p = lib
     source = str(p)
@@ -525,24 +529,12 @@ def load_robot(path: str | Path) -> Robot:
 
 
 def library_dir() -> Path:
-    """Directory of the shipped robot library (``config/robots`` of the repository, or the
-    ``TRUSSBOT_ROBOTS`` environment variable)."""
-    import os
-
-    env = os.environ.get('TRUSSBOT_ROBOTS')
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        cand = parent / 'config' / 'robots'
-        if cand.is_dir():
-            return cand
-    root = os.environ.get('TRUSSBOT_ROOT')
-    if root:
-        return Path(root) / 'config' / 'robots'
-    return Path('config') / 'robots'
+    """Directory of the shipped robot library, ``share/truss_kinematics/config/robots`` of the
+    installed package (found through the ament index, :func:`truss_util.data.share_path`)."""
+    from truss_util.data import share_path
+    return share_path('truss_kinematics', 'config', 'robots')
 
 
 def library_path(name: str) -> Path:
-    """Path of the library robot ``name`` (``config/robots/<name>.yaml``)."""
+    """Path of the library robot ``name`` (``<library_dir>/<name>.yaml``)."""
     return library_dir() / f'{name}.yaml'

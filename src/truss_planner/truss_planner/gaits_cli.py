@@ -21,8 +21,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from truss_util.data import runs_dir  # noqa: E402
+
 from .gait import (DISSERTATION, GaitPrimitive, gait_dir, gait_specs, length_ratio,  # noqa: E402
-                   optimise_primitive, repo_root, save_gait)
+                   optimise_primitive, save_gait)
 
 LIBRARY = ('octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll')
 
@@ -116,13 +118,15 @@ def _row(prim: GaitPrimitive) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='truss_planner.gaits_cli', description=__doc__.splitlines()[0])
     ap.add_argument('--only', nargs='*', default=None, help=f'gait names (default: {" ".join(LIBRARY)})')
-    ap.add_argument('--out', default=None, help='gait directory (default config/gaits)')
+    ap.add_argument('--out', default=None,
+                    help='gait directory (default: the installed one, share/truss_planner/config/'
+                    'gaits; with a symlink install its files are the sources)')
     ap.add_argument('--plots', default=None, help='plot directory (default runs/gaits)')
     ap.add_argument('--smoothing', action='store_true', help='also run sec. 2.7.4 (multi-roll and periodic)')
     ap.add_argument('--quiet', action='store_true', help='no per-iteration progress')
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else gait_dir()
-    plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
+    plots = Path(args.plots) if args.plots else runs_dir() / 'gaits'
     out.mkdir(parents=True, exist_ok=True)
     plots.mkdir(parents=True, exist_ok=True)
     specs = gait_specs()

@@ -14,7 +14,7 @@ Parameters (``ros2 param describe`` gives ranges): ``robot`` (library name or YA
 (``greedy`` or ``gait``), ``objective`` (``2.28``/``2.29``), ``com_step``, ``period``,
 ``waypoints`` (flat ``[x0, y0, x1, y1, ...]``, queued at start), ``bounds`` (grid
 ``[xmin, ymin, xmax, ymax]``), ``obstacles`` (flat boxes), ``gait`` (gait file or name in
-``config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``, ``start_tolerance``, ``state_wait``.
+``share/truss_planner/config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``, ``start_tolerance``, ``state_wait``.
 
 Gait mode, start pose (sec. 2.7.1): before the first plan the node compares the collective's state
 with the gait's start pose placed on the current feet (:func:`truss_planner.gait.start_transition`).
@@ -32,20 +32,18 @@ parameters and conversions.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
 
-from truss_kinematics.model import load_robot
+from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import topics
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
 
 from . import conversions as conv
@@ -55,18 +53,49 @@ from .session import PlannerSession
 __all__ = ['PlannerNode', 'main']
 
 
+PARAMS = {
+    'robot': Param('k5', 'robot description: YAML file or library name', read_only=True),
+    'mode': Param('greedy', "planning mode: 'greedy' (centre of mass, sec. 2.6) or 'gait' "
+                  "(primitives + A*, sec. 2.7)", choices=('greedy', 'gait'), read_only=True),
+    'objective': Param('2.29', "greedy objective: '2.28' (length change) or '2.29' "
+                       "(nominal lengths)", read_only=True),
+    'com_step': Param(0.01, 'greedy centre-of-mass step per tick [m]', (1e-6, 1.0), read_only=True),
+    'period': Param(0.5, 'planner tick [s] (gait: time per knot interval)', (1e-3, 100.0),
+                    read_only=True),
+    'waypoints': Param(Parameter.Type.DOUBLE_ARRAY, 'goals queued at start: [x0, y0, x1, '
+                       'y1, ...] [m] (default: none)', read_only=True),
+    'bounds': Param([-10.0, -10.0, 10.0, 10.0], 'grid bounds [xmin, ymin, xmax, ymax] [m]',
+                    read_only=True),
+    'obstacles': Param(Parameter.Type.DOUBLE_ARRAY, 'obstacle boxes [xmin, ymin, xmax, '
+                       'ymax, ...] [m] (default: none)', read_only=True),
+    'gait': Param('', 'gait mode: gait file or name of a stored primitive '
+                  '(share/truss_planner/config/gaits/)', read_only=True),
+    'goal_tolerance': Param(1e-3, 'goal reached within this distance [m]', (0.0, 10.0),
+                            read_only=True),
+    'start_tolerance': Param(0.01, 'gait mode: largest vertex distance from the gait start '
+                             'pose that needs no transition [m]', (0.0, 10.0), read_only=True),
+    'state_wait': Param(2.0, 'gait mode: wait this long for a first truss/state before '
+                        'assuming the start pose [s]', (0.0, 3600.0), read_only=True),
+    'deviation_tolerance': Param(0.05, 'replan when the measured centre of mass deviates '
+                                 'this much from the commanded one [m]', (1e-6, 10.0),
+                                 read_only=True),
+}
+
+
 class PlannerNode(Node):
     """Planner node (see the module docstring)."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(topics.PLANNER_NODE, **kwargs)
-        self._declare()
-        p = {n: self.get_parameter_or(n, Parameter(n, value=None)).value for n in (
-            'robot', 'mode', 'objective', 'com_step', 'period', 'waypoints', 'bounds', 'obstacles', 'gait',
-            'goal_tolerance', 'deviation_tolerance', 'start_tolerance', 'state_wait')}
-        self.robot = load_robot(p['robot'])
-        if p['mode'] not in ('greedy', 'gait'):
-            raise ValueError(f"parameter mode: expected 'greedy' or 'gait', got {p['mode']!r}")
+        ns = self.get_namespace()          # fully qualified names, for the log and rejections
+        self._fq_goal = topics.fq(topics.PLANNER_GOAL, ns)
+        self._fq_state = topics.fq(topics.TRUSS_STATE, ns)
+        self._fq_tips = topics.fq(topics.TIP_EVENTS, ns)
+        p = self._declare()
+        try:
+            self.robot = load_robot(p['robot'])
+        except RobotModelError as exc:
+            raise ValueError(f'parameter robot: {exc}') from None
         bounds = list(p['bounds'])
         if len(bounds) != 4:
             raise ValueError(f'parameter bounds: expected [xmin, ymin, xmax, ymax], got {bounds}')
@@ -108,38 +137,8 @@ class PlannerNode(Node):
                                f"{len(self.session.goals)} goals queued")
 
     # -- parameters ---------------------------------------------------------------------------
-    def _declare(self) -> None:
-        def desc(text, frange=None, read_only=True):
-            d = ParameterDescriptor(description=text, read_only=read_only)
-            if frange is not None:
-                d.floating_point_range = [FloatingPointRange(from_value=float(frange[0]),
-                                                             to_value=float(frange[1]), step=0.0)]
-            return d
-
-        self.declare_parameter('robot', 'k5', desc('robot description: YAML file or library name'))
-        self.declare_parameter('mode', 'greedy', desc("planning mode: 'greedy' (centre of mass, sec. 2.6) "
-                                                      "or 'gait' (primitives + A*, sec. 2.7)"))
-        self.declare_parameter('objective', '2.29', desc("greedy objective: '2.28' (length change) or "
-                                                         "'2.29' (nominal lengths)"))
-        self.declare_parameter('com_step', 0.01, desc('greedy centre-of-mass step per tick [m]', (1e-6, 1.0)))
-        self.declare_parameter('period', 0.5, desc('planner tick [s] (gait: time per knot interval)',
-                                                   (1e-3, 100.0)))
-        self.declare_parameter('waypoints', Parameter.Type.DOUBLE_ARRAY,
-                               desc('goals queued at start: [x0, y0, x1, y1, ...] [m] (default: none)'))
-        self.declare_parameter('bounds', [-10.0, -10.0, 10.0, 10.0], desc('grid bounds [xmin, ymin, xmax, ymax] [m]'))
-        self.declare_parameter('obstacles', Parameter.Type.DOUBLE_ARRAY, desc(
-            'obstacle boxes [xmin, ymin, xmax, ymax, ...] [m] (default: none)'))
-        self.declare_parameter('gait', '', desc('gait mode: gait file or name in config/gaits/'))
-        self.declare_parameter('goal_tolerance', 1e-3, desc('goal reached within this distance [m]', (0.0, 10.0)))
-        self.declare_parameter('start_tolerance', 0.01, desc(
-            'gait mode: largest vertex distance from the gait start pose that needs no transition [m]',
-            (0.0, 10.0)))
-        self.declare_parameter('state_wait', 2.0, desc(
-            'gait mode: wait this long for a first /truss/state before assuming the start pose [s]',
-            (0.0, 3600.0)))
-        self.declare_parameter('deviation_tolerance', 0.05, desc(
-            'replan when the measured centre of mass deviates this much from the commanded one [m]',
-            (1e-6, 10.0)))
+    def _declare(self) -> dict:
+        return declare_parameters(self, PARAMS)
 
     def _load_gait(self, name: str):
         from .gait import gait_dir, load_gait
@@ -148,7 +147,10 @@ class PlannerNode(Node):
         path = Path(name)
         if not path.exists():
             path = gait_dir() / (name if name.endswith('.yaml') else f'{name}.yaml')
-        return load_gait(path)
+        try:
+            return load_gait(path)
+        except GaitError as exc:
+            raise ValueError(f'parameter gait: {exc}') from None
 
     # -- callbacks ----------------------------------------------------------------------------
     def _add_goal(self, p, source: str) -> None:
@@ -161,26 +163,26 @@ class PlannerNode(Node):
 
     def _on_goal(self, msg: PointStamped) -> None:
         try:
-            p = conv.goal_from_msg(msg, topics.PLANNER_GOAL)
+            p = conv.goal_from_msg(msg, self._fq_goal)
         except ValueError as exc:
-            self.rejections.append((topics.PLANNER_GOAL, str(exc)))
+            self.rejections.append((self._fq_goal, str(exc)))
             self.get_logger().warning(f'rejected: {exc}')
             return
-        self._add_goal(p, topics.PLANNER_GOAL)
+        self._add_goal(p, self._fq_goal)
 
     def _on_state(self, msg: TrussState) -> None:
         try:
-            x, sup = conv.state_from_msg(msg, self.robot.n, self.robot.dim, topics.TRUSS_STATE)
+            x, sup = conv.state_from_msg(msg, self.robot.n, self.robot.dim, self._fq_state)
             self.session.update_state(x, sup)
         except ValueError as exc:
-            self.rejections.append((topics.TRUSS_STATE, str(exc)))
+            self.rejections.append((self._fq_state, str(exc)))
             self.get_logger().warning(f'rejected: {exc}', throttle_duration_sec=1.0)
 
     def _on_tip(self, msg: TipEvent) -> None:
         try:
-            sup = conv.support_from_tip(msg, self.robot.n, topics.TIP_EVENTS)
+            sup = conv.support_from_tip(msg, self.robot.n, self._fq_tips)
         except ValueError as exc:
-            self.rejections.append((topics.TIP_EVENTS, str(exc)))
+            self.rejections.append((self._fq_tips, str(exc)))
             self.get_logger().warning(f'rejected: {exc}')
             return
         self.session.on_tip(sup)
@@ -196,7 +198,7 @@ class PlannerNode(Node):
             if self._wait_ticks * self.period < self.state_wait:
                 return False
             self._aligned = True
-            self.get_logger().warning(f'no {topics.TRUSS_STATE} within {self.state_wait} s: assuming the '
+            self.get_logger().warning(f'no {self._fq_state} within {self.state_wait} s: assuming the '
                                       f'robot is in the start pose of gait {s.prim.name!r}')
             return True
         self._aligned = True
@@ -263,7 +265,7 @@ class PlannerNode(Node):
                 if self._realign_ticks * self.period < self.state_wait:
                     return                      # wait for the state after the tip
                 s.needs_alignment = False
-                self.get_logger().warning(f'no {topics.TRUSS_STATE} on support {s.tip_support} within '
+                self.get_logger().warning(f'no {self._fq_state} on support {s.tip_support} within '
                                           f'{self.state_wait} s: replanning from the last placement')
         if not self._aligned and self.session.plan is None and self.session.goals:
             if not self._align_start():
@@ -298,20 +300,7 @@ class PlannerNode(Node):
 
 def main(args=None) -> None:
     """Entry point of the ``planner_node`` executable."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:                                   # bad parameter / robot / gait file
-        print(f'truss_planner: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlannerNode, 'truss_planner', args)
 
 
 if __name__ == '__main__':

@@ -36,7 +36,9 @@ from dataclasses import replace  # noqa: E402
 
 import yaml  # noqa: E402
 
-from .gait import (GaitPrimitive, build_problem, gait_dir, optimise_primitive, repo_root,  # noqa: E402
+from truss_util.data import runs_dir  # noqa: E402
+
+from .gait import (GaitPrimitive, build_problem, gait_dir, optimise_primitive,  # noqa: E402
                    save_gait, spec_by_name)
 from .gait.sl1qp import solve_sl1qp  # noqa: E402
 
@@ -177,7 +179,9 @@ def plot_study(res: dict, path_png) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='truss_planner.smoothing', description=__doc__.splitlines()[0])
-    ap.add_argument('--out', default=None, help='gait directory (default config/gaits)')
+    ap.add_argument('--out', default=None,
+                    help='gait directory (default: the installed one, share/truss_planner/config/'
+                    'gaits; with a symlink install its files are the sources)')
     ap.add_argument('--plots', default=None, help='plot directory (default runs/gaits)')
     ap.add_argument('--bases', nargs='*', default=['k5_roll', 'k5_evert', 'octahedron_roll'])
     ap.add_argument('--max-rolls', type=int, default=4)
@@ -186,7 +190,7 @@ def main(argv=None) -> int:
                     help='only the formulation checks of the repeating gait (writes runs/gaits/smoothing_variants.yaml)')
     args = ap.parse_args(argv)
     if args.variants:
-        plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
+        plots = Path(args.plots) if args.plots else runs_dir() / 'gaits'
         plots.mkdir(parents=True, exist_ok=True)
         print('repeating gait (eq. 2.39): formulation variants', flush=True)
         res = formulation_checks(args.bases, log=lambda s: print(s, flush=True))
@@ -194,7 +198,7 @@ def main(argv=None) -> int:
         print(f'wrote {plots / "smoothing_variants.yaml"}')
         return 0
     out = Path(args.out) if args.out else gait_dir()
-    plots = Path(args.plots) if args.plots else repo_root() / 'runs' / 'gaits'
+    plots = Path(args.plots) if args.plots else runs_dir() / 'gaits'
     out.mkdir(parents=True, exist_ok=True)
     plots.mkdir(parents=True, exist_ok=True)
     print('smoothing study (sec. 2.7.4)', flush=True)

@@ -5,7 +5,7 @@ to the nanosecond). 2D vectors travel as ``geometry_msgs/Vector3`` / ``Point`` w
 
 Functions
 ---------
-time_to_msg, time_from_msg        float seconds <-> builtin_interfaces/Time
+time_to_msg, time_from_msg        float seconds <-> builtin_interfaces/Time (truss_util.stamps)
 clock_msg                         rosgraph_msgs/Clock
 module_measurement_to_msg / _from_msg    truss_sim.sensors.ModuleMeasurement <-> truss_msgs/ModuleMeasurement
 vertex_measurement_to_msg / _from_msg    truss_sim.sensors.VertexMeasurement <-> truss_msgs/VertexMeasurement
@@ -17,7 +17,7 @@ markers_msg                       visualization_msgs/MarkerArray of edges, verti
 from __future__ import annotations
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, Vector3
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -31,19 +31,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from truss_sim.core import SimState
 from truss_sim.sensors import ModuleMeasurement, VertexMeasurement
 from truss_kinematics.tipping import TipEvent
+from truss_util.stamps import from_sec as time_to_msg
+from truss_util.stamps import to_sec as time_from_msg
 
 FRAME_ID = 'world'
-
-
-def time_to_msg(t: float) -> Time:
-    """Sim seconds -> ``builtin_interfaces/Time`` (nearest nanosecond, t >= 0)."""
-    ns = int(round(float(t) * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def time_from_msg(msg: Time) -> float:
-    """``builtin_interfaces/Time`` -> seconds."""
-    return float(msg.sec) + 1e-9 * float(msg.nanosec)
 
 
 def clock_msg(t: float) -> Clock:

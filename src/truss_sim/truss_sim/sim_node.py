@@ -1,26 +1,29 @@
 """``truss_sim`` node: steps :class:`truss_sim.core.Simulator` on a wall timer and closes the loop.
 
-Run: ``ros2 run truss_sim truss_sim --ros-args -p robot:=octahedron`` (here:
-``install/truss_sim/lib/truss_sim/truss_sim --ros-args -p robot:=octahedron``).
+Run: ``ros2 run truss_sim truss_sim --ros-args -p robot:=octahedron`` (without ros2cli:
+``<install>/lib/truss_sim/truss_sim --ros-args -p robot:=octahedron``).
 
 Timing. A steady (wall) timer fires at ``step_rate * real_time_factor`` Hz; each tick advances sim
 time by ``1 / step_rate`` s and (when ``publish_clock``) publishes it on ``/clock``, so nodes with
 ``use_sim_time:=true`` follow the simulator. Every stamp the node publishes is sim time. The node's
 own ``use_sim_time`` is ignored: the sim is the clock.
 
-Interfaces (names from :mod:`truss_util.topics`, QoS from :mod:`truss_util.qos`)::
+Interfaces (names from :mod:`truss_util.topics`, relative: under the node's namespace, ``/`` by
+default; QoS from :mod:`truss_util.qos`)::
 
-    publishes   /clock                    rosgraph_msgs/Clock          QOS_CLOCK   every step (publish_clock)
-                /module_<i>/measurement   truss_msgs/ModuleMeasurement QOS_SENSOR  every measurement_every steps
-                /vertex_<i>/measurement   truss_msgs/VertexMeasurement QOS_SENSOR  (LAR robots instead)
-                /truss/joint_states       sensor_msgs/JointState       QOS_STATE   every state_every steps
-                /truss/state              truss_msgs/TrussState        QOS_STATE   every state_every steps
-                /truss/tip_events         truss_msgs/TipEvent          QOS_EVENTS  on every tip
-                /truss/markers            visualization_msgs/MarkerArray QOS_STATE every markers_every steps
-    subscribes  /module_<i>/motor_cmd     truss_msgs/MotorCommand      QOS_COMMAND (every module; KIND_ROLLER)
-                /vertex_<i>/actuator_cmd  truss_msgs/MotorCommand      QOS_COMMAND (LAR; KIND_LINEAR_ACTUATOR,
-                                                                       edges owned by vertex i)
-    service     /truss_sim/reset          std_srvs/Trigger             back to the initial shape
+    publishes   /clock                   rosgraph_msgs/Clock          QOS_CLOCK   every step (publish_clock)
+                module_<i>/measurement   truss_msgs/ModuleMeasurement QOS_SENSOR  every measurement_every steps
+                vertex_<i>/measurement   truss_msgs/VertexMeasurement QOS_SENSOR  (LAR robots instead)
+                truss/joint_states       sensor_msgs/JointState       QOS_STATE   every state_every steps
+                truss/state              truss_msgs/TrussState        QOS_STATE   every state_every steps
+                truss/tip_events         truss_msgs/TipEvent          QOS_EVENTS  on every tip
+                truss/markers            visualization_msgs/MarkerArray QOS_STATE every markers_every steps
+    subscribes  module_<i>/motor_cmd     truss_msgs/MotorCommand      QOS_COMMAND (every module; KIND_ROLLER)
+                vertex_<i>/actuator_cmd  truss_msgs/MotorCommand      QOS_COMMAND (LAR; KIND_LINEAR_ACTUATOR,
+                                                                      edges owned by vertex i)
+    service     truss_sim/reset          std_srvs/Trigger             back to the initial shape
+
+Default parameters: ``share/truss_sim/config/truss_sim.yaml`` (``--ros-args --params-file``).
 
 Commands. The latest valid command of each motor is applied until it goes stale: a command is
 rejected (and logged with the reason) when its velocity is NaN or infinite, its kind or motor id
@@ -33,7 +36,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 
 # The simulator's matrices are small: one BLAS thread. A multi-threaded OpenBLAS competing for a few
 # shared cores made one 144 x 144 LU take ~0.4 s instead of ~1 ms (only effective when this module
@@ -43,11 +45,8 @@ from collections import deque
 from dataclasses import fields
 
 import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -60,7 +59,9 @@ from visualization_msgs.msg import MarkerArray
 
 from truss_sim import conversions as conv
 from truss_util import qos, topics
-from truss_util.executors import make_executor, spin_until_shutdown
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
 
 # (description, float range or None) of the SimConfig fields exposed as parameters
@@ -86,6 +87,47 @@ _CONFIG_DOC = {
 }
 
 _NODE_DEFAULTS = {'relative_position_noise': 0.01}   # the node's default differs from SimConfig's
+
+
+def _parameters() -> dict[str, Param]:
+    """The node's parameters (defaults, descriptions, ranges)."""
+    spec = {
+        'robot': Param('octahedron', 'robot description: a YAML file or a library name '
+                       '(share/truss_kinematics/config/robots/<name>.yaml)', read_only=True),
+        'robot_file': Param('', 'robot description YAML file; when set it overrides robot',
+                            read_only=True),
+        'step_rate': Param(50.0, 'simulation steps per second of sim time [Hz]',
+                           (0.1, 10000.0), read_only=True),
+        'real_time_factor': Param(1.0, 'sim seconds per wall second (> 1: faster than real '
+                                  'time)', (0.001, 1000.0)),
+        'publish_clock': Param(True, 'publish /clock for use_sim_time nodes', read_only=True),
+        'seed': Param(0, 'seed of the sensor noise generator', (0, 2**31 - 1), read_only=True),
+        'command_timeout': Param(0.5, 'a motor command older than this [s of sim time] is '
+                                 'stale (motor target 0)', (1e-6, 1e6)),
+        'measurement_every': Param(1, 'publish measurements every k steps', (1, 100000),
+                                   read_only=True),
+        'state_every': Param(1, 'publish truss/state and truss/joint_states every k steps',
+                             (1, 100000), read_only=True),
+        'markers_every': Param(5, 'publish truss/markers every k steps', (1, 100000),
+                               read_only=True),
+        'frame_id': Param(conv.FRAME_ID, 'frame of positions and markers', read_only=True),
+        'executor': Param('events', "executor of main(): 'events' "
+                          "(rclpy.experimental.EventsExecutor, ~1.4x the step rate of 'single' "
+                          "here) or 'single' (SingleThreadedExecutor)", read_only=True,
+                          choices=EXECUTOR_KINDS),
+    }
+    defaults = SimConfig()
+    for f in fields(SimConfig):
+        text, frange = _CONFIG_DOC[f.name]
+        value = _NODE_DEFAULTS.get(f.name, getattr(defaults, f.name))
+        if isinstance(value, int) and not isinstance(value, bool):
+            frange = (1, 10000)
+        choices = ('pinned', 'sliding') if f.name == 'support_mode' else None
+        spec[f.name] = Param(value, text, frange, read_only=True, choices=choices)
+    return spec
+
+
+PARAMS = _parameters()
 
 
 class TrussSimNode(Node):
@@ -133,18 +175,20 @@ class TrussSimNode(Node):
             for i in range(self.robot.n_modules):
                 self._meas_pubs.append(self.create_publisher(
                     ModuleMeasurementMsg, topics.module_topic(i, 'measurement'), qos.QOS_SENSOR))
-                topic = topics.module_topic(i, 'motor_cmd')
+                name = topics.module_topic(i, 'motor_cmd')
+                topic = topics.fq(name, self.get_namespace())      # for the log messages
                 self._subs.append(self.create_subscription(
-                    MotorCommand, topic, lambda msg, i=i, t=topic: self._on_module_cmd(msg, i, t),
+                    MotorCommand, name, lambda msg, i=i, t=topic: self._on_module_cmd(msg, i, t),
                     qos.QOS_COMMAND))
         else:
             self._joint_names = [f'edge_{k}' for k in range(self.robot.m)]
             for v in range(self.robot.n):
                 self._meas_pubs.append(self.create_publisher(
                     VertexMeasurement, topics.vertex_topic(v, 'measurement'), qos.QOS_SENSOR))
-                topic = topics.vertex_topic(v, 'actuator_cmd')
+                name = topics.vertex_topic(v, 'actuator_cmd')
+                topic = topics.fq(name, self.get_namespace())      # for the log messages
                 self._subs.append(self.create_subscription(
-                    MotorCommand, topic, lambda msg, v=v, t=topic: self._on_actuator_cmd(msg, v, t),
+                    MotorCommand, name, lambda msg, v=v, t=topic: self._on_actuator_cmd(msg, v, t),
                     qos.QOS_COMMAND))
         self._reset_srv = self.create_service(Trigger, topics.SIM_RESET, self._on_reset)
         self._rtf = p['real_time_factor']
@@ -162,57 +206,10 @@ class TrussSimNode(Node):
     # parameters
 
     def _declare(self) -> None:
-        def fr(lo, hi):
-            return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-        def desc(text, read_only=True, frange=None, irange=None):
-            d = ParameterDescriptor(description=text, read_only=read_only)
-            if frange is not None:
-                d.floating_point_range = fr(*frange)
-            if irange is not None:
-                d.integer_range = [IntegerRange(from_value=int(irange[0]), to_value=int(irange[1]), step=1)]
-            return d
-
-        self.declare_parameter('robot', 'octahedron', desc(
-            'robot description: a YAML file or a library name (config/robots/<name>.yaml)'))
-        self.declare_parameter('robot_file', '', desc(
-            'robot description YAML file; when set it overrides robot'))
-        self.declare_parameter('step_rate', 50.0, desc('simulation steps per second of sim time [Hz]',
-                                                       frange=(0.1, 10000.0)))
-        self.declare_parameter('real_time_factor', 1.0, desc(
-            'sim seconds per wall second (> 1: faster than real time)', read_only=False,
-            frange=(0.001, 1000.0)))
-        self.declare_parameter('publish_clock', True, desc('publish /clock for use_sim_time nodes'))
-        self.declare_parameter('seed', 0, desc('seed of the sensor noise generator',
-                                               irange=(0, 2**31 - 1)))
-        self.declare_parameter('command_timeout', 0.5, desc(
-            'a motor command older than this [s of sim time] is stale (motor target 0)',
-            read_only=False, frange=(1e-6, 1e6)))
-        self.declare_parameter('measurement_every', 1, desc(
-            'publish measurements every k steps', irange=(1, 100000)))
-        self.declare_parameter('state_every', 1, desc(
-            'publish /truss/state and /truss/joint_states every k steps', irange=(1, 100000)))
-        self.declare_parameter('markers_every', 5, desc('publish /truss/markers every k steps',
-                                                        irange=(1, 100000)))
-        self.declare_parameter('frame_id', conv.FRAME_ID, desc('frame of positions and markers'))
-        self.declare_parameter('executor', 'events', desc(
-            "executor of main(): 'events' (rclpy.experimental.EventsExecutor, ~1.4x the step rate "
-            "of 'single' here) or 'single' (SingleThreadedExecutor)"))
-        defaults = SimConfig()
-        for f in fields(SimConfig):
-            text, frange = _CONFIG_DOC[f.name]
-            value = _NODE_DEFAULTS.get(f.name, getattr(defaults, f.name))
-            irange = (1, 10000) if isinstance(value, int) and not isinstance(value, bool) else None
-            self.declare_parameter(f.name, value, desc(text, frange=frange, irange=irange))
+        self._p = declare_parameters(self, PARAMS)
 
     def _params(self) -> dict:
-        names = ['robot', 'robot_file', 'step_rate', 'real_time_factor', 'publish_clock', 'seed', 'command_timeout',
-                 'measurement_every', 'state_every', 'markers_every', 'frame_id'] + \
-                [f.name for f in fields(SimConfig)]
-        out = {n: self.get_parameter(n).value for n in names}
-        if out['support_mode'] not in ('pinned', 'sliding'):
-            raise ValueError(f"parameter support_mode: expected 'pinned' or 'sliding', got {out['support_mode']!r}")
-        return out
+        return dict(self._p)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for prm in params:
@@ -370,22 +367,7 @@ class TrussSimNode(Node):
 
 def main(args=None) -> None:
     """Entry point of the ``truss_sim`` executable."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrussSimNode()
-        executor = make_executor(node.get_parameter('executor').value)
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:                               # bad parameter / robot file
-        print(f'truss_sim: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(TrussSimNode, 'truss_sim', args)
 
 
 if __name__ == '__main__':

@@ -39,7 +39,7 @@ Cost is eq. 2.30, ``sum_j ||L(x^j) - L(x^{j-1})||^2``. Gait specs used by the di
 K5 a regular unit tetrahedron on a face with the centre vertex at its centroid, the octahedron
 regular with unit edges; the isoperimetric octahedron keeps its four 3.4 m tubes.
 """
-from .common import DISSERTATION, KNOTS_PER_ROLL, GaitError, gait_dir, repo_root
+from .common import DISSERTATION, KNOTS_PER_ROLL, GaitError, gait_dir
 from .isometry import apply_iso2, iso2, reflection_across
 from .optimise import build_problem, optimise_primitive
 from .placement import apply_primitive, chain_moves
@@ -53,6 +53,6 @@ __all__ = [
     'GaitError', 'GaitSpec', 'GaitPrimitive', 'GridState', 'gait_specs', 'spec_by_name',
     'optimise_primitive', 'save_gait', 'load_gait', 'apply_primitive', 'identity_state',
     'length_ratio', 'iso2', 'apply_iso2', 'reflection_across', 'KNOTS_PER_ROLL',
-    'DISSERTATION', 'repo_root', 'gait_dir', 'build_problem', 'chain_moves', 'Transition',
+    'DISSERTATION', 'gait_dir', 'build_problem', 'chain_moves', 'Transition',
     'place_start_pose', 'transition_primitive', 'start_transition', 'prepend_transition',
 ]

@@ -16,7 +16,7 @@ import numpy as np
 
 from truss_kinematics.model import Robot
 
-__all__ = ['KNOTS_PER_ROLL', 'DISSERTATION', 'GaitError', 'repo_root', 'gait_dir']
+__all__ = ['KNOTS_PER_ROLL', 'DISSERTATION', 'GaitError', 'gait_dir']
 
 
 KNOTS_PER_ROLL = 40
@@ -33,18 +33,11 @@ class GaitError(ValueError):
     """A gait file or a gait request is invalid (the message names the file/field)."""
 
 
-def repo_root() -> Path:
-    """Repository root (the first parent of this source file holding ``config/robots``, or the cwd)."""
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        if (p / 'config' / 'robots').is_dir():
-            return p
-    return Path.cwd()
-
-
 def gait_dir() -> Path:
-    """``config/gaits`` of the repository."""
-    return repo_root() / 'config' / 'gaits'
+    """Directory of the stored gait primitives, ``share/truss_planner/config/gaits`` of the
+    installed package (found through the ament index, :func:`truss_util.data.share_path`)."""
+    from truss_util.data import share_path
+    return share_path('truss_planner', 'config', 'gaits')
 
 
 def _tube_edges(robot: Robot) -> list:

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from truss_kinematics.model import Robot, load_robot
+from truss_kinematics.model import Robot, library_dir, load_robot
 
-from .common import KNOTS_PER_ROLL, GaitError, repo_root
+from .common import KNOTS_PER_ROLL, GaitError
 
 __all__ = ['GaitSpec', 'gait_specs', 'spec_by_name']
 
@@ -99,13 +99,13 @@ def gait_specs(robots_dir: str | Path | None = None) -> dict[str, GaitSpec]:
     ----------
     robots_dir : path, optional
         Directory with ``k5.yaml``, ``octahedron_lar.yaml``, ``octahedron.yaml``
-        (default ``config/robots``).
+        (default: the installed robot library, :func:`truss_kinematics.model.library_dir`).
 
     Returns
     -------
     dict of str -> GaitSpec
     """
-    rd = Path(robots_dir) if robots_dir is not None else repo_root() / 'config' / 'robots'
+    rd = Path(robots_dir) if robots_dir is not None else library_dir()
     specs = {}
     k5 = load_robot(rd / 'k5.yaml')
     x = np.asarray(k5.x0, float)

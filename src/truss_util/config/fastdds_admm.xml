@@ -5,7 +5,7 @@
 
   Only settings that ROS QoS does not control are changed: rmw_fastrtps applies the ROS QoS of
   each endpoint (reliability, history/depth, durability, liveliness, deadline) on top of these
-  default profiles, so every topic keeps the QoS of truss_sim.qos.
+  default profiles, so every topic keeps the QoS of truss_util.qos.
 
   The consensus-ADMM exchange sends a small message per agent and round to each neighbour, and
   every round needs every message (reliable). With the default piggybacked HEARTBEAT on every

@@ -1,0 +1,38 @@
+# Default parameters of roller_node (one per module, in the namespace module_<i>):
+# the values the node declares.
+# Installed as share/roller_node/config/roller_node.yaml; start the node with
+#   roller_node --ros-args --params-file <this file> [-p name:=value ...]
+# (later files and -p win). Ranges and descriptions: the node module's PARAMS.
+/**:
+  ros__parameters:
+    robot_file: ''
+    module_id: 0
+    cycle_rate: 10.0
+    est_iterations: 1
+    ctrl_iterations: 6
+    est_alpha_p: 0.3
+    est_alpha_r: 3.0
+    ctrl_alpha_p: 0.3
+    ctrl_alpha_r: 3.0
+    consensus_tol: 0.002
+    verdict_rounds: -1
+    pid_kp: 2.0
+    pid_ki: 0.5
+    pid_kd: 0.0
+    pid_tau_d: 0.0
+    max_speed: 0.1
+    max_vertex_speed: 0.1
+    teleop_timeout: 0.5
+    command_max_age: 1.0
+    measurement_timeout: 0.5
+    measurement_timeout_wall: 2.0
+    neighbour_timeout: 0.5
+    round_timeout: 0.5
+    w_edge: 1.0
+    w_edge_tracking: 0.01
+    w_track: 1.0
+    command_accel: 0.05
+    gait_gain: 1.0
+    executor: events
+    cpu_policy: normal
+    barrier_gamma: 2.0

@@ -1,0 +1,20 @@
+# Default parameters of planner_node (the truss_planner node):
+# the values the node declares.
+# Installed as share/truss_planner/config/planner_node.yaml; start the node with
+#   planner_node --ros-args --params-file <this file> [-p name:=value ...]
+# (later files and -p win). Ranges and descriptions: the node module's PARAMS.
+/**:
+  ros__parameters:
+    robot: k5
+    mode: greedy
+    objective: '2.29'
+    com_step: 0.01
+    period: 0.5
+    # waypoints: (no default)
+    bounds: [-10.0, -10.0, 10.0, 10.0]
+    # obstacles: (no default)
+    gait: ''
+    goal_tolerance: 0.001
+    start_tolerance: 0.01
+    state_wait: 2.0
+    deviation_tolerance: 0.05
