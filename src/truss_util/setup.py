@@ -16,6 +16,7 @@ setup(
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Shared ROS plumbing: topic names, QoS, executors, parameters, node main, data lookup.',
+    description='Shared ROS plumbing: topic names, QoS, executors, parameters, node main, '
+                'data lookup.',
     license='Apache-2.0',
 )

@@ -19,7 +19,8 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any
+from collections.abc import Iterable, Iterator, Sequence
 
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import (
@@ -249,12 +250,12 @@ class BagWriter:
         self.counts: dict[str, int] = {}
         self._open = False
 
-    def open(self) -> 'BagWriter':
+    def open(self) -> BagWriter:
         self._writer.open()
         self._open = True
         return self
 
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self.open()
 
     def __exit__(self, *exc: object) -> None:
@@ -337,7 +338,8 @@ class TopicInfo:
 
 def _bag_dir(path: str | os.PathLike) -> Path:
     p = Path(path)
-    if p.is_dir() and not (p / 'metadata.yaml').is_file() and (p / 'bag' / 'metadata.yaml').is_file():
+    if (p.is_dir() and not (p / 'metadata.yaml').is_file()
+            and (p / 'bag' / 'metadata.yaml').is_file()):
         p = p / 'bag'   # a run folder
     if not (p / 'metadata.yaml').is_file():
         raise BagError(f'{p}: not a rosbag2 bag (no metadata.yaml)')
@@ -448,7 +450,7 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None,
                                                if t in wanted]
             if sel is not None and not sel:
                 continue
-            for schema, channel, message in reader.iter_messages(topics=sel,
+            for _schema, channel, message in reader.iter_messages(topics=sel,
                                                                  log_time_order=True):
                 msgtype = names[channel.schema_id]
                 yield BagMessage(channel.topic, msgtype, message.log_time,

@@ -40,7 +40,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from truss_util import topics
 from truss_util.data import DataNotFound, fastdds_profile, params_file, runs_dir
@@ -104,7 +104,7 @@ class ProcessSpec:
     def ros(cls, package: str, executable: str, node_name: str, *,
             params: Mapping[str, object] | None = None, name: str | None = None,
             namespace: str | None = None, params_files: Sequence[str | os.PathLike] = (),
-            ros_args: Sequence[str] = ()) -> 'ProcessSpec':
+            ros_args: Sequence[str] = ()) -> ProcessSpec:
         """A ROS node started from its installed executable with ``--ros-args -r __ns:=<namespace>
         --params-file <file> ... -p k:=v ...`` (later files and ``-p`` win).
 
@@ -221,7 +221,7 @@ class Collective:
                  params_files: Sequence[str | os.PathLike] = (), extra: Sequence[ProcessSpec] = (),
                  env: Mapping[str, str] | None = None, echo: bool = False) -> None:
         self.robot_file = _robot_path(robot_file)
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d_%H%M%S')
+        stamp = _dt.datetime.now(_dt.UTC).strftime('%Y%m%d_%H%M%S')
         self.run_dir = Path(run_dir) if run_dir is not None else runs_dir() / f'bringup_{stamp}'
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
@@ -270,7 +270,8 @@ class Collective:
         log.write(f'# {" ".join(spec.argv)}\n'.encode())
         env = dict(self.env)
         env.update(spec.env)
-        proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL,
                                 env=env, start_new_session=True,
                                 preexec_fn=_pdeathsig)
         self.procs[spec.name] = proc
@@ -305,7 +306,8 @@ class Collective:
                 dead = self.poll()
                 if dead:
                     raise BringupError('died while starting: ' + '; '.join(
-                        f'{n} (exit {c}; see {self.run_dir / (n + ".log")})' for n, c in dead.items()))
+                        f'{n} (exit {c}; see {self.run_dir / (n + ".log")})'
+                        for n, c in dead.items()))
                 names = {('' if ns == '/' else ns) + '/' + n
                          for n, ns in probe.get_node_names_and_namespaces()}
                 missing = sorted(want - names)
@@ -345,7 +347,8 @@ class Collective:
             return ''
         return '\n'.join(text.splitlines()[-lines:])
 
-    def shutdown(self, t_int: float = 5.0, t_term: float = 3.0, t_kill: float = 2.0) -> dict[str, str]:
+    def shutdown(self, t_int: float = 5.0, t_term: float = 3.0,
+                 t_kill: float = 2.0) -> dict[str, str]:
         """Stop every process: SIGINT, wait ``t_int``; SIGTERM, wait ``t_term``; SIGKILL, wait.
 
         Returns
@@ -358,7 +361,8 @@ class Collective:
         for n, p in self.procs.items():
             if p.poll() is not None:
                 how[n] = f'exited {p.returncode}'
-        for sig, wait, label in ((signal.SIGINT, t_int, 'SIGINT'), (signal.SIGTERM, t_term, 'SIGTERM'),
+        for sig, wait, label in ((signal.SIGINT, t_int, 'SIGINT'),
+                                 (signal.SIGTERM, t_term, 'SIGTERM'),
                                  (signal.SIGKILL, t_kill, 'SIGKILL')):
             running = {n: p for n, p in self.procs.items() if p.poll() is None}
             if not running:
@@ -384,7 +388,7 @@ class Collective:
                 pass
         return how
 
-    def __enter__(self) -> 'Collective':
+    def __enter__(self) -> Collective:
         try:
             self.start()
         except BaseException:
@@ -419,14 +423,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (see the module docstring)."""
     ap = argparse.ArgumentParser(prog='bringup', description='Start truss_sim and one roller_node '
                                  'process per module; Ctrl-C shuts everything down.')
-    ap.add_argument('--robot', default='octahedron', help='robot file or library name (default octahedron)')
+    ap.add_argument('--robot', default='octahedron',
+                    help='robot file or library name (default octahedron)')
     ap.add_argument('--run-dir', default=None, help='log folder (default runs/bringup_<UTC stamp>)')
     ap.add_argument('--sim-param', action='append', default=[], metavar='NAME=VALUE')
     ap.add_argument('--module-param', action='append', default=[], metavar='NAME=VALUE')
-    ap.add_argument('--no-sim', action='store_true', help='do not start truss_sim (hardware or own sim)')
+    ap.add_argument('--no-sim', action='store_true',
+                    help='do not start truss_sim (hardware or own sim)')
     ap.add_argument('--modules', default=None,
                     help='comma-separated module ids to start (default: all)')
-    ap.add_argument('--duration', type=float, default=None, help='shut down after this many seconds')
+    ap.add_argument('--duration', type=float, default=None,
+                    help='shut down after this many seconds')
     ap.add_argument('--timeout', type=float, default=60.0, help='start-up timeout [s]')
     a = ap.parse_args(argv)
     try:
@@ -445,7 +452,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BringupError as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2
-    print(f'bringup: {len(col.specs)} processes for {col.robot_file}; logs in {col.run_dir}', flush=True)
+    print(f'bringup: {len(col.specs)} processes for {col.robot_file}; logs in {col.run_dir}',
+          flush=True)
     interrupted = [False]
 
     def on_sigint(signum, frame):  # noqa: ARG001
@@ -464,7 +472,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'bringup: {exc}', file=sys.stderr)
             status = 2
         else:
-            print(f'bringup: all {len(col.specs)} nodes up after {dt:.1f} s; Ctrl-C to stop', flush=True)
+            print(f'bringup: all {len(col.specs)} nodes up after {dt:.1f} s; Ctrl-C to stop',
+                  flush=True)
             t0 = time.monotonic()
             while not interrupted[0]:
                 for name, rc in col.poll().items():

@@ -36,7 +36,8 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -328,7 +329,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
         goal = None                          # teleop: the operator has no goal
     else:
         goal = default_goal(robot)
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d_%H%M%S')
+    stamp = _dt.datetime.now(_dt.UTC).strftime('%Y%m%d_%H%M%S')
     run = Path(a.run_dir) if a.run_dir else runs_dir() / f'demo_{stamp}'
     if (run / 'bag').exists():
         print(f'demo: {run / "bag"} exists already; choose another --run-dir', file=sys.stderr)
@@ -389,7 +390,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
               ' (build with `bash scripts/build.sh`)', file=sys.stderr)
         return 2
 
-    target = ('teleop of module %d at %s m/s' % (a.teleop_module, list(a.teleop_velocity))
+    target = (f'teleop of module {a.teleop_module} at {list(a.teleop_velocity)} m/s'
               if goal is None else f'to goal ({goal[0]:.2f}, {goal[1]:.2f}) m')
     print(f'demo: {robot.name} ({robot.n_modules} modules) {target}, mode {a.mode}, '
           f'noise {noise} m, run folder {run}', flush=True)

@@ -9,8 +9,9 @@ Parameters
 robot : str (read-only)
     Robot file or library name (must match the simulated robot).
 sink : str (read-only)
-    ``spawn`` (start a native viewer), ``serve`` (gRPC server; connect with ``rerun --connect URL``),
-    ``connect`` (stream to a viewer already listening at ``url``) or a path ending in ``.rrd``.
+    ``spawn`` (start a native viewer), ``serve`` (gRPC server; connect with
+    ``rerun --connect URL``), ``connect`` (stream to a viewer already listening at ``url``) or a
+    path ending in ``.rrd``.
 url : str (read-only)
     Viewer URL for ``connect`` (default ``rerun+http://127.0.0.1:9876/proxy``).
 admm : bool (read-only)
@@ -75,8 +76,9 @@ class RerunViewerNode(Node):
         self._subs = []
 
         def sub(cls, topic, q):   # the logger knows the names of a collective at the root
+            name = topics.fq(topic)
             self._subs.append(self.create_subscription(
-                cls, topic, lambda m, t=topics.fq(topic): self.logger.on_message(t, m), q))
+                cls, topic, lambda m, t=name: self.logger.on_message(t, m), q))
 
         sub(TrussState, topics.TRUSS_STATE, qos.QOS_STATE)
         sub(TipEvent, topics.TIP_EVENTS, qos.QOS_EVENTS)

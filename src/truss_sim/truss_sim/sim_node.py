@@ -11,17 +11,21 @@ own ``use_sim_time`` is ignored: the sim is the clock.
 Interfaces (names from :mod:`truss_util.topics`, relative: under the node's namespace, ``/`` by
 default; QoS from :mod:`truss_util.qos`)::
 
-    publishes   /clock                   rosgraph_msgs/Clock          QOS_CLOCK   every step (publish_clock)
-                module_<i>/measurement   truss_msgs/ModuleMeasurement QOS_SENSOR  every measurement_every steps
-                vertex_<i>/measurement   truss_msgs/VertexMeasurement QOS_SENSOR  (LAR robots instead)
-                truss/joint_states       sensor_msgs/JointState       QOS_STATE   every state_every steps
-                truss/state              truss_msgs/TrussState        QOS_STATE   every state_every steps
-                truss/tip_events         truss_msgs/TipEvent          QOS_EVENTS  on every tip
-                truss/markers            visualization_msgs/MarkerArray QOS_STATE every markers_every steps
-    subscribes  module_<i>/motor_cmd     truss_msgs/MotorCommand      QOS_COMMAND (every module; KIND_ROLLER)
-                vertex_<i>/actuator_cmd  truss_msgs/MotorCommand      QOS_COMMAND (LAR; KIND_LINEAR_ACTUATOR,
-                                                                      edges owned by vertex i)
-    service     truss_sim/reset          std_srvs/Trigger             back to the initial shape
+    publishes   /clock                  rosgraph_msgs/Clock     QOS_CLOCK    every step
+                module_<i>/measurement  ModuleMeasurement       QOS_SENSOR   every measurement_every
+                vertex_<i>/measurement  VertexMeasurement       QOS_SENSOR   (LAR robots instead)
+                truss/joint_states      sensor_msgs/JointState  QOS_STATE    every state_every
+                truss/state             TrussState              QOS_STATE    every state_every
+                truss/tip_events        TipEvent                QOS_EVENTS   on every tip
+                truss/markers           visualization_msgs/     QOS_STATE    every markers_every
+                                        MarkerArray
+    subscribes  module_<i>/motor_cmd    MotorCommand            QOS_COMMAND  KIND_ROLLER
+                vertex_<i>/actuator_cmd MotorCommand            QOS_COMMAND  LAR: KIND_LINEAR_ACT.,
+                                                                             edges of vertex i
+    service     truss_sim/reset         std_srvs/Trigger                     to the initial shape
+
+(``/clock`` only with ``publish_clock``; ``*_every`` in steps; unqualified types are
+truss_msgs.)
 
 Default parameters: ``share/truss_sim/config/truss_sim.yaml`` (``--ros-args --params-file``).
 

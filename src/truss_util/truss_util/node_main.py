@@ -19,7 +19,8 @@ from __future__ import annotations
 import faulthandler
 import re
 import sys
-from typing import Callable, Optional, Sequence
+from typing import Optional
+from collections.abc import Callable, Sequence
 
 __all__ = ['run_node', 'exit_watchdog', 'STARTUP_ERRORS']
 

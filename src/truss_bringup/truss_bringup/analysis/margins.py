@@ -2,7 +2,8 @@
 (positive = feasible, in physical units), tube lengths, point in polygon."""
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 

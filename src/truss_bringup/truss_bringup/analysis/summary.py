@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import re
 from collections import defaultdict
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -260,7 +261,8 @@ def format_summary(s: dict) -> str:
                      f"{a['exchange_disagreement_median']:.2e}, worst "
                      f"{a['exchange_disagreement_worst']:.2e}")
     holds = s['holds']
-    lines.append(f"  holds: {len(holds)} (an agent holding still, zero motor command, for a reason)")
+    lines.append(f"  holds: {len(holds)} (an agent holding still, zero motor command, for a "
+                 "reason)")
     if len(holds) <= 30:
         for h in holds:
             lines.append(f"    {h['agent']:10s} t={h['t_start']:.2f}..{h['t_end']:.2f} s "
