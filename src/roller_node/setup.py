@@ -18,13 +18,13 @@ setup(
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Per-roller-module node: PID on tube position, consensus ADMM with neighbours, teleop, safety.',
+    description='Per-roller-module node: PID on tube position, consensus ADMM with neighbours, '
+                'teleop, safety.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'roller_node = roller_node.roller_node:main',
             'teleop_keyboard = roller_node.teleop:main',
-            'bringup = roller_node.bringup:main',
         ],
     },
 )
