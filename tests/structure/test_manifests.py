@@ -105,3 +105,19 @@ def test_module_packages_stand_on_truss_util_alone(pkg):
     """A module on a real robot needs the shared plumbing, not the simulator or the tools."""
     deps = _manifest(pkg) & set(PACKAGES)
     assert 'truss_util' in deps and not deps & {'truss_sim', 'truss_bringup'}
+
+
+@pytest.mark.parametrize('pkg', [p for p in PACKAGES if (SRC / p / 'setup.py').is_file()])
+def test_every_console_script_names_a_function_of_the_package(pkg):
+    tree = ast.parse((SRC / pkg / 'setup.py').read_text())
+    scripts = [n.value for n in ast.walk(tree)
+               if isinstance(n, ast.Constant) and isinstance(n.value, str) and ' = ' in n.value
+               and ':' in n.value]
+    for entry in scripts:
+        name, target = (s.strip() for s in entry.split('='))
+        module, func = target.split(':')
+        assert module.split('.')[0] == pkg, entry
+        path = SRC / pkg / (module.replace('.', '/') + '.py')
+        assert path.is_file(), f'{pkg}: console script {name}: no module {module}'
+        defs = {n.name for n in ast.parse(path.read_text()).body if isinstance(n, ast.FunctionDef)}
+        assert func in defs, f'{pkg}: console script {name}: {module} has no {func}()'
