@@ -11,11 +11,11 @@
    SingleThreadedExecutor with the default Fast DDS settings (the baseline: a plain rclpy
    exchange), EventsExecutor, EventsExecutor with the shipped Fast DDS profile
    (src/truss_util/config/fastdds_admm.xml, what scripts/env.sh sets), and that with
-   ``cpu_policy`` 'batch' (SCHED_BATCH, truss_util.cpu_policy) -- the configuration of a collective on one machine --
-   plus the exchange alone in that configuration (no ADMM step). This machine's speed drifts by
-   30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times interleaved
-   (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU per
-   agent-iteration (all threads of the 12 processes), ratios to the baseline. A child that waits
+   ``cpu_policy`` 'batch' (SCHED_BATCH, truss_util.cpu_policy) -- the configuration of a collective
+   on one machine -- plus the exchange alone in that configuration (no ADMM step). This machine's
+   speed drifts by 30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times
+   interleaved (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU
+   per agent-iteration (all threads of the 12 processes), ratios to the baseline. A child that waits
    ``--stall`` s for one round reports the round and the missing neighbours instead of hanging.
    Target >= 400 it/s.
 4. The middleware floor: CPU per received message (empty raw callback, EventsExecutor spun as the

@@ -25,8 +25,8 @@ other load on the machine), how many steps each method solved, agreement of the 
 and the ratios of the medians. Dissertation: 1893 solves, mean 63 ms, max 153 ms (MATLAB fmincon).
 Target: <= 5 ms per K5 step and >= 20x faster than SLSQP with the same feasibility.
 
-Run: ``source scripts/env.sh && python bench/bench_greedy.py [--steps 120] [--robots k5 octahedron_lar]
-[--no-fd]``.
+Run: ``source scripts/env.sh && python bench/bench_greedy.py [--steps 120] [--robots k5
+octahedron_lar] [--no-fd]``.
 """
 from __future__ import annotations
 
@@ -52,7 +52,8 @@ def record_problems(robot, objective: str, n_steps: int, com_step: float):
 
     def grab(k, run):
         j = len(run.configurations) - 1
-        problems.append((run.configurations[j - 1], run.supports[j - 1], planner.com(run.pre_roll[j])[:2]))
+        problems.append((run.configurations[j - 1], run.supports[j - 1],
+                         planner.com(run.pre_roll[j])[:2]))
 
     run = planner.follow(waypoints, max_steps=n_steps, progress=grab)
     return problems, run
@@ -66,7 +67,8 @@ def plain_slsqp_step(robot, x_prev, support, target, L_ref, rigidity: bool, jac:
     gradient ``2 R(x)^T (L - L_ref)`` (R the scaled rigidity matrix, eq. 2.3). Equalities: support
     vertices fixed (2.24) and the horizontal centre of mass at ``target`` (2.21). Inequalities:
     ``-g(x) >= 0`` with ``g`` from :func:`truss_kinematics.constraints.constraints` (2.11, 2.12,
-    2.14, 2.17 when ``rigidity``, ground 2.25, move 2.27). ``jac=False``: scipy's finite differences.
+    2.14, 2.17 when ``rigidity``, ground 2.25, move 2.27). ``jac=False``: scipy's finite
+    differences.
 
     Returns (success, x_new, objective, max_violation, com_error, nit).
     """
@@ -149,7 +151,8 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
             st = slsqp_step(ref_np, x_prev, support, target)
             return st.success, st.objective
         L_ref = ours.reference_lengths(x_prev)
-        ok, _, obj, *_ = plain_slsqp_step(robot, x_prev, support, target, L_ref, rig, jac=(key == 'plain-slsqp'))
+        ok, _, obj, *_ = plain_slsqp_step(robot, x_prev, support, target, L_ref, rig,
+                                          jac=(key == 'plain-slsqp'))
         return ok, obj
 
     # warm up (compiled kernels load from the numba cache; OSQP workspaces are set up)
@@ -168,8 +171,10 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
             rec[key]['obj'].append(obj if ok else np.nan)
     out = {'robot': name, 'steps': len(problems), 'path_steps': len(run.steps), 'methods': methods}
     for key, r in rec.items():
-        out[key] = {'median_ms': 1e3 * float(np.median(r['wall'])), 'max_ms': 1e3 * float(np.max(r['wall'])),
-                    'cpu_median_ms': 1e3 * float(np.median(r['cpu'])), 'cpu_max_ms': 1e3 * float(np.max(r['cpu'])),
+        out[key] = {'median_ms': 1e3 * float(np.median(r['wall'])),
+                    'max_ms': 1e3 * float(np.max(r['wall'])),
+                    'cpu_median_ms': 1e3 * float(np.median(r['cpu'])),
+                    'cpu_max_ms': 1e3 * float(np.max(r['cpu'])),
                     'solved': r['ok'], 'obj': np.array(r['obj'])}
     a = out['sqp-osqp']['obj']
     out['agree'] = {}
@@ -186,25 +191,29 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--steps', type=int, default=120, help='greedy steps recorded per robot')
     ap.add_argument('--robots', nargs='+', default=['k5', 'octahedron_lar', 'octahedron'])
-    ap.add_argument('--no-fd', action='store_true', help='skip the finite-difference SLSQP baseline (slow)')
+    ap.add_argument('--no-fd', action='store_true',
+                    help='skip the finite-difference SLSQP baseline (slow)')
     args = ap.parse_args(argv)
     print(f'greedy step benchmark: {args.steps} recorded steps per robot (objective 2.28); '
           f'all methods interleaved step by step in this process')
     for name in args.robots:
         r = bench_robot(name, args.steps, fd=not args.no_fd)
         print(f"\n{name}: {r['steps']} step problems")
-        print(f"  {'method':<15} {'median ms':>10} {'max ms':>8} {'cpu med ms':>11} {'cpu max ms':>11} {'solved':>8}")
+        print(f"  {'method':<15} {'median ms':>10} {'max ms':>8} {'cpu med ms':>11} "
+              f"{'cpu max ms':>11} {'solved':>8}")
         for key in r['methods']:
             m = r[key]
-            print(f"  {key:<15} {m['median_ms']:>10.2f} {m['max_ms']:>8.2f} {m['cpu_median_ms']:>11.2f} "
-                  f"{m['cpu_max_ms']:>11.2f} {m['solved']:>4}/{r['steps']}")
+            print(f"  {key:<15} {m['median_ms']:>10.2f} {m['max_ms']:>8.2f} "
+                  f"{m['cpu_median_ms']:>11.2f} {m['cpu_max_ms']:>11.2f} "
+                  f"{m['solved']:>4}/{r['steps']}")
         o = r['sqp-osqp']
         for key in r['methods'][1:]:
             nb, rel, le = r['agree'][key]
-            print(f"  {key:>15}/sqp-osqp: median wall {r[key]['median_ms'] / o['median_ms']:6.1f}x, "
-                  f"median cpu {r[key]['cpu_median_ms'] / o['cpu_median_ms']:6.1f}x, "
-                  f"max wall {r[key]['max_ms'] / o['max_ms']:5.1f}x; objective on {nb} steps both solved: "
-                  f"max rel. diff {rel:.1e}, ours <= it on {le}")
+            print(f"  {key:>15}/sqp-osqp: median wall "
+                  f"{r[key]['median_ms'] / o['median_ms']:6.1f}x, median cpu "
+                  f"{r[key]['cpu_median_ms'] / o['cpu_median_ms']:6.1f}x, "
+                  f"max wall {r[key]['max_ms'] / o['max_ms']:5.1f}x; objective on {nb} steps both "
+                  f"solved: max rel. diff {rel:.1e}, ours <= it on {le}")
 
 
 if __name__ == '__main__':

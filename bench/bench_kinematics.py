@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'truss_kine
 from truss_kinematics.constraints import angle_triples, collision_pairs, constraints  # noqa: E402
 from truss_kinematics.model import Limits, load_robot  # noqa: E402
 from truss_kinematics.random_robot import random_minimally_rigid  # noqa: E402
-from truss_kinematics.rigidity import (contact_coordinates, node_velocities, rigidity_index_gradient,  # noqa: E402
-                                       rigidity_matrix)
+from truss_kinematics.rigidity import (  # noqa: E402
+    contact_coordinates, node_velocities, rigidity_index_gradient, rigidity_matrix)
 
 ROBOTS = Path(__file__).resolve().parents[1] / 'src' / 'truss_kinematics' / 'config' / 'robots'
 
@@ -71,7 +71,9 @@ def _seg(p1, q1, p2, q2):
     d1 = [q1[c] - p1[c] for c in range(len(p1))]
     d2 = [q2[c] - p2[c] for c in range(len(p1))]
     r = [p1[c] - p2[c] for c in range(len(p1))]
-    dot = lambda u, v: sum(a * b for a, b in zip(u, v))
+
+    def dot(u, v):
+        return sum(a * b for a, b in zip(u, v))
     a, e, f, c, b = dot(d1, d1), dot(d2, d2), dot(d2, r), dot(d1, r), dot(d1, d2)
     den = a * e - b * b
     s = 0.0 if den <= 1e-12 * a * e else min(max((b * f - c * e) / den, 0.0), 1.0)
@@ -176,7 +178,8 @@ def main() -> int:
                                  name='random50')
     robots = [load_robot(ROBOTS / 'k5.yaml'), load_robot(ROBOTS / 'octahedron.yaml'), big]
     rng = np.random.default_rng(0)
-    print(f"{'robot':<12}{'n':>4}{'m':>5}{'rows':>7}  {'task':<12}{'vectorised':>12}{'loop ref':>12}{'ratio':>8}")
+    print(f"{'robot':<12}{'n':>4}{'m':>5}{'rows':>7}  "
+          f"{'task':<12}{'vectorised':>12}{'loop ref':>12}{'ratio':>8}")
     for r in robots:
         x = r.x0 + 0.01 * rng.standard_normal(r.x0.shape)
         if r.dim == 3:
@@ -196,13 +199,16 @@ def main() -> int:
             ('R', lambda: rigidity_matrix(x, r.edges), lambda: R_loop(x, r.edges)),
             ('H-solve', lambda: node_velocities(x, r.edges, r.support, L_dot),
              lambda: H_solve_loop(x, r.edges, r.support, L_dot)),
-            ('constraints', lambda: constraints(r, x, x_prev), lambda: constraints_loop(r, x, x_prev)),
-            ('constr.sparse', lambda: constraints(r, x, x_prev, sparse=True), lambda: constraints_loop(r, x, x_prev)),
+            ('constraints', lambda: constraints(r, x, x_prev),
+             lambda: constraints_loop(r, x, x_prev)),
+            ('constr.sparse', lambda: constraints(r, x, x_prev, sparse=True),
+             lambda: constraints_loop(r, x, x_prev)),
         ]
         for name, vec, ref in tasks:
             tv = best_time(vec, reps)
             tr = best_time(ref, reps if r.n < 20 else 2, min_time=0.05)
-            print(f'{r.name:<12}{r.n:>4}{r.m:>5}{len(cs):>7}  {name:<12}{tv * 1e3:>10.3f}ms{tr * 1e3:>10.3f}ms{tr / tv:>7.1f}x',
+            print(f'{r.name:<12}{r.n:>4}{r.m:>5}{len(cs):>7}  '
+                  f'{name:<12}{tv * 1e3:>10.3f}ms{tr * 1e3:>10.3f}ms{tr / tv:>7.1f}x',
                   flush=True)
     return 0
 

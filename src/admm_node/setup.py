@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Consensus ADMM estimation and control (pure library) and the per-vertex agent node.',
+    description='Consensus ADMM estimation and control (pure library) and the per-vertex '
+                'agent node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

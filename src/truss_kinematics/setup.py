@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians (pure Python, no rclpy).',
+    description='Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians '
+                '(pure Python, no rclpy).',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Greedy one-step planner, gait primitive optimiser, triangular-grid A*, planner node.',
+    description='Greedy one-step planner, gait primitive optimiser, triangular-grid A*, '
+                'planner node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

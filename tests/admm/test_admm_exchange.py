@@ -47,7 +47,8 @@ def _setup(ros_context, executor_kind='single', timeout=5.0):
     nodes, exs, agents, dones = [], [], [], {}
     for a in range(g.N):
         node = Node(f'exch_test_{a}', context=ros_context)
-        m = RoundMachine(a, g.neighbours[a], nv=g.nv, round_timeout=timeout, name=g.names.__getitem__)
+        m = RoundMachine(a, g.neighbours[a], nv=g.nv, round_timeout=timeout,
+                         name=g.names.__getitem__)
         ex = AdmmExchange(node, g.names[a], a, {j: g.names[j] for j in g.neighbours[a]}, m,
                           lambda d, a=a: dones.__setitem__(a, d), liveliness_lease=0.5)
         nodes.append(node), exs.append(ex)

@@ -142,7 +142,9 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
             return all(any(t > t_kill and m.state == ModuleStatus.STATE_HOLD
                            and f'vertex_{victim}' in m.reason for t, m in status[j]) for j in nbrs)
         assert spin_until(ros_executor, detected, 5.0)
-        delays = {j: min(t for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
+        delays = {j:
+                      min(t
+                          for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
                          and f'vertex_{victim}' in m.reason) - t_kill for j in nbrs}
         print('detection delays [s]:', {j: round(d, 3) for j, d in delays.items()})
         print('first hold reasons:', {j: next(m.reason for t, m in status[j] if t > t_kill and

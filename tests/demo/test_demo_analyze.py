@@ -157,7 +157,6 @@ def test_analyze_rejects_bad_input(octa, tmp_path):
     with pytest.raises(BagError, match='no /truss/state messages'):
         analyze_run(tmp_path, robot=str(ROBOTS / 'octahedron.yaml'))
     k5 = tmp_path / 'k5'
-    from truss_kinematics.model import load_robot
     _write_bag(k5 / 'bag', octa, [(0.0, octa.x0, (0, 1, 2))], [], [])
     with pytest.raises(BagError, match='6 vertices in 3D but robot'):
         analyze_run(k5, robot=str(ROBOTS / 'k5.yaml'))

@@ -2,7 +2,6 @@
 and as a child process stopped with SIGINT; the bag is read back with the rosbags reader."""
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys

@@ -9,7 +9,8 @@ import pytest
 from truss_kinematics.model import load_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parents[2] / 'src' / 'truss_kinematics' / 'config' / 'robots'
-LIBRARY = ['octahedron', 'octahedron_lar', 'k5', 'triangle3_2d', 'single_tube_2d', 'truss_fig45_2d', 'random7']
+LIBRARY = ['octahedron', 'octahedron_lar', 'k5', 'triangle3_2d', 'single_tube_2d', 'truss_fig45_2d',
+           'random7']
 
 
 def robot(name: str):
@@ -37,5 +38,6 @@ def central_fd(fun, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
         xm = flat.copy()
         xp[c] += h
         xm[c] -= h
-        J[:, c] = (np.atleast_1d(fun(xp.reshape(x.shape))) - np.atleast_1d(fun(xm.reshape(x.shape)))) / (2 * h)
+        J[:, c] = (np.atleast_1d(fun(xp.reshape(x.shape)))
+                   - np.atleast_1d(fun(xm.reshape(x.shape)))) / (2 * h)
     return J

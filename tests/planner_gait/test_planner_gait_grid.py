@@ -39,7 +39,8 @@ def test_grid_geometry():
         assert g.triangle_at(C.mean(axis=0)) == t
         for nb in g.neighbours(t):
             assert t in g.neighbours(nb)
-            shared = {tuple(np.round(p, 9)) for p in g.corners(nb)} & {tuple(np.round(p, 9)) for p in C}
+            shared = {tuple(np.round(p, 9))
+                      for p in g.corners(nb)} & {tuple(np.round(p, 9)) for p in C}
             assert len(shared) == 2
     with pytest.raises(ValueError, match='side must be positive'):
         TriangularGrid(0.0, (0, 0, 1, 1))
@@ -108,12 +109,14 @@ def test_astar_with_gait_footprint_and_two_roll_moves():
     m = MoveModel.from_primitive(prim)
     assert m.rolls == 2
     side = float(np.linalg.norm(prim.triangles[0][0] - prim.triangles[0][1]))
-    g = TriangularGrid(side, (-1.0, -1.0, 8.0, 7.0), obstacles=[(3.0, -1.0, 3.6, 3.5)], clearance=0.05)
+    g = TriangularGrid(side, (-1.0, -1.0, 8.0, 7.0), obstacles=[(3.0, -1.0, 3.6, 3.5)],
+                       clearance=0.05)
     start = g.triangle_at((0.6, 0.4))
     moves = m.moves(g, start)
     assert len(moves) == 6                            # 3 edges x left/right second roll
-    for vis, fp in moves:
-        assert vis[1] in g.neighbours(vis[0]) and vis[2] in g.neighbours(vis[1]) and vis[2] != vis[0]
+    for vis, _fp in moves:
+        assert (vis[1] in g.neighbours(vis[0]) and vis[2] in g.neighbours(vis[1])
+                and vis[2] != vis[0])
         # the footprint contains every triangle the move stands on
         for t in vis:
             assert not polygon_hits_box(g.corners(t), (1e3, 1e3, 1e3 + 1, 1e3 + 1))
@@ -137,7 +140,7 @@ def test_apply_primitive_is_rigid_transform_plus_relabelling():
         Y, sup, new = apply_primitive(prim, state, tip_edge=e)
         Ly = np.linalg.norm(Y[:, prim.edges[:, 0]] - Y[:, prim.edges[:, 1]], axis=2)
         np.testing.assert_allclose(np.sort(Ly, axis=1), np.sort(L_can, axis=1), atol=1e-9)
-        np.testing.assert_allclose(Y[0], prim.configurations[0], atol=1e-9)      # starts where it is
+        np.testing.assert_allclose(Y[0], prim.configurations[0], atol=1e-9)  # starts where it is
         assert set(sup[0]) == set(sup0) and set(sup[prim.tip_knots[0]]) == set(sup0)
         piv = set(sup[-1]) & set(sup0)
         assert piv == set(e)
@@ -155,10 +158,12 @@ def test_load_gait_rejects_malformed(tmp_path):
     p = save_gait(prim, tmp_path / 'ok.yaml')
     again = load_gait(p)
     np.testing.assert_allclose(again.configurations, prim.configurations, atol=1e-9)
-    assert again.tip_knots == prim.tip_knots and list(again.node_correspondence) == list(prim.node_correspondence)
+    assert (again.tip_knots == prim.tip_knots and list(again.node_correspondence)
+            == list(prim.node_correspondence))
     d = yaml.safe_load(p.read_text())
     for field, value, msg in [('configurations', [[1.0, 2.0]], 'configurations: expected shape'),
-                              ('node_correspondence', [0, 0, 1, 2, 3], 'node_correspondence: expected a permutation'),
+                              ('node_correspondence', [0, 0, 1, 2, 3],
+                               'node_correspondence: expected a permutation'),
                               ('tip_knots', [99], 'tip_knots: indices'),
                               ('support', [[0, 1]], 'support: expected')]:
         bad = dict(d)
@@ -193,9 +198,10 @@ def test_chain_moves_along_astar_path_keeps_tubes_and_feet():
     assert g0.side == pytest.approx(side)
     start = g0.triangle_at(tri0.mean(axis=0))
     np.testing.assert_allclose(np.sort(g0.corners(start), axis=0), np.sort(tri0, axis=0), atol=1e-9)
-    res = astar(g0, m, start, g0.triangle_at(tri0.mean(axis=0) + np.array([3.0 * side, 1.0 * side])) )
+    goal = g0.triangle_at(tri0.mean(axis=0) + np.array([3.0 * side, 1.0 * side]))
+    res = astar(g0, m, start, goal)
     if not res.found:
-        res = astar(g0, m, start, set(g0.neighbours(g0.triangle_at(tri0.mean(axis=0) + np.array([3.0 * side, 1.0 * side])))))
+        res = astar(g0, m, start, set(g0.neighbours(goal)))
     assert res.found and len(res.moves) >= 2
     moves = [np.array([g0.corners(t) for t in vis]) for vis in res.moves]
     X, sup, tips, state, cost = chain_moves(prim, identity_state(robot.n), moves)
@@ -210,5 +216,6 @@ def test_chain_moves_along_astar_path_keeps_tubes_and_feet():
     # the feet at the end of each move are the corners of the triangle A* chose
     for c, vis in enumerate(res.moves):
         k = (c + 1) * (prim.n_knots - 1)
-        np.testing.assert_allclose(np.sort(X[k, sup[k], :2], axis=0), np.sort(g0.corners(vis[-1]), axis=0), atol=1e-8)
+        np.testing.assert_allclose(np.sort(X[k, sup[k], :2], axis=0),
+                                   np.sort(g0.corners(vis[-1]), axis=0), atol=1e-8)
     np.testing.assert_allclose(X[-1], state.positions(prim.x0), atol=1e-9)

@@ -1,6 +1,7 @@
-"""Stored gait primitives (src/truss_planner/config/gaits): symmetric end with the stated node correspondence, and
-every constraint of eqs. 2.31-2.38 holds along them, checked independently of the optimiser
-(truss_kinematics.constraints, an exact segment-distance minimisation, own geometry)."""
+"""Stored gait primitives (src/truss_planner/config/gaits): symmetric end with the stated node
+correspondence, and every constraint of eqs. 2.31-2.38 holds along them, checked independently of
+the optimiser (truss_kinematics.constraints, an exact segment-distance minimisation, own
+geometry)."""
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -13,7 +14,8 @@ from truss_kinematics.rigidity import rigidity_index
 from truss_planner.gait import DISSERTATION, apply_iso2, length_ratio, load_gait
 
 GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
-ROBOT_FILE = {'k5': 'k5.yaml', 'octahedron_lar': 'octahedron_lar.yaml', 'octahedron': 'octahedron.yaml'}
+ROBOT_FILE = {'k5': 'k5.yaml', 'octahedron_lar': 'octahedron_lar.yaml',
+              'octahedron': 'octahedron.yaml'}
 LIBRARY = ['octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll']
 REPEATING = ['k5_roll_repeating', 'k5_evert_repeating', 'octahedron_roll_repeating']
 TOL = 1e-6
@@ -37,12 +39,14 @@ def test_ends_in_symmetric_configuration_with_stated_correspondence(name):
     X = prim.configurations
     np.testing.assert_allclose(X[0], prim.x0, atol=1e-9)
     # the end is the start shape moved rigidly and relabelled: X^N[i] = G(x0[pi[i]])
-    np.testing.assert_allclose(X[-1], apply_iso2(prim.end_isometry, prim.x0[prim.node_correspondence]), atol=1e-8)
+    np.testing.assert_allclose(X[-1], apply_iso2(prim.end_isometry,
+                                                 prim.x0[prim.node_correspondence]), atol=1e-8)
     # G is a planar isometry mapping the first support triangle onto the last one
     R = prim.end_isometry[:2, :2]
     np.testing.assert_allclose(R.T @ R, np.eye(2), atol=1e-9)
     last = prim.triangles[-1]
-    np.testing.assert_allclose(np.sort(X[-1][prim.support[-1], :2], axis=0), np.sort(last, axis=0), atol=1e-8)
+    np.testing.assert_allclose(np.sort(X[-1][prim.support[-1], :2], axis=0), np.sort(last, axis=0),
+                               atol=1e-8)
     # the relabelling is a graph automorphism, so the end shape is the same configuration
     pi = prim.node_correspondence
     assert _edge_set(pi[robot.edges]) == _edge_set(robot.edges)
@@ -55,8 +59,10 @@ def test_ends_in_symmetric_configuration_with_stated_correspondence(name):
         mapped = {frozenset(_edge_set(pi[robot.edges[list(t.edge_ids)]])) for t in robot.tubes}
         assert mapped == tube_sets
         # and the bottom face at both ends is a tube (punctuated rolling: tube face -> tube face)
-        bottom0 = frozenset(_edge_set([[a, b] for a in prim.support[0] for b in prim.support[0] if a < b]))
-        bottomN = frozenset(_edge_set([[a, b] for a in prim.support[-1] for b in prim.support[-1] if a < b]))
+        bottom0 = frozenset(_edge_set([[a, b] for a in prim.support[0] for b in prim.support[0]
+                                       if a < b]))
+        bottomN = frozenset(_edge_set([[a, b] for a in prim.support[-1] for b in prim.support[-1]
+                                       if a < b]))
         assert bottom0 in tube_sets and bottomN in tube_sets
 
 
@@ -66,14 +72,16 @@ def _seg_dist_exact(p1, q1, p2, q2):
     best = np.inf
     for a0, g0 in ((0.5, 0.5), (0.0, 0.0), (1.0, 1.0), (0.0, 1.0), (1.0, 0.0)):
         r = minimize(lambda y: float(np.sum((w + y[0] * u - y[1] * v) ** 2)), [a0, g0],
-                     bounds=[(0, 1), (0, 1)], method='L-BFGS-B', options={'ftol': 1e-15, 'gtol': 1e-12})
+                     bounds=[(0, 1), (0, 1)], method='L-BFGS-B',
+                     options={'ftol': 1e-15, 'gtol': 1e-12})
         best = min(best, float(np.sqrt(r.fun)))
     return best
 
 
 def _inside(tri, p, tol):
     """Barycentric coordinates of p in tri all >= -tol."""
-    A = np.array([[tri[1, 0] - tri[0, 0], tri[2, 0] - tri[0, 0]], [tri[1, 1] - tri[0, 1], tri[2, 1] - tri[0, 1]]])
+    A = np.array([[tri[1, 0] - tri[0, 0], tri[2, 0] - tri[0, 0]],
+                  [tri[1, 1] - tri[0, 1], tri[2, 1] - tri[0, 1]]])
     l1, l2 = np.linalg.solve(A, p - tri[0])
     return min(l1, l2, 1 - l1 - l2) >= -tol, (l1, l2, 1 - l1 - l2)
 
@@ -95,7 +103,8 @@ def test_constraints_hold_along_primitive(name):
         prev = X[k - 1] if (k > 0 and (k - 1) not in tips) else None
         cs = constraints(robot, x, prev, rigidity=rigid, jacobian=False)
         bad = cs.g > TOL
-        assert not np.any(bad), f'knot {k}: violated {list(zip(cs.kind[bad], cs.value[bad], cs.limit[bad]))}'
+        assert not np.any(bad), (f'knot {k}: violated '
+                                 f'{list(zip(cs.kind[bad], cs.value[bad], cs.limit[bad]))}')
         if prev is not None:
             assert np.max(np.linalg.norm(x - prev, axis=1)) <= move + TOL      # eq. 2.27
         # feet on the ground at the corners of this phase's support triangle (eq. 2.31)
@@ -107,9 +116,11 @@ def test_constraints_hold_along_primitive(name):
         ok, bary = _inside(tri, com[:2], 1e-7)                                   # eq. 2.32
         assert ok, f'knot {k}: centre of mass outside its support polygon {bary}'
         if k in tips:                                                            # eq. 2.34
-            assert min(abs(b) for b in bary) < 1e-6, f'knot {k}: centre of mass not on an edge {bary}'
+            assert min(abs(b) for b in bary) < 1e-6, (f'knot {k}: centre of mass not on an edge '
+                                                      f'{bary}')
         if robot.tubes:
-            np.testing.assert_allclose(tube_lengths(robot, x), [t.length for t in robot.tubes], atol=1e-6)
+            np.testing.assert_allclose(tube_lengths(robot, x), [t.length for t in robot.tubes],
+                                       atol=1e-6)
         if not rigid:
             # K5: Theorem 2 (collision-free K5 stays rigid); check the index stays positive anyway
             assert rigidity_index(x, robot.edges) > 1e-4
@@ -158,12 +169,13 @@ def test_repeating_gait_is_periodic_along_a_straight_strip(name):
     np.testing.assert_allclose(R.T @ R, np.eye(2), atol=1e-12)
     assert np.linalg.det(R) == pytest.approx(-1.0)                                    # a reflection
     G2 = G @ G
-    np.testing.assert_allclose(G2[:2, :2], np.eye(2), atol=1e-9)                     # glide^2 = translation
+    np.testing.assert_allclose(G2[:2, :2], np.eye(2), atol=1e-9)  # glide^2 = translation
     side = np.linalg.norm(prim.triangles[0][1] - prim.triangles[0][0])
     assert np.linalg.norm(G2[:2, 2]) == pytest.approx(side, rel=1e-9)
     # three periods: continuous, the tipping start of each is the end of the previous one, and the
     # centroids of the visited triangles alternate on two lines parallel to the travel direction
     tri_c = []
+    last = None
     Gk, pk = np.eye(3), np.arange(robot.n)
     for _ in range(3):
         Y = apply_iso2(Gk, X[:, pk])
@@ -176,6 +188,7 @@ def test_repeating_gait_is_periodic_along_a_straight_strip(name):
     tri_c = np.array(tri_c)
     np.testing.assert_allclose(tri_c[2] - tri_c[0], G2[:2, 2], atol=1e-9)
     d = G2[:2, 2] / np.linalg.norm(G2[:2, 2])
-    np.testing.assert_allclose(np.dot(tri_c[1] - tri_c[0], d), 0.5 * side, atol=1e-9)   # half a side per roll
+    # half a side per roll
+    np.testing.assert_allclose(np.dot(tri_c[1] - tri_c[0], d), 0.5 * side, atol=1e-9)
     L = prim.lengths()
     assert prim.cost == pytest.approx(float(np.sum((L[1:] - L[:-1]) ** 2)), rel=1e-6)

@@ -9,7 +9,8 @@ from conftest import REPO_ROOT, ROBOTS, spin_until, truss_state_msg
 from truss_kinematics.constraints import constraints
 from truss_kinematics.isoperimetric import tube_lengths
 from truss_kinematics.model import load_robot
-from truss_planner.gait import (GaitError, apply_iso2, load_gait, place_start_pose, start_transition,
+from truss_planner.gait import (GaitError, apply_iso2, load_gait, place_start_pose,
+                                start_transition,
                                 transition_primitive)
 
 GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
@@ -61,7 +62,8 @@ def _perturbed_start(robot, prim, seed, scale):
 
 
 def _inside(tri, p):
-    A = np.array([[tri[1, 0] - tri[0, 0], tri[2, 0] - tri[0, 0]], [tri[1, 1] - tri[0, 1], tri[2, 1] - tri[0, 1]]])
+    A = np.array([[tri[1, 0] - tri[0, 0], tri[2, 0] - tri[0, 0]],
+                  [tri[1, 1] - tri[0, 1], tri[2, 1] - tri[0, 1]]])
     l1, l2 = np.linalg.solve(A, p - tri[0])
     return min(l1, l2, 1.0 - l1 - l2)
 
@@ -79,12 +81,13 @@ def _check_transition(robot, prim, tr, x_start, sup):
     D0 = np.linalg.norm(prim.x0[:, None] - prim.x0[None], axis=2)
     DN = np.linalg.norm(X[-1][:, None] - X[-1][None], axis=2)
     np.testing.assert_allclose(DN, D0[np.ix_(pi, pi)], atol=1e-8)
-    assert {frozenset(map(int, e)) for e in pi[robot.edges]} == {frozenset(map(int, e)) for e in robot.edges}
+    assert {frozenset(map(int, e)) for e in pi[robot.edges]} == {frozenset(map(int, e))
+                                                                 for e in robot.edges}
     tri = x_start[sup, :2]
     for k in range(X.shape[0]):
         x = X[k]
         assert list(tr.support[k]) == list(sup)
-        np.testing.assert_allclose(x[sup], x_start[sup], atol=1e-12)           # feet never slide (2.31)
+        np.testing.assert_allclose(x[sup], x_start[sup], atol=1e-12)  # feet never slide (2.31)
         cs = constraints(robot, x, X[k - 1] if k else None, rigidity=rigid, jacobian=False)
         bad = cs.g > TOL
         assert not np.any(bad), f'knot {k}: {list(zip(cs.kind[bad], cs.value[bad], cs.limit[bad]))}'
@@ -93,19 +96,21 @@ def _check_transition(robot, prim, tr, x_start, sup):
         if k:
             assert np.max(np.linalg.norm(x - X[k - 1], axis=1)) <= move + TOL   # move bound (2.27)
         if robot.tubes:
-            np.testing.assert_allclose(tube_lengths(robot, x), [t.length for t in robot.tubes], atol=1e-6)
+            np.testing.assert_allclose(tube_lengths(robot, x), [t.length for t in robot.tubes],
+                                       atol=1e-6)
     L = np.linalg.norm(X[:, robot.edges[:, 0]] - X[:, robot.edges[:, 1]], axis=2)
     assert tr.cost == pytest.approx(float(np.sum((L[1:] - L[:-1]) ** 2)), rel=1e-9)
 
 
 @pytest.mark.parametrize('gait,robot_file,scale', [('k5_roll', 'k5.yaml', 0.04),
-                                                   ('octahedron_iso_roll', 'octahedron.yaml', 0.05)])
+                                                   ('octahedron_iso_roll', 'octahedron.yaml',
+                                                    0.05)])
 def test_transition_from_perturbed_start_meets_every_limit(gait, robot_file, scale):
     prim = load_gait(GAITS / f'{gait}.yaml')
     robot = load_robot(ROBOTS / robot_file)
     x, sup = _perturbed_start(robot, prim, seed=7, scale=scale)
     state, target, dist = place_start_pose(prim, x, sup)
-    assert dist > 0.01                                                          # really away from it
+    assert dist > 0.01  # really away from it
     tr = transition_primitive(prim, robot, x, sup)
     _check_transition(robot, prim, tr, x, sup)
     assert tr.info['start_distance'] == pytest.approx(dist)
@@ -132,12 +137,13 @@ def test_in_start_pose_needs_no_transition_and_rejects_bad_feet():
     prim = load_gait(GAITS / 'k5_roll.yaml')
     robot = load_robot(ROBOTS / 'k5.yaml')
     tri = prim.triangles[0]
-    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), (-4.0, -4.0, 4.0, 4.0), origin=tri[0])
+    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), (-4.0, -4.0, 4.0, 4.0),
+                          origin=tri[0])
     state, tr, t = start_transition(prim, robot, prim.x0, prim.support[0], grid)
     assert tr is None and t == grid.triangle_at(tri.mean(axis=0))
     np.testing.assert_allclose(state.positions(prim.x0), prim.x0, atol=1e-9)
     x = prim.x0.copy()
-    x[prim.support[0][1], 0] += 0.2                                             # feet not the triangle
+    x[prim.support[0][1], 0] += 0.2  # feet not the triangle
     with pytest.raises(GaitError, match='not the gait .* support triangle'):
         place_start_pose(prim, x, prim.support[0])
     with pytest.raises(GaitError, match='not on the ground'):
@@ -145,7 +151,7 @@ def test_in_start_pose_needs_no_transition_and_rejects_bad_feet():
     with pytest.raises(GaitError, match='expected 3 distinct vertices'):
         place_start_pose(prim, prim.x0, [0, 0, 1])
     shifted = prim.x0.copy()
-    shifted[:, 0] += 0.3                                                        # congruent feet, off the grid
+    shifted[:, 0] += 0.3  # congruent feet, off the grid
     with pytest.raises(GaitError, match='not on the corners of a grid triangle'):
         start_transition(prim, robot, shifted, prim.support[0], grid)
 
@@ -181,7 +187,8 @@ def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_
     prim = load_gait(GAITS / 'k5_roll.yaml')
     robot = load_robot(ROBOTS / 'k5.yaml')
     tri = prim.triangles[0]
-    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), (-4.0, -4.0, 4.0, 4.0), origin=tri[0])
+    grid = TriangularGrid(float(np.linalg.norm(tri[1] - tri[0])), (-4.0, -4.0, 4.0, 4.0),
+                          origin=tri[0])
     rng = np.random.default_rng(5)
     x = prim.x0 + rng.uniform(-8e-4, 8e-4, prim.x0.shape)
     sup = [int(v) for v in prim.support[0]]
@@ -193,7 +200,7 @@ def test_a_millimetre_from_the_start_pose_is_in_it_but_a_transition_needs_exact_
     assert np.max(np.linalg.norm(state.positions(prim.x0) - x, axis=1)) < 0.01
     free = [v for v in range(robot.n) if v not in sup]
     far = x.copy()
-    far[free[0], 2] += 0.05                                                   # 5 cm off: a transition
+    far[free[0], 2] += 0.05  # 5 cm off: a transition
     with pytest.raises(GaitError, match='not the gait'):
         start_transition(prim, robot, far, sup, grid, tol=0.01)
 
@@ -209,9 +216,11 @@ def _node_after_first_plan(ros_context, ros_executor, name, x=None, sup=None, wa
     from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
     from truss_planner.planner_node import PlannerNode
     from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
-    t = SimpleNamespace(prim=load_gait(GAITS / 'k5_roll.yaml'), robot=load_robot(ROBOTS / 'k5.yaml'),
+    t = SimpleNamespace(prim=load_gait(GAITS / 'k5_roll.yaml'),
+                        robot=load_robot(ROBOTS / 'k5.yaml'),
                         gaits=[], tasks=[])
-    params = dict(robot='k5', mode='gait', gait='k5_roll', period=0.05, bounds=[-4.0, -4.0, 4.0, 4.0])
+    params = dict(robot='k5', mode='gait', gait='k5_roll', period=0.05,
+                  bounds=[-4.0, -4.0, 4.0, 4.0])
     t.node = PlannerNode(context=ros_context,
                          parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     t.peer = Node(name, context=ros_context)
@@ -286,7 +295,8 @@ def test_planner_node_replans_with_a_transition_after_an_unplanned_tip(ros_conte
 
 
 @pytest.mark.ros
-def test_planner_node_holds_when_the_gait_does_not_fit_the_feet_after_a_tip(ros_context, ros_executor):
+def test_planner_node_holds_when_the_gait_does_not_fit_the_feet_after_a_tip(ros_context,
+                                                                             ros_executor):
     """After an unplanned tip onto feet that are not a grid triangle of the gait, the node holds
     and drops its goals instead of publishing a schedule from the old placement."""
     from truss_msgs.msg import TaskCommand
@@ -294,7 +304,7 @@ def test_planner_node_holds_when_the_gait_does_not_fit_the_feet_after_a_tip(ros_
     try:
         perm = np.array([3, 4, 0, 1, 2])
         x = t.prim.x0[perm].copy()
-        x[:, 0] += 0.3                                                  # congruent feet, off the grid
+        x[:, 0] += 0.3  # congruent feet, off the grid
         sup = [int(np.nonzero(perm == v)[0][0]) for v in t.prim.support[0]]
         _tip_onto(t, ros_executor, x, sup)
         assert spin_until(ros_executor, lambda: any(m.kind == TaskCommand.KIND_HOLD
@@ -305,12 +315,14 @@ def test_planner_node_holds_when_the_gait_does_not_fit_the_feet_after_a_tip(ros_
         t.peer.destroy_node()
 
 
-@pytest.mark.parametrize('robot_name, gait_name', [('k5', 'k5_roll'), ('octahedron', 'octahedron_iso_roll')])
+@pytest.mark.parametrize('robot_name, gait_name', [('k5', 'k5_roll'),
+                                                   ('octahedron', 'octahedron_iso_roll')])
 def test_a_start_pose_off_the_grid_by_millimetres_plans_its_moves(robot_name, gait_name):
     """The placement start_transition accepts within start_tolerance has its feet a few mm off the
     grid corners; the session plans every A* move from it (the demo's planner died here with
     'cannot make the requested move'), the schedule starting where the robot is and keeping that
-    offset rigidly: each knot is the exactly placed schedule moved by the start placement's error."""
+    offset rigidly: each knot is the exactly placed schedule moved by the start
+    placement's error."""
     from truss_planner.grid import TriangularGrid
     from truss_planner.session import PlannerSession
     prim = load_gait(GAITS / f'{gait_name}.yaml')
@@ -342,7 +354,8 @@ def test_a_start_pose_off_the_grid_by_millimetres_plans_its_moves(robot_name, ga
 
 
 @pytest.mark.ros
-def test_planner_node_holds_and_lives_when_a_move_cannot_be_made(ros_context, ros_executor, monkeypatch):
+def test_planner_node_holds_and_lives_when_a_move_cannot_be_made(ros_context, ros_executor,
+                                                                  monkeypatch):
     """A GaitError while planning in a tick (here forced at the edge: apply_primitive raises) used
     to end the node (exit 2, the demo's 'process died: truss_planner'); it now holds, drops the
     goal, says why, and plans the next goal."""
@@ -351,7 +364,8 @@ def test_planner_node_holds_and_lives_when_a_move_cannot_be_made(ros_context, ro
     real = gait_mod.apply_primitive
 
     def refuse(prim, *args, **kwargs):
-        raise gait_mod.GaitError(f'primitive {prim.name} cannot make the requested move from this state')
+        raise gait_mod.GaitError(f'primitive {prim.name} cannot make the requested move from '
+                                 'this state')
     monkeypatch.setattr(gait_mod, 'apply_primitive', refuse)
     t = _node_after_first_plan(ros_context, ros_executor, 'move_error_peer', wait_gait=False)
     try:
@@ -360,7 +374,7 @@ def test_planner_node_holds_and_lives_when_a_move_cannot_be_made(ros_context, ro
         assert not t.node.session.goals and not t.gaits and t.node.session.plan is None
         monkeypatch.setattr(gait_mod, 'apply_primitive', real)
         t.node._add_goal([2.0, 0.5], 'test')
-        assert spin_until(ros_executor, lambda: t.gaits, 30.0)           # alive: the next goal plans
+        assert spin_until(ros_executor, lambda: t.gaits, 30.0)  # alive: the next goal plans
     finally:
         t.node.destroy_node()
         t.peer.destroy_node()

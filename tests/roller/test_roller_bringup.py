@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from conftest import REPO_ROOT, child_env
-from truss_bringup.bringup import BringupError, Collective, ProcessSpec, executable_path, module_specs
+from truss_bringup.bringup import (BringupError, Collective, ProcessSpec, executable_path,
+                                   module_specs)
 
 
 def _gone(pid: int) -> bool:
@@ -41,7 +42,8 @@ def test_module_specs():
     assert specs[3].argv[specs[3].argv.index('-r') + 1] == '__ns:=/module_3'
     files = [specs[3].argv[i + 1] for i, a in enumerate(specs[3].argv) if a == '--params-file']
     assert [Path(f).name for f in files] == ['roller_node.yaml']
-    assert any(a.startswith('robot_file:=') and a.endswith('octahedron.yaml') for a in specs[3].argv)
+    assert any(a.startswith('robot_file:=') and a.endswith('octahedron.yaml')
+               for a in specs[3].argv)
     with pytest.raises(BringupError, match=r'module 12 does not exist \(modules are 0..11\)'):
         module_specs('octahedron', modules=[12])
     with pytest.raises(BringupError, match=r'has no tubes'):
@@ -76,7 +78,8 @@ def test_collective_reports_a_dead_process_and_shuts_down_in_order(tmp_path):
 
 @pytest.mark.ros
 def test_process_dying_while_starting_is_reported(tmp_path):
-    ghost = ProcessSpec('ghost', [sys.executable, '-c', 'import sys; sys.exit(3)'], node_name='/ghost')
+    ghost = ProcessSpec('ghost', [sys.executable, '-c', 'import sys; sys.exit(3)'],
+                        node_name='/ghost')
     col = Collective('single_tube_2d', run_dir=tmp_path, sim=False, modules=[], extra=[ghost],
                      env=child_env())
     try:
@@ -114,7 +117,8 @@ def test_shutdown_escalates_to_sigterm_and_sigkill(tmp_path):
 
 @pytest.mark.ros
 def test_cli_starts_waits_and_stops_on_sigint(tmp_path):
-    proc = subprocess.Popen([sys.executable, '-m', 'truss_bringup.bringup', '--robot', 'single_tube_2d',
+    proc = subprocess.Popen([sys.executable, '-m', 'truss_bringup.bringup', '--robot',
+                             'single_tube_2d',
                              '--modules', '0', '--run-dir', str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=child_env(), cwd=str(REPO_ROOT))

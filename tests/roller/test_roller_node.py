@@ -19,7 +19,8 @@ def _run(*params):
 
 @pytest.mark.parametrize('params,match', [
     ((), 'parameter robot_file: empty'),
-    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'module_id:=12'), 'parameter module_id: 12 out of range 0..11'),
+    ((f'robot_file:={ROBOTS}/octahedron.yaml', 'module_id:=12'),
+     'parameter module_id: 12 out of range 0..11'),
     ((f'robot_file:={ROBOTS}/octahedron_lar.yaml',), 'has no tubes'),
     (('robot_file:=/nonexistent/robot.yaml',), r'cannot read robot file'),
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'executor:=fancy'),

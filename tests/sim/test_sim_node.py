@@ -22,10 +22,13 @@ def _imports():
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
-    from truss_msgs.msg import ModuleMeasurement, MotorCommand, TipEvent, TrussState, VertexMeasurement
+    from truss_msgs.msg import (ModuleMeasurement, MotorCommand, TipEvent, TrussState,
+                                VertexMeasurement)
     from visualization_msgs.msg import MarkerArray
-    return dict(rclpy=rclpy, Parameter=Parameter, QoSProfile=QoSProfile, Reliability=ReliabilityPolicy,
-                Clock=Clock, JointState=JointState, Trigger=Trigger, ModuleMeasurement=ModuleMeasurement,
+    return dict(rclpy=rclpy, Parameter=Parameter, QoSProfile=QoSProfile,
+                Reliability=ReliabilityPolicy,
+                Clock=Clock, JointState=JointState, Trigger=Trigger,
+                ModuleMeasurement=ModuleMeasurement,
                 MotorCommand=MotorCommand, TipEvent=TipEvent, TrussState=TrussState,
                 VertexMeasurement=VertexMeasurement, MarkerArray=MarkerArray)
 
@@ -58,14 +61,17 @@ def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
     probe = m['rclpy'].create_node('probe', context=ros_context)
     states, joints, encoders, clocks = {}, {}, {}, []
     probe.create_subscription(m['TrussState'], topics.TRUSS_STATE,
-                              lambda msg: states.__setitem__(msg.step, truss_state_from_msg(msg)), _deep(m))
-    probe.create_subscription(m['JointState'], topics.JOINT_STATES,
-                              lambda msg: joints.__setitem__(round(time_from_msg(msg.header.stamp) * 50),
-                                                             msg), _deep(m))
-    probe.create_subscription(m['ModuleMeasurement'], topics.module_topic(4, 'measurement'),
-                              lambda msg: encoders.__setitem__(round(time_from_msg(msg.header.stamp) * 50),
-                                                               msg), _deep(m, reliable=False))
-    pub = probe.create_publisher(m['MotorCommand'], topics.module_topic(4, 'motor_cmd'), qos.QOS_COMMAND)
+                              lambda msg: states.__setitem__(msg.step, truss_state_from_msg(msg)),
+                              _deep(m))
+    probe.create_subscription(
+        m['JointState'], topics.JOINT_STATES,
+        lambda msg: joints.__setitem__(round(time_from_msg(msg.header.stamp) * 50), msg), _deep(m))
+    probe.create_subscription(
+        m['ModuleMeasurement'], topics.module_topic(4, 'measurement'),
+        lambda msg: encoders.__setitem__(round(time_from_msg(msg.header.stamp) * 50), msg),
+        _deep(m, reliable=False))
+    pub = probe.create_publisher(m['MotorCommand'], topics.module_topic(4, 'motor_cmd'),
+                                 qos.QOS_COMMAND)
     V = 0.15
 
     def on_clock(msg):
@@ -96,7 +102,8 @@ def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
     k1 = min(k for k in steps if k > k0 and vel[k] < vel[k - 1] if k - 1 in vel)
     assert 5 <= k0 < k1 <= last
     cfg = SimConfig(**{f: PARAMS[f] for f in ('encoder_noise', 'relative_position_noise',
-                                              'encoder_resolution', 'motor_time_constant', 'max_speed')})
+                                              'encoder_resolution', 'motor_time_constant',
+                                              'max_speed')})
     ref = Simulator(robot, cfg, seed=3)
     checked = 0
     for k in range(1, last + 1):
@@ -105,7 +112,8 @@ def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
         st = ref.state
         if k in states:
             np.testing.assert_allclose(states[k]['x'], st.x, atol=1e-12)
-            np.testing.assert_allclose(states[k]['module_positions'], st.module_positions, atol=1e-12)
+            np.testing.assert_allclose(states[k]['module_positions'], st.module_positions,
+                                       atol=1e-12)
             assert states[k]['time'] == pytest.approx(k * 0.02, abs=1e-9)
             checked += 1
         if k in joints:
@@ -117,7 +125,8 @@ def test_commanded_motor_matches_the_pure_core(ros_context, ros_executor):
             assert e.encoder_position == pytest.approx(ref.encoder_positions()[k4], abs=1e-12)
             assert e.vertex == robot.modules[4].vertex and not e.contact
             rel = np.array([[v.x, v.y, v.z] for v in e.relative_positions])
-            np.testing.assert_allclose(rel, st.x[list(e.neighbour_vertices)] - st.x[e.vertex], atol=1e-12)
+            np.testing.assert_allclose(rel, st.x[list(e.neighbour_vertices)] - st.x[e.vertex],
+                                       atol=1e-12)
     assert checked > 40
     # the motor moved about V * (k1 - k0) * dt, less the lag
     s4_initial = Simulator(robot, cfg).state.module_positions[4]
@@ -143,12 +152,16 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
     try:
         assert spin_until(ros_executor, lambda: sim_node.sim.time >= 0.6, timeout=60.0)
         now = sim_node.sim.time
-        bad = [(4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=math.nan), 'velocity of motor 4 is NaN'),
-               (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=math.inf), 'velocity of motor 4 is infinite'),
+        bad = [(4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=math.nan),
+                'velocity of motor 4 is NaN'),
+               (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=math.inf),
+                'velocity of motor 4 is infinite'),
                (0, MC(kind=MC.KIND_ROLLER, motor_id=0, velocity=0.1), 'module 0 is passive'),
                (5, MC(kind=MC.KIND_ROLLER, motor_id=77, velocity=0.1), 'unknown module 77'),
-               (5, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1), 'motor_id 4 on the topic of module 5'),
-               (4, MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=4, velocity=0.1), 'is not KIND_ROLLER'),
+               (5, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1),
+                'motor_id 4 on the topic of module 5'),
+               (4, MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=4, velocity=0.1),
+                'is not KIND_ROLLER'),
                (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1,
                       header=Header(stamp=time_to_msg(now - 0.5))), 'stale')]
         for topic_id, msg, _ in bad:
@@ -163,9 +176,11 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
         # a valid command without refresh goes stale after command_timeout: target back to 0
         pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1))
         k4 = list(sim_node.sim.motor_ids).index(4)
-        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] > 0.0, timeout=30.0)
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] > 0.0,
+                          timeout=30.0)
         t_cmd = sim_node.sim.time
-        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] == 0.0, timeout=60.0)
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] == 0.0,
+                          timeout=60.0)
         assert sim_node.sim.time - t_cmd == pytest.approx(PARAMS['command_timeout'], abs=0.05)
     finally:
         ros_executor.remove_node(probe)
@@ -179,14 +194,16 @@ def test_reset_service_and_lar_actuators(ros_context, ros_executor):
     from truss_util import qos, topics
     from truss_sim.conversions import truss_state_from_msg
 
-    sim_node = _sim_node(ros_context, robot='octahedron_lar', real_time_factor=4.0, command_timeout=10.0)
+    sim_node = _sim_node(ros_context, robot='octahedron_lar', real_time_factor=4.0,
+                         command_timeout=10.0)
     probe = m['rclpy'].create_node('probe_lar', context=ros_context)
     MC = m['MotorCommand']
     got = {}
     probe.create_subscription(m['VertexMeasurement'], topics.vertex_topic(3, 'measurement'),
                               lambda msg: got.__setitem__('meas', msg), qos.QOS_SENSOR)
     probe.create_subscription(m['TrussState'], topics.TRUSS_STATE,
-                              lambda msg: got.__setitem__('state', truss_state_from_msg(msg)), qos.QOS_STATE)
+                              lambda msg: got.__setitem__('state', truss_state_from_msg(msg)),
+                              qos.QOS_STATE)
     probe.create_subscription(m['MarkerArray'], topics.MARKERS,
                               lambda msg: got.__setitem__('markers', msg), qos.QOS_STATE)
     pub3 = probe.create_publisher(MC, topics.vertex_topic(3, 'actuator_cmd'), qos.QOS_COMMAND)
@@ -199,12 +216,14 @@ def test_reset_service_and_lar_actuators(ros_context, ros_executor):
         meas = got['meas']
         assert list(meas.edge_ids) == [3, 5, 6, 7] and len(meas.actuator_lengths) == 4
         assert 'markers' in got and len(got['markers'].markers) == 4
-        pub3.publish(MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=0, velocity=0.1))   # edge 0: vertex 0's
+        # edge 0: vertex 0's
+        pub3.publish(MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=0, velocity=0.1))
         pub3.publish(MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=6, velocity=0.05))  # edge 6 = (3, 1)
         assert spin_until(ros_executor, lambda: any('edge 0 is owned by vertex 0, not 3' in r
                                                     for _, r in sim_node.rejections), timeout=30.0)
         L0 = sim_node.sim.state.edge_lengths[6]
-        assert spin_until(ros_executor, lambda: sim_node.sim.state.edge_lengths[6] > L0 + 0.01, timeout=60.0)
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.edge_lengths[6] > L0 + 0.01,
+                          timeout=60.0)
         t_before = sim_node.sim.time
         future = client.call_async(m['Trigger'].Request())
         assert spin_until(ros_executor, future.done, timeout=30.0)
@@ -240,10 +259,12 @@ def test_conversions_round_trip():
     back = conv.truss_state_from_msg(conv.truss_state_to_msg(st, 'octahedron', sim.robot.edges))
     np.testing.assert_array_equal(back['x'], st.x)
     np.testing.assert_array_equal(back['module_positions'], st.module_positions)
-    assert back['support'] == st.support and back['step'] == 1 and back['time'] == pytest.approx(0.02)
+    assert (back['support'] == st.support and back['step'] == 1
+            and back['time'] == pytest.approx(0.02))
     for mm in sim.measurements():
         rt = conv.module_measurement_from_msg(conv.module_measurement_to_msg(mm), 3)
-        assert rt.encoder_position == mm.encoder_position and rt.neighbour_vertices == mm.neighbour_vertices
+        assert (rt.encoder_position == mm.encoder_position
+                and rt.neighbour_vertices == mm.neighbour_vertices)
         np.testing.assert_array_equal(rt.relative_positions, mm.relative_positions)
         assert rt.time == pytest.approx(mm.time, abs=1e-9)
     t = conv.time_to_msg(12.345678901)

@@ -1,8 +1,8 @@
 """ROS transport of the synchronous consensus-ADMM rounds (shared by admm_node and roller_node).
 
-The round logic is pure and lives in :mod:`admm_node.rounds` (:class:`~admm_node.rounds.RoundMachine`:
-round keys, buffering, late/duplicate drop, abort markers with root causes, verdict flooding).
-:class:`AdmmExchange` only moves its messages over rclpy:
+The round logic is pure and lives in :mod:`admm_node.rounds`
+(:class:`~admm_node.rounds.RoundMachine`: round keys, buffering, late/duplicate drop, abort markers
+with root causes, verdict flooding). :class:`AdmmExchange` only moves its messages over rclpy:
 
 - every agent (in the namespace ``<collective>/<agent>``) publishes on its own topic
   ``<collective>/<agent>/admm`` (truss_msgs/AdmmExchange, QoS
@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Callable, Mapping, Optional, Sequence
+from typing import Optional
 
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -112,7 +113,8 @@ class AdmmExchange:
             raise ValueError(f'{agent_name}: neighbours {sorted(neighbours)} differ from the '
                              f'round machine\'s {sorted(machine.neighbours)}')
         if not (liveliness_lease >= 0 and math.isfinite(liveliness_lease)):
-            raise ValueError(f'{agent_name}: liveliness_lease must be >= 0 s, got {liveliness_lease}')
+            raise ValueError(f'{agent_name}: liveliness_lease must be >= 0 s, got '
+                             f'{liveliness_lease}')
         self.node = node
         self.agent_name = agent_name
         self.agent_id = int(agent_id)

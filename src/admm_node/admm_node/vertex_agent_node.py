@@ -22,9 +22,10 @@ transport :mod:`admm_node.exchange`): a hold of one agent aborts the cycle of it
 (abort markers carrying the root cause), so the whole truss holds together.
 
 Between cycles the last agreed rates are re-sent every ``command_period`` s (motor commands
-expire at the simulator), for at most ``command_max_age`` s. A neighbour that falls silent (no message for ``timeout`` s, or QoS liveliness lost), a stale or
-invalid measurement, or a non-finite / too fast command makes the agent hold: zero velocity with
-``hold=true`` and the reason on every owned actuator, STATE_HOLD on its status.
+expire at the simulator), for at most ``command_max_age`` s. A neighbour that falls silent (no
+message for ``timeout`` s, or QoS liveliness lost), a stale or invalid measurement, or a non-finite
+/ too fast command makes the agent hold: zero velocity with ``hold=true`` and the reason on every
+owned actuator, STATE_HOLD on its status.
 
 Topics (``i`` = vertex)
 -----------------------
@@ -68,7 +69,7 @@ class VertexCycle:
     round agent protocol): estimation rounds (eq. 4.21/4.22), then control rounds (4.23/4.25)
     whose final ``x_dot`` is exchanged once more for the agreement check."""
 
-    def __init__(self, node: 'VertexAgentNode', measurement, commands) -> None:
+    def __init__(self, node: VertexAgentNode, measurement, commands) -> None:
         self.node = node
         self.measurement = measurement
         self.commands = list(commands)
@@ -191,7 +192,8 @@ class VertexAgentNode(Node):
         except (RobotModelError, OSError, ValueError) as exc:
             raise ValueError(f'parameter robot: {exc}') from None
         if self.robot.is_isoperimetric:
-            raise ValueError(f'parameter robot: {self.robot.name} is isoperimetric; run roller_node')
+            raise ValueError(f'parameter robot: {self.robot.name} is isoperimetric; run '
+                             'roller_node')
         self.vertex = int(p['vertex'])
         if not 0 <= self.vertex < self.robot.n:
             raise ValueError(f'parameter vertex: {self.vertex} outside 0..{self.robot.n - 1}')

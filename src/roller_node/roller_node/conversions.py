@@ -32,7 +32,8 @@ def measurement_from_msg(msg: ModuleMeasurement, module_id: int, vertex: int,
     if msg.module_id != module_id:
         raise MeasurementError(f'{topic}: module_id {msg.module_id} is not {module_id}')
     if msg.vertex != vertex:
-        raise MeasurementError(f'{topic}: vertex {msg.vertex} is not this module\'s vertex {vertex}')
+        raise MeasurementError(f'{topic}: vertex {msg.vertex} is not this module\'s vertex '
+                               f'{vertex}')
     nb = tuple(int(v) for v in msg.neighbour_vertices)
     if sorted(nb) != sorted(neighbour_vertices):
         raise MeasurementError(f'{topic}: neighbour_vertices {list(nb)} are not the ends of this '
@@ -40,7 +41,8 @@ def measurement_from_msg(msg: ModuleMeasurement, module_id: int, vertex: int,
     if len(msg.relative_positions) != len(nb):
         raise MeasurementError(f'{topic}: {len(msg.relative_positions)} relative positions for '
                                f'{len(nb)} neighbour vertices')
-    rel = np.array([[p.x, p.y, p.z] for p in msg.relative_positions], dtype=float).reshape(len(nb), 3)
+    rel = np.array([[p.x, p.y, p.z] for p in msg.relative_positions],
+                   dtype=float).reshape(len(nb), 3)
     enc = float(msg.encoder_position)
     if not np.all(np.isfinite(rel)) or not np.isfinite(enc):
         raise MeasurementError(f'{topic}: NaN or infinite value in the measurement')
@@ -50,7 +52,8 @@ def measurement_from_msg(msg: ModuleMeasurement, module_id: int, vertex: int,
 
 def twist_components(msg: Twist) -> tuple[list[float], list[float]]:
     """(linear, angular) of a Twist as lists."""
-    return ([msg.linear.x, msg.linear.y, msg.linear.z], [msg.angular.x, msg.angular.y, msg.angular.z])
+    return ([msg.linear.x, msg.linear.y, msg.linear.z],
+            [msg.angular.x, msg.angular.y, msg.angular.z])
 
 
 def task_fields(msg: TaskCommand) -> dict:
@@ -67,7 +70,8 @@ def gait_fields(msg: GaitSchedule) -> dict:
                 configurations=list(msg.configurations), times=list(msg.times))
 
 
-def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool, reason: str) -> MotorCommand:
+def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool,
+              reason: str) -> MotorCommand:
     """A roller MotorCommand."""
     m = MotorCommand()
     m.header.stamp = sec_to_time(stamp)

@@ -9,8 +9,9 @@ module:
 
 1. reads its latest ``/module_<i>/measurement`` (encoder, relative positions of the vertices at the
    other ends of its two tube edges, contact);
-2. runs ``est_iterations`` rounds of consensus ADMM estimation of the whole shape (eq. 4.21) with its
-   physical neighbours over ``/module_<j>/admm`` (warm-started and predicted from the last cycle);
+2. runs ``est_iterations`` rounds of consensus ADMM estimation of the whole shape (eq. 4.21) with
+   its physical neighbours over ``/module_<j>/admm`` (warm-started and predicted from the
+   last cycle);
 3. runs ``ctrl_iterations`` rounds of consensus ADMM on the vertex velocities ``x_dot`` (eqs.
    4.23, 4.26-4.30, warm-started), holding only its own constraints and the commands it received;
 4. converts the agreed ``x_dot`` into its own roller velocity ``s_dot`` (eq. 3.14), integrates it
@@ -59,7 +60,8 @@ from .commands import CommandState
 from .control_problem import ControlSettings
 from .cycle import CycleMachine, Finished, Out
 from .pid import Pid, PidGains
-from .safety import CommandRejected, HoldMonitor, validate_gait, validate_task, validate_vertex_velocity
+from .safety import (CommandRejected, HoldMonitor, validate_gait, validate_task,
+                     validate_vertex_velocity)
 
 __all__ = ['RollerNode', 'main']
 
@@ -143,7 +145,8 @@ class RollerNode(Node):
         shared = topics.collective_namespace(self.get_namespace())   # sim, planner, neighbours
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
-        ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'), gamma=gp('barrier_gamma'))
+        ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'),
+                               gamma=gp('barrier_gamma'))
         self._ctrl_normal = ctrl
         self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
         settings = AgentSettings(
@@ -230,7 +233,8 @@ class RollerNode(Node):
             f'{self.agent_name}: vertex {v}, tube {self.module.tube} stop {self.module.stop}'
             f'{" (passive)" if self.module.passive else ""}, neighbours '
             f'{[f"module_{j}" for j in self.agent.neighbours]}, cycle {1.0 / self.period:g} Hz, '
-            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, {vr} verdict rounds')
+            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, {vr} '
+            'verdict rounds')
 
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
@@ -264,7 +268,8 @@ class RollerNode(Node):
         lin, ang = cv.twist_components(msg)
         contact = bool(self.meas.contact) if self.meas is not None else False
         try:
-            v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max, what=self._cmd_vel_topic)
+            v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max,
+                                         what=self._cmd_vel_topic)
             self.cmds.set_teleop(v, self._now(), contact)
         except CommandRejected as exc:
             self._warn_once_per_second(str(exc))
@@ -308,7 +313,8 @@ class RollerNode(Node):
             return
         self._last_gait_seq = g.sequence
         self.cmds.set_gait(g)
-        self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, {len(g.times)} knots)')
+        self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, '
+                               f'{len(g.times)} knots)')
 
     # -- cycle ---------------------------------------------------------------------------------
     def _check_ready(self, now_wall: float) -> bool:
@@ -319,8 +325,8 @@ class RollerNode(Node):
         if nb_up and heard_by and self.meas is not None:
             self._ready = True
             self.monitor.start(now_wall)
-            self.get_logger().info(f'{self.agent_name}: all {len(self._nb_subs)} neighbours present, '
-                                   'starting control cycles')
+            self.get_logger().info(f'{self.agent_name}: all {len(self._nb_subs)} neighbours '
+                                   'present, starting control cycles')
         return self._ready
 
     def _on_cycle_timer(self) -> None:
@@ -386,7 +392,8 @@ class RollerNode(Node):
             self._prev_result = None
             dis = res.disagreement if res is not None else math.nan
             prim = res.primal if res is not None else math.nan
-            self._status(now, f.cycle, reason, f.est_iterations, f.ctrl_iterations, dis, prim, dt_wall)
+            self._status(now, f.cycle, reason, f.est_iterations, f.ctrl_iterations, dis, prim,
+                         dt_wall)
             self.cycles_held += 1
         else:
             self._prev_result = res
@@ -402,7 +409,8 @@ class RollerNode(Node):
                 u = self.pid.update(self._s_ref, s_meas, dt, s_dot_ff=res.s_dot).u
                 self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, ''))
             if self._logged_reason is not None:
-                self.get_logger().info(f'{self.agent_name}: running again (was holding: {self._logged_reason})')
+                self.get_logger().info(f'{self.agent_name}: running again (was holding: '
+                                       f'{self._logged_reason})')
                 self._logged_reason = None
             self._status(now, f.cycle, '', f.est_iterations, f.ctrl_iterations, res.disagreement,
                          res.primal, dt_wall)
@@ -431,7 +439,8 @@ class RollerNode(Node):
         if age > self._meas_timeout_wall:
             # stalled sensor or simulator: with use_sim_time the node clock (and the cycle timer)
             # may have stopped, so this check runs on the wall clock
-            reason = f'no measurement for {age:.1f} s (wall clock, limit {self._meas_timeout_wall:.1f} s)'
+            reason = (f'no measurement for {age:.1f} s (wall clock, limit '
+                      f'{self._meas_timeout_wall:.1f} s)')
             if self.machine.active:
                 self._handle(*self.machine.abort(reason, [self.module_id]))
             elif now_wall - self._stall_hold_wall > 1.0:

@@ -7,7 +7,8 @@ teleop command after its ``teleop_timeout``, so the command is repeated), and a 
 
 From a Python script (blocks for ``duration`` seconds of wall time, then sends a zero Twist)::
 
-    from roller_node.teleop import send_vertex_velocity; send_vertex_velocity(3, (0.05, 0.0, 0.0), 5.0)
+    from roller_node.teleop import send_vertex_velocity
+    send_vertex_velocity(3, (0.05, 0.0, 0.0), 5.0)
 
 Only module ``i`` receives the command; the ADMM control makes the whole collective obey it.
 """
@@ -18,7 +19,7 @@ import os
 import select
 import sys
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -144,8 +145,10 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``teleop_keyboard``; ``--module N`` is a shortcut for ``-p module_id:=N``."""
     argv = list(sys.argv[1:] if args is None else args)
     parser = argparse.ArgumentParser(prog='teleop_keyboard', add_help=True,
-                                     description='Keyboard teleop of one module vertex (/module_<i>/cmd_vel).')
-    parser.add_argument('--module', type=int, default=None, help='module id (same as -p module_id:=N)')
+                                     description='Keyboard teleop of one module vertex '
+                                                 '(/module_<i>/cmd_vel).')
+    parser.add_argument('--module', type=int, default=None,
+                        help='module id (same as -p module_id:=N)')
     parser.add_argument('--speed', type=float, default=None, help='initial speed [m/s]')
     ours, ros_args = parser.parse_known_args(argv)
     extra = []

@@ -1,4 +1,4 @@
-"""Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians (pure Python, no rclpy).
+"""Kinematics of truss and isoperimetric robots: model, rigidity, constraints, Jacobians (no rclpy).
 
 Modules
 -------

@@ -1,4 +1,4 @@
-"""Robot model: the YAML robot description, its validation and derived structure (modules, neighbours).
+"""Robot model: the YAML robot description, its validation, derived structure (modules, neighbours).
 
 The schema is the one of ``/work/shared/DESIGN.md`` ("Robot description (YAML)")::
 
@@ -28,9 +28,10 @@ module  one roller module per tube stop, numbered tube by tube, stop by stop; st
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -251,7 +252,8 @@ def _as_float(v: Any, source: str, fld: str) -> float:
 
 
 def default_mass(n: int, edges: np.ndarray, total: float = 1.0) -> np.ndarray:
-    """Uniform edges, half of each edge's mass to each end (sec. 2.6.1): ``m_i = total d_i / (2 N_L)``.
+    """Uniform edges, half of each edge's mass to each end (sec. 2.6.1):
+    ``m_i = total d_i / (2 N_L)``.
 
     Parameters
     ----------
@@ -276,7 +278,8 @@ def _parse_limits(data: Any, source: str) -> Limits:
     known = set(Limits.__dataclass_fields__)
     unknown = sorted(set(data) - known)
     if unknown:
-        raise _fail(source, f'limits.{unknown[0]}', f'unknown limit (known: {", ".join(sorted(known))})')
+        raise _fail(source, f'limits.{unknown[0]}',
+                    f'unknown limit (known: {", ".join(sorted(known))})')
     vals = {k: _as_float(v, source, f'limits.{k}') for k, v in data.items()}
     lim = Limits(**vals)
     for k in known:
@@ -288,7 +291,8 @@ def _parse_limits(data: Any, source: str) -> Limits:
         raise _fail(source, 'limits.length_max',
                     f'inverted limits: length_max {lim.length_max} <= length_min {lim.length_min}')
     if lim.angle_min_deg >= 180.0:
-        raise _fail(source, 'limits.angle_min_deg', f'must be below 180 degrees (got {lim.angle_min_deg})')
+        raise _fail(source, 'limits.angle_min_deg',
+                    f'must be below 180 degrees (got {lim.angle_min_deg})')
     if lim.move_max <= 0.0:
         raise _fail(source, 'limits.move_max', f'must be positive (got {lim.move_max})')
     if lim.rigidity_index_min >= 1.0:
@@ -319,7 +323,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     if data is None:
         raise _fail(source, '<document>', 'empty robot description')
     if not isinstance(data, Mapping):
-        raise _fail(source, '<document>', f'expected a mapping at the top level, got {type(data).__name__}')
+        raise _fail(source, '<document>', 'expected a mapping at the top level, got '
+                                          f'{type(data).__name__}')
     unknown = sorted(str(k) for k in set(data) - _TOP_KEYS)
     if unknown:
         raise _fail(source, unknown[0], f'unknown field (known: {", ".join(sorted(_TOP_KEYS))})')
@@ -350,7 +355,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
         if not isinstance(p, list):
             raise _fail(source, f'nodes[{i}]', f'expected a list of {dim} coordinates, got {p!r}')
         if len(p) != dim:
-            raise _fail(source, f'nodes[{i}]', f'wrong coordinate count: {len(p)} given, dim is {dim}')
+            raise _fail(source, f'nodes[{i}]', f'wrong coordinate count: {len(p)} given, dim '
+                                               f'is {dim}')
         for j, v in enumerate(p):
             x0[i, j] = _as_float(v, source, f'nodes[{i}][{j}]')
     n = len(nodes)
@@ -372,7 +378,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
             raise _fail(source, f'edges[{k}]', f'self-loop (vertex {i} to itself)')
         key = frozenset((i, j))
         if key in seen:
-            raise _fail(source, f'edges[{k}]', f'duplicate edge [{i}, {j}] (same as edges[{seen[key]}])')
+            raise _fail(source, f'edges[{k}]', f'duplicate edge [{i}, {j}] (same as '
+                                               f'edges[{seen[key]}])')
         seen[key] = k
         length = float(np.linalg.norm(x0[i] - x0[j]))
         if length < 1e-9:
@@ -386,7 +393,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     raw_tubes = data.get('tubes')
     if raw_tubes is not None:
         if not isinstance(raw_tubes, list):
-            raise _fail(source, 'tubes', f'expected a list of tubes, got {type(raw_tubes).__name__}')
+            raise _fail(source, 'tubes', 'expected a list of tubes, got '
+                                         f'{type(raw_tubes).__name__}')
         owner: dict[int, int] = {}
         for t, tube in enumerate(raw_tubes):
             fld = f'tubes[{t}]'
@@ -402,7 +410,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
             for s, v in enumerate(stops):
                 v = _as_int(v, source, f'{fld}.stops[{s}]')
                 if not 0 <= v < n:
-                    raise _fail(source, f'{fld}.stops[{s}]', f'unknown vertex {v} (vertices are 0..{n - 1})')
+                    raise _fail(source, f'{fld}.stops[{s}]',
+                                f'unknown vertex {v} (vertices are 0..{n - 1})')
                 stops_i.append(v)
             edge_ids = []
             n_stops = len(stops_i)
@@ -411,11 +420,13 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
                 key = frozenset((a, b))
                 if a == b or key not in seen:
                     raise _fail(source, f'{fld}.stops',
-                                f'stops {s} -> {(s + 1) % n_stops} (vertices {a} -> {b}) are not an edge')
+                                f'stops {s} -> {(s + 1) % n_stops} (vertices {a} -> {b}) are '
+                                'not an edge')
                 k = seen[key]
                 if k in owner:
                     raise _fail(source, f'{fld}.stops',
-                                f'edge {k} [{a}, {b}] is already in tubes[{owner[k]}]: an edge is in two tubes')
+                                f'edge {k} [{a}, {b}] is already in tubes[{owner[k]}]: an edge is '
+                                'in two tubes')
                 owner[k] = t
                 edge_ids.append(k)
             total = float(lengths[edge_ids].sum())
@@ -423,8 +434,10 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
                 given = _as_float(tube['length'], source, f'{fld}.length')
                 if abs(given - total) > 1e-6 + 1e-5 * total:
                     raise _fail(source, f'{fld}.length',
-                                f'tube length {given} disagrees with the sum of its edge lengths {total:.6f}')
-            tubes.append(Tube(index=t, stops=tuple(stops_i), edge_ids=tuple(edge_ids), length=total))
+                                f'tube length {given} disagrees with the sum of its edge lengths '
+                                f'{total:.6f}')
+            tubes.append(Tube(index=t, stops=tuple(stops_i), edge_ids=tuple(edge_ids),
+                              length=total))
             for s, v in enumerate(stops_i):
                 modules.append(Module(id=len(modules), vertex=v, tube=t, stop=s, passive=(s == 0)))
 
@@ -437,7 +450,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     for s, v in enumerate(support):
         v = _as_int(v, source, f'support[{s}]')
         if not 0 <= v < n:
-            raise _fail(source, f'support[{s}]', f'support vertex {v} does not exist (vertices are 0..{n - 1})')
+            raise _fail(source, f'support[{s}]', f'support vertex {v} does not exist (vertices are '
+                                                 f'0..{n - 1})')
         if v in sup:
             raise _fail(source, f'support[{s}]', f'vertex {v} listed twice')
         sup.append(v)
@@ -449,7 +463,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     if raw_mass is None:
         mass = default_mass(n, edges)
     else:
-        if not isinstance(raw_mass, Mapping) or len(raw_mass) != 1 or next(iter(raw_mass)) not in ('per_node', 'total'):
+        if (not isinstance(raw_mass, Mapping) or len(raw_mass) != 1
+            or next(iter(raw_mass)) not in ('per_node', 'total')):
             raise _fail(source, 'mass', 'expected {per_node: [...]} or {total: M}')
         if 'per_node' in raw_mass:
             pn = raw_mass['per_node']
@@ -457,7 +472,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
                 raise _fail(source, 'mass.per_node', f'expected a list of {n} masses')
             mass = np.array([_as_float(v, source, f'mass.per_node[{i}]') for i, v in enumerate(pn)])
             if np.any(mass < 0.0) or mass.sum() <= 0.0:
-                raise _fail(source, 'mass.per_node', 'masses must be non-negative with a positive sum')
+                raise _fail(source, 'mass.per_node',
+                            'masses must be non-negative with a positive sum')
         else:
             total = _as_float(raw_mass['total'], source, 'mass.total')
             if total <= 0.0:
@@ -479,7 +495,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     edges.setflags(write=False)
     mass = np.asarray(mass, dtype=float)
     mass.setflags(write=False)
-    return Robot(name=name.strip(), dim=dim, x0=x0, edges=edges, tubes=tuple(tubes), support=tuple(sup),
+    return Robot(name=name.strip(), dim=dim, x0=x0, edges=edges, tubes=tuple(tubes),
+                 support=tuple(sup),
                  mass=mass, limits=limits, modules=tuple(modules), source=source, _adj=adj)
 
 
@@ -517,14 +534,16 @@ def load_robot(path: str | Path) -> Robot:
     try:
         text = p.read_text()
     except OSError as exc:
-        raise RobotModelError(f'{source}: <file>: cannot read robot file ({exc.strerror or exc})') from None
+        raise RobotModelError(f'{source}: <file>: cannot read robot file '
+                              f'({exc.strerror or exc})') from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
         problem = getattr(exc, 'problem', None) or str(exc)
-        raise RobotModelError(f'{source}: <document>: YAML syntax error{where}: {problem}') from None
+        raise RobotModelError(f'{source}: <document>: YAML syntax error{where}: '
+                              f'{problem}') from None
     return robot_from_dict(data, source=source)
 
 

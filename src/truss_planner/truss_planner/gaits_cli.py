@@ -1,4 +1,4 @@
-"""Recompute the stored gait primitives (sec. 2.7) and their plots: ``python -m truss_planner.gaits_cli``.
+"""Recompute the stored gait primitives (sec. 2.7) and their plots (``truss_planner.gaits_cli``).
 
 Writes ``config/gaits/<name>.yaml`` (loadable with :func:`truss_planner.gait.load_gait`) and
 ``config/gaits/index.yaml`` (cost, length ratio, solve time, dissertation values), and PNG plots
@@ -38,7 +38,8 @@ def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
     X = prim.configurations
     K = X.shape[0]
     tips = list(prim.tip_knots)
-    picks = sorted({0, K - 1, *tips, *[t + 1 for t in tips], *(np.linspace(0, K - 1, 5).astype(int).tolist())})
+    picks = sorted({0, K - 1, *tips, *[t + 1 for t in tips],
+                    *(np.linspace(0, K - 1, 5).astype(int).tolist())})
     ncol = len(picks)
     fig = plt.figure(figsize=(2.6 * ncol, 6.2))
     lo = X.reshape(-1, 3).min(axis=0)
@@ -69,7 +70,8 @@ def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
         ax.axvline(t + 0.5, color='k', ls=':', lw=0.8)
     ax.set_xlabel('knot')
     ax.set_ylabel('edge length [m]')
-    ax.set_title(f'{prim.name}: cost {prim.cost:.4f} (eq. 2.30), longest/shortest {length_ratio(prim):.2f}')
+    ax.set_title(f'{prim.name}: cost {prim.cost:.4f} (eq. 2.30), longest/shortest '
+                 f'{length_ratio(prim):.2f}')
     fig.tight_layout()
     fig.savefig(path_png, dpi=110)
     plt.close(fig)
@@ -79,15 +81,18 @@ FIG29_OBSTACLES = [(2.0, -1.5, 2.4, 3.2), (4.4, 2.6, 4.8, 7.5), (6.3, -1.5, 7.5,
 
 
 def astar_demo(prim: GaitPrimitive, path_png, log=print):
-    """Fig. 2.9: A* over the support triangles of a 9 m x 9 m region (in units of the triangle side) with box obstacles, moves
-    collision-checked with the primitive's maximum extent (convex hull of all knots)."""
+    """Fig. 2.9: A* over the support triangles of a 9 m x 9 m region (in units of the triangle side)
+    with box obstacles, moves collision-checked with the primitive's maximum extent
+    (convex hull of all knots)."""
     from .grid import MoveModel, TriangularGrid, astar, plot_search
 
     side = float(np.linalg.norm(prim.triangles[0][0] - prim.triangles[0][1]))
     obst = [tuple(side * v for v in o) for o in FIG29_OBSTACLES]
-    grid = TriangularGrid(side, tuple(side * v for v in (-1.5, -1.5, 7.5, 7.5)), obstacles=obst, clearance=0.05)
+    grid = TriangularGrid(side, tuple(side * v for v in (-1.5, -1.5, 7.5, 7.5)), obstacles=obst,
+                          clearance=0.05)
     model = MoveModel.from_primitive(prim)
-    start, goal = grid.triangle_at((0.4 * side, 0.4 * side)), grid.triangle_at((6.2 * side, 5.8 * side))
+    start, goal = (grid.triangle_at((0.4 * side, 0.4 * side)),
+                   grid.triangle_at((6.2 * side, 5.8 * side)))
     t0 = time.perf_counter()
     res = astar(grid, model, start, goal)
     dt = time.perf_counter() - t0
@@ -95,8 +100,9 @@ def astar_demo(prim: GaitPrimitive, path_png, log=print):
         # two-roll moves reach every other triangle only: accept a neighbour of the goal
         goal = set(grid.neighbours(goal)) | {goal}
         res = astar(grid, model, start, goal)
-    log(f'  A* ({prim.name}): found {res.found}, {len(res.moves)} moves, {len(res.path) - 1 if res.path else 0} rolls, '
-        f'cost {res.cost:.4f}, {len(res.closed)} closed, {len(res.open)} open, {dt * 1e3:.1f} ms -> {path_png}')
+    log(f'  A* ({prim.name}): found {res.found}, {len(res.moves)} moves, '
+        f'{len(res.path) - 1 if res.path else 0} rolls, cost {res.cost:.4f}, {len(res.closed)} '
+        f'closed, {len(res.open)} open, {dt * 1e3:.1f} ms -> {path_png}')
     plot_search(grid, res, path_png, start, goal if not isinstance(goal, set) else None,
                 title=f'A* over support polygons with {prim.name} (red closed, green open)')
     return res
@@ -104,7 +110,8 @@ def astar_demo(prim: GaitPrimitive, path_png, log=print):
 
 def _row(prim: GaitPrimitive) -> dict:
     ref = DISSERTATION.get(prim.name, {})
-    row = {'file': f'{prim.name}.yaml', 'robot': prim.robot, 'rolls': prim.rolls, 'knots': prim.n_knots,
+    row = {'file': f'{prim.name}.yaml', 'robot': prim.robot, 'rolls': prim.rolls,
+           'knots': prim.n_knots,
            'cost': round(float(prim.cost), 6), 'length_ratio': round(length_ratio(prim), 4),
            'status': prim.info.get('status'), 'iterations': prim.info.get('iterations'),
            'time_s': round(float(prim.info.get('total_time_s', 0.0)), 3),
@@ -116,13 +123,16 @@ def _row(prim: GaitPrimitive) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='truss_planner.gaits_cli', description=__doc__.splitlines()[0])
-    ap.add_argument('--only', nargs='*', default=None, help=f'gait names (default: {" ".join(LIBRARY)})')
+    ap = argparse.ArgumentParser(prog='truss_planner.gaits_cli',
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument('--only', nargs='*', default=None,
+                    help=f'gait names (default: {" ".join(LIBRARY)})')
     ap.add_argument('--out', default=None,
                     help='gait directory (default: the installed one, share/truss_planner/config/'
                     'gaits; with a symlink install its files are the sources)')
     ap.add_argument('--plots', default=None, help='plot directory (default runs/gaits)')
-    ap.add_argument('--smoothing', action='store_true', help='also run sec. 2.7.4 (multi-roll and periodic)')
+    ap.add_argument('--smoothing', action='store_true',
+                    help='also run sec. 2.7.4 (multi-roll and periodic)')
     ap.add_argument('--quiet', action='store_true', help='no per-iteration progress')
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else gait_dir()
@@ -149,11 +159,13 @@ def main(argv=None) -> int:
         row = _row(prim)
         index[nm] = row
         ref = row.get('dissertation')
-        refs = (f"  (dissertation: cost {ref['cost']}, ratio {ref['ratio']}, {ref['time_s']:.0f} s MATLAB; "
-                f"cost {row['cost_diff_percent']:+.2f} %)") if ref else ''
+        refs = (f"  (dissertation: cost {ref['cost']}, ratio {ref['ratio']}, {ref['time_s']:.0f} s "
+                f"MATLAB; cost {row['cost_diff_percent']:+.2f} %)") if ref else ''
         print(f'  -> {p}: cost {prim.cost:.5f}, longest/shortest {row["length_ratio"]:.3f}, '
-              f'{row["iterations"]} it, {row["time_s"]:.2f} s, status {row["status"]}{refs}', flush=True)
-        index_path.write_text('# gait primitives in this directory (written by truss_planner.gaits_cli)\n'
+              f'{row["iterations"]} it, {row["time_s"]:.2f} s, status {row["status"]}{refs}',
+              flush=True)
+        index_path.write_text('# gait primitives in this directory (written by '
+                              'truss_planner.gaits_cli)\n'
                               + yaml.safe_dump(index, sort_keys=False))
     for nm in ('k5_roll', 'octahedron_iso_roll'):
         p = out / f'{nm}.yaml'
@@ -162,7 +174,8 @@ def main(argv=None) -> int:
             astar_demo(load_gait(p), plots / f'astar_fig2_9_{nm}.png')
     if args.smoothing:
         from . import smoothing
-        smoothing.main(['--out', str(out), '--plots', str(plots)] + (['--quiet'] if args.quiet else []))
+        smoothing.main(['--out', str(out), '--plots', str(plots)]
+                       + (['--quiet'] if args.quiet else []))
     print(f'done in {time.perf_counter() - t_all:.1f} s; index {index_path}')
     return 0
 

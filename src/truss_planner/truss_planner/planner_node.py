@@ -14,7 +14,8 @@ Parameters (``ros2 param describe`` gives ranges): ``robot`` (library name or YA
 (``greedy`` or ``gait``), ``objective`` (``2.28``/``2.29``), ``com_step``, ``period``,
 ``waypoints`` (flat ``[x0, y0, x1, y1, ...]``, queued at start), ``bounds`` (grid
 ``[xmin, ymin, xmax, ymax]``), ``obstacles`` (flat boxes), ``gait`` (gait file or name in
-``share/truss_planner/config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``, ``start_tolerance``, ``state_wait``.
+``share/truss_planner/config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``,
+``start_tolerance``, ``state_wait``.
 
 Gait mode, start pose (sec. 2.7.1): before the first plan the node compares the collective's state
 with the gait's start pose placed on the current feet (:func:`truss_planner.gait.start_transition`).
@@ -131,10 +132,11 @@ class PlannerNode(Node):
         for w in conv.waypoints_from_param(p['waypoints'] or []):
             self._add_goal(w, 'parameter waypoints')
         if p['mode'] == 'greedy':                # load the compiled kernels before the first tick
-            self.session.greedy.step(self.robot.x0, self.robot.support, self.session.greedy.com(self.robot.x0))
+            self.session.greedy.step(self.robot.x0, self.robot.support,
+                                     self.session.greedy.com(self.robot.x0))
         self._timer = self.create_timer(float(p['period']), self._tick)
-        self.get_logger().info(f"planner for {self.robot.name}: mode {p['mode']}, period {p['period']} s, "
-                               f"{len(self.session.goals)} goals queued")
+        self.get_logger().info(f"planner for {self.robot.name}: mode {p['mode']}, period "
+                               f"{p['period']} s, {len(self.session.goals)} goals queued")
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> dict:
@@ -198,8 +200,9 @@ class PlannerNode(Node):
             if self._wait_ticks * self.period < self.state_wait:
                 return False
             self._aligned = True
-            self.get_logger().warning(f'no {self._fq_state} within {self.state_wait} s: assuming the '
-                                      f'robot is in the start pose of gait {s.prim.name!r}')
+            self.get_logger().warning(f'no {self._fq_state} within {self.state_wait} s: '
+                                      'assuming the robot is in the start pose of gait '
+                                      f'{s.prim.name!r}')
             return True
         self._aligned = True
         s.needs_alignment = False
@@ -214,12 +217,15 @@ class PlannerNode(Node):
             if after_tip:
                 # a schedule from the old placement would not match the body's new feet: hold
                 self._aligned = False
-                self._drop_goals('gait replan', f'cannot re-place gait {s.prim.name!r} after the tip: {exc}')
+                self._drop_goals('gait replan', f'cannot re-place gait {s.prim.name!r} after the '
+                                                f'tip: {exc}')
                 return False
             # the gait does not fit these feet (other scale/triangle): plan in the gait's own frame
-            self.get_logger().warning(f'gait start: {exc}; assuming the start pose of gait {s.prim.name!r}')
+            self.get_logger().warning(f'gait start: {exc}; assuming the start pose of gait '
+                                      f'{s.prim.name!r}')
             return True
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # solver trouble: never move blindly
+        # solver trouble: never move blindly
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self._aligned = False
             self._drop_goals('gait start', f'transition into the start pose failed: {exc}')
             return False
@@ -227,12 +233,14 @@ class PlannerNode(Node):
         s.current_tri = tri
         if tr is None:
             self.transition = None
-            self.get_logger().info(f'gait start: in the start pose of {s.prim.name!r} on triangle {tuple(tri)}')
+            self.get_logger().info(f'gait start: in the start pose of {s.prim.name!r} on triangle '
+                                   f'{tuple(tri)}')
         else:
             self.transition = self._pending_transition = tr
             self.get_logger().info(
-                f"gait start: transition into the start pose ({tr.info['start_distance']:.3f} m away): "
-                f"{tr.configurations.shape[0]} knots, cost {tr.cost:.4f}, {tr.info['iterations']} it, "
+                f"gait start: transition into the start pose ({tr.info['start_distance']:.3f} "
+                f"m away): {tr.configurations.shape[0]} knots, cost {tr.cost:.4f}, "
+                f"{tr.info['iterations']} it, "
                 f"{tr.info['time_s']:.2f} s")
         return True
 
@@ -266,7 +274,8 @@ class PlannerNode(Node):
                     return                      # wait for the state after the tip
                 s.needs_alignment = False
                 self.get_logger().warning(f'no {self._fq_state} on support {s.tip_support} within '
-                                          f'{self.state_wait} s: replanning from the last placement')
+                                          f'{self.state_wait} s: replanning from the last '
+                                          'placement')
         if not self._aligned and self.session.plan is None and self.session.goals:
             if not self._align_start():
                 self._hold_on_start_error()
@@ -281,7 +290,8 @@ class PlannerNode(Node):
         if cmd is not None:
             self.seq += 1
             if cmd.kind == 'com_velocity':
-                self.pub_task.publish(conv.com_velocity_msg(stamp, self.seq, cmd.value, cmd.duration))
+                self.pub_task.publish(conv.com_velocity_msg(stamp, self.seq, cmd.value,
+                                                            cmd.duration))
             elif cmd.kind == 'hold':
                 self.pub_task.publish(conv.hold_msg(stamp, self.seq))
                 self.get_logger().info(f'hold: {cmd.reason}')

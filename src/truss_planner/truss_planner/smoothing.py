@@ -42,7 +42,8 @@ from .gait import (GaitPrimitive, build_problem, gait_dir, optimise_primitive,  
                    save_gait, spec_by_name)
 from .gait.sl1qp import solve_sl1qp  # noqa: E402
 
-__all__ = ['multi_roll', 'repeating_gait', 'smoothing_study', 'formulation_checks', 'DISSERTATION_FRACTION',
+__all__ = ['multi_roll', 'repeating_gait', 'smoothing_study', 'formulation_checks',
+           'DISSERTATION_FRACTION',
            'main']
 
 #: Sec. 2.7.4: cost of the repeating gait as a fraction of the one-step primitive.
@@ -51,8 +52,8 @@ DISSERTATION_FRACTION = {'octahedron_roll': 0.76, 'k5_evert': 0.51, 'k5_roll': 0
 
 def multi_roll(base: str, rolls: int, progress=None) -> GaitPrimitive:
     """Primitive over ``rolls`` rolls (symmetric start and end), straight pattern."""
-    return optimise_primitive(spec_by_name(f'{base}@{int(rolls)}') if rolls > 1 else spec_by_name(base),
-                              progress=progress)
+    spec = spec_by_name(f'{base}@{int(rolls)}') if rolls > 1 else spec_by_name(base)
+    return optimise_primitive(spec, progress=progress)
 
 
 def repeating_gait(base: str, progress=None, rolls: int = 1) -> GaitPrimitive:
@@ -66,7 +67,8 @@ def repeating_gait(base: str, progress=None, rolls: int = 1) -> GaitPrimitive:
     return optimise_primitive(spec, progress=progress)
 
 
-def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls: int = 4, progress=None,
+def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls: int = 4,
+                    progress=None,
                     log=print) -> dict:
     """Run both studies; returns ``{base: {'per_roll': [J_p/p], 'times': [...], 'repeating': J_rep,
     'fraction': J_rep/J_1, ...}}`` and the primitives under the key ``'_primitives'``."""
@@ -87,15 +89,18 @@ def smoothing_study(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), max_rolls:
         rep = repeating_gait(base, progress)
         prims[(base, 'repeating')] = rep
         frac = rep.cost / per_roll[0]
-        log(f'  {base}: repeating gait (eq. 2.39): cost per roll {rep.cost:.5f} = {100 * frac:.1f} % of '
-            f'the one-step primitive (dissertation {100 * DISSERTATION_FRACTION.get(base, float("nan")):.0f} %), '
+        log(f'  {base}: repeating gait (eq. 2.39): cost per roll {rep.cost:.5f} = '
+            f'{100 * frac:.1f} % of the one-step primitive (dissertation '
+            f'{100 * DISSERTATION_FRACTION.get(base, float("nan")):.0f} %), '
             f'{rep.info["iterations"]} it, {time.perf_counter() - t0:.2f} s, {rep.info["status"]}')
         t0 = time.perf_counter()
         rep2 = repeating_gait(base, progress, rolls=2)
-        log(f'  {base}: two-roll period (translation along the strip): cost per roll {rep2.cost / 2:.5f} = '
-            f'{100 * rep2.cost / 2 / per_roll[0]:.1f} %, {rep2.info["iterations"]} it, '
+        log(f'  {base}: two-roll period (translation along the strip): cost per roll '
+            f'{rep2.cost / 2:.5f} = {100 * rep2.cost / 2 / per_roll[0]:.1f} %, '
+            f'{rep2.info["iterations"]} it, '
             f'{time.perf_counter() - t0:.2f} s, {rep2.info["status"]}')
-        out[base] = {'per_roll': [round(float(v), 6) for v in per_roll], 'times_s': [round(t, 3) for t in times],
+        out[base] = {'per_roll': [round(float(v), 6) for v in per_roll],
+                     'times_s': [round(t, 3) for t in times],
                      'status': status, 'repeating_cost': round(float(rep.cost), 6),
                      'repeating_status': rep.info['status'], 'fraction': round(float(frac), 4),
                      'two_roll_period_cost_per_roll': round(float(rep2.cost / 2), 6),
@@ -113,8 +118,10 @@ def formulation_checks(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), log=pri
     - ``vertex_rotation``: eq. 2.39 with the rotation about the kept vertex (circles a vertex);
     - ``two_tips_40``: tipping start/end *and* the tip at j* = 20 kept (two rolls in 40 intervals);
     - ``one_roll_20``: one roll in 20 intervals;
-    - ``start_<p>roll``: ours from the tip-to-tip piece of the p-roll primitive (other local optima?);
-    - ``start_tip_shape``: ours from the interpolated tipping shape instead of the stitched primitives;
+    - ``start_<p>roll``: ours from the tip-to-tip piece of the p-roll primitive
+      (other local optima?);
+    - ``start_tip_shape``: ours from the interpolated tipping shape instead of the
+      stitched primitives;
     - ``c_<c>``: ours and the one-step primitive with the tip length change bound c of eq. 2.37.
 
     Returns ``{base: {variant: {'cost_per_roll', 'fraction', 'status'}}}``.
@@ -130,10 +137,12 @@ def formulation_checks(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), log=pri
             r = solve_sl1qp(nlp, z0=None if z0 is None else z0(nlp), max_iter=300)
             per = r.cost / spec.rolls
             ok = r.converged and r.max_violation <= 1e-6
-            res[label] = {'cost_per_roll': round(float(per), 6), 'fraction': round(float(per / J1), 4),
-                          'status': r.status if ok else f'{r.status} (violation {r.max_violation:.1e})'}
-            log(f'  {base}: {label:18s} cost per roll {per:.5f} = {100 * per / J1:5.1f} % of the one-step '
-                f'primitive  [{res[label]["status"]}]')
+            res[label] = {'cost_per_roll': round(float(per), 6),
+                          'fraction': round(float(per / J1), 4),
+                          'status': r.status if ok else f'{r.status} (violation '
+                                                        f'{r.max_violation:.1e})'}
+            log(f'  {base}: {label:18s} cost per roll {per:.5f} = {100 * per / J1:5.1f} % of the '
+                f'one-step primitive  [{res[label]["status"]}]')
 
         run('glide', rep)
         run('vertex_rotation', replace(rep, pattern='vertex'))
@@ -142,7 +151,8 @@ def formulation_checks(bases=('k5_roll', 'k5_evert', 'octahedron_roll'), log=pri
         for p in (2, 3, 4):
             P = multi_roll(base, p)
             half = P.tip_knots[0]
-            run(f'start_{p}roll', rep, z0=lambda nlp, P=P, half=half: nlp.z_of(P.configurations[half:half + 41]))
+            run(f'start_{p}roll', rep, z0=lambda nlp, P=P,
+                half=half: nlp.z_of(P.configurations[half:half + 41]))
         try:
             run('start_tip_shape', rep, guess=None)
         except Exception as exc:  # the interpolated guess may not even give a solvable start
@@ -178,7 +188,8 @@ def plot_study(res: dict, path_png) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='truss_planner.smoothing', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog='truss_planner.smoothing',
+                                 description=__doc__.splitlines()[0])
     ap.add_argument('--out', default=None,
                     help='gait directory (default: the installed one, share/truss_planner/config/'
                     'gaits; with a symlink install its files are the sources)')
@@ -187,7 +198,8 @@ def main(argv=None) -> int:
     ap.add_argument('--max-rolls', type=int, default=4)
     ap.add_argument('--quiet', action='store_true')
     ap.add_argument('--variants', action='store_true',
-                    help='only the formulation checks of the repeating gait (writes runs/gaits/smoothing_variants.yaml)')
+                    help='only the formulation checks of the repeating gait (writes '
+                         'runs/gaits/smoothing_variants.yaml)')
     args = ap.parse_args(argv)
     if args.variants:
         plots = Path(args.plots) if args.plots else runs_dir() / 'gaits'
@@ -203,7 +215,8 @@ def main(argv=None) -> int:
     plots.mkdir(parents=True, exist_ok=True)
     print('smoothing study (sec. 2.7.4)', flush=True)
     prog = None if args.quiet else (lambda s: print(s, flush=True))
-    res = smoothing_study(args.bases, args.max_rolls, progress=prog, log=lambda s: print(s, flush=True))
+    res = smoothing_study(args.bases, args.max_rolls, progress=prog,
+                          log=lambda s: print(s, flush=True))
     prims = res.pop('_primitives')
     for (base, key), prim in prims.items():
         if key == 'repeating':

@@ -7,9 +7,12 @@ Functions
 ---------
 time_to_msg, time_from_msg        float seconds <-> builtin_interfaces/Time (truss_util.stamps)
 clock_msg                         rosgraph_msgs/Clock
-module_measurement_to_msg / _from_msg    truss_sim.sensors.ModuleMeasurement <-> truss_msgs/ModuleMeasurement
-vertex_measurement_to_msg / _from_msg    truss_sim.sensors.VertexMeasurement <-> truss_msgs/VertexMeasurement
-truss_state_to_msg, truss_state_from_msg truss_sim.core.SimState <-> truss_msgs/TrussState (dict back)
+module_measurement_to_msg / _from_msg    truss_sim.sensors.ModuleMeasurement <->
+                                         truss_msgs/ModuleMeasurement
+vertex_measurement_to_msg / _from_msg    truss_sim.sensors.VertexMeasurement <->
+                                         truss_msgs/VertexMeasurement
+truss_state_to_msg, truss_state_from_msg truss_sim.core.SimState <->
+truss_msgs/TrussState (dict back)
 joint_state_msg                   sensor_msgs/JointState of every roller (or actuator)
 tip_event_to_msg                  truss_kinematics.tipping.TipEvent -> truss_msgs/TipEvent
 markers_msg                       visualization_msgs/MarkerArray of edges, vertices, COM, support
@@ -76,7 +79,8 @@ def _from_vec3(v: Vector3, dim: int) -> np.ndarray:
     return np.array([v.x, v.y, v.z][:dim])
 
 
-def module_measurement_to_msg(meas: ModuleMeasurement, frame_id: str = FRAME_ID) -> ModuleMeasurementMsg:
+def module_measurement_to_msg(meas: ModuleMeasurement,
+                              frame_id: str = FRAME_ID) -> ModuleMeasurementMsg:
     """Pure module sample -> ``truss_msgs/ModuleMeasurement``."""
     return ModuleMeasurementMsg(
         header=_header(meas.time, frame_id), module_id=int(meas.module_id), vertex=int(meas.vertex),
@@ -94,7 +98,8 @@ def module_measurement_from_msg(msg: ModuleMeasurementMsg, dim: int) -> ModuleMe
                              relative_positions=rel, contact=bool(msg.contact))
 
 
-def vertex_measurement_to_msg(meas: VertexMeasurement, frame_id: str = FRAME_ID) -> VertexMeasurementMsg:
+def vertex_measurement_to_msg(meas: VertexMeasurement,
+                              frame_id: str = FRAME_ID) -> VertexMeasurementMsg:
     """Pure LAR vertex sample -> ``truss_msgs/VertexMeasurement``."""
     return VertexMeasurementMsg(
         header=_header(meas.time, frame_id), vertex=int(meas.vertex),
@@ -120,7 +125,8 @@ def truss_state_to_msg(state: SimState, robot_name: str, edges: np.ndarray,
     return TrussState(
         header=_header(state.time, frame_id), robot=robot_name, step=int(state.step),
         dim=int(state.x.shape[1]), positions=state.x.reshape(-1).tolist(),
-        edges=[int(v) for v in np.asarray(edges).reshape(-1)], edge_lengths=state.edge_lengths.tolist(),
+        edges=[int(v) for v in np.asarray(edges).reshape(-1)],
+        edge_lengths=state.edge_lengths.tolist(),
         module_positions=state.module_positions.tolist(), tube_lengths=state.tube_lengths.tolist(),
         support=[int(v) for v in state.support], center_of_mass=_point(state.center_of_mass),
         tip_count=int(state.tip_count))
@@ -143,10 +149,13 @@ def truss_state_from_msg(msg: TrussState) -> dict:
     }
 
 
-def joint_state_msg(t: float, names: list[str], positions: np.ndarray, velocities: np.ndarray) -> JointState:
-    """``sensor_msgs/JointState`` (positions [m] along the tube or actuator lengths, velocities [m/s])."""
+def joint_state_msg(t: float, names: list[str], positions: np.ndarray,
+                    velocities: np.ndarray) -> JointState:
+    """``sensor_msgs/JointState`` (positions [m] along the tube or actuator lengths,
+    velocities [m/s])."""
     return JointState(header=_header(t, ''), name=list(names),
-                      position=[float(v) for v in positions], velocity=[float(v) for v in velocities],
+                      position=[float(v) for v in positions],
+                      velocity=[float(v) for v in velocities],
                       effort=[])
 
 
@@ -184,7 +193,8 @@ def markers_msg(state: SimState, edges: np.ndarray, frame_id: str = FRAME_ID,
     vert_m.points = _points(x)
     green, grey = _color(0.1, 0.8, 0.2), _color(0.6, 0.6, 0.6)
     vert_m.colors = [green if i in support else grey for i in range(x.shape[0])]
-    com_m = Marker(header=header, ns=f'{ns_prefix}/com', id=2, type=Marker.SPHERE, action=Marker.ADD,
+    com_m = Marker(header=header, ns=f'{ns_prefix}/com', id=2, type=Marker.SPHERE,
+                   action=Marker.ADD,
                    lifetime=keep)
     com_m.pose.position = _point(state.center_of_mass)
     com_m.pose.orientation.w = 1.0

@@ -82,7 +82,8 @@ _CONFIG_DOC = {
     'tipping': ('3D: tip over support edges when the centre of mass leaves the support', None),
     'length_tolerance': ('relative edge length accuracy of the position solve', (1e-15, 1e-3)),
     'max_newton_iterations': ('Newton iterations per step', None),
-    'rcond_min': ('refuse configurations with a smaller reciprocal condition number', (1e-300, 1.0)),
+    'rcond_min': ('refuse configurations with a smaller reciprocal condition number',
+                  (1e-300, 1.0)),
     'min_edge_length': ('refuse steps that make an edge shorter than this [m]', (1e-9, 100.0)),
     'max_vertex_step': ('refuse steps that move a vertex farther than this [m]', (1e-9, 1000.0)),
     'contact_tolerance': ('a vertex this close to the ground is in contact [m]', (1e-12, 1.0)),
@@ -155,8 +156,8 @@ class TrussSimNode(Node):
         self.every = {k: p[f'{k}_every'] for k in ('measurement', 'state', 'markers')}
         self.frame_id = p['frame_id']
         if self.get_parameter('use_sim_time').value:
-            self.get_logger().warning('use_sim_time is true on the simulator: ignored, the simulator '
-                                      'is the clock (stamps are sim time)')
+            self.get_logger().warning('use_sim_time is true on the simulator: ignored, the '
+                                      'simulator is the clock (stamps are sim time)')
         # latest valid command per motor id: (velocity, sim time received)
         self._commands: dict[int, tuple[float, float]] = {}
         self._stale_logged: set[int] = set()
@@ -167,7 +168,8 @@ class TrussSimNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         lar = self.sim.motor_kind != MOTOR_ROLLER
-        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK) if self.publish_clock else None
+        self._clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK)
+                           if self.publish_clock else None)
         self._state_pub = self.create_publisher(TrussState, topics.TRUSS_STATE, qos.QOS_STATE)
         self._joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.QOS_STATE)
         self._marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.QOS_STATE)
@@ -196,7 +198,8 @@ class TrussSimNode(Node):
                     qos.QOS_COMMAND))
         self._reset_srv = self.create_service(Trigger, topics.SIM_RESET, self._on_reset)
         self._rtf = p['real_time_factor']
-        self._timer = self.create_timer(1.0 / (self.step_rate * self._rtf), self._on_timer, clock=self._wall)
+        self._timer = self.create_timer(1.0 / (self.step_rate * self._rtf), self._on_timer,
+                                        clock=self._wall)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         for event in self.sim.initial_tips:
             self._tip_pub.publish(conv.tip_event_to_msg(event))
@@ -220,7 +223,8 @@ class TrussSimNode(Node):
             if prm.name == 'real_time_factor':
                 rtf = float(prm.value)
                 if not (math.isfinite(rtf) and rtf > 0.0):
-                    return SetParametersResult(successful=False, reason='real_time_factor must be > 0')
+                    return SetParametersResult(successful=False,
+                                               reason='real_time_factor must be > 0')
                 self._rtf = rtf
                 self._timer.timer_period_ns = int(round(1e9 / (self.step_rate * rtf)))
             elif prm.name == 'command_timeout':
@@ -231,7 +235,8 @@ class TrussSimNode(Node):
     # commands
 
     def _log_throttled(self, key: str, text: str, period: float = 1.0) -> None:
-        """Warn at most once per ``period`` wall seconds per ``key`` (each reason is still logged)."""
+        """Warn at most once per ``period`` wall seconds per ``key``
+        (each reason is still logged)."""
         now = self._wall.now().nanoseconds * 1e-9
         if now - self._last_log.get(key, -math.inf) >= period:
             self._last_log[key] = now
@@ -282,7 +287,8 @@ class TrussSimNode(Node):
                                 f'0..{self.robot.m - 1})')
             return
         if self.robot.edge_owner(k) != vertex:
-            self._reject(topic, f'edge {k} is owned by vertex {self.robot.edge_owner(k)}, not {vertex}')
+            self._reject(topic, f'edge {k} is owned by vertex {self.robot.edge_owner(k)}, not '
+                                f'{vertex}')
             return
         self._accept(k, msg, topic)
 
@@ -294,8 +300,9 @@ class TrussSimNode(Node):
                 if mid not in self._stale_logged and vel != 0.0:
                     self._stale_logged.add(mid)
                     self.get_logger().warning(
-                        f'command for motor {mid} is stale (last received {now - received:.3f} s of sim '
-                        f'time ago > command_timeout {self.command_timeout} s): motor target 0')
+                        f'command for motor {mid} is stale (last received {now - received:.3f} '
+                        f's of sim time ago > command_timeout {self.command_timeout} s): motor '
+                        'target 0')
                 continue
             out[mid] = vel
         return out
@@ -323,8 +330,9 @@ class TrussSimNode(Node):
                                 f'step {result.step} refused: {result.reason}')
         for event in result.tips:
             self._tip_pub.publish(conv.tip_event_to_msg(event))
-            self.get_logger().info(f'tipped over edge {event.pivot} by {math.degrees(event.angle):.1f} deg: '
-                                   f'support {event.old_support} -> {event.new_support}')
+            self.get_logger().info(f'tipped over edge {event.pivot} by '
+                                   f'{math.degrees(event.angle):.1f} deg: support '
+                                   f'{event.old_support} -> {event.new_support}')
         self._publish()
         return result
 
@@ -345,7 +353,8 @@ class TrussSimNode(Node):
             return
         state = self.sim.state
         if need_state:
-            self._state_pub.publish(conv.truss_state_to_msg(state, self.robot.name, self.robot.edges,
+            self._state_pub.publish(conv.truss_state_to_msg(state, self.robot.name,
+                                                            self.robot.edges,
                                                             self.frame_id))
             if self.sim.motor_kind == MOTOR_ROLLER:
                 vel = np.zeros(self.robot.n_modules)
@@ -354,7 +363,8 @@ class TrussSimNode(Node):
                                                              state.module_positions, vel))
             else:
                 self._joint_pub.publish(conv.joint_state_msg(state.time, self._joint_names,
-                                                             state.motor_positions, state.motor_velocities))
+                                                             state.motor_positions,
+                                                             state.motor_velocities))
         if need_markers:
             self._marker_pub.publish(conv.markers_msg(state, self.robot.edges, self.frame_id))
 
@@ -364,7 +374,8 @@ class TrussSimNode(Node):
         self._stale_logged.clear()
         self._publish(force=True)
         response.success = True
-        response.message = f'reset {self.robot.name!r} to its initial shape at sim time {self.sim.time:.3f} s'
+        response.message = (f'reset {self.robot.name!r} to its initial shape at sim time '
+                            f'{self.sim.time:.3f} s')
         self.get_logger().info(response.message)
         return response
 

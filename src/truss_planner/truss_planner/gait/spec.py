@@ -55,8 +55,8 @@ class GaitSpec:
         Knot intervals per roll (40: N_steps of sec. 2.7.2).
     pattern : {'straight', 'vertex'}
         Roll sequence: ``'straight'`` along a strip (the map between consecutive (triangle, tipping
-        edge) pairs is a glide reflection); ``'vertex'``: the same first triangles, but the map is the
-        rotation about the kept vertex, so the robot circles that vertex (only for comparisons).
+        edge) pairs is a glide reflection); ``'vertex'``: the same first triangles, but the map is
+        the rotation about the kept vertex, so the robot circles that vertex (only for comparisons).
     """
 
     name: str
@@ -116,24 +116,28 @@ def gait_specs(robots_dir: str | Path | None = None) -> dict[str, GaitSpec]:
     top = max(free, key=lambda v: x[v, 2])
     centre = min(free, key=lambda v: x[v, 2])
     specs['k5_roll'] = GaitSpec('k5_roll', k5, x, _swap(k5.n, a, top), rigidity=False,
-                                description='K5 rolling gait: the centre vertex stays the centre (fig. 2.7B)')
+                                description='K5 rolling gait: the centre vertex stays the centre '
+                                            '(fig. 2.7B)')
     specs['k5_evert'] = GaitSpec('k5_evert', k5, x, _swap(k5.n, a, centre), rigidity=False,
-                                 description='K5 everting gait: the centre vertex lands, the top stays (fig. 2.7C)')
+                                 description='K5 everting gait: the centre vertex lands, the top '
+                                             'stays (fig. 2.7C)')
     octl = load_robot(rd / 'octahedron_lar.yaml')
     x = np.asarray(octl.x0, float)
     L = np.linalg.norm(x[octl.edges[:, 0]] - x[octl.edges[:, 1]], axis=1)
     x = x / L.max()
     a = octl.support[0]
-    specs['octahedron_roll'] = GaitSpec('octahedron_roll', octl, x, _swap(octl.n, a, _antipode(octl, a)),
-                                        rigidity=True, description='octahedron rolling gait (fig. 2.8 bottom)')
+    specs['octahedron_roll'] = GaitSpec('octahedron_roll', octl, x,
+                                        _swap(octl.n, a, _antipode(octl, a)),
+                                        rigidity=True,
+                                        description='octahedron rolling gait (fig. 2.8 bottom)')
     oct_iso = load_robot(rd / 'octahedron.yaml')
     x = np.asarray(oct_iso.x0, float)
     a = oct_iso.support[0]
     specs['octahedron_iso_roll'] = GaitSpec(
         'octahedron_iso_roll', oct_iso, x, _swap(oct_iso.n, a, _antipode(oct_iso, a)), rolls=2,
         rigidity=True, move_max=oct_iso.limits.move_max,
-        description='isoperimetric octahedron punctuated rolling: tube face -> gap face -> tube face '
-                    '(fig. 3.9C), tube lengths conserved')
+        description='isoperimetric octahedron punctuated rolling: tube face -> gap face -> '
+                    'tube face (fig. 3.9C), tube lengths conserved')
     return specs
 
 
