@@ -17,7 +17,7 @@ Usage::
                                  [--cpu-policy normal|batch]
 
 Prints the numbers and writes ``runs/bench_roller/bench_roller.png`` and ``.json``.
-Targets (issue 6): >= 10 Hz with disagreement <= 1e-3 m/s.
+Targets: >= 10 Hz with disagreement <= 1e-3 m/s.
 """
 from __future__ import annotations
 

@@ -144,7 +144,7 @@ def test_manipulability_two_link():
 
 @pytest.mark.parametrize('name', ISO)
 def test_moving_one_module_exchanges_length(name):
-    # DESIGN.md: moving module m by ds lengthens the edge behind it and shortens the edge ahead
+    # docs/conventions.md: module m moving ds lengthens the edge behind, shortens the one ahead
     r = robot(name)
     s = iso.module_positions(r, r.x0)
     L0 = iso.edge_lengths_from_modules(r, s)

@@ -144,7 +144,7 @@ def test_rigidity_index_is_scale_invariant_and_bounded():
     rho = rg.rigidity_index(r.x0, r.edges)
     assert 0.0 < rho <= 1.0
     assert rg.rigidity_index(3.0 * r.x0 + 1.0, r.edges) == pytest.approx(rho, rel=1e-10)
-    # the printed "trace" form: tr(R_u^T R_u) = 2 sum L^2 (DESIGN.md trap)
+    # the printed "trace" form: tr(R_u^T R_u) = 2 sum L^2 (docs/errata.md)
     Ru = rg.unscaled_rigidity_matrix(r.x0, r.edges)
     assert np.trace(Ru.T @ Ru) == pytest.approx(2 * np.sum(rg.edge_lengths(r.x0, r.edges) ** 2))
 

@@ -11,7 +11,7 @@ local problems give the centralised problem (4.28)-(4.30)::
           + eps ||x_dot||^2                                         (strict convexity)
     s.t.  C x_dot = 0                          feet (4.26)
           A_cmd x_dot = b_cmd                  node / centre-of-mass / hold commands (4.27, 4.29)
-          T_t x_dot = 0                        isoperimetric: tube t keeps its length (DESIGN.md)
+          T_t x_dot = 0                        isoperimetric: tube lengths (docs/errata.md)
           J_g x_dot <= max(-gamma (g + b), 0)  feasibility rows near their limit (barrier)
 
 Ownership rule (every row that depends on the shape is held by exactly ONE agent)
@@ -257,7 +257,7 @@ def rigidity_rows(x_hat: np.ndarray, edges: np.ndarray, edge_ids: Sequence[int],
 
 
 def x_dot_reference(spec: ControlSpec, x_hat: np.ndarray) -> np.ndarray:
-    """``x_dot_ref = -k R^T (L - L_nom)`` (eq. 4.25 with the sign of DESIGN.md), shape (n*dim,)."""
+    """``x_dot_ref = -k R^T (L - L_nom)`` (eq. 4.25, sign of docs/errata.md), shape (n*dim,)."""
     R, L = rigidity_rows(x_hat, spec.edges, range(len(spec.edges)), spec.n, spec.dim)
     return -spec.k * R.T @ (L - spec.L_nom)
 
@@ -652,7 +652,7 @@ def actuator_rates(x_hat: np.ndarray, edges: np.ndarray, x_dot: np.ndarray,
 
 def module_rates(robot, x_hat: np.ndarray, x_dot: np.ndarray) -> np.ndarray:
     """Isoperimetric robot: ``s_dot`` of every module (passive modules 0), the least-squares
-    solution of ``B_a^T s_dot = R x_dot`` (eq. 3.14 / DESIGN.md); shape (n_modules,)."""
+    solution of ``B_a^T s_dot = R x_dot`` (eq. 3.14, docs/errata.md); shape (n_modules,)."""
     from truss_kinematics.isoperimetric import module_rates as _active_rates
     out = np.zeros(robot.n_modules)
     out[list(robot.active_modules)] = _active_rates(

@@ -6,7 +6,7 @@ Two kinds of agents share one API:
   every incident edge (its length and the relative position of the vertex at the other end) and
   talks to the vertices joined to it by an edge;
 - **module agents** of an isoperimetric robot: agent ``m`` is roller module ``m`` (numbered tube by
-  tube, stop by stop, docs/CONVENTIONS.md), sits at ``modules[m].vertex``, measures its two tube
+  tube, stop by stop, docs/conventions.md), sits at ``modules[m].vertex``, measures its two tube
   edges (behind, ahead) and talks to its physical neighbours (modules at the same vertex and at
   the other ends of its two tube edges).
 
@@ -155,7 +155,7 @@ def vertex_graph(robot) -> AgentGraph:
 
 
 def module_graph(robot) -> AgentGraph:
-    """One agent per roller module of an isoperimetric robot (the module graph of CONVENTIONS)."""
+    """One agent per roller module of an isoperimetric robot (module graph: docs/conventions.md)."""
     if not robot.is_isoperimetric:
         raise ValueError(f'{robot.source}: robot {robot.name!r} has no tubes, so no module graph')
     mods = robot.modules

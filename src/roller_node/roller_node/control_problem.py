@@ -8,7 +8,7 @@ give the centralised problem (eqs. 4.28-4.30)::
 
     min   w_edge ||R x_dot||^2 + w_track ||x_dot - x_dot_ref||^2_S + eps ||x_dot||^2        (4.23)
     s.t.  x_dot_v = 0                   for every foot v (contact, pinned feet)             (4.26)
-          T x_dot = 0                   tube lengths are invariant (DESIGN.md)
+          T x_dot = 0                   tube lengths are invariant (docs/errata.md)
           A_cmd x_dot = b_cmd           teleop / node / centre-of-mass velocity         (4.27)
           J_g x_dot <= max(-gamma (g + b), 0)  feasibility rows near their limit (barrier)
 

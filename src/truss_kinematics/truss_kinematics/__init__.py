@@ -2,7 +2,7 @@
 
 Modules
 -------
-model          robot description (YAML schema of DESIGN.md), validation, modules and neighbours
+model          robot description (YAML schema: docs/schema.md), validation, modules and neighbours
 rigidity       L, R (2.3), C (sec. 2.4.3), H (2.4), node velocities (2.5), rigidity tests,
                master-slave split (2.6-2.10), rigidity index (2.17), signed volume (2.18)
 mass           mass matrix and centre of mass (2.21-2.22)

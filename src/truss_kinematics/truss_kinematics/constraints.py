@@ -9,7 +9,7 @@ d_ij^kl    distance between the segments of two edges that share no vertex (eq. 
            pairs (eq. 2.13)
 cos theta  cosine of the angle at vertex i between edges (i, j), (i, k) (eq. 2.14);
            ``cos theta - cos theta_min <= 0`` (the angle must stay *above* theta_min: the printed
-           inequality is reversed, DESIGN.md); ``-N_L + sum_i g_i^2 / 2`` triples (eq. 2.15)
+           inequality is reversed, docs/errata.md); ``-N_L + sum_i g_i^2 / 2`` triples (eq. 2.15)
 rho        worst-case rigidity index (eq. 2.17); ``rho_min - rho <= 0``
 z_i        ground, 3D only: ``-z_i <= 0`` (sec. 2.6.2, ``G x >= 0``)
 move       ``||p_i - p_i^prev||^2 - d_move^2 <= 0`` (eq. 2.19), only when ``x_prev`` is given

@@ -10,7 +10,7 @@ Notation
 s        (n_modules,) encoder positions: arc length from the tube start to the module
          (passive module: s = 0); edge k of a tube has length ``s_{k+1} - s_k``, ``s_N``
          = tube length
-B        (n_modules, m) with ``L_dot = B^T s_dot`` (eq. 3.14, signs per DESIGN.md): column of
+B        (n_modules, m) with ``L_dot = B^T s_dot`` (eq. 3.14, signs per docs/errata.md): column of
          tube edge k has -1 at the module of stop k and +1 at the module of stop k+1 (mod N)
 B_a      rows of B of the active modules (passive modules removed, sec. 3.4)
 theta    roller angles, ``s = r_roller theta``
@@ -60,7 +60,7 @@ def tube_edge_mask(robot: Robot) -> np.ndarray:
 
 
 def module_positions(robot: Robot, x: np.ndarray) -> np.ndarray:
-    """Encoder positions s of every module in shape x (CONVENTIONS.md); shape (n_modules,).
+    """Encoder positions s of every module in shape x (docs/conventions.md); shape (n_modules,).
 
     ``s`` at stop k is the sum of the tube's edge lengths 0..k-1 (passive module: 0).
     """
@@ -99,7 +99,7 @@ def tube_lengths(robot: Robot, x: np.ndarray) -> np.ndarray:
 
 def tube_length_rows(robot: Robot, x: np.ndarray) -> np.ndarray:
     """Rows T with ``T x_dot`` = rate of change of each tube's length (sum of the R rows of its
-    edges, DESIGN.md); shape (n_tubes, n*dim). Isoperimetric motion has ``T x_dot = 0``."""
+    edges, docs/errata.md); shape (n_tubes, n*dim). Isoperimetric motion has ``T x_dot = 0``."""
     R = rigidity_matrix(x, robot.edges)
     return np.array([R[list(t.edge_ids)].sum(axis=0)
                      for t in robot.tubes]).reshape(len(robot.tubes), -1)
@@ -140,7 +140,7 @@ def J_theta(robot: Robot, x: np.ndarray, r_roller: float = 1.0, support=None) ->
 
 def module_rates(robot: Robot, x: np.ndarray, x_dot: np.ndarray) -> np.ndarray:
     """Active module rates ``s_dot``: least-squares solution of ``B_a^T s_dot = R x_dot``
-    (DESIGN.md); shape (n_active,). Exact when ``x_dot`` keeps every tube length
+    (docs/errata.md); shape (n_active,). Exact when ``x_dot`` keeps every tube length
     (``T x_dot = 0``) and is realisable."""
     L_dot = rigidity_matrix(x, robot.edges) @ np.asarray(x_dot, dtype=float).reshape(-1)
     Ba = B_active(robot)

@@ -7,7 +7,7 @@ geometry of every file is documented and reproducible:
   edge is in exactly one tube and every vertex carries two modules (12 modules, 4 passive).
 - ``octahedron_lar``: the same shape as a linear-actuator truss.
 - ``k5``: regular unit tetrahedron standing on a face plus a centre vertex at its centroid
-  (sec. 2.7, DESIGN.md), complete graph (10 edges).
+  (sec. 2.7, docs/errata.md), complete graph (10 edges).
 - ``triangle3_2d``: three 3.4 m triangular tubes joined pairwise at revolute joints (sec. 3.5.1):
   6 vertices, 9 edges (the subdivided triangle without a centre tube), 9 modules (3 passive).
 - ``single_tube_2d``: the same graph routed by one 6.8 m tube along an Euler circuit, 9 stops:

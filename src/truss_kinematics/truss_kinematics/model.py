@@ -1,6 +1,6 @@
 """Robot model: the YAML robot description, its validation, derived structure (modules, neighbours).
 
-The schema is the one of ``/work/shared/DESIGN.md`` ("Robot description (YAML)")::
+The schema (docs/schema.md, "Robot description")::
 
     name: octahedron
     dim: 3                       # 2 or 3
@@ -47,7 +47,7 @@ class RobotModelError(ValueError):
 
 @dataclass(frozen=True)
 class Limits:
-    """Feasibility limits (sec. 2.5); defaults are the values of sec. 2.6.4 / DESIGN.md.
+    """Feasibility limits (sec. 2.5); defaults are the values of sec. 2.6.4 (docs/schema.md).
 
     Attributes
     ----------
@@ -186,7 +186,7 @@ class Robot:
         return tuple(mod.id for mod in self.modules if mod.vertex == i)
 
     def module_neighbours(self, module_id: int) -> tuple[int, ...]:
-        """Physical neighbours of a module (DESIGN.md): modules at the same vertex and the modules
+        """Physical neighbours (docs/conventions.md): modules at the same vertex and the modules
         at the other ends of its two tube edges. Sorted, without the module itself."""
         mod = self.modules[module_id]
         tube = self.tubes[mod.tube]
@@ -206,7 +206,7 @@ class Robot:
         return self._adj[1][i]
 
     def edge_owner(self, k: int) -> int:
-        """Vertex that commands edge ``k`` of a LAR (CONVENTIONS.md: ``edges[k][0]``)."""
+        """Vertex that commands edge ``k`` of a LAR (docs/conventions.md: ``edges[k][0]``)."""
         return int(self.edges[k, 0])
 
     def degrees(self) -> np.ndarray:

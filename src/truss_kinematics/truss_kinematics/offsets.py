@@ -23,7 +23,7 @@ Printed-equation note: eq. 3.16's right-hand side is printed as
 "the angle CBD is equal to the angle EDB"; the angle at D, ``(x_e - x_d)^T (x_b - x_d) / (...)``,
 is implemented. Eqs. 3.17 and 3.18 are implemented as printed.
 
-Conventions (CONVENTIONS.md): module ``i`` at stop k of its tube; ``C_i = D_p`` and ``E_i = B_q``
+In docs/conventions.md terms: module ``i`` at stop k of its tube; ``C_i = D_p`` and ``E_i = B_q``
 with p, q the modules at stops k-1 and k+1 of the same tube, so tube edge k is the segment
 ``D_(stop k) -> B_(stop k+1)``. Edges outside every tube stay joint-to-joint bars A-A.
 

@@ -3,7 +3,7 @@ tests, master-slave split of over-constrained graphs, rigidity index and signed 
 
 Notation (dissertation sec. 2.4-2.5)
 ------------------------------------
-x        (n, dim) vertex positions; ``x_vec = x.reshape(-1)`` (row-major, CONVENTIONS.md)
+x        (n, dim) vertex positions; ``x_vec = x.reshape(-1)`` (row-major, docs/conventions.md)
 L        (m,) edge lengths, eq. 2.1
 R        (m, n*dim) scaled rigidity matrix, ``L_dot = R x_dot`` (eq. 2.3)
 R_u      (m, n*dim) unscaled rigidity matrix (rows ``p_i - p_j`` / ``p_j - p_i``)
@@ -103,7 +103,7 @@ def contact_coordinates(support, dim: int, minimal: bool = True,
     3D minimal: foot a in x, y, z; foot b in the vertical z and one lateral direction; foot c in z.
     2D minimal: foot a in both coordinates; foot b in the vertical (last) coordinate.
     ``minimal=False``: every coordinate of every support vertex (3D: 9 rows, 2D: 4 rows: the
-    "2 fixed nodes" of DESIGN.md, e.g. the pinned robot B of fig. 3.14).
+    "2 fixed nodes" of docs/schema.md, e.g. the pinned robot B of fig. 3.14).
 
     The lateral direction of foot b is y by default. When ``x`` is given it is the horizontal axis
     along which ``b - a`` has the *smaller* component (y if ``|dx| >= |dy|``, else x): fixing b
@@ -265,7 +265,7 @@ def _trivial_count(dim: int) -> int:
 
 
 def rigidity_index(x: np.ndarray, edges: np.ndarray) -> float:
-    """Worst-case rigidity index (eq. 2.17, as corrected in DESIGN.md).
+    """Worst-case rigidity index (eq. 2.17, as corrected in docs/errata.md).
 
     ``lambda_{d(d+1)/2+1}(R_u^T R_u) / sum_k L_k^2`` with R_u the unscaled rigidity matrix and
     the eigenvalues ascending (the 7th in 3D, the 4th in 2D). The printed "tr = sum L^2" is off by
