@@ -10,12 +10,12 @@
    round machine (admm_node.rounds) over the shared transport (admm_node.exchange). Variants:
    SingleThreadedExecutor with the default Fast DDS settings (the baseline: a plain rclpy
    exchange), EventsExecutor, EventsExecutor with the shipped Fast DDS profile
-   (config/fastdds_admm.xml, what scripts/env.sh sets), and that with ``cpu_policy`` 'batch'
-   (SCHED_BATCH, truss_sim.cpu_policy) -- the configuration of a collective on one machine --
-   plus the exchange alone in that configuration (no ADMM step). This machine's speed drifts by
-   30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times interleaved
-   (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU per
-   agent-iteration (all threads of the 12 processes), ratios to the baseline. A child that waits
+   (src/truss_util/config/fastdds_admm.xml, what scripts/env.sh sets), and that with
+   ``cpu_policy`` 'batch' (SCHED_BATCH, truss_util.cpu_policy) -- the configuration of a collective
+   on one machine -- plus the exchange alone in that configuration (no ADMM step). This machine's
+   speed drifts by 30-40 % within minutes, so the EventsExecutor variants run ``--repeat`` times
+   interleaved (round-robin) and the medians are printed, with every run's rate. Printed: it/s, CPU
+   per agent-iteration (all threads of the 12 processes), ratios to the baseline. A child that waits
    ``--stall`` s for one round reports the round and the missing neighbours instead of hanging.
    Target >= 400 it/s.
 4. The middleware floor: CPU per received message (empty raw callback, EventsExecutor spun as the
@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PROFILE = ROOT / 'config' / 'fastdds_admm.xml'
-for p in ('src/truss_kinematics', 'src/truss_sim', 'src/admm_node'):
+PROFILE = ROOT / 'src' / 'truss_util' / 'config' / 'fastdds_admm.xml'
+for p in ('src/truss_util', 'src/truss_kinematics', 'src/truss_sim', 'src/admm_node'):
     sys.path.insert(0, str(ROOT / p))
 
 
@@ -60,7 +60,7 @@ def bench_estimation() -> None:
     from admm_node import estimation as est
     from admm_node.graphs import vertex_graph
     from admm_node.harness import Harness, make_agents, run_agents
-    r = load_robot(ROOT / 'config/robots/octahedron_lar.yaml')
+    r = load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron_lar.yaml')
     g = vertex_graph(r)
     rng = np.random.default_rng(0)
     meas = est.measure_relative_positions(g, r.x0, 0.05, rng)
@@ -150,12 +150,13 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
 
     from admm_node import estimation as est
     from admm_node.consensus import Agent
-    from admm_node.exchange import AdmmExchange, exit_watchdog
+    from admm_node.exchange import AdmmExchange
+    from truss_util.node_main import exit_watchdog
     from admm_node.graphs import module_graph
     from admm_node.rounds import RoundMachine
-    from truss_sim.cpu_policy import apply_cpu_policy
-    from truss_sim.executors import make_executor
-    r = load_robot(ROOT / 'config/robots/octahedron.yaml')
+    from truss_util.cpu_policy import apply_cpu_policy
+    from truss_util.executors import make_executor
+    r = load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron.yaml')
     g = module_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.02, np.random.default_rng(1))
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
@@ -196,7 +197,7 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
             ex.start(cycle, (_NullRounds if null else _EstRounds)(ag, k))
             last, t_last = machine.key, time.monotonic()
             while not done:
-                # as truss_sim.executors.spin_until_shutdown: no return to Python per callback
+                # as truss_util.executors.spin_until_shutdown: no return to Python per callback
                 executor.spin_until_future_complete(cycle_end[0], timeout_sec=1.0)
                 if machine.key != last:
                     last, t_last = machine.key, time.monotonic()
@@ -288,7 +289,8 @@ def floor_child(role: str, n: int, readers: int, out: str) -> None:
     from truss_msgs.msg import AdmmExchange as AdmmMsg
 
     from admm_node import wire
-    from admm_node.exchange import exit_watchdog, publisher_qos
+    from admm_node.exchange import publisher_qos
+    from truss_util.node_main import exit_watchdog
     rclpy.init()
     node = Node(f'floor_{role}_{os.getpid()}')
     qos = publisher_qos(0.0)
@@ -324,7 +326,7 @@ def floor_child(role: str, n: int, readers: int, out: str) -> None:
         ex.add_node(node)
         ex.spin_until_future_complete(first, timeout_sec=60.0)
         k0, c0 = got[0], time.process_time()
-        # as the nodes spin (truss_sim.executors.spin_until_shutdown)
+        # as the nodes spin (truss_util.executors.spin_until_shutdown)
         ex.spin_until_future_complete(last, timeout_sec=60.0)
         if got[0] > k0:
             result = f'{(time.process_time() - c0) / (got[0] - k0)}'
@@ -342,7 +344,7 @@ def bench_floor(n: int = 2000) -> None:
     from truss_kinematics.model import load_robot
 
     from admm_node.graphs import module_graph
-    g = module_graph(load_robot(ROOT / 'config/robots/octahedron.yaml'))
+    g = module_graph(load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron.yaml'))
     deg = sum(g.degree(a) for a in range(g.N)) / g.N
     readers = 3
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,4 +1,6 @@
 """Packaging for truss_kinematics (ament_python)."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'truss_kinematics'
@@ -10,12 +12,14 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config/robots', sorted(glob('config/robots/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians (pure Python, no rclpy).',
+    description='Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians '
+                '(pure Python, no rclpy).',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,4 +1,6 @@
 """Packaging for truss_sim (ament_python)."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'truss_sim'
@@ -10,19 +12,18 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Quasistatic simulator for truss and isoperimetric robots (pure core + ROS 2 node).',
+    description='Quasistatic simulator for truss and isoperimetric robots (pure core + ROS '
+                '2 node).',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = truss_sim.recorder_node:main',
-            'rerun_viewer = truss_sim.rerun_node:main',
             'truss_sim = truss_sim.sim_node:main',
-
         ],
     },
 )

@@ -47,7 +47,8 @@ def _setup(ros_context, executor_kind='single', timeout=5.0):
     nodes, exs, agents, dones = [], [], [], {}
     for a in range(g.N):
         node = Node(f'exch_test_{a}', context=ros_context)
-        m = RoundMachine(a, g.neighbours[a], nv=g.nv, round_timeout=timeout, name=g.names.__getitem__)
+        m = RoundMachine(a, g.neighbours[a], nv=g.nv, round_timeout=timeout,
+                         name=g.names.__getitem__)
         ex = AdmmExchange(node, g.names[a], a, {j: g.names[j] for j in g.neighbours[a]}, m,
                           lambda d, a=a: dones.__setitem__(a, d), liveliness_lease=0.5)
         nodes.append(node), exs.append(ex)
@@ -206,7 +207,7 @@ def test_exit_watchdog_ends_a_process_stuck_while_holding_the_gil():
     import sys
 
     from conftest import child_env
-    code = ('from admm_node.exchange import exit_watchdog\n'
+    code = ('from truss_util.node_main import exit_watchdog\n'
             'exit_watchdog(0.5)\n'
             'sum(range(10 ** 12))        # one C call: holds the GIL for minutes\n')
     t0 = time.monotonic()

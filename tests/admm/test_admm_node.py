@@ -29,7 +29,7 @@ def _measurements(seed=7, sigma=0.02):
 def _measurement_publisher(node, meas):
     from admm_node.conversions import vertex_measurement_to_msg
     from truss_msgs.msg import VertexMeasurement
-    from truss_sim.qos import QOS_SENSOR
+    from truss_util.qos import QOS_SENSOR
     pubs = [node.create_publisher(VertexMeasurement, f'/vertex_{i}/measurement', QOS_SENSOR)
             for i in range(len(meas))]
 
@@ -54,7 +54,7 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
     executor = SingleThreadedExecutor(context=ros_context)
     agents = []
     for i in range(r.n):
-        node = VertexAgentNode(node_name=f'vertex_{i}', context=ros_context, parameter_overrides=[
+        node = VertexAgentNode(namespace=f'vertex_{i}', context=ros_context, parameter_overrides=[
             Parameter('robot', value=ROBOT), Parameter('vertex', value=i),
             Parameter('rate', value=5.0), Parameter('timeout', value=5.0),
             Parameter('estimation', value=estimation),
@@ -113,13 +113,14 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         pytest.skip('admm_node not built (bash scripts/build.sh)')
     from rclpy.node import Node
     from truss_msgs.msg import ModuleStatus
-    from truss_sim.qos import QOS_STATUS
+    from truss_util.qos import QOS_STATUS
     r, g, meas = _measurements()
     procs = []
     env = child_env()
     for i in range(r.n):
         procs.append(subprocess.Popen(
-            [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
+            [str(EXE), '--ros-args', '-r', f'__ns:=/vertex_{i}', '-p', f'robot:={ROBOT}',
+             '-p', f'vertex:={i}',
              '-p', 'rate:=5.0', '-p', 'estimation_iterations:=30', '-p',
              'control_iterations:=30', '-p', 'timeout:=0.3', '-p', 'liveliness_lease:=0.3'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -148,7 +149,9 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
             return all(any(t > t_kill and m.state == ModuleStatus.STATE_HOLD
                            and f'vertex_{victim}' in m.reason for t, m in status[j]) for j in nbrs)
         assert spin_until(ros_executor, detected, 5.0)
-        delays = {j: min(t for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
+        delays = {j:
+                      min(t
+                          for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
                          and f'vertex_{victim}' in m.reason) - t_kill for j in nbrs}
         print('detection delays [s]:', {j: round(d, 3) for j, d in delays.items()})
         print('first hold reasons:', {j: next(m.reason for t, m in status[j] if t > t_kill and
@@ -183,7 +186,7 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
         pytest.skip('workspace not built (bash scripts/build.sh)')
     from rclpy.node import Node
     from truss_msgs.msg import ModuleStatus, TaskCommand, TrussState
-    from truss_sim.qos import QOS_COMMAND, QOS_STATE, QOS_STATUS
+    from truss_util.qos import QOS_COMMAND, QOS_STATE, QOS_STATUS
     env = child_env()
     procs = [subprocess.Popen([str(SIM_EXE), '--ros-args', '-p', f'robot:={ROBOT}',
                                '-p', 'publish_clock:=false'], env=env,
@@ -191,7 +194,8 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
                               start_new_session=True)]
     for i in range(6):
         procs.append(subprocess.Popen(
-            [str(EXE), '--ros-args', '-p', f'robot:={ROBOT}', '-p', f'vertex:={i}',
+            [str(EXE), '--ros-args', '-r', f'__ns:=/vertex_{i}', '-p', f'robot:={ROBOT}',
+             '-p', f'vertex:={i}',
              '-p', 'rate:=5.0', '-p', 'estimation_iterations:=60',
              '-p', 'control_iterations:=100', '-p', 'timeout:=2.0'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -242,9 +246,10 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
 
 
 @pytest.mark.parametrize('param,value,match', [
-    ('executor', 'fancy', "parameter executor: expected 'events' or 'single', got 'fancy'"),
-    ('cpu_policy', 'fifo', r"parameter cpu_policy: expected one of \['batch', 'normal'\], got "
-                           r"'fifo'"),
+    ('executor', 'fancy', "parameter executor: expected one of 'events', 'single', got 'fancy'"),
+    ('cpu_policy', 'fifo', "parameter cpu_policy: expected one of 'normal', 'batch', got 'fifo'"),
+    ('rate', 0.0, r'parameter rate: 0.0 is outside the range \[0.01, 1000.0\]'),
+    ('rate', 'fast', r"parameter rate: expected a double, got 'fast' \(a string\)"),
     ('vertex', 6, 'parameter vertex: 6 outside 0..5'),
 ])
 def test_bad_parameters_are_rejected_with_the_parameter_named(ros_context, param, value, match):
@@ -252,5 +257,5 @@ def test_bad_parameters_are_rejected_with_the_parameter_named(ros_context, param
 
     from admm_node.vertex_agent_node import VertexAgentNode
     with pytest.raises(ValueError, match=match):
-        VertexAgentNode(node_name='vertex_bad', context=ros_context, parameter_overrides=[
+        VertexAgentNode(namespace='vertex_0', context=ros_context, parameter_overrides=[
             Parameter('robot', value=ROBOT), Parameter(param, value=value)])

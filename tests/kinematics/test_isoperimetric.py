@@ -144,7 +144,7 @@ def test_manipulability_two_link():
 
 @pytest.mark.parametrize('name', ISO)
 def test_moving_one_module_exchanges_length(name):
-    # DESIGN.md: moving module m by ds lengthens the edge behind it and shortens the edge ahead
+    # docs/conventions.md: module m moving ds lengthens the edge behind, shortens the one ahead
     r = robot(name)
     s = iso.module_positions(r, r.x0)
     L0 = iso.edge_lengths_from_modules(r, s)
@@ -165,5 +165,7 @@ def test_tube_length_rows_fd(name):
     from .conftest import central_fd
     r = robot(name)
     x = perturbed(r.x0, 41, 0.03)
-    np.testing.assert_allclose(iso.tube_length_rows(r, x), central_fd(lambda y: iso.tube_lengths(r, y), x), atol=1e-7)
-    np.testing.assert_allclose(mass_matrix(r), central_fd(lambda y: center_of_mass(y, r), x), atol=1e-8)
+    np.testing.assert_allclose(iso.tube_length_rows(r, x),
+                               central_fd(lambda y: iso.tube_lengths(r, y), x), atol=1e-7)
+    np.testing.assert_allclose(mass_matrix(r), central_fd(lambda y: center_of_mass(y, r), x),
+                               atol=1e-8)

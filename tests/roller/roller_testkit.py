@@ -1,6 +1,6 @@
 """Helpers of the roller_node integration tests and the benchmark: an observer node that records
 what the collective does (statuses, motor commands, teleop topics, true state), and a runner that
-brings up the simulator and the module processes with :class:`roller_node.bringup.Collective`."""
+brings up the simulator and the module processes with :class:`truss_bringup.bringup.Collective`."""
 from __future__ import annotations
 
 import time
@@ -11,10 +11,12 @@ import numpy as np
 
 @dataclass
 class Record:
-    status: list = field(default_factory=list)     # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time)
+    # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time)
+    status: list = field(default_factory=list)
     motor: list = field(default_factory=list)      # (wall, module, stamp, velocity, hold, reason)
     cmd_vel: list = field(default_factory=list)    # (wall, module)
-    state: list = field(default_factory=list)      # (wall, t_sim, positions (n, dim), module_positions, tube_lengths, support, com, tips)
+    # (wall, t_sim, positions (n, dim), module_positions, tube_lengths, support, com, tips)
+    state: list = field(default_factory=list)
 
 
 def make_observer(context, robot, record: Record):
@@ -22,7 +24,7 @@ def make_observer(context, robot, record: Record):
     from rclpy.node import Node
     from geometry_msgs.msg import Twist
     from truss_msgs.msg import ModuleStatus, MotorCommand, TrussState
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
 
     node = Node('roller_test_observer', context=context)
     dim = robot.dim
@@ -47,8 +49,10 @@ def make_observer(context, robot, record: Record):
                                        msg.center_of_mass.z])[:dim], int(msg.tip_count)))
 
     for i in range(robot.n_modules):
-        node.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status, qos.QOS_STATUS)
-        node.create_subscription(MotorCommand, topics.module_topic(i, 'motor_cmd'), on_motor, qos.QOS_COMMAND)
+        node.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status,
+                                 qos.QOS_STATUS)
+        node.create_subscription(MotorCommand, topics.module_topic(i, 'motor_cmd'), on_motor,
+                                 qos.QOS_COMMAND)
         node.create_subscription(Twist, topics.module_topic(i, 'cmd_vel'),
                                  lambda msg, i=i: record.cmd_vel.append((time.monotonic(), i)),
                                  qos.QOS_COMMAND)
@@ -115,7 +119,8 @@ def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, d
         for j in robot.module_neighbours(i):
             out, fin = machines[j].receive(i, o.cycle, o.phase, o.iteration, o.x, now_wall)
             queue += [(j, oo) for oo in out]
-            fins.update({j: f for f in fin})
+            for f in fin:
+                fins[j] = f
     return fins
 
 
@@ -127,7 +132,7 @@ class LiveCollective:
 
     def __init__(self, robot_name: str, run_dir, env: dict, rtf: float = 0.5,
                  sim_params: dict | None = None, module_params: dict | None = None):
-        from roller_node.bringup import Collective
+        from truss_bringup.bringup import Collective
         from truss_kinematics.model import load_robot
         self.robot = load_robot(robot_name)
         sp = {'real_time_factor': rtf}

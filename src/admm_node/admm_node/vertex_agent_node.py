@@ -61,16 +61,17 @@ from rclpy.node import Node
 from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
 from truss_kinematics.model import RobotModelError, load_robot
-from truss_sim import qos, topics
-from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_sim.executors import check_executor, make_executor, spin_until_shutdown
+from truss_util import qos, topics
+from truss_util.cpu_policy import apply_cpu_policy, check_cpu_policy
+from truss_util.executors import check_executor, make_executor, spin_until_shutdown
+from truss_util.node_main import exit_watchdog
 
 from . import control as ctl
 from . import estimation as est
 from .consensus import AdmmParams
 from .conversions import (MessageError, actuator_command, gait_fields, stamp_to_sec, status_msg,
                           task_from_msg, twist_components, vertex_measurement_from_msg)
-from .exchange import AdmmExchange, exit_watchdog
+from .exchange import AdmmExchange
 from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .rounds import Done, RoundMachine
@@ -214,10 +215,10 @@ class VertexAgentNode(Node):
                              True, fr=(0.01, 1000.0))),
             ('estimation', 'relative_positions',
              d("'relative_positions' (eq. 4.21) or 'distances' (eq. 4.22)", True)),
-            ('estimation_iterations', 10, d('ADMM rounds of the estimation phase per cycle '
+            ('estimation_iterations', 6, d('ADMM rounds of the estimation phase per cycle '
                                             '(before the agreement rounds)', True,
                                             ir=(0, 100000))),
-            ('control_iterations', 20, d('ADMM rounds of the control phase per cycle (before '
+            ('control_iterations', 12, d('ADMM rounds of the control phase per cycle (before '
                                          'the agreement rounds)', True, ir=(1, 100000))),
             ('agreement', True, d('end each ADMM phase with finite-time exact averaging '
                                   '(admm_node.finite_time), so every agent applies the same '
@@ -398,9 +399,10 @@ class VertexAgentNode(Node):
             if now + 1e-6 < cycle * self.period:
                 return
         cycle = max(cycle, self.rounds.max_cycle_seen)   # neighbours already there
-        # the nominal start time, the same on every agent: the prediction, the gait clock and the
-        # command ramps advance identically everywhere
-        t_cycle = cycle * self.period
+        # the prediction, the gait clock and the command ramps advance with the clock (a
+        # collective slower than ``rate`` runs its cycles late, back to back); the agents start a
+        # cycle within a message latency of each other
+        t_cycle = now
         if self._prev_t is not None:
             dt = t_cycle - self._prev_t
             if dt > 0.0 and self._prev_result is not None:

@@ -8,7 +8,7 @@ give the centralised problem (eqs. 4.28-4.30)::
 
     min   w_edge ||R x_dot||^2 + w_track ||x_dot - x_dot_ref||^2_S + eps ||x_dot||^2        (4.23)
     s.t.  x_dot_v = 0                   for every foot v (contact, pinned feet)             (4.26)
-          T x_dot = 0                   tube lengths are invariant (DESIGN.md)
+          T x_dot = 0                   tube lengths are invariant (docs/errata.md)
           A_cmd x_dot = b_cmd           teleop / node / centre-of-mass velocity         (4.27)
           J_g x_dot <= max(-gamma (g + b), 0)  feasibility rows near their limit (barrier)
 
@@ -28,8 +28,8 @@ s_dot    module rates; module at stop k of a tube: ``s_dot_k = sum_{j<k} (R x_do
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -146,7 +146,8 @@ def to_admm_commands(commands: Sequence[VertexCommand], dim: int) -> list:
     out = []
     for cmd in commands:
         val = tuple(float(v) for v in np.asarray(cmd.value, dtype=float).reshape(dim))
-        out.append(ctl.ComVelocity(val) if cmd.vertex < 0 else ctl.NodeVelocity(int(cmd.vertex), val))
+        out.append(ctl.ComVelocity(val) if cmd.vertex < 0
+                   else ctl.NodeVelocity(int(cmd.vertex), val))
     return out
 
 

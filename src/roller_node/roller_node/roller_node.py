@@ -1,13 +1,17 @@
 """``roller_node``: one ROS 2 node per roller module of an isoperimetric robot (chapters 3-4).
 
-Run one per module (``ros2 run roller_node roller_node --ros-args -p robot_file:=<yaml>
--p module_id:=<i>``); the node name is ``module_<i>``. Each control cycle (on the node clock, so
-``use_sim_time`` works) the module:
+Run one per module, in the namespace ``module_<i>`` (``ros2 run roller_node roller_node --ros-args
+-r __ns:=/module_<i> -p robot_file:=<yaml> -p module_id:=<i>``, defaults in
+``share/roller_node/config/roller_node.yaml``); the node is ``/module_<i>/roller_node``. Its own
+topics are relative (``status`` is ``/module_<i>/status``); the neighbours' and the planner's lie
+in the parent namespace. Each control cycle (on the node clock, so ``use_sim_time`` works) the
+module:
 
 1. reads its latest ``/module_<i>/measurement`` (encoder, relative positions of the vertices at the
    other ends of its two tube edges, contact);
-2. runs ``est_iterations`` rounds of consensus ADMM estimation of the whole shape (eq. 4.21) with its
-   physical neighbours over ``/module_<j>/admm`` (warm-started and predicted from the last cycle);
+2. runs ``est_iterations`` rounds of consensus ADMM estimation of the whole shape (eq. 4.21) with
+   its physical neighbours over ``/module_<j>/admm`` (warm-started and predicted from the
+   last cycle);
 3. runs ``ctrl_iterations`` rounds of consensus ADMM on the vertex velocities ``x_dot`` (eqs.
    4.23, 4.26-4.30, warm-started), holding only its own constraints and the commands it received;
 4. converts the agreed ``x_dot`` into its own roller velocity ``s_dot`` (eq. 3.14), integrates it
@@ -32,25 +36,23 @@ import collections
 import math
 import re
 from dataclasses import replace
-import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
-from admm_node.exchange import AdmmExchange, exit_watchdog
+from admm_node.exchange import AdmmExchange
 from admm_node.consensus import AdmmParams
 from truss_kinematics.model import RobotModelError, load_robot
-from truss_sim import qos, topics
-from truss_sim.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_sim.executors import make_executor, spin_until_shutdown
+from truss_util import qos, topics
+from truss_util.cpu_policy import CPU_POLICIES
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 
 from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
@@ -58,77 +60,88 @@ from .commands import CommandState
 from .control_problem import ControlSettings
 from .cycle import CycleMachine, Finished, Out
 from .pid import Pid, PidGains
-from .safety import CommandRejected, HoldMonitor, validate_gait, validate_task, validate_vertex_velocity
+from .safety import (CommandRejected, HoldMonitor, validate_gait, validate_task,
+                     validate_vertex_velocity)
 
 __all__ = ['RollerNode', 'main']
 
 
-def _fp(desc: str, lo: float, hi: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, floating_point_range=[
-        FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
-
-
-def _int(desc: str, lo: int, hi: int, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, read_only=read_only, integer_range=[
-        IntegerRange(from_value=lo, to_value=hi, step=1)])
-
-
 PARAMS = {
-    # name: (default, descriptor)
-    'robot_file': ('', ParameterDescriptor(description='robot description YAML (or library name)',
-                                           read_only=True)),
-    'module_id': (0, _int('this module id (tube by tube, stop by stop)', 0, 100000, read_only=True)),
-    'cycle_rate': (10.0, _fp('control cycle rate on the node clock [Hz]', 0.1, 200.0)),
-    'est_iterations': (4, _int('ADMM estimation rounds per cycle (before the agreement rounds)', 0, 1000)),
-    'ctrl_iterations': (10, _int('ADMM control rounds per cycle (before the agreement rounds)', 1, 1000)),
-    'agreement': (True, ParameterDescriptor(description='end each ADMM phase with finite-time exact averaging (admm_node.finite_time), so every module applies the same estimate and motion', read_only=True)),
-    'estimate_lead': (1.0, _fp('the estimate targets the time the motion is applied: this many cycle periods after the cycle start (measurements carried forward along the agreed motion; 0: off)', 0.0, 10.0)),
-    'residual_stop': (0.06, _fp('stop the collective (common scale 0) while a measured relative position differs from the agreed estimate by more than this [m]; about 6 sigma of the default sensor noise', 1e-4, 100.0)),
-    'speed_margin': (0.9, _fp('the common motion scale keeps every roller under speed_margin * max_speed', 0.05, 1.0)),
-    'est_alpha_p': (1.0, _fp('estimation consensus penalty alpha_p', 1e-6, 1e6)),
-    'est_alpha_r': (10.0, _fp('estimation constraint penalty alpha_r', 1e-6, 1e6)),
-    'ctrl_alpha_p': (0.3, _fp('control consensus penalty alpha_p', 1e-6, 1e6)),
-    'ctrl_alpha_r': (3.0, _fp('control constraint penalty alpha_r', 1e-6, 1e6)),
-    'consensus_tol': (2e-3, _fp('hold when the final disagreement with a neighbour exceeds this [m/s]', 1e-9, 10.0)),
-    'verdict_rounds': (-1, _int('rounds flooding the agreement verdict so all modules move or hold together (-1: the module graph diameter)', -1, 1000)),
-    'pid_kp': (2.0, _fp('PID proportional gain [1/s]', 0.0, 1e3)),
-    'pid_ki': (0.5, _fp('PID integral gain [1/s^2]', 0.0, 1e3)),
-    'pid_kd': (0.0, _fp('PID derivative gain (on measurement) [-]', 0.0, 1e3)),
-    'pid_tau_d': (0.0, _fp('PID derivative filter time constant [s]', 0.0, 10.0)),
-    'max_speed': (0.1, _fp('roller speed limit (PID output saturation) [m/s]', 1e-4, 10.0)),
-    'max_vertex_speed': (0.3, _fp('largest accepted commanded vertex / COM speed [m/s]', 1e-4, 10.0)),
-    'teleop_timeout': (0.5, _fp('a teleop Twist is valid this long after it arrived [s, node clock]', 0.01, 60.0)),
-    'command_max_age': (1.0, _fp('planner commands stamped longer ago are stale [s, node clock]', 0.01, 3600.0)),
-    'measurement_timeout': (0.5, _fp('hold when the measurement is older than this [s, node clock]', 0.01, 60.0)),
-    'measurement_timeout_wall': (2.0, _fp('hold when no measurement arrived for this long [s, wall] (catches a stalled sensor or simulator clock)', 0.01, 600.0)),
-    'neighbour_timeout': (0.5, _fp('a neighbour not heard for this long is silent [s, wall]', 0.01, 60.0)),
-    'overrun_stop': (2.0, _fp('stop the motor (zero command) while a cycle has run longer than this many periods on the node clock; the next agreed cycle moves again', 1.0, 1000.0)),
-    'round_timeout': (0.5, _fp('abort the cycle when a round waits longer than this [s, wall]', 0.01, 60.0)),
-    'w_edge': (1.0, _fp('weight of ||R x_dot||^2 (eq. 4.23)', 0.0, 1e6)),
-    'w_edge_tracking': (0.01, _fp('weight of ||R x_dot||^2 while tracking a gait', 0.0, 1e6)),
-    'w_track': (1.0, _fp('weight of the gait tracking term', 0.0, 1e6)),
-    'command_accel': (0.05, _fp('acceleration limit (ramp) of commanded velocities [m/s^2]; 0: none', 0.0, 100.0)),
-    'gait_gain': (1.0, _fp('gait position gain [1/s]', 0.0, 100.0)),
-    'executor': ('events', ParameterDescriptor(
-        description="'events' (rclpy.experimental.EventsExecutor, about 2x the cycle rate here) or "
-                    "'single' (SingleThreadedExecutor)", read_only=True)),
-    'cpu_policy': ('normal', ParameterDescriptor(
-        description="Linux scheduling policy of the process: 'normal' or 'batch' (SCHED_BATCH: "
-                    "more ADMM rounds per second when a whole collective shares a small machine; "
-                    "truss_sim.cpu_policy)", read_only=True)),
-    'barrier_gamma': (2.0, _fp('feasibility barrier rate: J_g x_dot <= -gamma g [1/s]', 0.0, 100.0)),
+    'robot_file': Param('', 'robot description YAML (or library name)', read_only=True),
+    'module_id': Param(0, 'this module id (tube by tube, stop by stop); the node runs in the '
+                       'namespace module_<id>', (0, 100000), read_only=True),
+    'cycle_rate': Param(10.0, 'control cycle rate on the node clock [Hz]', (0.1, 200.0)),
+    'est_iterations': Param(4, 'ADMM estimation rounds per cycle (before the agreement rounds)',
+                            (0, 1000)),
+    'ctrl_iterations': Param(10, 'ADMM control rounds per cycle (before the agreement rounds)',
+                             (1, 1000)),
+    'agreement': Param(True, 'end each ADMM phase with finite-time exact averaging '
+                       '(admm_node.finite_time), so every module applies the same estimate and '
+                       'motion', read_only=True),
+    'estimate_lead': Param(1.0, 'the estimate targets the time the motion is applied: this many '
+                           'cycle periods after the cycle start (measurements carried forward '
+                           'along the agreed motion; 0: off)', (0.0, 10.0)),
+    'residual_stop': Param(0.06, 'stop the collective (common scale 0) while a measured relative '
+                           'position differs from the agreed estimate by more than this [m]; '
+                           'about 6 sigma of the default sensor noise', (1e-4, 100.0)),
+    'speed_margin': Param(0.9, 'the common motion scale keeps every roller under speed_margin * '
+                          'max_speed', (0.05, 1.0)),
+    'est_alpha_p': Param(1.0, 'estimation consensus penalty alpha_p', (1e-6, 1e6)),
+    'est_alpha_r': Param(10.0, 'estimation constraint penalty alpha_r', (1e-6, 1e6)),
+    'ctrl_alpha_p': Param(0.3, 'control consensus penalty alpha_p', (1e-6, 1e6)),
+    'ctrl_alpha_r': Param(3.0, 'control constraint penalty alpha_r', (1e-6, 1e6)),
+    'consensus_tol': Param(2e-3, 'hold when the final disagreement with a neighbour exceeds this '
+                           '[m/s]', (1e-9, 10.0)),
+    'verdict_rounds': Param(-1, 'rounds flooding the agreement verdict so all modules move or hold '
+                            'together (-1: the module graph diameter)', (-1, 1000)),
+    'pid_kp': Param(2.0, 'PID proportional gain [1/s]', (0.0, 1e3)),
+    'pid_ki': Param(0.5, 'PID integral gain [1/s^2]', (0.0, 1e3)),
+    'pid_kd': Param(0.0, 'PID derivative gain (on measurement) [-]', (0.0, 1e3)),
+    'pid_tau_d': Param(0.0, 'PID derivative filter time constant [s]', (0.0, 10.0)),
+    'max_speed': Param(0.1, 'roller speed limit (PID output saturation) [m/s]', (1e-4, 10.0)),
+    'max_vertex_speed': Param(0.3, 'largest accepted commanded vertex / COM speed [m/s]',
+                              (1e-4, 10.0)),
+    'teleop_timeout': Param(0.5, 'a teleop Twist is valid this long after it arrived [s, node '
+                            'clock]', (0.01, 60.0)),
+    'command_max_age': Param(1.0, 'planner commands stamped longer ago are stale [s, node clock]',
+                             (0.01, 3600.0)),
+    'measurement_timeout': Param(0.5, 'hold when the measurement is older than this [s, node '
+                                 'clock]', (0.01, 60.0)),
+    'measurement_timeout_wall': Param(2.0, 'hold when no measurement arrived for this long [s, '
+                                      'wall] (catches a stalled sensor or simulator clock)',
+                                      (0.01, 600.0)),
+    'neighbour_timeout': Param(0.5, 'a neighbour not heard for this long is silent [s, wall]',
+                               (0.01, 60.0)),
+    'overrun_stop': Param(2.0, 'stop the motor (zero command) while a cycle has run longer than '
+                          'this many periods on the node clock; the next agreed cycle moves again',
+                          (1.0, 1000.0)),
+    'round_timeout': Param(0.5, 'abort the cycle when a round waits longer than this [s, wall]',
+                           (0.01, 60.0)),
+    'w_edge': Param(1.0, 'weight of ||R x_dot||^2 (eq. 4.23)', (0.0, 1e6)),
+    'w_edge_tracking': Param(0.01, 'weight of ||R x_dot||^2 while tracking a gait', (0.0, 1e6)),
+    'w_track': Param(1.0, 'weight of the gait tracking term', (0.0, 1e6)),
+    'command_accel': Param(0.05, 'acceleration limit (ramp) of commanded velocities [m/s^2]; 0: '
+                           'none', (0.0, 100.0)),
+    'gait_gain': Param(1.0, 'gait position gain [1/s]', (0.0, 100.0)),
+    'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 2x the cycle "
+                      "rate here) or 'single' (SingleThreadedExecutor)", read_only=True,
+                      choices=EXECUTOR_KINDS),
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or 'batch' "
+                        "(SCHED_BATCH: more ADMM rounds per second when a whole collective shares "
+                        "a small machine; truss_util.cpu_policy)", read_only=True,
+                        choices=tuple(CPU_POLICIES)),
+    'barrier_gamma': Param(2.0, 'feasibility barrier rate: J_g x_dot <= -gamma g [1/s]',
+                           (0.0, 100.0)),
 }
 
 
 class RollerNode(Node):
     """One roller module (see the module docstring for the cycle and the topics)."""
 
-    def __init__(self, node_name: str | None = None, **kwargs) -> None:
-        super().__init__(node_name or 'roller_node', **kwargs)
-        for name, (default, desc) in PARAMS.items():
-            self.declare_parameter(name, default, desc)
-        gp = lambda n: self.get_parameter(n).value  # noqa: E731
-        check_cpu_policy(gp('cpu_policy'))
+    def __init__(self, node_name: str = topics.ROLLER_NODE, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        params = declare_parameters(self, PARAMS)
+        gp = params.__getitem__
         robot_file = gp('robot_file')
         if not robot_file:
             raise ValueError('parameter robot_file: empty (give -p robot_file:=<yaml>)')
@@ -144,9 +157,12 @@ class RollerNode(Node):
             raise ValueError(f'parameter module_id: {self.module_id} out of range 0..'
                              f'{self.robot.n_modules - 1} for {robot_file}')
         self.agent_name = topics.module_name(self.module_id)
+        topics.check_agent_namespace(self.get_namespace(), self.agent_name, 'module_id')
+        shared = topics.collective_namespace(self.get_namespace())   # sim, planner, neighbours
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
-        ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'), gamma=gp('barrier_gamma'))
+        ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'),
+                               gamma=gp('barrier_gamma'))
         self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
         self._ctrl_tipping = ctrl
         self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
@@ -214,12 +230,13 @@ class RollerNode(Node):
         self.cycles_held = 0
         self.overruns = 0
         # wiring
-        self.pub_status = self.create_publisher(ModuleStatus, topics.module_topic(self.module_id, 'status'), qos.QOS_STATUS)
+        self.pub_status = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
         self.pub_motor = None
         if not self.module.passive:
-            self.pub_motor = self.create_publisher(MotorCommand, topics.module_topic(self.module_id, 'motor_cmd'), qos.QOS_COMMAND)
-        self._meas_topic = topics.module_topic(self.module_id, 'measurement')
-        self.create_subscription(ModuleMeasurement, self._meas_topic, self._on_measurement, qos.QOS_SENSOR)
+            self.pub_motor = self.create_publisher(MotorCommand, 'motor_cmd', qos.QOS_COMMAND)
+        self._meas_topic = topics.fq('measurement', self.get_namespace())
+        self.create_subscription(ModuleMeasurement, 'measurement', self._on_measurement,
+                                 qos.QOS_SENSOR)
         # the shared synchronous exchange (admm_node.exchange over admm_node.rounds): raw CDR,
         # round timeouts on the wall clock, every accepted message feeds the silence monitor
         self.exchange = AdmmExchange(
@@ -229,10 +246,12 @@ class RollerNode(Node):
             now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()))
         self.pub_admm = self.exchange.publisher
         self._nb_subs = self.exchange.subscriptions
-        self._cmd_vel_topic = topics.module_topic(self.module_id, 'cmd_vel')
-        self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
-        self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
-        self.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_gait, qos.QOS_EVENTS)
+        self._cmd_vel_topic = topics.fq('cmd_vel', self.get_namespace())
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, qos.QOS_COMMAND)
+        self.create_subscription(TaskCommand, topics.fq(topics.PLANNER_TASK, shared),
+                                 self._on_task, qos.QOS_COMMAND)
+        self.create_subscription(GaitSchedule, topics.fq(topics.PLANNER_GAIT, shared),
+                                 self._on_gait, qos.QOS_EVENTS)
         self.create_timer(self.period, self._on_cycle_timer)
         self.create_timer(0.05, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -274,7 +293,8 @@ class RollerNode(Node):
         lin, ang = cv.twist_components(msg)
         contact = bool(self.meas.contact) if self.meas is not None else False
         try:
-            v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max, what=self._cmd_vel_topic)
+            v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max,
+                                         what=self._cmd_vel_topic)
             self.cmds.set_teleop(v, self._now(), contact)
         except CommandRejected as exc:
             self._warn_once_per_second(str(exc))
@@ -319,7 +339,8 @@ class RollerNode(Node):
             return
         self._last_gait_seq = g.sequence
         self.cmds.set_gait(g)
-        self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, {len(g.times)} knots)')
+        self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, '
+                               f'{len(g.times)} knots)')
 
     # -- cycle ---------------------------------------------------------------------------------
     def _check_ready(self, now_wall: float) -> bool:
@@ -330,8 +351,8 @@ class RollerNode(Node):
         if nb_up and heard_by and self.meas is not None:
             self._ready = True
             self.monitor.start(now_wall)
-            self.get_logger().info(f'{self.agent_name}: all {len(self._nb_subs)} neighbours present, '
-                                   'starting control cycles')
+            self.get_logger().info(f'{self.agent_name}: all {len(self._nb_subs)} neighbours '
+                                   'present, starting control cycles')
         return self._ready
 
     def _on_cycle_timer(self) -> None:
@@ -414,7 +435,8 @@ class RollerNode(Node):
             self._prev_result = None
             dis = res.disagreement if res is not None else math.nan
             prim = res.primal if res is not None else math.nan
-            self._status(now, f.cycle, reason, f.est_iterations, f.ctrl_iterations, dis, prim, dt_wall)
+            self._status(now, f.cycle, reason, f.est_iterations, f.ctrl_iterations, dis, prim,
+                         dt_wall)
             self.cycles_held += 1
         else:
             self._prev_result = res
@@ -433,7 +455,8 @@ class RollerNode(Node):
                 u = self.pid.update(self._s_ref, s_meas, dt, s_dot_ff=res.s_dot).u
                 self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, ''))
             if self._logged_reason is not None:
-                self.get_logger().info(f'{self.agent_name}: running again (was holding: {self._logged_reason})')
+                self.get_logger().info(f'{self.agent_name}: running again (was holding: '
+                                       f'{self._logged_reason})')
                 self._logged_reason = None
             self._status(now, f.cycle, '', f.est_iterations, f.ctrl_iterations, res.disagreement,
                          res.primal, dt_wall, res.admm_disagreement, res.est_disagreement, f.scale,
@@ -466,7 +489,8 @@ class RollerNode(Node):
         if age > self._meas_timeout_wall:
             # stalled sensor or simulator: with use_sim_time the node clock (and the cycle timer)
             # may have stopped, so this check runs on the wall clock
-            reason = f'no measurement for {age:.1f} s (wall clock, limit {self._meas_timeout_wall:.1f} s)'
+            reason = (f'no measurement for {age:.1f} s (wall clock, limit '
+                      f'{self._meas_timeout_wall:.1f} s)')
             if self.machine.active:
                 self._handle(*self.machine.abort(reason, [self.module_id]))
             elif now_wall - self._stall_hold_wall > 1.0:
@@ -496,36 +520,10 @@ class RollerNode(Node):
             self._warn_once_per_second(f'{self.agent_name}: {reason}')
 
 
-def _module_id_from_args(argv: list[str]) -> int | None:
-    for a in argv:
-        m = re.fullmatch(r'module_id:=(\d+)', a)
-        if m:
-            return int(m.group(1))
-    return None
-
-
 def main(args: list[str] | None = None) -> None:
-    """Entry point of the ``roller_node`` executable."""
-    argv = sys.argv if args is None else args
-    rclpy.init(args=argv)
-    node = None
-    try:
-        mid = _module_id_from_args(list(argv))
-        node = RollerNode(topics.module_name(mid) if mid is not None else None)
-        executor = make_executor(node.get_parameter('executor').value)
-        apply_cpu_policy(node.get_parameter('cpu_policy').value)
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'roller_node: {exc}', file=sys.stderr)
-        sys.exit(2)
-    finally:
-        exit_watchdog(3.0)        # Fast DDS can deadlock in teardown
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Entry point of the ``roller_node`` executable (run it in the namespace ``module_<id>``)."""
+    run_node(RollerNode, 'roller_node', args,
+             teardown_watchdog=3.0)        # Fast DDS can deadlock in teardown
 
 
 if __name__ == '__main__':

@@ -14,8 +14,8 @@ Times are seconds on the node clock (sim time with ``use_sim_time``) unless a na
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -28,7 +28,8 @@ __all__ = [
     'TASK_HOLD',
 ]
 
-# TaskCommand.KIND_* (truss_msgs/TaskCommand.msg), repeated here so pure code needs no message import
+# TaskCommand.KIND_* (truss_msgs/TaskCommand.msg), repeated here so pure code needs no
+# message import
 TASK_COM_VELOCITY = 0
 TASK_NODE_VELOCITY = 1
 TASK_NODE_POSITION = 2
@@ -158,7 +159,8 @@ def validate_task(kind: int, target: int, value: Sequence[float], stamp: float, 
     """
     if kind not in _TASK_KINDS:
         raise CommandRejected(f'{what}.kind: unknown kind {kind} (known: '
-                              f'{", ".join(f"{k}={n}" for k, n in _TASK_KINDS.items())}); command rejected')
+                              f'{", ".join(f"{k}={n}" for k, n in _TASK_KINDS.items())}); command '
+                              'rejected')
     name = _TASK_KINDS[kind]
     if last_sequence is not None and sequence <= last_sequence:
         raise CommandRejected(f'{what}.sequence: {sequence} is not newer than the last accepted '

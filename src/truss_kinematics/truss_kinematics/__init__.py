@@ -1,8 +1,8 @@
-"""Truss and isoperimetric robot kinematics: model, rigidity, constraints, Jacobians (pure Python, no rclpy).
+"""Kinematics of truss and isoperimetric robots: model, rigidity, constraints, Jacobians (no rclpy).
 
 Modules
 -------
-model          robot description (YAML schema of DESIGN.md), validation, modules and neighbours
+model          robot description (YAML schema: docs/schema.md), validation, modules and neighbours
 rigidity       L, R (2.3), C (sec. 2.4.3), H (2.4), node velocities (2.5), rigidity tests,
                master-slave split (2.6-2.10), rigidity index (2.17), signed volume (2.18)
 mass           mass matrix and centre of mass (2.21-2.22)
@@ -14,7 +14,7 @@ loads          J_L (3.12), axial loads (3.13), motor torques, manipulability (se
 constraints    g(x) <= 0 with Jacobians (2.11-2.19), counts (2.13, 2.15), violations
 random_robot   seeded random minimally rigid robots (sec. 2.6.4)
 design         the analysis behind ``trussbot inspect``
-library        builders of config/robots/*.yaml
+library        builders of the library robots (config/robots/*.yaml of this package)
 inspect, workspace   the CLIs (``python -m truss_kinematics.inspect`` / ``.workspace``)
 
 Note on the contact matrix: ``H_matrix(x, ...)`` passes ``x`` to ``contact_matrix`` so that the

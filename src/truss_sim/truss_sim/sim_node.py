@@ -1,26 +1,33 @@
 """``truss_sim`` node: steps :class:`truss_sim.core.Simulator` on a wall timer and closes the loop.
 
-Run: ``ros2 run truss_sim truss_sim --ros-args -p robot:=octahedron`` (here:
-``install/truss_sim/lib/truss_sim/truss_sim --ros-args -p robot:=octahedron``).
+Run: ``ros2 run truss_sim truss_sim --ros-args -p robot:=octahedron`` (without ros2cli:
+``<install>/lib/truss_sim/truss_sim --ros-args -p robot:=octahedron``).
 
 Timing. A steady (wall) timer fires at ``step_rate * real_time_factor`` Hz; each tick advances sim
 time by ``1 / step_rate`` s and (when ``publish_clock``) publishes it on ``/clock``, so nodes with
 ``use_sim_time:=true`` follow the simulator. Every stamp the node publishes is sim time. The node's
 own ``use_sim_time`` is ignored: the sim is the clock.
 
-Interfaces (names from :mod:`truss_sim.topics`, QoS from :mod:`truss_sim.qos`)::
+Interfaces (names from :mod:`truss_util.topics`, relative: under the node's namespace, ``/`` by
+default; QoS from :mod:`truss_util.qos`)::
 
-    publishes   /clock                    rosgraph_msgs/Clock          QOS_CLOCK   every step (publish_clock)
-                /module_<i>/measurement   truss_msgs/ModuleMeasurement QOS_SENSOR  every measurement_every steps
-                /vertex_<i>/measurement   truss_msgs/VertexMeasurement QOS_SENSOR  (LAR robots instead)
-                /truss/joint_states       sensor_msgs/JointState       QOS_STATE   every state_every steps
-                /truss/state              truss_msgs/TrussState        QOS_STATE   every state_every steps
-                /truss/tip_events         truss_msgs/TipEvent          QOS_EVENTS  on every tip
-                /truss/markers            visualization_msgs/MarkerArray QOS_STATE every markers_every steps
-    subscribes  /module_<i>/motor_cmd     truss_msgs/MotorCommand      QOS_COMMAND (every module; KIND_ROLLER)
-                /vertex_<i>/actuator_cmd  truss_msgs/MotorCommand      QOS_COMMAND (LAR; KIND_LINEAR_ACTUATOR,
-                                                                       edges owned by vertex i)
-    service     /truss_sim/reset          std_srvs/Trigger             back to the initial shape
+    publishes   /clock                  rosgraph_msgs/Clock     QOS_CLOCK    every step
+                module_<i>/measurement  ModuleMeasurement       QOS_SENSOR   every measurement_every
+                vertex_<i>/measurement  VertexMeasurement       QOS_SENSOR   (LAR robots instead)
+                truss/joint_states      sensor_msgs/JointState  QOS_STATE    every state_every
+                truss/state             TrussState              QOS_STATE    every state_every
+                truss/tip_events        TipEvent                QOS_EVENTS   on every tip
+                truss/markers           visualization_msgs/     QOS_STATE    every markers_every
+                                        MarkerArray
+    subscribes  module_<i>/motor_cmd    MotorCommand            QOS_COMMAND  KIND_ROLLER
+                vertex_<i>/actuator_cmd MotorCommand            QOS_COMMAND  LAR: KIND_LINEAR_ACT.,
+                                                                             edges of vertex i
+    service     truss_sim/reset         std_srvs/Trigger                     to the initial shape
+
+(``/clock`` only with ``publish_clock``; ``*_every`` in steps; unqualified types are
+truss_msgs.)
+
+Default parameters: ``share/truss_sim/config/truss_sim.yaml`` (``--ros-args --params-file``).
 
 Commands. The latest valid command of each motor is applied until it goes stale: a command is
 rejected (and logged with the reason) when its velocity is NaN or infinite, its kind or motor id
@@ -33,7 +40,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 
 # The simulator's matrices are small: one BLAS thread. A multi-threaded OpenBLAS competing for a few
 # shared cores made one 144 x 144 LU take ~0.4 s instead of ~1 ms (only effective when this module
@@ -43,11 +49,8 @@ from collections import deque
 from dataclasses import fields
 
 import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -59,8 +62,10 @@ from truss_msgs.msg import MotorCommand, TipEvent, TrussState, VertexMeasurement
 from visualization_msgs.msg import MarkerArray
 
 from truss_sim import conversions as conv
-from truss_sim import qos, topics
-from truss_sim.executors import make_executor, spin_until_shutdown
+from truss_util import qos, topics
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
 
 # (description, float range or None) of the SimConfig fields exposed as parameters
@@ -77,7 +82,8 @@ _CONFIG_DOC = {
     'tipping': ('3D: tip over support edges when the centre of mass leaves the support', None),
     'length_tolerance': ('relative edge length accuracy of the position solve', (1e-15, 1e-3)),
     'max_newton_iterations': ('Newton iterations per step', None),
-    'rcond_min': ('refuse configurations with a smaller reciprocal condition number', (1e-300, 1.0)),
+    'rcond_min': ('refuse configurations with a smaller reciprocal condition number',
+                  (1e-300, 1.0)),
     'min_edge_length': ('refuse steps that make an edge shorter than this [m]', (1e-9, 100.0)),
     'max_vertex_step': ('refuse steps that move a vertex farther than this [m]', (1e-9, 1000.0)),
     'contact_tolerance': ('a vertex this close to the ground is in contact [m]', (1e-12, 1.0)),
@@ -86,6 +92,47 @@ _CONFIG_DOC = {
 }
 
 _NODE_DEFAULTS = {'relative_position_noise': 0.01}   # the node's default differs from SimConfig's
+
+
+def _parameters() -> dict[str, Param]:
+    """The node's parameters (defaults, descriptions, ranges)."""
+    spec = {
+        'robot': Param('octahedron', 'robot description: a YAML file or a library name '
+                       '(share/truss_kinematics/config/robots/<name>.yaml)', read_only=True),
+        'robot_file': Param('', 'robot description YAML file; when set it overrides robot',
+                            read_only=True),
+        'step_rate': Param(50.0, 'simulation steps per second of sim time [Hz]',
+                           (0.1, 10000.0), read_only=True),
+        'real_time_factor': Param(1.0, 'sim seconds per wall second (> 1: faster than real '
+                                  'time)', (0.001, 1000.0)),
+        'publish_clock': Param(True, 'publish /clock for use_sim_time nodes', read_only=True),
+        'seed': Param(0, 'seed of the sensor noise generator', (0, 2**31 - 1), read_only=True),
+        'command_timeout': Param(0.5, 'a motor command older than this [s of sim time] is '
+                                 'stale (motor target 0)', (1e-6, 1e6)),
+        'measurement_every': Param(1, 'publish measurements every k steps', (1, 100000),
+                                   read_only=True),
+        'state_every': Param(1, 'publish truss/state and truss/joint_states every k steps',
+                             (1, 100000), read_only=True),
+        'markers_every': Param(5, 'publish truss/markers every k steps', (1, 100000),
+                               read_only=True),
+        'frame_id': Param(conv.FRAME_ID, 'frame of positions and markers', read_only=True),
+        'executor': Param('events', "executor of main(): 'events' "
+                          "(rclpy.experimental.EventsExecutor, ~1.4x the step rate of 'single' "
+                          "here) or 'single' (SingleThreadedExecutor)", read_only=True,
+                          choices=EXECUTOR_KINDS),
+    }
+    defaults = SimConfig()
+    for f in fields(SimConfig):
+        text, frange = _CONFIG_DOC[f.name]
+        value = _NODE_DEFAULTS.get(f.name, getattr(defaults, f.name))
+        if isinstance(value, int) and not isinstance(value, bool):
+            frange = (1, 10000)
+        choices = ('pinned', 'sliding') if f.name == 'support_mode' else None
+        spec[f.name] = Param(value, text, frange, read_only=True, choices=choices)
+    return spec
+
+
+PARAMS = _parameters()
 
 
 class TrussSimNode(Node):
@@ -109,8 +156,8 @@ class TrussSimNode(Node):
         self.every = {k: p[f'{k}_every'] for k in ('measurement', 'state', 'markers')}
         self.frame_id = p['frame_id']
         if self.get_parameter('use_sim_time').value:
-            self.get_logger().warning('use_sim_time is true on the simulator: ignored, the simulator '
-                                      'is the clock (stamps are sim time)')
+            self.get_logger().warning('use_sim_time is true on the simulator: ignored, the '
+                                      'simulator is the clock (stamps are sim time)')
         # latest valid command per motor id: (velocity, sim time received)
         self._commands: dict[int, tuple[float, float]] = {}
         self._stale_logged: set[int] = set()
@@ -121,7 +168,8 @@ class TrussSimNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         lar = self.sim.motor_kind != MOTOR_ROLLER
-        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK) if self.publish_clock else None
+        self._clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK)
+                           if self.publish_clock else None)
         self._state_pub = self.create_publisher(TrussState, topics.TRUSS_STATE, qos.QOS_STATE)
         self._joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.QOS_STATE)
         self._marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, qos.QOS_STATE)
@@ -133,22 +181,25 @@ class TrussSimNode(Node):
             for i in range(self.robot.n_modules):
                 self._meas_pubs.append(self.create_publisher(
                     ModuleMeasurementMsg, topics.module_topic(i, 'measurement'), qos.QOS_SENSOR))
-                topic = topics.module_topic(i, 'motor_cmd')
+                name = topics.module_topic(i, 'motor_cmd')
+                topic = topics.fq(name, self.get_namespace())      # for the log messages
                 self._subs.append(self.create_subscription(
-                    MotorCommand, topic, lambda msg, i=i, t=topic: self._on_module_cmd(msg, i, t),
+                    MotorCommand, name, lambda msg, i=i, t=topic: self._on_module_cmd(msg, i, t),
                     qos.QOS_COMMAND))
         else:
             self._joint_names = [f'edge_{k}' for k in range(self.robot.m)]
             for v in range(self.robot.n):
                 self._meas_pubs.append(self.create_publisher(
                     VertexMeasurement, topics.vertex_topic(v, 'measurement'), qos.QOS_SENSOR))
-                topic = topics.vertex_topic(v, 'actuator_cmd')
+                name = topics.vertex_topic(v, 'actuator_cmd')
+                topic = topics.fq(name, self.get_namespace())      # for the log messages
                 self._subs.append(self.create_subscription(
-                    MotorCommand, topic, lambda msg, v=v, t=topic: self._on_actuator_cmd(msg, v, t),
+                    MotorCommand, name, lambda msg, v=v, t=topic: self._on_actuator_cmd(msg, v, t),
                     qos.QOS_COMMAND))
         self._reset_srv = self.create_service(Trigger, topics.SIM_RESET, self._on_reset)
         self._rtf = p['real_time_factor']
-        self._timer = self.create_timer(1.0 / (self.step_rate * self._rtf), self._on_timer, clock=self._wall)
+        self._timer = self.create_timer(1.0 / (self.step_rate * self._rtf), self._on_timer,
+                                        clock=self._wall)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         for event in self.sim.initial_tips:
             self._tip_pub.publish(conv.tip_event_to_msg(event))
@@ -162,64 +213,18 @@ class TrussSimNode(Node):
     # parameters
 
     def _declare(self) -> None:
-        def fr(lo, hi):
-            return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-        def desc(text, read_only=True, frange=None, irange=None):
-            d = ParameterDescriptor(description=text, read_only=read_only)
-            if frange is not None:
-                d.floating_point_range = fr(*frange)
-            if irange is not None:
-                d.integer_range = [IntegerRange(from_value=int(irange[0]), to_value=int(irange[1]), step=1)]
-            return d
-
-        self.declare_parameter('robot', 'octahedron', desc(
-            'robot description: a YAML file or a library name (config/robots/<name>.yaml)'))
-        self.declare_parameter('robot_file', '', desc(
-            'robot description YAML file; when set it overrides robot'))
-        self.declare_parameter('step_rate', 50.0, desc('simulation steps per second of sim time [Hz]',
-                                                       frange=(0.1, 10000.0)))
-        self.declare_parameter('real_time_factor', 1.0, desc(
-            'sim seconds per wall second (> 1: faster than real time)', read_only=False,
-            frange=(0.001, 1000.0)))
-        self.declare_parameter('publish_clock', True, desc('publish /clock for use_sim_time nodes'))
-        self.declare_parameter('seed', 0, desc('seed of the sensor noise generator',
-                                               irange=(0, 2**31 - 1)))
-        self.declare_parameter('command_timeout', 0.5, desc(
-            'a motor command older than this [s of sim time] is stale (motor target 0)',
-            read_only=False, frange=(1e-6, 1e6)))
-        self.declare_parameter('measurement_every', 1, desc(
-            'publish measurements every k steps', irange=(1, 100000)))
-        self.declare_parameter('state_every', 1, desc(
-            'publish /truss/state and /truss/joint_states every k steps', irange=(1, 100000)))
-        self.declare_parameter('markers_every', 5, desc('publish /truss/markers every k steps',
-                                                        irange=(1, 100000)))
-        self.declare_parameter('frame_id', conv.FRAME_ID, desc('frame of positions and markers'))
-        self.declare_parameter('executor', 'events', desc(
-            "executor of main(): 'events' (rclpy.experimental.EventsExecutor, ~1.4x the step rate "
-            "of 'single' here) or 'single' (SingleThreadedExecutor)"))
-        defaults = SimConfig()
-        for f in fields(SimConfig):
-            text, frange = _CONFIG_DOC[f.name]
-            value = _NODE_DEFAULTS.get(f.name, getattr(defaults, f.name))
-            irange = (1, 10000) if isinstance(value, int) and not isinstance(value, bool) else None
-            self.declare_parameter(f.name, value, desc(text, frange=frange, irange=irange))
+        self._p = declare_parameters(self, PARAMS)
 
     def _params(self) -> dict:
-        names = ['robot', 'robot_file', 'step_rate', 'real_time_factor', 'publish_clock', 'seed', 'command_timeout',
-                 'measurement_every', 'state_every', 'markers_every', 'frame_id'] + \
-                [f.name for f in fields(SimConfig)]
-        out = {n: self.get_parameter(n).value for n in names}
-        if out['support_mode'] not in ('pinned', 'sliding'):
-            raise ValueError(f"parameter support_mode: expected 'pinned' or 'sliding', got {out['support_mode']!r}")
-        return out
+        return dict(self._p)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for prm in params:
             if prm.name == 'real_time_factor':
                 rtf = float(prm.value)
                 if not (math.isfinite(rtf) and rtf > 0.0):
-                    return SetParametersResult(successful=False, reason='real_time_factor must be > 0')
+                    return SetParametersResult(successful=False,
+                                               reason='real_time_factor must be > 0')
                 self._rtf = rtf
                 self._timer.timer_period_ns = int(round(1e9 / (self.step_rate * rtf)))
             elif prm.name == 'command_timeout':
@@ -230,7 +235,8 @@ class TrussSimNode(Node):
     # commands
 
     def _log_throttled(self, key: str, text: str, period: float = 1.0) -> None:
-        """Warn at most once per ``period`` wall seconds per ``key`` (each reason is still logged)."""
+        """Warn at most once per ``period`` wall seconds per ``key``
+        (each reason is still logged)."""
         now = self._wall.now().nanoseconds * 1e-9
         if now - self._last_log.get(key, -math.inf) >= period:
             self._last_log[key] = now
@@ -281,7 +287,8 @@ class TrussSimNode(Node):
                                 f'0..{self.robot.m - 1})')
             return
         if self.robot.edge_owner(k) != vertex:
-            self._reject(topic, f'edge {k} is owned by vertex {self.robot.edge_owner(k)}, not {vertex}')
+            self._reject(topic, f'edge {k} is owned by vertex {self.robot.edge_owner(k)}, not '
+                                f'{vertex}')
             return
         self._accept(k, msg, topic)
 
@@ -293,8 +300,9 @@ class TrussSimNode(Node):
                 if mid not in self._stale_logged and vel != 0.0:
                     self._stale_logged.add(mid)
                     self.get_logger().warning(
-                        f'command for motor {mid} is stale (last received {now - received:.3f} s of sim '
-                        f'time ago > command_timeout {self.command_timeout} s): motor target 0')
+                        f'command for motor {mid} is stale (last received {now - received:.3f} '
+                        f's of sim time ago > command_timeout {self.command_timeout} s): motor '
+                        'target 0')
                 continue
             out[mid] = vel
         return out
@@ -322,8 +330,9 @@ class TrussSimNode(Node):
                                 f'step {result.step} refused: {result.reason}')
         for event in result.tips:
             self._tip_pub.publish(conv.tip_event_to_msg(event))
-            self.get_logger().info(f'tipped over edge {event.pivot} by {math.degrees(event.angle):.1f} deg: '
-                                   f'support {event.old_support} -> {event.new_support}')
+            self.get_logger().info(f'tipped over edge {event.pivot} by '
+                                   f'{math.degrees(event.angle):.1f} deg: support '
+                                   f'{event.old_support} -> {event.new_support}')
         self._publish()
         return result
 
@@ -344,7 +353,8 @@ class TrussSimNode(Node):
             return
         state = self.sim.state
         if need_state:
-            self._state_pub.publish(conv.truss_state_to_msg(state, self.robot.name, self.robot.edges,
+            self._state_pub.publish(conv.truss_state_to_msg(state, self.robot.name,
+                                                            self.robot.edges,
                                                             self.frame_id))
             if self.sim.motor_kind == MOTOR_ROLLER:
                 vel = np.zeros(self.robot.n_modules)
@@ -353,7 +363,8 @@ class TrussSimNode(Node):
                                                              state.module_positions, vel))
             else:
                 self._joint_pub.publish(conv.joint_state_msg(state.time, self._joint_names,
-                                                             state.motor_positions, state.motor_velocities))
+                                                             state.motor_positions,
+                                                             state.motor_velocities))
         if need_markers:
             self._marker_pub.publish(conv.markers_msg(state, self.robot.edges, self.frame_id))
 
@@ -363,29 +374,15 @@ class TrussSimNode(Node):
         self._stale_logged.clear()
         self._publish(force=True)
         response.success = True
-        response.message = f'reset {self.robot.name!r} to its initial shape at sim time {self.sim.time:.3f} s'
+        response.message = (f'reset {self.robot.name!r} to its initial shape at sim time '
+                            f'{self.sim.time:.3f} s')
         self.get_logger().info(response.message)
         return response
 
 
 def main(args=None) -> None:
     """Entry point of the ``truss_sim`` executable."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrussSimNode()
-        executor = make_executor(node.get_parameter('executor').value)
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:                               # bad parameter / robot file
-        print(f'truss_sim: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(TrussSimNode, 'truss_sim', args)
 
 
 if __name__ == '__main__':
