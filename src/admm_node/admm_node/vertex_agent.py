@@ -125,8 +125,8 @@ class VertexSettings:
         Longest time [s] a measurement is carried forward along the agreed motion.
     """
 
-    est_iterations: int = 10
-    ctrl_iterations: int = 20
+    est_iterations: int = 6
+    ctrl_iterations: int = 12
     est: AdmmParams = est.ESTIMATION_PARAMS
     ctrl: AdmmParams = ctl.CONTROL_PARAMS
     estimation: str = 'relative_positions'

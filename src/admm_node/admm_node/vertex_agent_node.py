@@ -214,10 +214,10 @@ class VertexAgentNode(Node):
                              True, fr=(0.01, 1000.0))),
             ('estimation', 'relative_positions',
              d("'relative_positions' (eq. 4.21) or 'distances' (eq. 4.22)", True)),
-            ('estimation_iterations', 10, d('ADMM rounds of the estimation phase per cycle '
+            ('estimation_iterations', 6, d('ADMM rounds of the estimation phase per cycle '
                                             '(before the agreement rounds)', True,
                                             ir=(0, 100000))),
-            ('control_iterations', 20, d('ADMM rounds of the control phase per cycle (before '
+            ('control_iterations', 12, d('ADMM rounds of the control phase per cycle (before '
                                          'the agreement rounds)', True, ir=(1, 100000))),
             ('agreement', True, d('end each ADMM phase with finite-time exact averaging '
                                   '(admm_node.finite_time), so every agent applies the same '
@@ -398,9 +398,10 @@ class VertexAgentNode(Node):
             if now + 1e-6 < cycle * self.period:
                 return
         cycle = max(cycle, self.rounds.max_cycle_seen)   # neighbours already there
-        # the nominal start time, the same on every agent: the prediction, the gait clock and the
-        # command ramps advance identically everywhere
-        t_cycle = cycle * self.period
+        # the prediction, the gait clock and the command ramps advance with the clock (a
+        # collective slower than ``rate`` runs its cycles late, back to back); the agents start a
+        # cycle within a message latency of each other
+        t_cycle = now
         if self._prev_t is not None:
             dt = t_cycle - self._prev_t
             if dt > 0.0 and self._prev_result is not None:

@@ -19,10 +19,10 @@ module (roller_node.commands), for one agent per vertex:
 Velocity commands are ramped with the acceleration limit ``accel`` [m/s^2]: teleop up and down
 (its agent alone holds it); a task up from the stamp of the first command of its series (same kind
 and target, not expired in between), deterministically, so every agent that received it holds the
-same value at the same cycle time.
+same value in the same cycle (up to the agents' start-time jitter).
 
 Times are seconds on the agents' shared clock (sim time with ``use_sim_time``); the node passes
-the nominal start time of the cycle, the same on every agent.
+the start time of the cycle (the agents start a cycle within a message latency of each other).
 """
 from __future__ import annotations
 
@@ -223,7 +223,7 @@ class VertexCommands:
             cmds.append(NodeVelocity(self.vertex, tuple(float(v) for v in tv)))
             sources.append('teleop')
         if self._task_expire is not None and now > self._task_expire:
-            self._task, self._task_expire = [], None
+            self._task = []                   # the expiry stays: a later task starts a new series
         for c in self._task:
             if isinstance(c, (NodeVelocity, ComVelocity)):
                 v = np.asarray(c.velocity, dtype=float)
