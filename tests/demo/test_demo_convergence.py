@@ -146,13 +146,24 @@ def test_without_the_task_the_centralised_motion_differs(octa, case):
 
 
 def test_held_cycle_applies_nothing(octa, case):
+    """A held cycle's status carries no reference: it is replayed from the gait schedule (here
+    one whose eq. (GT) reference at the cycle start is exactly ``ref``: constant knot velocity
+    ``ref``, on the reference position at the estimate), and nothing was applied."""
     ref, params, x_star = case
     log = _log(octa, x_star, ref)
-    log.status = [replace(s, held=True, reason='collective stopped (common motion scale 0)')
-                  for s in log.status]
+    v = ref.reshape(octa.n, octa.dim)
+    tau, span = 0.4, 10.0
+    conf = np.stack([octa.x0 - tau * v, octa.x0 + (span - tau) * v])
+    log.gaits = [(0.0, dict(name='g', sequence=1, start=T_START - tau, dim=3, n_vertices=octa.n,
+                            n_knots=2, configurations=conf.reshape(-1).tolist(),
+                            times=[0.0, span]))]
+    log.status = [replace(s, held=True, reason='collective stopped (common motion scale 0)',
+                          x_dot_ref=None) for s in log.status]
     table = cv.cycle_table(log, octa, params)
     assert table['scale'][0] == 0.0
     assert table['held_agents'][0] == octa.n_modules
+    assert table['tracking'][0] == 1.0
+    assert table['motion_distance'][0] < 1e-6
     assert table['applied_vs_centralised'][0] == pytest.approx(np.abs(x_star).max(), abs=1e-6)
 
 

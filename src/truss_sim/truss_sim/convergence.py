@@ -16,7 +16,7 @@
   (:func:`roller_node.replay.control_settings`, ``w_edge_tracking`` while a gait reference is
   active), the cycle's commands (planner task, teleop: :func:`roller_node.replay.replay_commands`)
   and its gait tracking reference (ModuleStatus.x_dot_ref; replayed from the gait schedule for
-  bags that do not record it). Reported::
+  bags that do not record it, and in held cycles, whose status carries none). Reported::
 
       motion_distance        = ||x_dot_a - x_dot_*||_inf                 (unscaled)     (D1)
       motion_distance_scaled = ||t x_dot_a - t x_dot_*||_inf = t (D1)    (both scaled by the
@@ -282,11 +282,12 @@ def cycle_table(log: CycleLog, robot: Any, params: Mapping[str, object]) -> dict
                                                           _EMPTY).final, agents)
         scales = [s.scale for _, s in mods if not s.held and math.isfinite(s.scale)]
         scale = 0.0 if len(held) == len(mods) else (min(scales) if scales else 1.0)
-        if log.has_x_dot_ref:
-            refs = {m: s.x_dot_ref for m, s in mods}
-            recorded_ref = recorded_ref or any(r is not None for r in refs.values())
+        replayed = {m: active[(m, c)].x_dot_ref for m, _ in mods if (m, c) in active}
+        if log.has_x_dot_ref:       # a held cycle's status carries no reference: replayed then
+            refs = {m: s.x_dot_ref if not s.held else replayed.get(m) for m, s in mods}
+            recorded_ref = recorded_ref or any(s.x_dot_ref is not None for _, s in mods)
         else:
-            refs = {m: active[(m, c)].x_dot_ref for m, _ in mods if (m, c) in active}
+            refs = replayed
         ref = reference_of_cycle(robot, refs)
         have = [np.asarray(r, dtype=float).reshape(-1) for r in refs.values() if r is not None]
         ref_spread = float(np.max(np.ptp(np.stack(have), axis=0))) if have else math.nan
