@@ -15,6 +15,7 @@
   <exec_depend>truss_kinematics</exec_depend>
   <exec_depend>truss_sim</exec_depend>
   <exec_depend>roller_node</exec_depend>
+  <exec_depend>admm_node</exec_depend>
   <exec_depend>truss_planner</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -1,5 +1,5 @@
 """Launch-free integration test: truss_sim + one admm_node vertex agent per vertex of a
-linear-actuator truss, started as child processes by roller_node.bringup.Collective (the demo's
+linear-actuator truss, started as child processes by truss_bringup.bringup.Collective (the demo's
 bring-up) in the test's private ROS domain."""
 import time
 
@@ -14,13 +14,15 @@ from conftest import child_env  # noqa: E402
 
 
 def test_vertex_specs_name_every_vertex():
-    from roller_node.bringup import BringupError, agent_specs, vertex_specs
+    from truss_bringup.bringup import BringupError, agent_specs, vertex_specs
     specs = vertex_specs('octahedron_lar', {'rate': 10.0})
-    assert [s.node_name for s in specs] == [f'/vertex_{i}' for i in range(6)]
+    assert [s.node_name for s in specs] == [f'/vertex_{i}/vertex_agent' for i in range(6)]
+    assert '__ns:=/vertex_2' in specs[2].argv and '--params-file' in specs[2].argv
     assert specs[2].argv[0].endswith('install/admm_node/lib/admm_node/admm_node')
     assert 'vertex:=2' in specs[2].argv and 'rate:=10.0' in specs[2].argv
-    assert [s.node_name for s in agent_specs('k5')] == [f'/vertex_{i}' for i in range(5)]
-    assert agent_specs('octahedron')[0].node_name == '/module_0'
+    assert [s.node_name for s in agent_specs('k5')] == [f'/vertex_{i}/vertex_agent'
+                                                        for i in range(5)]
+    assert agent_specs('octahedron')[0].node_name == '/module_0/roller_node'
     with pytest.raises(BringupError, match=r'vertex 6 does not exist \(vertices are 0..5\)'):
         vertex_specs('octahedron_lar', vertices=[6])
     with pytest.raises(BringupError, match=r'has tubes'):
@@ -36,11 +38,11 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
     from geometry_msgs.msg import Twist
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from roller_node.bringup import Collective
+    from truss_bringup.bringup import Collective
     from truss_kinematics.constraints import violations
     from truss_kinematics.model import load_robot
     from truss_msgs.msg import ModuleStatus, TrussState
-    from truss_sim import qos, topics
+    from truss_util import qos, topics
 
     robot = load_robot('octahedron_lar')
     status, states = [], []

@@ -30,7 +30,8 @@ class Network:
     """Every vertex agent of ``robot`` on its own round machine; messages delivered in random
     order (each agent's own messages in order, as over a reliable topic)."""
 
-    def __init__(self, robot, settings=VertexSettings(), spec=None, seed=0, tracking_spec=None):
+    def __init__(self, robot, settings=None, spec=None, seed=0, tracking_spec=None):
+        settings = VertexSettings() if settings is None else settings
         self.robot = robot
         self.graph = vertex_graph(robot)
         self.spec = spec if spec is not None else _spec(robot)
@@ -55,7 +56,8 @@ class Network:
             cyc = VertexCycle(self.agents[i], meas[i], commands.get(i, ()), gait)
             out, fin = self.machines[i].start(self.cycle, cyc, 0.0)
             queue += [(i, o) for o in out]
-            fins.update({i: f for f in fin})
+            if fin:
+                fins[i] = fin[-1]
         while queue:
             # another sender's message may overtake, a sender's own stay in order
             senders = sorted({i for i, _ in queue})
@@ -65,7 +67,8 @@ class Network:
             for j in self.graph.neighbours[i]:
                 out, fin = self.machines[j].receive(i, o.cycle, o.phase, o.iteration, o.x, 0.0)
                 queue += [(j, oo) for oo in out]
-                fins.update({j: f for f in fin})
+                if fin:
+                    fins[j] = fin[-1]
         self.cycle += 1
         assert sorted(fins) == list(range(self.robot.n))
         return [fins[i] for i in range(self.robot.n)]
@@ -88,7 +91,7 @@ def test_vertex_agents_agree_exactly_every_cycle_and_match_the_centralised_solve
     cmd = ctl.NodeVelocity(3, (0.03, 0.0, 0.0))
     x = robot.x0.copy()
     err = []
-    for c in range(40):
+    for _ in range(40):
         dones = net.run(net.measure(x, 0.01), {3: [cmd]})
         assert all(d.reason == '' for d in dones), [d.reason for d in dones]
         assert len({d.scale for d in dones}) == 1

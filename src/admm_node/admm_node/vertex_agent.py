@@ -65,7 +65,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Optional, Sequence
+from typing import Optional
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -196,7 +197,7 @@ class VertexResult:
     residual: float = 0.0
     stop_reason: str = ''
 
-    def scaled(self, t: float) -> 'VertexResult':
+    def scaled(self, t: float) -> VertexResult:
         """The result with the motion scaled by ``t`` (the collective's common scale)."""
         if t >= 1.0:
             return self

@@ -1,8 +1,11 @@
 """``admm_node``: one consensus-ADMM agent per vertex of a linear-actuator truss (Algorithm 1).
 
-Run: ``ros2 run admm_node admm_node --ros-args -p robot:=octahedron_lar -p vertex:=2`` (here:
-``install/admm_node/lib/admm_node/admm_node --ros-args ...``), one process per vertex;
-``./trussbot bringup --robot k5`` starts one per vertex with the simulator.
+Run: ``ros2 run admm_node admm_node --ros-args -r __ns:=/vertex_2 -p robot:=octahedron_lar
+-p vertex:=2`` (without ros2cli: ``<install>/lib/admm_node/admm_node --ros-args ...``), one process
+per vertex, each in its namespace ``vertex_<i>`` (the node is ``/vertex_<i>/vertex_agent``; its
+own topics are relative, the neighbours' and the planner's lie in the parent namespace);
+``./trussbot bringup --robot k5`` starts one per vertex with the simulator. Defaults:
+``share/admm_node/config/admm_node.yaml`` (the declared defaults of :data:`PARAMS`).
 
 Every control cycle (cycle ``c`` starts at ``c / rate`` on the node clock, the same numbering on
 every agent, so ``use_sim_time`` works) the agent runs :class:`admm_node.vertex_agent.VertexCycle`
@@ -30,8 +33,8 @@ a stale or invalid measurement, or a non-finite / too fast command makes the age
 velocity with ``hold=true`` and the reason on every owned actuator, STATE_HOLD on its status; a
 hold aborts the cycle of the neighbours too (abort markers carrying the root cause).
 
-Topics (``i`` = vertex)
------------------------
+Topics (``i`` = vertex; a collective at the root namespace)
+-----------------------------------------------------------
 subscribes  /vertex_<i>/measurement  truss_msgs/VertexMeasurement  QOS_SENSOR
             /vertex_<j>/admm         truss_msgs/AdmmExchange       QOS_ADMM   (each neighbour j)
             /vertex_<i>/cmd_vel      geometry_msgs/Twist           QOS_COMMAND (teleop, own vertex)
@@ -46,25 +49,22 @@ from __future__ import annotations
 import collections
 import math
 import re
-import sys
 import time
 from dataclasses import replace
 from typing import Optional
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
-from truss_util.cpu_policy import apply_cpu_policy, check_cpu_policy
-from truss_util.executors import check_executor, make_executor, spin_until_shutdown
-from truss_util.node_main import exit_watchdog
+from truss_util.cpu_policy import CPU_POLICIES
+from truss_util.executors import EXECUTOR_KINDS
+from truss_util.node_main import run_node
+from truss_util.params import Param, declare_parameters
 
 from . import control as ctl
 from . import estimation as est
@@ -78,46 +78,115 @@ from .rounds import Done, RoundMachine
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
 
-__all__ = ['VertexAgentNode', 'VertexCycle', 'main']
+__all__ = ['PARAMS', 'VertexAgentNode', 'VertexCycle', 'main']
 
 
-def _float_range(lo: float, hi: float) -> list:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-def _int_range(lo: int, hi: int) -> list:
-    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+PARAMS = {
+    'robot': Param('octahedron_lar', 'robot file or library name (LAR)', read_only=True),
+    'vertex': Param(0, 'vertex this agent sits at (0-based); the node runs in the namespace '
+                    'vertex_<vertex>', (0, 100000), read_only=True),
+    'rate': Param(10.0, 'control cycles per second on the node clock [Hz]', (0.01, 1000.0),
+                  read_only=True),
+    'estimation': Param('relative_positions', "'relative_positions' (eq. 4.21) or 'distances' "
+                        '(eq. 4.22)', read_only=True, choices=('relative_positions', 'distances')),
+    'estimation_iterations': Param(6, 'ADMM rounds of the estimation phase per cycle (before the '
+                                   'agreement rounds)', (0, 100000), read_only=True),
+    'control_iterations': Param(12, 'ADMM rounds of the control phase per cycle (before the '
+                                'agreement rounds)', (1, 100000), read_only=True),
+    'agreement': Param(True, 'end each ADMM phase with finite-time exact averaging '
+                       '(admm_node.finite_time), so every agent applies the same estimate and '
+                       'motion', read_only=True),
+    'verdict_rounds': Param(-1, 'rounds flooding the verdict and the common scale (-1: the vertex '
+                            'graph diameter)', (-1, 1000), read_only=True),
+    'consensus_tol': Param(2e-3, 'hold when the final disagreement with a neighbour exceeds this '
+                           '[m/s]', (1e-12, 10.0)),
+    'residual_stop': Param(0.06, 'stop the collective (common scale 0) while a measured relative '
+                           'position differs from the agreed estimate by more than this [m]',
+                           (1e-4, 100.0), read_only=True),
+    'max_speed': Param(0.1, 'actuator speed limit [m/s]', (1e-4, 10.0), read_only=True),
+    'speed_margin': Param(0.9, 'the common scale keeps every actuator under speed_margin * '
+                          'max_speed', (0.05, 1.0), read_only=True),
+    'max_vertex_speed': Param(0.3, 'largest accepted teleop speed and gait tracking speed [m/s]',
+                              (1e-4, 10.0), read_only=True),
+    'teleop_timeout': Param(0.5, 'a teleop Twist is valid this long after it arrived [s]',
+                            (0.01, 60.0), read_only=True),
+    'command_accel': Param(0.05, 'acceleration limit (ramp) of commanded velocities [m/s^2]; 0: '
+                           'none', (0.0, 100.0), read_only=True),
+    'gait_gain': Param(1.0, 'gait position gain [1/s]', (0.0, 100.0), read_only=True),
+    'anchor_mode': Param('one_foot', "estimation anchors: 'one_foot' (every foot's height, one "
+                         "foot's horizontal position; 3D) or 'every_foot' "
+                         '(admm_node.vertex_agent)', read_only=True,
+                         choices=('one_foot', 'every_foot')),
+    'estimate_lead': Param(1.0, 'the estimate targets the time the motion is applied: this many '
+                           'cycle periods after the cycle start (measurements carried forward '
+                           'along the agreed motion; 0: off)', (0.0, 10.0), read_only=True),
+    'predict': Param(True, 'warm-start each estimation from the last estimate moved along the last '
+                     'agreed motion for the time since the last cycle', read_only=True),
+    'anchor_settle_cycles': Param(20, 'after a touch-down the foot is anchored in height only for '
+                                  'this many cycles', (0, 100000), read_only=True),
+    'est_alpha_p': Param(est.ESTIMATION_PARAMS.alpha_p, 'consensus penalty alpha_p of the '
+                         'estimation (eq. 4.15)', (1e-9, 1e9), read_only=True),
+    'est_alpha_r': Param(est.ESTIMATION_PARAMS.alpha_r, 'constraint penalty alpha_r of the '
+                         'estimation (eq. 4.16)', (1e-9, 1e9), read_only=True),
+    'ctl_alpha_p': Param(ctl.CONTROL_PARAMS.alpha_p, 'consensus penalty alpha_p of the control '
+                         '(eq. 4.15)', (1e-9, 1e9), read_only=True),
+    'ctl_alpha_r': Param(ctl.CONTROL_PARAMS.alpha_r, 'constraint penalty alpha_r of the control '
+                         '(eq. 4.16)', (1e-9, 1e9), read_only=True),
+    'cost': Param('rate', "control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)",
+                  read_only=True, choices=('rate', 'nominal')),
+    'k': Param(1.0, 'gain k of eq. 4.25 [1/s]', (0.0, 1e6), read_only=True),
+    'w_edge': Param(1.0, 'weight of ||R x_dot||^2 (eq. 4.23)', (0.0, 1e6), read_only=True),
+    'w_edge_tracking': Param(0.01, 'weight of ||R x_dot||^2 while tracking a gait', (0.0, 1e6),
+                             read_only=True),
+    'w_track': Param(1.0, 'weight of the gait tracking term', (0.0, 1e6), read_only=True),
+    'barrier_gamma': Param(2.0, 'feasibility barrier rate: J_g x_dot <= -gamma (g + b) [1/s]',
+                           (0.0, 100.0), read_only=True),
+    'feet': Param('pinned', "feet in the control problem: 'pinned' (every coordinate, feet do not "
+                  "slide) or 'minimal' (sec. 2.4.3)", read_only=True,
+                  choices=('pinned', 'minimal')),
+    'timeout': Param(0.5, 'a neighbour silent this long in a round is lost [s, wall]',
+                     (1e-3, 60.0)),
+    'liveliness_lease': Param(0.5, 'QoS liveliness lease of the ADMM publisher [s] (0: off)',
+                              (0.0, 60.0), read_only=True),
+    'measurement_timeout': Param(1.0, 'hold when the last measurement is older [s]',
+                                 (1e-3, 60.0)),
+    'max_rate': Param(0.5, 'hold instead of commanding |L_dot| above this [m/s]', (1e-6, 100.0)),
+    'command_period': Param(0.1, 're-send the last agreed actuator rates this often while the '
+                            'next cycle runs [s]', (1e-3, 60.0), read_only=True),
+    'overrun_stop': Param(2.0, 'stop the actuators (zero command) while a cycle has run longer '
+                          'than this many periods; the next agreed cycle moves again',
+                          (1.0, 1000.0), read_only=True),
+    'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 3x the ADMM "
+                      "rounds per second here) or 'single' (SingleThreadedExecutor)",
+                      read_only=True, choices=EXECUTOR_KINDS),
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or 'batch' "
+                        '(truss_util.cpu_policy)', read_only=True, choices=tuple(CPU_POLICIES)),
+    'command_max_age': Param(3.0, 'hold when the last agreed rates are older than this [s] (cycle '
+                             'too slow)', (1e-3, 600.0)),
+}
 
 
 class VertexAgentNode(Node):
-    """One vertex agent. Parameters are declared in :meth:`_declare`; see the module docstring."""
+    """One vertex agent (parameters: :data:`PARAMS`; cycle and topics: the module docstring)."""
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(kwargs.pop('node_name', 'vertex_agent'), **kwargs)
-        # node name: vertex_<i> (CONVENTIONS.md); main() derives it from the vertex parameter
-        self._declare()
-        p = {name: self.get_parameter(name).value for name in self._param_names}
+    def __init__(self, node_name: str = topics.VERTEX_NODE, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        # runs in the namespace vertex_<i> (-r __ns:=/vertex_<i>); its own topics are relative
+        p = declare_parameters(self, PARAMS)
         try:
             self.robot = load_robot(p['robot'])
         except (RobotModelError, OSError, ValueError) as exc:
             raise ValueError(f'parameter robot: {exc}') from None
         if self.robot.is_isoperimetric:
-            raise ValueError(f'parameter robot: {self.robot.name} is isoperimetric; run roller_node')
+            raise ValueError(f'parameter robot: {self.robot.name} is isoperimetric; run '
+                             'roller_node')
         self.vertex = int(p['vertex'])
         if not 0 <= self.vertex < self.robot.n:
             raise ValueError(f'parameter vertex: {self.vertex} outside 0..{self.robot.n - 1}')
-        if p['estimation'] not in ('relative_positions', 'distances'):
-            raise ValueError("parameter estimation: must be 'relative_positions' or 'distances'")
-        if p['feet'] not in ('pinned', 'minimal'):
-            raise ValueError("parameter feet: must be 'pinned' or 'minimal'")
-        if p['anchor_mode'] not in ('one_foot', 'every_foot'):
-            raise ValueError("parameter anchor_mode: must be 'one_foot' or 'every_foot'")
-        if p['cost'] not in ('rate', 'nominal'):
-            raise ValueError("parameter cost: must be 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)")
-        check_executor(p['executor'])
-        check_cpu_policy(p['cpu_policy'])
         self.p = p
         self.name_ = topics.vertex_name(self.vertex)
+        topics.check_agent_namespace(self.get_namespace(), self.name_, 'vertex')
+        shared = topics.collective_namespace(self.get_namespace())   # planner/*, neighbours
         self.period = 1.0 / p['rate']
         self.graph = vertex_graph(self.robot)
         g = self.graph
@@ -177,17 +246,17 @@ class VertexAgentNode(Node):
         self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, self.rounds,
                                      self._on_done, liveliness_lease=p['liveliness_lease'],
                                      now=time.monotonic)
-        self.cmd_pub = self.create_publisher(
-            MotorCommand, topics.vertex_topic(self.vertex, 'actuator_cmd'), qos.QOS_COMMAND)
-        self.status_pub = self.create_publisher(
-            ModuleStatus, topics.vertex_topic(self.vertex, 'status'), qos.QOS_STATUS)
-        self._meas_topic = topics.vertex_topic(self.vertex, 'measurement')
-        self.create_subscription(VertexMeasurement, self._meas_topic, self._on_measurement,
+        self.cmd_pub = self.create_publisher(MotorCommand, 'actuator_cmd', qos.QOS_COMMAND)
+        self.status_pub = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
+        self._meas_topic = topics.fq('measurement', self.get_namespace())
+        self.create_subscription(VertexMeasurement, 'measurement', self._on_measurement,
                                  qos.QOS_SENSOR)
-        self._cmd_vel_topic = topics.vertex_topic(self.vertex, 'cmd_vel')
-        self.create_subscription(Twist, self._cmd_vel_topic, self._on_cmd_vel, qos.QOS_COMMAND)
-        self.create_subscription(TaskCommand, topics.PLANNER_TASK, self._on_task, qos.QOS_COMMAND)
-        self.create_subscription(GaitSchedule, topics.PLANNER_GAIT, self._on_gait, qos.QOS_EVENTS)
+        self._cmd_vel_topic = topics.fq('cmd_vel', self.get_namespace())
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, qos.QOS_COMMAND)
+        self._task_topic = topics.fq(topics.PLANNER_TASK, shared)
+        self.create_subscription(TaskCommand, self._task_topic, self._on_task, qos.QOS_COMMAND)
+        self.create_subscription(GaitSchedule, topics.fq(topics.PLANNER_GAIT, shared),
+                                 self._on_gait, qos.QOS_EVENTS)
         self.create_timer(self.period, self._on_tick)
         self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -198,102 +267,6 @@ class VertexAgentNode(Node):
             f'{self.owned}, cycle {p["rate"]:g} Hz, ADMM {settings.est_iterations}+'
             f'{settings.ctrl_iterations} rounds, {self.agent.agreement_rounds} agreement rounds '
             f'per phase, {self.verdict_rounds} verdict rounds')
-
-    # -- parameters ---------------------------------------------------------------------------
-    def _declare(self) -> None:
-        def d(text, read_only=False, fr=None, ir=None):
-            desc = ParameterDescriptor(description=text, read_only=read_only)
-            if fr is not None:
-                desc.floating_point_range = _float_range(*fr)
-            if ir is not None:
-                desc.integer_range = _int_range(*ir)
-            return desc
-        spec = [
-            ('robot', 'octahedron_lar', d('robot file or library name (LAR)', True)),
-            ('vertex', 0, d('vertex this agent sits at (0-based)', True, ir=(0, 100000))),
-            ('rate', 10.0, d('control cycles per second on the node clock [Hz]',
-                             True, fr=(0.01, 1000.0))),
-            ('estimation', 'relative_positions',
-             d("'relative_positions' (eq. 4.21) or 'distances' (eq. 4.22)", True)),
-            ('estimation_iterations', 6, d('ADMM rounds of the estimation phase per cycle '
-                                            '(before the agreement rounds)', True,
-                                            ir=(0, 100000))),
-            ('control_iterations', 12, d('ADMM rounds of the control phase per cycle (before '
-                                         'the agreement rounds)', True, ir=(1, 100000))),
-            ('agreement', True, d('end each ADMM phase with finite-time exact averaging '
-                                  '(admm_node.finite_time), so every agent applies the same '
-                                  'estimate and motion', True)),
-            ('verdict_rounds', -1, d('rounds flooding the verdict and the common scale (-1: the '
-                                     'vertex graph diameter)', True, ir=(-1, 1000))),
-            ('consensus_tol', 2e-3, d('hold when the final disagreement with a neighbour exceeds '
-                                      'this [m/s]', fr=(1e-12, 10.0))),
-            ('residual_stop', 0.06, d('stop the collective (common scale 0) while a measured '
-                                      'relative position differs from the agreed estimate by '
-                                      'more than this [m]', True, fr=(1e-4, 100.0))),
-            ('max_speed', 0.1, d('actuator speed limit [m/s]', True, fr=(1e-4, 10.0))),
-            ('speed_margin', 0.9, d('the common scale keeps every actuator under speed_margin * '
-                                    'max_speed', True, fr=(0.05, 1.0))),
-            ('max_vertex_speed', 0.3, d('largest accepted teleop speed and gait tracking speed '
-                                        '[m/s]', True, fr=(1e-4, 10.0))),
-            ('teleop_timeout', 0.5, d('a teleop Twist is valid this long after it arrived [s]',
-                                      True, fr=(0.01, 60.0))),
-            ('command_accel', 0.05, d('acceleration limit (ramp) of commanded velocities '
-                                      '[m/s^2]; 0: none', True, fr=(0.0, 100.0))),
-            ('gait_gain', 1.0, d('gait position gain [1/s]', True, fr=(0.0, 100.0))),
-            ('anchor_mode', 'one_foot', d("estimation anchors: 'one_foot' (every foot's height, "
-                                          "one foot's horizontal position; 3D) or 'every_foot' "
-                                          '(admm_node.vertex_agent)', True)),
-            ('estimate_lead', 1.0, d('the estimate targets the time the motion is applied: this '
-                                     'many cycle periods after the cycle start (measurements '
-                                     'carried forward along the agreed motion; 0: off)', True,
-                                     fr=(0.0, 10.0))),
-            ('predict', True, d('warm-start each estimation from the last estimate moved along '
-                                'the last agreed motion for the time since the last cycle', True)),
-            ('anchor_settle_cycles', 20, d('after a touch-down the foot is anchored in height '
-                                           'only for this many cycles', True, ir=(0, 100000))),
-            ('est_alpha_p', est.ESTIMATION_PARAMS.alpha_p,
-             d('consensus penalty alpha_p of the estimation (eq. 4.15)', True, fr=(1e-9, 1e9))),
-            ('est_alpha_r', est.ESTIMATION_PARAMS.alpha_r,
-             d('constraint penalty alpha_r of the estimation (eq. 4.16)', True, fr=(1e-9, 1e9))),
-            ('ctl_alpha_p', ctl.CONTROL_PARAMS.alpha_p,
-             d('consensus penalty alpha_p of the control (eq. 4.15)', True, fr=(1e-9, 1e9))),
-            ('ctl_alpha_r', ctl.CONTROL_PARAMS.alpha_r,
-             d('constraint penalty alpha_r of the control (eq. 4.16)', True, fr=(1e-9, 1e9))),
-            ('cost', 'rate', d("control cost: 'rate' (eq. 4.23) or 'nominal' (eq. 4.25)", True)),
-            ('k', 1.0, d('gain k of eq. 4.25 [1/s]', True, fr=(0.0, 1e6))),
-            ('w_edge', 1.0, d('weight of ||R x_dot||^2 (eq. 4.23)', True, fr=(0.0, 1e6))),
-            ('w_edge_tracking', 0.01, d('weight of ||R x_dot||^2 while tracking a gait', True,
-                                        fr=(0.0, 1e6))),
-            ('w_track', 1.0, d('weight of the gait tracking term', True, fr=(0.0, 1e6))),
-            ('barrier_gamma', 2.0, d('feasibility barrier rate: J_g x_dot <= -gamma (g + b) '
-                                     '[1/s]', True, fr=(0.0, 100.0))),
-            ('feet', 'pinned', d("feet in the control problem: 'pinned' (every coordinate, feet "
-                                 "do not slide) or 'minimal' (sec. 2.4.3)", True)),
-            ('timeout', 0.5, d('a neighbour silent this long in a round is lost [s, wall]',
-                               fr=(1e-3, 60.0))),
-            ('liveliness_lease', 0.5, d('QoS liveliness lease of the ADMM publisher [s] (0: off)',
-                                        True, fr=(0.0, 60.0))),
-            ('measurement_timeout', 1.0, d('hold when the last measurement is older [s]',
-                                           fr=(1e-3, 60.0))),
-            ('max_rate', 0.5, d('hold instead of commanding |L_dot| above this [m/s]',
-                                fr=(1e-6, 100.0))),
-            ('command_period', 0.1, d('re-send the last agreed actuator rates this often while '
-                                      'the next cycle runs [s]', True, fr=(1e-3, 60.0))),
-            ('overrun_stop', 2.0, d('stop the actuators (zero command) while a cycle has run '
-                                    'longer than this many periods; the next agreed cycle moves '
-                                    'again', True, fr=(1.0, 1000.0))),
-            ('executor', 'events', d("'events' (rclpy.experimental.EventsExecutor, about 3x the "
-                                     "ADMM rounds per second here) or 'single' "
-                                     "(SingleThreadedExecutor)", True)),
-            ('cpu_policy', 'normal', d("Linux scheduling policy of the process: 'normal' or "
-                                       "'batch' (truss_sim.cpu_policy)", True)),
-            ('command_max_age', 3.0, d('hold when the last agreed rates are older than this [s] '
-                                       '(cycle too slow)', fr=(1e-3, 600.0))),
-        ]
-        self._param_names = []
-        for name, default, desc in spec:
-            self.declare_parameter(name, default, desc)
-            self._param_names.append(name)
 
     # -- inputs -------------------------------------------------------------------------------
     def _now(self) -> float:
@@ -335,7 +308,7 @@ class VertexAgentNode(Node):
 
     def _on_task(self, msg: TaskCommand) -> None:
         try:
-            cmds = task_from_msg(msg, topics.PLANNER_TASK, self.robot, self.vertex)
+            cmds = task_from_msg(msg, self._task_topic, self.robot, self.vertex)
         except MessageError as exc:
             self._warn(str(exc))
             return
@@ -357,7 +330,7 @@ class VertexAgentNode(Node):
                                f'{len(g.times)} knots)')
 
     def set_commands(self, commands: list) -> None:
-        """Replace the commands this agent holds (research/test use; normally /planner/task)."""
+        """Replace the commands this agent holds (research/test use; normally planner/task)."""
         self.cmds.set_commands(commands)
 
     @property
@@ -556,28 +529,9 @@ class VertexAgentNode(Node):
 
 
 def main(args=None) -> None:
-    """Entry point of the ``admm_node`` executable."""
-    argv = sys.argv if args is None else args
-    found = re.search(r'(?:^|\s)vertex:=(\d+)', ' '.join(argv))
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VertexAgentNode(
-            node_name=topics.vertex_name(int(found.group(1))) if found else 'vertex_agent')
-        executor = make_executor(node.get_parameter('executor').value)
-        apply_cpu_policy(node.get_parameter('cpu_policy').value)
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'admm_node: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        exit_watchdog(3.0)        # Fast DDS can deadlock in teardown
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Entry point of the ``admm_node`` executable (run it in the namespace ``vertex_<i>``)."""
+    run_node(VertexAgentNode, 'admm_node', args,
+             teardown_watchdog=3.0)        # Fast DDS can deadlock in teardown
 
 
 if __name__ == '__main__':

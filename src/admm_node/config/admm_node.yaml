@@ -7,22 +7,41 @@
   ros__parameters:
     robot: octahedron_lar
     vertex: 0
-    rate: 5.0
+    rate: 10.0
     estimation: relative_positions
-    estimation_iterations: 200
-    control_iterations: 300
+    estimation_iterations: 6
+    control_iterations: 12
+    agreement: true
+    verdict_rounds: -1
+    consensus_tol: 0.002
+    residual_stop: 0.06
+    max_speed: 0.1
+    speed_margin: 0.9
+    max_vertex_speed: 0.3
+    teleop_timeout: 0.5
+    command_accel: 0.05
+    gait_gain: 1.0
+    anchor_mode: one_foot
+    estimate_lead: 1.0
+    predict: true
+    anchor_settle_cycles: 20
     est_alpha_p: 0.5
     est_alpha_r: 10.0
     ctl_alpha_p: 0.25
     ctl_alpha_r: 10.0
     cost: rate
     k: 1.0
+    w_edge: 1.0
+    w_edge_tracking: 0.01
+    w_track: 1.0
+    barrier_gamma: 2.0
     feet: pinned
     timeout: 0.5
     liveliness_lease: 0.5
     measurement_timeout: 1.0
     max_rate: 0.5
     command_period: 0.1
+    overrun_stop: 2.0
     executor: events
     cpu_policy: normal
     command_max_age: 3.0
