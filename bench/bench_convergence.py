@@ -46,15 +46,16 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-for _p in ('src/truss_kinematics', 'src/truss_sim', 'src/admm_node', 'src/roller_node'):
+for _p in ('src/truss_kinematics', 'src/truss_util', 'src/truss_sim', 'src/truss_bringup',
+           'src/admm_node', 'src/roller_node'):
     sys.path.insert(0, str(ROOT / _p))
 
 from admm_node.consensus import AdmmError, AdmmParams  # noqa: E402
 from admm_node.centralized import solve_quadratic  # noqa: E402
 from roller_node import replay as rp  # noqa: E402
 from roller_node.agent import Measurement, ModuleAgent  # noqa: E402
-from truss_sim import convergence as cv  # noqa: E402
-from truss_sim.cycle_log import PHASE_CONTROL, PHASE_ESTIMATION, read_cycle_log  # noqa: E402
+from truss_bringup.analysis import convergence as cv  # noqa: E402
+from truss_bringup.analysis.cycle_log import PHASE_CONTROL, PHASE_ESTIMATION, read_cycle_log  # noqa: E402
 
 VARIANTS = ('a', 'b')
 LABEL = {'a': '(a) plain ADMM', 'b': '(b) current'}
@@ -197,7 +198,7 @@ def main(argv=None) -> int:
     ap.add_argument('--robot', help='robot file (default: run.json, else the recorded name)')
     ap.add_argument('--out', default=str(ROOT / 'runs' / 'bench_convergence'))
     a = ap.parse_args(argv)
-    from truss_sim.analyze import resolve_robot
+    from truss_bringup.analysis.run import resolve_robot
     run = Path(a.run)
     t_read = time.perf_counter()
     log = read_cycle_log(run)

@@ -1,4 +1,4 @@
-"""truss_sim.convergence on synthetic recorded cycles (pure, no ROS): the per-cycle distance of the
+"""truss_bringup.analysis.convergence on synthetic recorded cycles (pure, no ROS): the per-cycle distance of the
 agreed motion from the centralised one against an independent centralised answer (the sum of the
 modules' own local problems, solved centrally), the agreed vectors, the holds and the summary."""
 from __future__ import annotations
@@ -14,8 +14,8 @@ from admm_node.control import ComVelocity, NodeVelocity
 from roller_node.control_problem import VertexCommand, control_problem
 from roller_node.replay import control_settings, node_parameters
 from truss_kinematics.model import load_robot
-from truss_sim import convergence as cv
-from truss_sim.cycle_log import CycleLog, PhaseRecord, StatusRow
+from truss_bringup.analysis import convergence as cv
+from truss_bringup.analysis.cycle_log import CycleLog, PhaseRecord, StatusRow
 
 from conftest import ROBOTS
 

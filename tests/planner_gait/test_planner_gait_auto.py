@@ -13,7 +13,8 @@ from truss_kinematics.constraints import constraints
 from truss_kinematics.isoperimetric import tube_lengths
 from truss_kinematics.model import load_robot
 from truss_planner import gaits_cli
-from truss_planner.gait import _roll_sequence, apply_iso2, gait_specs, load_gait
+from truss_planner.gait import apply_iso2, gait_specs, load_gait
+from truss_planner.gait.rolls import _roll_sequence
 from truss_planner.gait_auto import AutoGaitError, derive_spec, knot_violations, rigid_roll
 
 HAND = {'octahedron': 'octahedron_iso_roll', 'octahedron_lar': 'octahedron_roll', 'k5': 'k5_roll'}
@@ -200,7 +201,7 @@ def test_knot_violations_sees_a_broken_knot():
 
 
 def test_demo_gait_checks(tmp_path):
-    from truss_sim.demo import gait_mismatch, resolve_gait
+    from truss_bringup.demo import gait_mismatch, resolve_gait
     lar = load_robot(ROBOTS / 'octahedron_lar.yaml')
     k5 = load_robot(ROBOTS / 'k5.yaml')
     with pytest.raises(ValueError, match='a gait of another size'):
@@ -217,7 +218,7 @@ def test_planner_plans_with_generated_gait(robot_name, tmp_path_factory, capsys)
     transition), A* to a goal three body lengths away, a schedule ending over the goal."""
     from truss_planner.gait import place_start_pose
     from truss_planner.session import PlannerSession
-    from truss_sim.demo import default_goal, gait_mismatch
+    from truss_bringup.demo import default_goal, gait_mismatch
     robot = load_robot(ROBOTS / f'{robot_name}.yaml')
     path, _ = _generate(robot_name, tmp_path_factory, capsys)
     prim = load_gait(path)

@@ -10,7 +10,7 @@ from admm_node.finite_time import average_step, laplacian_steps
 from roller_node import replay as rp
 from roller_node.agent import ModuleAgent
 from truss_kinematics.model import load_robot
-from truss_sim.cycle_log import CycleLog, MeasurementRow
+from truss_bringup.analysis.cycle_log import CycleLog, MeasurementRow
 
 
 @pytest.fixture(scope='module')
@@ -21,7 +21,7 @@ def octa():
 def test_defaults_match_the_node_table():
     pytest.importorskip('rclpy')
     from roller_node.roller_node import PARAMS
-    assert rp.parameter_defaults() == {k: v[0] for k, v in PARAMS.items()}
+    assert rp.parameter_defaults() == {k: v.default for k, v in PARAMS.items()}
 
 
 def test_settings_follow_the_parameters():

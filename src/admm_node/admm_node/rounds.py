@@ -55,8 +55,8 @@ from typing import Any, NamedTuple, Optional, Protocol
 import numpy as np
 
 __all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'PHASE_NAMES',
-           'VERDICT_LEN', 'RoundKey', 'Out', 'PhaseSpec', 'Done', 'CycleAbort', 'RoundAgent', 'RoundBuffer',
-           'RoundMachine']
+           'VERDICT_LEN', 'RoundKey', 'Out', 'PhaseSpec', 'Done', 'CycleAbort', 'RoundAgent',
+           'RoundBuffer', 'RoundMachine']
 
 PHASE_ESTIMATION = 0    # truss_msgs/AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1       # truss_msgs/AdmmExchange.PHASE_CONTROL

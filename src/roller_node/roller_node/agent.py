@@ -199,7 +199,7 @@ class CycleResult:
     residual: float = 0.0
     stop_reason: str = ''
 
-    def scaled(self, t: float) -> 'CycleResult':
+    def scaled(self, t: float) -> CycleResult:
         """The result with the motion scaled by ``t`` (the collective's common scale)."""
         if t >= 1.0:
             return self

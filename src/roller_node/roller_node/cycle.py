@@ -147,7 +147,8 @@ class CycleMachine:
 
     def start(self, cycle: int, meas: Measurement | None, now_wall: float,
               commands: Sequence[VertexCommand] = (), x_dot_ref: np.ndarray | None = None,
-              hold_reason: str = '', t_target: float | None = None) -> tuple[list[Out], list[Finished]]:
+              hold_reason: str = '', t_target: float | None = None,
+              ) -> tuple[list[Out], list[Finished]]:
         """Begin ``cycle`` (must be later than the last one); ``t_target``: the node-clock time
         the estimate is for (:meth:`ModuleAgent.begin_estimation`).
 

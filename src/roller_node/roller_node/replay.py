@@ -1,7 +1,8 @@
 """Recorded control cycles replayed with roller_node's own logic, in-process (pure: no rclpy).
 
-Used by the per-cycle convergence analysis (:mod:`truss_sim.convergence`) and the convergence
-benchmark (``bench/bench_convergence.py``) on a :class:`truss_sim.cycle_log.CycleLog`:
+Used by the per-cycle convergence analysis (:mod:`truss_bringup.analysis.convergence`) and the
+convergence benchmark (``bench/bench_convergence.py``) on a
+:class:`truss_bringup.analysis.cycle_log.CycleLog`:
 
 - **settings** -- :func:`parameter_defaults` reads the defaults of the node's ``PARAMS`` table from
   the source of :mod:`roller_node.roller_node` (that module imports rclpy; the table's defaults
@@ -26,12 +27,11 @@ two agents' copies (inf-norm), not only neighbours'
 """
 from __future__ import annotations
 
-import ast
 import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -46,28 +46,25 @@ __all__ = ['parameter_defaults', 'node_parameters', 'control_settings', 'agent_s
            'lead_time', 'replay_commands', 'seed_agent', 'copies_spread', 'PhaseRun',
            'synchronous_phase']
 
-NODE_SOURCE = Path(__file__).with_name('roller_node.py')
-
-
-def parameter_defaults(source: Path = NODE_SOURCE) -> dict:
-    """Defaults of roller_node's ``PARAMS`` table (name -> value), read from its source.
+def parameter_defaults(path: Path | None = None) -> dict:
+    """Defaults of roller_node's parameters (name -> value): its installed default parameter file
+    ``share/roller_node/config/roller_node.yaml`` (equal to the declared defaults, a tested
+    invariant), or ``path``.
 
     Raises
     ------
     ValueError
-        No literal ``PARAMS = {...}`` table in ``source``.
+        The file has no ``/**: ros__parameters`` table.
     """
-    tree = ast.parse(Path(source).read_text(), str(source))
-    for node in tree.body:
-        if (isinstance(node, ast.Assign) and len(node.targets) == 1
-                and isinstance(node.targets[0], ast.Name) and node.targets[0].id == 'PARAMS'
-                and isinstance(node.value, ast.Dict)):
-            out = {}
-            for k, v in zip(node.value.keys, node.value.values):
-                if isinstance(k, ast.Constant) and isinstance(v, ast.Tuple) and v.elts:
-                    out[k.value] = ast.literal_eval(v.elts[0])
-            return out
-    raise ValueError(f'{source}: no PARAMS table of literal defaults')
+    import yaml
+    if path is None:
+        from truss_util.data import params_file
+        path = params_file('roller_node', 'roller_node')
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    try:
+        return dict(doc['/**']['ros__parameters'])
+    except (KeyError, TypeError):
+        raise ValueError(f'{path}: no /**: ros__parameters table') from None
 
 
 def node_parameters(overrides: Mapping[str, object] | None = None, strict: bool = True) -> dict:
@@ -136,7 +133,7 @@ def replay_commands(robot, log, p: Mapping[str, object], starts: Mapping[tuple, 
     Parameters
     ----------
     robot : Robot
-    log : truss_sim.cycle_log.CycleLog
+    log : truss_bringup.analysis.cycle_log.CycleLog
     p : mapping
         Node parameters (:func:`node_parameters`).
     starts : mapping

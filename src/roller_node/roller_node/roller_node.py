@@ -442,7 +442,8 @@ class RollerNode(Node):
             self._prev_result = res
             self._prev_scale = f.scale
             if res.stop_reason:
-                self._warn_once_per_second(f'{self.agent_name}: collective stopped: {res.stop_reason}')
+                self._warn_once_per_second(
+                    f'{self.agent_name}: collective stopped: {res.stop_reason}')
             u = 0.0
             if self.pub_motor is not None:
                 s_meas = self._cycle_meas.encoder

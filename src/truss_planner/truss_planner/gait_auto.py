@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field, replace
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -43,8 +43,9 @@ from scipy.optimize import linear_sum_assignment
 from truss_kinematics.constraints import constraints
 from truss_kinematics.model import Robot
 
-from .gait import (KNOTS_PER_ROLL, GaitError, GaitPrimitive, GaitSpec, _roll_sequence, apply_iso2,
-                   iso2, reflection_across)
+from .gait import (KNOTS_PER_ROLL, GaitError, GaitPrimitive, GaitSpec, apply_iso2, iso2,
+                   reflection_across)
+from .gait.rolls import _roll_sequence
 
 __all__ = ['AutoGaitError', 'RollDerivation', 'rigid_roll', 'roll_correspondence',
            'support_symmetries', 'derive_spec', 'knot_violations', 'MAX_ROLLS']

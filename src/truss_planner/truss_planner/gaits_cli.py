@@ -234,7 +234,7 @@ def robot_main(args) -> int:
     if args.library:
         out = Path(args.out) if args.out else gait_dir()
     else:
-        out = Path(args.out) if args.out else repo_root() / 'runs' / 'gaits' / robot.name
+        out = Path(args.out) if args.out else runs_dir() / 'gaits' / robot.name
     plots = Path(args.plots) if args.plots else out
     target = out / f'{spec.name}.yaml'
     if target.exists():

@@ -287,7 +287,7 @@ class PlannerSession:
         from .retime import knot_times
         return knot_times(self.robot, X, self.timing, tip_knots)
 
-    def retimed(self, plan: 'GaitPlan') -> 'GaitPlan':
+    def retimed(self, plan: GaitPlan) -> GaitPlan:
         """``plan`` with its knot times recomputed (e.g. after a transition was prepended)."""
         from dataclasses import replace as _replace
         return _replace(plan, times=self.knot_times(plan.configurations, plan.tip_knots))

@@ -1,7 +1,8 @@
 """The control cycles of a run as recorded in its bag (pure: no rclpy).
 
-Everything the per-cycle convergence analysis (:mod:`truss_bringup.analysis.convergence`) and the convergence
-benchmark (``bench/bench_convergence.py``) replay is read here, in one pass over the bag:
+Everything the per-cycle convergence analysis (:mod:`truss_bringup.analysis.convergence`) and
+the convergence benchmark (``bench/bench_convergence.py``) replay is read here, in one pass over
+the bag:
 
 - ``/truss/state``: the true state (positions, support) at every recorded step;
 - ``/module_<i>/status``, ``/vertex_<i>/status`` (ModuleStatus): per agent and cycle the state,
