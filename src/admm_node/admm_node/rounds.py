@@ -13,8 +13,9 @@ control cycle as the neighbours' vectors arrive. Rounds are tagged ``(cycle, pha
   last phase does not exchange it) returns ``(result, ok, reason)``: this agent's verdict;
 - verdict (``PHASE_VERDICT``): ``verdict_rounds`` rounds (at least the diameter of the
   communication graph) flood the AND of the verdicts and the minimum of the agents' motion scales
-  (``x = [ok, t]``, ok 1.0 / 0.0, ``t`` in [0, 1]; an agent's ``finish`` may return a fourth
-  value, its largest safe scale of the agreed motion, default 1), so every agent learns whether
+  (``x = [ok, t, sync...]``, ok 1.0 / 0.0, ``t`` in [0, 1]; an agent's ``finish`` may return a fourth
+  value, its largest safe scale of the agreed motion, default 1, and a fifth, up to ``SYNC_LEN``
+  values flooded by their maximum, e.g. a schedule clock), so every agent learns whether
   *any* agent failed and the smallest scale: the collective moves together (each agent applying
   the same ``t``) or holds together.
 
@@ -44,7 +45,7 @@ Agent protocol (duck-typed, :class:`RoundAgent`)::
     phases: sequence of PhaseSpec
     begin_phase(phase) -> x^0                     (may raise CycleAbort)
     step(phase, X) -> x^{k+1} or (x^{k+1}, primal, dual, converged)
-    finish(X_final or None) -> (result, ok, reason) or (result, ok, reason, scale)
+    finish(X_final or None) -> (result, ok, reason[, scale[, sync]])
 """
 from __future__ import annotations
 
@@ -55,13 +56,16 @@ from typing import Any, NamedTuple, Optional, Protocol
 import numpy as np
 
 __all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'PHASE_NAMES',
-           'VERDICT_LEN', 'RoundKey', 'Out', 'PhaseSpec', 'Done', 'CycleAbort', 'RoundAgent',
+           'VERDICT_LEN', 'SYNC_LEN', 'SYNC_NONE', 'RoundKey', 'Out', 'PhaseSpec', 'Done',
+           'CycleAbort', 'RoundAgent',
            'RoundBuffer', 'RoundMachine']
 
 PHASE_ESTIMATION = 0    # truss_msgs/AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1       # truss_msgs/AdmmExchange.PHASE_CONTROL
 PHASE_VERDICT = 2       # flooding of the verdict and common scale (x = [ok, t])
-VERDICT_LEN = 2         # length of a verdict vector
+SYNC_LEN = 3            # max-flooded values an agent may add to its verdict (schedule clock)
+SYNC_NONE = -1e300      # neutral element of the max (no value)
+VERDICT_LEN = 2 + SYNC_LEN   # length of a verdict vector [ok, t, sync...]
 ABORT_ITERATION = 2 ** 32 - 1   # iteration value of an abort marker (uint32 max)
 PHASE_NAMES = {PHASE_ESTIMATION: 'estimation', PHASE_CONTROL: 'control', PHASE_VERDICT: 'verdict'}
 
@@ -107,6 +111,7 @@ class Done(NamedTuple):
     iterations: tuple
     causes: tuple = ()
     scale: float = 1.0
+    sync: Any = None
 
 
 class CycleAbort(Exception):
@@ -293,6 +298,7 @@ class RoundMachine:
         self._result = None
         self._verdict = True
         self._scale = 1.0
+        self._sync = np.full(SYNC_LEN, SYNC_NONE)
         self._own_reason = ''
 
     # -- state ---------------------------------------------------------------------------------
@@ -335,6 +341,7 @@ class RoundMachine:
         self.waiting_since = now
         self._result, self._verdict, self._own_reason = None, True, ''
         self._scale = 1.0
+        self._sync = np.full(SYNC_LEN, SYNC_NONE)
         if hold_reason:
             return self._abort(hold_reason, True, (self.own_id,) if causes is None else causes)
         try:
@@ -448,6 +455,7 @@ class RoundMachine:
                     if not (t >= 0.0):          # NaN or negative: the safe scale is 0
                         t = 0.0
                     self._scale = min(self._scale, t)
+                    self._sync = np.maximum(self._sync, np.max(X[:, 2:], axis=0))
                     self.iteration += 1
                     if self.iteration >= self.verdict_rounds:
                         return out, [self._end()]
@@ -490,6 +498,11 @@ class RoundMachine:
         result, ok, reason = res[:3]
         t = float(res[3]) if len(res) > 3 else 1.0
         self._scale = min(1.0, t) if t >= 0.0 else 0.0
+        sync = np.full(SYNC_LEN, SYNC_NONE)
+        if len(res) > 4 and res[4] is not None:
+            v = np.asarray(res[4], dtype=float).reshape(-1)[:SYNC_LEN]
+            sync[:len(v)] = np.where(np.isfinite(v), v, SYNC_NONE)
+        self._sync = sync
         self._result = result
         self._verdict = bool(ok)
         self._own_reason = '' if ok else (reason or 'consensus failed')
@@ -500,7 +513,7 @@ class RoundMachine:
         return [Out(self.cycle, PHASE_VERDICT, 0, self._verdict_x())]
 
     def _verdict_x(self) -> np.ndarray:
-        return np.array([1.0 if self._verdict else 0.0, self._scale])
+        return np.concatenate(([1.0 if self._verdict else 0.0, self._scale], self._sync))
 
     def _end(self) -> Done:
         self.active = False
@@ -508,4 +521,4 @@ class RoundMachine:
         if not reason and not self._verdict:
             reason = f'consensus failed at another {self.agent_word} (flooded verdict)'
         return Done(self.cycle, self._result, reason, tuple(self._steps),
-                    (self.own_id,) if self._own_reason else (), self._scale)
+                    (self.own_id,) if self._own_reason else (), self._scale, self._sync.copy())

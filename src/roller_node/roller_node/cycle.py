@@ -49,6 +49,7 @@ class Finished(NamedTuple):
     est_iterations: int
     ctrl_iterations: int
     scale: float = 1.0
+    sync: object = None
 
 
 class ModuleCycle:
@@ -58,8 +59,9 @@ class ModuleCycle:
     def __init__(self, agent: ModuleAgent, meas: Measurement,
                  commands: Sequence[VertexCommand] = (),
                  x_dot_ref: np.ndarray | None = None, consensus_tol: float = float('inf'),
-                 t_target: float | None = None) -> None:
+                 t_target: float | None = None, sync=None) -> None:
         self.agent = agent
+        self.sync = sync
         self.meas = meas
         self.t_target = t_target
         self.commands = tuple(commands)
@@ -85,7 +87,7 @@ class ModuleCycle:
         ok = bool(math.isfinite(res.disagreement) and res.disagreement <= self.consensus_tol)
         reason = '' if ok else (f'consensus failed (disagreement {res.disagreement:.3g} > '
                                 f'tolerance {self.consensus_tol:.3g})')
-        return res, ok, reason, res.scale
+        return res, ok, reason, res.scale, self.sync
 
 
 class CycleMachine:
@@ -134,7 +136,7 @@ class CycleMachine:
         """The machine's :class:`~admm_node.rounds.Done` as roller_node's :class:`Finished`."""
         it = tuple(d.iterations) + (0, 0)
         res = d.result.scaled(d.scale) if d.result is not None else None
-        return Finished(d.cycle, res, d.reason, int(it[0]), int(it[1]), float(d.scale))
+        return Finished(d.cycle, res, d.reason, int(it[0]), int(it[1]), float(d.scale), d.sync)
 
     def _conv(self, res) -> tuple[list[Out], list[Finished]]:
         outs, dones = res
@@ -142,15 +144,17 @@ class CycleMachine:
 
     def cycle_agent(self, meas: Measurement, commands: Sequence[VertexCommand] = (),
                     x_dot_ref: np.ndarray | None = None,
-                    t_target: float | None = None) -> ModuleCycle:
-        return ModuleCycle(self.agent, meas, commands, x_dot_ref, self.consensus_tol, t_target)
+                    t_target: float | None = None, sync=None) -> ModuleCycle:
+        return ModuleCycle(self.agent, meas, commands, x_dot_ref, self.consensus_tol, t_target,
+                           sync)
 
     def start(self, cycle: int, meas: Measurement | None, now_wall: float,
               commands: Sequence[VertexCommand] = (), x_dot_ref: np.ndarray | None = None,
-              hold_reason: str = '', t_target: float | None = None,
+              hold_reason: str = '', t_target: float | None = None, sync=None,
               ) -> tuple[list[Out], list[Finished]]:
         """Begin ``cycle`` (must be later than the last one); ``t_target``: the node-clock time
-        the estimate is for (:meth:`ModuleAgent.begin_estimation`).
+        the estimate is for (:meth:`ModuleAgent.begin_estimation`); ``sync``: values flooded
+        by their maximum with the verdict (:class:`admm_node.rounds.Done`).
 
         With a ``hold_reason`` (or no measurement) the cycle is started and aborted at once, and
         the abort marker (naming this module as the cause) tells the neighbours.
@@ -158,7 +162,8 @@ class CycleMachine:
         if not hold_reason and meas is None:
             hold_reason = 'no measurement received yet'
         return self._conv(self.rounds.start(
-            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target), now_wall, hold_reason))
+            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target, sync), now_wall,
+            hold_reason))
 
     def receive(self, sender: int, cycle: int, phase: int, iteration: int, x: np.ndarray,
                 now_wall: float) -> tuple[list[Out], list[Finished]]:

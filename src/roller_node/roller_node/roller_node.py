@@ -414,7 +414,31 @@ class RollerNode(Node):
         self._cycle_x_dot_ref = active.x_dot_ref
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason,
-                                         t_target=now + self._lead if self._lead > 0.0 else None))
+                                         t_target=now + self._lead if self._lead > 0.0 else None,
+                                         sync=self._gait_sync(now)))
+
+    def _gait_sync(self, now: float):
+        """``[sequence, -sequence, -s]`` of the gait schedule being tracked (``s``: its clock at
+        this cycle's start), flooded by their maximum with the verdict; None without a gait."""
+        g = self.cmds.gait
+        if g is None:
+            return None
+        s = now - g.start - self.cmds.gait_delay
+        return np.array([float(g.sequence), -float(g.sequence), -s])
+
+    def _sync_gait_clock(self, sync) -> None:
+        """One schedule clock for the collective: when every module tracks the same schedule,
+        each sets its clock to the slowest module's (start-up holds and schedule arrival leave
+        the modules' clocks up to a few cycles apart; their references then differ)."""
+        g = self.cmds.gait
+        if g is None or sync is None:
+            return
+        seq_max, seq_min, s_min = float(sync[0]), -float(sync[1]), -float(sync[2])
+        if not (seq_max == seq_min == float(g.sequence) and math.isfinite(s_min)):
+            return
+        s_own = self._cycle_start - g.start - self.cmds.gait_delay
+        if s_min < s_own:
+            self.cmds.gait_delay += s_own - s_min
 
     def _finish(self, f: Finished) -> None:
         now = self._now()
@@ -430,6 +454,7 @@ class RollerNode(Node):
                       else 'collective stopped (common motion scale 0)')
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
+        self._sync_gait_clock(f.sync)
         if reason:
             self._hold(now, reason)
             self._prev_result = None
