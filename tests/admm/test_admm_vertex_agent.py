@@ -46,13 +46,14 @@ class Network:
         sup = self.robot.support if support is None else support
         return est.measure_relative_positions(self.graph, x, noise, self.rng, sup)
 
-    def run(self, meas, commands=None, gait=None):
+    def run(self, meas, commands=None, gait=None, support=False):
         """One synchronous cycle; returns the list of Done (one per agent)."""
         commands = commands or {}
         queue, fins = [], {}
         for i in self.rng.permutation(self.robot.n):
             i = int(i)
-            cyc = VertexCycle(self.agents[i], meas[i], commands.get(i, ()), gait)
+            cyc = VertexCycle(self.agents[i], meas[i], commands.get(i, ()), gait,
+                              support=support)
             out, fin = self.machines[i].start(self.cycle, cyc, 0.0)
             queue += [(i, o) for o in out]
             fins.update({i: f for f in fin})
@@ -223,6 +224,42 @@ def test_gait_reference_is_tracked_with_the_agreed_estimate():
     central = solve_control(robot, res.x_hat, robot.support, [], spec=tracking, x_dot_ref=want)
     assert np.abs(res.x_dot - central).max() < 1e-4
     assert res.x_dot[9] > 0.03                                  # vertex 3 follows in +x
+
+
+@pytest.mark.parametrize('name', LAR)
+def test_com_command_stops_over_the_support_edge_in_agreement(name):
+    """A centre-of-mass velocity command (0.03 m/s in +x, held by every agent) with the support
+    rows on: the centre of mass moves at the commanded speed while far from the edge, then stops
+    about the buffer inside the support edge (never beyond it), every agent applying the same
+    motion."""
+    robot = load_robot(name)
+    net = Network(robot, seed=6)
+    cmd = [ctl.ComVelocity((0.03, 0.0, 0.0))]
+    w = robot.mass / robot.mass.sum()
+    x = robot.x0.copy()
+    feet = list(robot.support)
+    dists, speeds = [], []
+    for c in range(150):
+        dones = net.run(net.measure(x), {i: cmd for i in range(robot.n)}, support=True)
+        assert all(d.reason == '' for d in dones)
+        x_dot = dones[0].result.scaled(dones[0].scale).x_dot
+        for d in dones:
+            np.testing.assert_allclose(d.result.scaled(d.scale).x_dot, x_dot, atol=1e-12)
+        net.apply(dones)
+        x = x + 0.1 * x_dot.reshape(robot.n, 3)
+        com = w @ x[:, :2]
+        speeds.append(np.linalg.norm(w @ x_dot.reshape(robot.n, 3)[:, :2]))
+        dist = []
+        for a, b in zip(feet, feet[1:] + feet[:1]):
+            e = x[b, :2] - x[a, :2]
+            nrm = np.array([-e[1], e[0]]) / np.linalg.norm(e)
+            dist.append(abs(nrm @ (com - x[a, :2])))
+        dists.append(min(dist))
+    print(f'{name}: speed {np.median(speeds[5:30]):.4f} m/s, closest {min(dists):.4f} m, '
+          f'final speed {speeds[-1]:.1e} m/s')
+    assert np.median(speeds[5:30]) == pytest.approx(0.03, rel=0.1)   # the commanded speed
+    assert min(dists) > 0.05 - 0.01                                  # never beyond the buffer
+    assert speeds[-1] < 1e-3                                          # and stopped there
 
 
 def test_vertex_agent_rejects_bad_inputs():

@@ -50,6 +50,11 @@ start-up the minimal contact coordinates of the robot file's support at the file
 (:func:`admm_node.estimation.foot_anchors`); after a touch-down the height at once and every axis
 after ``anchor_settle_cycles``, at the estimate then.
 
+Support polygon. Without a gait reference (and unless a task is meant to tip the robot) the
+control problem keeps the centre of mass over the feet (:mod:`admm_node.support_polygon`, rows
+held by vertex 0): a centre-of-mass or teleop command stops over the support edge in agreement
+instead of tipping the robot.
+
 Gait tracking. A gait reference ``(x_ref, x_dot_ref)`` (:mod:`admm_node.vertex_commands`) becomes
 the tracking velocity ``x_dot_ref + k_gait (x_ref - x_hat)`` of eq. (GT) of
 :mod:`admm_node.gait_tracking`, with the agreed estimate of this cycle; each agent holds the
@@ -71,12 +76,13 @@ import numpy as np
 
 from . import control as ctl
 from . import estimation as est
-from .consensus import AdmmError, AdmmParams, Agent
+from .consensus import AdmmError, AdmmParams, Agent, LocalProblem
 from .finite_time import average_step, steps_for_neighbours
 from .gait_tracking import tracking_velocity
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec
 from .safe_scale import feasible_scale, speed_scale
+from .support_polygon import support_rows
 
 __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 'VertexCycle']
 
@@ -123,6 +129,9 @@ class VertexSettings:
         Estimation anchors (module docstring); 2D robots use 'every_foot'.
     max_lead : float
         Longest time [s] a measurement is carried forward along the agreed motion.
+    margin_support, buffer_support : float
+        Support-polygon rows (:mod:`admm_node.support_polygon`): active within this distance of a
+        support edge, aiming this far inside it [m] (the roller modules' values).
     """
 
     est_iterations: int = 6
@@ -139,6 +148,8 @@ class VertexSettings:
     foot_height_tol: float = 0.02
     anchor_mode: str = 'one_foot'
     max_lead: float = 0.5
+    margin_support: float = 0.15
+    buffer_support: float = 0.05
 
     def __post_init__(self) -> None:
         if self.estimation not in ('relative_positions', 'distances'):
@@ -153,7 +164,7 @@ class VertexSettings:
             raise ValueError(f"anchor_mode must be 'one_foot' or 'every_foot', got "
                              f'{self.anchor_mode!r}')
         for name in ('speed_limit', 'residual_stop', 'v_max', 'gait_gain', 'foot_height_tol',
-                     'max_lead'):
+                     'max_lead', 'margin_support', 'buffer_support'):
             v = getattr(self, name)
             if not v >= 0.0:
                 raise ValueError(f'{name} must be >= 0, got {v}')
@@ -406,11 +417,13 @@ class VertexAgent:
         self._est_k += 1
         return y
 
-    def begin_control(self, commands: Sequence = (), gait: Optional[tuple] = None) -> np.ndarray:
+    def begin_control(self, commands: Sequence = (), gait: Optional[tuple] = None,
+                      support: bool = False) -> np.ndarray:
         """Fix ``x_hat`` from the estimate and install the control problem; returns ``x_dot^0``.
 
         ``commands`` are this agent's (admm_node.control NodeVelocity / ComVelocity /
-        HoldCommand); ``gait`` is ``(x_ref, x_dot_ref)``, shapes (n, dim), or None.
+        HoldCommand); ``gait`` is ``(x_ref, x_dot_ref)``, shapes (n, dim), or None; ``support``
+        keeps the centre of mass over the feet (3D; rows held by vertex 0).
         """
         if self.measurement is None:
             raise RuntimeError('begin_control before begin_estimation')
@@ -425,6 +438,15 @@ class VertexAgent:
         prob = ctl.agent_control_problem(
             spec, self.graph, self.vertex, self.x_hat, support=self._support(spec),
             contact=bool(self.measurement.contact), commands=list(commands), x_dot_ref=ref)
+        if support and dim == 3 and self.vertex == 0:
+            G, h, labels = support_rows(self.x_hat, self.robot.mass, spec.gamma,
+                                        self.settings.margin_support,
+                                        self.settings.buffer_support,
+                                        self.settings.foot_height_tol)
+            if len(h):
+                prob = LocalProblem(prob.nv, prob.D, prob.f, prob.A, prob.b,
+                                    np.vstack([prob.G, G]), np.concatenate([prob.h, h]),
+                                    list(prob.labels) + labels)
         self.ctrl.warm_start(prob)
         self._ctrl_k = 0
         self.admm_disagreement = math.nan
@@ -528,12 +550,16 @@ class VertexCycle:
         Largest accepted final disagreement with a neighbour [m/s].
     stamp, t_target : float, optional
         The measurement's time and the time the estimate is for (latency compensation).
+    support : bool
+        Keep the centre of mass over the feet this cycle (:meth:`VertexAgent.begin_control`).
     """
 
     def __init__(self, agent: VertexAgent, meas, commands: Sequence = (),
                  gait: Optional[tuple] = None, consensus_tol: float = math.inf,
-                 stamp: Optional[float] = None, t_target: Optional[float] = None) -> None:
+                 stamp: Optional[float] = None, t_target: Optional[float] = None,
+                 support: bool = False) -> None:
         self.agent = agent
+        self.support = bool(support)
         self.meas = meas
         self.stamp = stamp
         self.t_target = t_target
@@ -550,7 +576,7 @@ class VertexCycle:
         try:
             if phase == PHASE_ESTIMATION:
                 return self.agent.begin_estimation(self.meas, self.stamp, self.t_target)
-            return self.agent.begin_control(self.commands, self.gait)
+            return self.agent.begin_control(self.commands, self.gait, self.support)
         except AdmmError as exc:
             what = 'estimation' if phase == PHASE_ESTIMATION else 'control'
             raise CycleAbort(f'{what} problem: {exc}') from None

@@ -341,7 +341,8 @@ class VertexAgentNode(Node):
         stamp = stamp_to_sec(msg.header.stamp)
         if not stamp > 0.0:
             stamp = self._now()
-        self.cmds.set_task(cmds, (int(msg.kind), int(msg.target)), stamp, float(msg.duration))
+        self.cmds.set_task(cmds, (int(msg.kind), int(msg.target)), stamp, float(msg.duration),
+                           allow_tip=bool(getattr(msg, 'allow_tip', False)))
 
     def _on_gait(self, msg: GaitSchedule) -> None:
         try:
@@ -429,7 +430,10 @@ class VertexAgentNode(Node):
         lead = self.p['estimate_lead'] * self.period
         self.current = VertexCycle(self.agent, m, active.commands, active.gait,
                                    self.p['consensus_tol'], stamp=self.measurement_stamp,
-                                   t_target=now + lead if lead > 0.0 else None)
+                                   t_target=now + lead if lead > 0.0 else None,
+                                   # no gait: keep the centre of mass over the feet, unless the
+                                   # task is meant to tip the robot (greedy steps)
+                                   support=active.gait is None and not active.allow_tip)
         # a hold of this agent starts the cycle only to abort it: the neighbours hold too
         self.exchange.start(cycle, self.current, hold_reason=reason, causes=causes)
 

@@ -97,11 +97,15 @@ class ActiveCommands:
         ``(x_ref, x_dot_ref)``, shapes (n, dim), of the gait schedule at this cycle.
     sources : list of str
         Where the commands came from (logs).
+    allow_tip : bool
+        A task meant to tip the robot is active (greedy steps): the agents do not keep the
+        centre of mass over the feet.
     """
 
     commands: list
     gait: Optional[tuple]
     sources: list
+    allow_tip: bool = False
 
 
 @dataclass
@@ -131,6 +135,7 @@ class VertexCommands:
     _task_stamp: float = 0.0
     _task_expire: Optional[float] = None
     _ramp_start: Optional[float] = None
+    _allow_tip: bool = False
 
     # -- inputs ---------------------------------------------------------------------------------
     def set_teleop(self, v: np.ndarray, now: float, contact: bool) -> None:
@@ -147,10 +152,11 @@ class VertexCommands:
         self.teleop = np.asarray(v, dtype=float).copy()
         self.teleop_time = float(now)
 
-    def set_task(self, commands: Sequence, key: tuple, stamp: float, duration: float) -> None:
+    def set_task(self, commands: Sequence, key: tuple, stamp: float, duration: float,
+                 allow_tip: bool = False) -> None:
         """Hold ``commands`` (this agent's share of one planner task, possibly empty) from
         ``stamp`` for ``duration`` s (0: until replaced); ``key`` = (kind, target) names the
-        series for the ramp."""
+        series for the ramp; ``allow_tip``: the task is meant to tip the robot."""
         expired = self._task_expire is not None and stamp > self._task_expire
         if key != self._task_key or expired or self._ramp_start is None:
             self._ramp_start = float(stamp)
@@ -158,6 +164,7 @@ class VertexCommands:
         self._task_key = key
         self._task_stamp = float(stamp)
         self._task_expire = float(stamp) + float(duration) if duration > 0.0 else None
+        self._allow_tip = bool(allow_tip)
 
     def set_commands(self, commands: Sequence) -> None:
         """Hold ``commands`` until replaced, without ramp (research and test use)."""
@@ -240,4 +247,4 @@ class VertexCommands:
         if self.gait is not None:
             gait = self.gait.reference(now - self.gait_delay)
             sources.append(f'gait {self.gait.name}')
-        return ActiveCommands(cmds, gait, sources)
+        return ActiveCommands(cmds, gait, sources, bool(self._task) and self._allow_tip)

@@ -1,88 +1,11 @@
 """Support-polygon rows of the control problem: the centre of mass stays over the feet.
 
-A centre-of-mass or teleop command (sec. 4.5) moves the body by deforming it over pinned feet;
-pushed on, the centre of mass leaves the support polygon and the robot tips, which only a gait
-means to do. Without a gait reference the control problem therefore keeps the horizontal centre
-of mass ``c = sum_v w_v x_v`` (``w``: the robot's normalised vertex masses, sec. 2.6.1) inside
-the support polygon with the same barrier form as the other feasibility rows: for a support edge
-``(p, q)`` with inward unit normal ``n`` (horizontal) and signed distance ``d = n . (c - p)``,
-
-    g = -d <= 0,    J_g x_dot = -sum_v w_v n . x_dot_v[:2] <= max(gamma (d - b), 0)
-
-active once ``d`` is below ``margin``, aiming ``b`` inside the edge. The feet are pinned, so the
-edge does not move. The robot stops with its centre of mass ``b`` inside the edge, in agreement
-(the common motion scale keeps the row, :mod:`roller_node.agent`), instead of tipping or failing
-to agree.
-
-Which vertices are feet is read from the agreed shape estimate (height below ``height_tol``):
-every module has the same estimate, so every module builds the same polygon. The row is global
-(it touches every vertex) and has one holder, module 0 (as the rigidity index, sec. 2.5).
-
-Notation
---------
-w      (n,) normalised vertex masses;   c (2,) horizontal centre of mass [m]
-n_e    (2,) inward unit normal of support edge e;   d_e = n_e . (c - p_e) [m]
+The implementation is shared with the vertex agents of a linear-actuator truss:
+:mod:`admm_node.support_polygon` (module docstring there: the barrier rows, the feet read from
+the agreed estimate, one holder, module 0).
 """
 from __future__ import annotations
 
-import numpy as np
+from admm_node.support_polygon import support_polygon, support_rows
 
 __all__ = ['support_polygon', 'support_rows']
-
-
-def support_polygon(x_hat: np.ndarray, height_tol: float = 0.02) -> list[int]:
-    """Feet of the estimate (height below ``height_tol``), as the counter-clockwise convex hull
-    of their horizontal positions; [] with fewer than 3 feet. ``x_hat`` shape (n, 3)."""
-    x = np.asarray(x_hat, dtype=float)
-    feet = [int(v) for v in np.flatnonzero(np.abs(x[:, 2]) < height_tol)]
-    if len(feet) < 3:
-        return []
-    from scipy.spatial import ConvexHull
-    try:
-        hull = ConvexHull(x[feet, :2])
-    except Exception:            # collinear feet: no polygon
-        return []
-    return [feet[i] for i in hull.vertices]       # counter-clockwise in 2D
-
-
-def support_rows(x_hat: np.ndarray, mass: np.ndarray, gamma: float, margin: float,
-                 buffer: float, height_tol: float = 0.02) -> tuple[np.ndarray, np.ndarray, list]:
-    """Barrier rows ``G x_dot <= h`` of the support polygon edges within ``margin``.
-
-    Parameters
-    ----------
-    x_hat : ndarray, shape (n, 3)
-    mass : ndarray, shape (n,)
-        Vertex masses (normalised here).
-    gamma, margin, buffer : float
-        Barrier rate [1/s], activation distance [m], target distance inside the edge [m].
-
-    Returns
-    -------
-    G : ndarray, shape (k, 3 n)
-    h : ndarray, shape (k,)
-    labels : list of str
-    """
-    x = np.asarray(x_hat, dtype=float)
-    n = x.shape[0]
-    w = np.asarray(mass, dtype=float)
-    w = w / w.sum()
-    poly = support_polygon(x, height_tol)
-    G, h, labels = [], [], []
-    if not poly:
-        return np.zeros((0, 3 * n)), np.zeros(0), labels
-    c = w @ x[:, :2]
-    for a, b in zip(poly, poly[1:] + poly[:1]):
-        e = x[b, :2] - x[a, :2]
-        nrm = np.array([-e[1], e[0]]) / np.linalg.norm(e)     # inward for a CCW polygon
-        d = float(nrm @ (c - x[a, :2]))
-        if d >= margin:
-            continue
-        row = np.zeros((n, 3))
-        row[:, :2] = -w[:, None] * nrm[None, :]
-        G.append(row.reshape(-1))
-        h.append(max(gamma * (d - buffer), 0.0))
-        labels.append(f'support[{a},{b}]')
-    if not G:
-        return np.zeros((0, 3 * n)), np.zeros(0), labels
-    return np.array(G), np.array(h), labels
