@@ -7,12 +7,12 @@ Command (``./trussbot bringup`` or ``python -m roller_node.bringup``)::
         [--sim-param name=value ...] [--module-param name=value ...] [--duration S] [--no-sim]
         [--modules 0,1,...]
 
-starts ``truss_sim`` and ``roller_node`` x N (``admm_node`` x n for a LAR) from the installed executables
-(``install/<pkg>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts), waits until every
-node is in the ROS graph, streams each process's stdout/stderr to ``<run-dir>/<name>.log``, reports
-any process that dies, and on Ctrl-C (or after ``--duration``) shuts everything down: SIGINT, then
-SIGTERM, then SIGKILL, each with a timeout. Exit status 0 when every node ran until shutdown, 1 if
-one died, 2 if start-up failed.
+starts ``truss_sim`` and ``roller_node`` x N (``admm_node`` x n for a LAR) from the installed
+executables (``install/<pkg>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts), waits
+until every node is in the ROS graph, streams each process's stdout/stderr to
+``<run-dir>/<name>.log``, reports any process that dies, and on Ctrl-C (or after ``--duration``)
+shuts everything down: SIGINT, then SIGTERM, then SIGKILL, each with a timeout. Exit status 0 when
+every node ran until shutdown, 1 if one died, 2 if start-up failed.
 
 As a library (used by the demo helper and the tests)::
 
