@@ -225,3 +225,39 @@ def test_bad_machine_parameters_rejected():
         RoundMachine(0, [])
     with pytest.raises(ValueError, match='verdict_rounds must be >= 0'):
         RoundMachine(0, [1], verdict_rounds=-1)
+
+
+class ScaledAverager(Averager):
+    """An Averager whose verdict also carries a safe scale and sync values (finish's 4th and 5th
+    results)."""
+
+    def __init__(self, *a, scale=1.0, sync=None, **kw):
+        super().__init__(*a, **kw)
+        self.scale, self.sync = scale, sync
+
+    def finish(self, X):
+        res, ok, reason = super().finish(X)
+        return res, ok, reason, self.scale, self.sync
+
+
+def test_verdict_floods_the_smallest_scale_and_the_largest_sync_values():
+    """On the 6-ring (diameter 3) the verdict rounds give every agent the minimum of the scales
+    and the element-wise maximum of the sync values, independent of message order; an agent
+    without sync values contributes nothing (SYNC_NONE)."""
+    from admm_node.rounds import SYNC_LEN, SYNC_NONE
+    rng = np.random.default_rng(7)
+    scales = rng.uniform(0.2, 1.0, 6)
+    syncs = [None if i == 2 else rng.normal(size=SYNC_LEN) for i in range(6)]
+    ms = [RoundMachine(i, RING[i], nv=2, round_timeout=1.0, verdict_rounds=3,
+                       name=lambda j: f'v{j}', agent_word='vertex') for i in range(6)]
+    ags = [ScaledAverager(i, 2, 3, 4, scale=scales[i], sync=syncs[i]) for i in range(6)]
+    dones, _ = _run(ms, ags, 0, rng)
+    expect = np.max([s for s in syncs if s is not None], axis=0)
+    for d in dones.values():
+        assert d.reason == '' and d.scale == pytest.approx(scales.min())
+        np.testing.assert_array_equal(d.sync, expect)
+    # nobody with sync values: the neutral element everywhere
+    ags = [ScaledAverager(i, 2, 3, 4) for i in range(6)]
+    ms = [RoundMachine(i, RING[i], nv=2, round_timeout=1.0, verdict_rounds=3) for i in range(6)]
+    dones, _ = _run(ms, ags, 0, rng)
+    assert all(np.all(d.sync == SYNC_NONE) and d.scale == 1.0 for d in dones.values())

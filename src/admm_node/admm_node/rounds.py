@@ -64,7 +64,8 @@ PHASE_ESTIMATION = 0    # truss_msgs/AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1       # truss_msgs/AdmmExchange.PHASE_CONTROL
 PHASE_VERDICT = 2       # flooding of the verdict and common scale (x = [ok, t])
 SYNC_LEN = 3            # max-flooded values an agent may add to its verdict (schedule clock)
-SYNC_NONE = -1e300      # neutral element of the max (no value)
+SYNC_NONE = -1e100      # neutral element of the max (no value; its square stays finite: the
+                        # transport drops vectors whose x.x is not)
 VERDICT_LEN = 2 + SYNC_LEN   # length of a verdict vector [ok, t, sync...]
 ABORT_ITERATION = 2 ** 32 - 1   # iteration value of an abort marker (uint32 max)
 PHASE_NAMES = {PHASE_ESTIMATION: 'estimation', PHASE_CONTROL: 'control', PHASE_VERDICT: 'verdict'}
