@@ -242,7 +242,7 @@ def test_com_command_stops_over_the_support_edge_in_agreement(name):
     x = robot.x0.copy()
     feet = list(robot.support)
     dists, speeds = [], []
-    for c in range(150):
+    for _c in range(150):
         dones = net.run(net.measure(x), {i: cmd for i in range(robot.n)}, support=True)
         assert all(d.reason == '' for d in dones)
         x_dot = dones[0].result.scaled(dones[0].scale).x_dot

@@ -1,6 +1,7 @@
-"""truss_bringup.analysis.convergence on synthetic recorded cycles (pure, no ROS): the per-cycle distance of the
-agreed motion from the centralised one against an independent centralised answer (the sum of the
-modules' own local problems, solved centrally), the agreed vectors, the holds and the summary."""
+"""truss_bringup.analysis.convergence on synthetic recorded cycles (pure, no ROS): the per-cycle
+distance of the agreed motion from the centralised one against an independent centralised answer
+(the sum of the modules' own local problems, solved centrally), the agreed vectors, the holds
+and the summary."""
 from __future__ import annotations
 
 import json

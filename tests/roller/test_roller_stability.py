@@ -50,7 +50,8 @@ def test_com_command_stops_over_the_support_edge_in_agreement():
     robot = load_robot('octahedron')
     p = AdmmParams(alpha_p=0.3, alpha_r=3.0)
     s = AgentSettings(est_iterations=4, ctrl_iterations=10,
-                      est=AdmmParams(alpha_p=1.0, alpha_r=10.0), ctrl=p, control=ControlSettings(support=True))
+                      est=AdmmParams(alpha_p=1.0, alpha_r=10.0), ctrl=p,
+                      control=ControlSettings(support=True))
     agents = [ModuleAgent(robot, i, s) for i in range(robot.n_modules)]
     machines = [CycleMachine(a, verdict_rounds=module_graph(robot).diameter()) for a in agents]
     v_cmd = np.array([0.03, 0.0, 0.0])

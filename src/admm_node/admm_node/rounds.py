@@ -13,9 +13,10 @@ control cycle as the neighbours' vectors arrive. Rounds are tagged ``(cycle, pha
   last phase does not exchange it) returns ``(result, ok, reason)``: this agent's verdict;
 - verdict (``PHASE_VERDICT``): ``verdict_rounds`` rounds (at least the diameter of the
   communication graph) flood the AND of the verdicts and the minimum of the agents' motion scales
-  (``x = [ok, t, sync...]``, ok 1.0 / 0.0, ``t`` in [0, 1]; an agent's ``finish`` may return a fourth
-  value, its largest safe scale of the agreed motion, default 1, and a fifth, up to ``SYNC_LEN``
-  values flooded by their maximum, e.g. a schedule clock), so every agent learns whether
+  (``x = [ok, t, sync...]``, ok 1.0 / 0.0, ``t`` in [0, 1]; an agent's ``finish`` may return a
+  fourth value, its largest safe scale of the agreed motion, default 1, and a fifth, up to
+  ``SYNC_LEN`` values flooded by their maximum, e.g. a schedule clock), so every agent learns
+  whether
   *any* agent failed and the smallest scale: the collective moves together (each agent applying
   the same ``t``) or holds together.
 
