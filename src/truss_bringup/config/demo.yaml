@@ -1,12 +1,9 @@
-# The demo's settings (truss_bringup.demo), given to the simulator and every module after
+# The demo's settings (truss_bringup.demo), given to the simulator and every agent after
 # bringup.yaml; --module-param NAME=VALUE wins.
 /**/roller_node:
   ros__parameters:
-    # A 0.005 m/s disagreement tolerance with roller_node's 6 control rounds per cycle. With
-    # roller_node's 0.002 m/s most holds are a control consensus that misses the tolerance by a
-    # little (median of the failing disagreements 0.0026 m/s) and the default goal took 443 s of
-    # sim time; 0.005 m/s is 0.5 mm per 0.1 s cycle between neighbours' copies, well inside the
-    # barrier buffers of the control problem (roller_node.control_problem.ControlSettings).
-    # 12 rounds per cycle (tried) slow the cycle to about 5 Hz on this machine, and the shape
-    # estimate then lags the rolling body.
-    consensus_tol: 0.005
+    # Twelve module processes, the simulator, the planner and the recorder share the machine:
+    # SCHED_BATCH (truss_util.cpu_policy) lets each process run its rounds without being
+    # preempted for every wake-up of another; measured here: 10.3 control cycles per second of
+    # sim time against 9.0 with the normal policy (26 rounds per cycle).
+    cpu_policy: batch

@@ -13,8 +13,8 @@
     schedule: retimed
     max_actuator_speed: 0.1
     max_vertex_speed: 0.3
-    max_accel: 0.25
-    speed_margin: 0.85
+    max_accel: 0.5
+    speed_margin: 0.9
     # waypoints: (no default)
     bounds: [-10.0, -10.0, 10.0, 10.0]
     # obstacles: (no default)

@@ -71,9 +71,9 @@ PARAMS = {
                                 'length rate limit [m/s]', (1e-4, 10.0), read_only=True),
     'max_vertex_speed': Param(0.3, 'retimed schedule: vertex speed limit outside tips [m/s]',
                               (1e-4, 10.0), read_only=True),
-    'max_accel': Param(0.25, 'retimed schedule: actuator acceleration limit [m/s^2]',
+    'max_accel': Param(0.5, 'retimed schedule: actuator acceleration limit [m/s^2]',
                        (1e-4, 100.0), read_only=True),
-    'speed_margin': Param(0.85, 'retimed schedule: fraction of the speed and acceleration limits '
+    'speed_margin': Param(0.9, 'retimed schedule: fraction of the speed and acceleration limits '
                           'used', (0.05, 1.0), read_only=True),
     'waypoints': Param(Parameter.Type.DOUBLE_ARRAY, 'goals queued at start: [x0, y0, x1, '
                        'y1, ...] [m] (default: none)', read_only=True),

@@ -15,6 +15,7 @@ from truss_util.stamps import to_sec
 __all__ = ['RunData', 'load_run', 'ABORT_ITERATION']
 
 ABORT_ITERATION = 2 ** 32 - 1          # AdmmExchange.iteration of an abort marker (roller_node)
+PHASE_VERDICT = 2                      # AdmmExchange.phase of the verdict rounds (admm_node.rounds)
 _AGENT_RE = re.compile(r'^/(module|vertex)_(\d+)/(status|admm|motor_cmd|actuator_cmd)$')
 _TRUSS_STATE = topics.fq(topics.TRUSS_STATE)
 _TIP_EVENTS = topics.fq(topics.TIP_EVENTS)
@@ -131,6 +132,8 @@ def load_run(run: str | Path) -> RunData:
                 key, it = (int(m.phase), int(m.cycle)), int(m.iteration)
                 if it >= ABORT_ITERATION:       # abort marker of a cycle, no iterate
                     data.admm_aborts += 1
+                    continue
+                if key[0] == PHASE_VERDICT:     # [ok, scale, sync...]: not an iterate
                     continue
                 x = np.asarray(m.x, dtype=float)
                 data.admm.append((agent, key[1], key[0], it, float(m.primal_residual)))
