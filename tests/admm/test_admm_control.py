@@ -293,7 +293,7 @@ def test_rigidity_and_angle_rows_match_finite_differences():
     r, x = _tight_octahedron(seed=4)
     spec = ctl.control_spec(r, feet='pinned', margin_rigidity=0.03)
     rows = ctl.barrier_rows(spec, x, r.support)
-    by = {lab: (row, hv) for kind, where, row, hv, lab in rows}
+    by = {lab: (row, hv) for kind, where, row, hv, lab, _hs in rows}
     rig = [lab for lab in by if lab.startswith('rigidity')]
     assert len(rig) >= 2 and any(l.startswith('angle') for l in by), sorted(by)
     h = 1e-6
@@ -314,7 +314,7 @@ def test_rigidity_and_angle_rows_match_finite_differences():
         k = int(lab[len('rigidity['):-1])
         np.testing.assert_allclose(by[lab][0], fd(lambda z, k=k: -rho_k(z, k)), atol=1e-6)
     n_angle = 0
-    for kind, where, row, _hv, _lab in rows:
+    for kind, where, row, _hv, _lab, _hs in rows:
         if kind != 'angle':
             continue
         i, j, k = where
@@ -365,3 +365,25 @@ def _ref(r, vertex, v):
     ref = np.zeros(r.n * r.dim)
     ref[vertex * r.dim:(vertex + 1) * r.dim] = v
     return ref
+
+
+def test_barrier_rows_safe_bound_is_half_rate_barrier_at_the_limit():
+    """``h_safe`` (what the applied motion must keep) is ``max(h, gamma/2 * (-g))``: inside the
+    buffer zone, where ``h = 0``, it allows approaching the limit exponentially at rate gamma/2
+    (first order never across it); beyond twice the buffer it is ``h`` itself."""
+    r, x = _tight_octahedron(seed=4)
+    spec = ctl.control_spec(r, feet='pinned', margin_rigidity=0.03)
+    from truss_kinematics.rigidity import rigidity_index
+    rows = ctl.barrier_rows(spec, x, r.support)
+    assert rows
+    for kind, where, _row, hv, _lab, hs in rows:
+        assert hs >= hv >= 0.0
+        if kind == 'rigidity' and where == (0,):
+            rho = rigidity_index(x, r.edges)
+            margin = rho - spec.rigidity_index_min
+            assert hs == pytest.approx(max(hv, 0.5 * spec.gamma * margin))
+            if margin < spec.buffer_rigidity:
+                assert hv == 0.0 and hs == pytest.approx(0.5 * spec.gamma * margin)
+    g = module_graph(r) if r.is_isoperimetric else vertex_graph(r)
+    prob = ctl.agent_control_problem(spec, g, 0, x, support=r.support, contact=True)
+    assert prob.h_safe.shape == prob.h.shape and np.all(prob.h_safe >= prob.h)

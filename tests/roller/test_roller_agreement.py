@@ -132,7 +132,7 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
         x_dot = fins[0].result.x_dot.reshape(-1)
         for i, a in enumerate(agents):
             pr = a.ctrl.problem
-            assert np.all(pr.G @ x_dot <= pr.h + 1e-9), (c, i)
+            assert np.all(pr.G @ x_dot <= pr.h_safe + 1e-9), (c, i)
             assert abs(fins[i].result.s_dot) <= 0.03 + 1e-12
     assert min(scales) < 1.0                             # the scale did act
 

@@ -101,6 +101,10 @@ class LocalProblem:
     h : ndarray, shape (g,), optional
     labels : list of str, optional
         One label per equality row then per inequality row (for logs and status).
+    h_safe : ndarray, shape (g,), optional
+        Bounds ``G x <= h_safe`` (at least ``h``) that an applied motion must keep: barrier rows
+        at the limit itself rather than at the buffered level (:func:`admm_node.control.
+        barrier_rows`); default ``h``.
     """
 
     nv: int
@@ -111,6 +115,7 @@ class LocalProblem:
     G: np.ndarray = None
     h: np.ndarray = None
     labels: list = field(default_factory=list)
+    h_safe: np.ndarray = None
 
     def __post_init__(self) -> None:
         nv = int(self.nv)
@@ -123,6 +128,8 @@ class LocalProblem:
         self.b = _as_1d(self.b, self.A.shape[0], 'b')
         self.G = _as_2d(self.G, nv, 'G')
         self.h = _as_1d(self.h, self.G.shape[0], 'h')
+        self.h_safe = (self.h.copy() if self.h_safe is None
+                       else np.maximum(_as_1d(self.h_safe, self.G.shape[0], 'h_safe'), self.h))
 
     @property
     def has_inequalities(self) -> bool:

@@ -378,7 +378,14 @@ def _limits_namespace(spec: ControlSpec):
 def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = (),
                  contact_of=None):
     """All active barrier rows at ``x_hat`` (global, before ownership), as a list of
-    ``(kind, where, J_row (n*dim,), h, label)`` with ``J_row x_dot <= h``.
+    ``(kind, where, J_row (n*dim,), h, label, h_safe)`` with ``J_row x_dot <= h``.
+
+    ``h_safe = max(h, gamma / 2 * (-g))`` is the bound of the same row at the limit itself,
+    without the buffer: a motion within it still approaches the limit only exponentially (rate
+    gamma / 2), never across it. ADMM aims at ``h``; the collective's safe scale
+    (:mod:`admm_node.safe_scale`) enforces ``h_safe``, so an agreed motion a hair outside ``h``
+    (ADMM's optimality gap) is not stopped while the shape sits in the buffer zone, where
+    ``h = 0``.
 
     ``g(x) <= 0`` from :func:`truss_kinematics.constraints.constraints` (lengths eq. 2.11 in
     ``L^2`` form, collision eq. 2.12, angle eq. 2.14), the rigidity index eq. 2.17 (one row per
@@ -438,12 +445,14 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             k = str(kind[r])
             where = tuple(int(i) for i in cs.where[r])
             label = f'{k}[{where[0]}]' if k in ('length_min', 'length_max') else f'{k}{list(where)}'
-            out.append((k, where, np.array(J[r], dtype=float), float(hv), label))
+            hs = max(float(hv), -0.5 * spec.gamma * float(cs.g[r]))
+            out.append((k, where, np.array(J[r], dtype=float), float(hv), label, hs))
     if spec.rigidity_index_min > 0:                       # eq. 2.17, g_k = rho_min - rho_k
         for k, rho_k, grad in rigidity_index_rows(x, spec.edges, spec.rigidity_index_min,
                                                   spec.margin_rigidity):
             hv = max(-spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity), 0.0)
-            out.append(('rigidity', (k,), -grad, hv, f'rigidity[{k}]'))
+            hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min))
+            out.append(('rigidity', (k,), -grad, hv, f'rigidity[{k}]', hs))
     if spec.ground:
         up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
         sup = set(int(s) for s in support)
@@ -455,7 +464,8 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             row = np.zeros(nv)
             row[v * dim + up] = -1.0                       # g = -z_v
             hv = max(-spec.gamma * (-x[v, up] + spec.buffer_ground), 0.0)
-            out.append(('ground', (v,), row, hv, f'ground[{v}]'))
+            hs = max(hv, 0.5 * spec.gamma * float(x[v, up]))
+            out.append(('ground', (v,), row, hv, f'ground[{v}]', hs))
     return out
 
 
@@ -592,13 +602,13 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
     A = np.vstack(A_rows) if A_rows else np.zeros((0, nv))
     b = np.concatenate(b_rows) if b_rows else np.zeros(0)
     # barrier rows this agent owns -------------------------------------------------------------
-    G_rows, h_rows, g_labels = [], [], []
+    G_rows, h_rows, hs_rows, g_labels = [], [], [], []
     sup = set(int(s) for s in support)
 
     def contact_of(u: int) -> bool:
         return bool(contact) if u == v else u in sup
 
-    for kind, where, row, hv, label in barrier_rows(spec, x, support, contact_of):
+    for kind, where, row, hv, label, hs in barrier_rows(spec, x, support, contact_of):
         if _row_holder(kind, where, owners) != agent:
             continue
         # a degenerate estimate (coincident vertices, crossing segments) gives non-finite or
@@ -607,10 +617,12 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
             continue
         G_rows.append(row)
         h_rows.append(hv)
+        hs_rows.append(hs if np.isfinite(hs) else hv)
         g_labels.append(label)
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
-    return LocalProblem(nv, D, f, A, b, G, h, labels=labels + g_labels)
+    return LocalProblem(nv, D, f, A, b, G, h, labels=labels + g_labels,
+                        h_safe=np.array(hs_rows) if hs_rows else np.zeros(0))
 
 
 def control_problems(spec: ControlSpec, graph: AgentGraph, x_hat: np.ndarray,

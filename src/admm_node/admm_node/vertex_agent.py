@@ -447,7 +447,8 @@ class VertexAgent:
             if len(h):
                 prob = LocalProblem(prob.nv, prob.D, prob.f, prob.A, prob.b,
                                     np.vstack([prob.G, G]), np.concatenate([prob.h, h]),
-                                    list(prob.labels) + labels)
+                                    list(prob.labels) + labels,
+                                    h_safe=np.concatenate([prob.h_safe, h]))
         self.ctrl.warm_start(prob)
         self._ctrl_k = 0
         self.admm_disagreement = math.nan
@@ -485,7 +486,7 @@ class VertexAgent:
         L_dot = ctl.actuator_rates(self.x_hat, self.robot.edges, x_dot, self.owned)
         L_dot[np.array(self.frozen(), dtype=bool)] = 0.0
         pr = self.ctrl.problem
-        t = speed_scale(feasible_scale(pr.G, pr.h, x), L_dot, self.settings.speed_limit)
+        t = speed_scale(feasible_scale(pr.G, pr.h_safe, x), L_dot, self.settings.speed_limit)
         residual = self.measurement_residual()
         stop = ''
         if residual > self.settings.residual_stop:

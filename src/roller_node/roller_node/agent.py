@@ -428,7 +428,7 @@ class ModuleAgent:
         x_dot = x.reshape(self.robot.n, self.robot.dim).copy()
         s_dot = module_rate(self.robot, self.module_id, self.x_hat, x_dot)
         pr = self.ctrl.problem
-        t = feasible_scale(pr.G, pr.h, x)
+        t = feasible_scale(pr.G, pr.h_safe, x)
         if abs(s_dot) * t > self.settings.speed_limit:
             t = self.settings.speed_limit / abs(s_dot)
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement

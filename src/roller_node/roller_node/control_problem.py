@@ -191,7 +191,8 @@ def control_problem(robot: Robot, module_id: int, x_hat: np.ndarray, contact: bo
         if len(h):
             prob = LocalProblem(prob.nv, prob.D, prob.f, prob.A, prob.b,
                                 np.vstack([prob.G, G]), np.concatenate([prob.h, h]),
-                                list(prob.labels) + labels)
+                                list(prob.labels) + labels,
+                                h_safe=np.concatenate([prob.h_safe, h]))
     return prob
 
 
