@@ -368,9 +368,10 @@ def _ref(r, vertex, v):
 
 
 def test_barrier_rows_safe_bound_is_half_rate_barrier_at_the_limit():
-    """``h_safe`` (what the applied motion must keep) is ``max(h, gamma/2 * (-g))``: inside the
-    buffer zone, where ``h = 0``, it allows approaching the limit exponentially at rate gamma/2
-    (first order never across it); beyond twice the buffer it is ``h`` itself."""
+    """``h_safe`` (what the applied motion must keep) is ``max(h, -gamma/2 (g + b/2))``: in the
+    outer half of the buffer zone, where ``h = 0``, it allows approaching half the buffer
+    exponentially at rate gamma/2 (first order never across it); far from the limit it is ``h``
+    itself."""
     r, x = _tight_octahedron(seed=4)
     spec = ctl.control_spec(r, feet='pinned', margin_rigidity=0.03)
     from truss_kinematics.rigidity import rigidity_index
@@ -381,9 +382,10 @@ def test_barrier_rows_safe_bound_is_half_rate_barrier_at_the_limit():
         if kind == 'rigidity' and where == (0,):
             rho = rigidity_index(x, r.edges)
             margin = rho - spec.rigidity_index_min
-            assert hs == pytest.approx(max(hv, 0.5 * spec.gamma * margin))
-            if margin < spec.buffer_rigidity:
-                assert hv == 0.0 and hs == pytest.approx(0.5 * spec.gamma * margin)
+            b = spec.buffer_rigidity
+            assert hs == pytest.approx(max(hv, 0.5 * spec.gamma * (margin - 0.5 * b)))
+            if 0.5 * b < margin < b:
+                assert hv == 0.0 and hs == pytest.approx(0.5 * spec.gamma * (margin - 0.5 * b))
     g = module_graph(r) if r.is_isoperimetric else vertex_graph(r)
     prob = ctl.agent_control_problem(spec, g, 0, x, support=r.support, contact=True)
     assert prob.h_safe.shape == prob.h.shape and np.all(prob.h_safe >= prob.h)

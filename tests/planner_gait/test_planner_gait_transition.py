@@ -174,9 +174,12 @@ def test_planner_node_prepends_transition_from_measured_state(ros_context, ros_e
         np.testing.assert_allclose(X[Kt - 1], tr.state.positions(prim.x0), atol=1e-8)
         assert np.all(S[:Kt] == np.array(sup)) and min(m.tip_knots) >= Kt - 1
         # the whole schedule, transition included, timed from the actuator limits (the node's
-        # defaults: 0.1 m/s, vertex 0.3 m/s, 0.25 m/s^2, margin 0.85)
+        # default parameters)
+        from truss_planner.planner_node import PARAMS
         from truss_planner.retime import SpeedLimits, knot_times
-        lim = SpeedLimits(v_max=0.1, v_vertex=0.3, a_max=0.25, margin=0.85)
+        lim = SpeedLimits(v_max=PARAMS['max_actuator_speed'].default,
+                          v_vertex=PARAMS['max_vertex_speed'].default,
+                          a_max=PARAMS['max_accel'].default, margin=PARAMS['speed_margin'].default)
         np.testing.assert_allclose(m.times, knot_times(robot, X, lim, list(m.tip_knots)),
                                    rtol=1e-9, atol=1e-9)
         assert np.all(np.diff(m.times) > 0.0)

@@ -98,9 +98,11 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
 
 
 def test_com_velocity_moves_com_until_tip(tmp_path):
-    """Broadcast COM_VELOCITY 0.03 m/s towards the midpoint of support edge 0-1: the centre of
-    mass moves at that velocity (each component within 30 % + 0.003 m/s, fitted over the motion
-    before the tip, after a 2 s transient) until the robot tips over that edge."""
+    """Broadcast COM_VELOCITY 0.03 m/s towards the midpoint of support edge 0-1, with
+    ``allow_tip`` (as the greedy planner's steps): the centre of mass moves at that velocity (each
+    component within 30 % + 0.003 m/s, fitted over the motion before the tip, after a 2 s
+    transient) until the robot tips over that edge. (Without ``allow_tip`` it stops over the
+    edge: tests/roller/test_roller_stability.py.)"""
     from truss_msgs.msg import TaskCommand
     from truss_util import qos, topics
     from roller_node.conversions import sec_to_time
@@ -123,6 +125,7 @@ def test_com_velocity_moves_com_until_tip(tmp_path):
                 m.kind = TaskCommand.KIND_COM_VELOCITY
                 m.target = -1
                 m.value.x, m.value.y = v_cmd[0], v_cmd[1]
+                m.allow_tip = True
                 pub.publish(m)
                 last = time.monotonic()
             live.spin(0.05)

@@ -380,12 +380,12 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
     """All active barrier rows at ``x_hat`` (global, before ownership), as a list of
     ``(kind, where, J_row (n*dim,), h, label, h_safe)`` with ``J_row x_dot <= h``.
 
-    ``h_safe = max(h, gamma / 2 * (-g))`` is the bound of the same row at the limit itself,
-    without the buffer: a motion within it still approaches the limit only exponentially (rate
-    gamma / 2), never across it. ADMM aims at ``h``; the collective's safe scale
-    (:mod:`admm_node.safe_scale`) enforces ``h_safe``, so an agreed motion a hair outside ``h``
-    (ADMM's optimality gap) is not stopped while the shape sits in the buffer zone, where
-    ``h = 0``.
+    ``h_safe = max(h, -gamma / 2 * (g + b / 2))`` is the bound of the same row at half the
+    buffer: a motion within it approaches that level only exponentially (rate gamma / 2), never
+    across it, so half the buffer stays for the estimate's error. ADMM aims at ``h``; the
+    collective's safe scale (:mod:`admm_node.safe_scale`) enforces ``h_safe``, so an agreed
+    motion a hair outside ``h`` (ADMM's optimality gap) is not stopped as soon as the shape
+    enters the buffer zone, where ``h = 0``.
 
     ``g(x) <= 0`` from :func:`truss_kinematics.constraints.constraints` (lengths eq. 2.11 in
     ``L^2`` form, collision eq. 2.12, angle eq. 2.14), the rigidity index eq. 2.17 (one row per
@@ -445,13 +445,14 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             k = str(kind[r])
             where = tuple(int(i) for i in cs.where[r])
             label = f'{k}[{where[0]}]' if k in ('length_min', 'length_max') else f'{k}{list(where)}'
-            hs = max(float(hv), -0.5 * spec.gamma * float(cs.g[r]))
+            hs = max(float(hv), -0.5 * spec.gamma * (float(cs.g[r]) + 0.5 * float(buf[r])))
             out.append((k, where, np.array(J[r], dtype=float), float(hv), label, hs))
     if spec.rigidity_index_min > 0:                       # eq. 2.17, g_k = rho_min - rho_k
         for k, rho_k, grad in rigidity_index_rows(x, spec.edges, spec.rigidity_index_min,
                                                   spec.margin_rigidity):
             hv = max(-spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity), 0.0)
-            hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min))
+            hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min
+                                             - 0.5 * spec.buffer_rigidity))
             out.append(('rigidity', (k,), -grad, hv, f'rigidity[{k}]', hs))
     if spec.ground:
         up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
@@ -464,7 +465,7 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             row = np.zeros(nv)
             row[v * dim + up] = -1.0                       # g = -z_v
             hv = max(-spec.gamma * (-x[v, up] + spec.buffer_ground), 0.0)
-            hs = max(hv, 0.5 * spec.gamma * float(x[v, up]))
+            hs = max(hv, 0.5 * spec.gamma * (float(x[v, up]) - 0.5 * spec.buffer_ground))
             out.append(('ground', (v,), row, hv, f'ground[{v}]', hs))
     return out
 

@@ -93,7 +93,7 @@ __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 
 #: 1 deg and 0.002 in rigidity index with 0.01 m sensor noise, so the barrier aims that far inside.
 BARRIER_SETTINGS = dict(margin_length=0.1, margin_collision=0.1, margin_angle=8.0,
                         margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.005,
-                        buffer_collision=0.01, buffer_angle=2.5, buffer_rigidity=0.003,
+                        buffer_collision=0.01, buffer_angle=2.5, buffer_rigidity=0.0035,
                         buffer_ground=0.005)
 
 

@@ -90,7 +90,7 @@ class ControlSettings:
     buffer_length: float = 0.005
     buffer_collision: float = 0.01
     buffer_angle: float = 2.5
-    buffer_rigidity: float = 0.003
+    buffer_rigidity: float = 0.0035
     buffer_ground: float = 0.005
     support: bool = False
     margin_support: float = 0.15
