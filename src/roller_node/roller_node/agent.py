@@ -56,8 +56,10 @@ Moving only on an estimate that explains the measurements. After a tip the body 
 rigidly by 10-15 deg while the warm-started estimate has not (about 0.25 m off on the
 octahedron), and a motion planned on that estimate carried the true shape over the angle and
 rigidity limits. Each module checks its own relative-position measurements against the agreed
-estimate; when a residual exceeds ``residual_stop`` its safe scale is 0, so the collective
-stops in agreement until the estimate has caught up (a few cycles) and then moves on by itself.
+estimate; when a residual exceeds ``residual_stop`` its safe scale is 0 until the residual is
+below half of it, and a module whose contact sensor changed (a touch-down or lift-off) sets it
+to 0 for that cycle, so the collective stops in agreement until the estimate has caught up (a
+few cycles) and then moves on by itself.
 
 Notation
 --------
@@ -261,6 +263,8 @@ class ModuleAgent:
         self._ctrl_k = 0
         self._y: np.ndarray | None = None
         self._x_dot_last: np.ndarray | None = None   # the last applied agreed motion (n, dim)
+        self._residual_stopped = False      # stopped by the residual check (hysteresis)
+        self._last_contact: bool | None = None
 
     @property
     def agreement_rounds(self) -> int:
@@ -434,10 +438,25 @@ class ModuleAgent:
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
         residual = self.measurement_residual()
         stop = ''
-        if residual > self.settings.residual_stop:
+        # hysteresis: once stopped, move again only below half the threshold (a tip leaves the
+        # estimate off for several cycles, and one cycle just under the threshold moved the shape
+        # on a stale estimate)
+        limit = self.settings.residual_stop * (0.5 if self._residual_stopped else 1.0)
+        contact = bool(self.measurement.contact) if self.measurement is not None else False
+        touched = self._last_contact is not None and contact != self._last_contact
+        self._last_contact = contact
+        if residual > limit:
             t = 0.0
-            stop = (f'measurement residual {residual:.3f} m > residual_stop '
-                    f'{self.settings.residual_stop:.3f} m: the estimate has not caught up')
+            self._residual_stopped = True
+            stop = (f'measurement residual {residual:.3f} m > {limit:.3f} m: the estimate has '
+                    'not caught up')
+        elif touched:
+            # a touch-down or lift-off: the body is rolling; this cycle's estimate predates it
+            t = 0.0
+            self._residual_stopped = True
+            stop = 'contact changed (a tip): the estimate has not caught up'
+        else:
+            self._residual_stopped = False
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
                            primal=primal, est_disagreement=self.est_disagreement,
                            admm_disagreement=admm_dis, scale=t, residual=residual,
