@@ -78,7 +78,8 @@ import numpy as np
 from . import control as ctl
 from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent, LocalProblem
-from .finite_time import average_step, steps_for_neighbours
+from .agreement import AgreedPhases, spread
+from .finite_time import steps_for_neighbours
 from .gait_tracking import tracking_velocity
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec
@@ -215,13 +216,7 @@ class VertexResult:
         return replace(self, x_dot=self.x_dot * t, L_dot=self.L_dot * t)
 
 
-def _spread(x: np.ndarray, X: Optional[np.ndarray]) -> float:
-    if X is None or X.size == 0:
-        return 0.0
-    return float(np.max(np.abs(X - x[None, :])))
-
-
-class VertexAgent:
+class VertexAgent(AgreedPhases):
     """The estimation and control agents of the vertex ``vertex`` and its cycle bookkeeping.
 
     Parameters
@@ -278,11 +273,6 @@ class VertexAgent:
         self._y: Optional[np.ndarray] = None
         self._x_dot_last: Optional[np.ndarray] = None  # the last applied agreed motion (n, dim)
         self.x_dot_ref: Optional[np.ndarray] = None    # tracking velocity of this cycle (n*dim,)
-
-    @property
-    def agreement_rounds(self) -> int:
-        """Rounds of finite-time averaging ending each phase (0: agreement off)."""
-        return len(self.avg_steps)
 
     # -- problems -------------------------------------------------------------------------------
     def _estimation_problem(self, meas, anchors):
@@ -375,22 +365,6 @@ class VertexAgent:
                        lengths=lengths + lag * np.sum(u * dv, axis=1))
 
     # -- the phases -----------------------------------------------------------------------------
-    def _phase_step(self, admm: Agent, k: int, K: int, X: np.ndarray) -> tuple[np.ndarray, float]:
-        """Round ``k`` of a phase: ADMM while ``k < K``, then the averaging rounds; at the last
-        averaging round the ADMM copy becomes the mean (the next warm start). Returns the new
-        vector and, at the first averaging round, the ADMM copies' spread (else -1)."""
-        if k < K or k >= K + len(self.avg_steps):
-            return admm.fast_step(X).copy(), -1.0
-        j = k - K
-        spread = -1.0
-        if j == 0:
-            spread = _spread(admm.x, X)
-            self._y = admm.x.copy()
-        self._y = average_step(self._y, X, float(self.avg_steps[j]))
-        if j == len(self.avg_steps) - 1:
-            admm.x = self._y.copy()
-        return self._y.copy(), spread
-
     def begin_estimation(self, meas: est.AgentMeasurement, stamp: Optional[float] = None,
                          t_target: Optional[float] = None) -> np.ndarray:
         """Install this cycle's estimation problem (eq. 4.21 / 4.22 + own anchors); returns
@@ -411,10 +385,10 @@ class VertexAgent:
         X = np.asarray(X_nbrs, dtype=float)
         K = self.settings.est_iterations
         if self._est_k < K or not self.agreement_rounds:
-            self.est_disagreement = _spread(self.est.x, X)
-        y, spread = self._phase_step(self.est, self._est_k, K, X)
-        if spread >= 0.0:
-            self.est_disagreement = spread
+            self.est_disagreement = spread(self.est.x, X)
+        y, s_admm = self._phase_step(self.est, self._est_k, K, X)
+        if s_admm >= 0.0:
+            self.est_disagreement = s_admm
         self._est_k += 1
         return y
 
@@ -457,9 +431,9 @@ class VertexAgent:
     def control_step(self, X_nbrs: np.ndarray) -> np.ndarray:
         """One control round from the neighbours' vectors."""
         X = np.asarray(X_nbrs, dtype=float)
-        y, spread = self._phase_step(self.ctrl, self._ctrl_k, self.settings.ctrl_iterations, X)
-        if spread >= 0.0:
-            self.admm_disagreement = spread
+        y, s_admm = self._phase_step(self.ctrl, self._ctrl_k, self.settings.ctrl_iterations, X)
+        if s_admm >= 0.0:
+            self.admm_disagreement = s_admm
         self._ctrl_k += 1
         return y
 
@@ -480,7 +454,7 @@ class VertexAgent:
         actuator rates and the largest safe scale of the agreed motion (module docstring)."""
         X = None if X_nbrs_final is None else np.asarray(X_nbrs_final, dtype=float)
         x = self.ctrl.x
-        dis = _spread(x, X)
+        dis = spread(x, X)
         primal = float(np.linalg.norm(x - X.mean(axis=0))) if X is not None and X.size else 0.0
         x_dot = x.copy()
         L_dot = ctl.actuator_rates(self.x_hat, self.robot.edges, x_dot, self.owned)
@@ -512,18 +486,6 @@ class VertexAgent:
             lengths = np.asarray(m.lengths, dtype=float)
             return float(np.max(np.abs(np.linalg.norm(pred, axis=1) - lengths)))
         return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
-
-    def predict(self, x_dot: np.ndarray, dt: float) -> None:
-        """Warm start of the next estimation: move the estimate along the agreed (applied)
-        ``x_dot`` for ``dt`` seconds (call only when the collective actually moved); ``x_dot`` is
-        also the motion measurements are carried forward with (:meth:`begin_estimation`)."""
-        xd = np.asarray(x_dot, dtype=float)
-        self.est.x = self.est.x + dt * xd.reshape(-1)
-        self._x_dot_last = xd.reshape(self.robot.n, self.robot.dim).copy()
-
-    def forget_motion(self) -> None:
-        """The collective held: no motion to carry measurements forward with."""
-        self._x_dot_last = None
 
     def reset(self) -> None:
         """Cold start of both ADMM agents after an aborted cycle (its rounds ended at different

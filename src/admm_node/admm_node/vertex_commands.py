@@ -36,7 +36,7 @@ import numpy as np
 from .control import ComVelocity, HoldCommand, NodeVelocity
 from .gait_tracking import GaitReference
 
-__all__ = ['CommandRejected', 'validate_velocity', 'ActiveCommands', 'VertexCommands']
+__all__ = ['CommandRejected', 'validate_velocity', 'ActiveCommands', 'VertexCommands', 'TeleopRamp']
 
 
 class CommandRejected(ValueError):
@@ -86,6 +86,43 @@ def validate_velocity(linear: Sequence[float], angular: Sequence[float], dim: in
     return lin[:dim].copy()
 
 
+
+@dataclass
+class TeleopRamp:
+    """The teleop velocity actually applied, ramped towards the commanded one at ``accel``
+    [m/s^2] (and back to zero when the command expires); one implementation for roller modules
+    and vertex agents. A vertex in contact is never teleoperated."""
+
+    applied: Optional[np.ndarray] = None
+    applied_t: float = 0.0
+
+    def step(self, target: Optional[np.ndarray], now: float, contact: bool,
+             accel: float) -> Optional[np.ndarray]:
+        """The velocity to apply at ``now`` for ``target`` (None: no active command)."""
+        prev = self.applied
+        if target is None and prev is None:
+            return None
+        if contact:
+            self.applied = None
+            return None
+        goal = np.zeros_like(prev) if target is None else target
+        if prev is None:
+            prev = np.zeros_like(goal)
+            self.applied_t = now
+        if accel > 0.0:
+            dv = goal - prev
+            lim = accel * max(0.0, now - self.applied_t)
+            n = float(np.linalg.norm(dv))
+            new = goal if n <= lim else prev + dv * (lim / n)
+        else:
+            new = goal.copy()
+        self.applied_t = now
+        if target is None and not np.any(new):
+            self.applied = None
+            return None
+        self.applied = new
+        return new.copy()
+
 @dataclass
 class ActiveCommands:
     """What the agent holds this cycle.
@@ -129,8 +166,7 @@ class VertexCommands:
     teleop_time: float = -math.inf
     gait: Optional[GaitReference] = None
     gait_delay: float = 0.0
-    _teleop_applied: Optional[np.ndarray] = None
-    _teleop_applied_t: float = 0.0
+    _teleop_ramp: TeleopRamp = field(default_factory=TeleopRamp)
     _task: list = field(default_factory=list)
     _task_key: Optional[tuple] = None
     _task_stamp: float = 0.0
@@ -198,29 +234,7 @@ class VertexCommands:
 
     def _teleop_value(self, now: float, contact: bool) -> Optional[np.ndarray]:
         target = self.teleop if (self.teleop_active(now) and not contact) else None
-        prev = self._teleop_applied
-        if target is None and prev is None:
-            return None
-        if contact:
-            self._teleop_applied = None
-            return None
-        goal = np.zeros_like(prev) if target is None else target
-        if prev is None:
-            prev = np.zeros_like(goal)
-            self._teleop_applied_t = now
-        if self.accel > 0.0:
-            dv = goal - prev
-            lim = self.accel * max(0.0, now - self._teleop_applied_t)
-            n = float(np.linalg.norm(dv))
-            new = goal if n <= lim else prev + dv * (lim / n)
-        else:
-            new = goal.copy()
-        self._teleop_applied_t = now
-        if target is None and not np.any(new):
-            self._teleop_applied = None
-            return None
-        self._teleop_applied = new
-        return new.copy()
+        return self._teleop_ramp.step(target, now, contact, self.accel)
 
     def active(self, now: float, contact: bool) -> ActiveCommands:
         """The commands to hold in the cycle starting at ``now``, and the gait reference."""

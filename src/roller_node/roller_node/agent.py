@@ -75,9 +75,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from admm_node.agreement import AgreedPhases, spread
 from admm_node.consensus import AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
-from admm_node.finite_time import average_step, steps_for_neighbours
+from admm_node.finite_time import steps_for_neighbours
 from admm_node.safe_scale import feasible_scale
 from truss_kinematics.model import Robot
 
@@ -208,13 +209,7 @@ class CycleResult:
         return replace(self, x_dot=self.x_dot * t, s_dot=self.s_dot * t)
 
 
-def _disagreement(x: np.ndarray, X: np.ndarray) -> float:
-    if X.size == 0:
-        return 0.0
-    return float(np.max(np.abs(X - x[None, :])))
-
-
-class ModuleAgent:
+class ModuleAgent(AgreedPhases):
     """One module's estimation and control agents and its per-cycle bookkeeping.
 
     Parameters
@@ -265,28 +260,6 @@ class ModuleAgent:
         self._x_dot_last: np.ndarray | None = None   # the last applied agreed motion (n, dim)
         self._residual_stopped = False      # stopped by the residual check (hysteresis)
         self._last_contact: bool | None = None
-
-    @property
-    def agreement_rounds(self) -> int:
-        """Rounds of finite-time averaging ending each phase (0: agreement off)."""
-        return len(self.avg_steps)
-
-    def _phase_step(self, admm: Agent, k: int, K: int, X: np.ndarray) -> tuple[np.ndarray, float]:
-        """Round ``k`` of a phase: ADMM while ``k < K``, then the averaging rounds; at the last
-        averaging round the ADMM copy becomes the mean (the next warm start). Returns the new
-        vector and, at the first averaging round, the ADMM copies' spread (else -1). Rounds past
-        the averaging ones (callers stepping the agent by hand) are plain ADMM again."""
-        if k < K or k >= K + len(self.avg_steps):
-            return admm.fast_step(X).copy(), -1.0
-        j = k - K
-        spread = -1.0
-        if j == 0:
-            spread = _disagreement(admm.x, X)
-            self._y = admm.x.copy()
-        self._y = average_step(self._y, X, float(self.avg_steps[j]))
-        if j == len(self.avg_steps) - 1:
-            admm.x = self._y.copy()
-        return self._y.copy(), spread
 
     # ------------------------------------------------------------------------------------------
     @staticmethod
@@ -389,10 +362,10 @@ class ModuleAgent:
         X = np.asarray(X_nbrs, dtype=float)
         K = self.settings.est_iterations
         if self._est_k < K or not self.agreement_rounds:
-            self.est_disagreement = _disagreement(self.est.x, X)
-        y, spread = self._phase_step(self.est, self._est_k, K, X)
-        if spread >= 0.0:
-            self.est_disagreement = spread
+            self.est_disagreement = spread(self.est.x, X)
+        y, s_admm = self._phase_step(self.est, self._est_k, K, X)
+        if s_admm >= 0.0:
+            self.est_disagreement = s_admm
         self._est_k += 1
         return y
 
@@ -416,9 +389,9 @@ class ModuleAgent:
         """One control round from the neighbours' vectors: ADMM for ``ctrl_iterations`` rounds,
         then the agreement rounds."""
         X = np.asarray(X_nbrs, dtype=float)
-        y, spread = self._phase_step(self.ctrl, self._ctrl_k, self.settings.ctrl_iterations, X)
-        if spread >= 0.0:
-            self.admm_disagreement = spread
+        y, s_admm = self._phase_step(self.ctrl, self._ctrl_k, self.settings.ctrl_iterations, X)
+        if s_admm >= 0.0:
+            self.admm_disagreement = s_admm
         self._ctrl_k += 1
         return y
 
@@ -427,7 +400,7 @@ class ModuleAgent:
         the largest safe scale of the agreed motion (module docstring)."""
         X = np.asarray(X_nbrs_final, dtype=float)
         x = self.ctrl.x
-        dis = _disagreement(x, X)
+        dis = spread(x, X)
         primal = float(np.linalg.norm(x - X.mean(axis=0))) if X.size else 0.0
         x_dot = x.reshape(self.robot.n, self.robot.dim).copy()
         s_dot = module_rate(self.robot, self.module_id, self.x_hat, x_dot)
@@ -471,18 +444,6 @@ class ModuleAgent:
         nb = list(m.neighbour_vertices)
         pred = self.x_hat[nb] - self.x_hat[self.vertex][None, :]
         return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
-
-    def predict(self, x_dot: np.ndarray, dt: float) -> None:
-        """Warm start of the next estimation: move the estimate along the agreed (applied)
-        ``x_dot`` for ``dt`` seconds (call only when the collective actually moved); ``x_dot`` is
-        also the motion measurements are carried forward with (:meth:`begin_estimation`)."""
-        xd = np.asarray(x_dot, dtype=float)
-        self.est.x = self.est.x + dt * xd.reshape(-1)
-        self._x_dot_last = xd.reshape(self.robot.n, self.robot.dim).copy()
-
-    def forget_motion(self) -> None:
-        """The collective held: no motion to carry measurements forward with."""
-        self._x_dot_last = None
 
     def reset_control(self) -> None:
         """Cold start of the control agent (after a hold that invalidated the warm start)."""

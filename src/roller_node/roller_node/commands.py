@@ -24,11 +24,12 @@ collective hold until it agrees).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from admm_node.gait_tracking import tracking_velocity
+from admm_node.vertex_commands import TeleopRamp
 
 from .control_problem import VertexCommand
 from .safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION, TASK_NODE_VELOCITY,
@@ -71,8 +72,7 @@ class CommandState:
     gait_gain: float = 1.0
     accel: float = 0.05
     teleop: np.ndarray | None = None
-    _teleop_applied: np.ndarray | None = None
-    _teleop_applied_t: float = 0.0
+    _teleop_ramp: TeleopRamp = field(default_factory=TeleopRamp)
     _task_ramp_start: float | None = None
     teleop_time: float = -np.inf
     task: TaskData | None = None
@@ -124,29 +124,7 @@ class CommandState:
 
     def _teleop_value(self, now: float, contact: bool) -> np.ndarray | None:
         target = self.teleop if (self.teleop_active(now) and not contact) else None
-        prev = self._teleop_applied
-        if target is None and prev is None:
-            return None
-        if contact:
-            self._teleop_applied = None
-            return None
-        goal = np.zeros_like(prev) if target is None else target
-        if prev is None:
-            prev = np.zeros_like(goal)
-            self._teleop_applied_t = now
-        if self.accel > 0.0:
-            dv = goal - prev
-            lim = self.accel * max(0.0, now - self._teleop_applied_t)
-            n = float(np.linalg.norm(dv))
-            new = goal if n <= lim else prev + dv * (lim / n)
-        else:
-            new = goal.copy()
-        self._teleop_applied_t = now
-        if target is None and not np.any(new):
-            self._teleop_applied = None
-            return None
-        self._teleop_applied = new
-        return new.copy()
+        return self._teleop_ramp.step(target, now, contact, self.accel)
 
     def set_gait(self, gait: GaitData) -> None:
         self.gait = gait

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from admm_node.gait_tracking import GaitRejected, interpolate
+from admm_node.gait_tracking import GaitReference, GaitRejected
 from admm_node.gait_tracking import validate_gait as _validate_gait
 
 __all__ = [
@@ -200,44 +200,10 @@ def validate_task(kind: int, target: int, value: Sequence[float], stamp: float, 
                     duration=float(duration), sequence=int(sequence))
 
 
-@dataclass(frozen=True)
-class GaitData:
-    """A validated gait schedule (plain values of truss_msgs/GaitSchedule).
-
-    Attributes
-    ----------
-    name : str
-    sequence : int
-    start : float
-        Node-clock time of knot 0 [s].
-    times : ndarray, shape (K,)
-        Knot times relative to ``start`` [s], strictly increasing, ``times[0] >= 0``.
-    configurations : ndarray, shape (K, n, dim)
-        Vertex positions at the knots [m].
-    """
-
-    name: str
-    sequence: int
-    start: float
-    times: np.ndarray
-    configurations: np.ndarray
-
-    @property
-    def end(self) -> float:
-        """Node-clock time of the last knot [s]."""
-        return self.start + float(self.times[-1])
-
-    def reference(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """Piecewise-linear reference at ``now``.
-
-        Returns
-        -------
-        x_ref : ndarray, shape (n, dim)
-            Interpolated configuration (clamped to the first/last knot).
-        x_dot_ref : ndarray, shape (n, dim)
-            Its time derivative (0 outside the schedule).
-        """
-        return interpolate(self.times, self.configurations, now - self.start)
+#: A validated gait schedule: the reference both agent kinds track (one implementation,
+#: :class:`admm_node.gait_tracking.GaitReference`: name, sequence, start, times,
+#: configurations, ``end``, ``reference(now)``).
+GaitData = GaitReference
 
 
 def validate_gait(name: str, sequence: int, start: float, dim: int, n_vertices: int,
@@ -258,8 +224,7 @@ def validate_gait(name: str, sequence: int, start: float, dim: int, n_vertices: 
                            last_sequence=last_sequence, what=what)
     except GaitRejected as exc:
         raise CommandRejected(str(exc)) from None
-    return GaitData(name=g.name, sequence=g.sequence, start=g.start, times=g.times,
-                    configurations=g.configurations)
+    return g
 
 
 @dataclass

@@ -1,0 +1,78 @@
+"""What every agent kind shares around its ADMM phases (pure: no rclpy): the agreement rounds
+that end each phase, and the motion memory that warm-starts the next estimate.
+
+Used by the roller modules (``roller_node.agent.ModuleAgent``) and the vertex agents of a
+linear-actuator truss (:class:`admm_node.vertex_agent.VertexAgent`), which differ in their
+measurements and actuators but run the same cycle (see the roller module's docstring for the
+method and ``docs/distributed.md`` for why):
+
+- a phase is ``K`` ADMM rounds (:meth:`admm_node.consensus.Agent.fast_step`), then the rounds of
+  finite-time exact averaging (:mod:`admm_node.finite_time`); at the last one the ADMM copy is
+  set to the mean, the next cycle's warm start;
+- :meth:`AgreedPhases.predict` moves the estimate along the agreed (applied) motion and keeps
+  that motion to carry measurements forward with; :meth:`AgreedPhases.forget_motion` after a hold.
+
+Notation
+--------
+x_i    (nv,) this agent's ADMM copy;  X (d, nv) the neighbours' vectors of the same round
+y      the averaging iterate; K the phase's ADMM rounds
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .consensus import Agent
+from .finite_time import average_step
+
+__all__ = ['spread', 'AgreedPhases']
+
+
+def spread(x: np.ndarray, X: np.ndarray | None) -> float:
+    """``max_j ||x - X_j||_inf`` (0 without neighbours' vectors)."""
+    if X is None or X.size == 0:
+        return 0.0
+    return float(np.max(np.abs(X - x[None, :])))
+
+
+class AgreedPhases:
+    """Mixin of the agent kinds: needs ``avg_steps`` (the averaging step sizes, empty when the
+    agreement is off), ``est`` (the estimation :class:`~admm_node.consensus.Agent`), ``robot``,
+    and initialises nothing itself (``_y``, ``_x_dot_last`` are set by the agent's ``__init__``).
+    """
+
+    avg_steps: np.ndarray
+    est: Agent
+
+    @property
+    def agreement_rounds(self) -> int:
+        """Rounds of finite-time averaging ending each phase (0: agreement off)."""
+        return len(self.avg_steps)
+
+    def _phase_step(self, admm: Agent, k: int, K: int, X: np.ndarray) -> tuple[np.ndarray, float]:
+        """Round ``k`` of a phase: ADMM while ``k < K``, then the averaging rounds; at the last
+        averaging round the ADMM copy becomes the mean (the next warm start). Returns the new
+        vector and, at the first averaging round, the ADMM copies' spread (else -1). Rounds past
+        the averaging ones (callers stepping the agent by hand) are plain ADMM again."""
+        if k < K or k >= K + len(self.avg_steps):
+            return admm.fast_step(X).copy(), -1.0
+        j = k - K
+        s = -1.0
+        if j == 0:
+            s = spread(admm.x, X)
+            self._y = admm.x.copy()
+        self._y = average_step(self._y, X, float(self.avg_steps[j]))
+        if j == len(self.avg_steps) - 1:
+            admm.x = self._y.copy()
+        return self._y.copy(), s
+
+    def predict(self, x_dot: np.ndarray, dt: float) -> None:
+        """Warm start of the next estimation: move the estimate along the agreed (applied)
+        ``x_dot`` for ``dt`` seconds (call only when the collective actually moved); ``x_dot`` is
+        also the motion measurements are carried forward with (``begin_estimation``)."""
+        xd = np.asarray(x_dot, dtype=float)
+        self.est.x = self.est.x + dt * xd.reshape(-1)
+        self._x_dot_last = xd.reshape(self.robot.n, self.robot.dim).copy()
+
+    def forget_motion(self) -> None:
+        """The collective held: no motion to carry measurements forward with."""
+        self._x_dot_last = None
