@@ -14,9 +14,15 @@ rho        worst-case rigidity index (eq. 2.17); ``rho_min - rho <= 0``
 z_i        ground, 3D only: ``-z_i <= 0`` (sec. 2.6.2, ``G x >= 0``)
 move       ``||p_i - p_i^prev||^2 - d_move^2 <= 0`` (eq. 2.19), only when ``x_prev`` is given
 
-The segment distance uses the clamped closed form of Ericson (Real-Time Collision Detection,
-sec. 5.1.9), robust for parallel segments and endpoint minima; its gradient follows from the
-envelope (Danskin) theorem at the closest points ``s, t``:
+The segment distance is the minimum of ``||r + s d_1 - t d_2||`` over ``s, t in [0, 1]``
+(:func:`segment_distances`), taken over five candidate point pairs: the closest points of the two
+lines with ``s`` clamped and ``t`` projected, and each end point against the other segment. The
+line parameter comes from ``s = (d_1 x d_2) . (d_2 x r) / |d_1 x d_2|^2`` with the normal
+``d_1 x d_2`` formed from exact products (error-free transformations), so nearly parallel segments
+need no angle threshold: the distance is accurate to a few units in the last place of the
+coordinates at every angle (a threshold on ``a e - b^2``, the usual closed form, over-reports it
+by up to ``L theta`` below about 1e-6 rad). Its gradient follows from the envelope (Danskin)
+theorem at the closest points ``s, t``:
 ``dd/dp_i = (1-s) n, dd/dp_j = s n, dd/dp_k = -(1-t) n, dd/dp_l = -t n`` with ``n`` the unit
 vector between the closest points. Crossing segments (d = 0; an open set of configurations in
 2D) get a zero gradient: callers must keep segments apart rather than separate crossed ones.
@@ -162,8 +168,73 @@ def angle_count(edges, n: int) -> int:
 # ----------------------------------------------------------------------------------------------
 # geometry kernels
 
-def segment_distances(P1, Q1, P2, Q2, eps: float = 1e-12):
+_SPLIT = 134217729.0          # 2^27 + 1, Dekker's splitting constant for float64
+
+
+def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``a * b = p + e`` exactly (Dekker's TwoProduct, no fused multiply-add), elementwise."""
+    p = a * b
+    c = _SPLIT * a
+    ah = c - (c - a)
+    al = a - ah
+    c = _SPLIT * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def _cross_accurate(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` to full relative precision even for nearly parallel ``u, v``.
+
+    Each component ``u_i v_j - u_j v_i`` is formed from the exact products (:func:`_two_product`),
+    so the cancellation of nearly equal products leaves no rounding error behind (a plain cross
+    product of vectors at angle ``theta`` has a relative error of about ``1e-16 / theta``).
+
+    Parameters
+    ----------
+    u, v : ndarray, shape (k, 3) or (k, 2)
+
+    Returns
+    -------
+    ndarray, shape (k, 3), or (k, 1) in 2D (the scalar cross product)
+    """
+    def comp(i, j):
+        p1, e1 = _two_product(u[:, i], v[:, j])
+        p2, e2 = _two_product(u[:, j], v[:, i])
+        return (p1 - p2) + (e1 - e2)
+    if u.shape[1] == 2:
+        return comp(0, 1)[:, None]
+    return np.stack([comp(1, 2), comp(2, 0), comp(0, 1)], axis=1)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Plain ``u x v``: (k, 3) -> (k, 3), (k, 2) -> (k, 1)."""
+    if u.shape[1] == 2:
+        return (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])[:, None]
+    return np.cross(u, v)
+
+
+def segment_distances(P1, Q1, P2, Q2):
     """Minimum distance between segments ``P1 Q1`` and ``P2 Q2`` (eq. 2.12), vectorised.
+
+    ``min ||r + s d1 - t d2||`` over ``s, t in [0, 1]`` (``d1 = Q1 - P1``, ``d2 = Q2 - P2``,
+    ``r = P1 - P2``), a convex quadratic on the unit square, is attained at the closest points of
+    the two lines or on an edge of the square. The smallest of five candidate pairs is returned:
+
+    0. ``s`` of the closest points of the lines, clamped to [0, 1], with ``t`` the projection of
+       that point onto the second segment (clamped);
+    1-4. ``P1``, ``Q1`` projected onto the second segment, ``P2``, ``Q2`` onto the first.
+
+    Every candidate is a pair of points on the segments, so the result never under-reports the
+    distance; the one nearest the true minimum is within a few rounding errors of it. The line
+    parameter ``s = (d1 x d2) . (d2 x r) / |d1 x d2|^2`` uses the accurately rounded normal
+    (:func:`_cross_accurate`): for ``d1, d2, r`` as rounded its error is ``~1e-16 |r| / (|d1|
+    theta)`` at angle ``theta``, which moves the distance by ``~1e-16 |r|`` at any angle,
+    parallel included (``d1 x d2 = 0``: ``s = 0``, every ``s`` is a line minimiser). The
+    distance is 1-Lipschitz in every end point; the closest points are not: for nearly parallel
+    segments at offset ``h`` an end point moved by ``delta`` moves them by up to
+    ``~h delta / (L theta^2)``, so below about ``theta = 1e-7`` rad the returned ``s, t`` (and
+    the gradient built on them) are those of a problem within rounding of the given one.
 
     Parameters
     ----------
@@ -177,27 +248,36 @@ def segment_distances(P1, Q1, P2, Q2, eps: float = 1e-12):
     diff : ndarray, shape (k, dim)
         Vector from the second closest point to the first.
     """
+    P1, Q1, P2, Q2 = (np.asarray(v, dtype=float) for v in (P1, Q1, P2, Q2))
     d1 = Q1 - P1
     d2 = Q2 - P2
     r = P1 - P2
     a = np.einsum('ij,ij->i', d1, d1)
     e = np.einsum('ij,ij->i', d2, d2)
-    f = np.einsum('ij,ij->i', d2, r)
-    c = np.einsum('ij,ij->i', d1, r)
-    b = np.einsum('ij,ij->i', d1, d2)
-    a_s = np.maximum(a, eps)
-    e_s = np.maximum(e, eps)
-    denom = a * e - b * b
-    par = denom <= eps * a_s * e_s
-    s = np.where(par, 0.0, np.clip((b * f - c * e) / np.where(par, 1.0, denom), 0.0, 1.0))
-    t = (b * s + f) / e_s
-    lo = t < 0.0
-    hi = t > 1.0
-    s = np.where(lo, np.clip(-c / a_s, 0.0, 1.0), np.where(hi, np.clip((b - c) / a_s, 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
-    diff = (P1 + s[:, None] * d1) - (P2 + t[:, None] * d2)
-    d = np.linalg.norm(diff, axis=1)
-    return d, s, t, diff
+    n = _cross_accurate(d1, d2)
+    nn = np.einsum('ij,ij->i', n, n)
+    sn = np.einsum('ij,ij->i', n, _cross(d2, r))
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        inv_a = np.where(a > 0.0, 1.0 / a, 0.0)        # a zero-length segment: s = 0
+        inv_e = np.where(e > 0.0, 1.0 / e, 0.0)
+        s_line = np.where(nn > 0.0, sn / nn, 0.0)      # parallel: any s; 0
+    s0 = np.clip(s_line, 0.0, 1.0)
+    t0 = np.clip(np.einsum('ij,ij->i', d2, r + s0[:, None] * d1) * inv_e, 0.0, 1.0)
+    zero = np.zeros_like(a)
+    one = np.ones_like(a)
+    S = np.stack([s0, zero, one,
+                  np.clip(np.einsum('ij,ij->i', d1, P2 - P1) * inv_a, 0.0, 1.0),
+                  np.clip(np.einsum('ij,ij->i', d1, Q2 - P1) * inv_a, 0.0, 1.0)])
+    T = np.stack([t0,
+                  np.clip(np.einsum('ij,ij->i', d2, r) * inv_e, 0.0, 1.0),
+                  np.clip(np.einsum('ij,ij->i', d2, Q1 - P2) * inv_e, 0.0, 1.0),
+                  zero, one])
+    D = (P1 + S[:, :, None] * d1) - (P2 + T[:, :, None] * d2)      # (5, k, dim)
+    D2 = np.einsum('cij,cij->ci', D, D)
+    best = np.argmin(D2, axis=0)
+    k = np.arange(a.shape[0])
+    diff = D[best, k]
+    return np.sqrt(D2[best, k]), S[best, k], T[best, k], diff
 
 
 def segment_distance_gradient(P1, Q1, P2, Q2, eps: float = 1e-12):
@@ -219,7 +299,7 @@ def segment_distance_gradient(P1, Q1, P2, Q2, eps: float = 1e-12):
     grad : ndarray, shape (k, 4, dim)
         ``grad[:, 0]`` = dd/dP1, then dd/dQ1, dd/dP2, dd/dQ2.
     """
-    d, s, t, diff = segment_distances(P1, Q1, P2, Q2, eps)
+    d, s, t, diff = segment_distances(P1, Q1, P2, Q2)
     ok = d > eps
     nrm = np.where(ok[:, None], diff / np.where(ok, d, 1.0)[:, None], 0.0)
     w = np.stack([1.0 - s, s, t - 1.0, -t], axis=1)               # dd/dp = w * n

@@ -6,8 +6,9 @@ tests compare against this kernel and against central differences):
 
 - objective (2.28)/(2.29): ``J = ||L - L_ref||^2``, gradient ``2 R^T (L - L_ref)``, Hessian
   ``2 R^T R + sum_k 2 r_k d2 L_k`` with ``d2 L_k = [[K, -K], [-K, K]]``, ``K = (I - u u^T)/L_k``;
-- length rows ``L_k^2`` (2.11); segment distance ``d_ij^kl`` (2.12, clamped closest points,
-  envelope-theorem gradient); angle rows ``cos theta`` (2.14); worst-case rigidity index
+- length rows ``L_k^2`` (2.11); segment distance ``d_ij^kl`` (2.12, the five-candidate closest
+  points of :func:`truss_kinematics.constraints.segment_distances`, exact for nearly parallel
+  segments; envelope-theorem gradient); angle rows ``cos theta`` (2.14); worst-case rigidity index
   ``lambda_{d(d+1)/2+1}(R_u^T R_u) / sum L^2`` (2.17, eigenvector gradient); tube length sums;
   move rows ``||p_i - p_i^{j-1}||^2`` (2.27).
 
@@ -30,40 +31,91 @@ __all__ = ['eval_problem', 'eval_rows_full']
 
 
 @njit(cache=True)
-def _seg(p0, p1, q0, q1):
-    """Distance of two segments and the closest-point parameters (s, t)."""
-    dim = p0.shape[0]
-    a = 0.0
-    e = 0.0
-    f = 0.0
-    c = 0.0
-    b = 0.0
-    for j in range(dim):
-        d1 = p1[j] - p0[j]
-        d2 = q1[j] - q0[j]
-        r = p0[j] - q0[j]
-        a += d1 * d1
-        e += d2 * d2
-        f += d2 * r
-        c += d1 * r
-        b += d1 * d2
-    denom = a * e - b * b
-    if denom <= 1e-12 * a * e:
-        s = 0.0
-    else:
-        s = min(max((b * f - c * e) / denom, 0.0), 1.0)
-    t = (b * s + f) / e
-    if t < 0.0:
-        t = 0.0
-        s = min(max(-c / a, 0.0), 1.0)
-    elif t > 1.0:
-        t = 1.0
-        s = min(max((b - c) / a, 0.0), 1.0)
+def _two_product(a, b):
+    """``a * b = p + e`` exactly (Dekker's TwoProduct, as in truss_kinematics.constraints)."""
+    p = a * b
+    c = 134217729.0 * a
+    ah = c - (c - a)
+    al = a - ah
+    c = 134217729.0 * b
+    bh = c - (c - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@njit(cache=True)
+def _cross_comp(u0, u1, v0, v1):
+    """``u0 v1 - u1 v0`` from exact products (accurate for nearly parallel vectors)."""
+    p1, e1 = _two_product(u0, v1)
+    p2, e2 = _two_product(u1, v0)
+    return (p1 - p2) + (e1 - e2)
+
+
+@njit(cache=True)
+def _clip01(v):
+    return min(max(v, 0.0), 1.0)
+
+
+@njit(cache=True)
+def _pair_dist2(p0, p1, q0, q1, s, t):
     dist2 = 0.0
-    for j in range(dim):
+    for j in range(p0.shape[0]):
         dd = (p0[j] + s * (p1[j] - p0[j])) - (q0[j] + t * (q1[j] - q0[j]))
         dist2 += dd * dd
-    return math.sqrt(dist2), s, t
+    return dist2
+
+
+@njit(cache=True)
+def _seg(p0, p1, q0, q1):
+    """Distance of two segments and the closest-point parameters (s, t).
+
+    The algorithm of :func:`truss_kinematics.constraints.segment_distances` (the smallest of five
+    candidate pairs: the lines' closest points with s clamped and t projected, and each end point
+    projected onto the other segment; s from the accurately rounded normal ``d1 x d2``, so nearly
+    parallel segments need no angle threshold). 2D points are taken with z = 0."""
+    dim = p0.shape[0]
+    d1x = p1[0] - p0[0]
+    d1y = p1[1] - p0[1]
+    d2x = q1[0] - q0[0]
+    d2y = q1[1] - q0[1]
+    rx = p0[0] - q0[0]
+    ry = p0[1] - q0[1]
+    d1z = p1[2] - p0[2] if dim == 3 else 0.0
+    d2z = q1[2] - q0[2] if dim == 3 else 0.0
+    rz = p0[2] - q0[2] if dim == 3 else 0.0
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    inv_a = 1.0 / a if a > 0.0 else 0.0
+    inv_e = 1.0 / e if e > 0.0 else 0.0
+    nx = _cross_comp(d1y, d1z, d2y, d2z)
+    ny = _cross_comp(d1z, d1x, d2z, d2x)
+    nz = _cross_comp(d1x, d1y, d2x, d2y)
+    wx = d2y * rz - d2z * ry
+    wy = d2z * rx - d2x * rz
+    wz = d2x * ry - d2y * rx
+    nn = nx * nx + ny * ny + nz * nz
+    s0 = _clip01((nx * wx + ny * wy + nz * wz) / nn) if nn > 0.0 else 0.0
+    t0 = d2x * (rx + s0 * d1x) + d2y * (ry + s0 * d1y) + d2z * (rz + s0 * d1z)
+    f = d2x * rx + d2y * ry + d2z * rz
+    g1 = 0.0
+    h0 = 0.0
+    h1 = 0.0
+    for j in range(dim):
+        g1 += (q1[j] - q0[j]) * (p1[j] - q0[j])
+        h0 += (p1[j] - p0[j]) * (q0[j] - p0[j])
+        h1 += (p1[j] - p0[j]) * (q1[j] - p0[j])
+    ss = (s0, 0.0, 1.0, _clip01(h0 * inv_a), _clip01(h1 * inv_a))
+    ts = (_clip01(t0 * inv_e), _clip01(f * inv_e), _clip01(g1 * inv_e), 0.0, 1.0)
+    best = np.inf
+    s = 0.0
+    t = 0.0
+    for c in range(5):
+        d2c = _pair_dist2(p0, p1, q0, q1, ss[c], ts[c])
+        if d2c < best:
+            best = d2c
+            s = ss[c]
+            t = ts[c]
+    return math.sqrt(best), s, t
 
 
 @njit(cache=True)
