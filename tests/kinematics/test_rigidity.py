@@ -149,6 +149,33 @@ def test_rigidity_index_is_scale_invariant_and_bounded():
     assert np.trace(Ru.T @ Ru) == pytest.approx(2 * np.sum(rg.edge_lengths(r.x0, r.edges) ** 2))
 
 
+@pytest.mark.parametrize('dim', [2, 3])
+def test_trace_normalised_rigidity_index(dim):
+    """``normalisation='trace'``: the eigenvalue over tr(R_u^T R_u) (computed here from the matrix
+    itself), gradient by central differences; its limit is the default index's limit times 2."""
+    rng = np.random.default_rng(40 + dim)
+    edges = random_minimally_rigid_graph(7, dim, rng)
+    x = rng.uniform(-1.0, 1.0, (7, dim))
+    Ru = rg.unscaled_rigidity_matrix(x, edges)
+    lam = np.linalg.eigvalsh(Ru.T @ Ru)[dim * (dim + 1) // 2]
+    rho_tr = rg.rigidity_index(x, edges, normalisation='trace')
+    assert rho_tr == pytest.approx(lam / np.trace(Ru.T @ Ru), rel=1e-12)
+    assert rho_tr == pytest.approx(0.5 * rg.rigidity_index(x, edges), rel=1e-12)
+    rho, g = rg.rigidity_index_gradient(x, edges, normalisation='trace')
+    assert rho == pytest.approx(rho_tr, rel=1e-12)
+    np.testing.assert_allclose(
+        g.reshape(1, -1),
+        central_fd(lambda y: rg.rigidity_index(y, edges, normalisation='trace'), x), atol=1e-7)
+    # the same constraint on either index: lambda / tr >= 0.005  <=>  lambda / sum L^2 >= 0.01
+    assert rg.rigidity_limit_sum_sq(0.005, 'trace') == 0.01
+    assert rg.rigidity_limit_sum_sq(0.005) == 0.005
+    for bad in ('sum', 'Trace', ''):
+        with pytest.raises(ValueError, match='normalisation must be one of'):
+            rg.rigidity_index(x, edges, normalisation=bad)
+        with pytest.raises(ValueError, match='normalisation must be one of'):
+            rg.rigidity_limit_sum_sq(0.005, bad)
+
+
 def test_rigidity_index_goes_to_zero_when_coplanar():
     # fig. 2.3: a minimally rigid graph loses rigidity when E is coplanar with D, A, B
     base = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.4, 0.9, 0.0], [0.5, 0.3, 0.9]])

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from truss_planner.greedy import trajectory_cost
-from truss_planner.study import (merge_results, path_length, primitive_interval_cost,
-                                 random_waypoints,
-                                 rigid_align)
+from truss_planner.study import (merge_results, parse_args, path_length,
+                                 primitive_interval_cost, random_waypoints, rigid_align,
+                                 summarize, with_rigidity_normalisation)
 
 EDGES = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
 X0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.8, 0.0], [0.5, 0.3, 0.7]])
@@ -90,3 +90,57 @@ def test_study_options_before_or_after_the_subcommand(argv, cmd, out, trials, se
     from truss_planner.study import parse_args
     a = parse_args(argv)
     assert (a.cmd, a.out, a.trials, a.seed) == (cmd, out, trials, seed)
+
+
+def test_trace_normalised_rigidity_option():
+    """``--rigidity-normalisation trace``: the planner's rigidity row enforces lambda / sum L^2 >=
+    2 x 0.005, so a shape whose trace-normalised index is below 0.005 (and the default one above
+    it) is feasible for the default study and not for this one."""
+    from truss_kinematics.constraints import is_feasible
+    from truss_kinematics.model import load_robot
+    from truss_kinematics.rigidity import rigidity_index
+    from truss_planner.greedy import FeasibilityRows
+    robot = load_robot('octahedron_lar')
+    assert with_rigidity_normalisation(robot) is robot
+    tr = with_rigidity_normalisation(robot, 'trace')
+    assert tr.limits.rigidity_index_min == 2 * robot.limits.rigidity_index_min
+    assert tr.limits.length_max == robot.limits.length_max and tr.edges is robot.edges
+    rows = FeasibilityRows(tr, True)
+    assert rows.lower[rows.groups == 'rigidity'].tolist() == [0.01]
+    # flatten the top triangle towards the bottom one until 0.005 <= lambda / sum L^2 < 0.01
+    x = robot.x0.copy()
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        f = 0.5 * (lo + hi)
+        y = x.copy()
+        y[3:, 2] *= f
+        rho = rigidity_index(y, robot.edges)
+        lo, hi = (f, hi) if rho < 0.0075 else (lo, f)
+    assert 0.005 < rho < 0.01
+    assert rigidity_index(y, robot.edges, normalisation='trace') < 0.005
+    assert is_feasible(robot, y, include=('rigidity',))
+    assert not is_feasible(tr, y, include=('rigidity',))
+    args = parse_args(['compare', '--rigidity-normalisation', 'trace', '--trials', '3'])
+    assert args.rigidity_normalisation == 'trace' and args.trials == 3
+    assert parse_args([]).rigidity_normalisation == 'sum_sq'
+    with pytest.raises(SystemExit):
+        parse_args(['--rigidity-normalisation', 'sum'])
+    table = summarize({'trials': 1, 'seed': 0, 'com_step': 0.01, 'robots': {},
+                       'rigidity_normalisation': 'trace'})
+    assert 'normalised by tr(R^T R) = 2 sum L^2' in table
+
+
+def test_merge_refuses_mixed_rigidity_normalisations(tmp_path):
+    def part(first, norm):
+        r = {'trials': 1, 'seed': 0, 'com_step': 0.01, 'first': first,
+             'robots': {'k5': {'greedy 2.28': [{'success': True, 'cost': 1.0, 'steps': 1}]}}}
+        if norm is not None:
+            r['rigidity_normalisation'] = norm
+        return r
+    for tag, first, norm in (('a', 0, None), ('b', 1, 'sum_sq'), ('c', 2, 'trace')):
+        (tmp_path / tag).mkdir()
+        (tmp_path / tag / 'results.json').write_text(json.dumps(part(first, norm)))
+    m = merge_results([tmp_path / 'a', tmp_path / 'b'], tmp_path / 'ab')
+    assert m['rigidity_normalisation'] == 'sum_sq' and m['trials'] == 2
+    with pytest.raises(ValueError, match='rigidity_normalisation trace differs from sum_sq'):
+        merge_results([tmp_path / 'a', tmp_path / 'c'], tmp_path / 'ac')

@@ -21,7 +21,8 @@ __all__ = [
     'edge_lengths', 'edge_vectors', 'rigidity_matrix', 'unscaled_rigidity_matrix', 'contact_matrix',
     'contact_coordinates', 'H_matrix', 'node_velocities', 'max_rigidity_rank', 'rigidity_rank',
     'is_infinitesimally_rigid', 'is_minimally_rigid', 'internal_flexes', 'rigidity_index',
-    'rigidity_index_gradient', 'MasterSlave', 'master_slave_split', 'compatibility_matrix',
+    'rigidity_index_gradient', 'RIGIDITY_NORMALISATIONS', 'rigidity_limit_sum_sq', 'MasterSlave',
+    'master_slave_split', 'compatibility_matrix',
     'signed_volume', 'signed_volume_gradient', 'numerical_rank', 'tetrahedra',
     'simplex_orientations',
 ]
@@ -264,27 +265,53 @@ def _trivial_count(dim: int) -> int:
     return dim * (dim + 1) // 2
 
 
-def rigidity_index(x: np.ndarray, edges: np.ndarray) -> float:
+RIGIDITY_NORMALISATIONS = ('sum_sq', 'trace')
+"""Denominators of the rigidity index (eq. 2.17): ``'sum_sq'`` = ``sum_k L_k^2`` as printed (the
+default everywhere), ``'trace'`` = ``tr(R_u^T R_u) = 2 sum_k L_k^2`` (docs/errata.md)."""
+
+
+def _normaliser(normalisation: str) -> float:
+    """Factor of ``sum_k L_k^2`` in the denominator of the index."""
+    if normalisation == 'sum_sq':
+        return 1.0
+    if normalisation == 'trace':
+        return 2.0
+    raise ValueError(f'normalisation must be one of {RIGIDITY_NORMALISATIONS}, got '
+                     f'{normalisation!r}')
+
+
+def rigidity_limit_sum_sq(limit: float, normalisation: str = 'sum_sq') -> float:
+    """The limit on the default (``'sum_sq'``) index that is the same constraint as ``limit`` on
+    the index with ``normalisation``: ``lambda / (c sum L^2) >= limit`` is
+    ``lambda / sum L^2 >= c limit`` (``c`` = 1, or 2 for ``'trace'``: a limit twice as strict)."""
+    return float(limit) * _normaliser(normalisation)
+
+
+def rigidity_index(x: np.ndarray, edges: np.ndarray, normalisation: str = 'sum_sq') -> float:
     """Worst-case rigidity index (eq. 2.17, as corrected in docs/errata.md).
 
     ``lambda_{d(d+1)/2+1}(R_u^T R_u) / sum_k L_k^2`` with R_u the unscaled rigidity matrix and
     the eigenvalues ascending (the 7th in 3D, the 4th in 2D). The printed "tr = sum L^2" is off by
     2; the division is by sum L^2 as printed so that the 0.005 limit keeps its meaning.
+    ``normalisation='trace'`` divides by ``tr(R_u^T R_u) = 2 sum_k L_k^2`` instead (half the
+    value; see :data:`RIGIDITY_NORMALISATIONS`).
 
     Returns
     -------
     float
     """
+    c = _normaliser(normalisation)
     x = _as_x(x)
     Ru = unscaled_rigidity_matrix(x, edges)
     lam = np.linalg.eigvalsh(Ru.T @ Ru)
     t = _trivial_count(x.shape[1])
     if lam.size <= t:
         return 0.0
-    return float(max(lam[t], 0.0) / np.sum(edge_lengths(x, edges) ** 2))
+    return float(max(lam[t], 0.0) / (c * np.sum(edge_lengths(x, edges) ** 2)))
 
 
-def rigidity_index_gradient(x: np.ndarray, edges: np.ndarray) -> tuple[float, np.ndarray]:
+def rigidity_index_gradient(x: np.ndarray, edges: np.ndarray,
+                            normalisation: str = 'sum_sq') -> tuple[float, np.ndarray]:
     """Worst-case rigidity index (eq. 2.17) and its gradient with respect to ``x``.
 
     With ``v`` the unit eigenvector of the eigenvalue ``lambda`` of ``R_u^T R_u``,
@@ -292,13 +319,15 @@ def rigidity_index_gradient(x: np.ndarray, edges: np.ndarray) -> tuple[float, np
     eigenvalue must be simple: generic configurations; symmetric shapes such as the regular
     octahedron or the nominal K5 have a repeated eigenvalue, where the index is not differentiable
     and the gradient returned is that of one eigenvector of the cluster). ``S = sum L^2`` has
-    ``dS/dp_i = sum_{k=(i,j)} 2 (p_i - p_j)``; the index is ``lambda / S``.
+    ``dS/dp_i = sum_{k=(i,j)} 2 (p_i - p_j)``; the index is ``lambda / S`` (``lambda / (2 S)``
+    with ``normalisation='trace'``).
 
     Returns
     -------
     rho : float
     grad : ndarray, shape (n, dim)
     """
+    c = _normaliser(normalisation)
     x = _as_x(x)
     n, dim = x.shape
     edges = np.asarray(edges, dtype=int)
@@ -321,7 +350,7 @@ def rigidity_index_gradient(x: np.ndarray, edges: np.ndarray) -> tuple[float, np
     np.add.at(dS, edges[:, 0], 2.0 * d)
     np.add.at(dS, edges[:, 1], -2.0 * d)
     rho = lt / S
-    return rho, (dlam * S - lt * dS) / (S * S)
+    return rho / c, (dlam * S - lt * dS) / (c * S * S)
 
 
 @dataclass(frozen=True)

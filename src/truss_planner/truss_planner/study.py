@@ -3,12 +3,15 @@
 Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
 
     study [compare] [--trials 100] [--robots k5 octahedron_lar] [--seed 0] [--com-step 0.005]
-                    [--out runs/study]
+                    [--rigidity-normalisation sum_sq|trace] [--out runs/study]
         Random sequences of 5 waypoints in a 5 x 5 region; for each robot: greedy with (2.28),
         greedy with (2.29) and two-tiered (A* over the triangular grid with each stored gait
         primitive of the robot, ``config/gaits/``). Success rate and cost (2.40) per method:
         ``table.md``, ``results.json`` and ``fig2_14.png`` (cost distribution per method, success
-        rates), progress on stderr.
+        rates), progress on stderr. ``--rigidity-normalisation trace`` reads the robot's
+        ``rigidity_index_min`` as a limit on the index normalised by ``tr(R_u^T R_u) = 2 sum L^2``
+        instead of ``sum L^2`` (eq. 2.17, docs/errata.md): the greedy planner then enforces twice
+        the limit on its (default) index.
     study merge DIR... [--out runs/study]
         Merge the results of several runs (e.g. one process per robot) into one table and plot.
     study figs [--out runs/greedy_figs] [--com-step 0.005]
@@ -25,9 +28,11 @@ containing each next waypoint; it succeeds when every leg has a path. Cost (2.40
 ``J = int_0^1 ||L_dot||^2 dt / d`` with the whole trajectory scaled to unit time (equal time per
 interval) and ``d`` the summed straight-line distance between the waypoints. Greedy intervals
 interpolate node positions linearly (:func:`truss_planner.greedy.trajectory_cost`; rolls are
-rigid and instantaneous). Primitive intervals use ``||L(x^{j+1}) - L(x^j)||^2 / dt`` (lengths
-linear in time over an interval), because a tip interval is a rotation: with R moves of a
-K-knot primitive of cost c (eq. 2.30), ``J = R (K-1) * R c / d``.
+rigid and instantaneous). A primitive is charged the same way, interval by interval with node
+positions linear inside each interval and the roll of its tip interval taken out as a rigid motion
+(:func:`primitive_interval_cost`, ``c_int``): with R moves of a K-knot primitive,
+``J = R (K-1) * R c_int / d``. ``c_int`` is never below eq. 2.30's ``sum ||dL||^2`` (the stored
+``cost``, Cauchy-Schwarz): 0.15 % above it for the K5 primitives, 0.09 % for the octahedron's.
 """
 from __future__ import annotations
 
@@ -41,13 +46,16 @@ from pathlib import Path
 import numpy as np
 
 from truss_kinematics.model import Robot, load_robot
+from truss_kinematics.rigidity import (RIGIDITY_NORMALISATIONS, rigidity_index,
+                                      rigidity_limit_sum_sq)
 
 from .greedy import GreedyPlanner, trajectory_cost
 from .greedy_figs import S_WAYPOINTS, greedy_figures
 
 __all__ = ['S_WAYPOINTS', 'random_waypoints', 'greedy_trial', 'two_tiered_trial', 'TwoTieredMethod',
            'common_start', 'primitive_interval_cost', 'rigid_align',
-           'load_two_tiered_methods', 'run_study', 'greedy_figures', 'main']
+           'load_two_tiered_methods', 'with_rigidity_normalisation', 'run_study', 'greedy_figures',
+           'main']
 
 
 def _progress(msg: str) -> None:
@@ -91,7 +99,11 @@ def greedy_trial(planner: GreedyPlanner, waypoints, progress=None) -> dict:
     cost = (trajectory_cost(run.configurations, robot.edges, d, run.rolled, run.pre_roll)
             if run.success else float('nan'))
     times = run.solve_times
+    # the smallest rigidity index (eq. 2.17, sum L^2 normalisation) along the run: how close the
+    # trial came to the rigidity limit, whether or not the planner enforces it
+    rho_min = min(rigidity_index(x, robot.edges) for x in run.configurations + run.pre_roll)
     return {'success': bool(run.success), 'cost': cost, 'steps': len(run.steps),
+            'rigidity_index_min': float(rho_min),
             'rolls': len(run.rolls),
             'waypoints_reached': run.waypoints_reached, 'reason': run.reason, 'wall_s': wall,
             'fallback_steps': int(sum(s.fallback for s in run.steps)),
@@ -241,14 +253,32 @@ def common_start(robot: Robot, methods: list[TwoTieredMethod]) -> tuple[Robot, s
     return dataclasses.replace(robot, x0=x0.copy()), f'primitive ({methods[0].prim.name}) symmetric'
 
 
+def with_rigidity_normalisation(robot: Robot, normalisation: str = 'sum_sq') -> Robot:
+    """``robot`` with its ``rigidity_index_min`` read as a limit on the rigidity index normalised
+    by ``normalisation`` (:data:`truss_kinematics.rigidity.RIGIDITY_NORMALISATIONS`), expressed
+    as the equivalent limit on the default index the planners evaluate (``'trace'``: twice the
+    limit). ``'sum_sq'`` returns ``robot`` itself."""
+    import dataclasses
+
+    lim = robot.limits
+    new = rigidity_limit_sum_sq(lim.rigidity_index_min, normalisation)
+    if new == lim.rigidity_index_min:
+        return robot
+    return dataclasses.replace(robot, limits=dataclasses.replace(lim, rigidity_index_min=new))
+
+
 def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
               com_step: float = 0.005,
               out: Path | str = 'runs/study', progress=_progress, first: int = 0,
-              last: int | None = None) -> dict:
+              last: int | None = None, rigidity_normalisation: str = 'sum_sq') -> dict:
     """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``.
 
     ``first``/``last`` run only the sequences ``first..last-1`` of the ``trials`` seeded ones
-    (to split a study over processes; ``study merge`` joins the parts in order)."""
+    (to split a study over processes; ``study merge`` joins the parts in order).
+    ``rigidity_normalisation`` is the denominator the robots' rigidity limit refers to
+    (:func:`with_rigidity_normalisation`; the greedy planners only: the gait primitives are the
+    stored ones)."""
+    rigidity_limit_sum_sq(1.0, rigidity_normalisation)          # validates the name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -260,7 +290,7 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
     sequences = sequences[first:last]
     trials = len(sequences)
     results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'first': first,
-                     'robots': {}}
+                     'rigidity_normalisation': rigidity_normalisation, 'robots': {}}
     t_start = time.perf_counter()
     for name in robots:
         robot = load_robot(name)
@@ -270,6 +300,7 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
             progress(f'study: no stored single-roll gait primitive for {robot.name} in '
                      'config/gaits/: two-tiered not run for this robot')
         robot, start = common_start(robot, tt)
+        robot = with_rigidity_normalisation(robot, rigidity_normalisation)
         results.setdefault('start_shape', {})[name] = start
         progress(f'study: {name}: greedy starts from the {start} configuration')
         planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step),
@@ -315,7 +346,8 @@ def merge_results(dirs, out: Path | str) -> dict:
     for d in dirs:
         with open(Path(d) / 'results.json') as fh:
             r = json.load(fh)
-        for k in ('seed', 'com_step'):
+        r.setdefault('rigidity_normalisation', 'sum_sq')     # results written before the option
+        for k in ('seed', 'com_step', 'rigidity_normalisation'):
             if k in merged and merged[k] != r[k]:
                 raise ValueError(f'{d}: {k} {r[k]} differs from {merged[k]}')
             merged[k] = r[k]
@@ -347,9 +379,11 @@ def merge_results(dirs, out: Path | str) -> dict:
 
 def summarize(results: dict) -> str:
     """Markdown table: success rate, cost (2.40) median / mean / std over successful trials."""
+    norm = results.get('rigidity_normalisation', 'sum_sq')
     lines = [f"Comparison study (sec. 2.8): {results['trials']} sequences of 5 random waypoints in "
              f"a 5 x 5 m region, seed {results['seed']}, greedy com_step "
-             f"{results['com_step']} m", '',
+             f"{results['com_step']} m, rigidity index normalised by "
+             + ('sum L^2' if norm == 'sum_sq' else 'tr(R^T R) = 2 sum L^2'), '',
              '| robot | method | success | cost median | cost mean | cost std | greedy steps '
              '(mean) | SLSQP fallback steps |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
@@ -438,6 +472,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument('--first', type=int, default=hide if sup else 0,
                        help='run sequences first..last-1 only (split a study)')
         p.add_argument('--last', type=int, default=hide if sup else None)
+        p.add_argument('--rigidity-normalisation', choices=RIGIDITY_NORMALISATIONS,
+                       default=hide if sup else 'sum_sq',
+                       help='denominator the rigidity limit refers to (eq. 2.17): sum_sq = sum '
+                       'L^2 as printed (default), trace = tr(R^T R) = 2 sum L^2 (twice as strict)')
     for p in (ap, c, f, mg):
         sup = p is not ap
         p.add_argument('--out', default=hide if sup else None,
@@ -477,7 +515,7 @@ def main(argv=None) -> int:
     if not args.com_step > 0:
         ap.error('--com-step must be positive')
     res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out, first=args.first,
-                    last=args.last)
+                    last=args.last, rigidity_normalisation=args.rigidity_normalisation)
     print(summarize(res))
     print(f"written: {args.out}/table.md, results.json, fig2_14.png ({res['wall_s']:.0f} s)")
     return 0
