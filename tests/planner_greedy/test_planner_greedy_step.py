@@ -142,16 +142,30 @@ def test_constraint_jacobians_match_central_differences():
 
 
 def test_delta_length_objective_is_minimal():
-    """(2.28) picks the feasible step with the smallest ||L - L_prev||^2: no SLSQP run from
-    other starts on the same problem finds a smaller feasible value."""
+    """(2.28) picks the feasible step with the smallest ||L - L_prev||^2: no SLSQP run on the same
+    problem, from x_prev or from three seeded random starts around it, finds a smaller feasible
+    value."""
     robot = load_robot(ROBOTS / 'k5.yaml')
     planner = GreedyPlanner(robot, '2.28', com_step=0.02)
+    rng = np.random.default_rng(4)
     for x_prev, support, target, st in _run_steps(planner, robot, 6, (0.2, 1.0), seed=1)[::2]:
         ours = planner.objective_value(st.x, x_prev)
         assert ours == pytest.approx(st.objective, rel=1e-9, abs=1e-14)
-        ref = slsqp_step(planner, x_prev, support, target)
-        assert ref.success, ref.message
-        assert ours <= planner.objective_value(ref.x, x_prev) + 1e-9
+        free = [v for v in range(robot.n) if v not in support]
+        starts = [None]
+        for _ in range(3):
+            x_start = x_prev.copy()
+            x_start[free] += rng.uniform(-0.05, 0.05, (len(free), robot.dim))
+            starts.append(x_start)
+        solved = 0
+        for x_start in starts:
+            ref = slsqp_step(planner, x_prev, support, target, x_start=x_start)
+            if x_start is None:
+                assert ref.success, ref.message
+            if ref.success:
+                solved += 1
+                assert ours <= planner.objective_value(ref.x, x_prev) + 1e-9
+        assert solved >= 2
         assert ours > 0.0
 
 

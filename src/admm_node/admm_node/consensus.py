@@ -11,6 +11,9 @@ iteration uses only the neighbours' vectors of the previous iteration:
                 + alpha_p * sum_j ||x - (x_i^k + x_j^k)/2||^2 + alpha_r ||A_i x - b_i||^2  (4.17)
                 [ s.t. G_i x <= h_i ]
 
+(4.17 prints the multiplier term as ``r_i^T (A_i x_i^k - b_i)``, a constant at the previous
+iterate; the term in ``x`` is the one eq. 4.19 solves with, docs/errata.md.)
+
 Closed-form local step for the quadratic cost ``J_i = ||D_i x + f_i||^2`` (eq. 4.18). Setting the
 gradient of 4.17 to zero gives (derived here; the printed 4.19/4.20 drops the linear term
 ``-2 D^T f`` and the factor 2 on ``D^T D``)::

@@ -18,8 +18,11 @@ serves vertex agents of a LAR truss and roller-module agents of an isoperimetric
   ``u_k = (p_a - p_b)/||p_a - p_b||``.
 
 Anchors (sec. 4.4 and 4.6.1) remove the translation (4.21) and rigid-motion (4.22) invariance:
-foot a is fixed in all axes, foot b in axes 1..dim-1 (y, z), foot c in the vertical axis. An
-anchor is a linear equality ``x[v*dim + axis] = value`` held **only by the agents sitting at that
+foot a is fixed in all axes; foot b in the vertical axis and in the horizontal axis along which
+``b - a`` is shorter (chosen from the foot positions, so the anchors fix the rotation about the
+vertical even when ``b - a`` is parallel to y; 2D: foot b in that one axis); foot c in the
+vertical axis (:func:`truss_kinematics.rigidity.contact_coordinates`). An anchor is a linear
+equality ``x[v*dim + axis] = value`` held **only by the agents sitting at that
 vertex** (they know it from their contact sensor).
 
 Notation
@@ -72,7 +75,7 @@ def foot_anchors(support: Sequence[int], positions: np.ndarray, dim: int) -> lis
     """Anchors of sec. 4.6.1 = the minimal contact coordinates of sec. 2.4.3.
 
     3D: foot a fixed in x, y, z; foot b in one lateral axis and z; foot c in z. 2D: foot a in
-    both axes; foot b in the vertical axis. The coordinates are
+    both axes; foot b in the axis along which ``b - a`` is shorter. The coordinates are
     :func:`truss_kinematics.rigidity.contact_coordinates` (lateral axis chosen from the positions),
     so the anchors match the feet constraints ``C x_dot = 0`` of the control problem.
 
