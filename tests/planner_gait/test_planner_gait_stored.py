@@ -1,7 +1,8 @@
 """Stored gait primitives (src/truss_planner/config/gaits): symmetric end with the stated node
 correspondence, and every constraint of eqs. 2.31-2.38 holds along them, checked independently of
 the optimiser (truss_kinematics.constraints, an exact segment-distance minimisation, own
-geometry)."""
+geometry); the optimiser, run again from its initial guess, reproduces each library primitive
+(cost, configurations, the same independent feasibility check)."""
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -11,7 +12,8 @@ from truss_kinematics.constraints import collision_pairs, constraints
 from truss_kinematics.isoperimetric import tube_lengths
 from truss_kinematics.model import load_robot
 from truss_kinematics.rigidity import rigidity_index
-from truss_planner.gait import DISSERTATION, apply_iso2, length_ratio, load_gait
+from truss_planner.gait import (DISSERTATION, apply_iso2, build_problem, gait_specs, length_ratio,
+                                load_gait, optimise_primitive)
 
 GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
 ROBOT_FILE = {'k5': 'k5.yaml', 'octahedron_lar': 'octahedron_lar.yaml',
@@ -89,6 +91,41 @@ def _inside(tri, p, tol):
 @pytest.mark.parametrize('name', LIBRARY + REPEATING)
 def test_constraints_hold_along_primitive(name):
     prim, robot = _load(name)
+    _check_constraints(prim, robot)
+
+
+@pytest.mark.parametrize('name', ['k5_roll', 'k5_evert', 'octahedron_roll',
+                                  pytest.param('octahedron_iso_roll', marks=pytest.mark.slow)])
+def test_optimiser_reproduces_the_stored_primitive(name):
+    """The library spec optimised again from its initial guess (eqs. 2.30-2.38; the guess costs
+    15-170 % more) converges to the stored primitive: the same eq. 2.30 cost (1e-8), the same
+    knots (1e-6 m) and every constraint holds along it (the independent check above)."""
+    stored, robot = _load(name)
+    spec = gait_specs()[name]
+    nlp, _ = build_problem(spec)
+    L0 = _prim_lengths(nlp.x_of(nlp.z0), robot.edges)
+    assert float(np.sum((L0[1:] - L0[:-1]) ** 2)) > 1.1 * stored.cost
+    prim = optimise_primitive(spec)
+    assert prim.info['converged'], prim.info
+    assert prim.info['max_violation'] <= TOL
+    assert prim.cost == pytest.approx(stored.cost, rel=1e-8)
+    L = prim.lengths()
+    assert prim.cost == pytest.approx(float(np.sum((L[1:] - L[:-1]) ** 2)), rel=1e-12)
+    np.testing.assert_allclose(prim.configurations, stored.configurations, rtol=0, atol=1e-6)
+    assert prim.tip_knots == stored.tip_knots
+    np.testing.assert_array_equal(prim.support, stored.support)
+    np.testing.assert_array_equal(prim.node_correspondence, stored.node_correspondence)
+    _check_constraints(prim, robot)
+
+
+def _prim_lengths(X, edges):
+    """Edge lengths at every knot, shape (K, m)."""
+    return np.linalg.norm(X[:, edges[:, 0]] - X[:, edges[:, 1]], axis=2)
+
+
+def _check_constraints(prim, robot):
+    """Eqs. 2.12, 2.25, 2.27, 2.31-2.37 and the tube lengths along ``prim``, evaluated
+    independently of the optimiser."""
     X = prim.configurations
     K = X.shape[0]
     lim = robot.limits
