@@ -101,7 +101,8 @@ def test_all_jacobians_fd_random(seed, dim):
     edges = random_minimally_rigid_graph(n, dim, rng)
     x = rng.uniform(-1.5, 1.5, (n, dim))
     r = robot_from_dict({'name': 'fd', 'dim': dim, 'nodes': x.tolist(), 'edges': edges.tolist(),
-                         'support': list(range(dim))}, source='<fd>')
+                         'support': list(range(dim))} | ({'plane': 'vertical'} if dim == 2 else {}),
+                        source='<fd>')
     x_prev = x + 0.05 * rng.standard_normal(x.shape)
     cs = _check_jacobian(r, x, x_prev, rigidity=True, ground=True)
     assert set(cs.kind) == set(cn.KINDS)
@@ -175,3 +176,21 @@ def test_include_and_options_select_rows():
     assert 'ground' not in set(cn.constraints(r, x, ground=False).kind)
     assert 'move' not in set(cn.constraints(r, x).kind)
     assert cn.constraints(r, x, jacobian=False).J is None
+
+
+def test_ground_rows_follow_the_plane():
+    """Default ``ground``: 3D and ``plane: vertical`` robots get ``-y_i <= 0`` for every vertex,
+    ``plane: floor`` robots none, so a vertex below y = 0 is a violation only for the former."""
+    import dataclasses
+    vertical = robot('truss_fig45_2d')
+    floor = dataclasses.replace(vertical, plane='floor')
+    x = vertical.x0.copy()
+    x[2, 1] = -0.05
+    cs = cn.constraints(vertical, x, jacobian=False)
+    assert int(np.sum(cs.kind == 'ground')) == vertical.n
+    assert cn.violations(vertical, x) == [{'constraint': 'ground', 'where': [2], 'value': -0.05,
+                                           'limit': 0.0}]
+    assert 'ground' not in set(cn.constraints(floor, x, jacobian=False).kind)
+    assert cn.is_feasible(floor, x)
+    assert 'ground' not in set(cn.constraints(robot('triangle3_2d'), x, jacobian=False).kind)
+    assert int(np.sum(cn.constraints(robot('k5'), robot('k5').x0).kind == 'ground')) == 5

@@ -63,7 +63,8 @@ def test_library_inputs(name, inputs):
 def test_non_rigid_and_infeasible_design_still_exit_0(tmp_path, capsys):
     # a square without diagonal: one internal flex, H singular -> mobility null; edge too short
     p = tmp_path / 'square.yaml'
-    p.write_text('name: square\ndim: 2\nnodes: [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 0.3]]\n'
+    p.write_text('name: square\ndim: 2\nplane: floor\n'
+                 'nodes: [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 0.3]]\n'
                  'edges: [[0, 1], [1, 2], [2, 3], [3, 0]]\nsupport: [0, 1]\n')
     assert main([str(p), '--json']) == 0
     d = json.loads(capsys.readouterr().out)

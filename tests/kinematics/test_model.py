@@ -117,6 +117,12 @@ CASES = [
     (_bad(limits={'lenght_max': 3.0}), r'limits\.lenght_max: unknown limit'),
     (_bad(limits={'length_max': 'long'}), r'limits\.length_max: expected a number'),
     (_bad(dim=4), r'dim: must be 2 or 3'),
+    (_bad(plane='vertical'), r'plane: only 2D robots have a plane \(dim is 3\)'),
+    (dict(_bad(dim=2, nodes=[[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]], edges=[[0, 1], [1, 2], [0, 2]],
+               tubes=None, support=[0, 1]), plane='horizontal'),
+     r"plane: must be one of vertical, floor, got 'horizontal'"),
+    (_bad(dim=2, nodes=[[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]], edges=[[0, 1], [1, 2], [0, 2]],
+          tubes=None, support=[0, 1]), r'plane: missing required field for a 2D robot'),
     (_bad(nodes=None), r'nodes: missing required field'),
     (_bad(colour='red'), r'colour: unknown field'),
     (_bad(edges=[[0, 1.5], [1, 2]]), r'edges\[0\]: expected an integer'),
@@ -138,8 +144,10 @@ FILE_CASES = [
     ('- 1\n- 2\n', r'expected a mapping at the top level, got list'),
     ('just a string\n', r'expected a mapping at the top level, got str'),
     ('name: [unclosed\n', r'YAML syntax error at line'),
-    ('name: x\ndim: 2\nnodes: [[0.0, 0.0], [1.0, .nan]]\nedges: [[0, 1]]\nsupport: [0, 1]\n',
-     r'nodes\[1\]\[1\]: .*NaN'),
+    ('name: x\ndim: 2\nplane: vertical\nnodes: [[0.0, 0.0], [1.0, .nan]]\nedges: [[0, 1]]\n'
+     'support: [0, 1]\n', r'nodes\[1\]\[1\]: .*NaN'),
+    ('name: x\ndim: 2\nnodes: [[0.0, 0.0], [1.0, 0.0]]\nedges: [[0, 1]]\nsupport: [0, 1]\n',
+     r'plane: missing required field for a 2D robot: vertical .* or floor'),
 ]
 
 
@@ -171,3 +179,13 @@ def test_arrays_accepted_programmatically():
     d['support'] = (0, 1, 2)
     r = robot_from_dict(d)
     np.testing.assert_array_equal(r.x0, np.array(GOOD['nodes']))
+
+
+@pytest.mark.parametrize('name, plane, ground, horizontal', [
+    ('truss_fig45_2d', 'vertical', True, 1), ('triangle3_2d', 'floor', False, 2),
+    ('single_tube_2d', 'floor', False, 2), ('octahedron', None, True, 2), ('k5', None, True, 2)])
+def test_plane_of_the_library_robots(name, plane, ground, horizontal):
+    """The 2D kind: a vertical-plane robot has a ground (y >= 0) and one horizontal coordinate, a
+    floor-plane robot none and two; 3D robots have no plane field."""
+    r = robot(name)
+    assert r.plane == plane and r.has_ground is ground and r.n_horizontal == horizontal

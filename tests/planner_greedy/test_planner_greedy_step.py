@@ -343,22 +343,62 @@ def test_rows_agree_with_truss_kinematics_constraints():
     np.testing.assert_allclose(J[q], -np.asarray(cs.J)[r], atol=1e-9)
 
 
-@pytest.mark.parametrize('name', ['truss_fig45_2d', 'triangle3_2d'])
-def test_planar_robots_step_feasibly(name):
-    """2D robots (pinned supports, horizontal = x, ground = y >= 0), LAR and isoperimetric."""
+@pytest.mark.parametrize('name, step', [('truss_fig45_2d', (0.01,)),
+                                        ('triangle3_2d', (0.007, -0.007))])
+def test_planar_robots_step_feasibly(name, step):
+    """2D robots (pinned supports), by the robot file's plane: ``vertical`` (truss_fig45_2d, a
+    LAR) moves the centre of mass in x only and keeps every vertex at y >= 0; ``floor``
+    (triangle3_2d, isoperimetric) moves it in x and y and has no ground."""
     from truss_kinematics.constraints import is_feasible
     robot = load_robot(ROBOTS / f'{name}.yaml')
     planner = GreedyPlanner(robot, '2.29', com_step=0.01)
+    nh = len(step)
+    assert planner.n_horizontal == nh and planner.ground is (robot.plane == 'vertical')
     x = robot.x0.copy()
     for _ in range(5):
-        c = planner.com(x)[:1]
-        st = planner.step(x, robot.support, c + 0.01)
+        c = planner.com(x)[:nh]
+        st = planner.step(x, robot.support, c + np.array(step))
         assert st.success, st.message
-        assert planner.com(st.x)[0] == pytest.approx(c[0] + 0.01, abs=1e-7)
-        assert is_feasible(robot, st.x, x, tol=0.0, rigidity=True, ground=True)
+        np.testing.assert_allclose(planner.com(st.x)[:nh], c + np.array(step), atol=1e-7)
+        assert is_feasible(robot, st.x, x, tol=0.0, rigidity=True)
         assert np.all(st.x[list(robot.support)] == x[list(robot.support)])
         for t in robot.tubes:
             tl = sum(math.dist(st.x[t.stops[k]], st.x[t.stops[(k + 1) % len(t.stops)]])
                      for k in range(len(t.stops)))
             assert tl == pytest.approx(t.length, abs=1e-7)
         x = st.x
+    if robot.plane == 'vertical':
+        assert x[:, 1].min() >= 0.0
+    else:
+        # pulled towards -y, the free bottom vertex leaves the line y = 0: no ground row
+        assert x[2, 1] < -0.01
+
+
+def test_vertical_and_floor_plane_differ_only_in_ground_and_com_rows():
+    """The same robot as both 2D kinds: the floor-plane planner holds the centre of mass in y as
+    commanded (below the start), the vertical-plane one leaves y free and keeps the vertices above
+    the ground; a y target is ignored there (one horizontal coordinate)."""
+    import dataclasses
+    floor = load_robot(ROBOTS / 'triangle3_2d.yaml')
+    vertical = dataclasses.replace(floor, plane='vertical')
+    assert vertical.has_ground and not floor.has_ground
+    pf = GreedyPlanner(floor, '2.29', com_step=0.01)
+    pv = GreedyPlanner(vertical, '2.29', com_step=0.01)
+    x = floor.x0.copy()
+    xf, xv = x.copy(), x.copy()
+    for _ in range(4):
+        c = pf.com(xf)
+        st = pf.step(xf, floor.support, c[:2] + np.array([0.005, -0.01]))
+        assert st.success, st.message
+        xf = st.x
+        c = pv.com(xv)
+        st = pv.step(xv, vertical.support, np.array([c[0] + 0.005, c[1] - 0.01]))
+        assert st.success, st.message
+        assert pv.com(st.x)[0] == pytest.approx(c[0] + 0.005, abs=1e-7)
+        xv = st.x
+    assert pf.com(xf)[1] == pytest.approx(pf.com(x)[1] - 0.04, abs=1e-7)
+    assert xf[:, 1].min() < 0.0 <= xv[:, 1].min()
+    # the linear rows of the step: a ground row per free vertex (2.25) only in the vertical plane
+    sup = tuple(floor.support)
+    assert pf.problem(sup).n_ground == 0
+    assert pv.problem(sup).n_ground == len(pv.problem(sup).free) == floor.n - 2

@@ -100,7 +100,8 @@ def test_inconsistent_over_constrained_lengths_are_refused():
 
 
 def test_singular_configuration_is_refused():
-    flat = robot_from_dict({'name': 'flat', 'dim': 2, 'nodes': [[0.0, 0.0], [2.0, 0.0], [1.0, 0.0]],
+    flat = robot_from_dict({'name': 'flat', 'dim': 2, 'plane': 'vertical',
+                            'nodes': [[0.0, 0.0], [2.0, 0.0], [1.0, 0.0]],
                             'edges': [[0, 1], [1, 2], [0, 2]], 'support': [0, 1]})
     res = solve_positions(np.array(flat.x0), flat.edges, edge_lengths(flat.x0, flat.edges),
                           flat.support, 'sliding')
@@ -110,7 +111,7 @@ def test_singular_configuration_is_refused():
 
 
 def test_not_rigid_robot_is_refused():
-    quad = robot_from_dict({'name': 'quad', 'dim': 2,
+    quad = robot_from_dict({'name': 'quad', 'dim': 2, 'plane': 'floor',
                             'nodes': [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
                             'edges': [[0, 1], [1, 2], [2, 3], [3, 0]], 'support': [0, 1]})
     with pytest.raises(ValueError, match='not rigid: 3 length equations for 4 free coordinates'):

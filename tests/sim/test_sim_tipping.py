@@ -127,10 +127,34 @@ def test_unstable_initial_shape_settles_at_construction():
     assert set(sim.support) == {0, 1, 3} and sim.state.tip_count == 0
 
 
-def test_2d_robot_never_tips():
-    robot = robot_from_dict({'name': 'lean2d', 'dim': 2, 'edges': [[0, 1], [1, 2], [0, 2]],
+@pytest.mark.parametrize('plane', ['vertical', 'floor'])
+def test_2d_robot_never_tips(plane):
+    robot = robot_from_dict({'name': 'lean2d', 'dim': 2, 'plane': plane,
+                             'edges': [[0, 1], [1, 2], [0, 2]],
                              'nodes': [[0.0, 0.0], [1.0, 0.0], [3.0, 1.0]], 'support': [0, 1]})
     sim = Simulator(robot)
     for _ in range(10):
         assert sim.step({2: 0.05}, 0.02).tips == ()
     assert sim.state.tip_count == 0 and sim.support == (0, 1)
+
+
+@pytest.mark.parametrize('plane', ['vertical', 'floor'])
+def test_2d_ground_follows_the_plane(plane):
+    """truss_fig45_2d as either kind; lengthening edge 5 (vertices 2, 4) pushes the free bottom
+    vertex 2 (on y = 0) downwards. A vertical-plane robot stands on the ground: vertex 2 counts as
+    in contact and the step is refused; a floor-plane robot has no ground and moves."""
+    import dataclasses
+    from truss_kinematics.model import load_robot
+    r = dataclasses.replace(load_robot('truss_fig45_2d'), plane=plane)
+    sim = Simulator(r)
+    x0 = sim.state.x.copy()
+    assert sim.state.contact.tolist() == [True, True, plane == 'vertical', False, False, False]
+    results = [sim.step({5: 0.05}, 0.02) for _ in range(20)]
+    if plane == 'vertical':
+        assert not results[0].accepted
+        assert results[0].reason.startswith('vertex 2 would go') and 'below the ground' in \
+            results[0].reason
+        np.testing.assert_array_equal(sim.state.x, x0)
+    else:
+        assert all(res.accepted for res in results)
+        assert sim.state.x[2, 1] < -0.01

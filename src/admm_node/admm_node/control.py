@@ -212,9 +212,9 @@ def control_spec(robot, cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.n
                  inequalities: bool = True, **kwargs) -> ControlSpec:
     """:class:`ControlSpec` of a robot; ``L_nom`` defaults to the lengths of ``robot.x0``.
 
-    Limits default to the robot file's; ``ground`` defaults to True for 3D robots and 2D trusses
-    (vertical plane, fig. 4.5) and False for 2D isoperimetric robots (they lie on the floor plane,
-    sec. 3.5.1). Other keyword arguments are :class:`ControlSpec` fields.
+    Limits default to the robot file's; ``ground`` defaults to ``robot.has_ground``: True for 3D
+    robots and 2D ``plane: vertical`` ones (fig. 4.5), False for 2D ``plane: floor`` ones (sec.
+    3.5.1). Other keyword arguments are :class:`ControlSpec` fields.
     """
     from truss_kinematics.rigidity import edge_lengths
     if L_nom is None:
@@ -225,7 +225,7 @@ def control_spec(robot, cost: str = 'rate', k: float = 1.0, L_nom: Optional[np.n
     kwargs.setdefault('collision_distance', float(lim.collision_distance))
     kwargs.setdefault('angle_min_deg', float(lim.angle_min_deg))
     kwargs.setdefault('rigidity_index_min', float(lim.rigidity_index_min))
-    kwargs.setdefault('ground', robot.dim == 3 or not robot.is_isoperimetric)
+    kwargs.setdefault('ground', bool(robot.has_ground))
     return ControlSpec(
         n=robot.n, dim=robot.dim, edges=np.asarray(robot.edges, dtype=int),
         mass=np.asarray(robot.mass, dtype=float),

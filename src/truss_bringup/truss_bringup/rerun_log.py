@@ -254,6 +254,17 @@ class RerunLogger:
         if goal is not None:
             self.log_goal(goal)
 
+    def _lift(self, p: np.ndarray) -> np.ndarray:
+        """2D points (k, 2) into the 3D world: a ``plane: vertical`` robot in the x-z plane
+        (y up becomes z up), a ``plane: floor`` one on the floor z = 0; (k, 3) unchanged."""
+        p = np.asarray(p, dtype=float).reshape(len(p), -1)
+        if p.shape[1] == 3:
+            return p
+        zero = np.zeros(len(p))
+        if getattr(self.robot, 'plane', None) == 'vertical':
+            return np.c_[p[:, 0], zero, p[:, 1]]
+        return np.c_[p, zero]
+
     def _colours(self) -> np.ndarray:
         c = np.tile(np.array([[150, 150, 150]], dtype=np.uint8), (self.robot.m, 1))
         for tube in self.robot.tubes:
@@ -313,9 +324,8 @@ class RerunLogger:
     def log_state(self, msg: Any) -> None:
         rr, rec, robot = self.rr, self.rec, self.robot
         dim = int(msg.dim)
-        x = np.asarray(msg.positions, dtype=float).reshape(-1, dim)
-        if dim == 2:
-            x = np.c_[x, np.zeros(len(x))]
+        x_dim = np.asarray(msg.positions, dtype=float).reshape(-1, dim)
+        x = self._lift(x_dim)
         if x.shape[0] != robot.n:
             return
         t = _stamp(msg)
@@ -362,21 +372,21 @@ class RerunLogger:
                        static=True, recording=rec)
                 self._logged_grid = True
         c = msg.center_of_mass
-        com = [c.x, c.y, c.z]
+        com = self._lift(np.array([[c.x, c.y, c.z][:dim]]))[0]
         crimson = np.array([[220, 20, 60]], dtype=np.uint8)
         self._log('world/com', rr.Points3D, positions=np.array([com], dtype=float),
                   colors=crimson, radii=0.05)
-        self._log('world/com_ground', rr.Points3D, positions=np.array([[c.x, c.y, 0.0]]),
+        self._log('world/com_ground', rr.Points3D, positions=np.array([[com[0], com[1], 0.0]]),
                   colors=crimson, radii=0.025)
         if self._n_states % self.trail_every == 0:
-            self._trail.append([c.x, c.y, 0.0])
+            self._trail.append([com[0], com[1], 0.0])
             if len(self._trail) >= 2:
                 self._log('world/com_trail', rr.LineStrips3D, strips=[np.array(self._trail)],
                           colors=crimson, radii=0.01)
         self._n_states += 1
         if self.margins:
             from truss_bringup.analysis import margins_of
-            for kind, (mg, _where) in margins_of(robot, x[:, :robot.dim], support).items():
+            for kind, (mg, _where) in margins_of(robot, x_dim, support).items():
                 self._log(f'margins/{kind}', rr.Scalars, scalars=float(mg))
 
     def log_tip(self, msg: Any) -> None:
@@ -392,9 +402,7 @@ class RerunLogger:
         if k == 0 or conf.size != k * n * dim or n != self.robot.n:
             return
         conf = conf.reshape(k, n, dim)
-        path = np.array([center_of_mass(cf, self.robot) for cf in conf])
-        if dim == 2:
-            path = np.c_[path, np.zeros(len(path))]
+        path = self._lift(np.array([center_of_mass(cf, self.robot) for cf in conf]))
         ground = path.copy()
         ground[:, 2] = 0.0
         self._time(_stamp(msg))

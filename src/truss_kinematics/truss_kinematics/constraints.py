@@ -11,7 +11,8 @@ cos theta  cosine of the angle at vertex i between edges (i, j), (i, k) (eq. 2.1
            ``cos theta - cos theta_min <= 0`` (the angle must stay *above* theta_min: the printed
            inequality is reversed, docs/errata.md); ``-N_L + sum_i g_i^2 / 2`` triples (eq. 2.15)
 rho        worst-case rigidity index (eq. 2.17); ``rho_min - rho <= 0``
-z_i        ground, 3D only: ``-z_i <= 0`` (sec. 2.6.2, ``G x >= 0``)
+z_i        ground (3D and vertical-plane 2D robots; z is the last coordinate): ``-z_i <= 0``
+           (sec. 2.6.2, ``G x >= 0``)
 move       ``||p_i - p_i^prev||^2 - d_move^2 <= 0`` (eq. 2.19), only when ``x_prev`` is given
 
 The segment distance is the minimum of ``||r + s d_1 - t d_2||`` over ``s, t in [0, 1]``
@@ -422,8 +423,9 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
         Include the rigidity-index constraint (eq. 2.17). Default: when
         ``limits.rigidity_index_min > 0``. (Theorem 2: the planner may drop it for K5.)
     ground : bool, optional
-        Include ``z >= 0`` for every vertex. Default: 3D robots only (the 2D robots of sec. 3.5.1
-        lie on the floor plane).
+        Include ``z >= 0`` (the last coordinate) for every vertex. Default: ``robot.has_ground``
+        (3D robots and 2D ``plane: vertical`` ones; a ``plane: floor`` robot has no ground; an
+        object without ``has_ground``: 3D only).
     jacobian : bool
         Compute ``dg/dx``.
     sparse : bool
@@ -445,7 +447,7 @@ def constraints(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None = None, *
     if rigidity is None:
         rigidity = lim.rigidity_index_min > 0.0
     if ground is None:
-        ground = dim == 3
+        ground = bool(getattr(robot, 'has_ground', dim == 3))
     on = {'length_min': True, 'length_max': True, 'collision': True, 'angle': True,
           'rigidity': bool(rigidity), 'ground': bool(ground), 'move': x_prev is not None}
     families = tuple(f for f in KINDS if on[f] and f in want)

@@ -11,11 +11,13 @@ geometry of every file is documented and reproducible:
 - ``k5``: regular unit tetrahedron standing on a face plus a centre vertex at its centroid
   (sec. 2.7, docs/errata.md), complete graph (10 edges).
 - ``triangle3_2d``: three 3.4 m triangular tubes joined pairwise at revolute joints (sec. 3.5.1):
-  6 vertices, 9 edges (the subdivided triangle without a centre tube), 9 modules (3 passive).
+  6 vertices, 9 edges (the subdivided triangle without a centre tube), 9 modules (3 passive);
+  ``plane: floor`` (it moves on casters on the floor).
 - ``single_tube_2d``: the same graph routed by one 6.8 m tube along an Euler circuit, 9 stops:
-  8 active + 1 passive modules (sec. 3.5.1).
+  8 active + 1 passive modules (sec. 3.5.1); ``plane: floor``.
 - ``truss_fig45_2d``: 6-vertex 9-edge 2D truss of fig. 4.5 (three bottom vertices, two middle,
-  one top = "node 6" = index 5); support: bottom left (x, y fixed) and bottom centre (y fixed).
+  one top = "node 6" = index 5); support: bottom left (x, y fixed) and bottom centre (y fixed);
+  ``plane: vertical`` (standing on the ground y = 0 under gravity).
 - ``random7``: seeded random minimally rigid 7-vertex robot (sec. 2.6.4), see
   :mod:`truss_kinematics.random_robot`.
 
@@ -102,14 +104,16 @@ def library_dicts() -> dict[str, dict]:
         'limits': _limits(0.5, 4.0, 0.15),
     }
     out['triangle3_2d'] = {
-        'name': 'triangle3_2d', 'dim': 2, 'nodes': _round(_triforce_nodes(a)), 'edges': TRI_EDGES,
+        'name': 'triangle3_2d', 'dim': 2, 'plane': 'floor', 'nodes': _round(_triforce_nodes(a)),
+        'edges': TRI_EDGES,
         'tubes': [{'stops': [0, 1, 5], 'length': 3.4}, {'stops': [2, 3, 1], 'length': 3.4},
                   {'stops': [4, 5, 3], 'length': 3.4}],
         'support': [0, 1],
         'limits': _limits(ISO_LMIN, 3.4 - 2 * ISO_LMIN, 0.1, move=0.05),
     }
     out['single_tube_2d'] = {
-        'name': 'single_tube_2d', 'dim': 2, 'nodes': _round(_triforce_nodes(6.8 / 9.0)),
+        'name': 'single_tube_2d', 'dim': 2, 'plane': 'floor',
+        'nodes': _round(_triforce_nodes(6.8 / 9.0)),
         'edges': TRI_EDGES,
         'tubes': [{'stops': [0, 1, 2, 3, 4, 5, 1, 3, 5], 'length': 6.8}],
         'support': [0, 1],
@@ -117,7 +121,7 @@ def library_dicts() -> dict[str, dict]:
     }
     s = math.sqrt(3.0) / 2.0
     out['truss_fig45_2d'] = {
-        'name': 'truss_fig45_2d', 'dim': 2,
+        'name': 'truss_fig45_2d', 'dim': 2, 'plane': 'vertical',
         'nodes': _round([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [0.5, s], [1.5, s], [1.0, 2 * s]]),
         'edges': [[0, 1], [1, 2], [0, 3], [1, 3], [1, 4], [2, 4], [3, 4], [3, 5], [4, 5]],
         'support': [0, 1],
@@ -132,7 +136,10 @@ def _dump(d: dict) -> str:
         t = repr(float(v))
         return t if ('.' in t or 'e' in t) else t + '.0'
 
-    lines = [f"name: {d['name']}", f"dim: {d['dim']}", 'nodes:']
+    lines = [f"name: {d['name']}", f"dim: {d['dim']}"]
+    if 'plane' in d:
+        lines.append(f"plane: {d['plane']}")
+    lines.append('nodes:')
     lines += ['  - [' + ', '.join(fl(v) for v in p) + ']' for p in d['nodes']]
     lines.append('edges:')
     lines += [f'  - [{i}, {j}]' for i, j in d['edges']]

@@ -4,6 +4,8 @@ The schema (docs/schema.md, "Robot description")::
 
     name: octahedron
     dim: 3                       # 2 or 3
+    # plane: vertical            # 2D only, and required there: vertical (x horizontal, y up,
+                                 # gravity -y, ground y >= 0) or floor (x, y on a floor, no ground)
     nodes: [[x, y, z], ...]      # initial vertex positions [m]
     edges: [[0, 1], ...]         # vertex index pairs, 0-based
     tubes:                       # optional; present => isoperimetric
@@ -37,8 +39,14 @@ import numpy as np
 
 __all__ = [
     'RobotModelError', 'Limits', 'Tube', 'Module', 'Robot', 'load_robot', 'robot_from_dict',
-    'default_mass',
+    'default_mass', 'PLANES',
 ]
+
+PLANES = ('vertical', 'floor')
+"""The two kinds of 2D robot (field ``plane``): ``vertical`` moves in the vertical plane, x
+horizontal and y up against gravity, standing on the ground ``y = 0`` (fig. 4.5); ``floor`` moves
+on the horizontal floor, x and y both horizontal, gravity normal to the plane (the casters of
+sec. 3.5.1)."""
 
 
 class RobotModelError(ValueError):
@@ -135,6 +143,8 @@ class Robot:
         Mass lumped at each vertex (sec. 2.6.1).
     limits : Limits
     modules : tuple of Module
+    plane : str or None
+        2D robots: ``'vertical'`` or ``'floor'`` (:data:`PLANES`); None in 3D.
     source : str
         File (or ``'<dict>'``) the robot came from; used in messages.
     """
@@ -148,6 +158,7 @@ class Robot:
     mass: np.ndarray
     limits: Limits
     modules: tuple[Module, ...]
+    plane: str | None = None
     source: str = '<dict>'
     _adj: tuple = field(default=(), repr=False, compare=False)
 
@@ -160,6 +171,18 @@ class Robot:
     def m(self) -> int:
         """Number of edges."""
         return int(self.edges.shape[0])
+
+    @property
+    def has_ground(self) -> bool:
+        """True when gravity acts in the robot's space, so its last coordinate is the height and
+        no vertex may go below the ground: 3D robots and 2D ``plane: vertical`` robots."""
+        return self.dim == 3 or self.plane == 'vertical'
+
+    @property
+    def n_horizontal(self) -> int:
+        """Number of horizontal coordinates (the first ones): the centre of mass a planner moves
+        across the ground. 3D: 2 (x, y); 2D vertical: 1 (x); 2D floor: 2 (x, y)."""
+        return self.dim - 1 if self.has_ground else self.dim
 
     @property
     def is_isoperimetric(self) -> bool:
@@ -224,7 +247,7 @@ class Robot:
 # ----------------------------------------------------------------------------------------------
 # validation helpers
 
-_TOP_KEYS = {'name', 'dim', 'nodes', 'edges', 'tubes', 'support', 'mass', 'limits'}
+_TOP_KEYS = {'name', 'dim', 'plane', 'nodes', 'edges', 'tubes', 'support', 'mass', 'limits'}
 _REQUIRED = ('name', 'dim', 'nodes', 'edges', 'support')
 
 
@@ -345,6 +368,17 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     if isinstance(dim, bool) or dim not in (2, 3):
         raise _fail(source, 'dim', f'must be 2 or 3, got {dim!r}')
     dim = int(dim)
+
+    plane = data.get('plane')
+    if dim == 2:
+        if plane is None:
+            raise _fail(source, 'plane', 'missing required field for a 2D robot: vertical (x '
+                                         'horizontal, y up, ground y >= 0) or floor (x, y on a '
+                                         'horizontal floor)')
+        if plane not in PLANES:
+            raise _fail(source, 'plane', f'must be one of {", ".join(PLANES)}, got {plane!r}')
+    elif plane is not None:
+        raise _fail(source, 'plane', f'only 2D robots have a plane (dim is {dim}), got {plane!r}')
 
     # nodes -------------------------------------------------------------------------------------
     nodes = data['nodes']
@@ -496,8 +530,8 @@ def robot_from_dict(data: Any, source: str = '<dict>') -> Robot:
     mass = np.asarray(mass, dtype=float)
     mass.setflags(write=False)
     return Robot(name=name.strip(), dim=dim, x0=x0, edges=edges, tubes=tuple(tubes),
-                 support=tuple(sup),
-                 mass=mass, limits=limits, modules=tuple(modules), source=source, _adj=adj)
+                 support=tuple(sup), mass=mass, limits=limits, modules=tuple(modules),
+                 plane=plane, source=source, _adj=adj)
 
 
 def load_robot(path: str | Path) -> Robot:

@@ -31,10 +31,11 @@ def random_minimally_rigid_graph(n: int, dim: int, rng: np.random.Generator) -> 
 
 
 def _robot(name, x, edges, support, limits: Limits) -> Robot:
-    return robot_from_dict({
-        'name': name, 'dim': x.shape[1], 'nodes': x.tolist(), 'edges': edges.tolist(),
-        'support': list(support), 'limits': dict(vars(limits)),
-    }, source=f'<random {name}>')
+    d = {'name': name, 'dim': x.shape[1], 'nodes': x.tolist(), 'edges': edges.tolist(),
+         'support': list(support), 'limits': dict(vars(limits))}
+    if x.shape[1] == 2:
+        d['plane'] = 'floor'           # vertices anywhere in the plane: no ground
+    return robot_from_dict(d, source=f'<random {name}>')
 
 
 def random_minimally_rigid(n: int, seed: int, dim: int = 3, limits: Limits | None = None,
@@ -50,7 +51,7 @@ def random_minimally_rigid(n: int, seed: int, dim: int = 3, limits: Limits | Non
     seed : int
         Seed of ``numpy.random.default_rng``; the result is a pure function of the arguments.
     dim : int
-        2 or 3.
+        2 or 3 (2D robots are ``plane: floor``: vertices anywhere in the plane).
     limits : Limits, optional
         Feasibility limits (default: sec. 2.6.4 values: lengths 0.5-4, 10 deg, 0.15, 0.005).
     radius : float

@@ -109,14 +109,17 @@ def triangle_robots():
     from .model import robot_from_dict
     s3 = np.sqrt(3.0) / 2.0
     lim = {'length_min': L_MIN, 'length_max': 2.0}
-    a = robot_from_dict({'name': 'fig314_A', 'dim': 2, 'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
+    a = robot_from_dict({'name': 'fig314_A', 'dim': 2, 'plane': 'floor',
+                         'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
                          'edges': [[0, 1], [1, 2], [2, 0]],
                          'tubes': [{'stops': [0, 1, 2], 'length': 3.0}],
                          'support': [0, 1], 'limits': lim}, '<fig 3.14 A>')
-    b = robot_from_dict({'name': 'fig314_B', 'dim': 2, 'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
+    b = robot_from_dict({'name': 'fig314_B', 'dim': 2, 'plane': 'floor',
+                         'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
                          'edges': [[0, 2], [1, 2]], 'support': [0, 1], 'limits': lim},
                         '<fig 3.14 B>')
-    c = robot_from_dict({'name': 'fig314_C', 'dim': 2, 'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
+    c = robot_from_dict({'name': 'fig314_C', 'dim': 2, 'plane': 'floor',
+                         'nodes': [[0.0, 0.0], [1.0, 0.0], [0.5, s3]],
                          'edges': [[0, 1], [1, 2], [2, 0]], 'support': [0, 1], 'limits': lim},
                         '<fig 3.14 C>')
     return a, b, c

@@ -25,16 +25,18 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
 3. Geometry (:mod:`truss_sim.solver`): Newton, warm-started from the current shape moved by the
    previous step's displacement (when that is closer), finds the vertex positions that meet
    the new lengths to ``length_tolerance`` (relative) with the support held (``support_mode``).
-4. Contact (:mod:`truss_kinematics.tipping`, 3D only): a vertex may not go below the ground; when
-   the centre of mass leaves the support triangle the body tips about the nearest support edge until
-   the next vertex lands, repeated until it is inside. Each tip is a :class:`TipEvent`
-   in the result.
+4. Contact (:mod:`truss_kinematics.tipping`): a vertex may not go below the ground (3D and 2D
+   ``plane: vertical`` robots: the last coordinate is the height); in 3D, when the centre of mass
+   leaves the support triangle the body tips about the nearest support edge until the next vertex
+   lands, repeated until it is inside. Each tip is a :class:`TipEvent` in the result.
 5. When any of 2-4 fails the step is **refused**: the result says why, vertex positions, module
    positions / actuator lengths, support and tip count stay exactly as they were, and the motors
    stall (velocity 0: the truss blocks them). Time and the step counter advance either way.
 
 2D robots move in their plane; their support vertices are the configured fixed vertices (pinned,
-or vertex ``b`` sliding along ``b - a`` in ``'sliding'`` mode); they never tip.
+or vertex ``b`` sliding along ``b - a`` in ``'sliding'`` mode); they never tip. A ``plane:
+vertical`` robot stands on the ground ``y = 0`` (its support level, no vertex below it, contact
+by height as in 3D); a ``plane: floor`` robot has no ground.
 
 Determinism: the dynamics use no randomness; sensor noise comes from
 ``numpy.random.default_rng(seed)`` (re-seeded by :meth:`Simulator.reset`), drawn in a fixed order.
@@ -210,7 +212,7 @@ class SimState:
         Sum of ``L(x)`` over each tube's edges [m].
     support : tuple of int
     contact : ndarray of bool, shape (n,)
-        Vertices touching the ground (3D) / fixed vertices (2D).
+        Vertices touching the ground (3D, 2D vertical) / fixed vertices (2D floor).
     center_of_mass : ndarray, shape (dim,)
     tip_count : int
         Tips since construction or the last reset.
@@ -318,17 +320,19 @@ class Simulator:
         x = np.array(robot.x0, dtype=float)
         support = tuple(int(v) for v in robot.support)
         self.ground = 0.0
-        if self.dim == 3:
-            zs = x[list(support), 2]
+        self._up = self.dim - 1 if robot.has_ground else None     # the height coordinate
+        if self._up is not None:
+            zs = x[list(support), self._up]
             self.ground = float(zs.mean())
             if float(np.ptp(zs)) > 1e-6:
                 raise ValueError(f'{robot.source}: support: support vertices {support} are '
                                  f'not level (heights {zs.tolist()}); the ground is horizontal')
-            x[list(support), 2] = self.ground
-            low = np.flatnonzero(x[:, 2] < self.ground - 1e-9)
+            x[list(support), self._up] = self.ground
+            low = np.flatnonzero(x[:, self._up] < self.ground - 1e-9)
             if low.size:
                 raise ValueError(f'{robot.source}: nodes[{int(low[0])}]: vertex is below '
-                                 f'the ground (z = {x[low[0], 2]:.6g} < {self.ground:.6g})')
+                                 f'the ground (height {x[low[0], self._up]:.6g} < '
+                                 f'{self.ground:.6g})')
         L0 = edge_lengths(x, self._edges)
         check = solve_positions(x, self._edges, L0, support, self.config.support_mode,
                                 tol=self.config.length_tolerance, rcond_min=self.config.rcond_min,
@@ -393,8 +397,8 @@ class Simulator:
         return all(frozenset((a, b)) in pairs for i, a in enumerate(sup) for b in sup[i + 1:])
 
     def _contact(self, x: np.ndarray, support: tuple[int, ...]) -> np.ndarray:
-        if self.dim == 3:
-            flags = x[:, 2] - self.ground <= self.config.contact_tolerance
+        if self._up is not None:
+            flags = x[:, self._up] - self.ground <= self.config.contact_tolerance
         else:
             flags = np.zeros(x.shape[0], dtype=bool)
         flags[list(support)] = True
@@ -531,22 +535,23 @@ class Simulator:
         x_new = sol.x
         support = self._support
         tips: list[TipEvent] = []
-        if self.dim == 3:
+        if self._up is not None:
             others = np.ones(self.robot.n, dtype=bool)
             others[list(support)] = False
-            low = np.flatnonzero(others & (x_new[:, 2] < self.ground - cfg.contact_tolerance))
+            up = self._up
+            low = np.flatnonzero(others & (x_new[:, up] < self.ground - cfg.contact_tolerance))
             if low.size:
                 v = int(low[0])
-                return refuse(f'vertex {v} would go {self.ground - x_new[v, 2]:.4f} m below '
+                return refuse(f'vertex {v} would go {self.ground - x_new[v, up]:.4f} m below '
                               'the ground',
                               sol.iterations, sol.max_relative_error)
-            if cfg.tipping:
-                try:
-                    x_new, support, tips = settle(x_new, support, self.robot.mass, self.ground,
-                                                  cfg.com_tolerance, cfg.max_tips_per_step,
-                                                  self._time)
-                except TippingError as exc:
-                    return refuse(str(exc), sol.iterations, sol.max_relative_error)
+        if self.dim == 3 and cfg.tipping:
+            try:
+                x_new, support, tips = settle(x_new, support, self.robot.mass, self.ground,
+                                              cfg.com_tolerance, cfg.max_tips_per_step,
+                                              self._time)
+            except TippingError as exc:
+                return refuse(str(exc), sol.iterations, sol.max_relative_error)
         self._dx_last = sol.x - self._x if not tips else None   # predictor for the next warm start
         self._x = x_new
         self._q = q_new

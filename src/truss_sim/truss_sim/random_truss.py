@@ -42,7 +42,7 @@ def random_lar(n: int, seed: int, dim: int = 3, spread: float = 1.0, length_min:
     seed : int
         Seed of ``numpy.random.default_rng``.
     dim : int
-        2 or 3.
+        2 or 3 (2D robots are ``plane: vertical``: built above the ground y = 0).
     spread : float
         Size of the random offset of a new vertex from its neighbours' centroid [m].
     length_min : float
@@ -89,6 +89,8 @@ def random_lar(n: int, seed: int, dim: int = 3, spread: float = 1.0, length_min:
             break
         else:
             raise RuntimeError(f'random_lar: could not place vertex {v} (n={n}, seed={seed})')
-    return robot_from_dict({'name': f'random_lar{n}_seed{seed}', 'dim': dim, 'nodes': x.tolist(),
-                            'edges': edges, 'support': list(support)},
-                           source=f'<random_lar n={n} seed={seed}>')
+    d = {'name': f'random_lar{n}_seed{seed}', 'dim': dim, 'nodes': x.tolist(), 'edges': edges,
+         'support': list(support)}
+    if dim == 2:
+        d['plane'] = 'vertical'        # built above the ground y = 0
+    return robot_from_dict(d, source=f'<random_lar n={n} seed={seed}>')

@@ -35,8 +35,9 @@ def margins_of(robot: Any, x: np.ndarray, support: Sequence[int] = ()
     Returns
     -------
     dict
-        kind -> (margin, where) for length_min, length_max, collision, angle, rigidity and (3D)
-        ground; ``where`` names the edges / vertices of the tightest row.
+        kind -> (margin, where) for length_min, length_max, collision, angle, rigidity and (3D
+        and 2D ``plane: vertical`` robots) ground; ``where`` names the edges / vertices of the
+        tightest row.
     """
     from truss_kinematics.constraints import constraints
     cs = constraints(robot, x, jacobian=False)

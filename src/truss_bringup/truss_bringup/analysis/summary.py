@@ -98,9 +98,9 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
     duration = t1 - t0
     com = data.com
     disp = com[-1] - com[0]
-    horiz = disp[:2] if dim == 3 else disp[:1]
-    distance = float(np.linalg.norm(horiz))
-    steps = np.diff(com[:, :dim - 1] if dim == 3 else com[:, :1], axis=0)
+    nh = robot.n_horizontal                        # 3D, 2D floor: x, y; 2D vertical: x
+    distance = float(np.linalg.norm(disp[:nh]))
+    steps = np.diff(com[:, :nh], axis=0)
     path_length = float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else 0.0
     bl = body_length(robot.x0)
     blpm = (distance / bl) / (duration / 60.0) if duration > 0 else 0.0

@@ -139,6 +139,8 @@ class GreedyPlanner:
         self.rows = FeasibilityRows(robot, enforce_rigidity)
         self.kernel_args = self.rows.kernel_args()
         self.M = mass_matrix(robot)
+        self.n_horizontal = robot.n_horizontal   # centre-of-mass coordinates moved (2D vertical: x)
+        self.ground = robot.has_ground           # rows G x >= 0 (2.25): 3D and 2D vertical
         d_move = robot.limits.move_max
         self.settings = settings or SQPSettings(trust_radius=2.0 * d_move, step_tol=1e-6,
                                                 feas_tol=min(1e-8, 0.5 * margin), max_iter=40,
@@ -190,7 +192,7 @@ class GreedyPlanner:
         x_prev : ndarray, shape (n, dim)
         support : sequence of int
             Support vertices (fixed, eq. 2.24).
-        com_target : ndarray, shape (dim-1,) or (dim,)
+        com_target : ndarray, shape (n_horizontal,) or (dim,)
             Horizontal centre of mass after the step (extra components ignored).
 
         Returns
@@ -201,8 +203,8 @@ class GreedyPlanner:
         if x_prev.shape != (self.robot.n, self.robot.dim) or not np.all(np.isfinite(x_prev)):
             raise ValueError(f'x_prev must be a finite ({self.robot.n}, {self.robot.dim}) array')
         target = np.asarray(com_target, dtype=float).reshape(-1)
-        if target.size < self.robot.dim - 1 or not np.all(np.isfinite(target)):
-            raise ValueError(f'com_target must hold {self.robot.dim - 1} finite horizontal '
+        if target.size < self.n_horizontal or not np.all(np.isfinite(target)):
+            raise ValueError(f'com_target must hold {self.n_horizontal} finite horizontal '
                              'coordinates')
         t0 = time.perf_counter()
         prob = self.problem(support)
@@ -233,7 +235,7 @@ class GreedyPlanner:
 
         Parameters
         ----------
-        waypoints : sequence of (dim-1,) points
+        waypoints : sequence of (n_horizontal,) points
         x0 : ndarray, shape (n, dim), optional
             Start (default ``robot.x0``); must satisfy every constraint.
         support : sequence of int, optional
@@ -251,7 +253,7 @@ class GreedyPlanner:
         dim = robot.dim
         x = np.array(robot.x0 if x0 is None else x0, dtype=float)
         support = tuple(robot.support if support is None else support)
-        wps = [np.asarray(w, dtype=float).reshape(-1)[:dim - 1] for w in waypoints]
+        wps = [np.asarray(w, dtype=float).reshape(-1)[:self.n_horizontal] for w in waypoints]
         run = GreedyRun(configurations=[x.copy()], supports=[support], rolled=[False],
                         pre_roll=[x.copy()])
         rep = constraint_report(robot, x, None, support, rows=self.rows)
@@ -259,14 +261,14 @@ class GreedyPlanner:
             run.reason = (f"start configuration violates the limits ({rep['worst']}: "
                           f"{rep['max_violation']:.3g})")
             return run
-        c = self.com(x)[:dim - 1]
+        c = self.com(x)[:self.n_horizontal]
         path = sum(float(np.linalg.norm(b - a)) for a, b in zip([c] + wps[:-1], wps))
         if max_steps is None:
             max_steps = int(4 * path / self.com_step) + 200
         k = 0
         for wi, w in enumerate(wps):
             while True:
-                c = self.com(x)[:dim - 1]
+                c = self.com(x)[:self.n_horizontal]
                 dist = float(np.linalg.norm(w - c))
                 if dist <= 1e-6:
                     break

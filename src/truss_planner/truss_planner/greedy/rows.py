@@ -253,7 +253,7 @@ def constraint_report(robot: Robot, x: np.ndarray, x_prev: np.ndarray | None, su
         'angle': lim.angle_min_deg - out['angle_min_deg'],
         'rigidity':
             (lim.rigidity_index_min - out['rigidity_index']) if rows.enforce_rigidity else -np.inf,
-        'ground': -out['ground_min'],
+        'ground': -out['ground_min'] if robot.has_ground else -np.inf,
         'tube': out['tube_error'] - 1e-8 * max(1.0, float(rows.tube_lengths.max(initial=1.0))),
     }
     if x_prev is not None:

@@ -43,16 +43,17 @@ def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: 
     prob = planner.problem(support)
     x_prev = np.asarray(x_prev, dtype=float)
     cb = prob.callbacks(x_prev)
-    target = np.asarray(com_target, dtype=float).reshape(-1)[:dim - 1]
-    Mh = planner.M[:dim - 1]
+    target = np.asarray(com_target, dtype=float).reshape(-1)[:planner.n_horizontal]
+    Mh = planner.M[:planner.n_horizontal]
     nfree = len(prob.free)
     margin = planner.margin
     lo, hi = prob.c_lower, prob.c_upper
     eq = np.concatenate([prob.eq_rows, np.zeros(nfree, dtype=bool)])
     has_lo = np.isfinite(lo) & ~eq
     has_hi = np.isfinite(hi) & ~eq
-    ground = np.zeros((nfree, prob.nz))
-    ground[np.arange(nfree), np.arange(nfree) * dim + dim - 1] = 1.0
+    ng = nfree if planner.ground else 0
+    ground = np.zeros((ng, prob.nz))
+    ground[np.arange(ng), np.arange(ng) * dim + dim - 1] = 1.0
     com_rhs = target - prob.Mh_fixed @ x_prev.reshape(-1)[prob.fixed_cols]
     Mh_free = Mh[:, prob.cols]
 
@@ -88,7 +89,7 @@ def slsqp_step(planner: GreedyPlanner, x_prev: np.ndarray, support, com_target: 
     c, _ = cb.cons(res.x)
     viol = np.maximum(0.0, np.maximum(prob.true_lower - c, c - prob.true_upper))
     viol[prob.true_eq] = np.maximum(0.0, np.abs(c - prob.true_lower)[prob.true_eq] - planner.eq_tol)
-    gmin = float(res.x.reshape(nfree, dim)[:, -1].min(initial=0.0))
+    gmin = float(res.x.reshape(nfree, dim)[:, -1].min(initial=0.0)) if planner.ground else 0.0
     max_viol = float(max(viol.max(initial=0.0), -gmin, 0.0))
     x_new = cb.to_x(res.x)
     com_err = float(np.max(np.abs(Mh @ x_new.reshape(-1) - target), initial=0.0))

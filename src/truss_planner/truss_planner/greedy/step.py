@@ -15,7 +15,8 @@ J            objective ``||L(x) - L_ref||^2``: L_ref = L(x_prev) for (2.28), l_N
 L            (m,) edge lengths (2.1); R the scaled rigidity matrix (2.3)
 B            objective Hessian ``2 R^T R + sum_k 2 r_k d2 L_k`` (r = L - L_ref)
 c(z)         feasibility rows (2.26, tubes) then the move rows ``||p_i - p_i^prev||^2`` (2.27)
-M_h          (dim-1, n*dim) horizontal rows of the mass matrix (2.21): ``M_h x = x_com,target``
+M_h          (n_h, n*dim) horizontal rows of the mass matrix (2.21): ``M_h x = x_com,target``;
+             n_h = ``robot.n_horizontal`` (3D and 2D floor: x, y; 2D vertical: x)
 d_move       move bound of (2.27)
 """
 from __future__ import annotations
@@ -133,18 +134,19 @@ class _SupportProblem:
         self.tube_edges = [rows.tubes[int(np.flatnonzero(tube_ids == self.keep[r])[0])]
                            for r in self.tube_rows]
         # linear rows: ground (2.25) for the free vertices, horizontal COM (2.21)
-        Mh = planner.M[:dim - 1]
-        ground = np.zeros((nfree, nz))
-        ground[np.arange(nfree), np.arange(nfree) * dim + dim - 1] = 1.0
+        nh, ng = planner.n_horizontal, (nfree if planner.ground else 0)
+        Mh = planner.M[:nh]
+        ground = np.zeros((ng, nz))
+        ground[np.arange(ng), np.arange(ng) * dim + dim - 1] = 1.0
         self.fixed_cols = np.setdiff1d(np.arange(n * dim), self.cols)
         self.Mh_fixed = Mh[:, self.fixed_cols]
         A_lin = np.vstack([ground, Mh[:, self.cols]])
         self._Mh_free = Mh[:, self.cols]
         # mass fraction of the free vertices
         self._m_free = float(planner.M[0, self.cols[::dim]].sum())
-        self.n_ground = nfree
-        lin_lo = np.concatenate([np.full(nfree, margin), np.zeros(dim - 1)])
-        lin_hi = np.concatenate([np.full(nfree, np.inf), np.zeros(dim - 1)])
+        self.n_ground = ng
+        lin_lo = np.concatenate([np.full(ng, margin), np.zeros(nh)])
+        lin_hi = np.concatenate([np.full(ng, np.inf), np.zeros(nh)])
         self.sqp = SQPSolver(nz, nk + nfree, A_lin, lin_lo, lin_hi, planner.settings)
         # scaled rigidity matrix entries on the free columns: row k has +u_k at i, -u_k at j
         rk = np.repeat(np.arange(m), 2 * dim)
@@ -311,7 +313,7 @@ class _SupportProblem:
         to_x, fun, cons, hess_c, z_prev = cb.to_x, cb.fun, cb.cons, cb.hess_c, cb.z_prev
         fixed_vals = x_prev.reshape(-1)[self.fixed_cols]
         nfree = len(self.free)
-        target = np.asarray(com_target, dtype=float).reshape(-1)[:dim - 1]
+        target = np.asarray(com_target, dtype=float).reshape(-1)[:planner.n_horizontal]
         com_rhs = target - self.Mh_fixed @ fixed_vals
         lin_lo = np.concatenate([np.full(self.n_ground, planner.margin), com_rhs])
         lin_hi = np.concatenate([np.full(self.n_ground, np.inf), com_rhs])
@@ -330,7 +332,8 @@ class _SupportProblem:
                 nrm = float(np.linalg.norm(shift))
                 if nrm > 0.5 * d_move:
                     shift *= 0.5 * d_move / nrm
-                z_start = z_prev + np.tile(np.concatenate([shift, [0.0]]), nfree)
+                z_start = z_prev + np.tile(np.concatenate([shift, np.zeros(dim - shift.size)]),
+                                           nfree)
             # multipliers of the last solve on this support: constraint curvature from iteration 1
             res = self.sqp.solve(z_start, fun, cons, self.c_lower, self.c_upper, lin_lo, lin_hi,
                                  hess_c=hess_c, bounds=box, y0=self._last_y)
@@ -350,9 +353,10 @@ class _SupportProblem:
         viol = np.maximum(0.0, np.maximum(self.true_lower - c, c - self.true_upper))
         viol[self.true_eq] = np.maximum(0.0,
                                         np.abs(c - self.true_lower)[self.true_eq] - planner.eq_tol)
-        ground = float(max(0.0, -res.z.reshape(nfree, dim)[:, -1].min(initial=0.0)))
+        ground = (float(max(0.0, -res.z.reshape(nfree, dim)[:, -1].min(initial=0.0)))
+                  if planner.ground else 0.0)
         max_viol = float(max(viol.max(initial=0.0), ground))
-        com_err = float(np.max(np.abs(planner.M[:dim - 1] @ x_new.reshape(-1) - target),
+        com_err = float(np.max(np.abs(planner.M[:target.size] @ x_new.reshape(-1) - target),
                                initial=0.0))
         status, message = res.status, res.message
         if status in ('max_iter', 'stalled') and res.max_violation <= planner.settings.feas_tol:
