@@ -141,14 +141,15 @@ def test_2d_robot_never_tips(plane):
 @pytest.mark.parametrize('plane', ['vertical', 'floor'])
 def test_2d_ground_follows_the_plane(plane):
     """truss_fig45_2d as either kind; lengthening edge 5 (vertices 2, 4) pushes the free bottom
-    vertex 2 (on y = 0) downwards. A vertical-plane robot stands on the ground: vertex 2 counts as
-    in contact and the step is refused; a floor-plane robot has no ground and moves."""
+    vertex 2 (on y = 0) downwards. A vertical-plane robot stands on the ground: the step is
+    refused; a floor-plane robot has no ground and moves. Either way the contact flags are the two
+    fixed vertices (2D supports never change)."""
     import dataclasses
     from truss_kinematics.model import load_robot
     r = dataclasses.replace(load_robot('truss_fig45_2d'), plane=plane)
     sim = Simulator(r)
     x0 = sim.state.x.copy()
-    assert sim.state.contact.tolist() == [True, True, plane == 'vertical', False, False, False]
+    assert sim.state.contact.tolist() == [True, True, False, False, False, False]
     results = [sim.step({5: 0.05}, 0.02) for _ in range(20)]
     if plane == 'vertical':
         assert not results[0].accepted

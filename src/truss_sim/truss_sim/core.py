@@ -35,8 +35,9 @@ What one :meth:`Simulator.step` does (secs. 2.4.3, 3.4):
 
 2D robots move in their plane; their support vertices are the configured fixed vertices (pinned,
 or vertex ``b`` sliding along ``b - a`` in ``'sliding'`` mode); they never tip. A ``plane:
-vertical`` robot stands on the ground ``y = 0`` (its support level, no vertex below it, contact
-by height as in 3D); a ``plane: floor`` robot has no ground.
+vertical`` robot stands on the ground ``y = 0`` (its support level, no vertex below it; the
+contact flags are the fixed vertices, as for every 2D robot); a ``plane: floor`` robot has no
+ground.
 
 Determinism: the dynamics use no randomness; sensor noise comes from
 ``numpy.random.default_rng(seed)`` (re-seeded by :meth:`Simulator.reset`), drawn in a fixed order.
@@ -212,7 +213,7 @@ class SimState:
         Sum of ``L(x)`` over each tube's edges [m].
     support : tuple of int
     contact : ndarray of bool, shape (n,)
-        Vertices touching the ground (3D, 2D vertical) / fixed vertices (2D floor).
+        Vertices touching the ground (3D) / fixed vertices (2D).
     center_of_mass : ndarray, shape (dim,)
     tip_count : int
         Tips since construction or the last reset.
@@ -397,9 +398,9 @@ class Simulator:
         return all(frozenset((a, b)) in pairs for i, a in enumerate(sup) for b in sup[i + 1:])
 
     def _contact(self, x: np.ndarray, support: tuple[int, ...]) -> np.ndarray:
-        if self._up is not None:
-            flags = x[:, self._up] - self.ground <= self.config.contact_tolerance
-        else:
+        if self.dim == 3:
+            flags = x[:, 2] - self.ground <= self.config.contact_tolerance
+        else:                       # 2D: the fixed vertices (the support never changes)
             flags = np.zeros(x.shape[0], dtype=bool)
         flags[list(support)] = True
         return flags
