@@ -105,6 +105,8 @@ def test_trace_normalised_rigidity_option():
     tr = with_rigidity_normalisation(robot, 'trace')
     assert tr.limits.rigidity_index_min == 2 * robot.limits.rigidity_index_min
     assert tr.limits.length_max == robot.limits.length_max and tr.edges is robot.edges
+    assert with_rigidity_normalisation(robot, 'trace', 0.02).limits.rigidity_index_min == 0.04
+    assert with_rigidity_normalisation(robot, limit=0.02).limits.rigidity_index_min == 0.02
     rows = FeasibilityRows(tr, True)
     assert rows.lower[rows.groups == 'rigidity'].tolist() == [0.01]
     # flatten the top triangle towards the bottom one until 0.005 <= lambda / sum L^2 < 0.01
@@ -123,6 +125,8 @@ def test_trace_normalised_rigidity_option():
     args = parse_args(['compare', '--rigidity-normalisation', 'trace', '--trials', '3'])
     assert args.rigidity_normalisation == 'trace' and args.trials == 3
     assert parse_args([]).rigidity_normalisation == 'sum_sq'
+    assert parse_args(['--rigidity-index-min', '0.02']).rigidity_index_min == 0.02
+    assert parse_args([]).rigidity_index_min is None
     with pytest.raises(SystemExit):
         parse_args(['--rigidity-normalisation', 'sum'])
     table = summarize({'trials': 1, 'seed': 0, 'com_step': 0.01, 'robots': {},

@@ -3,7 +3,8 @@
 Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
 
     study [compare] [--trials 100] [--robots k5 octahedron_lar] [--seed 0] [--com-step 0.005]
-                    [--rigidity-normalisation sum_sq|trace] [--out runs/study]
+                    [--rigidity-normalisation sum_sq|trace] [--rigidity-index-min R]
+                    [--out runs/study]
         Random sequences of 5 waypoints in a 5 x 5 region; for each robot: greedy with (2.28),
         greedy with (2.29) and two-tiered (A* over the triangular grid with each stored gait
         primitive of the robot, ``config/gaits/``). Success rate and cost (2.40) per method:
@@ -11,7 +12,8 @@ Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
         rates), progress on stderr. ``--rigidity-normalisation trace`` reads the robot's
         ``rigidity_index_min`` as a limit on the index normalised by ``tr(R_u^T R_u) = 2 sum L^2``
         instead of ``sum L^2`` (eq. 2.17, docs/errata.md): the greedy planner then enforces twice
-        the limit on its (default) index.
+        the limit on its (default) index. ``--rigidity-index-min`` replaces the robot files'
+        limit (sec. 2.6.4: 0.005).
     study merge DIR... [--out runs/study]
         Merge the results of several runs (e.g. one process per robot) into one table and plot.
     study figs [--out runs/greedy_figs] [--com-step 0.005]
@@ -253,15 +255,18 @@ def common_start(robot: Robot, methods: list[TwoTieredMethod]) -> tuple[Robot, s
     return dataclasses.replace(robot, x0=x0.copy()), f'primitive ({methods[0].prim.name}) symmetric'
 
 
-def with_rigidity_normalisation(robot: Robot, normalisation: str = 'sum_sq') -> Robot:
-    """``robot`` with its ``rigidity_index_min`` read as a limit on the rigidity index normalised
-    by ``normalisation`` (:data:`truss_kinematics.rigidity.RIGIDITY_NORMALISATIONS`), expressed
-    as the equivalent limit on the default index the planners evaluate (``'trace'``: twice the
-    limit). ``'sum_sq'`` returns ``robot`` itself."""
+def with_rigidity_normalisation(robot: Robot, normalisation: str = 'sum_sq',
+                                limit: float | None = None) -> Robot:
+    """``robot`` with its ``rigidity_index_min`` (or ``limit`` in its place) read as a limit on
+    the rigidity index normalised by ``normalisation``
+    (:data:`truss_kinematics.rigidity.RIGIDITY_NORMALISATIONS`), expressed as the equivalent limit
+    on the default index the planners evaluate (``'trace'``: twice the limit). Returns ``robot``
+    itself when nothing changes."""
     import dataclasses
 
     lim = robot.limits
-    new = rigidity_limit_sum_sq(lim.rigidity_index_min, normalisation)
+    base = lim.rigidity_index_min if limit is None else float(limit)
+    new = rigidity_limit_sum_sq(base, normalisation)
     if new == lim.rigidity_index_min:
         return robot
     return dataclasses.replace(robot, limits=dataclasses.replace(lim, rigidity_index_min=new))
@@ -270,14 +275,15 @@ def with_rigidity_normalisation(robot: Robot, normalisation: str = 'sum_sq') -> 
 def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
               com_step: float = 0.005,
               out: Path | str = 'runs/study', progress=_progress, first: int = 0,
-              last: int | None = None, rigidity_normalisation: str = 'sum_sq') -> dict:
+              last: int | None = None, rigidity_normalisation: str = 'sum_sq',
+              rigidity_index_min: float | None = None) -> dict:
     """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``.
 
     ``first``/``last`` run only the sequences ``first..last-1`` of the ``trials`` seeded ones
     (to split a study over processes; ``study merge`` joins the parts in order).
     ``rigidity_normalisation`` is the denominator the robots' rigidity limit refers to
     (:func:`with_rigidity_normalisation`; the greedy planners only: the gait primitives are the
-    stored ones)."""
+    stored ones); ``rigidity_index_min`` replaces the robot files' limit."""
     rigidity_limit_sum_sq(1.0, rigidity_normalisation)          # validates the name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -290,7 +296,8 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
     sequences = sequences[first:last]
     trials = len(sequences)
     results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'first': first,
-                     'rigidity_normalisation': rigidity_normalisation, 'robots': {}}
+                     'rigidity_normalisation': rigidity_normalisation,
+                     'rigidity_index_min': rigidity_index_min, 'robots': {}}
     t_start = time.perf_counter()
     for name in robots:
         robot = load_robot(name)
@@ -300,7 +307,7 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
             progress(f'study: no stored single-roll gait primitive for {robot.name} in '
                      'config/gaits/: two-tiered not run for this robot')
         robot, start = common_start(robot, tt)
-        robot = with_rigidity_normalisation(robot, rigidity_normalisation)
+        robot = with_rigidity_normalisation(robot, rigidity_normalisation, rigidity_index_min)
         results.setdefault('start_shape', {})[name] = start
         progress(f'study: {name}: greedy starts from the {start} configuration')
         planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step),
@@ -346,8 +353,9 @@ def merge_results(dirs, out: Path | str) -> dict:
     for d in dirs:
         with open(Path(d) / 'results.json') as fh:
             r = json.load(fh)
-        r.setdefault('rigidity_normalisation', 'sum_sq')     # results written before the option
-        for k in ('seed', 'com_step', 'rigidity_normalisation'):
+        r.setdefault('rigidity_normalisation', 'sum_sq')     # results written before the options
+        r.setdefault('rigidity_index_min', None)
+        for k in ('seed', 'com_step', 'rigidity_normalisation', 'rigidity_index_min'):
             if k in merged and merged[k] != r[k]:
                 raise ValueError(f'{d}: {k} {r[k]} differs from {merged[k]}')
             merged[k] = r[k]
@@ -383,7 +391,9 @@ def summarize(results: dict) -> str:
     lines = [f"Comparison study (sec. 2.8): {results['trials']} sequences of 5 random waypoints in "
              f"a 5 x 5 m region, seed {results['seed']}, greedy com_step "
              f"{results['com_step']} m, rigidity index normalised by "
-             + ('sum L^2' if norm == 'sum_sq' else 'tr(R^T R) = 2 sum L^2'), '',
+             + ('sum L^2' if norm == 'sum_sq' else 'tr(R^T R) = 2 sum L^2')
+             + (f", rigidity limit {results['rigidity_index_min']} (not the robot files')"
+                if results.get('rigidity_index_min') is not None else ''), '',
              '| robot | method | success | cost median | cost mean | cost std | greedy steps '
              '(mean) | SLSQP fallback steps |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
@@ -476,6 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
                        default=hide if sup else 'sum_sq',
                        help='denominator the rigidity limit refers to (eq. 2.17): sum_sq = sum '
                        'L^2 as printed (default), trace = tr(R^T R) = 2 sum L^2 (twice as strict)')
+        p.add_argument('--rigidity-index-min', type=float, default=hide if sup else None,
+                       help="rigidity limit in place of the robot files' (0.005)")
     for p in (ap, c, f, mg):
         sup = p is not ap
         p.add_argument('--out', default=hide if sup else None,
@@ -514,8 +526,11 @@ def main(argv=None) -> int:
         ap.error('--trials must be at least 1')
     if not args.com_step > 0:
         ap.error('--com-step must be positive')
+    if args.rigidity_index_min is not None and not 0.0 <= args.rigidity_index_min < 1.0:
+        ap.error('--rigidity-index-min must be in [0, 1)')
     res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out, first=args.first,
-                    last=args.last, rigidity_normalisation=args.rigidity_normalisation)
+                    last=args.last, rigidity_normalisation=args.rigidity_normalisation,
+                    rigidity_index_min=args.rigidity_index_min)
     print(summarize(res))
     print(f"written: {args.out}/table.md, results.json, fig2_14.png ({res['wall_s']:.0f} s)")
     return 0
