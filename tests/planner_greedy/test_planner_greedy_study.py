@@ -127,6 +127,9 @@ def test_trace_normalised_rigidity_option():
     assert parse_args([]).rigidity_normalisation == 'sum_sq'
     assert parse_args(['--rigidity-index-min', '0.02']).rigidity_index_min == 0.02
     assert parse_args([]).rigidity_index_min is None
+    assert parse_args([]).fallback is True
+    assert parse_args(['compare', '--no-fallback']).fallback is False
+    assert parse_args(['--no-fallback', 'compare']).fallback is False
     with pytest.raises(SystemExit):
         parse_args(['--rigidity-normalisation', 'sum'])
     table = summarize({'trials': 1, 'seed': 0, 'com_step': 0.01, 'robots': {},

@@ -4,7 +4,7 @@ Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
 
     study [compare] [--trials 100] [--robots k5 octahedron_lar] [--seed 0] [--com-step 0.005]
                     [--rigidity-normalisation sum_sq|trace] [--rigidity-index-min R]
-                    [--out runs/study]
+                    [--no-fallback] [--out runs/study]
         Random sequences of 5 waypoints in a 5 x 5 region; for each robot: greedy with (2.28),
         greedy with (2.29) and two-tiered (A* over the triangular grid with each stored gait
         primitive of the robot, ``config/gaits/``). Success rate and cost (2.40) per method:
@@ -13,7 +13,8 @@ Commands (``python -m truss_planner.study ...`` or ``./trussbot study ...``)::
         ``rigidity_index_min`` as a limit on the index normalised by ``tr(R_u^T R_u) = 2 sum L^2``
         instead of ``sum L^2`` (eq. 2.17, docs/errata.md): the greedy planner then enforces twice
         the limit on its (default) index. ``--rigidity-index-min`` replaces the robot files'
-        limit (sec. 2.6.4: 0.005).
+        limit (sec. 2.6.4: 0.005). ``--no-fallback``: a greedy trial fails at the first step the
+        SQP does not solve (no SLSQP cross-check, a single local solver as in the text).
     study merge DIR... [--out runs/study]
         Merge the results of several runs (e.g. one process per robot) into one table and plot.
     study figs [--out runs/greedy_figs] [--com-step 0.005]
@@ -276,14 +277,15 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
               com_step: float = 0.005,
               out: Path | str = 'runs/study', progress=_progress, first: int = 0,
               last: int | None = None, rigidity_normalisation: str = 'sum_sq',
-              rigidity_index_min: float | None = None) -> dict:
+              rigidity_index_min: float | None = None, fallback: bool = True) -> dict:
     """Run the comparison study (sec. 2.8) and write table, json and plot under ``out``.
 
     ``first``/``last`` run only the sequences ``first..last-1`` of the ``trials`` seeded ones
     (to split a study over processes; ``study merge`` joins the parts in order).
     ``rigidity_normalisation`` is the denominator the robots' rigidity limit refers to
     (:func:`with_rigidity_normalisation`; the greedy planners only: the gait primitives are the
-    stored ones); ``rigidity_index_min`` replaces the robot files' limit."""
+    stored ones); ``rigidity_index_min`` replaces the robot files' limit; ``fallback=False`` turns
+    off the greedy planners' SLSQP cross-check of failed steps."""
     rigidity_limit_sum_sq(1.0, rigidity_normalisation)          # validates the name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -297,7 +299,8 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
     trials = len(sequences)
     results: dict = {'trials': trials, 'seed': seed, 'com_step': com_step, 'first': first,
                      'rigidity_normalisation': rigidity_normalisation,
-                     'rigidity_index_min': rigidity_index_min, 'robots': {}}
+                     'rigidity_index_min': rigidity_index_min, 'fallback': bool(fallback),
+                     'robots': {}}
     t_start = time.perf_counter()
     for name in robots:
         robot = load_robot(name)
@@ -310,8 +313,10 @@ def run_study(robots=('k5', 'octahedron_lar'), trials: int = 100, seed: int = 0,
         robot = with_rigidity_normalisation(robot, rigidity_normalisation, rigidity_index_min)
         results.setdefault('start_shape', {})[name] = start
         progress(f'study: {name}: greedy starts from the {start} configuration')
-        planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step),
-                    'greedy 2.29': GreedyPlanner(robot, '2.29', com_step=com_step)}
+        planners = {'greedy 2.28': GreedyPlanner(robot, '2.28', com_step=com_step,
+                                                 fallback=fallback),
+                    'greedy 2.29': GreedyPlanner(robot, '2.29', com_step=com_step,
+                                                 fallback=fallback)}
         for label in list(planners) + [m.name for m in tt]:
             methods[label] = []
         for i, wp in enumerate(sequences):
@@ -355,7 +360,8 @@ def merge_results(dirs, out: Path | str) -> dict:
             r = json.load(fh)
         r.setdefault('rigidity_normalisation', 'sum_sq')     # results written before the options
         r.setdefault('rigidity_index_min', None)
-        for k in ('seed', 'com_step', 'rigidity_normalisation', 'rigidity_index_min'):
+        r.setdefault('fallback', True)
+        for k in ('seed', 'com_step', 'rigidity_normalisation', 'rigidity_index_min', 'fallback'):
             if k in merged and merged[k] != r[k]:
                 raise ValueError(f'{d}: {k} {r[k]} differs from {merged[k]}')
             merged[k] = r[k]
@@ -393,7 +399,8 @@ def summarize(results: dict) -> str:
              f"{results['com_step']} m, rigidity index normalised by "
              + ('sum L^2' if norm == 'sum_sq' else 'tr(R^T R) = 2 sum L^2')
              + (f", rigidity limit {results['rigidity_index_min']} (not the robot files')"
-                if results.get('rigidity_index_min') is not None else ''), '',
+                if results.get('rigidity_index_min') is not None else '')
+             + ('' if results.get('fallback', True) else ', no SLSQP fallback'), '',
              '| robot | method | success | cost median | cost mean | cost std | greedy steps '
              '(mean) | SLSQP fallback steps |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
@@ -488,6 +495,10 @@ def build_parser() -> argparse.ArgumentParser:
                        'L^2 as printed (default), trace = tr(R^T R) = 2 sum L^2 (twice as strict)')
         p.add_argument('--rigidity-index-min', type=float, default=hide if sup else None,
                        help="rigidity limit in place of the robot files' (0.005)")
+        p.add_argument('--no-fallback', dest='fallback', action='store_false',
+                       default=hide if sup else True,
+                       help='no SLSQP cross-check: a greedy trial fails at the first step the SQP '
+                       'does not solve')
     for p in (ap, c, f, mg):
         sup = p is not ap
         p.add_argument('--out', default=hide if sup else None,
@@ -530,7 +541,7 @@ def main(argv=None) -> int:
         ap.error('--rigidity-index-min must be in [0, 1)')
     res = run_study(args.robots, args.trials, args.seed, args.com_step, args.out, first=args.first,
                     last=args.last, rigidity_normalisation=args.rigidity_normalisation,
-                    rigidity_index_min=args.rigidity_index_min)
+                    rigidity_index_min=args.rigidity_index_min, fallback=args.fallback)
     print(summarize(res))
     print(f"written: {args.out}/table.md, results.json, fig2_14.png ({res['wall_s']:.0f} s)")
     return 0
