@@ -205,14 +205,25 @@ def _cross_accurate(u: np.ndarray, v: np.ndarray) -> np.ndarray:
         return (p1 - p2) + (e1 - e2)
     if u.shape[1] == 2:
         return comp(0, 1)[:, None]
-    return np.stack([comp(1, 2), comp(2, 0), comp(0, 1)], axis=1)
+    out = np.empty_like(u)
+    out[:, 0], out[:, 1], out[:, 2] = comp(1, 2), comp(2, 0), comp(0, 1)
+    return out
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Plain ``u x v``: (k, 3) -> (k, 3), (k, 2) -> (k, 1)."""
     if u.shape[1] == 2:
         return (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])[:, None]
-    return np.cross(u, v)
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
+
+
+def _unit_clip(v: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``clip(v, 0, 1)`` into ``out`` (cheaper than ``np.clip`` on small arrays)."""
+    return np.minimum(np.maximum(v, 0.0, out=out), 1.0, out=out)
 
 
 def segment_distances(P1, Q1, P2, Q2):
@@ -255,30 +266,32 @@ def segment_distances(P1, Q1, P2, Q2):
     r = P1 - P2
     a = np.einsum('ij,ij->i', d1, d1)
     e = np.einsum('ij,ij->i', d2, d2)
+    b = np.einsum('ij,ij->i', d1, d2)
+    c = np.einsum('ij,ij->i', d1, r)
+    f = np.einsum('ij,ij->i', d2, r)
     n = _cross_accurate(d1, d2)
     nn = np.einsum('ij,ij->i', n, n)
     sn = np.einsum('ij,ij->i', n, _cross(d2, r))
-    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        inv_a = np.where(a > 0.0, 1.0 / a, 0.0)        # a zero-length segment: s = 0
-        inv_e = np.where(e > 0.0, 1.0 / e, 0.0)
-        s_line = np.where(nn > 0.0, sn / nn, 0.0)      # parallel: any s; 0
-    s0 = np.clip(s_line, 0.0, 1.0)
-    t0 = np.clip(np.einsum('ij,ij->i', d2, r + s0[:, None] * d1) * inv_e, 0.0, 1.0)
-    zero = np.zeros_like(a)
-    one = np.ones_like(a)
-    S = np.stack([s0, zero, one,
-                  np.clip(np.einsum('ij,ij->i', d1, P2 - P1) * inv_a, 0.0, 1.0),
-                  np.clip(np.einsum('ij,ij->i', d1, Q2 - P1) * inv_a, 0.0, 1.0)])
-    T = np.stack([t0,
-                  np.clip(np.einsum('ij,ij->i', d2, r) * inv_e, 0.0, 1.0),
-                  np.clip(np.einsum('ij,ij->i', d2, Q1 - P2) * inv_e, 0.0, 1.0),
-                  zero, one])
+    k = a.shape[0]
+    inv_a = np.divide(1.0, a, out=np.zeros(k), where=a > 0.0)    # zero-length segment: s = 0
+    inv_e = np.divide(1.0, e, out=np.zeros(k), where=e > 0.0)
+    with np.errstate(over='ignore'):
+        s_line = np.divide(sn, nn, out=np.zeros(k), where=nn > 0.0)   # parallel: any s; 0
+    S = np.empty((5, k))
+    T = np.empty((5, k))
+    _unit_clip(s_line, S[0])                                   # lines' closest points, clamped
+    _unit_clip((f + b * S[0]) * inv_e, T[0])                   # ... and t projected
+    S[1], S[2] = 0.0, 1.0                                      # P1, Q1 onto the second segment
+    _unit_clip(f * inv_e, T[1])
+    _unit_clip((f + b) * inv_e, T[2])
+    _unit_clip(-c * inv_a, S[3])                               # P2, Q2 onto the first segment
+    _unit_clip((b - c) * inv_a, S[4])
+    T[3], T[4] = 0.0, 1.0
     D = (P1 + S[:, :, None] * d1) - (P2 + T[:, :, None] * d2)      # (5, k, dim)
     D2 = np.einsum('cij,cij->ci', D, D)
     best = np.argmin(D2, axis=0)
-    k = np.arange(a.shape[0])
-    diff = D[best, k]
-    return np.sqrt(D2[best, k]), S[best, k], T[best, k], diff
+    idx = np.arange(k)
+    return np.sqrt(D2[best, idx]), S[best, idx], T[best, idx], D[best, idx]
 
 
 def segment_distance_gradient(P1, Q1, P2, Q2, eps: float = 1e-12):

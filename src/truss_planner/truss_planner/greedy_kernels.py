@@ -95,26 +95,20 @@ def _seg(p0, p1, q0, q1):
     wz = d2x * ry - d2y * rx
     nn = nx * nx + ny * ny + nz * nz
     s0 = _clip01((nx * wx + ny * wy + nz * wz) / nn) if nn > 0.0 else 0.0
-    t0 = d2x * (rx + s0 * d1x) + d2y * (ry + s0 * d1y) + d2z * (rz + s0 * d1z)
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    c = d1x * rx + d1y * ry + d1z * rz
     f = d2x * rx + d2y * ry + d2z * rz
-    g1 = 0.0
-    h0 = 0.0
-    h1 = 0.0
-    for j in range(dim):
-        g1 += (q1[j] - q0[j]) * (p1[j] - q0[j])
-        h0 += (p1[j] - p0[j]) * (q0[j] - p0[j])
-        h1 += (p1[j] - p0[j]) * (q1[j] - p0[j])
-    ss = (s0, 0.0, 1.0, _clip01(h0 * inv_a), _clip01(h1 * inv_a))
-    ts = (_clip01(t0 * inv_e), _clip01(f * inv_e), _clip01(g1 * inv_e), 0.0, 1.0)
+    ss = (s0, 0.0, 1.0, _clip01(-c * inv_a), _clip01((b - c) * inv_a))
+    ts = (_clip01((f + b * s0) * inv_e), _clip01(f * inv_e), _clip01((f + b) * inv_e), 0.0, 1.0)
     best = np.inf
     s = 0.0
     t = 0.0
-    for c in range(5):
-        d2c = _pair_dist2(p0, p1, q0, q1, ss[c], ts[c])
-        if d2c < best:
-            best = d2c
-            s = ss[c]
-            t = ts[c]
+    for q in range(5):
+        d2q = _pair_dist2(p0, p1, q0, q1, ss[q], ts[q])
+        if d2q < best:
+            best = d2q
+            s = ss[q]
+            t = ts[q]
     return math.sqrt(best), s, t
 
 
