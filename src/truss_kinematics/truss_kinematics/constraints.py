@@ -199,26 +199,16 @@ def _cross_accurate(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (k, 3), or (k, 1) in 2D (the scalar cross product)
     """
-    def comp(i, j):
-        p1, e1 = _two_product(u[:, i], v[:, j])
-        p2, e2 = _two_product(u[:, j], v[:, i])
-        return (p1 - p2) + (e1 - e2)
-    if u.shape[1] == 2:
-        return comp(0, 1)[:, None]
-    out = np.empty_like(u)
-    out[:, 0], out[:, 1], out[:, 2] = comp(1, 2), comp(2, 0), comp(0, 1)
-    return out
+    i, j = ([0], [1]) if u.shape[1] == 2 else ([1, 2, 0], [2, 0, 1])
+    p1, e1 = _two_product(u[:, i], v[:, j])               # u_i v_j for every component at once
+    p2, e2 = _two_product(u[:, j], v[:, i])
+    return (p1 - p2) + (e1 - e2)
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Plain ``u x v``: (k, 3) -> (k, 3), (k, 2) -> (k, 1)."""
-    if u.shape[1] == 2:
-        return (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])[:, None]
-    out = np.empty_like(u)
-    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    return out
+    i, j = ([0], [1]) if u.shape[1] == 2 else ([1, 2, 0], [2, 0, 1])
+    return u[:, i] * v[:, j] - u[:, j] * v[:, i]
 
 
 def _unit_clip(v: np.ndarray, out: np.ndarray) -> np.ndarray:
