@@ -35,7 +35,7 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     from truss_util.qos import QOS_COMMAND, QOS_STATE
     robot = load_robot(ROBOTS / 'k5.yaml')
     node, peer = _make(ros_context, ros_executor, robot='k5', mode='greedy', objective='2.29',
-                       com_step=0.01,
+                       com_step=0.01, greedy_output='com_velocity',
                        period=0.05, bounds=[-3.0, -3.0, 3.0, 3.0], obstacles=[1.0, 1.0, 2.0, 2.0])
     tasks = []
     peer.create_subscription(TaskCommand, '/planner/task', tasks.append, QOS_COMMAND)
@@ -72,6 +72,39 @@ def test_greedy_mode_commands_refuses_and_replans(ros_context, ros_executor):
     pub_state.publish(bad)
     assert spin_until(ros_executor, lambda: any(r[0] == '/truss/state' for r in node.rejections),
                       10.0)
+    node.destroy_node()
+    peer.destroy_node()
+
+
+def test_greedy_mode_publishes_a_horizon_schedule_from_the_measured_state(ros_context,
+                                                                          ros_executor):
+    from geometry_msgs.msg import PointStamped
+    from truss_msgs.msg import GaitSchedule, TrussState
+    from truss_kinematics.model import load_robot
+    from truss_planner.greedy.rows import constraint_report
+    from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
+    robot = load_robot(ROBOTS / 'octahedron.yaml')
+    node, peer = _make(ros_context, ros_executor, robot=str(ROBOTS / 'octahedron.yaml'),
+                       mode='greedy', com_step=0.01, horizon=25, margin_rigidity=0.005)
+    gaits = []
+    peer.create_subscription(GaitSchedule, '/planner/gait', gaits.append, QOS_EVENTS)
+    pub_state = peer.create_publisher(TrussState, '/truss/state', QOS_STATE)
+    pub_goal = peer.create_publisher(PointStamped, '/planner/goal', QOS_COMMAND)
+    assert spin_until(ros_executor, lambda: pub_goal.get_subscription_count() > 0
+                      and pub_state.get_subscription_count() > 0, 10.0)
+    pub_state.publish(truss_state_msg(robot, robot.x0, robot.support))
+    assert spin_until(ros_executor, lambda: node.session.x is not None, 10.0)
+    pub_goal.publish(_goal(1.0, 0.0))
+    assert spin_until(ros_executor, lambda: gaits, 20.0)
+    g = gaits[0]
+    K = len(g.times)
+    X = np.array(g.configurations).reshape(K, robot.n, 3)
+    np.testing.assert_allclose(X[0], robot.x0, atol=1e-12)       # from the measured state
+    assert 1 < K <= 26 and np.all(np.diff(g.times) > 0.0)
+    for x in X:                      # every knot inside the limits by the planning margin
+        rep = constraint_report(robot, x, None, robot.support)
+        assert rep['max_violation'] == 0.0
+        assert rep['rigidity_index'] >= robot.limits.rigidity_index_min + 0.005 - 1e-7
     node.destroy_node()
     peer.destroy_node()
 

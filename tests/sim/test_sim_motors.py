@@ -69,6 +69,8 @@ def test_motor_params_rejects_bad_values(kwargs, match):
     ({'support_mode': 'glued'}, 'support_mode: expected one of'),
     ({'length_tolerance': 0.0}, 'length_tolerance: must be a positive number'),
     ({'max_tips_per_step': 0}, 'max_tips_per_step: must be a positive integer'),
+    ({'strain_max': -1e-3}, r'SimConfig.strain_max: must be a number in \[0, 0.1\)'),
+    ({'strain_max': 0.5}, r'SimConfig.strain_max: must be a number in \[0, 0.1\)'),
 ])
 def test_sim_config_rejects_bad_values(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -99,6 +99,43 @@ def test_inconsistent_over_constrained_lengths_are_refused():
     assert not res.ok and 'inconsistent lengths' in res.reason
 
 
+def _least_squares_reference(x, edges, L, P):
+    """Independent reference: scipy's Levenberg-Marquardt on min ||L(x + P theta) - L*||."""
+    from scipy.optimize import least_squares
+    n, dim = x.shape
+
+    def fun(theta):
+        return edge_lengths((x.reshape(-1) + P @ theta).reshape(n, dim), edges) - L
+    sol = least_squares(fun, np.zeros(P.shape[1]), method='lm', xtol=1e-15, ftol=1e-15)
+    return (x.reshape(-1) + P @ sol.x).reshape(n, dim)
+
+
+@pytest.mark.parametrize('mode', ['sliding', 'pinned'])
+def test_compliant_members_take_the_least_squares_shape(mode):
+    robot = load_robot('k5')
+    x = np.array(robot.x0)
+    rng = np.random.default_rng(5)
+    P = displacement_basis(x, robot.support, mode)
+    moved = np.abs(P).sum(axis=1).reshape(x.shape).any(axis=1)
+    free = np.flatnonzero(moved[robot.edges[:, 0]] | moved[robot.edges[:, 1]])
+    for _ in range(5):
+        L = edge_lengths(x, robot.edges)
+        L[free] += rng.normal(0.0, 5e-4, free.size)          # independently driven: inconsistent
+        rigid = solve_positions(x, robot.edges, L, robot.support, mode)
+        assert not rigid.ok and 'inconsistent lengths' in rigid.reason
+        res = solve_positions(x, robot.edges, L, robot.support, mode, strain_max=2e-3)
+        assert res.ok, res.reason
+        ref = _least_squares_reference(x, robot.edges, L, P)
+        np.testing.assert_allclose(res.x, ref, atol=1e-8)
+        strain = np.abs(edge_lengths(res.x, robot.edges) - L) / L
+        assert 1e-6 < strain.max() <= 2e-3
+        assert res.max_relative_error == pytest.approx(strain.max(), rel=1e-9)
+    L = edge_lengths(x, robot.edges)
+    L[free[0]] += 0.02                                       # beyond what members can take up
+    res = solve_positions(x, robot.edges, L, robot.support, mode, strain_max=2e-3)
+    assert not res.ok and 'inconsistent lengths' in res.reason
+
+
 def test_singular_configuration_is_refused():
     flat = robot_from_dict({'name': 'flat', 'dim': 2, 'nodes': [[0.0, 0.0], [2.0, 0.0], [1.0, 0.0]],
                             'edges': [[0, 1], [1, 2], [0, 2]], 'support': [0, 1]})
@@ -195,7 +232,7 @@ def test_pinned_feet_without_support_edges_explain_the_refusal():
                              'edges': [[0, 1], [0, 2], [0, 3], [0, 4], [1, 3], [1, 4], [2, 3],
                                        [2, 4],
                                        [3, 4]]})
-    sim = Simulator(robot, SimConfig(support_mode='pinned'))
+    sim = Simulator(robot, SimConfig(support_mode='pinned', strain_max=0.0))
     res = sim.step({8: 0.1}, 0.02)
     assert not res.accepted
     assert ('inconsistent lengths' in res.reason and "support_mode 'sliding' lets "

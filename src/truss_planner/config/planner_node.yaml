@@ -15,6 +15,14 @@
     max_vertex_speed: 0.3
     max_accel: 0.5
     speed_margin: 0.9
+    greedy_output: schedule
+    horizon: 60
+    margin_length: 0.01
+    margin_collision: 0.02
+    margin_angle: 4.0
+    margin_rigidity: 0.005
+    reach_tolerance: 0.02
+    schedule_timeout: 2.0
     # waypoints: (no default)
     bounds: [-10.0, -10.0, 10.0, 10.0]
     # obstacles: (no default)

@@ -5,17 +5,20 @@ Subscribes
     ``/truss/state`` (truss_msgs/TrussState): the collective's configuration and support;
     ``/truss/tip_events`` (truss_msgs/TipEvent): rolls onto a new support.
 Publishes
-    ``/planner/task`` (truss_msgs/TaskCommand): greedy mode, a centre-of-mass velocity for one
-    tick (or a hold with the reason logged);
+    ``/planner/task`` (truss_msgs/TaskCommand): greedy mode with ``greedy_output:=com_velocity``,
+    a centre-of-mass velocity for one tick; a hold with the reason logged;
     ``/planner/gait`` (truss_msgs/GaitSchedule, latched): gait mode, the primitive placed along
-    the A* path of support triangles.
+    the A* path of support triangles; greedy mode (``greedy_output:=schedule``, the default), a
+    horizon of greedy steps (:mod:`truss_planner.greedy.schedule`).
 
 Parameters (``ros2 param describe`` gives ranges): ``robot`` (library name or YAML), ``mode``
 (``greedy`` or ``gait``), ``objective`` (``2.28``/``2.29``), ``com_step``, ``period``,
 ``waypoints`` (flat ``[x0, y0, x1, y1, ...]``, queued at start), ``bounds`` (grid
 ``[xmin, ymin, xmax, ymax]``), ``obstacles`` (flat boxes), ``gait`` (gait file or name in
 ``share/truss_planner/config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``,
-``start_tolerance``, ``state_wait``.
+``start_tolerance``, ``state_wait``; greedy mode: ``greedy_output``, ``horizon``,
+``margin_length`` / ``margin_collision`` / ``margin_angle`` / ``margin_rigidity`` (planning limits
+moved inward by at least the agents' barrier buffers), ``reach_tolerance``, ``schedule_timeout``.
 
 Gait mode, start pose (sec. 2.7.1): before the first plan the node compares the collective's state
 with the gait's start pose placed on the current feet (:func:`truss_planner.gait.start_transition`).
@@ -49,6 +52,7 @@ from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
 
 from . import conversions as conv
 from .gait import GaitError
+from .greedy.schedule import PlanMargins
 from .session import PlannerSession
 
 __all__ = ['PlannerNode', 'main']
@@ -75,6 +79,25 @@ PARAMS = {
                        (1e-4, 100.0), read_only=True),
     'speed_margin': Param(0.9, 'retimed schedule: fraction of the speed and acceleration limits '
                           'used', (0.05, 1.0), read_only=True),
+    'greedy_output': Param('schedule', "greedy mode: 'schedule' (horizons of greedy steps sent "
+                           "as gait schedules the agents track) or 'com_velocity' (one "
+                           "centre-of-mass velocity task per tick, sec. 4.5)",
+                           choices=('schedule', 'com_velocity'), read_only=True),
+    'horizon': Param(60, 'greedy schedules: largest number of greedy steps per schedule '
+                     '(a schedule also ends after its first roll)', (1, 100000), read_only=True),
+    'margin_length': Param(0.01, 'greedy mode: plan this far inside the length limits [m] '
+                           '(at least the agents\' barrier buffer)', (0.0, 10.0), read_only=True),
+    'margin_collision': Param(0.02, 'greedy mode: plan this far outside the collision distance '
+                              '[m]', (0.0, 10.0), read_only=True),
+    'margin_angle': Param(4.0, 'greedy mode: plan this far above the minimum angle [deg]',
+                          (0.0, 90.0), read_only=True),
+    'margin_rigidity': Param(0.005, 'greedy mode: plan this far above the minimum rigidity '
+                             'index', (0.0, 1.0), read_only=True),
+    'reach_tolerance': Param(0.02, 'greedy schedules: a schedule without a roll is done when '
+                             'no vertex is farther than this from its last knot [m]',
+                             (1e-6, 10.0), read_only=True),
+    'schedule_timeout': Param(2.0, 'greedy schedules: replan from the measured state this long '
+                              'after a schedule\'s planned end [s]', (0.0, 3600.0), read_only=True),
     'waypoints': Param(Parameter.Type.DOUBLE_ARRAY, 'goals queued at start: [x0, y0, x1, '
                        'y1, ...] [m] (default: none)', read_only=True),
     'bounds': Param([-10.0, -10.0, 10.0, 10.0], 'grid bounds [xmin, ymin, xmax, ymax] [m]',
@@ -128,7 +151,10 @@ class PlannerNode(Node):
             self.robot, p['mode'], bounds=bounds, obstacles=boxes,
             objective=p['objective'], com_step=p['com_step'], period=p['period'],
             goal_tol=p['goal_tolerance'], deviation_tol=p['deviation_tolerance'], gait=gait,
-            timing=timing)
+            timing=timing, greedy_output=p['greedy_output'], horizon=p['horizon'],
+            margins=PlanMargins(length=p['margin_length'], collision=p['margin_collision'],
+                                angle=p['margin_angle'], rigidity=p['margin_rigidity']),
+            reach_tol=p['reach_tolerance'], horizon_timeout=p['schedule_timeout'])
         self.seq = 0
         self.start_tolerance = float(p['start_tolerance'])
         self.state_wait = float(p['state_wait'])
@@ -299,7 +325,7 @@ class PlannerNode(Node):
                 self._hold_on_start_error()
                 return
         try:
-            cmd = self.session.tick()
+            cmd = self.session.tick(now=self.get_clock().now().nanoseconds * 1e-9)
         except GaitError as exc:             # a move the gait cannot make here: hold, never die
             self._drop_goals('gait plan failed', str(exc))
             self._hold_on_start_error()

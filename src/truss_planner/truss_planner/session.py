@@ -2,12 +2,23 @@
 
 Two modes (sec. 2.6 and 2.7):
 
-- ``greedy``: every tick solves one greedy step (:class:`truss_planner.greedy.GreedyPlanner`) from
-  the latest state towards the current goal; a feasible step becomes a centre-of-mass velocity
-  command ``(target - com) / period`` for one period, an infeasible one a hold with the reason.
-  The plan is one step deep, so every tick replans from the measured state; a deviation of the
-  measured centre of mass from the commanded one beyond ``deviation_tol`` is logged as a replan
-  and drops the solver's predictor.
+- ``greedy`` with ``greedy_output='schedule'`` (default): greedy steps
+  (:class:`truss_planner.greedy.GreedyPlanner`, on limits tightened by ``margins``) are planned
+  from the measured state through a horizon of at most ``horizon`` steps that ends after the
+  first roll (:func:`truss_planner.greedy.schedule.greedy_horizon`) and sent as a gait schedule
+  (timed like the gait mode's). The horizon is done when its planned tips have happened (a tip
+  onto another support drops it at once), or, without a roll, when the measured configuration
+  is within ``reach_tol`` of the last knot, or in any case ``horizon_timeout`` s after the
+  schedule's own duration; then the next one is planned from the measured state. A goal is
+  reached when a horizon that ends on it is done.
+- ``greedy`` with ``greedy_output='com_velocity'``: every tick solves one greedy step from the
+  latest state towards the current goal; a feasible step becomes a centre-of-mass velocity
+  command ``(target - com) / period`` for one period (task-space command, sec. 4.5), an
+  infeasible one a hold with the reason. The plan is one step deep, so every tick replans from
+  the measured state; a deviation of the measured centre of mass from the commanded one beyond
+  ``deviation_tol`` is logged as a replan and drops the solver's predictor. The agents only
+  know the velocity, not the shape the planner found feasible: near a limit their barrier rows
+  can stop the collective for good (``docs/packages/truss_planner.md``).
 - ``gait``: a goal is planned with A* over the triangular grid of support triangles using a stored
   gait primitive (:mod:`truss_planner.grid`, :mod:`truss_planner.gait`); the result is a gait
   schedule (knot configurations, times, supports, tip knots). Tip events advance along the
@@ -39,6 +50,7 @@ import numpy as np
 from truss_kinematics.model import Robot
 
 from .greedy import GreedyPlanner
+from .greedy.schedule import PlanMargins, greedy_horizon, tightened_robot
 
 __all__ = ['Command', 'GaitPlan', 'PlannerSession']
 
@@ -92,8 +104,20 @@ class PlannerSession:
     gait : GaitPrimitive, optional
         Required for ``mode='gait'``.
     timing : SpeedLimits, optional
-        Gait mode: time every knot interval for these actuator limits
+        Time every knot interval of a schedule for these actuator limits
         (:mod:`truss_planner.retime`); None: ``period`` seconds per knot interval.
+    greedy_output : {'schedule', 'com_velocity'}
+        Greedy mode: send horizons as gait schedules, or one centre-of-mass velocity per tick.
+    horizon : int
+        Greedy schedules: largest number of greedy steps per horizon.
+    margins : PlanMargins, optional
+        Greedy mode: plan on the robot's limits moved inward by these (default none).
+    reach_tol : float
+        Greedy schedules: a horizon without a roll is done when no vertex is farther than this
+        from its last knot [m].
+    horizon_timeout : float
+        Greedy schedules: any horizon is also done this long after the schedule's planned end
+        (a planned roll that did not happen, a knot not reached) [s].
     """
 
     def __init__(self, robot: Robot, mode: str = 'greedy',
@@ -101,9 +125,19 @@ class PlannerSession:
                  obstacles: Sequence[Sequence[float]] = (), objective: str = '2.29',
                  com_step: float = 0.02,
                  period: float = 0.5, goal_tol: float = 1e-3, deviation_tol: float = 0.05,
-                 gait=None, timing=None) -> None:
+                 gait=None, timing=None, greedy_output: str = 'schedule', horizon: int = 60,
+                 margins: PlanMargins | None = None, reach_tol: float = 0.02,
+                 horizon_timeout: float = 2.0) -> None:
         if mode not in ('greedy', 'gait'):
             raise ValueError(f"mode must be 'greedy' or 'gait', got {mode!r}")
+        if greedy_output not in ('schedule', 'com_velocity'):
+            raise ValueError("greedy_output must be 'schedule' or 'com_velocity', got "
+                             f'{greedy_output!r}')
+        if int(horizon) < 1:
+            raise ValueError(f'horizon must be >= 1 step, got {horizon}')
+        if not (reach_tol > 0.0 and horizon_timeout >= 0.0):
+            raise ValueError(f'reach_tol must be > 0 and horizon_timeout >= 0, got {reach_tol}, '
+                             f'{horizon_timeout}')
         b = [float(v) for v in bounds]
         if len(b) != 4 or not (b[2] > b[0] and b[3] > b[1]) or not np.all(np.isfinite(b)):
             raise ValueError('bounds must be finite (xmin, ymin, xmax, ymax) with max > min, got '
@@ -130,8 +164,17 @@ class PlannerSession:
         self.reached = 0
         w = np.asarray(robot.mass, dtype=float)
         self._w = w / w.sum()
+        self.greedy_output = greedy_output
+        self.horizon = int(horizon)
+        self.reach_tol = float(reach_tol)
+        self.horizon_timeout = float(horizon_timeout)
+        self.plan: GaitPlan | None = None
+        self.tips_done = 0
+        self._plan_t0: float | None = None        # sim time the current greedy schedule began
+        self._plan_reaches_goal = False
         if mode == 'greedy':
-            self.greedy = GreedyPlanner(robot, objective, com_step=com_step)
+            plan_robot = robot if margins is None else tightened_robot(robot, margins)
+            self.greedy = GreedyPlanner(plan_robot, objective, com_step=com_step)
         else:
             if gait is None:
                 raise ValueError("mode 'gait' needs a gait primitive")
@@ -172,6 +215,15 @@ class PlannerSession:
         if self.mode == 'greedy':
             self.support = tuple(int(v) for v in new_support)
             self.expected_com = None            # the roll moves the centre of mass by itself
+            if self.plan is None:
+                return
+            planned = self.plan.supports_planned
+            if self.tips_done < len(planned) and planned[self.tips_done] == sup:
+                self.tips_done += 1
+                return
+            self._replan(f'tipped onto {sup}, planned '
+                         f'{planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
+            self.plan = None                    # the next tick plans from the measured state
             return
         if self.plan is None:
             return
@@ -293,10 +345,13 @@ class PlannerSession:
         return _replace(plan, times=self.knot_times(plan.configurations, plan.tip_knots))
 
     # -- the tick -----------------------------------------------------------------------------
-    def tick(self) -> Command | None:
-        """Decide what to broadcast now."""
+    def tick(self, now: float | None = None) -> Command | None:
+        """Decide what to broadcast now (``now``: node clock [s]; greedy schedules use it for
+        ``horizon_timeout``, None: no timeout)."""
         if self.mode == 'gait':
             return self._tick_gait()
+        if self.greedy_output == 'schedule':
+            return self._tick_greedy_schedule(now)
         return self._tick_greedy()
 
     def _tick_gait(self) -> Command | None:
@@ -324,6 +379,69 @@ class PlannerSession:
                 self.reached += 1
                 self.log.append('goal reached (gait)')
         return None
+
+    def _horizon_done(self, now: float | None) -> bool:
+        plan = self.plan
+        if plan.supports_planned:
+            if self.tips_done >= len(plan.supports_planned):
+                return True
+        else:
+            err = float(np.max(np.linalg.norm(self.x - plan.configurations[-1], axis=1)))
+            if err <= self.reach_tol:
+                return True
+        # a planned roll that did not happen (the tracked centre of mass stayed a few mm inside
+        # the edge), or a last knot not reached: replan from the measured state
+        err = float(np.max(np.linalg.norm(self.x - plan.configurations[-1], axis=1)))
+        if now is not None and self._plan_t0 is not None and \
+                now - self._plan_t0 > float(plan.times[-1]) + self.horizon_timeout:
+            self._replan(f'schedule {self.horizon_timeout:.1f} s past its end, {err:.3f} m from '
+                         'its last knot')
+            return True
+        return False
+
+    def _tick_greedy_schedule(self, now: float | None) -> Command | None:
+        if self.x is None:
+            return None
+        if self.plan is not None:
+            if not self._horizon_done(now):
+                return None
+            self.plan = None
+            if self._plan_reaches_goal and self.goals:
+                w = self.goals.popleft()
+                self.reached += 1
+                self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached (greedy schedule)')
+                return None
+        if not self.goals:
+            return None
+        w = self.goals[0]
+        c = self.com()
+        if float(np.linalg.norm(w - c)) <= self.goal_tol:
+            self.goals.popleft()
+            self.reached += 1
+            self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached')
+            return None
+        hz = greedy_horizon(self.greedy, self.x, self.support, w, self.horizon, limits=self.robot)
+        if hz.n_steps == 0:
+            self.goals.popleft()
+            why = (f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): '
+                   f'{hz.run.reason}; goal dropped')
+            self.log.append(why)
+            return Command('hold', reason=why)
+        X = hz.configurations
+        self.plan = GaitPlan(name='greedy', configurations=X,
+                             times=self.knot_times(X, hz.tip_knots), support=hz.support,
+                             tip_knots=list(hz.tip_knots),
+                             node_correspondence=np.arange(self.robot.n),
+                             cost=float(sum(st.objective for st in hz.run.steps
+                                            if st.status in ('solved', 'feasible'))),
+                             supports_planned=list(hz.supports_planned))
+        self.tips_done = 0
+        self._plan_t0 = now
+        self._plan_reaches_goal = hz.reaches_goal
+        self.last_step = hz.run.steps[-1]
+        self.log.append(f'greedy schedule: {hz.n_steps} steps, {len(hz.tip_knots)} rolls, '
+                        f'{float(self.plan.times[-1]):.1f} s ({hz.run.reason})')
+        return Command('gait', plan=self.plan)
 
     def _tick_greedy(self) -> Command | None:
         if self.x is None:

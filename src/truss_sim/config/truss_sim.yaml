@@ -26,6 +26,7 @@
     support_mode: pinned
     tipping: true
     length_tolerance: 1.0e-09
+    strain_max: 0.002
     max_newton_iterations: 30
     rcond_min: 1.0e-10
     min_edge_length: 0.05

@@ -102,6 +102,11 @@ class SimConfig:
         3D: tip over support edges (sec. 2.4.3). Ignored in 2D (never tips).
     length_tolerance : float
         Relative edge length accuracy the position solve must reach.
+    strain_max : float
+        Over-constrained trusses (more members than shape coordinates, e.g. K5): members are
+        compliant and the position solve accepts the least-squares shape while no member is
+        strained by more than this (relative; :mod:`truss_sim.solver`). 0: rigid members, the
+        lengths must be consistent to ``length_tolerance``.
     max_newton_iterations : int
     rcond_min : float
         Refuse a configuration whose Newton matrix has a smaller reciprocal condition number.
@@ -126,6 +131,7 @@ class SimConfig:
     support_mode: str = 'pinned'
     tipping: bool = True
     length_tolerance: float = 1e-9
+    strain_max: float = 2e-3
     max_newton_iterations: int = 30
     rcond_min: float = 1e-10
     min_edge_length: float = 0.05
@@ -162,6 +168,10 @@ class SimConfig:
             if (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0
                 or math.isnan(v)):
                 raise ValueError(f'SimConfig.{name}: must be a positive number, got {v!r}')
+        if (isinstance(self.strain_max, bool) or not isinstance(self.strain_max, (int, float))
+                or not 0.0 <= self.strain_max < 0.1):
+            raise ValueError('SimConfig.strain_max: must be a number in [0, 0.1), got '
+                             f'{self.strain_max!r}')
         for name in ('max_newton_iterations', 'max_tips_per_step'):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -518,7 +528,8 @@ class Simulator:
                               tol=cfg.length_tolerance, max_iterations=cfg.max_newton_iterations,
                               rcond_min=cfg.rcond_min, max_vertex_step=cfg.max_vertex_step,
                               system=self._system(self._x, self._support),
-                              x_guess=None if self._dx_last is None else self._x + self._dx_last)
+                              x_guess=None if self._dx_last is None else self._x + self._dx_last,
+                              strain_max=cfg.strain_max)
         if not sol.ok:
             reason = sol.reason
             if (cfg.support_mode == 'pinned' and 'inconsistent lengths' in reason

@@ -81,6 +81,8 @@ _CONFIG_DOC = {
                      "'sliding': minimal contact of sec. 2.4.3 (feet b, c may slide)", None),
     'tipping': ('3D: tip over support edges when the centre of mass leaves the support', None),
     'length_tolerance': ('relative edge length accuracy of the position solve', (1e-15, 1e-3)),
+    'strain_max': ('over-constrained trusses: accept the least-squares shape while no member is '
+                   'strained by more than this (relative; 0: rigid members)', (0.0, 0.0999)),
     'max_newton_iterations': ('Newton iterations per step', None),
     'rcond_min': ('refuse configurations with a smaller reciprocal condition number',
                   (1e-300, 1.0)),

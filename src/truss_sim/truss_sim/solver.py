@@ -25,7 +25,13 @@ vector ``u_k`` (a private fast form of ``truss_kinematics.rigidity.rigidity_matr
 against it in the tests).
 When ``J`` is square it is LU-factorised; when there are more equations than unknowns
 (over-constrained networks, sec. 2.4.5) the Gauss-Newton normal equations are used and the residual
-must still vanish (otherwise the lengths are inconsistent). A backtracking line search keeps
+must still vanish (otherwise the lengths are inconsistent), unless ``strain_max > 0``: then the
+members are compliant (each an actuator in series with a stiff spring of equal stiffness), the
+least-squares point ``min ||L(x') - L*||^2`` is the equilibrium, and it is accepted while every
+member's strain ``|L_k - L*_k| / L*_k`` stays within ``strain_max``. Independently driven
+actuators of an over-constrained truss (K5: ten members, nine shape coordinates) never hold
+their lengths consistent to 1e-9; real members take up the difference as strain.
+A backtracking line search keeps
 ``||r||`` decreasing. The solve is refused (``SolveResult.ok`` false, with a reason) when it does
 not converge, when the configuration is singular (reciprocal condition number of ``J`` or ``J^T J``
 below ``rcond_min``: not infinitesimally rigid, eq. 2.5 undefined), or when a vertex would jump
@@ -200,7 +206,7 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
                     tol: float = 1e-9, max_iterations: int = 30, rcond_min: float = 1e-10,
                     max_vertex_step: float = np.inf, P: np.ndarray | None = None,
                     max_length_change: float = 0.02, system: NewtonSystem | None = None,
-                    x_guess: np.ndarray | None = None) -> SolveResult:
+                    x_guess: np.ndarray | None = None, strain_max: float = 0.0) -> SolveResult:
     """Solve the vertex positions that meet ``L_target`` with the support held (module docstring).
 
     Parameters
@@ -232,6 +238,10 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
     x_guess : ndarray, shape (n, dim), optional
         A better warm start (e.g. extrapolated from the last step); it must satisfy the contact
         like ``x``. Used when its length residual is smaller than that of ``x``.
+    strain_max : float
+        Over-constrained trusses only: accept the least-squares configuration when no member's
+        relative length error exceeds this (compliant members, module docstring); 0: the
+        lengths must be met to ``tol``.
 
     Returns
     -------
@@ -255,12 +265,12 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
     n_sub = max(1, int(np.ceil(change / max_length_change)))
     if n_sub == 1:
         return _newton(x, edges, L_target, L_now, tol, max_iterations, rcond_min, max_vertex_step,
-                       system, x_guess)
+                       system, x_guess, strain_max)
     x_cur, iterations = x, 0
     for k in range(1, n_sub + 1):
         L_k = L_target if k == n_sub else L_now + (L_target - L_now) * (k / n_sub)
         res = _newton(x_cur, edges, L_k, edge_lengths(x_cur, edges), tol, max_iterations, rcond_min,
-                      np.inf, system, None)
+                      np.inf, system, None, strain_max)
         iterations += res.iterations
         if not res.ok:
             return SolveResult(False, x.copy(), res.reason, iterations, res.max_relative_error,
@@ -277,7 +287,7 @@ def solve_positions(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray,
 
 def _newton(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray, L_now: np.ndarray, tol: float,
             max_iterations: int, rcond_min: float, max_vertex_step: float, system: NewtonSystem,
-            x_guess: np.ndarray | None) -> SolveResult:
+            x_guess: np.ndarray | None, strain_max: float = 0.0) -> SolveResult:
     """Newton / Gauss-Newton from ``x`` (or ``x_guess``) towards ``L_target`` (one sub-step)."""
     n, dim = x.shape
     P, active, E, D = system.P, system.active, system.E, system.D
@@ -288,7 +298,8 @@ def _newton(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray, L_now: np.nd
 
     # Edges between two fixed vertices are consistency checks (pinned feet do not slide).
     rel_now = np.abs(L_now - L_target) / L_target
-    fixed_bad = np.flatnonzero(~active & (rel_now > tol))
+    # (compliant members, strain_max > 0: such an edge may be strained as far as any other)
+    fixed_bad = np.flatnonzero(~active & (rel_now > max(tol, strain_max)))
     if fixed_bad.size:
         k = int(fixed_bad[0])
         i, j = (int(v) for v in edges[k])
@@ -347,7 +358,8 @@ def _newton(x: np.ndarray, edges: np.ndarray, L_target: np.ndarray, L_now: np.nd
     x_new = xv.reshape(n, dim)
     err_all = np.abs(edge_lengths(x_new, edges) - L_target) / L_target
     err = float(err_all.max())
-    if not np.isfinite(err) or err > tol:
+    compliant = not square and np.isfinite(err) and err <= strain_max
+    if not np.isfinite(err) or (err > tol and not compliant):
         k = int(np.nanargmax(err_all)) if np.isfinite(err_all).any() else 0
         kind = 'inconsistent lengths' if not square else 'Newton did not converge'
         return fail(f'no configuration meets the edge lengths ({kind}; edge {k} off by '

@@ -224,7 +224,8 @@ class GreedyPlanner:
         return out
 
     def follow(self, waypoints: Sequence, x0: np.ndarray | None = None, support=None,
-               max_steps: int | None = None, progress=None) -> GreedyRun:
+               max_steps: int | None = None, progress=None,
+               stop_after_roll: bool = False) -> GreedyRun:
         """Drive the centre of mass through ``waypoints`` (horizontal points) in order.
 
         Each step moves the horizontal centre of mass ``com_step`` towards the current waypoint
@@ -242,6 +243,10 @@ class GreedyPlanner:
             Step budget (default: 4 x path length / com_step + 200).
         progress : callable, optional
             ``progress(step_index, run)`` after every accepted step.
+        stop_after_roll : bool
+            Return after the first step that ends in a roll (``run.reason`` says so,
+            ``run.success`` is False unless that step reached the last waypoint): a planning
+            horizon that ends where the measured state must take over.
 
         Returns
         -------
@@ -308,6 +313,14 @@ class GreedyPlanner:
                 run.rolled.append(rolled)
                 if progress is not None:
                     progress(k, run)
+                if rolled and stop_after_roll:
+                    last = wi == len(wps) - 1 and float(
+                        np.linalg.norm(w - self.com(x)[:dim - 1])) <= 1e-6
+                    run.waypoints_reached = wi + 1 if last else wi
+                    run.success = last
+                    run.reason = (f'rolled after step {k}' if not last
+                                  else 'all waypoints reached')
+                    return run
             run.waypoints_reached = wi + 1
         run.success = True
         run.reason = 'all waypoints reached'
