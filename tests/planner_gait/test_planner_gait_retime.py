@@ -59,6 +59,25 @@ def test_speed_only_timing_is_the_closed_form_and_beats_no_bound(name):
     assert knot_durations(robot, X, SpeedLimits(), prim.tip_knots).sum() >= T.sum()
 
 
+@pytest.mark.parametrize('name', GAITS)
+def test_tip_approach_runs_at_its_fraction_of_the_speed_limit(name):
+    """Speed-only timing: each approach interval is exactly 1/factor times as long, the others
+    are unchanged (closed form), and the full limits still hold everywhere."""
+    prim, robot = _load(name)
+    X = prim.configurations
+    base = dict(a_max=np.inf, v_vertex=np.inf, margin=1.0, t_min=1e-6)
+    T0 = knot_durations(robot, X, SpeedLimits(**base), prim.tip_knots)
+    lim = SpeedLimits(**base, approach_knots=3, approach_factor=0.25)
+    T = knot_durations(robot, X, lim, prim.tip_knots)
+    slow = np.zeros(len(T), dtype=bool)
+    for k in prim.tip_knots:
+        slow[max(0, k - 3):k] = True
+    expect = np.where(slow, np.maximum(T0 / 0.25, 1e-6), T0)
+    np.testing.assert_allclose(T, expect, rtol=1e-12)
+    full = SpeedLimits(approach_knots=3, approach_factor=0.25)
+    _check_limits(robot, X, knot_durations(robot, X, full, prim.tip_knots), full, prim.tip_knots)
+
+
 def test_isoperimetric_coordinates_are_module_positions_and_lar_member_lengths():
     prim, robot = _load('octahedron_iso_roll')
     assert actuator_coordinates(robot, prim.configurations[:2]).shape == (2, robot.n_modules)
@@ -73,6 +92,10 @@ def test_rejected_limits_and_shapes():
         SpeedLimits(margin=1.5)
     with pytest.raises(ValueError, match='t_min must be positive'):
         SpeedLimits(t_min=0.0)
+    with pytest.raises(ValueError, match='approach_knots must be an integer >= 0'):
+        SpeedLimits(approach_knots=-1)
+    with pytest.raises(ValueError, match=r'approach_factor must be in \(0, 1\]'):
+        SpeedLimits(approach_factor=0.0)
     robot = load_robot('octahedron')
     with pytest.raises(ValueError, match='shape'):
         knot_durations(robot, np.zeros((3, 18)))

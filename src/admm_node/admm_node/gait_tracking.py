@@ -15,6 +15,20 @@ each vertex's ``v_ref`` capped at ``v_max``: after a hold or a tip the position 
 estimate's lag) can ask for several times the gait's own speed, and a fast motion carries the true
 shape further than the barrier rows' first-order prediction in one period.
 
+Foot anchoring (3D). The schedule places every knot in the world, feet included, but feet in
+contact do not move (pinned), and after a tip the landing vertex touches down where the executed
+roll put it, a few centimetres from its planned grid point. Tracked in world coordinates, every
+later knot then asks the body to reach positions offset from its real feet, the shape distorts
+to chase them, the next tip lands further off, and the error grows tip after tip (K5 measured
+2.5, 6.8, 10 cm at its first three tips). :func:`anchor_to_feet` therefore moves the reference
+rigidly in the ground plane (rotation about the vertical and a horizontal translation, least
+squares, eq. (FA))::
+
+    (Q, c) = argmin sum_{i in F} || Q x_ref_i + c - x_hat_i ||^2  over the xy coordinates   (FA)
+
+with ``F`` the vertices on the ground in both the reference and the estimate, and the gait
+tracks ``Q x_ref + c`` and ``Q x_dot_ref``: the body's shape relative to its actual feet.
+
 Shared by both agent kinds: roller_node's ``safety.GaitData`` and ``commands.CommandState`` use
 :func:`interpolate` and :func:`tracking_velocity`; the vertex agents (:mod:`admm_node.vertex_agent`)
 use :class:`GaitReference`, which :func:`validate_gait` builds from the message fields.
@@ -33,7 +47,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ['GaitRejected', 'GaitReference', 'interpolate', 'tracking_velocity', 'validate_gait']
+__all__ = ['GaitRejected', 'GaitReference', 'anchor_to_feet', 'interpolate', 'tracking_velocity',
+           'validate_gait']
 
 
 class GaitRejected(ValueError):
@@ -70,12 +85,51 @@ def interpolate(times: np.ndarray, configurations: np.ndarray,
     return (1.0 - a) * X[k] + a * X[k + 1], (X[k + 1] - X[k]) / h
 
 
+def anchor_to_feet(x_ref: np.ndarray, x_dot_ref: np.ndarray, x_hat: np.ndarray,
+                   foot_height: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (FA): the reference moved rigidly in the ground plane onto the estimate's feet.
+
+    Parameters
+    ----------
+    x_ref, x_dot_ref : ndarray, shape (n, 3)
+    x_hat : ndarray, shape (n, 3) or (n*3,)
+    foot_height : float
+        A vertex lower than this [m] in both ``x_ref`` and ``x_hat`` is a foot.
+
+    Returns
+    -------
+    x_ref, x_dot_ref : ndarray, shape (n, 3)
+        Unchanged when fewer than two feet are shared (or in 2D).
+    """
+    x_ref = np.asarray(x_ref, dtype=float)
+    xd = np.asarray(x_dot_ref, dtype=float)
+    if x_ref.shape[1] != 3:
+        return x_ref, xd
+    xh = np.asarray(x_hat, dtype=float).reshape(x_ref.shape)
+    F = np.flatnonzero((x_ref[:, 2] < foot_height) & (xh[:, 2] < foot_height))
+    if F.size < 2:
+        return x_ref, xd
+    a, b = x_ref[F, :2], xh[F, :2]
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    H = (a - ca).T @ (b - cb)
+    phi = math.atan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])    # 2D Kabsch, rotation only
+    c, s_ = math.cos(phi), math.sin(phi)
+    Q = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    shift = np.zeros(3)
+    shift[:2] = cb - Q[:2, :2] @ ca
+    return x_ref @ Q.T + shift, xd @ Q.T
+
+
 def tracking_velocity(x_ref: np.ndarray, x_dot_ref: np.ndarray, x_hat: np.ndarray, gain: float,
-                      v_max: float) -> np.ndarray:
-    """Eq. (GT): ``x_dot_ref + gain (x_ref - x_hat)``, each vertex's speed capped at ``v_max``.
+                      v_max: float, foot_height: float | None = None) -> np.ndarray:
+    """Eq. (GT): ``x_dot_ref + gain (x_ref - x_hat)``, each vertex's speed capped at ``v_max``;
+    with ``foot_height`` the reference is first anchored to the estimate's feet
+    (:func:`anchor_to_feet`, eq. FA).
 
     Shapes: ``x_ref``, ``x_dot_ref`` (n, dim); ``x_hat`` (n, dim) or (n*dim,). Returns (n, dim).
     """
+    if foot_height is not None:
+        x_ref, x_dot_ref = anchor_to_feet(x_ref, x_dot_ref, x_hat, foot_height)
     x_ref = np.asarray(x_ref, dtype=float)
     v = np.asarray(x_dot_ref, dtype=float) + gain * (x_ref - np.asarray(x_hat, dtype=float)
                                                      .reshape(x_ref.shape))

@@ -88,13 +88,18 @@ from .support_polygon import support_rows
 
 __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 'VertexCycle']
 
-#: Barrier margins and buffers of the collective's control problem (:class:`ControlSpec` fields),
-#: the values the roller modules use (roller_node.control_problem.ControlSettings documents how
-#: the demo measured them): the estimate lags a shape moving towards a limit by up to about
-#: 1 deg and 0.002 in rigidity index with 0.01 m sensor noise, so the barrier aims that far inside.
+#: Barrier margins and buffers of the collective's control problem (:class:`ControlSpec` fields).
+#: The roller modules' values (roller_node.control_problem.ControlSettings documents how the demo
+#: measured them: the estimate lags a shape moving towards a limit by up to about 1 deg and 0.002
+#: in rigidity index with 0.01 m sensor noise), except two: the angle buffer is 1.0 deg, because
+#: a K5 roll with an unambiguous landing needs its tipping shape within 1.5 deg of the angle
+#: limit (its gait keeps 1.5 deg, truss_planner.gaits_cli.GAIT_MARGINS; with 2.5 deg the barrier
+#: stopped the collective short of the tipping shape), and the length buffer is 0.01 m (with
+#: 0.005 m a K5 member came within 1e-5 m of length_min: the estimate's error on a length is
+#: about 5 mm).
 BARRIER_SETTINGS = dict(margin_length=0.1, margin_collision=0.1, margin_angle=8.0,
-                        margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.005,
-                        buffer_collision=0.01, buffer_angle=2.5, buffer_rigidity=0.0035,
+                        margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.01,
+                        buffer_collision=0.01, buffer_angle=1.0, buffer_rigidity=0.0035,
                         buffer_ground=0.005)
 
 
@@ -125,8 +130,10 @@ class VertexSettings:
         Cap of each vertex's tracking velocity [m/s].
     foot_height_tol : float
         A vertex whose agreed height is below this [m] counts as on the ground: the one-foot
-        anchor holder (``anchor_mode='one_foot'``), and with pinned feet an owned edge whose two
-        ends are feet (own contact flag, the other end on the ground) is commanded exactly 0.
+        anchor holder (``anchor_mode='one_foot'``), a foot the gait reference is anchored to
+        (:func:`admm_node.gait_tracking.anchor_to_feet`), and with pinned feet an owned edge
+        whose two ends are feet (own contact flag, the other end on the ground) is commanded
+        exactly 0.
     anchor_mode : {'one_foot', 'every_foot'}
         Estimation anchors (module docstring); 2D robots use 'every_foot'.
     max_lead : float
@@ -408,7 +415,8 @@ class VertexAgent(AgreedPhases):
         if gait is not None:
             spec = self.tracking_spec
             ref = tracking_velocity(gait[0], gait[1], self.x_hat, self.settings.gait_gain,
-                                    self.settings.v_max).reshape(-1)
+                                    self.settings.v_max,
+                                    foot_height=self.settings.foot_height_tol).reshape(-1)
         self.x_dot_ref = ref
         prob = ctl.agent_control_problem(
             spec, self.graph, self.vertex, self.x_hat, support=self._support(spec),

@@ -74,6 +74,7 @@ from .conversions import (MessageError, actuator_command, gait_fields, stamp_to_
 from .exchange import AdmmExchange
 from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
+from .length_reference import LengthReference, is_over_constrained
 from .rounds import Done, RoundMachine
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
@@ -161,6 +162,15 @@ PARAMS = {
                       read_only=True, choices=EXECUTOR_KINDS),
     'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or 'batch' "
                         '(truss_util.cpu_policy)', read_only=True, choices=tuple(CPU_POLICIES)),
+    'length_reference': Param('auto', "owned actuator rates: 'rates' (L_dot_k = R_k(x_hat) "
+                              "x_dot), 'shape' (driven to the member lengths of an agreed shape "
+                              "memory, admm_node.length_reference) or 'auto' ('shape' for "
+                              "over-constrained trusses such as K5, else 'rates')",
+                              read_only=True, choices=('auto', 'rates', 'shape')),
+    'length_gain': Param(2.0, "length_reference 'shape': length feedback gain k_q [1/s]",
+                         (0.0, 100.0), read_only=True),
+    'shape_blend': Param(0.05, "length_reference 'shape': blend of the shape memory towards the "
+                         'estimate per cycle', (0.0, 1.0), read_only=True),
     'command_max_age': Param(3.0, 'hold when the last agreed rates are older than this [s] (cycle '
                              'too slow)', (1e-3, 600.0)),
 }
@@ -207,6 +217,12 @@ class VertexAgentNode(Node):
         self.agent = VertexAgent(self.robot, self.vertex, spec, settings,
                                  tracking_spec=replace(spec, w_edge=p['w_edge_tracking']))
         self.owned = self.agent.owned
+        mode = p['length_reference']
+        if mode == 'auto':
+            mode = 'shape' if is_over_constrained(self.robot.n, self.robot.dim,
+                                                  len(self.robot.edges)) else 'rates'
+        self.length_ref = (LengthReference(self.robot.edges, self.owned, p['length_gain'],
+                                           p['shape_blend']) if mode == 'shape' else None)
         self.cmds = VertexCommands(vertex=self.vertex, teleop_timeout=p['teleop_timeout'],
                                    accel=p['command_accel'])
         vr = int(p['verdict_rounds'])
@@ -445,6 +461,8 @@ class VertexAgentNode(Node):
                        else 'collective stopped (common motion scale 0)', res, done.scale)
             return
         L_dot = res.L_dot
+        if self.length_ref is not None:
+            L_dot = self._shape_rates(res)
         if len(L_dot) and np.max(np.abs(L_dot)) > self.p['max_rate']:
             self._prev_result = None
             self._hold(f'actuator command {np.max(np.abs(L_dot)):.3f} m/s above max_rate')
@@ -466,6 +484,20 @@ class VertexAgentNode(Node):
         self.hold_reason = ''
         self.cycles_done += 1
         self._status(False, '', res, done.scale)
+
+    def _shape_rates(self, res) -> np.ndarray:
+        """Owned actuator rates towards the shape memory's member lengths
+        (:class:`admm_node.length_reference.LengthReference`); frozen edges stay at 0."""
+        q = np.full(len(self.owned), np.nan)
+        m = self.measurement
+        if m is not None:
+            where = {int(e): i for i, e in enumerate(np.asarray(m.edge_ids, dtype=int))}
+            for j, k in enumerate(self.owned):
+                if int(k) in where:
+                    q[j] = float(m.lengths[where[int(k)]])
+        L_dot = self.length_ref.rates(res.x_hat, res.x_dot, q, self.period)
+        L_dot[np.array(self.agent.frozen(), dtype=bool)] = 0.0
+        return L_dot
 
     def _on_repeat(self) -> None:
         """Keep the last agreed rates alive at the actuators while the next cycle runs (a motor

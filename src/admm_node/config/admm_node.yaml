@@ -44,4 +44,7 @@
     overrun_stop: 2.0
     executor: events
     cpu_policy: normal
+    length_reference: auto
+    length_gain: 2.0
+    shape_blend: 0.05
     command_max_age: 3.0

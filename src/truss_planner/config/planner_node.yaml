@@ -15,6 +15,8 @@
     max_vertex_speed: 0.3
     max_accel: 0.5
     speed_margin: 0.9
+    tip_approach_knots: 0
+    tip_approach_factor: 1.0
     greedy_output: schedule
     horizon: 60
     margin_length: 0.01

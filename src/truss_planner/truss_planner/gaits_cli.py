@@ -21,6 +21,7 @@ for _v in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -32,6 +33,13 @@ from .gait import (DISSERTATION, GaitPrimitive, gait_dir, gait_specs, length_rat
                    optimise_primitive, save_gait)
 
 LIBRARY = ('octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll')
+
+#: Default ``--margins`` of ``--robot`` gaits (length [m], collision [m], angle [deg], rigidity):
+#: the barrier buffers of the agents that run the robot (roller_node: 0.005, 0.01, 2.5, 0.0035;
+#: admm_node vertex agents: 0.01, 0.01, 1.0, 0.0035) plus a little. The vertex agents' angle
+#: buffer is the smaller because a K5 roll needs its tipping shape within 1.5 deg of the angle
+#: limit once its landing is made unambiguous (``--landing-clearance``).
+GAIT_MARGINS = {'iso': (0.01, 0.02, 3.0, 0.005), 'lar': (0.015, 0.02, 1.5, 0.004)}
 
 
 def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
@@ -153,6 +161,18 @@ def main(argv=None) -> int:
     ap.add_argument('--knots-per-roll', type=int, default=None, metavar='N',
                     help='with --robot: knot intervals per roll (even; default 40, more for a '
                     'large robot)')
+    ap.add_argument('--landing-clearance', type=float, default=0.02, metavar='M',
+                    help='with --robot: every vertex but the new feet at least this high [m] '
+                    'at the knot after each tip, so that the landing vertex is unambiguous '
+                    'under shape error (default 0.02; 0: eq. 2.25 alone)')
+    ap.add_argument('--margins', type=float, nargs=4, default=None,
+                    metavar=('LENGTH', 'COLLISION', 'ANGLE', 'RIGIDITY'),
+                    help='with --robot: optimise on the limits moved inward by these (length [m], '
+                    'collision [m], angle [deg], rigidity index), at least the barrier buffers '
+                    'of the agents that run the robot, so that no barrier row stops the tracked '
+                    'gait short of a knot (default: isoperimetric '
+                    f"{' '.join(map(str, GAIT_MARGINS['iso']))}, LAR "
+                    f"{' '.join(map(str, GAIT_MARGINS['lar']))}; 0 0 0 0: the limits themselves)")
     ap.add_argument('--no-plot', action='store_true', help='with --robot: no PNG of the primitive')
     args = ap.parse_args(argv)
     if args.robot is not None:
@@ -229,7 +249,20 @@ def robot_main(args) -> int:
     except GaitError as exc:
         print(f'gaits: no rolling primitive: {exc}', file=sys.stderr)
         return 2
-    spec = der.spec
+    if not (np.isfinite(args.landing_clearance) and args.landing_clearance >= 0.0):
+        print(f'gaits: --landing-clearance must be >= 0, got {args.landing_clearance}',
+              file=sys.stderr)
+        return 2
+    from .greedy.schedule import PlanMargins, tightened_robot
+    try:
+        m = args.margins if args.margins is not None else \
+            GAIT_MARGINS['iso' if robot.is_isoperimetric else 'lar']
+        margins = PlanMargins(*(float(v) for v in m))
+        spec = replace(der.spec, landing_clearance=float(args.landing_clearance),
+                       robot=tightened_robot(der.spec.robot, margins))
+    except ValueError as exc:
+        print(f'gaits: --margins: {exc}', file=sys.stderr)
+        return 2
     print(f'  {der.summary()}', flush=True)
     if args.library:
         out = Path(args.out) if args.out else gait_dir()

@@ -79,6 +79,11 @@ PARAMS = {
                        (1e-4, 100.0), read_only=True),
     'speed_margin': Param(0.9, 'retimed schedule: fraction of the speed and acceleration limits '
                           'used', (0.05, 1.0), read_only=True),
+    'tip_approach_knots': Param(0, 'retimed schedule: knot intervals before each tip run at '
+                                'tip_approach_factor of the speed limits (0: none)', (0, 1000),
+                                read_only=True),
+    'tip_approach_factor': Param(1.0, 'retimed schedule: speed fraction of the tip approach',
+                                 (0.01, 1.0), read_only=True),
     'greedy_output': Param('schedule', "greedy mode: 'schedule' (horizons of greedy steps sent "
                            "as gait schedules the agents track) or 'com_velocity' (one "
                            "centre-of-mass velocity task per tick, sec. 4.5)",
@@ -146,7 +151,9 @@ class PlannerNode(Node):
         if p['schedule'] == 'retimed':
             from .retime import SpeedLimits
             timing = SpeedLimits(v_max=p['max_actuator_speed'], v_vertex=p['max_vertex_speed'],
-                                 a_max=p['max_accel'], margin=p['speed_margin'])
+                                 a_max=p['max_accel'], margin=p['speed_margin'],
+                                 approach_knots=p['tip_approach_knots'],
+                                 approach_factor=p['tip_approach_factor'])
         self.session = PlannerSession(
             self.robot, p['mode'], bounds=bounds, obstacles=boxes,
             objective=p['objective'], com_step=p['com_step'], period=p['period'],

@@ -14,7 +14,9 @@ positions along their tubes ``s`` (isoperimetric robots, eq. 3.14) or the member
 - every rate change at a knot, from rest at the start and to rest at the end, within
   ``a_max * (T_{k-1} + T_k) / 2`` (acceleration: the change is spread over the two half
   intervals around the knot),
-- ``T_k >= t_min``.
+- ``T_k >= t_min``;
+- on the ``approach_knots`` intervals before a tip interval, ``approach_factor`` times the speed
+  limits (a slow approach to the tipping shape).
 
 The speed bound alone gives each interval its duration in closed form; the acceleration bound
 couples neighbouring intervals and is met by lengthening both intervals around a violating knot
@@ -60,6 +62,14 @@ class SpeedLimits:
         Fraction of the limits the schedule uses, in (0, 1].
     t_min : float
         Shortest knot interval [s].
+    approach_knots : int
+        The last ``approach_knots`` intervals before each tip interval ...
+    approach_factor : float
+        ... use only this fraction of the speed limits (in (0, 1]). The robot tips when its
+        *true* centre of mass crosses the edge: the tracked shape must be at the tip knot then,
+        and a slower approach leaves the tracking (and the estimate's lag) less error there.
+        For a robot whose landing is close to ambiguous (K5: a fourth vertex a few cm above the
+        ground after the roll) that error decides which vertex lands.
     """
 
     v_max: float = 0.1
@@ -67,6 +77,8 @@ class SpeedLimits:
     a_max: float = 0.1
     margin: float = 0.8
     t_min: float = 0.1
+    approach_knots: int = 0
+    approach_factor: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ('v_max', 'v_vertex', 'a_max'):
@@ -77,6 +89,10 @@ class SpeedLimits:
             raise ValueError(f'margin must be in (0, 1], got {self.margin}')
         if not (np.isfinite(self.t_min) and self.t_min > 0.0):
             raise ValueError(f't_min must be positive, got {self.t_min}')
+        if int(self.approach_knots) != self.approach_knots or self.approach_knots < 0:
+            raise ValueError(f'approach_knots must be an integer >= 0, got {self.approach_knots}')
+        if not 0.0 < self.approach_factor <= 1.0:
+            raise ValueError(f'approach_factor must be in (0, 1], got {self.approach_factor}')
 
 
 def actuator_coordinates(robot: Robot, X: np.ndarray) -> np.ndarray:
@@ -135,7 +151,11 @@ def knot_durations(robot: Robot, X: np.ndarray, limits: SpeedLimits = SpeedLimit
     Dq, dq_max, dp_max = _deltas(robot, X)
     tips = [int(k) for k in tip_knots if 0 <= int(k) < len(dp_max)]
     dp_max[tips] = 0.0
-    T = np.maximum.reduce([dq_max / (m * limits.v_max), dp_max / (m * limits.v_vertex),
+    slow = np.ones(len(dq_max))                        # speed fraction per interval
+    for k in tips:
+        slow[max(0, k - int(limits.approach_knots)):k] = limits.approach_factor
+    T = np.maximum.reduce([dq_max / (m * slow * limits.v_max),
+                           dp_max / (m * slow * limits.v_vertex),
                            np.full(len(dq_max), limits.t_min)])
     a = m * limits.a_max
     if not np.isfinite(a):

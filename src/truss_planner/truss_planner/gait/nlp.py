@@ -98,11 +98,14 @@ class PrimitiveNLP:
         ``d_move`` (2.27) and ``c`` (2.37).
     periodic : PeriodicLink or None
         When given, knot ``K-1`` is linked to knot 0 by eq. 2.39 (knot 0 is free).
+    landing_clearance : float
+        Ground rows of the knot after each tip read ``clearance - z <= 0`` (every vertex but the
+        new feet that high above the ground, :class:`truss_planner.gait.GaitSpec`).
     """
 
     def __init__(self, edges, mass, limits, K, supports, triangles, fixed, x_guess, tips,
                  tubes=(), tube_lengths=(), rigidity=False, move_max=None, tip_c=0.01,
-                 periodic=None):
+                 periodic=None, landing_clearance=0.0):
         self.edges = np.asarray(edges, dtype=np.int64)
         self.m = self.edges.shape[0]
         self.mass = np.asarray(mass, dtype=float) / float(np.sum(mass))
@@ -118,6 +121,9 @@ class PrimitiveNLP:
         self.rigidity = bool(rigidity)
         self.d_move = float(limits.move_max if move_max is None else move_max)
         self.tip_c = float(tip_c)
+        self.landing_clearance = float(landing_clearance)
+        if not (np.isfinite(self.landing_clearance) and self.landing_clearance >= 0.0):
+            raise ValueError(f'landing_clearance must be finite and >= 0, got {landing_clearance}')
         self.periodic = periodic
         self.cos_min = float(np.cos(np.radians(limits.angle_min_deg)))
         self.pairs = collision_pairs(self.edges, self.n)
@@ -212,6 +218,9 @@ class PrimitiveNLP:
         # ground rows: non-support vertices of constraint knots
         gr = [(k, i) for k in ck for i in range(self.n) if i not in self.supports[k]]
         self.ground_pairs = np.array(gr, dtype=np.int64).reshape(-1, 2)
+        landed = {t.knot + 1 for t in self.tips}
+        self.ground_offset = np.array([self.landing_clearance if k in landed else 0.0
+                                       for (k, _i) in gr], dtype=float)
         # centre of mass rows: outward normals of each knot's support triangle (2.32 / 2.34)
         com_rows = []   # (knot, normal(2), offset, is_equality)
         for k in ck:
@@ -328,7 +337,8 @@ class PrimitiveNLP:
         # ground (2.25)
         gp = self.ground_pairs
         if not eq_only and gp.size:
-            G.add('ground', -X[gp[:, 0], gp[:, 1], 2], col(gp[:, 0], gp[:, 1], 0)[:, None],
+            G.add('ground', self.ground_offset - X[gp[:, 0], gp[:, 1], 2],
+                  col(gp[:, 0], gp[:, 1], 0)[:, None],
                   np.tile(np.array([[[0.0, 0.0, -1.0]]]), (gp.shape[0], 1, 1)))
         # centre of mass (2.32, 2.34)
         cr = self._com

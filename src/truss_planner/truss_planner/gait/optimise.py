@@ -91,7 +91,8 @@ def _tip_shape(spec: GaitSpec, progress=None) -> tuple[np.ndarray, np.ndarray, S
     nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, 3,
                        [spec.support, spec.support, sup1], [tri0, tri0, tri1], {0: x0}, guess,
                        [TipSpec(1, (b, c), s, land_xy)], _tube_edges(robot), _tube_lengths(robot),
-                       rigidity=spec.rigidity, move_max=1e3, tip_c=spec.tip_c)
+                       rigidity=spec.rigidity, move_max=1e3, tip_c=spec.tip_c,
+                       landing_clearance=spec.landing_clearance)
     # only a starting guess: a loose stationarity test is enough (feasibility is still 1e-6)
     res = solve_sl1qp(nlp, max_iter=100, delta0=0.05, ftol_flat=1e-4)
     X = nlp.x_of(res.z)
@@ -177,7 +178,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
                             'primitive as a guess')
         nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles, {}, guess,
                            tips, _tube_edges(robot), _tube_lengths(robot), rigidity=spec.rigidity,
-                           move_max=spec.move_max, tip_c=spec.tip_c, periodic=link)
+                           move_max=spec.move_max, tip_c=spec.tip_c, periodic=link,
+                           landing_clearance=spec.landing_clearance)
         meta = {'supports': supports, 'triangles': np.stack(ph_tri), 'tips': [t.knot for t in tips],
                 'end_isometry': hP, 'correspondence': rhoP, 'tip_result': tip_res}
         return nlp, meta
@@ -218,7 +220,8 @@ def build_problem(spec: GaitSpec, progress=None, one_step: GaitPrimitive | None 
             guess[kpr * r:kpr * (r + 1) + 1] = Y
     nlp = PrimitiveNLP(robot.edges, robot.mass, robot.limits, K, supports, triangles,
                        {0: x0, K - 1: xf}, guess, tips, _tube_edges(robot), _tube_lengths(robot),
-                       rigidity=spec.rigidity, move_max=spec.move_max, tip_c=spec.tip_c)
+                       rigidity=spec.rigidity, move_max=spec.move_max, tip_c=spec.tip_c,
+                       landing_clearance=spec.landing_clearance)
     meta = {'supports': supports, 'triangles': np.stack(phase_tri), 'tips': tip_knots,
             'end_isometry': end_state.G, 'correspondence': end_state.pi, 'tip_result': tip_res}
     return nlp, meta

@@ -50,6 +50,11 @@ class GaitSpec:
         Enforce eq. 2.17 (not for K5, Theorem 2).
     move_max, tip_c : float
         ``d_move`` (2.27) and ``c`` (2.37).
+    landing_clearance : float
+        Height [m] every vertex but the new feet keeps above the ground at the knot after each
+        tip (0: eq. 2.25 alone). A landing where a fourth vertex nearly touches too (the stored
+        ``k5_roll``: 2.6 cm) lands on either vertex under a centimetre of shape error; a
+        clearance makes the landing vertex unambiguous for a tracked, noisy execution.
     description : str
     knots_per_roll : int
         Knot intervals per roll (40: N_steps of sec. 2.7.2).
@@ -68,6 +73,7 @@ class GaitSpec:
     rigidity: bool = True
     move_max: float = 0.075
     tip_c: float = 0.01
+    landing_clearance: float = 0.0
     description: str = ''
     knots_per_roll: int = KNOTS_PER_ROLL
     pattern: str = 'straight'

@@ -1,0 +1,130 @@
+"""Consistent actuator length targets for over-constrained linear-actuator trusses (pure).
+
+A vertex agent turns the agreed motion into rates of the edges it owns, ``L_dot_k = R_k(x_hat)
+x_dot`` (eq. 2.3). For a truss with more members than shape coordinates (K5: ten members, nine
+coordinates; sec. 2.4.5) a rate vector is realisable only if it lies in the range of ``R`` at the
+*true* shape; rates computed at the estimate ``x_hat`` miss it by ``(R(x_hat) - R(x)) x_dot``, and
+the independently integrated actuator lengths ``q`` drift apart from the lengths of any shape
+(a self-stress the members take up as strain, ``truss_sim.solver``): about 2 mm in 10 s of
+rolling with 5 mm estimation error, until the members give.
+
+:class:`LengthReference` keeps a *shape memory* ``x_m``, a configuration every agent computes the
+same way from agreed data only (the agreed estimate, the agreed and scaled motion), and drives each
+owned actuator to the member length of that configuration::
+
+    x_m  <- Q x_m + c                       rigid alignment onto x_hat (Kabsch; tips, anchors)
+    x_m  <- x_m + beta (x_hat - x_m)        low-pass towards the estimate (noise filtered)
+    L_dot_k = R_k(x_m) x_dot + k_q (L_k(x_m) - q_k)      feedforward + length feedback
+    x_m  <- x_m + x_dot T                   advance by the motion applied for one period T
+
+The targets ``L(x_m)`` are the lengths of a real shape, so the actuators never build up an
+inconsistency beyond their own tracking error; the blend pulls memories that drifted apart
+(an agent that missed a cycle) back together at rate ``beta`` per cycle, and keeps ``x_m`` within
+the filtered estimation error of the measured shape.
+
+Notation
+--------
+x_m      (n, dim) shape memory [m];  x_hat agreed estimate;  x_dot (n*dim,) agreed motion [m/s]
+q_k      measured length of owned actuator k [m]
+R_k      row k of the scaled rigidity matrix (eq. 2.3)
+k_q      length feedback gain [1/s];  beta blend per cycle in [0, 1];  T cycle period [s]
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ['LengthReference', 'kabsch_align', 'is_over_constrained']
+
+
+def is_over_constrained(n: int, dim: int, m: int) -> bool:
+    """More members than the shape coordinates of a rigid body's complement,
+    ``m > dim n - dim (dim + 1) / 2``: lengths cannot be chosen independently."""
+    return m > dim * n - dim * (dim + 1) // 2
+
+
+def kabsch_align(x: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``x`` moved rigidly (rotation, no reflection, and translation) onto ``target`` in the
+    least-squares sense (Kabsch); shapes (n, dim)."""
+    x = np.asarray(x, dtype=float)
+    target = np.asarray(target, dtype=float)
+    cx, ct = x.mean(axis=0), target.mean(axis=0)
+    H = (x - cx).T @ (target - ct)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    D = np.eye(x.shape[1])
+    D[-1, -1] = d if d != 0.0 else 1.0
+    Q = Vt.T @ D @ U.T
+    return (x - cx) @ Q.T + ct
+
+
+class LengthReference:
+    """Shape memory and owned-actuator rates of one vertex agent (module docstring).
+
+    Parameters
+    ----------
+    edges : ndarray of int, shape (m, 2)
+    owned : sequence of int
+        Edges this agent commands.
+    gain : float
+        ``k_q`` [1/s], >= 0.
+    blend : float
+        ``beta`` in [0, 1] per cycle.
+    """
+
+    def __init__(self, edges: np.ndarray, owned: Sequence[int], gain: float = 2.0,
+                 blend: float = 0.05) -> None:
+        if not (np.isfinite(gain) and gain >= 0.0):
+            raise ValueError(f'length feedback gain must be finite and >= 0, got {gain}')
+        if not 0.0 <= blend <= 1.0:
+            raise ValueError(f'shape memory blend must be in [0, 1], got {blend}')
+        self.edges = np.asarray(edges, dtype=int)
+        self.owned = np.asarray(list(owned), dtype=int)
+        self.gain = float(gain)
+        self.blend = float(blend)
+        self.x_m: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the memory (the next :meth:`rates` starts from the estimate)."""
+        self.x_m = None
+
+    def _lengths(self, x: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = x[self.edges[k, 1]] - x[self.edges[k, 0]]
+        L = np.linalg.norm(d, axis=1)
+        return L, d / L[:, None]
+
+    def rates(self, x_hat: np.ndarray, x_dot: np.ndarray, q_owned: np.ndarray,
+              period: float) -> np.ndarray:
+        """Rates of the owned actuators for the motion ``x_dot`` applied for ``period`` s.
+
+        Parameters
+        ----------
+        x_hat : ndarray, shape (n, dim)
+            Agreed estimate of this cycle.
+        x_dot : ndarray, shape (n*dim,) or (n, dim)
+            Agreed motion as applied (already scaled).
+        q_owned : ndarray, shape (k,)
+            Measured lengths of the owned actuators [m] (NaN: no feedback for that one).
+        period : float
+            Time the motion is applied for [s] (the cycle period).
+
+        Returns
+        -------
+        ndarray, shape (k,)
+            ``L_dot`` of the owned actuators [m/s].
+        """
+        x_hat = np.asarray(x_hat, dtype=float)
+        v = np.asarray(x_dot, dtype=float).reshape(x_hat.shape)
+        if self.x_m is None or self.x_m.shape != x_hat.shape:
+            xm = x_hat.copy()
+        else:
+            xm = kabsch_align(self.x_m, x_hat)
+            xm = xm + self.blend * (x_hat - xm)
+        k = self.owned
+        L, u = self._lengths(xm, k)
+        ff = np.einsum('kd,kd->k', u, v[self.edges[k, 1]] - v[self.edges[k, 0]])   # R_k x_dot
+        q = np.asarray(q_owned, dtype=float).reshape(-1)
+        fb = np.where(np.isfinite(q), L - q, 0.0)
+        self.x_m = xm + v * float(period)
+        return ff + self.gain * fb

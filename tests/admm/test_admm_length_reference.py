@@ -1,0 +1,113 @@
+"""Consistent actuator length targets (admm_node.length_reference) and the foot-anchored gait
+reference (admm_node.gait_tracking.anchor_to_feet): closed forms, and the strain of an
+over-constrained truss in the simulator with and without the shape memory."""
+import numpy as np
+import pytest
+
+from admm_node.gait_tracking import anchor_to_feet, tracking_velocity
+from admm_node.length_reference import LengthReference, is_over_constrained, kabsch_align
+from truss_kinematics.model import load_robot
+from truss_kinematics.rigidity import edge_lengths, rigidity_matrix
+from truss_sim.core import SimConfig, Simulator
+
+
+def _rot(axis, phi):
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(phi) * K + (1 - np.cos(phi)) * K @ K
+
+
+def test_kabsch_recovers_a_rigid_motion():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(6, 3))
+    Q, c = _rot([0.3, -1.0, 0.5], 0.8), np.array([1.0, -2.0, 0.5])
+    np.testing.assert_allclose(kabsch_align(x, x @ Q.T + c), x @ Q.T + c, atol=1e-12)
+    mirrored = x * np.array([1.0, 1.0, -1.0])          # no reflection: a proper rotation only
+    y = kabsch_align(x, mirrored)
+    np.testing.assert_allclose(edge_lengths(y, np.array([[0, 1], [2, 5]])),
+                               edge_lengths(x, np.array([[0, 1], [2, 5]])), atol=1e-12)
+
+
+def test_over_constrained_counts_members_against_shape_coordinates():
+    assert is_over_constrained(5, 3, 10)                 # K5: 10 > 3*5 - 6 = 9
+    assert not is_over_constrained(6, 3, 12)             # octahedron: minimally rigid
+    assert not is_over_constrained(4, 2, 5)              # 2D: 5 = 2*4 - 3
+    assert is_over_constrained(4, 2, 6)
+
+
+def test_rates_are_the_feedforward_plus_length_feedback():
+    robot = load_robot('k5')
+    x = np.array(robot.x0)
+    owned = [0, 3, 7]
+    ref = LengthReference(robot.edges, owned, gain=2.0, blend=0.0)
+    rng = np.random.default_rng(1)
+    v = rng.normal(0.0, 0.05, x.size)
+    q = edge_lengths(x, robot.edges)[owned] + np.array([0.01, -0.02, 0.0])
+    L_dot = ref.rates(x, v, q, 0.1)
+    R = rigidity_matrix(x, robot.edges)                 # eq. 2.3, independent of the module
+    np.testing.assert_allclose(L_dot, R[owned] @ v + 2.0 * np.array([-0.01, 0.02, 0.0]),
+                               atol=1e-12)
+    np.testing.assert_allclose(ref.x_m, x + 0.1 * v.reshape(x.shape))   # advanced one period
+    with pytest.raises(ValueError, match='gain must be finite and >= 0'):
+        LengthReference(robot.edges, owned, gain=-1.0)
+    with pytest.raises(ValueError, match=r'blend must be in \[0, 1\]'):
+        LengthReference(robot.edges, owned, blend=1.5)
+
+
+def _strain_after(mode: str, cycles: int = 150, seed: int = 0) -> float:
+    """K5 in the simulator (compliant members), commanded each 0.1 s cycle from a noisy shape
+    estimate (5 mm per coordinate, as the agreed estimate of the demo); largest member strain."""
+    robot = load_robot('k5')
+    sim = Simulator(robot, SimConfig(strain_max=0.09, support_mode='sliding'))
+    rng = np.random.default_rng(seed)
+    refs = {k: LengthReference(robot.edges, [k], gain=2.0, blend=0.05)
+            for k in range(len(robot.edges))}
+    feet = list(sim.support)
+    for c in range(cycles):
+        x = np.array(sim.x)
+        x_hat = x + rng.normal(0.0, 0.005, x.shape)
+        v = np.zeros_like(x)
+        v[3] = [0.05 * np.cos(0.05 * c), 0.05 * np.sin(0.05 * c), 0.0]   # a top vertex circles
+        v[4] = [0.0, 0.0, 0.03 * np.cos(0.1 * c)]
+        v[feet] = 0.0
+        q = sim.motor_positions
+        if mode == 'rates':
+            cmd = rigidity_matrix(x_hat, robot.edges) @ v.reshape(-1)
+        else:
+            cmd = np.array([refs[k].rates(x_hat, v, q[[k]], 0.1)[0]
+                            for k in range(len(robot.edges))])
+        for _ in range(5):
+            res = sim.step({k: float(cmd[k]) for k in range(len(cmd))}, 0.02)
+            assert res.accepted, res.reason
+    q, L = sim.motor_positions, edge_lengths(np.array(sim.x), robot.edges)
+    return float(np.max(np.abs(q - L) / L))
+
+
+def test_shape_memory_keeps_an_over_constrained_truss_consistent():
+    drift = _strain_after('rates')
+    held = _strain_after('shape')
+    assert drift > 3e-4                 # rates from a noisy estimate: the members strain
+    assert held < 0.3 * drift and held < 3e-4
+
+
+def test_reference_anchored_to_the_feet_is_a_rigid_ground_motion():
+    robot = load_robot('octahedron')
+    x_ref = np.array(robot.x0)
+    feet = list(robot.support)
+    Q, c = _rot([0, 0, 1], 0.1), np.array([0.03, -0.02, 0.0])
+    x_hat = x_ref @ Q.T + c                               # the robot landed turned and shifted
+    x_hat[3:] += 0.05                                     # and its body is elsewhere
+    rng = np.random.default_rng(2)
+    xd = rng.normal(size=x_ref.shape)
+    xa, xda = anchor_to_feet(x_ref, xd, x_hat)
+    np.testing.assert_allclose(xa[feet], x_hat[feet], atol=1e-12)    # feet on the real feet
+    np.testing.assert_allclose(xa, x_ref @ Q.T + c, atol=1e-12)      # the whole reference moved
+    np.testing.assert_allclose(xda, xd @ Q.T, atol=1e-12)
+    # a tracked foot is asked for no motion at all (its reference is where it stands)
+    v = tracking_velocity(x_ref, np.zeros_like(x_ref), x_hat, 1.0, 10.0, foot_height=0.02)
+    np.testing.assert_allclose(v[feet], 0.0, atol=1e-12)
+    # fewer than two shared feet: unchanged
+    up = x_hat.copy()
+    up[feet[1:], 2] = 0.5
+    xa, _ = anchor_to_feet(x_ref, xd, up)
+    np.testing.assert_array_equal(xa, x_ref)
