@@ -92,11 +92,10 @@ __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 
 #: The roller modules' values (roller_node.control_problem.ControlSettings documents how the demo
 #: measured them: the estimate lags a shape moving towards a limit by up to about 1 deg and 0.002
 #: in rigidity index with 0.01 m sensor noise), except two: the angle buffer is 1.0 deg, because
-#: a K5 roll with an unambiguous landing needs its tipping shape within 1.5 deg of the angle
-#: limit (its gait keeps 1.5 deg, truss_planner.gaits_cli.GAIT_MARGINS; with 2.5 deg the barrier
-#: stopped the collective short of the tipping shape), and the length buffer is 0.01 m (with
-#: 0.005 m a K5 member came within 1e-5 m of length_min: the estimate's error on a length is
-#: about 5 mm).
+#: a K5 roll needs its tipping shape within 1.5 deg of the angle limit (its gait keeps 1.5 deg,
+#: truss_planner.greedy.schedule.default_margins; with 2.5 deg the barrier stopped the collective
+#: short of the tipping shape), and the length buffer is 0.01 m (with 0.005 m a K5 member came
+#: within 1e-5 m of length_min: the estimate's error on a length is about 5 mm).
 BARRIER_SETTINGS = dict(margin_length=0.1, margin_collision=0.1, margin_angle=8.0,
                         margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.01,
                         buffer_collision=0.01, buffer_angle=1.0, buffer_rigidity=0.0035,

@@ -19,10 +19,10 @@
     tip_approach_factor: 1.0
     greedy_output: schedule
     horizon: 60
-    margin_length: 0.01
-    margin_collision: 0.02
-    margin_angle: 4.0
-    margin_rigidity: 0.005
+    margin_length: -1.0
+    margin_collision: -1.0
+    margin_angle: -1.0
+    margin_rigidity: -1.0
     reach_tolerance: 0.02
     schedule_timeout: 2.0
     # waypoints: (no default)

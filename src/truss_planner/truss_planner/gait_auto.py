@@ -48,7 +48,7 @@ from .gait import (KNOTS_PER_ROLL, GaitError, GaitPrimitive, GaitSpec, apply_iso
 from .gait.rolls import _roll_sequence
 
 __all__ = ['AutoGaitError', 'RollDerivation', 'rigid_roll', 'roll_correspondence',
-           'support_symmetries', 'derive_spec', 'knot_violations', 'MAX_ROLLS']
+           'support_symmetries', 'derive_spec', 'knot_violations', 'tip_landings', 'MAX_ROLLS']
 
 #: Most rolls chained to bring the tubes back onto tubes (isoperimetric robots).
 MAX_ROLLS = 4
@@ -478,3 +478,41 @@ def knot_violations(prim: GaitPrimitive, robot: Robot) -> tuple[np.ndarray, list
         for t in robot.tubes:
             put(k, abs(float(L[k, list(t.edge_ids)].sum()) - float(t.length)), 'tube')
     return viol, kind
+
+
+def tip_landings(prim: GaitPrimitive, mass: np.ndarray, nudge: float = 1e-4) -> list[dict]:
+    """How the body actually lands at each tip knot: the tip knot's shape rolled rigidly
+    (:func:`truss_kinematics.tipping.settle`, as the simulator does) after its free vertices are
+    nudged ``nudge`` m over the edge, against the planned next knot.
+
+    The NLP's knot after a tip may differ from that rigid roll by the length change ``c`` of
+    eq. 2.37, so the planned landing vertex (and ``GaitSpec.landing_clearance``) is not
+    guaranteed for a frozen shape; ``clearance`` is how high the lowest other vertex stays.
+
+    Returns
+    -------
+    list of dict
+        Per tip knot ``k``: ``knot``, ``planned`` (sorted support of knot k+1), ``rigid``
+        (sorted support after the rigid roll), ``clearance`` [m].
+    """
+    from truss_kinematics.tipping import TippingError, settle
+    X = prim.configurations
+    out = []
+    for k in prim.tip_knots:
+        sup = [int(v) for v in prim.support[k]]
+        d = X[k + 1].mean(axis=0) - X[k].mean(axis=0)
+        d[2] = 0.0
+        d /= max(float(np.linalg.norm(d)), 1e-300)
+        y = X[k].copy()
+        free = np.ones(len(y), dtype=bool)
+        free[sup] = False
+        y[free, :2] += nudge * d[:2]
+        try:
+            xs, ss, _ = settle(y, tuple(sup), mass, tol=1e-12)
+        except TippingError:
+            xs, ss = y, tuple(sup)
+        rest = [i for i in range(len(y)) if i not in ss]
+        out.append({'knot': int(k), 'planned': tuple(sorted(int(v) for v in prim.support[k + 1])),
+                    'rigid': tuple(sorted(int(v) for v in ss)),
+                    'clearance': float(xs[rest, 2].min()) if rest else float('inf')})
+    return out

@@ -34,12 +34,6 @@ from .gait import (DISSERTATION, GaitPrimitive, gait_dir, gait_specs, length_rat
 
 LIBRARY = ('octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll')
 
-#: Default ``--margins`` of ``--robot`` gaits (length [m], collision [m], angle [deg], rigidity):
-#: the barrier buffers of the agents that run the robot (roller_node: 0.005, 0.01, 2.5, 0.0035;
-#: admm_node vertex agents: 0.01, 0.01, 1.0, 0.0035) plus a little. The vertex agents' angle
-#: buffer is the smaller because a K5 roll needs its tipping shape within 1.5 deg of the angle
-#: limit once its landing is made unambiguous (``--landing-clearance``).
-GAIT_MARGINS = {'iso': (0.01, 0.02, 3.0, 0.005), 'lar': (0.015, 0.02, 1.5, 0.004)}
 
 
 def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
@@ -170,9 +164,8 @@ def main(argv=None) -> int:
                     help='with --robot: optimise on the limits moved inward by these (length [m], '
                     'collision [m], angle [deg], rigidity index), at least the barrier buffers '
                     'of the agents that run the robot, so that no barrier row stops the tracked '
-                    'gait short of a knot (default: isoperimetric '
-                    f"{' '.join(map(str, GAIT_MARGINS['iso']))}, LAR "
-                    f"{' '.join(map(str, GAIT_MARGINS['lar']))}; 0 0 0 0: the limits themselves)")
+                    'gait short of a knot (default: truss_planner.greedy.schedule.'
+                    'default_margins, by robot kind; 0 0 0 0: the limits themselves)')
     ap.add_argument('--no-plot', action='store_true', help='with --robot: no PNG of the primitive')
     args = ap.parse_args(argv)
     if args.robot is not None:
@@ -232,7 +225,7 @@ def robot_main(args) -> int:
     from truss_kinematics.model import RobotModelError, load_robot
 
     from .gait import GaitError
-    from .gait_auto import derive_spec, knot_violations
+    from .gait_auto import derive_spec, knot_violations, tip_landings
 
     t_all = time.perf_counter()
     try:
@@ -253,11 +246,10 @@ def robot_main(args) -> int:
         print(f'gaits: --landing-clearance must be >= 0, got {args.landing_clearance}',
               file=sys.stderr)
         return 2
-    from .greedy.schedule import PlanMargins, tightened_robot
+    from .greedy.schedule import PlanMargins, default_margins, tightened_robot
     try:
-        m = args.margins if args.margins is not None else \
-            GAIT_MARGINS['iso' if robot.is_isoperimetric else 'lar']
-        margins = PlanMargins(*(float(v) for v in m))
+        margins = (default_margins(robot) if args.margins is None
+                   else PlanMargins(*(float(v) for v in args.margins)))
         spec = replace(der.spec, landing_clearance=float(args.landing_clearance),
                        robot=tightened_robot(der.spec.robot, margins))
     except ValueError as exc:
@@ -298,6 +290,13 @@ def robot_main(args) -> int:
     print(f'  max violation {viol.max():.2e} at knot {worst} ({kind[worst] or "none"}), '
           f'{int(np.sum(viol > 1e-6))} of {viol.size} knots above 1e-6: '
           + ('feasible at every knot' if ok else 'NOT feasible'), flush=True)
+    for land in tip_landings(prim, spec.robot.mass):
+        same = land['rigid'] == land['planned']
+        print(f"  tip knot {land['knot']}: the frozen shape rolled rigidly lands on "
+              f"{land['rigid']} ({'as planned' if same else 'planned ' + str(land['planned'])}), "
+              f"the next vertex {land['clearance']:.3f} m above the ground"
+              + ('' if same and land['clearance'] >= 0.01 else
+                 ': WARNING, shape error at the tip can land it on another vertex'), flush=True)
     if not ok:
         print(f'gaits: {spec.name}: the optimiser found no feasible primitive (status '
               f'{prim.info["status"]}); nothing written', file=sys.stderr)

@@ -52,7 +52,7 @@ from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
 
 from . import conversions as conv
 from .gait import GaitError
-from .greedy.schedule import PlanMargins
+from .greedy.schedule import PlanMargins, default_margins
 from .session import PlannerSession
 
 __all__ = ['PlannerNode', 'main']
@@ -90,14 +90,16 @@ PARAMS = {
                            choices=('schedule', 'com_velocity'), read_only=True),
     'horizon': Param(60, 'greedy schedules: largest number of greedy steps per schedule '
                      '(a schedule also ends after its first roll)', (1, 100000), read_only=True),
-    'margin_length': Param(0.01, 'greedy mode: plan this far inside the length limits [m] '
-                           '(at least the agents\' barrier buffer)', (0.0, 10.0), read_only=True),
-    'margin_collision': Param(0.02, 'greedy mode: plan this far outside the collision distance '
-                              '[m]', (0.0, 10.0), read_only=True),
-    'margin_angle': Param(4.0, 'greedy mode: plan this far above the minimum angle [deg]',
-                          (0.0, 90.0), read_only=True),
-    'margin_rigidity': Param(0.005, 'greedy mode: plan this far above the minimum rigidity '
-                             'index', (0.0, 1.0), read_only=True),
+    'margin_length': Param(-1.0, 'greedy mode: plan this far inside the length limits [m] '
+                           '(< 0: by robot kind, truss_planner.greedy.schedule.default_margins, '
+                           'the agents\' barrier buffers plus a little)', (-1.0, 10.0),
+                           read_only=True),
+    'margin_collision': Param(-1.0, 'greedy mode: plan this far outside the collision distance '
+                              '[m] (< 0: by robot kind)', (-1.0, 10.0), read_only=True),
+    'margin_angle': Param(-1.0, 'greedy mode: plan this far above the minimum angle [deg] '
+                          '(< 0: by robot kind)', (-1.0, 90.0), read_only=True),
+    'margin_rigidity': Param(-1.0, 'greedy mode: plan this far above the minimum rigidity '
+                             'index (< 0: by robot kind)', (-1.0, 1.0), read_only=True),
     'reach_tolerance': Param(0.02, 'greedy schedules: a schedule without a roll is done when '
                              'no vertex is farther than this from its last knot [m]',
                              (1e-6, 10.0), read_only=True),
@@ -159,8 +161,7 @@ class PlannerNode(Node):
             objective=p['objective'], com_step=p['com_step'], period=p['period'],
             goal_tol=p['goal_tolerance'], deviation_tol=p['deviation_tolerance'], gait=gait,
             timing=timing, greedy_output=p['greedy_output'], horizon=p['horizon'],
-            margins=PlanMargins(length=p['margin_length'], collision=p['margin_collision'],
-                                angle=p['margin_angle'], rigidity=p['margin_rigidity']),
+            margins=self._margins(p),
             reach_tol=p['reach_tolerance'], horizon_timeout=p['schedule_timeout'])
         self.seq = 0
         self.start_tolerance = float(p['start_tolerance'])
@@ -192,6 +193,13 @@ class PlannerNode(Node):
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> dict:
         return declare_parameters(self, PARAMS)
+
+    def _margins(self, p: dict) -> PlanMargins:
+        """Planning margins: each ``margin_*`` parameter, or the robot kind's default where it
+        is negative."""
+        d = default_margins(self.robot)
+        return PlanMargins(**{k: (p[f'margin_{k}'] if p[f'margin_{k}'] >= 0.0 else getattr(d, k))
+                              for k in ('length', 'collision', 'angle', 'rigidity')})
 
     def _load_gait(self, name: str):
         from .gait import gait_dir, load_gait

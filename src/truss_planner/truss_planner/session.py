@@ -172,6 +172,7 @@ class PlannerSession:
         self.tips_done = 0
         self._plan_t0: float | None = None        # sim time the current greedy schedule began
         self._plan_reaches_goal = False
+        self._stuck = 0                           # horizons in a row without a forward step
         if mode == 'greedy':
             plan_robot = robot if margins is None else tightened_robot(robot, margins)
             self.greedy = GreedyPlanner(plan_robot, objective, com_step=com_step)
@@ -421,8 +422,11 @@ class PlannerSession:
             self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached')
             return None
         hz = greedy_horizon(self.greedy, self.x, self.support, w, self.horizon, limits=self.robot)
-        if hz.n_steps == 0:
+        stuck = hz.n_steps == hz.recovery                  # no step towards the goal
+        self._stuck = self._stuck + 1 if stuck else 0
+        if hz.n_steps == 0 or self._stuck >= 3:
             self.goals.popleft()
+            self._stuck = 0
             why = (f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): '
                    f'{hz.run.reason}; goal dropped')
             self.log.append(why)

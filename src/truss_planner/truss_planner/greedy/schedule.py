@@ -36,7 +36,8 @@ from truss_kinematics.model import Robot
 from .planner import GreedyPlanner, GreedyRun
 from .rows import constraint_report
 
-__all__ = ['PlanMargins', 'GreedyHorizon', 'tightened_robot', 'greedy_horizon']
+__all__ = ['PlanMargins', 'GreedyHorizon', 'default_margins', 'tightened_robot',
+           'greedy_horizon']
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,17 @@ class PlanMargins:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f'planning margin {name} must be finite and >= 0, got {v}')
+
+
+def default_margins(robot: Robot) -> PlanMargins:
+    """The planning margins for the agents that run ``robot``: their barrier buffers plus a
+    little (roller modules, ``roller_node.control_problem.ControlSettings``: length 0.005 m,
+    collision 0.01 m, angle 2.5 deg, rigidity 0.0035; vertex agents,
+    ``admm_node.vertex_agent.BARRIER_SETTINGS``: 0.01 m, 0.01 m, 1.0 deg, 0.0035). Used for
+    greedy horizons and for ``./trussbot gaits --robot``."""
+    if robot.is_isoperimetric:
+        return PlanMargins(length=0.01, collision=0.02, angle=3.0, rigidity=0.005)
+    return PlanMargins(length=0.015, collision=0.02, angle=1.5, rigidity=0.004)
 
 
 def tightened_robot(robot: Robot, margins: PlanMargins) -> Robot:
