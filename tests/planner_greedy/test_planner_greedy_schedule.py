@@ -160,3 +160,23 @@ def test_session_rejects_bad_greedy_settings(octa):
         _session(octa, horizon=0)
     with pytest.raises(ValueError, match='reach_tol must be > 0'):
         _session(octa, reach_tol=0.0)
+
+
+def test_session_drops_a_goal_after_three_horizons_without_a_forward_step(octa, planner):
+    # a measured state inside the rigidity margin at the edge of forward motion: every horizon
+    # is a recovery step alone (the next forward step is infeasible on the tightened limits)
+    x1 = greedy_horizon(planner, octa.x0, octa.support, np.array([1.0, 0.0]), horizon=20,
+                        limits=octa).configurations[-1]
+    rho1 = constraint_report(octa, x1, None, octa.support)['rigidity_index']
+    m = PlanMargins(rigidity=rho1 + 5e-4 - octa.limits.rigidity_index_min)
+    timing = SpeedLimits(v_max=0.1, v_vertex=0.3, a_max=0.5, margin=0.9)
+    s = PlannerSession(octa, 'greedy', com_step=0.01, timing=timing, margins=m)
+    s.add_goal([1.0, 0.0])
+    kinds = []
+    for _ in range(3):
+        s.update_state(x1, octa.support)                 # the recovery did not take hold
+        s.plan = None
+        cmd = s.tick(now=0.0)
+        kinds.append(cmd.kind)
+    assert kinds == ['gait', 'gait', 'hold'] and not s.goals
+    assert 'goal dropped' in s.log[-1]
