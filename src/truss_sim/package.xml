@@ -3,7 +3,7 @@
 <package format="3">
   <name>truss_sim</name>
   <version>0.1.0</version>
-  <description>Quasistatic simulator for truss and isoperimetric robots (pure core + ROS 2 node).</description>
+  <description>Simulator for truss and isoperimetric robots: quasistatic core and MuJoCo dynamic backend (pure) + ROS 2 node.</description>
   <maintainer email="dev@trussbot.invalid">trussbot developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -21,6 +21,7 @@
   <exec_depend>truss_util</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-mujoco</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -18,8 +18,8 @@ setup(
     zip_safe=True,
     maintainer='trussbot developers',
     maintainer_email='dev@trussbot.invalid',
-    description='Quasistatic simulator for truss and isoperimetric robots (pure core + ROS '
-                '2 node).',
+    description='Simulator for truss and isoperimetric robots: quasistatic core and MuJoCo '
+                'dynamic backend (pure) + ROS 2 node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -56,26 +56,20 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from truss_kinematics.isoperimetric import B_matrix, module_positions
+from truss_kinematics.isoperimetric import module_positions
 from truss_kinematics.mass import center_of_mass
 from truss_kinematics.model import Robot
 from truss_kinematics.rigidity import edge_lengths
 
+from truss_sim.layout import MOTOR_LINEAR_ACTUATOR, MOTOR_ROLLER, CommandError, MotorLayout
 from truss_sim.motors import MotorParams, lag_step, quantise, saturate
-from truss_sim.sensors import (ModuleMeasurement, NoiseParams, VertexMeasurement, measure_modules,
-                               measure_vertices)
+from truss_sim.sensors import ModuleMeasurement, NoiseParams, VertexMeasurement
 from truss_sim.solver import SUPPORT_MODES, NewtonSystem, newton_system, solve_positions
 from truss_kinematics.tipping import TipEvent, TippingError, com_inside, settle, support_margins
 
-__all__ = ['SimConfig', 'SimState', 'StepResult', 'Simulator', 'CommandError', 'TipEvent',
-           'ModuleMeasurement', 'VertexMeasurement', 'MOTOR_ROLLER', 'MOTOR_LINEAR_ACTUATOR']
-
-MOTOR_ROLLER = 'roller'
-MOTOR_LINEAR_ACTUATOR = 'linear_actuator'
-
-
-class CommandError(ValueError):
-    """A motor command is invalid (unknown motor, passive module, NaN or infinite velocity)."""
+__all__ = ['SimConfig', 'standing_shape', 'SimState', 'StepResult', 'Simulator', 'CommandError',
+           'TipEvent', 'ModuleMeasurement', 'VertexMeasurement', 'MOTOR_ROLLER',
+           'MOTOR_LINEAR_ACTUATOR']
 
 
 @dataclass(frozen=True)
@@ -263,6 +257,41 @@ class StepResult:
     saturated: tuple[int, ...] = field(default=())
 
 
+def standing_shape(robot: Robot) -> tuple[np.ndarray, float]:
+    """The initial shape on the ground: ``robot.x0`` with the support exactly level.
+
+    Parameters
+    ----------
+    robot : truss_kinematics.model.Robot
+
+    Returns
+    -------
+    x : ndarray, shape (n, dim)
+    ground : float
+        Height of the ground (3D: the support vertices' mean height; 2D: 0).
+
+    Raises
+    ------
+    ValueError
+        3D: the support vertices are not level, or a vertex is below them.
+    """
+    x = np.array(robot.x0, dtype=float)
+    support = tuple(int(v) for v in robot.support)
+    ground = 0.0
+    if robot.dim == 3:
+        zs = x[list(support), 2]
+        ground = float(zs.mean())
+        if float(np.ptp(zs)) > 1e-6:
+            raise ValueError(f'{robot.source}: support: support vertices {support} are '
+                             f'not level (heights {zs.tolist()}); the ground is horizontal')
+        x[list(support), 2] = ground
+        low = np.flatnonzero(x[:, 2] < ground - 1e-9)
+        if low.size:
+            raise ValueError(f'{robot.source}: nodes[{int(low[0])}]: vertex is below '
+                             f'the ground (z = {x[low[0], 2]:.6g} < {ground:.6g})')
+    return x, ground
+
+
 class Simulator:
     """Quasistatic simulator of one robot (module docstring).
 
@@ -289,46 +318,14 @@ class Simulator:
         self._noise = self.config.noise_params()
         self.dim = robot.dim
         self._edges = np.asarray(robot.edges, dtype=int)
-        if robot.is_isoperimetric:
-            self.motor_kind = MOTOR_ROLLER
-            self.motor_ids: tuple[int, ...] = tuple(robot.active_modules)
-            self._B = B_matrix(robot)
-            self._c = edge_lengths(robot.x0, self._edges).copy()    # fixed edges keep L0
-            for tube in robot.tubes:
-                self._c[list(tube.edge_ids)] = 0.0
-                self._c[tube.edge_ids[-1]] = tube.length           # s_N = tube length
-            self._active = np.array(self.motor_ids, dtype=int)
-            self._passive = np.array([mod.passive for mod in robot.modules], dtype=bool)
-            self._module_vertex = np.array([mod.vertex for mod in robot.modules], dtype=int)
-            nb = []
-            for mod in robot.modules:
-                stops = robot.tubes[mod.tube].stops
-                N = len(stops)
-                nb.append((stops[(mod.stop - 1) % N], stops[(mod.stop + 1) % N]))
-            self._module_neighbours = np.array(nb, dtype=int).reshape(-1, 2)
-            self._tube_edges = [np.array(t.edge_ids, dtype=int) for t in robot.tubes]
-        else:
-            self.motor_kind = MOTOR_LINEAR_ACTUATOR
-            self.motor_ids = tuple(range(robot.m))
-            self._tube_edges = []
-        self._index = {mid: k for k, mid in enumerate(self.motor_ids)}
-        self._incident = tuple(tuple(robot.incident_edges(i)) for i in range(robot.n))
+        self.layout = MotorLayout(robot)
+        self.motor_kind = self.layout.motor_kind
+        self.motor_ids: tuple[int, ...] = self.layout.motor_ids
+        self._index = self.layout.index
         self._system_cache: dict[tuple[int, ...], NewtonSystem] = {}
 
-        x = np.array(robot.x0, dtype=float)
+        x, self.ground = standing_shape(robot)
         support = tuple(int(v) for v in robot.support)
-        self.ground = 0.0
-        if self.dim == 3:
-            zs = x[list(support), 2]
-            self.ground = float(zs.mean())
-            if float(np.ptp(zs)) > 1e-6:
-                raise ValueError(f'{robot.source}: support: support vertices {support} are '
-                                 f'not level (heights {zs.tolist()}); the ground is horizontal')
-            x[list(support), 2] = self.ground
-            low = np.flatnonzero(x[:, 2] < self.ground - 1e-9)
-            if low.size:
-                raise ValueError(f'{robot.source}: nodes[{int(low[0])}]: vertex is below '
-                                 f'the ground (z = {x[low[0], 2]:.6g} < {self.ground:.6g})')
         L0 = edge_lengths(x, self._edges)
         check = solve_positions(x, self._edges, L0, support, self.config.support_mode,
                                 tol=self.config.length_tolerance, rcond_min=self.config.rcond_min,
@@ -348,7 +345,7 @@ class Simulator:
         self._x0 = x.copy()
         self._support0 = support
         if robot.is_isoperimetric:
-            self._q0 = module_positions(robot, x)[self._active].copy()
+            self._q0 = module_positions(robot, x)[self.layout.active].copy()
         else:
             self._q0 = L0.copy()
         self._time = 0.0
@@ -374,17 +371,6 @@ class Simulator:
                 self._system_cache.clear()
             self._system_cache[key] = system
         return system
-
-    def _s_full(self, q: np.ndarray) -> np.ndarray:
-        s = np.zeros(self.robot.n_modules)
-        s[self._active] = q
-        return s
-
-    def _lengths_from_q(self, q: np.ndarray) -> np.ndarray:
-        """Edge lengths implied by the motor positions (eq. 3.14 integrated, or the actuators)."""
-        if self.motor_kind == MOTOR_ROLLER:
-            return self._B.T @ self._s_full(q) + self._c
-        return q.copy()
 
     def _support_joined(self) -> bool:
         """Every pair of support vertices is an edge (pinned feet then add no extra constraint)."""
@@ -433,35 +419,9 @@ class Simulator:
         return v
 
     def validate_command(self, motor_id: int, velocity: float) -> str | None:
-        """Why a command would be rejected, or None when it is valid.
-
-        Parameters
-        ----------
-        motor_id : int
-            Module id (isoperimetric) or edge id (LAR).
-        velocity : float
-            Commanded velocity [m/s].
-        """
-        if isinstance(motor_id, bool) or not isinstance(motor_id, (int, np.integer)):
-            return f'motor id {motor_id!r} is not an integer'
-        mid = int(motor_id)
-        if mid not in self._index:
-            if self.motor_kind == MOTOR_ROLLER:
-                if 0 <= mid < self.robot.n_modules:
-                    return f'module {mid} is passive (no motor)'
-                return (f'unknown module {mid} (robot {self.robot.name!r} has modules '
-                        f'0..{self.robot.n_modules - 1})')
-            return (f'unknown actuator {mid} (robot {self.robot.name!r} has edges '
-                    f'0..{self.robot.m - 1})')
-        try:
-            v = float(velocity)
-        except (TypeError, ValueError):
-            return f'velocity {velocity!r} of motor {mid} is not a number'
-        if math.isnan(v):
-            return f'velocity of motor {mid} is NaN'
-        if math.isinf(v):
-            return f'velocity of motor {mid} is infinite'
-        return None
+        """Why a command would be rejected, or None when it is valid
+        (:meth:`truss_sim.layout.MotorLayout.validate_command`)."""
+        return self.layout.validate_command(motor_id, velocity)
 
     def step(self, commands: Mapping[int, float] | None, dt: float) -> StepResult:
         """Advance the simulation by ``dt`` (module docstring).
@@ -487,12 +447,7 @@ class Simulator:
         if (isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt)
             or dt <= 0.0):
             raise ValueError(f'dt: must be a positive finite number of seconds, got {dt!r}')
-        u = np.zeros(len(self.motor_ids))
-        for mid, vel in (commands or {}).items():
-            reason = self.validate_command(mid, vel)
-            if reason is not None:
-                raise CommandError(reason)
-            u[self._index[int(mid)]] = float(vel)
+        u = self.layout.command_vector(commands)
         cfg = self.config
         u_sat = saturate(u, self._motor.max_speed)
         saturated = tuple(self.motor_ids[k]
@@ -508,7 +463,7 @@ class Simulator:
             self._dx_last = None
             return StepResult(False, reason, self._time, self._step, (), iterations, err, saturated)
 
-        L_new = self._lengths_from_q(q_new)
+        L_new = self.layout.lengths_from_q(q_new)
         short = np.flatnonzero(L_new < cfg.min_edge_length)
         if short.size:
             k = int(short[0])
@@ -561,8 +516,8 @@ class Simulator:
     def state(self) -> SimState:
         """Snapshot of the current state (:class:`SimState`)."""
         L = edge_lengths(self._x, self._edges)
-        s = self._s_full(self._q) if self.motor_kind == MOTOR_ROLLER else np.zeros(0)
-        tubes = np.array([L[e].sum() for e in self._tube_edges])
+        s = self.layout.s_full(self._q) if self.motor_kind == MOTOR_ROLLER else np.zeros(0)
+        tubes = self.layout.tube_lengths(L)
         return SimState(time=self._time, step=self._step, x=self._x.copy(), module_positions=s,
                         motor_positions=self._q.copy(), motor_velocities=self._v.copy(),
                         motor_commands=self._u.copy(), edge_lengths=L, tube_lengths=tubes,
@@ -583,13 +538,8 @@ class Simulator:
         vertex order)
         """
         contact = self._contact(self._x, self._support)
-        if self.motor_kind == MOTOR_ROLLER:
-            return measure_modules(self._module_vertex, self._module_neighbours, self._passive,
-                                   self._x,
-                                   self._s_full(self._q), contact, self._motor.encoder_resolution,
+        return self.layout.measure(self._x, self._q, contact, self._motor.encoder_resolution,
                                    self._noise, self._rng, self._time)
-        return measure_vertices(self._incident, self._edges, self._x, self._q, contact,
-                                self._motor.encoder_resolution, self._noise, self._rng, self._time)
 
     def com_inside_support(self) -> bool:
         """3D: the centre of mass projects inside the support triangle (2D: always True)."""
