@@ -329,7 +329,12 @@ def test_rejected_inputs_name_the_problem():
     with pytest.raises(ValueError, match=r'DynamicsConfig.pid_kp: expected a finite number'):
         DynamicsConfig(pid_kp=True)
     with pytest.raises(ValueError, match=r'edge_timeconst: must be at least twice'):
-        DynamicsConfig(physics_timestep=0.002, edge_timeconst=0.003)
+        DynamicsConfig(physics_timestep=0.002, edge_timeconst=0.003, pid_kd=1000.0)
+    with pytest.raises(ValueError, match=r'DynamicsConfig.pid_kd: pid_kd \* physics_timestep / '
+                                         r'drive_inertia must be at most 5'):
+        DynamicsConfig(pid_kd=1000.0, drive_inertia=0.1)
+    with pytest.raises(ValueError, match=r'DynamicsConfig.drive_rate: at most 1 / physics_t'):
+        DynamicsConfig(drive_rate=2000.0)
     with pytest.raises(ValueError, match=r'ModelParams.kp: must be a positive finite number'):
         ModelParams(kp=-1.0)
     with pytest.raises(ValueError, match=r"physics 'mujoco' simulates 3D robots"):

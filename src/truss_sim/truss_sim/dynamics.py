@@ -22,10 +22,13 @@ steps of length ``h``:
    (roller position ``s`` along the tube, or actuator length ``L``)::
 
        e   = q_ref - q
-       I  += e h                                  (|ki I| <= max_force: anti-windup)
+       I  += e h_d                                (|ki I| <= max_force: anti-windup)
        tau = clip(kp e + kd (v_ref - q_dot) + ki I, -max_force, max_force)
 
-   (the proportional and damping terms inside MuJoCo, implicitly, :mod:`truss_sim.mujoco_model`).
+   The proportional and damping terms act inside MuJoCo at every physics step (the damping
+   implicitly, :mod:`truss_sim.mujoco_model`); the reference and the integral are updated at
+   ``drive_rate`` (every ``h_d = 1 / drive_rate`` s, a digital servo loop), the reference
+   evaluated at the end of each update period.
 4. MuJoCo advances the vertices under the motor forces, the tube constraints, gravity and the
    ground contacts (eq. 2.42 for a LAR). Nothing is imposed on the shape: tips happen by
    themselves when the centre of mass leaves the support.
@@ -54,6 +57,7 @@ q_ref, v_ref drive position reference and its rate, shape (k,)
 e, I         tracking error ``q_ref - q`` and its integral, shape (k,)
 kp, ki, kd   PID gains of eq. 2.41 [N/m, N/(m s), N s/m]
 h            physics time step [s]
+h_d          drive update period ``1 / drive_rate`` [s]
 """
 from __future__ import annotations
 
@@ -81,6 +85,9 @@ __all__ = ['DynamicsConfig', 'DynamicSimulator', 'PHYSICS_BACKENDS', 'MOTOR_ROLL
 
 PHYSICS_BACKENDS = ('quasistatic', 'mujoco')
 _DIVERGED_SPEED = 1e3            # m/s: a vertex faster than this means the integration blew up
+# kd h / J above ~10 makes a drive joint (inertia J) oscillate against the soft edge equalities
+# (measured on k5 and the octahedron: stable at 5, unstable from ~10 at small J)
+_MAX_DAMPING_STEP = 5.0
 
 
 @dataclass(frozen=True)
@@ -108,6 +115,9 @@ class DynamicsConfig:
         Inertia of each drive reflected to its motor coordinate [kg].
     edge_timeconst : float
         Time constant of the soft edge-length constraints [s].
+    drive_rate : float
+        Rate of the drives' reference and integral updates [Hz] (the proportional and damping
+        terms act at every physics step); at most ``1 / physics_timestep``.
     contact_distance : float
         A vertex whose centre is this close to its resting height is in contact [m].
     settle_time : float
@@ -123,8 +133,9 @@ class DynamicsConfig:
     pid_kd: float = 5000.0
     max_force: float = 1000.0
     max_following_error: float = 0.05
-    drive_inertia: float = 0.5
+    drive_inertia: float = 1.0
     edge_timeconst: float = 0.002
+    drive_rate: float = 500.0
     contact_distance: float = 0.003
     settle_time: float = 1.0
 
@@ -137,6 +148,15 @@ class DynamicsConfig:
             if v < 0.0 or (v == 0.0 and not zero_ok):
                 raise ValueError(f'DynamicsConfig.{f.name}: must be '
                                  f'{"non-negative" if zero_ok else "positive"}, got {v!r}')
+        if self.pid_kd * self.physics_timestep > _MAX_DAMPING_STEP * self.drive_inertia:
+            raise ValueError(f'DynamicsConfig.pid_kd: pid_kd * physics_timestep / drive_inertia '
+                             f'must be at most {_MAX_DAMPING_STEP:g} (the drives go unstable '
+                             f'against the soft edge constraints), got '
+                             f'{self.pid_kd * self.physics_timestep / self.drive_inertia:.3g}: '
+                             'lower pid_kd or physics_timestep, or raise drive_inertia')
+        if self.drive_rate * self.physics_timestep > 1.0 + 1e-9:
+            raise ValueError(f'DynamicsConfig.drive_rate: at most 1 / physics_timestep '
+                             f'({1.0 / self.physics_timestep:g} Hz), got {self.drive_rate!r}')
         if self.edge_timeconst < 2.0 * self.physics_timestep:
             raise ValueError(f'DynamicsConfig.edge_timeconst: must be at least twice '
                              f'physics_timestep ({2.0 * self.physics_timestep:g} s), got '
@@ -212,6 +232,7 @@ class DynamicSimulator:
         self.data = mujoco.MjData(self.model)
         self.masses = self.model_info.masses
         self._h = float(self.model.opt.timestep)
+        self._chunk = max(1, int(round(1.0 / (self.dynamics.drive_rate * self._h))))
         self._qv = self.data.actuator_length          # views into MjData (its buffers stay put)
         self._ctrl = self.data.ctrl
         self._vq = self.model_info.vertex_qpos
@@ -308,27 +329,40 @@ class DynamicSimulator:
         snap = self._snapshot()
         n, h = self._substeps(dt)
         self.model.opt.timestep = h
-        tau = self._motor.time_constant
-        if q_target is not None:
-            slope = (q_target - self._q_ref) / dt
-        a = math.exp(-h / tau) if tau > 0.0 else 0.0
-        b = tau * (1.0 - a)
+        # drive updates at the end of every chunk of `c` physics steps (the last may be shorter)
+        c = min(self._chunk, n)
+        counts = np.full(n // c, c)
+        if n % c:
+            counts = np.append(counts, n % c)
+        tau_k = np.cumsum(counts) * h                       # (nd,) time into the step [s]
+        q0, v0 = self._q_ref, self._v_ref
+        if q_target is None:                                # motors.lag_step, closed form
+            tau = self._motor.time_constant
+            if tau > 0.0:
+                decay = np.exp(-tau_k / tau)[:, None]
+                V = u_sat + (v0 - u_sat) * decay
+                Q = q0 + u_sat * tau_k[:, None] + (v0 - u_sat) * (tau * (1.0 - decay))
+            else:
+                V = np.broadcast_to(u_sat, (len(counts), len(u_sat)))
+                Q = q0 + u_sat * tau_k[:, None]
+        else:                                               # a linear ramp to q_target
+            slope = (q_target - q0) / dt
+            V = np.broadcast_to(slope, (len(counts), len(slope)))
+            Q = q0 + slope * tau_k[:, None]
         kd_kp, ki_kp = self._kd / self._kp, self._ki / self._kp
+        C = Q + kd_kp * V                                   # (nd, k)
+        hc = counts * h
         q, ctrl, integ = self._qv, self._ctrl, self._integ
         model, data, step = self.model, self.data, mujoco.mj_step
         # eq. 2.41: u = q_ref + (kd v_ref + ki I) / kp; MuJoCo adds -q - kd/kp q_dot (times kp)
-        for _ in range(n):
-            if q_target is None:                   # motors.lag_step over one physics step
-                v0 = self._v_ref
-                self._v_ref = u_sat + (v0 - u_sat) * a
-                self._q_ref = self._q_ref + u_sat * h + (v0 - u_sat) * b
-            else:
-                self._v_ref = slope
-                self._q_ref = self._q_ref + slope * h
+        for i, cnt in enumerate(counts.tolist()):
             if ki_kp:
-                integ += (self._q_ref - q) * h
-            ctrl[:] = self._q_ref + kd_kp * self._v_ref + ki_kp * integ
-            step(model, data)
+                integ += (Q[i] - q) * hc[i]
+                ctrl[:] = C[i] + ki_kp * integ
+            else:
+                ctrl[:] = C[i]
+            step(model, data, cnt)
+        self._q_ref, self._v_ref = Q[-1].copy(), V[-1].copy()
         self._clamp()
         self.model.opt.timestep = self._h
         self._time += float(dt)

@@ -99,7 +99,7 @@ class ModelParams:
     kp: float = 50000.0
     kd: float = 5000.0
     max_force: float = 1000.0
-    drive_inertia: float = 0.5
+    drive_inertia: float = 1.0
     edge_timeconst: float = 0.002
 
     def __post_init__(self) -> None:
