@@ -239,10 +239,91 @@ def test_reset_service_and_lar_actuators(ros_context, ros_executor):
         probe.destroy_node()
 
 
+def test_mujoco_physics_publishes_the_dynamic_backend_state(ros_context, ros_executor):
+    """physics:=mujoco behind the same topics: a constant command on module 4 from 0.2 s; every
+    published TrussState and encoder reading equals a replay of the pure DynamicSimulator with
+    the same command from the step the node first applied it, and the tubes keep their
+    length."""
+    pytest.importorskip('mujoco')
+    m = _imports()
+    from truss_kinematics.model import load_robot
+    from truss_util import qos, topics
+    from truss_sim.conversions import time_from_msg, time_to_msg, truss_state_from_msg
+    from truss_sim.core import SimConfig
+    from truss_sim.dynamics import DynamicsConfig, DynamicSimulator
+
+    params = dict(PARAMS, physics='mujoco', real_time_factor=1.0)
+    sim_node = _sim_node(ros_context, **params)
+    assert isinstance(sim_node.sim, DynamicSimulator)
+    probe = m['rclpy'].create_node('probe', context=ros_context)
+    states, joints, encoders = {}, {}, {}
+    probe.create_subscription(m['TrussState'], topics.TRUSS_STATE,
+                              lambda msg: states.__setitem__(msg.step, truss_state_from_msg(msg)),
+                              _deep(m))
+    probe.create_subscription(
+        m['JointState'], topics.JOINT_STATES,
+        lambda msg: joints.__setitem__(round(time_from_msg(msg.header.stamp) * 50), msg), _deep(m))
+    probe.create_subscription(
+        m['ModuleMeasurement'], topics.module_topic(4, 'measurement'),
+        lambda msg: encoders.__setitem__(round(time_from_msg(msg.header.stamp) * 50), msg),
+        _deep(m, reliable=False))
+    pub = probe.create_publisher(m['MotorCommand'], topics.module_topic(4, 'motor_cmd'),
+                                 qos.QOS_COMMAND)
+    V = 0.1
+
+    def on_clock(msg):
+        t = time_from_msg(msg.clock)
+        cmd = m['MotorCommand'](kind=m['MotorCommand'].KIND_ROLLER, motor_id=4)
+        cmd.header.stamp = time_to_msg(t)
+        cmd.velocity = V if t >= 0.2 else 0.0
+        pub.publish(cmd)
+    probe.create_subscription(m['Clock'], topics.CLOCK, on_clock, qos.QOS_CLOCK)
+    ros_executor.add_node(sim_node)
+    ros_executor.add_node(probe)
+    try:
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= 1.2, timeout=120.0)
+        last = sim_node.sim.step_count
+        assert spin_until(ros_executor, lambda: last in states and last in joints, timeout=20.0)
+    finally:
+        ros_executor.remove_node(probe)
+        ros_executor.remove_node(sim_node)
+    assert not sim_node.rejections and not sim_node.refusals
+    robot = load_robot('octahedron')
+    k4 = list(sim_node.sim.motor_ids).index(4)
+    steps = sorted(k for k in joints if 1 <= k <= last)
+    k0 = min(k for k in steps if joints[k].velocity[4] > 1e-3)      # first step with V applied
+    cfg = SimConfig(**{f: PARAMS[f] for f in ('encoder_noise', 'relative_position_noise',
+                                              'encoder_resolution', 'motor_time_constant',
+                                              'max_speed')})
+    ref = DynamicSimulator(robot, cfg, DynamicsConfig(), seed=3)
+    tubes = np.array([t.length for t in robot.tubes])
+    checked = 0
+    for k in range(1, last + 1):
+        assert ref.step({4: V} if k >= k0 else {}, 0.02).accepted
+        st = ref.state
+        if k in states:
+            np.testing.assert_allclose(states[k]['x'], st.x, atol=1e-12)
+            np.testing.assert_allclose(states[k]['tube_lengths'], tubes, atol=5e-4)
+            checked += 1
+        if k in encoders:
+            assert encoders[k].encoder_position == pytest.approx(ref.encoder_positions()[k4],
+                                                                 abs=1e-12)
+    assert checked > 30 and 5 <= k0 < last - 20
+    moved = ref.state.module_positions[4] - DynamicSimulator(robot, cfg).state.module_positions[4]
+    assert 0.5 * V * (last - k0) * 0.02 < moved < V * (last - k0) * 0.02
+    sim_node.destroy_node()
+    probe.destroy_node()
+
+
 @pytest.mark.parametrize('params, match', [
     ({'robot': 'no_such_robot'}, 'parameter robot: .*no_such_robot.*cannot read robot file'),
     ({'robot_file': '/nonexistent/r.yaml'}, 'parameter robot_file: /nonexistent/r.yaml'),
     ({'support_mode': 'glued'}, "parameter support_mode: expected one of 'pinned', 'sliding'"),
+    ({'physics': 'bullet'}, "parameter physics: expected one of 'quasistatic', 'mujoco'"),
+    ({'physics': 'mujoco', 'pid_kd': 9000.0},
+     r'parameter pid_kd: pid_kd \* physics_timestep / drive_inertia must be at most 5'),
+    ({'physics': 'mujoco', 'robot': 'triangle3_2d'},
+     "parameter robot: .*physics 'mujoco' simulates 3D robots"),
 ])
 def test_bad_parameters_name_the_parameter(ros_context, params, match):
     with pytest.raises(ValueError, match=match):

@@ -1,4 +1,9 @@
-"""``truss_sim`` node: steps :class:`truss_sim.core.Simulator` on a wall timer and closes the loop.
+"""``truss_sim`` node: steps the simulator on a wall timer and closes the loop.
+
+The simulator is the quasistatic core :class:`truss_sim.core.Simulator` (``physics:=quasistatic``,
+the default) or the MuJoCo backend :class:`truss_sim.dynamics.DynamicSimulator`
+(``physics:=mujoco``); both have the same interface, so topics, messages, QoS, sensors and noise
+are the same.
 
 Run: ``ros2 run truss_sim truss_sim --ros-args -p robot:=octahedron`` (without ros2cli:
 ``<install>/lib/truss_sim/truss_sim --ros-args -p robot:=octahedron``).
@@ -67,6 +72,7 @@ from truss_util.executors import EXECUTOR_KINDS
 from truss_util.node_main import run_node
 from truss_util.params import Param, declare_parameters
 from truss_sim.core import MOTOR_ROLLER, SimConfig, Simulator
+from truss_sim.dynamics_config import PHYSICS_BACKENDS, DynamicsConfig
 
 # (description, float range or None) of the SimConfig fields exposed as parameters
 _CONFIG_DOC = {
@@ -92,6 +98,32 @@ _CONFIG_DOC = {
 }
 
 _NODE_DEFAULTS = {'relative_position_noise': 0.01}   # the node's default differs from SimConfig's
+
+# (description, range) of the DynamicsConfig fields: parameters of physics 'mujoco'
+_DYNAMICS_DOC = {
+    'physics_timestep': ('mujoco: physics time step [s]', (1e-5, 0.01)),
+    'total_mass': ('mujoco: total robot mass [kg], distributed like the robot file masses; '
+                   '0: the file masses as they are', (0.0, 1e6)),
+    'vertex_radius': ('mujoco: radius of the vertex spheres that touch the ground [m]',
+                      (1e-4, 1.0)),
+    'friction': ('mujoco: Coulomb friction coefficient vertex-ground', (1e-6, 10.0)),
+    'pid_kp': ('mujoco: drive PID proportional gain (eq. 2.41) [N/m]', (1e-6, 1e9)),
+    'pid_ki': ('mujoco: drive PID integral gain [N/(m s)] (0: none)', (0.0, 1e10)),
+    'pid_kd': ('mujoco: drive PID derivative gain [N s/m]', (0.0, 1e8)),
+    'max_force': ('mujoco: drive force limit [N]', (1e-6, 1e7)),
+    'max_following_error': ('mujoco: a drive reference stays this close to its true position '
+                            '[m]', (1e-6, 10.0)),
+    'drive_inertia': ('mujoco: inertia of each drive reflected to its motor coordinate [kg]',
+                      (1e-6, 1e4)),
+    'edge_timeconst': ('mujoco: time constant of the soft edge-length constraints [s]',
+                       (1e-5, 1.0)),
+    'drive_rate': ('mujoco: rate of the drives\' reference and integral updates [Hz]',
+                   (0.1, 1e5)),
+    'contact_distance': ('mujoco: a vertex this close to its resting height is in contact [m]',
+                         (1e-6, 1.0)),
+    'settle_time': ('mujoco: the initial shape settles under gravity this long before time 0 '
+                    '[s]', (0.0, 100.0)),
+}
 
 
 def _parameters() -> dict[str, Param]:
@@ -120,6 +152,10 @@ def _parameters() -> dict[str, Param]:
                           "(rclpy.experimental.EventsExecutor, ~1.4x the step rate of 'single' "
                           "here) or 'single' (SingleThreadedExecutor)", read_only=True,
                           choices=EXECUTOR_KINDS),
+        'physics': Param('quasistatic', "physics backend: 'quasistatic' (truss_sim.core: shape "
+                         "from the kinematics, rigid tips) or 'mujoco' (truss_sim.dynamics: "
+                         'inertia, gravity, compliance, contact with friction; 3D robots)',
+                         read_only=True, choices=PHYSICS_BACKENDS),
     }
     defaults = SimConfig()
     for f in fields(SimConfig):
@@ -129,6 +165,10 @@ def _parameters() -> dict[str, Param]:
             frange = (1, 10000)
         choices = ('pinned', 'sliding') if f.name == 'support_mode' else None
         spec[f.name] = Param(value, text, frange, read_only=True, choices=choices)
+    dyn = DynamicsConfig()
+    for f in fields(DynamicsConfig):
+        text, frange = _DYNAMICS_DOC[f.name]
+        spec[f.name] = Param(float(getattr(dyn, f.name)), text, frange, read_only=True)
     return spec
 
 
@@ -148,7 +188,11 @@ class TrussSimNode(Node):
         except RobotModelError as exc:
             raise ValueError(f'parameter {which}: {exc}') from None
         cfg = SimConfig(**{f.name: p[f.name] for f in fields(SimConfig)})
-        self.sim = Simulator(self.robot, cfg, seed=p['seed'])
+        self.physics = p['physics']
+        if self.physics == 'mujoco':
+            self.sim = self._dynamic_simulator(p, cfg, which)
+        else:
+            self.sim = Simulator(self.robot, cfg, seed=p['seed'])
         self.dt = 1.0 / p['step_rate']
         self.step_rate = p['step_rate']
         self.command_timeout = p['command_timeout']
@@ -207,7 +251,22 @@ class TrussSimNode(Node):
         self.get_logger().info(
             f'simulating {self.robot.name!r} ({self.robot.source}): {len(self.sim.motor_ids)} '
             f'{self.sim.motor_kind} motors, {self.step_rate:g} Hz x {self._rtf:g} real time, '
-            f'support_mode {cfg.support_mode}, clock {"on" if self.publish_clock else "off"}')
+            f'physics {self.physics}'
+            + (f' (support_mode {cfg.support_mode})' if self.physics == 'quasistatic' else
+               f' ({self.sim.masses.sum():g} kg, {cfg.max_speed:g} m/s drives)')
+            + f', clock {"on" if self.publish_clock else "off"}')
+
+    def _dynamic_simulator(self, p: dict, cfg: SimConfig, which: str):
+        """The MuJoCo backend (imported only when chosen); bad values name the parameter."""
+        try:
+            dyn = DynamicsConfig(**{f.name: p[f.name] for f in fields(DynamicsConfig)})
+        except ValueError as exc:
+            raise ValueError(str(exc).replace('DynamicsConfig.', 'parameter ', 1)) from None
+        from truss_sim.dynamics import DynamicSimulator
+        try:
+            return DynamicSimulator(self.robot, cfg, dyn, seed=p['seed'])
+        except ValueError as exc:
+            raise ValueError(f'parameter {which}: {exc}') from None
 
     # ------------------------------------------------------------------------------------------
     # parameters
