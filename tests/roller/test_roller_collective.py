@@ -146,6 +146,63 @@ def test_com_velocity_moves_com_until_tip(tmp_path):
     _no_survivors(live)
 
 
+def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
+    """The same COM_VELOCITY command (0.03 m/s towards edge 0-1, ``allow_tip``) with the
+    simulator on MuJoCo (``physics:=mujoco``): the collective, unchanged, moves the centre of
+    mass at that velocity (each component within 30 % + 0.003 m/s, as on the quasistatic core)
+    until gravity tips the robot over edge 0-1; every tube keeps its length within 1 mm (the
+    members' compliance) and no feasibility limit is violated on the true state before the
+    tip."""
+    from truss_msgs.msg import TaskCommand
+    from truss_util import qos, topics
+    from roller_node.conversions import sec_to_time
+    pytest.importorskip('mujoco')
+    with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF,
+                        sim_params={'physics': 'mujoco'}) as live:
+        robot = live.robot
+        live.wait_running()
+        assert 'physics mujoco' in (live.col.run_dir / 'truss_sim.log').read_text()
+        pub = live.node.create_publisher(TaskCommand, topics.PLANNER_TASK, qos.QOS_COMMAND)
+        live.spin(1.0)
+        n0 = len(live.record.state)
+        tips0 = live.record.state[-1][7]
+        t0 = live.t_sim
+        seq = 0
+        last = -10.0
+        v_cmd = 0.03 * np.array([np.cos(np.pi / 6), -np.sin(np.pi / 6)])   # normal of edge 0-1
+        while live.record.state[-1][7] == tips0 and live.t_sim - t0 < 40.0:
+            if time.monotonic() - last > 1.0:
+                seq += 1
+                m = TaskCommand()
+                m.header.stamp = sec_to_time(live.t_sim)
+                m.sequence = seq
+                m.kind = TaskCommand.KIND_COM_VELOCITY
+                m.target = -1
+                m.value.x, m.value.y = v_cmd[0], v_cmd[1]
+                m.allow_tip = True
+                pub.publish(m)
+                last = time.monotonic()
+            live.spin(0.05)
+        states = live.record.state[n0:]
+        assert states[-1][7] > tips0, 'no tip within 40 s of sim time'
+        pre = [s for s in states if s[7] == tips0]
+        t = np.array([s[1] for s in pre])
+        com = np.array([s[6] for s in pre])
+        moving = t > t[0] + 2.0
+        vx = np.polyfit(t[moving], com[moving, 0], 1)[0]
+        vy = np.polyfit(t[moving], com[moving, 1], 1)[0]
+        assert abs(vx - v_cmd[0]) < 0.3 * abs(v_cmd[0]) + 0.003, (vx, v_cmd)
+        assert abs(vy - v_cmd[1]) < 0.3 * abs(v_cmd[1]) + 0.003, (vy, v_cmd)
+        assert {0, 1} <= set(states[-1][5])
+        tubes = np.array([tb.length for tb in robot.tubes])
+        tube_err = max(np.abs(s[4] - tubes).max() for s in states)
+        assert tube_err < 1e-3
+        assert _violations(robot, pre) == []
+        print(f'mujoco com: commanded {v_cmd} m/s, fitted ({vx:.4f}, {vy:.4f}) m/s before the '
+              f'tip at t = {t[-1] - t0:.1f} s, tube length error {tube_err * 1e3:.2f} mm')
+    _no_survivors(live)
+
+
 def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
     """SIGKILL module 4 while the collective moves (teleop on module 3): its neighbours report
     'silent neighbour module_4' within 1 s (wall), every module holds, and no motor command after

@@ -69,12 +69,13 @@ def test_file_masses_are_used_as_they_are_with_total_mass_zero():
 def test_slow_motions_agree_with_the_quasistatic_core(name):
     """The same velocity commands on both backends. Stated tolerance: every vertex within 2 mm
     of the quasistatic core's at every step, for a motion at 0.02 m/s (4 s) followed by 2 s at
-    rest. Justification: at rest the two differ only by compliance, which the test measures
-    (below 1 mm: the feet sink ~0.4 mm into the soft ground contact under the 29 kg robot and
-    the members yield ~2e-5 of their length); in motion the drives' tracking lag adds a part
-    proportional to the speed (the PID keeps a following error until its integral catches up),
-    0.1-0.5 mm at 0.02 m/s, and inertia is negligible (accelerations only at the start and stop
-    of the first-order motor lag). The test also checks the trend that defines the quasistatic
+    rest. Justification: at rest the two differ only by the contact model and compliance, which
+    the test measures (below 1 mm: the soft ground contact acts from 0.2 mm above the floor, so
+    the feet of the 29 kg robot rest ~0.17 mm above the ground, and the members yield ~1e-5 of
+    their length); in motion the drives' tracking lag adds a part proportional to the speed (the
+    PID keeps a following error until its integral catches up), 0.1-0.5 mm at 0.02 m/s, and
+    inertia is negligible (accelerations only at the start and stop of the first-order motor
+    lag). The test also checks the trend that defines the quasistatic
     limit: at half the speed the dynamic part of the difference is smaller."""
     robot = load_robot(name)
     rng = np.random.default_rng(11)

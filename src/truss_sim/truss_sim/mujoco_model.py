@@ -31,7 +31,10 @@ The dynamic model of sec. 2.9, for both robot classes:
   separate bodies acts like damping against the world; on a joint it is exact.)
 - **Ground**: a plane at ``ground - vertex_radius`` (a resting vertex centre is at ``z =
   ground``), Coulomb friction ``friction`` (pyramidal cone, condim 3), gravity 9.81 m/s^2 in -z.
-  Contacts are MuJoCo's soft contacts (default solref 0.02 s, critically damped: no bounce).
+  Contacts are MuJoCo's soft contacts, critically damped (no bounce) with a 5 ms time constant,
+  acting from ``CONTACT_MARGIN`` = 0.2 mm above the floor: under its weight a foot sinks some
+  hundredths of a millimetre into the soft contact, so it rests just above the ground (a resting
+  vertex is never below it, as the feasibility check of the ground requires).
 
 Every actuator is a MuJoCo ``general`` actuator with gain ``kp`` and affine bias ``-kp q - kd
 q_dot`` on its drive joint, force-limited at ``max_force``: with control ``u = q_ref + (kd
@@ -67,6 +70,12 @@ __all__ = ['ModelParams', 'TrussModel', 'build_mjcf', 'build_model', 'GRAVITY']
 
 GRAVITY = 9.81
 _MASS_FLOOR = 1e-3          # a vertex without mass still needs a little (fraction of the mean)
+# ground contact: stiff (5 ms), critically damped, acting from 0.2 mm above the floor (the floor's
+# margin; MuJoCo adds the two geoms' margins), so that a foot under a few times its static load
+# rests just above the ground instead of in it
+CONTACT_TIMECONST = 0.005
+CONTACT_MARGIN = 2e-4
+_CONTACT = f'solref="{CONTACT_TIMECONST} 1" margin="{CONTACT_MARGIN}"'
 
 
 @dataclass(frozen=True)
@@ -194,14 +203,16 @@ def build_mjcf(robot: Robot, x: np.ndarray, masses: np.ndarray, params: ModelPar
            f'gravity="0 0 {-GRAVITY}" solver="Newton" iterations="50" tolerance="1e-10"/>',
            '  <worldbody>',
            f'    <geom name="floor" type="plane" size="0 0 1" pos="0 0 {_f(ground - r)}" '
-           f'contype="0" conaffinity="1" condim="3" friction="{_f(p.friction)} 0 0"/>']
+           f'contype="0" conaffinity="1" condim="3" friction="{_f(p.friction)} 0 0" '
+           f'{_CONTACT}/>']
     for i in range(robot.n):
         out.append(f'    <body name="v{i}" pos="{_f(x[i, 0])} {_f(x[i, 1])} {_f(x[i, 2])}">')
         for j, axis in enumerate(('1 0 0', '0 1 0', '0 0 1')):
             out.append(f'      <joint name="v{i}_{"xyz"[j]}" type="slide" axis="{axis}" '
                        f'ref="{_f(x[i, j])}"/>')
         out.append(f'      <geom name="v{i}" type="sphere" size="{_f(r)}" mass="{_f(masses[i])}" '
-                   f'contype="1" conaffinity="0" condim="3" friction="{_f(p.friction)} 0 0"/>')
+                   f'contype="1" conaffinity="0" condim="3" friction="{_f(p.friction)} 0 0" '
+                   f'solref="{CONTACT_TIMECONST} 1"/>')
         out.append(f'      <site name="p{i}"/>')
         out.append('    </body>')
     iso = layout.motor_kind == MOTOR_ROLLER
