@@ -3,7 +3,8 @@ robot file: roller modules for an isoperimetric robot, one vertex agent per vert
 linear-actuator truss such as k5 or octahedron_lar); record, analyse, show.
 
 ``python -m truss_bringup.demo [--robot R] [--goal X Y] [--mode gait|greedy|teleop] [--noise SIGMA]
-[--rolls N] [--sim-time T] [--run-dir DIR] [--rtf F] [--seed S] [--rerun spawn|serve]``
+[--rolls N] [--sim-time T] [--run-dir DIR] [--rtf F] [--seed S] [--rerun spawn|serve]
+[--physics quasistatic|mujoco]``
 (``./trussbot demo``, ``bash scripts/demo.sh``).
 
 What it does:
@@ -11,7 +12,9 @@ What it does:
 1. Creates the run folder ``runs/demo_<UTC stamp>/`` (or ``--run-dir``) and writes ``run.json``.
 2. Starts the ``recorder`` (all topics to ``bag/``, rosbag2 MCAP), then through
    :class:`truss_bringup.bringup.Collective` the simulator ``truss_sim`` (sensor noise on unless
-   ``--noise 0``), one ``roller_node`` process per module (``admm_node`` per vertex for a LAR)
+   ``--noise 0``; ``--physics mujoco``: the MuJoCo dynamic backend, :mod:`truss_sim.dynamics`,
+   and the analysis allows for its compliant contact and members), one ``roller_node`` process
+   per module (``admm_node`` per vertex for a LAR)
    and the planner ``truss_planner``
    (mode ``gait``: punctuated rolling gait primitives + A* over the triangular grid; ``greedy``:
    centre-of-mass steps); process logs go to ``logs/``. Optionally a live Rerun viewer.
@@ -320,6 +323,10 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--sim-time', type=float, default=600.0, metavar='T',
                     help='stop after T seconds of sim time (default 600)')
     ap.add_argument('--rtf', type=float, default=1.0, help='sim real-time factor (default 1)')
+    ap.add_argument('--physics', choices=('quasistatic', 'mujoco'), default='quasistatic',
+                    help="simulator backend: 'quasistatic' (shape from the kinematics, rigid "
+                    "tips) or 'mujoco' (dynamics: inertia, gravity, compliance, contact with "
+                    'friction; tips happen by themselves); default quasistatic')
     ap.add_argument('--seed', type=int, default=1, help='sensor noise seed')
     ap.add_argument('--run-dir', default=None, help='run folder (default runs/demo_<UTC stamp>)')
     ap.add_argument('--teleop-module', type=int, default=3,
@@ -411,8 +418,11 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
 
     sim_params = {'robot': str(robot_path), 'robot_file': str(robot_path),
                   'relative_position_noise': noise, 'encoder_noise': enc_noise,
-                  'seed': int(a.seed), 'real_time_factor': float(a.rtf), 'publish_clock': True}
+                  'seed': int(a.seed), 'real_time_factor': float(a.rtf), 'publish_clock': True,
+                  'physics': a.physics}
     sim_params.update(_kv(a.sim_param))
+    meta['physics'] = str(sim_params['physics'])       # the analysis picks its tolerances by it
+    (run / 'run.json').write_text(json.dumps(meta, indent=1))
     module_params = _kv(a.module_param)
     recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder',
                                params={'output': str(run / 'bag'), 'use_sim_time': True},
@@ -468,7 +478,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
               if goal is None else f'to goal ({goal[0]:.2f}, {goal[1]:.2f}) m')
     agents = (f'{robot.n_modules} modules' if robot.is_isoperimetric
               else f'{robot.n} vertex agents')
-    print(f'demo: {robot.name} ({agents}) {target}, mode {a.mode}, '
+    print(f'demo: {robot.name} ({agents}) {target}, mode {a.mode}, physics {meta["physics"]}, '
           f'noise {noise} m, run folder {run}', flush=True)
     try:
         col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,

@@ -14,7 +14,7 @@ from truss_bringup.bag import BagError
 
 from .load import load_run
 from .plots import write_plots
-from .summary import format_summary, summarize
+from .summary import DYNAMIC_TOLERANCES, format_summary, summarize
 
 __all__ = ['analyze_run', 'resolve_robot', 'main']
 
@@ -51,10 +51,14 @@ def analyze_run(run: str | Path, robot: str | None = None, goal: Sequence[float]
     run = Path(run)
     data = load_run(run)
     rob = resolve_robot(run, robot, data.robot_name)
-    if goal is None and (run / 'run.json').is_file():
-        goal = json.loads((run / 'run.json').read_text()).get('goal')
+    meta = json.loads((run / 'run.json').read_text()) if (run / 'run.json').is_file() else {}
+    if goal is None:
+        goal = meta.get('goal')
+    # a run on the MuJoCo backend: compliant contact and members (summary.DYNAMIC_TOLERANCES)
+    tolerances = DYNAMIC_TOLERANCES if meta.get('physics') == 'mujoco' else None
     summary = summarize(data, rob, goal=goal, margin_stride=margin_stride,
-                        goal_tolerance=goal_tolerance)
+                        goal_tolerance=goal_tolerance, tolerances=tolerances)
+    summary['physics'] = meta.get('physics', 'quasistatic')
     out = Path(out) if out else (run / 'analysis' if (run / 'bag').is_dir() else run.parent
                                  / 'analysis')
     out.mkdir(parents=True, exist_ok=True)

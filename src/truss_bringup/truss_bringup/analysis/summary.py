@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from collections import defaultdict
 from typing import Any
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -16,9 +16,16 @@ from .consensus import _coverage, _exchange_disagreement
 from .load import RunData
 from .margins import MARGIN_UNITS, _tube_edge_sums, body_length, margins_of, point_in_polygon
 
-__all__ = ['HARDWARE_BODY_LENGTHS_PER_MIN', 'summarize', 'format_summary']
+__all__ = ['HARDWARE_BODY_LENGTHS_PER_MIN', 'DYNAMIC_TOLERANCES', 'summarize', 'format_summary']
 
 HARDWARE_BODY_LENGTHS_PER_MIN = 2.14   # sec. 3.5.2 (isoperimetric octahedron, punctuated rolling)
+
+#: Violation tolerances of a run on the dynamic backend (``physics: mujoco`` in ``run.json``),
+#: where the ground contact and the members are compliant (truss_sim.mujoco_model): at the
+#: impact that ends a tip a foot dips a few millimetres into the soft contact (3.5 mm at most in
+#: the random tumbling of tests/sim/test_sim_dynamics.py), and a tube's length yields by a
+#: fraction of a millimetre under load (0.12 mm there). Every other limit keeps ``tol``.
+DYNAMIC_TOLERANCES = {'ground': 5e-3, 'tube_length': 1e-3}
 
 
 def _violations_by_limit(violations: list[dict]) -> dict[str, dict]:
@@ -64,7 +71,7 @@ def _agent_key(agent: str) -> tuple[str, int]:
 
 def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
               goal_tolerance: float | None = None, tol: float = 1e-6,
-              margin_stride: int = 1) -> dict:
+              margin_stride: int = 1, tolerances: Mapping[str, float] | None = None) -> dict:
     """The run's summary (JSON-ready) and the per-state margin history.
 
     Parameters
@@ -81,6 +88,9 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
         Violation tolerance on the physical margins.
     margin_stride : int
         Evaluate margins on every ``margin_stride``-th state (1: all).
+    tolerances : mapping, optional
+        Per-limit tolerances that replace ``tol`` (``'ground'``, ``'tube_length'``, ...; e.g.
+        :data:`DYNAMIC_TOLERANCES`).
 
     Returns
     -------
@@ -105,6 +115,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
     bl = body_length(robot.x0)
     blpm = (distance / bl) / (duration / 60.0) if duration > 0 else 0.0
 
+    tols = dict(tolerances or {})
     # feasibility margins at every (strided) recorded true state
     idx = np.arange(0, len(data.t), max(1, int(margin_stride)))
     if idx[-1] != len(data.t) - 1:
@@ -121,7 +132,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
             if kind not in worst or mg < worst[kind]['margin']:
                 worst[kind] = {'margin': mg, 'unit': MARGIN_UNITS.get(kind, ''),
                                't': float(data.t[i]), 'where': where}
-            if mg < -tol:
+            if mg < -tols.get(kind, tol):
                 violations.append({'constraint': kind, 't': float(data.t[i]), 'margin': mg,
                                    'where': where})
     tube_err = None
@@ -135,7 +146,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
                                 't': float(data.t[int(np.argmax(err.max(axis=1)))]),
                                 'where': [int(np.argmax(err.max(axis=0)))],
                                 'note': 'largest |sum of tube edge lengths - tube length|'}
-        bad = np.nonzero(err.max(axis=1) > max(tol, 1e-6))[0]
+        bad = np.nonzero(err.max(axis=1) > max(tols.get('tube_length', tol), 1e-6))[0]
         for i in bad[:20]:
             violations.append({'constraint': 'tube_length', 't': float(data.t[i]),
                                'margin': -float(err[i].max()), 'where': []})
@@ -212,6 +223,7 @@ def summarize(data: RunData, robot: Any, goal: Sequence[float] | None = None,
                                                          key=lambda kv: _agent_key(kv[0]))},
         'goal': goal_info,
         'tolerance': tol,
+        'tolerances': tols,
     }
     summary['_history'] = {'t': data.t[idx], 'kinds': kinds + (['tube_length']
                                                                 if 'tube_length' in hist else []),
@@ -243,6 +255,9 @@ def format_summary(s: dict) -> str:
         else:
             lines.append(f"    {kind:12s} {w['margin']:+.4f} {w['unit']:3s} at t={w['t']:.1f} s "
                          f"(where {w['where']})")
+    if s.get('tolerances'):
+        lines.append('  violation tolerances (compliant dynamic model): ' + ', '.join(
+            f'{k} {v * 1e3:g} mm' for k, v in s['tolerances'].items()))
     lines.append(f"  limit violations: {s['violations']}" + (
         ' (' + '; '.join(f"{k}: {v['states']} states, t={v['t_first']:.1f}..{v['t_last']:.1f} s,"
                          f" worst {v['worst_margin']:+.4f}"
