@@ -180,3 +180,62 @@ def test_a_rolled_body_stops_the_collective_until_the_estimate_catches_up():
             ag.predict(f.result.x_dot, 0.0)
     assert scales[0] == 0.0                   # stopped at once
     assert scales[-1] > 0.0                   # and moving again by itself
+
+
+def _partial_cycle(machines, robot, x, cycle, n_messages, rng):
+    """A cycle aborted in its estimation phase: only the first ``n_messages`` messages are
+    delivered (in random order), then every module times out, each at its own round."""
+    queue = []
+    for i in rng.permutation(len(machines)):
+        out, _ = machines[i].start(cycle, exact_measurement(robot, int(i), x), 0.0, ())
+        queue += [(int(i), o) for o in out]
+    for _ in range(n_messages):
+        i, o = queue.pop(int(rng.integers(len(queue))))
+        for j in robot.module_neighbours(i):
+            out, _ = machines[j].receive(i, o.cycle, o.phase, o.iteration, o.x, 0.0)
+            queue += [(j, oo) for oo in out]
+    fins = []
+    for m in machines:
+        fins += m.check_timeout(1e6)[1]
+    return fins
+
+
+@pytest.mark.parametrize('reset', [False, True])
+def test_cycles_aborted_mid_round_bias_the_estimate_unless_the_agents_restart_cold(reset):
+    """The shape changes by decimetres (as in a tip) and the next cycles abort in their
+    estimation phase, each module at its own round: the estimation multipliers then no longer
+    sum to zero, later symmetric rounds keep that sum, and the agreed estimate stays off the
+    (noise-free) true shape by centimetres for good. With the cold start that roller_node
+    applies after every aborted cycle (``AgreedPhases.reset``) the sum is zero again and the
+    estimate converges to the true shape (up to the translation the anchors fix)."""
+    from truss_sim.core import SimConfig, Simulator
+    robot = load_robot('octahedron')
+    agents = _agents(robot)
+    machines = [CycleMachine(a) for a in agents]
+    rng = np.random.default_rng(4)
+    x = robot.x0.copy()
+    for c in range(15):
+        run_network_cycle(machines, robot, x, c, {}, rng)
+    sim = Simulator(robot, SimConfig(encoder_resolution=0.0))
+    for _ in range(100):
+        assert sim.step({10: 0.1, 11: -0.1, 4: 0.08, 5: -0.08}, 0.02).accepted
+    x = sim.x.copy()                                    # decimetres from the start
+    assert np.abs(x - robot.x0).max() > 0.15
+    c = 15
+    for _ in range(4):
+        fins = _partial_cycle(machines, robot, x, c, int(rng.integers(15, 50)), rng)
+        assert fins and all(f.result is None for f in fins)       # every module aborted
+        if reset:
+            for a in agents:
+                a.reset()
+        c += 1
+    p_sum = np.abs(sum(a.est.p for a in agents)).max()
+    for _ in range(40):
+        fins = run_network_cycle(machines, robot, x, c, {}, rng)
+        c += 1
+    x_hat = np.mean([f.result.x_hat for f in fins.values()], axis=0)
+    err = np.abs(x_hat - x - (x_hat - x).mean(axis=0)).max()
+    if reset:
+        assert p_sum < 1e-9 and err < 1e-3
+    else:
+        assert p_sum > 1e-2 and err > 5e-3

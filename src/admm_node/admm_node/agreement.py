@@ -37,11 +37,13 @@ def spread(x: np.ndarray, X: np.ndarray | None) -> float:
 class AgreedPhases:
     """Mixin of the agent kinds: needs ``avg_steps`` (the averaging step sizes, empty when the
     agreement is off), ``est`` (the estimation :class:`~admm_node.consensus.Agent`), ``robot``,
-    and initialises nothing itself (``_y``, ``_x_dot_last`` are set by the agent's ``__init__``).
+    and ``ctrl`` (the control one), and initialises nothing itself (``_y``, ``_x_dot_last`` are set
+    by the agent's ``__init__``).
     """
 
     avg_steps: np.ndarray
     est: Agent
+    ctrl: Agent
 
     @property
     def agreement_rounds(self) -> int:
@@ -76,3 +78,16 @@ class AgreedPhases:
     def forget_motion(self) -> None:
         """The collective held: no motion to carry measurements forward with."""
         self._x_dot_last = None
+
+    def reset(self) -> None:
+        """Cold start of both ADMM agents after an aborted cycle; the estimate is kept as the
+        next starting point.
+
+        An aborted cycle's rounds end at different iterations on different agents, so the
+        multipliers no longer sum to zero; the symmetric rounds that follow conserve that sum,
+        and a non-zero sum biases the consensus solution for good (on the octahedron after a tip:
+        a shape estimate 3-7 cm off that no later cycle corrects, its measurement residual
+        stopping the collective). Every agent aborts the same cycle, so every agent resets.
+        """
+        self.est.reset(self.est.x.copy())
+        self.ctrl.reset()

@@ -487,13 +487,6 @@ class VertexAgent(AgreedPhases):
             return float(np.max(np.abs(np.linalg.norm(pred, axis=1) - lengths)))
         return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
 
-    def reset(self) -> None:
-        """Cold start of both ADMM agents after an aborted cycle (its rounds ended at different
-        iterations on different agents, so the multipliers no longer sum to zero); the estimate
-        is kept as the next starting point."""
-        self.est.reset(self.est.x.copy())
-        self.ctrl.reset()
-
 
 class VertexCycle:
     """One control cycle of a vertex agent in the round-agent protocol of

@@ -444,7 +444,3 @@ class ModuleAgent(AgreedPhases):
         nb = list(m.neighbour_vertices)
         pred = self.x_hat[nb] - self.x_hat[self.vertex][None, :]
         return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
-
-    def reset_control(self) -> None:
-        """Cold start of the control agent (after a hold that invalidated the warm start)."""
-        self.ctrl.reset()

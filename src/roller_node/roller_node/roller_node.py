@@ -455,6 +455,10 @@ class RollerNode(Node):
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
         self._sync_gait_clock(f.sync)
+        if res is None:
+            # the rounds of an aborted cycle ended at different iterations on different modules:
+            # the next cycle starts both ADMM agents cold (the estimate is kept; AgreedPhases.reset)
+            self.agent.reset()
         if reason:
             self._hold(now, reason)
             self._prev_result = None
