@@ -73,10 +73,11 @@ def test_gait_clock_waits_while_held_and_runs_at_the_applied_scale(octa):
     np.testing.assert_allclose(act[(3, 3)].x_dot_ref, want, atol=1e-12)
     # cycle 0 starts at knot 0 (the reference is at rest there) on the robot file's estimate
     np.testing.assert_allclose(act[(0, 0)].x_dot_ref, 0.0, atol=1e-15)
-    # cycle 1 (nothing held before it): 0.1 s into the schedule, on cycle 0's estimate
-    x_ref = X0 + 0.1 / 10.0 * (X1 - X0)
-    np.testing.assert_allclose(act[(5, 1)].x_dot_ref,
-                               (X1 - X0) / 10.0 + p['gait_gain'] * (x_ref - octa.x0), atol=1e-12)
+    # cycle 1 (nothing held before it): 0.1 s into the schedule, on cycle 0's estimate, whose
+    # feet are on the ground: the reference is anchored to them (eq. FA of
+    # admm_node.gait_tracking), which takes out the 2 mm the schedule moved its feet, so only the
+    # feedforward is left (cycle 3's estimate is 1 cm up, no feet: no anchoring there)
+    np.testing.assert_allclose(act[(5, 1)].x_dot_ref, (X1 - X0) / 10.0, atol=1e-12)
 
 
 def test_task_ramp_and_teleop_ramp(octa):

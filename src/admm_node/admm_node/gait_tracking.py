@@ -47,8 +47,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ['GaitRejected', 'GaitReference', 'anchor_to_feet', 'interpolate', 'tracking_velocity',
-           'validate_gait']
+__all__ = ['ANCHOR_FOOT_HEIGHT', 'GaitRejected', 'GaitReference', 'anchor_to_feet', 'interpolate',
+           'tracking_velocity', 'validate_gait']
 
 
 class GaitRejected(ValueError):
@@ -85,8 +85,15 @@ def interpolate(times: np.ndarray, configurations: np.ndarray,
     return (1.0 - a) * X[k] + a * X[k + 1], (X[k + 1] - X[k]) / h
 
 
+#: Feet for :func:`anchor_to_feet`: vertices this low [m] in both the reference (knots put feet
+#: at z = 0 exactly) and the agreed estimate (feet in contact are anchored at z = 0 exactly,
+#: admm_node.estimation); a vertex about to land is a few mm up in one of them and stays out, so
+#: the alignment does not jump while the body rolls onto it.
+ANCHOR_FOOT_HEIGHT = 1e-3
+
+
 def anchor_to_feet(x_ref: np.ndarray, x_dot_ref: np.ndarray, x_hat: np.ndarray,
-                   foot_height: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+                   foot_height: float = ANCHOR_FOOT_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (FA): the reference moved rigidly in the ground plane onto the estimate's feet.
 
     Parameters

@@ -80,7 +80,7 @@ from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent, LocalProblem
 from .agreement import AgreedPhases, spread
 from .finite_time import steps_for_neighbours
-from .gait_tracking import tracking_velocity
+from .gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec
 from .safe_scale import feasible_scale, speed_scale
@@ -129,10 +129,8 @@ class VertexSettings:
         Cap of each vertex's tracking velocity [m/s].
     foot_height_tol : float
         A vertex whose agreed height is below this [m] counts as on the ground: the one-foot
-        anchor holder (``anchor_mode='one_foot'``), a foot the gait reference is anchored to
-        (:func:`admm_node.gait_tracking.anchor_to_feet`), and with pinned feet an owned edge
-        whose two ends are feet (own contact flag, the other end on the ground) is commanded
-        exactly 0.
+        anchor holder (``anchor_mode='one_foot'``), and with pinned feet an owned edge whose two
+        ends are feet (own contact flag, the other end on the ground) is commanded exactly 0.
     anchor_mode : {'one_foot', 'every_foot'}
         Estimation anchors (module docstring); 2D robots use 'every_foot'.
     max_lead : float
@@ -415,7 +413,7 @@ class VertexAgent(AgreedPhases):
             spec = self.tracking_spec
             ref = tracking_velocity(gait[0], gait[1], self.x_hat, self.settings.gait_gain,
                                     self.settings.v_max,
-                                    foot_height=self.settings.foot_height_tol).reshape(-1)
+                                    foot_height=ANCHOR_FOOT_HEIGHT).reshape(-1)
         self.x_dot_ref = ref
         prob = ctl.agent_control_problem(
             spec, self.graph, self.vertex, self.x_hat, support=self._support(spec),

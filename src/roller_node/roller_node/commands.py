@@ -11,7 +11,8 @@ reference velocity for the tracking cost (gait schedules), and a hold reason (pl
   NODE_POSITION -> ``x_dot_target = (p - x_hat_target) / remaining``, capped at ``v_max``; HOLD ->
   hold; each until its duration ends (0 = until replaced);
 - gait: ``x_dot_ref = dx_ref/dt + k_gait (x_ref(t) - x_hat)`` (piecewise-linear knots), each
-  vertex's reference speed capped at ``v_max``.
+  vertex's reference speed capped at ``v_max``, the reference moved rigidly in the ground plane
+  onto the estimate's feet first (``admm_node.gait_tracking.anchor_to_feet``).
 
 Velocity commands are ramped with the acceleration limit ``accel`` (m/s^2): a step of the
 commanded velocity would change the consensus problem abruptly, and the warm-started ADMM needs
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from admm_node.gait_tracking import tracking_velocity
+from admm_node.gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from admm_node.vertex_commands import TeleopRamp
 
 from .control_problem import VertexCommand
@@ -64,6 +65,10 @@ class CommandState:
         Position gain of the gait tracking reference [1/s].
     accel : float
         Acceleration limit of the velocity commands [m/s^2] (0: no ramp).
+    foot_height : float or None
+        The gait reference is anchored to the estimate's feet (vertices below this height [m]
+        in both, :func:`admm_node.gait_tracking.anchor_to_feet`); None: tracked in world
+        coordinates.
     """
 
     vertex: int
@@ -71,6 +76,7 @@ class CommandState:
     v_max: float = 0.1
     gait_gain: float = 1.0
     accel: float = 0.05
+    foot_height: float | None = ANCHOR_FOOT_HEIGHT
     teleop: np.ndarray | None = None
     _teleop_ramp: TeleopRamp = field(default_factory=TeleopRamp)
     _task_ramp_start: float | None = None
@@ -167,7 +173,8 @@ class CommandState:
         if self.gait is not None:
             x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
             # eq. (GT) of admm_node.gait_tracking: position feedback, each vertex's reference
-            # speed capped at v_max
-            x_dot_ref = tracking_velocity(x_ref, xd_ref, x_hat, self.gait_gain, self.v_max)
+            # speed capped at v_max, the reference anchored to the estimate's feet (eq. FA)
+            x_dot_ref = tracking_velocity(x_ref, xd_ref, x_hat, self.gait_gain, self.v_max,
+                                          foot_height=self.foot_height)
             sources.append(f'gait {self.gait.name}')
         return ActiveCommands(cmds, x_dot_ref, hold, sources)
