@@ -48,6 +48,10 @@ def test_rates_are_the_feedforward_plus_length_feedback():
     np.testing.assert_allclose(L_dot, R[owned] @ v + 2.0 * np.array([-0.01, 0.02, 0.0]),
                                atol=1e-12)
     np.testing.assert_allclose(ref.x_m, x + 0.1 * v.reshape(x.shape))   # advanced one period
+    # an agreed standstill moves nothing, whatever the length error, and keeps the memory
+    kept = ref.x_m.copy()
+    np.testing.assert_array_equal(ref.rates(x, np.zeros(x.size), q, 0.1), 0.0)
+    np.testing.assert_array_equal(ref.x_m, kept)
     with pytest.raises(ValueError, match='gain must be finite and >= 0'):
         LengthReference(robot.edges, owned, gain=-1.0)
     with pytest.raises(ValueError, match=r'blend must be in \[0, 1\]'):

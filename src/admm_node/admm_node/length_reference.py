@@ -18,7 +18,8 @@ owned actuator to the member length of that configuration::
     x_m  <- x_m + x_dot T                   advance by the motion applied for one period T
 
 The targets ``L(x_m)`` are the lengths of a real shape, so the actuators never build up an
-inconsistency beyond their own tracking error; the blend pulls memories that drifted apart
+inconsistency beyond their own tracking error; an agreed standstill (``x_dot = 0``) commands
+nothing and leaves the memory as it is; the blend pulls memories that drifted apart
 (an agent that missed a cycle) back together at rate ``beta`` per cycle, and keeps ``x_m`` within
 the filtered estimation error of the measured shape.
 
@@ -116,6 +117,10 @@ class LengthReference:
         """
         x_hat = np.asarray(x_hat, dtype=float)
         v = np.asarray(x_dot, dtype=float).reshape(x_hat.shape)
+        if not np.any(v):
+            # an agreed standstill (a hold task): no actuator moves, the memory stays. The
+            # feedback would follow the estimate's noise, a motion no barrier row sees.
+            return np.zeros(len(self.owned))
         if self.x_m is None or self.x_m.shape != x_hat.shape:
             xm = x_hat.copy()
         else:
