@@ -311,7 +311,7 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                     'one module (default gait)')
     ap.add_argument('--gait', default=None,
                     help='mode gait: gait primitive (name of a stored one or a file; default: the '
-                    "first one made for the robot, octahedron_iso_roll for the octahedron)")
+                    "first one made for the robot, octahedron_iso_roll_margins for the octahedron)")
     ap.add_argument('--com-speed', type=float, default=0.03,
                     help="mode com: centre-of-mass speed [m/s] (default 0.03)")
     ap.add_argument('--noise', type=float, default=0.01, metavar='SIGMA',

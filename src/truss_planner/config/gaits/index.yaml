@@ -1,4 +1,15 @@
 # gait primitives in this directory (written by truss_planner.gaits_cli)
+octahedron_iso_roll_margins:
+  file: octahedron_iso_roll_margins.yaml
+  robot: octahedron
+  rolls: 2
+  knots: 81
+  cost: 0.064819
+  length_ratio: 2.5245
+  status: converged
+  iterations: 26
+  time_s: 1.238
+  max_violation: 1.0582645870726992e-12
 octahedron_iso_roll:
   file: octahedron_iso_roll.yaml
   robot: octahedron
