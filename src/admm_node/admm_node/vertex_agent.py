@@ -80,7 +80,7 @@ from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent, LocalProblem
 from .agreement import AgreedPhases, spread
 from .finite_time import steps_for_neighbours
-from .gait_tracking import tracking_velocity
+from .gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec
 from .safe_scale import feasible_scale, speed_scale
@@ -88,13 +88,17 @@ from .support_polygon import support_rows
 
 __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 'VertexCycle']
 
-#: Barrier margins and buffers of the collective's control problem (:class:`ControlSpec` fields),
-#: the values the roller modules use (roller_node.control_problem.ControlSettings documents how
-#: the demo measured them): the estimate lags a shape moving towards a limit by up to about
-#: 1 deg and 0.002 in rigidity index with 0.01 m sensor noise, so the barrier aims that far inside.
+#: Barrier margins and buffers of the collective's control problem (:class:`ControlSpec` fields).
+#: The roller modules' values (roller_node.control_problem.ControlSettings documents how the demo
+#: measured them: the estimate lags a shape moving towards a limit by up to about 1 deg and 0.002
+#: in rigidity index with 0.01 m sensor noise), except two: the angle buffer is 1.0 deg, because
+#: a K5 roll needs its tipping shape within 1.5 deg of the angle limit (its gait keeps 1.5 deg,
+#: truss_planner.greedy.schedule.default_margins; with 2.5 deg the barrier stopped the collective
+#: short of the tipping shape), and the length buffer is 0.01 m (with 0.005 m a K5 member came
+#: within 1e-5 m of length_min: the estimate's error on a length is about 5 mm).
 BARRIER_SETTINGS = dict(margin_length=0.1, margin_collision=0.1, margin_angle=8.0,
-                        margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.005,
-                        buffer_collision=0.01, buffer_angle=2.5, buffer_rigidity=0.0035,
+                        margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.01,
+                        buffer_collision=0.01, buffer_angle=1.0, buffer_rigidity=0.0035,
                         buffer_ground=0.005)
 
 
@@ -408,7 +412,8 @@ class VertexAgent(AgreedPhases):
         if gait is not None:
             spec = self.tracking_spec
             ref = tracking_velocity(gait[0], gait[1], self.x_hat, self.settings.gait_gain,
-                                    self.settings.v_max).reshape(-1)
+                                    self.settings.v_max,
+                                    foot_height=ANCHOR_FOOT_HEIGHT).reshape(-1)
         self.x_dot_ref = ref
         prob = ctl.agent_control_problem(
             spec, self.graph, self.vertex, self.x_hat, support=self._support(spec),
@@ -486,13 +491,6 @@ class VertexAgent(AgreedPhases):
             lengths = np.asarray(m.lengths, dtype=float)
             return float(np.max(np.abs(np.linalg.norm(pred, axis=1) - lengths)))
         return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
-
-    def reset(self) -> None:
-        """Cold start of both ADMM agents after an aborted cycle (its rounds ended at different
-        iterations on different agents, so the multipliers no longer sum to zero); the estimate
-        is kept as the next starting point."""
-        self.est.reset(self.est.x.copy())
-        self.ctrl.reset()
 
 
 class VertexCycle:

@@ -15,6 +15,16 @@
     max_vertex_speed: 0.3
     max_accel: 0.5
     speed_margin: 0.9
+    tip_approach_knots: 0
+    tip_approach_factor: 1.0
+    greedy_output: schedule
+    horizon: 60
+    margin_length: -1.0
+    margin_collision: -1.0
+    margin_angle: -1.0
+    margin_rigidity: -1.0
+    reach_tolerance: 0.02
+    schedule_timeout: 2.0
     # waypoints: (no default)
     bounds: [-10.0, -10.0, 10.0, 10.0]
     # obstacles: (no default)

@@ -21,6 +21,7 @@ for _v in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -32,6 +33,7 @@ from .gait import (DISSERTATION, GaitPrimitive, gait_dir, gait_specs, length_rat
                    optimise_primitive, save_gait)
 
 LIBRARY = ('octahedron_iso_roll', 'k5_roll', 'k5_evert', 'octahedron_roll')
+
 
 
 def plot_primitive(prim: GaitPrimitive, path_png: str | Path) -> None:
@@ -153,6 +155,17 @@ def main(argv=None) -> int:
     ap.add_argument('--knots-per-roll', type=int, default=None, metavar='N',
                     help='with --robot: knot intervals per roll (even; default 40, more for a '
                     'large robot)')
+    ap.add_argument('--landing-clearance', type=float, default=0.02, metavar='M',
+                    help='with --robot: every vertex but the new feet at least this high [m] '
+                    'at the knot after each tip, so that the landing vertex is unambiguous '
+                    'under shape error (default 0.02; 0: eq. 2.25 alone)')
+    ap.add_argument('--margins', type=float, nargs=4, default=None,
+                    metavar=('LENGTH', 'COLLISION', 'ANGLE', 'RIGIDITY'),
+                    help='with --robot: optimise on the limits moved inward by these (length [m], '
+                    'collision [m], angle [deg], rigidity index), at least the barrier buffers '
+                    'of the agents that run the robot, so that no barrier row stops the tracked '
+                    'gait short of a knot (default: truss_planner.greedy.schedule.'
+                    'default_margins, by robot kind; 0 0 0 0: the limits themselves)')
     ap.add_argument('--no-plot', action='store_true', help='with --robot: no PNG of the primitive')
     args = ap.parse_args(argv)
     if args.robot is not None:
@@ -212,7 +225,7 @@ def robot_main(args) -> int:
     from truss_kinematics.model import RobotModelError, load_robot
 
     from .gait import GaitError
-    from .gait_auto import derive_spec, knot_violations
+    from .gait_auto import derive_spec, knot_violations, tip_landings
 
     t_all = time.perf_counter()
     try:
@@ -229,7 +242,19 @@ def robot_main(args) -> int:
     except GaitError as exc:
         print(f'gaits: no rolling primitive: {exc}', file=sys.stderr)
         return 2
-    spec = der.spec
+    if not (np.isfinite(args.landing_clearance) and args.landing_clearance >= 0.0):
+        print(f'gaits: --landing-clearance must be >= 0, got {args.landing_clearance}',
+              file=sys.stderr)
+        return 2
+    from .greedy.schedule import PlanMargins, default_margins, tightened_robot
+    try:
+        margins = (default_margins(robot) if args.margins is None
+                   else PlanMargins(*(float(v) for v in args.margins)))
+        spec = replace(der.spec, landing_clearance=float(args.landing_clearance),
+                       robot=tightened_robot(der.spec.robot, margins))
+    except ValueError as exc:
+        print(f'gaits: --margins: {exc}', file=sys.stderr)
+        return 2
     print(f'  {der.summary()}', flush=True)
     if args.library:
         out = Path(args.out) if args.out else gait_dir()
@@ -265,6 +290,13 @@ def robot_main(args) -> int:
     print(f'  max violation {viol.max():.2e} at knot {worst} ({kind[worst] or "none"}), '
           f'{int(np.sum(viol > 1e-6))} of {viol.size} knots above 1e-6: '
           + ('feasible at every knot' if ok else 'NOT feasible'), flush=True)
+    for land in tip_landings(prim, spec.robot.mass):
+        same = land['rigid'] == land['planned']
+        print(f"  tip knot {land['knot']}: the frozen shape rolled rigidly lands on "
+              f"{land['rigid']} ({'as planned' if same else 'planned ' + str(land['planned'])}), "
+              f"the next vertex {land['clearance']:.3f} m above the ground"
+              + ('' if same and land['clearance'] >= 0.01 else
+                 ': WARNING, shape error at the tip can land it on another vertex'), flush=True)
     if not ok:
         print(f'gaits: {spec.name}: the optimiser found no feasible primitive (status '
               f'{prim.info["status"]}); nothing written', file=sys.stderr)
