@@ -156,8 +156,8 @@ def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndar
     x : ndarray, shape (n, dim)
         Measured configuration.
     support : sequence of int
-    goal : ndarray, shape (dim-1,)
-        Horizontal goal of the centre of mass.
+    goal : ndarray, shape (n_horizontal,)
+        Goal of the centre of mass's horizontal coordinates (``Robot.n_horizontal``).
     horizon : int
         Step budget (>= 1).
     limits : Robot, optional
@@ -184,7 +184,6 @@ def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndar
         if rep['max_violation'] > 0.0:
             return _refused(x, support, f"measured configuration violates the limits "
                                         f"({rep['worst']}: {rep['max_violation']:.3g})")
-        dim = x.shape[1]
         for _ in range(recovery_steps + 1):
             rep = constraint_report(planner.robot, x, None, support, rows=planner.rows)
             if rep['max_violation'] <= 0.0:
@@ -193,7 +192,7 @@ def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndar
                 return _refused(x, support, f"{recovery_steps} steps did not leave the "
                                             f"planning margin ({rep['worst']}: "
                                             f"{rep['max_violation']:.3g} inside)")
-            st = planner.step(x, support, planner.com(x)[:dim - 1])
+            st = planner.step(x, support, planner.com(x)[:planner.n_horizontal])
             if not st.success:
                 return _refused(x, support, f"no step leads out of the planning margin "
                                             f"({rep['worst']}: {rep['max_violation']:.3g} "
