@@ -197,7 +197,13 @@ def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
         tubes = np.array([tb.length for tb in robot.tubes])
         tube_err = max(np.abs(s[4] - tubes).max() for s in states)
         assert tube_err < 1e-3
-        assert _violations(robot, pre) == []
+        # compliant contact: a foot may dip into the soft ground by up to the analysis's
+        # dynamic tolerance (truss_bringup.analysis.summary.DYNAMIC_TOLERANCES); every other
+        # limit as on the quasistatic backend
+        from truss_bringup.analysis.summary import DYNAMIC_TOLERANCES
+        dip = DYNAMIC_TOLERANCES['ground']
+        assert [v for v in _violations(robot, pre)
+                if not (v['constraint'] == 'ground' and v['value'] >= -dip)] == []
         print(f'mujoco com: commanded {v_cmd} m/s, fitted ({vx:.4f}, {vy:.4f}) m/s before the '
               f'tip at t = {t[-1] - t0:.1f} s, tube length error {tube_err * 1e3:.2f} mm')
     _no_survivors(live)
