@@ -216,16 +216,6 @@ class PlannerSession:
         if self.mode == 'greedy':
             self.support = tuple(int(v) for v in new_support)
             self.expected_com = None            # the roll moves the centre of mass by itself
-            if self.plan is None:
-                return
-            planned = self.plan.supports_planned
-            if self.tips_done < len(planned) and planned[self.tips_done] == sup:
-                self.tips_done += 1
-                return
-            self._replan(f'tipped onto {sup}, planned '
-                         f'{planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
-            self.plan = None                    # the next tick plans from the measured state
-            return
         if self.plan is None:
             return
         planned = self.plan.supports_planned
@@ -234,11 +224,13 @@ class PlannerSession:
             return
         self._replan(f'tipped onto {sup}, planned '
                      f'{planned[self.tips_done] if self.tips_done < len(planned) else "none"}')
-        if self.x is not None:
-            self.current_tri = self.grid.triangle_at(self.x[list(new_support), :2].mean(axis=0))
-        self.plan = None                        # the next tick plans and returns the new schedule
-        self.needs_alignment = True
-        self.tip_support = sup
+        self.plan = None                        # the next tick plans (from the measured state)
+        if self.mode == 'gait':
+            if self.x is not None:
+                self.current_tri = self.grid.triangle_at(
+                    self.x[list(new_support), :2].mean(axis=0))
+            self.needs_alignment = True
+            self.tip_support = sup
 
     def _replan(self, why: str) -> None:
         self.replans += 1
