@@ -15,7 +15,8 @@ from truss_kinematics.model import load_robot
 from truss_planner import gaits_cli
 from truss_planner.gait import apply_iso2, gait_specs, load_gait
 from truss_planner.gait.rolls import _roll_sequence
-from truss_planner.gait_auto import AutoGaitError, derive_spec, knot_violations, rigid_roll
+from truss_planner.gait_auto import (AutoGaitError, derive_spec, knot_violations, rigid_roll,
+                                    tip_landings)
 
 HAND = {'octahedron': 'octahedron_iso_roll', 'octahedron_lar': 'octahedron_roll', 'k5': 'k5_roll'}
 TOL = 1e-6
@@ -184,6 +185,13 @@ def test_generated_gait_is_feasible_at_every_knot(robot_name, tmp_path_factory, 
     assert viol.shape == (prim.n_knots,) and viol.max() <= TOL
     # stored before the knots were rounded to 1e-10 m in the file
     assert prim.info['knot_max_violation'] == pytest.approx(viol.tolist(), abs=1e-7)
+    # each tip knot's frozen shape, rolled rigidly (truss_kinematics.tipping.settle), lands on
+    # the planned support with the stored clearance to spare (eq. RL)
+    clearance = float(prim.info['landing_clearance'])
+    assert clearance >= 0.01
+    for land in tip_landings(prim, robot.mass):
+        assert land['rigid'] == land['planned'], land
+        assert land['clearance'] >= clearance - 1e-4, land    # tip_landings nudges 1e-4 m
 
 
 def test_knot_violations_sees_a_broken_knot():
@@ -249,3 +257,29 @@ def test_cli_does_not_overwrite_another_robots_gait(tmp_path, capsys):
     assert gaits_cli.main(['--robot', 'octahedron', '--out', str(tmp_path), '--no-plot']) == 2
     assert "holds a gait of robot 'octahedron_lar'" in capsys.readouterr().err
     assert load_gait(tmp_path / 'octahedron_roll.yaml').robot == 'octahedron_lar'
+
+
+def test_default_attempts_ladder_and_explicit_settings():
+    """Without --margins/--landing-clearance the CLI tries DEFAULT_ATTEMPTS in turn (default
+    margins first, then the agents' buffers alone, clearance never below 1 cm); explicit values
+    make one attempt."""
+    from truss_planner.greedy.schedule import PlanMargins, agent_buffers, default_margins
+    k5 = load_robot(ROBOTS / 'k5.yaml')
+    ladder = gaits_cli._attempts(k5, None, None)
+    assert ladder[0] == (default_margins(k5), 0.02)
+    assert all(mg == agent_buffers(k5) for mg, _ in ladder[1:])
+    assert min(lc for _, lc in ladder) == 0.01
+    for before, after in zip(ladder[:-1], ladder[1:]):   # each step relaxes something
+        assert before != after
+    assert gaits_cli._attempts(k5, None, 0.03) == [(default_margins(k5), 0.03)]
+    assert gaits_cli._attempts(k5, [0, 0, 0, 0], None) == [(PlanMargins(), 0.02)]
+    for robot in (k5, load_robot(ROBOTS / 'octahedron.yaml')):
+        b, d = agent_buffers(robot), default_margins(robot)
+        assert all(getattr(b, f) <= getattr(d, f)
+                   for f in ('length', 'collision', 'angle', 'rigidity'))
+
+
+def test_cli_rejects_negative_landing_clearance(capsys):
+    assert gaits_cli.main(['--robot', str(ROBOTS / 'k5.yaml'), '--landing-clearance', '-0.01',
+                           '--no-plot']) == 2
+    assert '--landing-clearance must be >= 0' in capsys.readouterr().err

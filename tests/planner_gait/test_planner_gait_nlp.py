@@ -1,7 +1,10 @@
 """Gait primitive NLP: analytic sparse Jacobians against central finite differences, variable
 mapping, and a full optimisation that ends symmetric (one-step and periodic, eq. 2.39)."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from truss_planner.gait import apply_iso2, build_problem, optimise_primitive, spec_by_name
 
@@ -33,6 +36,38 @@ def test_jacobians_match_central_differences(name):
     nlp, _ = build_problem(spec_by_name(name))
     z = nlp.z0 + 0.01 * rng.standard_normal(nlp.z0.size)
     _fd_check(nlp, z, rng)
+
+
+def test_rigid_landing_rows_match_central_differences():
+    rng = np.random.default_rng(11)
+    nlp, _ = build_problem(replace(spec_by_name('k5_roll'), landing_clearance=0.02))
+    z = nlp.z0 + 0.01 * rng.standard_normal(nlp.z0.size)
+    _, _, fg, _, _, _ = nlp.constraints(z)
+    assert np.sum(fg == 'tip_land') == 2          # K5: vertices 0 and 4 besides the edge and s
+    _fd_check(nlp, z, rng)
+
+
+def test_rigid_landing_heights_are_the_rolled_shape():
+    """Eq. RL against the rotation itself: Rodrigues about the tipping edge, in the sense that
+    lifts the old third foot, by the angle (brentq) that puts ``s`` on the ground."""
+    rng = np.random.default_rng(5)
+    nlp, meta = build_problem(replace(spec_by_name('k5_roll'), landing_clearance=0.02))
+    X = nlp.x_of(nlp.z0 + 0.02 * rng.standard_normal(nlp.z0.size))
+    zr, _, _ = nlp.rigid_landing_heights(X)
+    (tip,) = nlp.tips
+    k, (c1, c2), s = tip.knot, tip.edge, tip.landing
+    (a,) = [v for v in meta['supports'][k] if v not in (c1, c2)]
+    o = X[k, c1]
+    u = (X[k, c2] - o) / np.linalg.norm(X[k, c2] - o)
+    Kx = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+
+    def rot(th):
+        return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+
+    sign = 1.0 if (rot(1e-3) @ (X[k, a] - o))[2] > 0 else -1.0
+    th = brentq(lambda t: (rot(sign * t) @ (X[k, s] - o))[2], 1e-9, np.pi - 1e-9, xtol=1e-14)
+    others = [v for v in range(nlp.n) if v not in (c1, c2, s)]
+    np.testing.assert_allclose(zr, ((X[k, others] - o) @ rot(sign * th).T)[:, 2], atol=1e-10)
 
 
 def test_variable_mapping_round_trip_and_fixed_parts():

@@ -115,6 +115,26 @@ def astar_demo(prim: GaitPrimitive, path_png, log=print):
     return res
 
 
+#: ``(margins, landing clearance)`` tried in turn by ``--robot`` when neither ``--margins`` nor
+#: ``--landing-clearance`` is given; the first feasible primitive is kept. ``None`` margins stand
+#: for :func:`truss_planner.greedy.schedule.default_margins` (the agents' barrier buffers plus a
+#: little), ``'buffers'`` for the buffers alone (:func:`~truss_planner.greedy.schedule.
+#: agent_buffers`): a cramped tip (K5's, whose inner vertex must stay inside the landing face)
+#: has no room for both the extra margin and a 2 cm landing clearance.
+DEFAULT_ATTEMPTS = ((None, 0.02), ('buffers', 0.02), ('buffers', 0.015), ('buffers', 0.01))
+
+
+def _attempts(robot, margins, landing_clearance) -> list:
+    """The ``(PlanMargins, clearance)`` pairs ``--robot`` tries (see :data:`DEFAULT_ATTEMPTS`)."""
+    from .greedy.schedule import PlanMargins, agent_buffers, default_margins
+    if margins is not None or landing_clearance is not None:
+        mg = default_margins(robot) if margins is None else PlanMargins(*(float(v)
+                                                                        for v in margins))
+        return [(mg, 0.02 if landing_clearance is None else float(landing_clearance))]
+    table = {None: default_margins(robot), 'buffers': agent_buffers(robot)}
+    return [(table[m], lc) for m, lc in DEFAULT_ATTEMPTS]
+
+
 def _row(prim: GaitPrimitive) -> dict:
     ref = DISSERTATION.get(prim.name, {})
     row = {'file': f'{prim.name}.yaml', 'robot': prim.robot, 'rolls': prim.rolls,
@@ -155,17 +175,20 @@ def main(argv=None) -> int:
     ap.add_argument('--knots-per-roll', type=int, default=None, metavar='N',
                     help='with --robot: knot intervals per roll (even; default 40, more for a '
                     'large robot)')
-    ap.add_argument('--landing-clearance', type=float, default=0.02, metavar='M',
+    ap.add_argument('--landing-clearance', type=float, default=None, metavar='M',
                     help='with --robot: every vertex but the new feet at least this high [m] '
-                    'at the knot after each tip, so that the landing vertex is unambiguous '
-                    'under shape error (default 0.02; 0: eq. 2.25 alone)')
+                    'at the knot after each tip and after the rigid roll of each tip knot\'s '
+                    'frozen shape (eq. RL of truss_planner.gait.nlp), so that the landing vertex '
+                    'is unambiguous under shape error (0: eq. 2.25 alone; default: the first '
+                    'feasible of the ladder in truss_planner.gaits_cli.DEFAULT_ATTEMPTS)')
     ap.add_argument('--margins', type=float, nargs=4, default=None,
                     metavar=('LENGTH', 'COLLISION', 'ANGLE', 'RIGIDITY'),
                     help='with --robot: optimise on the limits moved inward by these (length [m], '
                     'collision [m], angle [deg], rigidity index), at least the barrier buffers '
                     'of the agents that run the robot, so that no barrier row stops the tracked '
                     'gait short of a knot (default: truss_planner.greedy.schedule.'
-                    'default_margins, by robot kind; 0 0 0 0: the limits themselves)')
+                    'default_margins by robot kind, then the agents\' buffers alone, see '
+                    'DEFAULT_ATTEMPTS; 0 0 0 0: the limits themselves)')
     ap.add_argument('--no-plot', action='store_true', help='with --robot: no PNG of the primitive')
     args = ap.parse_args(argv)
     if args.robot is not None:
@@ -242,20 +265,21 @@ def robot_main(args) -> int:
     except GaitError as exc:
         print(f'gaits: no rolling primitive: {exc}', file=sys.stderr)
         return 2
-    if not (np.isfinite(args.landing_clearance) and args.landing_clearance >= 0.0):
+    if args.landing_clearance is not None and not (np.isfinite(args.landing_clearance)
+                                                   and args.landing_clearance >= 0.0):
         print(f'gaits: --landing-clearance must be >= 0, got {args.landing_clearance}',
               file=sys.stderr)
         return 2
-    from .greedy.schedule import PlanMargins, default_margins, tightened_robot
+    from .greedy.schedule import tightened_robot
     try:
-        margins = (default_margins(robot) if args.margins is None
-                   else PlanMargins(*(float(v) for v in args.margins)))
-        spec = replace(der.spec, landing_clearance=float(args.landing_clearance),
-                       robot=tightened_robot(der.spec.robot, margins))
+        attempts = _attempts(robot, args.margins, args.landing_clearance)
+        specs = [replace(der.spec, landing_clearance=lc, robot=tightened_robot(der.spec.robot, mg))
+                 for mg, lc in attempts]
     except ValueError as exc:
         print(f'gaits: --margins: {exc}', file=sys.stderr)
         return 2
     print(f'  {der.summary()}', flush=True)
+    spec = specs[0]
     if args.library:
         out = Path(args.out) if args.out else gait_dir()
     else:
@@ -269,34 +293,46 @@ def robot_main(args) -> int:
                   '--name or --out', file=sys.stderr)
             return 2
     knots = spec.rolls * spec.knots_per_roll + 1
-    print(f'[2/4] optimising {spec.name}: {spec.rolls} roll(s), {knots} knots, eqs. 2.30-2.38 '
-          '(S-l1-QP)', flush=True)
+
     def prog(line: str) -> None:            # --quiet: the stage lines, not every SQP iteration
         if not (args.quiet and line.lstrip().startswith('it ')):
             print(line, flush=True)
 
-    prim = optimise_primitive(spec, progress=prog)
-    print(f'  status {prim.info["status"]}, {prim.info["iterations"]} it, solve '
-          f'{prim.info["solve_time_s"]:.2f} s (total {prim.info["total_time_s"]:.2f} s), cost '
-          f'{prim.cost:.6f} (eq. 2.30), longest/shortest {length_ratio(prim):.3f}', flush=True)
-    print('[3/4] checking every knot against the constraints (truss_kinematics.constraints, '
-          'eqs. 2.11-2.37, tube lengths)', flush=True)
-    viol, kind = knot_violations(prim, spec.robot)
-    worst = int(np.argmax(viol))
-    ok = bool(prim.info['converged']) and float(viol.max()) <= 1e-6
+    for q, ((mg, lc), spec) in enumerate(zip(attempts, specs)):
+        what = (f'margins {mg.length:g} m / {mg.collision:g} m / {mg.angle:g} deg / '
+                f'{mg.rigidity:g}, landing clearance {lc:g} m')
+        print(f'[2/4] optimising {spec.name}: {spec.rolls} roll(s), {knots} knots, eqs. '
+              f'2.30-2.38 (S-l1-QP); {what}'
+              + (f' (attempt {q + 1} of {len(attempts)})' if len(attempts) > 1 else ''),
+              flush=True)
+        prim = optimise_primitive(spec, progress=prog)
+        print(f'  status {prim.info["status"]}, {prim.info["iterations"]} it, solve '
+              f'{prim.info["solve_time_s"]:.2f} s (total {prim.info["total_time_s"]:.2f} s), cost '
+              f'{prim.cost:.6f} (eq. 2.30), longest/shortest {length_ratio(prim):.3f}', flush=True)
+        print('[3/4] checking every knot against the constraints (truss_kinematics.constraints, '
+              'eqs. 2.11-2.37, tube lengths)', flush=True)
+        viol, kind = knot_violations(prim, spec.robot)
+        worst = int(np.argmax(viol))
+        ok = bool(prim.info['converged']) and float(viol.max()) <= 1e-6
+        print(f'  max violation {viol.max():.2e} at knot {worst} ({kind[worst] or "none"}), '
+              f'{int(np.sum(viol > 1e-6))} of {viol.size} knots above 1e-6: '
+              + ('feasible at every knot' if ok else 'NOT feasible'), flush=True)
+        for land in tip_landings(prim, spec.robot.mass):
+            same = land['rigid'] == land['planned']
+            print(f"  tip knot {land['knot']}: the frozen shape rolled rigidly lands on "
+                  f"{land['rigid']} ({'as planned' if same else 'planned ' + str(land['planned'])}"
+                  f"), the next vertex {land['clearance']:.3f} m above the ground"
+                  + ('' if same and land['clearance'] >= 0.01 else
+                     ': WARNING, shape error at the tip can land it on another vertex'),
+                  flush=True)
+        if ok:
+            break
     prim.info['knot_max_violation'] = [float(f'{v:.3g}') for v in viol]
     prim.info['derived'] = {'edge': list(der.edge), 'landing': int(der.landing),
                             'sigma': der.sigma.tolist(), 'scale': float(der.scale)}
-    print(f'  max violation {viol.max():.2e} at knot {worst} ({kind[worst] or "none"}), '
-          f'{int(np.sum(viol > 1e-6))} of {viol.size} knots above 1e-6: '
-          + ('feasible at every knot' if ok else 'NOT feasible'), flush=True)
-    for land in tip_landings(prim, spec.robot.mass):
-        same = land['rigid'] == land['planned']
-        print(f"  tip knot {land['knot']}: the frozen shape rolled rigidly lands on "
-              f"{land['rigid']} ({'as planned' if same else 'planned ' + str(land['planned'])}), "
-              f"the next vertex {land['clearance']:.3f} m above the ground"
-              + ('' if same and land['clearance'] >= 0.01 else
-                 ': WARNING, shape error at the tip can land it on another vertex'), flush=True)
+    prim.info['margins'] = {'length': mg.length, 'collision': mg.collision, 'angle_deg': mg.angle,
+                            'rigidity': mg.rigidity}
+    prim.info['landing_clearance'] = float(lc)
     if not ok:
         print(f'gaits: {spec.name}: the optimiser found no feasible primitive (status '
               f'{prim.info["status"]}); nothing written', file=sys.stderr)

@@ -10,6 +10,17 @@ octahedron_iso_roll_margins:
   iterations: 26
   time_s: 1.238
   max_violation: 1.0582645870726992e-12
+k5_roll_margins:
+  file: k5_roll_margins.yaml
+  robot: k5
+  rolls: 1
+  knots: 41
+  cost: 0.067861
+  length_ratio: 3.1559
+  status: converged
+  iterations: 26
+  time_s: 0.55
+  max_violation: 2.0355418739459452e-13
 octahedron_iso_roll:
   file: octahedron_iso_roll.yaml
   robot: octahedron

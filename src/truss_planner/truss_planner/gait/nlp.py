@@ -23,7 +23,21 @@ Constraint families (each row tagged with its family):
 ``cos theta - cos theta_min``: the angle stays *above* theta_min), ``rigidity`` (2.17,
 ``rho_min - rho``), ``ground`` (2.25, ``-z``), ``com`` (2.32, outward edge normals of the support
 triangle), ``com_tip`` (2.34, equality), ``tube`` (sum of a tube's edge lengths, equality),
-``move`` (2.27, squared), ``tip_dist`` (2.35-2.36, squared, equality), ``tip_len`` (2.37).
+``move`` (2.27, squared), ``tip_dist`` (2.35-2.36, squared, equality), ``tip_len`` (2.37),
+``tip_land`` (eq. RL below: the tip knot's shape rolled rigidly about the tipping edge lands on
+``s`` with every other vertex ``clearance`` above the ground).
+
+Rigid landing (eq. RL). At a tip knot the tipping edge ``(c1, c2)`` lies on the ground, so its
+axis ``u`` and the horizontal outward normal ``w`` of the support triangle at that edge are
+constants. A vertex ``p`` has the in-plane coordinates ``d = (p - x_c1) . w`` and ``z``; rolling
+the frozen shape about the axis until ``s`` touches the ground (angle ``atan2(z_s, d_s)``) leaves
+``p`` at the height
+
+    z'(p) = (z d_s - d z_s) / rho_s,        rho_s = sqrt(d_s^2 + z_s^2),
+
+and the rows read ``clearance - z'(p) <= 0`` for every vertex but ``c1, c2, s``. Without them
+the knot after the tip may reach ``s`` only through the length change ``c`` of eq. 2.37, while the
+body, which tips faster than its actuators move, lands on another vertex.
 """
 from __future__ import annotations
 
@@ -100,7 +114,8 @@ class PrimitiveNLP:
         When given, knot ``K-1`` is linked to knot 0 by eq. 2.39 (knot 0 is free).
     landing_clearance : float
         Ground rows of the knot after each tip read ``clearance - z <= 0`` (every vertex but the
-        new feet that high above the ground, :class:`truss_planner.gait.GaitSpec`).
+        new feet that high above the ground, :class:`truss_planner.gait.GaitSpec`), and the rigid
+        landing rows (eq. RL) of each tip knot keep the same clearance (none when 0).
     """
 
     def __init__(self, edges, mass, limits, K, supports, triangles, fixed, x_guess, tips,
@@ -240,10 +255,54 @@ class PrimitiveNLP:
                 eq = tip_edge is not None and {sup[e], sup[(e + 1) % 3]} == tip_edge
                 com_rows.append((k, nrm, float(np.dot(nrm, p)), eq))
         self.com_rows = com_rows
+        self._rigid_landing = [self._rigid_landing_frame(t) for t in self.tips] \
+            if self.landing_clearance > 0.0 else []
         self._com = {'knot': np.array([r[0] for r in com_rows], dtype=np.int64),
                      'normal': np.array([r[1] for r in com_rows]).reshape(-1, 2),
                      'offset': np.array([r[2] for r in com_rows]),
                      'eq': np.array([r[3] for r in com_rows], dtype=bool)}
+
+    def _rigid_landing_frame(self, tip: TipSpec) -> tuple:
+        """Constants of eq. RL for one tip: ``(knot, s, others, origin, w)``."""
+        k = tip.knot
+        c1, c2 = (int(v) for v in tip.edge)
+        sup = self.supports[k]
+        a = next(v for v in sup if v not in (c1, c2))
+        p1, p2, pa = (self.x_const[k, v] for v in (c1, c2, a))
+        u = p2[:2] - p1[:2]
+        w = np.array([u[1], -u[0]]) / np.linalg.norm(u)
+        if np.dot(w, pa[:2] - p1[:2]) > 0.0:
+            w = -w
+        others = np.array([v for v in range(self.n) if v not in (c1, c2, tip.landing)],
+                          dtype=np.int64)
+        return k, int(tip.landing), others, p1.copy(), np.array([w[0], w[1], 0.0])
+
+    def rigid_landing_heights(self, X) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Eq. RL for every tip: heights ``z'`` of the other vertices after the rigid roll, and
+        their gradients in the other vertex and in ``s``.
+
+        Returns
+        -------
+        zr : ndarray, shape (r,)
+        grad_p, grad_s : ndarray, shape (r, 3)
+        """
+        zr, gp, gs = [], [], []
+        for k, s, others, o, w in self._rigid_landing:
+            ps = X[k, s] - o
+            d_s, z_s = float(ps @ w), float(ps[2])
+            rho = float(np.hypot(d_s, z_s))
+            P = X[k, others] - o
+            d, z = P @ w, P[:, 2]
+            num = z * d_s - d * z_s
+            zr.append(num / rho)
+            e_z = np.array([0.0, 0.0, 1.0])
+            gp.append(np.tile((d_s / rho) * e_z - (z_s / rho) * w, (others.size, 1)))
+            dd = z / rho - num * d_s / rho ** 3
+            dz = -d / rho - num * z_s / rho ** 3
+            gs.append(dd[:, None] * w[None, :] + dz[:, None] * e_z[None, :])
+        if not zr:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+        return np.concatenate(zr), np.concatenate(gp), np.concatenate(gs)
 
     # ------------------------------------------------------------------ kernels
     def lengths(self, X):
@@ -384,6 +443,13 @@ class PrimitiveNLP:
             gr = np.stack([U[k + 1], -U[k + 1], -U[k], U[k]], axis=1)
             G.add('tip_len', dl - self.tip_c, vv, gr)
             G.add('tip_len', -dl - self.tip_c, vv, -gr)
+        # rigid landing (eq. RL)
+        if not eq_only and self._rigid_landing:
+            zr, gp_, gs_ = self.rigid_landing_heights(X)
+            vv = np.concatenate([np.stack([col(k, others, 0), np.full(others.size, col(k, s, 0))],
+                                          axis=1)
+                                 for k, s, others, _o, _w in self._rigid_landing])
+            G.add('tip_land', self.landing_clearance - zr, vv, -np.stack([gp_, gs_], axis=1))
         T = self.T if (jac or eq_only not in self._plans) else None
         g, Jg, fg = G.build(T)
         h, Jh, fh = E.build(T)

@@ -36,7 +36,7 @@ from truss_kinematics.model import Robot
 from .planner import GreedyPlanner, GreedyRun
 from .rows import constraint_report
 
-__all__ = ['PlanMargins', 'GreedyHorizon', 'default_margins', 'tightened_robot',
+__all__ = ['PlanMargins', 'GreedyHorizon', 'default_margins', 'agent_buffers', 'tightened_robot',
            'greedy_horizon']
 
 
@@ -77,6 +77,15 @@ def default_margins(robot: Robot) -> PlanMargins:
     if robot.is_isoperimetric:
         return PlanMargins(length=0.01, collision=0.02, angle=3.0, rigidity=0.005)
     return PlanMargins(length=0.015, collision=0.02, angle=1.5, rigidity=0.004)
+
+
+def agent_buffers(robot: Robot) -> PlanMargins:
+    """The barrier buffers of the agents that run ``robot`` alone (the values quoted in
+    :func:`default_margins`): the least margin a tracked plan needs, so that no barrier row stops
+    it short of a knot."""
+    if robot.is_isoperimetric:
+        return PlanMargins(length=0.005, collision=0.01, angle=2.5, rigidity=0.0035)
+    return PlanMargins(length=0.01, collision=0.01, angle=1.0, rigidity=0.0035)
 
 
 def tightened_robot(robot: Robot, margins: PlanMargins) -> Robot:
