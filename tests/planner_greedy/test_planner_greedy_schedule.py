@@ -8,7 +8,8 @@ from truss_kinematics.model import load_robot
 from truss_kinematics.tipping import settle
 from truss_planner.greedy import GreedyPlanner
 from truss_planner.greedy.rows import constraint_report
-from truss_planner.greedy.schedule import PlanMargins, greedy_horizon, tightened_robot
+from truss_planner.greedy.schedule import (PlanMargins, greedy_horizon, scaled_margins,
+                                           tightened_robot)
 from truss_planner.retime import SpeedLimits
 from truss_planner.session import PlannerSession
 
@@ -47,6 +48,10 @@ def test_tightened_robot_moves_every_limit_inward(octa):
         tightened_robot(octa, PlanMargins(length=2.0))
     with pytest.raises(ValueError, match='planning margin angle must be finite and >= 0'):
         PlanMargins(angle=-1.0)
+    assert scaled_margins(MARGINS, 0.5) == PlanMargins(0.005, 0.01, 2.0, 0.0025)
+    assert scaled_margins(MARGINS, 0.0) == PlanMargins()
+    with pytest.raises(ValueError, match=r'margin factor must be in \[0, 1\]'):
+        scaled_margins(MARGINS, 1.5)
 
 
 def test_horizon_ends_after_its_first_roll_with_every_knot_inside_the_margins(octa, planner):
@@ -97,6 +102,15 @@ def test_horizon_start_inside_a_margin_recovers_and_outside_a_limit_is_refused(o
     hz2 = greedy_horizon(GreedyPlanner(deep, '2.29', com_step=0.01), x1, octa.support,
                          np.array([1.0, 0.0]), horizon=5, limits=octa)
     assert hz2.n_steps == 0 and 'planning margin' in hz2.run.reason
+    # with fallback planners on smaller margins the first one x1 can leave plans the horizon
+    on_limits = GreedyPlanner(octa, '2.29', com_step=0.01)
+    hz3 = greedy_horizon(GreedyPlanner(deep, '2.29', com_step=0.01), x1, octa.support,
+                         np.array([1.0, 0.0]), horizon=5, limits=octa,
+                         fallbacks=[GreedyPlanner(deep, '2.29', com_step=0.01), on_limits])
+    assert hz3.relaxed == 2 and hz3.n_steps >= 1, hz3.run.reason
+    for j in range(1, hz3.configurations.shape[0]):
+        assert constraint_report(octa, hz3.configurations[j], None,
+                                 octa.support)['max_violation'] <= 0.0
     for j in range(1, hz.configurations.shape[0]):
         rep = constraint_report(tight, hz.configurations[j], None, octa.support)
         assert rep['max_violation'] <= 1e-7

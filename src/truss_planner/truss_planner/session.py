@@ -50,7 +50,10 @@ import numpy as np
 from truss_kinematics.model import Robot
 
 from .greedy import GreedyPlanner
-from .greedy.schedule import PlanMargins, greedy_horizon, tightened_robot
+from .greedy.schedule import PlanMargins, greedy_horizon, scaled_margins, tightened_robot
+
+#: Margin factors of the fallback planners of greedy mode (see ``greedy_horizon``'s fallbacks).
+RELAXED_MARGIN_FACTORS = (0.5, 0.0)
 
 __all__ = ['Command', 'GaitPlan', 'PlannerSession']
 
@@ -176,6 +179,11 @@ class PlannerSession:
         if mode == 'greedy':
             plan_robot = robot if margins is None else tightened_robot(robot, margins)
             self.greedy = GreedyPlanner(plan_robot, objective, com_step=com_step)
+            # a measured state the tracking left inside the margin band is planned from on
+            # smaller margins (half, then the limits themselves) rather than held for good
+            self.greedy_fallbacks = [] if margins is None else [
+                GreedyPlanner(tightened_robot(robot, scaled_margins(margins, f)), objective,
+                              com_step=com_step) for f in RELAXED_MARGIN_FACTORS]
         else:
             if gait is None:
                 raise ValueError("mode 'gait' needs a gait primitive")
@@ -413,7 +421,12 @@ class PlannerSession:
             self.reached += 1
             self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached')
             return None
-        hz = greedy_horizon(self.greedy, self.x, self.support, w, self.horizon, limits=self.robot)
+        hz = greedy_horizon(self.greedy, self.x, self.support, w, self.horizon, limits=self.robot,
+                            fallbacks=self.greedy_fallbacks)
+        if hz.relaxed:
+            f = RELAXED_MARGIN_FACTORS[hz.relaxed - 1]
+            self.log.append(f'horizon planned on margins x{f:g} (the measured state was inside '
+                            'the planning margin)')
         stuck = hz.n_steps == hz.recovery                  # no step towards the goal
         self._stuck = self._stuck + 1 if stuck else 0
         if hz.n_steps == 0 or self._stuck >= 3:

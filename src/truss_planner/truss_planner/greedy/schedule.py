@@ -27,6 +27,7 @@ margins    inward shift of each limit: length [m], collision [m], angle [deg], r
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -36,8 +37,8 @@ from truss_kinematics.model import Robot
 from .planner import GreedyPlanner, GreedyRun
 from .rows import constraint_report
 
-__all__ = ['PlanMargins', 'GreedyHorizon', 'default_margins', 'agent_buffers', 'tightened_robot',
-           'greedy_horizon']
+__all__ = ['PlanMargins', 'GreedyHorizon', 'default_margins', 'agent_buffers', 'scaled_margins',
+           'tightened_robot', 'greedy_horizon']
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,14 @@ def default_margins(robot: Robot) -> PlanMargins:
     if robot.is_isoperimetric:
         return PlanMargins(length=0.01, collision=0.02, angle=3.0, rigidity=0.005)
     return PlanMargins(length=0.015, collision=0.02, angle=1.5, rigidity=0.004)
+
+
+def scaled_margins(margins: PlanMargins, factor: float) -> PlanMargins:
+    """``margins`` times ``factor`` (in [0, 1]) in every family."""
+    if not 0.0 <= factor <= 1.0:
+        raise ValueError(f'margin factor must be in [0, 1], got {factor}')
+    return PlanMargins(length=margins.length * factor, collision=margins.collision * factor,
+                       angle=margins.angle * factor, rigidity=margins.rigidity * factor)
 
 
 def agent_buffers(robot: Robot) -> PlanMargins:
@@ -127,6 +136,8 @@ class GreedyHorizon:
         The last knot has the centre of mass on the goal.
     recovery : int
         Leading steps that only brought the measured state back outside the margins.
+    relaxed : int
+        0 when planned on the planner's margins, ``i`` when on ``fallbacks[i - 1]``.
     run : GreedyRun
         The greedy run behind it (its ``reason`` says why the horizon ended).
     """
@@ -138,6 +149,7 @@ class GreedyHorizon:
     reaches_goal: bool = False
     run: GreedyRun | None = None
     recovery: int = 0
+    relaxed: int = 0
 
     @property
     def n_steps(self) -> int:
@@ -155,7 +167,8 @@ def _refused(x: np.ndarray, support, reason: str) -> GreedyHorizon:
 
 def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndarray,
                    horizon: int, limits: Robot | None = None,
-                   recovery_steps: int = 5) -> GreedyHorizon:
+                   recovery_steps: int = 5, fallbacks: Sequence[GreedyPlanner] = ()
+                   ) -> GreedyHorizon:
     """Plan up to ``horizon`` greedy steps from ``x`` towards ``goal``, ending after a roll.
 
     Parameters
@@ -176,6 +189,11 @@ def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndar
         pulls the shape back towards its nominal lengths) first lead back outside the margins;
         they are the horizon's first knots. Without ``limits``, ``x`` must satisfy the planner's.
     recovery_steps : int
+    fallbacks : sequence of GreedyPlanner
+        Planners on smaller margins (down to the limits themselves), tried in turn when the
+        recovery steps do not bring ``x`` outside ``planner``'s margins: the whole horizon is then
+        planned on the first whose margins ``x`` can leave (``relaxed`` says which). Without
+        them a state the tracking left in the margin band stops the collective for good.
 
     Returns
     -------
@@ -188,26 +206,21 @@ def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndar
     x = np.array(x, dtype=float)
     support = tuple(int(v) for v in support)
     lead: list[np.ndarray] = []
+    relaxed = 0
     if limits is not None:
         rep = constraint_report(limits, x, None, support)
         if rep['max_violation'] > 0.0:
             return _refused(x, support, f"measured configuration violates the limits "
                                         f"({rep['worst']}: {rep['max_violation']:.3g})")
-        for _ in range(recovery_steps + 1):
-            rep = constraint_report(planner.robot, x, None, support, rows=planner.rows)
-            if rep['max_violation'] <= 0.0:
+        first_why = None
+        for i, pl in enumerate((planner, *fallbacks)):
+            lead, x_out, why = _recover(pl, x, support, recovery_steps)
+            if why is None:
+                planner, x, relaxed = pl, x_out, i
                 break
-            if len(lead) == recovery_steps:
-                return _refused(x, support, f"{recovery_steps} steps did not leave the "
-                                            f"planning margin ({rep['worst']}: "
-                                            f"{rep['max_violation']:.3g} inside)")
-            st = planner.step(x, support, planner.com(x)[:planner.n_horizontal])
-            if not st.success:
-                return _refused(x, support, f"no step leads out of the planning margin "
-                                            f"({rep['worst']}: {rep['max_violation']:.3g} "
-                                            f"inside): {st.status} ({st.message})")
-            lead.append(x)
-            x = st.x
+            first_why = first_why or why
+        else:
+            return _refused(x, support, first_why)
     run = planner.follow([goal], x0=x, support=support, max_steps=int(horizon),
                          stop_after_roll=True)
     X = lead + [run.configurations[0]]
@@ -228,4 +241,25 @@ def greedy_horizon(planner: GreedyPlanner, x: np.ndarray, support, goal: np.ndar
     sup = np.array([list(s) + [-1] * (width - len(s)) for s in S], dtype=int)
     return GreedyHorizon(configurations=np.array(X), support=sup, tip_knots=tips,
                          supports_planned=planned, reaches_goal=bool(run.success), run=run,
-                         recovery=len(lead))
+                         recovery=len(lead), relaxed=relaxed)
+
+
+def _recover(planner: GreedyPlanner, x: np.ndarray, support: tuple, recovery_steps: int
+             ) -> tuple[list, np.ndarray, str | None]:
+    """Up to ``recovery_steps`` greedy steps with the centre of mass held, until ``x`` satisfies
+    ``planner``'s limits: ``(lead knots, x, None)``, or ``([], x, reason)`` when they do not."""
+    lead: list[np.ndarray] = []
+    for _ in range(recovery_steps + 1):
+        rep = constraint_report(planner.robot, x, None, support, rows=planner.rows)
+        if rep['max_violation'] <= 0.0:
+            return lead, x, None
+        if len(lead) == recovery_steps:
+            return [], x, (f"{recovery_steps} steps did not leave the planning margin "
+                           f"({rep['worst']}: {rep['max_violation']:.3g} inside)")
+        st = planner.step(x, support, planner.com(x)[:planner.n_horizontal])
+        if not st.success:
+            return [], x, (f"no step leads out of the planning margin ({rep['worst']}: "
+                           f"{rep['max_violation']:.3g} inside): {st.status} ({st.message})")
+        lead.append(x)
+        x = st.x
+    raise AssertionError('unreachable')
