@@ -65,7 +65,8 @@ def test_J_theta_full_realises_the_roller_rates(name):
     for t in r.tubes:                                               # tube length conserved
         assert abs(L_dot[list(t.edge_ids)].sum()) < 1e-12
     rest = np.vstack([off.R_node(model, X), off.R_bisect(model, X), off.R_planar(model, X)])
-    assert np.max(np.abs(rest @ X_dot)) < 1e-9
+    # relative to the scale of the rows (the bisector rows carry 1/delta, entries up to ~40)
+    assert np.max(np.abs(rest @ X_dot)) < 1e-9 * np.linalg.norm(rest, 2) * np.linalg.norm(X_dot)
     from truss_kinematics.rigidity import contact_matrix
     C = contact_matrix(r.support, model.n_points, r.dim, x=X)
     assert np.max(np.abs(C @ X_dot)) < 1e-12                        # feet stay put
