@@ -10,4 +10,6 @@
     exclude: ['/parameter_events']
     depth: 1000
     drain_timeout: 10.0
+    flush_period: 0.5
+    chunk_size: 1048576
     executor: events

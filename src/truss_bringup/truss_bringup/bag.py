@@ -31,13 +31,13 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 __all__ = [
     'BagError', 'TypeRegistry', 'BagWriter', 'BagMessage', 'TopicInfo', 'read_messages',
-    'bag_topics', 'qos_from_fields', 'deserialize_cdr', 'msg_search_dirs',
+    'bag_topics', 'qos_from_fields', 'deserialize_cdr', 'msg_search_dirs', 'schema_store',
 ]
 
 
@@ -224,12 +224,27 @@ def qos_from_fields(reliability: str, durability: str, history: str = 'keep_last
 class BagWriter:
     """Writes a rosbag2 bag with MCAP storage (use as a context manager).
 
+    The ``.mcap`` file is written with the ``mcap`` library's chunked writer (profile ``ros2``,
+    schemas ``ros2msg``, messages ``cdr``, uncompressed chunks of at most ``chunk_size`` bytes,
+    chunk and message indexes, summary with statistics). :meth:`flush` ends the chunk in progress
+    and hands everything to the operating system (and, with ``fsync``, to the disk): a writer that
+    is killed loses only what it received since the last flush, and
+    :func:`truss_bringup.bag_recover.recover_bag` turns the rest back into an indexed bag.
+    ``metadata.yaml`` (rosbag2 version 9) is written by :meth:`close`.
+
     Parameters
     ----------
     path : path-like
-        Bag directory to create (must not exist); gets ``metadata.yaml`` and ``<name>_0.mcap``.
+        Bag directory to create (must not exist); gets ``metadata.yaml`` and ``<name>.mcap``
+        (``<name>`` = the directory's name, or ``storage_name``).
     registry : TypeRegistry, optional
         Shared type registry (one is created otherwise).
+    chunk_size : int, optional
+        Largest chunk [bytes] before it is written out without waiting for :meth:`flush`.
+    storage_name : str, optional
+        Stem of the ``.mcap`` file (default: the directory's name).
+    fsync : bool, optional
+        :meth:`flush` also calls ``os.fsync`` (data survives a power loss, not only a crash).
 
     Examples
     --------
@@ -238,20 +253,40 @@ class BagWriter:
     ...     bag.write('/truss/state', t_ns, cdr_bytes)
     """
 
-    def __init__(self, path: str | os.PathLike, registry: TypeRegistry | None = None) -> None:
+    VERSION = 9   # rosbag2 metadata version (Jazzy)
+
+    def __init__(self, path: str | os.PathLike, registry: TypeRegistry | None = None,
+                 chunk_size: int = 1 << 20, storage_name: str | None = None,
+                 fsync: bool = False) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f'{self.path}: bag directory exists already, not overwriting')
+        if int(chunk_size) < 1:
+            raise BagError(f'{self.path}: chunk_size must be at least 1 byte, not {chunk_size}')
         self.registry = registry or TypeRegistry()
-        self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
-                              storage_plugin=StoragePlugin.MCAP)
-        self._connections: dict[str, Any] = {}
+        self.storage_file = self.path / f'{storage_name or self.path.name}.mcap'
+        self._chunk_size = int(chunk_size)
+        self._fsync = bool(fsync)
+        self._fh: Any = None
+        self._mcap: Any = None
+        self._schemas: dict[str, int] = {}              # msgtype -> schema id
+        self._channels: dict[str, int] = {}             # topic -> channel id
+        self._meta: dict[str, dict] = {}                # topic -> topic_metadata of metadata.yaml
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
+        self.custom_data: dict[str, str] = {}
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
         self._open = False
 
     def open(self) -> BagWriter:
-        self._writer.open()
+        from mcap.writer import CompressionType
+        from mcap.writer import Writer as McapWriter
+        self.path.mkdir(parents=True)
+        self._fh = open(self.storage_file, 'xb')
+        self._mcap = McapWriter(self._fh, chunk_size=self._chunk_size,
+                                compression=CompressionType.NONE)
+        self._mcap.start(profile='ros2', library='trussbot truss_bringup.bag')
         self._open = True
         return self
 
@@ -277,35 +312,117 @@ class BagWriter:
         if not self._open:
             raise BagError(f'{self.path}: bag not open')
         msgtype = self.registry.ensure(msgtype)
+        if self._check_topic(topic, msgtype):
+            return
+        self.add_channel(topic, msgtype, self.registry.msgdef(msgtype),
+                         self.registry.rihs01(msgtype), dump_qos_v9(list(qos)))
+
+    def _check_topic(self, topic: str, msgtype: str) -> bool:
+        """True if ``topic`` exists with ``msgtype``; raise if it exists with another type."""
         if topic in self._types:
             if self._types[topic] != msgtype:
                 raise BagError(f'{self.path}: topic {topic!r} already recorded as '
                                f'{self._types[topic]!r}, not {msgtype!r}')
+            return True
+        return False
+
+    def add_channel(self, topic: str, msgtype: str, msgdef: str, rihs01: str,
+                    qos: list[dict], serialization_format: str = 'cdr') -> None:
+        """Add a channel from its stored parts (what :meth:`add_topic` derives from the type).
+
+        Parameters
+        ----------
+        topic, msgtype : str
+        msgdef : str
+            Full ``ros2msg`` definition (the MCAP schema).
+        rihs01 : str
+            RIHS01 type hash (``metadata.yaml``'s ``type_description_hash``).
+        qos : list of dict
+            Offered QoS profiles in the rosbag2 v9 layout (``rosbags`` ``dump_qos_v9``).
+        serialization_format : str
+        """
+        if not self._open:
+            raise BagError(f'{self.path}: bag not open')
+        if self._check_topic(topic, msgtype):
             return
-        self._connections[topic] = self._writer.add_connection(
-            topic, msgtype, msgdef=self.registry.msgdef(msgtype),
-            rihs01=self.registry.rihs01(msgtype), serialization_format='cdr',
-            offered_qos_profiles=list(qos))
+        import yaml
+        sid = self._schemas.get(msgtype)
+        if sid is None:
+            sid = self._mcap.register_schema(name=msgtype, encoding='ros2msg',
+                                             data=msgdef.encode())
+            self._schemas[msgtype] = sid
+        qos_text = yaml.safe_dump(qos, default_flow_style=False, sort_keys=False).strip() \
+            if qos else ''
+        self._channels[topic] = self._mcap.register_channel(
+            topic=topic, message_encoding=serialization_format, schema_id=sid,
+            metadata={'offered_qos_profiles': qos_text})
+        self._meta[topic] = {'name': topic, 'type': msgtype,
+                             'serialization_format': serialization_format,
+                             'offered_qos_profiles': qos, 'type_description_hash': rihs01}
         self._types[topic] = msgtype
         self.counts[topic] = 0
 
-    def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Write one CDR-serialised message on an added topic at ``timestamp_ns``."""
-        conn = self._connections.get(topic)
-        if conn is None:
+    def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview,
+              publish_time_ns: int | None = None) -> None:
+        """Write one CDR-serialised message on an added topic at ``timestamp_ns`` (log time)."""
+        cid = self._channels.get(topic)
+        if cid is None:
             raise BagError(f'{self.path}: topic {topic!r} was not added')
-        self._writer.write(conn, int(timestamp_ns), bytes(data))
+        t = int(timestamp_ns)
+        self._mcap.add_message(channel_id=cid, log_time=t, data=bytes(data),
+                               publish_time=t if publish_time_ns is None else int(publish_time_ns),
+                               sequence=self.counts[topic] & 0xFFFFFFFF)
         self.counts[topic] += 1
+        self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
+        self.end_ns = t if self.end_ns is None else max(self.end_ns, t)
 
     def write_msg(self, topic: str, timestamp_ns: int, msg: Any) -> None:
         """Serialise a rosbags message object and write it."""
         self.write(topic, timestamp_ns, self.registry.serialize(msg, self._types[topic]))
 
+    def flush(self) -> None:
+        """Write the chunk in progress (if it holds messages) and flush the file."""
+        if self._open:
+            self._mcap.flush()
+            if self._fsync:
+                os.fsync(self._fh.fileno())
+
+    def metadata(self) -> dict:
+        """The ``metadata.yaml`` content (``rosbag2_bagfile_information``) of what was written."""
+        start = self.start_ns or 0
+        duration = max(0, (self.end_ns or 0) - start)
+        count = sum(self.counts.values())
+        name = self.storage_file.name
+        return {
+            'version': self.VERSION, 'storage_identifier': 'mcap',
+            'relative_file_paths': [name],
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': count,
+            'topics_with_message_count': [
+                {'topic_metadata': meta, 'message_count': self.counts[topic]}
+                for topic, meta in self._meta.items()],
+            'compression_format': '', 'compression_mode': '',
+            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration}, 'message_count': count}],
+            'custom_data': dict(self.custom_data) or None,
+            'ros_distro': 'jazzy',
+        }
+
     def close(self) -> None:
         """Finish the MCAP file (summary, index) and write metadata.yaml."""
         if self._open:
-            self._writer.close()
+            import yaml
             self._open = False
+            info = self.metadata()
+            self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
+                info, default_flow_style=False, sort_keys=False).strip()})
+            self._mcap.finish()
+            self._fh.close()
+            tmp = self.path / 'metadata.yaml.tmp'
+            tmp.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info},
+                                          default_flow_style=False, sort_keys=False))
+            tmp.replace(self.path / 'metadata.yaml')
 
 
 @dataclass(frozen=True)
@@ -364,7 +481,7 @@ def _mcap_files(bag: Path) -> list[Path]:
     return files
 
 
-def _schema_store(schemas: Iterable[Any]) -> Typestore:
+def schema_store(schemas: Iterable[Any]) -> Typestore:
     """Typestore built only from the MCAP schemas (the bag's own definitions)."""
     typs: dict[str, Any] = {}
     for sc in schemas:
@@ -443,7 +560,7 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None,
             summary = reader.get_summary()
             if summary is None:
                 raise BagError(f'{f}: MCAP file has no summary (recording not closed?)')
-            store = _schema_store(summary.schemas.values())
+            store = schema_store(summary.schemas.values())
             names = {sid: sc.name for sid, sc in summary.schemas.items()}
             sel = None if wanted is None else [t for t in
                                                {c.topic for c in summary.channels.values()}

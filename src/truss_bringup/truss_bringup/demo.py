@@ -23,15 +23,17 @@ What it does:
    and follows ``/truss/state``: it stops when
    the goal lies in the support polygon (and the robot has settled), after ``--rolls`` tips, when
    ``--sim-time`` seconds of sim time have passed, or when a process dies.
-4. Shuts every process down (SIGINT first: the recorder closes its bag), then analyses the *bag*
+4. Shuts every process down (SIGINT first: the recorder closes its bag; a bag the recorder could
+   not close, because it was killed, is first recovered by :mod:`truss_bringup.bag_recover` and
+   the demo says what was kept), then analyses the *bag*
    (:mod:`truss_bringup.analysis`: ``analysis/summary.json`` + PNG plots), writes ``recording.rrd``
    (:mod:`truss_bringup.rerun_log`) and prints the summary: distance, body lengths per minute of sim
    time against the hardware's 2.14, tips, the smallest margin to every feasibility limit, ADMM
    disagreement per cycle (median / worst) and every hold with its reason.
 
 Exit status: 0 on success; 1 if the goal was not reached (with ``--rolls N``: fewer than N tips),
-a feasibility limit was violated in the recorded true state, or a process died; 2 if start-up
-failed.
+a feasibility limit was violated in the recorded true state, a process died or the recorder did
+not close its bag (the analysis of the recovered bag is still written); 2 if start-up failed.
 """
 from __future__ import annotations
 
@@ -379,6 +381,8 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     from truss_kinematics.model import library_dir, load_robot
     from truss_bringup.bringup import BringupError, Collective, ProcessSpec
     from truss_bringup.analysis import analyze_run, format_summary
+    from truss_bringup.bag import BagError
+    from truss_bringup.bag_recover import recover_bag
     from truss_bringup.rerun_log import bag_to_rrd
     from truss_msgs.msg import TaskCommand
 
@@ -585,10 +589,15 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     if status:
         return status
     print(f'demo: stopped: {reason}; wall time {time.monotonic() - t_wall0:.0f} s', flush=True)
-    if not (run / 'bag' / 'metadata.yaml').is_file():
-        print(f'demo: the recorder left no complete bag in {run / "bag"} (see '
+    try:
+        recovery = recover_bag(run / 'bag')
+    except BagError as err:
+        print(f'demo: the recorder left no usable bag: {err} (see '
               f'{run / "logs" / "recorder.log"})', file=sys.stderr)
         return 1
+    if recovery.recovered:
+        # killed before it closed the bag: what it had flushed is rewritten as an indexed bag
+        print(f'demo: {recovery.describe()} (see {run / "logs" / "recorder.log"})', flush=True)
     summary = analyze_run(run, robot=str(robot_path),
                           goal=None if goal is None else goal.tolist())
     rrd = bag_to_rrd(run, robot=str(robot_path), margin_history=summary.get('_history'))
@@ -605,6 +614,9 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     if meta.get('fallback'):
         print(f"NOTE: {meta['fallback']}")
     failures = []
+    if recovery.recovered:
+        failures.append(f'the recorder did not close its bag (recovered {recovery.messages} '
+                        f'messages, {recovery.span_s:.1f} s)')
     if died:
         failures.append(reason)
     if summary['violations']:

@@ -25,6 +25,15 @@ executor : str
 drain_timeout : float
     On SIGINT / SIGTERM, keep writing already-queued messages for at most this many wall seconds
     (stops after 0.5 s without a message), then close the bag.
+flush_period : float
+    Wall seconds between flushes of the bag (:meth:`BagWriter.flush`: the chunk in progress is
+    written and the file flushed and fsync'ed). A recorder killed with SIGKILL, or a machine that
+    loses power, loses only the messages received since the last flush; the rest is turned back
+    into an indexed bag by ``truss_bringup.bag_recover`` (``trussbot analyze`` and the demo do it
+    by themselves). The default 0.5 s keeps the loss under one second with the recorder's reception
+    delay; chunks are also written when they reach ``chunk_size`` bytes.
+chunk_size : int
+    Largest MCAP chunk [bytes] (read-only).
 
 Timestamps are the node clock at reception (sim time with ``use_sim_time:=true``, like
 ``ros2 bag record --use-sim-time``). The bag is closed (index + metadata.yaml written) on shutdown.
@@ -67,6 +76,10 @@ PARAMS = {
     'drain_timeout': Param(10.0, 'on SIGINT/SIGTERM, keep writing queued messages for at '
                            'most this many wall seconds (until 0.5 s without messages)',
                            (0.0, 600.0)),
+    'flush_period': Param(0.5, 'wall seconds between flushes of the bag to disk: a killed '
+                          'recorder loses at most the messages of the last period', (0.05, 60.0)),
+    'chunk_size': Param(1 << 20, 'largest MCAP chunk [bytes], written out at once when full',
+                        (1024, 1 << 30), read_only=True),
     'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor: per-message "
                       "cost does not grow with the number of topics) or 'single' "
                       "(SingleThreadedExecutor)", read_only=True, choices=EXECUTOR_KINDS),
@@ -86,7 +99,8 @@ class RecorderNode(Node):
         self._depth = int(p['depth'])
         self.registry = TypeRegistry()
         try:
-            self.bag = BagWriter(output, registry=self.registry).open()
+            self.bag = BagWriter(output, registry=self.registry,
+                                 chunk_size=int(p['chunk_size']), fsync=True).open()
         except BagError as exc:
             raise ValueError(f'parameter output: {exc}') from None
         self._subs: dict[str, Any] = {}
@@ -98,8 +112,12 @@ class RecorderNode(Node):
         self._discovery = self.create_timer(
             float(p['discovery_period']), self.discover,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # Periodic flush on the wall clock too: the loss bound holds whatever /clock does.
+        self._flush_timer = self.create_timer(
+            float(p['flush_period']), self.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.discover()
-        self.get_logger().info(f'recording all topics to {self.bag.path}')
+        self.get_logger().info(f'recording all topics to {self.bag.path} (flushed every '
+                               f"{float(p['flush_period']):g} s)")
 
     @property
     def counts(self) -> dict[str, int]:
@@ -173,6 +191,11 @@ class RecorderNode(Node):
                 self.bag.write(topic, self.get_clock().now().nanoseconds, data)
                 self._received += 1
         return callback
+
+    def flush(self) -> None:
+        """Write what was received so far to disk (the chunk in progress, then fsync)."""
+        if not self._closed:
+            self.bag.flush()
 
     def drain(self, executor: Any, idle: float = 0.5, limit: float = 10.0) -> int:
         """Write what is still queued (no new topics): spin until nothing arrived for ``idle``

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from truss_bringup.bag import BagError
+from truss_bringup.bag_recover import cut_short_info, recover_bag
 
 from .load import load_run
 from .plots import write_plots
@@ -47,8 +48,17 @@ def resolve_robot(run: Path, robot: str | None, recorded_name: str):
 def analyze_run(run: str | Path, robot: str | None = None, goal: Sequence[float] | None = None,
                 out: str | Path | None = None, plots: bool = True, margin_stride: int = 1,
                 goal_tolerance: float | None = None) -> dict:
-    """Load the bag of ``run``, write ``summary.json`` and the plots; return the summary."""
+    """Load the bag of ``run``, write ``summary.json`` and the plots; return the summary.
+
+    A bag cut short by its recorder's death (no summary, no ``metadata.yaml``) is first rewritten
+    by :func:`truss_bringup.bag_recover.recover_bag`; ``summary['cut_short']`` then says what was
+    kept (also for a bag recovered earlier), else it is None.
+    """
     run = Path(run)
+    recovery = recover_bag(run)
+    if recovery.recovered:
+        print(f'analyze: {recovery.describe()}', file=sys.stderr)
+    cut = cut_short_info(run)
     data = load_run(run)
     rob = resolve_robot(run, robot, data.robot_name)
     meta = json.loads((run / 'run.json').read_text()) if (run / 'run.json').is_file() else {}
@@ -59,6 +69,11 @@ def analyze_run(run: str | Path, robot: str | None = None, goal: Sequence[float]
     summary = summarize(data, rob, goal=goal, margin_stride=margin_stride,
                         goal_tolerance=goal_tolerance, tolerances=tolerances)
     summary['physics'] = meta.get('physics', 'quasistatic')
+    summary['cut_short'] = None if cut is None else {
+        'messages': int(cut.get('recovered_messages', 0)),
+        'stop_reason': cut.get('stop_reason', ''), 'original': cut.get('recovered_from', ''),
+        't_first': float(data.t[0]) if len(data.t) else None,
+        't_last': float(data.t[-1]) if len(data.t) else None}
     out = Path(out) if out else (run / 'analysis' if (run / 'bag').is_dir() else run.parent
                                  / 'analysis')
     out.mkdir(parents=True, exist_ok=True)

@@ -242,6 +242,12 @@ def format_summary(s: dict) -> str:
              f"(body length {s['body_length_m']:.2f} m; hardware: "
              f"{s['hardware_body_lengths_per_min']} body lengths/min, sec. 3.5.2)",
              f"  tips: {s['tips']}"]
+    if s.get('cut_short'):
+        c = s['cut_short']
+        span = (f", states t = {c['t_first']:.1f} .. {c['t_last']:.1f} s"
+                if c.get('t_first') is not None else '')
+        lines.insert(0, f"the recording was CUT SHORT (recorder killed?): analysing the "
+                        f"{c['messages']} messages recovered from it{span} ({c['stop_reason']})")
     if s.get('goal'):
         g = s['goal']
         lines.append(f"  goal ({g['goal'][0]:.2f}, {g['goal'][1]:.2f}): "
