@@ -64,9 +64,12 @@ def params_file(package: str, node: str) -> Path:
     return p
 
 
-def fastdds_profile() -> Path:
-    """The stack's Fast DDS profile (``share/truss_util/config/fastdds_admm.xml``)."""
-    return share_path('truss_util', 'config', 'fastdds_admm.xml')
+def fastdds_profile(udp_only: bool = False) -> Path:
+    """The stack's Fast DDS profile (``share/truss_util/config/fastdds_admm.xml``), or with
+    ``udp_only`` its variant without the shared-memory transport (``fastdds_udp.xml``: modules
+    spread over hosts or network namespaces, ``docs/multihost.md``)."""
+    return share_path('truss_util', 'config',
+                      'fastdds_udp.xml' if udp_only else 'fastdds_admm.xml')
 
 
 def runs_dir() -> Path:
