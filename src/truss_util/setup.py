@@ -10,7 +10,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['config/fastdds_admm.xml', 'config/fastdds_udp.xml']),
+        ('share/' + package_name + '/config',
+         ['config/fastdds_admm.xml', 'config/fastdds_udp.xml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
