@@ -84,6 +84,9 @@ def test_cut_anywhere_keeps_every_flushed_message(written, tmp_path):
         cut_bag.parent.mkdir()
         _cut_copy(bag, cut_bag, cut)
         assert not bag_is_complete(cut_bag)
+        if i == 0:
+            with pytest.raises(BagError, match='the recording was not closed'):
+                bag_topics(cut_bag)
         rep = recover_bag(cut_bag)
         assert rep.recovered and bag_is_complete(cut_bag)
         lower = max([n for off, n in flushed if off <= cut], default=0)

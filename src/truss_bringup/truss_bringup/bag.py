@@ -459,6 +459,10 @@ def _bag_dir(path: str | os.PathLike) -> Path:
             and (p / 'bag' / 'metadata.yaml').is_file()):
         p = p / 'bag'   # a run folder
     if not (p / 'metadata.yaml').is_file():
+        if p.is_dir() and any(p.glob('*.mcap')):
+            raise BagError(f'{p}: no metadata.yaml: the recording was not closed (recorder '
+                           'killed?); truss_bringup.bag_recover.recover_bag (or `trussbot '
+                           'analyze`) rewrites it')
         raise BagError(f'{p}: not a rosbag2 bag (no metadata.yaml)')
     return p
 
