@@ -194,3 +194,23 @@ def test_session_drops_a_goal_after_three_horizons_without_a_forward_step(octa, 
         kinds.append(cmd.kind)
     assert kinds == ['gait', 'gait', 'hold'] and not s.goals
     assert 'goal dropped' in s.log[-1]
+
+
+def test_session_on_a_vertical_2d_robot_moves_along_x_alone():
+    """A ``plane: vertical`` robot has one horizontal coordinate: the session's centre of mass
+    is x alone (not x and the height), and a goal's y is ignored."""
+    r = load_robot(ROBOTS / 'truss_fig45_2d.yaml')
+    assert r.n_horizontal == 1
+    timing = SpeedLimits(v_max=0.1, v_vertex=0.3, a_max=0.5, margin=0.9)
+    s = PlannerSession(r, 'greedy', com_step=0.01, timing=timing, margins=PlanMargins(),
+                       horizon=5)
+    s.update_state(r.x0, r.support)
+    w = r.mass / r.mass.sum()
+    np.testing.assert_allclose(s.com(), [w @ r.x0[:, 0]])
+    c0 = float(s.com()[0])
+    assert s.add_goal([c0 + 0.05, 0.0]) == (True, '')
+    assert s.goals[0].shape == (1,)
+    cmd = s.tick(now=0.0)
+    assert cmd is not None and cmd.kind == 'gait', s.log[-1]
+    X = cmd.plan.configurations
+    assert float(w @ X[-1][:, 0]) > c0 + 1e-3                  # it moves towards the goal

@@ -52,6 +52,11 @@ from truss_kinematics.model import Robot
 from .greedy import GreedyPlanner
 from .greedy.schedule import PlanMargins, greedy_horizon, scaled_margins, tightened_robot
 
+def _pt(p) -> str:
+    """A goal or centre of mass for the log: ``1.000, 2.000``."""
+    return ', '.join(f'{float(v):.3f}' for v in p)
+
+
 #: Margin factors of the fallback planners of greedy mode (see ``greedy_horizon``'s fallbacks).
 RELAXED_MARGIN_FACTORS = (0.5, 0.0)
 
@@ -167,6 +172,7 @@ class PlannerSession:
         self.reached = 0
         w = np.asarray(robot.mass, dtype=float)
         self._w = w / w.sum()
+        self._nh = robot.n_horizontal
         self.greedy_output = greedy_output
         self.horizon = int(horizon)
         self.reach_tol = float(reach_tol)
@@ -203,7 +209,8 @@ class PlannerSession:
 
     # -- inputs -------------------------------------------------------------------------------
     def com(self) -> np.ndarray | None:
-        return None if self.x is None else self._w @ self.x[:, :2]
+        """Horizontal centre of mass ``(n_horizontal,)`` (2D vertical robots: x alone)."""
+        return None if self.x is None else self._w @ self.x[:, :self._nh]
 
     def update_state(self, x: np.ndarray, support) -> None:
         """Latest configuration (n, 3) and support; checks the deviation from the last command."""
@@ -277,8 +284,9 @@ class PlannerSession:
             if not ok:
                 self.log.append(f'refused: {why}')
                 return False, why
+        p = p[:self._nh]                     # a 2D vertical robot moves along x alone
         self.goals.append(p)
-        self.log.append(f'accepted goal ({p[0]:.3f}, {p[1]:.3f})')
+        self.log.append(f'accepted goal ({_pt(p)})')
         return True, ''
 
     # -- gait mode ----------------------------------------------------------------------------
@@ -410,7 +418,7 @@ class PlannerSession:
             if self._plan_reaches_goal and self.goals:
                 w = self.goals.popleft()
                 self.reached += 1
-                self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached (greedy schedule)')
+                self.log.append(f'goal ({_pt(w)}) reached (greedy schedule)')
                 return None
         if not self.goals:
             return None
@@ -419,7 +427,7 @@ class PlannerSession:
         if float(np.linalg.norm(w - c)) <= self.goal_tol:
             self.goals.popleft()
             self.reached += 1
-            self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached')
+            self.log.append(f'goal ({_pt(w)}) reached')
             return None
         hz = greedy_horizon(self.greedy, self.x, self.support, w, self.horizon, limits=self.robot,
                             fallbacks=self.greedy_fallbacks)
@@ -432,7 +440,7 @@ class PlannerSession:
         if hz.n_steps == 0 or self._stuck >= 3:
             self.goals.popleft()
             self._stuck = 0
-            why = (f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): '
+            why = (f'no feasible greedy step towards ({_pt(w)}): '
                    f'{hz.run.reason}; goal dropped')
             self.log.append(why)
             return Command('hold', reason=why)
@@ -466,7 +474,7 @@ class PlannerSession:
         if dist <= self.goal_tol:
             self.goals.popleft()
             self.reached += 1
-            self.log.append(f'goal ({w[0]:.3f}, {w[1]:.3f}) reached')
+            self.log.append(f'goal ({_pt(w)}) reached')
             self.expected_com = None
             return Command('hold', reason='goal reached')
         step = self.greedy.com_step
@@ -474,7 +482,7 @@ class PlannerSession:
         st = self.greedy.step(self.x, self.support, target)
         if not st.success:
             self.goals.popleft()
-            why = (f'no feasible greedy step towards ({w[0]:.3f}, {w[1]:.3f}): {st.status} '
+            why = (f'no feasible greedy step towards ({_pt(w)}): {st.status} '
                    f'({st.message}); goal dropped')
             self.log.append(why)
             self.expected_com = None
