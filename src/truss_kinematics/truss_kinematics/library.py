@@ -20,6 +20,14 @@ geometry of every file is documented and reproducible:
   ``plane: vertical`` (standing on the ground y = 0 under gravity).
 - ``random7``: seeded random minimally rigid 7-vertex robot (sec. 2.6.4), see
   :mod:`truss_kinematics.random_robot`.
+- ``tetrakis``: isoperimetric tetrakis hexahedron (a cube with a pyramid on every face) from twelve
+  3.4 m triangular tubes, standing on a face: 14 vertices, 36 edges, 36 modules (12 passive).
+- ``disdyakis``: isoperimetric disdyakis dodecahedron (the cube's barycentric subdivision) from
+  twenty-four 3.4 m tubes: 26 vertices, 72 edges, 72 modules (24 passive); rigidity limit 0.001
+  (its best worst-case index is 0.0024, under the octahedron's 0.005).
+- ``icosahedron_lar``: regular icosahedron as a linear-actuator truss (edge as the octahedron's,
+  30 actuators, 12 vertex agents); it has no isoperimetric form (every vertex has odd degree, see
+  :mod:`truss_kinematics.polyhedra`).
 
 Isoperimetric limits: minimum edge 0.28 m (fixed by the roller module, sec. 3.5.1), maximum edge =
 tube length minus the minimum of the other edges of the tube, tube diameter 0.1 m as collision
@@ -127,6 +135,12 @@ def library_dicts() -> dict[str, dict]:
         'support': [0, 1],
         'limits': _limits(0.5, 4.0, 0.15),
     }
+    from .polyhedra import disdyakis_dodecahedron, icosahedron, polyhedron_robot, \
+        tetrakis_hexahedron
+    out['tetrakis'] = polyhedron_robot('tetrakis', tetrakis_hexahedron(), 3.4, tubes=True)
+    out['disdyakis'] = polyhedron_robot('disdyakis', disdyakis_dodecahedron(), 3.4, tubes=True,
+                                        rigidity_index_min=0.001)
+    out['icosahedron_lar'] = polyhedron_robot('icosahedron_lar', icosahedron(), a, tubes=False)
     return out
 
 
