@@ -69,3 +69,14 @@ octahedron_roll:
     ratio: 1.58
     time_s: 166.0
   cost_diff_percent: -0.94
+icosahedron_lar_roll:
+  file: icosahedron_lar_roll.yaml
+  robot: icosahedron_lar
+  rolls: 1
+  knots: 41
+  cost: 0.008039
+  length_ratio: 1.2344
+  status: converged
+  iterations: 3
+  time_s: 0.309
+  max_violation: 1.1102230246251565e-16
