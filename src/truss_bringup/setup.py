@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'bringup = truss_bringup.bringup:main',
+            'agent_container = truss_bringup.container:main',
             'recorder = truss_bringup.recorder_node:main',
             'rerun_viewer = truss_bringup.rerun_node:main',
         ],

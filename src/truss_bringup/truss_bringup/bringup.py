@@ -5,13 +5,14 @@ Command (``./trussbot bringup`` or ``python -m truss_bringup.bringup``)::
 
     python -m truss_bringup.bringup [--robot octahedron] [--run-dir runs/bringup_<stamp>]
         [--sim-param name=value ...] [--module-param name=value ...] [--duration S] [--no-sim]
-        [--modules 0,1,...]
+        [--modules 0,1,...] [--processes K]
 
 starts ``truss_sim`` and ``roller_node`` x N (module ``i`` in the namespace ``module_<i>``;
 ``admm_node`` x n in ``vertex_<i>`` for a linear-actuator truss) from
 the installed executables (``<prefix>/lib/<pkg>/<exe>``, the ones ``ros2 run <pkg> <exe>`` starts)
 with their default parameter files (``share/<pkg>/config/<node>.yaml``) and the collective's
-``share/truss_bringup/config/bringup.yaml``, waits until every
+``share/truss_bringup/config/bringup.yaml`` (with ``--processes K``: the agents packed into K
+``agent_container`` processes, :mod:`truss_bringup.container`), waits until every
 node is in the ROS graph, streams each process's stdout/stderr to ``<run-dir>/<name>.log``, reports
 any process that dies, and on Ctrl-C (or after ``--duration``) shuts everything down: SIGINT, then
 SIGTERM, then SIGKILL, each with a timeout. Exit status 0 when every node ran until shutdown, 1 if
@@ -96,12 +97,15 @@ class ProcessSpec:
         Command line.
     node_name : str or None
         Fully qualified ROS node name to wait for (``/module_3/roller_node``); None: do not wait.
+    more_nodes : list of str
+        Further node names the process hosts (an ``agent_container``), waited for too.
     """
 
     name: str
     argv: list[str]
     node_name: str | None = None
     env: dict[str, str] = field(default_factory=dict)
+    more_nodes: list[str] = field(default_factory=list)
 
     @classmethod
     def ros(cls, package: str, executable: str, node_name: str, *,
@@ -258,6 +262,9 @@ class Collective:
         Further processes (planner, recorder, ...), started after the modules.
     env : mapping, optional
         Environment for every child (default: ``os.environ``).
+    processes : int, optional
+        Pack the agents into this many ``agent_container`` processes
+        (:func:`truss_bringup.container.pack_specs`, SCHED_BATCH) instead of one process each.
     """
 
     def __init__(self, robot_file: str | os.PathLike = 'octahedron', *,
@@ -266,7 +273,8 @@ class Collective:
                  module_params: Mapping[str, object] | None = None,
                  modules: Sequence[int] | None = None,
                  params_files: Sequence[str | os.PathLike] = (), extra: Sequence[ProcessSpec] = (),
-                 env: Mapping[str, str] | None = None, echo: bool = False) -> None:
+                 env: Mapping[str, str] | None = None, echo: bool = False,
+                 processes: int | None = None) -> None:
         self.robot_file = _robot_path(robot_file)
         stamp = _dt.datetime.now(_dt.UTC).strftime('%Y%m%d_%H%M%S')
         self.run_dir = Path(run_dir) if run_dir is not None else runs_dir() / f'bringup_{stamp}'
@@ -292,8 +300,12 @@ class Collective:
             self.specs.append(ProcessSpec.ros(
                 'truss_sim', 'truss_sim', topics.SIM_NODE, params=sp, params_files=[
                     _params_file('truss_sim', 'truss_sim'), collective, *params_files]))
-        self.specs += agent_specs(self.robot_file, mp, modules, extra_params_files=[
+        agents = agent_specs(self.robot_file, mp, modules, extra_params_files=[
             collective, *params_files])
+        if processes is not None:
+            from .container import pack_specs
+            agents = pack_specs(agents, processes)
+        self.specs += agents
         self.specs += list(extra)
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, object] = {}
@@ -343,6 +355,7 @@ class Collective:
         import rclpy
         from rclpy.node import Node
         want = {s.node_name for s in self.specs if s.node_name}
+        want |= {n for s in self.specs for n in s.more_nodes}
         t0 = time.monotonic()
         ctx = rclpy.context.Context()
         dom = self.env.get('ROS_DOMAIN_ID')
@@ -480,6 +493,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help='do not start truss_sim (hardware or own sim)')
     ap.add_argument('--modules', default=None,
                     help='comma-separated module (LAR: vertex) ids to start (default: all)')
+    ap.add_argument('--processes', type=int, default=None, metavar='K',
+                    help='pack the agents into K agent_container processes (default: one '
+                         'process per agent)')
     ap.add_argument('--duration', type=float, default=None,
                     help='shut down after this many seconds')
     ap.add_argument('--timeout', type=float, default=60.0, help='start-up timeout [s]')
@@ -496,8 +512,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         col = Collective(a.robot, run_dir=a.run_dir, sim=not a.no_sim,
                          sim_params=_parse_params(a.sim_param, '--sim-param'),
                          module_params=_parse_params(a.module_param, '--module-param'),
-                         modules=mods)
-    except BringupError as exc:
+                         modules=mods, processes=a.processes)
+    except (BringupError, ValueError) as exc:
         print(f'bringup: {exc}', file=sys.stderr)
         return 2
     print(f'bringup: {len(col.specs)} processes for {col.robot_file}; logs in {col.run_dir}',
@@ -520,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'bringup: {exc}', file=sys.stderr)
             status = 2
         else:
-            print(f'bringup: all {len(col.specs)} nodes up after {dt:.1f} s; Ctrl-C to stop',
+            print(f'bringup: all {sum(1 + len(s.more_nodes) for s in col.specs if s.node_name)} nodes up after {dt:.1f} s; Ctrl-C to stop',
                   flush=True)
             t0 = time.monotonic()
             while not interrupted[0]:

@@ -327,6 +327,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                     help="simulator backend: 'quasistatic' (shape from the kinematics, rigid "
                     "tips) or 'mujoco' (dynamics: inertia, gravity, compliance, contact with "
                     'friction; tips happen by themselves); default quasistatic')
+    ap.add_argument('--processes', type=int, default=None, metavar='K',
+                    help='pack the agents into K agent_container processes (one executor each; '
+                         'default: one process per agent)')
     ap.add_argument('--seed', type=int, default=1, help='sensor noise seed')
     ap.add_argument('--run-dir', default=None, help='run folder (default runs/demo_<UTC stamp>)')
     ap.add_argument('--teleop-module', type=int, default=3,
@@ -422,6 +425,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                   'physics': a.physics}
     sim_params.update(_kv(a.sim_param))
     meta['physics'] = str(sim_params['physics'])       # the analysis picks its tolerances by it
+    meta['processes'] = a.processes                     # None: one process per agent
     (run / 'run.json').write_text(json.dumps(meta, indent=1))
     module_params = _kv(a.module_param)
     recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder',
@@ -482,8 +486,9 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
           f'noise {noise} m, run folder {run}', flush=True)
     try:
         col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,
-                         module_params=module_params, params_files=[demo_params], extra=extra)
-    except BringupError as err:
+                         module_params=module_params, params_files=[demo_params], extra=extra,
+                         processes=a.processes)
+    except (BringupError, ValueError) as err:
         print(f'demo: {err}', file=sys.stderr)
         return 2
     status = 0

@@ -55,7 +55,7 @@ def hull_faces(x: np.ndarray) -> np.ndarray:
         raise ValueError(f'{len(x) - len(hull.vertices)} points are not hull vertices')
     faces = []
     centre = x.mean(axis=0)
-    for simplex, eq in zip(hull.simplices, hull.equations):
+    for simplex in hull.simplices:
         a, b, c = (int(v) for v in simplex)
         nrm = np.cross(x[b] - x[a], x[c] - x[a])
         if np.dot(nrm, x[a] - centre) < 0.0:

@@ -1,0 +1,179 @@
+"""``agent_container``: many agent nodes (roller modules, vertex agents) in one process.
+
+ROS 2's composition idea for rclpy: one process, one rclpy context (one DDS participant), one
+executor, and each node built from its own command line exactly as if it ran alone -- its own
+name, namespace, parameter files, ``-p`` overrides and remappings::
+
+    agent_container [--executor events|single] [--cpu-policy normal|batch]
+        --node roller_node --ros-args -r __ns:=/module_0 --params-file F -p module_id:=0 ...
+        --node roller_node --ros-args -r __ns:=/module_1 --params-file F -p module_id:=1 ...
+
+Everything after a ``--node KIND`` up to the next ``--node`` is that node's command line; it is
+given to the node alone (``Node(cli_args=..., use_global_arguments=False)``), so one node's
+``-p`` never reaches another. ``KIND`` is ``roller_node`` (:class:`roller_node.roller_node.
+RollerNode`) or ``admm_node`` (:class:`admm_node.vertex_agent_node.VertexAgentNode`). The nodes'
+own ``executor`` and ``cpu_policy`` parameters do not apply here: the container has one executor
+and one process, set by its own options.
+
+What packing costs and saves. rclpy has no intra-process transport (rclcpp's
+``use_intra_process_comms`` has no Python counterpart): a message between two nodes of the same
+container is still CDR-serialised by the publisher's rmw, handed to Fast DDS and deserialised by
+every subscriber, as between processes (Fast DDS delivers it inside the participant without the
+shared-memory transport, but the Python message conversion and the executor dispatch remain, and
+they are most of the cost). What packing removes is per *process*: one Python interpreter, one
+DDS participant with its discovery traffic and threads, one set of executor wake-ups per clock
+and measurement message instead of one per module, and the context switches between processes
+on few cores. What it adds: the nodes of one container run their callbacks one at a time, so a
+container of k modules has the CPU of one core at most.
+
+A start-up error in any node (bad parameter, robot file, ``--ros-args``) prints one line naming
+the node's place on the command line and exits with status 2, as a single node does.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Callable, Sequence
+
+__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'main']
+
+#: Node kinds a container hosts: kind -> (module, class).
+NODE_KINDS: dict[str, tuple[str, str]] = {
+    'roller_node': ('roller_node.roller_node', 'RollerNode'),
+    'admm_node': ('admm_node.vertex_agent_node', 'VertexAgentNode'),
+}
+
+NODE_FLAG = '--node'
+
+
+def split_node_args(argv: Sequence[str]) -> tuple[list[str], list[tuple[str, list[str]]]]:
+    """Split a container command line into its own arguments and one ``(kind, args)`` per node.
+
+    Raises
+    ------
+    ValueError
+        ``--node`` without a kind, an unknown kind, or no node at all.
+    """
+    argv = list(argv)
+    if NODE_FLAG not in argv:
+        raise ValueError(f'no node given (expected {NODE_FLAG} KIND [--ros-args ...] ...)')
+    first = argv.index(NODE_FLAG)
+    own, rest = argv[:first], argv[first:]
+    nodes: list[tuple[str, list[str]]] = []
+    for tok in rest:
+        if tok == NODE_FLAG:
+            nodes.append(('', []))
+        elif not nodes[-1][0]:
+            if tok not in NODE_KINDS:
+                raise ValueError(f'{NODE_FLAG} {tok!r}: unknown node kind (expected one of '
+                                 f'{", ".join(NODE_KINDS)})')
+            nodes[-1] = (tok, [])
+        else:
+            nodes[-1][1].append(tok)
+    for i, (kind, _) in enumerate(nodes):
+        if not kind:
+            raise ValueError(f'{NODE_FLAG} number {i + 1}: missing node kind')
+    return own, nodes
+
+
+def node_factory(kind: str) -> Callable[..., object]:
+    """The node class of ``kind`` (imported on demand)."""
+    import importlib
+    module, cls = NODE_KINDS[kind]
+    return getattr(importlib.import_module(module), cls)
+
+
+def _fail(text: str) -> None:
+    print(f'agent_container: {" ".join(text.split())}', file=sys.stderr, flush=True)
+    raise SystemExit(2)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Entry point of the ``agent_container`` executable (see the module docstring)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        own, nodes = split_node_args(argv)
+    except ValueError as exc:
+        _fail(str(exc))
+    ap = argparse.ArgumentParser(prog='agent_container',
+                                 description='Host agent nodes in one process (see the module '
+                                             'docstring of truss_bringup.container).')
+    ap.add_argument('--executor', default='events', choices=('events', 'single'))
+    ap.add_argument('--cpu-policy', default='normal', choices=('normal', 'batch'))
+    opts, ros_args = ap.parse_known_args(own)
+
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException
+
+    from truss_util.cpu_policy import apply_cpu_policy
+    from truss_util.executors import make_executor, spin_until_shutdown
+    from truss_util.node_main import STARTUP_ERRORS, exit_watchdog
+
+    try:
+        rclpy.init(args=['agent_container', *ros_args])
+    except RuntimeError as exc:
+        _fail(re.sub(r',? at /\S+:\d+', '', str(exc)))
+    built = []
+    try:
+        executor = make_executor(opts.executor)
+        apply_cpu_policy(opts.cpu_policy)
+        for i, (kind, args) in enumerate(nodes):
+            cls = node_factory(kind)
+            try:
+                node = cls(cli_args=args, use_global_arguments=False)
+            except (*STARTUP_ERRORS, ParameterException, RuntimeError) as exc:
+                _fail(f'node {i + 1} ({kind} {" ".join(args)}): '
+                      + re.sub(r',? at /\S+:\d+', '', str(exc)))
+            built.append(node)
+            executor.add_node(node)
+        spin_until_shutdown(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        exit_watchdog(3.0)                  # Fast DDS can deadlock in teardown (node_main)
+        for node in built:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
+
+
+def pack_specs(specs: Sequence, processes: int, *, executor: str = 'events',
+               cpu_policy: str = 'batch') -> list:
+    """Pack agent ProcessSpecs (from :func:`truss_bringup.bringup.agent_specs`) into
+    ``processes`` ``agent_container`` ProcessSpecs, consecutive agents together (neighbours on a
+    tube share a process), as evenly as possible.
+
+    Each node keeps its command line (``--ros-args`` and everything after it) unchanged; the
+    container waits for all of its node names. ``processes`` >= the number of agents gives one
+    container per agent.
+
+    Raises
+    ------
+    ValueError
+        For ``processes`` < 1 or a spec that is not a roller_node / admm_node agent.
+    """
+    from .bringup import ProcessSpec, executable_path
+    if processes < 1:
+        raise ValueError(f'processes: expected at least 1, got {processes}')
+    k = min(processes, len(specs))
+    exe = str(executable_path('truss_bringup', 'agent_container'))
+    out = []
+    bounds = [round(i * len(specs) / k) for i in range(k + 1)]
+    for p in range(k):
+        group = specs[bounds[p]:bounds[p + 1]]
+        argv = [exe, '--executor', executor, '--cpu-policy', cpu_policy]
+        names = []
+        for s in group:
+            kind = s.argv[0].rsplit('/', 1)[-1]
+            if kind not in NODE_KINDS:
+                raise ValueError(f'{s.name}: {kind} is not an agent node ({", ".join(NODE_KINDS)})')
+            argv += [NODE_FLAG, kind, *s.argv[1:]]
+            names.append(s.node_name)
+        out.append(ProcessSpec(name=f'agents_{p}', argv=argv, node_name=names[0],
+                               more_nodes=names[1:]))
+    return out
