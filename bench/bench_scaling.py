@@ -1,0 +1,243 @@
+"""Benchmark: how the collective's cost grows with the number of modules, one process per module
+against modules packed into a few ``agent_container`` processes, in the same run.
+
+    python bench/bench_scaling.py [--robots octahedron tetrakis disdyakis] [--processes 0 2]
+        [--sim-time 25] [--warmup 5] [--cycle-rate 10] [--est 4] [--ctrl 10] [--rtf 1]
+
+For each robot and each packing (``0``: one process per module; ``K``: K containers), the
+simulator and the agents are brought up (:class:`truss_bringup.bringup.Collective`, the
+collective's ``bringup.yaml``, ``cpu_policy: batch`` as in the demo, no planner: the collective
+holds its shape, which costs the same rounds as moving), and after ``--warmup`` s of sim time the
+agents' statuses and the CPU time of their processes (``/proc/<pid>/stat``, user + system) are
+measured for ``--sim-time`` s of sim time:
+
+- control-cycle rate [Hz]: distinct cycles completed per second of sim time and per wall second;
+- rounds/s: per completed cycle the phases' iterations from the statuses (``est + K`` and
+  ``ctrl + K``: ADMM rounds plus K finite-time agreement rounds, K = distinct non-zero Laplacian
+  eigenvalues of the module graph), one final exchange and ``D`` verdict rounds (D = the graph's
+  diameter);
+- CPU per agent-round [us] = agent CPU time / (modules x rounds), and CPU per cycle [ms];
+- end-of-cycle disagreement (``ModuleStatus.disagreement``, median and max over moving cycles);
+- held agent-cycles (statuses with ``state = HOLD`` over all statuses).
+
+The baseline is the first robot with one process per module; every row prints its CPU per
+agent-round as a ratio to it. Then a least-squares fit of the CPU per round (all agents) against
+the modules N and the messages per round M (sum of module-graph degrees), and of the CPU per
+cycle against the agent-rounds per cycle. Written to ``runs/bench_scaling/bench_scaling.json``
+and, with ``--plot PNG``, a plot of each quantity against the module count. Not a timed test:
+the machine is shared; the load average is printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+TICK = os.sysconf('SC_CLK_TCK')
+
+
+def _cpu_seconds(pids) -> float:
+    total = 0
+    for pid in pids:
+        try:
+            fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])          # utime, stime
+    return total / TICK
+
+
+def graph_numbers(robot_name: str) -> dict:
+    """Modules N, messages per round M, finite-time rounds K and diameter D of a robot."""
+    from admm_node.finite_time import laplacian_steps
+    from admm_node.graphs import module_graph
+    from truss_kinematics.model import load_robot
+    g = module_graph(load_robot(robot_name))
+    a = np.asarray(g.adjacency(), dtype=float)
+    return {'N': int(g.N), 'M': int(a.sum()), 'K': len(laplacian_steps(a)), 'D': g.diameter()}
+
+
+def measure(robot: str, processes: int, a) -> dict:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from truss_msgs.msg import ModuleStatus
+
+    from truss_bringup.bringup import Collective
+    from truss_util import qos, topics
+
+    gn = graph_numbers(robot)
+    mp = {'cycle_rate': a.cycle_rate, 'est_iterations': a.est, 'ctrl_iterations': a.ctrl,
+          'cpu_policy': 'batch'}
+    run_dir = Path('runs/bench_scaling') / f'{robot}_p{processes}'
+    col = Collective(robot, run_dir=run_dir, module_params=mp,
+                     sim_params={'real_time_factor': a.rtf},
+                     processes=processes if processes > 0 else None)
+    ctx = rclpy.context.Context()
+    dom = os.environ.get('ROS_DOMAIN_ID')
+    rclpy.init(context=ctx, domain_id=int(dom) if dom else None)
+    node = rclpy.create_node('bench_scaling', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    clock = [0.0]
+    window = {'on': False}
+    st: list[tuple] = []
+
+    def on_clock(msg):
+        clock[0] = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def on_status(msg):
+        if window['on'] and msg.cycle >= 0:
+            st.append((msg.agent, int(msg.cycle), int(msg.state), int(msg.estimation_iterations),
+                       int(msg.control_iterations), float(msg.disagreement)))
+
+    node.create_subscription(ClockMsg, topics.CLOCK, on_clock, qos.QOS_CLOCK)
+    for i in range(gn['N']):
+        node.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status,
+                                 qos.QOS_STATUS)
+    try:
+        col.start()
+        col.wait_until_up(300.0)
+        agents = [p.pid for n, p in col.procs.items() if n != 'truss_sim']
+        sim_pid = [p.pid for n, p in col.procs.items() if n == 'truss_sim']
+
+        def spin_to(t_sim, limit):
+            w0 = time.monotonic()
+            while clock[0] < t_sim and time.monotonic() - w0 < limit:
+                ex.spin_once(timeout_sec=0.05)
+                if col.poll():
+                    raise RuntimeError(f'{robot}: a process died: {col.dead}')
+
+        spin_to(clock[0] + a.warmup, 600.0)
+        t0, w0 = clock[0], time.monotonic()
+        c0, s0 = _cpu_seconds(agents), _cpu_seconds(sim_pid)
+        window['on'] = True
+        spin_to(t0 + a.sim_time, 600.0)
+        window['on'] = False
+        t1, w1 = clock[0], time.monotonic()
+        c1, s1 = _cpu_seconds(agents), _cpu_seconds(sim_pid)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        col.shutdown()
+    cycles = sorted({c for _, c, *_ in st})
+    moving = [r for r in st if r[2] == 0]
+    per_cycle_admm = [r[3] + r[4] for r in moving]
+    phases = (statistics.median(per_cycle_admm) if per_cycle_admm
+              else a.est + a.ctrl + 2 * gn['K'])
+    rounds_per_cycle = phases + 1 + gn['D']
+    n_cycles = len(cycles)
+    sim_s, wall_s, cpu = t1 - t0, w1 - w0, c1 - c0
+    agent_rounds = n_cycles * rounds_per_cycle * gn['N']
+    dis = [r[5] for r in moving if math.isfinite(r[5])]
+    return {
+        'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn,
+        'sim_s': sim_s, 'wall_s': wall_s, 'cycles': n_cycles,
+        'rate_sim_hz': n_cycles / sim_s if sim_s > 0 else math.nan,
+        'rate_wall_hz': n_cycles / wall_s,
+        'rounds_per_cycle': rounds_per_cycle,
+        'rounds_per_s_wall': n_cycles * rounds_per_cycle / wall_s,
+        'cpu_agents_s': cpu, 'cpu_sim_s': s1 - s0, 'cpu_share': cpu / wall_s,
+        'cpu_per_agent_round_us': 1e6 * cpu / agent_rounds if agent_rounds else math.nan,
+        'cpu_per_cycle_ms': 1e3 * cpu / n_cycles if n_cycles else math.nan,
+        'disagreement_median': statistics.median(dis) if dis else math.nan,
+        'disagreement_max': max(dis) if dis else math.nan,
+        'held_fraction': (len(st) - len(moving)) / len(st) if st else math.nan,
+        'statuses': len(st),
+    }
+
+
+def fit(rows: list[dict]) -> dict:
+    """Least squares: CPU per round [ms] ~ a N + b M; CPU per cycle [ms] ~ c (N x rounds)."""
+    ok = [r for r in rows if r['cycles'] > 0]
+    per_round = np.array([r['cpu_per_cycle_ms'] / r['rounds_per_cycle'] for r in ok])
+    A = np.array([[r['N'], r['M']] for r in ok], dtype=float)
+    coef, *_ = np.linalg.lstsq(A, per_round, rcond=None)
+    ar = np.array([r['N'] * r['rounds_per_cycle'] for r in ok], dtype=float)
+    per_cycle = np.array([r['cpu_per_cycle_ms'] for r in ok])
+    c = float(ar @ per_cycle / (ar @ ar))
+    return {'round_ms_per_module': float(coef[0]), 'round_ms_per_message': float(coef[1]),
+            'cycle_ms_per_agent_round': c,
+            'per_round_residual_ms': float(np.max(np.abs(A @ coef - per_round))),
+            'per_cycle_residual_ms': float(np.max(np.abs(ar * c - per_cycle)))}
+
+
+def plot(rows: list[dict], path: str) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    keys = [('rate_sim_hz', 'control cycles per sim second [Hz]'),
+            ('rounds_per_s_wall', 'rounds per wall second'),
+            ('cpu_per_agent_round_us', 'CPU per agent-round [us]'),
+            ('disagreement_max', 'end-of-cycle disagreement, max [m/s]'),
+            ('held_fraction', 'held agent-cycles [fraction]')]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
+    for ax, (k, title) in zip(axes, keys):
+        for packed, style in ((False, 'o-'), (True, 's--')):
+            pts = sorted((r['N'], r[k]) for r in rows if (r['processes'] < r['N']) == packed)
+            if pts:
+                ax.plot(*zip(*pts), style, label='packed' if packed else '1 process / module')
+        ax.set_xlabel('modules')
+        ax.set_title(title, fontsize=9)
+        if k == 'disagreement_max':
+            ax.set_yscale('symlog', linthresh=1e-16)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--robots', nargs='+', default=['octahedron', 'tetrakis', 'disdyakis'])
+    ap.add_argument('--processes', nargs='+', type=int, default=[0, 2],
+                    help='0: one process per module; K: K agent_container processes')
+    ap.add_argument('--sim-time', type=float, default=25.0)
+    ap.add_argument('--warmup', type=float, default=5.0)
+    ap.add_argument('--cycle-rate', type=float, default=10.0)
+    ap.add_argument('--est', type=int, default=4)
+    ap.add_argument('--ctrl', type=int, default=10)
+    ap.add_argument('--rtf', type=float, default=1.0)
+    ap.add_argument('--plot', default=None, metavar='PNG')
+    a = ap.parse_args(argv)
+    print(f'load average {os.getloadavg()}, {os.cpu_count()} cores; cycle_rate {a.cycle_rate} '
+          f'Hz, ADMM {a.est}+{a.ctrl} rounds', flush=True)
+    rows = []
+    for robot in a.robots:
+        for p in a.processes:
+            r = measure(robot, p, a)
+            rows.append(r)
+            base = rows[0]['cpu_per_agent_round_us']
+            print(f"{robot:>11} N={r['N']:3d} K={r['K']:2d} D={r['D']} procs={r['processes']:3d}: "
+                  f"{r['rate_sim_hz']:5.2f} Hz sim ({r['rate_wall_hz']:5.2f} wall), "
+                  f"{r['rounds_per_cycle']} rounds/cycle, {r['rounds_per_s_wall']:6.1f} rounds/s, "
+                  f"CPU {r['cpu_per_agent_round_us']:6.0f} us/agent-round "
+                  f"(x{r['cpu_per_agent_round_us'] / base:.2f} baseline), "
+                  f"{r['cpu_per_cycle_ms']:7.1f} ms/cycle, disagreement max "
+                  f"{r['disagreement_max']:.1e}, held {100 * r['held_fraction']:.1f} %",
+                  flush=True)
+    f = fit(rows)
+    print(f"fit: CPU per round = {f['round_ms_per_module']:.3f} ms x N + "
+          f"{f['round_ms_per_message']:.3f} ms x M (max residual {f['per_round_residual_ms']:.2f}"
+          f" ms); CPU per cycle = {f['cycle_ms_per_agent_round']:.3f} ms x N x rounds (max "
+          f"residual {f['per_cycle_residual_ms']:.1f} ms)")
+    out = Path('runs/bench_scaling')
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'bench_scaling.json').write_text(json.dumps({'rows': rows, 'fit': f,
+                                                        'args': vars(a)}, indent=1))
+    if a.plot:
+        plot(rows, a.plot)
+        print(f'plot: {a.plot}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Packed and unpacked collectives give the same trajectory.
+
+The octahedron's twelve ``roller_node`` agents run once as twelve processes and once packed into
+three ``agent_container`` processes (:mod:`truss_bringup.container`), each time against the real
+simulator node (``truss_sim``, in this process) stepped in *lockstep* by the test: the sim clock
+is held at every cycle start until all twelve modules have finished that cycle and the simulator
+has their motor commands. With the wall-time safety nets (neighbour, round and measurement
+timeouts) set far beyond any scheduling delay, each module's cycle is then a function of its
+inputs alone -- the measurement of the cycle start, the teleop command, the neighbours' round
+messages -- and the two runs must agree bit for bit: vertex positions, motor commands and every
+module's status.
+
+Why lockstep: the collective's normal clock is a wall timer in the simulator, so the sim time at
+which a motor command lands, and the measurement a cycle uses, depend on how fast the machine
+runs the rounds; two runs of the same seed -- packed or not -- then differ by about the speed
+times the timing jitter (millimetres).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from conftest import child_env, spin_until
+
+rclpy = pytest.importorskip('rclpy')
+
+CYCLES = 25
+PERIOD = 0.1
+STEP_RATE = 20.0
+SETTLE = 0.2            # wall seconds for a measurement or a teleop command to arrive
+MODULE_PARAMS = {'use_sim_time': True, 'neighbour_timeout': 30.0, 'round_timeout': 30.0,
+                 'measurement_timeout_wall': 60.0, 'cycle_rate': 1.0 / PERIOD}
+
+
+def _lockstep_run(tmp_path, processes):
+    from geometry_msgs.msg import Twist
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from truss_msgs.msg import ModuleStatus
+
+    from truss_bringup.bringup import Collective
+    from truss_kinematics.model import load_robot
+    from truss_sim.conversions import clock_msg
+    from truss_sim.sim_node import TrussSimNode
+    from truss_util import qos, topics
+
+    robot = load_robot('octahedron')
+    env = child_env()
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    sim = TrussSimNode(context=ctx, parameter_overrides=[
+        Parameter('robot', value='octahedron'), Parameter('publish_clock', value=False),
+        Parameter('step_rate', value=STEP_RATE), Parameter('real_time_factor', value=0.001),
+        Parameter('measurement_every', value=int(STEP_RATE * PERIOD)),
+        Parameter('support_mode', value='sliding'), Parameter('seed', value=7),
+        Parameter('relative_position_noise', value=0.01), Parameter('encoder_noise', value=0.001),
+        Parameter('command_timeout', value=10.0)])
+    harness = rclpy.create_node('lockstep', context=ctx)
+    clock_pub = harness.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK)
+    twist_pub = harness.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'),
+                                         qos.QOS_COMMAND)
+    statuses: dict[int, dict[str, ModuleStatus]] = {}
+
+    def on_status(msg):
+        statuses.setdefault(int(msg.cycle), {})[msg.agent] = msg
+
+    for i in range(robot.n_modules):
+        harness.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status,
+                                    qos.QOS_STATUS)
+    executor.add_node(sim)
+    executor.add_node(harness)
+    twist = Twist()
+    twist.linear.x = 0.02
+    col = Collective('octahedron', run_dir=tmp_path / f'p{processes}', sim=False,
+                     module_params=MODULE_PARAMS, env=env, processes=processes)
+    xs, cmds, stat = [], [], []
+    active = list(robot.active_modules)
+    try:
+        col.start()
+        col.wait_until_up(90.0)
+        admm = [topics.module_topic(i, 'admm') for i in range(robot.n_modules)]
+        deg = [len(robot.module_neighbours(i)) for i in range(robot.n_modules)]
+        assert spin_until(executor, lambda: all(
+            harness.count_subscribers(t) >= d for t, d in zip(admm, deg)), 60.0)
+        sim._publish(force=True)                         # measurements at t = 0
+        clock_pub.publish(clock_msg(0.0))
+        spin_until(executor, lambda: False, SETTLE)
+        steps = int(round(STEP_RATE * PERIOD))
+        for k in range(1, CYCLES + 1):
+            for _ in range(steps):
+                sim.step_once()                          # the last one publishes measurements
+            twist_pub.publish(twist)
+            spin_until(executor, lambda: False, SETTLE)  # measurement, teleop delivered
+            t_k = k * PERIOD
+            done = lambda: (len(statuses.get(k, {})) == robot.n_modules and all(  # noqa: E731
+                sim._commands.get(m, (0.0, -1.0))[1] >= sim.sim.time - 1e-9 for m in active))
+            deadline = time.monotonic() + 60.0
+            while not done() and time.monotonic() < deadline:
+                clock_pub.publish(clock_msg(t_k))        # best effort: repeated until answered
+                spin_until(executor, done, 0.05)
+            assert done(), (f'cycle {k}: statuses from {sorted(statuses.get(k, {}))}, '
+                            f'commands {sim._commands}')
+            xs.append(np.array(sim.sim.x))
+            cmds.append([sim._commands[m][0] for m in active])
+            stat.append([(s.state, s.reason, s.scale, s.disagreement)
+                         for _, s in sorted(statuses[k].items())])
+    finally:
+        col.shutdown()
+        executor.shutdown(timeout_sec=1.0)
+        harness.destroy_node()
+        sim.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return np.array(xs), np.array(cmds), stat
+
+
+def test_packed_and_unpacked_collectives_move_identically(tmp_path):
+    x1, u1, s1 = _lockstep_run(tmp_path, None)       # one process per module
+    x3, u3, s3 = _lockstep_run(tmp_path, 3)          # three containers of four modules
+    moving = [any(st == 0 for st, *_ in row) for row in s1]
+    assert sum(moving) >= CYCLES // 2, s1[-1]        # the teleop command moved the robot
+    assert np.ptp(x1[:, 3, 0]) > 1e-3                # vertex 3 went somewhere
+    assert s1 == s3
+    assert np.array_equal(u1, u3)
+    assert np.array_equal(x1, x3)
+
+
+def test_pack_specs_groups_consecutive_agents_and_keeps_each_command_line():
+    pytest.importorskip('ament_index_python')
+    from truss_bringup.bringup import module_specs
+    from truss_bringup.container import pack_specs, split_node_args
+    specs = module_specs('octahedron')
+    packed = pack_specs(specs, 5)
+    assert len(packed) == 5
+    names = [n for p in packed for n in [p.node_name, *p.more_nodes]]
+    assert names == [s.node_name for s in specs]
+    for p in packed:
+        own, nodes = split_node_args(p.argv[1:])
+        assert own == ['--executor', 'events', '--cpu-policy', 'batch']
+        for kind, args in nodes:
+            spec = next(s for s in specs if args == s.argv[1:])
+            assert kind == 'roller_node' and spec.node_name in [p.node_name, *p.more_nodes]
+    assert [len(p.more_nodes) + 1 for p in packed] == [2, 3, 2, 3, 2]
+    assert len(pack_specs(specs, 40)) == len(specs)
+    with pytest.raises(ValueError, match='processes: expected at least 1'):
+        pack_specs(specs, 0)
+
+
+def test_split_node_args_rejects_bad_command_lines():
+    from truss_bringup.container import split_node_args
+    with pytest.raises(ValueError, match='no node given'):
+        split_node_args(['--executor', 'single'])
+    with pytest.raises(ValueError, match="unknown node kind"):
+        split_node_args(['--node', 'truss_sim', '--ros-args'])
+    with pytest.raises(ValueError, match='missing node kind'):
+        split_node_args(['--node'])
+    own, nodes = split_node_args(['--executor', 'single', '--node', 'roller_node', '--ros-args',
+                                  '-p', 'module_id:=1', '--node', 'admm_node'])
+    assert own == ['--executor', 'single']
+    assert nodes == [('roller_node', ['--ros-args', '-p', 'module_id:=1']), ('admm_node', [])]
