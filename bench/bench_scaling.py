@@ -11,12 +11,14 @@ holds its shape, which costs the same rounds as moving), and after ``--warmup`` 
 agents' statuses and the CPU time of their processes (``/proc/<pid>/stat``, user + system) are
 measured for ``--sim-time`` s of sim time:
 
-- control-cycle rate [Hz]: distinct cycles completed per second of sim time and per wall second;
+- control-cycle rate [Hz]: cycles that every module completed without a hold, per second of sim
+  time and per wall second (a held cycle aborts its rounds early: it is not a control cycle);
 - rounds/s: per completed cycle the phases' iterations from the statuses (``est + K`` and
   ``ctrl + K``: ADMM rounds plus K finite-time agreement rounds, K = distinct non-zero Laplacian
   eigenvalues of the module graph), one final exchange and ``D`` verdict rounds (D = the graph's
   diameter);
-- CPU per agent-round [us] = agent CPU time / (modules x rounds), and CPU per cycle [ms];
+- CPU per agent-round [us] = agent CPU time / (running statuses x rounds per cycle), and CPU per
+  cycle [ms] (agent CPU time / control cycles);
 - end-of-cycle disagreement (``ModuleStatus.disagreement``, median and max over moving cycles);
 - held agent-cycles (statuses with ``state = HOLD`` over all statuses).
 
@@ -70,7 +72,7 @@ def measure(robot: str, processes: int, a) -> dict:
     from rosgraph_msgs.msg import Clock as ClockMsg
     from truss_msgs.msg import ModuleStatus
 
-    from truss_bringup.bringup import Collective
+    from truss_bringup.bringup import BringupError, Collective
     from truss_util import qos, topics
 
     gn = graph_numbers(robot)
@@ -104,7 +106,12 @@ def measure(robot: str, processes: int, a) -> dict:
                                  qos.QOS_STATUS)
     try:
         col.start()
-        col.wait_until_up(300.0)
+        try:
+            col.wait_until_up(a.startup_timeout)
+        except BringupError as exc:
+            missing = str(exc).split(': ', 1)[-1].split(', ')
+            return {'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn,
+                    'up': False, 'missing_nodes': len(missing), 'error': str(exc)[:300]}
         agents = [p.pid for n, p in col.procs.items() if n != 'truss_sim']
         sim_pid = [p.pid for n, p in col.procs.items() if n == 'truss_sim']
 
@@ -127,7 +134,8 @@ def measure(robot: str, processes: int, a) -> dict:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         col.shutdown()
-    cycles = sorted({c for _, c, *_ in st})
+    held_cycles = {c for _, c, state, *_ in st if state != 0}
+    cycles = sorted({c for _, c, *_ in st} - held_cycles)     # every module ran all rounds
     moving = [r for r in st if r[2] == 0]
     per_cycle_admm = [r[3] + r[4] for r in moving]
     phases = (statistics.median(per_cycle_admm) if per_cycle_admm
@@ -135,10 +143,10 @@ def measure(robot: str, processes: int, a) -> dict:
     rounds_per_cycle = phases + 1 + gn['D']
     n_cycles = len(cycles)
     sim_s, wall_s, cpu = t1 - t0, w1 - w0, c1 - c0
-    agent_rounds = n_cycles * rounds_per_cycle * gn['N']
+    agent_rounds = len(moving) * rounds_per_cycle
     dis = [r[5] for r in moving if math.isfinite(r[5])]
     return {
-        'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn,
+        'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn, 'up': True,
         'sim_s': sim_s, 'wall_s': wall_s, 'cycles': n_cycles,
         'rate_sim_hz': n_cycles / sim_s if sim_s > 0 else math.nan,
         'rate_wall_hz': n_cycles / wall_s,
@@ -156,7 +164,7 @@ def measure(robot: str, processes: int, a) -> dict:
 
 def fit(rows: list[dict]) -> dict:
     """Least squares: CPU per round [ms] ~ a N + b M; CPU per cycle [ms] ~ c (N x rounds)."""
-    ok = [r for r in rows if r['cycles'] > 0]
+    ok = [r for r in rows if r['up'] and r['cycles'] > 0]
     per_round = np.array([r['cpu_per_cycle_ms'] / r['rounds_per_cycle'] for r in ok])
     A = np.array([[r['N'], r['M']] for r in ok], dtype=float)
     coef, *_ = np.linalg.lstsq(A, per_round, rcond=None)
@@ -181,7 +189,8 @@ def plot(rows: list[dict], path: str) -> None:
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
     for ax, (k, title) in zip(axes, keys):
         for packed, style in ((False, 'o-'), (True, 's--')):
-            pts = sorted((r['N'], r[k]) for r in rows if (r['processes'] < r['N']) == packed)
+            pts = sorted((r['N'], r[k]) for r in rows
+                         if r['up'] and (r['processes'] < r['N']) == packed)
             if pts:
                 ax.plot(*zip(*pts), style, label='packed' if packed else '1 process / module')
         ax.set_xlabel('modules')
@@ -206,6 +215,8 @@ def main(argv=None) -> int:
     ap.add_argument('--est', type=int, default=4)
     ap.add_argument('--ctrl', type=int, default=10)
     ap.add_argument('--rtf', type=float, default=1.0)
+    ap.add_argument('--startup-timeout', type=float, default=120.0,
+                    help='wall seconds for every node to appear in the ROS graph')
     ap.add_argument('--plot', default=None, metavar='PNG')
     a = ap.parse_args(argv)
     print(f'load average {os.getloadavg()}, {os.cpu_count()} cores; cycle_rate {a.cycle_rate} '
@@ -215,6 +226,11 @@ def main(argv=None) -> int:
         for p in a.processes:
             r = measure(robot, p, a)
             rows.append(r)
+            if not r['up']:
+                print(f"{robot:>11} N={r['N']:3d} procs={r['processes']:3d}: did not come up: "
+                      f"{r['missing_nodes']} nodes missing from the ROS graph after "
+                      f"{a.startup_timeout:.0f} s", flush=True)
+                continue
             base = rows[0]['cpu_per_agent_round_us']
             print(f"{robot:>11} N={r['N']:3d} K={r['K']:2d} D={r['D']} procs={r['processes']:3d}: "
                   f"{r['rate_sim_hz']:5.2f} Hz sim ({r['rate_wall_hz']:5.2f} wall), "

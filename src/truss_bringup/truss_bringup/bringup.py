@@ -536,7 +536,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'bringup: {exc}', file=sys.stderr)
             status = 2
         else:
-            print(f'bringup: all {sum(1 + len(s.more_nodes) for s in col.specs if s.node_name)} nodes up after {dt:.1f} s; Ctrl-C to stop',
+            n_nodes = sum(1 + len(s.more_nodes) for s in col.specs if s.node_name)
+            print(f'bringup: all {n_nodes} nodes up after {dt:.1f} s; Ctrl-C to stop',
                   flush=True)
             t0 = time.monotonic()
             while not interrupted[0]:

@@ -330,6 +330,10 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--processes', type=int, default=None, metavar='K',
                     help='pack the agents into K agent_container processes (one executor each; '
                          'default: one process per agent)')
+    ap.add_argument('--no-record-admm', action='store_true',
+                    help="do not record the agents' ADMM exchange topics (a large collective's "
+                         'rounds cost the recorder about as much CPU as the agents; the '
+                         'analysis then skips the exchange figures)')
     ap.add_argument('--seed', type=int, default=1, help='sensor noise seed')
     ap.add_argument('--run-dir', default=None, help='run folder (default runs/demo_<UTC stamp>)')
     ap.add_argument('--teleop-module', type=int, default=3,
@@ -428,8 +432,14 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     meta['processes'] = a.processes                     # None: one process per agent
     (run / 'run.json').write_text(json.dumps(meta, indent=1))
     module_params = _kv(a.module_param)
-    recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder',
-                               params={'output': str(run / 'bag'), 'use_sim_time': True},
+    rec_params: dict[str, object] = {'output': str(run / 'bag'), 'use_sim_time': True}
+    if a.no_record_admm:
+        agent_topic = topics.module_topic if robot.is_isoperimetric else topics.vertex_topic
+        n_agents = robot.n_modules if robot.is_isoperimetric else robot.n
+        rec_params['exclude'] = ['/parameter_events'] + [agent_topic(i, 'admm')
+                                                         for i in range(n_agents)]
+        meta['record_admm'] = False
+    recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder', params=rec_params,
                                params_files=[params_file('truss_bringup', 'recorder')])
     extra = []
     missing = []
