@@ -436,7 +436,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     if a.no_record_admm:
         agent_topic = topics.module_topic if robot.is_isoperimetric else topics.vertex_topic
         n_agents = robot.n_modules if robot.is_isoperimetric else robot.n
-        rec_params['exclude'] = ['/parameter_events'] + [agent_topic(i, 'admm')
+        rec_params['exclude'] = ['/parameter_events'] + [topics.fq(agent_topic(i, 'admm'))
                                                          for i in range(n_agents)]
         meta['record_admm'] = False
     recorder = ProcessSpec.ros('truss_bringup', 'recorder', 'recorder', params=rec_params,
