@@ -24,7 +24,7 @@ measured for ``--sim-time`` s of sim time:
 
 The baseline is the first robot with one process per module; every row prints its CPU per
 agent-round as a ratio to it. Then a least-squares fit of the CPU per round (all agents) against
-the modules N and the messages per round M (sum of module-graph degrees), and of the CPU per
+the modules N (and the messages per round M, the sum of module-graph degrees), and of the CPU per
 cycle against the agent-rounds per cycle. Written to ``runs/bench_scaling/bench_scaling.json``
 and, with ``--plot PNG``, a plot of each quantity against the module count. Not a timed test:
 the machine is shared; the load average is printed.
@@ -163,18 +163,21 @@ def measure(robot: str, processes: int, a) -> dict:
 
 
 def fit(rows: list[dict]) -> dict:
-    """Least squares: CPU per round [ms] ~ a N + b M; CPU per cycle [ms] ~ c (N x rounds)."""
+    """Least squares through the origin, over the rows that ran control cycles: CPU per round
+    (all agents) [ms] ~ c_N N and ~ c_M M (M = messages per round: N times the mean degree, so
+    the two fits differ only by the degree); CPU per cycle [ms] ~ c_N N x rounds per cycle."""
     ok = [r for r in rows if r['up'] and r['cycles'] > 0]
     per_round = np.array([r['cpu_per_cycle_ms'] / r['rounds_per_cycle'] for r in ok])
-    A = np.array([[r['N'], r['M']] for r in ok], dtype=float)
-    coef, *_ = np.linalg.lstsq(A, per_round, rcond=None)
-    ar = np.array([r['N'] * r['rounds_per_cycle'] for r in ok], dtype=float)
+    n = np.array([r['N'] for r in ok], dtype=float)
+    m = np.array([r['M'] for r in ok], dtype=float)
+    c_n = float(n @ per_round / (n @ n))
+    c_m = float(m @ per_round / (m @ m))
+    ar = n * np.array([r['rounds_per_cycle'] for r in ok], dtype=float)
     per_cycle = np.array([r['cpu_per_cycle_ms'] for r in ok])
-    c = float(ar @ per_cycle / (ar @ ar))
-    return {'round_ms_per_module': float(coef[0]), 'round_ms_per_message': float(coef[1]),
-            'cycle_ms_per_agent_round': c,
-            'per_round_residual_ms': float(np.max(np.abs(A @ coef - per_round))),
-            'per_cycle_residual_ms': float(np.max(np.abs(ar * c - per_cycle)))}
+    return {'round_ms_per_module': c_n, 'round_ms_per_message': c_m,
+            'per_round_residual_ms': float(np.max(np.abs(n * c_n - per_round))),
+            'per_cycle_residual_ms': float(np.max(np.abs(ar * c_n - per_cycle))),
+            'rows_fitted': [f"{r['robot']}/{r['processes']}" for r in ok]}
 
 
 def plot(rows: list[dict], path: str) -> None:
@@ -195,8 +198,6 @@ def plot(rows: list[dict], path: str) -> None:
                 ax.plot(*zip(*pts), style, label='packed' if packed else '1 process / module')
         ax.set_xlabel('modules')
         ax.set_title(title, fontsize=9)
-        if k == 'disagreement_max':
-            ax.set_yscale('symlog', linthresh=1e-16)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
@@ -218,7 +219,16 @@ def main(argv=None) -> int:
     ap.add_argument('--startup-timeout', type=float, default=120.0,
                     help='wall seconds for every node to appear in the ROS graph')
     ap.add_argument('--plot', default=None, metavar='PNG')
+    ap.add_argument('--replot', default=None, metavar='JSON',
+                    help='no runs: fit and plot the rows of an earlier bench_scaling.json')
     a = ap.parse_args(argv)
+    if a.replot:
+        rows = json.loads(Path(a.replot).read_text())['rows']
+        f = fit(rows)
+        print(json.dumps(f))
+        if a.plot:
+            plot(rows, a.plot)
+        return 0
     print(f'load average {os.getloadavg()}, {os.cpu_count()} cores; cycle_rate {a.cycle_rate} '
           f'Hz, ADMM {a.est}+{a.ctrl} rounds', flush=True)
     rows = []
@@ -241,10 +251,11 @@ def main(argv=None) -> int:
                   f"{r['disagreement_max']:.1e}, held {100 * r['held_fraction']:.1f} %",
                   flush=True)
     f = fit(rows)
-    print(f"fit: CPU per round = {f['round_ms_per_module']:.3f} ms x N + "
-          f"{f['round_ms_per_message']:.3f} ms x M (max residual {f['per_round_residual_ms']:.2f}"
-          f" ms); CPU per cycle = {f['cycle_ms_per_agent_round']:.3f} ms x N x rounds (max "
-          f"residual {f['per_cycle_residual_ms']:.1f} ms)")
+    print(f"fit over {', '.join(f['rows_fitted'])}: CPU per round = "
+          f"{f['round_ms_per_module']:.3f} ms x N = {f['round_ms_per_message']:.3f} ms x M "
+          f"(max residual {f['per_round_residual_ms']:.2f} ms); CPU per cycle = "
+          f"{f['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 K + 1 + D "
+          f"(max residual {f['per_cycle_residual_ms']:.1f} ms)")
     out = Path('runs/bench_scaling')
     out.mkdir(parents=True, exist_ok=True)
     (out / 'bench_scaling.json').write_text(json.dumps({'rows': rows, 'fit': f,
