@@ -18,9 +18,9 @@ and one process, set by its own options.
 What packing costs and saves. rclpy has no intra-process transport (rclcpp's
 ``use_intra_process_comms`` has no Python counterpart): a message between two nodes of the same
 container is still CDR-serialised by the publisher's rmw, handed to Fast DDS and deserialised by
-every subscriber, as between processes (Fast DDS delivers it inside the participant without the
-shared-memory transport, but the Python message conversion and the executor dispatch remain, and
-they are most of the cost). What packing removes is per *process*: one Python interpreter, one
+every subscriber, as between processes (Fast DDS may hand it over inside the process instead of
+through its shared-memory transport, but the serialisation, the Python message conversion and the
+executor dispatch remain). What packing removes is per *process*: one Python interpreter, one
 DDS participant with its discovery traffic and threads, one set of executor wake-ups per clock
 and measurement message instead of one per module, and the context switches between processes
 on few cores. What it adds: the nodes of one container run their callbacks one at a time, so a
