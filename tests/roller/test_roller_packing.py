@@ -161,3 +161,29 @@ def test_split_node_args_rejects_bad_command_lines():
                                   '-p', 'module_id:=1', '--node', 'admm_node'])
     assert own == ['--executor', 'single']
     assert nodes == [('roller_node', ['--ros-args', '-p', 'module_id:=1']), ('admm_node', [])]
+
+
+def test_bringup_cli_rejects_a_bad_process_count(tmp_path, capsys):
+    pytest.importorskip('ament_index_python')
+    from truss_bringup.bringup import main
+    assert main(['--processes', '0', '--run-dir', str(tmp_path)]) == 2
+    assert 'processes: expected at least 1, got 0' in capsys.readouterr().err
+
+
+def test_container_rejects_a_bad_node_with_one_line():
+    import subprocess
+    pytest.importorskip('ament_index_python')
+    from truss_bringup.bringup import executable_path
+    exe = str(executable_path('truss_bringup', 'agent_container'))
+    proc = subprocess.run([exe, '--node', 'roller_node', '--ros-args', '-r', '__ns:=/module_0',
+                           '-p', 'robot_file:=octahedron', '-p', 'module_id:=0',
+                           '--node', 'roller_node', '--ros-args', '-r', '__ns:=/module_1',
+                           '-p', 'robot_file:=octahedron', '-p', 'module_id:=99'],
+                          env=child_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    err = [ln for ln in proc.stderr.splitlines() if ln.startswith('agent_container:')]
+    assert len(err) == 1 and err[0].startswith('agent_container: node 2 (roller_node')
+    assert 'module_id: 99 out of range' in err[0]
+    proc = subprocess.run([exe, '--executor', 'single'], env=child_env(), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and 'no node given' in proc.stderr
