@@ -30,6 +30,7 @@ CYCLES = 25
 PERIOD = 0.1
 STEP_RATE = 20.0
 SETTLE = 0.2            # wall seconds for a measurement or a teleop command to arrive
+READY_SETTLE = 5.0      # wall seconds for every module to match its neighbours' endpoints
 MODULE_PARAMS = {'use_sim_time': True, 'neighbour_timeout': 30.0, 'round_timeout': 30.0,
                  'measurement_timeout_wall': 60.0, 'cycle_rate': 1.0 / PERIOD}
 
@@ -71,6 +72,7 @@ def _lockstep_run(tmp_path, processes):
     for i in range(robot.n_modules):
         harness.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status,
                                     qos.QOS_STATUS)
+    sim._timer.cancel()                 # the test steps the simulator (step_once), not its timer
     executor.add_node(sim)
     executor.add_node(harness)
     twist = Twist()
@@ -86,6 +88,9 @@ def _lockstep_run(tmp_path, processes):
         deg = [len(robot.module_neighbours(i)) for i in range(robot.n_modules)]
         assert spin_until(executor, lambda: all(
             harness.count_subscribers(t) >= d for t, d in zip(admm, deg)), 60.0)
+        # every module must be ready (its own endpoints matched) at the first tick: the clock
+        # is held there, so a module that is not would never start
+        spin_until(executor, lambda: False, READY_SETTLE)
         sim._publish(force=True)                         # measurements at t = 0
         clock_pub.publish(clock_msg(0.0))
         spin_until(executor, lambda: False, SETTLE)
@@ -102,6 +107,8 @@ def _lockstep_run(tmp_path, processes):
             while not done() and time.monotonic() < deadline:
                 clock_pub.publish(clock_msg(t_k))        # best effort: repeated until answered
                 spin_until(executor, done, 0.05)
+            late = sorted(statuses.get(0, {}))          # a module not ready reports cycle 0
+            assert not late, f'not ready at the first tick (discovery still running): {late}'
             assert done(), (f'cycle {k}: statuses from {sorted(statuses.get(k, {}))}, '
                             f'commands {sim._commands}')
             xs.append(np.array(sim.sim.x))
