@@ -1,4 +1,5 @@
-"""CI's short version of the demo: the collective (sim + 12 module processes + planner + recorder)
+"""CI's short version of the demo: the collective (sim + 12 module nodes packed into one process
+per core + planner + recorder)
 rolls a couple of times; the analyser runs on its bag. Asserts on the bag's topic list and message
 counts, a non-trivial centre-of-mass displacement in the roll direction, and zero limit violations
 computed from the recorded true state (independently of the analyser, with truss_kinematics)."""

@@ -36,3 +36,16 @@ def test_default_goal_octahedron():
     assert abs(np.linalg.norm(g - start) - 3 * bl) < 0.5 * np.linalg.norm(sup[1] - sup[0])
     assert g[0] > start[0]
     assert np.min(np.linalg.norm(grid_centroids(sup) - g, axis=1)) < 1e-12
+
+
+def test_process_count_of_the_demo():
+    import os
+
+    from truss_bringup.demo import process_count
+    assert process_count('cores') == len(os.sched_getaffinity(0))
+    assert process_count('agents') is None
+    assert process_count('3') == 3
+    with pytest.raises(ValueError, match='expected at least 1 process, got 0'):
+        process_count('0')
+    with pytest.raises(ValueError, match="expected 'cores', 'agents' or a count"):
+        process_count('many')

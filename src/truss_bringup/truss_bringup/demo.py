@@ -102,6 +102,32 @@ def _gait_index():
     return share_path('truss_planner', 'config', 'gaits', 'index.yaml')
 
 
+def process_count(value: str) -> int | None:
+    """The demo's ``--processes``: ``'cores'`` -> the number of cores this process may run on
+    (``os.sched_getaffinity``), ``'agents'`` -> None (one process per agent), else an int >= 1.
+
+    On the 2-core reference machine the octahedron's twelve modules packed into two processes
+    walked 2.41 body lengths/min at 9 control cycles/s against 2.09 and 6 cycles/s as twelve
+    processes (``docs/results.md``): fifteen interpreters competing for two cores cost more than
+    the one extra process hop they save.
+    """
+    v = str(value).strip().lower()
+    if v == 'agents':
+        return None
+    if v == 'cores':
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:                   # not Linux
+            return max(1, os.cpu_count() or 1)
+    try:
+        k = int(v)
+    except ValueError:
+        raise ValueError(f"expected 'cores', 'agents' or a count >= 1, got {value!r}") from None
+    if k < 1:
+        raise ValueError(f'expected at least 1 process, got {k}')
+    return k
+
+
 def default_gait(robot: Any) -> str | None:
     """The first gait primitive made for ``robot`` that fits it (:func:`gait_mismatch`): a name in
     the stored gaits' ``index.yaml``, else a file ``trussbot gaits --robot`` wrote to
@@ -329,9 +355,11 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                     help="simulator backend: 'quasistatic' (shape from the kinematics, rigid "
                     "tips) or 'mujoco' (dynamics: inertia, gravity, compliance, contact with "
                     'friction; tips happen by themselves); default quasistatic')
-    ap.add_argument('--processes', type=int, default=None, metavar='K',
-                    help='pack the agents into K agent_container processes (one executor each; '
-                         'default: one process per agent)')
+    ap.add_argument('--processes', default='cores', metavar='K',
+                    help="pack the agents into K agent_container processes (one executor each), "
+                         "'cores' (default: as many as this process may use cores, at most one "
+                         "per agent; a container runs on one core) or 'agents' (one process per "
+                         'agent)')
     ap.add_argument('--no-record-admm', action='store_true',
                     help="do not record the agents' ADMM exchange topics (a large collective's "
                          'rounds cost the recorder about as much CPU as the agents; the '
@@ -433,7 +461,12 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
                   'physics': a.physics}
     sim_params.update(_kv(a.sim_param))
     meta['physics'] = str(sim_params['physics'])       # the analysis picks its tolerances by it
-    meta['processes'] = a.processes                     # None: one process per agent
+    try:
+        processes = process_count(a.processes)
+    except ValueError as err:
+        print(f'demo: --processes: {err}', file=sys.stderr)
+        return 2
+    meta['processes'] = processes                       # None: one process per agent
     (run / 'run.json').write_text(json.dumps(meta, indent=1))
     module_params = _kv(a.module_param)
     rec_params: dict[str, object] = {'output': str(run / 'bag'), 'use_sim_time': True}
@@ -501,7 +534,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     try:
         col = Collective(robot_path, run_dir=run / 'logs', sim_params=sim_params,
                          module_params=module_params, params_files=[demo_params], extra=extra,
-                         processes=a.processes)
+                         processes=processes)
     except (BringupError, ValueError) as err:
         print(f'demo: {err}', file=sys.stderr)
         return 2
