@@ -10,6 +10,8 @@ from conftest import ROBOTS, spin_until
 
 pytestmark = pytest.mark.ros
 
+VERTEX_NODE = 'vertex_agent'      # truss_util.topics.VERTEX_NODE: the owner of vertex_<i>/admm
+
 
 class EstAgent:
     """Round agent: ``k`` estimation rounds of an admm_node.consensus.Agent (no final exchange)."""
@@ -46,11 +48,13 @@ def _setup(ros_context, executor_kind='single', timeout=5.0):
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
     nodes, exs, agents, dones = [], [], [], {}
     for a in range(g.N):
-        node = Node(f'exch_test_{a}', context=ros_context)
+        # each agent's node is the owner of its topic: 'vertex_agent' in the namespace vertex_<a>
+        node = Node(VERTEX_NODE, namespace=f'/{g.names[a]}', context=ros_context)
         m = RoundMachine(a, g.neighbours[a], nv=g.nv, round_timeout=timeout,
                          name=g.names.__getitem__)
         ex = AdmmExchange(node, g.names[a], a, {j: g.names[j] for j in g.neighbours[a]}, m,
-                          lambda d, a=a: dones.__setitem__(a, d), liveliness_lease=0.5)
+                          lambda d, a=a: dones.__setitem__(a, d), liveliness_lease=0.5,
+                          owner_node=VERTEX_NODE)
         nodes.append(node), exs.append(ex)
         agents.append(Agent(probs[a], g.degree(a), est.ESTIMATION_PARAMS))
     if executor_kind == 'events':
@@ -90,14 +94,17 @@ def test_rounds_over_topics_equal_in_process_iterations(ros_context, executor_ki
 
 
 def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor):
+    """From the topic's owner: a future round is buffered, a duplicate (a replay) and every
+    malformed message (wrong length, NaN, wrong sender id or name) are dropped and reported as
+    faults of the owner; a round of a cycle already over is dropped as late, no fault."""
     from rclpy.node import Node
     from truss_msgs.msg import AdmmExchange as AdmmMsg
 
     from admm_node.exchange import AdmmExchange, publisher_qos
     from admm_node.rounds import PHASE_ESTIMATION, RoundMachine
     rx_node = Node('rx', context=ros_context)
-    tx_node = Node('tx', context=ros_context)
-    steps, dones = [], []
+    tx_node = Node(VERTEX_NODE, namespace='/vertex_1', context=ros_context)
+    steps, dones, faults = [], [], []
 
     class Rec(EstAgent):
         def __init__(self):
@@ -116,7 +123,8 @@ def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor
             return None, True, ''
     m = RoundMachine(0, [1], nv=3, round_timeout=5.0)
     ex = AdmmExchange(rx_node, 'vertex_0', 0, {1: 'vertex_1'}, m, dones.append,
-                      liveliness_lease=0.5)
+                      liveliness_lease=0.5, owner_node=VERTEX_NODE,
+                      on_fault=lambda j, why: faults.append((j, why)))
     # a typed publisher with the QoS every AdmmExchange publisher offers
     pub = tx_node.create_publisher(AdmmMsg, '/vertex_1/admm', publisher_qos(0.5))
     ros_executor.add_node(rx_node)
@@ -138,15 +146,97 @@ def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor
     send(1, [0, 0, 0], sender='vertex_9')   # wrong sender name
     assert spin_until(ros_executor, lambda: len(dones) == 1, 5.0)
     b = m.buffer
-    assert spin_until(ros_executor, lambda: ex.stats.malformed + b.malformed == 4, 5.0)
+    assert spin_until(ros_executor, lambda: ex.stats.faulty == 4 + b.duplicate, 5.0)
     assert b.duplicate + b.late == 1
+    whys = [w for _, w in faults]
+    assert {j for j, _ in faults} == {1} and len(whys) == ex.stats.faulty
+    assert '2 values in a estimation vector (3 expected)' in whys
+    assert 'non-finite values in a estimation vector' in whys
+    assert 'sender_id 7 on the topic of agent 1' in whys
+    assert any('not an AdmmExchange of vertex_1' in w for w in whys)
+    assert ex.stats.foreign == 0
     np.testing.assert_allclose(steps[0], [[1, 2, 3]])
     np.testing.assert_allclose(steps[1], [[4, 5, 6]])
     assert dones[0].reason == '' and dones[0].iterations == (2,)
     send(1, [7, 7, 7])                  # late: cycle 0 is over
     assert spin_until(ros_executor, lambda: b.late + b.duplicate == 2, 5.0)
+    assert ex.stats.faulty == 4 + b.duplicate
     rx_node.destroy_node()
     tx_node.destroy_node()
+
+
+@pytest.mark.parametrize('executor_kind', ['single', 'events'])
+def test_only_the_owner_speaks_on_its_topic(ros_context, executor_kind):
+    """A participant that is not the topic's owner (another node name, or the right name in
+    another namespace) publishes a round with the owner's metadata: dropped and counted, the
+    round waits; the owner's own message completes it. A restarted owner (new publisher, new
+    GID) is accepted at once: the unknown GID makes the exchange read the graph again."""
+    from rclpy.node import Node
+    from truss_msgs.msg import AdmmExchange as AdmmMsg
+
+    from admm_node.exchange import AdmmExchange, publisher_qos
+    from admm_node.rounds import PHASE_ESTIMATION, PhaseSpec, RoundMachine
+    if executor_kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor(context=ros_context)
+    else:
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor(context=ros_context)
+    rx = Node('rx', context=ros_context)
+    owner = Node(VERTEX_NODE, namespace='/vertex_1', context=ros_context)
+    strangers = [Node('intruder', context=ros_context),
+                 Node(VERTEX_NODE, namespace='/vertex_2', context=ros_context)]
+    steps, dones, foreign = [], [], []
+
+    class Rec:
+        phases = (PhaseSpec(PHASE_ESTIMATION, 2),)
+
+        def begin_phase(self, phase):
+            return np.zeros(3)
+
+        def step(self, phase, X):
+            steps.append(X.copy())
+            return np.zeros(3)
+
+        def finish(self, X):
+            return None, True, ''
+    m = RoundMachine(0, [1], nv=3, round_timeout=30.0)
+    ex = AdmmExchange(rx, 'vertex_0', 0, {1: 'vertex_1'}, m, dones.append, liveliness_lease=0.5,
+                      owner_node=VERTEX_NODE, on_foreign=lambda j, gid: foreign.append((j, gid)))
+    pubs = [n.create_publisher(AdmmMsg, '/vertex_1/admm', publisher_qos(0.5))
+            for n in [owner] + strangers]
+    for n in [rx, owner] + strangers:
+        executor.add_node(n)
+    assert spin_until(executor, lambda: ex.subscriptions[0].get_publisher_count() == 3, 10.0)
+
+    def msg(it, x):
+        out = AdmmMsg()
+        out.sender, out.sender_id, out.cycle, out.phase, out.iteration = 'vertex_1', 1, 0, 0, it
+        out.x = list(map(float, x))
+        return out
+    try:
+        ex.start(0, Rec())
+        for p in pubs[1:]:
+            p.publish(msg(0, [9, 9, 9]))
+        assert spin_until(executor, lambda: ex.stats.foreign == 2, 5.0), (ex.stats, ex.owners.topics)
+        assert steps == [] and {j for j, _ in foreign} == {1}
+        assert len({gid for _, gid in foreign}) == 2
+        pubs[0].publish(msg(0, [1, 2, 3]))
+        assert spin_until(executor, lambda: len(steps) == 1, 5.0)
+        np.testing.assert_allclose(steps[0], [[1, 2, 3]])
+        # the owner restarts its publisher: a new GID, accepted
+        owner.destroy_publisher(pubs[0])
+        pubs[0] = owner.create_publisher(AdmmMsg, '/vertex_1/admm', publisher_qos(0.5))
+        assert spin_until(executor, lambda: ex.subscriptions[0].get_publisher_count() == 3, 10.0)
+        pubs[0].publish(msg(1, [4, 5, 6]))
+        assert spin_until(executor, lambda: len(dones) == 1, 5.0), (ex.stats, ex.owners.topics)
+        np.testing.assert_allclose(steps[1], [[4, 5, 6]])
+        assert dones[0].reason == '' and ex.stats.foreign == 2 and ex.stats.received == 2
+    finally:
+        ex.destroy()
+        for n in [rx, owner] + strangers:
+            n.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
 
 
 def test_silent_neighbour_detected_by_timeout(ros_context, ros_executor):

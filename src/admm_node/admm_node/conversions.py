@@ -109,7 +109,8 @@ def status_msg(agent: str, cycle: int, stamp, hold: bool, reason: str, est_iters
                ctl_iters: int, disagreement: float, primal: float,
                cycle_time: float, admm_disagreement: float = -1.0,
                est_disagreement: float = -1.0, scale: float = -1.0, x_dot_ref=None,
-               residual: float = -1.0) -> ModuleStatus:
+               residual: float = -1.0, dropped_foreign: int = 0,
+               dropped_faulty: int = 0) -> ModuleStatus:
     """``truss_msgs/ModuleStatus`` of a vertex agent (-1 for values not known)."""
     m = ModuleStatus()
     m.header.stamp = stamp
@@ -128,6 +129,8 @@ def status_msg(agent: str, cycle: int, stamp, hold: bool, reason: str, est_iters
         setattr(m, name, float(v) if np.isfinite(v) else -1.0)
     if x_dot_ref is not None:
         m.x_dot_ref = [float(v) for v in np.asarray(x_dot_ref, dtype=float).reshape(-1)]
+    m.dropped_foreign = int(dropped_foreign)
+    m.dropped_faulty = int(dropped_faulty)
     return m
 
 

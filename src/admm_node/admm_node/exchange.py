@@ -12,8 +12,17 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
   fixed-layout CDR codec :class:`admm_node.wire.Encoder` / :class:`~admm_node.wire.Decoder`), so
   a round never builds Python message objects; ``x`` is decoded with ``np.frombuffer`` and copied
   once, into the row of its round's matrix;
-- a message that is not well-formed CDR, comes from another sender than the topic's agent, or
-  holds NaN/inf is dropped and counted (``stats.malformed``); everything else goes to
+- only the owner speaks on its topic: each message arrives with its publisher's GID
+  (:mod:`admm_node.gid_subscription`) and is dropped and counted (``stats.foreign``, reported to
+  ``on_foreign``) unless the ROS graph attributes that publisher to the neighbour's own node
+  (:class:`admm_node.owner_filter.OwnerFilter`, refreshed by :meth:`AdmmExchange.refresh_owners`
+  on the node's timer and on every unknown GID, rate-limited); messages of a GID the graph has
+  not attributed to any node yet (a restarted neighbour's first samples) are held back in order
+  until it has (:meth:`AdmmExchange.flush_pending`, from the node's timer);
+- what the owner sends is checked (:class:`admm_node.sender_faults.MessageCheck`: CDR, sender
+  id, the cycle within a few cycles of the receiver's clock cycle, lengths, finite and plausible
+  values; a replayed round): a bad message is dropped, counted (``stats.faulty``) and reported to
+  ``on_fault(j, reason)``, the node holds while the neighbour is faulty; everything else goes to
   ``machine.receive`` and whatever the machine wants sent is published at once, inside the
   subscription callback (event-driven, no polling);
 - silent neighbours: QoS liveliness events (``not_alive``) and, through ``machine.check_timeout``
@@ -28,12 +37,14 @@ events executor costs far less CPU per message (see README, ``bench/bench_admm.p
 """
 from __future__ import annotations
 
+import collections
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Optional
 
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import LivelinessPolicy, QoSProfile
@@ -43,7 +54,10 @@ from truss_util import topics
 from truss_util.qos import QOS_ADMM
 
 from . import wire
+from .gid_subscription import create_gid_subscription
+from .owner_filter import ACCEPT, PENDING, Endpoint, Owner, OwnerFilter
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
+from .sender_faults import MessageCheck
 
 __all__ = ['AdmmExchange', 'ExchangeStats', 'publisher_qos', 'admm_topic', 'RoundKey',
            'PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT']
@@ -74,8 +88,14 @@ class ExchangeStats:
     """Counters of the transport (the round counters are in ``machine.buffer``)."""
 
     received: int = 0       # messages handed to the machine
-    malformed: int = 0      # bad CDR, wrong sender, NaN/inf
+    foreign: int = 0        # from a publisher the graph does not attribute to the topic's owner
+    faulty: int = 0         # from the owner, but bad (MessageCheck, replays)
     sent: int = 0
+
+    @property
+    def malformed(self) -> int:
+        """Messages dropped for their content (the owner's bad messages)."""
+        return self.faulty
 
 
 class AdmmExchange:
@@ -101,12 +121,32 @@ class AdmmExchange:
         ``on_heard(j)`` for every accepted message of neighbour ``j`` (e.g. a silence monitor).
     callback_group : optional
         rclpy callback group of the subscriptions.
+    owner_node : str
+        Node name of every agent (in its namespace ``<collective>/<agent>``): the owner of the
+        agent's ``admm`` topic.
+    check : MessageCheck, optional
+        What an owner may send (default: ``MessageCheck(machine.nv, ...)``, no cycle check
+        unless ``cycle_clock`` is given).
+    cycle_clock : callable, optional
+        ``cycle_clock()``: the receiver's clock cycle ``floor(t / period)`` (None while the
+        clock is not running).
+    on_fault : callable, optional
+        ``on_fault(j, reason)`` for every bad message of neighbour ``j``'s owner.
+    on_foreign : callable, optional
+        ``on_foreign(j, gid)`` for every message on ``j``'s topic from a foreign publisher.
+    owner_refresh : float
+        Least wall time between two graph reads of one topic caused by unknown GIDs [s].
     """
 
     def __init__(self, node, agent_name: str, agent_id: int, neighbours: Mapping[int, str],
                  machine: RoundMachine, on_done: Callable, *, liveliness_lease: float = 0.5,
                  now: Optional[Callable[[], float]] = None,
-                 on_heard: Optional[Callable[[int], None]] = None, callback_group=None) -> None:
+                 on_heard: Optional[Callable[[int], None]] = None, callback_group=None,
+                 owner_node: str = topics.ROLLER_NODE, check: Optional[MessageCheck] = None,
+                 cycle_clock: Optional[Callable[[], Optional[int]]] = None,
+                 on_fault: Optional[Callable[[int, str], None]] = None,
+                 on_foreign: Optional[Callable[[int, bytes], None]] = None,
+                 owner_refresh: float = 0.05) -> None:
         if not neighbours:
             raise ValueError(f'{agent_name}: an ADMM agent needs at least one neighbour')
         if set(int(j) for j in neighbours) != set(machine.neighbours):
@@ -121,6 +161,11 @@ class AdmmExchange:
         self.machine = machine
         self.on_done = on_done
         self.on_heard = on_heard
+        self.on_fault = on_fault
+        self.on_foreign = on_foreign
+        self.cycle_clock = cycle_clock
+        n_agents = max(max(neighbours), int(agent_id)) + 1
+        self.check_msg = check or MessageCheck(machine.nv or 1, n_agents)
         self.neighbour_ids = tuple(sorted(int(j) for j in neighbours))
         self.neighbour_names = {int(j): str(n) for j, n in neighbours.items()}
         self.stats = ExchangeStats()
@@ -140,15 +185,28 @@ class AdmmExchange:
             AdmmMsg, admm_topic(agent_name, shared), publisher_qos(liveliness_lease),
             event_callbacks=PublisherEventCallbacks())
         self.subscriptions = []
+        self.topics = {j: admm_topic(self.neighbour_names[j], shared) for j in self.neighbour_ids}
+        self.owners = OwnerFilter(
+            {t: Owner(topics.fq(self.neighbour_names[j], shared), owner_node)
+             for j, t in self.topics.items()}, refresh_interval=owner_refresh)
+        self._pending: dict[int, collections.deque] = {j: collections.deque()
+                                                       for j in self.neighbour_ids}
+        self._handlers: dict[int, Callable] = {}
         sub_qos = publisher_qos(liveliness_lease)
         for j in self.neighbour_ids:
             name = self.neighbour_names[j]
             cbs = SubscriptionEventCallbacks(
                 liveliness=lambda ev, j=j: self._on_liveliness(j, ev)) if liveliness_lease > 0 \
                 else None
-            self.subscriptions.append(node.create_subscription(
-                AdmmMsg, admm_topic(name, shared), self._make_callback(j, wire.Decoder(name)),
-                sub_qos, event_callbacks=cbs, callback_group=callback_group, raw=True))
+            self.subscriptions.append(create_gid_subscription(
+                node, AdmmMsg, self.topics[j], self._make_callback(j, wire.Decoder(name)),
+                sub_qos, event_callbacks=cbs, callback_group=callback_group))
+        self.refresh_owners()
+        # the graph's changes are not events in rclpy: poll it (wall clock), and judge held-back
+        # messages again soon
+        self._owners_polled = time.monotonic()
+        self.owner_timer = node.create_timer(self.OWNER_TICK, self._on_owner_timer,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- sending ------------------------------------------------------------------------------
     def _stamp(self) -> tuple[int, int]:
@@ -186,6 +244,62 @@ class AdmmExchange:
         self.handle(*self.machine.check_timeout(self._now(), sorted(s)))
 
     # -- receiving ----------------------------------------------------------------------------
+    PENDING_MAX = 256       # messages held back per topic while the graph decides
+    OWNER_TICK = 0.05       # [s] judge held-back messages again this often
+    OWNER_POLL = 1.0        # [s] read the graph this often
+
+    def _on_owner_timer(self) -> None:
+        now = time.monotonic()
+        if now - self._owners_polled >= self.OWNER_POLL:
+            self._owners_polled = now
+            self.refresh_owners()
+        else:
+            self.flush_pending()
+
+    def refresh_owners(self, j: Optional[int] = None) -> None:
+        """Read the graph's publishers of every neighbour's topic (or of neighbour ``j``'s) into
+        the owner filter (call from a timer: the graph's changes are not events in rclpy)."""
+        now = time.monotonic()
+        for k in ([j] if j is not None else self.neighbour_ids):
+            t = self.topics[k]
+            eps = [Endpoint(i.node_namespace, i.node_name, bytes(i.endpoint_gid))
+                   for i in self.node.get_publishers_info_by_topic(t)]
+            self.owners.update(t, eps, now)
+        for k in ([j] if j is not None else self.neighbour_ids):
+            self._flush(k, now)
+
+    def flush_pending(self) -> None:
+        """Judge the held-back messages again (reads the graph, rate-limited; call from a
+        timer)."""
+        now = time.monotonic()
+        for j, q in self._pending.items():
+            if q and self.owners.wants_refresh(self.topics[j], now):
+                self.refresh_owners(j)
+
+    def _flush(self, j: int, now: float) -> None:
+        q = self._pending[j]
+        keep = collections.deque()
+        while q:
+            raw, gid = q.popleft()
+            v = self.owners.judge(self.topics[j], gid, now)
+            if v == ACCEPT:
+                self._handlers[j](raw)
+            elif v == PENDING:
+                keep.append((raw, gid))
+            else:
+                self._foreign(j, gid)
+        q.extend(keep)
+
+    def _foreign(self, j: int, gid: bytes) -> None:
+        self.stats.foreign += 1
+        if self.on_foreign is not None:
+            self.on_foreign(j, gid)
+
+    def _fault(self, j: int, reason: str) -> None:
+        self.stats.faulty += 1
+        if self.on_fault is not None:
+            self.on_fault(j, reason)
+
     def _on_liveliness(self, j: int, ev) -> None:
         if ev.alive_count == 0 and ev.not_alive_count > 0:
             self._not_alive.add(j)
@@ -196,30 +310,61 @@ class AdmmExchange:
         decode = decoder.decode_round
         stats = self.stats
         receive = self.machine.receive
-        isfinite = math.isfinite
         not_alive = self._not_alive
         malformed = wire.WireError
 
-        def on_raw(raw: bytes) -> None:
+        topic = self.topics[j]
+        owners = self.owners
+        check = self.check_msg.check
+        buffer = self.machine.buffer
+        cycle_clock = self.cycle_clock
+
+        pending = self._pending[j]
+        monotonic = time.monotonic
+
+        def on_raw(raw: bytes, gid: bytes) -> None:
+            if owners.known(topic, gid):
+                owners.judge(topic, gid, 0.0)
+                on_owner(raw)
+                return
+            now = monotonic()
+            if owners.wants_refresh(topic, now):
+                self.refresh_owners(j)       # a new owner endpoint, or a stranger
+            v = owners.judge(topic, gid, now)
+            if v == ACCEPT:
+                on_owner(raw)
+            elif v == PENDING and len(pending) < self.PENDING_MAX:
+                pending.append((raw, gid))
+            else:
+                self._foreign(j, gid)
+
+        def on_owner(raw: bytes) -> None:
             try:
                 sid, cycle, phase, it, x = decode(raw)
-            except malformed:
-                stats.malformed += 1
+            except malformed as exc:
+                self._fault(j, str(exc))
                 return
-            # x.x is finite iff every element is (inf/NaN propagate; |x| > 1e154 is garbage too)
-            if sid != j or not isfinite(x.dot(x)):
-                stats.malformed += 1
+            if sid != j:
+                self._fault(j, f'sender_id {sid} on the topic of agent {j}')
+                return
+            why = check(cycle, phase, it, x, cycle_clock() if cycle_clock is not None else None)
+            if why:
+                self._fault(j, why)
                 return
             stats.received += 1
             if not_alive:
                 not_alive.discard(j)
             if self.on_heard is not None:
                 self.on_heard(j)
+            dup = buffer.duplicate
             outs, dones = receive(j, cycle, phase, it, x, None)
+            if buffer.duplicate != dup:
+                self._fault(j, f'replayed round (cycle {cycle}, phase {phase}, iteration {it})')
             if outs:
                 self.send(outs)
             for d in dones:
                 self.on_done(d)
+        self._handlers[j] = on_owner
         return on_raw
 
     def not_alive(self) -> list[int]:
@@ -232,6 +377,7 @@ class AdmmExchange:
                 and self.publisher.get_subscription_count() >= len(self.subscriptions))
 
     def destroy(self) -> None:
+        self.node.destroy_timer(self.owner_timer)
         for s in self.subscriptions:
-            self.node.destroy_subscription(s)
+            s.destroy()
         self.node.destroy_publisher(self.publisher)

@@ -75,7 +75,9 @@ from .exchange import AdmmExchange
 from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
+from .owner_filter import gid_text
 from .rounds import Done, RoundMachine
+from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
 
@@ -149,6 +151,14 @@ PARAMS = {
                      (1e-3, 60.0)),
     'liveliness_lease': Param(0.5, 'QoS liveliness lease of the ADMM publisher [s] (0: off)',
                               (0.0, 60.0), read_only=True),
+    'cycle_window': Param(5, 'cycle numbers derive from the node clock (floor(t / period)): a '
+                          'neighbour message claiming a cycle more than this many cycles behind '
+                          'the clock (or more than 2 ahead) is a fault of its sender, and this '
+                          'agent never lags the clock by more than cycle_window - 2 cycles',
+                          (3, 1000), read_only=True),
+    'fault_hold': Param(0.5, 'hold while a neighbour sent a faulty ADMM message (non-finite, '
+                        'absurd, wrong length, far from the clock cycle, replayed) within this '
+                        'long [s, wall]', (0.0, 60.0), read_only=True),
     'measurement_timeout': Param(1.0, 'hold when the last measurement is older [s]',
                                  (1e-3, 60.0)),
     'max_rate': Param(0.5, 'hold instead of commanding |L_dot| above this [m/s]', (1e-6, 100.0)),
@@ -259,9 +269,16 @@ class VertexAgentNode(Node):
         self.rounds = RoundMachine(self.vertex, sorted(nbrs), nv=g.nv, round_timeout=p['timeout'],
                                    verdict_rounds=self.verdict_rounds, name=topics.vertex_name,
                                    agent_word='vertex')
+        # only the owner speaks on its topic, what it says is checked, cycles against the clock
+        self._cycle_window = int(p['cycle_window'])
+        self.faults = FaultMonitor(p['fault_hold'])
         self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, self.rounds,
                                      self._on_done, liveliness_lease=p['liveliness_lease'],
-                                     now=time.monotonic)
+                                     now=time.monotonic, owner_node=topics.VERTEX_NODE,
+                                     check=MessageCheck(g.nv, self.robot.n,
+                                                        behind=self._cycle_window),
+                                     cycle_clock=self._clock_cycle, on_fault=self._on_fault,
+                                     on_foreign=self._on_foreign)
         self.cmd_pub = self.create_publisher(MotorCommand, 'actuator_cmd', qos.QOS_COMMAND)
         self.status_pub = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
         self._meas_topic = topics.fq('measurement', self.get_namespace())
@@ -287,6 +304,30 @@ class VertexAgentNode(Node):
     # -- inputs -------------------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _clock_cycle(self) -> Optional[int]:
+        """The cycle the node clock is in (None before the clock runs: sim time at 0)."""
+        now = self._now()
+        return clock_cycle(now, self.period) if now > 0.0 else None
+
+    def _on_foreign(self, j: int, gid: bytes) -> None:
+        topic = self.exchange.topics[j]
+        self._warn(f'{self.name_}: dropped a message on {topic} from publisher {gid_text(gid)}, '
+                   f'which the ROS graph does not attribute to '
+                   f'{self.exchange.owners.topics[topic].owner} ({self.exchange.stats.foreign} '
+                   'foreign messages dropped so far)')
+
+    def _on_fault(self, j: int, reason: str) -> None:
+        """A neighbour's own publisher sent a bad message: hold while it does."""
+        now_wall = time.monotonic()
+        self.faults.fault(j, reason, now_wall)
+        self._warn(f'{self.name_}: faulty message from {topics.vertex_name(j)}: {reason}')
+        if self.rounds.active:
+            self.exchange.abort(self._fault_reason(now_wall), [j])
+
+    def _fault_reason(self, now_wall: float) -> str:
+        bad = self.faults.faulty(now_wall)
+        return '; '.join(f'faulty neighbour {topics.vertex_name(j)} ({r})' for j, r in bad.items())
 
     def _warn(self, text: str) -> None:
         """Log a rejection; the same reason (up to its numbers) at most once per wall second."""
@@ -380,15 +421,20 @@ class VertexAgentNode(Node):
         if self.rounds.active or not self._ready:
             return
         now = self._now()
+        # cycle numbers derive from the clock: c_clock = floor(t / period). A collective slower
+        # than the rate runs its cycles back to back without skipping numbers while it lags the
+        # clock by at most cycle_window - CYCLES_AHEAD cycles, and jumps to the clock beyond
+        c_clock = clock_cycle(now, self.period)
         if self.rounds.cycle < 0:
-            cycle = int(math.floor(now / self.period + 1e-6))   # first cycle: the shared clock
+            cycle = c_clock
         else:
-            # never skip a cycle number (every agent runs the same sequence); back to back when
-            # late, wait for the clock when early
             cycle = self.rounds.cycle + 1
             if now + 1e-6 < cycle * self.period:
-                return
-        cycle = max(cycle, self.rounds.max_cycle_seen)   # neighbours already there
+                return              # early: wait for the clock
+            cycle = max(cycle, c_clock - (self._cycle_window - CYCLES_AHEAD))
+        ahead = self.rounds.max_cycle_seen
+        if cycle < ahead <= c_clock + CYCLES_AHEAD:
+            cycle = ahead           # neighbours are already there
         # the prediction, the gait clock and the command ramps advance with the clock (a
         # collective slower than ``rate`` runs its cycles late, back to back); the agents start a
         # cycle within a message latency of each other
@@ -413,6 +459,9 @@ class VertexAgentNode(Node):
         if not reason and lost:
             names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
             reason, causes = f'neighbour silent: {names} (liveliness lost)', lost
+        faulty = self.faults.faulty(time.monotonic())
+        if not reason and faulty:
+            reason, causes = self._fault_reason(time.monotonic()), sorted(faulty)
         active = self.cmds.active(t_cycle, bool(m.contact))
         self.cycle = cycle
         self.cycle_start = time.perf_counter()
@@ -561,7 +610,8 @@ class VertexAgentNode(Node):
             res.admm_disagreement if res is not None else math.nan,
             res.est_disagreement if res is not None else math.nan, scale,
             self.agent.x_dot_ref if res is not None else None,
-            res.residual if res is not None else math.nan))
+            res.residual if res is not None else math.nan, self.exchange.stats.foreign,
+            self.exchange.stats.faulty))
 
 
 def main(args=None) -> None:

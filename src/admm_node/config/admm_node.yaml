@@ -38,6 +38,8 @@
     feet: pinned
     timeout: 0.5
     liveliness_lease: 0.5
+    cycle_window: 5
+    fault_hold: 0.5
     measurement_timeout: 1.0
     max_rate: 0.5
     command_period: 0.1

@@ -33,6 +33,8 @@
     neighbour_timeout: 0.5
     overrun_stop: 2.0
     round_timeout: 0.5
+    cycle_window: 5
+    fault_hold: 0.5
     w_edge: 1.0
     w_edge_tracking: 0.01
     w_track: 1.0

@@ -88,7 +88,8 @@ def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool,
 def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: int, ctrl_it: int,
                disagreement: float, primal: float, cycle_time: float,
                admm_disagreement: float = math.nan, est_disagreement: float = math.nan,
-               scale: float = math.nan, x_dot_ref=None, residual: float = math.nan) -> ModuleStatus:
+               scale: float = math.nan, x_dot_ref=None, residual: float = math.nan,
+               dropped_foreign: int = 0, dropped_faulty: int = 0) -> ModuleStatus:
     """A ModuleStatus (STATE_HOLD when ``hold_reason`` is not empty; -1 for unknown values)."""
     m = ModuleStatus()
     m.header.stamp = sec_to_time(stamp)
@@ -107,4 +108,6 @@ def status_msg(agent: str, stamp: float, cycle: int, hold_reason: str, est_it: i
     if x_dot_ref is not None:
         m.x_dot_ref = [float(v) for v in np.asarray(x_dot_ref, dtype=float).reshape(-1)]
     m.residual = float(residual) if np.isfinite(residual) else -1.0
+    m.dropped_foreign = int(dropped_foreign)
+    m.dropped_faulty = int(dropped_faulty)
     return m

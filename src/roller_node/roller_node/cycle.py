@@ -151,19 +151,20 @@ class CycleMachine:
     def start(self, cycle: int, meas: Measurement | None, now_wall: float,
               commands: Sequence[VertexCommand] = (), x_dot_ref: np.ndarray | None = None,
               hold_reason: str = '', t_target: float | None = None, sync=None,
-              ) -> tuple[list[Out], list[Finished]]:
+              causes: Sequence[int] | None = None) -> tuple[list[Out], list[Finished]]:
         """Begin ``cycle`` (must be later than the last one); ``t_target``: the node-clock time
         the estimate is for (:meth:`ModuleAgent.begin_estimation`); ``sync``: values flooded
         by their maximum with the verdict (:class:`admm_node.rounds.Done`).
 
         With a ``hold_reason`` (or no measurement) the cycle is started and aborted at once, and
-        the abort marker (naming this module as the cause) tells the neighbours.
+        the abort marker (naming ``causes``, default this module, as the root cause) tells the
+        neighbours.
         """
         if not hold_reason and meas is None:
             hold_reason = 'no measurement received yet'
         return self._conv(self.rounds.start(
             cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target, sync), now_wall,
-            hold_reason))
+            hold_reason, causes))
 
     def receive(self, sender: int, cycle: int, phase: int, iteration: int, x: np.ndarray,
                 now_wall: float) -> tuple[list[Out], list[Finished]]:

@@ -47,6 +47,8 @@ from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorC
 
 from admm_node.exchange import AdmmExchange
 from admm_node.consensus import AdmmParams
+from admm_node.owner_filter import gid_text
+from admm_node.sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
 from truss_util.cpu_policy import CPU_POLICIES
@@ -117,6 +119,14 @@ PARAMS = {
                           (1.0, 1000.0)),
     'round_timeout': Param(0.5, 'abort the cycle when a round waits longer than this [s, wall]',
                            (0.01, 60.0)),
+    'cycle_window': Param(5, 'cycle numbers derive from the node clock (floor(t / period)): a '
+                          'neighbour message claiming a cycle more than this many cycles behind '
+                          'the clock (or more than 2 ahead) is a fault of its sender, and this '
+                          'module never lags the clock by more than cycle_window - 2 cycles',
+                          (3, 1000), read_only=True),
+    'fault_hold': Param(0.5, 'hold while a neighbour sent a faulty ADMM message (non-finite, '
+                        'absurd, wrong length, far from the clock cycle, replayed) within this '
+                        'long [s, wall]', (0.0, 60.0), read_only=True),
     'w_edge': Param(1.0, 'weight of ||R x_dot||^2 (eq. 4.23)', (0.0, 1e6)),
     'w_edge_tracking': Param(0.01, 'weight of ||R x_dot||^2 while tracking a gait', (0.0, 1e6)),
     'w_track': Param(1.0, 'weight of the gait tracking term', (0.0, 1e6)),
@@ -239,11 +249,18 @@ class RollerNode(Node):
                                  qos.QOS_SENSOR)
         # the shared synchronous exchange (admm_node.exchange over admm_node.rounds): raw CDR,
         # round timeouts on the wall clock, every accepted message feeds the silence monitor
+        # only the owner speaks on its topic (publisher GIDs of the graph), and what it says is
+        # checked (admm_node.sender_faults); cycle numbers are judged against the node clock
+        self._cycle_window = int(gp('cycle_window'))
+        self.faults = FaultMonitor(gp('fault_hold'))
         self.exchange = AdmmExchange(
             self, self.agent_name, self.module_id,
             {j: topics.module_name(j) for j in self.agent.neighbours}, self.machine.rounds,
             lambda d: self._handle([], [CycleMachine.finished(d)]), liveliness_lease=0.0,
-            now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()))
+            now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()),
+            owner_node=topics.ROLLER_NODE,
+            check=MessageCheck(self.agent.nv, self.robot.n_modules, behind=self._cycle_window),
+            cycle_clock=self._clock_cycle, on_fault=self._on_fault, on_foreign=self._on_foreign)
         self.pub_admm = self.exchange.publisher
         self._nb_subs = self.exchange.subscriptions
         self._cmd_vel_topic = topics.fq('cmd_vel', self.get_namespace())
@@ -264,6 +281,31 @@ class RollerNode(Node):
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _clock_cycle(self) -> int | None:
+        """The cycle the node clock is in (None before the clock runs: sim time at 0)."""
+        now = self._now()
+        return clock_cycle(now, self.period) if now > 0.0 else None
+
+    def _on_foreign(self, j: int, gid: bytes) -> None:
+        topic = self.exchange.topics[j]
+        self._warn_once_per_second(
+            f'{self.agent_name}: dropped a message on {topic} from publisher {gid_text(gid)}, '
+            f'which the ROS graph does not attribute to {self.exchange.owners.topics[topic].owner}'
+            f' ({self.exchange.stats.foreign} foreign messages dropped so far)')
+
+    def _on_fault(self, j: int, reason: str) -> None:
+        """A neighbour's own publisher sent a bad message: hold while it does."""
+        now_wall = time.monotonic()
+        self.faults.fault(j, reason, now_wall)
+        self._warn_once_per_second(f'{self.agent_name}: faulty message from '
+                                   f'{topics.module_name(j)}: {reason}')
+        if self.machine.active:
+            self._handle(*self.machine.abort(self._fault_reason(now_wall), [j]))
+
+    def _fault_reason(self, now_wall: float) -> str:
+        bad = self.faults.faulty(now_wall)
+        return '; '.join(f'faulty neighbour {topics.module_name(j)} ({r})' for j, r in bad.items())
 
     def _handle(self, outs: list[Out], fins: list[Finished]) -> None:
         self.exchange.send(outs)
@@ -369,16 +411,19 @@ class RollerNode(Node):
     def _maybe_start(self, now: float, now_wall: float) -> None:
         if self.machine.active:
             return
+        # cycle numbers derive from the clock: c_clock = floor(t / period). A collective slower
+        # than the rate runs its cycles back to back without skipping numbers while it lags the
+        # clock by at most cycle_window - CYCLES_AHEAD cycles, and jumps to the clock beyond
+        c_clock = clock_cycle(now, self.period)
         if self.machine.cycle < 0:
-            cycle = int(math.floor(now / self.period + 1e-6))   # first cycle: from the shared clock
+            cycle = c_clock
         else:
-            # never skip a cycle number (all modules run the same sequence); run back to back
-            # when late, wait for the clock when early
             cycle = self.machine.cycle + 1
             if now + 1e-6 < cycle * self.period:
-                return
+                return              # early: wait for the clock
+            cycle = max(cycle, c_clock - (self._cycle_window - CYCLES_AHEAD))
         ahead = max(self.machine.buffer.latest_cycle.values(), default=-1)
-        if ahead > cycle:
+        if cycle < ahead <= c_clock + CYCLES_AHEAD:
             cycle = ahead          # neighbours are already there (start-up, or we aborted late)
         # advance the reference and the estimate by the time since the previous cycle start
         if self._prev_start is not None:
@@ -397,7 +442,11 @@ class RollerNode(Node):
         meas = self.meas
         contact = bool(meas.contact) if meas is not None else False
         reason = self.monitor.measurement_reason(now)
+        causes = None
         active = self.cmds.active(now, self.agent.x_hat, contact)
+        faulty = self.faults.faulty(now_wall)
+        if not reason and faulty:
+            reason, causes = self._fault_reason(now_wall), sorted(faulty)
         if not reason:
             reason = active.hold_reason
         if active.x_dot_ref is not None:
@@ -413,7 +462,7 @@ class RollerNode(Node):
         self._cycle_meas = meas
         self._cycle_x_dot_ref = active.x_dot_ref
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
-                                         hold_reason=reason,
+                                         hold_reason=reason, causes=causes,
                                          t_target=now + self._lead if self._lead > 0.0 else None,
                                          sync=self._gait_sync(now)))
 
@@ -507,9 +556,10 @@ class RollerNode(Node):
     def _status(self, now, cycle, reason, est_it, ctrl_it, dis, prim, dt_wall,
                 admm_dis=math.nan, est_dis=math.nan, scale=math.nan, x_dot_ref=None,
                 residual=math.nan) -> None:
+        st = self.exchange.stats
         self.pub_status.publish(cv.status_msg(self.agent_name, now, cycle, reason, est_it, ctrl_it,
                                               dis, prim, dt_wall, admm_dis, est_dis, scale,
-                                              x_dot_ref, residual))
+                                              x_dot_ref, residual, st.foreign, st.faulty))
 
     def _on_watchdog(self) -> None:
         if not self._ready:
