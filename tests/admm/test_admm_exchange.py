@@ -218,7 +218,7 @@ def test_only_the_owner_speaks_on_its_topic(ros_context, executor_kind):
         ex.start(0, Rec())
         for p in pubs[1:]:
             p.publish(msg(0, [9, 9, 9]))
-        assert spin_until(executor, lambda: ex.stats.foreign == 2, 5.0), (ex.stats, ex.owners.topics)
+        assert spin_until(executor, lambda: ex.stats.foreign == 2, 5.0), ex.owners.topics
         assert steps == [] and {j for j, _ in foreign} == {1}
         assert len({gid for _, gid in foreign}) == 2
         pubs[0].publish(msg(0, [1, 2, 3]))

@@ -318,6 +318,7 @@ class AdmmExchange:
         check = self.check_msg.check
         buffer = self.machine.buffer
         cycle_clock = self.cycle_clock
+        machine = self.machine
 
         pending = self._pending[j]
         monotonic = time.monotonic
@@ -347,7 +348,8 @@ class AdmmExchange:
             if sid != j:
                 self._fault(j, f'sender_id {sid} on the topic of agent {j}')
                 return
-            why = check(cycle, phase, it, x, cycle_clock() if cycle_clock is not None else None)
+            why = check(cycle, phase, it, x, cycle_clock() if cycle_clock is not None else None,
+                        machine.cycle)
             if why:
                 self._fault(j, why)
                 return

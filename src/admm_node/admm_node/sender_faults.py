@@ -13,9 +13,11 @@ last bad message.
 A correct agent's message (``x`` of phase ``p``, round ``(cycle, p, iteration)``):
 
 =========================  ====================================================================
-cycle                      within ``[c_clock - behind, c_clock + ahead]``, ``c_clock =
-                           floor(t / period)`` on the receiver's node clock (cycle numbers derive
-                           from the clock; a sender far from it is faulty, whatever it claims)
+cycle                      at most ``c_clock + ahead``, ``c_clock = floor(t / period)`` on the
+                           receiver's node clock (cycle numbers derive from the clock; a sender
+                           far ahead of it is faulty, whatever it claims), and at least
+                           ``c_clock - behind`` or the receiver's own cycle (a cycle that runs
+                           for many periods is the same cycle on every agent)
 phase                      estimation, control or verdict (:mod:`admm_node.rounds`)
 iteration                  at most ``max_iteration``, or the abort marker
 length                     ``nv`` (estimation, control), ``VERDICT_LEN`` (verdict); an abort
@@ -87,7 +89,7 @@ class MessageCheck:
         self.max_sync = float(max_sync)
 
     def check(self, cycle: int, phase: int, iteration: int, x: np.ndarray,
-              c_clock: Optional[int] = None) -> str:
+              c_clock: Optional[int] = None, own_cycle: Optional[int] = None) -> str:
         """'' for a plausible message, else what is wrong with it.
 
         Parameters
@@ -97,9 +99,11 @@ class MessageCheck:
         x : ndarray, shape (k,)
         c_clock : int, optional
             The receiver's clock cycle (None: the clock is not running yet, no cycle check).
+        own_cycle : int, optional
+            The receiver's running (or last) cycle.
         """
         if c_clock is not None:
-            if cycle < c_clock - self.behind:
+            if cycle < c_clock - self.behind and (own_cycle is None or cycle < own_cycle):
                 return (f'cycle {cycle} is {c_clock - cycle} cycles behind the clock (cycle '
                         f'{c_clock}, at most {self.behind})')
             if cycle > c_clock + self.ahead:
