@@ -11,7 +11,8 @@ import numpy as np
 
 @dataclass
 class Record:
-    # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time)
+    # (wall, module, cycle, state, reason, dis, est_it, ctrl_it, cycle_time, dropped_foreign,
+    #  dropped_faulty)
     status: list = field(default_factory=list)
     motor: list = field(default_factory=list)      # (wall, module, stamp, velocity, hold, reason)
     cmd_vel: list = field(default_factory=list)    # (wall, module)
@@ -33,7 +34,8 @@ def make_observer(context, robot, record: Record):
         record.status.append((time.monotonic(), int(msg.agent.split('_')[1]), int(msg.cycle),
                               int(msg.state), msg.reason, float(msg.disagreement),
                               int(msg.estimation_iterations), int(msg.control_iterations),
-                              float(msg.cycle_time)))
+                              float(msg.cycle_time), int(msg.dropped_foreign),
+                              int(msg.dropped_faulty)))
 
     def on_motor(msg):
         st = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
