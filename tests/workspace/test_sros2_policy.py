@@ -89,3 +89,31 @@ def test_bad_input_rejected(tmp_path, capsys):
     out = tmp_path / 'policy.xml'
     assert main(['--robot', 'octahedron', '--out', str(out)]) == 0
     assert _parse(out.read_text())
+
+
+@pytest.mark.ros
+def test_enforced_security_never_runs_unsecured(tmp_path):
+    """ROS_SECURITY_ENABLE=true with ROS_SECURITY_STRATEGY=Enforce: a node either gets DDS
+    Security or is not created at all. The PyPI wheels' Fast DDS has no security plugins, so
+    node creation fails with its message (skipped on an install whose Fast DDS has them)."""
+    import subprocess
+    import sys
+
+    from conftest import child_env
+    keystore = tmp_path / 'keystore'
+    enclave = keystore / 'enclaves'          # the root enclave '/': the files rcl looks for
+    enclave.mkdir(parents=True)
+    for f in ('identity_ca.cert.pem', 'cert.pem', 'key.pem', 'permissions_ca.cert.pem',
+              'governance.p7s', 'permissions.p7s'):
+        (enclave / f).write_text('')
+    code = ('import rclpy\nfrom rclpy.node import Node\nrclpy.init()\nNode("probe")\n'
+            'print("NODE CREATED")\n')
+    env = child_env(ROS_SECURITY_ENABLE='true', ROS_SECURITY_STRATEGY='Enforce',
+                    ROS_SECURITY_KEYSTORE=str(keystore))
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, env=env,
+                       timeout=60)
+    out = r.stdout + r.stderr
+    if "doesn't have the security libraries" not in out:
+        pytest.skip('this Fast DDS has its security plugins (empty certificates must then be '
+                    'rejected by the plugins themselves)')
+    assert r.returncode != 0 and 'NODE CREATED' not in out

@@ -38,8 +38,10 @@ A cycle is **aborted** (the agent holds) when
   neighbours hold too.
 
 Outgoing messages are :class:`Out` tuples, finished cycles :class:`Done` tuples; the methods
-return ``(outs, dones)``. Cycle numbers come from the caller (a shared clock, or the largest cycle
-seen from the neighbours, :attr:`RoundMachine.max_cycle_seen`).
+return ``(outs, dones)``. Cycle numbers come from the caller: the node clock's ``floor(t / period)``
+(:func:`admm_node.sender_faults.clock_cycle`); the transport hands over only messages whose cycle
+is near the caller's clock cycle, so :attr:`RoundMachine.max_cycle_seen` (a neighbour already in
+a later cycle) can move an agent ahead by a cycle or two, never far from its clock.
 
 Agent protocol (duck-typed, :class:`RoundAgent`)::
 
