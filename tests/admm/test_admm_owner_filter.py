@@ -25,6 +25,7 @@ def test_owner_gids_are_the_owner_nodes_publishers_only():
     st = f.topics[T]
     assert (st.accepted, st.dropped, f.dropped) == (2, 2, 2)
     assert f.foreign_publishers() == {T: {G_X: 1, G_Y: 1}}
+    assert f.attributed_elsewhere(T, G_X) and not f.attributed_elsewhere(T, G_OWN)
     assert str(OWNER) == '/module_4/roller_node'
     # a namespace given with a trailing slash names the same node
     f.update(T, [('/module_4/', 'roller_node', G_OWN2)], now=1.0)

@@ -329,8 +329,8 @@ class AdmmExchange:
                 on_owner(raw)
                 return
             now = monotonic()
-            if owners.wants_refresh(topic, now):
-                self.refresh_owners(j)       # a new owner endpoint, or a stranger
+            if not owners.attributed_elsewhere(topic, gid) and owners.wants_refresh(topic, now):
+                self.refresh_owners(j)       # a new owner endpoint, or a new stranger
             v = owners.judge(topic, gid, now)
             if v == ACCEPT:
                 on_owner(raw)

@@ -138,6 +138,11 @@ class OwnerFilter:
         """``gid`` is one of the owner's publishers of ``topic`` (no counting)."""
         return bytes(gid) in self._state(topic).gids
 
+    def attributed_elsewhere(self, topic: str, gid: bytes) -> bool:
+        """The graph attributes ``gid`` to another node than the owner (no graph read needed
+        to judge it)."""
+        return bytes(gid) in self._state(topic).others
+
     def judge(self, topic: str, gid: bytes, now: float) -> str:
         """Judge (and count) one message of ``topic`` from publisher ``gid``: ``ACCEPT``,
         ``FOREIGN`` or ``PENDING`` (see the module docstring; judge it again after the next
