@@ -219,7 +219,9 @@ def test_forged_traffic_changes_nothing_and_a_faulty_owner_is_named(tmp_path):
 
 
 def test_killed_module_restarted_the_collective_runs_again(tmp_path):
-    """SIGKILL module 4 during a teleoperated run: every other module holds within 1 s; start it
+    """SIGKILL module 4 during a teleoperated run: every other module holds within 1.5 s (its
+    neighbours notice the silence after neighbour_timeout, 0.5 s, the others hear their abort
+    markers; as tests/roller/test_roller_collective.py); start it
     again (a new process, new publisher GIDs): all twelve run again within 8 s of the restart
     (process start-up, discovery, the graph attributing the new publishers to module_4)."""
     from geometry_msgs.msg import Twist
@@ -251,7 +253,7 @@ def test_killed_module_restarted_the_collective_runs_again(tmp_path):
         t_run = max(_all_running_since(live.record, n, t_restart).values()) - t_restart
         print(f'kill and restart of {name}: the other {others} held after {t_hold:.2f} s, all '
               f'{n} running {t_run:.2f} s after the restart')
-        assert t_hold < 1.0, t_hold
+        assert t_hold < 1.5, t_hold
         assert t_run < 8.0, t_run
         states = _teleop(live, pub, 3.0)
         assert _violations(robot, states) == []
