@@ -155,13 +155,15 @@ def child(agent: int, iterations: int, executor_kind: str, out: str, lease: floa
     from admm_node.graphs import module_graph
     from admm_node.rounds import RoundMachine
     from truss_util.cpu_policy import apply_cpu_policy
+    from truss_util.topics import ROLLER_NODE
     from truss_util.executors import make_executor
     r = load_robot(ROOT / 'src/truss_kinematics/config/robots/octahedron.yaml')
     g = module_graph(r)
     meas = est.measure_relative_positions(g, r.x0, 0.02, np.random.default_rng(1))
     probs = est.relative_position_problems(g, meas, est.foot_anchors(r.support, r.x0, 3))
     rclpy.init()
-    node = Node(f'bench_{g.names[agent]}')
+    # the agent's node owns its topic (the exchange accepts only the owner's publishers)
+    node = Node(ROLLER_NODE, namespace=f'/{g.names[agent]}')
     from rclpy.task import Future
     done = []
     cycle_end = [Future()]
