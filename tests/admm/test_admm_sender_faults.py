@@ -63,6 +63,8 @@ def test_fault_monitor_holds_for_hold_time_after_the_last_fault():
     m.fault(7, 'replay', 2.0)
     m.fault(4, 'length', 2.1)
     assert m.faulty(2.2) == {4: 'length', 7: 'replay'}
+    assert m.describe(2.2, lambda j: f'module_{j}') == \
+        'faulty neighbour module_4 (length); faulty neighbour module_7 (replay)'
     assert m.total == 4 and m.counts == {4: 3, 7: 1}
 
 

@@ -55,7 +55,7 @@ from truss_util.qos import QOS_ADMM
 
 from . import wire
 from .gid_subscription import create_gid_subscription
-from .owner_filter import ACCEPT, PENDING, Endpoint, Owner, OwnerFilter
+from .owner_filter import ACCEPT, PENDING, Endpoint, Owner, OwnerFilter, gid_text
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 from .sender_faults import MessageCheck
 
@@ -289,6 +289,13 @@ class AdmmExchange:
             else:
                 self._foreign(j, gid)
         q.extend(keep)
+
+    def foreign_text(self, j: int, gid: bytes) -> str:
+        """Log line of a message on neighbour ``j``'s topic from the foreign publisher ``gid``."""
+        t = self.topics[j]
+        return (f'{self.agent_name}: dropped a message on {t} from publisher {gid_text(gid)}, '
+                f'which the ROS graph does not attribute to {self.owners.topics[t].owner} '
+                f'({self.stats.foreign} foreign messages dropped so far)')
 
     def _foreign(self, j: int, gid: bytes) -> None:
         self.stats.foreign += 1

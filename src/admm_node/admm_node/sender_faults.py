@@ -177,6 +177,10 @@ class FaultMonitor:
         """``{sender: reason of its last fault}`` of the senders faulty at ``now``."""
         return {j: r for j, (t, r) in sorted(self._last.items()) if now - t <= self.hold_time}
 
+    def describe(self, now: float, name) -> str:
+        """Hold reason naming every sender faulty at ``now`` (``name(j)``: its agent name)."""
+        return '; '.join(f'faulty neighbour {name(j)} ({r})' for j, r in self.faulty(now).items())
+
     @property
     def total(self) -> int:
         """Bad messages recorded so far."""

@@ -75,7 +75,6 @@ from .exchange import AdmmExchange
 from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
-from .owner_filter import gid_text
 from .rounds import Done, RoundMachine
 from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
@@ -311,11 +310,7 @@ class VertexAgentNode(Node):
         return clock_cycle(now, self.period) if now > 0.0 else None
 
     def _on_foreign(self, j: int, gid: bytes) -> None:
-        topic = self.exchange.topics[j]
-        self._warn(f'{self.name_}: dropped a message on {topic} from publisher {gid_text(gid)}, '
-                   f'which the ROS graph does not attribute to '
-                   f'{self.exchange.owners.topics[topic].owner} ({self.exchange.stats.foreign} '
-                   'foreign messages dropped so far)')
+        self._warn(self.exchange.foreign_text(j, gid))
 
     def _on_fault(self, j: int, reason: str) -> None:
         """A neighbour's own publisher sent a bad message: hold while it does."""
@@ -326,8 +321,7 @@ class VertexAgentNode(Node):
             self.exchange.abort(self._fault_reason(now_wall), [j])
 
     def _fault_reason(self, now_wall: float) -> str:
-        bad = self.faults.faulty(now_wall)
-        return '; '.join(f'faulty neighbour {topics.vertex_name(j)} ({r})' for j, r in bad.items())
+        return self.faults.describe(now_wall, topics.vertex_name)
 
     def _warn(self, text: str) -> None:
         """Log a rejection; the same reason (up to its numbers) at most once per wall second."""

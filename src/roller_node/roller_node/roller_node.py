@@ -47,7 +47,6 @@ from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorC
 
 from admm_node.exchange import AdmmExchange
 from admm_node.consensus import AdmmParams
-from admm_node.owner_filter import gid_text
 from admm_node.sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
@@ -288,11 +287,7 @@ class RollerNode(Node):
         return clock_cycle(now, self.period) if now > 0.0 else None
 
     def _on_foreign(self, j: int, gid: bytes) -> None:
-        topic = self.exchange.topics[j]
-        self._warn_once_per_second(
-            f'{self.agent_name}: dropped a message on {topic} from publisher {gid_text(gid)}, '
-            f'which the ROS graph does not attribute to {self.exchange.owners.topics[topic].owner}'
-            f' ({self.exchange.stats.foreign} foreign messages dropped so far)')
+        self._warn_once_per_second(self.exchange.foreign_text(j, gid))
 
     def _on_fault(self, j: int, reason: str) -> None:
         """A neighbour's own publisher sent a bad message: hold while it does."""
@@ -304,8 +299,7 @@ class RollerNode(Node):
             self._handle(*self.machine.abort(self._fault_reason(now_wall), [j]))
 
     def _fault_reason(self, now_wall: float) -> str:
-        bad = self.faults.faulty(now_wall)
-        return '; '.join(f'faulty neighbour {topics.module_name(j)} ({r})' for j, r in bad.items())
+        return self.faults.describe(now_wall, topics.module_name)
 
     def _handle(self, outs: list[Out], fins: list[Finished]) -> None:
         self.exchange.send(outs)
