@@ -46,10 +46,12 @@ def test_the_cycle_window_is_relative_to_the_clock_cycle():
     ok = [cy for cy in range(30, 70) if c.check(cy, PHASE_ESTIMATION, 0, x, c_clock=50) == '']
     assert ok == list(range(45, 50 + CYCLES_AHEAD + 1))
     assert c.check(10 ** 9, PHASE_ESTIMATION, 0, x, c_clock=None) == ''   # no clock yet
-    # a cycle running for many periods: the receiver's own cycle is no fault, nor is a later one
+    # a collective lagging the clock (or a cycle running for many periods): behind is measured
+    # from the receiver's own cycle then
     assert c.check(30, PHASE_ESTIMATION, 0, x, c_clock=50, own_cycle=30) == ''
     assert c.check(31, PHASE_ESTIMATION, 0, x, c_clock=50, own_cycle=30) == ''
-    assert 'behind the clock' in c.check(29, PHASE_ESTIMATION, 0, x, c_clock=50, own_cycle=30)
+    assert c.check(25, PHASE_ESTIMATION, 0, x, c_clock=50, own_cycle=30) == ''     # late
+    assert 'behind the clock' in c.check(24, PHASE_ESTIMATION, 0, x, c_clock=50, own_cycle=30)
     assert clock_cycle(4.99999995, 0.1) == 50 and clock_cycle(4.9999, 0.1) == 49
 
 

@@ -88,10 +88,8 @@ def test_malformed_measurement_is_rejected(ros_context):
 
 
 def test_a_node_far_behind_the_clock_catches_up_without_recursion(ros_context):
-    """Cycle numbers derive from the clock: a node whose last cycle is 3000 cycles behind it does
-    not run 3000 cycles back to back, it jumps to at most cycle_window - 2 cycles behind the
-    clock; every due cycle then holds at once (no measurement yet), handled in a loop (no
-    recursion), and it ends on the current cycle."""
+    """Every due cycle holds at once (no measurement yet); they are handled in a loop, so a node
+    3000 cycles behind the clock runs them all (no RecursionError) and ends on the current one."""
     import math
     import sys
     from rclpy.parameter import Parameter
@@ -103,12 +101,10 @@ def test_a_node_far_behind_the_clock_catches_up_without_recursion(ros_context):
         behind = 3000
         assert behind * 3 > sys.getrecursionlimit()
         now = node._now()
-        # the first cycle 3000 cycles ago: it holds, and the next due one starts at once
         node._maybe_start(now - behind * node.period, 0.0)
         due = int(math.floor(node._now() / node.period + 1e-6))
-        window = node.get_parameter('cycle_window').value
         assert due - 1 <= node.machine.cycle <= due + 1
-        assert 2 <= node.cycles_held <= window + 1 and node.cycles_run == 0
+        assert node.cycles_held >= behind - 1 and node.cycles_run == 0
         assert not node._pending and not node._draining
     finally:
         node.destroy_node()

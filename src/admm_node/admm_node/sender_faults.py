@@ -16,8 +16,9 @@ A correct agent's message (``x`` of phase ``p``, round ``(cycle, p, iteration)``
 cycle                      at most ``c_clock + ahead``, ``c_clock = floor(t / period)`` on the
                            receiver's node clock (cycle numbers derive from the clock; a sender
                            far ahead of it is faulty, whatever it claims), and at least
-                           ``c_clock - behind`` or the receiver's own cycle (a cycle that runs
-                           for many periods is the same cycle on every agent)
+                           ``min(c_clock, c_own) - behind`` with ``c_own`` the receiver's own
+                           cycle (a collective slower than its rate lags the clock; a cycle
+                           that runs for many periods is the same cycle on every agent)
 phase                      estimation, control or verdict (:mod:`admm_node.rounds`)
 iteration                  at most ``max_iteration``, or the abort marker
 length                     ``nv`` (estimation, control), ``VERDICT_LEN`` (verdict); an abort
@@ -103,9 +104,10 @@ class MessageCheck:
             The receiver's running (or last) cycle.
         """
         if c_clock is not None:
-            if cycle < c_clock - self.behind and (own_cycle is None or cycle < own_cycle):
+            ref = c_clock if own_cycle is None else min(c_clock, own_cycle)
+            if cycle < ref - self.behind:
                 return (f'cycle {cycle} is {c_clock - cycle} cycles behind the clock (cycle '
-                        f'{c_clock}, at most {self.behind})')
+                        f'{c_clock}, this agent in {own_cycle}, at most {self.behind})')
             if cycle > c_clock + self.ahead:
                 return (f'cycle {cycle} is {cycle - c_clock} cycles ahead of the clock (cycle '
                         f'{c_clock}, at most {self.ahead})')

@@ -151,10 +151,9 @@ PARAMS = {
     'liveliness_lease': Param(0.5, 'QoS liveliness lease of the ADMM publisher [s] (0: off)',
                               (0.0, 60.0), read_only=True),
     'cycle_window': Param(5, 'cycle numbers derive from the node clock (floor(t / period)): a '
-                          'neighbour message claiming a cycle more than this many cycles behind '
-                          'the clock (or more than 2 ahead) is a fault of its sender, and this '
-                          'agent never lags the clock by more than cycle_window - 2 cycles',
-                          (3, 1000), read_only=True),
+                          'neighbour message claiming a cycle more than 2 ahead of the clock, or '
+                          'more than this many behind both the clock and the own cycle, is a '
+                          'fault of its sender', (3, 1000), read_only=True),
     'fault_hold': Param(0.5, 'hold while a neighbour sent a faulty ADMM message (non-finite, '
                         'absurd, wrong length, far from the clock cycle, replayed) within this '
                         'long [s, wall]', (0.0, 60.0), read_only=True),
@@ -415,9 +414,10 @@ class VertexAgentNode(Node):
         if self.rounds.active or not self._ready:
             return
         now = self._now()
-        # cycle numbers derive from the clock: c_clock = floor(t / period). A collective slower
-        # than the rate runs its cycles back to back without skipping numbers while it lags the
-        # clock by at most cycle_window - CYCLES_AHEAD cycles, and jumps to the clock beyond
+        # cycle numbers derive from the clock, c_clock = floor(t / period): the first one is the
+        # clock's, a cycle never starts before its time (never skip a number: every agent runs the
+        # same sequence; back to back when late), and a neighbour already in a later cycle is
+        # followed only up to CYCLES_AHEAD past the clock (the exchange rejects anything further)
         c_clock = clock_cycle(now, self.period)
         if self.rounds.cycle < 0:
             cycle = c_clock
@@ -425,7 +425,6 @@ class VertexAgentNode(Node):
             cycle = self.rounds.cycle + 1
             if now + 1e-6 < cycle * self.period:
                 return              # early: wait for the clock
-            cycle = max(cycle, c_clock - (self._cycle_window - CYCLES_AHEAD))
         ahead = self.rounds.max_cycle_seen
         if cycle < ahead <= c_clock + CYCLES_AHEAD:
             cycle = ahead           # neighbours are already there

@@ -119,10 +119,9 @@ PARAMS = {
     'round_timeout': Param(0.5, 'abort the cycle when a round waits longer than this [s, wall]',
                            (0.01, 60.0)),
     'cycle_window': Param(5, 'cycle numbers derive from the node clock (floor(t / period)): a '
-                          'neighbour message claiming a cycle more than this many cycles behind '
-                          'the clock (or more than 2 ahead) is a fault of its sender, and this '
-                          'module never lags the clock by more than cycle_window - 2 cycles',
-                          (3, 1000), read_only=True),
+                          'neighbour message claiming a cycle more than 2 ahead of the clock, or '
+                          'more than this many behind both the clock and the own cycle, is a '
+                          'fault of its sender', (3, 1000), read_only=True),
     'fault_hold': Param(0.5, 'hold while a neighbour sent a faulty ADMM message (non-finite, '
                         'absurd, wrong length, far from the clock cycle, replayed) within this '
                         'long [s, wall]', (0.0, 60.0), read_only=True),
@@ -405,9 +404,10 @@ class RollerNode(Node):
     def _maybe_start(self, now: float, now_wall: float) -> None:
         if self.machine.active:
             return
-        # cycle numbers derive from the clock: c_clock = floor(t / period). A collective slower
-        # than the rate runs its cycles back to back without skipping numbers while it lags the
-        # clock by at most cycle_window - CYCLES_AHEAD cycles, and jumps to the clock beyond
+        # cycle numbers derive from the clock, c_clock = floor(t / period): the first one is the
+        # clock's, a cycle never starts before its time (never skip a number: all modules run the
+        # same sequence; back to back when late), and a neighbour already in a later cycle is
+        # followed only up to CYCLES_AHEAD past the clock (the exchange rejects anything further)
         c_clock = clock_cycle(now, self.period)
         if self.machine.cycle < 0:
             cycle = c_clock
@@ -415,7 +415,6 @@ class RollerNode(Node):
             cycle = self.machine.cycle + 1
             if now + 1e-6 < cycle * self.period:
                 return              # early: wait for the clock
-            cycle = max(cycle, c_clock - (self._cycle_window - CYCLES_AHEAD))
         ahead = max(self.machine.buffer.latest_cycle.values(), default=-1)
         if cycle < ahead <= c_clock + CYCLES_AHEAD:
             cycle = ahead          # neighbours are already there (start-up, or we aborted late)
