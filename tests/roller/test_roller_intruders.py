@@ -52,7 +52,7 @@ class Forger:
         from truss_msgs.msg import AdmmExchange as AdmmMsg
         from truss_util import topics
         from truss_util.qos import QOS_ADMM
-        topic = topics.module_topic(VICTIM, 'admm')
+        topic = topics.fq(topics.module_topic(VICTIM, 'admm'))   # absolute: any node namespace
         self.node = node
         self.pub = node.create_publisher(AdmmMsg, topic, QOS_ADMM)
         self.kind = None
