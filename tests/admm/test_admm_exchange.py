@@ -94,9 +94,10 @@ def test_rounds_over_topics_equal_in_process_iterations(ros_context, executor_ki
 
 
 def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor):
-    """From the topic's owner: a future round is buffered, a duplicate (a replay) and every
-    malformed message (wrong length, NaN, wrong sender id or name) are dropped and reported as
-    faults of the owner; a round of a cycle already over is dropped as late, no fault."""
+    """From the topic's owner: a round ahead of the receiver is buffered, a second copy of a
+    round (a replay) and every malformed message (wrong length, NaN, wrong sender id or name)
+    are dropped and reported as faults of the owner; a round of a cycle already over that the
+    sender had not sent before is dropped as late, no fault."""
     from rclpy.node import Node
     from truss_msgs.msg import AdmmExchange as AdmmMsg
 
@@ -131,36 +132,40 @@ def test_late_duplicate_and_malformed_messages_dropped(ros_context, ros_executor
     ros_executor.add_node(tx_node)
     assert spin_until(ros_executor, lambda: ex.subscriptions[0].get_publisher_count() > 0, 10.0)
 
-    def send(it, x, sender_id=1, sender='vertex_1'):
+    def send(it, x, sender_id=1, sender='vertex_1', cycle=0):
         msg = AdmmMsg()
-        msg.sender, msg.sender_id, msg.cycle, msg.phase, msg.iteration = sender, sender_id, 0, 0, it
+        msg.sender, msg.sender_id, msg.cycle, msg.phase, msg.iteration = (sender, sender_id,
+                                                                          cycle, 0, it)
         msg.x = list(map(float, x))
         pub.publish(msg)
-    send(1, [4, 5, 6])                  # one round ahead: buffered until round 0 is done
+    send(0, [1, 2, 3])                  # the neighbour is ahead: buffered until the cycle starts
+    assert spin_until(ros_executor, lambda: ex.stats.received == 1, 5.0)
     ex.start(0, Rec())
-    send(0, [1, 2, 3])
-    send(0, [9, 9, 9])                  # duplicate of round 0 (or late, once round 0 is done)
+    assert spin_until(ros_executor, lambda: len(steps) == 1, 5.0)
+    send(0, [9, 9, 9])                  # round 0 again: a replay
     send(1, [1, 2])                     # wrong length
     send(1, [np.nan, 0, 0])             # NaN
     send(1, [0, 0, 0], sender_id=7)     # wrong sender id
     send(1, [0, 0, 0], sender='vertex_9')   # wrong sender name
+    send(1, [4, 5, 6])
+    send(1, [4, 5, 6])                  # round 1 again: a replay
     assert spin_until(ros_executor, lambda: len(dones) == 1, 5.0)
-    b = m.buffer
-    assert spin_until(ros_executor, lambda: ex.stats.faulty == 4 + b.duplicate, 5.0)
-    assert b.duplicate + b.late == 1
+    assert spin_until(ros_executor, lambda: ex.stats.faulty == 6, 5.0), faults
     whys = [w for _, w in faults]
-    assert {j for j, _ in faults} == {1} and len(whys) == ex.stats.faulty
+    assert {j for j, _ in faults} == {1}
     assert '2 values in a estimation vector (3 expected)' in whys
     assert 'non-finite values in a estimation vector' in whys
     assert 'sender_id 7 on the topic of agent 1' in whys
     assert any('not an AdmmExchange of vertex_1' in w for w in whys)
-    assert ex.stats.foreign == 0
+    assert sum('replayed round (cycle 0, phase 0, iteration 0;' in w for w in whys) == 1
+    assert sum('replayed round (cycle 0, phase 0, iteration 1;' in w for w in whys) == 1
     np.testing.assert_allclose(steps[0], [[1, 2, 3]])
     np.testing.assert_allclose(steps[1], [[4, 5, 6]])
     assert dones[0].reason == '' and dones[0].iterations == (2,)
-    send(1, [7, 7, 7])                  # late: cycle 0 is over
-    assert spin_until(ros_executor, lambda: b.late + b.duplicate == 2, 5.0)
-    assert ex.stats.faulty == 4 + b.duplicate
+    assert ex.stats.foreign == 0 and m.buffer.duplicate == 0
+    send(2, [7, 7, 7])                  # late: cycle 0 is over (the sender had not sent it)
+    assert spin_until(ros_executor, lambda: m.buffer.late == 1, 5.0)
+    assert ex.stats.faulty == 6
     rx_node.destroy_node()
     tx_node.destroy_node()
 

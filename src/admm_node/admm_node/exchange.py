@@ -21,7 +21,8 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
   until it has (:meth:`AdmmExchange.flush_pending`, from the node's timer);
 - what the owner sends is checked (:class:`admm_node.sender_faults.MessageCheck`: CDR, sender
   id, the cycle within a few cycles of the receiver's clock cycle, lengths, finite and plausible
-  values; a replayed round): a bad message is dropped, counted (``stats.faulty``) and reported to
+  values; a round not after the last one it sent, i.e. a replay): a bad message is dropped,
+  counted (``stats.faulty``) and reported to
   ``on_fault(j, reason)``, the node holds while the neighbour is faulty; everything else goes to
   ``machine.receive`` and whatever the machine wants sent is published at once, inside the
   subscription callback (event-driven, no polling);
@@ -192,6 +193,10 @@ class AdmmExchange:
         self._pending: dict[int, collections.deque] = {j: collections.deque()
                                                        for j in self.neighbour_ids}
         self._handlers: dict[int, Callable] = {}
+        # the last round (cycle, phase, iteration) each neighbour's owner sent: a correct agent's
+        # rounds only increase, so an older or equal one is a replay (or a second publisher
+        # posing as the owner); forgotten when the owner's publishers change (a restart)
+        self._last_key: dict[int, Optional[tuple]] = {j: None for j in self.neighbour_ids}
         sub_qos = publisher_qos(liveliness_lease)
         for j in self.neighbour_ids:
             name = self.neighbour_names[j]
@@ -264,7 +269,9 @@ class AdmmExchange:
             t = self.topics[k]
             eps = [Endpoint(i.node_namespace, i.node_name, bytes(i.endpoint_gid))
                    for i in self.node.get_publishers_info_by_topic(t)]
-            self.owners.update(t, eps, now)
+            before = self.owners.topics[t].gids
+            if self.owners.update(t, eps, now) != before:
+                self._last_key[k] = None
         for k in ([j] if j is not None else self.neighbour_ids):
             self._flush(k, now)
 
@@ -323,7 +330,7 @@ class AdmmExchange:
         topic = self.topics[j]
         owners = self.owners
         check = self.check_msg.check
-        buffer = self.machine.buffer
+        last_key = self._last_key
         cycle_clock = self.cycle_clock
         machine = self.machine
 
@@ -365,10 +372,14 @@ class AdmmExchange:
                 not_alive.discard(j)
             if self.on_heard is not None:
                 self.on_heard(j)
-            dup = buffer.duplicate
+            key = (cycle, phase, it)
+            last = last_key[j]
+            if last is not None and key <= last:
+                self._fault(j, f'replayed round (cycle {cycle}, phase {phase}, iteration {it}; '
+                               f'after cycle {last[0]}, phase {last[1]}, iteration {last[2]})')
+                return
+            last_key[j] = key
             outs, dones = receive(j, cycle, phase, it, x, None)
-            if buffer.duplicate != dup:
-                self._fault(j, f'replayed round (cycle {cycle}, phase {phase}, iteration {it})')
             if outs:
                 self.send(outs)
             for d in dones:

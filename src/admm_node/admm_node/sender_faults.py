@@ -28,10 +28,12 @@ values                     finite; ``|x| <= max_position`` (estimation, m), ``<=
                            ``t`` in [0, 1], each sync value ``SYNC_NONE`` or ``|v| <= max_sync``
 =========================  ====================================================================
 
-A second copy of a round it already sent (a *replay*; one DDS writer delivers each sample once)
-is a fault too; the exchange detects it through :class:`admm_node.rounds.RoundBuffer`'s
-duplicate count. Copies of rounds already passed are dropped as late and are no fault: a correct
-neighbour sends them after an abort it has not heard of yet.
+A correct agent's rounds only increase (phase after phase, cycle after cycle; one DDS writer
+delivers its samples in order), so a message whose round is not after the last one the owner
+sent is a *replay* (or comes from a second publisher posing as the owner): the exchange
+(:class:`admm_node.exchange.AdmmExchange`) names it a fault. Rounds the receiver has already
+passed but the sender had not sent before (a neighbour that has not heard of an abort yet) are
+dropped by the round machine as late and are no fault.
 """
 from __future__ import annotations
 
