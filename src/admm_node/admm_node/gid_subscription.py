@@ -25,7 +25,7 @@ import ctypes
 from collections.abc import Callable
 from typing import Optional
 
-import rclpy
+import rclpy  # noqa: F401  (loads librcl and librcutils, which _rcl() finds in this process)
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile
@@ -189,5 +189,3 @@ def create_gid_subscription(node, msg_type, topic: str, callback: Callable[[byte
         node.add_waitable(h)
     return sub
 
-
-assert rclpy  # the rclpy package (and with it librcl) is loaded before _rcl() runs
