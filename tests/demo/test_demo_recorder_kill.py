@@ -61,7 +61,10 @@ def test_sigkilled_recorder_leaves_a_recoverable_bag(ros_context, tmp_path, caps
         assert spin_until(ex, lambda: all(node.count_subscribers(t) >= 2
                                           for t in got), 60.0), col.log_tail('recorder', 30)
         t_match = time.time()
-        spin_until(ex, lambda: False, RUN_AFTER_MATCH)
+        # record for RUN_AFTER_MATCH seconds and until enough messages flowed (a simulator slowed
+        # by a loaded machine publishes fewer per second; the check below needs 20 per topic)
+        spin_until(ex, lambda: time.time() - t_match >= RUN_AFTER_MATCH and all(
+            sum(1 for t, _ in got[k] if t >= t_match + SETTLE) >= 45 for k in got), 90.0)
         t_kill = time.time()
         col.kill('recorder', signal.SIGKILL)
         assert col.procs['recorder'].wait(10.0) == -signal.SIGKILL
