@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import collections
 import math
-import re
 import time
 from dataclasses import replace
 from typing import Optional
@@ -61,6 +60,7 @@ from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
+from truss_util.throttle import ReasonThrottle
 from truss_util.cpu_policy import CPU_POLICIES
 from truss_util.executors import EXECUTOR_KINDS
 from truss_util.node_main import run_node
@@ -258,7 +258,7 @@ class VertexAgentNode(Node):
         self._last_task_seq: Optional[int] = None
         self._last_gait_seq: Optional[int] = None
         self._last_teleop_logged = None
-        self._warned: dict = {}
+        self._throttle = ReasonThrottle(1.0)
         self.last_done: Optional[Done] = None
         self.last_result = None
         self.current: Optional[VertexCycle] = None
@@ -324,10 +324,7 @@ class VertexAgentNode(Node):
 
     def _warn(self, text: str) -> None:
         """Log a rejection; the same reason (up to its numbers) at most once per wall second."""
-        key = re.sub(r'[-+0-9.e()]+', '#', text)
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= 1.0:
-            self._warned[key] = now
+        if self._throttle(text):
             self.get_logger().warning(text)
 
     def _on_measurement(self, msg: VertexMeasurement) -> None:

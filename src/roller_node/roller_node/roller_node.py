@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import collections
 import math
-import re
 from dataclasses import replace
 import time
 
@@ -50,6 +49,7 @@ from admm_node.consensus import AdmmParams
 from admm_node.sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
+from truss_util.throttle import ReasonThrottle
 from truss_util.cpu_policy import CPU_POLICIES
 from truss_util.executors import EXECUTOR_KINDS
 from truss_util.node_main import run_node
@@ -227,7 +227,7 @@ class RollerNode(Node):
         self._hold_reason = 'starting (waiting for neighbours and a measurement)'
         self._logged_reason = None
         self._last_teleop_logged = None
-        self._warned: dict[str, float] = {}
+        self._throttle = ReasonThrottle(1.0)
         self._meas_wall = -math.inf
         self._meas_timeout_wall = gp('measurement_timeout_wall')
         self._overrun_stop = gp('overrun_stop') * self.period
@@ -342,10 +342,7 @@ class RollerNode(Node):
 
     def _warn_once_per_second(self, text: str) -> None:
         """Log a rejection; the same reason (up to its numbers) at most once per wall second."""
-        key = re.sub(r'[-+0-9.e()]+', '#', text)
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= 1.0:
-            self._warned[key] = now
+        if self._throttle(text):
             self.get_logger().warning(text)
 
     def _on_task(self, msg: TaskCommand) -> None:
