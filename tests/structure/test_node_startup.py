@@ -148,7 +148,15 @@ def test_a_namespaced_collective_has_its_topics_under_the_namespace(ros_context,
                         and want_topics <= graph()[1] and status, 60.0)
         nodes, names = graph()
         assert ok, (sorted(want_nodes - nodes), sorted(want_topics - names), len(status))
-        ours = {t for t in names if 'module_' in t or t.startswith(('/truss', '/planner'))}
+        # the names the two nodes themselves publish and subscribe (by node: other tests'
+        # participants on the domain, or their not yet expired graph entries, do not count)
+        ours = set()
+        for name, ns in (('truss_sim', '/robot_a'), ('roller_node', '/robot_a/module_3')):
+            for by_node in (probe.get_publisher_names_and_types_by_node,
+                            probe.get_subscriber_names_and_types_by_node):
+                ours |= {t for t, _ in by_node(name, ns)}
+        ours -= {'/rosout', '/parameter_events', '/clock'}     # global by ROS convention
+        assert want_topics <= ours, sorted(want_topics - ours)
         assert all(t.startswith('/robot_a/') for t in ours), sorted(ours)
         assert status[-1].agent == 'module_3'
     finally:

@@ -134,12 +134,12 @@ class MessageCheck:
         if phase == PHASE_VERDICT:
             ok, t, sync = x[0], x[1], x[2:]
             if ok not in (0.0, 1.0):
-                return f'verdict {ok:g} is neither 0 nor 1'
+                return f'absurd verdict {ok:g} (neither 0 nor 1)'
             if not 0.0 <= t <= 1.0:
-                return f'motion scale {t:g} outside [0, 1]'
+                return f'absurd motion scale {t:g} (outside [0, 1])'
             bad = (sync != SYNC_NONE) & (np.abs(sync) > self.max_sync)
             if np.any(bad):
-                return f'sync value {sync[bad][0]:g} beyond {self.max_sync:g}'
+                return f'absurd sync value {sync[bad][0]:g} (beyond {self.max_sync:g})'
             return ''
         bound = self.max_position if phase == PHASE_ESTIMATION else self.max_velocity
         m = float(np.max(np.abs(x))) if len(x) else 0.0
