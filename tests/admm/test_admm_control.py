@@ -293,7 +293,7 @@ def test_rigidity_and_angle_rows_match_finite_differences():
     r, x = _tight_octahedron(seed=4)
     spec = ctl.control_spec(r, feet='pinned', margin_rigidity=0.03)
     rows = ctl.barrier_rows(spec, x, r.support)
-    by = {lab: (row, hv) for kind, where, row, hv, lab, _hs in rows}
+    by = {lab: (row, hv) for kind, where, row, hv, lab, _hs, _rate in rows}
     rig = [lab for lab in by if lab.startswith('rigidity')]
     assert len(rig) >= 2 and any(l.startswith('angle') for l in by), sorted(by)
     h = 1e-6
@@ -314,7 +314,7 @@ def test_rigidity_and_angle_rows_match_finite_differences():
         k = int(lab[len('rigidity['):-1])
         np.testing.assert_allclose(by[lab][0], fd(lambda z, k=k: -rho_k(z, k)), atol=1e-6)
     n_angle = 0
-    for kind, where, row, _hv, _lab, _hs in rows:
+    for kind, where, row, _hv, _lab, _hs, _rate in rows:
         if kind != 'angle':
             continue
         i, j, k = where
@@ -377,7 +377,7 @@ def test_barrier_rows_safe_bound_is_half_rate_barrier_at_the_limit():
     from truss_kinematics.rigidity import rigidity_index
     rows = ctl.barrier_rows(spec, x, r.support)
     assert rows
-    for kind, where, _row, hv, _lab, hs in rows:
+    for kind, where, _row, hv, _lab, hs, _rate in rows:
         assert hs >= hv >= 0.0
         if kind == 'rigidity' and where == (0,):
             rho = rigidity_index(x, r.edges)

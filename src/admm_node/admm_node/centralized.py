@@ -120,7 +120,8 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
     (4.27), the tube-length rows ``T x_dot = 0`` of an isoperimetric robot and the barrier rows
     ``J_g x_dot <= max(-gamma (g + b), 0)`` of every feasibility constraint within its margin
     (global rows from :func:`truss_kinematics.constraints.constraints`, same activation rule as
-    :func:`admm_node.control.barrier_rows`).
+    :func:`admm_node.control.barrier_rows`), with the restoring term
+    ``w_restore ((J_g x_dot + gamma (g + b)) / ||J_g||)^2`` of each row inside its buffer band.
 
     Parameters
     ----------
@@ -193,6 +194,18 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
     A = np.vstack(A_rows) if A_rows else np.zeros((0, nv))
     b = np.concatenate(b_rows) if b_rows else np.zeros(0)
     G_rows, h_rows = [], []
+
+    def barrier(J_g: np.ndarray, rate: float) -> None:
+        # J_g x_dot <= max(rate, 0); inside the band (rate < 0) the restoring term
+        # w_restore ((J_g x_dot - rate) / ||J_g||)^2 of admm_node.control
+        nonlocal H, g
+        G_rows.append(J_g)
+        h_rows.append(max(rate, 0.0))
+        if spec.w_restore > 0 and rate < 0:
+            u = J_g / float(np.linalg.norm(J_g))
+            H = H + 2.0 * spec.w_restore * np.outer(u, u)
+            g = g - 2.0 * spec.w_restore * (rate / float(np.linalg.norm(J_g))) * u
+
     if spec.inequalities:
         lim = _replace(robot.limits, length_min=spec.length_min, length_max=spec.length_max,
                        collision_distance=max(spec.collision_distance, 1e-9),
@@ -218,22 +231,19 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
             else:
                 raise AdmmError(f'unexpected constraint kind {k!r}')
             if dist < mg and np.all(np.isfinite(cs.J[r])) and np.any(cs.J[r] != 0):
-                G_rows.append(cs.J[r])
-                h_rows.append(max(-spec.gamma * (cs.g[r] + buf), 0.0))
+                barrier(cs.J[r], -spec.gamma * (cs.g[r] + buf))
         if spec.rigidity_index_min > 0:        # eq. 2.17: every eigenvalue near the limit
             for _, rho_k, grad in rigidity_index_rows(x, robot.edges, spec.rigidity_index_min,
                                                       spec.margin_rigidity):
-                G_rows.append(-grad)
-                h_rows.append(max(-spec.gamma * (spec.rigidity_index_min - rho_k
-                                                 + spec.buffer_rigidity), 0.0))
+                barrier(-grad, -spec.gamma * (spec.rigidity_index_min - rho_k
+                                              + spec.buffer_rigidity))
         if spec.ground:
             up = dim - 1
             for v in range(n):
                 if v not in set(feet) and x[v, up] < spec.margin_ground:
                     row = np.zeros(nv)
                     row[v * dim + up] = -1.0
-                    G_rows.append(row)
-                    h_rows.append(max(-spec.gamma * (spec.buffer_ground - x[v, up]), 0.0))
+                    barrier(row, -spec.gamma * (spec.buffer_ground - x[v, up]))
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
     return solve_qp(H, g, A, b, G, h)

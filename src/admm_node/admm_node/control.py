@@ -13,6 +13,8 @@ local problems give the centralised problem (4.28)-(4.30)::
           A_cmd x_dot = b_cmd                  node / centre-of-mass / hold commands (4.27, 4.29)
           T_t x_dot = 0                        isoperimetric: tube lengths (docs/errata.md)
           J_g x_dot <= max(-gamma (g + b), 0)  feasibility rows near their limit (barrier)
+    + w_restore sum_(g + b > 0) ((J_g x_dot + gamma (g + b)) / ||J_g||)^2
+                                               restoring term inside the buffer band
 
 Ownership rule (every row that depends on the shape is held by exactly ONE agent)
 -------------------------------------------------------------------------------
@@ -49,6 +51,18 @@ so ``x_dot = 0`` satisfies every row and the rows can never make a local problem
 to the buffered level, to first order; the buffers cover the estimation error and the second
 order. Rows with a non-finite or zero gradient (degenerate estimates) are dropped.
 
+Inside the buffer band (``g + b > 0``) the hard bound is 0 ("do not approach") and the row's owner
+adds the **restoring term** ``w_restore ((J_g x_dot + gamma (g + b)) / ||J_g||)^2`` to its cost: a
+soft pull towards the control-barrier rate ``J_g x_dot = -gamma (g + b)`` that leads back out of
+the band, in m/s along the constraint gradient (so ``w_restore`` compares with ``w_track``). It
+is a cost, not a row, so ``x_dot = 0`` stays feasible and no local problem can become
+infeasible (a hold command, feet and several rows pushing different ways). Without it, a band
+with a zero bound is a ratchet under estimation noise: a cycle whose estimate errs outwards lets
+the shape approach, a cycle that errs inwards only stops it, and the true shape creeps across the
+limit (a K5 in greedy mode crossed its collision limit by 1.4 mm that way, its estimate of the
+distance scattering by about 4 mm from cycle to cycle). With the restoring term the errors
+average out: the shape is pulled back to the buffered level from both sides.
+
 The agreed ``x_dot`` is turned into each agent's own command: a LAR vertex commands
 ``L_dot_k = R_k x_dot`` of the edges it owns (``edges[k][0]``); a roller module takes its entry of
 the least-squares solution of ``B_a^T s_dot = R x_dot`` (eq. 3.14).
@@ -63,13 +77,14 @@ M_mass      (dim, n*dim) mass matrix (eq. 2.21)
 T_t         (n*dim,) tube-length row ``sum_{e in tube t} R_e``
 g, J_g      feasibility constraints and their Jacobian (truss_kinematics.constraints, sec. 2.5)
 gamma, b    barrier rate [1/s] and buffer (in the units of g)
+w_restore   weight of the restoring term inside the buffer band
 """
 from __future__ import annotations
 
 import functools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -78,7 +93,7 @@ from .graphs import AgentGraph
 
 __all__ = [
     'CONTROL_PARAMS', 'NodeVelocity', 'ComVelocity', 'HoldCommand', 'ControlSpec',
-    'control_spec', 'x_dot_reference', 'agent_feet', 'agent_control_problem',
+    'control_spec', 'x_dot_reference', 'agent_feet', 'agent_control_problem', 'BarrierRow',
     'control_problems', 'barrier_rows', 'row_owners', 'actuator_rates', 'module_rates',
     'module_rate', 'rigidity_rows', 'rigidity_index_rows', 'BARRIER_KINDS',
 ]
@@ -152,6 +167,8 @@ class ControlSpec:
         A row is active when its value is within this distance of its limit [m, m, deg, 1, m].
     buffer_length, buffer_collision, buffer_angle, buffer_rigidity, buffer_ground : float
         The barrier aims this far inside the limit (same units).
+    w_restore : float
+        Weight of the restoring term inside the buffer band (module docstring); 0 disables it.
     """
 
     n: int
@@ -184,6 +201,7 @@ class ControlSpec:
     buffer_angle: float = 0.0
     buffer_rigidity: float = 0.0
     buffer_ground: float = 0.0
+    w_restore: float = 10.0
 
     def __post_init__(self) -> None:
         if self.cost not in ('rate', 'nominal'):
@@ -193,7 +211,7 @@ class ControlSpec:
             raise AdmmError("cost 'nominal' (eq. 4.25) needs L_nom")
         if self.feet not in ('minimal', 'pinned'):
             raise AdmmError(f"feet must be 'minimal' or 'pinned', got {self.feet!r}")
-        for name in ('k', 'w_edge', 'w_track', 'eps', 'gamma'):
+        for name in ('k', 'w_edge', 'w_track', 'eps', 'gamma', 'w_restore'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise AdmmError(f'{name} must be finite and >= 0, got {v}')
@@ -375,10 +393,23 @@ def _limits_namespace(spec: ControlSpec):
     return SimpleNamespace(edges=spec.edges, limits=lim)
 
 
+class BarrierRow(NamedTuple):
+    """One active barrier row ``J x_dot <= h`` (:func:`barrier_rows`)."""
+
+    kind: str
+    where: tuple
+    J: np.ndarray           # (n*dim,) gradient of g
+    h: float                # max(-gamma (g + b), 0)
+    label: str
+    h_safe: float           # the bound an applied motion must keep (at half the buffer)
+    rate: float             # -gamma (g + b): the control-barrier rate, < 0 inside the band
+
+
 def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = (),
-                 contact_of=None):
+                 contact_of=None) -> list[BarrierRow]:
     """All active barrier rows at ``x_hat`` (global, before ownership), as a list of
-    ``(kind, where, J_row (n*dim,), h, label, h_safe)`` with ``J_row x_dot <= h``.
+    :class:`BarrierRow` ``(kind, where, J, h, label, h_safe, rate)`` with ``J x_dot <= h``;
+    ``rate = -gamma (g + b)`` is negative inside the buffer band (the restoring term's target).
 
     ``h_safe = max(h, -gamma / 2 * (g + b / 2))`` is the bound of the same row at half the
     buffer: a motion within it approaches that level only exponentially (rate gamma / 2), never
@@ -446,14 +477,17 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             where = tuple(int(i) for i in cs.where[r])
             label = f'{k}[{where[0]}]' if k in ('length_min', 'length_max') else f'{k}{list(where)}'
             hs = max(float(hv), -0.5 * spec.gamma * (float(cs.g[r]) + 0.5 * float(buf[r])))
-            out.append((k, where, np.array(J[r], dtype=float), float(hv), label, hs))
+            rate = -spec.gamma * (float(cs.g[r]) + float(buf[r]))
+            out.append(BarrierRow(k, where, np.array(J[r], dtype=float), float(hv), label, hs,
+                                  rate))
     if spec.rigidity_index_min > 0:                       # eq. 2.17, g_k = rho_min - rho_k
         for k, rho_k, grad in rigidity_index_rows(x, spec.edges, spec.rigidity_index_min,
                                                   spec.margin_rigidity):
-            hv = max(-spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity), 0.0)
+            rate = -spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity)
+            hv = max(rate, 0.0)
             hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min
                                              - 0.5 * spec.buffer_rigidity))
-            out.append(('rigidity', (k,), -grad, hv, f'rigidity[{k}]', hs))
+            out.append(BarrierRow('rigidity', (k,), -grad, hv, f'rigidity[{k}]', hs, rate))
     if spec.ground:
         up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
         sup = set(int(s) for s in support)
@@ -464,9 +498,10 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
                 continue
             row = np.zeros(nv)
             row[v * dim + up] = -1.0                       # g = -z_v
-            hv = max(-spec.gamma * (-x[v, up] + spec.buffer_ground), 0.0)
+            rate = -spec.gamma * (-float(x[v, up]) + spec.buffer_ground)
+            hv = max(rate, 0.0)
             hs = max(hv, 0.5 * spec.gamma * (float(x[v, up]) - 0.5 * spec.buffer_ground))
-            out.append(('ground', (v,), row, hv, f'ground[{v}]', hs))
+            out.append(BarrierRow('ground', (v,), row, hv, f'ground[{v}]', hs, rate))
     return out
 
 
@@ -578,8 +613,6 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
     if spec.eps > 0:
         D_rows.append(np.sqrt(spec.eps / graph.N) * np.eye(nv))
         f_rows.append(np.zeros(nv))
-    D = np.vstack(D_rows) if D_rows else np.zeros((0, nv))
-    f = np.concatenate(f_rows) if f_rows else np.zeros(0)
     # equalities -------------------------------------------------------------------------------
     A_rows, b_rows, labels = [], [], []
     if owns_vertex:
@@ -609,7 +642,7 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
     def contact_of(u: int) -> bool:
         return bool(contact) if u == v else u in sup
 
-    for kind, where, row, hv, label, hs in barrier_rows(spec, x, support, contact_of):
+    for kind, where, row, hv, label, hs, rate in barrier_rows(spec, x, support, contact_of):
         if _row_holder(kind, where, owners) != agent:
             continue
         # a degenerate estimate (coincident vertices, crossing segments) gives non-finite or
@@ -620,8 +653,14 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
         h_rows.append(hv)
         hs_rows.append(hs if np.isfinite(hs) else hv)
         g_labels.append(label)
+        if spec.w_restore > 0 and np.isfinite(rate) and rate < 0.0:     # restoring term
+            c = np.sqrt(spec.w_restore) / float(np.linalg.norm(row))
+            D_rows.append(c * row[None, :])
+            f_rows.append(np.array([-c * rate]))
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
+    D = np.vstack(D_rows) if D_rows else np.zeros((0, nv))
+    f = np.concatenate(f_rows) if f_rows else np.zeros(0)
     return LocalProblem(nv, D, f, A, b, G, h, labels=labels + g_labels,
                         h_safe=np.array(hs_rows) if hs_rows else np.zeros(0))
 
