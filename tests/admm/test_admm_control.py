@@ -182,7 +182,7 @@ def test_collision_and_angle_inequalities_match_centralised(limits, v):
     r2 = replace(r, limits=replace(r.limits, **limits))
     g = vertex_graph(r2)
     cmd = ctl.NodeVelocity(5, (v, 0.0))
-    spec = ctl.control_spec(r2, cost='rate')
+    spec = ctl.control_spec(r2, cost='rate', replicate_barriers=False)
     probs = ctl.control_problems(spec, g, r2.x0, r2.support, commands={5: [cmd]})
     kinds = [lab for p in probs for lab in p.labels if lab.startswith(('collision', 'angle'))]
     assert kinds
@@ -229,7 +229,7 @@ def _tight_octahedron(seed=2):
 def test_every_shared_row_has_exactly_one_holder():
     r, x = _tight_octahedron()
     g = module_graph(r)
-    spec = ctl.control_spec(r, feet='pinned')
+    spec = ctl.control_spec(r, feet='pinned', replicate_barriers=False)
     probs = ctl.control_problems(spec, g, x, r.support)
     count = {}
     for p in probs:

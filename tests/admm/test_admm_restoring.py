@@ -77,10 +77,11 @@ def test_one_row_inside_its_band_closed_form(w_restore):
 
 def test_outside_the_band_there_is_no_restoring_term():
     """A row active (within its margin) but outside its band adds no cost row."""
-    r, _, x = _robot_with_length_max(1.5 * BUFFER)
+    r, e, x = _robot_with_length_max(1.5 * BUFFER)
     on, off = (ctl.control_problems(_spec(r, w), vertex_graph(r), x, r.support)
                for w in (10.0, 0.0))
-    assert sum(p.G.shape[0] for p in on) == 1
+    assert {lab for p in on for lab in p.labels} == {f'length_max[{e}]'} | {
+        lab for p in on for lab in p.labels if lab.startswith('foot')}
     assert [p.D.shape for p in on] == [p.D.shape for p in off]
 
 

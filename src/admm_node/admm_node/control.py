@@ -33,6 +33,20 @@ drift) or slightly different inequalities, so each shared row has one holder:
   :func:`rigidity_index_rows`): agent 0;
 * **command rows**: only the agent that received the command (sec. 4.5).
 
+Replicated barrier rows. The barrier rows are inequalities built from the shape estimate, and
+the estimation phase ends with every agent holding the *same* estimate (finite-time exact
+averaging: copies equal to rounding). So by default (``replicate_barriers``) every agent holds
+every barrier row, not only its owner: identical rows, no contradiction (ground rows excepted:
+whether a vertex is a foot, without a ground row, is its own agents' contact flag). Each ADMM
+copy then meets every row, and the agreed ``x_dot`` -- the mean of the copies -- meets them too,
+because a set of linear inequalities is convex. With owner-only rows the other agents' copies
+pull the mean across a row by ADMM's optimality gap; inside a buffer band (bound 0) that turned
+into a zero common scale (:mod:`admm_node.safe_scale`) cycle after cycle, the collective stopping
+instead of moving along or away from the limit. (The support-polygon rows stay with one agent:
+replicated next to a centre-of-mass command held by every agent they make every local problem
+infeasible at the edge.) The restoring term stays with the owner (a cost term is
+split, not replicated, so the centralised cost is unchanged).
+
 Cost rows are split, not owned (any split sums to the same centralised cost): edge ``e``'s
 ``||R_e x_dot||^2`` with weight ``w_edge / (agents sensing e)``, vertex ``v``'s tracking term with
 ``w_track / (agents at v)``, ``eps`` with ``1/N``. The tracking term is left out at a pinned foot
@@ -169,6 +183,9 @@ class ControlSpec:
         The barrier aims this far inside the limit (same units).
     w_restore : float
         Weight of the restoring term inside the buffer band (module docstring); 0 disables it.
+    replicate_barriers : bool
+        Every agent holds every barrier row (module docstring, "Replicated barrier rows");
+        False: only the row's owner.
     """
 
     n: int
@@ -202,6 +219,7 @@ class ControlSpec:
     buffer_rigidity: float = 0.0
     buffer_ground: float = 0.0
     w_restore: float = 10.0
+    replicate_barriers: bool = True
 
     def __post_init__(self) -> None:
         if self.cost not in ('rate', 'nominal'):
@@ -643,7 +661,9 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
         return bool(contact) if u == v else u in sup
 
     for kind, where, row, hv, label, hs, rate in barrier_rows(spec, x, support, contact_of):
-        if _row_holder(kind, where, owners) != agent:
+        own = _row_holder(kind, where, owners) == agent
+        # ground rows depend on the vertex's own contact flag, which only its agents know
+        if not (own or (spec.replicate_barriers and kind != 'ground')):
             continue
         # a degenerate estimate (coincident vertices, crossing segments) gives non-finite or
         # zero constraint gradients: such rows carry no direction to respect and are dropped
@@ -653,7 +673,7 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
         h_rows.append(hv)
         hs_rows.append(hs if np.isfinite(hs) else hv)
         g_labels.append(label)
-        if spec.w_restore > 0 and np.isfinite(rate) and rate < 0.0:     # restoring term
+        if own and spec.w_restore > 0 and np.isfinite(rate) and rate < 0.0:   # restoring term
             c = np.sqrt(spec.w_restore) / float(np.linalg.norm(row))
             D_rows.append(c * row[None, :])
             f_rows.append(np.array([-c * rate]))

@@ -48,7 +48,7 @@ __all__ = [
     'relative_position_problem',
     'DistanceProblem', 'distance_problem', 'distance_residuals', 'distance_jacobian',
     'distance_cost', 'distance_gradient', 'LMLocalSolver', 'DistanceBatch',
-    'measure_relative_positions', 'measure_lengths', 'relative_position_problems',
+    'measure_relative_positions', 'measure_lengths', 'relative_position_problems', 'with_prior',
     'distance_problems', 'AgentMeasurement',
 ]
 
@@ -214,6 +214,52 @@ def relative_position_problem(n: int, dim: int, vertex: int, neighbour_vertices:
     D[rows, vertex * dim + axes] -= 1.0
     A, b = anchor_rows(anchors, n, dim)
     return LocalProblem(nv=n * dim, D=D, f=-V.reshape(-1), A=A, b=b)
+
+
+def with_prior(problem: LocalProblem, x_pred: np.ndarray, coords: Sequence[int],
+               weight: float) -> LocalProblem:
+    """``problem`` plus the prior term ``weight ||x[coords] - x_pred[coords]||^2`` (eq. EP).
+
+    The estimate of a cycle is then the fixed-gain (steady-state information) filter
+
+        x_hat_k = argmin_x  sum_i J_i(x) + w sum_v ||p_v - p_v^-||^2                      (EP)
+
+    with ``p^-`` the last agreed estimate moved along the applied motion (every agent has the same
+    one, so the prior needs no message); each agent holds the term of its own vertex, so the sum
+    over the agents is the centralised (EP). For one coordinate seen by ``m`` unit-weight rows
+    each new estimate is the weighted mean ``(m z + w p^-) / (m + w)`` of the measurement's
+    solution ``z`` and the prediction: white measurement noise is averaged over about
+    ``(m + w) / m`` cycles, at the price of following an unpredicted motion (a slip, a tip) with
+    that time constant; callers drop the term when the measurement contradicts the prediction.
+
+    Parameters
+    ----------
+    problem : LocalProblem
+        A quadratic estimation problem (eq. 4.21), shape ``nv``.
+    x_pred : ndarray, shape (nv,)
+        The prediction ``p^-`` [m].
+    coords : sequence of int
+        Indices into ``x`` the term covers (an agent's own vertex: ``v*dim .. v*dim+dim-1``).
+    weight : float
+        ``w`` (>= 0, finite; 0 returns ``problem`` itself).
+    """
+    if not (np.isfinite(weight) and weight >= 0.0):
+        raise AdmmError(f'prior weight must be finite and >= 0, got {weight}')
+    x_pred = np.asarray(x_pred, dtype=float).reshape(-1)
+    if x_pred.shape != (problem.nv,) or not np.all(np.isfinite(x_pred)):
+        raise AdmmError(f'prior needs {problem.nv} finite values, got shape {x_pred.shape}')
+    idx = np.asarray(coords, dtype=int).reshape(-1)
+    if weight == 0.0 or idx.size == 0:
+        return problem
+    if np.any((idx < 0) | (idx >= problem.nv)):
+        raise AdmmError(f'prior coordinates out of range 0..{problem.nv - 1}: {idx.tolist()}')
+    c = np.sqrt(weight)
+    P = np.zeros((idx.size, problem.nv))
+    P[np.arange(idx.size), idx] = c
+    return LocalProblem(problem.nv, np.vstack([problem.D, P]),
+                        np.concatenate([problem.f, -c * x_pred[idx]]), problem.A, problem.b,
+                        problem.G, problem.h, labels=list(problem.labels),
+                        h_safe=problem.h_safe)
 
 
 def relative_position_problems(graph: AgentGraph, measurements: Sequence[AgentMeasurement],

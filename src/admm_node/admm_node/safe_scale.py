@@ -13,12 +13,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['feasible_scale', 'speed_scale']
+__all__ = ['ROW_TOLERANCE', 'feasible_scale', 'speed_scale']
 
 
-def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray) -> float:
-    """Largest ``t`` in [0, 1] with ``G (t x) <= h`` for the rows with ``h >= 0`` (for those,
-    ``t = 0`` is feasible and the feasible ``t`` form an interval ``[0, t_max]``).
+#: A row counts as met when ``G x`` exceeds its bound by at most this (the units of the row per
+#: second): the local QPs meet their rows to OSQP's 1e-9 and the agreed mean of copies that all
+#: meet a row meets it to rounding, so a zero bound (inside a buffer band) is not read as
+#: "approaching" by 1e-12 and the whole motion stopped.
+ROW_TOLERANCE = 1e-8
+
+
+def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray,
+                   tol: float = ROW_TOLERANCE) -> float:
+    """Largest ``t`` in [0, 1] with ``G (t x) <= h`` (to ``tol``) for the rows with ``h >= 0``
+    (for those, ``t = 0`` is feasible and the feasible ``t`` form an interval ``[0, t_max]``).
 
     Rows with ``h < 0`` (the motion must leave a violated region) cannot be met by scaling and
     are left to the barrier of the next cycle. Shapes: G (g, nv), h (g,), x (nv,).
@@ -26,7 +34,7 @@ def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray) -> float:
     if G.shape[0] == 0:
         return 1.0
     Gx = G @ x
-    viol = (Gx > h) & (h >= 0.0)
+    viol = (Gx > h + tol) & (h >= 0.0)
     if not np.any(viol):
         return 1.0
     return float(max(0.0, min(1.0, np.min(h[viol] / Gx[viol]))))

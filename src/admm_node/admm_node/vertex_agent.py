@@ -138,6 +138,12 @@ class VertexSettings:
     margin_support, buffer_support : float
         Support-polygon rows (:mod:`admm_node.support_polygon`): active within this distance of a
         support edge, aiming this far inside it [m] (the roller modules' values).
+    estimate_prior : float
+        Weight ``w`` of the prior on the agent's own vertex (eq. EP of
+        :func:`admm_node.estimation.with_prior`; relative-position estimation only; 0: none).
+    prior_gate : float
+        The prior is left out of a cycle in which a measured relative position differs from the
+        prediction's by more than this [m] (a tip, a slip: the prediction is wrong).
     """
 
     est_iterations: int = 6
@@ -156,6 +162,8 @@ class VertexSettings:
     max_lead: float = 0.5
     margin_support: float = 0.15
     buffer_support: float = 0.05
+    estimate_prior: float = 0.0
+    prior_gate: float = 0.05
 
     def __post_init__(self) -> None:
         if self.estimation not in ('relative_positions', 'distances'):
@@ -170,7 +178,8 @@ class VertexSettings:
             raise ValueError(f"anchor_mode must be 'one_foot' or 'every_foot', got "
                              f'{self.anchor_mode!r}')
         for name in ('speed_limit', 'residual_stop', 'v_max', 'gait_gain', 'foot_height_tol',
-                     'max_lead', 'margin_support', 'buffer_support'):
+                     'max_lead', 'margin_support', 'buffer_support', 'estimate_prior',
+                     'prior_gate'):
             v = getattr(self, name)
             if not v >= 0.0:
                 raise ValueError(f'{name} must be >= 0, got {v}')
@@ -277,6 +286,7 @@ class VertexAgent(AgreedPhases):
         self._y: Optional[np.ndarray] = None
         self._x_dot_last: Optional[np.ndarray] = None  # the last applied agreed motion (n, dim)
         self.x_dot_ref: Optional[np.ndarray] = None    # tracking velocity of this cycle (n*dim,)
+        self.prior_used = False                        # this cycle's estimate has the prior (EP)
 
     # -- problems -------------------------------------------------------------------------------
     def _estimation_problem(self, meas, anchors):
@@ -376,9 +386,26 @@ class VertexAgent(AgreedPhases):
         is for, on the same clock [s]) the measurement is carried forward along the last agreed
         motion (module docstring)."""
         meas = self._carried_forward(meas, stamp, t_target)
+        first = self._first_cycle
         anchors = self._anchors(meas)
         self._first_cycle = False
-        self.est.warm_start(self._estimation_problem(meas, anchors))
+        prob = self._estimation_problem(meas, anchors)
+        self.prior_used = False
+        if (self.settings.estimate_prior > 0 and not first
+                and self.settings.estimation == 'relative_positions'):
+            x_pred = self.est.x                 # the last agreed estimate, moved by predict()
+            P = x_pred.reshape(self.robot.n, self.robot.dim)
+            nb = np.asarray(meas.neighbour_vertices, dtype=int)
+            rel = np.asarray(meas.relative_positions, dtype=float).reshape(len(nb), -1)
+            innovation = (float(np.max(np.linalg.norm(rel - (P[nb] - P[self.vertex]), axis=1)))
+                          if len(nb) else 0.0)
+            if innovation <= self.settings.prior_gate:
+                dim = self.robot.dim
+                prob = est.with_prior(prob, x_pred,
+                                      range(self.vertex * dim, (self.vertex + 1) * dim),
+                                      self.settings.estimate_prior)
+                self.prior_used = True
+        self.est.warm_start(prob)
         self.measurement = meas
         self._est_k = 0
         self.est_disagreement = 0.0

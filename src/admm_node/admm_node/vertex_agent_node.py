@@ -105,6 +105,13 @@ PARAMS = {
     'residual_stop': Param(0.06, 'stop the collective (common scale 0) while a measured relative '
                            'position differs from the agreed estimate by more than this [m]',
                            (1e-4, 100.0), read_only=True),
+    'estimate_prior': Param(16.0, 'weight of the prior on the own vertex (the last agreed '
+                            'estimate moved along the applied motion; eq. EP of '
+                            'admm_node.estimation.with_prior; 0: each cycle from its '
+                            'measurement alone)', (0.0, 1e6), read_only=True),
+    'prior_gate': Param(0.05, 'leave the prior out of a cycle whose measured relative positions '
+                        'differ from the prediction by more than this [m]', (1e-4, 100.0),
+                        read_only=True),
     'max_speed': Param(0.1, 'actuator speed limit [m/s]', (1e-4, 10.0), read_only=True),
     'speed_margin': Param(0.9, 'the common scale keeps every actuator under speed_margin * '
                           'max_speed', (0.05, 1.0), read_only=True),
@@ -221,7 +228,8 @@ class VertexAgentNode(Node):
             estimation=p['estimation'], agreement=bool(p['agreement']),
             speed_limit=p['speed_margin'] * p['max_speed'], residual_stop=p['residual_stop'],
             anchor_settle_cycles=int(p['anchor_settle_cycles']), gait_gain=p['gait_gain'],
-            v_max=p['max_vertex_speed'], anchor_mode=p['anchor_mode'])
+            v_max=p['max_vertex_speed'], anchor_mode=p['anchor_mode'],
+            estimate_prior=p['estimate_prior'], prior_gate=p['prior_gate'])
         self.agent = VertexAgent(self.robot, self.vertex, spec, settings,
                                  tracking_spec=replace(spec, w_edge=p['w_edge_tracking']))
         self.owned = self.agent.owned

@@ -15,6 +15,8 @@
     verdict_rounds: -1
     consensus_tol: 0.002
     residual_stop: 0.06
+    estimate_prior: 16.0
+    prior_gate: 0.05
     max_speed: 0.1
     speed_margin: 0.9
     max_vertex_speed: 0.3
