@@ -12,13 +12,13 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
   fixed-layout CDR codec :class:`admm_node.wire.Encoder` / :class:`~admm_node.wire.Decoder`), so
   a round never builds Python message objects; ``x`` is decoded with ``np.frombuffer`` and copied
   once, into the row of its round's matrix;
-- only the owner speaks on its topic: each message arrives with its publisher's GID
-  (:mod:`admm_node.gid_subscription`) and is dropped and counted (``stats.foreign``, reported to
-  ``on_foreign``) unless the ROS graph attributes that publisher to the neighbour's own node
-  (:class:`admm_node.owner_filter.OwnerFilter`, refreshed by :meth:`AdmmExchange.refresh_owners`
-  on the node's timer and on every unknown GID, rate-limited); messages of a GID the graph has
-  not attributed to any node yet (a restarted neighbour's first samples) are held back in order
-  until it has (:meth:`AdmmExchange.flush_pending`, from the node's timer);
+- only the owner speaks on its topic: the neighbours' topics are owner-filtered subscriptions
+  (:class:`admm_node.owned_topics.OwnedTopics`, shared with the node's command topics when the
+  node passes its own): each message arrives with its publisher's GID and is dropped and counted
+  (``stats.foreign``, reported to ``on_foreign``) unless the ROS graph attributes that publisher
+  to the neighbour's own node (graph read every second and on every unknown GID, rate-limited);
+  messages of a GID the graph has not attributed to any node yet (a restarted neighbour's first
+  samples) are held back in order until it has;
 - what the owner sends is checked (:class:`admm_node.sender_faults.MessageCheck`: CDR, sender
   id, the cycle within a few cycles of the receiver's clock cycle, lengths, finite and plausible
   values; a round not after the last one it sent, i.e. a replay): a bad message is dropped,
@@ -38,14 +38,12 @@ events executor costs far less CPU per message (see README, ``bench/bench_admm.p
 """
 from __future__ import annotations
 
-import collections
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Optional
 
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import LivelinessPolicy, QoSProfile
@@ -55,8 +53,8 @@ from truss_util import topics
 from truss_util.qos import QOS_ADMM
 
 from . import wire
-from .gid_subscription import create_gid_subscription
-from .owner_filter import ACCEPT, PENDING, Endpoint, Owner, OwnerFilter, gid_text
+from .owned_topics import OwnedTopics
+from .owner_filter import Owner
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 from .sender_faults import MessageCheck
 
@@ -136,7 +134,12 @@ class AdmmExchange:
     on_foreign : callable, optional
         ``on_foreign(j, gid)`` for every message on ``j``'s topic from a foreign publisher.
     owner_refresh : float
-        Least wall time between two graph reads of one topic caused by unknown GIDs [s].
+        Least wall time between two graph reads of one topic caused by unknown GIDs [s] (of the
+        exchange's own :class:`OwnedTopics`; unused with ``owned``).
+    owned : OwnedTopics, optional
+        The node's owner-filtered subscriptions to add the neighbours' topics to (its
+        ``dropped`` then counts the ADMM and the other owned topics); default: the exchange's
+        own.
     """
 
     def __init__(self, node, agent_name: str, agent_id: int, neighbours: Mapping[int, str],
@@ -147,7 +150,7 @@ class AdmmExchange:
                  cycle_clock: Optional[Callable[[], Optional[int]]] = None,
                  on_fault: Optional[Callable[[int, str], None]] = None,
                  on_foreign: Optional[Callable[[int, bytes], None]] = None,
-                 owner_refresh: float = 0.05) -> None:
+                 owner_refresh: float = 0.05, owned: Optional[OwnedTopics] = None) -> None:
         if not neighbours:
             raise ValueError(f'{agent_name}: an ADMM agent needs at least one neighbour')
         if set(int(j) for j in neighbours) != set(machine.neighbours):
@@ -187,12 +190,9 @@ class AdmmExchange:
             event_callbacks=PublisherEventCallbacks())
         self.subscriptions = []
         self.topics = {j: admm_topic(self.neighbour_names[j], shared) for j in self.neighbour_ids}
-        self.owners = OwnerFilter(
-            {t: Owner(topics.fq(self.neighbour_names[j], shared), owner_node)
-             for j, t in self.topics.items()}, refresh_interval=owner_refresh)
-        self._pending: dict[int, collections.deque] = {j: collections.deque()
-                                                       for j in self.neighbour_ids}
-        self._handlers: dict[int, Callable] = {}
+        self._own_owned = owned is None
+        self.owned = OwnedTopics(node, refresh_interval=owner_refresh) if owned is None else owned
+        self.owners = self.owned.filter
         # the last round (cycle, phase, iteration) each neighbour's owner sent: a correct agent's
         # rounds only increase, so an older or equal one is a replay (or a second publisher
         # posing as the owner); forgotten when the owner's publishers change (a restart)
@@ -203,15 +203,12 @@ class AdmmExchange:
             cbs = SubscriptionEventCallbacks(
                 liveliness=lambda ev, j=j: self._on_liveliness(j, ev)) if liveliness_lease > 0 \
                 else None
-            self.subscriptions.append(create_gid_subscription(
-                node, AdmmMsg, self.topics[j], self._make_callback(j, wire.Decoder(name)),
-                sub_qos, event_callbacks=cbs, callback_group=callback_group))
-        self.refresh_owners()
-        # the graph's changes are not events in rclpy: poll it (wall clock), and judge held-back
-        # messages again soon
-        self._owners_polled = time.monotonic()
-        self.owner_timer = node.create_timer(self.OWNER_TICK, self._on_owner_timer,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.subscriptions.append(self.owned.subscribe_raw(
+                AdmmMsg, self.topics[j], Owner(topics.fq(name, shared), owner_node),
+                self._make_callback(j, wire.Decoder(name)), sub_qos,
+                on_foreign=lambda gid, j=j: self._foreign(j, gid),
+                on_owners_changed=lambda j=j: self._last_key.__setitem__(j, None),
+                event_callbacks=cbs, callback_group=callback_group))
 
     # -- sending ------------------------------------------------------------------------------
     def _stamp(self) -> tuple[int, int]:
@@ -249,60 +246,15 @@ class AdmmExchange:
         self.handle(*self.machine.check_timeout(self._now(), sorted(s)))
 
     # -- receiving ----------------------------------------------------------------------------
-    PENDING_MAX = 256       # messages held back per topic while the graph decides
-    OWNER_TICK = 0.05       # [s] judge held-back messages again this often
-    OWNER_POLL = 1.0        # [s] read the graph this often
-
-    def _on_owner_timer(self) -> None:
-        now = time.monotonic()
-        if now - self._owners_polled >= self.OWNER_POLL:
-            self._owners_polled = now
-            self.refresh_owners()
-        else:
-            self.flush_pending()
-
     def refresh_owners(self, j: Optional[int] = None) -> None:
         """Read the graph's publishers of every neighbour's topic (or of neighbour ``j``'s) into
-        the owner filter (call from a timer: the graph's changes are not events in rclpy)."""
-        now = time.monotonic()
+        the owner filter (the owned topics' timer does it every second)."""
         for k in ([j] if j is not None else self.neighbour_ids):
-            t = self.topics[k]
-            eps = [Endpoint(i.node_namespace, i.node_name, bytes(i.endpoint_gid))
-                   for i in self.node.get_publishers_info_by_topic(t)]
-            before = self.owners.topics[t].gids
-            if self.owners.update(t, eps, now) != before:
-                self._last_key[k] = None
-        for k in ([j] if j is not None else self.neighbour_ids):
-            self._flush(k, now)
-
-    def flush_pending(self) -> None:
-        """Judge the held-back messages again (reads the graph, rate-limited; call from a
-        timer)."""
-        now = time.monotonic()
-        for j, q in self._pending.items():
-            if q and self.owners.wants_refresh(self.topics[j], now):
-                self.refresh_owners(j)
-
-    def _flush(self, j: int, now: float) -> None:
-        q = self._pending[j]
-        keep = collections.deque()
-        while q:
-            raw, gid = q.popleft()
-            v = self.owners.judge(self.topics[j], gid, now)
-            if v == ACCEPT:
-                self._handlers[j](raw)
-            elif v == PENDING:
-                keep.append((raw, gid))
-            else:
-                self._foreign(j, gid)
-        q.extend(keep)
+            self.owned.refresh(self.topics[k])
 
     def foreign_text(self, j: int, gid: bytes) -> str:
         """Log line of a message on neighbour ``j``'s topic from the foreign publisher ``gid``."""
-        t = self.topics[j]
-        return (f'{self.agent_name}: dropped a message on {t} from publisher {gid_text(gid)}, '
-                f'which the ROS graph does not attribute to {self.owners.topics[t].owner} '
-                f'({self.stats.foreign} foreign messages dropped so far)')
+        return self.owned.foreign_text(self.topics[j], gid, self.agent_name)
 
     def _foreign(self, j: int, gid: bytes) -> None:
         self.stats.foreign += 1
@@ -327,31 +279,10 @@ class AdmmExchange:
         not_alive = self._not_alive
         malformed = wire.WireError
 
-        topic = self.topics[j]
-        owners = self.owners
         check = self.check_msg.check
         last_key = self._last_key
         cycle_clock = self.cycle_clock
         machine = self.machine
-
-        pending = self._pending[j]
-        monotonic = time.monotonic
-
-        def on_raw(raw: bytes, gid: bytes) -> None:
-            if owners.known(topic, gid):
-                owners.judge(topic, gid, 0.0)
-                on_owner(raw)
-                return
-            now = monotonic()
-            if not owners.attributed_elsewhere(topic, gid) and owners.wants_refresh(topic, now):
-                self.refresh_owners(j)       # a new owner endpoint, or a new stranger
-            v = owners.judge(topic, gid, now)
-            if v == ACCEPT:
-                on_owner(raw)
-            elif v == PENDING and len(pending) < self.PENDING_MAX:
-                pending.append((raw, gid))
-            else:
-                self._foreign(j, gid)
 
         def on_owner(raw: bytes) -> None:
             try:
@@ -384,8 +315,7 @@ class AdmmExchange:
                 self.send(outs)
             for d in dones:
                 self.on_done(d)
-        self._handlers[j] = on_owner
-        return on_raw
+        return on_owner
 
     def not_alive(self) -> list[int]:
         """Neighbours whose publisher lost liveliness (QoS event)."""
@@ -397,7 +327,8 @@ class AdmmExchange:
                 and self.publisher.get_subscription_count() >= len(self.subscriptions))
 
     def destroy(self) -> None:
-        self.node.destroy_timer(self.owner_timer)
         for s in self.subscriptions:
-            s.destroy()
+            self.owned.destroy_subscription(s)
+        if self._own_owned:
+            self.owned.destroy()
         self.node.destroy_publisher(self.publisher)

@@ -29,6 +29,7 @@ import rclpy  # noqa: F401  (loads librcl and librcutils, which _rcl() finds in 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile
+from rclpy.type_support import check_is_valid_msg_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
 __all__ = ['GID_SIZE', 'GidSubscription', 'GidUnavailable', 'create_gid_subscription']
@@ -110,6 +111,7 @@ class GidSubscription(Waitable):
         self._fini = rcutils.rcutils_uint8_array_fini
         self.node = node
         self.callback = callback
+        check_is_valid_msg_type(msg_type)       # loads the type support, as create_subscription
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, msg_type, topic,
                                               qos_profile.get_c_qos_profile())

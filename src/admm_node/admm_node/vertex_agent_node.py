@@ -43,6 +43,9 @@ subscribes  /vertex_<i>/measurement  truss_msgs/VertexMeasurement  QOS_SENSOR
 publishes   /vertex_<i>/admm         truss_msgs/AdmmExchange       QOS_ADMM (+ liveliness lease)
             /vertex_<i>/actuator_cmd truss_msgs/MotorCommand       QOS_COMMAND (one per owned edge)
             /vertex_<i>/status       truss_msgs/ModuleStatus       QOS_STATUS (every cycle)
+
+The ``admm`` topics are accepted only from the neighbours' own nodes, the commands only from the
+nodes ``command_publishers`` / ``teleop_publishers`` name (:mod:`admm_node.command_topics`).
 """
 from __future__ import annotations
 
@@ -68,6 +71,7 @@ from truss_util.params import Param, declare_parameters
 
 from . import control as ctl
 from . import estimation as est
+from .command_topics import COMMAND_PARAMS, CommandTopics
 from .consensus import AdmmParams
 from .conversions import (MessageError, actuator_command, gait_fields, stamp_to_sec, status_msg,
                           task_from_msg, twist_components, vertex_measurement_from_msg)
@@ -75,6 +79,7 @@ from .exchange import AdmmExchange
 from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
+from .owned_topics import OwnedTopics
 from .rounds import Done, RoundMachine
 from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
@@ -157,6 +162,7 @@ PARAMS = {
     'fault_hold': Param(0.5, 'hold while a neighbour sent a faulty ADMM message (non-finite, '
                         'absurd, wrong length, far from the clock cycle, replayed) within this '
                         'long [s, wall]', (0.0, 60.0), read_only=True),
+    **COMMAND_PARAMS,          # command_publishers, teleop_publishers (admm_node.command_topics)
     'measurement_timeout': Param(1.0, 'hold when the last measurement is older [s]',
                                  (1e-3, 60.0)),
     'max_rate': Param(0.5, 'hold instead of commanding |L_dot| above this [m/s]', (1e-6, 100.0)),
@@ -204,7 +210,6 @@ class VertexAgentNode(Node):
         self.p = p
         self.name_ = topics.vertex_name(self.vertex)
         topics.check_agent_namespace(self.get_namespace(), self.name_, 'vertex')
-        shared = topics.collective_namespace(self.get_namespace())   # planner/*, neighbours
         self.period = 1.0 / p['rate']
         self.graph = vertex_graph(self.robot)
         g = self.graph
@@ -270,24 +275,26 @@ class VertexAgentNode(Node):
         # only the owner speaks on its topic, what it says is checked, cycles against the clock
         self._cycle_window = int(p['cycle_window'])
         self.faults = FaultMonitor(p['fault_hold'])
+        # and on the command topics, only the nodes the parameters name
+        self.owned_topics = OwnedTopics(self)
+        self.commands = CommandTopics(self.owned_topics, p['command_publishers'],
+                                      p['teleop_publishers'], on_task=self._on_task,
+                                      on_gait=self._on_gait, on_cmd_vel=self._on_cmd_vel,
+                                      warn=self._warn, agent_name=self.name_)
+        self._cmd_vel_topic = self.commands.cmd_vel_topic
+        self._task_topic = self.commands.task_topic
         self.exchange = AdmmExchange(self, self.name_, self.vertex, nbrs, self.rounds,
                                      self._on_done, liveliness_lease=p['liveliness_lease'],
                                      now=time.monotonic, owner_node=topics.VERTEX_NODE,
                                      check=MessageCheck(g.nv, self.robot.n,
                                                         behind=self._cycle_window),
                                      cycle_clock=self._clock_cycle, on_fault=self._on_fault,
-                                     on_foreign=self._on_foreign)
+                                     on_foreign=self._on_foreign, owned=self.owned_topics)
         self.cmd_pub = self.create_publisher(MotorCommand, 'actuator_cmd', qos.QOS_COMMAND)
         self.status_pub = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
         self._meas_topic = topics.fq('measurement', self.get_namespace())
         self.create_subscription(VertexMeasurement, 'measurement', self._on_measurement,
                                  qos.QOS_SENSOR)
-        self._cmd_vel_topic = topics.fq('cmd_vel', self.get_namespace())
-        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, qos.QOS_COMMAND)
-        self._task_topic = topics.fq(topics.PLANNER_TASK, shared)
-        self.create_subscription(TaskCommand, self._task_topic, self._on_task, qos.QOS_COMMAND)
-        self.create_subscription(GaitSchedule, topics.fq(topics.PLANNER_GAIT, shared),
-                                 self._on_gait, qos.QOS_EVENTS)
         self.create_timer(self.period, self._on_tick)
         self.create_timer(min(0.05, p['timeout'] / 4.0), self._on_check,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -297,7 +304,7 @@ class VertexAgentNode(Node):
             f'{self.name_}: robot {self.robot.name}, neighbours {sorted(nbrs)}, owns edges '
             f'{self.owned}, cycle {p["rate"]:g} Hz, ADMM {settings.est_iterations}+'
             f'{settings.ctrl_iterations} rounds, {self.agent.agreement_rounds} agreement rounds '
-            f'per phase, {self.verdict_rounds} verdict rounds')
+            f'per phase, {self.verdict_rounds} verdict rounds, {self.commands.describe()}')
 
     # -- inputs -------------------------------------------------------------------------------
     def _now(self) -> float:
@@ -600,7 +607,7 @@ class VertexAgentNode(Node):
             res.admm_disagreement if res is not None else math.nan,
             res.est_disagreement if res is not None else math.nan, scale,
             self.agent.x_dot_ref if res is not None else None,
-            res.residual if res is not None else math.nan, self.exchange.stats.foreign,
+            res.residual if res is not None else math.nan, self.owned_topics.dropped,
             self.exchange.stats.faulty))
 
 

@@ -40,6 +40,9 @@
     liveliness_lease: 0.5
     cycle_window: 5
     fault_hold: 0.5
+    # who may command: node names (relative ones in the collective namespace); ['*']: anyone
+    command_publishers: ['truss_planner']     # planner/task, planner/gait
+    teleop_publishers: ['*']                  # this agent's cmd_vel (e.g. ['teleop_keyboard'])
     measurement_timeout: 1.0
     max_rate: 0.5
     command_period: 0.1

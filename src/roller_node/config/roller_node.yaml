@@ -35,6 +35,9 @@
     round_timeout: 0.5
     cycle_window: 5
     fault_hold: 0.5
+    # who may command: node names (relative ones in the collective namespace); ['*']: anyone
+    command_publishers: ['truss_planner']     # planner/task, planner/gait
+    teleop_publishers: ['*']                  # this agent's cmd_vel (e.g. ['teleop_keyboard'])
     w_edge: 1.0
     w_edge_tracking: 0.01
     w_track: 1.0

@@ -27,7 +27,9 @@ aborts the cycle for the neighbours too, so the collective holds together. Bad i
 out of range, stale) are rejected with a logged reason and never move the robot.
 
 Subscribes: ``/module_<i>/measurement``, ``/module_<j>/admm`` (neighbours), ``/module_<i>/cmd_vel``
-(geometry_msgs/Twist, this vertex's world velocity), ``/planner/task``, ``/planner/gait``.
+(geometry_msgs/Twist, this vertex's world velocity), ``/planner/task``, ``/planner/gait``; the
+``admm`` topics only from the neighbours' own nodes, the commands only from the nodes
+``command_publishers`` / ``teleop_publishers`` name (:mod:`admm_node.command_topics`).
 Publishes: ``/module_<i>/admm``, ``/module_<i>/motor_cmd``, ``/module_<i>/status``.
 """
 from __future__ import annotations
@@ -44,7 +46,9 @@ from rclpy.node import Node
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
+from admm_node.command_topics import COMMAND_PARAMS, CommandTopics
 from admm_node.exchange import AdmmExchange
+from admm_node.owned_topics import OwnedTopics
 from admm_node.consensus import AdmmParams
 from admm_node.sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
@@ -125,6 +129,7 @@ PARAMS = {
     'fault_hold': Param(0.5, 'hold while a neighbour sent a faulty ADMM message (non-finite, '
                         'absurd, wrong length, far from the clock cycle, replayed) within this '
                         'long [s, wall]', (0.0, 60.0), read_only=True),
+    **COMMAND_PARAMS,          # command_publishers, teleop_publishers (admm_node.command_topics)
     'w_edge': Param(1.0, 'weight of ||R x_dot||^2 (eq. 4.23)', (0.0, 1e6)),
     'w_edge_tracking': Param(0.01, 'weight of ||R x_dot||^2 while tracking a gait', (0.0, 1e6)),
     'w_track': Param(1.0, 'weight of the gait tracking term', (0.0, 1e6)),
@@ -166,7 +171,6 @@ class RollerNode(Node):
                              f'{self.robot.n_modules - 1} for {robot_file}')
         self.agent_name = topics.module_name(self.module_id)
         topics.check_agent_namespace(self.get_namespace(), self.agent_name, 'module_id')
-        shared = topics.collective_namespace(self.get_namespace())   # sim, planner, neighbours
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
         ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'),
@@ -251,6 +255,13 @@ class RollerNode(Node):
         # checked (admm_node.sender_faults); cycle numbers are judged against the node clock
         self._cycle_window = int(gp('cycle_window'))
         self.faults = FaultMonitor(gp('fault_hold'))
+        # and on the command topics, only the nodes the parameters name
+        self.owned_topics = OwnedTopics(self)
+        self.commands = CommandTopics(self.owned_topics, gp('command_publishers'),
+                                      gp('teleop_publishers'), on_task=self._on_task,
+                                      on_gait=self._on_gait, on_cmd_vel=self._on_cmd_vel,
+                                      warn=self._warn_once_per_second, agent_name=self.agent_name)
+        self._cmd_vel_topic = self.commands.cmd_vel_topic
         self.exchange = AdmmExchange(
             self, self.agent_name, self.module_id,
             {j: topics.module_name(j) for j in self.agent.neighbours}, self.machine.rounds,
@@ -258,15 +269,10 @@ class RollerNode(Node):
             now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()),
             owner_node=topics.ROLLER_NODE,
             check=MessageCheck(self.agent.nv, self.robot.n_modules, behind=self._cycle_window),
-            cycle_clock=self._clock_cycle, on_fault=self._on_fault, on_foreign=self._on_foreign)
+            cycle_clock=self._clock_cycle, on_fault=self._on_fault, on_foreign=self._on_foreign,
+            owned=self.owned_topics)
         self.pub_admm = self.exchange.publisher
         self._nb_subs = self.exchange.subscriptions
-        self._cmd_vel_topic = topics.fq('cmd_vel', self.get_namespace())
-        self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, qos.QOS_COMMAND)
-        self.create_subscription(TaskCommand, topics.fq(topics.PLANNER_TASK, shared),
-                                 self._on_task, qos.QOS_COMMAND)
-        self.create_subscription(GaitSchedule, topics.fq(topics.PLANNER_GAIT, shared),
-                                 self._on_gait, qos.QOS_EVENTS)
         self.create_timer(self.period, self._on_cycle_timer)
         self.create_timer(0.05, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -274,7 +280,8 @@ class RollerNode(Node):
             f'{" (passive)" if self.module.passive else ""}, neighbours '
             f'{[f"module_{j}" for j in self.agent.neighbours]}, cycle {1.0 / self.period:g} Hz, '
             f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, '
-            f'{self.agent.agreement_rounds} agreement rounds per phase, {vr} verdict rounds')
+            f'{self.agent.agreement_rounds} agreement rounds per phase, {vr} verdict rounds, '
+            f'{self.commands.describe()}')
 
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
@@ -549,7 +556,8 @@ class RollerNode(Node):
         st = self.exchange.stats
         self.pub_status.publish(cv.status_msg(self.agent_name, now, cycle, reason, est_it, ctrl_it,
                                               dis, prim, dt_wall, admm_dis, est_dis, scale,
-                                              x_dot_ref, residual, st.foreign, st.faulty))
+                                              x_dot_ref, residual, self.owned_topics.dropped,
+                                              st.faulty))
 
     def _on_watchdog(self) -> None:
         if not self._ready:

@@ -249,6 +249,7 @@ class _Monitor:
         self.goal_pub = n.create_publisher(PointStamped, topics.PLANNER_GOAL, qos.QOS_COMMAND)
         self.TaskCommand = TaskCommand
         self._task_pub = None
+        self._planner: Any = None          # mode 'com': the node playing the planner
         self._task_seq = 0
         self._teleop_pub = None
 
@@ -284,11 +285,15 @@ class _Monitor:
 
     def send_task(self, kind: int, value: Sequence[float] = (0.0, 0.0, 0.0),
                   duration: float = 1.0) -> None:
-        """Broadcast a TaskCommand on /planner/task (mode 'com': the demo is the planner)."""
+        """Broadcast a TaskCommand on /planner/task (mode 'com': the demo is the planner, so it
+        publishes from a node named truss_planner, the node the modules take commands from)."""
+        from rclpy.node import Node
         from truss_util import qos
         if self._task_pub is None:
-            self._task_pub = self.node.create_publisher(self.TaskCommand, topics.PLANNER_TASK,
-                                                        qos.QOS_COMMAND)
+            self._planner = Node(topics.PLANNER_NODE, context=self.ctx,
+                                 start_parameter_services=False)
+            self._task_pub = self._planner.create_publisher(self.TaskCommand, topics.PLANNER_TASK,
+                                                            qos.QOS_COMMAND)
         m = self.TaskCommand()
         m.header.frame_id = 'world'
         m.header.stamp = self.node.get_clock().now().to_msg()
@@ -318,6 +323,8 @@ class _Monitor:
 
     def close(self) -> None:
         try:
+            if self._planner is not None:
+                self._planner.destroy_node()
             self.node.destroy_node()
             self.ex.shutdown(timeout_sec=1.0)
         finally:
