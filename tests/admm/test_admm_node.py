@@ -212,7 +212,8 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
     for i in range(6):
         node.create_subscription(ModuleStatus, f'/vertex_{i}/status',
                                  lambda m, i=i: on_status(m, i), QOS_STATUS)
-    pub = node.create_publisher(TaskCommand, '/planner/task', QOS_COMMAND)
+    planner = Node('truss_planner', context=ros_context)    # the node the agents obey
+    pub = planner.create_publisher(TaskCommand, '/planner/task', QOS_COMMAND)
     ros_executor.add_node(node)
     try:
         assert spin_until(ros_executor, lambda: len(status) == 6 and all(
@@ -242,6 +243,7 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait(5)
+        planner.destroy_node()
         node.destroy_node()
 
 

@@ -71,3 +71,70 @@ def test_bad_configuration_rejected():
         OwnerFilter({'module_4/admm': OWNER})
     with pytest.raises(KeyError, match='not an owned topic'):
         _filter().judge('/module_5/admm', G_OWN, 0.0)
+
+
+# -- several owners, and the publisher parameters ------------------------------------------------
+TASK = '/lab/planner/task'
+PLANNER, BACKUP = Owner('/lab', 'truss_planner'), Owner('/ops', 'backup_planner')
+G_P, G_B, G_S = (bytes([k]) * 16 for k in (11, 12, 13))
+
+
+def test_a_topic_with_several_owners_accepts_each_of_them_only():
+    f = OwnerFilter({TASK: (PLANNER, BACKUP)})
+    f.update(TASK, [('/lab', 'truss_planner', G_P), ('/ops/', 'backup_planner', G_B),
+                    ('/lab', 'intruder', G_S),
+                    ('/', 'truss_planner', G_Y)], now=0.0)        # the planner's name elsewhere
+    assert f.topics[TASK].gids == {G_P, G_B}
+    assert [f.judge(TASK, g, 0.1) for g in (G_P, G_B, G_S, G_Y)] == \
+        [ACCEPT, ACCEPT, FOREIGN, FOREIGN]
+    assert f.node_of(TASK, G_S) == '/lab/intruder' and f.node_of(TASK, G_Y) == '/truss_planner'
+    assert f.node_of(TASK, G_P) is None
+    assert f.topics[TASK].owner_text == 'any of /lab/truss_planner, /ops/backup_planner'
+    # a second filtered topic, added later, and removed again
+    f.add_topic(T, OWNER)
+    assert f.topics[T].owner_text == '/module_4/roller_node'
+    f.remove_topic(T)
+    assert list(f.topics) == [TASK] and f.dropped == 2
+
+
+def test_allowed_publishers_resolve_relative_names_in_the_collective_namespace():
+    from admm_node.owner_filter import allowed_publishers, node_owner
+    assert allowed_publishers(['truss_planner'], '/', 'command_publishers') == \
+        (Owner('/', 'truss_planner'),)
+    assert allowed_publishers(['truss_planner', 'ops/backup_planner', '/site/teleop_keyboard',
+                               'truss_planner'], '/lab/', 'command_publishers') == \
+        (Owner('/lab', 'truss_planner'), Owner('/lab/ops', 'backup_planner'),
+         Owner('/site', 'teleop_keyboard'))
+    assert allowed_publishers(['*'], '/lab', 'teleop_publishers') is None      # anyone
+    assert str(node_owner('/_a1/B_2')) == '/_a1/B_2'
+
+
+@pytest.mark.parametrize('values, match', [
+    ([], r"parameter teleop_publishers: empty; give node names, or \['\*'\]"),
+    (['*', 'teleop_keyboard'], "parameter teleop_publishers: '\\*' accepts every publisher and "
+                               'cannot be combined with node names'),
+    ('teleop_keyboard', 'parameter teleop_publishers: expected a list of node names'),
+    ([3], 'parameter teleop_publishers: expected a list of node names'),
+    ([''], "parameter teleop_publishers: '': empty"),
+    (['9lives'], "parameter teleop_publishers: '9lives': not a valid ROS 2 node name"),
+    (['teleop-keys'], "'teleop-keys': not a valid ROS 2 node name"),
+    (['lab//teleop'], r"'lab//teleop': not a valid ROS 2 node name \(''"),
+    (['/lab/'], "'/lab/': not a valid ROS 2 node name"),
+    (['~/teleop'], r"'~/teleop': not a valid ROS 2 node name \('~'"),
+    (['/2nd/teleop'], r"'/2nd/teleop': not a valid ROS 2 node name \('2nd'"),
+    (['/'], "'/': not a valid ROS 2 node name"),
+])
+def test_bad_publisher_lists_are_rejected_naming_the_parameter(values, match):
+    from admm_node.owner_filter import allowed_publishers
+    with pytest.raises(ValueError, match=match):
+        allowed_publishers(values, '/', 'teleop_publishers')
+
+
+def test_an_owned_topic_needs_an_owner_and_is_added_once():
+    with pytest.raises(ValueError, match='at least one owner node'):
+        OwnerFilter({TASK: ()})
+    f = OwnerFilter({TASK: PLANNER})
+    with pytest.raises(ValueError, match='filtered already'):
+        f.add_topic(TASK, BACKUP)
+    with pytest.raises(KeyError, match='not an owned topic'):
+        f.remove_topic(T)

@@ -145,6 +145,7 @@ class LiveCollective:
         self.col = Collective(robot_name, run_dir=run_dir, sim_params=sp, module_params=mp, env=env)
         self.record = Record()
         self.ctx = self.node = self.executor = None
+        self._planner = None
 
     def __enter__(self):
         import os
@@ -179,6 +180,16 @@ class LiveCollective:
                                  f'statuses: {self.record.status[-n:]}')
 
     @property
+    def planner(self):
+        """A node named ``truss_planner`` in the collective's namespace, the node the modules take
+        planner/task and planner/gait from (for tests that play the planner; not spun)."""
+        if self._planner is None:
+            from rclpy.node import Node
+            from truss_util import topics
+            self._planner = Node(topics.PLANNER_NODE, context=self.ctx)
+        return self._planner
+
+    @property
     def t_sim(self) -> float:
         return self.record.state[-1][1]
 
@@ -186,6 +197,8 @@ class LiveCollective:
         try:
             if self.executor is not None:
                 self.executor.shutdown(timeout_sec=1.0)
+            if self._planner is not None:
+                self._planner.destroy_node()
             if self.node is not None:
                 self.node.destroy_node()
             if self.ctx is not None:

@@ -108,7 +108,7 @@ def test_com_velocity_moves_com_until_tip(tmp_path):
     from roller_node.conversions import sec_to_time
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
         live.wait_running()
-        pub = live.node.create_publisher(TaskCommand, topics.PLANNER_TASK, qos.QOS_COMMAND)
+        pub = live.planner.create_publisher(TaskCommand, topics.PLANNER_TASK, qos.QOS_COMMAND)
         live.spin(1.0)
         n0 = len(live.record.state)
         tips0 = live.record.state[-1][7]
@@ -162,7 +162,7 @@ def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
         robot = live.robot
         live.wait_running()
         assert 'physics mujoco' in (live.col.run_dir / 'truss_sim.log').read_text()
-        pub = live.node.create_publisher(TaskCommand, topics.PLANNER_TASK, qos.QOS_COMMAND)
+        pub = live.planner.create_publisher(TaskCommand, topics.PLANNER_TASK, qos.QOS_COMMAND)
         live.spin(1.0)
         n0 = len(live.record.state)
         tips0 = live.record.state[-1][7]
@@ -294,7 +294,7 @@ def test_single_tube_lengthening_an_edge_makes_intermediate_modules_roll(tmp_pat
     assert L1[e_short] - L0[e_short] == pytest.approx(-d, abs=1e-6)
     with LiveCollective('single_tube_2d', tmp_path / 'run', child_env(), rtf=RTF) as live:
         live.wait_running()
-        pub = live.node.create_publisher(GaitSchedule, topics.PLANNER_GAIT, qos.QOS_EVENTS)
+        pub = live.planner.create_publisher(GaitSchedule, topics.PLANNER_GAIT, qos.QOS_EVENTS)
         s0 = live.record.state[-1][3].copy()
         t_start = live.t_sim + 1.0
         g = GaitSchedule()

@@ -41,6 +41,21 @@ def test_bad_parameters_exit_with_a_clear_error(params, match):
     assert 'Traceback' not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
+def test_a_bad_publisher_list_on_the_command_line_is_one_line_naming_it():
+    """``-p command_publishers:=[planner-1]`` (a YAML list on the command line, as
+    ``./trussbot bringup --module-param`` passes it): exit 2, one line."""
+    from truss_bringup.bringup import executable_path
+    r = subprocess.run([str(executable_path('roller_node', 'roller_node')), '--ros-args',
+                        '-r', '__ns:=/module_3', '-p', f'robot_file:={ROBOTS}/octahedron.yaml',
+                        '-p', 'module_id:=3',
+                        '-p', 'command_publishers:=[truss_planner, planner-1]'],
+                       capture_output=True, text=True, env=child_env(), timeout=60)
+    assert r.returncode == 2, (r.returncode, r.stderr[-500:])
+    assert ("parameter command_publishers: 'planner-1': not a valid ROS 2 node name"
+            in r.stderr), r.stderr[-800:]
+    assert 'Traceback' not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
 def test_structure_parameters_are_read_only_and_node_runs_in_the_module_namespace(ros_context):
     from rclpy.parameter import Parameter
     from roller_node.roller_node import RollerNode
