@@ -125,8 +125,10 @@ def test_a_stranger_cannot_command_the_collective_the_planner_can(tmp_path):
         window = [s for s in live.record.status if t_first < s[0] < t_last]
         assert window and not [s for s in window if 'planner hold' in s[4]]
         # every module counts exactly the stranger's messages
-        assert live.spin(10.0, until=lambda: all(
-            d - base[j] >= sent for j, d in _dropped(live.record, n, t_last).items()))
+        def counted():
+            d = _dropped(live.record, n, t_last)
+            return d is not None and all(d[j] - base[j] >= sent for j in d)
+        assert live.spin(10.0, until=counted), (sent, base, _dropped(live.record, n, t_last))
         dropped = {j: d - base[j] for j, d in _dropped(live.record, n, t_last).items()}
         print(f'dropped_foreign per module: {dropped}')
         assert dropped == {j: sent for j in range(n)}, dropped
