@@ -17,5 +17,5 @@ float64 estimation_disagreement  # the same for the shape-estimate copies [m]
 float64 scale                # common motion scale the collective applied this cycle (1: unscaled)
 float64[] x_dot_ref          # the gait tracking reference of this cycle, row-major n*dim [m/s] (empty: none)
 float64 residual             # largest difference of this agent's measurements from the agreed estimate [m]
-uint64 dropped_foreign       # ADMM messages dropped so far: publisher not the topic's owner (ROS graph)
+uint64 dropped_foreign       # ADMM and command messages dropped so far: publisher not an owner of the topic (ROS graph)
 uint64 dropped_faulty        # ADMM messages of an owner dropped so far as faulty (bad values, lengths, cycles, replays)
