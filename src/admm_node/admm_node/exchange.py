@@ -329,6 +329,7 @@ class AdmmExchange:
     def destroy(self) -> None:
         for s in self.subscriptions:
             self.owned.destroy_subscription(s)
+        self.subscriptions = []
         if self._own_owned:
             self.owned.destroy()
         self.node.destroy_publisher(self.publisher)

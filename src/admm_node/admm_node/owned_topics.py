@@ -118,7 +118,7 @@ class OwnedTopics:
         sub.destroy()
 
     def destroy(self) -> None:
-        """Destroy the timer and every raw subscription."""
+        """Destroy the timer and every raw subscription (again: nothing)."""
         self.node.destroy_timer(self.timer)
         for o in list(self._owned.values()):
             self.destroy_subscription(o.sub)

@@ -306,6 +306,12 @@ class VertexAgentNode(Node):
             f'{settings.ctrl_iterations} rounds, {self.agent.agreement_rounds} agreement rounds '
             f'per phase, {self.verdict_rounds} verdict rounds, {self.commands.describe()}')
 
+    def destroy_node(self) -> None:
+        """Also destroys the raw (GID) subscriptions, waitables rclpy's destroy_node leaves."""
+        self.exchange.destroy()
+        self.owned_topics.destroy()
+        super().destroy_node()
+
     # -- inputs -------------------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -283,6 +283,12 @@ class RollerNode(Node):
             f'{self.agent.agreement_rounds} agreement rounds per phase, {vr} verdict rounds, '
             f'{self.commands.describe()}')
 
+    def destroy_node(self) -> None:
+        """Also destroys the raw (GID) subscriptions, waitables rclpy's destroy_node leaves."""
+        self.exchange.destroy()
+        self.owned_topics.destroy()
+        super().destroy_node()
+
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
