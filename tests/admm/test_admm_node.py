@@ -63,6 +63,8 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
             Parameter('control_iterations', value=300),
             # the measurements below are static: the estimate must not move with the motion
             Parameter('predict', value=False), Parameter('estimate_lead', value=0.0),
+            # the reference is eq. 4.21 alone, without the prior of eq. EP
+            Parameter('estimate_prior', value=0.0),
             # the anchors of the centralised reference below (sec. 4.6.1)
             Parameter('anchor_mode', value='every_foot')])
         agents.append(node)
