@@ -179,6 +179,13 @@ class LiveCollective:
             raise AssertionError(f'collective not running after {timeout} s (dead: {dead}); last '
                                  f'statuses: {self.record.status[-n:]}')
 
+    def teleop_publisher(self, module: int):
+        """A Twist publisher on ``module_<module>/cmd_vel`` (the observer node's)."""
+        from geometry_msgs.msg import Twist
+        from truss_util import qos, topics
+        return self.node.create_publisher(Twist, topics.module_topic(module, 'cmd_vel'),
+                                          qos.QOS_COMMAND)
+
     @property
     def planner(self):
         """A node named ``truss_planner`` in the collective's namespace, the node the modules take

@@ -39,11 +39,10 @@ def test_teleop_one_vertex_whole_collective_obeys(tmp_path):
     of latency); lateral drift below 0.02 m; feet within 2 mm; tube lengths within 1e-6 m; no
     feasibility limit violated; only module 3 ever receives a teleop message."""
     from geometry_msgs.msg import Twist
-    from truss_util import qos, topics
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
         robot = live.robot
         live.wait_running()
-        pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
+        pub = live.teleop_publisher(3)
         live.spin(1.0)
         # bad commands first: NaN and too fast are rejected with a logged reason, nothing moves
         xb = live.record.state[-1][2].copy()
@@ -214,13 +213,12 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
     'silent neighbour module_4' within 1 s (wall), every module holds, and no motor command after
     that is non-zero; the true shape stops changing."""
     from geometry_msgs.msg import Twist
-    from truss_util import qos, topics
     timeout = 0.5      # truss_sim command_timeout [sim s]: the dead module's motor stops after it
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF,
                         sim_params={'command_timeout': timeout}) as live:
         robot = live.robot
         live.wait_running()
-        pub = live.node.create_publisher(Twist, topics.module_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
+        pub = live.teleop_publisher(3)
         msg = Twist()
         msg.linear.x = 0.05
         t_end = time.monotonic() + 4.0

@@ -142,14 +142,12 @@ def test_forged_traffic_changes_nothing_and_a_faulty_owner_is_named(tmp_path):
     the owner) sends the same classes of garbage, 2 s (wall) each: every module holds within
     1 s naming module_4, and runs again within 2 s after it stops."""
     from rclpy.node import Node
-    from geometry_msgs.msg import Twist
-    from truss_util import qos, topics
+    from truss_util import topics
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
         robot = live.robot
         n = robot.n_modules
         live.wait_running()
-        pub = live.node.create_publisher(Twist, topics.module_topic(TELEOP, 'cmd_vel'),
-                                         qos.QOS_COMMAND)
+        pub = live.teleop_publisher(TELEOP)
         stranger = Forger(live, Node('intruder', context=live.ctx))
         live.spin(1.0)
         _teleop(live, pub, 1.0, -0.05)          # half a window's travel back first
@@ -225,13 +223,11 @@ def test_killed_module_restarted_the_collective_runs_again(tmp_path):
     again (a new process, new publisher GIDs): all twelve run again within 8 s of the restart
     (process start-up, discovery, the graph attributing the new publishers to module_4)."""
     from geometry_msgs.msg import Twist
-    from truss_util import qos, topics
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF) as live:
         robot = live.robot
         n = robot.n_modules
         live.wait_running()
-        pub = live.node.create_publisher(Twist, topics.module_topic(TELEOP, 'cmd_vel'),
-                                         qos.QOS_COMMAND)
+        pub = live.teleop_publisher(TELEOP)
         _teleop(live, pub, 2.0)
         name = f'module_{VICTIM}'
         live.col.kill(name)

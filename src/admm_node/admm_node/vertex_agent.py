@@ -286,7 +286,6 @@ class VertexAgent(AgreedPhases):
         self._y: Optional[np.ndarray] = None
         self._x_dot_last: Optional[np.ndarray] = None  # the last applied agreed motion (n, dim)
         self.x_dot_ref: Optional[np.ndarray] = None    # tracking velocity of this cycle (n*dim,)
-        self.prior_used = False                        # this cycle's estimate has the prior (EP)
 
     # -- problems -------------------------------------------------------------------------------
     def _estimation_problem(self, meas, anchors):
@@ -390,21 +389,16 @@ class VertexAgent(AgreedPhases):
         anchors = self._anchors(meas)
         self._first_cycle = False
         prob = self._estimation_problem(meas, anchors)
-        self.prior_used = False
         if (self.settings.estimate_prior > 0 and not first
                 and self.settings.estimation == 'relative_positions'):
             x_pred = self.est.x                 # the last agreed estimate, moved by predict()
-            P = x_pred.reshape(self.robot.n, self.robot.dim)
-            nb = np.asarray(meas.neighbour_vertices, dtype=int)
-            rel = np.asarray(meas.relative_positions, dtype=float).reshape(len(nb), -1)
-            innovation = (float(np.max(np.linalg.norm(rel - (P[nb] - P[self.vertex]), axis=1)))
-                          if len(nb) else 0.0)
+            d = self._relative_position_errors(meas, x_pred.reshape(self.robot.n, self.robot.dim))
+            innovation = float(np.max(np.linalg.norm(d, axis=1))) if len(d) else 0.0
             if innovation <= self.settings.prior_gate:
                 dim = self.robot.dim
                 prob = est.with_prior(prob, x_pred,
                                       range(self.vertex * dim, (self.vertex + 1) * dim),
                                       self.settings.estimate_prior)
-                self.prior_used = True
         self.est.warm_start(prob)
         self.measurement = meas
         self._est_k = 0
@@ -512,12 +506,18 @@ class VertexAgent(AgreedPhases):
         m = self.measurement
         if m is None or not len(m.neighbour_vertices):
             return 0.0
-        nb = np.asarray(m.neighbour_vertices, dtype=int)
-        pred = self.x_hat[nb] - self.x_hat[self.vertex][None, :]
         if self.settings.estimation == 'distances':
+            nb = np.asarray(m.neighbour_vertices, dtype=int)
+            pred = self.x_hat[nb] - self.x_hat[self.vertex][None, :]
             lengths = np.asarray(m.lengths, dtype=float)
             return float(np.max(np.abs(np.linalg.norm(pred, axis=1) - lengths)))
-        return float(np.max(np.abs(pred - np.asarray(m.relative_positions, dtype=float))))
+        return float(np.max(np.abs(self._relative_position_errors(m, self.x_hat))))
+
+    def _relative_position_errors(self, meas, P: np.ndarray) -> np.ndarray:
+        """``(p_j - p_i) - v_ij`` of the shape ``P`` (n, dim) against ``meas``; shape (k, dim)."""
+        nb = np.asarray(meas.neighbour_vertices, dtype=int)
+        rel = np.asarray(meas.relative_positions, dtype=float).reshape(len(nb), -1)
+        return (P[nb] - P[self.vertex][None, :]) - rel
 
 
 class VertexCycle:
