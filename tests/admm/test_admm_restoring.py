@@ -127,7 +127,7 @@ def test_the_restoring_term_keeps_a_noisy_estimate_from_ratcheting_across_the_li
 
 
 def test_every_agent_holds_every_barrier_row_but_the_ground_rows():
-    """replicate_barriers (default): each agent's inequality rows are all the active barrier
+    """replicate_barriers: each agent's inequality rows are all the active barrier
     rows except ground rows, which stay with their vertex's owner; the restoring term (a cost
     row) is added once, by the owner."""
     r, e, x = _robot_with_length_max(0.3 * BUFFER)
@@ -135,7 +135,7 @@ def test_every_agent_holds_every_barrier_row_but_the_ground_rows():
     x[4, 2] = 0.003                                       # a non-foot vertex near the ground
     spec = ctl.control_spec(r, feet='pinned', margin_length=0.02, buffer_length=BUFFER,
                             margin_ground=0.05, buffer_ground=0.005, collision_distance=0.0,
-                            angle_min_deg=0.0, rigidity_index_min=0.0)
+                            angle_min_deg=0.0, rigidity_index_min=0.0, replicate_barriers=True)
     probs = ctl.control_problems(spec, vertex_graph(r), x, r.support)
     rows = [b.label for b in ctl.barrier_rows(spec, x, r.support)]
     assert 'ground[4]' in rows and f'length_max[{e}]' in rows
@@ -147,7 +147,7 @@ def test_every_agent_holds_every_barrier_row_but_the_ground_rows():
                                                 buffer_length=BUFFER, margin_ground=0.05,
                                                 buffer_ground=0.005, collision_distance=0.0,
                                                 angle_min_deg=0.0, rigidity_index_min=0.0,
-                                                w_restore=0.0),
+                                                w_restore=0.0, replicate_barriers=True),
                                vertex_graph(r), x, r.support)
     extra = sum(p.D.shape[0] for p in probs) - sum(p.D.shape[0] for p in off)
     in_band = [b.label for b in ctl.barrier_rows(spec, x, r.support) if b.rate < 0]

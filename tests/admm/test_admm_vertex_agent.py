@@ -154,7 +154,7 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
     top, foot = (a, b) if a == 3 else (b, a)
     away = robot.x0[top] - robot.x0[foot]
     away = 0.08 * away / np.linalg.norm(away)
-    s = VertexSettings(est_iterations=2, ctrl_iterations=2, speed_limit=0.01)
+    s = VertexSettings(est_iterations=2, ctrl_iterations=2, speed_limit=0.03)
     net = Network(robot2, s, seed=2)
     cmd = ctl.NodeVelocity(top, tuple(away))
     scales = []
@@ -168,7 +168,7 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
         for i, ag in enumerate(net.agents):
             pr = ag.ctrl.problem
             assert np.all(pr.G @ x_dot <= pr.h + 1e-9), (c, i)
-            assert np.all(np.abs(dones[i].result.scaled(scales[-1]).L_dot) <= 0.01 + 1e-12)
+            assert np.all(np.abs(dones[i].result.scaled(scales[-1]).L_dot) <= 0.03 + 1e-12)
     assert min(scales) < 1.0
 
 

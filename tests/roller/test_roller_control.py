@@ -114,9 +114,9 @@ def test_tube_row_has_one_holder_per_tube():
 
 
 def test_barrier_row_near_length_limit_is_respected():
-    """An edge 0.05 m below length_max: every module holds J_g x_dot <= -gamma (g + b)
-    (b: the 5 mm buffer; replicated rows), and the agreed motion respects it while a teleop
-    command pushes the edge longer."""
+    """An edge 0.05 m below length_max: the modules holding it add J_g x_dot <= -gamma (g + b)
+    (b: the 5 mm buffer), and the agreed motion respects it while a teleop command pushes the
+    edge longer."""
     robot = load_robot('single_tube_2d')
     from dataclasses import replace
     L = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
@@ -124,11 +124,12 @@ def test_barrier_row_near_length_limit_is_respected():
     lim = replace(robot.limits, length_max=float(L[8]) + 0.05)
     robot2 = replace(robot, limits=lim)
     cs = ControlSettings(gamma=2.0)
-    # replicated barrier rows: every module holds the row (built from the same estimate)
+    # one holder: the lowest-id module sensing edge 8 (the module at its first stop)
+    sensing = [i for i in range(robot2.n_modules) if 8 in robot2.module_edge_ids(i)]
     holders = [i for i in range(robot2.n_modules)
                if 'length_max[8]' in control_problem(robot2, i, robot2.x0, False, (),
                                                      settings=cs).labels]
-    assert holders == list(range(robot2.n_modules)), holders
+    assert len(sensing) == 2 and holders == [min(sensing)], (sensing, holders)
     s = AgentSettings(est_iterations=0, ctrl_iterations=1, ctrl=P, control=cs)
     agents = [ModuleAgent(robot2, i, s) for i in range(robot2.n_modules)]
     v = np.array([0.0, 0.1])       # vertex 4 straight up: lengthens edges 3-4 and 5-4

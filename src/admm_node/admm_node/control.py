@@ -33,19 +33,19 @@ drift) or slightly different inequalities, so each shared row has one holder:
   :func:`rigidity_index_rows`): agent 0;
 * **command rows**: only the agent that received the command (sec. 4.5).
 
-Replicated barrier rows. The barrier rows are inequalities built from the shape estimate, and
-the estimation phase ends with every agent holding the *same* estimate (finite-time exact
-averaging: copies equal to rounding). So by default (``replicate_barriers``) every agent holds
-every barrier row, not only its owner: identical rows, no contradiction (ground rows excepted:
-whether a vertex is a foot, without a ground row, is its own agents' contact flag). Each ADMM
-copy then meets every row, and the agreed ``x_dot`` -- the mean of the copies -- meets them too,
-because a set of linear inequalities is convex. With owner-only rows the other agents' copies
-pull the mean across a row by ADMM's optimality gap; inside a buffer band (bound 0) that turned
-into a zero common scale (:mod:`admm_node.safe_scale`) cycle after cycle, the collective stopping
-instead of moving along or away from the limit. (The support-polygon rows stay with one agent:
-replicated next to a centre-of-mass command held by every agent they make every local problem
-infeasible at the edge.) The restoring term stays with the owner (a cost term is
-split, not replicated, so the centralised cost is unchanged).
+Replicated barrier rows (``replicate_barriers``, off by default). The barrier rows are
+inequalities built from the shape estimate, and the estimation phase ends with every agent
+holding the *same* estimate (finite-time exact averaging: copies equal to rounding). So every
+agent could hold every barrier row without contradiction (ground rows excepted: whether a vertex
+is a foot, without a ground row, is its own agents' contact flag). Each ADMM copy then meets
+every row, and the agreed ``x_dot`` -- the mean of the copies -- meets them too, because a set
+of linear inequalities is convex; with owner-only rows the mean crosses a row by ADMM's
+optimality gap, which inside a buffer band (bound 0) gives a zero common scale. It stays off:
+with it, agent processes stalled for 1-3 s in 3 of 16 runs of the killed-agent test (0 of 20
+without), and on K5 in greedy mode the collective moved through the collision band instead of
+stopping. (The support-polygon rows always stay with one agent: replicated next to a
+centre-of-mass command held by every agent they make every local problem infeasible at the
+edge.)
 
 Cost rows are split, not owned (any split sums to the same centralised cost): edge ``e``'s
 ``||R_e x_dot||^2`` with weight ``w_edge / (agents sensing e)``, vertex ``v``'s tracking term with
@@ -184,8 +184,8 @@ class ControlSpec:
     w_restore : float
         Weight of the restoring term inside the buffer band (module docstring); 0 disables it.
     replicate_barriers : bool
-        Every agent holds every barrier row (module docstring, "Replicated barrier rows");
-        False: only the row's owner.
+        Every agent holds every barrier row (module docstring, "Replicated barrier rows";
+        experimental); False: only the row's owner.
     """
 
     n: int
@@ -219,7 +219,7 @@ class ControlSpec:
     buffer_rigidity: float = 0.0
     buffer_ground: float = 0.0
     w_restore: float = 10.0
-    replicate_barriers: bool = True
+    replicate_barriers: bool = False
 
     def __post_init__(self) -> None:
         if self.cost not in ('rate', 'nominal'):
