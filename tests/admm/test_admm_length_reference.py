@@ -115,3 +115,101 @@ def test_reference_anchored_to_the_feet_is_a_rigid_ground_motion():
     up[feet[1:], 2] = 0.5
     xa, _ = anchor_to_feet(x_ref, xd, up)
     np.testing.assert_array_equal(xa, x_ref)
+
+
+def _k5_band_spec():
+    from dataclasses import replace
+
+    from admm_node import control as ctl
+    from admm_node.vertex_agent import BARRIER_SETTINGS
+    robot = load_robot('k5')
+    spec = replace(ctl.control_spec(robot, **BARRIER_SETTINGS), ground=False)
+    return robot, spec
+
+
+def _closest_collision_into_band(robot, spec, depth):
+    """K5's rest shape with its closest pair of non-adjacent members moved towards each other
+    (Newton steps along the row's gradient) until ``g + b = depth``: ``depth`` inside the
+    collision buffer band (``d = d_min + buffer - depth``)."""
+    from admm_node import control as ctl
+
+    def row(x, where=None):
+        rows = [r for r in ctl.barrier_rows(replace_margin(spec), x) if r.kind == 'collision'
+                and (where is None or r.where == where)]
+        return min(rows, key=lambda r: r.rate)            # the nearest pair: largest g + b
+    x = np.array(robot.x0, dtype=float)
+    where = row(x).where
+    for _ in range(60):
+        r = row(x, where)
+        excess = depth + r.rate / spec.gamma               # depth - (g + b)
+        if abs(excess) < 1e-12:
+            break
+        x = x + (excess / float(r.J @ r.J) * r.J).reshape(x.shape)
+    return x, where
+
+
+def replace_margin(spec):
+    from dataclasses import replace
+    return replace(spec, margin_collision=1.0)     # every pair reported (no activity margin)
+
+
+def test_projection_moves_the_memory_out_of_the_band_by_the_minimum_norm():
+    """eq. MP against an independent solve: minimise ||dx||^2 subject to every barrier row of
+    the shifted shape being out of its band (scipy SLSQP on the exact constraints), from a K5
+    shape whose closest members are 4 mm inside the collision buffer band."""
+    from scipy.optimize import minimize
+
+    from admm_node import control as ctl
+    from admm_node.length_reference import project_out_of_bands
+    robot, spec = _k5_band_spec()
+    x, pair = _closest_collision_into_band(robot, spec, 0.004)
+    rows_at = lambda y: ctl.barrier_rows(spec, y)                     # noqa: E731
+    assert min(r.rate for r in rows_at(x)) < -0.003 * spec.gamma
+    xp = project_out_of_bands(x, rows_at, spec.gamma)
+    assert min((r.rate for r in rows_at(xp)), default=0.0) > -1e-9 * spec.gamma
+
+    def worst(dx):      # largest g + b over the rows, >= 0 out of every band when negated
+        rows = ctl.barrier_rows(replace_margin(spec), x + dx.reshape(x.shape))
+        return min(r.rate for r in rows) / spec.gamma
+
+    ref = minimize(lambda dx: dx @ dx, np.zeros(x.size), jac=lambda dx: 2 * dx,
+                   constraints=[{'type': 'ineq', 'fun': worst}], method='SLSQP',
+                   options={'ftol': 1e-14, 'maxiter': 200})
+    assert ref.success, ref.message
+    d_ours = np.linalg.norm(xp - x)
+    d_ref = np.linalg.norm(ref.x)
+    print(f'projection: moved {d_ours * 1e3:.4f} mm, SLSQP {d_ref * 1e3:.4f} mm')
+    assert d_ours == pytest.approx(d_ref, rel=1e-3)
+    np.testing.assert_allclose(xp - x, ref.x.reshape(x.shape), atol=1e-6)
+    # out of every band already: untouched
+    np.testing.assert_array_equal(project_out_of_bands(xp, rows_at, spec.gamma), xp)
+
+
+def test_a_memory_advanced_towards_a_collision_stops_at_the_band():
+    """The ratchet the projection removes: a memory advanced every cycle by a motion that brings
+    two K5 members together (as the length feedback would take the robot with it) ends inside
+    the collision band without the projection and never enters it with the projection."""
+    from admm_node import control as ctl
+    robot, spec = _k5_band_spec()
+    x0, pair = _closest_collision_into_band(robot, spec, -0.003)      # 3 mm outside the band
+    rows = [r for r in ctl.barrier_rows(replace_margin(spec), x0) if r.where == pair]
+    v = rows[0].J / np.linalg.norm(rows[0].J) * 0.01           # along +grad g: closing, 1 cm/s
+    rows_at = lambda y: ctl.barrier_rows(spec, y)                     # noqa: E731
+    owned = list(range(len(robot.edges)))
+    depth = {}
+    for projected in (False, True):
+        ref = LengthReference(robot.edges, owned, gain=2.0, blend=0.0,
+                              rows_at=rows_at if projected else None, gamma=spec.gamma)
+        worst = np.inf
+        for _ in range(60):
+            ref.rates(x0 if ref.x_m is None else ref.x_m, v, np.full(len(owned), np.nan), 0.1)
+            worst = min(worst, min((r.rate for r in rows_at(ref.x_m)), default=np.inf))
+        # x_m after the advance is at most one step (1 mm) into the band with the projection
+        depth[projected] = -worst / spec.gamma
+    print(f'deepest memory in the collision band: {depth[False] * 1e3:.1f} mm without the '
+          f'projection, {depth[True] * 1e3:.2f} mm with it')
+    assert depth[False] > 0.02                       # 6 cm of closing: through the 1 cm band
+    # with it, x_m is at most the last advance into the band: g grows by |J| * 1 mm per cycle
+    assert depth[True] <= 0.001 * np.linalg.norm(rows[0].J) * 1.05
+    with pytest.raises(ValueError, match='gamma must be finite and > 0'):
+        LengthReference(robot.edges, owned, rows_at=rows_at, gamma=0.0)

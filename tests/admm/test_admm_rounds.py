@@ -261,3 +261,20 @@ def test_verdict_floods_the_smallest_scale_and_the_largest_sync_values():
     ms = [RoundMachine(i, RING[i], nv=2, round_timeout=1.0, verdict_rounds=3) for i in range(6)]
     dones, _ = _run(ms, ags, 0, rng)
     assert all(np.all(d.sync == SYNC_NONE) and d.scale == 1.0 for d in dones.values())
+
+
+def test_silent_abort_names_every_silent_neighbour_and_blames_the_awaited_one():
+    """A round that has its first neighbour's message and waits for the second: both fall silent.
+    The abort names both (the first is as lost), its causes are only the awaited one, and a
+    silent non-neighbour is not named; with only the first silent the round keeps waiting."""
+    ms = [RoundMachine(0, [1, 2], nv=2, round_timeout=1.0, name=lambda j: f'v{j}')]
+    ag = Averager(0, 2, 3, 4, True)
+    out, fin = ms[0].start(0, ag, 0.0)
+    assert out and not fin
+    key = ms[0].key
+    ms[0].receive(1, key[0], key[1], key[2], np.ones(2), 0.1)
+    assert ms[0].buffer.missing(key) == [2]
+    assert ms[0].check_timeout(0.5, silent=[1]) == ([], [])         # v1 already delivered
+    out, fin = ms[0].check_timeout(0.6, silent=[1, 2, 4])
+    assert fin[0].result is None and fin[0].reason == 'silent neighbour v1, v2'
+    assert fin[0].causes == (2,) and out[0].x.tolist() == [2.0]

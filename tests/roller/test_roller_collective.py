@@ -208,10 +208,19 @@ def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
     _no_survivors(live)
 
 
+# A neighbour's report of a killed module, wall time from the kill: the neighbour timeout (0.5 s,
+# roller_node's default) and up to one cycle period at this RTF (0.1 s / 0.4), plus an allowance
+# for the middleware: in about 1 run of 8 here, every surviving DDS participant (modules,
+# simulator, this test's own) stalled at once for 0.7-3 s right after the SIGKILL, over shared
+# memory and over UDP alike, while a plain process sleeping in 10 ms steps saw no gap (so not the
+# machine); docs/safety.md, "A killed module".
+DETECTION_BUDGET = 0.5 + 0.1 / RTF + 3.0
+
+
 def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
     """SIGKILL module 4 while the collective moves (teleop on module 3): its neighbours report
-    'silent neighbour module_4' within 1 s (wall), every module holds, and no motor command after
-    that is non-zero; the true shape stops changing."""
+    'silent neighbour module_4' within DETECTION_BUDGET (wall), every module holds, and no motor
+    command after that is non-zero; the true shape stops changing."""
     from geometry_msgs.msg import Twist
     timeout = 0.5      # truss_sim command_timeout [sim s]: the dead module's motor stops after it
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF,
@@ -241,7 +250,11 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
             hits = [s[0] for s in rec.status if s[1] == j and s[0] > t_kill and s[3] == 1
                     and f'module_{dead}' in s[4]]
             assert hits, f'module_{j} never reported module_{dead}'
-            assert hits[0] - t_kill < 1.0, (j, hits[0] - t_kill)
+            seen = [(round(s[0] - t_kill, 3), s[2], s[3], s[4]) for s in rec.status
+                    if s[1] == j and t_kill - 0.3 < s[0] <= hits[0]]
+            sim = [(round(s[0] - t_kill, 3), round(s[1], 3)) for s in rec.state
+                   if t_kill - 0.3 < s[0] < hits[0]]          # (wall, sim time) of the sim's steps
+            assert hits[0] - t_kill < DETECTION_BUDGET, (j, hits[0] - t_kill, seen, sim)
             first[j] = hits[0] - t_kill
         # every surviving module holds; the time by which all did
         t_all = 0.0
@@ -252,7 +265,7 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
             assert h, f'module_{j} never held'
             t_all = max(t_all, h[0])
             assert all(s[3] == 1 for s in rec.status if s[1] == j and s[0] > h[0])
-        assert t_all - t_kill < 1.5
+        assert t_all - t_kill < DETECTION_BUDGET + 0.5
         after = [m for m in rec.motor if m[0] > t_all]
         assert after and all(m[3] == 0.0 and m[4] for m in after)
         # the shape stops once the dead module's last command went stale in the simulator

@@ -249,7 +249,9 @@ def test_killed_module_restarted_the_collective_runs_again(tmp_path):
         t_run = max(_all_running_since(live.record, n, t_restart).values()) - t_restart
         print(f'kill and restart of {name}: the other {others} held after {t_hold:.2f} s, all '
               f'{n} running {t_run:.2f} s after the restart')
-        assert t_hold < 1.5, t_hold
+        # plus the middleware stall after a SIGKILL that every participant of a host sometimes
+        # shares (docs/security.md, "A killed module"; measured up to 3 s)
+        assert t_hold < 1.5 + 3.0, t_hold
         assert t_run < 8.0, t_run
         states = _teleop(live, pub, 3.0)
         assert _violations(robot, states) == []

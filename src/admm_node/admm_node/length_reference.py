@@ -14,6 +14,7 @@ owned actuator to the member length of that configuration::
 
     x_m  <- Q x_m + c                       rigid alignment onto x_hat (Kabsch; tips, anchors)
     x_m  <- x_m + beta (x_hat - x_m)        low-pass towards the estimate (noise filtered)
+    x_m  <- P(x_m)                          out of every barrier's buffer band (eq. MP)
     L_dot_k = R_k(x_m) x_dot + k_q (L_k(x_m) - q_k)      feedforward + length feedback
     x_m  <- x_m + x_dot T                   advance by the motion applied for one period T
 
@@ -22,6 +23,18 @@ inconsistency beyond their own tracking error; an agreed standstill (``x_dot = 0
 nothing and leaves the memory as it is; the blend pulls memories that drifted apart
 (an agent that missed a cycle) back together at rate ``beta`` per cycle, and keeps ``x_m`` within
 the filtered estimation error of the measured shape.
+
+The length feedback steers the *true* shape towards the memory's shape, a motion the control
+barriers (built on ``x_hat`` for ``x_dot``) never see: a memory that drifts into a buffer band
+(``J x_dot`` feasible on the estimate, yet the memory's own members approaching each other) takes
+the robot with it. So the memory is kept out of the bands itself: ``P`` is a few Gauss-Newton
+steps of the minimum-norm correction of the rows inside their band (:func:`project_out_of_bands`)::
+
+    x_m <- x_m + J_a^T (J_a J_a^T)^-1 r_a / gamma       (eq. MP)
+
+with ``J_a`` the gradients and ``r_a = -gamma (g + b) < 0`` the control-barrier rates
+(:class:`admm_node.control.BarrierRow`) of the rows inside their band at ``x_m``. It uses the
+memory and the shared limits only, so every agent's memory stays the same.
 
 Notation
 --------
@@ -32,11 +45,14 @@ k_q      length feedback gain [1/s];  beta blend per cycle in [0, 1];  T cycle p
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ['LengthReference', 'kabsch_align', 'is_over_constrained']
+__all__ = ['LengthReference', 'kabsch_align', 'is_over_constrained', 'project_out_of_bands']
+
+#: rows_at(x) -> the barrier rows at x, shape (n, dim) (:func:`admm_node.control.barrier_rows`)
+RowsAt = Callable[[np.ndarray], Sequence]
 
 
 def is_over_constrained(n: int, dim: int, m: int) -> bool:
@@ -60,6 +76,40 @@ def kabsch_align(x: np.ndarray, target: np.ndarray) -> np.ndarray:
     return (x - cx) @ Q.T + ct
 
 
+def project_out_of_bands(x: np.ndarray, rows_at: RowsAt, gamma: float,
+                         iterations: int = 4) -> np.ndarray:
+    """``x`` moved (minimum norm, Gauss-Newton) so no barrier row is inside its buffer band
+    (eq. MP in the module docstring).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, dim)
+    rows_at : callable
+        ``rows_at(x)`` -> rows with ``J`` (n*dim,) and ``rate = -gamma (g + b)``
+        (:class:`admm_node.control.BarrierRow`).
+    gamma : float
+        The barrier gain the rates were computed with, > 0.
+    iterations : int
+        Gauss-Newton steps (the rows are re-evaluated at each).
+
+    Returns
+    -------
+    ndarray, shape (n, dim)
+        ``x`` itself when no row is inside its band.
+    """
+    x = np.asarray(x, dtype=float)
+    for _ in range(iterations):
+        band = [r for r in rows_at(x) if r.rate < 0.0]
+        if not band:
+            break
+        J = np.array([r.J for r in band])
+        r = np.array([r.rate for r in band]) / gamma          # required change of g, < 0
+        # least-squares solve of (J J^T) y = r, robust to dependent rows
+        y = np.linalg.lstsq(J @ J.T, r, rcond=1e-10)[0]
+        x = x + (J.T @ y).reshape(x.shape)
+    return x
+
+
 class LengthReference:
     """Shape memory and owned-actuator rates of one vertex agent (module docstring).
 
@@ -72,10 +122,16 @@ class LengthReference:
         ``k_q`` [1/s], >= 0.
     blend : float
         ``beta`` in [0, 1] per cycle.
+    rows_at : callable, optional
+        ``rows_at(x)`` -> the barrier rows at ``x`` (:func:`project_out_of_bands`); ``None``:
+        the memory is not projected.
+    gamma : float
+        The barrier gain of those rows.
     """
 
     def __init__(self, edges: np.ndarray, owned: Sequence[int], gain: float = 2.0,
-                 blend: float = 0.05) -> None:
+                 blend: float = 0.05, rows_at: RowsAt | None = None,
+                 gamma: float = 1.0) -> None:
         if not (np.isfinite(gain) and gain >= 0.0):
             raise ValueError(f'length feedback gain must be finite and >= 0, got {gain}')
         if not 0.0 <= blend <= 1.0:
@@ -84,6 +140,10 @@ class LengthReference:
         self.owned = np.asarray(list(owned), dtype=int)
         self.gain = float(gain)
         self.blend = float(blend)
+        if rows_at is not None and not (np.isfinite(gamma) and gamma > 0.0):
+            raise ValueError(f'barrier gain gamma must be finite and > 0, got {gamma}')
+        self.rows_at = rows_at
+        self.gamma = float(gamma)
         self.x_m: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -126,6 +186,8 @@ class LengthReference:
         else:
             xm = kabsch_align(self.x_m, x_hat)
             xm = xm + self.blend * (x_hat - xm)
+        if self.rows_at is not None:
+            xm = project_out_of_bands(xm, self.rows_at, self.gamma)      # eq. MP
         k = self.owned
         L, u = self._lengths(xm, k)
         ff = np.einsum('kd,kd->k', u, v[self.edges[k, 1]] - v[self.edges[k, 0]])   # R_k x_dot

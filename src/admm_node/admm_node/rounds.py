@@ -385,9 +385,13 @@ class RoundMachine:
         if not self.active:
             return [], []
         missing = self.buffer.missing(self.key)
-        dead = [j for j in missing if j in set(silent)]
+        silent = set(silent)
+        dead = [j for j in missing if j in silent]
         if dead:
-            return self._abort(f'silent neighbour {self._names(dead)}', True, dead)
+            # the reason names every silent neighbour, also one whose message of this round
+            # arrived before it fell silent (it is as lost); the causes are the ones waited for
+            named = sorted(set(dead) | (silent & set(self.neighbours)))
+            return self._abort(f'silent neighbour {self._names(named)}', True, dead)
         if now - self.waiting_since > self.round_timeout:
             ph = PHASE_NAMES.get(self.phase, str(self.phase))
             return self._abort(f'consensus incomplete: no {ph} round {self.iteration} of cycle '

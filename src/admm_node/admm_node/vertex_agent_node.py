@@ -242,8 +242,13 @@ class VertexAgentNode(Node):
         if mode == 'auto':
             mode = 'shape' if is_over_constrained(self.robot.n, self.robot.dim,
                                                   len(self.robot.edges)) else 'rates'
-        self.length_ref = (LengthReference(self.robot.edges, self.owned, p['length_gain'],
-                                           p['shape_blend']) if mode == 'shape' else None)
+        # the memory is kept out of the buffer bands of every row but the ground's (whose
+        # feet only the simulator's contact knows): admm_node.length_reference, eq. MP
+        band_spec = replace(spec, ground=False)
+        self.length_ref = (LengthReference(
+            self.robot.edges, self.owned, p['length_gain'], p['shape_blend'],
+            rows_at=lambda x: ctl.barrier_rows(band_spec, x), gamma=spec.gamma)
+            if mode == 'shape' else None)
         self.cmds = VertexCommands(vertex=self.vertex, teleop_timeout=p['teleop_timeout'],
                                    accel=p['command_accel'])
         vr = int(p['verdict_rounds'])
