@@ -109,12 +109,12 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
         executor.shutdown(timeout_sec=1.0)
 
 
-@pytest.mark.slow
 #: seconds every DDS participant of this host was measured to stall at once right after a
 #: SIGKILL, in about 1 run of 8 (docs/security.md, "A killed module")
 KILL_STALL = 3.0
 
 
+@pytest.mark.slow
 def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor):
     if not EXE.exists():
         pytest.skip('admm_node not built (bash scripts/build.sh)')
