@@ -98,7 +98,8 @@ def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp:
 
 
 def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, drop=(),
-                      now_wall: float = 0.0, x_dot_ref=None, noise: float = 0.0, support=None):
+                      now_wall: float = 0.0, x_dot_ref=None, noise: float = 0.0, support=None,
+                      extra_est: int = 0):
     """One synchronous cycle of all machines with messages delivered in random order.
 
     ``drop``: module ids whose outgoing messages are lost (a dead module); ``support``: the
@@ -110,7 +111,7 @@ def run_network_cycle(machines, robot, x, cycle: int, commands=None, rng=None, d
     for i in rng.permutation(len(machines)):
         meas = exact_measurement(robot, int(i), x, support=support, noise=noise, rng=rng)
         out, fin = machines[i].start(cycle, meas, now_wall,
-                                     commands.get(int(i), ()), x_dot_ref)
+                                     commands.get(int(i), ()), x_dot_ref, extra_est=extra_est)
         queue += [(int(i), o) for o in out]
         fins.update({int(i): f for f in fin})
     while queue:

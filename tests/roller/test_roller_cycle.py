@@ -139,3 +139,33 @@ def test_verdict_flooding_makes_everyone_hold_when_one_module_disagrees():
         else:
             assert all(r == '' for r in reasons.values())
         assert all(f.result is not None for f in fins.values())
+
+
+def test_a_catch_up_cycle_runs_more_estimation_rounds_and_lands_closer():
+    """A cycle with ``extra_est`` runs that many more ADMM estimation rounds on every module and,
+    after the body moved over its feet under a settled estimate, ends closer to the centralised
+    estimate (eq. 4.21 with exact measurements: the true shape) than the cycle without them."""
+    import copy
+    robot = load_robot('octahedron')
+    ms = _machines(robot)
+    rng = np.random.default_rng(4)
+    x0 = np.array(robot.x0, dtype=float)
+    for c in range(6):
+        run_network_cycle(ms, robot, x0, c, rng=rng)
+    moved = x0.copy()
+    moved[:, 0] += 0.05 * np.sin(np.arange(robot.n))     # the shape changed by up to 5 cm
+    moved[:, 1] += 0.04 * np.cos(np.arange(robot.n))
+    moved[list(robot.support)] = x0[list(robot.support)]   # the feet (anchors) stay
+    err = {}
+    for extra in (0, 12):
+        trial = copy.deepcopy(ms)
+        fins = run_network_cycle(trial, robot, moved, 6, rng=np.random.default_rng(5),
+                                 extra_est=extra)
+        assert sorted(fins) == list(range(12))
+        assert all(f.est_iterations == 3 + extra + 4 for f in fins.values())
+        x_hat = fins[0].result.x_hat
+        assert all(np.allclose(f.result.x_hat, x_hat, atol=1e-12) for f in fins.values())
+        err[extra] = float(np.max(np.linalg.norm(x_hat - moved, axis=1)))
+    print(f'estimate error after one cycle: {err[0] * 1e3:.2f} mm with 3 rounds, '
+          f'{err[12] * 1e3:.2f} mm with 3 + 12')
+    assert err[12] < 0.5 * err[0]

@@ -9,6 +9,7 @@
     module_id: 0
     cycle_rate: 10.0
     est_iterations: 4
+    est_catchup_iterations: 12
     ctrl_iterations: 10
     agreement: true
     estimate_lead: 1.0

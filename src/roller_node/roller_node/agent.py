@@ -255,6 +255,7 @@ class ModuleAgent(AgreedPhases):
                                                      for j in range(robot.n_modules)))
                           if settings.agreement else np.zeros(0))
         self._est_k = 0
+        self._est_K = settings.est_iterations    # ADMM rounds of this cycle's estimation
         self._ctrl_k = 0
         self._y: np.ndarray | None = None
         self._x_dot_last: np.ndarray | None = None   # the last applied agreed motion (n, dim)
@@ -274,8 +275,13 @@ class ModuleAgent(AgreedPhases):
         return control_problem(self.robot, self.module_id, self.robot.x0, False, (),
                                settings=self.settings.control)
 
-    def begin_estimation(self, meas: Measurement, t_target: float | None = None) -> np.ndarray:
+    def begin_estimation(self, meas: Measurement, t_target: float | None = None,
+                         extra_iterations: int = 0) -> np.ndarray:
         """Install this cycle's estimation problem (eq. 4.21 + own anchor); returns ``x^0``.
+
+        ``extra_iterations``: ADMM rounds this cycle runs beyond ``est_iterations`` (a catch-up
+        cycle, :class:`roller_node.cycle.ModuleCycle`); every module of the cycle must use the
+        same number.
 
         With ``t_target`` (node clock [s]) the measurement, taken at ``meas.stamp``, is carried
         forward to that time along the last agreed motion,
@@ -327,6 +333,7 @@ class ModuleAgent(AgreedPhases):
         self.est.warm_start(prob)
         self.measurement = meas
         self._est_k = 0
+        self._est_K = self.settings.est_iterations + max(int(extra_iterations), 0)
         self.est_disagreement = 0.0
         return self.est.x.copy()
 
@@ -358,9 +365,10 @@ class ModuleAgent(AgreedPhases):
 
     def estimation_step(self, X_nbrs: np.ndarray) -> np.ndarray:
         """One estimation round from the neighbours' vectors (rows in ``self.neighbours`` order):
-        ADMM for ``est_iterations`` rounds, then the agreement rounds."""
+        ADMM for ``est_iterations`` rounds (plus the cycle's extra ones), then the agreement
+        rounds."""
         X = np.asarray(X_nbrs, dtype=float)
-        K = self.settings.est_iterations
+        K = self._est_K
         if self._est_k < K or not self.agreement_rounds:
             self.est_disagreement = spread(self.est.x, X)
         y, s_admm = self._phase_step(self.est, self._est_k, K, X)

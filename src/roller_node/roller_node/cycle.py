@@ -59,8 +59,9 @@ class ModuleCycle:
     def __init__(self, agent: ModuleAgent, meas: Measurement,
                  commands: Sequence[VertexCommand] = (),
                  x_dot_ref: np.ndarray | None = None, consensus_tol: float = float('inf'),
-                 t_target: float | None = None, sync=None) -> None:
+                 t_target: float | None = None, sync=None, extra_est: int = 0) -> None:
         self.agent = agent
+        self.extra_est = max(int(extra_est), 0)
         self.sync = sync
         self.meas = meas
         self.t_target = t_target
@@ -69,12 +70,12 @@ class ModuleCycle:
         self.consensus_tol = float(consensus_tol)
         s = agent.settings
         K = agent.agreement_rounds
-        self.phases = (PhaseSpec(PHASE_ESTIMATION, s.est_iterations + K),
+        self.phases = (PhaseSpec(PHASE_ESTIMATION, s.est_iterations + self.extra_est + K),
                        PhaseSpec(PHASE_CONTROL, s.ctrl_iterations + K, True))
 
     def begin_phase(self, phase: int) -> np.ndarray:
         if phase == PHASE_ESTIMATION:
-            return self.agent.begin_estimation(self.meas, self.t_target)
+            return self.agent.begin_estimation(self.meas, self.t_target, self.extra_est)
         return self.agent.begin_control(self.commands, self.x_dot_ref)
 
     def step(self, phase: int, X: np.ndarray) -> np.ndarray:
@@ -144,17 +145,20 @@ class CycleMachine:
 
     def cycle_agent(self, meas: Measurement, commands: Sequence[VertexCommand] = (),
                     x_dot_ref: np.ndarray | None = None,
-                    t_target: float | None = None, sync=None) -> ModuleCycle:
+                    t_target: float | None = None, sync=None, extra_est: int = 0) -> ModuleCycle:
         return ModuleCycle(self.agent, meas, commands, x_dot_ref, self.consensus_tol, t_target,
-                           sync)
+                           sync, extra_est)
 
     def start(self, cycle: int, meas: Measurement | None, now_wall: float,
               commands: Sequence[VertexCommand] = (), x_dot_ref: np.ndarray | None = None,
               hold_reason: str = '', t_target: float | None = None, sync=None,
-              causes: Sequence[int] | None = None) -> tuple[list[Out], list[Finished]]:
+              causes: Sequence[int] | None = None,
+              extra_est: int = 0) -> tuple[list[Out], list[Finished]]:
         """Begin ``cycle`` (must be later than the last one); ``t_target``: the node-clock time
         the estimate is for (:meth:`ModuleAgent.begin_estimation`); ``sync``: values flooded
-        by their maximum with the verdict (:class:`admm_node.rounds.Done`).
+        by their maximum with the verdict (:class:`admm_node.rounds.Done`); ``extra_est``:
+        estimation rounds beyond ``est_iterations`` in this cycle, the same on every module (a
+        catch-up cycle after an agreed stop).
 
         With a ``hold_reason`` (or no measurement) the cycle is started and aborted at once, and
         the abort marker (naming ``causes``, default this module, as the root cause) tells the
@@ -163,8 +167,8 @@ class CycleMachine:
         if not hold_reason and meas is None:
             hold_reason = 'no measurement received yet'
         return self._conv(self.rounds.start(
-            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target, sync), now_wall,
-            hold_reason, causes))
+            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target, sync, extra_est),
+            now_wall, hold_reason, causes))
 
     def receive(self, sender: int, cycle: int, phase: int, iteration: int, x: np.ndarray,
                 now_wall: float) -> tuple[list[Out], list[Finished]]:

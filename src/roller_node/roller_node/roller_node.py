@@ -78,6 +78,10 @@ PARAMS = {
     'cycle_rate': Param(10.0, 'control cycle rate on the node clock [Hz]', (0.1, 200.0)),
     'est_iterations': Param(4, 'ADMM estimation rounds per cycle (before the agreement rounds)',
                             (0, 1000)),
+    'est_catchup_iterations': Param(12, 'extra ADMM estimation rounds in a cycle after a cycle '
+                                    'the collective agreed to stop (common scale 0, e.g. the '
+                                    'estimate lagging a tip): the motion is 0 anyway, so the '
+                                    'cycle spends its time on the estimate', (0, 1000)),
     'ctrl_iterations': Param(10, 'ADMM control rounds per cycle (before the agreement rounds)',
                              (1, 1000)),
     'agreement': Param(True, 'end each ADMM phase with finite-time exact averaging '
@@ -236,6 +240,8 @@ class RollerNode(Node):
         self._meas_timeout_wall = gp('measurement_timeout_wall')
         self._overrun_stop = gp('overrun_stop') * self.period
         self._lead = gp('estimate_lead') * self.period
+        self._catchup_iterations = int(gp('est_catchup_iterations'))
+        self._catchup = False      # the last cycle completed with the agreed scale 0
         self._stopped_cycle = -1                   # cycle whose overrun stopped the motor
         self._stall_hold_wall = -math.inf
         self.cycles_run = 0
@@ -464,10 +470,13 @@ class RollerNode(Node):
         self._cycle_start_wall = now_wall
         self._cycle_meas = meas
         self._cycle_x_dot_ref = active.x_dot_ref
+        # after a cycle the collective agreed to stop (scale 0: the same on every module), the
+        # next one runs est_catchup_iterations more estimation rounds on every module
+        extra = self._catchup_iterations if self._catchup else 0
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason, causes=causes,
                                          t_target=now + self._lead if self._lead > 0.0 else None,
-                                         sync=self._gait_sync(now)))
+                                         sync=self._gait_sync(now), extra_est=extra))
 
     def _gait_sync(self, now: float):
         """``[sequence, -sequence, -s]`` of the gait schedule being tracked (``s``: its clock at
@@ -507,6 +516,7 @@ class RollerNode(Node):
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
         self._sync_gait_clock(f.sync)
+        self._catchup = res is not None and f.scale <= 0.0
         if res is None:
             # the rounds of an aborted cycle ended at different iterations on different modules:
             # the next cycle starts both ADMM agents cold (the estimate is kept; AgreedPhases.reset)
