@@ -204,6 +204,33 @@ def test_a_rolled_body_stops_the_collective_until_the_estimate_catches_up():
     assert scales[-1] > 0.0                  # and moving again by itself
 
 
+def test_a_touch_down_stops_the_collective_for_that_cycle():
+    """A vertex whose contact flag changes (a touch-down or a lift-off) sets its scale to 0 in
+    that cycle, even while the residual is still small (the estimate predates the roll); the
+    collective moves again in the next cycle."""
+    robot = load_robot('octahedron_lar')
+    net = Network(robot, VertexSettings(residual_stop=0.06), seed=0)
+    cmd = {3: [ctl.NodeVelocity(3, (0.03, 0.0, 0.0))]}
+    x = robot.x0.copy()
+    sup = tuple(robot.support)
+    for _ in range(4):
+        dones = net.run(net.measure(x, 0.0, support=sup), cmd)
+        assert all(d.scale > 0.0 for d in dones)
+        net.apply(dones, 0.0)
+    lifted = sup[:-1]                         # the last foot reports lift-off, shape unchanged
+    scales, reasons = [], []
+    for _ in range(2):
+        dones = net.run(net.measure(x, 0.0, support=lifted), cmd)
+        sc = {d.scale for d in dones}
+        assert len(sc) == 1
+        scales.append(sc.pop())
+        reasons.append({d.result.stop_reason for d in dones} - {''})
+        net.apply(dones, 0.0)
+    assert scales[0] == 0.0 and reasons[0] == {'contact changed (a tip): the estimate has not '
+                                               'caught up'}
+    assert scales[1] > 0.0
+
+
 def test_gait_reference_is_tracked_with_the_agreed_estimate():
     """A gait reference: every agent tracks ``x_dot_ref + k (x_ref - x_hat)`` (eq. GT, capped)
     built from the agreed estimate, and the agreed motion matches the centralised solve with
