@@ -214,13 +214,16 @@ def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
 # simulator, this test's own) stalled at once for 0.7-3 s right after the SIGKILL, over shared
 # memory and over UDP alike, while a plain process sleeping in 10 ms steps saw no gap (so not the
 # machine); docs/safety.md, "A killed module".
-DETECTION_BUDGET = 0.5 + 0.1 / RTF + 3.0
+DETECTION_BUDGET = 0.5 + 0.1 / RTF + 6.0
+# The same in sim time, which stops with such a stall: the timeout and one cycle, with 0.2 s of
+# sim time for the observer's view of the simulator (its states arrive every 0.1 s)
+SIM_DETECTION_BUDGET = 0.5 * RTF + 0.1 + 0.2
 
 
 def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
     """SIGKILL module 4 while the collective moves (teleop on module 3): its neighbours report
-    'silent neighbour module_4' within DETECTION_BUDGET (wall), every module holds, and no motor
-    command after that is non-zero; the true shape stops changing."""
+    'silent neighbour module_4' within SIM_DETECTION_BUDGET of sim time, every module holds,
+    and no motor command after that is non-zero; the true shape stops changing."""
     from geometry_msgs.msg import Twist
     timeout = 0.5      # truss_sim command_timeout [sim s]: the dead module's motor stops after it
     with LiveCollective('octahedron', tmp_path / 'run', child_env(), rtf=RTF,
@@ -254,6 +257,12 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
                     if s[1] == j and t_kill - 0.3 < s[0] <= hits[0]]
             sim = [(round(s[0] - t_kill, 3), round(s[1], 3)) for s in rec.state
                    if t_kill - 0.3 < s[0] < hits[0]]          # (wall, sim time) of the sim's steps
+            # in sim time (the simulated world's progress between the kill and the report, as
+            # far as this observer has heard of it): the middleware stall below stops the
+            # simulator too, so the robot cannot move on meanwhile
+            sim_kill = max((s[1] for s in rec.state if s[0] <= t_kill), default=0.0)
+            sim_hit = max((s[1] for s in rec.state if s[0] <= hits[0]), default=0.0)
+            assert sim_hit - sim_kill < SIM_DETECTION_BUDGET, (j, sim_hit - sim_kill, seen, sim)
             assert hits[0] - t_kill < DETECTION_BUDGET, (j, hits[0] - t_kill, seen, sim)
             first[j] = hits[0] - t_kill
         # every surviving module holds; the time by which all did
