@@ -211,11 +211,12 @@ def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
 # A neighbour's report of a killed module, wall time from the kill: the neighbour timeout (0.5 s,
 # roller_node's default) and up to one cycle period at this RTF (0.1 s / 0.4), plus an allowance
 # for the middleware: in about 1 run of 8 here, every surviving DDS participant (modules,
-# simulator, this test's own) stalled at once for 0.7-3 s right after the SIGKILL, over shared
+# simulator, this test's own) stalled at once for 0.7-4 s right after the SIGKILL, over shared
 # memory and over UDP alike, while a plain process sleeping in 10 ms steps saw no gap (so not the
-# machine); docs/safety.md, "A killed module".
+# machine); docs/security.md, "A killed module". The wall budget only catches a collective that
+# never notices; the sim-time budget below is the real check.
 DETECTION_BUDGET = 0.5 + 0.1 / RTF + 6.0
-# The same in sim time, which stops with such a stall: the timeout and one cycle, with 0.2 s of
+# The same in sim time, which stops with such a stall: the timeout and one cycle, with 0.7 s of
 # sim time for the observer's view of the simulator, whose states it received late in a burst once)
 SIM_DETECTION_BUDGET = 0.5 * RTF + 0.1 + 0.7
 
