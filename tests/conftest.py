@@ -22,6 +22,13 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = REPO_ROOT / 'src' / 'truss_kinematics' / 'config' / 'robots'
 GAITS = REPO_ROOT / 'src' / 'truss_planner' / 'config' / 'gaits'
 
+#: Wall seconds a kill test allows for the middleware after a SIGKILL: in about 1 run of 8 here
+#: every surviving Fast DDS participant of the host stalls at once for 0.2-4 s (writes blocking in
+#: the shared-memory transport's port clean-up; docs/security.md, "A killed module"). A kill
+#: test's wall bound only catches a collective that never notices; the roller kill test checks
+#: the detection time itself in sim time, which stops with the stall.
+KILL_STALL = 6.0
+
 # One private domain per pytest process, chosen before any rclpy import creates a participant.
 if 'TRUSSBOT_TEST_DOMAIN' not in os.environ:
     os.environ['TRUSSBOT_TEST_DOMAIN'] = str(10 + os.getpid() % 90)

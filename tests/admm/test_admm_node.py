@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT, ROBOTS, child_env, spin_until
+from conftest import KILL_STALL, REPO_ROOT, ROBOTS, child_env, spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -109,11 +109,6 @@ def test_six_vertex_agents_agree_with_centralised(ros_context, estimation):
         executor.shutdown(timeout_sec=1.0)
 
 
-#: seconds every DDS participant of this host was measured to stall at once right after a
-#: SIGKILL, in about 1 run of 8 (docs/security.md, "A killed module")
-KILL_STALL = 3.0
-
-
 @pytest.mark.slow
 def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor):
     if not EXE.exists():
@@ -155,7 +150,7 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         def detected():
             return all(any(t > t_kill and m.state == ModuleStatus.STATE_HOLD
                            and f'vertex_{victim}' in m.reason for t, m in status[j]) for j in nbrs)
-        assert spin_until(ros_executor, detected, 5.0)
+        assert spin_until(ros_executor, detected, 1.0 + KILL_STALL)
         delays = {j:
                       min(t
                           for t, m in status[j] if t > t_kill and m.state == ModuleStatus.STATE_HOLD
@@ -164,7 +159,7 @@ def test_killed_agent_detected_by_neighbours_within_1s(ros_context, ros_executor
         print('first hold reasons:', {j: next(m.reason for t, m in status[j] if t > t_kill and
                                               m.state == ModuleStatus.STATE_HOLD) for j in nbrs})
         # timeout 0.3 s + one 0.2 s cycle + margin, plus the middleware stall after a SIGKILL
-        # that all participants of a host sometimes share (docs/security.md, "A killed module")
+        # that all participants of a host sometimes share (conftest.KILL_STALL)
         assert max(delays.values()) < 1.0 + KILL_STALL
         # and they keep holding: no RUNNING status from a neighbour after the detection
         spin_until(ros_executor, lambda: False, 1.5)

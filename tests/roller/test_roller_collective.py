@@ -10,7 +10,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 rclpy = pytest.importorskip('rclpy')
 
-from conftest import child_env  # noqa: E402
+from conftest import KILL_STALL, child_env  # noqa: E402
 from roller_testkit import LiveCollective  # noqa: E402
 
 # sim seconds per wall second: the machine has 2 shared cores; the collective needs wall time per
@@ -209,13 +209,10 @@ def test_com_velocity_on_the_dynamic_backend_tips_by_itself(tmp_path):
 
 
 # A neighbour's report of a killed module, wall time from the kill: the neighbour timeout (0.5 s,
-# roller_node's default) and up to one cycle period at this RTF (0.1 s / 0.4), plus an allowance
-# for the middleware: in about 1 run of 8 here, every surviving DDS participant (modules,
-# simulator, this test's own) stalled at once for 0.7-4 s right after the SIGKILL, over shared
-# memory and over UDP alike, while a plain process sleeping in 10 ms steps saw no gap (so not the
-# machine); docs/security.md, "A killed module". The wall budget only catches a collective that
-# never notices; the sim-time budget below is the real check.
-DETECTION_BUDGET = 0.5 + 0.1 / RTF + 6.0
+# roller_node's default) and up to one cycle period at this RTF (0.1 s / 0.4), plus the allowance
+# for the middleware stall after a SIGKILL (conftest.KILL_STALL). The wall budget only catches a
+# collective that never notices; the sim-time budget below is the real check.
+DETECTION_BUDGET = 0.5 + 0.1 / RTF + KILL_STALL
 # The same in sim time, which stops with such a stall: the timeout and one cycle, with 0.7 s of
 # sim time for the observer's view of the simulator, whose states it received late in a burst once)
 SIM_DETECTION_BUDGET = 0.5 * RTF + 0.1 + 0.7
@@ -242,7 +239,7 @@ def test_killed_module_neighbours_detect_and_collective_holds(tmp_path):
         dead = 4
         live.col.kill(f'module_{dead}')
         t_kill = time.monotonic()
-        t_end = t_kill + 4.0 + timeout / live.rtf
+        t_end = t_kill + DETECTION_BUDGET + timeout / live.rtf
         while time.monotonic() < t_end:
             pub.publish(msg)
             live.spin(0.05)

@@ -13,7 +13,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 rclpy = pytest.importorskip('rclpy')
 
-from conftest import child_env  # noqa: E402
+from conftest import KILL_STALL, child_env  # noqa: E402
 from roller_testkit import LiveCollective  # noqa: E402
 
 RTF = float(os.environ.get('ROLLER_TEST_RTF', '0.4'))
@@ -233,7 +233,7 @@ def test_killed_module_restarted_the_collective_runs_again(tmp_path):
         live.col.kill(name)
         t_kill = time.monotonic()
         others = n - 1
-        assert live.spin(5.0, until=lambda: _held_others(live.record, n, t_kill, VICTIM)
+        assert live.spin(1.5 + KILL_STALL, until=lambda: _held_others(live.record, n, t_kill, VICTIM)
                          is not None)
         held = _held_others(live.record, n, t_kill, VICTIM)
         t_hold = max(held.values()) - t_kill
@@ -250,8 +250,8 @@ def test_killed_module_restarted_the_collective_runs_again(tmp_path):
         print(f'kill and restart of {name}: the other {others} held after {t_hold:.2f} s, all '
               f'{n} running {t_run:.2f} s after the restart')
         # plus the middleware stall after a SIGKILL that every participant of a host sometimes
-        # shares (docs/security.md, "A killed module"; measured up to 3 s)
-        assert t_hold < 1.5 + 3.0, t_hold
+        # shares (conftest.KILL_STALL)
+        assert t_hold < 1.5 + KILL_STALL, t_hold
         assert t_run < 8.0, t_run
         states = _teleop(live, pub, 3.0)
         assert _violations(robot, states) == []
