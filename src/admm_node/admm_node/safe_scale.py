@@ -8,12 +8,16 @@ feasible scales ``t`` of ``t x_dot`` form an interval ``[0, t_max]``; each agent
 ``t_max`` (and the limit of its own actuator speed) with the verdict, the verdict rounds flood the
 minimum (:mod:`admm_node.rounds`), and every agent applies ``t_min x_dot``: one common slow-down
 instead of a failed consensus. Used by both agent kinds (roller modules and vertex agents).
+
+:class:`StaleEstimateStop` is the other reason for a zero scale that both kinds share: an
+estimate that does not explain this cycle's measurements (residual above ``residual_stop``), or
+that predates a tip (the agent's own contact flag changed since its last cycle).
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['ROW_TOLERANCE', 'feasible_scale', 'speed_scale']
+__all__ = ['ROW_TOLERANCE', 'StaleEstimateStop', 'feasible_scale', 'speed_scale']
 
 
 #: A row counts as met when ``G x`` exceeds its bound by at most this (the units of the row per
@@ -48,3 +52,52 @@ def speed_scale(t: float, rates: np.ndarray, limit: float) -> float:
     if top * t > limit:
         return limit / top
     return t
+
+
+class StaleEstimateStop:
+    """Per-agent check that this cycle's agreed estimate is current; a stop means scale 0.
+
+    Parameters
+    ----------
+    residual_stop : float
+        Largest measurement residual at the agreed estimate that still moves [m] (``inf``: off).
+    resume_fraction : float
+        Hysteresis in (0, 1]: once stopped, the agent moves again only below
+        ``resume_fraction * residual_stop`` (1: no hysteresis). A tip leaves the estimate off for
+        several cycles, and one cycle just under the threshold can move the shape on a stale
+        estimate.
+    """
+
+    def __init__(self, residual_stop: float, resume_fraction: float = 1.0) -> None:
+        if not 0.0 < resume_fraction <= 1.0:
+            raise ValueError(f'resume_fraction must be in (0, 1], got {resume_fraction}')
+        self.residual_stop = float(residual_stop)
+        self.resume_fraction = float(resume_fraction)
+        self.stopped = False
+        self._last_contact: bool | None = None
+
+    def check(self, residual: float, contact: bool) -> str:
+        """The stop reason of this cycle ('' to move), updating the hysteresis and contact state.
+
+        Parameters
+        ----------
+        residual : float
+            This cycle's measurement residual at the agreed estimate [m].
+        contact : bool
+            This agent's own ground-contact flag of this cycle's measurement.
+        """
+        limit = self.residual_stop * (self.resume_fraction if self.stopped else 1.0)
+        touched = self._last_contact is not None and contact != self._last_contact
+        self._last_contact = contact
+        if residual > limit:
+            self.stopped = True
+            return (f'measurement residual {residual:.3f} m > {limit:.3f} m: the estimate has '
+                    'not caught up')
+        if touched:
+            # a touch-down or lift-off: the body is rolling; this cycle's estimate predates it
+            # (K5 in greedy mode moved on such an estimate in the cycle after a tip and crossed
+            # a collision limit by 1.1 mm)
+            self.stopped = True
+            return 'contact changed (a tip): the estimate has not caught up'
+        self.stopped = False
+        return ''

@@ -83,7 +83,7 @@ from .finite_time import steps_for_neighbours
 from .gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from .graphs import vertex_graph
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec
-from .safe_scale import feasible_scale, speed_scale
+from .safe_scale import StaleEstimateStop, feasible_scale, speed_scale
 from .support_polygon import support_rows
 
 __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 'VertexCycle']
@@ -276,7 +276,7 @@ class VertexAgent(AgreedPhases):
         self._anchor_settled = False
         self._contact_cycles = 0
         self._first_cycle = True
-        self._last_contact: Optional[bool] = None      # own contact flag of the last finish
+        self._stale = StaleEstimateStop(self.settings.residual_stop)   # residual and tip stop
         self.measurement: Optional[est.AgentMeasurement] = None
         self.est_disagreement = 0.0
         self.admm_disagreement = 0.0
@@ -489,20 +489,10 @@ class VertexAgent(AgreedPhases):
         pr = self.ctrl.problem
         t = speed_scale(feasible_scale(pr.G, pr.h_safe, x), L_dot, self.settings.speed_limit)
         residual = self.measurement_residual()
-        stop = ''
         contact = bool(self.measurement.contact) if self.measurement is not None else False
-        touched = self._last_contact is not None and contact != self._last_contact
-        self._last_contact = contact
-        if residual > self.settings.residual_stop:
+        stop = self._stale.check(residual, contact)
+        if stop:
             t = 0.0
-            stop = (f'measurement residual {residual:.3f} m > residual_stop '
-                    f'{self.settings.residual_stop:.3f} m: the estimate has not caught up')
-        elif touched:
-            # a touch-down or lift-off of this vertex (a tip, as for the roller modules): the
-            # body is rolling and this cycle's estimate predates it; K5 in greedy mode moved on
-            # such an estimate in the cycle after a tip and crossed a collision limit by 1.1 mm
-            t = 0.0
-            stop = 'contact changed (a tip): the estimate has not caught up'
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
         return VertexResult(x_hat=self.x_hat.copy(), x_dot=x_dot, L_dot=L_dot, disagreement=dis,
                             primal=primal, est_disagreement=self.est_disagreement,

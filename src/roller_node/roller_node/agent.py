@@ -79,7 +79,7 @@ from admm_node.agreement import AgreedPhases, spread
 from admm_node.consensus import AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
 from admm_node.finite_time import steps_for_neighbours
-from admm_node.safe_scale import feasible_scale
+from admm_node.safe_scale import StaleEstimateStop, feasible_scale
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
@@ -259,8 +259,9 @@ class ModuleAgent(AgreedPhases):
         self._ctrl_k = 0
         self._y: np.ndarray | None = None
         self._x_dot_last: np.ndarray | None = None   # the last applied agreed motion (n, dim)
-        self._residual_stopped = False      # stopped by the residual check (hysteresis)
-        self._last_contact: bool | None = None
+        # residual and tip stop, with hysteresis (a tip leaves the estimate off for several
+        # cycles, and one cycle just under the threshold moved the shape on a stale estimate)
+        self._stale = StaleEstimateStop(self.settings.residual_stop, resume_fraction=0.5)
 
     # ------------------------------------------------------------------------------------------
     @staticmethod
@@ -333,7 +334,9 @@ class ModuleAgent(AgreedPhases):
         self.est.warm_start(prob)
         self.measurement = meas
         self._est_k = 0
-        self._est_K = self.settings.est_iterations + max(int(extra_iterations), 0)
+        if extra_iterations < 0:
+            raise ValueError(f'extra estimation rounds must be >= 0, got {extra_iterations}')
+        self._est_K = self.settings.est_iterations + int(extra_iterations)
         self.est_disagreement = 0.0
         return self.est.x.copy()
 
@@ -418,26 +421,10 @@ class ModuleAgent(AgreedPhases):
             t = self.settings.speed_limit / abs(s_dot)
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
         residual = self.measurement_residual()
-        stop = ''
-        # hysteresis: once stopped, move again only below half the threshold (a tip leaves the
-        # estimate off for several cycles, and one cycle just under the threshold moved the shape
-        # on a stale estimate)
-        limit = self.settings.residual_stop * (0.5 if self._residual_stopped else 1.0)
         contact = bool(self.measurement.contact) if self.measurement is not None else False
-        touched = self._last_contact is not None and contact != self._last_contact
-        self._last_contact = contact
-        if residual > limit:
+        stop = self._stale.check(residual, contact)
+        if stop:
             t = 0.0
-            self._residual_stopped = True
-            stop = (f'measurement residual {residual:.3f} m > {limit:.3f} m: the estimate has '
-                    'not caught up')
-        elif touched:
-            # a touch-down or lift-off: the body is rolling; this cycle's estimate predates it
-            t = 0.0
-            self._residual_stopped = True
-            stop = 'contact changed (a tip): the estimate has not caught up'
-        else:
-            self._residual_stopped = False
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
                            primal=primal, est_disagreement=self.est_disagreement,
                            admm_disagreement=admm_dis, scale=t, residual=residual,
