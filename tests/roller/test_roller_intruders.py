@@ -233,8 +233,8 @@ def test_killed_module_restarted_the_collective_runs_again(tmp_path):
         live.col.kill(name)
         t_kill = time.monotonic()
         others = n - 1
-        assert live.spin(1.5 + KILL_STALL, until=lambda: _held_others(live.record, n, t_kill, VICTIM)
-                         is not None)
+        assert live.spin(1.5 + KILL_STALL,
+                         until=lambda: _held_others(live.record, n, t_kill, VICTIM) is not None)
         held = _held_others(live.record, n, t_kill, VICTIM)
         t_hold = max(held.values()) - t_kill
         assert live.col.poll() == {name: -9}
