@@ -41,11 +41,11 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
     from truss_bringup.bringup import Collective
     from truss_kinematics.constraints import violations
     from truss_kinematics.model import load_robot
-    from truss_msgs.msg import ModuleStatus, TrussState
+    from truss_msgs.msg import ModuleStatus, MotorCommand, TrussState
     from truss_util import qos, topics
 
     robot = load_robot('octahedron_lar')
-    status, states = [], []
+    status, states, cmds = [], [], []
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']))
     node = Node('lar_test_observer', context=ctx)
@@ -55,6 +55,9 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
     node.create_subscription(TrussState, topics.TRUSS_STATE, lambda m: states.append(
         (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
          np.array(m.positions).reshape(-1, 3))), qos.QOS_STATE)
+    for i in range(robot.n):
+        node.create_subscription(MotorCommand, topics.vertex_topic(i, 'actuator_cmd'),
+                                 lambda m, i=i: cmds.append((i, m)), qos.QOS_COMMAND)
     pub = node.create_publisher(Twist, topics.vertex_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
@@ -101,6 +104,20 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
         assert run and max(m.disagreement for m in run) < 1e-9
         assert all(0.0 < m.scale <= 1.0 for m in run)
         assert [v for s in states[n0:] for v in violations(robot, s[1], tol=1e-9)] == []
+        # sync_commands: the commands of a cycle carry one apply_at, the same on every agent
+        # (flooded with the verdict), after they were computed
+        moving = [(i, m) for i, m in cmds if not m.hold and m.velocity != 0.0]
+        at = [(i, m.apply_at.sec + 1e-9 * m.apply_at.nanosec,
+               m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for i, m in moving]
+        timed = [(i, a, st) for i, a, st in at if a > 0.0]
+        assert len(timed) >= 0.8 * len(at), (len(timed), len(at))
+        assert all(a > st for _, a, st in timed)
+        senders = {}
+        for i, a, _ in timed:
+            senders.setdefault(round(a, 6), set()).add(i)
+        owners = {robot.edge_owner(k) for k in range(robot.m)}
+        shared = [a for a, who in senders.items() if who == owners]
+        assert len(shared) >= 0.8 * len(senders), senders     # every owner, the same apply_at
         logs = {i: (col.run_dir / f'vertex_{i}.log').read_text() for i in range(robot.n)}
         assert [i for i, t in logs.items() if 'teleop command received' in t] == [3]
     finally:

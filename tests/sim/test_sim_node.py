@@ -163,7 +163,10 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
                (4, MC(kind=MC.KIND_LINEAR_ACTUATOR, motor_id=4, velocity=0.1),
                 'is not KIND_ROLLER'),
                (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1,
-                      header=Header(stamp=time_to_msg(now - 0.5))), 'stale')]
+                      header=Header(stamp=time_to_msg(now - 0.5))), 'stale'),
+               (4, MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1,
+                      apply_at=time_to_msg(now + 5.0)),
+                'more than command_timeout 0.3 s ahead of sim time')]
         for topic_id, msg, _ in bad:
             pubs[topic_id].publish(msg)
         assert spin_until(ros_executor, lambda: len(sim_node.rejections) >= len(bad), timeout=30.0)
@@ -182,6 +185,85 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
         assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] == 0.0,
                           timeout=60.0)
         assert sim_node.sim.time - t_cmd == pytest.approx(PARAMS['command_timeout'], abs=0.05)
+    finally:
+        ros_executor.remove_node(probe)
+        ros_executor.remove_node(sim_node)
+        sim_node.destroy_node()
+        probe.destroy_node()
+
+
+def test_commands_with_apply_at_switch_their_motors_in_the_same_step(ros_context,
+                                                                      ros_executor):
+    """Two modules' commands sent a few steps apart, both with the same future ``apply_at``,
+    take effect in one step at ``apply_at`` (to half a step); a newer command due later leaves
+    the one due earlier in place; a command without ``apply_at`` replaces the waiting ones at
+    once."""
+    m = _imports()
+    from truss_util import qos, topics
+    from truss_sim.conversions import time_to_msg
+
+    sim_node = _sim_node(ros_context, **dict(PARAMS, command_timeout=1.0))
+    probe = m['rclpy'].create_node('probe_apply_at', context=ros_context)
+    MC = m['MotorCommand']
+    pubs = {i: probe.create_publisher(MC, topics.module_topic(i, 'motor_cmd'), qos.QOS_COMMAND)
+            for i in (4, 5)}
+    ros_executor.add_node(sim_node)
+    ros_executor.add_node(probe)
+    ids = list(sim_node.sim.motor_ids)
+    k4, k5 = ids.index(4), ids.index(5)
+    switched = {}
+
+    def watch():
+        c = sim_node.sim.state.motor_commands
+        for k in (k4, k5):
+            if c[k] != 0.0 and k not in switched:
+                switched[k] = sim_node.sim.time
+        return len(switched) == 2
+    try:
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= 0.3, timeout=60.0)
+        t_apply = sim_node.sim.time + 0.4
+        pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.05,
+                           apply_at=time_to_msg(t_apply)))
+        t_mid = sim_node.sim.time + 0.1
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= t_mid, timeout=60.0)
+        assert not watch(), switched              # nothing before apply_at
+        pubs[5].publish(MC(kind=MC.KIND_ROLLER, motor_id=5, velocity=-0.05,
+                           apply_at=time_to_msg(t_apply)))
+        assert spin_until(ros_executor, watch, timeout=60.0)
+        dt = 1.0 / PARAMS['step_rate']
+        assert switched[k4] == switched[k5], switched
+        # the first step that starts at or after apply_at - dt / 2 used them (the watch sees the
+        # sim time after that step)
+        assert -0.5 * dt - 1e-9 <= switched[k4] - dt - t_apply < 0.5 * dt + 1e-9, (switched,
+                                                                                  t_apply)
+        # two waiting commands of one motor, sent in the order of their times: each in turn
+        seen = []
+        t1, t2 = sim_node.sim.time + 0.2, sim_node.sim.time + 0.4
+        pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.03,
+                           apply_at=time_to_msg(t1)))
+        pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.01,
+                           apply_at=time_to_msg(t2)))
+
+        def follow():
+            c = float(sim_node.sim.state.motor_commands[k4])
+            if not seen or seen[-1][1] != c:
+                seen.append((sim_node.sim.time, c))
+            return sim_node.sim.time > t2 + 2 * dt
+        assert spin_until(ros_executor, follow, timeout=60.0)
+        assert [c for _, c in seen] == [0.05, 0.03, 0.01], seen
+        assert abs(seen[1][0] - dt - t1) <= 0.5 * dt + 1e-9 and \
+            abs(seen[2][0] - dt - t2) <= 0.5 * dt + 1e-9, (seen, t1, t2)
+        # a waiting command is replaced by one without apply_at, which applies at once
+        t_late = sim_node.sim.time + 0.5
+        pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.02,
+                           apply_at=time_to_msg(t_late)))
+        pubs[4].publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.0, hold=True))
+        assert spin_until(ros_executor,
+                          lambda: sim_node.sim.state.motor_commands[k4] == 0.0, timeout=30.0)
+        assert sim_node.sim.time < t_late
+        t_end = t_late + 2 * dt
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= t_end, timeout=60.0)
+        assert sim_node.sim.state.motor_commands[k4] == 0.0      # the waiting one was dropped
     finally:
         ros_executor.remove_node(probe)
         ros_executor.remove_node(sim_node)

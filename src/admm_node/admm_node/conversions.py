@@ -93,10 +93,13 @@ def task_from_msg(msg: TaskCommand, topic: str, robot, vertex: int) -> Optional[
 
 
 def actuator_command(edge: int, velocity: float, stamp, hold: bool = False,
-                     reason: str = '') -> MotorCommand:
-    """``truss_msgs/MotorCommand`` (KIND_LINEAR_ACTUATOR) for one owned edge."""
+                     reason: str = '', apply_at=None) -> MotorCommand:
+    """``truss_msgs/MotorCommand`` (KIND_LINEAR_ACTUATOR) for one owned edge; ``apply_at``
+    (``builtin_interfaces/Time``, optional): when the actuator takes it (None: on arrival)."""
     m = MotorCommand()
     m.header.stamp = stamp
+    if apply_at is not None:
+        m.apply_at = apply_at
     m.kind = MotorCommand.KIND_LINEAR_ACTUATOR
     m.motor_id = int(edge)
     m.velocity = 0.0 if hold else float(velocity)

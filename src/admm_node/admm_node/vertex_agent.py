@@ -71,7 +71,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from typing import Optional
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -541,13 +541,22 @@ class VertexCycle:
         The measurement's time and the time the estimate is for (latency compensation).
     support : bool
         Keep the centre of mass over the feet this cycle (:meth:`VertexAgent.begin_control`).
+    t_start : float, optional
+        This agent's clock at the cycle start [s].
+    clock : callable, optional
+        ``clock() -> float``, the agent's clock [s]. With both, the verdict floods
+        ``(t_start, clock() at finish)`` by their maximum (``Done.sync``), from which every
+        agent computes the same time to apply the cycle's commands.
     """
 
     def __init__(self, agent: VertexAgent, meas, commands: Sequence = (),
                  gait: Optional[tuple] = None, consensus_tol: float = math.inf,
                  stamp: Optional[float] = None, t_target: Optional[float] = None,
-                 support: bool = False) -> None:
+                 support: bool = False, t_start: Optional[float] = None,
+                 clock: Optional[Callable[[], float]] = None) -> None:
         self.agent = agent
+        self.t_start = t_start
+        self.clock = clock
         self.support = bool(support)
         self.meas = meas
         self.stamp = stamp
@@ -590,4 +599,7 @@ class VertexCycle:
                       f'{self.consensus_tol:.3g})')
         else:
             reason = ''
-        return res, ok, reason, res.scale
+        sync = None
+        if self.t_start is not None and self.clock is not None:
+            sync = (float(self.t_start), float(self.clock()))
+        return res, ok, reason, res.scale, sync

@@ -63,6 +63,7 @@ from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
+from truss_util.stamps import from_sec
 from truss_util.throttle import ReasonThrottle
 from truss_util.cpu_policy import CPU_POLICIES
 from truss_util.executors import EXECUTOR_KINDS
@@ -80,7 +81,7 @@ from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
 from .owned_topics import OwnedTopics
-from .rounds import Done, RoundMachine
+from .rounds import SYNC_NONE, Done, RoundMachine
 from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
@@ -175,6 +176,13 @@ PARAMS = {
     'max_rate': Param(0.5, 'hold instead of commanding |L_dot| above this [m/s]', (1e-6, 100.0)),
     'command_period': Param(0.1, 're-send the last agreed actuator rates this often while the '
                             'next cycle runs [s]', (1e-3, 60.0), read_only=True),
+    'sync_commands': Param(True, 'the actuator commands of a cycle carry one apply_at, the same '
+                           'on every agent (the latest cycle start + one period, or the latest '
+                           'finish + command_lead), so all actuators switch together; off: on '
+                           'arrival', read_only=True),
+    'command_lead': Param(0.05, 'with sync_commands, the least time from the last agent\'s '
+                          'finish to apply_at: the verdict rounds and the delivery of the '
+                          'commands [s]', (0.0, 10.0), read_only=True),
     'overrun_stop': Param(2.0, 'stop the actuators (zero command) while a cycle has run longer '
                           'than this many periods; the next agreed cycle moves again',
                           (1.0, 1000.0), read_only=True),
@@ -255,6 +263,7 @@ class VertexAgentNode(Node):
         self.verdict_rounds = g.diameter() if vr < 0 else vr
         # state
         self.cycle = -1
+        self._apply_at = None          # apply_at of the last agreed command (None: on arrival)
         self.hold_reason = ''
         self.measurement: Optional[est.AgentMeasurement] = None
         self.measurement_time = None
@@ -488,7 +497,8 @@ class VertexAgentNode(Node):
                                    t_target=now + lead if lead > 0.0 else None,
                                    # no gait: keep the centre of mass over the feet, unless the
                                    # task is meant to tip the robot (greedy steps)
-                                   support=active.gait is None and not active.allow_tip)
+                                   support=active.gait is None and not active.allow_tip,
+                                   t_start=now, clock=self._now)
         # a hold of this agent starts the cycle only to abort it: the neighbours hold too
         self.exchange.start(cycle, self.current, hold_reason=reason, causes=causes)
 
@@ -523,7 +533,8 @@ class VertexAgentNode(Node):
             # allows no motion): every agent stands still in the same cycle
             self._prev_result = None
             self._hold('collective stopped: ' + res.stop_reason if res.stop_reason
-                       else 'collective stopped (common motion scale 0)', res, done.scale)
+                       else 'collective stopped (common motion scale 0)', res, done.scale,
+                       apply_at=self._cycle_apply_at(done))
             return
         L_dot = res.L_dot
         if self.length_ref is not None:
@@ -541,8 +552,9 @@ class VertexAgentNode(Node):
         now = self.get_clock().now()
         self.last_cmd_time = now
         stamp = now.to_msg()
+        self._apply_at = self._cycle_apply_at(done)
         for k, v in zip(self.owned, L_dot):
-            self.cmd_pub.publish(actuator_command(k, v, stamp))
+            self.cmd_pub.publish(actuator_command(k, v, stamp, apply_at=self._apply_at))
         if self.hold_reason:
             self.get_logger().info(f'{self.name_}: running again (was holding: '
                                    f'{self.hold_reason})')
@@ -592,7 +604,7 @@ class VertexAgentNode(Node):
             return
         stamp = now.to_msg()
         for k, v in zip(self.owned, self.L_dot):
-            self.cmd_pub.publish(actuator_command(k, v, stamp))
+            self.cmd_pub.publish(actuator_command(k, v, stamp, apply_at=self._apply_at))
 
     def _on_check(self) -> None:
         if self.rounds.active:
@@ -603,8 +615,28 @@ class VertexAgentNode(Node):
                 names = ', '.join(self.exchange.neighbour_names[j] for j in lost)
                 self._hold(f'neighbour silent: {names} (liveliness lost)')
 
-    def _hold(self, reason: str, res=None, scale: float = math.nan) -> None:
+    def _cycle_apply_at(self, done: Done):
+        """``apply_at`` of the commands of the cycle ``done`` ended (``sync_commands``):
+        ``max(t_start + T, t_finish + command_lead)`` over the maxima of the agents' cycle starts
+        and finishes that the verdict flooded, the same on every agent; the estimate targets
+        ``t_start + T`` (``estimate_lead``), a late cycle applies ``command_lead`` after its
+        last agent finished. None (on arrival) with ``sync_commands`` off, without the flooded
+        times, or when that time has already passed."""
+        if not self.p['sync_commands'] or done.sync is None:
+            return None
+        t_start, t_finish = float(done.sync[0]), float(done.sync[1])
+        if not (t_start > SYNC_NONE and t_finish > SYNC_NONE):
+            return None
+        t = max(t_start + self.period, t_finish + self.p['command_lead'])
+        if t <= self._now():
+            return None
+        return from_sec(t)
+
+    def _hold(self, reason: str, res=None, scale: float = math.nan, apply_at=None) -> None:
+        """Stop the owned actuators: at once, or from ``apply_at`` (an agreed stop of a
+        cycle, which every agent applies at the cycle's end as it would a motion)."""
         self.last_cmd_time = None
+        self._apply_at = None
         if reason != self.hold_reason:
             self.get_logger().warning(f'{self.name_}: hold: {reason}')
         self.hold_reason = reason
@@ -612,7 +644,8 @@ class VertexAgentNode(Node):
         self.L_dot = np.zeros(len(self.owned))
         stamp = self.get_clock().now().to_msg()
         for k in self.owned:
-            self.cmd_pub.publish(actuator_command(k, 0.0, stamp, hold=True, reason=reason))
+            self.cmd_pub.publish(actuator_command(k, 0.0, stamp, hold=True, reason=reason,
+                                                  apply_at=apply_at))
         self._status(True, reason, res, scale)
 
     def _status(self, hold: bool, reason: str, res=None, scale: float = math.nan) -> None:

@@ -48,6 +48,8 @@
     measurement_timeout: 1.0
     max_rate: 0.5
     command_period: 0.1
+    sync_commands: true
+    command_lead: 0.05
     overrun_stop: 2.0
     executor: events
     cpu_policy: normal

@@ -9,3 +9,6 @@ uint32 motor_id                # module index or edge index
 float64 velocity               # commanded velocity [m/s]; 0 while holding
 bool hold                      # true: the sender is holding (velocity is 0) for the reason below
 string reason                  # why the sender holds; empty when running
+builtin_interfaces/Time apply_at  # when the motor takes this command (node clock); 0: on arrival.
+                               # The commands of one control cycle carry the cycle's end, so the
+                               # motors of the collective switch together

@@ -39,6 +39,16 @@ rejected (and logged with the reason) when its velocity is NaN or infinite, its 
 does not match the topic, the motor is unknown or passive, or its header stamp is older than
 ``command_timeout`` s of sim time; a motor whose last command arrived more than ``command_timeout``
 s of sim time ago is commanded 0 (logged once). ``hold: true`` means velocity 0.
+A command with a future ``apply_at`` waits until the first step that starts at or after it (less
+half a step), so the commands that the agents of one control cycle compute at slightly
+different times (all with the same ``apply_at``) switch their motors in the same step. A newer
+command of a motor is its sender's intent from its own apply time on: it replaces the waiting
+ones due at that time or later and leaves those due earlier; one without ``apply_at`` (a hold)
+takes effect at once and replaces all. ``apply_at`` more than ``command_timeout`` ahead is
+rejected. Without it, two agents whose commands straddle a step boundary would drive their
+motors a step apart with the old and the new rates, a motion no cycle commanded (a K5 in greedy
+mode, its actuators reversing at 0.1 m/s between cycles, crossed its collision limit by 2.8 mm
+that way at 20 steps/s).
 Refused simulator steps (:mod:`truss_sim.core`) are logged with their reason.
 """
 from __future__ import annotations
@@ -206,6 +216,8 @@ class TrussSimNode(Node):
                                       'simulator is the clock (stamps are sim time)')
         # latest valid command per motor id: (velocity, sim time received)
         self._commands: dict[int, tuple[float, float]] = {}
+        # motor -> [(apply_at, velocity), ...] in apply_at order: commands waiting for their time
+        self._pending: dict[int, list[tuple[float, float]]] = {}
         self._stale_logged: set[int] = set()
         self._last_log: dict[str, float] = {}
         self.rejections: deque[tuple[str, str]] = deque(maxlen=200)   # (topic, reason), for tests
@@ -321,6 +333,18 @@ class TrussSimNode(Node):
             self._reject(topic, f'stale: stamped {stamp:.3f} s, sim time {now:.3f} s '
                                 f'(command_timeout {self.command_timeout} s)')
             return
+        apply_at = conv.time_from_msg(msg.apply_at)
+        if apply_at > now + self.command_timeout:
+            self._reject(topic, f'apply_at {apply_at:.3f} s is more than command_timeout '
+                                f'{self.command_timeout} s ahead of sim time {now:.3f} s')
+            return
+        # the newest command is the sender's intent from its apply time on: it replaces what
+        # waits for that time or later, and leaves what is due earlier
+        waiting = [(a, v) for a, v in self._pending.get(motor_id, []) if a < apply_at]
+        if apply_at > now + 0.5 * self.dt:
+            self._pending[motor_id] = waiting + [(apply_at, velocity)]
+            return
+        self._pending.pop(motor_id, None)
         self._commands[motor_id] = (velocity, now)
         self._stale_logged.discard(motor_id)
 
@@ -355,6 +379,18 @@ class TrussSimNode(Node):
 
     def _targets(self) -> dict[int, float]:
         now = self.sim.time
+        for mid in list(self._pending):
+            queue = self._pending[mid]
+            due = [(a, v) for a, v in queue if a <= now + 0.5 * self.dt]
+            if due:
+                at, vel = due[-1]                   # the latest due one is in force now
+                self._commands[mid] = (vel, at)
+                self._stale_logged.discard(mid)
+                rest = queue[len(due):]
+                if rest:
+                    self._pending[mid] = rest
+                else:
+                    del self._pending[mid]
         out = {}
         for mid, (vel, received) in self._commands.items():
             if now - received > self.command_timeout + 1e-9:
@@ -432,6 +468,7 @@ class TrussSimNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.sim.reset(keep_time=True)
         self._commands.clear()
+        self._pending.clear()
         self._stale_logged.clear()
         self._publish(force=True)
         response.success = True
