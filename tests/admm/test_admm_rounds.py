@@ -278,3 +278,15 @@ def test_silent_abort_names_every_silent_neighbour_and_blames_the_awaited_one():
     out, fin = ms[0].check_timeout(0.6, silent=[1, 2, 4])
     assert fin[0].result is None and fin[0].reason == 'silent neighbour v1, v2'
     assert fin[0].causes == (2,) and out[0].x.tolist() == [2.0]
+
+
+def test_apply_time_is_the_latest_start_plus_a_period_or_the_latest_finish_plus_the_lead():
+    from admm_node.rounds import SYNC_LEN, SYNC_NONE, SYNC_T_FINISH, SYNC_T_START, apply_time
+    sync = np.full(SYNC_LEN, SYNC_NONE)
+    sync[SYNC_T_START], sync[SYNC_T_FINISH] = 10.0, 10.04
+    assert apply_time(sync, 0.1, 0.05) == pytest.approx(10.1)      # on time: start + period
+    sync[SYNC_T_FINISH] = 10.08
+    assert apply_time(sync, 0.1, 0.05) == pytest.approx(10.13)     # late: finish + lead
+    assert apply_time(None, 0.1, 0.05) is None
+    sync[SYNC_T_START] = SYNC_NONE                                # not flooded by anyone
+    assert apply_time(sync, 0.1, 0.05) is None

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from admm_node.rounds import (ABORT_ITERATION, PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT,
-                              SYNC_NONE, VERDICT_LEN)
+                              SYNC_LEN, SYNC_NONE, VERDICT_LEN)
 from admm_node.sender_faults import (CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle)
 
 NV = 18
@@ -24,10 +24,11 @@ def _check():
     ((50, PHASE_CONTROL, 0, np.full(NV, -500.0)), 'absurd control value 500 m/s'),
     ((50, PHASE_CONTROL, 0, np.zeros(NV + 1)), f'{NV + 1} values in a control vector'),
     ((50, PHASE_VERDICT, 0, np.ones(NV)), f'{NV} values in a verdict vector'),
-    ((50, PHASE_VERDICT, 0, np.r_[0.5, 1.0, [SYNC_NONE] * 3]), r'absurd verdict 0.5 \(neither'),
-    ((50, PHASE_VERDICT, 0, np.r_[1.0, 2.0, [SYNC_NONE] * 3]),
+    ((50, PHASE_VERDICT, 0, np.r_[0.5, 1.0, [SYNC_NONE] * SYNC_LEN]),
+     r'absurd verdict 0.5 \(neither'),
+    ((50, PHASE_VERDICT, 0, np.r_[1.0, 2.0, [SYNC_NONE] * SYNC_LEN]),
      r'absurd motion scale 2 \(outside \[0, 1\]'),
-    ((50, PHASE_VERDICT, 0, np.r_[1.0, 1.0, 1e30, SYNC_NONE, 0.0]),
+    ((50, PHASE_VERDICT, 0, np.r_[1.0, 1.0, 1e30, [SYNC_NONE] * (SYNC_LEN - 2), 0.0]),
      r'absurd sync value 1e\+30 \(beyond'),
     ((50, 7, 0, np.ones(NV)), 'unknown phase 7'),
     ((50, PHASE_ESTIMATION, 10 ** 6, np.ones(NV)), 'iteration 1000000'),
@@ -81,4 +82,4 @@ def test_bad_configuration_rejected():
         MessageCheck(3, 3, max_velocity=0.0)
     with pytest.raises(ValueError, match='hold_time must be a number >= 0 s'):
         FaultMonitor(float('inf'))
-    assert VERDICT_LEN == 5
+    assert VERDICT_LEN == 7

@@ -59,14 +59,18 @@ from typing import Any, NamedTuple, Optional, Protocol
 import numpy as np
 
 __all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'PHASE_NAMES',
-           'VERDICT_LEN', 'SYNC_LEN', 'SYNC_NONE', 'RoundKey', 'Out', 'PhaseSpec', 'Done',
+           'VERDICT_LEN', 'SYNC_LEN', 'SYNC_NONE', 'SYNC_T_START', 'SYNC_T_FINISH', 'SYNC_USER',
+           'apply_time', 'RoundKey', 'Out', 'PhaseSpec', 'Done',
            'CycleAbort', 'RoundAgent',
            'RoundBuffer', 'RoundMachine']
 
 PHASE_ESTIMATION = 0    # truss_msgs/AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1       # truss_msgs/AdmmExchange.PHASE_CONTROL
 PHASE_VERDICT = 2       # flooding of the verdict and common scale (x = [ok, t])
-SYNC_LEN = 3            # max-flooded values an agent may add to its verdict (schedule clock)
+SYNC_LEN = 5            # max-flooded values an agent may add to its verdict
+SYNC_T_START = 0        # slot of the agents' cycle start (node clock): command timing
+SYNC_T_FINISH = 1       # slot of the agents' finish (node clock): command timing
+SYNC_USER = 2           # first slot of an agent kind's own values (the roller gait clock)
 SYNC_NONE = -1e100      # neutral element of the max (no value; its square stays finite: the
                         # transport drops vectors whose x.x is not)
 VERDICT_LEN = 2 + SYNC_LEN   # length of a verdict vector [ok, t, sync...]
@@ -530,3 +534,22 @@ class RoundMachine:
             reason = f'consensus failed at another {self.agent_word} (flooded verdict)'
         return Done(self.cycle, self._result, reason, tuple(self._steps),
                     (self.own_id,) if self._own_reason else (), self._scale, self._sync.copy())
+
+
+def apply_time(sync, period: float, lead: float) -> Optional[float]:
+    """When the commands of a cycle take effect, the same on every agent (``sync_commands``).
+
+    ``max(t_s + period, t_f + lead)`` with ``t_s`` and ``t_f`` the latest cycle start and finish
+    of the collective, which the verdict flooded (slots ``SYNC_T_START``, ``SYNC_T_FINISH`` of
+    ``Done.sync``): the time the estimate targets (one period after the start), or, for a cycle
+    that ran late, ``lead`` after the last agent finished (the verdict rounds and the delivery
+    of the commands). None when the times were not flooded. (A node ignores a time beyond
+    ``now + 2 period + lead``, which only a faulty clock or message can give, and applies on
+    arrival.)
+    """
+    if sync is None or len(sync) <= SYNC_T_FINISH:
+        return None
+    t_s, t_f = float(sync[SYNC_T_START]), float(sync[SYNC_T_FINISH])
+    if not (t_s > SYNC_NONE and t_f > SYNC_NONE and math.isfinite(t_s) and math.isfinite(t_f)):
+        return None
+    return max(t_s + float(period), t_f + float(lead))

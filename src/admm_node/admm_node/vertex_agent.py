@@ -545,8 +545,9 @@ class VertexCycle:
         This agent's clock at the cycle start [s].
     clock : callable, optional
         ``clock() -> float``, the agent's clock [s]. With both, the verdict floods
-        ``(t_start, clock() at finish)`` by their maximum (``Done.sync``), from which every
-        agent computes the same time to apply the cycle's commands.
+        ``(t_start, clock() at finish)`` by their maximum (``Done.sync`` slots
+        ``SYNC_T_START``, ``SYNC_T_FINISH``), from which every agent computes the same time to
+        apply the cycle's commands (:func:`admm_node.rounds.apply_time`).
     """
 
     def __init__(self, agent: VertexAgent, meas, commands: Sequence = (),

@@ -81,7 +81,7 @@ from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
 from .owned_topics import OwnedTopics
-from .rounds import SYNC_NONE, Done, RoundMachine
+from .rounds import Done, RoundMachine, apply_time
 from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
@@ -616,19 +616,15 @@ class VertexAgentNode(Node):
                 self._hold(f'neighbour silent: {names} (liveliness lost)')
 
     def _cycle_apply_at(self, done: Done):
-        """``apply_at`` of the commands of the cycle ``done`` ended (``sync_commands``):
-        ``max(t_start + T, t_finish + command_lead)`` over the maxima of the agents' cycle starts
-        and finishes that the verdict flooded, the same on every agent; the estimate targets
-        ``t_start + T`` (``estimate_lead``), a late cycle applies ``command_lead`` after its
-        last agent finished. None (on arrival) with ``sync_commands`` off, without the flooded
-        times, or when that time has already passed."""
-        if not self.p['sync_commands'] or done.sync is None:
+        """``apply_at`` of the commands of the cycle ``done`` ended (``sync_commands``,
+        :func:`admm_node.rounds.apply_time`, the same on every agent); None (on arrival) with
+        ``sync_commands`` off, without the flooded times, or when that time has passed."""
+        if not self.p['sync_commands']:
             return None
-        t_start, t_finish = float(done.sync[0]), float(done.sync[1])
-        if not (t_start > SYNC_NONE and t_finish > SYNC_NONE):
-            return None
-        t = max(t_start + self.period, t_finish + self.p['command_lead'])
-        if t <= self._now():
+        lead = self.p['command_lead']
+        t = apply_time(done.sync, self.period, lead)
+        now = self._now()
+        if t is None or t <= now or t > now + 2.0 * self.period + lead:
             return None
         return from_sec(t)
 

@@ -32,6 +32,8 @@
     measurement_timeout: 0.5
     measurement_timeout_wall: 2.0
     neighbour_timeout: 0.5
+    sync_commands: true
+    command_lead: 0.05
     overrun_stop: 2.0
     round_timeout: 0.5
     cycle_window: 5

@@ -73,10 +73,13 @@ def gait_fields(msg: GaitSchedule) -> dict:
 
 
 def motor_msg(module_id: int, velocity: float, stamp: float, hold: bool,
-              reason: str) -> MotorCommand:
-    """A roller MotorCommand."""
+              reason: str, apply_at: float | None = None) -> MotorCommand:
+    """A roller MotorCommand; ``apply_at`` [s, node clock]: when the motor takes it (None: on
+    arrival)."""
     m = MotorCommand()
     m.header.stamp = sec_to_time(stamp)
+    if apply_at is not None:
+        m.apply_at = sec_to_time(apply_at)
     m.kind = MotorCommand.KIND_ROLLER
     m.motor_id = int(module_id)
     m.velocity = float(velocity)

@@ -25,7 +25,8 @@ from typing import NamedTuple
 import numpy as np
 
 from admm_node.rounds import (ABORT_ITERATION, PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT,
-                              Done, Out, PhaseSpec, RoundBuffer, RoundMachine)
+                              SYNC_LEN, SYNC_NONE, SYNC_T_FINISH, SYNC_T_START, SYNC_USER, Done,
+                              Out, PhaseSpec, RoundBuffer, RoundMachine)
 
 from .agent import CycleResult, Measurement, ModuleAgent
 from .control_problem import VertexCommand
@@ -59,10 +60,13 @@ class ModuleCycle:
     def __init__(self, agent: ModuleAgent, meas: Measurement,
                  commands: Sequence[VertexCommand] = (),
                  x_dot_ref: np.ndarray | None = None, consensus_tol: float = float('inf'),
-                 t_target: float | None = None, sync=None, extra_est: int = 0) -> None:
+                 t_target: float | None = None, sync=None, extra_est: int = 0,
+                 t_start: float | None = None, clock=None) -> None:
         self.agent = agent
         self.extra_est = max(int(extra_est), 0)
         self.sync = sync
+        self.t_start = t_start
+        self.clock = clock
         self.meas = meas
         self.t_target = t_target
         self.commands = tuple(commands)
@@ -88,7 +92,23 @@ class ModuleCycle:
         ok = bool(math.isfinite(res.disagreement) and res.disagreement <= self.consensus_tol)
         reason = '' if ok else (f'consensus failed (disagreement {res.disagreement:.3g} > '
                                 f'tolerance {self.consensus_tol:.3g})')
-        return res, ok, reason, res.scale, self.sync
+        return res, ok, reason, res.scale, self._verdict_sync()
+
+    def _verdict_sync(self):
+        """The values this module floods with its verdict (by their maximum): its cycle start and
+        finish (slots ``SYNC_T_START``, ``SYNC_T_FINISH``: the command time,
+        :func:`admm_node.rounds.apply_time`) and, from slot ``SYNC_USER``, the gait clock
+        ``sync`` of the node; None when there is neither."""
+        if self.sync is None and (self.t_start is None or self.clock is None):
+            return None
+        out = np.full(SYNC_LEN, SYNC_NONE)
+        if self.t_start is not None and self.clock is not None:
+            out[SYNC_T_START] = float(self.t_start)
+            out[SYNC_T_FINISH] = float(self.clock())
+        if self.sync is not None:
+            v = np.asarray(self.sync, dtype=float).reshape(-1)[:SYNC_LEN - SYNC_USER]
+            out[SYNC_USER:SYNC_USER + len(v)] = v
+        return out
 
 
 class CycleMachine:
@@ -145,20 +165,23 @@ class CycleMachine:
 
     def cycle_agent(self, meas: Measurement, commands: Sequence[VertexCommand] = (),
                     x_dot_ref: np.ndarray | None = None,
-                    t_target: float | None = None, sync=None, extra_est: int = 0) -> ModuleCycle:
+                    t_target: float | None = None, sync=None, extra_est: int = 0,
+                    t_start: float | None = None, clock=None) -> ModuleCycle:
         return ModuleCycle(self.agent, meas, commands, x_dot_ref, self.consensus_tol, t_target,
-                           sync, extra_est)
+                           sync, extra_est, t_start, clock)
 
     def start(self, cycle: int, meas: Measurement | None, now_wall: float,
               commands: Sequence[VertexCommand] = (), x_dot_ref: np.ndarray | None = None,
               hold_reason: str = '', t_target: float | None = None, sync=None,
-              causes: Sequence[int] | None = None,
-              extra_est: int = 0) -> tuple[list[Out], list[Finished]]:
+              causes: Sequence[int] | None = None, extra_est: int = 0,
+              t_start: float | None = None, clock=None) -> tuple[list[Out], list[Finished]]:
         """Begin ``cycle`` (must be later than the last one); ``t_target``: the node-clock time
         the estimate is for (:meth:`ModuleAgent.begin_estimation`); ``sync``: values flooded
         by their maximum with the verdict (:class:`admm_node.rounds.Done`); ``extra_est``:
         estimation rounds beyond ``est_iterations`` in this cycle, the same on every module (a
-        catch-up cycle after an agreed stop).
+        catch-up cycle after an agreed stop); ``t_start`` and ``clock`` (``clock() -> float``,
+        the node clock): the cycle start and the clock whose reading at the finish the verdict
+        floods with it (:meth:`ModuleCycle._verdict_sync`).
 
         With a ``hold_reason`` (or no measurement) the cycle is started and aborted at once, and
         the abort marker (naming ``causes``, default this module, as the root cause) tells the
@@ -167,7 +190,8 @@ class CycleMachine:
         if not hold_reason and meas is None:
             hold_reason = 'no measurement received yet'
         return self._conv(self.rounds.start(
-            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target, sync, extra_est),
+            cycle, self.cycle_agent(meas, commands, x_dot_ref, t_target, sync, extra_est,
+                                    t_start, clock),
             now_wall, hold_reason, causes))
 
     def receive(self, sender: int, cycle: int, phase: int, iteration: int, x: np.ndarray,

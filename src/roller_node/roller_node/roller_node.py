@@ -50,6 +50,7 @@ from admm_node.command_topics import COMMAND_PARAMS, CommandTopics
 from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
 from admm_node.consensus import AdmmParams
+from admm_node.rounds import SYNC_USER, apply_time
 from admm_node.sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
@@ -121,6 +122,13 @@ PARAMS = {
                                       (0.01, 600.0)),
     'neighbour_timeout': Param(0.5, 'a neighbour not heard for this long is silent [s, wall]',
                                (0.01, 60.0)),
+    'sync_commands': Param(True, 'the motor commands of a cycle carry one apply_at, the same on '
+                           'every module (the latest cycle start + one period, or the latest '
+                           'finish + command_lead), so all motors switch together; off: on '
+                           'arrival', read_only=True),
+    'command_lead': Param(0.05, 'with sync_commands, the least time from the last module\'s '
+                          'finish to apply_at: the verdict rounds and the delivery of the '
+                          'commands [s]', (0.0, 10.0), read_only=True),
     'overrun_stop': Param(2.0, 'stop the motor (zero command) while a cycle has run longer than '
                           'this many periods on the node clock; the next agreed cycle moves again',
                           (1.0, 1000.0)),
@@ -240,6 +248,8 @@ class RollerNode(Node):
         self._meas_timeout_wall = gp('measurement_timeout_wall')
         self._overrun_stop = gp('overrun_stop') * self.period
         self._lead = gp('estimate_lead') * self.period
+        self._sync_commands = bool(gp('sync_commands'))
+        self._command_lead = float(gp('command_lead'))
         self._catchup_iterations = int(gp('est_catchup_iterations'))
         self._catchup = False      # the last cycle completed with the agreed scale 0
         self._stopped_cycle = -1                   # cycle whose overrun stopped the motor
@@ -476,7 +486,8 @@ class RollerNode(Node):
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason, causes=causes,
                                          t_target=now + self._lead if self._lead > 0.0 else None,
-                                         sync=self._gait_sync(now), extra_est=extra))
+                                         sync=self._gait_sync(now), extra_est=extra,
+                                         t_start=now, clock=self._now))
 
     def _gait_sync(self, now: float):
         """``[sequence, -sequence, -s]`` of the gait schedule being tracked (``s``: its clock at
@@ -494,7 +505,8 @@ class RollerNode(Node):
         g = self.cmds.gait
         if g is None or sync is None:
             return
-        seq_max, seq_min, s_min = float(sync[0]), -float(sync[1]), -float(sync[2])
+        g_sync = sync[SYNC_USER:SYNC_USER + 3]          # ModuleCycle._verdict_sync
+        seq_max, seq_min, s_min = float(g_sync[0]), -float(g_sync[1]), -float(g_sync[2])
         if not (seq_max == seq_min == float(g.sequence) and math.isfinite(s_min)):
             return
         s_own = self._cycle_start - g.start - self.cmds.gait_delay
@@ -521,8 +533,10 @@ class RollerNode(Node):
             # the rounds of an aborted cycle ended at different iterations on different modules:
             # the next cycle starts both ADMM agents cold (the estimate is kept; AgreedPhases.reset)
             self.agent.reset()
+        apply_at = self._apply_at(f, now)
         if reason:
-            self._hold(now, reason)
+            # an agreed stop waits for the cycle's apply_at like a motion; any other hold is at once
+            self._hold(now, reason, apply_at if res is not None and f.scale <= 0.0 else None)
             self._prev_result = None
             dis = res.disagreement if res is not None else math.nan
             prim = res.primal if res is not None else math.nan
@@ -545,7 +559,8 @@ class RollerNode(Node):
                 if not dt > 0.0:
                     dt = self.period
                 u = self.pid.update(self._s_ref, s_meas, dt, s_dot_ff=res.s_dot).u
-                self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, ''))
+                self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, '',
+                                                    apply_at))
             if self._logged_reason is not None:
                 self.get_logger().info(f'{self.agent_name}: running again (was holding: '
                                        f'{self._logged_reason})')
@@ -557,11 +572,21 @@ class RollerNode(Node):
         # a cycle that overran: start the one that is due right away
         self._maybe_start(now, time.monotonic())
 
-    def _hold(self, now: float, reason: str) -> None:
+    def _apply_at(self, f: Finished, now: float) -> float | None:
+        """``apply_at`` of the commands of the cycle ``f`` (``sync_commands``,
+        :func:`admm_node.rounds.apply_time`, the same on every module); None (on arrival) when
+        off, without the flooded times, or when that time has passed."""
+        if not self._sync_commands:
+            return None
+        t = apply_time(f.sync, self.period, self._command_lead)
+        late = now + 2.0 * self.period + self._command_lead      # only a faulty clock gives it
+        return t if t is not None and now < t <= late else None
+
+    def _hold(self, now: float, reason: str, apply_at: float | None = None) -> None:
         self._s_ref = None
         self.pid.reset()
         if self.pub_motor is not None:
-            self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason))
+            self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason, apply_at))
         if reason != self._logged_reason:
             self._logged_reason = reason
             self.get_logger().warning(f'{self.agent_name}: HOLD: {reason}')
