@@ -105,13 +105,17 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
         assert all(0.0 < m.scale <= 1.0 for m in run)
         assert [v for s in states[n0:] for v in violations(robot, s[1], tol=1e-9)] == []
         # sync_commands: the commands of a cycle carry one apply_at, the same on every agent
-        # (flooded with the verdict), after they were computed
-        moving = [(i, m) for i, m in cmds if not m.hold and m.velocity != 0.0]
+        # (flooded with the verdict), later than they were first sent (command_period repeats
+        # carry it on)
+        moving = [(i, m) for i, m in cmds if not m.hold]          # running cycles' commands
         at = [(i, m.apply_at.sec + 1e-9 * m.apply_at.nanosec,
                m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for i, m in moving]
         timed = [(i, a, st) for i, a, st in at if a > 0.0]
         assert len(timed) >= 0.8 * len(at), (len(timed), len(at))
-        assert all(a > st for _, a, st in timed)
+        first = {}
+        for i, a, st in timed:
+            first[(i, a)] = min(st, first.get((i, a), st))
+        assert all(a > st for (_, a), st in first.items()), first
         senders = {}
         for i, a, _ in timed:
             senders.setdefault(round(a, 6), set()).add(i)
