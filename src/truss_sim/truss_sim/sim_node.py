@@ -45,10 +45,11 @@ different times (all with the same ``apply_at``) switch their motors in the same
 command of a motor is its sender's intent from its own apply time on: it replaces the waiting
 ones due at that time or later and leaves those due earlier; one without ``apply_at`` (a hold)
 takes effect at once and replaces all. ``apply_at`` more than ``command_timeout`` ahead is
-rejected. Without it, two agents whose commands straddle a step boundary would drive their
-motors a step apart with the old and the new rates, a motion no cycle commanded (a K5 in greedy
-mode, its actuators reversing at 0.1 m/s between cycles, crossed its collision limit by 2.8 mm
-that way at 20 steps/s).
+rejected; it is ignored (on arrival) when the header stamp is that far ahead, the sender then not
+being on the simulator's clock (``publish_clock`` off). Without ``apply_at``, two agents whose
+commands straddle a step boundary would drive their motors a step apart with the old and the new
+rates, a motion no cycle commanded (a K5 in greedy mode, its actuators reversing at 0.1 m/s
+between cycles, crossed its collision limit by 2.8 mm that way at 20 steps/s).
 Refused simulator steps (:mod:`truss_sim.core`) are logged with their reason.
 """
 from __future__ import annotations
@@ -334,6 +335,13 @@ class TrussSimNode(Node):
                                 f'(command_timeout {self.command_timeout} s)')
             return
         apply_at = conv.time_from_msg(msg.apply_at)
+        if apply_at > 0.0 and stamp > now + self.command_timeout:
+            # the sender's clock is not this simulator's (publish_clock off, the sender on
+            # system time): its apply_at cannot be placed on the sim clock, so on arrival
+            self._log_throttled(f'{topic}:clock', f'{topic}: command stamped {stamp:.3f} s, '
+                                f'{stamp - now:.3f} s ahead of sim time: the sender is not on '
+                                'the simulator clock; apply_at ignored', period=60.0)
+            apply_at = 0.0
         if apply_at > now + self.command_timeout:
             self._reject(topic, f'apply_at {apply_at:.3f} s is more than command_timeout '
                                 f'{self.command_timeout} s ahead of sim time {now:.3f} s')
