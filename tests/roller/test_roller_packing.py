@@ -35,6 +35,16 @@ MODULE_PARAMS = {'use_sim_time': True, 'neighbour_timeout': 30.0, 'round_timeout
                  'measurement_timeout_wall': 60.0, 'cycle_rate': 1.0 / PERIOD}
 
 
+def _commanded(sim, m):
+    """The velocity motor ``m`` was sent in the cycle at the current sim time: the latest one
+    waiting for its ``apply_at`` (sync_commands), or one applied at this time; None: not yet."""
+    waiting = sim._pending.get(m)
+    if waiting and waiting[-1][0] > sim.sim.time + 1e-6:     # not the last cycle's (due now)
+        return waiting[-1][1]
+    vel, received = sim._commands.get(m, (0.0, -1.0))
+    return vel if received >= sim.sim.time - 1e-9 else None
+
+
 def _lockstep_run(tmp_path, processes):
     from geometry_msgs.msg import Twist
     from rclpy.executors import SingleThreadedExecutor
@@ -102,7 +112,7 @@ def _lockstep_run(tmp_path, processes):
             spin_until(executor, lambda: False, SETTLE)  # measurement, teleop delivered
             t_k = k * PERIOD
             done = lambda: (len(statuses.get(k, {})) == robot.n_modules and all(  # noqa: E731
-                sim._commands.get(m, (0.0, -1.0))[1] >= sim.sim.time - 1e-9 for m in active))
+                _commanded(sim, m) is not None for m in active))
             deadline = time.monotonic() + 60.0
             while not done() and time.monotonic() < deadline:
                 clock_pub.publish(clock_msg(t_k))        # best effort: repeated until answered
@@ -112,7 +122,7 @@ def _lockstep_run(tmp_path, processes):
             assert done(), (f'cycle {k}: statuses from {sorted(statuses.get(k, {}))}, '
                             f'commands {sim._commands}')
             xs.append(np.array(sim.sim.x))
-            cmds.append([sim._commands[m][0] for m in active])
+            cmds.append([_commanded(sim, m) for m in active])
             stat.append([(s.state, s.reason, s.scale, s.disagreement)
                          for _, s in sorted(statuses[k].items())])
     finally:
