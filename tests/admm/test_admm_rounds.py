@@ -290,3 +290,14 @@ def test_apply_time_is_the_latest_start_plus_a_period_or_the_latest_finish_plus_
     assert apply_time(None, 0.1, 0.05) is None
     sync[SYNC_T_START] = SYNC_NONE                                # not flooded by anyone
     assert apply_time(sync, 0.1, 0.05) is None
+
+
+def test_apply_time_given_the_clock_drops_a_past_or_implausible_time():
+    from admm_node.rounds import apply_time, verdict_sync
+    sync = verdict_sync(10.0, 10.04)
+    assert apply_time(sync, 0.1, 0.05, now=10.05) == pytest.approx(10.1)
+    assert apply_time(sync, 0.1, 0.05, now=10.1) is None             # passed: on arrival
+    assert apply_time(verdict_sync(1e6, 1e6), 0.1, 0.05, now=10.05) is None   # a faulty clock
+    assert verdict_sync(None, None) is None
+    user = verdict_sync(None, None, user=[3.0, -3.0, -1.5])
+    assert apply_time(user, 0.1, 0.05) is None                        # no command times

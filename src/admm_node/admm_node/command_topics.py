@@ -31,7 +31,7 @@ from truss_util.params import Param
 from .owned_topics import OwnedTopics
 from .owner_filter import ANYONE, allowed_publishers
 
-__all__ = ['COMMAND_PARAMS', 'CommandTopics']
+__all__ = ['COMMAND_PARAMS', 'SYNC_COMMAND_PARAMS', 'CommandTopics']
 
 COMMAND_PARAMS = {
     'command_publishers': Param(
@@ -42,6 +42,18 @@ COMMAND_PARAMS = {
         [ANYONE], 'nodes whose cmd_vel of this agent is obeyed (node names, relative ones in the '
         "collective namespace; ['*']: anyone, the default, for ros2 topic pub and teleop tools "
         'of any name)', read_only=True),
+}
+
+#: The timing of an agent's own motor commands, the same for both agent kinds
+#: (:func:`admm_node.rounds.apply_time`).
+SYNC_COMMAND_PARAMS = {
+    'sync_commands': Param(True, 'the motor commands of a cycle carry one apply_at, the same on '
+                           'every agent (the latest cycle start + one period, or the latest '
+                           'finish + command_lead), so all motors switch together; off: on '
+                           'arrival', read_only=True),
+    'command_lead': Param(0.05, "with sync_commands, the least time from the last agent's "
+                          'finish to apply_at: the verdict rounds and the delivery of the '
+                          'commands [s]', (0.0, 10.0), read_only=True),
 }
 
 

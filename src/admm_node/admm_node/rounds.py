@@ -60,7 +60,7 @@ import numpy as np
 
 __all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'PHASE_NAMES',
            'VERDICT_LEN', 'SYNC_LEN', 'SYNC_NONE', 'SYNC_T_START', 'SYNC_T_FINISH', 'SYNC_USER',
-           'apply_time', 'RoundKey', 'Out', 'PhaseSpec', 'Done',
+           'apply_time', 'verdict_sync', 'RoundKey', 'Out', 'PhaseSpec', 'Done',
            'CycleAbort', 'RoundAgent',
            'RoundBuffer', 'RoundMachine']
 
@@ -536,20 +536,43 @@ class RoundMachine:
                     (self.own_id,) if self._own_reason else (), self._scale, self._sync.copy())
 
 
-def apply_time(sync, period: float, lead: float) -> Optional[float]:
+def verdict_sync(t_start: Optional[float], t_finish: Optional[float],
+                 user=None) -> Optional[np.ndarray]:
+    """The values an agent floods with its verdict (``finish``'s fifth value), shape
+    (SYNC_LEN,): its cycle start and finish on the node clock (slots ``SYNC_T_START``,
+    ``SYNC_T_FINISH``; :func:`apply_time`) and, from slot ``SYNC_USER``, up to ``SYNC_LEN -
+    SYNC_USER`` values of its own kind (``user``); ``SYNC_NONE`` where there is nothing; None
+    when there is nothing at all."""
+    has_times = t_start is not None and t_finish is not None
+    if not has_times and user is None:
+        return None
+    out = np.full(SYNC_LEN, SYNC_NONE)
+    if has_times:
+        out[SYNC_T_START], out[SYNC_T_FINISH] = float(t_start), float(t_finish)
+    if user is not None:
+        v = np.asarray(user, dtype=float).reshape(-1)[:SYNC_LEN - SYNC_USER]
+        out[SYNC_USER:SYNC_USER + len(v)] = v
+    return out
+
+
+def apply_time(sync, period: float, lead: float,
+               now: Optional[float] = None) -> Optional[float]:
     """When the commands of a cycle take effect, the same on every agent (``sync_commands``).
 
     ``max(t_s + period, t_f + lead)`` with ``t_s`` and ``t_f`` the latest cycle start and finish
     of the collective, which the verdict flooded (slots ``SYNC_T_START``, ``SYNC_T_FINISH`` of
     ``Done.sync``): the time the estimate targets (one period after the start), or, for a cycle
     that ran late, ``lead`` after the last agent finished (the verdict rounds and the delivery
-    of the commands). None when the times were not flooded. (A node ignores a time beyond
-    ``now + 2 period + lead``, which only a faulty clock or message can give, and applies on
-    arrival.)
+    of the commands). None when the times were not flooded, and, given the agent's clock
+    ``now``, when that time has passed or lies beyond ``now + 2 period + lead`` (only a faulty
+    clock or message gives it): the commands then apply on arrival.
     """
     if sync is None or len(sync) <= SYNC_T_FINISH:
         return None
     t_s, t_f = float(sync[SYNC_T_START]), float(sync[SYNC_T_FINISH])
     if not (t_s > SYNC_NONE and t_f > SYNC_NONE and math.isfinite(t_s) and math.isfinite(t_f)):
         return None
-    return max(t_s + float(period), t_f + float(lead))
+    t = max(t_s + float(period), t_f + float(lead))
+    if now is not None and not now < t <= now + 2.0 * float(period) + float(lead):
+        return None
+    return t

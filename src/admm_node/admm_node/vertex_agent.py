@@ -82,7 +82,7 @@ from .agreement import AgreedPhases, spread
 from .finite_time import steps_for_neighbours
 from .gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from .graphs import vertex_graph
-from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec
+from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec, verdict_sync
 from .safe_scale import StaleEstimateStop, feasible_scale, speed_scale
 from .support_polygon import support_rows
 
@@ -600,7 +600,5 @@ class VertexCycle:
                       f'{self.consensus_tol:.3g})')
         else:
             reason = ''
-        sync = None
-        if self.t_start is not None and self.clock is not None:
-            sync = (float(self.t_start), float(self.clock()))
-        return res, ok, reason, res.scale, sync
+        t_finish = self.clock() if self.clock is not None else None
+        return res, ok, reason, res.scale, verdict_sync(self.t_start, t_finish)

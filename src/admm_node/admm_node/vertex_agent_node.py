@@ -72,7 +72,7 @@ from truss_util.params import Param, declare_parameters
 
 from . import control as ctl
 from . import estimation as est
-from .command_topics import COMMAND_PARAMS, CommandTopics
+from .command_topics import COMMAND_PARAMS, SYNC_COMMAND_PARAMS, CommandTopics
 from .consensus import AdmmParams
 from .conversions import (MessageError, actuator_command, gait_fields, stamp_to_sec, status_msg,
                           task_from_msg, twist_components, vertex_measurement_from_msg)
@@ -176,13 +176,7 @@ PARAMS = {
     'max_rate': Param(0.5, 'hold instead of commanding |L_dot| above this [m/s]', (1e-6, 100.0)),
     'command_period': Param(0.1, 're-send the last agreed actuator rates this often while the '
                             'next cycle runs [s]', (1e-3, 60.0), read_only=True),
-    'sync_commands': Param(True, 'the actuator commands of a cycle carry one apply_at, the same '
-                           'on every agent (the latest cycle start + one period, or the latest '
-                           'finish + command_lead), so all actuators switch together; off: on '
-                           'arrival', read_only=True),
-    'command_lead': Param(0.05, 'with sync_commands, the least time from the last agent\'s '
-                          'finish to apply_at: the verdict rounds and the delivery of the '
-                          'commands [s]', (0.0, 10.0), read_only=True),
+    **SYNC_COMMAND_PARAMS,     # sync_commands, command_lead (admm_node.command_topics)
     'overrun_stop': Param(2.0, 'stop the actuators (zero command) while a cycle has run longer '
                           'than this many periods; the next agreed cycle moves again',
                           (1.0, 1000.0), read_only=True),
@@ -618,15 +612,12 @@ class VertexAgentNode(Node):
     def _cycle_apply_at(self, done: Done):
         """``apply_at`` of the commands of the cycle ``done`` ended (``sync_commands``,
         :func:`admm_node.rounds.apply_time`, the same on every agent); None (on arrival) with
-        ``sync_commands`` off, without the flooded times, or when that time has passed."""
+        ``sync_commands`` off, without the flooded times, or when that time has passed or is
+        implausible."""
         if not self.p['sync_commands']:
             return None
-        lead = self.p['command_lead']
-        t = apply_time(done.sync, self.period, lead)
-        now = self._now()
-        if t is None or t <= now or t > now + 2.0 * self.period + lead:
-            return None
-        return from_sec(t)
+        t = apply_time(done.sync, self.period, self.p['command_lead'], self._now())
+        return from_sec(t) if t is not None else None
 
     def _hold(self, reason: str, res=None, scale: float = math.nan, apply_at=None) -> None:
         """Stop the owned actuators: at once, or from ``apply_at`` (an agreed stop of a

@@ -25,8 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from admm_node.rounds import (ABORT_ITERATION, PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT,
-                              SYNC_LEN, SYNC_NONE, SYNC_T_FINISH, SYNC_T_START, SYNC_USER, Done,
-                              Out, PhaseSpec, RoundBuffer, RoundMachine)
+                              Done, Out, PhaseSpec, RoundBuffer, RoundMachine, verdict_sync)
 
 from .agent import CycleResult, Measurement, ModuleAgent
 from .control_problem import VertexCommand
@@ -92,23 +91,10 @@ class ModuleCycle:
         ok = bool(math.isfinite(res.disagreement) and res.disagreement <= self.consensus_tol)
         reason = '' if ok else (f'consensus failed (disagreement {res.disagreement:.3g} > '
                                 f'tolerance {self.consensus_tol:.3g})')
-        return res, ok, reason, res.scale, self._verdict_sync()
+        # the cycle start and finish (the command time) and the node's gait clock ``sync``
+        t_finish = self.clock() if self.clock is not None else None
+        return res, ok, reason, res.scale, verdict_sync(self.t_start, t_finish, self.sync)
 
-    def _verdict_sync(self):
-        """The values this module floods with its verdict (by their maximum): its cycle start and
-        finish (slots ``SYNC_T_START``, ``SYNC_T_FINISH``: the command time,
-        :func:`admm_node.rounds.apply_time`) and, from slot ``SYNC_USER``, the gait clock
-        ``sync`` of the node; None when there is neither."""
-        if self.sync is None and (self.t_start is None or self.clock is None):
-            return None
-        out = np.full(SYNC_LEN, SYNC_NONE)
-        if self.t_start is not None and self.clock is not None:
-            out[SYNC_T_START] = float(self.t_start)
-            out[SYNC_T_FINISH] = float(self.clock())
-        if self.sync is not None:
-            v = np.asarray(self.sync, dtype=float).reshape(-1)[:SYNC_LEN - SYNC_USER]
-            out[SYNC_USER:SYNC_USER + len(v)] = v
-        return out
 
 
 class CycleMachine:
@@ -181,7 +167,7 @@ class CycleMachine:
         estimation rounds beyond ``est_iterations`` in this cycle, the same on every module (a
         catch-up cycle after an agreed stop); ``t_start`` and ``clock`` (``clock() -> float``,
         the node clock): the cycle start and the clock whose reading at the finish the verdict
-        floods with it (:meth:`ModuleCycle._verdict_sync`).
+        floods with it (:func:`admm_node.rounds.verdict_sync`).
 
         With a ``hold_reason`` (or no measurement) the cycle is started and aborted at once, and
         the abort marker (naming ``causes``, default this module, as the root cause) tells the

@@ -46,7 +46,7 @@ from rclpy.node import Node
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
-from admm_node.command_topics import COMMAND_PARAMS, CommandTopics
+from admm_node.command_topics import COMMAND_PARAMS, SYNC_COMMAND_PARAMS, CommandTopics
 from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
 from admm_node.consensus import AdmmParams
@@ -122,13 +122,7 @@ PARAMS = {
                                       (0.01, 600.0)),
     'neighbour_timeout': Param(0.5, 'a neighbour not heard for this long is silent [s, wall]',
                                (0.01, 60.0)),
-    'sync_commands': Param(True, 'the motor commands of a cycle carry one apply_at, the same on '
-                           'every module (the latest cycle start + one period, or the latest '
-                           'finish + command_lead), so all motors switch together; off: on '
-                           'arrival', read_only=True),
-    'command_lead': Param(0.05, 'with sync_commands, the least time from the last module\'s '
-                          'finish to apply_at: the verdict rounds and the delivery of the '
-                          'commands [s]', (0.0, 10.0), read_only=True),
+    **SYNC_COMMAND_PARAMS,     # sync_commands, command_lead (admm_node.command_topics)
     'overrun_stop': Param(2.0, 'stop the motor (zero command) while a cycle has run longer than '
                           'this many periods on the node clock; the next agreed cycle moves again',
                           (1.0, 1000.0)),
@@ -505,7 +499,7 @@ class RollerNode(Node):
         g = self.cmds.gait
         if g is None or sync is None:
             return
-        g_sync = sync[SYNC_USER:SYNC_USER + 3]          # ModuleCycle._verdict_sync
+        g_sync = sync[SYNC_USER:SYNC_USER + 3]          # ModuleCycle.finish, rounds.verdict_sync
         seq_max, seq_min, s_min = float(g_sync[0]), -float(g_sync[1]), -float(g_sync[2])
         if not (seq_max == seq_min == float(g.sequence) and math.isfinite(s_min)):
             return
@@ -575,12 +569,10 @@ class RollerNode(Node):
     def _apply_at(self, f: Finished, now: float) -> float | None:
         """``apply_at`` of the commands of the cycle ``f`` (``sync_commands``,
         :func:`admm_node.rounds.apply_time`, the same on every module); None (on arrival) when
-        off, without the flooded times, or when that time has passed."""
+        off, without the flooded times, or when that time has passed or is implausible."""
         if not self._sync_commands:
             return None
-        t = apply_time(f.sync, self.period, self._command_lead)
-        late = now + 2.0 * self.period + self._command_lead      # only a faulty clock gives it
-        return t if t is not None and now < t <= late else None
+        return apply_time(f.sync, self.period, self._command_lead, now)
 
     def _hold(self, now: float, reason: str, apply_at: float | None = None) -> None:
         self._s_ref = None
