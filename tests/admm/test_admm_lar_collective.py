@@ -38,6 +38,7 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
     from geometry_msgs.msg import Twist
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.qos import QoSProfile
     from truss_bringup.bringup import Collective
     from truss_kinematics.constraints import violations
     from truss_kinematics.model import load_robot
@@ -55,9 +56,13 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
     node.create_subscription(TrussState, topics.TRUSS_STATE, lambda m: states.append(
         (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
          np.array(m.positions).reshape(-1, 3))), qos.QOS_STATE)
+    # a deep queue: the observer's one executor also takes states and statuses, and a command
+    # dropped from a full KEEP_LAST queue would hide the first send of an apply_at
+    deep = QoSProfile(depth=1000, reliability=qos.QOS_COMMAND.reliability,
+                      durability=qos.QOS_COMMAND.durability)
     for i in range(robot.n):
         node.create_subscription(MotorCommand, topics.vertex_topic(i, 'actuator_cmd'),
-                                 lambda m, i=i: cmds.append((i, m)), qos.QOS_COMMAND)
+                                 lambda m, i=i: cmds.append((i, m)), deep)
     pub = node.create_publisher(Twist, topics.vertex_topic(3, 'cmd_vel'), qos.QOS_COMMAND)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
@@ -115,7 +120,8 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
         first = {}
         for i, a, st in timed:
             first[(i, a)] = min(st, first.get((i, a), st))
-        assert all(a > st for (_, a), st in first.items()), first
+        late = {k: st for k, st in first.items() if not k[1] > st}
+        assert not late, (late, len(first))
         senders = {}
         for i, a, _ in timed:
             senders.setdefault(round(a, 6), set()).add(i)
