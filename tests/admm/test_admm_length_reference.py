@@ -213,3 +213,75 @@ def test_a_memory_advanced_towards_a_collision_stops_at_the_band():
     assert depth[True] <= 0.001 * np.linalg.norm(rows[0].J) * 1.05
     with pytest.raises(ValueError, match='gamma must be finite and > 0'):
         LengthReference(robot.edges, owned, rows_at=rows_at, gamma=0.0)
+
+
+def test_pull_towards_a_collision_is_scaled_to_the_barrier_and_the_relief_kept():
+    """eq. LF against the simulator's solver (compliant K5, sliding feet): a memory 2.5 mm
+    closer to K5's nearest member pair than the robot, which stands 3 mm outside that pair's
+    buffer band. Without every member's length the pull closes the pair faster than the barrier
+    allows (``h_safe``, measured as the change of the pair's ``g`` over one 10 ms step of the
+    actuators, solved by ``truss_sim.solver.solve_positions``); with
+    ``q_members`` it is scaled to the bound (not stopped), and the self-stress relief (the
+    rates' component in the left null space of R, from scipy) is the same either way."""
+    from dataclasses import replace
+
+    from scipy.linalg import null_space
+
+    from admm_node import control as ctl
+    from admm_node.length_reference import rigidity_rows
+    from truss_sim.solver import solve_positions
+    robot, spec = _k5_band_spec()
+    sim0 = Simulator(robot, SimConfig(strain_max=0.09, support_mode='sliding'))
+    x0 = np.array(sim0.x)
+    wide = replace_margin(spec)
+    pair = min((r for r in ctl.barrier_rows(wide, x0) if r.kind == 'collision'),
+               key=lambda r: r.rate)
+    g0 = -pair.rate / spec.gamma - spec.buffer_collision          # g = d_min - d at x0 (< 0)
+    # the limit moved so the band's outer edge is 3 mm from the robot: g + b = -0.003
+    spec = replace(spec, collision_distance=spec.collision_distance - 0.003
+                   - spec.buffer_collision - g0, margin_collision=1.0)
+    g0 = -0.003 - spec.buffer_collision
+    rows_at = lambda y: ctl.barrier_rows(spec, y)                     # noqa: E731
+
+    def g_of(x):                      # the pair's g (its row exists within the wide margin)
+        r = [r for r in rows_at(x) if r.where == pair.where][0]
+        return -r.rate / spec.gamma - spec.buffer_collision
+    assert g_of(x0) + spec.buffer_collision == pytest.approx(-0.003, abs=1e-9)
+    xm = x0.copy()
+    for _ in range(40):              # the memory: 2.5 mm closer (Newton along the row's gradient)
+        r = [r for r in rows_at(xm) if r.where == pair.where][0]
+        xm = xm + ((g0 + 0.0025 - g_of(xm)) / float(r.J @ r.J) * r.J).reshape(xm.shape)
+    h_safe = [r for r in rows_at(x0) if r.where == pair.where][0].h_safe
+    owned = list(range(len(robot.edges)))
+    v = np.tile([1e-4, 0.0, 0.0], robot.n)          # a rigid translation: no feedforward
+    q = sim0.motor_positions
+    R = rigidity_rows(x0, robot.edges)
+    np.testing.assert_allclose(R, rigidity_matrix(x0, robot.edges), atol=1e-12)
+    W = null_space(R.T)                              # self-stress basis, (m, 1) for K5
+    assert W.shape == (len(robot.edges), 1)
+    gain, dt = 20.0, 0.01
+    rate, relief, pull = {}, {}, {}
+    for filtered in (False, True):
+        ref = LengthReference(robot.edges, owned, gain=gain, blend=0.0, rows_at=rows_at,
+                              gamma=spec.gamma)
+        ref.x_m = xm.copy()
+        stress = q + 1e-3 * W[:, 0]                  # the actuators carry a self-stress too
+        L_dot = ref.rates(x0, v, stress, 0.1, q_members=stress if filtered else None)
+        relief[filtered] = float(W[:, 0] @ L_dot)
+        pull[filtered] = ref.pull
+        # the simulator's quasistatic solve of the actuator lengths after one step (compliant
+        # members: the least-squares shape); the relief along W moves nothing to first order
+        res = solve_positions(x0, robot.edges, q + dt * L_dot, tuple(sim0.support), 'sliding',
+                              strain_max=0.09)
+        assert res.ok, res.reason
+        rate[filtered] = (g_of(res.x) - g_of(x0)) / dt
+    print(f'pair closing rate: {rate[False]:.5f} m/s unscaled, {rate[True]:.5f} m/s with eq. LF '
+          f'(h_safe {h_safe:.5f}, pull scale {pull[True]:.3f}); relief {relief}')
+    assert rate[False] > 1.5 * h_safe > 0.0         # the unscaled pull breaks the barrier
+    assert rate[True] == pytest.approx(h_safe, rel=0.05)          # scaled to it, not stopped
+    assert 0.05 < pull[True] < 0.9 and pull[False] == 1.0
+    assert relief[True] == pytest.approx(relief[False], rel=1e-9)
+    # k_q (L(x_m) - q) along W: -k_q 1e-3, plus the second-order self-stress of the 2.5 mm
+    assert relief[True] == pytest.approx(-gain * 1e-3, rel=0.05)
+    with pytest.raises(ValueError, match='q_members: expected 10 lengths'):
+        ref.rates(x0, v, q, 0.1, q_members=q[:3])

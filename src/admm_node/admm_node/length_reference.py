@@ -36,12 +36,32 @@ with ``J_a`` the gradients and ``r_a = -gamma (g + b) < 0`` the control-barrier 
 (:class:`admm_node.control.BarrierRow`) of the rows inside their band at ``x_m``. It uses the
 memory and the shared limits only, so every agent's memory stays the same.
 
+That keeps the memory safe, not the path to it: members compliant in series with their
+actuators (``truss_sim.solver``) take the least-squares shape of the actuator lengths, so a
+length change ``dL`` moves the shape by ``R^+ dL`` (first order; plus a rigid motion the ground
+contact fixes, which no shape barrier sees) and strains the members by the rest, ``(I - R R^+)
+dL``, a self-stress that moves nothing. Split so, the feedback ``f = L(x_m) - q`` is a pull
+``f_r = R R^+ f`` that moves the robot by ``k_q R^+ f`` towards the memory, and a relief ``f_n =
+f - f_r`` of the self-stress. When every agent knows every member's ``q`` (flooded with the
+verdict, ``q_members`` of :meth:`LengthReference.rates`), each computes the same full rate
+vector and the motion it will realise, and scales the pull by the largest common ``s`` in
+[0, 1] that keeps every barrier row of the applied motion (``J v <= h_safe`` at ``x_hat``)::
+
+    v(s) = R^+ (R(x_m) x_dot) + s k_q R^+ f                     realised motion (R at x_hat)
+    s    = max { s in [0, 1] : J_r v(s) <= h_safe_r for every row r }            (eq. LF)
+    L_dot = R(x_m) x_dot + k_q (f_n + s f_r)
+
+The relief always runs; near a limit the pull waits while it points towards the limit, as the
+agreed motion's own barrier rows would have it.
+
 Notation
 --------
 x_m      (n, dim) shape memory [m];  x_hat agreed estimate;  x_dot (n*dim,) agreed motion [m/s]
 q_k      measured length of owned actuator k [m]
-R_k      row k of the scaled rigidity matrix (eq. 2.3)
+R_k      row k of the scaled rigidity matrix (eq. 2.3); R^+ its pseudo-inverse
 k_q      length feedback gain [1/s];  beta blend per cycle in [0, 1];  T cycle period [s]
+f, f_r, f_n  length feedback (m,) [m], its pull (range of R) and self-stress relief parts
+s        common scale of the pull in [0, 1] (eq. LF)
 """
 from __future__ import annotations
 
@@ -49,7 +69,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ['LengthReference', 'kabsch_align', 'is_over_constrained', 'project_out_of_bands']
+__all__ = ['LengthReference', 'kabsch_align', 'is_over_constrained', 'project_out_of_bands',
+           'pull_scale', 'rigidity_rows']
 
 #: rows_at(x) -> the barrier rows at x, shape (n, dim) (:func:`admm_node.control.barrier_rows`)
 RowsAt = Callable[[np.ndarray], Sequence]
@@ -110,6 +131,41 @@ def project_out_of_bands(x: np.ndarray, rows_at: RowsAt, gamma: float,
     return x
 
 
+def rigidity_rows(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """The scaled rigidity matrix ``R`` of eq. 2.3 at ``x``, shape (m, n*dim): ``L_dot = R
+    x_dot`` with row ``k`` holding ``-u_k`` at vertex ``i`` and ``u_k`` at ``j`` (edge ``(i, j)``,
+    ``u_k`` the unit vector from ``i`` to ``j``)."""
+    x = np.asarray(x, dtype=float)
+    n, dim = x.shape
+    d = x[edges[:, 1]] - x[edges[:, 0]]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    R = np.zeros((len(edges), n, dim))
+    idx = np.arange(len(edges))
+    R[idx, edges[:, 0]] -= u
+    R[idx, edges[:, 1]] += u
+    return R.reshape(len(edges), n * dim)
+
+
+def pull_scale(v0: np.ndarray, v1: np.ndarray, rows: Sequence) -> float:
+    """The largest ``s`` in [0, 1] with ``J v0 + s J v1 <= h_safe`` on every row (eq. LF);
+    0 when ``v0`` alone breaks a row that ``v1`` does not ease.
+
+    Parameters
+    ----------
+    v0, v1 : ndarray, shape (n*dim,)
+        The motion without the pull and the pull's motion at ``s = 1``.
+    rows : sequence
+        Rows with ``J`` (n*dim,) and ``h_safe`` (:class:`admm_node.control.BarrierRow`).
+    """
+    s = 1.0
+    for r in rows:
+        a = float(np.dot(r.J, v1))
+        b = float(r.h_safe) - float(np.dot(r.J, v0))
+        if a > 0.0:
+            s = min(s, b / a)
+    return float(min(max(s, 0.0), 1.0))
+
+
 class LengthReference:
     """Shape memory and owned-actuator rates of one vertex agent (module docstring).
 
@@ -145,6 +201,7 @@ class LengthReference:
         self.rows_at = rows_at
         self.gamma = float(gamma)
         self.x_m: np.ndarray | None = None
+        self.pull = 1.0          # the last pull scale s (eq. LF; 1 without q_members)
 
     def reset(self) -> None:
         """Forget the memory (the next :meth:`rates` starts from the estimate)."""
@@ -156,7 +213,7 @@ class LengthReference:
         return L, d / L[:, None]
 
     def rates(self, x_hat: np.ndarray, x_dot: np.ndarray, q_owned: np.ndarray,
-              period: float) -> np.ndarray:
+              period: float, q_members: np.ndarray | None = None) -> np.ndarray:
         """Rates of the owned actuators for the motion ``x_dot`` applied for ``period`` s.
 
         Parameters
@@ -169,6 +226,11 @@ class LengthReference:
             Measured lengths of the owned actuators [m] (NaN: no feedback for that one).
         period : float
             Time the motion is applied for [s] (the cycle period).
+        q_members : ndarray, shape (m,), optional
+            Measured lengths of every member (NaN: unknown), the same on every agent: the
+            feedback is split into pull and relief and the pull scaled by eq. LF, on the rows
+            of ``rows_at(x_hat)`` (without ``rows_at``: split, never scaled). Its finite
+            entries replace ``q_owned``'s.
 
         Returns
         -------
@@ -189,9 +251,32 @@ class LengthReference:
         if self.rows_at is not None:
             xm = project_out_of_bands(xm, self.rows_at, self.gamma)      # eq. MP
         k = self.owned
-        L, u = self._lengths(xm, k)
-        ff = np.einsum('kd,kd->k', u, v[self.edges[k, 1]] - v[self.edges[k, 0]])   # R_k x_dot
         q = np.asarray(q_owned, dtype=float).reshape(-1)
-        fb = np.where(np.isfinite(q), L - q, 0.0)
+        if q_members is None:
+            L, u = self._lengths(xm, k)
+            ff = np.einsum('kd,kd->k', u, v[self.edges[k, 1]] - v[self.edges[k, 0]])   # R_k x_dot
+            fb = np.where(np.isfinite(q), L - q, 0.0)
+            self.x_m = xm + v * float(period)
+            self.pull = 1.0
+            return ff + self.gain * fb
+        qm = np.asarray(q_members, dtype=float).reshape(-1)
+        if qm.shape != (len(self.edges),):
+            raise ValueError(f'q_members: expected {len(self.edges)} lengths, got {qm.shape}')
+        qm = qm.copy()
+        own = ~np.isfinite(qm[k])
+        qm[k[own]] = q[own]
+        every = np.arange(len(self.edges))
+        L, u = self._lengths(xm, every)
+        ff = np.einsum('kd,kd->k', u, v[self.edges[:, 1]] - v[self.edges[:, 0]])    # R(x_m) x_dot
+        f = np.where(np.isfinite(qm), L - qm, 0.0)
+        R = rigidity_rows(x_hat, self.edges)                                        # at x_hat
+        pinv = np.linalg.pinv(R, rcond=1e-10)
+        theta = pinv @ f                                   # R^+ f: the pull's motion per k_q
+        f_r = R @ theta
+        f_n = f - f_r                                      # self-stress relief, moves nothing
+        s = 1.0
+        if self.rows_at is not None and self.gain > 0.0:
+            s = pull_scale(pinv @ ff, self.gain * theta, self.rows_at(x_hat))        # eq. LF
+        self.pull = s
         self.x_m = xm + v * float(period)
-        return ff + self.gain * fb
+        return (ff + self.gain * (f_n + s * f_r))[k]

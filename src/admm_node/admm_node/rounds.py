@@ -271,12 +271,18 @@ class RoundMachine:
     clock : callable, optional
         ``clock()`` in seconds, read only when a round completes if :meth:`receive` gets
         ``now=None`` (saves a clock read per message; the transport passes its clock here).
+    sync_len : int
+        Values flooded by their maximum with the verdict (``SYNC_LEN`` by default; an agent kind
+        that floods more, e.g. one value per member, passes ``SYNC_USER`` plus their number).
+        Every agent of a collective must use the same: verdict vectors of another length
+        (``2 + sync_len``) are dropped as malformed.
     """
 
     def __init__(self, own_id: int, neighbours: Sequence[int], *, nv: Optional[int] = None,
                  round_timeout: float = 0.5, verdict_rounds: int = 0,
                  name: Optional[Callable[[int], str]] = None, agent_word: str = 'agent',
-                 clock: Optional[Callable[[], float]] = None) -> None:
+                 clock: Optional[Callable[[], float]] = None,
+                 sync_len: int = SYNC_LEN) -> None:
         if not (isinstance(round_timeout, (int, float)) and math.isfinite(round_timeout)
                 and round_timeout > 0):
             raise ValueError(f'round_timeout must be positive, got {round_timeout!r}')
@@ -284,6 +290,10 @@ class RoundMachine:
             raise ValueError(f'{agent_word} {own_id}: an ADMM agent needs at least one neighbour')
         if int(verdict_rounds) < 0:
             raise ValueError(f'verdict_rounds must be >= 0, got {verdict_rounds}')
+        if int(sync_len) < SYNC_USER:
+            raise ValueError(f'sync_len must be >= {SYNC_USER} (the command timing slots), '
+                             f'got {sync_len}')
+        self.sync_len = int(sync_len)
         self.own_id = int(own_id)
         self.neighbours = tuple(int(j) for j in neighbours)
         self.nv = None if nv is None else int(nv)
@@ -306,7 +316,7 @@ class RoundMachine:
         self._result = None
         self._verdict = True
         self._scale = 1.0
-        self._sync = np.full(SYNC_LEN, SYNC_NONE)
+        self._sync = np.full(self.sync_len, SYNC_NONE)
         self._own_reason = ''
 
     # -- state ---------------------------------------------------------------------------------
@@ -349,7 +359,7 @@ class RoundMachine:
         self.waiting_since = now
         self._result, self._verdict, self._own_reason = None, True, ''
         self._scale = 1.0
-        self._sync = np.full(SYNC_LEN, SYNC_NONE)
+        self._sync = np.full(self.sync_len, SYNC_NONE)
         if hold_reason:
             return self._abort(hold_reason, True, (self.own_id,) if causes is None else causes)
         try:
@@ -364,7 +374,7 @@ class RoundMachine:
         """Handle one neighbour message; returns what to send and any finished cycle
         (``now=None``: read ``clock`` only if a round completes)."""
         if iteration != ABORT_ITERATION:
-            want = VERDICT_LEN if phase == PHASE_VERDICT else self.nv
+            want = 2 + self.sync_len if phase == PHASE_VERDICT else self.nv
             if want is not None and len(x) != want:
                 self.buffer.malformed += 1
                 return [], []
@@ -510,9 +520,9 @@ class RoundMachine:
         result, ok, reason = res[:3]
         t = float(res[3]) if len(res) > 3 else 1.0
         self._scale = min(1.0, t) if t >= 0.0 else 0.0
-        sync = np.full(SYNC_LEN, SYNC_NONE)
+        sync = np.full(self.sync_len, SYNC_NONE)
         if len(res) > 4 and res[4] is not None:
-            v = np.asarray(res[4], dtype=float).reshape(-1)[:SYNC_LEN]
+            v = np.asarray(res[4], dtype=float).reshape(-1)[:self.sync_len]
             sync[:len(v)] = np.where(np.isfinite(v), v, SYNC_NONE)
         self._sync = sync
         self._result = result
@@ -537,21 +547,21 @@ class RoundMachine:
 
 
 def verdict_sync(t_start: Optional[float], t_finish: Optional[float],
-                 user=None) -> Optional[np.ndarray]:
+                 user=None, sync_len: int = SYNC_LEN) -> Optional[np.ndarray]:
     """The values an agent floods with its verdict (``finish``'s fifth value), shape
-    (SYNC_LEN,): its cycle start and finish on the node clock (slots ``SYNC_T_START``,
-    ``SYNC_T_FINISH``; :func:`apply_time`) and, from slot ``SYNC_USER``, up to ``SYNC_LEN -
-    SYNC_USER`` values of its own kind (``user``); ``SYNC_NONE`` where there is nothing; None
-    when there is nothing at all."""
+    (sync_len,): its cycle start and finish on the node clock (slots ``SYNC_T_START``,
+    ``SYNC_T_FINISH``; :func:`apply_time`) and, from slot ``SYNC_USER``, up to ``sync_len -
+    SYNC_USER`` values of its own kind (``user``; non-finite ones become ``SYNC_NONE``);
+    ``SYNC_NONE`` where there is nothing; None when there is nothing at all."""
     has_times = t_start is not None and t_finish is not None
     if not has_times and user is None:
         return None
-    out = np.full(SYNC_LEN, SYNC_NONE)
+    out = np.full(int(sync_len), SYNC_NONE)
     if has_times:
         out[SYNC_T_START], out[SYNC_T_FINISH] = float(t_start), float(t_finish)
     if user is not None:
-        v = np.asarray(user, dtype=float).reshape(-1)[:SYNC_LEN - SYNC_USER]
-        out[SYNC_USER:SYNC_USER + len(v)] = v
+        v = np.asarray(user, dtype=float).reshape(-1)[:int(sync_len) - SYNC_USER]
+        out[SYNC_USER:SYNC_USER + len(v)] = np.where(np.isfinite(v), v, SYNC_NONE)
     return out
 
 

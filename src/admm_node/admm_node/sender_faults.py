@@ -21,7 +21,7 @@ cycle                      at most ``c_clock + ahead``, ``c_clock = floor(t / pe
                            that runs for many periods is the same cycle on every agent)
 phase                      estimation, control or verdict (:mod:`admm_node.rounds`)
 iteration                  at most ``max_iteration``, or the abort marker
-length                     ``nv`` (estimation, control), ``VERDICT_LEN`` (verdict); an abort
+length                     ``nv`` (estimation, control), ``2 + sync_len`` (verdict); an abort
                            marker holds at most ``n_agents`` distinct agent ids
 values                     finite; ``|x| <= max_position`` (estimation, m), ``<= max_velocity``
                            (control, m/s); a verdict ``[ok, t, sync...]`` has ``ok`` in {0, 1},
@@ -71,11 +71,14 @@ class MessageCheck:
         Largest plausible ``|x|`` of estimation [m] and control [m/s] vectors.
     max_sync : float
         Largest plausible ``|v|`` of a flooded sync value other than ``SYNC_NONE``.
+    sync_len : int
+        Flooded values of a verdict (:class:`admm_node.rounds.RoundMachine`): verdict vectors
+        have ``2 + sync_len`` values.
     """
 
     def __init__(self, nv: int, n_agents: int, *, behind: int = 5, ahead: int = CYCLES_AHEAD,
                  max_position: float = 1e3, max_velocity: float = 1e2,
-                 max_sync: float = 1e12) -> None:
+                 max_sync: float = 1e12, sync_len: int = VERDICT_LEN - 2) -> None:
         for name, v in (('nv', nv), ('n_agents', n_agents)):
             if int(v) < 1:
                 raise ValueError(f'{name} must be >= 1, got {v}')
@@ -90,6 +93,9 @@ class MessageCheck:
         self.behind, self.ahead = int(behind), int(ahead)
         self.max_position, self.max_velocity = float(max_position), float(max_velocity)
         self.max_sync = float(max_sync)
+        if int(sync_len) < 0:
+            raise ValueError(f'sync_len must be >= 0, got {sync_len}')
+        self.verdict_len = 2 + int(sync_len)
 
     def check(self, cycle: int, phase: int, iteration: int, x: np.ndarray,
               c_clock: Optional[int] = None, own_cycle: Optional[int] = None) -> str:
@@ -126,7 +132,7 @@ class MessageCheck:
             return f'unknown phase {phase}'
         if iteration > MAX_ITERATION:
             return f'iteration {iteration} (at most {MAX_ITERATION})'
-        want = VERDICT_LEN if phase == PHASE_VERDICT else self.nv
+        want = self.verdict_len if phase == PHASE_VERDICT else self.nv
         if len(x) != want:
             return f'{len(x)} values in a {PHASE_NAMES[phase]} vector ({want} expected)'
         if not np.all(np.isfinite(x)):

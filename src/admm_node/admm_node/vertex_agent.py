@@ -82,7 +82,8 @@ from .agreement import AgreedPhases, spread
 from .finite_time import steps_for_neighbours
 from .gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from .graphs import vertex_graph
-from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, CycleAbort, PhaseSpec, verdict_sync
+from .rounds import (PHASE_CONTROL, PHASE_ESTIMATION, SYNC_LEN, CycleAbort, PhaseSpec,
+                     verdict_sync)
 from .safe_scale import StaleEstimateStop, feasible_scale, speed_scale
 from .support_polygon import support_rows
 
@@ -548,14 +549,23 @@ class VertexCycle:
         ``(t_start, clock() at finish)`` by their maximum (``Done.sync`` slots
         ``SYNC_T_START``, ``SYNC_T_FINISH``), from which every agent computes the same time to
         apply the cycle's commands (:func:`admm_node.rounds.apply_time`).
+    flood : ndarray, optional
+        Values of this agent flooded with the verdict by their maximum from slot ``SYNC_USER``
+        (the measured lengths of its actuators, one slot per member, NaN where it owns none:
+        :meth:`admm_node.length_reference.LengthReference.rates`).
+    sync_len : int
+        The collective's flooded values (:class:`admm_node.rounds.RoundMachine`).
     """
 
     def __init__(self, agent: VertexAgent, meas, commands: Sequence = (),
                  gait: Optional[tuple] = None, consensus_tol: float = math.inf,
                  stamp: Optional[float] = None, t_target: Optional[float] = None,
                  support: bool = False, t_start: Optional[float] = None,
-                 clock: Optional[Callable[[], float]] = None) -> None:
+                 clock: Optional[Callable[[], float]] = None, flood=None,
+                 sync_len: int = SYNC_LEN) -> None:
         self.agent = agent
+        self.flood = flood
+        self.sync_len = int(sync_len)
         self.t_start = t_start
         self.clock = clock
         self.support = bool(support)
@@ -601,4 +611,5 @@ class VertexCycle:
         else:
             reason = ''
         t_finish = self.clock() if self.clock is not None else None
-        return res, ok, reason, res.scale, verdict_sync(self.t_start, t_finish)
+        return res, ok, reason, res.scale, verdict_sync(self.t_start, t_finish, self.flood,
+                                                        self.sync_len)

@@ -81,7 +81,7 @@ from .gait_tracking import GaitRejected, validate_gait
 from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
 from .owned_topics import OwnedTopics
-from .rounds import Done, RoundMachine, apply_time
+from .rounds import SYNC_LEN, SYNC_NONE, SYNC_USER, Done, RoundMachine, apply_time
 from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
@@ -253,6 +253,11 @@ class VertexAgentNode(Node):
             if mode == 'shape' else None)
         self.cmds = VertexCommands(vertex=self.vertex, teleop_timeout=p['teleop_timeout'],
                                    accel=p['command_accel'])
+        # the shape memory's pull is scaled from every member's length (eq. LF): each agent
+        # floods the lengths of its own actuators with the verdict, one slot per member
+        m_edges = len(self.robot.edges)
+        self.sync_len = (max(SYNC_LEN, SYNC_USER + m_edges) if self.length_ref is not None
+                         else SYNC_LEN)
         vr = int(p['verdict_rounds'])
         self.verdict_rounds = g.diameter() if vr < 0 else vr
         # state
@@ -287,7 +292,7 @@ class VertexAgentNode(Node):
         nbrs = {j: topics.vertex_name(j) for j in g.neighbours[self.vertex]}
         self.rounds = RoundMachine(self.vertex, sorted(nbrs), nv=g.nv, round_timeout=p['timeout'],
                                    verdict_rounds=self.verdict_rounds, name=topics.vertex_name,
-                                   agent_word='vertex')
+                                   agent_word='vertex', sync_len=self.sync_len)
         # only the owner speaks on its topic, what it says is checked, cycles against the clock
         self._cycle_window = int(p['cycle_window'])
         self.faults = FaultMonitor(p['fault_hold'])
@@ -303,7 +308,8 @@ class VertexAgentNode(Node):
                                      self._on_done, liveliness_lease=p['liveliness_lease'],
                                      now=time.monotonic, owner_node=topics.VERTEX_NODE,
                                      check=MessageCheck(g.nv, self.robot.n,
-                                                        behind=self._cycle_window),
+                                                        behind=self._cycle_window,
+                                                        sync_len=self.sync_len),
                                      cycle_clock=self._clock_cycle, on_fault=self._on_fault,
                                      on_foreign=self._on_foreign, owned=self.owned_topics)
         self.cmd_pub = self.create_publisher(MotorCommand, 'actuator_cmd', qos.QOS_COMMAND)
@@ -492,7 +498,8 @@ class VertexAgentNode(Node):
                                    # no gait: keep the centre of mass over the feet, unless the
                                    # task is meant to tip the robot (greedy steps)
                                    support=active.gait is None and not active.allow_tip,
-                                   t_start=now, clock=self._now)
+                                   t_start=now, clock=self._now,
+                                   flood=self._flooded_lengths(m), sync_len=self.sync_len)
         # a hold of this agent starts the cycle only to abort it: the neighbours hold too
         self.exchange.start(cycle, self.current, hold_reason=reason, causes=causes)
 
@@ -532,7 +539,7 @@ class VertexAgentNode(Node):
             return
         L_dot = res.L_dot
         if self.length_ref is not None:
-            L_dot = self._shape_rates(res)
+            L_dot = self._shape_rates(res, done)
         if len(L_dot) and np.max(np.abs(L_dot)) > self.p['max_rate']:
             self._prev_result = None
             self._hold(f'actuator command {np.max(np.abs(L_dot)):.3f} m/s above max_rate')
@@ -556,9 +563,22 @@ class VertexAgentNode(Node):
         self.cycles_done += 1
         self._status(False, '', res, done.scale)
 
-    def _shape_rates(self, res) -> np.ndarray:
+    def _flooded_lengths(self, m) -> Optional[np.ndarray]:
+        """The measured lengths of the owned actuators in their members' slots (NaN elsewhere),
+        flooded with the verdict (eq. LF); None without the shape memory."""
+        if self.length_ref is None or m is None:
+            return None
+        out = np.full(len(self.robot.edges), np.nan)
+        owned = {int(k) for k in self.owned}
+        for e, L in zip(np.asarray(m.edge_ids, dtype=int), np.asarray(m.lengths, dtype=float)):
+            if int(e) in owned:
+                out[int(e)] = float(L)
+        return out
+
+    def _shape_rates(self, res, done: Done) -> np.ndarray:
         """Owned actuator rates towards the shape memory's member lengths
-        (:class:`admm_node.length_reference.LengthReference`); frozen edges stay at 0."""
+        (:class:`admm_node.length_reference.LengthReference`), the pull scaled from every
+        member's flooded length (eq. LF); frozen edges stay at 0."""
         q = np.full(len(self.owned), np.nan)
         m = self.measurement
         if m is not None:
@@ -566,7 +586,13 @@ class VertexAgentNode(Node):
             for j, k in enumerate(self.owned):
                 if int(k) in where:
                     q[j] = float(m.lengths[where[int(k)]])
-        L_dot = self.length_ref.rates(res.x_hat, res.x_dot, q, self.period)
+        q_members = None
+        sync = done.sync
+        m_edges = len(self.robot.edges)
+        if sync is not None and len(sync) >= SYNC_USER + m_edges:
+            flooded = np.asarray(sync[SYNC_USER:SYNC_USER + m_edges], dtype=float)
+            q_members = np.where(flooded > 0.5 * SYNC_NONE, flooded, np.nan)
+        L_dot = self.length_ref.rates(res.x_hat, res.x_dot, q, self.period, q_members)
         L_dot[np.array(self.agent.frozen(), dtype=bool)] = 0.0
         return L_dot
 
