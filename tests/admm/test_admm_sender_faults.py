@@ -80,6 +80,13 @@ def test_bad_configuration_rejected():
         MessageCheck(3, 3, behind=-1)
     with pytest.raises(ValueError, match='max_velocity must be a positive number'):
         MessageCheck(3, 3, max_velocity=0.0)
+    with pytest.raises(ValueError, match='sync_len must be >= 0'):
+        MessageCheck(3, 3, sync_len=-1)
+    # a collective that floods more values with its verdict: its verdicts pass, short ones not
+    long = MessageCheck(3, 3, sync_len=12)
+    assert long.check(0, 2, 0, np.r_[1.0, 1.0, np.full(12, -1e100)]) == ''
+    assert 'values in a verdict vector (14 expected)' in long.check(0, 2, 0, np.r_[1.0, 1.0,
+                                                                                  np.zeros(5)])
     with pytest.raises(ValueError, match='hold_time must be a number >= 0 s'):
         FaultMonitor(float('inf'))
     assert VERDICT_LEN == 7

@@ -121,6 +121,56 @@ def test_vertex_agents_agree_exactly_every_cycle_and_match_the_centralised_solve
     assert np.abs(X_dot[0][feet]).max() < 1e-3                 # pinned feet
 
 
+def test_every_agent_learns_every_members_length_with_the_verdict():
+    """K5, the shape memory's flood (eq. LF): each agent puts its measured lengths of the
+    actuators it owns into their members' slots; after the verdict rounds every agent holds the
+    same full vector, each slot its owner's measurement."""
+    from admm_node.rounds import SYNC_USER
+    robot = load_robot('k5')
+    net = Network(robot, seed=3)
+    m = len(robot.edges)
+    sync_len = SYNC_USER + m
+    net.machines = [RoundMachine(i, net.graph.neighbours[i], nv=net.graph.nv,
+                                 verdict_rounds=net.graph.diameter(), sync_len=sync_len)
+                    for i in range(robot.n)]
+    meas = net.measure(robot.x0, 0.01)
+    expected = np.full(m, np.nan)
+    floods = []
+    for i, mi in enumerate(meas):
+        f = np.full(m, np.nan)
+        for e, L in zip(mi.edge_ids, mi.lengths):
+            if robot.edge_owner(int(e)) == i:
+                f[int(e)] = L
+                expected[int(e)] = L
+        floods.append(f)
+    assert np.all(np.isfinite(expected))                   # every member has an owner
+    queue, fins = [], {}
+    for i in range(robot.n):
+        cyc = VertexCycle(net.agents[i], meas[i], t_start=1.0, clock=lambda: 1.05,
+                          flood=floods[i], sync_len=sync_len)
+        out, _ = net.machines[i].start(0, cyc, 0.0)
+        queue += [(i, o) for o in out]
+    while queue:
+        i, o = queue.pop(0)
+        for j in net.graph.neighbours[i]:
+            out, fin = net.machines[j].receive(i, o.cycle, o.phase, o.iteration, o.x, 0.0)
+            queue += [(j, oo) for oo in out]
+            if fin:
+                fins[j] = fin[-1]
+    assert sorted(fins) == list(range(robot.n))
+    for d in fins.values():
+        assert d.reason == ''
+        np.testing.assert_array_equal(d.sync[SYNC_USER:], expected)
+    # a verdict vector of the default length is malformed for this collective
+    from admm_node.rounds import PHASE_VERDICT, VERDICT_LEN
+    mach = net.machines[0]
+    before = mach.buffer.malformed
+    mach.receive(net.graph.neighbours[0][0], 1, PHASE_VERDICT, 0, np.zeros(VERDICT_LEN), 0.0)
+    assert mach.buffer.malformed == before + 1
+    with pytest.raises(ValueError, match='sync_len must be >= 2'):
+        RoundMachine(0, [1], sync_len=1)
+
+
 @pytest.mark.parametrize('name', LAR)
 def test_noise_free_estimate_converges_to_the_true_shape(name):
     """Noise-free measurements of a shape 5 cm off the robot file's (feet on the ground, vertex 0
