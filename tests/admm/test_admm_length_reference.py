@@ -123,7 +123,10 @@ def _k5_band_spec():
     from admm_node import control as ctl
     from admm_node.vertex_agent import BARRIER_SETTINGS
     robot = load_robot('k5')
-    spec = replace(ctl.control_spec(robot, **BARRIER_SETTINGS), ground=False)
+    # a 1 cm collision buffer, whatever the agents' default: near K5's rest shape a wider band
+    # holds a second pair, and the reference solve's min over rows is no longer smooth
+    spec = replace(ctl.control_spec(robot, **BARRIER_SETTINGS), ground=False,
+                   buffer_collision=0.01)
     return robot, spec
 
 

@@ -95,11 +95,16 @@ __all__ = ['BARRIER_SETTINGS', 'VertexSettings', 'VertexResult', 'VertexAgent', 
 #: in rigidity index with 0.01 m sensor noise), except two: the angle buffer is 1.0 deg, because
 #: a K5 roll needs its tipping shape within 1.5 deg of the angle limit (its gait keeps 1.5 deg,
 #: truss_planner.greedy.schedule.default_margins; with 2.5 deg the barrier stopped the collective
-#: short of the tipping shape), and the length buffer is 0.01 m (with 0.005 m a K5 member came
-#: within 1e-5 m of length_min: the estimate's error on a length is about 5 mm).
+#: short of the tipping shape), the length buffer is 0.01 m (with 0.005 m a K5 member came
+#: within 1e-5 m of length_min: the estimate's error on a length is about 5 mm), and the
+#: collision buffer is 0.02 m: the distance of two skew members depends on four estimated
+#: vertices, and in K5's greedy runs the agreed estimate of members 6-7's distance was off by
+#: 3-5 mm cycle after cycle while the collective stood at that band; with 0.01 m (the applied
+#: motion keeps half the buffer, 5 mm, on the estimate) the true shape crossed the limit by up to
+#: 1.1 mm.
 BARRIER_SETTINGS = dict(margin_length=0.1, margin_collision=0.1, margin_angle=8.0,
                         margin_rigidity=0.008, margin_ground=0.05, buffer_length=0.01,
-                        buffer_collision=0.01, buffer_angle=1.0, buffer_rigidity=0.0035,
+                        buffer_collision=0.02, buffer_angle=1.0, buffer_rigidity=0.0035,
                         buffer_ground=0.005)
 
 

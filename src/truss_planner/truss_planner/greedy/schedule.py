@@ -73,11 +73,11 @@ def default_margins(robot: Robot) -> PlanMargins:
     """The planning margins for the agents that run ``robot``: their barrier buffers plus a
     little (roller modules, ``roller_node.control_problem.ControlSettings``: length 0.005 m,
     collision 0.01 m, angle 2.5 deg, rigidity 0.0035; vertex agents,
-    ``admm_node.vertex_agent.BARRIER_SETTINGS``: 0.01 m, 0.01 m, 1.0 deg, 0.0035). Used for
+    ``admm_node.vertex_agent.BARRIER_SETTINGS``: 0.01 m, 0.02 m, 1.0 deg, 0.0035). Used for
     greedy horizons and for ``./trussbot gaits --robot``."""
     if robot.is_isoperimetric:
         return PlanMargins(length=0.01, collision=0.02, angle=3.0, rigidity=0.005)
-    return PlanMargins(length=0.015, collision=0.02, angle=1.5, rigidity=0.004)
+    return PlanMargins(length=0.015, collision=0.03, angle=1.5, rigidity=0.004)
 
 
 def scaled_margins(margins: PlanMargins, factor: float) -> PlanMargins:
@@ -94,7 +94,7 @@ def agent_buffers(robot: Robot) -> PlanMargins:
     it short of a knot."""
     if robot.is_isoperimetric:
         return PlanMargins(length=0.005, collision=0.01, angle=2.5, rigidity=0.0035)
-    return PlanMargins(length=0.01, collision=0.01, angle=1.0, rigidity=0.0035)
+    return PlanMargins(length=0.01, collision=0.02, angle=1.0, rigidity=0.0035)
 
 
 def tightened_robot(robot: Robot, margins: PlanMargins) -> Robot:
