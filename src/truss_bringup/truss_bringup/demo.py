@@ -58,6 +58,10 @@ __all__ = ['default_goal', 'default_gait', 'grid_centroids', 'gait_mismatch', 'm
            'resolve_gait', 'run_demo']
 
 
+#: mode com: the least distance [m] the centre of mass must travel for the run to succeed (the
+#: collective stops it at the support edge, so reaching the goal is not asked for)
+COM_MODE_MIN_TRAVEL = 0.05
+
 def grid_centroids(support_xy: np.ndarray, extent: int = 12) -> np.ndarray:
     """Centroids of the triangles of the triangular grid spanned by a support triangle.
 
@@ -342,8 +346,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--mode', choices=('gait', 'greedy', 'com', 'teleop'), default='gait',
                     help='gait: planner with gait primitives + A*; greedy: planner with greedy '
                     'centre-of-mass steps; com: no planner process, the demo broadcasts a '
-                    'centre-of-mass velocity towards the goal (/planner/task); teleop: Twist on '
-                    'one module (default gait)')
+                    'centre-of-mass velocity towards the goal (/planner/task) and the collective '
+                    'stops at the support edge (it succeeds when the centre of mass moved, not at '
+                    'the goal); teleop: Twist on one module (default gait)')
     ap.add_argument('--gait', default=None,
                     help='mode gait: gait primitive (name of a stored one or a file; default: the '
                     "first one made for the robot, octahedron_iso_roll_margins for the octahedron)")
@@ -679,6 +684,12 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
     if a.rolls is not None:
         if summary['tips'] < a.rolls:
             failures.append(f"{summary['tips']} of {a.rolls} rolls")
+    elif a.mode == 'com':
+        # the collective keeps the centre of mass over its feet (no tip): it moves towards the goal
+        # and stops in agreement at the support edge, so the goal itself is not the criterion
+        if summary['distance_m'] < COM_MODE_MIN_TRAVEL:
+            failures.append(f"the centre of mass moved {summary['distance_m']:.3f} m (less than "
+                            f'{COM_MODE_MIN_TRAVEL} m)')
     elif goal is not None and not (summary.get('goal') or {}).get('reached'):
         failures.append('goal not reached')
     result = {'success': not failures, 'failures': failures, 'stop_reason': reason}
