@@ -297,6 +297,10 @@ def test_apply_time_given_the_clock_drops_a_past_or_implausible_time():
     sync = verdict_sync(10.0, 10.04)
     assert apply_time(sync, 0.1, 0.05, now=10.05) == pytest.approx(10.1)
     assert apply_time(sync, 0.1, 0.05, now=10.1) is None             # passed: on arrival
+    # a time a nanosecond ahead (the float sum of start and period) rounds onto the clock in a
+    # message: passed as well
+    assert apply_time(verdict_sync(0.7000000001, 0.74), 0.1, 0.05, now=0.8) is None
+    assert apply_time(sync, 0.1, 0.05, now=10.1 - 2e-4) == pytest.approx(10.1)
     assert apply_time(verdict_sync(1e6, 1e6), 0.1, 0.05, now=10.05) is None   # a faulty clock
     assert verdict_sync(None, None) is None
     user = verdict_sync(None, None, user=[3.0, -3.0, -1.5])

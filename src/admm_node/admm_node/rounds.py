@@ -59,7 +59,8 @@ from typing import Any, NamedTuple, Optional, Protocol
 import numpy as np
 
 __all__ = ['PHASE_ESTIMATION', 'PHASE_CONTROL', 'PHASE_VERDICT', 'ABORT_ITERATION', 'PHASE_NAMES',
-           'VERDICT_LEN', 'SYNC_LEN', 'SYNC_NONE', 'SYNC_T_START', 'SYNC_T_FINISH', 'SYNC_USER',
+           'VERDICT_LEN', 'APPLY_MIN_AHEAD', 'SYNC_LEN', 'SYNC_NONE', 'SYNC_T_START',
+           'SYNC_T_FINISH', 'SYNC_USER',
            'apply_time', 'verdict_sync', 'RoundKey', 'Out', 'PhaseSpec', 'Done',
            'CycleAbort', 'RoundAgent',
            'RoundBuffer', 'RoundMachine']
@@ -74,6 +75,7 @@ SYNC_USER = 2           # first slot of an agent kind's own values (the roller g
 SYNC_NONE = -1e100      # neutral element of the max (no value; its square stays finite: the
                         # transport drops vectors whose x.x is not)
 VERDICT_LEN = 2 + SYNC_LEN   # length of a verdict vector [ok, t, sync...]
+APPLY_MIN_AHEAD = 1e-4  # s: an apply_at closer than this to the sender's clock has passed
 ABORT_ITERATION = 2 ** 32 - 1   # iteration value of an abort marker (uint32 max)
 PHASE_NAMES = {PHASE_ESTIMATION: 'estimation', PHASE_CONTROL: 'control', PHASE_VERDICT: 'verdict'}
 
@@ -574,8 +576,10 @@ def apply_time(sync, period: float, lead: float,
     ``Done.sync``): the time the estimate targets (one period after the start), or, for a cycle
     that ran late, ``lead`` after the last agent finished (the verdict rounds and the delivery
     of the commands). None when the times were not flooded, and, given the agent's clock
-    ``now``, when that time has passed or lies beyond ``now + 2 period + lead`` (only a faulty
-    clock or message gives it): the commands then apply on arrival.
+    ``now``, when that time has passed (is less than ``APPLY_MIN_AHEAD`` ahead: no command
+    arrives that fast, and a time a nanosecond ahead would round onto ``now`` in a message) or
+    lies beyond ``now + 2 period + lead`` (only a faulty clock or message gives it): the
+    commands then apply on arrival.
     """
     if sync is None or len(sync) <= SYNC_T_FINISH:
         return None
@@ -583,6 +587,6 @@ def apply_time(sync, period: float, lead: float,
     if not (t_s > SYNC_NONE and t_f > SYNC_NONE and math.isfinite(t_s) and math.isfinite(t_f)):
         return None
     t = max(t_s + float(period), t_f + float(lead))
-    if now is not None and not now < t <= now + 2.0 * float(period) + float(lead):
+    if now is not None and not now + APPLY_MIN_AHEAD < t <= now + 2.0 * float(period) + float(lead):
         return None
     return t
