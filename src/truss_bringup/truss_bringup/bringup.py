@@ -47,6 +47,11 @@ from collections.abc import Mapping, Sequence
 
 from truss_util import topics
 from truss_util.data import DataNotFound, fastdds_profile, params_file, runs_dir
+from truss_util.discovery import localhost_env, localhost_profile, needs_wider_range
+
+#: participants besides the collective's own processes counted for discovery (the caller's
+#: observer, a tool or two): truss_util.discovery.needs_wider_range
+OBSERVERS = 4
 
 __all__ = ['ProcessSpec', 'Collective', 'BringupError', 'executable_path', 'module_specs',
            'vertex_specs', 'agent_specs', 'main']
@@ -315,8 +320,25 @@ class Collective:
 
     # ------------------------------------------------------------------------------------------
     def start(self) -> None:
-        """Start every process (logs to ``run_dir/<name>.log``); does not wait for the graph."""
+        """Start every process (logs to ``run_dir/<name>.log``); does not wait for the graph.
+
+        With the LOCALHOST discovery range and more processes (plus :data:`OBSERVERS`) than it
+        reaches (``truss_util.discovery``), the processes discover with a profile written to
+        ``run_dir/fastdds_localhost.xml`` that announces to ``2 x`` as many participant ids
+        (at least 64, at most 120)."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        n = len(self.specs) + OBSERVERS
+        if needs_wider_range(self.env, n):
+            base = Path(self.env.get('FASTRTPS_DEFAULT_PROFILES_FILE') or fastdds_profile())
+            try:
+                profile = localhost_profile(base, self.run_dir / 'fastdds_localhost.xml',
+                                            min(120, max(64, 2 * n)))
+            except (OSError, ValueError) as exc:
+                print(f'bringup: {n} participants, more than the LOCALHOST range reaches, and '
+                      f'no wider profile ({exc}): some may not discover each other',
+                      file=sys.stderr)
+            else:
+                self.env = localhost_env(self.env, profile)
         for spec in self.specs:
             self.start_process(spec)
 
