@@ -167,6 +167,8 @@ def fit(rows: list[dict]) -> dict:
     (all agents) [ms] ~ c_N N and ~ c_M M (M = messages per round: N times the mean degree, so
     the two fits differ only by the degree); CPU per cycle [ms] ~ c_N N x rounds per cycle."""
     ok = [r for r in rows if r['up'] and r['cycles'] > 0]
+    if not ok:
+        return {}
     per_round = np.array([r['cpu_per_cycle_ms'] / r['rounds_per_cycle'] for r in ok])
     n = np.array([r['N'] for r in ok], dtype=float)
     m = np.array([r['M'] for r in ok], dtype=float)
@@ -251,11 +253,14 @@ def main(argv=None) -> int:
                   f"{r['disagreement_max']:.1e}, held {100 * r['held_fraction']:.1f} %",
                   flush=True)
     f = fit(rows)
-    print(f"fit over {', '.join(f['rows_fitted'])}: CPU per round = "
-          f"{f['round_ms_per_module']:.3f} ms x N = {f['round_ms_per_message']:.3f} ms x M "
-          f"(max residual {f['per_round_residual_ms']:.2f} ms); CPU per cycle = "
-          f"{f['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 K + 1 + D "
-          f"(max residual {f['per_cycle_residual_ms']:.1f} ms)")
+    if not f:
+        print('fit: no row ran control cycles')
+    else:
+        print(f"fit over {', '.join(f['rows_fitted'])}: CPU per round = "
+              f"{f['round_ms_per_module']:.3f} ms x N = {f['round_ms_per_message']:.3f} ms x M "
+              f"(max residual {f['per_round_residual_ms']:.2f} ms); CPU per cycle = "
+              f"{f['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 K + 1 "
+              f"+ D (max residual {f['per_cycle_residual_ms']:.1f} ms)")
     out = Path('runs/bench_scaling')
     out.mkdir(parents=True, exist_ok=True)
     (out / 'bench_scaling.json').write_text(json.dumps({'rows': rows, 'fit': f,
