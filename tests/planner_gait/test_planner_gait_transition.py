@@ -132,6 +132,39 @@ def test_transition_from_relabelled_rotated_start_on_another_triangle():
     _check_transition(robot, prim, tr, xr, sup)
 
 
+def test_automorphisms_match_the_brute_force_and_the_icosahedral_group():
+    """The backtracking search against every vertex permutation (small robots, tubes kept
+    onto tubes), and on the 12-vertex icosahedron the order of its full symmetry group, 120
+    (its 12! orderings are beyond the brute force)."""
+    import itertools
+
+    from truss_planner.gait.transition import _automorphisms
+
+    def brute(edges, n, tubes):
+        E = {frozenset(map(int, e)) for e in edges}
+        ts = {frozenset(frozenset(map(int, edges[k])) for k in t) for t in tubes}
+        out = []
+        for p in itertools.permutations(range(n)):
+            if {frozenset((p[a], p[b])) for a, b in edges} != E:
+                continue
+            if ts and {frozenset(frozenset((p[edges[k][0]], p[edges[k][1]])) for k in t)
+                       for t in tubes} != ts:
+                continue
+            out.append(p)
+        return out
+    for name, count in (('octahedron', 24), ('k5', 120), ('octahedron_lar', 48)):
+        robot = load_robot(ROBOTS / f'{name}.yaml')
+        tubes = [list(t.edge_ids) for t in (robot.tubes or ())]
+        ours = [tuple(int(v) for v in p) for p in _automorphisms(robot.edges, robot.n, tubes)]
+        assert ours == brute(robot.edges, robot.n, tubes)
+        assert len(ours) == count
+    ico = load_robot(ROBOTS / 'icosahedron_lar.yaml')
+    found = _automorphisms(ico.edges, ico.n)
+    E = {frozenset(map(int, e)) for e in ico.edges}
+    assert len(found) == 120 == len({tuple(p) for p in found})
+    assert all({frozenset((int(p[a]), int(p[b]))) for a, b in ico.edges} == E for p in found)
+
+
 def test_in_start_pose_needs_no_transition_and_rejects_bad_feet():
     from truss_planner.grid import TriangularGrid
     prim = load_gait(GAITS / 'k5_roll.yaml')

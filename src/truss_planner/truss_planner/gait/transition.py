@@ -71,20 +71,60 @@ class Transition:
 
 def _automorphisms(edges: np.ndarray, n: int,
                    tubes: Sequence[Sequence[int]] = ()) -> list[np.ndarray]:
-    """Vertex permutations ``p`` that map the edge set onto itself (and tubes onto tubes)."""
-    import itertools
-    E = {frozenset(map(int, e)) for e in edges}
+    """Vertex permutations ``p`` that map the edge set onto itself (and tubes onto tubes), in
+    lexicographic order.
+
+    Backtracking over the vertices in breadth-first order: vertex ``v`` may go to ``w`` only if
+    their degrees match and, for every vertex ``u`` placed before, ``u ~ v`` exactly when
+    ``p[u] ~ w``. A complete assignment then preserves adjacency both ways, so it is an
+    automorphism (120 of the icosahedron's 12! orderings; the enumeration of all permutations it
+    replaces never finished on a 12-vertex robot).
+    """
+    adj = [set() for _ in range(n)]
+    for a, b in np.asarray(edges, dtype=int).reshape(-1, 2):
+        adj[int(a)].add(int(b))
+        adj[int(b)].add(int(a))
+    deg = [len(s) for s in adj]
+    order: list[int] = []
+    seen = [False] * n
+    for root in range(n):                                 # every component, breadth first
+        if seen[root]:
+            continue
+        seen[root] = True
+        queue = [root]
+        while queue:
+            v = queue.pop(0)
+            order.append(v)
+            for u in sorted(adj[v]):
+                if not seen[u]:
+                    seen[u] = True
+                    queue.append(u)
     tube_sets = {frozenset(frozenset(map(int, edges[k])) for k in t) for t in tubes}
-    out = []
-    for p in itertools.permutations(range(n)):
-        p = np.array(p)
-        if {frozenset((int(p[a]), int(p[b]))) for a, b in edges} != E:
-            continue
-        if tube_sets and {frozenset(frozenset((int(p[edges[k][0]]), int(p[edges[k][1]])))
-                                    for k in t)
-                          for t in tubes} != tube_sets:
-            continue
-        out.append(p)
+    p = [-1] * n
+    used = [False] * n
+    out: list[np.ndarray] = []
+
+    def extend(k: int) -> None:
+        if k == n:
+            q = np.array(p)
+            if tube_sets and {frozenset(frozenset((int(q[edges[j][0]]), int(q[edges[j][1]])))
+                                        for j in t)
+                              for t in tubes} != tube_sets:
+                return
+            out.append(q)
+            return
+        v = order[k]
+        for w in range(n):
+            if used[w] or deg[w] != deg[v]:
+                continue
+            if any((u in adj[v]) != (p[u] in adj[w]) for u in order[:k]):
+                continue
+            p[v], used[w] = w, True
+            extend(k + 1)
+            p[v], used[w] = -1, False
+
+    extend(0)
+    out.sort(key=lambda q: tuple(q))
     return out
 
 
