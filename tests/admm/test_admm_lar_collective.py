@@ -91,6 +91,7 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
         assert spin(120.0, running), (col.poll(), [(i, m.reason) for i, m in status[-6:]])
         n0 = len(states)
         x0 = states[-1][1].copy()
+        t_up = states[-1][0]          # every agent running: this observer is matched with all
         msg = Twist()
         msg.linear.x = 0.05
         moved = spin(180.0, lambda: states[-1][1][3, 0] - x0[3, 0] > 0.08,
@@ -117,10 +118,15 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
                m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec) for i, m in moving]
         timed = [(i, a, st) for i, a, st in at if a > 0.0]
         assert len(timed) >= 0.8 * len(at), (len(timed), len(at))
+        # the first send of an apply_at is seen only once this observer is matched with its
+        # sender (before, a reliable volatile writer does not deliver to it, and the first seen
+        # is a repeat): judged from t_up on
         first = {}
         for i, a, st in timed:
             first[(i, a)] = min(st, first.get((i, a), st))
-        late = {k: st for k, st in first.items() if not k[1] > st}
+        judged = {k: st for k, st in first.items() if k[1] > t_up + 0.5}
+        assert len(judged) >= 10, (len(judged), t_up)
+        late = {k: st for k, st in judged.items() if not k[1] > st}
         assert not late, (late, len(first))
         senders = {}
         for i, a, _ in timed:

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -66,10 +67,9 @@ CHILD = textwrap.dedent('''
         seen = len({m for m in node.get_node_names() if m.startswith('peer_')})
         if seen >= n:
             break
-    print(f'seen {seen}', flush=True)
-    pathlib.Path(folder, f'done_{i}').touch()
-    while (time.monotonic() - t0 < t_max
-           and len(list(pathlib.Path(folder).glob('done_*'))) < n):
+    pathlib.Path(folder, f'seen_{i}').write_text(str(seen))
+    stop = pathlib.Path(folder, 'stop')
+    while not stop.exists() and time.monotonic() - t0 < 3 * t_max:
         rclpy.spin_once(node, timeout_sec=0.2)       # stay in the graph for the others
     node.destroy_node()
     rclpy.try_shutdown()
@@ -88,16 +88,24 @@ def test_more_processes_than_the_localhost_range_all_discover_each_other(tmp_pat
     env = localhost_env(child_env(), profile)
     script = tmp_path / 'peer.py'
     script.write_text(CHILD)
-    procs = [subprocess.Popen([sys.executable, str(script), str(i), str(n), '60', str(tmp_path)],
-                              env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # every process stays in the graph until all have reported: one that starts late (a loaded
+    # machine) must not meet the others' teardown
+    procs = [subprocess.Popen([sys.executable, str(script), str(i), str(n), '90', str(tmp_path)],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for i in range(n)]
-    outs = [p.communicate(timeout=120)[0] for p in procs]
+    try:
+        t0 = time.monotonic()
+        while (len(list(tmp_path.glob('seen_*'))) < n and time.monotonic() - t0 < 240
+               and all(p.poll() is None for p in procs)):
+            time.sleep(0.2)
+    finally:
+        (tmp_path / 'stop').touch()
+        outs = [p.communicate(timeout=120)[0] for p in procs]
     seen = []
-    for o in outs:
-        lines = [ln for ln in o.splitlines() if ln.startswith('seen ')]
-        assert lines, o[-800:]
-        seen.append(int(lines[-1].split()[1]))
+    for i, o in enumerate(outs):
+        f = tmp_path / f'seen_{i}'
+        assert f.exists(), o[-800:]
+        seen.append(int(f.read_text()))
     print(f'{n} processes: each saw {min(seen)}-{max(seen)} of {n} nodes')
     assert seen == [n] * n
     assert os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST'   # the suite's own
