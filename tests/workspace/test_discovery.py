@@ -78,6 +78,10 @@ CHILD = textwrap.dedent('''
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.skipif(os.environ.get('TRUSSBOT_TEST_MANY_PROCESSES') != '1',
+                    reason='40 processes at once: run alone with TRUSSBOT_TEST_MANY_PROCESSES=1 '
+                    '(inside the whole suite on 2 cores some of them block for minutes in Fast DDS '
+                    'while creating their node)')
 def test_more_processes_than_the_localhost_range_all_discover_each_other(tmp_path):
     """40 processes (participant ids up to 39 and more): with the profile every process sees
     all 40 nodes."""
