@@ -231,7 +231,6 @@ def test_pull_towards_a_collision_is_scaled_to_the_barrier_and_the_relief_kept()
     from scipy.linalg import null_space
 
     from admm_node import control as ctl
-    from admm_node.length_reference import rigidity_rows
     from truss_sim.solver import solve_positions
     robot, spec = _k5_band_spec()
     sim0 = Simulator(robot, SimConfig(strain_max=0.09, support_mode='sliding'))
@@ -258,8 +257,7 @@ def test_pull_towards_a_collision_is_scaled_to_the_barrier_and_the_relief_kept()
     owned = list(range(len(robot.edges)))
     v = np.tile([1e-4, 0.0, 0.0], robot.n)          # a rigid translation: no feedforward
     q = sim0.motor_positions
-    R = rigidity_rows(x0, robot.edges)
-    np.testing.assert_allclose(R, rigidity_matrix(x0, robot.edges), atol=1e-12)
+    R = rigidity_matrix(x0, robot.edges)
     W = null_space(R.T)                              # self-stress basis, (m, 1) for K5
     assert W.shape == (len(robot.edges), 1)
     gain, dt = 20.0, 0.01

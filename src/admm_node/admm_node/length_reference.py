@@ -68,9 +68,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from truss_kinematics.rigidity import rigidity_matrix
 
 __all__ = ['LengthReference', 'kabsch_align', 'is_over_constrained', 'project_out_of_bands',
-           'pull_scale', 'rigidity_rows']
+           'pull_scale']
 
 #: rows_at(x) -> the barrier rows at x, shape (n, dim) (:func:`admm_node.control.barrier_rows`)
 RowsAt = Callable[[np.ndarray], Sequence]
@@ -129,21 +130,6 @@ def project_out_of_bands(x: np.ndarray, rows_at: RowsAt, gamma: float,
         y = np.linalg.lstsq(J @ J.T, r, rcond=1e-10)[0]
         x = x + (J.T @ y).reshape(x.shape)
     return x
-
-
-def rigidity_rows(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """The scaled rigidity matrix ``R`` of eq. 2.3 at ``x``, shape (m, n*dim): ``L_dot = R
-    x_dot`` with row ``k`` holding ``-u_k`` at vertex ``i`` and ``u_k`` at ``j`` (edge ``(i, j)``,
-    ``u_k`` the unit vector from ``i`` to ``j``)."""
-    x = np.asarray(x, dtype=float)
-    n, dim = x.shape
-    d = x[edges[:, 1]] - x[edges[:, 0]]
-    u = d / np.linalg.norm(d, axis=1)[:, None]
-    R = np.zeros((len(edges), n, dim))
-    idx = np.arange(len(edges))
-    R[idx, edges[:, 0]] -= u
-    R[idx, edges[:, 1]] += u
-    return R.reshape(len(edges), n * dim)
 
 
 def pull_scale(v0: np.ndarray, v1: np.ndarray, rows: Sequence) -> float:
@@ -269,7 +255,7 @@ class LengthReference:
         L, u = self._lengths(xm, every)
         ff = np.einsum('kd,kd->k', u, v[self.edges[:, 1]] - v[self.edges[:, 0]])    # R(x_m) x_dot
         f = np.where(np.isfinite(qm), L - qm, 0.0)
-        R = rigidity_rows(x_hat, self.edges)                                        # at x_hat
+        R = rigidity_matrix(x_hat, self.edges)                                      # at x_hat
         pinv = np.linalg.pinv(R, rcond=1e-10)
         theta = pinv @ f                                   # R^+ f: the pull's motion per k_q
         f_r = R @ theta

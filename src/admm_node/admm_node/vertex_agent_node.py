@@ -579,13 +579,9 @@ class VertexAgentNode(Node):
         """Owned actuator rates towards the shape memory's member lengths
         (:class:`admm_node.length_reference.LengthReference`), the pull scaled from every
         member's flooded length (eq. LF); frozen edges stay at 0."""
-        q = np.full(len(self.owned), np.nan)
-        m = self.measurement
-        if m is not None:
-            where = {int(e): i for i, e in enumerate(np.asarray(m.edge_ids, dtype=int))}
-            for j, k in enumerate(self.owned):
-                if int(k) in where:
-                    q[j] = float(m.lengths[where[int(k)]])
+        own = self._flooded_lengths(self.measurement)
+        q = (own[np.asarray(self.owned, dtype=int)] if own is not None
+             else np.full(len(self.owned), np.nan))
         q_members = None
         sync = done.sync
         m_edges = len(self.robot.edges)
