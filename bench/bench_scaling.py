@@ -1,10 +1,12 @@
 """Benchmark: how the collective's cost grows with the number of modules, one process per module
 against modules packed into a few ``agent_container`` processes, in the same run.
 
-    python bench/bench_scaling.py [--robots octahedron tetrakis disdyakis] [--processes 0 2]
+    python bench/bench_scaling.py [--robots octahedron tetrakis disdyakis] [--processes 0 2 2dds]
         [--sim-time 25] [--warmup 5] [--cycle-rate 10] [--est 4] [--ctrl 10] [--rtf 1]
 
-For each robot and each packing (``0``: one process per module; ``K``: K containers), the
+For each robot and each packing (``0``: one process per module; ``K``: K containers, co-located
+agents handing their ADMM rounds over in-process, :mod:`admm_node.local_bus`; ``Kdds``: K
+containers with every round through DDS, as between processes), the
 simulator and the agents are brought up (:class:`truss_bringup.bringup.Collective`, the
 collective's ``bringup.yaml``, ``cpu_policy: batch`` as in the demo, no planner: the collective
 holds its shape, which costs the same rounds as moving), and after ``--warmup`` s of sim time the
@@ -66,7 +68,24 @@ def graph_numbers(robot_name: str) -> dict:
     return {'N': int(g.N), 'M': int(a.sum()), 'K': len(laplacian_steps(a)), 'D': g.diameter()}
 
 
-def measure(robot: str, processes: int, a) -> dict:
+def parse_packing(text: str) -> tuple[int, bool]:
+    """``'0'`` -> (0, True), ``'2'`` -> (2, True), ``'2dds'`` -> (2, False): containers and
+    whether their agents use the in-process bus."""
+    t = text.strip().lower()
+    bus = not t.endswith('dds')
+    digits = t[:-3] if not bus else t
+    if not digits.isdigit():
+        raise argparse.ArgumentTypeError(f'{text!r}: expected K or Kdds (K containers, 0: one '
+                                         'process per module)')
+    return int(digits), bus
+
+
+def label(r: dict) -> str:
+    """``'12'``, ``'2'`` or ``'2 dds'``: a row's processes (and no bus)."""
+    return f"{r['processes']}{'' if r.get('bus', False) or r['processes'] >= r['N'] else ' dds'}"
+
+
+def measure(robot: str, packing: tuple[int, bool], a) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -75,13 +94,14 @@ def measure(robot: str, processes: int, a) -> dict:
     from truss_bringup.bringup import BringupError, Collective
     from truss_util import qos, topics
 
+    processes, bus = packing
     gn = graph_numbers(robot)
     mp = {'cycle_rate': a.cycle_rate, 'est_iterations': a.est, 'ctrl_iterations': a.ctrl,
           'cpu_policy': 'batch'}
-    run_dir = Path('runs/bench_scaling') / f'{robot}_p{processes}'
+    run_dir = Path('runs/bench_scaling') / f'{robot}_p{processes}{"" if bus else "dds"}'
     col = Collective(robot, run_dir=run_dir, module_params=mp,
                      sim_params={'real_time_factor': a.rtf},
-                     processes=processes if processes > 0 else None)
+                     processes=processes if processes > 0 else None, local_bus=bus)
     ctx = rclpy.context.Context()
     dom = os.environ.get('ROS_DOMAIN_ID')
     rclpy.init(context=ctx, domain_id=int(dom) if dom else None)
@@ -111,7 +131,8 @@ def measure(robot: str, processes: int, a) -> dict:
         except BringupError as exc:
             missing = str(exc).split(': ', 1)[-1].split(', ')
             return {'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn,
-                    'up': False, 'missing_nodes': len(missing), 'error': str(exc)[:300]}
+                    'bus': bus and processes > 0, 'up': False, 'missing_nodes': len(missing),
+                    'error': str(exc)[:300]}
         agents = [p.pid for n, p in col.procs.items() if n != 'truss_sim']
         sim_pid = [p.pid for n, p in col.procs.items() if n == 'truss_sim']
 
@@ -146,7 +167,8 @@ def measure(robot: str, processes: int, a) -> dict:
     agent_rounds = len(moving) * rounds_per_cycle
     dis = [r[5] for r in moving if math.isfinite(r[5])]
     return {
-        'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn, 'up': True,
+        'robot': robot, 'processes': processes if processes > 0 else gn['N'], **gn,
+        'bus': bus and processes > 0, 'up': True,
         'sim_s': sim_s, 'wall_s': wall_s, 'cycles': n_cycles,
         'rate_sim_hz': n_cycles / sim_s if sim_s > 0 else math.nan,
         'rate_wall_hz': n_cycles / wall_s,
@@ -179,7 +201,13 @@ def fit(rows: list[dict]) -> dict:
     return {'round_ms_per_module': c_n, 'round_ms_per_message': c_m,
             'per_round_residual_ms': float(np.max(np.abs(n * c_n - per_round))),
             'per_cycle_residual_ms': float(np.max(np.abs(ar * c_n - per_cycle))),
-            'rows_fitted': [f"{r['robot']}/{r['processes']}" for r in ok]}
+            'rows_fitted': [f"{r['robot']}/{label(r)}" for r in ok]}
+
+
+def _kind(r: dict) -> str:
+    if r['processes'] >= r['N']:
+        return 'one'
+    return 'bus' if r.get('bus', False) else 'dds'
 
 
 def plot(rows: list[dict], path: str) -> None:
@@ -193,11 +221,12 @@ def plot(rows: list[dict], path: str) -> None:
             ('held_fraction', 'held agent-cycles [fraction]')]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
     for ax, (k, title) in zip(axes, keys):
-        for packed, style in ((False, 'o-'), (True, 's--')):
-            pts = sorted((r['N'], r[k]) for r in rows
-                         if r['up'] and (r['processes'] < r['N']) == packed)
+        for kind, style, name in (('one', 'o-', '1 process / module'),
+                                  ('bus', 's--', 'packed'),
+                                  ('dds', 'x:', 'packed, rounds through DDS')):
+            pts = sorted((r['N'], r[k]) for r in rows if r['up'] and _kind(r) == kind)
             if pts:
-                ax.plot(*zip(*pts), style, label='packed' if packed else '1 process / module')
+                ax.plot(*zip(*pts), style, label=name)
         ax.set_xlabel('modules')
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
@@ -210,8 +239,9 @@ def plot(rows: list[dict], path: str) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--robots', nargs='+', default=['octahedron', 'tetrakis', 'disdyakis'])
-    ap.add_argument('--processes', nargs='+', type=int, default=[0, 2],
-                    help='0: one process per module; K: K agent_container processes')
+    ap.add_argument('--processes', nargs='+', type=parse_packing, default=[(0, True), (2, True)],
+                    help='0: one process per module; K: K agent_container processes; Kdds: the '
+                         'same with every ADMM round through DDS (no in-process bus)')
     ap.add_argument('--sim-time', type=float, default=25.0)
     ap.add_argument('--warmup', type=float, default=5.0)
     ap.add_argument('--cycle-rate', type=float, default=10.0)
@@ -239,12 +269,12 @@ def main(argv=None) -> int:
             r = measure(robot, p, a)
             rows.append(r)
             if not r['up']:
-                print(f"{robot:>11} N={r['N']:3d} procs={r['processes']:3d}: did not come up: "
+                print(f"{robot:>11} N={r['N']:3d} procs={label(r):>5}: did not come up: "
                       f"{r['missing_nodes']} nodes missing from the ROS graph after "
                       f"{a.startup_timeout:.0f} s", flush=True)
                 continue
             base = rows[0]['cpu_per_agent_round_us']
-            print(f"{robot:>11} N={r['N']:3d} K={r['K']:2d} D={r['D']} procs={r['processes']:3d}: "
+            print(f"{robot:>11} N={r['N']:3d} K={r['K']:2d} D={r['D']} procs={label(r):>5}: "
                   f"{r['rate_sim_hz']:5.2f} Hz sim ({r['rate_wall_hz']:5.2f} wall), "
                   f"{r['rounds_per_cycle']} rounds/cycle, {r['rounds_per_s_wall']:6.1f} rounds/s, "
                   f"CPU {r['cpu_per_agent_round_us']:6.0f} us/agent-round "

@@ -1,7 +1,8 @@
 """Packed and unpacked collectives give the same trajectory.
 
 The octahedron's twelve ``roller_node`` agents run once as twelve processes and once packed into
-three ``agent_container`` processes (:mod:`truss_bringup.container`), each time against the real
+three ``agent_container`` processes (:mod:`truss_bringup.container`; co-located agents hand their
+rounds over in-process, :mod:`admm_node.local_bus`), each time against the real
 simulator node (``truss_sim``, in this process) stepped in *lockstep* by the test: the sim clock
 is held at every cycle start until all twelve modules have finished that cycle and the simulator
 has their motor commands. With the wall-time safety nets (neighbour, round and measurement
@@ -17,6 +18,7 @@ times the timing jitter (millimetres).
 """
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -95,7 +97,16 @@ def _lockstep_run(tmp_path, processes):
         col.start()
         col.wait_until_up(90.0)
         admm = [topics.module_topic(i, 'admm') for i in range(robot.n_modules)]
-        deg = [len(robot.module_neighbours(i)) for i in range(robot.n_modules)]
+        # a container's agents take their co-located neighbours' rounds from its in-process bus
+        # (admm_node.local_bus): only the neighbours in other processes subscribe by DDS
+        process_of = {n: k for k, s in enumerate(col.specs)
+                      for n in [s.node_name, *s.more_nodes]}
+        where = [process_of[f'/{topics.module_name(i)}/{topics.ROLLER_NODE}']
+                 for i in range(robot.n_modules)]
+        deg = [sum(where[j] != where[i] for j in robot.module_neighbours(i))
+               for i in range(robot.n_modules)]
+        local = {topics.module_name(i): len(robot.module_neighbours(i)) - deg[i]
+                 for i in range(robot.n_modules)}
         assert spin_until(executor, lambda: all(
             harness.count_subscribers(t) >= d for t, d in zip(admm, deg)), 60.0)
         # every module must be ready (its own endpoints matched) at the first tick: the clock
@@ -131,12 +142,20 @@ def _lockstep_run(tmp_path, processes):
         harness.destroy_node()
         sim.destroy_node()
         rclpy.try_shutdown(context=ctx)
+    # what each module says it takes from its process's bus (its start-up line)
+    said = {}
+    for log in (tmp_path / f'p{processes}').glob('*.log'):
+        for m in re.finditer(r'(module_\d+): all \d+ neighbours present \((\d+|none) in this '
+                             r'process\)', log.read_text()):
+            said[m.group(1)] = 0 if m.group(2) == 'none' else int(m.group(2))
+    assert said == local
     return np.array(xs), np.array(cmds), stat
 
 
 def test_packed_and_unpacked_collectives_move_identically(tmp_path):
     x1, u1, s1 = _lockstep_run(tmp_path, None)       # one process per module
-    x3, u3, s3 = _lockstep_run(tmp_path, 3)          # three containers of four modules
+    x3, u3, s3 = _lockstep_run(tmp_path, 3)          # three containers of four modules, their
+    #                                                  co-located rounds by the in-process bus
     moving = [any(st == 0 for st, *_ in row) for row in s1]
     assert sum(moving) >= CYCLES // 2, s1[-1]        # the teleop command moved the robot
     assert np.ptp(x1[:, 3, 0]) > 1e-3                # vertex 3 went somewhere

@@ -26,6 +26,10 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
   ``on_fault(j, reason)``, the node holds while the neighbour is faulty; everything else goes to
   ``machine.receive`` and whatever the machine wants sent is published at once, inside the
   subscription callback (event-driven, no polling);
+- in an ``agent_container`` (a :class:`admm_node.local_bus.LocalBus` given), the rounds of
+  co-located neighbours come directly, through the same checks, and the DDS subscriptions to
+  them are dropped; the own rounds are published only while a reader outside the process's bus
+  is matched (another process's neighbour, a recorder);
 - silent neighbours: QoS liveliness events (``not_alive``) and, through ``machine.check_timeout``
   called by :meth:`check` from the node's timer, rounds that wait longer than the machine's
   ``round_timeout`` (on the ``now`` clock the node gives: node clock or wall clock).
@@ -51,9 +55,11 @@ from rclpy.qos import LivelinessPolicy, QoSProfile
 from truss_msgs.msg import AdmmExchange as AdmmMsg
 from truss_util import topics
 from truss_util.qos import QOS_ADMM
+from truss_util.stamps import nanoseconds_reader, seconds_reader
 
 from . import wire
 from .owned_topics import OwnedTopics
+from .local_bus import LocalBus
 from .owner_filter import Owner
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 from .sender_faults import MessageCheck
@@ -140,6 +146,11 @@ class AdmmExchange:
         The node's owner-filtered subscriptions to add the neighbours' topics to (its
         ``dropped`` then counts the ADMM and the other owned topics); default: the exchange's
         own.
+    local_bus : LocalBus, optional
+        The process's in-process hand-off (:mod:`admm_node.local_bus`; an ``agent_container``
+        passes one to all its nodes): the exchange registers its topic there, and once the bus
+        links it, receives its co-located neighbours' rounds directly instead of through DDS and
+        publishes only while a reader outside the bus is matched.
     """
 
     def __init__(self, node, agent_name: str, agent_id: int, neighbours: Mapping[int, str],
@@ -150,7 +161,8 @@ class AdmmExchange:
                  cycle_clock: Optional[Callable[[], Optional[int]]] = None,
                  on_fault: Optional[Callable[[int, str], None]] = None,
                  on_foreign: Optional[Callable[[int, bytes], None]] = None,
-                 owner_refresh: float = 0.05, owned: Optional[OwnedTopics] = None) -> None:
+                 owner_refresh: float = 0.05, owned: Optional[OwnedTopics] = None,
+                 local_bus: Optional[LocalBus] = None) -> None:
         if not neighbours:
             raise ValueError(f'{agent_name}: an ADMM agent needs at least one neighbour')
         if set(int(j) for j in neighbours) != set(machine.neighbours):
@@ -175,12 +187,11 @@ class AdmmExchange:
         self.stats = ExchangeStats()
         self._not_alive: set[int] = set()
         if now is None:
-            clock = node.get_clock()
-            now = lambda: clock.now().nanoseconds * 1e-9   # noqa: E731
+            now = seconds_reader(node.get_clock())
         self._now = now
         if machine.clock is None:
             machine.clock = now
-        self._clock = node.get_clock()
+        self._clock_ns = nanoseconds_reader(node.get_clock())
         self._use_wall_stamp = not node.get_parameter('use_sim_time').value \
             if node.has_parameter('use_sim_time') else True
         self._enc = wire.Encoder(agent_name, self.agent_id)
@@ -197,33 +208,74 @@ class AdmmExchange:
         # rounds only increase, so an older or equal one is a replay (or a second publisher
         # posing as the owner); forgotten when the owner's publishers change (a restart)
         self._last_key: dict[int, Optional[tuple]] = {j: None for j in self.neighbour_ids}
+        self._bus = local_bus
+        self._local_readers: list[Callable] = []     # co-located neighbours' receivers
+        self.local_neighbours: set[int] = set()       # neighbours whose rounds come by the bus
+        self._subs: dict[int, object] = {}
         sub_qos = publisher_qos(liveliness_lease)
         for j in self.neighbour_ids:
             name = self.neighbour_names[j]
             cbs = SubscriptionEventCallbacks(
                 liveliness=lambda ev, j=j: self._on_liveliness(j, ev)) if liveliness_lease > 0 \
                 else None
-            self.subscriptions.append(self.owned.subscribe_raw(
+            self._subs[j] = self.owned.subscribe_raw(
                 AdmmMsg, self.topics[j], Owner(topics.fq(name, shared), owner_node),
                 self._make_callback(j, wire.Decoder(name)), sub_qos,
                 on_foreign=lambda gid, j=j: self._foreign(j, gid),
                 on_owners_changed=lambda j=j: self._last_key.__setitem__(j, None),
-                event_callbacks=cbs, callback_group=callback_group))
+                event_callbacks=cbs, callback_group=callback_group)
+            self.subscriptions.append(self._subs[j])
+        self.own_topic = self.publisher.topic_name
+        if local_bus is not None:
+            local_bus.register(self)
+
+    # -- the in-process hand-off (admm_node.local_bus) --------------------------------------------
+    @property
+    def neighbour_topics(self) -> dict[int, str]:
+        """Neighbour id -> its fully qualified ``admm`` topic."""
+        return dict(self.topics)
+
+    def local_receiver(self, j: int) -> Callable:
+        """What the bus calls with neighbour ``j``'s rounds: ``fn(cycle, phase, iteration, x)``."""
+        accept = self._accept
+        return lambda cycle, phase, it, x: accept(j, cycle, phase, it, x)
+
+    def add_local_reader(self, fn: Callable) -> None:
+        """A co-located neighbour's receiver: every round sent from now on goes to it."""
+        self._local_readers.append(fn)
+
+    def drop_remote(self, j: int) -> None:
+        """Neighbour ``j``'s rounds come by the bus: destroy its DDS subscription."""
+        sub = self._subs.pop(j, None)
+        if sub is not None:
+            self.subscriptions.remove(sub)
+            self.owned.destroy_subscription(sub)
+        self.local_neighbours.add(int(j))
 
     # -- sending ------------------------------------------------------------------------------
     def _stamp(self) -> tuple[int, int]:
-        ns = time.time_ns() if self._use_wall_stamp else self._clock.now().nanoseconds
+        ns = time.time_ns() if self._use_wall_stamp else self._clock_ns()
         return divmod(ns, 1_000_000_000)
 
     def send(self, outs: Sequence) -> None:
         """Publish the machine's outgoing messages (:class:`admm_node.rounds.Out`)."""
         if not outs:
             return
-        sec, nsec = self._stamp()
-        enc, pub = self._enc.encode, self.publisher.publish
-        for o in outs:
-            pub(enc(o.cycle, o.phase, o.iteration, o.x, o.primal, o.dual, o.converged, sec, nsec))
         self.stats.sent += len(outs)
+        readers = self._local_readers
+        if not readers or self.publisher.get_subscription_count() > 0:
+            sec, nsec = self._stamp()
+            enc, pub = self._enc.encode, self.publisher.publish
+            for o in outs:
+                pub(enc(o.cycle, o.phase, o.iteration, o.x, o.primal, o.dual, o.converged, sec,
+                        nsec))
+        if readers:
+            post = self._bus.post
+            for o in outs:
+                args = (o.cycle, o.phase, o.iteration, o.x)
+                for r in readers:
+                    post(r, args)
+            self._bus.drain()
 
     def handle(self, outs: Sequence, dones: Sequence) -> None:
         """Publish ``outs``, then report every finished cycle to ``on_done``."""
@@ -250,7 +302,8 @@ class AdmmExchange:
         """Read the graph's publishers of every neighbour's topic (or of neighbour ``j``'s) into
         the owner filter (the owned topics' timer does it every second)."""
         for k in ([j] if j is not None else self.neighbour_ids):
-            self.owned.refresh(self.topics[k])
+            if k not in self.local_neighbours:
+                self.owned.refresh(self.topics[k])
 
     def foreign_text(self, j: int, gid: bytes) -> str:
         """Log line of a message on neighbour ``j``'s topic from the foreign publisher ``gid``."""
@@ -274,15 +327,8 @@ class AdmmExchange:
 
     def _make_callback(self, j: int, decoder: wire.Decoder):
         decode = decoder.decode_round
-        stats = self.stats
-        receive = self.machine.receive
-        not_alive = self._not_alive
         malformed = wire.WireError
-
-        check = self.check_msg.check
-        last_key = self._last_key
-        cycle_clock = self.cycle_clock
-        machine = self.machine
+        accept = self._accept
 
         def on_owner(raw: bytes) -> None:
             try:
@@ -293,29 +339,41 @@ class AdmmExchange:
             if sid != j:
                 self._fault(j, f'sender_id {sid} on the topic of agent {j}')
                 return
-            why = check(cycle, phase, it, x, cycle_clock() if cycle_clock is not None else None,
-                        machine.cycle)
-            if why:
-                self._fault(j, why)
-                return
-            stats.received += 1
-            if not_alive:
-                not_alive.discard(j)
-            if self.on_heard is not None:
-                self.on_heard(j)
-            key = (cycle, phase, it)
-            last = last_key[j]
-            if last is not None and key <= last:
-                self._fault(j, f'replayed round (cycle {cycle}, phase {phase}, iteration {it}; '
-                               f'after cycle {last[0]}, phase {last[1]}, iteration {last[2]})')
-                return
-            last_key[j] = key
-            outs, dones = receive(j, cycle, phase, it, x, None)
-            if outs:
-                self.send(outs)
-            for d in dones:
-                self.on_done(d)
+            accept(j, cycle, phase, it, x)
         return on_owner
+
+    def _accept(self, j: int, cycle: int, phase: int, it: int, x) -> None:
+        """Neighbour ``j``'s round message (from its owner, by DDS or the bus): checked, then
+        given to the machine."""
+        cycle_clock = self.cycle_clock
+        why = self.check_msg.check(cycle, phase, it, x,
+                                   cycle_clock() if cycle_clock is not None else None,
+                                   self.machine.cycle)
+        if why:
+            self._fault(j, why)
+            return
+        self.stats.received += 1
+        if self._not_alive:
+            self._not_alive.discard(j)
+        if self.on_heard is not None:
+            self.on_heard(j)
+        key = (cycle, phase, it)
+        last = self._last_key[j]
+        if last is not None and key <= last:
+            self._fault(j, f'replayed round (cycle {cycle}, phase {phase}, iteration {it}; '
+                           f'after cycle {last[0]}, phase {last[1]}, iteration {last[2]})')
+            return
+        self._last_key[j] = key
+        outs, dones = self.machine.receive(j, cycle, phase, it, x, None)
+        if outs:
+            self.send(outs)
+        for d in dones:
+            self.on_done(d)
+
+    def local_word(self) -> str:
+        """``'3 in this process'`` or ``'none in this process'`` (for log lines)."""
+        n = len(self.local_neighbours)
+        return f'{n if n else "none"} in this process'
 
     def not_alive(self) -> list[int]:
         """Neighbours whose publisher lost liveliness (QoS event)."""

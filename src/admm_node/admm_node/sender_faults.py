@@ -119,7 +119,8 @@ class MessageCheck:
             if cycle > c_clock + self.ahead:
                 return (f'cycle {cycle} is {cycle - c_clock} cycles ahead of the clock (cycle '
                         f'{c_clock}, at most {self.ahead})')
-        x = np.asarray(x, dtype=float).reshape(-1)
+        if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
+            x = np.asarray(x, dtype=float).reshape(-1)
         if iteration == ABORT_ITERATION:
             if len(x) > self.n_agents:
                 return f'abort marker with {len(x)} causes (at most {self.n_agents} agents)'
@@ -135,7 +136,10 @@ class MessageCheck:
         want = self.verdict_len if phase == PHASE_VERDICT else self.nv
         if len(x) != want:
             return f'{len(x)} values in a {PHASE_NAMES[phase]} vector ({want} expected)'
-        if not np.all(np.isfinite(x)):
+        # one reduction for both checks (per message): the max of |x| is nan or inf exactly when
+        # a value is not finite
+        m = float(np.abs(x).max()) if len(x) else 0.0
+        if not math.isfinite(m):
             return f'non-finite values in a {PHASE_NAMES[phase]} vector'
         if phase == PHASE_VERDICT:
             ok, t, sync = x[0], x[1], x[2:]
@@ -148,7 +152,6 @@ class MessageCheck:
                 return f'absurd sync value {sync[bad][0]:g} (beyond {self.max_sync:g})'
             return ''
         bound = self.max_position if phase == PHASE_ESTIMATION else self.max_velocity
-        m = float(np.max(np.abs(x))) if len(x) else 0.0
         if m > bound:
             unit = 'm' if phase == PHASE_ESTIMATION else 'm/s'
             return (f'absurd {PHASE_NAMES[phase]} value {m:.3g} {unit} (at most {bound:g})')

@@ -63,7 +63,7 @@ from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
-from truss_util.stamps import from_sec
+from truss_util.stamps import from_sec, seconds_reader
 from truss_util.throttle import ReasonThrottle
 from truss_util.cpu_policy import CPU_POLICIES
 from truss_util.executors import EXECUTOR_KINDS
@@ -202,8 +202,12 @@ PARAMS = {
 class VertexAgentNode(Node):
     """One vertex agent (parameters: :data:`PARAMS`; cycle and topics: the module docstring)."""
 
-    def __init__(self, node_name: str = topics.VERTEX_NODE, **kwargs) -> None:
+    def __init__(self, node_name: str = topics.VERTEX_NODE, *, local_bus=None,
+                 **kwargs) -> None:
+        """``local_bus``: the process's :class:`admm_node.local_bus.LocalBus` (an
+        ``agent_container`` gives one to all its nodes); ``kwargs`` go to ``rclpy.node.Node``."""
         super().__init__(node_name, **kwargs)
+        self._clock_s = seconds_reader(self.get_clock())    # node clock [s], read per message
         # runs in the namespace vertex_<i> (-r __ns:=/vertex_<i>); its own topics are relative
         p = declare_parameters(self, PARAMS)
         try:
@@ -311,7 +315,8 @@ class VertexAgentNode(Node):
                                                         behind=self._cycle_window,
                                                         sync_len=self.sync_len),
                                      cycle_clock=self._clock_cycle, on_fault=self._on_fault,
-                                     on_foreign=self._on_foreign, owned=self.owned_topics)
+                                     on_foreign=self._on_foreign, owned=self.owned_topics,
+                                     local_bus=local_bus)
         self.cmd_pub = self.create_publisher(MotorCommand, 'actuator_cmd', qos.QOS_COMMAND)
         self.status_pub = self.create_publisher(ModuleStatus, 'status', qos.QOS_STATUS)
         self._meas_topic = topics.fq('measurement', self.get_namespace())
@@ -336,7 +341,7 @@ class VertexAgentNode(Node):
 
     # -- inputs -------------------------------------------------------------------------------
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._clock_s()
 
     def _clock_cycle(self) -> Optional[int]:
         """The cycle the node clock is in (None before the clock runs: sim time at 0)."""
@@ -429,8 +434,9 @@ class VertexAgentNode(Node):
     def _check_ready(self) -> bool:
         if not self._ready and self.measurement is not None and self.exchange.matched():
             self._ready = True
-            self.get_logger().info(f'{self.name_}: all {len(self.exchange.subscriptions)} '
-                                   'neighbours present, starting control cycles')
+            self.get_logger().info(f'{self.name_}: all {len(self.exchange.neighbour_ids)} '
+                                   f'neighbours present ({self.exchange.local_word()}), '
+                                   'starting control cycles')
         return self._ready
 
     def _on_tick(self) -> None:

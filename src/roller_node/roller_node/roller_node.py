@@ -59,6 +59,7 @@ from truss_util.cpu_policy import CPU_POLICIES
 from truss_util.executors import EXECUTOR_KINDS
 from truss_util.node_main import run_node
 from truss_util.params import Param, declare_parameters
+from truss_util.stamps import seconds_reader
 
 from . import conversions as cv
 from .agent import AgentSettings, ModuleAgent
@@ -157,9 +158,13 @@ PARAMS = {
 class RollerNode(Node):
     """One roller module (see the module docstring for the cycle and the topics)."""
 
-    def __init__(self, node_name: str = topics.ROLLER_NODE, **kwargs) -> None:
+    def __init__(self, node_name: str = topics.ROLLER_NODE, *, local_bus=None,
+                 **kwargs) -> None:
+        """``local_bus``: the process's :class:`admm_node.local_bus.LocalBus` (an
+        ``agent_container`` gives one to all its nodes); ``kwargs`` go to ``rclpy.node.Node``."""
         super().__init__(node_name, **kwargs)
         params = declare_parameters(self, PARAMS)
+        self._clock_s = seconds_reader(self.get_clock())    # node clock [s], read per message
         gp = params.__getitem__
         robot_file = gp('robot_file')
         if not robot_file:
@@ -280,9 +285,8 @@ class RollerNode(Node):
             owner_node=topics.ROLLER_NODE,
             check=MessageCheck(self.agent.nv, self.robot.n_modules, behind=self._cycle_window),
             cycle_clock=self._clock_cycle, on_fault=self._on_fault, on_foreign=self._on_foreign,
-            owned=self.owned_topics)
+            owned=self.owned_topics, local_bus=local_bus)
         self.pub_admm = self.exchange.publisher
-        self._nb_subs = self.exchange.subscriptions
         self.create_timer(self.period, self._on_cycle_timer)
         self.create_timer(0.05, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -301,7 +305,7 @@ class RollerNode(Node):
 
     # ------------------------------------------------------------------------------------------
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._clock_s()
 
     def _clock_cycle(self) -> int | None:
         """The cycle the node clock is in (None before the clock runs: sim time at 0)."""
@@ -401,13 +405,12 @@ class RollerNode(Node):
     def _check_ready(self, now_wall: float) -> bool:
         if self._ready:
             return True
-        nb_up = all(s.get_publisher_count() > 0 for s in self._nb_subs)
-        heard_by = self.pub_admm.get_subscription_count() >= len(self.agent.neighbours)
-        if nb_up and heard_by and self.meas is not None:
+        if self.meas is not None and self.exchange.matched():
             self._ready = True
             self.monitor.start(now_wall)
-            self.get_logger().info(f'{self.agent_name}: all {len(self._nb_subs)} neighbours '
-                                   'present, starting control cycles')
+            self.get_logger().info(f'{self.agent_name}: all {len(self.agent.neighbours)} '
+                                   f'neighbours present ({self.exchange.local_word()}), '
+                                   'starting control cycles')
         return self._ready
 
     def _on_cycle_timer(self) -> None:

@@ -270,6 +270,9 @@ class Collective:
     processes : int, optional
         Pack the agents into this many ``agent_container`` processes
         (:func:`truss_bringup.container.pack_specs`, SCHED_BATCH) instead of one process each.
+    local_bus : bool
+        With ``processes``: co-located agents hand their ADMM rounds over in-process
+        (:mod:`admm_node.local_bus`; False: every round through DDS, for comparison).
     """
 
     def __init__(self, robot_file: str | os.PathLike = 'octahedron', *,
@@ -279,7 +282,7 @@ class Collective:
                  modules: Sequence[int] | None = None,
                  params_files: Sequence[str | os.PathLike] = (), extra: Sequence[ProcessSpec] = (),
                  env: Mapping[str, str] | None = None, echo: bool = False,
-                 processes: int | None = None) -> None:
+                 processes: int | None = None, local_bus: bool = True) -> None:
         self.robot_file = _robot_path(robot_file)
         stamp = _dt.datetime.now(_dt.UTC).strftime('%Y%m%d_%H%M%S')
         self.run_dir = Path(run_dir) if run_dir is not None else runs_dir() / f'bringup_{stamp}'
@@ -309,7 +312,7 @@ class Collective:
             collective, *params_files])
         if processes is not None:
             from .container import pack_specs
-            agents = pack_specs(agents, processes)
+            agents = pack_specs(agents, processes, local_bus=local_bus)
         self.specs += agents
         self.specs += list(extra)
         self.procs: dict[str, subprocess.Popen] = {}

@@ -4,7 +4,7 @@ ROS 2's composition idea for rclpy: one process, one rclpy context (one DDS part
 executor, and each node built from its own command line exactly as if it ran alone -- its own
 name, namespace, parameter files, ``-p`` overrides and remappings::
 
-    agent_container [--executor events|single] [--cpu-policy normal|batch]
+    agent_container [--executor events|single] [--cpu-policy normal|batch] [--no-local-bus]
         --node roller_node --ros-args -r __ns:=/module_0 --params-file F -p module_id:=0 ...
         --node roller_node --ros-args -r __ns:=/module_1 --params-file F -p module_id:=1 ...
 
@@ -17,14 +17,21 @@ and one process, set by its own options.
 
 What packing costs and saves. rclpy has no intra-process transport (rclcpp's
 ``use_intra_process_comms`` has no Python counterpart): a message between two nodes of the same
-container is still CDR-serialised by the publisher's rmw, handed to Fast DDS and deserialised by
-every subscriber, as between processes (Fast DDS may hand it over inside the process instead of
-through its shared-memory transport, but the serialisation, the Python message conversion and the
-executor dispatch remain). What packing removes is per *process*: one Python interpreter, one
-DDS participant with its discovery traffic and threads, one set of executor wake-ups per clock
-and measurement message instead of one per module, and the context switches between processes
-on few cores. What it adds: the nodes of one container run their callbacks one at a time, so a
-container of k modules has the CPU of one core at most.
+container is CDR-serialised by the publisher's rmw, handed to Fast DDS, taken by the executor
+and deserialised by every subscriber, as between processes. For the one traffic that dominates,
+the ADMM rounds (one message per agent per round, dozens of rounds per control cycle), the
+container therefore gives its nodes an in-process hand-off (:class:`admm_node.local_bus.
+LocalBus`, off with ``--no-local-bus``): once all nodes are built it links every agent to its
+co-located neighbours, whose rounds then go straight into its round machine through the same
+checks, and an agent publishes its rounds only while a reader outside the container (an agent
+of another container, a recorder) is matched. Everything else -- measurements, motor commands,
+statuses, clock, teleop -- goes through DDS as between processes. The rest of what packing
+removes is per *process*: one Python interpreter, one DDS participant with its discovery traffic
+and threads, one set of executor wake-ups per clock and measurement message instead of one per
+module, and the context switches between processes on few cores. What it adds: the nodes of one
+container run their callbacks one at a time, so a container of k modules has the CPU of one core
+at most. Which agents share a container matters, since only their links use the hand-off
+(:func:`pack_specs` groups neighbours).
 
 A start-up error in any node (bad parameter, robot file, ``--ros-args``) prints one line naming
 the node's place on the command line and exits with status 2, as a single node does.
@@ -101,12 +108,15 @@ def main(argv: Sequence[str] | None = None) -> None:
                                              'docstring of truss_bringup.container).')
     ap.add_argument('--executor', default='events', choices=('events', 'single'))
     ap.add_argument('--cpu-policy', default='normal', choices=('normal', 'batch'))
+    ap.add_argument('--no-local-bus', action='store_true',
+                    help='every ADMM round through DDS, also between nodes of this container')
     opts, ros_args = ap.parse_known_args(own)
 
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
 
+    from admm_node.local_bus import LocalBus
     from truss_util.cpu_policy import apply_cpu_policy
     from truss_util.executors import make_executor, spin_until_shutdown
     from truss_util.node_main import STARTUP_ERRORS, exit_watchdog
@@ -119,15 +129,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         executor = make_executor(opts.executor)
         apply_cpu_policy(opts.cpu_policy)
+        bus = None if opts.no_local_bus else LocalBus()
         for i, (kind, args) in enumerate(nodes):
             cls = node_factory(kind)
             try:
-                node = cls(cli_args=args, use_global_arguments=False)
+                node = cls(cli_args=args, use_global_arguments=False, local_bus=bus)
             except (*STARTUP_ERRORS, ParameterException, RuntimeError) as exc:
                 _fail(f'node {i + 1} ({kind} {" ".join(args)}): '
                       + re.sub(r',? at /\S+:\d+', '', str(exc)))
             built.append(node)
             executor.add_node(node)
+        if bus is not None:
+            try:
+                bus.link()
+            except ValueError as exc:
+                _fail(str(exc))
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -143,14 +159,14 @@ if __name__ == '__main__':
 
 
 def pack_specs(specs: Sequence, processes: int, *, executor: str = 'events',
-               cpu_policy: str = 'batch') -> list:
+               cpu_policy: str = 'batch', local_bus: bool = True) -> list:
     """Pack agent ProcessSpecs (from :func:`truss_bringup.bringup.agent_specs`) into
     ``processes`` ``agent_container`` ProcessSpecs, consecutive agents together (neighbours on a
     tube share a process), as evenly as possible.
 
     Each node keeps its command line (``--ros-args`` and everything after it) unchanged; the
     container waits for all of its node names. ``processes`` >= the number of agents gives one
-    container per agent.
+    container per agent. ``local_bus`` False: the containers run with ``--no-local-bus``.
 
     Raises
     ------
@@ -167,6 +183,8 @@ def pack_specs(specs: Sequence, processes: int, *, executor: str = 'events',
     for p in range(k):
         group = specs[bounds[p]:bounds[p + 1]]
         argv = [exe, '--executor', executor, '--cpu-policy', cpu_policy]
+        if not local_bus:
+            argv.append('--no-local-bus')
         names = []
         for s in group:
             kind = s.argv[0].rsplit('/', 1)[-1]
