@@ -185,23 +185,42 @@ def measure(robot: str, packing: tuple[int, bool], a) -> dict:
 
 
 def fit(rows: list[dict]) -> dict:
-    """Least squares through the origin, over the rows that ran control cycles: CPU per round
-    (all agents) [ms] ~ c_N N and ~ c_M M (M = messages per round: N times the mean degree, so
-    the two fits differ only by the degree); CPU per cycle [ms] ~ c_N N x rounds per cycle."""
-    ok = [r for r in rows if r['up'] and r['cycles'] > 0]
-    if not ok:
-        return {}
-    per_round = np.array([r['cpu_per_cycle_ms'] / r['rounds_per_cycle'] for r in ok])
-    n = np.array([r['N'] for r in ok], dtype=float)
-    m = np.array([r['M'] for r in ok], dtype=float)
-    c_n = float(n @ per_round / (n @ n))
-    c_m = float(m @ per_round / (m @ m))
-    ar = n * np.array([r['rounds_per_cycle'] for r in ok], dtype=float)
-    per_cycle = np.array([r['cpu_per_cycle_ms'] for r in ok])
-    return {'round_ms_per_module': c_n, 'round_ms_per_message': c_m,
-            'per_round_residual_ms': float(np.max(np.abs(n * c_n - per_round))),
-            'per_cycle_residual_ms': float(np.max(np.abs(ar * c_n - per_cycle))),
-            'rows_fitted': [f"{r['robot']}/{label(r)}" for r in ok]}
+    """Least squares through the origin, per packing kind (one process per module, packed with
+    the in-process bus, packed through DDS), over the rows whose agent-cycles mostly ran
+    (held < 50 %: a collective that mostly holds spends its CPU on aborted rounds, which says
+    nothing of a round's cost): CPU per round (all agents) [ms] ~ c_N N and ~ c_M M (M =
+    messages per round: N times the mean degree, so the two fits differ only by the degree); CPU
+    per cycle [ms] ~ c_N N x rounds per cycle."""
+    out = {}
+    for kind in ('one', 'bus', 'dds'):
+        ok = [r for r in rows if r['up'] and r['cycles'] > 0 and _kind(r) == kind
+              and r['held_fraction'] < 0.5]
+        if not ok:
+            continue
+        per_round = np.array([r['cpu_per_cycle_ms'] / r['rounds_per_cycle'] for r in ok])
+        n = np.array([r['N'] for r in ok], dtype=float)
+        m = np.array([r['M'] for r in ok], dtype=float)
+        c_n = float(n @ per_round / (n @ n))
+        c_m = float(m @ per_round / (m @ m))
+        ar = n * np.array([r['rounds_per_cycle'] for r in ok], dtype=float)
+        per_cycle = np.array([r['cpu_per_cycle_ms'] for r in ok])
+        out[kind] = {'round_ms_per_module': c_n, 'round_ms_per_message': c_m,
+                     'per_round_residual_ms': float(np.max(np.abs(n * c_n - per_round))),
+                     'per_cycle_residual_ms': float(np.max(np.abs(ar * c_n - per_cycle))),
+                     'rows_fitted': [f"{r['robot']}/{label(r)}" for r in ok]}
+    return out
+
+
+def print_fit(f: dict) -> None:
+    for kind, k in f.items():
+        print(f"fit ({KIND_NAMES[kind]}) over {', '.join(k['rows_fitted'])}: CPU per round = "
+              f"{k['round_ms_per_module']:.3f} ms x N = {k['round_ms_per_message']:.3f} ms x M "
+              f"(max residual {k['per_round_residual_ms']:.2f} ms); CPU per cycle = "
+              f"{k['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 K + 1 "
+              f"+ D (max residual {k['per_cycle_residual_ms']:.1f} ms)")
+
+
+KIND_NAMES = {'one': '1 process / module', 'bus': 'packed', 'dds': 'packed, rounds through DDS'}
 
 
 def _kind(r: dict) -> str:
@@ -216,15 +235,15 @@ def plot(rows: list[dict], path: str) -> None:
     import matplotlib.pyplot as plt
     keys = [('rate_sim_hz', 'control cycles per sim second [Hz]'),
             ('rounds_per_s_wall', 'rounds per wall second'),
-            ('cpu_per_agent_round_us', 'CPU per agent-round [us]'),
+            ('cpu_per_agent_round_us', 'CPU per agent-round [us] (rows < 50 % held)'),
             ('disagreement_max', 'end-of-cycle disagreement, max [m/s]'),
             ('held_fraction', 'held agent-cycles [fraction]')]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
     for ax, (k, title) in zip(axes, keys):
-        for kind, style, name in (('one', 'o-', '1 process / module'),
-                                  ('bus', 's--', 'packed'),
-                                  ('dds', 'x:', 'packed, rounds through DDS')):
-            pts = sorted((r['N'], r[k]) for r in rows if r['up'] and _kind(r) == kind)
+        for kind, style in (('one', 'o-'), ('bus', 's--'), ('dds', 'x:')):
+            name = KIND_NAMES[kind]
+            pts = sorted((r['N'], r[k]) for r in rows if r['up'] and _kind(r) == kind
+                         and (k != 'cpu_per_agent_round_us' or r['held_fraction'] < 0.5))
             if pts:
                 ax.plot(*zip(*pts), style, label=name)
         ax.set_xlabel('modules')
@@ -257,7 +276,7 @@ def main(argv=None) -> int:
     if a.replot:
         rows = json.loads(Path(a.replot).read_text())['rows']
         f = fit(rows)
-        print(json.dumps(f))
+        print_fit(f)
         if a.plot:
             plot(rows, a.plot)
         return 0
@@ -284,13 +303,8 @@ def main(argv=None) -> int:
                   flush=True)
     f = fit(rows)
     if not f:
-        print('fit: no row ran control cycles')
-    else:
-        print(f"fit over {', '.join(f['rows_fitted'])}: CPU per round = "
-              f"{f['round_ms_per_module']:.3f} ms x N = {f['round_ms_per_message']:.3f} ms x M "
-              f"(max residual {f['per_round_residual_ms']:.2f} ms); CPU per cycle = "
-              f"{f['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 K + 1 "
-              f"+ D (max residual {f['per_cycle_residual_ms']:.1f} ms)")
+        print('fit: no row ran control cycles with less than half of them held')
+    print_fit(f)
     out = Path('runs/bench_scaling')
     out.mkdir(parents=True, exist_ok=True)
     (out / 'bench_scaling.json').write_text(json.dumps({'rows': rows, 'fit': f,

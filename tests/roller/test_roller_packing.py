@@ -52,7 +52,7 @@ def _lockstep_run(tmp_path, processes):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock as ClockMsg
-    from truss_msgs.msg import ModuleStatus
+    from truss_msgs.msg import AdmmExchange, ModuleStatus
 
     from truss_bringup.bringup import Collective
     from truss_kinematics.model import load_robot
@@ -84,6 +84,10 @@ def _lockstep_run(tmp_path, processes):
     for i in range(robot.n_modules):
         harness.create_subscription(ModuleStatus, topics.module_topic(i, 'status'), on_status,
                                     qos.QOS_STATUS)
+    # a reader outside the collective (as a recorder) gets module 0's rounds, packed or not
+    rounds_seen: set[int] = set()
+    harness.create_subscription(AdmmExchange, topics.module_topic(0, 'admm'),
+                                lambda m: rounds_seen.add(int(m.cycle)), qos.QOS_ADMM)
     sim._timer.cancel()                 # the test steps the simulator (step_once), not its timer
     executor.add_node(sim)
     executor.add_node(harness)
@@ -149,6 +153,7 @@ def _lockstep_run(tmp_path, processes):
                              r'process\)', log.read_text()):
             said[m.group(1)] = 0 if m.group(2) == 'none' else int(m.group(2))
     assert said == local
+    assert set(range(1, CYCLES + 1)) <= rounds_seen, sorted(rounds_seen)
     return np.array(xs), np.array(cmds), stat
 
 
