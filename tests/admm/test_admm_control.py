@@ -389,3 +389,37 @@ def test_barrier_rows_safe_bound_is_half_rate_barrier_at_the_limit():
     g = module_graph(r) if r.is_isoperimetric else vertex_graph(r)
     prob = ctl.agent_control_problem(spec, g, 0, x, support=r.support, contact=True)
     assert prob.h_safe.shape == prob.h.shape and np.all(prob.h_safe >= prob.h)
+
+
+def test_barrier_rows_of_a_repeated_shape_equal_a_fresh_evaluation():
+    """The shape memo (agents of one process evaluate the same agreed estimate) returns what a
+    fresh evaluation returns; another shape or other limits are evaluated afresh."""
+    r = load_robot('tetrakis')
+    spec = ctl.control_spec(r, rigidity_index_min=r.limits.rigidity_index_min,
+                            margin_rigidity=0.05, margin_collision=2.0, margin_length=1.0)
+    rng = np.random.default_rng(3)
+    shapes = [r.x0 + 0.01 * rng.standard_normal(r.x0.shape) for _ in range(ctl.SHAPE_MEMO_SIZE + 2)]
+
+    def fresh(spec, x):
+        ctl._SHAPE_MEMO.clear()
+        return ctl.barrier_rows(spec, x, r.support)
+
+    want = [fresh(spec, x) for x in shapes]
+    ctl._SHAPE_MEMO.clear()
+    for _ in range(2):                                     # second pass: partly from the memo
+        for x, rows in zip(shapes, want):
+            got = ctl.barrier_rows(spec, x.copy(), r.support)
+            assert len(got) == len(rows) > 0
+            for a, b in zip(got, rows):
+                assert (a.kind, a.where, a.label) == (b.kind, b.where, b.label)
+                np.testing.assert_array_equal(a.J, b.J)
+                assert (a.h, a.h_safe, a.rate) == (b.h, b.h_safe, b.rate)
+    assert len(ctl._SHAPE_MEMO) == ctl.SHAPE_MEMO_SIZE
+    other = ctl.control_spec(r, rigidity_index_min=r.limits.rigidity_index_min,
+                             margin_rigidity=0.05, margin_collision=2.0, margin_length=1.0,
+                             collision_distance=0.5)           # other limits, same shape
+    h_memo = {b.label: b.h for b in want[0] if b.kind == 'collision'}
+    h_other = {b.label: b.h for b in ctl.barrier_rows(other, shapes[0], r.support)
+               if b.kind == 'collision'}
+    assert h_other.keys() == h_memo.keys()
+    assert all(h_other[k] != h_memo[k] for k in h_memo if h_memo[k] > 0)

@@ -451,19 +451,12 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
     ``contact_of(v)`` says whether vertex ``v`` is a foot (ground rows are for the others);
     default: ``v in support``.
     """
-    from truss_kinematics.constraints import constraints
     n, dim, nv = spec.n, spec.dim, spec.nv
     x = np.asarray(x_hat, dtype=float).reshape(n, dim)
     out = []
     if not spec.inequalities:
         return out
-    include = ['length_min', 'length_max']
-    if spec.collision_distance > 0:
-        include.append('collision')
-    if spec.angle_min_deg > 0:
-        include.append('angle')
-    cs = constraints(_limits_namespace(spec), x, rigidity=False, ground=False,
-                     include=tuple(include))
+    cs, rigidity = _shape_constraints(spec, x)
     kind = cs.kind
     value, limit = cs.value, cs.limit
     dist = np.full(len(cs), np.inf)
@@ -499,8 +492,7 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             out.append(BarrierRow(k, where, np.array(J[r], dtype=float), float(hv), label, hs,
                                   rate))
     if spec.rigidity_index_min > 0:                       # eq. 2.17, g_k = rho_min - rho_k
-        for k, rho_k, grad in rigidity_index_rows(x, spec.edges, spec.rigidity_index_min,
-                                                  spec.margin_rigidity):
+        for k, rho_k, grad in rigidity:
             rate = -spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity)
             hv = max(rate, 0.0)
             hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min
@@ -521,6 +513,44 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             hs = max(hv, 0.5 * spec.gamma * (float(x[v, up]) - 0.5 * spec.buffer_ground))
             out.append(BarrierRow('ground', (v,), row, hv, f'ground[{v}]', hs, rate))
     return out
+
+
+#: Shapes whose constraint values and gradients :func:`_shape_constraints` keeps.
+SHAPE_MEMO_SIZE = 4
+_SHAPE_MEMO: dict = {}
+
+
+def _shape_constraints(spec: ControlSpec, x: np.ndarray) -> tuple:
+    """The constraint values and gradients of shape ``x`` (lengths, collisions, angles: eqs.
+    2.11-2.14; the rigidity index rows, eq. 2.17) that :func:`barrier_rows` turns into rows.
+
+    Memoised on the exact bytes of ``x`` and the limits: after the estimation phase every agent
+    holds the same agreed ``x_hat`` bit for bit, and each builds every row before keeping the
+    ones it owns, so the agents of one process (an ``agent_container``) would otherwise evaluate
+    the same O(m^2) collision pairs and eigendecomposition once each. A different shape, or
+    limits, is computed afresh; the values returned are read, never modified.
+    """
+    key = (x.tobytes(), spec.edges.tobytes(), spec.length_min, spec.length_max,
+           spec.collision_distance, spec.angle_min_deg, spec.rigidity_index_min,
+           spec.margin_rigidity)
+    hit = _SHAPE_MEMO.get(key)
+    if hit is not None:
+        return hit
+    from truss_kinematics.constraints import constraints
+    include = ['length_min', 'length_max']
+    if spec.collision_distance > 0:
+        include.append('collision')
+    if spec.angle_min_deg > 0:
+        include.append('angle')
+    cs = constraints(_limits_namespace(spec), x, rigidity=False, ground=False,
+                     include=tuple(include))
+    rigidity = (tuple(rigidity_index_rows(x, spec.edges, spec.rigidity_index_min,
+                                          spec.margin_rigidity))
+                if spec.rigidity_index_min > 0 else ())
+    if len(_SHAPE_MEMO) >= SHAPE_MEMO_SIZE:
+        _SHAPE_MEMO.pop(next(iter(_SHAPE_MEMO)))          # the oldest shape
+    _SHAPE_MEMO[key] = (cs, rigidity)
+    return cs, rigidity
 
 
 def _row_holder(kind: str, where: tuple, owners: RowOwners) -> int:
