@@ -1,6 +1,7 @@
-"""Launch-free integration test: truss_sim + one admm_node vertex agent per vertex of a
-linear-actuator truss, started as child processes by truss_bringup.bringup.Collective (the demo's
-bring-up) in the test's private ROS domain."""
+"""Launch-free integration test: truss_sim + the admm_node vertex agents of a
+linear-actuator truss (one process each, or packed), started as child processes by
+truss_bringup.bringup.Collective (the demo's bring-up) in the test's private ROS domain."""
+import re
 import time
 
 import numpy as np
@@ -29,11 +30,14 @@ def test_vertex_specs_name_every_vertex():
         vertex_specs('octahedron')
 
 
-def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
+@pytest.mark.parametrize('processes', [None, 2], ids=['one_process_per_agent', 'two_containers'])
+def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path, processes):
     """octahedron_lar: every vertex agent reports running cycles; a teleop Twist on
     /vertex_3/cmd_vel (0.05 m/s in +x) moves vertex 3 in +x with the rest of the truss following,
     every running cycle agreed (end-of-cycle disagreement below 1e-9), the feet stay put, no
-    feasibility limit is violated, and only vertex 3's agent received the command."""
+    feasibility limit is violated, and only vertex 3's agent received the command. Once with one
+    process per vertex agent, once with the six packed into two ``agent_container`` processes
+    (their co-located rounds by the in-process bus, admm_node.local_bus)."""
     import os
     from geometry_msgs.msg import Twist
     from rclpy.executors import SingleThreadedExecutor
@@ -67,7 +71,7 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     col = Collective('octahedron_lar', run_dir=tmp_path / 'run', env=child_env(),
-                     sim_params={'real_time_factor': 0.5})
+                     sim_params={'real_time_factor': 0.5}, processes=processes)
 
     def spin(seconds, until=None, every=None):
         end = time.monotonic() + seconds
@@ -134,8 +138,12 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path):
         owners = {robot.edge_owner(k) for k in range(robot.m)}
         shared = [a for a, who in senders.items() if who == owners]
         assert len(shared) >= 0.8 * len(senders), senders     # every owner, the same apply_at
-        logs = {i: (col.run_dir / f'vertex_{i}.log').read_text() for i in range(robot.n)}
-        assert [i for i, t in logs.items() if 'teleop command received' in t] == [3]
+        text = '\n'.join(f.read_text() for f in col.run_dir.glob('*.log'))
+        got = re.findall(r'\[vertex_(\d+)\.vertex_agent\]: [^\n]*teleop command received', text)
+        assert sorted(set(int(g) for g in got)) == [3], got
+        if processes:                         # co-located neighbours' rounds came by the bus
+            local = re.findall(r'neighbours present \((\d+|none) in this process\)', text)
+            assert len(local) == robot.n and any(v != 'none' for v in local), local
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()

@@ -122,6 +122,13 @@ def test_hold_monitor_measurement_and_neighbours():
     assert m.silent_neighbours(101.5) == [5]
     assert m.neighbour_reason(101.5) == 'silent neighbour module_5'
     assert m.neighbour_reason(102.0) == 'silent neighbour module_2, module_5'
+    # a new cycle: silence counts from its start (between cycles nobody sends), and a neighbour
+    # that then stays quiet is silent again one timeout later
+    m.cycle_started(105.0)
+    assert m.silent_neighbours(105.9) == []
+    m.heard(2, 105.5)
+    assert m.silent_neighbours(106.2) == [5]
+    assert m.silent_neighbours(106.6) == [2, 5]
 
 
 def test_hold_monitor_consensus():

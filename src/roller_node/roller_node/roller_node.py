@@ -480,6 +480,7 @@ class RollerNode(Node):
         # after a cycle the collective agreed to stop (scale 0: the same on every module), the
         # next one runs est_catchup_iterations more estimation rounds on every module
         extra = self._catchup_iterations if self._catchup else 0
+        self.monitor.cycle_started(now_wall)
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason, causes=causes,
                                          t_target=now + self._lead if self._lead > 0.0 else None,

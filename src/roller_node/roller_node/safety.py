@@ -236,7 +236,11 @@ class HoldMonitor:
     measurement_timeout : float
         A measurement older than this (node clock) is stale [s].
     neighbour_timeout_wall : float
-        A neighbour whose last ADMM message is older than this (wall clock) is silent [s].
+        A neighbour whose last ADMM message is older than this (wall clock) is silent [s]; the
+        age counts from the start of the own running cycle at the earliest
+        (:meth:`cycle_started`): between two cycles nobody sends, so at a cycle rate slower than
+        ``1 / neighbour_timeout_wall`` every neighbour would otherwise look silent until its
+        first round of the next cycle arrives.
     disagreement_tol : float
         Largest accepted disagreement with the neighbours at the end of the control phase [m/s].
     """
@@ -247,6 +251,7 @@ class HoldMonitor:
     neighbours: tuple[int, ...] = ()
     last_measurement_stamp: float | None = None
     last_heard_wall: dict = field(default_factory=dict)
+    cycle_start_wall: float = -math.inf
 
     def __post_init__(self) -> None:
         for name in ('measurement_timeout', 'neighbour_timeout_wall', 'disagreement_tol'):
@@ -263,14 +268,20 @@ class HoldMonitor:
         """Record the stamp of a new measurement [s, node clock]."""
         self.last_measurement_stamp = stamp
 
+    def cycle_started(self, now_wall: float) -> None:
+        """The own cycle started at ``now_wall``: silence counts from here at the earliest."""
+        self.cycle_start_wall = now_wall
+
     def heard(self, neighbour: int, now_wall: float) -> None:
         """Record an ADMM message from ``neighbour`` at wall time ``now_wall``."""
         self.last_heard_wall[neighbour] = now_wall
 
     def silent_neighbours(self, now_wall: float) -> list[int]:
         """Neighbours not heard from within ``neighbour_timeout_wall``."""
+        since = self.cycle_start_wall
         return [j for j in self.neighbours
-                if now_wall - self.last_heard_wall.get(j, -math.inf) > self.neighbour_timeout_wall]
+                if now_wall - max(self.last_heard_wall.get(j, -math.inf), since)
+                > self.neighbour_timeout_wall]
 
     def measurement_reason(self, now: float) -> str:
         """'' if the last measurement is fresh, else the reason."""
