@@ -58,8 +58,8 @@ from truss_util.qos import QOS_ADMM
 from truss_util.stamps import nanoseconds_reader, seconds_reader
 
 from . import wire
-from .owned_topics import OwnedTopics
 from .local_bus import LocalBus
+from .owned_topics import OwnedTopics
 from .owner_filter import Owner
 from .rounds import PHASE_CONTROL, PHASE_ESTIMATION, PHASE_VERDICT, RoundKey, RoundMachine
 from .sender_faults import MessageCheck
