@@ -132,9 +132,11 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path, pr
         assert len(judged) >= 10, (len(judged), t_up)
         late = {k: st for k, st in judged.items() if not k[1] > st}
         assert not late, (late, len(first))
-        senders = {}
+        senders = {}                  # judged from t_up on too: before, not yet matched with all
         for i, a, _ in timed:
-            senders.setdefault(round(a, 6), set()).add(i)
+            if a > t_up + 0.5:
+                senders.setdefault(round(a, 6), set()).add(i)
+        assert len(senders) >= 10, (len(senders), t_up)
         owners = {robot.edge_owner(k) for k in range(robot.m)}
         shared = [a for a, who in senders.items() if who == owners]
         assert len(shared) >= 0.8 * len(senders), senders     # every owner, the same apply_at
