@@ -199,7 +199,6 @@ class AdmmExchange:
         self.publisher = node.create_publisher(
             AdmmMsg, admm_topic(agent_name, shared), publisher_qos(liveliness_lease),
             event_callbacks=PublisherEventCallbacks())
-        self.subscriptions = []
         self.topics = {j: admm_topic(self.neighbour_names[j], shared) for j in self.neighbour_ids}
         self._own_owned = owned is None
         self.owned = OwnedTopics(node, refresh_interval=owner_refresh) if owned is None else owned
@@ -211,7 +210,7 @@ class AdmmExchange:
         self._bus = local_bus
         self._local_readers: list[Callable] = []     # co-located neighbours' receivers
         self.local_neighbours: set[int] = set()       # neighbours whose rounds come by the bus
-        self._subs: dict[int, object] = {}
+        self._subs: dict[int, object] = {}            # neighbour -> its DDS subscription
         sub_qos = publisher_qos(liveliness_lease)
         for j in self.neighbour_ids:
             name = self.neighbour_names[j]
@@ -224,10 +223,15 @@ class AdmmExchange:
                 on_foreign=lambda gid, j=j: self._foreign(j, gid),
                 on_owners_changed=lambda j=j: self._last_key.__setitem__(j, None),
                 event_callbacks=cbs, callback_group=callback_group)
-            self.subscriptions.append(self._subs[j])
         self.own_topic = self.publisher.topic_name
         if local_bus is not None:
             local_bus.register(self)
+
+    @property
+    def subscriptions(self) -> list:
+        """The DDS subscriptions to the neighbours' topics (not to those linked by the bus), in
+        neighbour order."""
+        return list(self._subs.values())
 
     # -- the in-process hand-off (admm_node.local_bus) --------------------------------------------
     @property
@@ -248,7 +252,6 @@ class AdmmExchange:
         """Neighbour ``j``'s rounds come by the bus: destroy its DDS subscription."""
         sub = self._subs.pop(j, None)
         if sub is not None:
-            self.subscriptions.remove(sub)
             self.owned.destroy_subscription(sub)
         self.local_neighbours.add(int(j))
 
@@ -385,9 +388,9 @@ class AdmmExchange:
                 and self.publisher.get_subscription_count() >= len(self.subscriptions))
 
     def destroy(self) -> None:
-        for s in self.subscriptions:
+        for s in self._subs.values():
             self.owned.destroy_subscription(s)
-        self.subscriptions = []
+        self._subs.clear()
         if self._own_owned:
             self.owned.destroy()
         self.node.destroy_publisher(self.publisher)

@@ -140,10 +140,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             built.append(node)
             executor.add_node(node)
         if bus is not None:
-            try:
-                bus.link()
-            except ValueError as exc:
-                _fail(str(exc))
+            bus.link()
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
