@@ -15,10 +15,10 @@ measured for ``--sim-time`` s of sim time:
 
 - control-cycle rate [Hz]: cycles that every module completed without a hold, per second of sim
   time and per wall second (a held cycle aborts its rounds early: it is not a control cycle);
-- rounds/s: per completed cycle the phases' iterations from the statuses (``est + K`` and
-  ``ctrl + K``: ADMM rounds plus K finite-time agreement rounds, K = distinct non-zero Laplacian
-  eigenvalues of the module graph), one final exchange and ``D`` verdict rounds (D = the graph's
-  diameter);
+- rounds/s: per completed cycle the phases' iterations from the statuses (``est + A`` and
+  ``ctrl + A``: ADMM rounds plus A agreement rounds; with the default ``agreement_method`` auto,
+  A = min(K, D), K = distinct non-zero Laplacian eigenvalues of the module graph for finite-time
+  averaging, D = the graph's diameter for flooding), one final exchange and ``D`` verdict rounds;
 - CPU per agent-round [us] = agent CPU time / (running statuses x rounds per cycle), and CPU per
   cycle [ms] (agent CPU time / control cycles);
 - end-of-cycle disagreement (``ModuleStatus.disagreement``, median and max over moving cycles);
@@ -59,13 +59,15 @@ def _cpu_seconds(pids) -> float:
 
 
 def graph_numbers(robot_name: str) -> dict:
-    """Modules N, messages per round M, finite-time rounds K and diameter D of a robot."""
+    """Modules N, messages per round M, finite-time rounds K, diameter D and the default
+    agreement rounds A (``agreement_method`` auto: the fewer of K and D) of a robot."""
     from admm_node.finite_time import laplacian_steps
     from admm_node.graphs import module_graph
     from truss_kinematics.model import load_robot
     g = module_graph(load_robot(robot_name))
     a = np.asarray(g.adjacency(), dtype=float)
-    return {'N': int(g.N), 'M': int(a.sum()), 'K': len(laplacian_steps(a)), 'D': g.diameter()}
+    K, D = len(laplacian_steps(a)), g.diameter()
+    return {'N': int(g.N), 'M': int(a.sum()), 'K': K, 'D': D, 'A': min(K, D)}
 
 
 def parse_packing(text: str) -> tuple[int, bool]:
@@ -160,7 +162,7 @@ def measure(robot: str, packing: tuple[int, bool], a) -> dict:
     moving = [r for r in st if r[2] == 0]
     per_cycle_admm = [r[3] + r[4] for r in moving]
     phases = (statistics.median(per_cycle_admm) if per_cycle_admm
-              else a.est + a.ctrl + 2 * gn['K'])
+              else a.est + a.ctrl + 2 * gn.get('A', gn['K']))
     rounds_per_cycle = phases + 1 + gn['D']
     n_cycles = len(cycles)
     sim_s, wall_s, cpu = t1 - t0, w1 - w0, c1 - c0
@@ -216,8 +218,8 @@ def print_fit(f: dict) -> None:
         print(f"fit ({KIND_NAMES[kind]}) over {', '.join(k['rows_fitted'])}: CPU per round = "
               f"{k['round_ms_per_module']:.3f} ms x N = {k['round_ms_per_message']:.3f} ms x M "
               f"(max residual {k['per_round_residual_ms']:.2f} ms); CPU per cycle = "
-              f"{k['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 K + 1 "
-              f"+ D (max residual {k['per_cycle_residual_ms']:.1f} ms)")
+              f"{k['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 A + 1 "
+              f"+ D, A = min(K, D) (max residual {k['per_cycle_residual_ms']:.1f} ms)")
 
 
 KIND_NAMES = {'one': '1 process / module', 'bus': 'packed', 'dds': 'packed, rounds through DDS'}

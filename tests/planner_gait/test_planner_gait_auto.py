@@ -93,6 +93,18 @@ def test_irregular_robot_has_no_rolling_primitive():
         derive_spec(load_robot(ROBOTS / 'random7.yaml'))
 
 
+@pytest.mark.parametrize('name, degrees', [('tetrakis', r'\[4, 6, 6\]'),
+                                           ('disdyakis', r'\[4, 6, 8\]')])
+def test_large_isoperimetric_robots_have_no_grid_primitive_and_say_why(name, degrees):
+    """The 36- and 72-module robots roll symmetrically in their file's shape, but no shape of
+    them stands on a triangle a relabelling can turn by 120 deg: every triangle of their graphs
+    joins vertices of different degrees (graph automorphisms keep degrees)."""
+    robot = load_robot(ROBOTS / f'{name}.yaml')
+    with pytest.raises(AutoGaitError, match=rf'{name}: the support triangle .* not equilateral'
+                                            rf'.*different degrees \({degrees}\)'):
+        derive_spec(robot)
+
+
 def test_planar_robot_has_no_rolling_primitive():
     with pytest.raises(AutoGaitError, match='triangle3_2d: a 2D robot does not roll'):
         derive_spec(load_robot(ROBOTS / 'triangle3_2d.yaml'))

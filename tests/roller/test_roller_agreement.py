@@ -32,12 +32,14 @@ def _agents(robot, **kw):
     return [ModuleAgent(robot, i, s) for i in range(robot.n_modules)]
 
 
+@pytest.mark.parametrize('method', ['flooding', 'laplacian'])
 @pytest.mark.parametrize('name', ['octahedron', 'triangle3_2d'])
-def test_agreed_vectors_are_the_means_of_the_admm_copies(name):
+def test_agreed_vectors_are_the_means_of_the_admm_copies(name, method):
     """Driving the phases by hand: after the agreement rounds every module holds exactly the mean
-    of the ADMM copies it started them from (estimate, then motion)."""
+    of the ADMM copies it started them from (estimate, then motion), with either method."""
     robot = load_robot(name)
-    agents = _agents(robot)
+    agents = _agents(robot, agreement_method=method)
+    assert agents[0].agreement_method == method
     rng = np.random.default_rng(2)
     K = agents[0].agreement_rounds
     assert K > 0

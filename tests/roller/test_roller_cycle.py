@@ -15,23 +15,32 @@ from roller_testkit import exact_measurement, run_network_cycle
 P = AdmmParams(alpha_p=0.3, alpha_r=3.0)
 
 
-def _machines(robot, timeout=0.5):
-    s = AgentSettings(est_iterations=3, ctrl_iterations=5, est=P, ctrl=P)
+def _machines(robot, timeout=0.5, method='auto'):
+    s = AgentSettings(est_iterations=3, ctrl_iterations=5, est=P, ctrl=P,
+                      agreement_method=method)
     return [CycleMachine(ModuleAgent(robot, i, s), round_timeout=timeout)
             for i in range(robot.n_modules)]
 
 
-def test_all_modules_finish_every_cycle_with_random_delivery():
+# the agreement rounds of the octahedron's module graph: its diameter (3) with flooding, its
+# distinct non-zero Laplacian eigenvalues (4) with the finite-time average; 'auto' floods
+@pytest.mark.parametrize('method, rounds', [('auto', 3), ('flooding', 3), ('laplacian', 4)])
+def test_all_modules_finish_every_cycle_with_random_delivery(method, rounds):
     robot = load_robot('octahedron')
-    ms = _machines(robot)
+    ms = _machines(robot, method=method)
     rng = np.random.default_rng(0)
     for c in range(3):
         fins = run_network_cycle(ms, robot, robot.x0, c, rng=rng)
         assert sorted(fins) == list(range(12))
         assert all(f.result is not None and f.reason == '' for f in fins.values())
-        # the phases' rounds: ADMM, then the 4 agreement rounds of the octahedron's module graph
-        assert all((f.est_iterations, f.ctrl_iterations) == (3 + 4, 5 + 4) for f in fins.values())
+        assert all((f.est_iterations, f.ctrl_iterations) == (3 + rounds, 5 + rounds)
+                   for f in fins.values())
         assert max(f.result.disagreement for f in fins.values()) < 1e-12
+        if method != 'laplacian':      # every module takes the mean of the same copies
+            ref = fins[0].result
+            for f in fins.values():
+                np.testing.assert_array_equal(f.result.x_dot, ref.x_dot)
+                np.testing.assert_array_equal(f.result.x_hat, ref.x_hat)
 
 
 def test_dead_module_neighbours_time_out_and_everyone_aborts():
@@ -120,10 +129,11 @@ def test_external_abort_announces_and_ends_the_cycle():
 
 
 def test_verdict_flooding_makes_everyone_hold_when_one_module_disagrees():
-    """Module 5 alone finds the agreement insufficient (tolerance 0); after diameter-many verdict
-    rounds every module knows and holds; with a loose tolerance everyone runs."""
+    """Module 5 alone finds the agreement insufficient (tolerance 0; without agreement rounds,
+    3 ADMM rounds leave the copies apart); after diameter-many verdict rounds every module knows
+    and holds; with a loose tolerance everyone runs."""
     robot = load_robot('octahedron')
-    s = AgentSettings(est_iterations=2, ctrl_iterations=3, est=P, ctrl=P)
+    s = AgentSettings(est_iterations=2, ctrl_iterations=3, est=P, ctrl=P, agreement=False)
     for tol5, expect_hold in ((0.0, True), (10.0, False)):
         ms = [CycleMachine(ModuleAgent(robot, i, s), consensus_tol=(tol5 if i == 5 else 10.0),
                            verdict_rounds=3) for i in range(robot.n_modules)]
@@ -162,7 +172,8 @@ def test_a_catch_up_cycle_runs_more_estimation_rounds_and_lands_closer():
         fins = run_network_cycle(trial, robot, moved, 6, rng=np.random.default_rng(5),
                                  extra_est=extra)
         assert sorted(fins) == list(range(12))
-        assert all(f.est_iterations == 3 + extra + 4 for f in fins.values())
+        # ADMM rounds, then the 3 flooding rounds of the module graph (its diameter)
+        assert all(f.est_iterations == 3 + extra + 3 for f in fins.values())
         x_hat = fins[0].result.x_hat
         assert all(np.allclose(f.result.x_hat, x_hat, atol=1e-12) for f in fins.values())
         err[extra] = float(np.max(np.linalg.norm(x_hat - moved, axis=1)))

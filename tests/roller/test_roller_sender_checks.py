@@ -18,7 +18,8 @@ def test_every_message_of_correct_cycles_passes():
     robot = load_robot('octahedron')
     ms = [CycleMachine(ModuleAgent(robot, i, AgentSettings()), verdict_rounds=3)
           for i in range(robot.n_modules)]
-    check = MessageCheck(ms[0].agent.nv, robot.n_modules)
+    check = MessageCheck(ms[0].agent.nv, robot.n_modules,
+                         lengths=ms[0].agent.message_lengths(ms[0].agent.nv))
     rng = np.random.default_rng(3)
     seen = {PHASE_ESTIMATION: 0, PHASE_CONTROL: 0, PHASE_VERDICT: 0}
     bad = []

@@ -6,9 +6,12 @@ linear-actuator truss (:class:`admm_node.vertex_agent.VertexAgent`), which diffe
 measurements and actuators but run the same cycle (see the roller module's docstring for the
 method and ``docs/distributed.md`` for why):
 
-- a phase is ``K`` ADMM rounds (:meth:`admm_node.consensus.Agent.fast_step`), then the rounds of
-  finite-time exact averaging (:mod:`admm_node.finite_time`); at the last one the ADMM copy is
-  set to the mean, the next cycle's warm start;
+- a phase is ``K`` ADMM rounds (:meth:`admm_node.consensus.Agent.fast_step`), then the agreement
+  rounds: finite-time exact averaging (:mod:`admm_node.finite_time`, one round per distinct
+  non-zero Laplacian eigenvalue) or flooding of every copy (:mod:`admm_node.flooding`, one round
+  per hop of the graph's diameter, wider messages), whichever needs fewer rounds unless the
+  method is named (:meth:`AgreedPhases.init_agreement`); at the last one the ADMM copy is set to
+  the mean, the next cycle's warm start;
 - :meth:`AgreedPhases.predict` moves the estimate along the agreed (applied) motion and keeps
   that motion to carry measurements forward with; :meth:`AgreedPhases.forget_motion` after a hold.
 
@@ -21,8 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from collections.abc import Sequence
+
 from .consensus import Agent
-from .finite_time import average_step
+from .finite_time import average_step, steps_for_neighbours
+from .flooding import Flood, choose, flood_plan
+from .rounds import CycleAbort
 
 __all__ = ['spread', 'AgreedPhases']
 
@@ -44,21 +51,85 @@ class AgreedPhases:
     avg_steps: np.ndarray
     est: Agent
     ctrl: Agent
+    _flood: Flood | None = None
+    agreement_method: str = 'laplacian'
+
+    def init_agreement(self, graph: Sequence[Sequence[int]], own_id: int,
+                       neighbours: Sequence[int], nv: int, enabled: bool = True,
+                       method: str = 'auto') -> None:
+        """Set up the agreement rounds (call once from the agent's ``__init__``).
+
+        Parameters
+        ----------
+        graph : sequence of sequence of int
+            ``graph[j]``: the neighbours of agent ``j`` (the whole communication graph, known
+            from the robot file: every agent derives the same rounds).
+        own_id : int
+        neighbours : sequence of int
+            This agent's neighbours in the row order of the round matrices.
+        nv : int
+            Length of the ADMM vectors.
+        enabled : bool
+            False: no agreement rounds (the copies stay as ADMM leaves them).
+        method : {'auto', 'laplacian', 'flooding'}
+            'auto': flooding when the graph's diameter is below its number of distinct non-zero
+            Laplacian eigenvalues (fewer rounds), else the finite-time average.
+
+        Raises
+        ------
+        ValueError
+            An unknown ``method``.
+        """
+        self._flood = None
+        self.avg_steps = np.zeros(0)
+        if not enabled:
+            choose(method, 0, flood_plan(graph))      # still rejects an unknown method
+            self.agreement_method = 'off'
+            return
+        steps = steps_for_neighbours(tuple(tuple(nb) for nb in graph))
+        plan = flood_plan(graph)
+        self.agreement_method = choose(method, len(steps), plan)
+        if self.agreement_method == 'flooding':
+            self._flood = Flood(plan, own_id, neighbours, nv)
+        else:
+            self.avg_steps = steps
 
     @property
     def agreement_rounds(self) -> int:
-        """Rounds of finite-time averaging ending each phase (0: agreement off)."""
+        """Rounds of agreement ending each phase (0: agreement off)."""
+        if self._flood is not None:
+            return self._flood.plan.rounds
         return len(self.avg_steps)
+
+    def message_lengths(self, nv: int) -> frozenset:
+        """Every length an ADMM-phase message of this agent kind may have (flooding rounds send
+        wider vectors, :mod:`admm_node.flooding`)."""
+        if self._flood is not None:
+            return self._flood.plan.lengths(nv)
+        return frozenset([int(nv)])
 
     def _phase_step(self, admm: Agent, k: int, K: int, X: np.ndarray) -> tuple[np.ndarray, float]:
         """Round ``k`` of a phase: ADMM while ``k < K``, then the averaging rounds; at the last
         averaging round the ADMM copy becomes the mean (the next warm start). Returns the new
         vector and, at the first averaging round, the ADMM copies' spread (else -1). Rounds past
         the averaging ones (callers stepping the agent by hand) are plain ADMM again."""
-        if k < K or k >= K + len(self.avg_steps):
+        if k < K or k >= K + self.agreement_rounds:
             return admm.fast_step(X).copy(), -1.0
         j = k - K
         s = -1.0
+        if self._flood is not None:
+            fl = self._flood
+            if j == 0:
+                s = spread(admm.x, X)
+                fl.begin(admm.x)
+            try:
+                fl.merge(j, X)
+            except ValueError as exc:
+                raise CycleAbort(str(exc)) from None
+            if j == fl.plan.rounds - 1:
+                admm.x = fl.mean()
+                return admm.x.copy(), s
+            return fl.message(), s
         if j == 0:
             s = spread(admm.x, X)
             self._y = admm.x.copy()

@@ -53,7 +53,7 @@ Agent protocol (duck-typed, :class:`RoundAgent`)::
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from typing import Any, NamedTuple, Optional, Protocol
 
 import numpy as np
@@ -261,7 +261,11 @@ class RoundMachine:
         Neighbour ids (rows of the round matrices in this order).
     nv : int, optional
         Length of the ADMM vectors; messages of another length are dropped as malformed
-        (verdict vectors have length 1).
+        (verdict vectors have ``2 + sync_len`` values).
+    lengths : collection of int, optional
+        Every length an estimation or control message may have (default ``{nv}``; flooding
+        agreement rounds send wider vectors, :mod:`admm_node.flooding`). The agent checks that a
+        round's vectors have that round's length.
     round_timeout : float
         Seconds (of the caller's ``now``) a round may wait before the cycle is aborted.
     verdict_rounds : int
@@ -281,7 +285,8 @@ class RoundMachine:
     """
 
     def __init__(self, own_id: int, neighbours: Sequence[int], *, nv: Optional[int] = None,
-                 round_timeout: float = 0.5, verdict_rounds: int = 0,
+                 lengths: Optional[Collection[int]] = None, round_timeout: float = 0.5,
+                 verdict_rounds: int = 0,
                  name: Optional[Callable[[int], str]] = None, agent_word: str = 'agent',
                  clock: Optional[Callable[[], float]] = None,
                  sync_len: int = SYNC_LEN) -> None:
@@ -299,6 +304,10 @@ class RoundMachine:
         self.own_id = int(own_id)
         self.neighbours = tuple(int(j) for j in neighbours)
         self.nv = None if nv is None else int(nv)
+        if lengths is not None:
+            self.lengths: Optional[frozenset] = frozenset(int(v) for v in lengths)
+        else:
+            self.lengths = None if nv is None else frozenset([self.nv])
         self.round_timeout = float(round_timeout)
         self.verdict_rounds = int(verdict_rounds)
         self.name = name or (lambda j: f'agent_{j}')
@@ -376,8 +385,11 @@ class RoundMachine:
         """Handle one neighbour message; returns what to send and any finished cycle
         (``now=None``: read ``clock`` only if a round completes)."""
         if iteration != ABORT_ITERATION:
-            want = 2 + self.sync_len if phase == PHASE_VERDICT else self.nv
-            if want is not None and len(x) != want:
+            if phase == PHASE_VERDICT:
+                bad = len(x) != 2 + self.sync_len
+            else:
+                bad = self.lengths is not None and len(x) not in self.lengths
+            if bad:
                 self.buffer.malformed += 1
                 return [], []
         if self.active:

@@ -38,6 +38,7 @@ dropped by the round machine as late and are no fault.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from typing import Optional
 
 import numpy as np
@@ -63,6 +64,9 @@ class MessageCheck:
     ----------
     nv : int
         Length of the estimation and control vectors.
+    lengths : collection of int, optional
+        Every length an estimation or control vector may have (default ``{nv}``; the flooding
+        agreement rounds of :mod:`admm_node.flooding` send wider ones).
     n_agents : int
         Agents in the collective (ids of abort-marker causes are below it).
     behind, ahead : int
@@ -78,7 +82,8 @@ class MessageCheck:
 
     def __init__(self, nv: int, n_agents: int, *, behind: int = 5, ahead: int = CYCLES_AHEAD,
                  max_position: float = 1e3, max_velocity: float = 1e2,
-                 max_sync: float = 1e12, sync_len: int = VERDICT_LEN - 2) -> None:
+                 max_sync: float = 1e12, sync_len: int = VERDICT_LEN - 2,
+                 lengths: Optional[Collection[int]] = None) -> None:
         for name, v in (('nv', nv), ('n_agents', n_agents)):
             if int(v) < 1:
                 raise ValueError(f'{name} must be >= 1, got {v}')
@@ -96,6 +101,9 @@ class MessageCheck:
         if int(sync_len) < 0:
             raise ValueError(f'sync_len must be >= 0, got {sync_len}')
         self.verdict_len = 2 + int(sync_len)
+        self.lengths = frozenset([self.nv] if lengths is None else [int(v) for v in lengths])
+        if not self.lengths or min(self.lengths) < 1:
+            raise ValueError(f'lengths must be >= 1, got {sorted(self.lengths)}')
 
     def check(self, cycle: int, phase: int, iteration: int, x: np.ndarray,
               c_clock: Optional[int] = None, own_cycle: Optional[int] = None) -> str:
@@ -133,8 +141,13 @@ class MessageCheck:
             return f'unknown phase {phase}'
         if iteration > MAX_ITERATION:
             return f'iteration {iteration} (at most {MAX_ITERATION})'
-        want = self.verdict_len if phase == PHASE_VERDICT else self.nv
-        if len(x) != want:
+        if phase == PHASE_VERDICT:
+            if len(x) != self.verdict_len:
+                return (f'{len(x)} values in a {PHASE_NAMES[phase]} vector ({self.verdict_len} '
+                        'expected)')
+        elif len(x) not in self.lengths:
+            want = (str(self.nv) if len(self.lengths) == 1
+                    else 'one of ' + ', '.join(str(v) for v in sorted(self.lengths)))
             return f'{len(x)} values in a {PHASE_NAMES[phase]} vector ({want} expected)'
         # one reduction for both checks (per message): the max of |x| is nan or inf exactly when
         # a value is not finite

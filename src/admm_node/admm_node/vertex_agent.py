@@ -16,7 +16,8 @@ round machine of :mod:`admm_node.rounds` for one cycle.
 Agreement every cycle. Each phase's ``K_est`` / ``K_ctrl`` ADMM rounds are followed by the ``K``
 rounds of finite-time exact averaging of :mod:`admm_node.finite_time` on the vertex graph (K = the
 number of distinct non-zero eigenvalues of its Laplacian: 1 on the complete graph K5, 2 on the
-octahedron): every agent ends the estimation phase with the same ``x_hat`` (the mean of the ADMM
+octahedron), or by its diameter's rounds of flooding (:mod:`admm_node.flooding`) where that is
+fewer: every agent ends the estimation phase with the same ``x_hat`` (the mean of the ADMM
 copies), builds its control problem from it and ends the control phase with the same ``x_dot``.
 The ADMM copy is then set to that mean, so the next cycle warm-starts from a consensus point with
 the multipliers kept (their sum over the agents stays 0: every agent does the same rounds).
@@ -79,7 +80,6 @@ from . import control as ctl
 from . import estimation as est
 from .consensus import AdmmError, AdmmParams, Agent, LocalProblem
 from .agreement import AgreedPhases, spread
-from .finite_time import steps_for_neighbours
 from .gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
 from .graphs import vertex_graph
 from .rounds import (PHASE_CONTROL, PHASE_ESTIMATION, SYNC_LEN, CycleAbort, PhaseSpec,
@@ -121,7 +121,10 @@ class VertexSettings:
     estimation : {'relative_positions', 'distances'}
         Eq. 4.21 or eq. 4.22 (one Levenberg-Marquardt step per local update).
     agreement : bool
-        End each phase with the finite-time exact average (module docstring).
+        End each phase with the agreement rounds (module docstring).
+    agreement_method : {'auto', 'laplacian', 'flooding'}
+        The finite-time exact average, flooding every copy, or whichever needs fewer rounds
+        (:meth:`admm_node.agreement.AgreedPhases.init_agreement`).
     speed_limit : float
         Actuator speed limit [m/s] the common scale keeps ``|L_dot|`` under (inf: none).
     residual_stop : float
@@ -158,6 +161,7 @@ class VertexSettings:
     ctrl: AdmmParams = ctl.CONTROL_PARAMS
     estimation: str = 'relative_positions'
     agreement: bool = True
+    agreement_method: str = 'auto'
     speed_limit: float = math.inf
     residual_stop: float = math.inf
     anchor_settle_cycles: int = 20
@@ -286,8 +290,8 @@ class VertexAgent(AgreedPhases):
         self.measurement: Optional[est.AgentMeasurement] = None
         self.est_disagreement = 0.0
         self.admm_disagreement = 0.0
-        self.avg_steps = (steps_for_neighbours(self.graph.neighbours) if settings.agreement
-                          else np.zeros(0))
+        self.init_agreement(self.graph.neighbours, self.vertex, self.neighbours, self.nv,
+                            settings.agreement, settings.agreement_method)
         self._est_k = 0
         self._ctrl_k = 0
         self._y: Optional[np.ndarray] = None

@@ -101,9 +101,14 @@ PARAMS = {
                                    'agreement rounds)', (0, 100000), read_only=True),
     'control_iterations': Param(12, 'ADMM rounds of the control phase per cycle (before the '
                                 'agreement rounds)', (1, 100000), read_only=True),
-    'agreement': Param(True, 'end each ADMM phase with finite-time exact averaging '
-                       '(admm_node.finite_time), so every agent applies the same estimate and '
-                       'motion', read_only=True),
+    'agreement': Param(True, 'end each ADMM phase with agreement rounds, so every agent '
+                       'applies the same estimate and motion', read_only=True),
+    'agreement_method': Param('auto', "the agreement rounds: 'laplacian' (finite-time exact "
+                              "averaging, admm_node.finite_time), 'flooding' (every copy to "
+                              "everyone in diameter rounds, admm_node.flooding) or 'auto' (the "
+                              'one with fewer rounds on this graph); every agent of a collective '
+                              'must use the same', read_only=True,
+                              choices=('auto', 'laplacian', 'flooding')),
     'verdict_rounds': Param(-1, 'rounds flooding the verdict and the common scale (-1: the vertex '
                             'graph diameter)', (-1, 1000), read_only=True),
     'consensus_tol': Param(2e-3, 'hold when the final disagreement with a neighbour exceeds this '
@@ -237,6 +242,7 @@ class VertexAgentNode(Node):
             est=replace(est_default, alpha_p=p['est_alpha_p'], alpha_r=p['est_alpha_r']),
             ctrl=AdmmParams(alpha_p=p['ctl_alpha_p'], alpha_r=p['ctl_alpha_r']),
             estimation=p['estimation'], agreement=bool(p['agreement']),
+            agreement_method=p['agreement_method'],
             speed_limit=p['speed_margin'] * p['max_speed'], residual_stop=p['residual_stop'],
             anchor_settle_cycles=int(p['anchor_settle_cycles']), gait_gain=p['gait_gain'],
             v_max=p['max_vertex_speed'], anchor_mode=p['anchor_mode'],
@@ -294,7 +300,9 @@ class VertexAgentNode(Node):
         self.current: Optional[VertexCycle] = None
         # wiring
         nbrs = {j: topics.vertex_name(j) for j in g.neighbours[self.vertex]}
-        self.rounds = RoundMachine(self.vertex, sorted(nbrs), nv=g.nv, round_timeout=p['timeout'],
+        self.rounds = RoundMachine(self.vertex, sorted(nbrs), nv=g.nv,
+                                   lengths=self.agent.message_lengths(g.nv),
+                                   round_timeout=p['timeout'],
                                    verdict_rounds=self.verdict_rounds, name=topics.vertex_name,
                                    agent_word='vertex', sync_len=self.sync_len)
         # only the owner speaks on its topic, what it says is checked, cycles against the clock
@@ -313,6 +321,7 @@ class VertexAgentNode(Node):
                                      now=time.monotonic, owner_node=topics.VERTEX_NODE,
                                      check=MessageCheck(g.nv, self.robot.n,
                                                         behind=self._cycle_window,
+                                                        lengths=self.agent.message_lengths(g.nv),
                                                         sync_len=self.sync_len),
                                      cycle_clock=self._clock_cycle, on_fault=self._on_fault,
                                      on_foreign=self._on_foreign, owned=self.owned_topics,

@@ -12,6 +12,7 @@
     estimation_iterations: 6
     control_iterations: 12
     agreement: true
+    agreement_method: auto
     verdict_rounds: -1
     consensus_tol: 0.002
     residual_stop: 0.06

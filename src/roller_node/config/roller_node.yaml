@@ -12,6 +12,7 @@
     est_catchup_iterations: 12
     ctrl_iterations: 10
     agreement: true
+    agreement_method: auto
     estimate_lead: 1.0
     residual_stop: 0.06
     speed_margin: 0.9

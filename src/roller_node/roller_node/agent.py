@@ -30,8 +30,10 @@ control-loop API (``warm_start``, ``fast_step``; the OSQP local step when barrie
 Agreement every cycle. A few ADMM rounds leave the copies close but not equal (on the octahedron
 plain ADMM needs 80-150 rounds for 1e-4 from a cold start), and modules acting on different
 copies do not move as one body. With ``agreement`` on (the default), each phase ends with the
-K rounds of finite-time exact averaging of :mod:`admm_node.finite_time` (K = the number of
-distinct non-zero eigenvalues of the module graph's Laplacian, 4 on the octahedron): every module
+agreement rounds: K rounds of finite-time exact averaging (:mod:`admm_node.finite_time`, K = the
+number of distinct non-zero eigenvalues of the module graph's Laplacian) or D rounds flooding
+every copy (:mod:`admm_node.flooding`, D = the graph's diameter), whichever is fewer (3 against
+4 on the octahedron, 6 against 12 on the 36-module robot): every module
 ends the estimation phase with the same ``x_hat`` (the mean of the ADMM copies) and builds its
 control problem from it, and ends the control phase with the same ``x_dot``. The copy is then set
 to that mean, so the next cycle warm-starts ADMM from a consensus point with the multipliers
@@ -78,7 +80,6 @@ import numpy as np
 from admm_node.agreement import AgreedPhases, spread
 from admm_node.consensus import AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
-from admm_node.finite_time import steps_for_neighbours
 from admm_node.safe_scale import StaleEstimateStop, feasible_scale
 from truss_kinematics.model import Robot
 
@@ -128,7 +129,10 @@ class AgentSettings:
         After a touch-down (not at start-up) the foot is anchored in height only (3D: z = 0) for
         this many cycles, then also horizontally at the settled estimate (see module docstring).
     agreement : bool
-        End each phase with the finite-time exact average (module docstring).
+        End each phase with the agreement rounds (module docstring).
+    agreement_method : {'auto', 'laplacian', 'flooding'}
+        How (:meth:`admm_node.agreement.AgreedPhases.init_agreement`): the finite-time exact
+        average, flooding every copy, or whichever needs fewer rounds on the module graph.
     speed_limit : float
         Roller speed limit [m/s] the common scale keeps ``|s_dot|`` under (inf: none).
     residual_stop : float
@@ -153,6 +157,7 @@ class AgentSettings:
     qp_max_iter: int = 4000
     anchor_settle_cycles: int = 20
     agreement: bool = True
+    agreement_method: str = 'auto'
     speed_limit: float = float('inf')
     residual_stop: float = float('inf')
     max_lead: float = 0.5
@@ -250,10 +255,10 @@ class ModuleAgent(AgreedPhases):
         self.measurement: Measurement | None = None
         self.est_disagreement = 0.0
         self.admm_disagreement = 0.0
-        # finite-time averaging steps (same on every module: the graph is in the robot file)
-        self.avg_steps = (steps_for_neighbours(tuple(tuple(robot.module_neighbours(j))
-                                                     for j in range(robot.n_modules)))
-                          if settings.agreement else np.zeros(0))
+        # agreement rounds (the same on every module: the graph is in the robot file)
+        self.init_agreement([robot.module_neighbours(j) for j in range(robot.n_modules)],
+                            self.module_id, self.neighbours, self.nv, settings.agreement,
+                            settings.agreement_method)
         self._est_k = 0
         self._est_K = settings.est_iterations    # ADMM rounds of this cycle's estimation
         self._ctrl_k = 0

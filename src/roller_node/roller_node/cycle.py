@@ -116,6 +116,7 @@ class CycleMachine:
         self.agent = agent
         self.consensus_tol = float(consensus_tol)
         self.rounds = RoundMachine(agent.module_id, agent.neighbours, nv=agent.nv,
+                                   lengths=agent.message_lengths(agent.nv),
                                    round_timeout=round_timeout, verdict_rounds=verdict_rounds,
                                    name=module_name, agent_word='module')
 

@@ -104,6 +104,7 @@ def agent_settings(p: Mapping[str, object]) -> AgentSettings:
         est=AdmmParams(alpha_p=float(p['est_alpha_p']), alpha_r=float(p['est_alpha_r'])),
         ctrl=AdmmParams(alpha_p=float(p['ctrl_alpha_p']), alpha_r=float(p['ctrl_alpha_r'])),
         control=control_settings(p, False), agreement=bool(p['agreement']),
+        agreement_method=str(p.get('agreement_method', 'auto')),
         speed_limit=float(p['speed_margin']) * float(p['max_speed']),
         residual_stop=float(p['residual_stop']))
 
@@ -264,7 +265,9 @@ def synchronous_phase(step: Callable[[int, np.ndarray], np.ndarray], Y0: np.ndar
     Parameters
     ----------
     step : callable
-        ``step(i, X_nbrs (d_i, nv)) -> new copy (nv,)`` of agent ``i``.
+        ``step(i, X_nbrs (d_i, nv)) -> new copy (nv,)`` of agent ``i`` (in a flooding agreement
+        round every agent returns the round's wider vector instead; the spreads of such rounds
+        compare those vectors, not copies).
     Y0 : ndarray, shape (N, nv)
         The copies every agent starts the phase with (``x^0``).
     neighbours : sequence of sequence of int
@@ -298,7 +301,10 @@ def synchronous_phase(step: Callable[[int, np.ndarray], np.ndarray], Y0: np.ndar
         Y_new = np.stack([np.asarray(step(i, Y[nbrs[i]]), dtype=float).reshape(-1)
                           for i in range(len(nbrs))])
         wall += time.perf_counter() - t0
-        moved = float(np.max(np.abs(Y_new - Y))) if Y.size else 0.0
+        # a flooding agreement round sends wider vectors than a copy (admm_node.flooding): the
+        # vectors are then not copies, nothing has settled
+        moved = (float(np.max(np.abs(Y_new - Y))) if Y.size else 0.0) \
+            if Y_new.shape == Y.shape else math.inf
         Y = Y_new
         r += 1
         spreads.append(copies_spread(Y))

@@ -86,9 +86,14 @@ PARAMS = {
                                     'cycle spends its time on the estimate', (0, 1000)),
     'ctrl_iterations': Param(10, 'ADMM control rounds per cycle (before the agreement rounds)',
                              (1, 1000)),
-    'agreement': Param(True, 'end each ADMM phase with finite-time exact averaging '
-                       '(admm_node.finite_time), so every module applies the same estimate and '
-                       'motion', read_only=True),
+    'agreement': Param(True, 'end each ADMM phase with agreement rounds, so every module '
+                       'applies the same estimate and motion', read_only=True),
+    'agreement_method': Param('auto', "the agreement rounds: 'laplacian' (finite-time exact "
+                              "averaging, admm_node.finite_time), 'flooding' (every copy to "
+                              "everyone in diameter rounds, admm_node.flooding) or 'auto' (the "
+                              'one with fewer rounds on this graph); every agent of a collective '
+                              'must use the same', read_only=True,
+                              choices=('auto', 'laplacian', 'flooding')),
     'estimate_lead': Param(1.0, 'the estimate targets the time the motion is applied: this many '
                            'cycle periods after the cycle start (measurements carried forward '
                            'along the agreed motion; 0: off)', (0.0, 10.0)),
@@ -193,7 +198,8 @@ class RollerNode(Node):
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
             est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
             ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
-            agreement=bool(gp('agreement')), speed_limit=gp('speed_margin') * gp('max_speed'),
+            agreement=bool(gp('agreement')), agreement_method=gp('agreement_method'),
+            speed_limit=gp('speed_margin') * gp('max_speed'),
             residual_stop=gp('residual_stop'))
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
@@ -283,7 +289,8 @@ class RollerNode(Node):
             lambda d: self._handle([], [CycleMachine.finished(d)]), liveliness_lease=0.0,
             now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()),
             owner_node=topics.ROLLER_NODE,
-            check=MessageCheck(self.agent.nv, self.robot.n_modules, behind=self._cycle_window),
+            check=MessageCheck(self.agent.nv, self.robot.n_modules, behind=self._cycle_window,
+                               lengths=self.agent.message_lengths(self.agent.nv)),
             cycle_clock=self._clock_cycle, on_fault=self._on_fault, on_foreign=self._on_foreign,
             owned=self.owned_topics, local_bus=local_bus)
         self.pub_admm = self.exchange.publisher

@@ -128,6 +128,28 @@ def _keeps_structure(robot: Robot, p: np.ndarray) -> bool:
     return True
 
 
+def _no_turning_face(robot: Robot) -> str:
+    """'' when some triangle of the graph has three vertices of one degree; else why no start
+    pose can have the six symmetries the grid needs (a relabelling turning a support triangle by
+    120 deg is a graph automorphism, which keeps degrees)."""
+    deg = np.bincount(robot.edges.reshape(-1), minlength=robot.n)
+    E = _edge_set(robot.edges)
+    kinds = set()
+    for i, j in (tuple(int(v) for v in e) for e in robot.edges):
+        for k in range(max(i, j) + 1, robot.n):
+            if frozenset((i, k)) in E and frozenset((j, k)) in E:
+                d = tuple(sorted((int(deg[i]), int(deg[j]), int(deg[k]))))
+                if d[0] == d[2]:
+                    return ''
+                kinds.add(d)
+    if not kinds:
+        return ''
+    return ('; nor can any other shape of it stand on one: every triangle of its graph joins '
+            'vertices of different degrees (' + ', '.join(str(list(d)) for d in sorted(kinds))
+            + '), so no relabelling turns a support triangle by 120 deg, and the grid places a '
+            'primitive over every edge of the triangle')
+
+
 def _tol(x: np.ndarray) -> float:
     """Geometric tolerance of the symmetry tests (as :func:`truss_planner.gait._match`)."""
     return 1e-6 * max(1.0, float(np.abs(x).max()))
@@ -353,7 +375,7 @@ def derive_spec(robot: Robot, name: str | None = None, unit_edges: bool = False,
     if sides.max() - sides.min() > _tol(x):
         raise AutoGaitError(f'{nm}: the support triangle ({a}, {b}, {c}) is not equilateral (sides '
                             f'{np.round(sides, 6).tolist()} m): the gait grid of sec. 2.7.3 tiles '
-                            'the ground with equilateral triangles')
+                            'the ground with equilateral triangles' + _no_turning_face(robot))
     syms = support_symmetries(robot, x, (a, b, c))
     if len(syms) < 6:
         raise AutoGaitError(f'{nm}: the start pose has {len(syms)} of the 6 symmetries of its '

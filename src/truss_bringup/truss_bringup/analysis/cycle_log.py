@@ -36,6 +36,7 @@ __all__ = ['StatusRow', 'PhaseRecord', 'MeasurementRow', 'CycleLog', 'read_cycle
 
 PHASE_ESTIMATION = 0                  # AdmmExchange.PHASE_ESTIMATION
 PHASE_CONTROL = 1                     # AdmmExchange.PHASE_CONTROL
+PHASE_VERDICT = 2                     # the verdict rounds ([ok, scale, sync...], admm_node.rounds)
 ABORT_ITERATION = 2 ** 32 - 1         # AdmmExchange.iteration of an abort marker
 _TRUSS_STATE = topics.fq(topics.TRUSS_STATE)   # recorded names are fully qualified
 _PLANNER_TASK = topics.fq(topics.PLANNER_TASK)
@@ -183,6 +184,12 @@ def _status_row(agent: str, m) -> StatusRow:
         control_iterations=int(m.control_iterations), cycle_time=float(m.cycle_time))
 
 
+def _keep_last(rec: PhaseRecord, agent: str, it: int, x: np.ndarray) -> None:
+    prev = rec.final.get(agent)
+    if prev is None or prev[0] <= it:
+        rec.final[agent] = (it, x)
+
+
 def read_cycle_log(run: str | Path, measurements: bool = True) -> CycleLog:
     """Read the control cycles of a run (a bag directory or a run folder holding ``bag/``).
 
@@ -207,6 +214,7 @@ def read_cycle_log(run: str | Path, measurements: bool = True) -> CycleLog:
                                           _PLANNER_GAIT)
               or (_AGENT_RE.match(tp) and _AGENT_RE.match(tp).group(3) in leaves)]
     ts, xs, sup = [], [], []
+    iterates = []      # (phase record, agent, iteration, x) of the ADMM-phase messages
     for bm in read_messages(bag, wanted):
         m, tp = bm.msg, bm.topic
         arrival = 1e-9 * bm.timestamp
@@ -240,9 +248,11 @@ def read_cycle_log(run: str | Path, measurements: bool = True) -> CycleLog:
                 rec = log.phases.setdefault((int(m.phase), int(m.cycle)), PhaseRecord())
                 if it == 0:
                     rec.start[agent] = _sec(m.stamp)
-                prev = rec.final.get(agent)
-                if prev is None or prev[0] <= it:
-                    rec.final[agent] = (it, np.asarray(m.x, dtype=float))
+                x = np.asarray(m.x, dtype=float)
+                if int(m.phase) == PHASE_VERDICT:
+                    _keep_last(rec, agent, it, x)
+                else:
+                    iterates.append((rec, agent, it, x))
             elif leaf == 'measurement':
                 rel = np.array([[p.x, p.y, p.z] for p in m.relative_positions], dtype=float)
                 log.measurements.setdefault(i, []).append(MeasurementRow(
@@ -253,6 +263,12 @@ def read_cycle_log(run: str | Path, measurements: bool = True) -> CycleLog:
                 log.teleop.setdefault(i, []).append(
                     (arrival, np.array([m.linear.x, m.linear.y, m.linear.z], dtype=float),
                      np.array([m.angular.x, m.angular.y, m.angular.z], dtype=float)))
+    # only an agent's own copy has the shortest length: longer vectors are the frontier copies
+    # of flooding agreement rounds (admm_node.flooding), not iterates
+    nv = min((len(r[3]) for r in iterates), default=0)
+    for rec, agent, it, x in iterates:
+        if len(x) == nv:
+            _keep_last(rec, agent, it, x)
     if not xs:
         raise BagError(f'{bag}: no {_TRUSS_STATE} messages: no true state to compare with')
     order = np.argsort(np.asarray(ts), kind='stable')

@@ -47,6 +47,7 @@ class RunData:
     admm_final: dict = field(default_factory=dict)    # (phase, cycle) -> agent -> (iteration, x)
     admm_x: dict = field(default_factory=dict)        # (phase, cycle, iteration) -> agent -> x
     admm_aborts: int = 0                              # abort markers (iteration = 2^32 - 1)
+    admm_flooding: int = 0                            # flooding agreement messages (not iterates)
     joint_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     joint_names: list = field(default_factory=list)
     joint_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -64,6 +65,7 @@ def load_run(run: str | Path) -> RunData:
     data = RunData(bag=bag, topics={k: (v.msgtype, v.count) for k, v in sorted(info.items())})
     t, xs, coms, sup, tubes, lens, tipc, steps = [], [], [], [], [], [], [], []
     jt, jpos = [], []
+    admm = []          # (agent, (phase, cycle), iteration, primal, x) of the ADMM-phase messages
     wanted = [tp for tp in info if tp in (_TRUSS_STATE, _TIP_EVENTS,
                                           _JOINT_STATES, _PLANNER_GAIT,
                                           _PLANNER_GOAL, _PLANNER_TASK)
@@ -135,15 +137,23 @@ def load_run(run: str | Path) -> RunData:
                     continue
                 if key[0] == PHASE_VERDICT:     # [ok, scale, sync...]: not an iterate
                     continue
-                x = np.asarray(m.x, dtype=float)
-                data.admm.append((agent, key[1], key[0], it, float(m.primal_residual)))
-                data.admm_x.setdefault((key[0], key[1], it), {})[agent] = x.astype(np.float32)
-                per = data.admm_final.setdefault(key, {})
-                if agent not in per or per[agent][0] <= it:
-                    per[agent] = (it, x)
+                admm.append((agent, key, it, float(m.primal_residual),
+                             np.asarray(m.x, dtype=float)))
             else:
                 data.motor.setdefault(agent, []).append(
                     (to_sec(m.header), float(m.velocity), bool(m.hold), str(m.reason)))
+    # only an agent's own copy has the shortest length: longer vectors are the frontier copies
+    # of flooding agreement rounds (admm_node.flooding), not iterates
+    nv = min((len(r[4]) for r in admm), default=0)
+    for agent, key, it, primal, x in admm:
+        if len(x) != nv:
+            data.admm_flooding += 1
+            continue
+        data.admm.append((agent, key[1], key[0], it, primal))
+        data.admm_x.setdefault((key[0], key[1], it), {})[agent] = x.astype(np.float32)
+        per = data.admm_final.setdefault(key, {})
+        if agent not in per or per[agent][0] <= it:
+            per[agent] = (it, x)
     if xs:
         order = np.argsort(np.asarray(t), kind='stable')
         data.t = np.asarray(t)[order]
