@@ -66,14 +66,50 @@ def test_inconsistent_linearisation_uses_elastic_step():
 
 
 def test_infeasible_linear_rows_reported():
+    """z0 >= 3 with the box |z| <= 1: the linear rows and the box have no common point."""
+    def fun(z):
+        return (float(z @ z), 2.0 * z, 2.0 * np.eye(2))
+    solver = SQPSolver(2, 1, A_lin=np.array([[1.0, 0.0]]), lin_lower=np.array([3.0]),
+                       lin_upper=np.array([np.inf]))
+    res = solver.solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([1.0]),
+                       bounds=(np.full(2, -1.0), np.full(2, 1.0)))
+    assert res.status == 'infeasible'
+    assert not res.success
+    assert 'no common point' in res.message
+
+
+def test_linear_rows_feasible_but_the_nonlinear_row_not():
+    """z0 >= 3 and ||z||^2 <= 1: the start moves onto the linear row, the disk stays out of
+    reach, and the solve says so (not that the linear rows have no common point)."""
     def fun(z):
         return (float(z @ z), 2.0 * z, 2.0 * np.eye(2))
     solver = SQPSolver(2, 1, A_lin=np.array([[1.0, 0.0]]), lin_lower=np.array([3.0]),
                        lin_upper=np.array([np.inf]))
     res = solver.solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([1.0]))
-    assert res.status == 'infeasible'
-    assert not res.success
-    assert 'no common point' in res.message
+    assert res.status == 'infeasible' and not res.success
+    assert res.message.startswith('locally infeasible')
+    assert solver.linear_restorations == 1
+    assert res.z[0] == pytest.approx(3.0, abs=1e-6)
+
+
+@pytest.mark.parametrize('a', [1.0, 4.0, 10.0])
+def test_a_linear_equality_the_start_misses_is_met_despite_damped_steps(a):
+    """min z1^2 + 0.01 z0^2 s.t. z0 = 1, z1 >= a z0^2 from z = 0: optimum (1, a), closed form.
+    From a start off the equality, the first step was damped by the curved row and the shrunk
+    trust region then excluded the rest of the way to z0 = 1 ('no common point'); starting on
+    the linear rows, every step keeps them."""
+    def fun(z):
+        return (float(z[1] ** 2 + 0.01 * z[0] ** 2), np.array([0.02 * z[0], 2.0 * z[1]]),
+                np.diag([0.02, 2.0]))
+
+    def cons(z):
+        return np.array([z[1] - a * z[0] ** 2]), np.array([[-2.0 * a * z[0], 1.0]])
+    solver = SQPSolver(2, 1, A_lin=np.array([[1.0, 0.0]]), lin_lower=np.array([1.0]),
+                       lin_upper=np.array([1.0]), settings=SQPSettings(trust_radius=1.5,
+                                                                       max_iter=60))
+    res = solver.solve(np.zeros(2), fun, cons, np.array([0.0]), np.array([np.inf]))
+    assert res.success, res.message
+    np.testing.assert_allclose(res.z, [1.0, a], atol=1e-6)
 
 
 def test_infeasible_nonlinear_problem_not_accepted():

@@ -267,6 +267,7 @@ class SQPSolver:
         self._esolver: osqp.OSQP | None = None
         self.elastic_steps = 0
         self.soc_steps = 0
+        self.linear_restorations = 0  # starts moved onto the linear rows (_onto_linear_rows)
         self.setups = 0
         self.refinements = 0
 
@@ -290,6 +291,37 @@ class SQPSolver:
         A[self.q:self.q + self.p] = J
         ok, p, y = active_set_qp(B, g, A, l, u, self._active, _INF)
         return _KKTOut(p, y) if ok else None
+
+    def _onto_linear_rows(self, z: np.ndarray,
+                          bounds: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """The nearest point to ``z`` that satisfies the linear rows and ``bounds`` (one QP,
+        ``min ||p||^2``), or ``z`` itself when it does already or no such point exists.
+
+        Starting there, every SQP step keeps the linear rows: each subproblem enforces them at
+        ``z + p`` and they hold at ``z``, so they hold along the whole (damped) step. Starting
+        outside them (a greedy step's centre-of-mass target is a linear row the previous
+        configuration misses by ``com_step``), a step damped by the line search leaves part of
+        the way to go, and the trust region shrunk after it can exclude the rest: the subproblem
+        then reported infeasible on a problem with a feasible point at hand.
+        """
+        if not self.q:
+            return z
+        Az = self.A_lin @ z
+        tol = self.settings.feas_tol
+        if np.all(Az >= self.lin_lower - tol) and np.all(Az <= self.lin_upper + tol):
+            return z
+        if bounds is None:
+            tl, tu = np.full(self.n, -_INF), np.full(self.n, _INF)
+        else:
+            tl, tu = bounds[0] - z, bounds[1] - z
+        l = np.concatenate([np.maximum(self.lin_lower - Az, -_INF), np.full(self.p, -_INF), tl])
+        u = np.concatenate([np.minimum(self.lin_upper - Az, _INF), np.full(self.p, _INF), tu])
+        res = self._osqp(np.eye(self.n), np.zeros(self.n), np.zeros((self.p, self.n)), l, u)
+        self._active = None              # not the active set of the problem's own subproblems
+        self.linear_restorations += 1
+        if res.status not in _USABLE or res.x is None or not np.isfinite(res.x).all():
+            return z                     # the main loop reports the linear rows infeasible
+        return z + np.asarray(res.x, dtype=float)
 
     def _qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
         if self.settings.reuse_active_set and self._active is not None:
@@ -459,6 +491,7 @@ class SQPSolver:
         z = np.asarray(z0, dtype=float).copy()
         if bounds is not None:
             z = np.clip(z, bounds[0], bounds[1])
+        z = self._onto_linear_rows(z, bounds)
         f, g, B = fun(z)
         c, J = cons(z)
         viol = self.violation(z, c, c_lower, c_upper)
