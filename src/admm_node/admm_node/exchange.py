@@ -29,7 +29,7 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
 - in an ``agent_container`` (a :class:`admm_node.local_bus.LocalBus` given), the rounds of
   co-located neighbours come directly, through the same checks, and the DDS subscriptions to
   them are dropped; the own rounds are published only while a reader outside the process's bus
-  is matched (another process's neighbour, a recorder);
+  is matched (another process's neighbour, a recorder; asked at each cycle start);
 - silent neighbours: QoS liveliness events (``not_alive``) and, through ``machine.check_timeout``
   called by :meth:`check` from the node's timer, rounds that wait longer than the machine's
   ``round_timeout`` (on the ``now`` clock the node gives: node clock or wall clock).
@@ -209,6 +209,7 @@ class AdmmExchange:
         self._last_key: dict[int, Optional[tuple]] = {j: None for j in self.neighbour_ids}
         self._bus = local_bus
         self._local_readers: list[Callable] = []     # co-located neighbours' receivers
+        self._outside_readers = True      # a reader outside the bus was matched at cycle start
         self.local_neighbours: set[int] = set()       # neighbours whose rounds come by the bus
         self._subs: dict[int, object] = {}            # neighbour -> its DDS subscription
         sub_qos = publisher_qos(liveliness_lease)
@@ -266,7 +267,7 @@ class AdmmExchange:
             return
         self.stats.sent += len(outs)
         readers = self._local_readers
-        if not readers or self.publisher.get_subscription_count() > 0:
+        if not readers or self._outside_readers:
             sec, nsec = self._stamp()
             enc, pub = self._enc.encode, self.publisher.publish
             for o in outs:
@@ -289,6 +290,10 @@ class AdmmExchange:
     # -- driving the machine ------------------------------------------------------------------
     def start(self, cycle: int, agent, hold_reason: str = '', causes=None) -> None:
         """Start ``cycle`` with ``agent`` (see :meth:`RoundMachine.start`)."""
+        if self._local_readers:
+            # with co-located readers, whether to publish at all: asked of the graph once per
+            # cycle, not per round (a reader that appears mid-cycle gets the next cycle's rounds)
+            self._outside_readers = self.publisher.get_subscription_count() > 0
         self.handle(*self.machine.start(cycle, agent, self._now(), hold_reason, causes))
 
     def abort(self, reason: str, causes: Sequence[int] = ()) -> None:
