@@ -180,3 +180,14 @@ def test_a_catch_up_cycle_runs_more_estimation_rounds_and_lands_closer():
     print(f'estimate error after one cycle: {err[0] * 1e3:.2f} mm with 3 rounds, '
           f'{err[12] * 1e3:.2f} mm with 3 + 12')
     assert err[12] < 0.5 * err[0]
+
+
+def test_catch_up_rounds_grow_with_the_squared_diameter():
+    from roller_node.agent import catch_up_rounds
+    from admm_node.graphs import module_graph
+    assert [catch_up_rounds(d) for d in (1, 3, 6, 8)] == [1, 12, 48, 85]
+    diam = {name: module_graph(load_robot(name)).diameter()
+            for name in ('octahedron', 'tetrakis', 'disdyakis')}
+    assert diam == {'octahedron': 3, 'tetrakis': 6, 'disdyakis': 8}
+    with pytest.raises(ValueError, match='diameter must be >= 1, got 0'):
+        catch_up_rounds(0)

@@ -85,7 +85,34 @@ from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
 
-__all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent']
+__all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'catch_up_rounds',
+           'CATCH_UP_ROUNDS_D3']
+
+#: Extra estimation rounds of a catch-up cycle (after an agreed stop) on a module graph of
+#: diameter 3, the octahedron's.
+CATCH_UP_ROUNDS_D3 = 12
+
+
+def catch_up_rounds(diameter: int) -> int:
+    """Extra estimation rounds of a catch-up cycle on a module graph of this diameter:
+    ``CATCH_UP_ROUNDS_D3 (D / 3)^2``, rounded (12 on the octahedron, D = 3; 48 on the 36-module
+    robot, D = 6; 85 on the 72-module one, D = 8).
+
+    An ADMM round reaches only the neighbours, and a tip changes the whole shape at once, so the
+    rounds the estimate needs to follow it grow with the graph, about as a diffusion does with
+    the squared distance. ``bench/bench_tracking.py`` (a 12 deg roll, the cycles until every
+    module's residual is below the resume threshold): on the 36-module robot 30 cycles with 12
+    catch-up rounds, 16.5 with 24, 7.5 with 36, 5.5 with 48 (1140, 825, 465, 407 rounds in all);
+    on the octahedron 2.5 cycles with 12.
+
+    Raises
+    ------
+    ValueError
+        ``diameter`` < 1.
+    """
+    if int(diameter) < 1:
+        raise ValueError(f'diameter must be >= 1, got {diameter}')
+    return int(round(CATCH_UP_ROUNDS_D3 * (int(diameter) / 3.0) ** 2))
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,7 @@ from truss_util.params import Param, declare_parameters
 from truss_util.stamps import seconds_reader
 
 from . import conversions as cv
-from .agent import AgentSettings, ModuleAgent
+from .agent import AgentSettings, ModuleAgent, catch_up_rounds
 from .commands import CommandState
 from .control_problem import ControlSettings
 from .cycle import CycleMachine, Finished, Out
@@ -83,7 +83,9 @@ PARAMS = {
     'est_catchup_iterations': Param(12, 'extra ADMM estimation rounds in a cycle after a cycle '
                                     'the collective agreed to stop (common scale 0, e.g. the '
                                     'estimate lagging a tip): the motion is 0 anyway, so the '
-                                    'cycle spends its time on the estimate', (0, 1000)),
+                                    'cycle spends its time on the estimate (-1: from the module '
+                                    "graph's diameter, roller_node.agent.catch_up_rounds: 12 on "
+                                    'the octahedron, 48 on the 36-module robot)', (-1, 1000)),
     'ctrl_iterations': Param(10, 'ADMM control rounds per cycle (before the agreement rounds)',
                              (1, 1000)),
     'agreement': Param(True, 'end each ADMM phase with agreement rounds, so every module '
@@ -256,6 +258,9 @@ class RollerNode(Node):
         self._sync_commands = bool(gp('sync_commands'))
         self._command_lead = float(gp('command_lead'))
         self._catchup_iterations = int(gp('est_catchup_iterations'))
+        if self._catchup_iterations < 0:
+            from admm_node.graphs import module_graph
+            self._catchup_iterations = catch_up_rounds(module_graph(self.robot).diameter())
         self._catchup = False      # the last cycle completed with the agreed scale 0
         self._stopped_cycle = -1                   # cycle whose overrun stopped the motor
         self._stall_hold_wall = -math.inf
