@@ -22,9 +22,9 @@ y      the averaging iterate; K the phase's ADMM rounds
 """
 from __future__ import annotations
 
-import numpy as np
-
 from collections.abc import Sequence
+
+import numpy as np
 
 from .consensus import Agent
 from .finite_time import average_step, steps_for_neighbours
