@@ -37,9 +37,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ['FloodPlan', 'Flood', 'flood_plan', 'choose', 'METHODS']
+__all__ = ['FloodPlan', 'Flood', 'flood_plan', 'choose', 'METHODS', 'METHOD_HELP']
 
 METHODS = ('auto', 'laplacian', 'flooding')
+#: Description of the agent nodes' ``agreement_method`` parameter (roller_node, admm_node).
+METHOD_HELP = ("the agreement rounds: 'laplacian' (finite-time exact averaging, "
+               "admm_node.finite_time), 'flooding' (every copy to everyone in diameter rounds, "
+               "admm_node.flooding) or 'auto' (the one with fewer rounds on this graph); every "
+               'agent of a collective must use the same')
 
 
 class FloodPlan:

@@ -72,6 +72,7 @@ from truss_util.params import Param, declare_parameters
 
 from . import control as ctl
 from . import estimation as est
+from . import flooding
 from .command_topics import COMMAND_PARAMS, SYNC_COMMAND_PARAMS, CommandTopics
 from .consensus import AdmmParams
 from .conversions import (MessageError, actuator_command, gait_fields, stamp_to_sec, status_msg,
@@ -103,12 +104,8 @@ PARAMS = {
                                 'agreement rounds)', (1, 100000), read_only=True),
     'agreement': Param(True, 'end each ADMM phase with agreement rounds, so every agent '
                        'applies the same estimate and motion', read_only=True),
-    'agreement_method': Param('auto', "the agreement rounds: 'laplacian' (finite-time exact "
-                              "averaging, admm_node.finite_time), 'flooding' (every copy to "
-                              "everyone in diameter rounds, admm_node.flooding) or 'auto' (the "
-                              'one with fewer rounds on this graph); every agent of a collective '
-                              'must use the same', read_only=True,
-                              choices=('auto', 'laplacian', 'flooding')),
+    'agreement_method': Param('auto', flooding.METHOD_HELP, read_only=True,
+                              choices=flooding.METHODS),
     'verdict_rounds': Param(-1, 'rounds flooding the verdict and the common scale (-1: the vertex '
                             'graph diameter)', (-1, 1000), read_only=True),
     'consensus_tol': Param(2e-3, 'hold when the final disagreement with a neighbour exceeds this '

@@ -47,6 +47,7 @@ from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
 from admm_node.command_topics import COMMAND_PARAMS, SYNC_COMMAND_PARAMS, CommandTopics
+from admm_node import flooding
 from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
 from admm_node.consensus import AdmmParams
@@ -90,12 +91,8 @@ PARAMS = {
                              (1, 1000)),
     'agreement': Param(True, 'end each ADMM phase with agreement rounds, so every module '
                        'applies the same estimate and motion', read_only=True),
-    'agreement_method': Param('auto', "the agreement rounds: 'laplacian' (finite-time exact "
-                              "averaging, admm_node.finite_time), 'flooding' (every copy to "
-                              "everyone in diameter rounds, admm_node.flooding) or 'auto' (the "
-                              'one with fewer rounds on this graph); every agent of a collective '
-                              'must use the same', read_only=True,
-                              choices=('auto', 'laplacian', 'flooding')),
+    'agreement_method': Param('auto', flooding.METHOD_HELP, read_only=True,
+                              choices=flooding.METHODS),
     'estimate_lead': Param(1.0, 'the estimate targets the time the motion is applied: this many '
                            'cycle periods after the cycle start (measurements carried forward '
                            'along the agreed motion; 0: off)', (0.0, 10.0)),
