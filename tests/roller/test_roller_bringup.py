@@ -1,5 +1,6 @@
 """Bring-up: installed executables, start/wait/kill/shutdown of child processes, the CLI."""
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -113,6 +114,43 @@ def test_shutdown_escalates_to_sigterm_and_sigkill(tmp_path):
     how = col.shutdown(t_int=0.5, t_term=0.5, t_kill=2.0)
     assert how == {'stubborn': 'SIGKILL', 'polite': 'SIGTERM'}
     assert all(_gone(pid) for pid in pids)
+
+
+def test_children_get_sigterm_when_the_supervisor_dies(tmp_path):
+    """The death signal is set by ``setpriv`` before ``exec`` (no Python code runs in the forked
+    child): a supervisor killed with SIGKILL leaves no child behind, and the child keeps the pid
+    the supervisor knows (setpriv execs it)."""
+    if not shutil.which('setpriv'):
+        pytest.skip('setpriv (util-linux) not on the PATH: children start without a death signal')
+    supervisor = subprocess.Popen([sys.executable, '-c', (
+        'import sys, time\n'
+        'from truss_bringup.bringup import Collective, ProcessSpec\n'
+        f'child = ProcessSpec("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"])\n'
+        f'col = Collective("single_tube_2d", run_dir={str(tmp_path)!r}, sim=False, modules=[],\n'
+        '                 extra=[child])\n'
+        'col.start()\n'
+        'print(col.procs["sleeper"].pid, flush=True)\n'
+        'time.sleep(60)\n')], stdout=subprocess.PIPE, text=True, env=child_env(),
+        start_new_session=True)
+    try:
+        pid = int(supervisor.stdout.readline())
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:   # setpriv has exec'd the child: its own command line
+            with open(f'/proc/{pid}/cmdline', 'rb') as fh:
+                cmdline = fh.read()
+            if b'time.sleep(60)' in cmdline and b'setpriv' not in cmdline:
+                break
+            time.sleep(0.05)
+        assert not _gone(pid)
+        supervisor.kill()
+        supervisor.wait(10.0)
+        deadline = time.monotonic() + 10.0
+        while not _gone(pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _gone(pid)
+    finally:
+        supervisor.kill()
+        supervisor.wait(10.0)
 
 
 @pytest.mark.ros

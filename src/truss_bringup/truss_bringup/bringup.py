@@ -29,14 +29,19 @@ As a library (used by the demo helper and the tests)::
 
 Children run in their own process group (so a terminal Ctrl-C reaches only this supervisor, which
 then shuts them down in order) and get SIGTERM from the kernel if the supervisor itself dies
-(``PR_SET_PDEATHSIG``), so no child outlives it.
+(``PR_SET_PDEATHSIG``), so no child outlives it. The death signal is set by util-linux's
+``setpriv --pdeathsig TERM``, which then execs the node (same pid): no Python code runs between
+``fork`` and ``exec``. A ``preexec_fn`` would, and in a supervisor that already has DDS threads (a
+test's own ROS context, the demo's recorder) that child can deadlock before ``exec`` -- and the
+``Popen`` call with it, for good. Without ``setpriv`` on the ``PATH`` the children start without the
+death signal (the supervisor's own shutdown still stops them).
 """
 from __future__ import annotations
 
 import argparse
-import ctypes
 import datetime as _dt
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -234,12 +239,11 @@ def agent_specs(robot_file: str | os.PathLike, params: Mapping[str, object] | No
         _params_file('admm_node', 'admm_node'), *extra_params_files])
 
 
-def _pdeathsig() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL('libc.so.6', use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+def _with_pdeathsig(argv: Sequence[str]) -> list[str]:
+    """``argv`` run through ``setpriv --pdeathsig TERM`` (the child gets SIGTERM when this
+    process dies), or ``argv`` itself without ``setpriv``; see the module docstring."""
+    setpriv = shutil.which('setpriv')
+    return [setpriv, '--pdeathsig', 'TERM', '--', *argv] if setpriv else list(argv)
 
 
 class Collective:
@@ -354,10 +358,9 @@ class Collective:
         log.write(f'# {" ".join(spec.argv)}\n'.encode())
         env = dict(self.env)
         env.update(spec.env)
-        proc = subprocess.Popen(spec.argv, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL,
-                                env=env, start_new_session=True,
-                                preexec_fn=_pdeathsig)
+        proc = subprocess.Popen(_with_pdeathsig(spec.argv), stdout=log,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True)
         self.procs[spec.name] = proc
         self._logs[spec.name] = log
         if spec not in self.specs:
