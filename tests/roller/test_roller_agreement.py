@@ -241,3 +241,26 @@ def test_cycles_aborted_mid_round_bias_the_estimate_unless_the_agents_restart_co
         assert p_sum < 1e-9 and err < 1e-3
     else:
         assert p_sum > 1e-2 and err > 5e-3
+
+
+@pytest.mark.parametrize('phase', ['estimation', 'control'])
+@pytest.mark.parametrize('bad', [1e5, np.nan])
+def test_a_diverging_admm_copy_aborts_the_cycle_before_it_is_sent(phase, bad):
+    """A round that leaves this module's own copy beyond what its neighbours accept from a correct
+    agent (1e3 m, 1e2 m/s; admm_node.sender_faults.MessageCheck) or not finite aborts the cycle
+    (CycleAbort: announced, this module the cause) instead of going out as a 'faulty' message."""
+    from admm_node.rounds import CycleAbort
+    robot = load_robot('octahedron')
+    agents = _agents(robot)
+    rng = np.random.default_rng(3)
+    nb = [list(a.neighbours) for a in agents]
+    X = np.array([a.begin_estimation(exact_measurement(robot, i, robot.x0, noise=0.01, rng=rng))
+                  for i, a in enumerate(agents)])
+    if phase == 'control':
+        X = np.array([a.begin_control() for a in agents])
+    step = {'estimation': ModuleAgent.estimation_step, 'control': ModuleAgent.control_step}[phase]
+    ok = step(agents[0], X[nb[0]])                  # a plausible round goes through
+    assert np.all(np.isfinite(ok))
+    with pytest.raises(CycleAbort, match=f'{phase} ADMM copy diverged: .* after round 2 '
+                                         r'\(at most 1000?\)'):
+        step(agents[0], np.full_like(X[nb[0]], bad))

@@ -102,11 +102,11 @@ def test_malformed_measurement_is_rejected(ros_context):
         node.destroy_node()
 
 
-def test_a_node_far_behind_the_clock_catches_up_without_recursion(ros_context):
-    """Every due cycle holds at once (no measurement yet); they are handled in a loop, so a node
-    3000 cycles behind the clock runs them all (no RecursionError) and ends on the current one."""
+def test_a_node_far_behind_the_clock_is_back_on_it_after_one_held_cycle(ros_context):
+    """A node 3000 cycles behind the clock whose cycles hold at once (no measurement yet: each
+    is aborted) does not run through the 3000 numbers back to back: after the first aborted
+    cycle it is back on the clock (admm_node.cycle_numbers) and ends on the current cycle."""
     import math
-    import sys
     from rclpy.parameter import Parameter
     from roller_node.roller_node import RollerNode
     node = RollerNode(namespace='module_2', context=ros_context, parameter_overrides=[
@@ -114,12 +114,11 @@ def test_a_node_far_behind_the_clock_catches_up_without_recursion(ros_context):
         Parameter('module_id', value=2)])
     try:
         behind = 3000
-        assert behind * 3 > sys.getrecursionlimit()
         now = node._now()
         node._maybe_start(now - behind * node.period, 0.0)
         due = int(math.floor(node._now() / node.period + 1e-6))
         assert due - 1 <= node.machine.cycle <= due + 1
-        assert node.cycles_held >= behind - 1 and node.cycles_run == 0
+        assert 1 <= node.cycles_held <= 3 and node.cycles_run == 0
         assert not node._pending and not node._draining
     finally:
         node.destroy_node()

@@ -30,6 +30,7 @@ from .consensus import Agent
 from .finite_time import average_step, steps_for_neighbours
 from .flooding import Flood, choose, flood_plan
 from .rounds import CycleAbort
+from .sender_faults import MAX_POSITION, MAX_VELOCITY
 
 __all__ = ['spread', 'AgreedPhases']
 
@@ -114,7 +115,9 @@ class AgreedPhases:
         vector and, at the first averaging round, the ADMM copies' spread (else -1). Rounds past
         the averaging ones (callers stepping the agent by hand) are plain ADMM again."""
         if k < K or k >= K + self.agreement_rounds:
-            return admm.fast_step(X).copy(), -1.0
+            x = admm.fast_step(X).copy()
+            self._check_copy(admm, k, x)
+            return x, -1.0
         j = k - K
         s = -1.0
         if self._flood is not None:
@@ -137,6 +140,21 @@ class AgreedPhases:
         if j == len(self.avg_steps) - 1:
             admm.x = self._y.copy()
         return self._y.copy(), s
+
+    def _check_copy(self, admm: Agent, k: int, x: np.ndarray) -> None:
+        """Abort the cycle (announced, this agent the cause) when an ADMM round left a copy that
+        is not finite or beyond what a neighbour accepts from a correct agent
+        (:class:`admm_node.sender_faults.MessageCheck`: 1e3 m, 1e2 m/s). A local problem that
+        drives the iterates apart (commands a barrier row forbids, say) then ends as one aborted
+        cycle on every agent and a cold start, instead of a message its neighbours take for a
+        faulty agent and hold for, ``hold_time`` long."""
+        control = admm is self.ctrl
+        bound = MAX_VELOCITY if control else MAX_POSITION
+        m = float(np.max(np.abs(x))) if x.size else 0.0
+        if not m <= bound:                          # also NaN
+            what, unit = ('control', 'm/s') if control else ('estimation', 'm')
+            raise CycleAbort(f'{what} ADMM copy diverged: {m:.3g} {unit} after round {k + 1} '
+                             f'(at most {bound:g})')
 
     def predict(self, x_dot: np.ndarray, dt: float) -> None:
         """Warm start of the next estimation: move the estimate along the agreed (applied)

@@ -46,9 +46,12 @@ import numpy as np
 from .rounds import (ABORT_ITERATION, PHASE_CONTROL, PHASE_ESTIMATION, PHASE_NAMES,
                      PHASE_VERDICT, SYNC_NONE, VERDICT_LEN)
 
-__all__ = ['MessageCheck', 'FaultMonitor', 'CYCLES_AHEAD', 'MAX_ITERATION', 'clock_cycle']
+__all__ = ['MessageCheck', 'FaultMonitor', 'CYCLES_AHEAD', 'MAX_ITERATION', 'MAX_POSITION',
+           'MAX_VELOCITY', 'clock_cycle']
 
 CYCLES_AHEAD = 2          # a correct sender is at most this many cycles ahead of the clock
+MAX_POSITION = 1e3        # m: the largest estimation value a correct agent sends
+MAX_VELOCITY = 1e2        # m/s: the largest control value a correct agent sends
 MAX_ITERATION = 100_000   # rounds per phase a correct agent never exceeds
 
 
@@ -81,7 +84,7 @@ class MessageCheck:
     """
 
     def __init__(self, nv: int, n_agents: int, *, behind: int = 5, ahead: int = CYCLES_AHEAD,
-                 max_position: float = 1e3, max_velocity: float = 1e2,
+                 max_position: float = MAX_POSITION, max_velocity: float = MAX_VELOCITY,
                  max_sync: float = 1e12, sync_len: int = VERDICT_LEN - 2,
                  lengths: Optional[Collection[int]] = None) -> None:
         for name, v in (('nv', nv), ('n_agents', n_agents)):

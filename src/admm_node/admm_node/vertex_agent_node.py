@@ -83,7 +83,8 @@ from .graphs import vertex_graph
 from .length_reference import LengthReference, is_over_constrained
 from .owned_topics import OwnedTopics
 from .rounds import SYNC_LEN, SYNC_NONE, SYNC_USER, Done, RoundMachine, apply_time
-from .sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
+from .cycle_numbers import next_cycle
+from .sender_faults import FaultMonitor, MessageCheck, clock_cycle
 from .vertex_agent import BARRIER_SETTINGS, VertexAgent, VertexCycle, VertexSettings
 from .vertex_commands import CommandRejected, VertexCommands, validate_velocity
 
@@ -293,6 +294,7 @@ class VertexAgentNode(Node):
         self._last_teleop_logged = None
         self._throttle = ReasonThrottle(1.0)
         self.last_done: Optional[Done] = None
+        self._aborted = False      # the last cycle was aborted (cycle_numbers)
         self.last_result = None
         self.current: Optional[VertexCycle] = None
         # wiring
@@ -458,20 +460,12 @@ class VertexAgentNode(Node):
         if self.rounds.active or not self._ready:
             return
         now = self._now()
-        # cycle numbers derive from the clock, c_clock = floor(t / period): the first one is the
-        # clock's, a cycle never starts before its time (never skip a number: every agent runs the
-        # same sequence; back to back when late), and a neighbour already in a later cycle is
-        # followed only up to CYCLES_AHEAD past the clock (the exchange rejects anything further)
-        c_clock = clock_cycle(now, self.period)
-        if self.rounds.cycle < 0:
-            cycle = c_clock
-        else:
-            cycle = self.rounds.cycle + 1
-            if now + 1e-6 < cycle * self.period:
-                return              # early: wait for the clock
-        ahead = self.rounds.max_cycle_seen
-        if cycle < ahead <= c_clock + CYCLES_AHEAD:
-            cycle = ahead           # neighbours are already there
+        # cycle numbers derive from the clock (cycle_numbers: every agent applies the same
+        # rule, back on the clock after an aborted cycle)
+        cycle = next_cycle(self.rounds.cycle, now, self.period, self.rounds.max_cycle_seen,
+                           self._aborted)
+        if cycle is None:
+            return                  # early: wait for the clock
         # the prediction, the gait clock and the command ramps advance with the clock (a
         # collective slower than ``rate`` runs its cycles late, back to back); the agents start a
         # cycle within a message latency of each other
@@ -532,6 +526,7 @@ class VertexAgentNode(Node):
         res = done.result
         if res is not None:
             self.disagreement = res.disagreement
+        self._aborted = res is None
         if done.reason or res is None:
             # the rounds of an aborted cycle ended at different iterations on different agents:
             # start the next cycle cold (the estimate is kept)

@@ -52,7 +52,8 @@ from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
 from admm_node.consensus import AdmmParams
 from admm_node.rounds import SYNC_USER, apply_time
-from admm_node.sender_faults import CYCLES_AHEAD, FaultMonitor, MessageCheck, clock_cycle
+from admm_node.cycle_numbers import next_cycle
+from admm_node.sender_faults import FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import qos, topics
 from truss_util.throttle import ReasonThrottle
@@ -259,6 +260,7 @@ class RollerNode(Node):
             from admm_node.graphs import module_graph
             self._catchup_iterations = catch_up_rounds(module_graph(self.robot).diameter())
         self._catchup = False      # the last cycle completed with the agreed scale 0
+        self._aborted = False      # the last cycle was aborted (admm_node.cycle_numbers)
         self._stopped_cycle = -1                   # cycle whose overrun stopped the motor
         self._stall_hold_wall = -math.inf
         self.cycles_run = 0
@@ -436,20 +438,13 @@ class RollerNode(Node):
     def _maybe_start(self, now: float, now_wall: float) -> None:
         if self.machine.active:
             return
-        # cycle numbers derive from the clock, c_clock = floor(t / period): the first one is the
-        # clock's, a cycle never starts before its time (never skip a number: all modules run the
-        # same sequence; back to back when late), and a neighbour already in a later cycle is
-        # followed only up to CYCLES_AHEAD past the clock (the exchange rejects anything further)
-        c_clock = clock_cycle(now, self.period)
-        if self.machine.cycle < 0:
-            cycle = c_clock
-        else:
-            cycle = self.machine.cycle + 1
-            if now + 1e-6 < cycle * self.period:
-                return              # early: wait for the clock
-        ahead = max(self.machine.buffer.latest_cycle.values(), default=-1)
-        if cycle < ahead <= c_clock + CYCLES_AHEAD:
-            cycle = ahead          # neighbours are already there (start-up, or we aborted late)
+        # cycle numbers derive from the clock (admm_node.cycle_numbers: every module applies
+        # the same rule, back on the clock after an aborted cycle)
+        cycle = next_cycle(self.machine.cycle, now, self.period,
+                           max(self.machine.buffer.latest_cycle.values(), default=-1),
+                           self._aborted)
+        if cycle is None:
+            return                  # early: wait for the clock
         # advance the reference and the estimate by the time since the previous cycle start
         if self._prev_start is not None:
             dt = now - self._prev_start
@@ -536,6 +531,7 @@ class RollerNode(Node):
         self._prev_start = self._cycle_start
         self._sync_gait_clock(f.sync)
         self._catchup = res is not None and f.scale <= 0.0
+        self._aborted = res is None
         if res is None:
             # the rounds of an aborted cycle ended at different iterations on different modules:
             # the next cycle starts both ADMM agents cold (the estimate is kept; AgreedPhases.reset)
