@@ -35,22 +35,25 @@ def _robot_with_length_max(gap: float):
     return replace(r, limits=replace(r.limits, length_max=float(L + gap))), e, x
 
 
-def _spec(r, w_restore: float, margin: float = 0.02):
+def _spec(r, w_restore: float, margin: float = 0.02, **kw):
     # only the length rows (within ``margin`` of the limit): every other limit off, no rate cost
     return ctl.control_spec(r, feet='pinned', w_edge=0.0, eps=0.0, gamma=GAMMA,
                             margin_length=margin, buffer_length=BUFFER, collision_distance=0.0,
                             angle_min_deg=0.0, rigidity_index_min=0.0, ground=False,
-                            w_restore=w_restore)
+                            w_restore=w_restore, **kw)
 
 
-@pytest.mark.parametrize('w_restore', [10.0, 1.0])
-def test_one_row_inside_its_band_closed_form(w_restore):
+@pytest.mark.parametrize('w_restore, restore_speed', [(10.0, 0.05), (1.0, 0.05),
+                                                     (10.0, 0.002)])
+def test_one_row_inside_its_band_closed_form(w_restore, restore_speed):
     """Tracking ``x_dot_ref = 0`` (weight w_t = 1 on the free vertices), one length_max row
     inside its band (rate ``r = -gamma (g + b) < 0``): minimising ``w_t |x_F|^2 +
-    w_r (a . x_F - rho)^2`` (``a = J_F / ||J||``, ``rho = r / ||J||``) gives ``x_F = w_r rho a /
-    (w_t + w_r |a|^2)``; the agents' summed problems and the centralised solve agree with it."""
+    w_r (a . x_F - rho)^2`` (``a = J_F / ||J||``, ``rho = max(r / ||J||, -restore_speed)``: the
+    target speed along the gradient is capped) gives ``x_F = w_r rho a / (w_t + w_r |a|^2)``;
+    the agents' summed problems and the centralised solve agree with it. Uncapped, ``rho`` is
+    about -0.01 m/s here, so 0.002 m/s caps it."""
     r, e, x = _robot_with_length_max(0.3 * BUFFER)
-    spec = _spec(r, w_restore)
+    spec = _spec(r, w_restore, restore_speed=restore_speed)
     rows = [b for b in ctl.barrier_rows(spec, x, r.support) if b.kind == 'length_max']
     assert [b.where for b in rows] == [(e,)]
     row = rows[0]
@@ -64,6 +67,8 @@ def test_one_row_inside_its_band_closed_form(w_restore):
     J = row.J
     a = J[free] / np.linalg.norm(J)
     rho = row.rate / np.linalg.norm(J)
+    assert (rho < -restore_speed) == (restore_speed < 0.01)
+    rho = max(rho, -restore_speed)
     want = np.zeros(x.size)
     want[free] = w_restore * rho * a / (1.0 + w_restore * a @ a)
     ref = np.zeros(x.size)
@@ -90,6 +95,9 @@ def test_w_restore_must_be_finite_and_not_negative():
     for bad in (-1.0, np.inf, np.nan):
         with pytest.raises(AdmmError, match='w_restore must be finite and >= 0'):
             _spec(r, bad)
+    for bad in (0.0, -0.1, np.inf, np.nan):
+        with pytest.raises(AdmmError, match='restore_speed must be finite and > 0 m/s'):
+            _spec(r, 10.0, restore_speed=bad)
 
 
 def _creep(w_restore: float, cycles: int = 400, sigma: float = 0.004, seed: int = 3):

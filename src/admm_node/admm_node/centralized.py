@@ -121,7 +121,8 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
     ``J_g x_dot <= max(-gamma (g + b), 0)`` of every feasibility constraint within its margin
     (global rows from :func:`truss_kinematics.constraints.constraints`, same activation rule as
     :func:`admm_node.control.barrier_rows`), with the restoring term
-    ``w_restore ((J_g x_dot + gamma (g + b)) / ||J_g||)^2`` of each row inside its buffer band.
+    ``w_restore ((J_g x_dot + gamma (g + b)) / ||J_g||)^2`` of each row inside its buffer band
+    (its target speed along ``J_g`` capped at ``restore_speed``).
 
     Parameters
     ----------
@@ -197,14 +198,17 @@ def solve_control(robot, x: np.ndarray, support: Sequence[int], commands: Sequen
 
     def barrier(J_g: np.ndarray, rate: float) -> None:
         # J_g x_dot <= max(rate, 0); inside the band (rate < 0) the restoring term
-        # w_restore ((J_g x_dot - rate) / ||J_g||)^2 of admm_node.control
+        # w_restore (u . x_dot - rho)^2 of admm_node.control: u the unit gradient, rho the
+        # target speed along it, at most restore_speed
         nonlocal H, g
         G_rows.append(J_g)
         h_rows.append(max(rate, 0.0))
         if spec.w_restore > 0 and rate < 0:
-            u = J_g / float(np.linalg.norm(J_g))
+            nrm = float(np.linalg.norm(J_g))
+            u = J_g / nrm
+            rho = max(rate / nrm, -spec.restore_speed)
             H = H + 2.0 * spec.w_restore * np.outer(u, u)
-            g = g - 2.0 * spec.w_restore * (rate / float(np.linalg.norm(J_g))) * u
+            g = g - 2.0 * spec.w_restore * rho * u
 
     if spec.inequalities:
         lim = _replace(robot.limits, length_min=spec.length_min, length_max=spec.length_max,

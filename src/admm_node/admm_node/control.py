@@ -13,7 +13,8 @@ local problems give the centralised problem (4.28)-(4.30)::
           A_cmd x_dot = b_cmd                  node / centre-of-mass / hold commands (4.27, 4.29)
           T_t x_dot = 0                        isoperimetric: tube lengths (docs/errata.md)
           J_g x_dot <= max(-gamma (g + b), 0)  feasibility rows near their limit (barrier)
-    + w_restore sum_(g + b > 0) ((J_g x_dot + gamma (g + b)) / ||J_g||)^2
+    + w_restore sum_(g + b > 0) ((J_g x_dot - r_g) / ||J_g||)^2,
+      r_g = max(-gamma (g + b), -v_restore ||J_g||)
                                                restoring term inside the buffer band
 
 Ownership rule (every row that depends on the shape is held by exactly ONE agent)
@@ -68,7 +69,11 @@ order. Rows with a non-finite or zero gradient (degenerate estimates) are droppe
 Inside the buffer band (``g + b > 0``) the hard bound is 0 ("do not approach") and the row's owner
 adds the **restoring term** ``w_restore ((J_g x_dot + gamma (g + b)) / ||J_g||)^2`` to its cost: a
 soft pull towards the control-barrier rate ``J_g x_dot = -gamma (g + b)`` that leads back out of
-the band, in m/s along the constraint gradient (so ``w_restore`` compares with ``w_track``). It
+the band, in m/s along the constraint gradient (so ``w_restore`` compares with ``w_track``). Its
+target speed along the gradient is capped at ``restore_speed`` (``v_restore``, m/s): a row whose
+gradient is small in its own units asks for ``gamma (g + b) / ||J_g||`` m/s, and the rigidity
+index of the 36-module robot (about 1e-4 per metre) asked for 136 m/s, a control copy its
+neighbours refuse as absurd; a restoring motion faster than the hardware means nothing. It
 is a cost, not a row, so ``x_dot = 0`` stays feasible and no local problem can become
 infeasible (a hold command, feet and several rows pushing different ways). Without it, a band
 with a zero bound is a ratchet under estimation noise: a cycle whose estimate errs outwards lets
@@ -183,6 +188,9 @@ class ControlSpec:
         The barrier aims this far inside the limit (same units).
     w_restore : float
         Weight of the restoring term inside the buffer band (module docstring); 0 disables it.
+    restore_speed : float
+        Largest speed [m/s] along a row's gradient the restoring term aims at (module
+        docstring); default 0.05, half the roller modules' ``max_speed``.
     replicate_barriers : bool
         Every agent holds every barrier row (module docstring, "Replicated barrier rows";
         experimental); False: only the row's owner.
@@ -219,6 +227,7 @@ class ControlSpec:
     buffer_rigidity: float = 0.0
     buffer_ground: float = 0.0
     w_restore: float = 10.0
+    restore_speed: float = 0.05
     replicate_barriers: bool = False
 
     def __post_init__(self) -> None:
@@ -233,6 +242,8 @@ class ControlSpec:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise AdmmError(f'{name} must be finite and >= 0, got {v}')
+        if not (np.isfinite(self.restore_speed) and self.restore_speed > 0):
+            raise AdmmError(f'restore_speed must be finite and > 0 m/s, got {self.restore_speed}')
         for kind in ('length', 'collision', 'angle', 'rigidity', 'ground'):
             for what in ('margin', 'buffer'):
                 v = getattr(self, f'{what}_{kind}')
@@ -704,9 +715,10 @@ def agent_control_problem(spec: ControlSpec, graph: AgentGraph, agent: int, x_ha
         hs_rows.append(hs if np.isfinite(hs) else hv)
         g_labels.append(label)
         if own and spec.w_restore > 0 and np.isfinite(rate) and rate < 0.0:   # restoring term
-            c = np.sqrt(spec.w_restore) / float(np.linalg.norm(row))
+            nrm = float(np.linalg.norm(row))
+            c = np.sqrt(spec.w_restore) / nrm
             D_rows.append(c * row[None, :])
-            f_rows.append(np.array([-c * rate]))
+            f_rows.append(np.array([-c * max(rate, -spec.restore_speed * nrm)]))
     G = np.vstack(G_rows) if G_rows else np.zeros((0, nv))
     h = np.array(h_rows) if h_rows else np.zeros(0)
     D = np.vstack(D_rows) if D_rows else np.zeros((0, nv))
