@@ -103,9 +103,10 @@ def test_malformed_measurement_is_rejected(ros_context):
 
 
 def test_a_node_far_behind_the_clock_is_back_on_it_after_one_held_cycle(ros_context):
-    """A node 3000 cycles behind the clock whose cycles hold at once (no measurement yet: each
-    is aborted) does not run through the 3000 numbers back to back: after the first aborted
-    cycle it is back on the clock (admm_node.cycle_numbers) and ends on the current cycle."""
+    """A node 3000 cycles behind the clock whose cycle holds at once (no measurement yet: it is
+    aborted) does not chain the next one in the same callback (no clock or measurement message
+    was taken meanwhile), and the next start is back on the clock (admm_node.cycle_numbers):
+    it does not run through the 3000 numbers back to back."""
     import math
     from rclpy.parameter import Parameter
     from roller_node.roller_node import RollerNode
@@ -116,9 +117,13 @@ def test_a_node_far_behind_the_clock_is_back_on_it_after_one_held_cycle(ros_cont
         behind = 3000
         now = node._now()
         node._maybe_start(now - behind * node.period, 0.0)
+        assert node.cycles_held == 1 and node.cycles_run == 0     # not chained
+        first = node.machine.cycle
+        node._maybe_start(node._now(), 0.0)                        # what the cycle timer does
         due = int(math.floor(node._now() / node.period + 1e-6))
+        assert first <= due - behind + 1
         assert due - 1 <= node.machine.cycle <= due + 1
-        assert 1 <= node.cycles_held <= 3 and node.cycles_run == 0
+        assert node.cycles_held == 2 and node.cycles_run == 0
         assert not node._pending and not node._draining
     finally:
         node.destroy_node()

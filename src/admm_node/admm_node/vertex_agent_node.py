@@ -517,7 +517,12 @@ class VertexAgentNode(Node):
         try:
             while self._pending:
                 self._finish(self._pending.popleft())
-                self._maybe_start()           # a cycle that overran: start the due one now
+                # a cycle that overran: start the due one now -- unless the clock has not moved
+                # since this cycle started (the whole cycle ran inside one callback, as with
+                # every agent in one process): then the cycle timer starts it once the executor
+                # has taken the queued clock and measurement messages (roller_node._finish)
+                if self._prev_t is None or self._now() > self._prev_t:
+                    self._maybe_start()
         finally:
             self._draining = False
 

@@ -572,8 +572,15 @@ class RollerNode(Node):
                          res.primal, dt_wall, res.admm_disagreement, res.est_disagreement, f.scale,
                          self._cycle_x_dot_ref, res.residual)
             self.cycles_run += 1
-        # a cycle that overran: start the one that is due right away
-        self._maybe_start(now, time.monotonic())
+        # a cycle that overran: start the one that is due right away -- unless no clock or
+        # measurement message was taken since this cycle started (the whole cycle ran inside
+        # one callback, as with every agent in one process: the sim clock did not move, no new
+        # measurement came). Then the cycle timer starts the next one once the executor has
+        # taken them. Chained here, a collective whose cycle numbers lag its clock ran every
+        # lagging cycle back to back in one callback on a frozen clock: nothing else in the
+        # container ran for up to 93 s, and the simulator refused every motor command as stale
+        if now > self._cycle_start and self.meas is not self._cycle_meas:
+            self._maybe_start(now, time.monotonic())
 
     def _apply_at(self, f: Finished, now: float) -> float | None:
         """``apply_at`` of the commands of the cycle ``f`` (``sync_commands``,
