@@ -264,3 +264,29 @@ def test_a_diverging_admm_copy_aborts_the_cycle_before_it_is_sent(phase, bad):
     with pytest.raises(CycleAbort, match=f'{phase} ADMM copy diverged: .* after round 2 '
                                          r'\(at most 1000?\)'):
         step(agents[0], np.full_like(X[nb[0]], bad))
+
+
+@pytest.mark.parametrize('method', ['flooding', 'laplacian'])
+def test_a_round_of_another_length_aborts_the_cycle_instead_of_raising(method):
+    """Neighbours whose vectors are not as long as this round's (an agent that ran other catch-up
+    rounds floods where this one still runs ADMM) abort the cycle with a reason (CycleAbort, which
+    the round machine announces), not a ValueError that ended the whole container."""
+    from admm_node.rounds import CycleAbort
+    robot = load_robot('octahedron')
+    agents = _agents(robot, agreement_method=method)
+    rng = np.random.default_rng(4)
+    nb = [list(a.neighbours) for a in agents]
+    X = np.array([a.begin_estimation(exact_measurement(robot, i, robot.x0, noise=0.01, rng=rng))
+                  for i, a in enumerate(agents)])
+    wide = np.tile(X[nb[0]], (1, 4))                 # a flooding round's width
+    with pytest.raises(CycleAbort, match=r'neighbours sent 72 values, this agent expects 18 '
+                                         r'\(the agents disagree on the rounds of this cycle\)'):
+        agents[0].estimation_step(wide)
+    for _ in range(4):                               # the ADMM rounds, then the agreement ones
+        X = np.array([a.estimation_step(X[nb[i]]) for i, a in enumerate(agents)])
+    if method == 'laplacian':
+        with pytest.raises(CycleAbort, match='averaging round 1: neighbours sent 72 values'):
+            agents[0].estimation_step(wide)
+    X = np.array([a.begin_control() for a in agents])
+    with pytest.raises(CycleAbort, match='ADMM round 1: neighbours sent 72 values'):
+        agents[0].control_step(np.tile(X[nb[0]], (1, 4)))

@@ -32,14 +32,30 @@ from .flooding import Flood, choose, flood_plan
 from .rounds import CycleAbort
 from .sender_faults import MAX_POSITION, MAX_VELOCITY
 
-__all__ = ['spread', 'AgreedPhases']
+__all__ = ['spread', 'check_round', 'AgreedPhases']
 
 
 def spread(x: np.ndarray, X: np.ndarray | None) -> float:
-    """``max_j ||x - X_j||_inf`` (0 without neighbours' vectors)."""
+    """``max_j ||x - X_j||_inf`` (0 without neighbours' vectors).
+
+    Raises
+    ------
+    CycleAbort
+        The neighbours' vectors are not as long as ``x`` (see :func:`check_round`).
+    """
     if X is None or X.size == 0:
         return 0.0
+    check_round(X, x.size, 'this round')
     return float(np.max(np.abs(X - x[None, :])))
+
+
+def check_round(X: np.ndarray, n: int, what: str) -> None:
+    """Abort the cycle (announced) when the neighbours' vectors ``X`` (d, k) of a round are not
+    ``n`` long: the agents disagree on the cycle's rounds (one runs an ADMM round where another
+    already floods, e.g. after different catch-up rounds), and the round cannot be computed."""
+    if X.ndim != 2 or X.shape[1] != n:
+        raise CycleAbort(f'{what}: neighbours sent {X.shape[-1]} values, this agent expects {n} '
+                         '(the agents disagree on the rounds of this cycle)')
 
 
 class AgreedPhases:
@@ -115,6 +131,7 @@ class AgreedPhases:
         vector and, at the first averaging round, the ADMM copies' spread (else -1). Rounds past
         the averaging ones (callers stepping the agent by hand) are plain ADMM again."""
         if k < K or k >= K + self.agreement_rounds:
+            check_round(X, admm.x.size, f'ADMM round {k + 1}')
             x = admm.fast_step(X).copy()
             self._check_copy(admm, k, x)
             return x, -1.0
@@ -133,6 +150,7 @@ class AgreedPhases:
                 admm.x = fl.mean()
                 return admm.x.copy(), s
             return fl.message(), s
+        check_round(X, admm.x.size, f'averaging round {j + 1}')
         if j == 0:
             s = spread(admm.x, X)
             self._y = admm.x.copy()
