@@ -27,8 +27,8 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
   ``machine.receive`` and whatever the machine wants sent is published at once, inside the
   subscription callback (event-driven, no polling);
 - in an ``agent_container`` (a :class:`admm_node.local_bus.LocalBus` given), the rounds of
-  co-located neighbours come directly, through the same checks, and the DDS subscriptions to
-  them are dropped; the own rounds are published only while a reader outside the process's bus
+  co-located neighbours come directly, past the message checks (they crossed no process
+  boundary, :meth:`AdmmExchange.local_receiver`), and the DDS subscriptions to them are dropped; the own rounds are published only while a reader outside the process's bus
   is matched (another process's neighbour, a recorder; asked at each cycle start);
 - silent neighbours: QoS liveliness events (``not_alive``) and, through ``machine.check_timeout``
   called by :meth:`check` from the node's timer, rounds that wait longer than the machine's
@@ -241,9 +241,27 @@ class AdmmExchange:
         return dict(self.topics)
 
     def local_receiver(self, j: int) -> Callable:
-        """What the bus calls with neighbour ``j``'s rounds: ``fn(cycle, phase, iteration, x)``."""
-        accept = self._accept
-        return lambda cycle, phase, it, x: accept(j, cycle, phase, it, x)
+        """What the bus calls with neighbour ``j``'s rounds: ``fn(cycle, phase, iteration, x)``.
+
+        A co-located neighbour's round goes to the machine without the plausibility and replay
+        checks of :meth:`_accept`: it was made by this process's own code from vectors that
+        passed them (or, for the neighbour's own copy, its copy guard,
+        :class:`admm_node.agreement.AgreedPhases`), it crossed no process boundary, and a round
+        machine only ever sends increasing rounds. Those checks guard what comes through DDS;
+        run per message on the bus they were about a fifth of a packed collective's CPU.
+        """
+        machine, send, stats = self.machine, self.send, self.stats
+
+        def accept_local(cycle: int, phase: int, it: int, x) -> None:
+            stats.received += 1
+            if self.on_heard is not None:
+                self.on_heard(j)
+            outs, dones = machine.receive(j, cycle, phase, it, x, None)
+            if outs:
+                send(outs)
+            for d in dones:
+                self.on_done(d)
+        return accept_local
 
     def add_local_reader(self, fn: Callable) -> None:
         """A co-located neighbour's receiver: every round sent from now on goes to it."""
@@ -288,12 +306,16 @@ class AdmmExchange:
             self.on_done(d)
 
     # -- driving the machine ------------------------------------------------------------------
+    def begin_cycle(self) -> None:
+        """Call before each cycle's first round (:meth:`start` does): with co-located readers,
+        whether to publish at all is asked of the graph once per cycle, not per round (a reader
+        that appears mid-cycle gets the next cycle's rounds)."""
+        if self._local_readers:
+            self._outside_readers = self.publisher.get_subscription_count() > 0
+
     def start(self, cycle: int, agent, hold_reason: str = '', causes=None) -> None:
         """Start ``cycle`` with ``agent`` (see :meth:`RoundMachine.start`)."""
-        if self._local_readers:
-            # with co-located readers, whether to publish at all: asked of the graph once per
-            # cycle, not per round (a reader that appears mid-cycle gets the next cycle's rounds)
-            self._outside_readers = self.publisher.get_subscription_count() > 0
+        self.begin_cycle()
         self.handle(*self.machine.start(cycle, agent, self._now(), hold_reason, causes))
 
     def abort(self, reason: str, causes: Sequence[int] = ()) -> None:

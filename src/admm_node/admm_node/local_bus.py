@@ -12,9 +12,11 @@ consensus is a barrier, so that cost is also the latency of the whole collective
 exchange of the process registers the topic it owns; :meth:`LocalBus.link`, once every node of
 the process is built, gives each exchange its co-located neighbours' messages directly -- the
 round, the vector -- and each exchange drops its DDS subscription to those neighbours. What a
-neighbour receives is the same vector, through the same checks (round plausibility, replays)
-into the same round machine, so a packed collective computes what an unpacked one computes, bit
-for bit (``tests/roller/test_roller_packing.py``). What stays on DDS: every message to an agent
+neighbour receives is the same vector, into the same round machine, so a packed collective
+computes what an unpacked one computes, bit for bit (``tests/roller/test_roller_packing.py``).
+The message checks of a DDS round (plausibility, replays; :mod:`admm_node.sender_faults`) are
+left out: the vector was made by this process's own code from checked vectors, and it crossed
+no process boundary (:meth:`admm_node.exchange.AdmmExchange.local_receiver`). What stays on DDS: every message to an agent
 of another process, and every message anyone else subscribes to (a recorder, ``ros2 topic
 echo``): an exchange still publishes on its topic whenever a reader outside the bus is matched.
 

@@ -485,6 +485,7 @@ class RollerNode(Node):
         # next one runs est_catchup_iterations more estimation rounds on every module
         extra = self._catchup_iterations if self._catchup else 0
         self.monitor.cycle_started(now_wall)
+        self.exchange.begin_cycle()
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason, causes=causes,
                                          t_target=now + self._lead if self._lead > 0.0 else None,
