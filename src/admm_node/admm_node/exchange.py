@@ -28,8 +28,9 @@ with root causes, verdict flooding). :class:`AdmmExchange` only moves its messag
   subscription callback (event-driven, no polling);
 - in an ``agent_container`` (a :class:`admm_node.local_bus.LocalBus` given), the rounds of
   co-located neighbours come directly, past the message checks (they crossed no process
-  boundary, :meth:`AdmmExchange.local_receiver`), and the DDS subscriptions to them are dropped; the own rounds are published only while a reader outside the process's bus
-  is matched (another process's neighbour, a recorder; asked at each cycle start);
+  boundary, :meth:`AdmmExchange.local_receiver`), and the DDS subscriptions to them are dropped;
+  the own rounds are published only while a reader outside the process's bus is matched
+  (another process's neighbour, a recorder; asked at each cycle start, :meth:`begin_cycle`);
 - silent neighbours: QoS liveliness events (``not_alive``) and, through ``machine.check_timeout``
   called by :meth:`check` from the node's timer, rounds that wait longer than the machine's
   ``round_timeout`` (on the ``now`` clock the node gives: node clock or wall clock).

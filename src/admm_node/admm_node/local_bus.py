@@ -16,9 +16,10 @@ neighbour receives is the same vector, into the same round machine, so a packed 
 computes what an unpacked one computes, bit for bit (``tests/roller/test_roller_packing.py``).
 The message checks of a DDS round (plausibility, replays; :mod:`admm_node.sender_faults`) are
 left out: the vector was made by this process's own code from checked vectors, and it crossed
-no process boundary (:meth:`admm_node.exchange.AdmmExchange.local_receiver`). What stays on DDS: every message to an agent
-of another process, and every message anyone else subscribes to (a recorder, ``ros2 topic
-echo``): an exchange still publishes on its topic whenever a reader outside the bus is matched.
+no process boundary (:meth:`admm_node.exchange.AdmmExchange.local_receiver`). What stays on
+DDS: every message to an agent of another process, and every message anyone else subscribes
+to (a recorder, ``ros2 topic echo``): an exchange still publishes on its topic whenever a
+reader outside the bus is matched.
 
 Delivery is by a FIFO queue (a trampoline): a sender queues its messages and drains the queue,
 unless a delivery is already running, which then delivers them in turn -- never recursively. A

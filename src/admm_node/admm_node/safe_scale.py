@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['ROW_TOLERANCE', 'StaleEstimateStop', 'feasible_scale', 'speed_scale']
+__all__ = ['HOLD_FRACTION', 'ROW_TOLERANCE', 'NOISE_SIGMAS', 'RESUME_FALSE_HOLD',
+           'StaleEstimateStop', 'feasible_scale', 'hold_gamma', 'resume_fraction', 'speed_scale']
 
 
 #: A row counts as met when ``G x`` exceeds its bound by at most this (the units of the row per
@@ -42,6 +43,79 @@ def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray,
     if not np.any(viol):
         return 1.0
     return float(max(0.0, min(1.0, np.min(h[viol] / Gx[viol]))))
+
+
+#: ``residual_stop`` in standard deviations of the relative-position noise (0.06 m against the
+#: simulator's default 0.01 m per coordinate).
+NOISE_SIGMAS = 6.0
+#: Probability that noise alone keeps a collective with an exact estimate stopped for one more
+#: cycle (the largest of its residuals above the resume threshold).
+RESUME_FALSE_HOLD = 0.01
+
+
+def resume_fraction(n_values: int, sigmas: float = NOISE_SIGMAS,
+                    false_hold: float = RESUME_FALSE_HOLD, floor: float = 0.5,
+                    ceiling: float = 0.9) -> float:
+    """Resume threshold of :class:`StaleEstimateStop` as a fraction of ``residual_stop`` for a
+    collective whose agents compare ``n_values`` measured coordinates in all with the agreed
+    estimate.
+
+    The collective moves again only when *every* agent is under the resume threshold, so that
+    threshold is on the largest of ``n_values`` residuals. With Gaussian noise of standard
+    deviation ``sigma = residual_stop / sigmas`` and an exact estimate, the largest exceeds
+    ``z sigma`` with probability ``1 - (1 - 2 Phi(-z))^n ~ 2 n Phi(-z)``; the fraction is
+    ``z / sigmas`` for ``2 n Phi(-z) = false_hold``, clipped to ``[floor, ceiling]``. A fixed
+    half (3 sigma) held a 36-module collective (216 coordinates) at rest in 44 % of its cycles
+    on noise alone; this gives 0.64 (3.8 sigma) for the octahedron's 72 coordinates and 0.68
+    for the 36-module robot's 216.
+
+    Raises
+    ------
+    ValueError
+        ``n_values`` < 1 or ``false_hold`` outside (0, 1).
+    """
+    from scipy.special import ndtri
+    if int(n_values) < 1:
+        raise ValueError(f'n_values must be >= 1, got {n_values}')
+    if not 0.0 < false_hold < 1.0:
+        raise ValueError(f'false_hold must be in (0, 1), got {false_hold}')
+    z = float(-ndtri(false_hold / (2.0 * int(n_values))))
+    return float(min(ceiling, max(floor, z / sigmas)))
+
+
+#: The most of its distance to the buffered level one held motion may cover, to first order.
+HOLD_FRACTION = 0.5
+
+
+def hold_gamma(gamma: float, intervals, fraction: float = HOLD_FRACTION, cap: float = 1.0,
+               quantum: float = 0.05) -> float:
+    """Barrier rate for cycles whose motions stay applied for ``intervals``.
+
+    A row ``J_g x_dot <= max(-gamma (g + b), 0)`` lets ``g`` cover ``gamma dT`` of its distance
+    to the buffered level while a motion is applied for ``dT`` (to first order), and a motion
+    stays applied until the next cycle's command: for the interval between cycle starts. At
+    10 Hz (``dT`` = 0.1 s, ``gamma`` = 2) that is a fifth; a collective slower than its rate
+    holds each motion longer, and at 0.5 s intervals (the 36-module robot) one motion covered
+    the whole distance and the true shape crossed the rigidity limit. The rate returned is
+    ``min(gamma, fraction / dT)``, ``dT`` the longest of the recent ``intervals`` [s], at most
+    ``cap`` (the motor driver stops a motor whose command is that old), rounded up to a
+    multiple of ``quantum`` s (a few distinct problems, not one per cycle). Non-finite or
+    non-positive intervals are ignored; without any, ``gamma``.
+
+    Raises
+    ------
+    ValueError
+        ``fraction`` outside (0, 1] or ``cap`` / ``quantum`` not positive.
+    """
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'fraction must be in (0, 1], got {fraction}')
+    if not (cap > 0.0 and quantum > 0.0):
+        raise ValueError(f'cap and quantum must be positive, got {cap} and {quantum}')
+    top = max((float(v) for v in intervals if v > 0.0 and np.isfinite(v)), default=0.0)
+    if top <= 0.0:
+        return float(gamma)
+    dT = quantum * np.ceil(min(top, cap) / quantum - 1e-9)
+    return float(min(gamma, fraction / dT))
 
 
 def speed_scale(t: float, rates: np.ndarray, limit: float) -> float:

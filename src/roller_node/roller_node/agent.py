@@ -80,7 +80,7 @@ import numpy as np
 from admm_node.agreement import AgreedPhases, spread
 from admm_node.consensus import AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
-from admm_node.safe_scale import StaleEstimateStop, feasible_scale
+from admm_node.safe_scale import StaleEstimateStop, feasible_scale, resume_fraction
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
@@ -292,8 +292,12 @@ class ModuleAgent(AgreedPhases):
         self._y: np.ndarray | None = None
         self._x_dot_last: np.ndarray | None = None   # the last applied agreed motion (n, dim)
         # residual and tip stop, with hysteresis (a tip leaves the estimate off for several
-        # cycles, and one cycle just under the threshold moved the shape on a stale estimate)
-        self._stale = StaleEstimateStop(self.settings.residual_stop, resume_fraction=0.5)
+        # cycles, and one cycle just under the threshold moved the shape on a stale estimate);
+        # the resume threshold grows with the collective's measured coordinates (every module
+        # measures the other ends of its two tube edges), since all of them must be under it
+        n_values = robot.dim * sum(len(robot.module_edge_ids(j)) for j in range(robot.n_modules))
+        self._stale = StaleEstimateStop(self.settings.residual_stop,
+                                        resume_fraction=resume_fraction(max(n_values, 1)))
 
     # ------------------------------------------------------------------------------------------
     @staticmethod

@@ -52,6 +52,7 @@ from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
 from admm_node.consensus import AdmmParams
 from admm_node.rounds import SYNC_USER, apply_time
+from admm_node.safe_scale import hold_gamma
 from admm_node.cycle_numbers import next_cycle
 from admm_node.sender_faults import FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, load_robot
@@ -73,6 +74,9 @@ from .safety import (CommandRejected, HoldMonitor, validate_gait, validate_task,
                      validate_vertex_velocity)
 
 __all__ = ['RollerNode', 'main']
+
+#: Cycle-start intervals the barrier rate looks back on (admm_node.safe_scale.hold_gamma).
+HOLD_WINDOW = 5
 
 
 PARAMS = {
@@ -226,6 +230,9 @@ class RollerNode(Node):
             a, b = (int(u) for u in self.robot.edges[e])
             nbv.append(b if a == v else a)
         self._nb_vertices = tuple(nbv)
+        # recent cycle-start intervals [s]
+        self._intervals: collections.deque = collections.deque(maxlen=HOLD_WINDOW)
+        self._ctrl_slow: dict = {}    # (settings id, gamma) -> the settings with that rate
         # state
         self.meas = None
         self._ready = False
@@ -448,6 +455,7 @@ class RollerNode(Node):
         # advance the reference and the estimate by the time since the previous cycle start
         if self._prev_start is not None:
             dt = now - self._prev_start
+            self._intervals.append(dt)
             if dt > 0.0 and self._prev_result is not None:
                 self.agent.predict(self._prev_result.x_dot, dt)
                 if self._s_ref is not None:
@@ -475,6 +483,15 @@ class RollerNode(Node):
             ctrl = self._ctrl_tipping               # a greedy step may leave the support
         else:
             ctrl = self._ctrl_normal
+        # the barrier rate for motions held as long as the recent cycle intervals
+        # (admm_node.safe_scale.hold_gamma: a slow collective approaches its limits slower)
+        gamma = hold_gamma(ctrl.gamma, self._intervals)
+        if gamma != ctrl.gamma:
+            key = (id(ctrl), gamma)
+            slow = self._ctrl_slow.get(key)
+            if slow is None:
+                slow = self._ctrl_slow[key] = replace(ctrl, gamma=gamma)
+            ctrl = slow
         if self.agent.settings.control is not ctrl:
             self.agent.settings = replace(self.agent.settings, control=ctrl)
         self._cycle_start = now
