@@ -127,3 +127,44 @@ def test_a_node_far_behind_the_clock_is_back_on_it_after_one_held_cycle(ros_cont
         assert not node._pending and not node._draining
     finally:
         node.destroy_node()
+
+
+def test_an_idle_module_starts_the_due_cycle_on_a_neighbours_next_cycle_round(ros_context):
+    """A neighbour's round of a later cycle while the module is idle starts the module's due
+    cycle at once (not at its own timer), but only once it took a measurement since its last
+    cycle started (the guard of a chained start: no cycles on a frozen clock), and not before its
+    time."""
+    import time
+
+    import numpy as np
+    from rclpy.parameter import Parameter
+    from roller_node.roller_node import RollerNode
+    from roller_testkit import exact_measurement
+    from truss_kinematics.model import load_robot
+    robot = load_robot(ROBOTS / 'octahedron.yaml')
+    node = RollerNode(namespace='module_2', context=ros_context, parameter_overrides=[
+        Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('module_id', value=2)])
+    try:
+        j = node.agent.neighbours[0]
+        deliver = node.exchange.local_receiver(j)      # the bus's path into the exchange
+        x0 = np.zeros(node.agent.nv)
+        node._ready = True
+        node.meas = exact_measurement(robot, 2, robot.x0, stamp=node._now())
+        c = int(node._now() // node.period)
+        assert node.machine.cycle == -1
+        deliver(c, 0, 0, x0)
+        assert node.machine.cycle == c              # started (and held: nothing else is set up)
+        node._handle(*node.machine.abort('test', []))
+        assert not node.machine.active
+        deliver(c + 1, 0, 0, x0)                      # no new measurement since the start
+        assert node.machine.cycle == c and not node.machine.active
+        node.meas = exact_measurement(robot, 2, robot.x0, stamp=node._now())
+        deliver(c + 1, 0, 1, x0)                      # a new measurement, but not yet its time
+        assert node.machine.cycle == c or node._now() >= (c + 1) * node.period
+        while node._now() < (c + 2) * node.period:    # the clock reaches the neighbour's cycle
+            time.sleep(0.005)
+        deliver(c + 2, 0, 0, x0)
+        assert node.machine.cycle >= c + 2
+    finally:
+        node.destroy_node()
