@@ -50,3 +50,4 @@
     executor: events
     cpu_policy: normal
     barrier_gamma: 2.0
+    buffer_rigidity: 0.006

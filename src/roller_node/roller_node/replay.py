@@ -90,10 +90,12 @@ def node_parameters(overrides: Mapping[str, object] | None = None, strict: bool 
 
 def control_settings(p: Mapping[str, object], tracking: bool) -> ControlSettings:
     """The control settings a module uses in a cycle (``RollerNode.__init__`` / ``_maybe_start``):
-    ``w_edge``, ``w_track``, ``barrier_gamma``; ``w_edge_tracking`` while a gait reference is
-    active."""
+    ``w_edge``, ``w_track``, ``barrier_gamma``, ``buffer_rigidity``; ``w_edge_tracking`` while a
+    gait reference is active. (The node lowers ``gamma`` for cycles held longer than 0.25 s,
+    :func:`admm_node.safe_scale.hold_gamma`; a replay uses the parameter's.)"""
     c = ControlSettings(w_edge=float(p['w_edge']), w_track=float(p['w_track']),
-                        gamma=float(p['barrier_gamma']))
+                        gamma=float(p['barrier_gamma']),
+                        buffer_rigidity=float(p['buffer_rigidity']))
     return replace(c, w_edge=float(p['w_edge_tracking'])) if tracking else c
 
 

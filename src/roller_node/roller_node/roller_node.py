@@ -161,6 +161,10 @@ PARAMS = {
                         choices=tuple(CPU_POLICIES)),
     'barrier_gamma': Param(2.0, 'feasibility barrier rate: J_g x_dot <= -gamma g [1/s]',
                            (0.0, 100.0)),
+    'buffer_rigidity': Param(0.006, 'rigidity barrier buffer: how far above the rigidity '
+                             'index limit the barrier aims (the common scale enforces half); it '
+                             "covers the estimate's error in the index (0.0035 let the 36-module "
+                             'robot cross the limit)', (0.0, 1.0)),
 }
 
 
@@ -194,7 +198,7 @@ class RollerNode(Node):
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
         ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'),
-                               gamma=gp('barrier_gamma'))
+                               gamma=gp('barrier_gamma'), buffer_rigidity=gp('buffer_rigidity'))
         self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
         self._ctrl_tipping = ctrl
         self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
