@@ -125,10 +125,6 @@ class AdmmExchange:
         Clock of the round timeouts in seconds (default: the node clock).
     on_heard : callable, optional
         ``on_heard(j)`` for every accepted message of neighbour ``j`` (e.g. a silence monitor).
-    on_next_cycle : callable, optional
-        ``on_next_cycle()`` when a neighbour's message of a later cycle arrives while the
-        machine is idle (a neighbour has started the next cycle: the agent may start it too,
-        rather than wait for its own timer).
     callback_group : optional
         rclpy callback group of the subscriptions.
     owner_node : str
@@ -161,8 +157,7 @@ class AdmmExchange:
     def __init__(self, node, agent_name: str, agent_id: int, neighbours: Mapping[int, str],
                  machine: RoundMachine, on_done: Callable, *, liveliness_lease: float = 0.5,
                  now: Optional[Callable[[], float]] = None,
-                 on_heard: Optional[Callable[[int], None]] = None,
-                 on_next_cycle: Optional[Callable[[], None]] = None, callback_group=None,
+                 on_heard: Optional[Callable[[int], None]] = None, callback_group=None,
                  owner_node: str = topics.ROLLER_NODE, check: Optional[MessageCheck] = None,
                  cycle_clock: Optional[Callable[[], Optional[int]]] = None,
                  on_fault: Optional[Callable[[int, str], None]] = None,
@@ -183,7 +178,6 @@ class AdmmExchange:
         self.machine = machine
         self.on_done = on_done
         self.on_heard = on_heard
-        self.on_next_cycle = on_next_cycle
         self.on_fault = on_fault
         self.on_foreign = on_foreign
         self.cycle_clock = cycle_clock
@@ -263,22 +257,12 @@ class AdmmExchange:
             stats.received += 1
             if self.on_heard is not None:
                 self.on_heard(j)
-            if not machine.active:
-                self._idle_receive(j, cycle, phase, it, x)
-                return
             outs, dones = machine.receive(j, cycle, phase, it, x, None)
             if outs:
                 send(outs)
             for d in dones:
                 self.on_done(d)
         return accept_local
-
-    def _idle_receive(self, j: int, cycle: int, phase: int, it: int, x) -> None:
-        """A round while no cycle runs: buffered by the machine; one of a later cycle than the
-        machine's last is the news that a neighbour has started it (``on_next_cycle``)."""
-        self.machine.receive(j, cycle, phase, it, x, None)
-        if cycle > self.machine.cycle and self.on_next_cycle is not None:
-            self.on_next_cycle()
 
     def add_local_reader(self, fn: Callable) -> None:
         """A co-located neighbour's receiver: every round sent from now on goes to it."""
@@ -411,9 +395,6 @@ class AdmmExchange:
                            f'after cycle {last[0]}, phase {last[1]}, iteration {last[2]})')
             return
         self._last_key[j] = key
-        if not self.machine.active:
-            self._idle_receive(j, cycle, phase, it, x)
-            return
         outs, dones = self.machine.receive(j, cycle, phase, it, x, None)
         if outs:
             self.send(outs)

@@ -303,7 +303,6 @@ class RollerNode(Node):
             {j: topics.module_name(j) for j in self.agent.neighbours}, self.machine.rounds,
             lambda d: self._handle([], [CycleMachine.finished(d)]), liveliness_lease=0.0,
             now=time.monotonic, on_heard=lambda j: self.monitor.heard(j, time.monotonic()),
-            on_next_cycle=self._on_next_cycle,
             owner_node=topics.ROLLER_NODE,
             check=MessageCheck(self.agent.nv, self.robot.n_modules, behind=self._cycle_window,
                                lengths=self.agent.message_lengths(self.agent.nv)),
@@ -446,19 +445,6 @@ class RollerNode(Node):
             self.overruns += 1
             return
         self._maybe_start(now, now_wall)
-
-    def _on_next_cycle(self) -> None:
-        """A neighbour started a later cycle while this module is idle: start the due cycle now
-        instead of at the own timer, on the same condition as a chained start (a clock and a
-        measurement message taken since the last cycle started; :meth:`_finish`). With many
-        modules in one container the timers fire late and one by one, and the collective's
-        cycle waited for the last of them; now the first start carries the whole collective
-        into the cycle. Not before its time: :func:`next_cycle` decides."""
-        if not self._ready or self.machine.active:
-            return
-        now = self._now()
-        if now > self._cycle_start and self.meas is not self._cycle_meas:
-            self._maybe_start(now, time.monotonic())
 
     def _maybe_start(self, now: float, now_wall: float) -> None:
         if self.machine.active:
