@@ -251,17 +251,13 @@ class AdmmExchange:
         machine only ever sends increasing rounds. Those checks guard what comes through DDS;
         run per message on the bus they were about a fifth of a packed collective's CPU.
         """
-        machine, send, stats = self.machine, self.send, self.stats
+        receive, handle, stats = self.machine.receive, self.handle, self.stats
 
         def accept_local(cycle: int, phase: int, it: int, x) -> None:
             stats.received += 1
             if self.on_heard is not None:
                 self.on_heard(j)
-            outs, dones = machine.receive(j, cycle, phase, it, x, None)
-            if outs:
-                send(outs)
-            for d in dones:
-                self.on_done(d)
+            handle(*receive(j, cycle, phase, it, x, None))
         return accept_local
 
     def add_local_reader(self, fn: Callable) -> None:
@@ -395,11 +391,7 @@ class AdmmExchange:
                            f'after cycle {last[0]}, phase {last[1]}, iteration {last[2]})')
             return
         self._last_key[j] = key
-        outs, dones = self.machine.receive(j, cycle, phase, it, x, None)
-        if outs:
-            self.send(outs)
-        for d in dones:
-            self.on_done(d)
+        self.handle(*self.machine.receive(j, cycle, phase, it, x, None))
 
     def local_word(self) -> str:
         """``'3 in this process'`` or ``'none in this process'`` (for log lines)."""
