@@ -8,6 +8,7 @@
     robot_file: ''
     module_id: 0
     cycle_rate: 10.0
+    estimate_method: flooded
     est_iterations: 4
     est_catchup_iterations: 12
     ctrl_iterations: 10

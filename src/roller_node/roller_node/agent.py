@@ -78,15 +78,21 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from admm_node.agreement import AgreedPhases, spread
-from admm_node.consensus import AdmmParams, Agent
+from admm_node.consensus import AdmmError, AdmmParams, Agent
 from admm_node.estimation import Anchor, relative_position_problem
+from admm_node.flooded_estimate import MeasurementLayout
+from admm_node.flooding import Flood, flood_plan
+from admm_node.rounds import CycleAbort
 from admm_node.safe_scale import StaleEstimateStop, feasible_scale, resume_fraction
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
 
 __all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'catch_up_rounds',
-           'CATCH_UP_ROUNDS_D3']
+           'CATCH_UP_ROUNDS_D3', 'ESTIMATE_METHODS', 'measured_vertices', 'measurement_layout']
+
+#: Values of :attr:`AgentSettings.estimate_method`.
+ESTIMATE_METHODS = ('admm', 'flooded')
 
 #: Extra estimation rounds of a catch-up cycle (after an agreed stop) on a module graph of
 #: diameter 3, the octahedron's.
@@ -113,6 +119,34 @@ def catch_up_rounds(diameter: int) -> int:
     if int(diameter) < 1:
         raise ValueError(f'diameter must be >= 1, got {diameter}')
     return int(round(CATCH_UP_ROUNDS_D3 * (int(diameter) / 3.0) ** 2))
+
+
+def measured_vertices(robot: Robot, module_id: int) -> tuple[int, ...]:
+    """The vertices a module measures: the other ends of its two tube edges (behind, ahead)."""
+    v = robot.modules[module_id].vertex
+    out = []
+    for e in robot.module_edge_ids(module_id):
+        a, b = (int(u) for u in robot.edges[e])
+        out.append(b if a == v else a)
+    return tuple(out)
+
+
+def measurement_layout(robot: Robot) -> MeasurementLayout:
+    """The layout every module of ``robot`` packs its share of eq. 4.21 in (flooded estimate)."""
+    key = id(robot)
+    hit = _LAYOUTS.get(key)
+    if hit is not None and hit[0] is robot:
+        return hit[1]
+    lay = MeasurementLayout(robot.n, robot.dim, [m.vertex for m in robot.modules],
+                            [measured_vertices(robot, j) for j in range(robot.n_modules)])
+    if len(_LAYOUTS) > 16:
+        _LAYOUTS.clear()
+    _LAYOUTS[key] = (robot, lay)
+    return lay
+
+
+#: One layout per robot object (the modules of one process share it, and its solver cache).
+_LAYOUTS: dict = {}
 
 
 @dataclass(frozen=True)
@@ -173,6 +207,11 @@ class AgentSettings:
         after ``anchor_settle_cycles`` following a touch-down). 2D robots use 'every_foot'.
     foot_height_tol : float
         'one_foot': a vertex whose estimated height is below this [m] counts as on the ground.
+    estimate_method : {'admm', 'flooded'}
+        'admm': consensus ADMM on eq. 4.21 (``est_iterations`` rounds, warm-started), then the
+        agreement rounds; 'flooded': every module floods its measurements and anchors and solves
+        the centralised eq. 4.21 itself (:mod:`admm_node.flooded_estimate`, the module graph's
+        diameter in rounds, no ADMM and no catch-up rounds).
     """
 
     est_iterations: int = 4
@@ -190,6 +229,7 @@ class AgentSettings:
     max_lead: float = 0.5
     anchor_mode: str = 'one_foot'
     foot_height_tol: float = 0.02
+    estimate_method: str = 'admm'
 
 
 @dataclass
@@ -298,6 +338,18 @@ class ModuleAgent(AgreedPhases):
         n_values = robot.dim * sum(len(robot.module_edge_ids(j)) for j in range(robot.n_modules))
         self._stale = StaleEstimateStop(self.settings.residual_stop,
                                         resume_fraction=resume_fraction(max(n_values, 1)))
+        # the flooded estimate (module docstring): every module's share, flooded in D rounds
+        self._layout: MeasurementLayout | None = None
+        self._mflood: Flood | None = None
+        if settings.estimate_method not in ESTIMATE_METHODS:
+            raise ValueError(f"estimate_method must be one of {', '.join(ESTIMATE_METHODS)}, "
+                             f'got {settings.estimate_method!r}')
+        if settings.estimate_method == 'flooded':
+            if robot.n_modules < 2:
+                raise ValueError(f'{robot.source}: a flooded estimate needs at least 2 modules')
+            self._layout = measurement_layout(robot)
+            plan = flood_plan([robot.module_neighbours(j) for j in range(robot.n_modules)])
+            self._mflood = Flood(plan, self.module_id, self.neighbours, self._layout.m)
 
     # ------------------------------------------------------------------------------------------
     @staticmethod
@@ -365,16 +417,43 @@ class ModuleAgent(AgreedPhases):
         self._first_cycle = False
         anchors = [] if self.anchor is None else [Anchor(self.vertex, a, float(self.anchor[a]))
                                                   for a in self._anchor_axes]
+        if extra_iterations < 0:
+            raise ValueError(f'extra estimation rounds must be >= 0, got {extra_iterations}')
+        self.measurement = meas
+        self._est_k = 0
+        self.est_disagreement = 0.0
+        if self._mflood is not None:
+            # flooded estimate: this cycle's share is the first message; no ADMM rounds
+            self._est_K = 0
+            share = self._layout.pack(self.module_id, meas.neighbour_vertices,
+                                      meas.relative_positions, anchors)
+            self._mflood.begin(share)
+            return share
         prob = relative_position_problem(self.robot.n, dim, self.vertex, meas.neighbour_vertices,
                                          meas.relative_positions, anchors)
         self.est.warm_start(prob)
-        self.measurement = meas
-        self._est_k = 0
-        if extra_iterations < 0:
-            raise ValueError(f'extra estimation rounds must be >= 0, got {extra_iterations}')
         self._est_K = self.settings.est_iterations + int(extra_iterations)
-        self.est_disagreement = 0.0
         return self.est.x.copy()
+
+    @property
+    def estimation_rounds(self) -> int:
+        """Rounds of a (not catch-up) estimation phase: the flooding rounds of the flooded
+        estimate, else ``est_iterations`` plus the agreement rounds."""
+        if self._mflood is not None:
+            return self._mflood.plan.rounds
+        return self.settings.est_iterations + self.agreement_rounds
+
+    @property
+    def flooded_estimate(self) -> bool:
+        """The estimate is the flooded centralised one (no catch-up rounds needed)."""
+        return self._mflood is not None
+
+    def message_lengths(self, nv: int) -> frozenset:
+        """Every length an estimation or control message of this module may have."""
+        out = super().message_lengths(nv)
+        if self._mflood is not None:
+            out = out | self._mflood.plan.lengths(self._layout.m)
+        return out
 
     def _one_foot_anchor(self, meas: Measurement) -> None:
         """Anchors of ``anchor_mode='one_foot'`` (3D): every foot in contact holds its height
@@ -407,6 +486,8 @@ class ModuleAgent(AgreedPhases):
         ADMM for ``est_iterations`` rounds (plus the cycle's extra ones), then the agreement
         rounds."""
         X = np.asarray(X_nbrs, dtype=float)
+        if self._mflood is not None:
+            return self._flooded_step(X)
         K = self._est_K
         if self._est_k < K or not self.agreement_rounds:
             self.est_disagreement = spread(self.est.x, X)
@@ -415,6 +496,24 @@ class ModuleAgent(AgreedPhases):
             self.est_disagreement = s_admm
         self._est_k += 1
         return y
+
+    def _flooded_step(self, X: np.ndarray) -> np.ndarray:
+        """Round ``_est_k`` of the flooded estimate: merge the neighbours' shares; after the
+        last round solve eq. 4.21 centrally (:meth:`MeasurementLayout.solve`) from the table."""
+        fl = self._mflood
+        j = self._est_k
+        try:
+            fl.merge(j, X)
+            self._est_k += 1
+            if j < fl.plan.rounds - 1:
+                return fl.message()
+            # the last agreed estimate (the same on every module; est.x is moved by each module's
+            # own prediction interval): only an unanchored axis reads it
+            x = self._layout.solve(fl.T, self.x_hat.reshape(-1))
+        except (ValueError, AdmmError) as exc:
+            raise CycleAbort(f'flooded estimate: {exc}') from None
+        self.est.x = x
+        return x.copy()
 
     def begin_control(self, commands: Sequence[VertexCommand] = (),
                       x_dot_ref: np.ndarray | None = None) -> np.ndarray:

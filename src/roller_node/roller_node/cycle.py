@@ -73,7 +73,9 @@ class ModuleCycle:
         self.consensus_tol = float(consensus_tol)
         s = agent.settings
         K = agent.agreement_rounds
-        self.phases = (PhaseSpec(PHASE_ESTIMATION, s.est_iterations + self.extra_est + K),
+        if agent.flooded_estimate:
+            self.extra_est = 0                # the flooded estimate is exact: nothing to catch up
+        self.phases = (PhaseSpec(PHASE_ESTIMATION, agent.estimation_rounds + self.extra_est),
                        PhaseSpec(PHASE_CONTROL, s.ctrl_iterations + K, True))
 
     def begin_phase(self, phase: int) -> np.ndarray:

@@ -65,7 +65,7 @@ from truss_util.params import Param, declare_parameters
 from truss_util.stamps import seconds_reader
 
 from . import conversions as cv
-from .agent import AgentSettings, ModuleAgent, catch_up_rounds
+from .agent import ESTIMATE_METHODS, AgentSettings, ModuleAgent, catch_up_rounds
 from .commands import CommandState
 from .control_problem import ControlSettings
 from .cycle import CycleMachine, Finished, Out
@@ -84,14 +84,21 @@ PARAMS = {
     'module_id': Param(0, 'this module id (tube by tube, stop by stop); the node runs in the '
                        'namespace module_<id>', (0, 100000), read_only=True),
     'cycle_rate': Param(10.0, 'control cycle rate on the node clock [Hz]', (0.1, 200.0)),
-    'est_iterations': Param(4, 'ADMM estimation rounds per cycle (before the agreement rounds)',
-                            (0, 1000)),
+    'estimate_method': Param('flooded', "the shape estimate: 'flooded' (every module floods its "
+                             'measurements over the module graph and solves eq. 4.21 centrally, '
+                             'the same on every module: admm_node.flooded_estimate) or '
+                             "'admm' (consensus ADMM on eq. 4.21, then the agreement rounds); "
+                             'every module of a collective must use the same', read_only=True,
+                             choices=ESTIMATE_METHODS),
+    'est_iterations': Param(4, "ADMM estimation rounds per cycle (before the agreement rounds; "
+                            "estimate_method 'admm')", (0, 1000)),
     'est_catchup_iterations': Param(12, 'extra ADMM estimation rounds in a cycle after a cycle '
                                     'the collective agreed to stop (common scale 0, e.g. the '
                                     'estimate lagging a tip): the motion is 0 anyway, so the '
                                     'cycle spends its time on the estimate (-1: from the module '
                                     "graph's diameter, roller_node.agent.catch_up_rounds: 12 on "
-                                    'the octahedron, 48 on the 36-module robot)', (-1, 1000)),
+                                    "the octahedron, 48 on the 36-module robot; "
+                                    "estimate_method 'admm' only)", (-1, 1000)),
     'ctrl_iterations': Param(10, 'ADMM control rounds per cycle (before the agreement rounds)',
                              (1, 1000)),
     'agreement': Param(True, 'end each ADMM phase with agreement rounds, so every module '
@@ -208,7 +215,7 @@ class RollerNode(Node):
             ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
             agreement=bool(gp('agreement')), agreement_method=gp('agreement_method'),
             speed_limit=gp('speed_margin') * gp('max_speed'),
-            residual_stop=gp('residual_stop'))
+            residual_stop=gp('residual_stop'), estimate_method=gp('estimate_method'))
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
         if vr < 0:
@@ -258,6 +265,7 @@ class RollerNode(Node):
         self._cycle_x_dot_ref = None
         self._hold_reason = 'starting (waiting for neighbours and a measurement)'
         self._logged_reason = None
+        self._hold_logged = False      # the hold of _logged_reason was logged (_logs_hold)
         self._last_teleop_logged = None
         self._throttle = ReasonThrottle(1.0)
         self._meas_wall = -math.inf
@@ -315,7 +323,8 @@ class RollerNode(Node):
             f'{self.agent_name}: vertex {v}, tube {self.module.tube} stop {self.module.stop}'
             f'{" (passive)" if self.module.passive else ""}, neighbours '
             f'{[f"module_{j}" for j in self.agent.neighbours]}, cycle {1.0 / self.period:g} Hz, '
-            f'ADMM {settings.est_iterations}+{settings.ctrl_iterations} rounds, '
+            f'estimate {settings.estimate_method} ({self.agent.estimation_rounds} rounds), '
+            f'control ADMM {settings.ctrl_iterations} rounds, '
             f'{self.agent.agreement_rounds} agreement rounds per phase, {vr} verdict rounds, '
             f'{self.commands.describe()}')
 
@@ -587,8 +596,9 @@ class RollerNode(Node):
                 self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, '',
                                                     apply_at))
             if self._logged_reason is not None:
-                self.get_logger().info(f'{self.agent_name}: running again (was holding: '
-                                       f'{self._logged_reason})')
+                if self._hold_logged:
+                    self.get_logger().info(f'{self.agent_name}: running again (was holding: '
+                                           f'{self._logged_reason})')
                 self._logged_reason = None
             self._status(now, f.cycle, '', f.est_iterations, f.ctrl_iterations, res.disagreement,
                          res.primal, dt_wall, res.admm_disagreement, res.est_disagreement, f.scale,
@@ -619,7 +629,15 @@ class RollerNode(Node):
             self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason, apply_at))
         if reason != self._logged_reason:
             self._logged_reason = reason
-            self.get_logger().warning(f'{self.agent_name}: HOLD: {reason}')
+            self._hold_logged = self._logs_hold(reason)
+            if self._hold_logged:
+                self.get_logger().warning(f'{self.agent_name}: HOLD: {reason}')
+
+    def _logs_hold(self, reason: str) -> bool:
+        """Whether this module logs a hold: an agreed stop of the whole collective (the same on
+        every module) is logged by module 0 only, so that one event is one line; any other hold
+        by the module that holds."""
+        return self.module_id == 0 or not reason.startswith('collective stopped')
 
     def _status(self, now, cycle, reason, est_it, ctrl_it, dis, prim, dt_wall,
                 admm_dis=math.nan, est_dis=math.nan, scale=math.nan, x_dot_ref=None,

@@ -65,6 +65,7 @@ from .cycle_log import PHASE_CONTROL, PHASE_ESTIMATION, CycleLog, read_cycle_log
 
 __all__ = ['run_module_params', 'agreed_vector', 'motion_distances', 'reference_of_cycle',
            'commands_of_cycle', 'centralised_motion', 'cycle_starts', 'cycle_table',
+           'flooded_estimate',
            'hold_reason_key', 'held_by_reason', 'stats', 'summarize_convergence',
            'format_convergence', 'plot_convergence', 'analyze_convergence']
 
@@ -203,6 +204,24 @@ def centralised_motion(robot: Any, x: np.ndarray, support: Sequence[int], comman
                          commands, spec=spec, x_dot_ref=x_dot_ref)
 
 
+def flooded_estimate(robot: Any, shares: Mapping[str, np.ndarray],
+                     x_prev: np.ndarray) -> np.ndarray | None:
+    """A cycle's flooded estimate (n*dim,) from every module's recorded share (its estimation
+    iteration-0 vector): what each module solved (:meth:`admm_node.flooded_estimate.
+    MeasurementLayout.solve`); ``x_prev`` (n*dim,) the last agreed estimate (only an axis without
+    anchors takes its translation from it). None unless every module's share is there."""
+    from admm_node.consensus import AdmmError
+    from roller_node.agent import measurement_layout
+    lay = measurement_layout(robot)
+    rows = [shares.get(f'module_{i}') for i in range(robot.n_modules)]
+    if any(r is None or np.size(r) != lay.m for r in rows):
+        return None
+    try:
+        return lay.solve(np.stack(rows), x_prev)
+    except AdmmError:
+        return None
+
+
 def cycle_starts(log: CycleLog, robot: Any) -> dict[tuple, float]:
     """``(module, cycle) -> start`` [s, node clock]: the module's iteration-0 stamp of the
     estimation phase, else (a cycle held from its start) its abort marker's stamp."""
@@ -256,11 +275,20 @@ def cycle_table(log: CycleLog, robot: Any, params: Mapping[str, object]) -> dict
     by = log.by_cycle()
     starts = cycle_starts(log, robot)
     estimates, moved = {}, {}
-    for (phase, c), rec in log.phases.items():
+    flooded = str(params.get('estimate_method', 'admm')) == 'flooded'
+    est_spread: dict = {}
+    x_prev = np.asarray(robot.x0, dtype=float).reshape(-1)
+    for (phase, c), rec in sorted(log.phases.items(), key=lambda kv: kv[0][1]):
         if phase == PHASE_ESTIMATION:
-            x, _, _ = agreed_vector(rec.final, agents)
+            if flooded:
+                x = flooded_estimate(robot, rec.first, x_prev)
+                spread = 0.0 if x is not None else math.nan
+            else:
+                x, spread, _ = agreed_vector(rec.final, agents)
             if x is not None:
                 estimates[c] = x
+                est_spread[c] = spread
+                x_prev = x
     for s in log.status:
         if not s.held and s.agent.startswith('module_'):
             moved[(int(s.agent[7:]), s.cycle)] = s.scale if math.isfinite(s.scale) else 1.0
@@ -279,8 +307,7 @@ def cycle_table(log: CycleLog, robot: Any, params: Mapping[str, object]) -> dict
         t0 = float(np.median(t_mod))
         x_ctrl, spread_c, _ = agreed_vector(log.phases.get((PHASE_CONTROL, c),
                                                            _EMPTY).final, agents)
-        x_est, spread_e, _ = agreed_vector(log.phases.get((PHASE_ESTIMATION, c),
-                                                          _EMPTY).final, agents)
+        x_est, spread_e = estimates.get(c), est_spread.get(c, math.nan)
         scales = [s.scale for _, s in mods if not s.held and math.isfinite(s.scale)]
         scale = 0.0 if len(held) == len(mods) else (min(scales) if scales else 1.0)
         replayed = {m: active[(m, c)].x_dot_ref for m, _ in mods if (m, c) in active}

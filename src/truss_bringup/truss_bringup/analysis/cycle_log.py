@@ -84,10 +84,14 @@ class PhaseRecord:
         agent -> node-clock stamp of its iteration 0 [s].
     final : dict
         agent -> (iteration, x (nv,)) of its last exchanged iteration.
+    first : dict
+        agent -> its iteration-0 vector (the estimation phase: with the flooded estimate, the
+        agent's packed share of eq. 4.21, :mod:`admm_node.flooded_estimate`).
     """
 
     start: dict = field(default_factory=dict)
     final: dict = field(default_factory=dict)
+    first: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -246,9 +250,11 @@ def read_cycle_log(run: str | Path, measurements: bool = True) -> CycleLog:
                     log.aborts.setdefault((int(m.cycle), agent), _sec(m.stamp))
                     continue
                 rec = log.phases.setdefault((int(m.phase), int(m.cycle)), PhaseRecord())
+                x = np.asarray(m.x, dtype=float)
                 if it == 0:
                     rec.start[agent] = _sec(m.stamp)
-                x = np.asarray(m.x, dtype=float)
+                    if int(m.phase) == PHASE_ESTIMATION:
+                        rec.first[agent] = x
                 if int(m.phase) == PHASE_VERDICT:
                     _keep_last(rec, agent, it, x)
                 else:
@@ -263,9 +269,10 @@ def read_cycle_log(run: str | Path, measurements: bool = True) -> CycleLog:
                 log.teleop.setdefault(i, []).append(
                     (arrival, np.array([m.linear.x, m.linear.y, m.linear.z], dtype=float),
                      np.array([m.angular.x, m.angular.y, m.angular.z], dtype=float)))
-    # only an agent's own copy has the shortest length: longer vectors are the frontier copies
-    # of flooding agreement rounds (admm_node.flooding), not iterates
-    nv = min((len(r[3]) for r in iterates), default=0)
+    # an iterate is one copy of the stacked positions or velocities (n*dim values, the true
+    # state's length); other lengths are the frontier copies of flooding rounds and the shares
+    # of the flooded estimate (admm_node.flooding, admm_node.flooded_estimate)
+    nv = xs[0].size if xs else min((len(r[3]) for r in iterates), default=0)
     for rec, agent, it, x in iterates:
         if len(x) == nv:
             _keep_last(rec, agent, it, x)
