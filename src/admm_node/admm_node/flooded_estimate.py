@@ -35,7 +35,7 @@ did. An axis with an anchor is solved from the shares alone, ``x_f = M_ff^-1 (r_
 so ``x_prev`` cannot make the agents' results differ even in the last bit (for an unanchored
 axis every agent must pass the same ``x_prev``: the last agreed estimate). ``M_ff^-1`` (or the
 pseudo-inverse) depends only on which coordinates are anchored, so it is computed once per
-anchor pattern.
+anchor pattern, and the agents of one process sharing a layout solve each table once.
 
 Notation
 --------
@@ -113,7 +113,10 @@ class MeasurementLayout:
         B[np.arange(E), self._a] -= 1.0
         self.B = B
         self.M = B.T @ B
-        self._pinv: dict[bytes, np.ndarray] = {}
+        self._pinv: dict[bytes, tuple] = {}
+        # the last solve: the agents of one process (an agent_container) share the layout and
+        # hold the same table, so all but the first of them take its result
+        self._last: tuple | None = None
 
     @property
     def m(self) -> int:
@@ -224,12 +227,16 @@ class MeasurementLayout:
         AdmmError
             See :meth:`unpack`; ``x_prev`` of another length or not finite.
         """
-        V, held, value = self.unpack(T)
         n, dim = self.n, self.dim
         z = np.asarray(x_prev, dtype=float).reshape(-1)
         if z.size != n * dim or not np.all(np.isfinite(z)):
             raise AdmmError(f'previous estimate of {z.size} values or not finite '
                             f'({n * dim} finite expected)')
+        T = np.asarray(T, dtype=float)
+        key = (T.tobytes(), z.tobytes())
+        if self._last is not None and self._last[0] == key:
+            return self._last[1].copy()
+        V, held, value = self.unpack(T)
         Z = z.reshape(n, dim).copy()
         Z[held] = value[held]
         BtV = self.B.T @ V                                     # (n, dim)
@@ -243,7 +250,9 @@ class MeasurementLayout:
                 Z[free, a] = P @ rhs
             else:                                              # minimum-norm change from x_prev
                 Z[:, a] += P @ (BtV[:, a] - self.M @ Z[:, a])
-        return Z.reshape(-1)
+        x = Z.reshape(-1)
+        self._last = (key, x.copy())
+        return x
 
     def _free_inverse(self, free: np.ndarray) -> tuple[np.ndarray, bool]:
         """``(M_ff^-1, True)`` when the axis holds an anchor (the measurement graph is

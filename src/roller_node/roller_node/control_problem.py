@@ -117,6 +117,20 @@ class VertexCommand:
 
 
 _SPECS: dict = {}
+_GRAPHS: dict = {}
+
+
+def _module_graph(robot: Robot) -> AgentGraph:
+    """The module graph of ``robot``, built once per robot object (the control settings change
+    with the barrier rate, ``admm_node.safe_scale.hold_gamma``; the graph does not)."""
+    hit = _GRAPHS.get(id(robot))
+    if hit is not None and hit[0] is robot:
+        return hit[1]
+    graph = module_graph(robot)
+    if len(_GRAPHS) > 16:
+        _GRAPHS.clear()
+    _GRAPHS[id(robot)] = (robot, graph)
+    return graph
 
 
 def control_spec(robot: Robot, settings: ControlSettings) -> tuple[ctl.ControlSpec, AgentGraph]:
@@ -134,7 +148,7 @@ def control_spec(robot: Robot, settings: ControlSettings) -> tuple[ctl.ControlSp
         margin_ground=s.margin_ground, buffer_length=s.buffer_length,
         buffer_collision=s.buffer_collision, buffer_angle=s.buffer_angle,
         buffer_rigidity=s.buffer_rigidity, buffer_ground=s.buffer_ground)
-    graph = module_graph(robot)
+    graph = _module_graph(robot)
     if len(_SPECS) > 64:
         _SPECS.clear()
     _SPECS[key] = (robot, spec, graph)

@@ -28,7 +28,8 @@ of another container, a recorder) is matched. Everything else -- measurements, m
 statuses, clock, teleop -- goes through DDS as between processes. The rest of what packing
 removes is per *process*: one Python interpreter, one DDS participant with its discovery traffic
 and threads, one set of executor wake-ups per clock and measurement message instead of one per
-module, and the context switches between processes on few cores. What it adds: the nodes of one
+module, one ``/clock`` subscription for all its nodes (:func:`share_clock`), and the context
+switches between processes on few cores. What it adds: the nodes of one
 container run their callbacks one at a time, so a container of k modules has the CPU of one core
 at most. Which agents share a container matters, since only their links use the hand-off
 (:func:`pack_specs` groups neighbours).
@@ -43,7 +44,7 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 
-__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'main']
+__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'share_clock', 'main']
 
 #: Node kinds a container hosts: kind -> (module, class).
 NODE_KINDS: dict[str, tuple[str, str]] = {
@@ -96,6 +97,31 @@ def _fail(text: str) -> None:
     raise SystemExit(2)
 
 
+def share_clock(nodes: Sequence) -> int:
+    """One ``/clock`` subscription for the container's sim-time nodes; returns how many nodes
+    now take their time from the first one's.
+
+    Every rclpy node on ``use_sim_time`` subscribes to ``/clock`` itself, so a container of k
+    modules took k copies of every clock message (k callbacks, k deserialisations) and, with its
+    executor busy in a control cycle, updated its nodes' clocks at different moments: one
+    cycle's motor commands then carried stamps up to a clock period apart. Here every other
+    node's clock is attached to the first node's time source (rclpy's ``TimeSource``, which is
+    made to drive several clocks) and its own ``/clock`` subscription is dropped, so every
+    node of the container reads one time. rclpy has no public accessor for a node's time
+    source; this uses the attribute ``Node._time_source`` (rclpy Jazzy). ``use_sim_time`` of a
+    packed node is taken as set at start-up.
+    """
+    sim = [n for n in nodes if n.has_parameter('use_sim_time')
+           and n.get_parameter('use_sim_time').value]
+    if len(sim) < 2:
+        return 0
+    source = sim[0]._time_source
+    for node in sim[1:]:
+        node._time_source.detach_node()
+        source.attach_clock(node.get_clock())
+    return len(sim) - 1
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Entry point of the ``agent_container`` executable (see the module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -141,6 +167,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             executor.add_node(node)
         if bus is not None:
             bus.link()
+        share_clock(built)
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
