@@ -2,7 +2,8 @@
 against modules packed into a few ``agent_container`` processes, in the same run.
 
     python bench/bench_scaling.py [--robots octahedron tetrakis disdyakis] [--processes 0 2 2dds]
-        [--sim-time 25] [--warmup 5] [--cycle-rate 10] [--est 4] [--ctrl 10] [--rtf 1]
+        [--sim-time 25] [--warmup 5] [--cycle-rate 10] [--estimate flooded|admm] [--est 4]
+        [--ctrl 10] [--rtf 1]
 
 For each robot and each packing (``0``: one process per module; ``K``: K containers, co-located
 agents handing their ADMM rounds over in-process, :mod:`admm_node.local_bus`; ``Kdds``: K
@@ -15,7 +16,8 @@ measured for ``--sim-time`` s of sim time:
 
 - control-cycle rate [Hz]: cycles that every module completed without a hold, per second of sim
   time and per wall second (a held cycle aborts its rounds early: it is not a control cycle);
-- rounds/s: per completed cycle the phases' iterations from the statuses (``est + A`` and
+- rounds/s: per completed cycle the phases' iterations from the statuses (the estimate: ``D``
+  flooding rounds with the default ``estimate_method`` flooded, ``est + A`` with admm; the motion
   ``ctrl + A``: ADMM rounds plus A agreement rounds; with the default ``agreement_method`` auto,
   A = min(K, D), K = distinct non-zero Laplacian eigenvalues of the module graph for finite-time
   averaging, D = the graph's diameter for flooding), one final exchange and ``D`` verdict rounds;
@@ -99,7 +101,7 @@ def measure(robot: str, packing: tuple[int, bool], a) -> dict:
     processes, bus = packing
     gn = graph_numbers(robot)
     mp = {'cycle_rate': a.cycle_rate, 'est_iterations': a.est, 'ctrl_iterations': a.ctrl,
-          'cpu_policy': 'batch'}
+          'cpu_policy': 'batch', 'estimate_method': a.estimate}
     run_dir = Path('runs/bench_scaling') / f'{robot}_p{processes}{"" if bus else "dds"}'
     col = Collective(robot, run_dir=run_dir, module_params=mp,
                      sim_params={'real_time_factor': a.rtf},
@@ -162,7 +164,8 @@ def measure(robot: str, packing: tuple[int, bool], a) -> dict:
     moving = [r for r in st if r[2] == 0]
     per_cycle_admm = [r[3] + r[4] for r in moving]
     phases = (statistics.median(per_cycle_admm) if per_cycle_admm
-              else a.est + a.ctrl + 2 * gn.get('A', gn['K']))
+              else (gn['D'] if a.estimate == 'flooded' else a.est + gn.get('A', gn['K']))
+              + a.ctrl + gn.get('A', gn['K']))
     rounds_per_cycle = phases + 1 + gn['D']
     n_cycles = len(cycles)
     sim_s, wall_s, cpu = t1 - t0, w1 - w0, c1 - c0
@@ -213,12 +216,13 @@ def fit(rows: list[dict]) -> dict:
     return out
 
 
-def print_fit(f: dict) -> None:
+def print_fit(f: dict, estimate: str = 'flooded') -> None:
+    est = 'D' if estimate == 'flooded' else 'est + A'
     for kind, k in f.items():
         print(f"fit ({KIND_NAMES[kind]}) over {', '.join(k['rows_fitted'])}: CPU per round = "
               f"{k['round_ms_per_module']:.3f} ms x N = {k['round_ms_per_message']:.3f} ms x M "
               f"(max residual {k['per_round_residual_ms']:.2f} ms); CPU per cycle = "
-              f"{k['round_ms_per_module']:.3f} ms x N x rounds, rounds = est + ctrl + 2 A + 1 "
+              f"{k['round_ms_per_module']:.3f} ms x N x rounds, rounds = {est} + ctrl + A + 1 "
               f"+ D, A = min(K, D) (max residual {k['per_cycle_residual_ms']:.1f} ms)")
 
 
@@ -266,7 +270,9 @@ def main(argv=None) -> int:
     ap.add_argument('--sim-time', type=float, default=25.0)
     ap.add_argument('--warmup', type=float, default=5.0)
     ap.add_argument('--cycle-rate', type=float, default=10.0)
-    ap.add_argument('--est', type=int, default=4)
+    ap.add_argument('--estimate', default='flooded', choices=('flooded', 'admm'),
+                    help='the modules\' estimate_method (roller_node default flooded)')
+    ap.add_argument('--est', type=int, default=4, help='ADMM estimation rounds (--estimate admm)')
     ap.add_argument('--ctrl', type=int, default=10)
     ap.add_argument('--rtf', type=float, default=1.0)
     ap.add_argument('--startup-timeout', type=float, default=120.0,
@@ -278,12 +284,13 @@ def main(argv=None) -> int:
     if a.replot:
         rows = json.loads(Path(a.replot).read_text())['rows']
         f = fit(rows)
-        print_fit(f)
+        print_fit(f, a.estimate)
         if a.plot:
             plot(rows, a.plot)
         return 0
     print(f'load average {os.getloadavg()}, {os.cpu_count()} cores; cycle_rate {a.cycle_rate} '
-          f'Hz, ADMM {a.est}+{a.ctrl} rounds', flush=True)
+          f"Hz, estimate {a.estimate}{f' ({a.est} ADMM rounds)' if a.estimate == 'admm' else ''}, "
+          f'control ADMM {a.ctrl} rounds', flush=True)
     rows = []
     for robot in a.robots:
         for p in a.processes:
@@ -306,7 +313,7 @@ def main(argv=None) -> int:
     f = fit(rows)
     if not f:
         print('fit: no row ran control cycles with less than half of them held')
-    print_fit(f)
+    print_fit(f, a.estimate)
     out = Path('runs/bench_scaling')
     out.mkdir(parents=True, exist_ok=True)
     (out / 'bench_scaling.json').write_text(json.dumps({'rows': rows, 'fit': f,

@@ -8,6 +8,12 @@ the catch-up rounds the node adds after an agreed stop (``est_catchup_iterations
 agreement rounds; an ADMM round only reaches the neighbours, so on a graph of larger diameter the
 estimate needs more rounds, and so more cycles, to follow a change of the whole shape.
 
+With ``--estimate flooded`` (roller_node's default ``estimate_method``) every module floods its
+measurements and solves eq. 4.21 centrally (:mod:`admm_node.flooded_estimate`): the estimate is
+the centralised one of each cycle, so it follows the roll in the first cycle after it on every
+graph; ``--estimate admm`` (the default here, the method whose cost grows with the graph) runs
+the ADMM rounds above.
+
 Per robot: the agents first settle on the file's shape (``--settle`` cycles), then the true shape
 rolls by ``--angle`` deg about the support edge (the two pivot feet stay, the third lifts), and
 the cycles are counted until every module's measurement residual at the agreed estimate is below
@@ -17,7 +23,7 @@ simulator's default). The first robot is the baseline: every row prints its catc
 ratio to it.
 
 Run: ``source scripts/env.sh && python bench/bench_tracking.py [--robots octahedron tetrakis]
-[--est 4] [--catchup 12] [--angle 12] [--seeds 3]``.
+[--estimate admm|flooded] [--est 4] [--catchup 12] [--angle 12] [--seeds 3]``.
 """
 from __future__ import annotations
 
@@ -43,7 +49,7 @@ def rolled(x: np.ndarray, b: int, c: int, angle_deg: float) -> np.ndarray:
 
 
 def catch_up(name: str, est: int, catchup: int, angle: float, settle: int, max_cycles: int,
-             resume: float, seed: int) -> dict:
+             resume: float, seed: int, estimate: str = 'admm') -> dict:
     """Cycles until every module's residual is below ``resume`` after the roll."""
     from admm_node.consensus import AdmmParams
     from admm_node.graphs import module_graph
@@ -53,7 +59,8 @@ def catch_up(name: str, est: int, catchup: int, angle: float, settle: int, max_c
     from truss_kinematics.model import load_robot
     robot = load_robot(name)
     s = AgentSettings(est_iterations=est, est=AdmmParams(alpha_p=1.0, alpha_r=10.0),
-                      ctrl=AdmmParams(alpha_p=0.3, alpha_r=3.0))     # roller_node's defaults
+                      ctrl=AdmmParams(alpha_p=0.3, alpha_r=3.0),     # roller_node's defaults
+                      estimate_method=estimate)
     vr = module_graph(robot).diameter()
     ms = [CycleMachine(ModuleAgent(robot, i, s), verdict_rounds=vr)
           for i in range(robot.n_modules)]
@@ -83,6 +90,8 @@ def catch_up(name: str, est: int, catchup: int, angle: float, settle: int, max_c
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--robots', nargs='+', default=['octahedron', 'tetrakis'])
+    ap.add_argument('--estimate', default='admm', choices=('admm', 'flooded'),
+                    help='estimate_method of the modules')
     ap.add_argument('--est', type=int, default=4, help='est_iterations (roller_node default 4)')
     ap.add_argument('--catchup', type=int, default=12,
                     help='est_catchup_iterations (roller_node default 12)')
@@ -93,13 +102,16 @@ def main(argv=None) -> int:
                     help='residual below which every module moves again [m]')
     ap.add_argument('--seeds', type=int, default=3)
     a = ap.parse_args(argv)
-    print(f'catch-up after a {a.angle:g} deg roll: est {a.est} + catch-up {a.catchup} ADMM rounds '
-          f'per cycle, residual below {a.resume:g} m on every module; {a.seeds} seeds')
+    how = (f'est {a.est} + catch-up {a.catchup} ADMM rounds per cycle' if a.estimate == 'admm'
+           else 'flooded estimate (diameter rounds per cycle)')
+    print(f'catch-up after a {a.angle:g} deg roll: {how}, residual below {a.resume:g} m on every '
+          f'module; {a.seeds} seeds')
     base = None
     for name in a.robots:
         runs = []
         for seed in range(a.seeds):
-            r = catch_up(name, a.est, a.catchup, a.angle, a.settle, a.max_cycles, a.resume, seed)
+            r = catch_up(name, a.est, a.catchup, a.angle, a.settle, a.max_cycles, a.resume, seed,
+                         a.estimate)
             runs.append(r)
             print(f'  {name} seed {seed}: {r["cycles"]} cycles', flush=True)
         done = [r['cycles'] for r in runs if r['cycles'] is not None]

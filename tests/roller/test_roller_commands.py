@@ -77,6 +77,9 @@ def test_gait_schedule_waits_while_the_collective_holds():
     # past the (delayed) end the reference stands still; a new schedule restarts the delay
     assert np.any(c.active(2.4, x_hat, False).x_dot_ref)      # delayed t = 1.9: still moving
     assert not np.any(c.active(2.6, x_hat, False).x_dot_ref)
+    # finished (the node keeps the centre of mass over the feet then) on the delayed clock only
+    assert not c.gait_finished(2.4) and c.gait_finished(2.5) and c2.gait_finished(2.0)
+    assert not CommandState(vertex=0).gait_finished(10.0)        # no schedule
     c.set_gait(g)
     assert c.gait_delay == 0.0
 

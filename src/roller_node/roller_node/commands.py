@@ -85,6 +85,11 @@ class CommandState:
     gait: GaitData | None = None
     gait_delay: float = 0.0
 
+    def gait_finished(self, now: float) -> bool:
+        """Whether the gait schedule is past its last knot at ``now`` (on the schedule's clock,
+        ``now - gait_delay``): its reference is then the final shape, held still."""
+        return self.gait is not None and now - self.gait_delay >= self.gait.end
+
     def pause_gait(self, dt: float) -> None:
         """The collective held for ``dt`` seconds: the gait schedule waits for it.
 

@@ -209,6 +209,10 @@ class RollerNode(Node):
         self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
         self._ctrl_tipping = ctrl
         self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
+        # a finished schedule holds its final shape: nothing is left to tip for, so the centre
+        # of mass is kept over the feet as without a gait (tracking the final knot of a greedy
+        # horizon, which ends at a tipping edge, rolled the 36-module robot back and forth)
+        self._ctrl_holding = replace(self._ctrl_tracking, support=True)
         settings = AgentSettings(
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
             est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
@@ -491,7 +495,7 @@ class RollerNode(Node):
         if not reason:
             reason = active.hold_reason
         if active.x_dot_ref is not None:
-            ctrl = self._ctrl_tracking
+            ctrl = self._ctrl_holding if self.cmds.gait_finished(now) else self._ctrl_tracking
         elif self.cmds.task is not None and self._task_allow_tip:
             ctrl = self._ctrl_tipping               # a greedy step may leave the support
         else:
