@@ -3,7 +3,8 @@
 Per cycle (dissertation Algorithm 1 and sec. 4.2)::
 
     M      <- AcquireMeasurements()                       own encoder, 2 relative positions, contact
-    x_hat  <- ComputeStateEstimate(M, x_hat_prev)         consensus ADMM on eq. 4.21 (warm-started)
+    x_hat  <- ComputeStateEstimate(M, x_hat_prev)         eq. 4.21: flooded and solved centrally
+                                                          on every module, or consensus ADMM
     x_dot  <- CoordinateMotion(x_hat, LocalConstraints)   consensus ADMM on eqs. 4.28-4.30 (warm)
     s_dot  <- ComputeAction(x_hat, x_dot)                 own roller rate along the tube (eq. 3.14)
 
@@ -23,6 +24,15 @@ at the estimate then: during the roll the estimate lags the true shape by centim
 anchored at that lagging estimate distorts the shape estimate for the whole support phase (the
 demo measured 3-5 cm shape error and a 0.0013 rigidity-index error after tips that way). The pivot
 feet keep their anchors through the tip, so the translation stays fixed meanwhile.
+
+The estimate (``AgentSettings.estimate_method``). 'flooded' (the node's default): every module
+packs its share of eq. 4.21 (its relative positions, carried forward as below, and the anchors
+it holds; :class:`admm_node.flooded_estimate.MeasurementLayout`), floods it over the module
+graph in D rounds (:class:`admm_node.flooding.Flood`, D the diameter) and solves the centralised
+least squares itself from all N shares: every module then holds the centralised estimate of
+this cycle's measurements, bit for bit the same, with no ADMM iterate lagging a tip and no
+catch-up rounds. 'admm': the dissertation's consensus ADMM on eq. 4.21, warm-started, then the
+agreement rounds (below).
 
 Both ADMM agents are plain :class:`admm_node.consensus.Agent` objects driven through their public
 control-loop API (``warm_start``, ``fast_step``; the OSQP local step when barrier rows are active).
