@@ -125,6 +125,37 @@ def test_estimation_error_is_the_inf_norm_against_the_true_shape(octa, case):
     assert t['shape_error'][0] == pytest.approx(0.0, abs=1e-15)
 
 
+def test_a_flooded_run_takes_its_estimate_from_the_recorded_shares(octa, case):
+    """With estimate_method flooded the modules exchange their shares of eq. 4.21, not the
+    estimate: the analysis solves the recorded shares as the modules did (here exact
+    measurements of a shifted shape: the estimate is that shape, so the error is the shift's)
+    and falls back to the exchanged vectors of a run without them."""
+    from admm_node.estimation import Anchor
+    from roller_node.agent import measured_vertices, measurement_layout
+    ref, params, x_star = case
+    assert params['estimate_method'] == 'flooded'
+    shift = np.zeros((octa.n, 3))
+    shift[:, 0] = 0.01
+    xs = octa.x0 + shift                          # the whole shape 1 cm along x
+    lay = measurement_layout(octa)
+    first = {}
+    for m in range(octa.n_modules):
+        v = octa.modules[m].vertex
+        nb = measured_vertices(octa, m)
+        anchors = ([Anchor(v, a, float(xs[v, a])) for a in range(3)]
+                   if m == min(octa.modules_at_vertex(octa.support[0])) else [])
+        first[f'module_{m}'] = lay.pack(m, nb, xs[list(nb)] - xs[v], anchors)
+    log = _log(octa, x_star, ref)
+    log.phases[(0, CYCLE)].first = first
+    table = cv.cycle_table(log, octa, params)
+    assert table['estimation_error'][0] == pytest.approx(0.01, abs=1e-12)
+    assert table['shape_error'][0] < 1e-12
+    assert table['estimation_spread'][0] == 0.0
+    # without the shares (an ADMM run): the exchanged estimate (the true shape here)
+    table = cv.cycle_table(_log(octa, x_star, ref), octa, params)
+    assert table['estimation_error'][0] < 1e-12
+
+
 def test_admm_gap_is_measured_at_the_agreed_estimate(octa, case):
     """Modules that agree on the optimum of their own (estimated) problem: no ADMM gap (D4),
     and the whole distance from the true-state optimum (D1) is the estimation error's."""

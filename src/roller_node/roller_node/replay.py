@@ -109,8 +109,7 @@ def agent_settings(p: Mapping[str, object]) -> AgentSettings:
         agreement_method=str(p.get('agreement_method', 'auto')),
         speed_limit=float(p['speed_margin']) * float(p['max_speed']),
         residual_stop=float(p['residual_stop']),
-        # runs recorded before the flooded estimate ran ADMM
-        estimate_method=str(p.get('estimate_method', 'admm')))
+        estimate_method=str(p.get('estimate_method', 'flooded')))
 
 
 def lead_time(p: Mapping[str, object]) -> float:

@@ -345,6 +345,8 @@ class PlannerNode(Node):
             self._drop_goals('gait plan failed', str(exc))
             self._hold_on_start_error()
             return
+        if not self.context.ok():
+            return                           # shut down during a long plan: nothing to publish
         stamp = self.get_clock().now().to_msg()
         if cmd is not None:
             self.seq += 1

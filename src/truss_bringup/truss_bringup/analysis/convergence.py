@@ -280,10 +280,10 @@ def cycle_table(log: CycleLog, robot: Any, params: Mapping[str, object]) -> dict
     x_prev = np.asarray(robot.x0, dtype=float).reshape(-1)
     for (phase, c), rec in sorted(log.phases.items(), key=lambda kv: kv[0][1]):
         if phase == PHASE_ESTIMATION:
-            if flooded:
-                x = flooded_estimate(robot, rec.first, x_prev)
-                spread = 0.0 if x is not None else math.nan
-            else:
+            # a flooded run records every module's share, not the estimate: solve it as they did
+            x = flooded_estimate(robot, rec.first, x_prev) if flooded else None
+            spread = 0.0
+            if x is None:
                 x, spread, _ = agreed_vector(rec.final, agents)
             if x is not None:
                 estimates[c] = x
