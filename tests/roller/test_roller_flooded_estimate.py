@@ -60,10 +60,10 @@ def test_every_module_ends_with_the_centralised_estimate_bit_for_bit(name):
         np.testing.assert_array_equal(a.est.x, X[0])
 
 
-def test_an_axis_without_anchors_keeps_the_last_translation_and_fits_the_measurements():
-    """Only the differences are observed: the solve changes the previous estimate by the
-    minimum-norm amount, so the unanchored axis' mean is the previous one, and the normal
-    equations of eq. 4.21 hold on every free coordinate."""
+def test_an_axis_without_anchors_keeps_the_feet_and_fits_the_measurements():
+    """Only the differences are observed: along an axis without anchors the foot (a vertex
+    anchored in another axis) keeps its previous position, without any foot the mean of all
+    vertices stays; the normal equations of eq. 4.21 hold on every free coordinate."""
     robot = load_robot('octahedron')
     lay = measurement_layout(robot)
     rng = np.random.default_rng(3)
@@ -79,7 +79,8 @@ def test_an_axis_without_anchors_keeps_the_last_translation_and_fits_the_measure
     x_prev = robot.x0.reshape(-1) + np.array([0.3, -0.2, 0.0] * robot.n)
     x = lay.solve(T, x_prev).reshape(robot.n, 3)
     P = x_prev.reshape(robot.n, 3)
-    np.testing.assert_allclose(x[:, :2].mean(axis=0), P[:, :2].mean(axis=0), atol=1e-12)
+    foot = robot.modules[0].vertex
+    np.testing.assert_allclose(x[foot, :2], P[foot, :2], atol=1e-12)
     V, held, _ = lay.unpack(T)
     grad = lay.B.T @ (lay.B @ x - V)                              # d/dx of 1/2 ||B x - V||^2
     assert held[robot.modules[0].vertex, 2] and held.sum() == 1
@@ -89,6 +90,11 @@ def test_an_axis_without_anchors_keeps_the_last_translation_and_fits_the_measure
     # bits there (agents whose predictions differ still agree exactly)
     x2 = lay.solve(T, x_prev + 0.01 * rng.standard_normal(x_prev.shape)).reshape(robot.n, 3)
     assert np.array_equal(x2[:, 2], x[:, 2])
+    # no anchor at all: the mean of all vertices stays
+    T0 = T.copy()
+    T0[0, lay.k * 3:] = 0.0
+    x0 = lay.solve(T0, x_prev).reshape(robot.n, 3)
+    np.testing.assert_allclose(x0.mean(axis=0), P.mean(axis=0), atol=1e-12)
 
 
 def test_a_rolled_shape_is_followed_in_one_cycle():
@@ -109,6 +115,9 @@ def test_a_rolled_shape_is_followed_in_one_cycle():
     fins = run_network_cycle(machines, robot, x, 1, rng=rng, support=(a, b))
     assert len(fins) == robot.n_modules
     assert max(f.result.residual for f in fins.values()) < 1e-9
+    # the pivot feet kept their place (feet do not slide), so the estimate is the rolled shape
+    x_hat = fins[0].result.x_hat
+    np.testing.assert_allclose(x_hat, x, atol=1e-9)
     assert {f.est_iterations for f in fins.values()} == {module_graph(robot).diameter()}
 
 

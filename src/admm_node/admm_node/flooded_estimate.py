@@ -29,9 +29,12 @@ measurements ``V`` (rows ``v_ij``), every axis ``a`` solves ``M x_a = r_a``, ``M
 measurement graph's Laplacian, fixed by the robot file), ``r_a = B^T V[:, a]``, with the
 anchored coordinates of that axis fixed at their values. The free coordinates' block ``M_ff`` is
 singular when an axis holds no anchor (the translation along it is unobservable: 4.21 sees only
-differences); the minimum-norm change from the last agreed estimate ``x_prev`` is taken then
-(``pinv(M_ff)``), so an unanchored axis keeps the last agreed translation, as ADMM's warm start
-did. An axis with an anchor is solved from the shares alone, ``x_f = M_ff^-1 (r_f - M_fa x_a)``,
+differences). Its translation is then taken from the last agreed estimate ``x_prev``: the
+vertices that hold an anchor in another axis (feet in contact, whose height is anchored) keep
+their mean position along it, since feet do not slide; without any such vertex the mean of all
+vertices stays (the minimum-norm change, ``pinv(M)``). After a tip, when the foot that held the
+horizontal anchor has lifted off, the pivot feet thereby stay where they were, rather than the
+rolled body's centroid. An axis with an anchor is solved from the shares alone, ``x_f = M_ff^-1 (r_f - M_fa x_a)``,
 so ``x_prev`` cannot make the agents' results differ even in the last bit (for an unanchored
 axis every agent must pass the same ``x_prev``: the last agreed estimate). ``M_ff^-1`` (or the
 pseudo-inverse) depends only on which coordinates are anchored, so it is computed once per
@@ -248,8 +251,11 @@ class MeasurementLayout:
             if anchored:                                       # x_f = M_ff^-1 (r_f - M_fa x_a)
                 rhs = BtV[free, a] - self.M[np.ix_(free, ~free)] @ Z[~free, a]
                 Z[free, a] = P @ rhs
-            else:                                              # minimum-norm change from x_prev
+            else:                                  # translation: the feet stay (docstring)
                 Z[:, a] += P @ (BtV[:, a] - self.M @ Z[:, a])
+                feet = held.any(axis=1) & free
+                if feet.any() and free.all():
+                    Z[:, a] += float(np.mean(z.reshape(n, dim)[feet, a] - Z[feet, a]))
         x = Z.reshape(-1)
         self._last = (key, x.copy())
         return x
