@@ -36,6 +36,27 @@ def test_rows_of_an_equilateral_support_in_closed_form():
     assert G.shape == (0, 12) and not labels             # far from every edge: no row
 
 
+def test_a_reference_rolls_the_robot_only_over_the_edge_it_moves_the_centre_of_mass_to():
+    """With the tracking velocity: the row of the edge the reference carries the centre of mass
+    towards (faster than TIP_SPEED) is left out, every other edge's row is kept; a reference
+    moving away from an edge, or too slowly towards it, keeps that edge's row."""
+    from admm_node.support_polygon import TIP_SPEED
+    s = 1.0
+    feet = np.array([[0.0, 0.0, 0.0], [s, 0.0, 0.0], [s / 2, s * np.sqrt(3) / 2, 0.0]])
+    x = np.vstack([feet, [[s / 2, s * np.sqrt(3) / 6, 0.8]]])
+    mass = np.ones(4)
+    margin = s * np.sqrt(3) / 6 + 0.01                     # every edge's row active
+    edges = lambda labels: {tuple(sorted(int(t) for t in lab[8:-1].split(','))) for lab in labels}
+    towards_01 = np.tile([0.0, -0.05, 0.0], (4, 1))        # -y: over the edge (0, 1)
+    _, _, labels = support_rows(x, mass, 2.0, margin, 0.05, x_dot_ref=towards_01)
+    assert edges(labels) == {(0, 2), (1, 2)}
+    _, _, labels = support_rows(x, mass, 2.0, margin, 0.05, x_dot_ref=-towards_01)
+    assert edges(labels) == {(0, 1)}     # away from (0, 1): towards vertex 2, so over both others
+    slow = towards_01 * (0.5 * TIP_SPEED / 0.05)
+    _, _, labels = support_rows(x, mass, 2.0, margin, 0.05, x_dot_ref=slow)
+    assert len(labels) == 3
+
+
 def test_fewer_than_three_feet_give_no_polygon():
     x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.5, 0.5]])
     assert support_polygon(x) == []

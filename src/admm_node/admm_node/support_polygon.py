@@ -14,6 +14,15 @@ edge does not move. The robot stops with its centre of mass ``b`` inside the edg
 (the common motion scale keeps the row, :mod:`admm_node.safe_scale`), instead of tipping or
 failing to agree.
 
+A gait reference may tip the robot, but only over the edge it means to: with ``x_dot_ref``
+(the tracking velocity, eq. GT of :mod:`admm_node.gait_tracking`) the row of an edge is left out
+while the reference moves the centre of mass towards it faster than ``TIP_SPEED``,
+``n_e . c_dot_ref < -TIP_SPEED`` with ``c_dot_ref = sum_v w_v x_dot_ref_v[:2]`` (a planned roll),
+and kept for every other edge. Just after a roll the centre of mass is close to the pivot edge
+while the reference carries it away from it: that edge's row keeps noise and tracking error
+from rolling the robot back (the 36-module robot rolled over one edge and back five times in a
+run without it).
+
 Which vertices are feet is read from the agreed shape estimate (height below ``height_tol``):
 every agent has the same estimate, so every agent builds the same polygon. The row is global
 (it touches every vertex) and has one holder, agent 0 (as the rigidity index, sec. 2.5): module 0
@@ -29,7 +38,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['support_polygon', 'support_rows']
+__all__ = ['support_polygon', 'support_rows', 'TIP_SPEED']
+
+#: Reference speed of the centre of mass towards a support edge [m/s] above which the edge's row
+#: is left out (a planned roll over it; module docstring). Tracking feedback on a centimetre-level
+#: estimate error asks for millimetres per second.
+TIP_SPEED = 0.005
 
 
 def support_polygon(x_hat: np.ndarray, height_tol: float = 0.02) -> list[int]:
@@ -48,8 +62,10 @@ def support_polygon(x_hat: np.ndarray, height_tol: float = 0.02) -> list[int]:
 
 
 def support_rows(x_hat: np.ndarray, mass: np.ndarray, gamma: float, margin: float,
-                 buffer: float, height_tol: float = 0.02) -> tuple[np.ndarray, np.ndarray, list]:
-    """Barrier rows ``G x_dot <= h`` of the support polygon edges within ``margin``.
+                 buffer: float, height_tol: float = 0.02,
+                 x_dot_ref: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+    """Barrier rows ``G x_dot <= h`` of the support polygon edges within ``margin``; with
+    ``x_dot_ref`` (n, 3) not for the edges the reference rolls the robot over (module docstring).
 
     Parameters
     ----------
@@ -74,12 +90,16 @@ def support_rows(x_hat: np.ndarray, mass: np.ndarray, gamma: float, margin: floa
     if not poly:
         return np.zeros((0, 3 * n)), np.zeros(0), labels
     c = w @ x[:, :2]
+    c_dot = (None if x_dot_ref is None
+             else w @ np.asarray(x_dot_ref, dtype=float).reshape(n, 3)[:, :2])
     for a, b in zip(poly, poly[1:] + poly[:1]):
         e = x[b, :2] - x[a, :2]
         nrm = np.array([-e[1], e[0]]) / np.linalg.norm(e)     # inward for a CCW polygon
         d = float(nrm @ (c - x[a, :2]))
         if d >= margin:
             continue
+        if c_dot is not None and float(nrm @ c_dot) < -TIP_SPEED:
+            continue                                          # the reference rolls over it
         row = np.zeros((n, 3))
         row[:, :2] = -w[:, None] * nrm[None, :]
         G.append(row.reshape(-1))

@@ -73,9 +73,12 @@ class ControlSettings:
         limit the estimate (relative-position noise 0.01 m) lags it and over-estimates the
         margin by up to about 1 deg and 0.002. The gait's tipping shape keeps 4.7 deg and 0.0042.
     support : bool
-        Keep the centre of mass over the feet (:mod:`roller_node.stability`; 3D robots; the
-        node turns it on while no gait is tracked), with ``margin_support`` / ``buffer_support``
-        [m].
+        Keep the centre of mass over the feet (:mod:`roller_node.stability`; 3D robots), with
+        ``margin_support`` / ``buffer_support`` [m]. The node turns it on without a gait, with a
+        finished one, and while tracking a gait with ``support_follows_reference``.
+    support_follows_reference : bool
+        With a reference velocity, no row for the support edges the reference moves the centre
+        of mass towards (a planned roll; :mod:`admm_node.support_polygon`).
     """
 
     w_edge: float = 1.0
@@ -95,6 +98,7 @@ class ControlSettings:
     support: bool = False
     margin_support: float = 0.15
     buffer_support: float = 0.05
+    support_follows_reference: bool = False
 
 
 @dataclass(frozen=True)
@@ -199,9 +203,10 @@ def control_problem(robot: Robot, module_id: int, x_hat: np.ndarray, contact: bo
         commands=to_admm_commands(commands, robot.dim),
         x_dot_ref=None if x_dot_ref is None else np.asarray(x_dot_ref, dtype=float).reshape(-1))
     if settings.support and robot.dim == 3 and int(module_id) == 0:
+        ref = x_dot_ref if settings.support_follows_reference else None
         G, h, labels = support_rows(np.asarray(x_hat, dtype=float).reshape(robot.n, 3),
                                     robot.mass, settings.gamma, settings.margin_support,
-                                    settings.buffer_support)
+                                    settings.buffer_support, x_dot_ref=ref)
         if len(h):
             prob = LocalProblem(prob.nv, prob.D, prob.f, prob.A, prob.b,
                                 np.vstack([prob.G, G]), np.concatenate([prob.h, h]),

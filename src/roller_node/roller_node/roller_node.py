@@ -208,11 +208,14 @@ class RollerNode(Node):
                                gamma=gp('barrier_gamma'), buffer_rigidity=gp('buffer_rigidity'))
         self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
         self._ctrl_tipping = ctrl
-        self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'))
+        # a gait rolls the robot only over the edges its reference carries the centre of mass
+        # to (admm_node.support_polygon): every other support edge keeps its row
+        self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'), support=True,
+                                      support_follows_reference=True)
         # a finished schedule holds its final shape: nothing is left to tip for, so the centre
         # of mass is kept over the feet as without a gait (tracking the final knot of a greedy
         # horizon, which ends at a tipping edge, rolled the 36-module robot back and forth)
-        self._ctrl_holding = replace(self._ctrl_tracking, support=True)
+        self._ctrl_holding = replace(self._ctrl_tracking, support_follows_reference=False)
         settings = AgentSettings(
             est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
             est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
