@@ -46,7 +46,10 @@ def test_a_reference_rolls_the_robot_only_over_the_edge_it_moves_the_centre_of_m
     x = np.vstack([feet, [[s / 2, s * np.sqrt(3) / 6, 0.8]]])
     mass = np.ones(4)
     margin = s * np.sqrt(3) / 6 + 0.01                     # every edge's row active
-    edges = lambda labels: {tuple(sorted(int(t) for t in lab[8:-1].split(','))) for lab in labels}
+
+    def edges(labels):
+        return {tuple(sorted(int(t) for t in lab[8:-1].split(','))) for lab in labels}
+
     towards_01 = np.tile([0.0, -0.05, 0.0], (4, 1))        # -y: over the edge (0, 1)
     _, _, labels = support_rows(x, mass, 2.0, margin, 0.05, x_dot_ref=towards_01)
     assert edges(labels) == {(0, 2), (1, 2)}

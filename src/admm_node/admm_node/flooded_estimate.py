@@ -34,11 +34,12 @@ vertices that hold an anchor in another axis (feet in contact, whose height is a
 their mean position along it, since feet do not slide; without any such vertex the mean of all
 vertices stays (the minimum-norm change, ``pinv(M)``). After a tip, when the foot that held the
 horizontal anchor has lifted off, the pivot feet thereby stay where they were, rather than the
-rolled body's centroid. An axis with an anchor is solved from the shares alone, ``x_f = M_ff^-1 (r_f - M_fa x_a)``,
-so ``x_prev`` cannot make the agents' results differ even in the last bit (for an unanchored
-axis every agent must pass the same ``x_prev``: the last agreed estimate). ``M_ff^-1`` (or the
-pseudo-inverse) depends only on which coordinates are anchored, so it is computed once per
-anchor pattern, and the agents of one process sharing a layout solve each table once.
+rolled body's centroid. An axis with an anchor is solved from the shares alone,
+``x_f = M_ff^-1 (r_f - M_fa x_a)``, so ``x_prev`` cannot make the agents' results differ even
+in the last bit (for an unanchored axis every agent must pass the same ``x_prev``: the last
+agreed estimate). ``M_ff^-1`` (or the pseudo-inverse) depends only on which coordinates are
+anchored, so it is computed once per anchor pattern, and the agents of one process sharing a
+layout solve each table once.
 
 Notation
 --------
