@@ -228,3 +228,41 @@ def test_container_rejects_a_bad_node_with_one_line():
     proc = subprocess.run([exe, '--executor', 'single'], env=child_env(), capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2 and 'no node given' in proc.stderr
+
+
+def test_share_clock_gives_a_container_one_clock_subscription(ros_context):
+    """``share_clock``: of three sim-time nodes only the first keeps its ``/clock`` subscription,
+    and every node's clock follows the published time; a wall-time node is left alone."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    import rclpy
+    from truss_bringup.container import share_clock
+    from truss_util import qos, topics
+
+    sim = [Parameter('use_sim_time', value=True)]
+    nodes = [rclpy.create_node(f'packed_{i}', context=ros_context, parameter_overrides=sim)
+             for i in range(3)]
+    wall = rclpy.create_node('wall_time', context=ros_context)
+    pub_node = rclpy.create_node('clock_source', context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (*nodes, wall, pub_node):
+        ex.add_node(n)
+    try:
+        assert share_clock([*nodes, wall]) == 2
+        pub = pub_node.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK)
+        assert spin_until(ex, lambda: pub_node.count_subscribers(topics.CLOCK) == 1, 10.0)
+        msg = ClockMsg()
+        msg.clock.sec = 42
+
+        def all_at_42():
+            pub.publish(msg)
+            return all(n.get_clock().now().nanoseconds == 42 * 10**9 for n in nodes)
+
+        assert spin_until(ex, all_at_42, 10.0, step=0.05)
+        assert pub_node.count_subscribers(topics.CLOCK) == 1
+        assert wall.get_clock().now().nanoseconds > 10**18          # still on wall time
+    finally:
+        for n in (*nodes, wall, pub_node):
+            n.destroy_node()
