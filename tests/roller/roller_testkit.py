@@ -82,13 +82,10 @@ def exact_measurement(robot, module_id: int, x: np.ndarray, support=None, stamp:
                       noise: float = 0.0, rng=None):
     """Measurement of one module in shape ``x`` (n, dim); Gaussian noise of std ``noise`` [m]
     on each relative-position coordinate (noise-free by default)."""
-    from roller_node.agent import Measurement
+    from roller_node.agent import Measurement, measured_vertices
     from truss_kinematics.isoperimetric import module_positions
     v = robot.modules[module_id].vertex
-    nb = []
-    for e in robot.module_edge_ids(module_id):
-        a, b = (int(u) for u in robot.edges[e])
-        nb.append(b if a == v else a)
+    nb = list(measured_vertices(robot, module_id))
     sup = robot.support if support is None else support
     s = module_positions(robot, x)[module_id]
     rel = x[nb] - x[v]

@@ -96,7 +96,8 @@ from admm_node.rounds import CycleAbort
 from admm_node.safe_scale import StaleEstimateStop, feasible_scale, resume_fraction
 from truss_kinematics.model import Robot
 
-from .control_problem import ControlSettings, VertexCommand, control_problem, module_rate
+from .control_problem import (ControlSettings, VertexCommand, cached_per_robot, control_problem,
+                              module_rate)
 
 __all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'catch_up_rounds',
            'CATCH_UP_ROUNDS_D3', 'ESTIMATE_METHODS', 'measured_vertices', 'measurement_layout']
@@ -143,16 +144,9 @@ def measured_vertices(robot: Robot, module_id: int) -> tuple[int, ...]:
 
 def measurement_layout(robot: Robot) -> MeasurementLayout:
     """The layout every module of ``robot`` packs its share of eq. 4.21 in (flooded estimate)."""
-    key = id(robot)
-    hit = _LAYOUTS.get(key)
-    if hit is not None and hit[0] is robot:
-        return hit[1]
-    lay = MeasurementLayout(robot.n, robot.dim, [m.vertex for m in robot.modules],
-                            [measured_vertices(robot, j) for j in range(robot.n_modules)])
-    if len(_LAYOUTS) > 16:
-        _LAYOUTS.clear()
-    _LAYOUTS[key] = (robot, lay)
-    return lay
+    return cached_per_robot(_LAYOUTS, robot, None, lambda: MeasurementLayout(
+        robot.n, robot.dim, [m.vertex for m in robot.modules],
+        [measured_vertices(robot, j) for j in range(robot.n_modules)]), size=16)
 
 
 #: One layout per robot object (the modules of one process share it, and its solver cache).

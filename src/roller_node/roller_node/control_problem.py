@@ -28,7 +28,7 @@ s_dot    module rates; module at stop k of a tube: ``s_dot_k = sum_{j<k} (R x_do
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,39 +124,41 @@ _SPECS: dict = {}
 _GRAPHS: dict = {}
 
 
-def _module_graph(robot: Robot) -> AgentGraph:
-    """The module graph of ``robot``, built once per robot object (the control settings change
-    with the barrier rate, ``admm_node.safe_scale.hold_gamma``; the graph does not)."""
-    hit = _GRAPHS.get(id(robot))
+def cached_per_robot(cache: dict, robot: Robot, key, build: Callable[[], object],
+                     size: int = 64):
+    """``build()`` once per robot object and ``key`` (hashable), kept in ``cache``: the modules
+    of one process share what is derived from the robot file. An entry holds its robot, so a
+    reused ``id`` of a freed robot is not taken for it; the cache is emptied past ``size``."""
+    k = (id(robot), key)
+    hit = cache.get(k)
     if hit is not None and hit[0] is robot:
         return hit[1]
-    graph = module_graph(robot)
-    if len(_GRAPHS) > 16:
-        _GRAPHS.clear()
-    _GRAPHS[id(robot)] = (robot, graph)
-    return graph
+    value = build()
+    if len(cache) >= size:
+        cache.clear()
+    cache[k] = (robot, value)
+    return value
 
 
 def control_spec(robot: Robot, settings: ControlSettings) -> tuple[ctl.ControlSpec, AgentGraph]:
     """The admm_node :class:`~admm_node.control.ControlSpec` (pinned feet, the robot's limits)
-    and the module graph of ``robot`` for ``settings`` (cached per robot and settings)."""
-    key = (id(robot), settings)
-    hit = _SPECS.get(key)
-    if hit is not None and hit[0] is robot:
-        return hit[1], hit[2]
+    and the module graph of ``robot`` for ``settings`` (cached per robot and settings; the graph
+    per robot alone, since the settings change with the barrier rate,
+    ``admm_node.safe_scale.hold_gamma``)."""
+    return cached_per_robot(_SPECS, robot, settings, lambda: (
+        _control_spec(robot, settings),
+        cached_per_robot(_GRAPHS, robot, None, lambda: module_graph(robot))))
+
+
+def _control_spec(robot: Robot, settings: ControlSettings) -> ctl.ControlSpec:
     s = settings
-    spec = ctl.control_spec(
+    return ctl.control_spec(
         robot, cost='rate', feet='pinned', w_edge=s.w_edge, w_track=s.w_track, eps=s.eps,
         gamma=s.gamma, margin_length=s.margin_length, margin_collision=s.margin_collision,
         margin_angle=s.margin_angle, margin_rigidity=s.margin_rigidity,
         margin_ground=s.margin_ground, buffer_length=s.buffer_length,
         buffer_collision=s.buffer_collision, buffer_angle=s.buffer_angle,
         buffer_rigidity=s.buffer_rigidity, buffer_ground=s.buffer_ground)
-    graph = _module_graph(robot)
-    if len(_SPECS) > 64:
-        _SPECS.clear()
-    _SPECS[key] = (robot, spec, graph)
-    return spec, graph
 
 
 def to_admm_commands(commands: Sequence[VertexCommand], dim: int) -> list:

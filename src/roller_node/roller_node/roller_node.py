@@ -65,7 +65,8 @@ from truss_util.params import Param, declare_parameters
 from truss_util.stamps import seconds_reader
 
 from . import conversions as cv
-from .agent import ESTIMATE_METHODS, AgentSettings, ModuleAgent, catch_up_rounds
+from .agent import (ESTIMATE_METHODS, AgentSettings, ModuleAgent, catch_up_rounds,
+                    measured_vertices)
 from .commands import CommandState
 from .control_problem import ControlSettings
 from .cycle import CycleMachine, Finished, Out
@@ -243,11 +244,7 @@ class RollerNode(Node):
         self._cmd_max_age = gp('command_max_age')
         # neighbour vertices this module measures (other ends of its two tube edges)
         v = self.module.vertex
-        nbv = []
-        for e in self.robot.module_edge_ids(self.module_id):
-            a, b = (int(u) for u in self.robot.edges[e])
-            nbv.append(b if a == v else a)
-        self._nb_vertices = tuple(nbv)
+        self._nb_vertices = measured_vertices(self.robot, self.module_id)
         # recent cycle-start intervals [s]
         self._intervals: collections.deque = collections.deque(maxlen=HOLD_WINDOW)
         self._ctrl_slow: dict = {}    # (settings id, gamma) -> the settings with that rate
