@@ -4,8 +4,9 @@ For each robot a sequence of greedy step problems (x_prev, support, centre-of-ma
 recorded by driving the centre of mass along a path with the planner. The same problems are then
 solved, in the same run and interleaved step by step, by
 
-- ``sqp-osqp``: :class:`truss_planner.greedy.GreedyPlanner` (SQP, warm-started OSQP subproblems,
-  compiled analytic derivatives, predictor start);
+- ``sqp-daqp``: :class:`truss_planner.greedy.GreedyPlanner` (SQP, dense active-set DAQP
+  subproblems, compiled analytic derivatives, predictor start; the default);
+- ``sqp-osqp``: the same SQP with warm-started OSQP subproblems (``SQPSettings.qp_solver``);
 - ``slsqp``: scipy SLSQP on the same variables, objective, constraints, margins and *the same
   compiled callbacks*, from the same start (the strongest SLSQP baseline);
 - ``slsqp-numpy``: the same SLSQP set-up with the numpy reference callbacks;
@@ -33,6 +34,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -122,7 +124,7 @@ def plain_slsqp_step(robot, x_prev, support, target, L_ref, rigidity: bool, jac:
     return ok, x_new, float(res.fun), viol, com_err, int(res.nit)
 
 
-METHODS = ('sqp-osqp', 'slsqp', 'slsqp-numpy', 'plain-slsqp', 'plain-slsqp-fd')
+METHODS = ('sqp-daqp', 'sqp-osqp', 'slsqp', 'slsqp-numpy', 'plain-slsqp', 'plain-slsqp-fd')
 
 
 def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
@@ -133,6 +135,9 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
     com_step = 0.01 if robot.is_isoperimetric else 0.02
     problems, run = record_problems(robot, '2.28', n_steps, com_step)
     ours = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False)
+    osqp_settings = replace(ours.settings, qp_solver='osqp')
+    ours_osqp = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False,
+                              settings=osqp_settings)
     ref = GreedyPlanner(robot, '2.28', com_step=com_step)            # compiled callbacks for SLSQP
     ref_np = GreedyPlanner(robot, '2.28', com_step=com_step, compiled=False)
     rig = ours.rows.enforce_rigidity
@@ -141,8 +146,11 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
         methods = [k for k in methods if not k.startswith('plain')]
 
     def solve(key, x_prev, support, target):
-        if key == 'sqp-osqp':
+        if key == 'sqp-daqp':
             st = ours.step(x_prev, support, target)
+            return st.success, st.objective
+        if key == 'sqp-osqp':
+            st = ours_osqp.step(x_prev, support, target)
             return st.success, st.objective
         if key == 'slsqp':
             st = slsqp_step(ref, x_prev, support, target)
@@ -160,6 +168,8 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
     for key in methods:
         solve(key, x0, s0, t0)
     ours = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False)
+    ours_osqp = GreedyPlanner(robot, '2.28', com_step=com_step, fallback=False,
+                              settings=osqp_settings)
     rec = {k: {'wall': [], 'cpu': [], 'ok': 0, 'obj': []} for k in methods}
     for x_prev, support, target in problems:
         for key in methods:                 # interleaved: every method sees the same load
@@ -176,7 +186,7 @@ def bench_robot(name: str, n_steps: int, fd: bool = True) -> dict:
                     'cpu_median_ms': 1e3 * float(np.median(r['cpu'])),
                     'cpu_max_ms': 1e3 * float(np.max(r['cpu'])),
                     'solved': r['ok'], 'obj': np.array(r['obj'])}
-    a = out['sqp-osqp']['obj']
+    a = out['sqp-daqp']['obj']
     out['agree'] = {}
     for key in methods[1:]:
         b = out[key]['obj']
@@ -206,10 +216,10 @@ def main(argv=None) -> None:
             print(f"  {key:<15} {m['median_ms']:>10.2f} {m['max_ms']:>8.2f} "
                   f"{m['cpu_median_ms']:>11.2f} {m['cpu_max_ms']:>11.2f} "
                   f"{m['solved']:>4}/{r['steps']}")
-        o = r['sqp-osqp']
+        o = r['sqp-daqp']
         for key in r['methods'][1:]:
             nb, rel, le = r['agree'][key]
-            print(f"  {key:>15}/sqp-osqp: median wall "
+            print(f"  {key:>15}/sqp-daqp: median wall "
                   f"{r[key]['median_ms'] / o['median_ms']:6.1f}x, median cpu "
                   f"{r[key]['cpu_median_ms'] / o['cpu_median_ms']:6.1f}x, "
                   f"max wall {r[key]['max_ms'] / o['max_ms']:5.1f}x; objective on {nb} steps both "

@@ -139,6 +139,32 @@ def test_rigidity_index_gradient_fd(seed, dim):
                                                             x), atol=1e-7)
 
 
+@pytest.mark.parametrize('seed', range(4))
+@pytest.mark.parametrize('dim', [2, 3])
+def test_rigidity_eigen_rows_gradient_and_hessian_fd(seed, dim):
+    """The first row is the index and its gradient; every gradient matches central differences of
+    its value and every Hessian central differences of the analytic gradient."""
+    rng = np.random.default_rng(60 + seed)
+    n = 7
+    edges = random_minimally_rigid_graph(n, dim, rng)
+    x = rng.uniform(-1.0, 1.0, (n, dim))
+    k = 3
+    rho, g, H = rg.rigidity_eigen_rows(x, edges, k, hessian=True)
+    r0, g0 = rg.rigidity_index_gradient(x, edges)
+    assert rho[0] == pytest.approx(r0, rel=1e-12)
+    np.testing.assert_allclose(g[0], g0, atol=1e-12)
+    for e in range(k):
+        np.testing.assert_allclose(
+            g[e].reshape(1, -1),
+            central_fd(lambda y, e=e: rg.rigidity_eigen_rows(y, edges, k)[0][e], x), atol=1e-7)
+        np.testing.assert_allclose(
+            H[e], central_fd(lambda y, e=e: rg.rigidity_eigen_rows(y, edges, k)[1][e].reshape(-1),
+                             x), atol=1e-5)
+        np.testing.assert_allclose(H[e], H[e].T, atol=1e-12)
+    with pytest.raises(ValueError, match=r'k must be in \[1, '):
+        rg.rigidity_eigen_rows(x, edges, 0)
+
+
 def test_rigidity_index_is_scale_invariant_and_bounded():
     r = robot('random7')
     rho = rg.rigidity_index(r.x0, r.edges)

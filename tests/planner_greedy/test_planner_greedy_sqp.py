@@ -1,29 +1,33 @@
-"""SQP with warm-started OSQP subproblems on problems with closed-form answers."""
+"""SQP (DAQP or warm-started OSQP subproblems) on problems with closed-form answers."""
 import numpy as np
 import pytest
 
-from truss_planner.sqp import SQPSettings, SQPSolver
+from truss_planner.sqp import QP_SOLVERS, SQPSettings, SQPSolver
 
 
 def _disk(z):
     return np.array([z @ z]), 2.0 * z[None, :]
 
 
-def test_projection_onto_disk_closed_form():
+@pytest.mark.parametrize('qp_solver', QP_SOLVERS)
+def test_projection_onto_disk_closed_form(qp_solver):
     # min ||z - (2, 2)||^2 s.t. ||z||^2 <= 1  ->  z* = (1, 1)/sqrt(2)
     def fun(z):
         return (float(((z - 2.0) ** 2).sum()), 2.0 * (z - 2.0), 2.0 * np.eye(2))
-    res = SQPSolver(2, 1).solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([1.0]))
+    res = SQPSolver(2, 1, settings=SQPSettings(qp_solver=qp_solver)).solve(
+        np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([1.0]))
     assert res.success, res.message
     np.testing.assert_allclose(res.z, np.full(2, 1.0 / np.sqrt(2.0)), atol=1e-8)
     assert res.max_violation <= 1e-9
 
 
-def test_equality_on_circle_closed_form():
+@pytest.mark.parametrize('qp_solver', QP_SOLVERS)
+def test_equality_on_circle_closed_form(qp_solver):
     # min z0 + z1 s.t. ||z||^2 = 2  ->  z* = (-1, -1)
     def fun(z):
         return (float(z.sum()), np.ones(2), np.zeros((2, 2)))
-    solver = SQPSolver(2, 1, settings=SQPSettings(trust_radius=5.0, max_iter=60))
+    solver = SQPSolver(2, 1, settings=SQPSettings(trust_radius=5.0, max_iter=60,
+                                                  qp_solver=qp_solver))
     # the objective is linear: the curvature comes from the constraint (hess_c = 2 y I)
     res = solver.solve(np.array([0.5, -0.9]), fun, _disk, np.array([2.0]), np.array([2.0]),
                        hess_c=lambda z, y: 2.0 * y[0] * np.eye(2))
@@ -31,7 +35,8 @@ def test_equality_on_circle_closed_form():
     np.testing.assert_allclose(res.z, [-1.0, -1.0], atol=1e-7)
 
 
-def test_hs071_known_optimum():
+@pytest.mark.parametrize('qp_solver', QP_SOLVERS)
+def test_hs071_known_optimum(qp_solver):
     # Hock-Schittkowski 71: f* = 17.0140173 at (1, 4.7429994, 3.8211503, 1.3794082)
     def fun(x):
         f = x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2]
@@ -44,7 +49,7 @@ def test_hs071_known_optimum():
                 np.array([[np.prod(np.delete(x, i)) for i in range(4)], 2.0 * x]))
 
     solver = SQPSolver(4, 2, A_lin=np.eye(4), lin_lower=np.ones(4), lin_upper=np.full(4, 5.0),
-                       settings=SQPSettings(max_iter=300))
+                       settings=SQPSettings(max_iter=300, qp_solver=qp_solver))
     res = solver.solve(np.array([1.0, 5.0, 5.0, 1.0]), fun, cons, np.array([25.0, 40.0]),
                        np.array([np.inf, 40.0]))
     assert res.success, res.message
@@ -52,13 +57,14 @@ def test_hs071_known_optimum():
     np.testing.assert_allclose(res.z, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-4)
 
 
-def test_inconsistent_linearisation_uses_elastic_step():
+@pytest.mark.parametrize('qp_solver', QP_SOLVERS)
+def test_inconsistent_linearisation_uses_elastic_step(qp_solver):
     # z0^2 >= 1 from z0 = 0.1: the linearisation asks for p >= 4.95 but the box allows 1
     def fun(z):
         return (float(z @ z), 2.0 * z, 2.0 * np.eye(1))
     def cons(z):
         return (np.array([z[0] ** 2]), np.array([[2.0 * z[0]]]))
-    solver = SQPSolver(1, 1, settings=SQPSettings(trust_radius=1.0))
+    solver = SQPSolver(1, 1, settings=SQPSettings(trust_radius=1.0, qp_solver=qp_solver))
     res = solver.solve(np.array([0.1]), fun, cons, np.array([1.0]), np.array([np.inf]))
     assert res.success, res.message
     assert solver.elastic_steps >= 1
@@ -126,15 +132,20 @@ def test_infeasible_nonlinear_problem_not_accepted():
     assert res.max_violation > 0.1
 
 
-def test_warm_start_reuses_workspace():
+def test_osqp_warm_start_reuses_workspace():
     def fun(z):
         return (float(((z - 2.0) ** 2).sum()), 2.0 * (z - 2.0), 2.0 * np.eye(2))
-    solver = SQPSolver(2, 1)
+    solver = SQPSolver(2, 1, settings=SQPSettings(qp_solver='osqp'))
     for r in (1.0, 1.1, 1.2):
         res = solver.solve(np.zeros(2), fun, _disk, np.array([-np.inf]), np.array([r * r]))
         assert res.success
         np.testing.assert_allclose(np.linalg.norm(res.z), r, atol=1e-8)
     assert solver.setups == 1
+
+
+def test_unknown_qp_solver_rejected():
+    with pytest.raises(ValueError, match=r"qp_solver must be one of \('daqp', 'osqp'\), got 'cvx'"):
+        SQPSettings(qp_solver='cvx')
 
 
 @pytest.mark.parametrize('kkt_tol', [1e-8, 1e-6])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from truss_planner.greedy import trajectory_cost
+from truss_planner.greedy.rows import RIGIDITY_ROWS
 from truss_planner.study import (merge_results, parse_args, path_length,
                                  primitive_interval_cost, random_waypoints, rigid_align,
                                  summarize, with_rigidity_normalisation)
@@ -108,7 +109,7 @@ def test_trace_normalised_rigidity_option():
     assert with_rigidity_normalisation(robot, 'trace', 0.02).limits.rigidity_index_min == 0.04
     assert with_rigidity_normalisation(robot, limit=0.02).limits.rigidity_index_min == 0.02
     rows = FeasibilityRows(tr, True)
-    assert rows.lower[rows.groups == 'rigidity'].tolist() == [0.01]
+    assert rows.lower[rows.groups == 'rigidity'].tolist() == [0.01] * RIGIDITY_ROWS
     # flatten the top triangle towards the bottom one until 0.005 <= lambda / sum L^2 < 0.01
     x = robot.x0.copy()
     lo, hi = 0.0, 1.0

@@ -21,7 +21,8 @@ __all__ = [
     'edge_lengths', 'edge_vectors', 'rigidity_matrix', 'unscaled_rigidity_matrix', 'contact_matrix',
     'contact_coordinates', 'H_matrix', 'node_velocities', 'max_rigidity_rank', 'rigidity_rank',
     'is_infinitesimally_rigid', 'is_minimally_rigid', 'internal_flexes', 'rigidity_index',
-    'rigidity_index_gradient', 'RIGIDITY_NORMALISATIONS', 'rigidity_limit_sum_sq', 'MasterSlave',
+    'rigidity_index_gradient', 'rigidity_eigen_rows', 'RIGIDITY_NORMALISATIONS',
+    'rigidity_limit_sum_sq', 'MasterSlave',
     'master_slave_split', 'compatibility_matrix',
     'signed_volume', 'signed_volume_gradient', 'numerical_rank', 'tetrahedra',
     'simplex_orientations',
@@ -351,6 +352,94 @@ def rigidity_index_gradient(x: np.ndarray, edges: np.ndarray,
     np.add.at(dS, edges[:, 1], -2.0 * d)
     rho = lt / S
     return rho / c, (dlam * S - lt * dS) / (c * S * S)
+
+
+#: Gap floor of the second-order sum in :func:`rigidity_eigen_rows`, relative to ``sum L^2``.
+CLUSTER_GAP = 1e-9
+
+
+def rigidity_eigen_rows(x: np.ndarray, edges: np.ndarray, k: int = 1, hessian: bool = False
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The ``k`` smallest non-trivial eigenvalues of ``R_u^T R_u`` over ``S = sum L^2``, with
+    gradients and (optionally) Hessians; the first is the worst-case rigidity index (eq. 2.17).
+
+    ``M = R_u^T R_u`` is quadratic in ``x`` (``R_u`` is linear), so for a simple eigenvalue
+    ``lambda_e`` with unit eigenvector ``v_e`` and ``T_u = dR_u/dx u`` (``(T_u)_{k,(s,c)} =
+    I_{ks} (u_i - u_j)_c`` for edge ``k = (i, j)``, ``I`` the incidence matrix):
+
+    - ``d lambda_e = 2 T_e^T R_u v_e``;
+    - ``d2 lambda_e = 2 T_e^T T_e + 2 sum_{f != e} g_f g_f^T / (lambda_e - lambda_f)`` with
+      ``g_f = T_e^T R_u v_f + T_f^T R_u v_e`` (second-order perturbation theory);
+    - ``rho_e = lambda_e / S``: ``d2 rho = d2 lambda / S - (d lambda dS^T + dS d lambda^T) / S^2
+      + 2 lambda dS dS^T / S^3 - lambda d2 S / S^2``, ``d2 S = 2 (I^T I) kron I_dim``.
+
+    Where two eigenvalues nearly coincide the second-order sum is not defined (the sorted
+    eigenvalues are not differentiable at a crossing): a gap below ``CLUSTER_GAP * S`` is
+    floored there, which leaves a very large curvature along the direction that splits the pair
+    (in an SQP, whose Hessian model is made positive definite, a stiff damping of that
+    direction; leaving the pair's term out instead made the 36-module robot's greedy steps at a
+    double eigenvalue fail more often).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, dim)
+    edges : ndarray of int, shape (m, 2)
+    k : int
+        How many eigenvalues, from the first non-trivial one.
+    hessian : bool
+
+    Returns
+    -------
+    rho : ndarray, shape (k,)
+    grad : ndarray, shape (k, n, dim)
+    hess : ndarray, shape (k, n*dim, n*dim), or None without ``hessian``
+    """
+    x = _as_x(x)
+    n, dim = x.shape
+    E = np.asarray(edges, dtype=int)
+    m, nd = len(E), n * dim
+    Ru = unscaled_rigidity_matrix(x, E)
+    lam, V = np.linalg.eigh(Ru.T @ Ru)
+    t = _trivial_count(dim)
+    if not 1 <= k <= nd - t:
+        raise ValueError(f'k must be in [1, {nd - t}] for {n} vertices in {dim}D, got {k}')
+    d = x[E[:, 0]] - x[E[:, 1]]
+    S = float(np.sum(d * d))
+    inc = np.zeros((m, n))
+    inc[np.arange(m), E[:, 0]] = 1.0
+    inc[np.arange(m), E[:, 1]] = -1.0
+    dS = (2.0 * inc.T @ d).reshape(-1)
+
+    def T(u):                                      # dR_u/dx applied to u: (m, nd)
+        du = inc @ u.reshape(n, dim)
+        return (inc[:, :, None] * du[:, None, :]).reshape(m, nd)
+
+    rho, grad = np.zeros(k), np.zeros((k, nd))
+    hess = np.zeros((k, nd, nd)) if hessian else None
+    RV = Ru @ V                                    # R_u v_f for every eigenvector (m, nd)
+    floor = CLUSTER_GAP * S
+    if hessian:
+        DV = inc @ V.reshape(n, dim, nd).reshape(n, dim * nd)   # (v_f,i - v_f,j) per edge
+        DV = DV.reshape(m, dim, nd)
+        d2S = 2.0 * np.kron(inc.T @ inc, np.eye(dim))
+    for e in range(k):
+        ie = t + e
+        le = float(lam[ie])
+        Te = T(V[:, ie])
+        dlam = 2.0 * Te.T @ RV[:, ie]
+        rho[e] = max(le, 0.0) / S
+        grad[e] = (dlam * S - le * dS) / (S * S)
+        if hessian:
+            # g_f for every eigenvector f at once: T_e^T R_u v_f + T_f^T R_u v_e
+            G = Te.T @ RV + np.einsum('ks,k,kcf->scf', inc, RV[:, ie], DV).reshape(nd, nd)
+            gap = le - lam
+            gap = np.where(np.abs(gap) >= floor, gap, np.copysign(floor, gap))
+            others = np.arange(nd) != ie
+            Gf = G[:, others]
+            H = 2.0 * Te.T @ Te + 2.0 * (Gf / gap[others]) @ Gf.T
+            hess[e] = (H / S - (np.outer(dlam, dS) + np.outer(dS, dlam)) / S ** 2
+                       + 2.0 * le * np.outer(dS, dS) / S ** 3 - le * d2S / S ** 2)
+    return rho, grad.reshape(k, n, dim), hess
 
 
 @dataclass(frozen=True)

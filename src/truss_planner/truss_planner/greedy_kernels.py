@@ -9,7 +9,8 @@ tests compare against this kernel and against central differences):
 - length rows ``L_k^2`` (2.11); segment distance ``d_ij^kl`` (2.12, the five-candidate closest
   points of :func:`truss_kinematics.constraints.segment_distances`, exact for nearly parallel
   segments; envelope-theorem gradient); angle rows ``cos theta`` (2.14); worst-case rigidity index
-  ``lambda_{d(d+1)/2+1}(R_u^T R_u) / sum L^2`` (2.17, eigenvector gradient); tube length sums;
+  ``lambda_{d(d+1)/2+1}(R_u^T R_u) / sum L^2`` (2.17, eigenvector gradient) and the next
+  ``rig - 1`` eigenvalues over ``sum L^2`` (``greedy.rows.RIGIDITY_ROWS``); tube length sums;
   move rows ``||p_i - p_i^{j-1}||^2`` (2.27).
 
 Notation
@@ -115,7 +116,8 @@ def _seg(p0, p1, q0, q1):
 @njit(cache=True)
 def _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gverts):
     """All feasibility rows at x. grads[r, slot, :] is d row / d x[gverts[r, slot]] (slot < 4),
-    except the rigidity row (returned separately). Returns (rho, drho (n, dim))."""
+    except the ``rig`` rigidity rows (the smallest non-trivial eigenvalues over sum L^2, returned
+    separately). Returns (rho (rig,), drho (rig, n, dim))."""
     n, dim = x.shape
     m = edges.shape[0]
     r = 0
@@ -184,9 +186,9 @@ def _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gve
         gverts[r, 2] = k
         gverts[r, 3] = -1
         r += 1
-    rho = 0.0
-    drho = np.zeros((n, dim))
-    if rig:
+    rho = np.zeros(rig)
+    drho = np.zeros((rig, n, dim))
+    if rig > 0:
         nd = n * dim
         Ru = np.zeros((m, nd))
         S = 0.0
@@ -200,24 +202,26 @@ def _rows(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, vals, grads, gve
                 S += d * d
         lam, V = np.linalg.eigh(Ru.T @ Ru)
         tcount = dim * (dim + 1) // 2
-        lt = lam[tcount]
-        v = V[:, tcount]
-        rho = max(lt, 0.0) / S
-        for kk in range(m):
-            i = edges[kk, 0]
-            j = edges[kk, 1]
-            w = 0.0
-            for c in range(dim):
-                w += (x[i, c] - x[j, c]) * (v[i * dim + c] - v[j * dim + c])
-            for c in range(dim):
-                dv = v[i * dim + c] - v[j * dim + c]
-                dl = 2.0 * w * dv
-                ds = 2.0 * (x[i, c] - x[j, c])
-                drho[i, c] += (dl * S - lt * ds) / (S * S)
-                drho[j, c] -= (dl * S - lt * ds) / (S * S)
-        vals[r] = rho
-        gverts[r, 0] = -2          # marker: dense rigidity row
-        r += 1
+        for e in range(rig):
+            lt = lam[tcount + e]
+            v = V[:, tcount + e]
+            rho[e] = max(lt, 0.0) / S
+            for kk in range(m):
+                i = edges[kk, 0]
+                j = edges[kk, 1]
+                w = 0.0
+                for c in range(dim):
+                    w += (x[i, c] - x[j, c]) * (v[i * dim + c] - v[j * dim + c])
+                for c in range(dim):
+                    dv = v[i * dim + c] - v[j * dim + c]
+                    dl = 2.0 * w * dv
+                    ds = 2.0 * (x[i, c] - x[j, c])
+                    drho[e, i, c] += (dl * S - lt * ds) / (S * S)
+                    drho[e, j, c] -= (dl * S - lt * ds) / (S * S)
+            vals[r] = rho[e]
+            gverts[r, 0] = -2          # marker: dense rigidity row
+            gverts[r, 1] = e           # of eigenvalue e
+            r += 1
     for tt in range(tube_ptr.shape[0] - 1):
         s = 0.0
         for q in range(tube_ptr[tt], tube_ptr[tt + 1]):
@@ -247,9 +251,10 @@ def eval_rows_full(x, edges, pair_v, triples, rig, tube_ptr, tube_edges, n_rows)
     J = np.zeros((n_rows, n * dim))
     for r in range(n_rows):
         if gverts[r, 0] == -2:
+            e = gverts[r, 1]
             for i in range(n):
                 for c in range(dim):
-                    J[r, i * dim + c] = drho[i, c]
+                    J[r, i * dim + c] = drho[e, i, c]
         elif gverts[r, 0] == -3:
             pass
         else:
@@ -373,11 +378,12 @@ def eval_problem(x, z_prev_free, edges, L_ref, pair_v, triples, rig, tube_ptr, t
                     if cj >= 0:
                         J[q, cj] -= U[k, c]
         elif gverts[r, 0] == -2:
+            e = gverts[r, 1]
             for i in range(n):
                 for c in range(dim):
                     ci = colmap[i * dim + c]
                     if ci >= 0:
-                        J[q, ci] = drho[i, c]
+                        J[q, ci] = drho[e, i, c]
         else:
             for slot in range(4):
                 v = gverts[r, slot]

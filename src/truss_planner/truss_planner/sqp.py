@@ -1,4 +1,4 @@
-"""Sequential quadratic programming (SQP) with warm-started OSQP subproblems.
+"""Sequential quadratic programming (SQP) with dense active-set (DAQP) or OSQP subproblems.
 
 Solves small dense nonlinear programs of the form
 
@@ -14,9 +14,12 @@ Each iteration linearises ``c`` at the iterate ``z_k`` and solves the quadratic 
            c_lower - c(z_k)      <= J_k p   <= c_upper - c(z_k)
            -Delta <= p <= Delta                      (box trust region)
 
-with OSQP. The OSQP problem is set up once per problem structure (dense sparsity pattern, so the
-matrices can be updated in place) and every subproblem, in the same solve and in later solves, is
-warm-started from the previous primal-dual solution. When a linearisation is inconsistent (the
+with DAQP (:mod:`truss_planner.dense_qp`, the default: a dual active-set method, exact on its
+active set whatever the conditioning of the rows) or OSQP (``SQPSettings.qp_solver``). The OSQP
+problem is set up once per problem structure (dense sparsity pattern, so the matrices can be
+updated in place) and every subproblem, in the same solve and in later solves, is warm-started
+from the previous primal-dual solution. Either way a subproblem is first tried on the active set
+of the last one. When a linearisation is inconsistent (the
 subproblem is infeasible) the step comes from the elastic subproblem of Fletcher's Sl1QP (the
 nonlinear rows relaxed by penalised slacks). Globalisation: backtracking line search on
 the l1 exact penalty merit ``phi(z) = f(z) + nu * v(z)`` with ``v`` the total constraint
@@ -47,9 +50,13 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
-__all__ = ['SQPSettings', 'SQPResult', 'SQPSolver', 'constraint_violation']
+from . import dense_qp
+
+__all__ = ['QP_SOLVERS', 'SQPSettings', 'SQPResult', 'SQPSolver', 'constraint_violation']
 
 _INF = 1e30
+#: Subproblem solvers of :class:`SQPSolver` (``SQPSettings.qp_solver``).
+QP_SOLVERS = ('daqp', 'osqp')
 _INFEASIBLE = {'primal infeasible', 'primal infeasible inaccurate'}
 _USABLE = {'solved', 'solved inaccurate'}
 
@@ -91,12 +98,18 @@ class SQPSettings:
         excluded, so an active trust box never passes) and complementarity
         ``|y_i| * distance of row i to its bound <= kkt_tol``. Saves the confirming subproblem
         whose only purpose is to return a step below ``step_tol``.
+    qp_solver : {'daqp', 'osqp'}
+        Subproblem solver: DAQP's dense dual active-set method (:mod:`truss_planner.dense_qp`;
+        exact on its active set, a few dozen pivots whatever the conditioning of the rows) or
+        OSQP (ADMM, warm-started, polished; thousands of iterations per subproblem when a
+        rigidity row near its limit makes the rows badly scaled).
     reuse_active_set : bool
-        Before calling OSQP, solve the subproblem's KKT system on the active set of the last
-        polished OSQP solution (equalities always included) and accept that point only when it
-        is primal feasible for every row and its multipliers have the right signs: then it *is*
-        the unique optimum of the strictly convex subproblem. Otherwise (or when the KKT matrix
-        is singular) OSQP solves it, warm-started, and its active set is remembered.
+        Before calling the QP solver, solve the subproblem's KKT system on the active set of the
+        last exact (DAQP or polished OSQP) solution (equalities always included) and accept
+        that point only when it is primal feasible for every row and its multipliers have the
+        right signs: then it *is* the unique optimum of the strictly convex subproblem.
+        Otherwise (or when the KKT matrix is singular) the QP solver solves it, and its active
+        set is remembered.
     """
 
     max_iter: int = 30
@@ -109,7 +122,12 @@ class SQPSettings:
     max_backtracks: int = 12
     obj_tol: float = 1e-9
     kkt_tol: float = 0.0
+    qp_solver: str = 'daqp'
     reuse_active_set: bool = True
+
+    def __post_init__(self) -> None:
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}")
 
 
 @dataclass
@@ -260,6 +278,7 @@ class SQPSolver:
         self._A_indices, self._A_indptr = indices.astype(np.int64), indptr.astype(np.int64)
         self._A_buf = np.vstack([A_lin, np.zeros((self.p, n)), np.ones((1, n))])
         self._A_full = np.vstack([A_lin, np.zeros((self.p, n)), np.eye(n)])    # [A_lin; J; I]
+        self._A_dense = np.vstack([A_lin, np.zeros((self.p, n))])              # [A_lin; J]
         self._active: np.ndarray | None = None       # rows active in the last polished solution
         self.active_set_hits = 0
         self.polish_rescues = 0
@@ -316,7 +335,7 @@ class SQPSolver:
             tl, tu = bounds[0] - z, bounds[1] - z
         l = np.concatenate([np.maximum(self.lin_lower - Az, -_INF), np.full(self.p, -_INF), tl])
         u = np.concatenate([np.minimum(self.lin_upper - Az, _INF), np.full(self.p, _INF), tu])
-        res = self._osqp(np.eye(self.n), np.zeros(self.n), np.zeros((self.p, self.n)), l, u)
+        res = self._solve_qp(np.eye(self.n), np.zeros(self.n), np.zeros((self.p, self.n)), l, u)
         self._active = None              # not the active set of the problem's own subproblems
         self.linear_restorations += 1
         if res.status not in _USABLE or res.x is None or not np.isfinite(res.x).all():
@@ -329,12 +348,20 @@ class SQPSolver:
             if out is not None:
                 self.active_set_hits += 1
                 return out
-        res = self._osqp(B, g, J, l, u)
+        res = self._solve_qp(B, g, J, l, u)
         if res.status_polish == 1 and res.status in _USABLE and np.isfinite(res.y).all():
             self._active = np.sign(res.y) * (res.y != 0.0)
         else:
             self._active = None
         return res
+
+    def _solve_qp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray,
+                  u: np.ndarray):
+        if self.settings.qp_solver == 'daqp':
+            A = self._A_dense                # [A_lin; J]: the fixed rows stay, J is copied in
+            A[self.q:] = J
+            return dense_qp.subproblem(B, g, A, l, u, iter_limit=self.settings.qp_max_iter)
+        return self._osqp(B, g, J, l, u)
 
     def _osqp(self, B: np.ndarray, g: np.ndarray, J: np.ndarray, l: np.ndarray, u: np.ndarray):
         Px, Ax = self._P_data(B), self._A_data(J)
@@ -396,6 +423,9 @@ class SQPSolver:
         s`` (the small quadratic term on ``s`` keeps OSQP away from a pure LP); rows ``[A_lin 0]``,
         ``[J I] >= l_c``, ``[J -I] <= u_c``, ``[I 0]`` (trust box), ``[0 I] >= 0``.
         """
+        if self.settings.qp_solver == 'daqp':
+            return dense_qp.elastic_subproblem(B, g, self.A_lin, J, l_lin, u_lin, l_c, u_c, tl, tu,
+                                               penalty, iter_limit=self.settings.qp_max_iter)
         n, p, q = self.n, self.p, self.q
         Px = np.concatenate([self._P_data(B), np.full(p, 1.0)])
         Mp = np.vstack([self.A_lin, J, J, np.ones((1, n))])

@@ -22,9 +22,13 @@ import numpy as np
 
 from truss_kinematics.constraints import segment_distance_gradient
 from truss_kinematics.model import Robot
-from truss_kinematics.rigidity import rigidity_index_gradient
+from truss_kinematics.rigidity import rigidity_eigen_rows
 
-__all__ = ['FeasibilityRows', 'constraint_report', 'is_complete_graph']
+__all__ = ['RIGIDITY_ROWS', 'FeasibilityRows', 'constraint_report', 'is_complete_graph']
+
+#: Rigidity rows of the greedy step: how many of the smallest non-trivial eigenvalues are
+#: constrained (see :class:`FeasibilityRows`).
+RIGIDITY_ROWS = 3
 
 
 def is_complete_graph(robot: Robot) -> bool:
@@ -42,7 +46,14 @@ class FeasibilityRows:
       (count 2.13);
     - ``angle``: cos(theta) <= cos(theta_min) (2.14, angle stays above the minimum), one row per
       pair of edges at a vertex (count 2.15);
-    - ``rigidity``: worst-case rigidity index >= its minimum (2.17), when enforced;
+    - ``rigidity``: worst-case rigidity index >= its minimum (2.17), when enforced, as
+      :data:`RIGIDITY_ROWS` rows: the smallest non-trivial eigenvalues of ``R_u^T R_u`` over
+      ``sum L^2`` (:func:`truss_kinematics.rigidity.rigidity_eigen_rows`), each ``>=`` the
+      minimum. Only the first is the index; the others are implied by it, but where the next
+      eigenvalue comes down to the first the index is not differentiable, and its linearisation
+      alone forbids what the other eigenvector allows: the greedy steps of the 36-module tetrakis
+      robot along its rigidity limit failed in the SQP from the step where the second eigenvalue
+      came within 3 % of the first;
     - ``tube``: sum of the tube's edge lengths = tube length (isoperimetric robots).
 
     Parameters
@@ -63,6 +74,9 @@ class FeasibilityRows:
         if enforce_rigidity is None:
             enforce_rigidity = not (is_complete_graph(robot) and robot.n >= 5)
         self.enforce_rigidity = bool(enforce_rigidity)
+        t = robot.dim * (robot.dim + 1) // 2
+        self.n_rigidity = (min(RIGIDITY_ROWS, robot.n * robot.dim - t)
+                           if self.enforce_rigidity else 0)
         pairs = []
         for a in range(len(E)):
             for b in range(a + 1, len(E)):
@@ -83,23 +97,22 @@ class FeasibilityRows:
         vt = [E[k] for k in range(len(E))]
         vt += [np.concatenate([E[a], E[b]]) for a, b in self.pairs]
         vt += [t for t in self.triples]
-        if self.enforce_rigidity:
-            vt.append(np.arange(robot.n))
+        vt += [np.arange(robot.n)] * self.n_rigidity
         vt += [np.unique(E[ids].reshape(-1)) for ids in self.tubes]
         self.row_vertices = vt
         self.groups = (['length'] * len(E) + ['distance'] * len(self.pairs)
                        + ['angle'] * len(self.triples)
-                       + (['rigidity'] if self.enforce_rigidity else [])
+                       + ['rigidity'] * self.n_rigidity
                        + ['tube'] * len(self.tubes))
         self.groups = np.array(self.groups)
         lower = np.concatenate([
             np.full(len(E), lim.length_min ** 2), np.full(len(self.pairs), lim.collision_distance),
             np.full(len(self.triples), -np.inf),
-            [lim.rigidity_index_min] if self.enforce_rigidity else [],
+            np.full(self.n_rigidity, lim.rigidity_index_min),
             self.tube_lengths])
         upper = np.concatenate([
             np.full(len(E), lim.length_max ** 2), np.full(len(self.pairs), np.inf),
-            np.full(len(self.triples), self.cos_min), [np.inf] if self.enforce_rigidity else [],
+            np.full(len(self.triples), self.cos_min), np.full(self.n_rigidity, np.inf),
             self.tube_lengths])
         self.lower, self.upper = lower, upper
         self.equality = self.groups == 'tube'
@@ -110,7 +123,7 @@ class FeasibilityRows:
         return len(self.groups)
 
     def kernel_args(self) -> tuple:
-        """(pair_v, triples, rig, tube_ptr, tube_edges, n_rows) for :mod:`greedy_kernels`."""
+        """(pair_v, triples, n_rig, tube_ptr, tube_edges, n_rows) for :mod:`greedy_kernels`."""
         E = self.edges
         pair_v = (np.concatenate([E[self.pairs[:, 0]], E[self.pairs[:, 1]]], axis=1)
                   if len(self.pairs)
@@ -119,7 +132,7 @@ class FeasibilityRows:
         tube_edges = (np.concatenate(self.tubes) if self.tubes else np.zeros(0)).astype(np.int64)
         return (np.ascontiguousarray(pair_v, dtype=np.int64),
                 np.ascontiguousarray(self.triples, dtype=np.int64),
-                bool(self.enforce_rigidity), tube_ptr, tube_edges, int(self.n_rows))
+                int(self.n_rigidity), tube_ptr, tube_edges, int(self.n_rows))
 
     def _build_structure(self) -> None:
         """Row and column of every Jacobian entry, in the order :meth:`evaluate_data` fills them."""
@@ -136,7 +149,7 @@ class FeasibilityRows:
             rows.append(np.repeat(np.arange(r0, r0 + k), nv))
             verts.append(blk.reshape(-1))
             r0 += k
-        if self.enforce_rigidity:
+        for _ in range(self.n_rigidity):
             rows.append(np.full(n, r0))
             verts.append(np.arange(n))
             r0 += 1
@@ -189,9 +202,9 @@ class FeasibilityRows:
                 ga = b / nab[:, None] - (cos / (na * na))[:, None] * a
                 gb = a / nab[:, None] - (cos / (nb * nb))[:, None] * b
                 data.append(np.stack([-(ga + gb), ga, gb], axis=1).reshape(-1))
-        if self.enforce_rigidity:                                    # (2.17)
-            rho, grad = rigidity_index_gradient(x, E)
-            vals.append(np.array([rho]))
+        if self.n_rigidity:                                          # (2.17)
+            rho, grad, _ = rigidity_eigen_rows(x, E, self.n_rigidity)
+            vals.append(rho)
             if jacobian:
                 data.append(grad.reshape(-1))
         if self.tubes:                                               # tube length (sec. 3.4)

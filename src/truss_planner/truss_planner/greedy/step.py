@@ -3,9 +3,15 @@
 :class:`_SupportProblem` is the SQP workspace of the step for a fixed support: decision variables
 are the coordinates of the free (non-support) vertices, rows involving only support vertices are
 dropped, and the index maps of the sparse Jacobians and Hessians are precomputed, so an SQP
-iteration (:class:`truss_planner.sqp.SQPSolver`, warm-started OSQP subproblems) is a handful of
+iteration (:class:`truss_planner.sqp.SQPSolver`, dense DAQP subproblems) is a handful of
 vectorised calls. Its callbacks are shared with the SLSQP solve of the same problem
 (:func:`truss_planner.greedy.slsqp.slsqp_step`).
+
+The constraint curvature ``sum_i y_i d2 c_i`` of the SQP's Hessian model has the length, tube and
+move rows and, whenever their multipliers are non-zero, the rigidity rows (the eigenvalue
+Hessians of :func:`truss_kinematics.rigidity.rigidity_eigen_rows`). Without that term a step
+along the rigidity limit (a shape leaning towards a roll with its index pinned at the planning
+margin) took the SQP 20-56 iterations, or failed and went to SLSQP for 5-12 s; with it, 3.
 
 Notation
 --------
@@ -26,6 +32,8 @@ from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from truss_kinematics.rigidity import rigidity_eigen_rows
 
 from ..sqp import SQPSolver
 
@@ -130,6 +138,7 @@ class _SupportProblem:
         self.c_upper = np.concatenate([hi, np.full(nfree, d2 - margin)])
         self.length_rows = np.flatnonzero(rows.groups[self.keep] == 'length')
         self.tube_rows = np.flatnonzero(rows.groups[self.keep] == 'tube')
+        self.rigidity_rows = np.flatnonzero(rows.groups[self.keep] == 'rigidity')
         tube_ids = np.flatnonzero(rows.groups == 'tube')
         self.tube_edges = [rows.tubes[int(np.flatnonzero(tube_ids == self.keep[r])[0])]
                            for r in self.tube_rows]
@@ -300,6 +309,11 @@ class _SupportProblem:
                     w[ids] += y[r]
                 L, u = length_state(z)
                 H += lengths_hessian(L, u, w)
+            yr = y[self.rigidity_rows]                        # (2.17), the active eigenvalues
+            if np.any(yr != 0.0):
+                k = int(np.flatnonzero(yr)[-1]) + 1
+                Hr = rigidity_eigen_rows(to_x(z), E, k, hessian=True)[2]
+                H += np.tensordot(yr[:k], Hr, axes=1)[np.ix_(self.cols, self.cols)]
             return H
 
         return SimpleNamespace(to_x=to_x, fun=fun, cons=cons, hess_c=hess_c, z_prev=z_prev)
