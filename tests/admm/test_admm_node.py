@@ -253,7 +253,8 @@ def test_agents_drive_the_simulated_truss(ros_context, ros_executor):
 
 @pytest.mark.parametrize('param,value,match', [
     ('executor', 'fancy', "parameter executor: expected one of 'events', 'single', got 'fancy'"),
-    ('cpu_policy', 'fifo', "parameter cpu_policy: expected one of 'normal', 'batch', got 'fifo'"),
+    ('cpu_policy', 'fifo',
+     "parameter cpu_policy: expected one of 'normal', 'batch', 'idle', got 'fifo'"),
     ('rate', 0.0, r'parameter rate: 0.0 is outside the range \[0.01, 1000.0\]'),
     ('rate', 'fast', r"parameter rate: expected a double, got 'fast' \(a string\)"),
     ('vertex', 6, 'parameter vertex: 6 outside 0..5'),

@@ -26,7 +26,7 @@ def _run(*params):
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'executor:=fancy'),
      "parameter executor: expected one of 'events', 'single', got 'fancy'"),
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cpu_policy:=fifo'),
-     "parameter cpu_policy: expected one of 'normal', 'batch', got 'fifo'"),
+     "parameter cpu_policy: expected one of 'normal', 'batch', 'idle', got 'fifo'"),
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cycle_rate:=0.0'),
      'parameter cycle_rate: 0.0 is outside the range [0.1, 200.0]'),
     ((f'robot_file:={ROBOTS}/octahedron.yaml', 'cycle_rate:=fast'),

@@ -11,15 +11,16 @@ from truss_util.cpu_policy import apply_cpu_policy
 
 def test_rejects_an_unknown_policy_naming_the_parameter():
     with pytest.raises(ValueError, match=r"parameter cpu_policy: expected one of \['batch', "
-                                         r"'normal'\], got 'fifo'"):
+                                         r"'idle', 'normal'\], got 'fifo'"):
         apply_cpu_policy('fifo')
     with pytest.raises(ValueError, match="bench --cpu-policy: expected"):
         apply_cpu_policy('', 'bench --cpu-policy')
 
 
-def test_batch_reaches_every_thread_and_threads_started_later_and_normal_restores():
+@pytest.mark.parametrize('policy,kind', [('batch', os.SCHED_BATCH), ('idle', os.SCHED_IDLE)])
+def test_policy_reaches_every_thread_and_threads_started_later_and_normal_restores(policy, kind):
     """Run in a child process (the policy is process-wide; the test process keeps its own):
-    threads that exist before the call and a thread started after it all run SCHED_BATCH, and
+    threads that exist before the call and a thread started after it all run the policy, and
     'normal' sets SCHED_OTHER on all of them again."""
     code = textwrap.dedent('''
         import os, threading
@@ -28,18 +29,19 @@ def test_batch_reaches_every_thread_and_threads_started_later_and_normal_restore
         before = [threading.Thread(target=stop.wait) for _ in range(3)]
         for t in before:
             t.start()
-        n = apply_cpu_policy('batch')
+        n = apply_cpu_policy(POLICY)
         late = threading.Thread(target=stop.wait)
         late.start()
-        batch = thread_policies()
+        applied = thread_policies()
         apply_cpu_policy('normal')
         normal = thread_policies()
         stop.set()
-        print(n, len(batch), sorted(set(batch.values())), sorted(set(normal.values())))
+        print(n, len(applied), sorted(set(applied.values())), sorted(set(normal.values())))
     ''')
+    code = code.replace('POLICY', repr(policy))
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=60, check=True).stdout.split(maxsplit=2)
     n, total, rest = int(out[0]), int(out[1]), out[2]
     assert n >= 4 and total == n + 1            # main + 3 before; plus the late thread
-    assert rest.strip() == f'[{os.SCHED_BATCH}] [{os.SCHED_OTHER}]'
+    assert rest.strip() == f'[{kind}] [{os.SCHED_OTHER}]'
 

@@ -186,8 +186,9 @@ PARAMS = {
     'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 3x the ADMM "
                       "rounds per second here) or 'single' (SingleThreadedExecutor)",
                       read_only=True, choices=EXECUTOR_KINDS),
-    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or 'batch' "
-                        '(truss_util.cpu_policy)', read_only=True, choices=tuple(CPU_POLICIES)),
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal', 'batch' "
+                        "or 'idle' (truss_util.cpu_policy)", read_only=True,
+                        choices=tuple(CPU_POLICIES)),
     'length_reference': Param('auto', "owned actuator rates: 'rates' (L_dot_k = R_k(x_hat) "
                               "x_dot), 'shape' (driven to the member lengths of an agreed shape "
                               "memory, admm_node.length_reference) or 'auto' ('shape' for "

@@ -514,7 +514,7 @@ def run_demo(argv: Sequence[str] | None = None) -> int:
             pp.update(_kv(a.planner_param))
             extra.append(ProcessSpec.ros(
                 'truss_planner', 'planner_node', topics.PLANNER_NODE, params=pp,
-                params_files=[params_file('truss_planner', 'planner_node')]))
+                params_files=[params_file('truss_planner', 'planner_node'), demo_params]))
         else:
             print(f'demo: WARNING: truss_planner/planner_node is not built; mode {a.mode} '
                   "needs it. Falling back to mode 'com' (the demo broadcasts a centre-of-mass "

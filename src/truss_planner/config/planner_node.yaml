@@ -33,3 +33,4 @@
     start_tolerance: 0.01
     state_wait: 2.0
     deviation_tolerance: 0.05
+    cpu_policy: normal

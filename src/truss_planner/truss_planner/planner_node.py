@@ -16,7 +16,7 @@ Parameters (``ros2 param describe`` gives ranges): ``robot`` (library name or YA
 ``waypoints`` (flat ``[x0, y0, x1, y1, ...]``, queued at start), ``bounds`` (grid
 ``[xmin, ymin, xmax, ymax]``), ``obstacles`` (flat boxes), ``gait`` (gait file or name in
 ``share/truss_planner/config/gaits/``), ``goal_tolerance``, ``deviation_tolerance``,
-``start_tolerance``, ``state_wait``; greedy mode: ``greedy_output``, ``horizon``,
+``start_tolerance``, ``state_wait``, ``cpu_policy``; greedy mode: ``greedy_output``, ``horizon``,
 ``margin_length`` / ``margin_collision`` / ``margin_angle`` / ``margin_rigidity`` (planning limits
 moved inward by at least the agents' barrier buffers), ``reach_tolerance``, ``schedule_timeout``.
 
@@ -46,6 +46,7 @@ from truss_msgs.msg import GaitSchedule, TaskCommand, TipEvent, TrussState
 
 from truss_kinematics.model import RobotModelError, load_robot
 from truss_util import topics
+from truss_util.cpu_policy import CPU_POLICIES
 from truss_util.node_main import run_node
 from truss_util.params import Param, declare_parameters
 from truss_util.qos import QOS_COMMAND, QOS_EVENTS, QOS_STATE
@@ -122,6 +123,10 @@ PARAMS = {
     'deviation_tolerance': Param(0.05, 'replan when the measured centre of mass deviates '
                                  'this much from the commanded one [m]', (1e-6, 10.0),
                                  read_only=True),
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal', 'batch' or "
+                        "'idle' (SCHED_IDLE: plan only on CPU time the collective does not want, "
+                        'where both share a small machine; truss_util.cpu_policy)',
+                        read_only=True, choices=tuple(CPU_POLICIES)),
 }
 
 

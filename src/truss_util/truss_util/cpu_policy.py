@@ -1,7 +1,7 @@
 """Linux CPU scheduling policy of a node process (pure: ``os`` only, no rclpy).
 
-The nodes' read-only ``cpu_policy`` parameter (roller_node, admm_node) goes through
-:func:`apply_cpu_policy`:
+The nodes' read-only ``cpu_policy`` parameter (roller_node, admm_node, truss_planner) goes
+through :func:`apply_cpu_policy`:
 
 - ``'normal'``: ``SCHED_OTHER``, the default of every process;
 - ``'batch'``: ``SCHED_BATCH``, for running a whole collective on one small machine (12-13
@@ -10,7 +10,13 @@ The nodes' read-only ``cpu_policy`` parameter (roller_node, admm_node) goes thro
   its round's messages already there. On this 2-core VM that gave 11-17 % more synchronous ADMM
   iterations per second between 12 processes than ``'normal'`` in back-to-back runs
   (``bench/bench_admm.py``). It needs no privileges. On a real robot, where every module has its
-  own computer, keep ``'normal'``: batch trades wake-up latency for throughput.
+  own computer, keep ``'normal'``: batch trades wake-up latency for throughput;
+- ``'idle'``: ``SCHED_IDLE``, for background work that must not take CPU from a control loop on
+  the same machine: the process runs only on CPU time no ``normal`` or ``batch`` process wants.
+  The demo gives it to the planner, whose greedy horizons take seconds of CPU each; on a
+  saturated 2-core machine the collective's container was otherwise starved between cycles.
+  A fully loaded machine can starve an ``idle`` process indefinitely: keep it for work whose
+  delay is harmless (the collective tracks or holds the last schedule meanwhile).
 
 The policy is set on *every* thread of the process (DDS creates its receive and event threads in
 ``rclpy.init`` and at node creation, before parameters can be read); threads started later
@@ -22,7 +28,7 @@ import os
 
 __all__ = ['CPU_POLICIES', 'check_cpu_policy', 'apply_cpu_policy', 'thread_policies']
 
-CPU_POLICIES = {'normal': os.SCHED_OTHER, 'batch': os.SCHED_BATCH}
+CPU_POLICIES = {'normal': os.SCHED_OTHER, 'batch': os.SCHED_BATCH, 'idle': os.SCHED_IDLE}
 
 
 def check_cpu_policy(policy: str, what: str = 'parameter cpu_policy') -> str:
@@ -33,7 +39,7 @@ def check_cpu_policy(policy: str, what: str = 'parameter cpu_policy') -> str:
 
 
 def apply_cpu_policy(policy: str, what: str = 'parameter cpu_policy') -> int:
-    """Set ``policy`` (``'normal'`` or ``'batch'``) on every thread of this process.
+    """Set ``policy`` (a key of :data:`CPU_POLICIES`) on every thread of this process.
 
     Parameters
     ----------
