@@ -12,6 +12,7 @@ from admm_node.graphs import module_graph
 from roller_node.agent import AgentSettings, ModuleAgent, feasible_scale
 from roller_node.control_problem import ControlSettings, VertexCommand
 from roller_node.cycle import CycleMachine
+from roller_node.realised import realised_motion
 from truss_kinematics.model import load_robot
 
 from roller_testkit import exact_measurement, run_network_cycle
@@ -113,8 +114,8 @@ def test_feasible_scale_closed_form():
 def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_limit():
     """An edge close to its maximum length and a teleop command pushing it longer, with only
     two ADMM control rounds (far from converged): the mean of the copies violates the holder's
-    barrier row, the scale flooded with the verdict brings it back, the same on every module,
-    and no roller exceeds the speed limit."""
+    barrier row, the scale flooded with the verdict brings the motion the rollers make of it
+    back inside, the same on every module, and no roller exceeds the speed limit."""
     robot = load_robot('single_tube_2d')
     L = np.linalg.norm(robot.x0[robot.edges[:, 0]] - robot.x0[robot.edges[:, 1]], axis=1)
     robot2 = replace(robot, limits=replace(robot.limits, length_max=float(L[8]) + 0.02))
@@ -131,10 +132,12 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
         sc = {f.scale for f in fins.values()}
         assert len(sc) == 1                              # one common scale
         scales.append(sc.pop())
-        x_dot = fins[0].result.x_dot.reshape(-1)
+        res = fins[0].result
+        # the rows hold for the motion the rollers make of the applied (scaled) motion
+        x_real = realised_motion(robot2, res.x_hat, res.x_dot, s.foot_height_tol).x_real
         for i, a in enumerate(agents):
             pr = a.ctrl.problem
-            assert np.all(pr.G @ x_dot <= pr.h_safe + 1e-9), (c, i)
+            assert np.all(pr.G @ x_real.reshape(-1) <= pr.h_safe + 1e-9), (c, i)
             assert abs(fins[i].result.s_dot) <= 0.03 + 1e-12
     assert min(scales) < 1.0                             # the scale did act
 

@@ -60,9 +60,11 @@ the minimum over the collective (:mod:`admm_node.rounds`), and every module appl
 Latency. A measurement is sensed up to one sensor period before the cycle starts, and the
 cycle's motion is applied about one cycle after it starts; at 0.1-0.2 m/s vertex speeds the
 shape moves 1-3 cm meanwhile, as much as the barrier buffers. Each cycle's estimate therefore
-targets the time the motion is applied: the warm start is moved along the last agreed motion
-(:meth:`ModuleAgent.predict`) and each measurement is carried forward along it from its stamp
-to that time (:meth:`ModuleAgent.begin_estimation`), a first-order latency compensation.
+targets the time the motion is applied: the warm start is moved along the last applied motion
+as the rollers made it (:meth:`ModuleAgent.predict` with :attr:`CycleResult.motion`, not the
+agreed ``x_dot``, which the rollers realise only in part) and each measurement is carried
+forward along it from its stamp to that time (:meth:`ModuleAgent.begin_estimation`), a
+first-order latency compensation.
 
 Moving only on an estimate that explains the measurements. After a tip the body has rolled
 rigidly by 10-15 deg while the warm-started estimate has not (about 0.25 m off on the
@@ -72,6 +74,12 @@ estimate; when a residual exceeds ``residual_stop`` its safe scale is 0 until th
 below half of it, and a module whose contact sensor changed (a touch-down or lift-off) sets it
 to 0 for that cycle, so the collective stops in agreement until the estimate has caught up (a
 few cycles) and then moves on by itself.
+
+The safe scale judges the motion the rollers make. Each module applies only its roller rate
+``s_dot`` (eq. 3.14) of the agreed ``x_dot``, and the shape moves with the edge rates of all the
+rollers (eq. 2.5), which differs from ``x_dot`` as far as ADMM's agreed motion breaks the tube
+lengths and is not realisable: the barrier rows and a vertex speed cap are checked on that
+realised motion (:mod:`roller_node.realised`).
 
 Notation
 --------
@@ -96,8 +104,8 @@ from admm_node.rounds import CycleAbort
 from admm_node.safe_scale import StaleEstimateStop, feasible_scale, resume_fraction
 from truss_kinematics.model import Robot
 
-from .control_problem import (ControlSettings, VertexCommand, cached_per_robot, control_problem,
-                              module_rate)
+from .control_problem import ControlSettings, VertexCommand, cached_per_robot, control_problem
+from .realised import realised_motion, vertex_speed_scale
 
 __all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'catch_up_rounds',
            'CATCH_UP_ROUNDS_D3', 'ESTIMATE_METHODS', 'measured_vertices', 'measurement_layout']
@@ -200,6 +208,9 @@ class AgentSettings:
         average, flooding every copy, or whichever needs fewer rounds on the module graph.
     speed_limit : float
         Roller speed limit [m/s] the common scale keeps ``|s_dot|`` under (inf: none).
+    vertex_speed_limit : float
+        Vertex speed limit [m/s] the common scale keeps the realised motion under
+        (:mod:`roller_node.realised`; inf: none).
     residual_stop : float
         Largest accepted difference between a measured relative position and the agreed
         estimate's [m] (per coordinate); beyond it the module's safe scale is 0 (inf: never).
@@ -229,6 +240,7 @@ class AgentSettings:
     agreement: bool = True
     agreement_method: str = 'auto'
     speed_limit: float = float('inf')
+    vertex_speed_limit: float = float('inf')
     residual_stop: float = float('inf')
     max_lead: float = 0.5
     anchor_mode: str = 'one_foot'
@@ -258,13 +270,18 @@ class CycleResult:
         The same for the control ADMM copies before the agreement rounds [m/s] (equal to
         ``disagreement`` without agreement rounds).
     scale : float
-        Largest ``t`` in [0, 1] with ``t x_dot`` inside this module's barrier rows and speed limit
+        Largest ``t`` in [0, 1] with the realised motion of ``t x_dot`` (what the rollers make
+        of it, :mod:`roller_node.realised`) inside this module's barrier rows and the vertex and
+        roller speed limits
         (the collective applies the minimum over all modules, :mod:`admm_node.rounds`).
     residual : float
         Largest difference between this module's measured relative positions and the agreed
         estimate's [m].
     stop_reason : str
         Why this module's scale is 0 ('' otherwise).
+    x_real : ndarray, shape (n, dim), optional
+        The motion the rollers make of ``x_dot`` (:mod:`roller_node.realised`): what the shape
+        does, and what the next cycle's estimate is carried forward with (None: ``x_dot``).
     """
 
     x_hat: np.ndarray
@@ -277,12 +294,19 @@ class CycleResult:
     scale: float = 1.0
     residual: float = 0.0
     stop_reason: str = ''
+    x_real: np.ndarray | None = None
+
+    @property
+    def motion(self) -> np.ndarray:
+        """The motion the shape makes, (n, dim): ``x_real``, else ``x_dot``."""
+        return self.x_dot if self.x_real is None else self.x_real
 
     def scaled(self, t: float) -> CycleResult:
         """The result with the motion scaled by ``t`` (the collective's common scale)."""
         if t >= 1.0:
             return self
-        return replace(self, x_dot=self.x_dot * t, s_dot=self.s_dot * t)
+        return replace(self, x_dot=self.x_dot * t, s_dot=self.s_dot * t,
+                       x_real=None if self.x_real is None else self.x_real * t)
 
 
 class ModuleAgent(AgreedPhases):
@@ -553,9 +577,12 @@ class ModuleAgent(AgreedPhases):
         dis = spread(x, X)
         primal = float(np.linalg.norm(x - X.mean(axis=0))) if X.size else 0.0
         x_dot = x.reshape(self.robot.n, self.robot.dim).copy()
-        s_dot = module_rate(self.robot, self.module_id, self.x_hat, x_dot)
+        # what the rollers make of the agreed motion is what the barrier rows must judge
+        real = realised_motion(self.robot, self.x_hat, x_dot, self.settings.foot_height_tol)
+        s_dot = float(real.s_dot[self.module_id])
         pr = self.ctrl.problem
-        t = feasible_scale(pr.G, pr.h_safe, x)
+        t = min(feasible_scale(pr.G, pr.h_safe, real.x_real.reshape(-1)),
+                vertex_speed_scale(real.x_real, self.settings.vertex_speed_limit))
         if abs(s_dot) * t > self.settings.speed_limit:
             t = self.settings.speed_limit / abs(s_dot)
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
@@ -567,7 +594,7 @@ class ModuleAgent(AgreedPhases):
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
                            primal=primal, est_disagreement=self.est_disagreement,
                            admm_disagreement=admm_dis, scale=t, residual=residual,
-                           stop_reason=stop)
+                           stop_reason=stop, x_real=real.x_real)
 
     def measurement_residual(self) -> float:
         """``max |(x_hat_j - x_hat_v) - v_vj|`` over this cycle's relative-position measurements at

@@ -108,6 +108,7 @@ def agent_settings(p: Mapping[str, object]) -> AgentSettings:
         control=control_settings(p, False), agreement=bool(p['agreement']),
         agreement_method=str(p.get('agreement_method', 'auto')),
         speed_limit=float(p['speed_margin']) * float(p['max_speed']),
+        vertex_speed_limit=float(p['max_vertex_speed']),
         residual_stop=float(p['residual_stop']),
         estimate_method=str(p.get('estimate_method', 'flooded')))
 

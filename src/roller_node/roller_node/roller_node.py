@@ -127,8 +127,9 @@ PARAMS = {
     'pid_kd': Param(0.0, 'PID derivative gain (on measurement) [-]', (0.0, 1e3)),
     'pid_tau_d': Param(0.0, 'PID derivative filter time constant [s]', (0.0, 10.0)),
     'max_speed': Param(0.1, 'roller speed limit (PID output saturation) [m/s]', (1e-4, 10.0)),
-    'max_vertex_speed': Param(0.3, 'largest accepted commanded vertex / COM speed [m/s]',
-                              (1e-4, 10.0)),
+    'max_vertex_speed': Param(0.3, 'largest accepted commanded vertex / COM speed [m/s]; the '
+                              'common motion scale also keeps every vertex of the realised '
+                              'motion under it (roller_node.realised)', (1e-4, 10.0)),
     'teleop_timeout': Param(0.5, 'a teleop Twist is valid this long after it arrived [s, node '
                             'clock]', (0.01, 60.0)),
     'command_max_age': Param(1.0, 'planner commands stamped longer ago are stale [s, node clock]',
@@ -163,9 +164,9 @@ PARAMS = {
     'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 2x the cycle "
                       "rate here) or 'single' (SingleThreadedExecutor)", read_only=True,
                       choices=EXECUTOR_KINDS),
-    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal' or 'batch' "
-                        "(SCHED_BATCH: more ADMM rounds per second when a whole collective shares "
-                        "a small machine; truss_util.cpu_policy)", read_only=True,
+    'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal', 'batch' or "
+                        "'idle' (SCHED_BATCH: more ADMM rounds per second when a whole "
+                        "collective shares a small machine; truss_util.cpu_policy)", read_only=True,
                         choices=tuple(CPU_POLICIES)),
     'barrier_gamma': Param(2.0, 'feasibility barrier rate: J_g x_dot <= -gamma g [1/s]',
                            (0.0, 100.0)),
@@ -223,6 +224,7 @@ class RollerNode(Node):
             ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
             agreement=bool(gp('agreement')), agreement_method=gp('agreement_method'),
             speed_limit=gp('speed_margin') * gp('max_speed'),
+            vertex_speed_limit=gp('max_vertex_speed'),
             residual_stop=gp('residual_stop'), estimate_method=gp('estimate_method'))
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
@@ -474,7 +476,7 @@ class RollerNode(Node):
             dt = now - self._prev_start
             self._intervals.append(dt)
             if dt > 0.0 and self._prev_result is not None:
-                self.agent.predict(self._prev_result.x_dot, dt)
+                self.agent.predict(self._prev_result.motion, dt)    # what the shape did
                 if self._s_ref is not None:
                     self._s_ref += self._prev_result.s_dot * dt
                 if self._prev_scale < 1.0:
