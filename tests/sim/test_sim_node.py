@@ -192,6 +192,43 @@ def test_bad_commands_are_rejected_with_a_reason(ros_context, ros_executor):
         probe.destroy_node()
 
 
+def test_a_stale_command_stops_the_motor_it_was_meant_for(ros_context, ros_executor):
+    """A motor runs a valid command; its sender's next command arrives stale: it is rejected,
+    and the motor stops at once instead of running the superseded command until
+    command_timeout."""
+    m = _imports()
+    from truss_util import qos, topics
+    from std_msgs.msg import Header
+    from truss_sim.conversions import time_to_msg
+
+    sim_node = _sim_node(ros_context, **PARAMS)
+    probe = m['rclpy'].create_node('probe_stale', context=ros_context)
+    MC = m['MotorCommand']
+    pub = probe.create_publisher(MC, topics.module_topic(4, 'motor_cmd'), qos.QOS_COMMAND)
+    ros_executor.add_node(sim_node)
+    ros_executor.add_node(probe)
+    try:
+        assert spin_until(ros_executor, lambda: sim_node.sim.time >= 0.6, timeout=60.0)
+        k4 = list(sim_node.sim.motor_ids).index(4)
+        pub.publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.1))
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] > 0.0,
+                          timeout=30.0)
+        t_run = sim_node.sim.time
+        now = sim_node.sim.time
+        pub.publish(MC(kind=MC.KIND_ROLLER, motor_id=4, velocity=0.05,
+                       header=Header(stamp=time_to_msg(now - 2.0 * PARAMS['command_timeout']))))
+        assert spin_until(ros_executor, lambda: sim_node.sim.state.motor_commands[k4] == 0.0,
+                          timeout=30.0)
+        assert any('stale' in r for _, r in sim_node.rejections)
+        # well before the running command would have timed out by itself
+        assert sim_node.sim.time - t_run < 0.5 * PARAMS['command_timeout']
+    finally:
+        ros_executor.remove_node(probe)
+        ros_executor.remove_node(sim_node)
+        sim_node.destroy_node()
+        probe.destroy_node()
+
+
 def test_commands_with_apply_at_switch_their_motors_in_the_same_step(ros_context,
                                                                       ros_executor):
     """Two modules' commands sent a few steps apart, both with the same future ``apply_at``,

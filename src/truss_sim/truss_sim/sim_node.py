@@ -38,7 +38,11 @@ Commands. The latest valid command of each motor is applied until it goes stale:
 rejected (and logged with the reason) when its velocity is NaN or infinite, its kind or motor id
 does not match the topic, the motor is unknown or passive, or its header stamp is older than
 ``command_timeout`` s of sim time; a motor whose last command arrived more than ``command_timeout``
-s of sim time ago is commanded 0 (logged once). ``hold: true`` means velocity 0.
+s of sim time ago is commanded 0 (logged once). A stale command also stops its motor at once:
+it is the sender's newest decision, so the command the motor runs (and any waiting one) is
+superseded too, though it is not stale yet; a 36-module collective whose cycles ran late kept
+running the previous cycle's rates for up to ``command_timeout`` that way and crossed its
+rigidity limit. ``hold: true`` means velocity 0.
 A command with a future ``apply_at`` waits until the first step that starts at or after it (less
 half a step), so the commands that the agents of one control cycle compute at slightly
 different times (all with the same ``apply_at``) switch their motors in the same step. A newer
@@ -333,6 +337,11 @@ class TrussSimNode(Node):
         if stamp > 0.0 and stamp < now - self.command_timeout:
             self._reject(topic, f'stale: stamped {stamp:.3f} s, sim time {now:.3f} s '
                                 f'(command_timeout {self.command_timeout} s)')
+            # the sender has decided anew, too late to apply: its previous command (computed on
+            # an older state still) is superseded as well, and the motor stops
+            self._pending.pop(motor_id, None)
+            if motor_id in self._commands:
+                self._commands[motor_id] = (0.0, now)
             return
         apply_at = conv.time_from_msg(msg.apply_at)
         if apply_at > 0.0 and stamp > now + self.command_timeout:
