@@ -19,6 +19,11 @@ judges ``x_real``, and caps its vertex speed: near a flat (barely rigid) shape a
 rate moves the vertices fast (``H`` is ill-conditioned there), and a fast motion leaves the
 first-order barrier's prediction sooner when a cycle runs late.
 
+Each module applies its component of this least-squares ``s_dot``, the rates ``x_real`` is made
+of. (Before, each module walked its tube from the passive module, ``s_dot_k = sum_{j<k}
+L_dot_j``, :func:`roller_node.control_problem.module_rate`: the same for a motion that keeps
+the tube lengths, but for ADMM's inexact one the last edge of each tube took the whole error.)
+
 The feet are the vertices whose estimated height is below ``foot_height_tol`` (the estimate
 anchors every foot's height at 0), in vertex order: foot ``a`` (lowest id) is held in every
 coordinate, ``b`` slides along ``b - a``, ``c`` is held vertically (sec. 2.4.3). Which foot is
