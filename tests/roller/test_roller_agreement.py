@@ -9,6 +9,7 @@ import pytest
 from admm_node.centralized import solve_qp, stack_constraints
 from admm_node.consensus import AdmmParams
 from admm_node.graphs import module_graph
+from admm_node.safe_scale import limiting_row
 from roller_node.agent import AgentSettings, ModuleAgent, feasible_scale
 from roller_node.control_problem import ControlSettings, VertexCommand
 from roller_node.cycle import CycleMachine
@@ -111,6 +112,20 @@ def test_feasible_scale_closed_form():
     assert feasible_scale(np.array([[1.0, 0.0]]), np.array([-1.0]), np.array([1.0, 0.0])) == 1.0
 
 
+def test_limiting_row_is_the_row_that_sets_the_scale():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        G = rng.normal(size=(6, 4))
+        h = np.abs(rng.normal(size=6)) * (rng.random(6) < 0.7)
+        x = rng.normal(size=4) * 3
+        t, k = feasible_scale(G, h, x), limiting_row(G, h, x)
+        if t == 1.0:
+            assert k == -1
+        else:                                   # row k alone gives the same scale
+            assert feasible_scale(G[[k]], h[[k]], x) == pytest.approx(t, abs=1e-12)
+    assert limiting_row(np.zeros((0, 3)), np.zeros(0), np.ones(3)) == -1
+
+
 def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_limit():
     """An edge close to its maximum length and a teleop command pushing it longer, with only
     two ADMM control rounds (far from converged): the mean of the copies violates the holder's
@@ -125,7 +140,7 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
     machines = [CycleMachine(a, verdict_rounds=module_graph(robot2).diameter()) for a in agents]
     cmds = {4: [VertexCommand('teleop', 4, np.array([0.0, 0.1]))]}
     rng = np.random.default_rng(0)
-    scales = []
+    scales, limiting = [], set()
     for c in range(5):
         fins = run_network_cycle(machines, robot2, robot2.x0, c, cmds, rng)
         assert all(f.reason == '' for f in fins.values())
@@ -139,7 +154,12 @@ def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_lim
             pr = a.ctrl.problem
             assert np.all(pr.G @ x_real.reshape(-1) <= pr.h_safe + 1e-9), (c, i)
             assert abs(fins[i].result.s_dot) <= 0.03 + 1e-12
+        limiting.update(f.result.limiting for f in fins.values())
     assert min(scales) < 1.0                             # the scale did act
+    # and the modules name what set their scale: the edge's row, or a roller's speed limit
+    assert 'length_max[8]' in limiting or 'roller speed' in limiting, limiting
+    assert all(v in ('', 'roller speed', 'vertex speed') or v.startswith('length_max[')
+               for v in limiting), limiting
 
 
 def test_a_rolled_body_stops_the_collective_until_the_estimate_catches_up():

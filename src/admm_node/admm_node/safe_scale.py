@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ['HOLD_FRACTION', 'ROW_TOLERANCE', 'NOISE_SIGMAS', 'RESUME_FALSE_HOLD',
-           'StaleEstimateStop', 'feasible_scale', 'hold_gamma', 'resume_fraction', 'speed_scale']
+           'StaleEstimateStop', 'feasible_scale', 'hold_gamma', 'limiting_row', 'resume_fraction',
+           'speed_scale']
 
 
 #: A row counts as met when ``G x`` exceeds its bound by at most this (the units of the row per
@@ -43,6 +44,19 @@ def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray,
     if not np.any(viol):
         return 1.0
     return float(max(0.0, min(1.0, np.min(h[viol] / Gx[viol]))))
+
+
+def limiting_row(G: np.ndarray, h: np.ndarray, x: np.ndarray,
+                 tol: float = ROW_TOLERANCE) -> int:
+    """Index of the row of ``G`` that sets :func:`feasible_scale` (its smallest ``h / G x``
+    among the violated rows with ``h >= 0``), or -1 when no row limits (scale 1)."""
+    if G.shape[0] == 0:
+        return -1
+    Gx = G @ x
+    viol = np.flatnonzero((Gx > h + tol) & (h >= 0.0))
+    if not len(viol):
+        return -1
+    return int(viol[np.argmin(h[viol] / Gx[viol])])
 
 
 #: ``residual_stop`` in standard deviations of the relative-position noise (0.06 m against the

@@ -101,7 +101,8 @@ from admm_node.estimation import Anchor, relative_position_problem
 from admm_node.flooded_estimate import MeasurementLayout
 from admm_node.flooding import Flood, flood_plan
 from admm_node.rounds import CycleAbort
-from admm_node.safe_scale import StaleEstimateStop, feasible_scale, resume_fraction
+from admm_node.safe_scale import (StaleEstimateStop, feasible_scale, limiting_row,
+                                  resume_fraction)
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, cached_per_robot, control_problem
@@ -282,6 +283,10 @@ class CycleResult:
     x_real : ndarray, shape (n, dim), optional
         The motion the rollers make of ``x_dot`` (:mod:`roller_node.realised`): what the shape
         does, and what the next cycle's estimate is carried forward with (None: ``x_dot``).
+    limiting : str
+        What sets this module's ``scale`` below 1: the label of its limiting row (e.g.
+        ``'rigidity[6]'``, ``'support[3,9]'``), ``'vertex speed'`` or ``'roller speed'``; ''
+        at scale 1.
     """
 
     x_hat: np.ndarray
@@ -295,6 +300,7 @@ class CycleResult:
     residual: float = 0.0
     stop_reason: str = ''
     x_real: np.ndarray | None = None
+    limiting: str = ''
 
     @property
     def motion(self) -> np.ndarray:
@@ -581,10 +587,18 @@ class ModuleAgent(AgreedPhases):
         real = realised_motion(self.robot, self.x_hat, x_dot, self.settings.foot_height_tol)
         s_dot = float(real.s_dot[self.module_id])
         pr = self.ctrl.problem
-        t = min(feasible_scale(pr.G, pr.h_safe, real.x_real.reshape(-1)),
-                vertex_speed_scale(real.x_real, self.settings.vertex_speed_limit))
+        t_rows = feasible_scale(pr.G, pr.h_safe, real.x_real.reshape(-1))
+        t_speed = vertex_speed_scale(real.x_real, self.settings.vertex_speed_limit)
+        t, limiting = min(t_rows, t_speed), ''
+        if t < 1.0:                          # what sets this module's scale, for its status
+            k = limiting_row(pr.G, pr.h_safe, real.x_real.reshape(-1))
+            n_eq = pr.A.shape[0]
+            limiting = ('vertex speed' if t_speed <= t_rows else
+                        str(pr.labels[n_eq + k]) if 0 <= k and n_eq + k < len(pr.labels)
+                        else 'a barrier row')
         if abs(s_dot) * t > self.settings.speed_limit:
             t = self.settings.speed_limit / abs(s_dot)
+            limiting = 'roller speed'
         admm_dis = dis if not self.agreement_rounds else self.admm_disagreement
         residual = self.measurement_residual()
         contact = bool(self.measurement.contact) if self.measurement is not None else False
@@ -594,7 +608,7 @@ class ModuleAgent(AgreedPhases):
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
                            primal=primal, est_disagreement=self.est_disagreement,
                            admm_disagreement=admm_dis, scale=t, residual=residual,
-                           stop_reason=stop, x_real=real.x_real)
+                           stop_reason=stop, x_real=real.x_real, limiting=limiting)
 
     def measurement_residual(self) -> float:
         """``max |(x_hat_j - x_hat_v) - v_vj|`` over this cycle's relative-position measurements at

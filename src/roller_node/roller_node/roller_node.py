@@ -564,6 +564,8 @@ class RollerNode(Node):
             # allows no motion): the motor stops, the PID does not pull towards a stale reference
             reason = ('collective stopped: ' + res.stop_reason if res.stop_reason
                       else 'collective stopped (common motion scale 0)')
+            if not res.stop_reason and res.scale <= 0.0 and res.limiting:
+                reason += f'; here: {res.limiting}'     # this module's row that allows none
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
         self._sync_gait_clock(f.sync)
