@@ -9,8 +9,8 @@ import pytest
 from admm_node.centralized import solve_qp, stack_constraints
 from admm_node.consensus import AdmmParams
 from admm_node.graphs import module_graph
-from admm_node.safe_scale import limiting_row
-from roller_node.agent import AgentSettings, ModuleAgent, feasible_scale
+from admm_node.safe_scale import feasible_scale, limiting_row
+from roller_node.agent import AgentSettings, ModuleAgent
 from roller_node.control_problem import ControlSettings, VertexCommand
 from roller_node.cycle import CycleMachine
 from roller_node.realised import realised_motion
@@ -96,12 +96,16 @@ def test_warm_started_cycles_agree_exactly_and_stay_near_the_centralised_motion(
     assert np.median(err[10:]) < 1e-3
 
 
+def _random_rows(rng, g):
+    """Rows ``G`` (g, 4), bounds ``h`` >= 0 (about 30 % zero) and a motion ``x`` (4,)."""
+    return (rng.normal(size=(g, 4)), np.abs(rng.normal(size=g)) * (rng.random(g) < 0.7),
+            rng.normal(size=4) * 3)
+
+
 def test_feasible_scale_closed_form():
     rng = np.random.default_rng(0)
     for _ in range(200):
-        G = rng.normal(size=(5, 4))
-        h = np.abs(rng.normal(size=5)) * (rng.random(5) < 0.7)
-        x = rng.normal(size=4) * 3
+        G, h, x = _random_rows(rng, 5)
         t = feasible_scale(G, h, x)
         assert 0.0 <= t <= 1.0
         assert np.all(G @ (t * x) <= h + 1e-12)
@@ -115,15 +119,14 @@ def test_feasible_scale_closed_form():
 def test_limiting_row_is_the_row_that_sets_the_scale():
     rng = np.random.default_rng(5)
     for _ in range(200):
-        G = rng.normal(size=(6, 4))
-        h = np.abs(rng.normal(size=6)) * (rng.random(6) < 0.7)
-        x = rng.normal(size=4) * 3
-        t, k = feasible_scale(G, h, x), limiting_row(G, h, x)
+        G, h, x = _random_rows(rng, 6)
+        (t, k), t_ref = limiting_row(G, h, x), feasible_scale(G, h, x)
+        assert t == t_ref
         if t == 1.0:
             assert k == -1
         else:                                   # row k alone gives the same scale
             assert feasible_scale(G[[k]], h[[k]], x) == pytest.approx(t, abs=1e-12)
-    assert limiting_row(np.zeros((0, 3)), np.zeros(0), np.ones(3)) == -1
+    assert limiting_row(np.zeros((0, 3)), np.zeros(0), np.ones(3)) == (1.0, -1)
 
 
 def test_the_collective_applies_one_scale_that_keeps_every_row_and_the_speed_limit():

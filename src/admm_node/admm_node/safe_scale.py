@@ -37,26 +37,23 @@ def feasible_scale(G: np.ndarray, h: np.ndarray, x: np.ndarray,
     Rows with ``h < 0`` (the motion must leave a violated region) cannot be met by scaling and
     are left to the barrier of the next cycle. Shapes: G (g, nv), h (g,), x (nv,).
     """
-    if G.shape[0] == 0:
-        return 1.0
-    Gx = G @ x
-    viol = (Gx > h + tol) & (h >= 0.0)
-    if not np.any(viol):
-        return 1.0
-    return float(max(0.0, min(1.0, np.min(h[viol] / Gx[viol]))))
+    return limiting_row(G, h, x, tol)[0]
 
 
 def limiting_row(G: np.ndarray, h: np.ndarray, x: np.ndarray,
-                 tol: float = ROW_TOLERANCE) -> int:
-    """Index of the row of ``G`` that sets :func:`feasible_scale` (its smallest ``h / G x``
-    among the violated rows with ``h >= 0``), or -1 when no row limits (scale 1)."""
+                 tol: float = ROW_TOLERANCE) -> tuple[float, int]:
+    """:func:`feasible_scale` and the index of the row that sets it (the smallest ``h / G x``
+    among the violated rows with ``h >= 0``): ``(t, k)``, ``k = -1`` when no row limits
+    (``t = 1``)."""
     if G.shape[0] == 0:
-        return -1
+        return 1.0, -1
     Gx = G @ x
     viol = np.flatnonzero((Gx > h + tol) & (h >= 0.0))
     if not len(viol):
-        return -1
-    return int(viol[np.argmin(h[viol] / Gx[viol])])
+        return 1.0, -1
+    ratio = h[viol] / Gx[viol]
+    k = int(np.argmin(ratio))
+    return float(max(0.0, min(1.0, ratio[k]))), int(viol[k])
 
 
 #: ``residual_stop`` in standard deviations of the relative-position noise (0.06 m against the

@@ -101,8 +101,7 @@ from admm_node.estimation import Anchor, relative_position_problem
 from admm_node.flooded_estimate import MeasurementLayout
 from admm_node.flooding import Flood, flood_plan
 from admm_node.rounds import CycleAbort
-from admm_node.safe_scale import (StaleEstimateStop, feasible_scale, limiting_row,
-                                  resume_fraction)
+from admm_node.safe_scale import StaleEstimateStop, limiting_row, resume_fraction
 from truss_kinematics.model import Robot
 
 from .control_problem import ControlSettings, VertexCommand, cached_per_robot, control_problem
@@ -587,11 +586,10 @@ class ModuleAgent(AgreedPhases):
         real = realised_motion(self.robot, self.x_hat, x_dot, self.settings.foot_height_tol)
         s_dot = float(real.s_dot[self.module_id])
         pr = self.ctrl.problem
-        t_rows = feasible_scale(pr.G, pr.h_safe, real.x_real.reshape(-1))
+        t_rows, k = limiting_row(pr.G, pr.h_safe, real.x_real.reshape(-1))
         t_speed = vertex_speed_scale(real.x_real, self.settings.vertex_speed_limit)
         t, limiting = min(t_rows, t_speed), ''
         if t < 1.0:                          # what sets this module's scale, for its status
-            k = limiting_row(pr.G, pr.h_safe, real.x_real.reshape(-1))
             n_eq = pr.A.shape[0]
             limiting = ('vertex speed' if t_speed <= t_rows else
                         str(pr.labels[n_eq + k]) if 0 <= k and n_eq + k < len(pr.labels)
