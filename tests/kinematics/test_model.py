@@ -189,3 +189,24 @@ def test_plane_of_the_library_robots(name, plane, ground, horizontal):
     floor-plane robot none and two; 3D robots have no plane field."""
     r = robot(name)
     assert r.plane == plane and r.has_ground is ground and r.n_horizontal == horizontal
+
+
+def test_shared_robot_is_one_object_per_file_content(tmp_path):
+    """``shared_robot``: the same path gives the same (read-only) object, equal to a fresh
+    ``load_robot``; an edited file is loaded afresh; a missing file raises as ``load_robot``."""
+    from truss_kinematics.model import shared_robot
+    src = ROBOTS_DIR / 'octahedron.yaml'
+    f = tmp_path / 'octahedron.yaml'
+    f.write_text(src.read_text())
+    a, b = shared_robot(f), shared_robot(str(f))
+    assert a is b
+    fresh = load_robot(f)
+    assert fresh is not a
+    np.testing.assert_array_equal(a.x0, fresh.x0)
+    np.testing.assert_array_equal(a.edges, fresh.edges)
+    assert not a.x0.flags.writeable
+    f.write_text(src.read_text().replace('name: octahedron', 'name: octahedron_edited', 1))
+    c = shared_robot(f)
+    assert c is not a and c.name == 'octahedron_edited'
+    with pytest.raises(RobotModelError, match='cannot read robot file'):
+        shared_robot(tmp_path / 'missing.yaml')

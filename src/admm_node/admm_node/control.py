@@ -464,9 +464,41 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
     """
     n, dim, nv = spec.n, spec.dim, spec.nv
     x = np.asarray(x_hat, dtype=float).reshape(n, dim)
-    out = []
     if not spec.inequalities:
-        return out
+        return []
+    out = list(_shape_rows(spec, x))
+    if spec.ground:
+        up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
+        sup = set(int(s) for s in support)
+        for v in np.flatnonzero(x[:, up] < spec.margin_ground):
+            v = int(v)
+            foot = contact_of(v) if contact_of is not None else v in sup
+            if foot:
+                continue
+            row = np.zeros(nv)
+            row[v * dim + up] = -1.0                       # g = -z_v
+            rate = -spec.gamma * (-float(x[v, up]) + spec.buffer_ground)
+            hv = max(rate, 0.0)
+            hs = max(hv, 0.5 * spec.gamma * (float(x[v, up]) - 0.5 * spec.buffer_ground))
+            out.append(BarrierRow('ground', (v,), row, hv, f'ground[{v}]', hs, rate))
+    return out
+
+
+#: Shapes whose barrier rows (without the ground rows) :func:`_shape_rows` keeps.
+_ROWS_MEMO: dict = {}
+
+
+def _shape_rows(spec: ControlSpec, x: np.ndarray) -> tuple:
+    """The barrier rows of :func:`barrier_rows` that depend on the shape alone (lengths,
+    collisions, angles, rigidity index), memoised on the spec object and the exact bytes of
+    ``x``: every agent of a process (an ``agent_container``) holds the same spec object and, after
+    the estimation phase, the same ``x_hat`` bit for bit, and builds every row before keeping the
+    ones it owns. The rows' arrays are read-only (shared by the agents)."""
+    key = (id(spec), x.tobytes())
+    hit = _ROWS_MEMO.get(key)
+    if hit is not None and hit[0] is spec:
+        return hit[1]
+    out = []
     cs, rigidity = _shape_constraints(spec, x)
     kind = cs.kind
     value, limit = cs.value, cs.limit
@@ -509,20 +541,12 @@ def barrier_rows(spec: ControlSpec, x_hat: np.ndarray, support: Sequence[int] = 
             hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min
                                              - 0.5 * spec.buffer_rigidity))
             out.append(BarrierRow('rigidity', (k,), -grad, hv, f'rigidity[{k}]', hs, rate))
-    if spec.ground:
-        up = dim - 1                                       # vertical axis (z in 3D, y in 2D)
-        sup = set(int(s) for s in support)
-        for v in np.flatnonzero(x[:, up] < spec.margin_ground):
-            v = int(v)
-            foot = contact_of(v) if contact_of is not None else v in sup
-            if foot:
-                continue
-            row = np.zeros(nv)
-            row[v * dim + up] = -1.0                       # g = -z_v
-            rate = -spec.gamma * (-float(x[v, up]) + spec.buffer_ground)
-            hv = max(rate, 0.0)
-            hs = max(hv, 0.5 * spec.gamma * (float(x[v, up]) - 0.5 * spec.buffer_ground))
-            out.append(BarrierRow('ground', (v,), row, hv, f'ground[{v}]', hs, rate))
+    for r in out:
+        r.J.setflags(write=False)
+    out = tuple(out)
+    if len(_ROWS_MEMO) >= SHAPE_MEMO_SIZE:
+        _ROWS_MEMO.pop(next(iter(_ROWS_MEMO)))             # the oldest shape
+    _ROWS_MEMO[key] = (spec, out)
     return out
 
 

@@ -61,7 +61,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from truss_msgs.msg import GaitSchedule, ModuleStatus, MotorCommand, TaskCommand, VertexMeasurement
 
-from truss_kinematics.model import RobotModelError, load_robot
+from truss_kinematics.model import RobotModelError, shared_robot
 from truss_util import qos, topics
 from truss_util.stamps import from_sec, seconds_reader
 from truss_util.throttle import ReasonThrottle
@@ -215,7 +215,7 @@ class VertexAgentNode(Node):
         # runs in the namespace vertex_<i> (-r __ns:=/vertex_<i>); its own topics are relative
         p = declare_parameters(self, PARAMS)
         try:
-            self.robot = load_robot(p['robot'])
+            self.robot = shared_robot(p['robot'])
         except (RobotModelError, OSError, ValueError) as exc:
             raise ValueError(f'parameter robot: {exc}') from None
         if self.robot.is_isoperimetric:

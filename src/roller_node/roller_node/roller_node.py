@@ -55,7 +55,7 @@ from admm_node.rounds import SYNC_USER, apply_time
 from admm_node.safe_scale import hold_gamma
 from admm_node.cycle_numbers import next_cycle
 from admm_node.sender_faults import FaultMonitor, MessageCheck, clock_cycle
-from truss_kinematics.model import RobotModelError, load_robot
+from truss_kinematics.model import RobotModelError, shared_robot
 from truss_util import qos, topics
 from truss_util.throttle import ReasonThrottle
 from truss_util.cpu_policy import CPU_POLICIES
@@ -192,7 +192,7 @@ class RollerNode(Node):
         if not robot_file:
             raise ValueError('parameter robot_file: empty (give -p robot_file:=<yaml>)')
         try:
-            self.robot = load_robot(robot_file)
+            self.robot = shared_robot(robot_file)
         except RobotModelError as exc:
             raise ValueError(f'parameter robot_file: {exc}') from None
         if not self.robot.is_isoperimetric:

@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    'RobotModelError', 'Limits', 'Tube', 'Module', 'Robot', 'load_robot', 'robot_from_dict',
+    'RobotModelError', 'Limits', 'Tube', 'Module', 'Robot', 'load_robot', 'shared_robot',
+    'robot_from_dict',
     'default_mass', 'PLANES',
 ]
 
@@ -553,8 +554,49 @@ def load_robot(path: str | Path) -> Robot:
         File missing or unreadable, YAML syntax error, empty or non-mapping document, or any
         invalid field (see :func:`robot_from_dict`).
     """
-    import yaml
+    p = _robot_source(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise RobotModelError(f'{p}: <file>: cannot read robot file '
+                              f'({exc.strerror or exc})') from None
+    return _parse_robot(text, str(p))
 
+
+_SHARED: dict = {}      # (resolved path, file text) -> Robot (shared_robot)
+
+
+def shared_robot(path: str | Path) -> Robot:
+    """:func:`load_robot`, one object per process and robot file content.
+
+    The nodes a container hosts (many modules of one robot in one process) then hold the *same*
+    :class:`Robot`, so every cache keyed by the robot object (the control spec and module graph,
+    the measurement layout, the realised motion of an agreed ``x_dot``) is computed once per
+    process instead of once per node. A robot's arrays are read-only, so sharing it is safe; a file
+    edited on disk is a new key (its text is part of it) and is loaded afresh.
+
+    Raises
+    ------
+    RobotModelError
+        As :func:`load_robot`.
+    """
+    p = _robot_source(path)
+    try:
+        text = p.read_text()
+    except OSError:
+        return load_robot(path)                 # raises with load_robot's message
+    key = (str(p.resolve()), text)
+    robot = _SHARED.get(key)
+    if robot is None:
+        robot = _parse_robot(text, str(p))
+        if len(_SHARED) >= 16:
+            _SHARED.clear()
+        _SHARED[key] = robot
+    return robot
+
+
+def _robot_source(path: str | Path) -> Path:
+    """The file :func:`load_robot` reads for ``path`` (a bare name: the library's file)."""
     p = Path(path)
     if not p.exists() and p.suffix == '' and p.parent == Path('.'):
         try:
@@ -564,12 +606,12 @@ def load_robot(path: str | Path) -> Robot:
                                   f'found: {exc}') from None
         if lib.exists():
             p = lib
-    source = str(p)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise RobotModelError(f'{source}: <file>: cannot read robot file '
-                              f'({exc.strerror or exc})') from None
+    return p
+
+
+def _parse_robot(text: str, source: str) -> Robot:
+    import yaml
+
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
