@@ -266,3 +266,92 @@ def test_share_clock_gives_a_container_one_clock_subscription(ros_context):
     finally:
         for n in (*nodes, wall, pub_node):
             n.destroy_node()
+
+
+def test_the_clock_thread_keeps_a_busy_containers_clocks_current(ros_context):
+    """``ClockThread``: with the container's executor never spun (a control cycle holding it),
+    every sim-time node's clock still follows each published time, through the thread's one
+    ``/clock`` subscription; the nodes' own subscriptions are gone, a wall-time node is left
+    alone, and ``close`` ends the thread."""
+    import time
+
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    import rclpy
+    from truss_bringup.container import ClockThread
+    from truss_util import qos, topics
+
+    sim = [Parameter('use_sim_time', value=True)]
+    nodes = [rclpy.create_node(f'busy_{i}', context=ros_context, parameter_overrides=sim)
+             for i in range(3)]
+    wall = rclpy.create_node('busy_wall_time', context=ros_context)
+    pub_node = rclpy.create_node('busy_clock_source', context=ros_context)
+    clock = ClockThread(context=ros_context, name='busy_container_io')
+    try:
+        assert clock.start([*nodes, wall]) == 3 and clock.thread.is_alive()
+        pub = pub_node.create_publisher(ClockMsg, topics.CLOCK, qos.QOS_CLOCK)
+        deadline = time.monotonic() + 10.0
+        while pub_node.count_subscribers(topics.CLOCK) != 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub_node.count_subscribers(topics.CLOCK) == 1
+        for sec in (7, 8, 9):
+            msg = ClockMsg()
+            msg.clock.sec = sec
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and not all(
+                    n.get_clock().now().nanoseconds == sec * 10**9 for n in nodes):
+                pub.publish(msg)
+                time.sleep(0.02)
+            assert [n.get_clock().now().nanoseconds for n in nodes] == [sec * 10**9] * 3
+        assert wall.get_clock().now().nanoseconds > 10**18          # still on wall time
+    finally:
+        clock.close()
+        assert not clock.thread.is_alive()
+        for n in (*nodes, wall, pub_node):
+            n.destroy_node()
+
+
+def test_a_packed_modules_measurements_arrive_in_the_io_thread(ros_context):
+    """A roller node built with ``io_node=`` a started ``ClockThread``'s node takes its
+    measurements while its own executor never spins (a container busy in a control cycle): the
+    subscription of ``/module_1/measurement`` is the I/O node's, and the message published there
+    becomes the node's measurement."""
+    import time
+
+    from geometry_msgs.msg import Vector3
+    from rclpy.parameter import Parameter
+    from truss_msgs.msg import ModuleMeasurement
+
+    import rclpy
+    from roller_node.roller_node import RollerNode
+    from truss_bringup.container import ClockThread
+    from truss_util import qos
+
+    from conftest import ROBOTS
+    io = ClockThread(context=ros_context, name='packed_io')
+    node = RollerNode(namespace='module_1', context=ros_context, io_node=io.node,
+                      parameter_overrides=[
+                          Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+                          Parameter('module_id', value=1)])
+    pub_node = rclpy.create_node('packed_sensor', context=ros_context)
+    try:
+        io.start([node])
+        topic = '/module_1/measurement'
+        subs = {i.node_name for i in pub_node.get_subscriptions_info_by_topic(topic)}
+        pub = pub_node.create_publisher(ModuleMeasurement, topic, qos.QOS_SENSOR)
+        msg = ModuleMeasurement(module_id=1, vertex=1, encoder_position=1.13,
+                                neighbour_vertices=[0, 2],
+                                relative_positions=[Vector3(x=-0.5, y=-1.0, z=0.0),
+                                                    Vector3(x=-1.1, y=0.0, z=0.0)])
+        deadline = time.monotonic() + 10.0
+        while node.meas is None and time.monotonic() < deadline:
+            subs = {i.node_name for i in pub_node.get_subscriptions_info_by_topic(topic)}
+            pub.publish(msg)
+            time.sleep(0.05)
+        assert subs == {'packed_io'}
+        assert node.meas is not None and node.meas.neighbour_vertices == (0, 2)
+    finally:
+        io.close()
+        for n in (node, pub_node):
+            n.destroy_node()

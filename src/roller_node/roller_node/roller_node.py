@@ -180,10 +180,12 @@ PARAMS = {
 class RollerNode(Node):
     """One roller module (see the module docstring for the cycle and the topics)."""
 
-    def __init__(self, node_name: str = topics.ROLLER_NODE, *, local_bus=None,
+    def __init__(self, node_name: str = topics.ROLLER_NODE, *, local_bus=None, io_node=None,
                  **kwargs) -> None:
         """``local_bus``: the process's :class:`admm_node.local_bus.LocalBus` (an
-        ``agent_container`` gives one to all its nodes); ``kwargs`` go to ``rclpy.node.Node``."""
+        ``agent_container`` gives one to all its nodes); ``io_node``: a node spun in another
+        thread that takes this node's measurement subscription (the container's
+        :class:`truss_bringup.container.ClockThread`); ``kwargs`` go to ``rclpy.node.Node``."""
         super().__init__(node_name, **kwargs)
         params = declare_parameters(self, PARAMS)
         self._clock_s = seconds_reader(self.get_clock())    # node clock [s], read per message
@@ -297,8 +299,11 @@ class RollerNode(Node):
         if not self.module.passive:
             self.pub_motor = self.create_publisher(MotorCommand, 'motor_cmd', qos.QOS_COMMAND)
         self._meas_topic = topics.fq('measurement', self.get_namespace())
-        self.create_subscription(ModuleMeasurement, 'measurement', self._on_measurement,
-                                 qos.QOS_SENSOR)
+        # in a container the measurements arrive in its I/O thread (io_node: the container's
+        # truss_bringup.container.ClockThread), not behind the control cycles of its executor
+        (self if io_node is None else io_node).create_subscription(
+            ModuleMeasurement, self.resolve_topic_name('measurement'), self._on_measurement,
+            qos.QOS_SENSOR)
         # the shared synchronous exchange (admm_node.exchange over admm_node.rounds): raw CDR,
         # round timeouts on the wall clock, every accepted message feeds the silence monitor
         # only the owner speaks on its topic (publisher GIDs of the graph), and what it says is

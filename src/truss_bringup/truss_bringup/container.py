@@ -28,8 +28,9 @@ of another container, a recorder) is matched. Everything else -- measurements, m
 statuses, clock, teleop -- goes through DDS as between processes. The rest of what packing
 removes is per *process*: one Python interpreter, one DDS participant with its discovery traffic
 and threads, one set of executor wake-ups per clock and measurement message instead of one per
-module, one ``/clock`` subscription for all its nodes (:func:`share_clock`), and the context
-switches between processes on few cores. What it adds: the nodes of one
+module, one ``/clock`` subscription for all its nodes, received in a thread of its own
+(:class:`ClockThread`), and the context switches between processes on few cores. What it adds:
+the nodes of one
 container run their callbacks one at a time, so a container of k modules has the CPU of one core
 at most. Which agents share a container matters, since only their links use the hand-off
 (:func:`pack_specs` groups neighbours).
@@ -40,11 +41,12 @@ the node's place on the command line and exits with status 2, as a single node d
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 from collections.abc import Callable, Sequence
 
-__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'share_clock', 'main']
+__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'share_clock', 'ClockThread', 'main']
 
 #: Node kinds a container hosts: kind -> (module, class).
 NODE_KINDS: dict[str, tuple[str, str]] = {
@@ -97,29 +99,98 @@ def _fail(text: str) -> None:
     raise SystemExit(2)
 
 
-def share_clock(nodes: Sequence) -> int:
+def share_clock(nodes: Sequence, clock_node=None) -> int:
     """One ``/clock`` subscription for the container's sim-time nodes; returns how many nodes
-    now take their time from the first one's.
+    now take their time from another node's time source.
 
     Every rclpy node on ``use_sim_time`` subscribes to ``/clock`` itself, so a container of k
     modules took k copies of every clock message (k callbacks, k deserialisations) and, with its
     executor busy in a control cycle, updated its nodes' clocks at different moments: one
-    cycle's motor commands then carried stamps up to a clock period apart. Here every other
-    node's clock is attached to the first node's time source (rclpy's ``TimeSource``, which is
-    made to drive several clocks) and its own ``/clock`` subscription is dropped, so every
-    node of the container reads one time. rclpy has no public accessor for a node's time
-    source; this uses the attribute ``Node._time_source`` (rclpy Jazzy). ``use_sim_time`` of a
-    packed node is taken as set at start-up.
+    cycle's motor commands then carried stamps up to a clock period apart. Here every sim-time
+    node's clock is attached to one time source (rclpy's ``TimeSource``, which is made to drive
+    several clocks) -- ``clock_node``'s when given (:class:`ClockThread`), else the first sim-time
+    node's -- and the others' own ``/clock`` subscriptions are dropped, so every node of the
+    container reads one time. rclpy has no public accessor for a node's time source; this uses
+    the attribute ``Node._time_source`` (rclpy Jazzy). ``use_sim_time`` of a packed node is taken
+    as set at start-up.
     """
     sim = [n for n in nodes if n.has_parameter('use_sim_time')
            and n.get_parameter('use_sim_time').value]
-    if len(sim) < 2:
-        return 0
-    source = sim[0]._time_source
-    for node in sim[1:]:
+    if clock_node is None:
+        if len(sim) < 2:
+            return 0
+        clock_node, sim = sim[0], sim[1:]
+    source = clock_node._time_source
+    for node in sim:
         node._time_source.detach_node()
         source.attach_clock(node.get_clock())
-    return len(sim) - 1
+    return len(sim)
+
+
+class ClockThread:
+    """The container's sim time and sensor messages, received by a thread of its own (as
+    rclcpp's ``use_clock_thread``).
+
+    The nodes of a container run their callbacks one at a time, and a control cycle of 36
+    modules is one chain of callbacks (the in-process ADMM hand-off) of 0.1-0.4 s. With
+    ``/clock`` and the measurements taken by that executor, both waited behind the cycles: a
+    36-module collective stamped two consecutive cycles with the same time, motor commands it
+    stamped 11.30 s reached the simulator at 11.95 s, where half of them were refused as stale
+    and the others ran (a motion no cycle had agreed on, which crossed the rigidity limit), and
+    with the clock alone made current its modules found their measurements up to 0.6 s old while
+    the simulator published them at 10 Hz. Here a private node (``name``, no parameter services,
+    no ``/rosout``) holds the one ``/clock`` subscription (:func:`share_clock`) and the nodes'
+    measurement subscriptions (a node built with ``io_node=`` this node), spun by its own
+    executor in a daemon thread, so clocks and measurements stay current to within Python's
+    thread switch interval (5 ms) while the main executor is busy, and a late cycle sees its
+    commands and measurements for what they are. What runs in that thread only stores: the rcl
+    clock's ROS time override and its jump callbacks (which wake the main executor's timers) are
+    thread-safe in rcl, and a measurement callback validates the message and assigns it.
+
+    Parameters
+    ----------
+    context : rclpy.context.Context, optional
+    name : str
+        Name of the private node.
+    """
+
+    def __init__(self, context=None, name: str = 'agent_container_io') -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        self.shared = 0
+        self.thread = None
+        self.node = rclpy.create_node(
+            name, context=context, start_parameter_services=False, enable_rosout=False,
+            parameter_overrides=[Parameter('use_sim_time', value=True)])
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def start(self, nodes: Sequence) -> int:
+        """Give the sim-time nodes among ``nodes`` this node's clock and start the thread;
+        returns how many nodes follow it."""
+        import threading
+        self.shared = share_clock(nodes, clock_node=self.node)
+        self.thread = threading.Thread(target=self._spin, name=self.node.get_name(), daemon=True)
+        self.thread.start()
+        return self.shared
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, RuntimeError):   # context shut down under it
+            pass
+
+    def close(self) -> None:
+        """Stop the thread and destroy the private node (idempotent)."""
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=1.0)
+            if self.thread is not None:
+                self.thread.join(timeout=2.0)
+            self.node.destroy_node()
+            self.executor = None
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -151,15 +222,17 @@ def main(argv: Sequence[str] | None = None) -> None:
         rclpy.init(args=['agent_container', *ros_args])
     except RuntimeError as exc:
         _fail(re.sub(r',? at /\S+:\d+', '', str(exc)))
-    built = []
+    built, io = [], None
     try:
         executor = make_executor(opts.executor)
         apply_cpu_policy(opts.cpu_policy)
         bus = None if opts.no_local_bus else LocalBus()
+        io = ClockThread(name=f'agent_container_{os.getpid()}_io')
         for i, (kind, args) in enumerate(nodes):
             cls = node_factory(kind)
             try:
-                node = cls(cli_args=args, use_global_arguments=False, local_bus=bus)
+                node = cls(cli_args=args, use_global_arguments=False, local_bus=bus,
+                           **({'io_node': io.node} if kind == 'roller_node' else {}))
             except (*STARTUP_ERRORS, ParameterException, RuntimeError) as exc:
                 _fail(f'node {i + 1} ({kind} {" ".join(args)}): '
                       + re.sub(r',? at /\S+:\d+', '', str(exc)))
@@ -167,12 +240,14 @@ def main(argv: Sequence[str] | None = None) -> None:
             executor.add_node(node)
         if bus is not None:
             bus.link()
-        share_clock(built)
+        io.start(built)
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         exit_watchdog(3.0)                  # Fast DDS can deadlock in teardown (node_main)
+        if io is not None:
+            io.close()
         for node in built:
             node.destroy_node()
         rclpy.try_shutdown()
