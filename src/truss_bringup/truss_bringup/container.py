@@ -152,19 +152,29 @@ class ClockThread:
     context : rclpy.context.Context, optional
     name : str
         Name of the private node.
+    executor : str
+        ``'events'`` (rclpy's EventsExecutor, default: the least CPU per message, which this
+        thread takes from the container's cycles under the GIL) or ``'single'``
+        (:func:`truss_util.executors.make_executor`).
     """
 
-    def __init__(self, context=None, name: str = 'agent_container_io') -> None:
+    def __init__(self, context=None, name: str = 'agent_container_io',
+                 executor: str = 'events') -> None:
+        import threading
+
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
+
+        from truss_util.executors import make_executor
 
         self.shared = 0
         self.thread = None
+        self._context = context if context is not None else rclpy.get_default_context()
+        self._stop = threading.Event()
         self.node = rclpy.create_node(
             name, context=context, start_parameter_services=False, enable_rosout=False,
             parameter_overrides=[Parameter('use_sim_time', value=True)])
-        self.executor = SingleThreadedExecutor(context=context)
+        self.executor = make_executor(executor, 'ClockThread executor', context=context)
         self.executor.add_node(self.node)
 
     def start(self, nodes: Sequence) -> int:
@@ -176,19 +186,30 @@ class ClockThread:
         self.thread.start()
         return self.shared
 
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
+    def _spin(self, period: float = 0.1) -> None:
+        """Spin until :meth:`close` or the context's shutdown, ``period`` s at a time (as
+        :func:`truss_util.executors.spin_until_shutdown`, which also runs the EventsExecutor
+        this way: its ``spin()`` ignores both)."""
+        from rclpy.executors import Executor
+        from rclpy.task import Future
+        never = Future()
         try:
-            self.executor.spin()
-        except (ExternalShutdownException, RuntimeError):   # context shut down under it
-            pass
+            while not self._stop.is_set() and self._context.ok():
+                if isinstance(self.executor, Executor):
+                    self.executor.spin_once(timeout_sec=period)
+                else:
+                    self.executor.spin_until_future_complete(never, timeout_sec=period)
+        except Exception:                   # the context shut down under it
+            if self._context.ok() and not self._stop.is_set():
+                raise
 
     def close(self) -> None:
         """Stop the thread and destroy the private node (idempotent)."""
         if self.executor is not None:
-            self.executor.shutdown(timeout_sec=1.0)
+            self._stop.set()
             if self.thread is not None:
                 self.thread.join(timeout=2.0)
+            self.executor.shutdown()
             self.node.destroy_node()
             self.executor = None
 
@@ -227,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         executor = make_executor(opts.executor)
         apply_cpu_policy(opts.cpu_policy)
         bus = None if opts.no_local_bus else LocalBus()
-        io = ClockThread(name=f'agent_container_{os.getpid()}_io')
+        io = ClockThread(name=f'agent_container_{os.getpid()}_io', executor=opts.executor)
         for i, (kind, args) in enumerate(nodes):
             cls = node_factory(kind)
             try:
