@@ -50,5 +50,6 @@
     gait_gain: 1.0
     executor: events
     cpu_policy: normal
+    safety_filter: true
     barrier_gamma: 2.0
     buffer_rigidity: 0.006

@@ -104,8 +104,10 @@ from admm_node.rounds import CycleAbort
 from admm_node.safe_scale import StaleEstimateStop, limiting_row, resume_fraction
 from truss_kinematics.model import Robot
 
-from .control_problem import ControlSettings, VertexCommand, cached_per_robot, control_problem
+from .control_problem import (ControlSettings, VertexCommand, cached_per_robot, control_problem,
+                              control_spec)
 from .realised import realised_motion, vertex_speed_scale
+from .safety_filter import safety_filter
 
 __all__ = ['Measurement', 'AgentSettings', 'CycleResult', 'ModuleAgent', 'catch_up_rounds',
            'CATCH_UP_ROUNDS_D3', 'ESTIMATE_METHODS', 'measured_vertices', 'measurement_layout']
@@ -211,6 +213,9 @@ class AgentSettings:
     vertex_speed_limit : float
         Vertex speed limit [m/s] the common scale keeps the realised motion under
         (:mod:`roller_node.realised`; inf: none).
+    safety_filter, filter_gamma : bool, float
+        Filter the agreed motion's roller rates onto every barrier row of the collective before
+        the scale (:mod:`roller_node.safety_filter`), with this barrier rate [1/s].
     residual_stop : float
         Largest accepted difference between a measured relative position and the agreed
         estimate's [m] (per coordinate); beyond it the module's safe scale is 0 (inf: never).
@@ -241,6 +246,8 @@ class AgentSettings:
     agreement_method: str = 'auto'
     speed_limit: float = float('inf')
     vertex_speed_limit: float = float('inf')
+    safety_filter: bool = False
+    filter_gamma: float = 2.0
     residual_stop: float = float('inf')
     max_lead: float = 0.5
     anchor_mode: str = 'one_foot'
@@ -584,10 +591,20 @@ class ModuleAgent(AgreedPhases):
         x_dot = x.reshape(self.robot.n, self.robot.dim).copy()
         # what the rollers make of the agreed motion is what the barrier rows must judge
         real = realised_motion(self.robot, self.x_hat, x_dot, self.settings.foot_height_tol)
-        s_dot = float(real.s_dot[self.module_id])
+        rates, x_real = real.s_dot, real.x_real
+        if self.settings.safety_filter:
+            spec, _ = control_spec(self.robot, replace(self.settings.control,
+                                                       gamma=self.settings.filter_gamma))
+            try:
+                f = safety_filter(self.robot, spec, self.x_hat, rates, real.feet,
+                                  self.settings.speed_limit)
+                rates, x_real = f.s, f.x_real
+            except ValueError:                # too few feet (a tip): the scale alone
+                pass
+        s_dot = float(rates[self.module_id])
         pr = self.ctrl.problem
-        t_rows, k = limiting_row(pr.G, pr.h_safe, real.x_real.reshape(-1))
-        t_speed = vertex_speed_scale(real.x_real, self.settings.vertex_speed_limit)
+        t_rows, k = limiting_row(pr.G, pr.h_safe, x_real.reshape(-1))
+        t_speed = vertex_speed_scale(x_real, self.settings.vertex_speed_limit)
         t, limiting = min(t_rows, t_speed), ''
         if t < 1.0:                          # what sets this module's scale, for its status
             n_eq = pr.A.shape[0]
@@ -606,7 +623,7 @@ class ModuleAgent(AgreedPhases):
         return CycleResult(x_hat=self.x_hat.copy(), x_dot=x_dot, s_dot=s_dot, disagreement=dis,
                            primal=primal, est_disagreement=self.est_disagreement,
                            admm_disagreement=admm_dis, scale=t, residual=residual,
-                           stop_reason=stop, x_real=real.x_real, limiting=limiting)
+                           stop_reason=stop, x_real=x_real, limiting=limiting)
 
     def measurement_residual(self) -> float:
         """``max |(x_hat_j - x_hat_v) - v_vj|`` over this cycle's relative-position measurements at

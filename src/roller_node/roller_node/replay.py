@@ -109,6 +109,8 @@ def agent_settings(p: Mapping[str, object]) -> AgentSettings:
         agreement_method=str(p.get('agreement_method', 'auto')),
         speed_limit=float(p['speed_margin']) * float(p['max_speed']),
         vertex_speed_limit=float(p['max_vertex_speed']),
+        safety_filter=bool(p.get('safety_filter', False)),
+        filter_gamma=float(p['barrier_gamma']),
         residual_stop=float(p['residual_stop']),
         estimate_method=str(p.get('estimate_method', 'flooded')))
 

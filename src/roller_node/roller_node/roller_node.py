@@ -168,6 +168,9 @@ PARAMS = {
                         "'idle' (SCHED_BATCH: more ADMM rounds per second when a whole "
                         "collective shares a small machine; truss_util.cpu_policy)", read_only=True,
                         choices=tuple(CPU_POLICIES)),
+    'safety_filter': Param(True, 'filter the agreed motion onto every barrier row of the '
+                           'collective in the roller rates, the same on every module, before '
+                           'the common scale (roller_node.safety_filter)'),
     'barrier_gamma': Param(2.0, 'feasibility barrier rate: J_g x_dot <= -gamma g [1/s]',
                            (0.0, 100.0)),
     'buffer_rigidity': Param(0.006, 'rigidity barrier buffer: how far above the rigidity '
@@ -226,7 +229,8 @@ class RollerNode(Node):
             ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
             agreement=bool(gp('agreement')), agreement_method=gp('agreement_method'),
             speed_limit=gp('speed_margin') * gp('max_speed'),
-            vertex_speed_limit=gp('max_vertex_speed'),
+            vertex_speed_limit=gp('max_vertex_speed'), safety_filter=gp('safety_filter'),
+            filter_gamma=gp('barrier_gamma'),
             residual_stop=gp('residual_stop'), estimate_method=gp('estimate_method'))
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
