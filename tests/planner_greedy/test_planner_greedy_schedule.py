@@ -167,6 +167,31 @@ def test_session_replans_after_an_unplanned_tip_and_after_a_timeout(octa):
     assert any('past its end' in line for line in s.log)
 
 
+def test_session_waits_past_the_end_while_the_robot_closes_in_on_the_last_knot(octa):
+    """The horizon timeout counts from the end of the schedule only once the measured state has
+    stopped approaching its last knot: a collective that lags its schedule (held cycles) but
+    keeps moving towards the roll is not replanned under it."""
+    s = _session(octa, horizon_timeout=2.0)
+    s.update_state(octa.x0, octa.support)
+    s.add_goal([3.0, 0.0])
+    plan = s.tick(now=0.0).plan
+    end = float(plan.times[-1])
+    X = plan.configurations
+    d0 = float(np.max(np.linalg.norm(X[0] - X[-1], axis=1)))
+    assert d0 > 0.3                                  # the roll moves vertices far
+    for k, t in enumerate(np.arange(end, end + 6.0, 0.5)):
+        a = 0.2 + 0.05 * k                           # still approaching the last knot
+        s.update_state((1 - a) * X[0] + a * X[-1], octa.support)
+        assert s.tick(now=t) is None, f'replanned at {t - end:.1f} s past the end'
+    assert s.replans == 0
+    t_stop = end + 6.0                              # from here on the state stands still
+    for t in np.arange(t_stop, t_stop + 1.9, 0.5):
+        assert s.tick(now=t) is None
+    s.tick(now=t_stop + 2.6)                        # no closer for 2 s: done, replanned
+    assert s.replans == 1 and s.plan is not plan
+    assert any('no closer for' in ln for ln in s.log)
+
+
 def test_session_rejects_bad_greedy_settings(octa):
     with pytest.raises(ValueError, match="greedy_output must be 'schedule' or 'com_velocity'"):
         _session(octa, greedy_output='path')

@@ -105,7 +105,9 @@ PARAMS = {
                              'no vertex is farther than this from its last knot [m]',
                              (1e-6, 10.0), read_only=True),
     'schedule_timeout': Param(2.0, 'greedy schedules: replan from the measured state this long '
-                              'after a schedule\'s planned end [s]', (0.0, 3600.0), read_only=True),
+                              'after a schedule\'s planned end, once the measured shape has come '
+                              'no closer to its last knot for as long [s]', (0.0, 3600.0),
+                              read_only=True),
     'waypoints': Param(Parameter.Type.DOUBLE_ARRAY, 'goals queued at start: [x0, y0, x1, '
                        'y1, ...] [m] (default: none)', read_only=True),
     'bounds': Param([-10.0, -10.0, 10.0, 10.0], 'grid bounds [xmin, ymin, xmax, ymax] [m]',
@@ -124,8 +126,9 @@ PARAMS = {
                                  'this much from the commanded one [m]', (1e-6, 10.0),
                                  read_only=True),
     'cpu_policy': Param('normal', "Linux scheduling policy of the process: 'normal', 'batch' or "
-                        "'idle' (SCHED_IDLE: plan only on CPU time the collective does not want, "
-                        'where both share a small machine; truss_util.cpu_policy)',
+                        "'idle' (SCHED_IDLE on the executor thread, not the DDS threads: plan only "
+                        'on CPU time the collective does not want, where both share a small '
+                        'machine; truss_util.cpu_policy)',
                         read_only=True, choices=tuple(CPU_POLICIES)),
 }
 

@@ -9,7 +9,8 @@ Two modes (sec. 2.6 and 2.7):
   (timed like the gait mode's). The horizon is done when its planned tips have happened (a tip
   onto another support drops it at once), or, without a roll, when the measured configuration
   is within ``reach_tol`` of the last knot, or in any case ``horizon_timeout`` s after the
-  schedule's own duration; then the next one is planned from the measured state. A goal is
+  schedule's own duration once the measured configuration has stopped closing in on the last
+  knot for as long; then the next one is planned from the measured state. A goal is
   reached when a horizon that ends on it is done.
 - ``greedy`` with ``greedy_output='com_velocity'``: every tick solves one greedy step from the
   latest state towards the current goal; a feasible step becomes a centre-of-mass velocity
@@ -59,6 +60,10 @@ def _pt(p) -> str:
 
 #: Margin factors of the fallback planners of greedy mode (see ``greedy_horizon``'s fallbacks).
 RELAXED_MARGIN_FACTORS = (0.5, 0.0)
+
+#: A greedy horizon's measured configuration closes in on its last knot when its largest vertex
+#: distance to it drops by more than this [m] (the horizon timeout waits while it does).
+PROGRESS_TOL = 0.01
 
 __all__ = ['Command', 'GaitPlan', 'PlannerSession']
 
@@ -125,7 +130,9 @@ class PlannerSession:
         from its last knot [m].
     horizon_timeout : float
         Greedy schedules: any horizon is also done this long after the schedule's planned end
-        (a planned roll that did not happen, a knot not reached) [s].
+        (a planned roll that did not happen, a knot not reached) once the measured
+        configuration has come no closer to the last knot (by :data:`PROGRESS_TOL`) for this
+        long either [s].
     """
 
     def __init__(self, robot: Robot, mode: str = 'greedy',
@@ -180,6 +187,7 @@ class PlannerSession:
         self.plan: GaitPlan | None = None
         self.tips_done = 0
         self._plan_t0: float | None = None        # sim time the current greedy schedule began
+        self._err_best, self._err_best_t = np.inf, 0.0   # closest to its last knot, and when
         self._plan_reaches_goal = False
         self._stuck = 0                           # horizons in a row without a forward step
         if mode == 'greedy':
@@ -399,12 +407,23 @@ class PlannerSession:
             if err <= self.reach_tol:
                 return True
         # a planned roll that did not happen (the tracked centre of mass stayed a few mm inside
-        # the edge), or a last knot not reached: replan from the measured state
+        # the edge), or a last knot not reached: replan from the measured state -- once the
+        # collective has stopped closing in on the last knot. It follows the schedule on a clock
+        # that waits while it holds or moves at a reduced common scale (roller_node's
+        # CommandState.pause_gait), so a collective held in half its cycles is still on its way
+        # after the planned end: replanning then drops the roll it is about to make (the
+        # 36-module robot got the same horizon planned again twelve times in a row, 1.8 m from
+        # its last knot each time).
         err = float(np.max(np.linalg.norm(self.x - plan.configurations[-1], axis=1)))
-        if now is not None and self._plan_t0 is not None and \
-                now - self._plan_t0 > float(plan.times[-1]) + self.horizon_timeout:
-            self._replan(f'schedule {self.horizon_timeout:.1f} s past its end, {err:.3f} m from '
-                         'its last knot')
+        if now is None or self._plan_t0 is None:
+            return False
+        if err < self._err_best - PROGRESS_TOL:
+            self._err_best, self._err_best_t = err, now
+        if now - self._plan_t0 > float(plan.times[-1]) + self.horizon_timeout and \
+                now - self._err_best_t > self.horizon_timeout:
+            self._replan(f'schedule {now - self._plan_t0 - float(plan.times[-1]):.1f} s past its '
+                         f'end, {err:.3f} m from its last knot, no closer for '
+                         f'{now - self._err_best_t:.1f} s')
             return True
         return False
 
@@ -454,6 +473,8 @@ class PlannerSession:
                              supports_planned=list(hz.supports_planned))
         self.tips_done = 0
         self._plan_t0 = now
+        self._err_best = float(np.max(np.linalg.norm(self.x - X[-1], axis=1)))
+        self._err_best_t = now
         self._plan_reaches_goal = hz.reaches_goal
         self.last_step = hz.run.steps[-1]
         self.log.append(f'greedy schedule: {hz.n_steps} steps, {len(hz.tip_knots)} rolls, '
