@@ -12,15 +12,20 @@ through :func:`apply_cpu_policy`:
   (``bench/bench_admm.py``). It needs no privileges. On a real robot, where every module has its
   own computer, keep ``'normal'``: batch trades wake-up latency for throughput;
 - ``'idle'``: ``SCHED_IDLE``, for background work that must not take CPU from a control loop on
-  the same machine: the process runs only on CPU time no ``normal`` or ``batch`` process wants.
+  the same machine: the thread runs only on CPU time no ``normal`` or ``batch`` thread wants.
   The demo gives it to the planner, whose greedy horizons take seconds of CPU each; on a
   saturated 2-core machine the collective's container was otherwise starved between cycles.
-  A fully loaded machine can starve an ``idle`` process indefinitely: keep it for work whose
+  A fully loaded machine can starve an ``idle`` thread indefinitely: keep it for work whose
   delay is harmless (the collective tracks or holds the last schedule meanwhile).
 
-The policy is set on *every* thread of the process (DDS creates its receive and event threads in
-``rclpy.init`` and at node creation, before parameters can be read); threads started later
-inherit it from the thread that starts them.
+``'normal'`` and ``'batch'`` are set on *every* thread of the process (DDS creates its receive and
+event threads in ``rclpy.init`` and at node creation, before parameters can be read); threads
+started later inherit it from the thread that starts them. ``'idle'`` is set on the calling thread
+alone (the node's executor thread, where its callbacks, and so its planning, run) and on the
+threads it starts later; the DDS threads keep their policy. With every thread of the planner on
+``SCHED_IDLE``, its discovery traffic starved as well: the 36-module collective's owner filters
+(:mod:`admm_node.owned_topics`) could not attribute the planner's gait schedules to it and held
+six of them back for 52 s, while the robot stood still.
 """
 from __future__ import annotations
 
@@ -39,7 +44,8 @@ def check_cpu_policy(policy: str, what: str = 'parameter cpu_policy') -> str:
 
 
 def apply_cpu_policy(policy: str, what: str = 'parameter cpu_policy') -> int:
-    """Set ``policy`` (a key of :data:`CPU_POLICIES`) on every thread of this process.
+    """Set ``policy`` (a key of :data:`CPU_POLICIES`) on every thread of this process (``'idle'``:
+    on the calling thread; module docstring).
 
     Parameters
     ----------
@@ -59,6 +65,9 @@ def apply_cpu_policy(policy: str, what: str = 'parameter cpu_policy') -> int:
         For an unknown ``policy``, naming ``what`` and the value.
     """
     kind, n = CPU_POLICIES[check_cpu_policy(policy, what)], 0
+    if kind == os.SCHED_IDLE:                   # this thread alone (module docstring)
+        os.sched_setscheduler(0, kind, os.sched_param(0))
+        return 1
     for tid in os.listdir('/proc/self/task'):
         try:
             os.sched_setscheduler(int(tid), kind, os.sched_param(0))
