@@ -92,7 +92,10 @@ def test_lar_collective_runs_cycles_in_agreement_and_follows_teleop(tmp_path, pr
     try:
         col.start()
         col.wait_until_up(90.0)
-        assert spin(120.0, running), (col.poll(), [(i, m.reason) for i, m in status[-6:]])
+        # every agent running, and the simulator's states reaching this observer (its discovery
+        # of the simulator is separate from its discovery of the agents)
+        assert spin(120.0, lambda: running() and len(states) > 0), (
+            col.poll(), len(states), [(i, m.reason) for i, m in status[-6:]])
         n0 = len(states)
         x0 = states[-1][1].copy()
         t_up = states[-1][0]          # every agent running: this observer is matched with all
