@@ -186,20 +186,13 @@ class ClockThread:
         self.thread.start()
         return self.shared
 
-    def _spin(self, period: float = 0.1) -> None:
-        """Spin until :meth:`close` or the context's shutdown, ``period`` s at a time (as
-        :func:`truss_util.executors.spin_until_shutdown`, which also runs the EventsExecutor
-        this way: its ``spin()`` ignores both)."""
-        from rclpy.executors import Executor
-        from rclpy.task import Future
-        never = Future()
+    def _spin(self) -> None:
+        """Spin until :meth:`close` or the context's shutdown
+        (:func:`truss_util.executors.spin_until_shutdown`)."""
+        from truss_util.executors import spin_until_shutdown
         try:
-            while not self._stop.is_set() and self._context.ok():
-                if isinstance(self.executor, Executor):
-                    self.executor.spin_once(timeout_sec=period)
-                else:
-                    self.executor.spin_until_future_complete(never, timeout_sec=period)
-        except Exception:                   # the context shut down under it
+            spin_until_shutdown(self.executor, self._context, stop=self._stop)
+        except RuntimeError:                # the context shut down under it
             if self._context.ok() and not self._stop.is_set():
                 raise
 

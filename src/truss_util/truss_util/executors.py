@@ -30,9 +30,10 @@ def make_executor(kind: str, what: str = 'parameter executor', context=None):
     return SingleThreadedExecutor(context=context)
 
 
-def spin_until_shutdown(executor, context=None, period: float = 0.1) -> None:
+def spin_until_shutdown(executor, context=None, period: float = 0.1, stop=None) -> None:
     """Run ``executor`` until ``context`` (default: rclpy's) is shut down
-    (Ctrl-C, ``rclpy.shutdown``).
+    (Ctrl-C, ``rclpy.shutdown``), or until ``stop`` (a ``threading.Event``, optional) is set:
+    within ``period`` s of either.
 
     The EventsExecutor spins ``spin_until_future_complete`` on a future that never completes,
     ``period`` s at a time, checking ``context.ok()`` in between; the SingleThreadedExecutor
@@ -50,13 +51,16 @@ def spin_until_shutdown(executor, context=None, period: float = 0.1) -> None:
     from rclpy.executors import Executor, ExternalShutdownException
     from rclpy.task import Future
     ctx = context if context is not None else rclpy.get_default_context()
+
+    def running() -> bool:
+        return ctx.ok() and (stop is None or not stop.is_set())
     try:
         if isinstance(executor, Executor):          # the Python executors
-            while ctx.ok():
+            while running():
                 executor.spin_once(timeout_sec=period)
             return
         never = Future()
-        while ctx.ok():
+        while running():
             executor.spin_until_future_complete(never, timeout_sec=period)
     except ExternalShutdownException:             # the context was shut down while waiting
         return
