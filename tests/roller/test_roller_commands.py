@@ -63,6 +63,49 @@ def test_gait_reference_with_position_feedback():
     np.testing.assert_allclose(c.active(1.0, x_hat, False).x_dot_ref, [[0.0, 0.6], [0.0, 0.5]])
 
 
+def test_gait_lag_is_the_centre_of_mass_distance_and_waiting_drops_the_schedule_velocity():
+    """``gait_lag``: |c_ref - c_hat| of the horizontal centres of mass (the mean vertex), here
+    in 2D without anchoring: x_ref(1) = [[0, .5], [1, .5]] against x_hat = [[0, .1], [1, .2]]
+    -> c_ref - c_hat = (0, 0.35). Waiting for the robot, the reference is the position feedback
+    alone; after the end or without a gait the lag is 0."""
+    g = validate_gait('g', 1, 0.0, 2, 2, 2, [0, 0, 1, 0, 0, 1, 1, 1], [0.0, 2.0],
+                      robot_dim=2, robot_n=2, last_sequence=None)
+    c = CommandState(vertex=0, gait_gain=2.0, v_max=10.0)
+    x_hat = np.array([[0.0, 0.1], [1.0, 0.2]])
+    assert c.gait_lag(1.0, x_hat) == 0.0
+    c.set_gait(g)
+    assert c.gait_lag(1.0, x_hat) == pytest.approx(0.35, abs=1e-12)
+    assert c.gait_lag(2.5, x_hat) == 0.0                   # finished
+    moving = c.active(1.0, x_hat, False).x_dot_ref
+    np.testing.assert_allclose(moving, [[0.0, 0.5 + 2 * 0.4], [0.0, 0.5 + 2 * 0.3]])
+    c.wait_for_robot(True)
+    np.testing.assert_allclose(c.active(1.0, x_hat, False).x_dot_ref, [[0.0, 0.8], [0.0, 0.6]])
+    c.wait_for_robot(False)
+    np.testing.assert_allclose(c.active(1.0, x_hat, False).x_dot_ref, moving)
+    c.wait_for_robot(True)
+    c.set_gait(g)                                          # a new schedule does not wait
+    np.testing.assert_allclose(c.active(1.0, x_hat, False).x_dot_ref, moving)
+
+
+def test_a_finished_schedule_counts_as_rolled_only_on_its_final_feet():
+    """``gait_rolled``: the last knot has vertices 0, 1, 2 on the ground (z = 0); the
+    estimate stands on them (within FOOT_TOL) or still has vertex 2 up."""
+    from roller_node.commands import FOOT_TOL
+    X0 = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.5], [0.3, 0.3, 1.0]], float)
+    X1 = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0], [0.3, 0.3, 1.0]], float)
+    g = validate_gait('g', 1, 0.0, 3, 4, 2, np.concatenate([X0.ravel(), X1.ravel()]),
+                      [0.0, 2.0], robot_dim=3, robot_n=4, last_sequence=None)
+    c = CommandState(vertex=0)
+    assert c.gait_rolled(X0)                   # no gait
+    c.set_gait(g)
+    assert not c.gait_rolled(X0)               # vertex 2 still 0.5 m up
+    up = X1.copy()
+    up[2, 2] = 0.5 * FOOT_TOL
+    assert c.gait_rolled(X1) and c.gait_rolled(up)
+    up[2, 2] = 2.0 * FOOT_TOL
+    assert not c.gait_rolled(up)
+
+
 def test_gait_schedule_waits_while_the_collective_holds():
     g = validate_gait('g', 1, 0.0, 2, 2, 2, [0, 0, 1, 0, 0, 1, 1, 1], [0.0, 2.0],
                       robot_dim=2, robot_n=2, last_sequence=None)

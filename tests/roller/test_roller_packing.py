@@ -355,3 +355,79 @@ def test_a_packed_modules_measurements_arrive_in_the_io_thread(ros_context):
         io.close()
         for n in (node, pub_node):
             n.destroy_node()
+
+
+def test_a_packed_modules_commands_arrive_in_the_io_thread_and_wait_in_its_inbox(ros_context):
+    """A roller node built with ``io_node=`` takes its command topics in the I/O thread too:
+    the subscriptions of ``/planner/gait`` and ``/module_1/cmd_vel`` are the I/O node's, and
+    while the node's own executor never spins, a gait schedule from the node ``truss_planner``
+    (owner-filtered) and a teleop twist wait in ``node.inbox``. Only the node's own thread
+    applies them (``inbox.drain()``, at its next cycle or watchdog tick), in arrival order; a
+    gait from another node is dropped in the I/O thread and counted."""
+    import time
+
+    import numpy as np
+    from geometry_msgs.msg import Twist
+    from rclpy.parameter import Parameter
+    from truss_msgs.msg import GaitSchedule
+
+    import rclpy
+    from roller_node.conversions import sec_to_time
+    from roller_node.roller_node import RollerNode
+    from truss_bringup.container import ClockThread
+    from truss_util import qos
+
+    from conftest import ROBOTS
+    io = ClockThread(context=ros_context, name='packed_cmd_io')
+    node = RollerNode(namespace='module_1', context=ros_context, io_node=io.node,
+                      parameter_overrides=[
+                          Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+                          Parameter('module_id', value=1)])
+    planner = rclpy.create_node('truss_planner', context=ros_context)
+    stranger = rclpy.create_node('intruder', context=ros_context)
+    robot = node.robot
+    x = np.asarray(robot.x0, dtype=float)
+
+    def gait(seq):
+        g = GaitSchedule()
+        g.header.stamp = sec_to_time(1.0)
+        g.header.frame_id = 'world'
+        g.name, g.sequence = 'packed_gait', seq
+        g.dim, g.n_vertices, g.n_knots = 3, robot.n, 2
+        g.configurations = np.concatenate([x.reshape(-1), x.reshape(-1)]).tolist()
+        g.times = [0.0, 5.0]
+        g.support_size = 3
+        g.support = [int(v) for v in robot.support] * 2
+        return g
+    try:
+        io.start([node])
+        gait_topic, teleop_topic = '/planner/gait', '/module_1/cmd_vel'
+        subs = {t: {i.node_name for i in planner.get_subscriptions_info_by_topic(t)}
+                for t in (gait_topic, teleop_topic)}
+        assert subs == {gait_topic: {'packed_cmd_io'}, teleop_topic: {'packed_cmd_io'}}
+        gait_pub = planner.create_publisher(GaitSchedule, gait_topic, qos.QOS_EVENTS)
+        foreign_pub = stranger.create_publisher(GaitSchedule, gait_topic, qos.QOS_EVENTS)
+        teleop_pub = planner.create_publisher(Twist, teleop_topic, qos.QOS_COMMAND)
+        deadline = time.monotonic() + 10.0
+        while not (gait_pub.get_subscription_count() and teleop_pub.get_subscription_count()
+                   and foreign_pub.get_subscription_count()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        foreign_pub.publish(gait(99))
+        gait_pub.publish(gait(3))
+        teleop_pub.publish(Twist())
+        def queued():
+            return sorted(type(m).__name__ for _, m in list(node.inbox._queue))
+        while queued() != ['GaitSchedule', 'Twist', 'str'] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        # the planner's gait, the twist, and the warning of the stranger's dropped gait
+        assert queued() == ['GaitSchedule', 'Twist', 'str']
+        assert node._command_topics.dropped == 1 and node._dropped() == 1
+        assert node.cmds.gait is None and node.cmds.teleop is None     # none applied yet
+        assert node.inbox.drain() == 3 and len(node.inbox) == 0
+        assert node.cmds.gait is not None and node.cmds.gait.sequence == 3
+        assert node.cmds.teleop is not None
+        assert node.inbox.drain() == 0
+    finally:
+        io.close()
+        for n in (node, planner, stranger):
+            n.destroy_node()

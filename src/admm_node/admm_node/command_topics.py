@@ -17,10 +17,20 @@ collective's namespace, the parent of the agent's own):
 dropped before it is deserialised, counted with the agent's other foreign messages
 (:attr:`admm_node.owned_topics.OwnedTopics.dropped`, ``ModuleStatus.dropped_foreign``) and
 reported to ``warn`` with the topic, the publisher GID and its node.
+
+In an ``agent_container`` the commands are taken by the container's I/O thread
+(:class:`truss_bringup.container.ClockThread`), not by the executor that runs the control cycles:
+that executor is busy for most of each period, and rclpy's EventsExecutor, driving timers on sim
+time, then let a subscription's samples wait seconds behind its queue (a container of 36 modules
+at 10 Hz took the planner's gait schedules 0.02-52 s late while it stood still). The
+:class:`CommandInbox` carries each accepted message to the agent's own thread, where its next
+timer callback (:meth:`CommandInbox.drain`) validates it and applies it in arrival order.
 """
 from __future__ import annotations
 
+import collections
 from collections.abc import Callable
+from typing import Optional
 
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, TaskCommand
@@ -31,7 +41,7 @@ from truss_util.params import Param
 from .owned_topics import OwnedTopics
 from .owner_filter import ANYONE, allowed_publishers
 
-__all__ = ['COMMAND_PARAMS', 'SYNC_COMMAND_PARAMS', 'CommandTopics']
+__all__ = ['COMMAND_PARAMS', 'SYNC_COMMAND_PARAMS', 'CommandInbox', 'CommandTopics']
 
 COMMAND_PARAMS = {
     'command_publishers': Param(
@@ -57,6 +67,38 @@ SYNC_COMMAND_PARAMS = {
 }
 
 
+class CommandInbox:
+    """Messages taken in one thread, handled in another, in arrival order.
+
+    :meth:`wrap` turns a message callback into one that only queues ``(callback, msg)`` (a
+    ``collections.deque``, whose ``append`` and ``popleft`` are thread-safe); :meth:`drain`,
+    called from the agent's own thread, calls the queued callbacks. Nothing is dropped: every
+    queued message is handled at the next drain (command topics carry a few messages per second,
+    and a later command supersedes an earlier one only once it has been validated).
+    """
+
+    def __init__(self) -> None:
+        self._queue: collections.deque = collections.deque()
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def wrap(self, callback: Callable) -> Callable:
+        """``callback(msg)``, deferred to the next :meth:`drain`."""
+        append = self._queue.append
+        return lambda msg: append((callback, msg))
+
+    def drain(self) -> int:
+        """Call every queued callback with its message, oldest first; returns how many."""
+        n = 0
+        pop = self._queue.popleft
+        while self._queue:
+            callback, msg = pop()
+            callback(msg)
+            n += 1
+        return n
+
+
 class CommandTopics:
     """Subscribes an agent node to its command topics, each with its owners.
 
@@ -72,6 +114,10 @@ class CommandTopics:
         ``warn(text)``: a rate-limited warning (a dropped message's log line).
     agent_name : str
         ``module_<i>`` / ``vertex_<i>``, the subject of the log lines.
+    agent_node : rclpy.node.Node, optional
+        The agent node when ``owned`` belongs to another node (the container's I/O node): the
+        topics are named in its namespace and resolved with its remapping rules. Default
+        ``owned.node``.
 
     Raises
     ------
@@ -82,15 +128,18 @@ class CommandTopics:
 
     def __init__(self, owned: OwnedTopics, command_publishers, teleop_publishers, *,
                  on_task: Callable, on_gait: Callable, on_cmd_vel: Callable,
-                 warn: Callable[[str], None], agent_name: str) -> None:
-        node = owned.node
+                 warn: Callable[[str], None], agent_name: str,
+                 agent_node: Optional[object] = None) -> None:
+        node = owned.node if agent_node is None else agent_node
         shared = topics.collective_namespace(node.get_namespace())
         self.planner_owners = allowed_publishers(command_publishers, shared,
                                                  'command_publishers')
         self.teleop_owners = allowed_publishers(teleop_publishers, shared, 'teleop_publishers')
-        self.task_topic = topics.fq(topics.PLANNER_TASK, shared)
-        self.gait_topic = topics.fq(topics.PLANNER_GAIT, shared)
-        self.cmd_vel_topic = topics.fq('cmd_vel', node.get_namespace())
+        # another node's subscriptions do not know the agent's remapping rules: apply them here
+        name = node.resolve_topic_name if node is not owned.node else (lambda t: t)
+        self.task_topic = name(topics.fq(topics.PLANNER_TASK, shared))
+        self.gait_topic = name(topics.fq(topics.PLANNER_GAIT, shared))
+        self.cmd_vel_topic = name(topics.fq('cmd_vel', node.get_namespace()))
         self.owned = owned
 
         def dropped(topic: str, parameter: str):

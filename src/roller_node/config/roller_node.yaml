@@ -48,6 +48,7 @@
     w_track: 1.0
     command_accel: 0.05
     gait_gain: 1.0
+    gait_lag_tol: 0.1                         # [m] the schedule waits for a robot behind it
     executor: events
     cpu_policy: normal
     safety_filter: true

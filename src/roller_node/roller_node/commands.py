@@ -29,12 +29,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from admm_node.gait_tracking import ANCHOR_FOOT_HEIGHT, tracking_velocity
+from admm_node.gait_tracking import ANCHOR_FOOT_HEIGHT, anchor_to_feet, tracking_velocity
 from admm_node.vertex_commands import TeleopRamp
 
 from .control_problem import VertexCommand
 from .safety import (TASK_COM_VELOCITY, TASK_HOLD, TASK_NODE_POSITION, TASK_NODE_VELOCITY,
                      CommandRejected, GaitData, TaskData)
+
+#: A vertex of the estimate this close to the ground is a foot [m] (the height tolerance of
+#: :func:`admm_node.support_polygon.support_polygon`).
+FOOT_TOL = 0.02
 
 __all__ = ['CommandState', 'ActiveCommands']
 
@@ -84,6 +88,7 @@ class CommandState:
     task: TaskData | None = None
     gait: GaitData | None = None
     gait_delay: float = 0.0
+    _gait_waiting: bool = False
 
     def gait_finished(self, now: float) -> bool:
         """Whether the gait schedule is past its last knot at ``now`` (on the schedule's clock,
@@ -101,6 +106,54 @@ class CommandState:
         """
         if self.gait is not None and dt > 0.0:
             self.gait_delay += float(dt)
+
+    def wait_for_robot(self, waiting: bool) -> None:
+        """``waiting``: the schedule's clock stands still this cycle for a robot behind it
+        (:meth:`gait_lag`); its reference is then the position feedback towards the
+        schedule's point alone, without the schedule's own velocity (which would carry the
+        robot on along the path while its clock stands)."""
+        self._gait_waiting = bool(waiting)
+
+    def gait_rolled(self, x_hat: np.ndarray) -> bool:
+        """Whether the robot stands on the schedule's final feet: every vertex on the ground
+        (below ``foot_height``) in the last knot is a foot of ``x_hat`` (n, 3; height within
+        ``FOOT_TOL``, the support polygon's tolerance of :mod:`admm_node.support_polygon`); True
+        without a gait, in 2D or without ``foot_height``.
+
+        A greedy horizon ends with its roll. A schedule whose clock ran out before the robot
+        rolled (it fell behind) is not done: the node keeps tracking it towards the roll
+        (its support rows follow the reference) instead of holding its final shape over the
+        old feet, where the reference pushed the centre of mass against the support edge and
+        the collective stopped at common scale 0 until the planner gave up on the horizon
+        (the 36-module robot, 20-25 s per horizon).
+        """
+        g = self.gait
+        if g is None or self.foot_height is None or g.configurations.shape[2] != 3:
+            return True
+        final = np.flatnonzero(g.configurations[-1][:, 2] < self.foot_height)
+        xh = np.asarray(x_hat, dtype=float).reshape(g.configurations.shape[1:])
+        return bool(np.all(np.abs(xh[final, 2]) < FOOT_TOL))
+
+    def gait_lag(self, now: float, x_hat: np.ndarray) -> float:
+        """How far the robot is behind the gait schedule at ``now``: the horizontal distance
+        [m] of the estimate's centre of mass ``c_hat`` from the reference's ``c_ref``, with the
+        reference anchored to the estimate's feet (eq. FA) as in :meth:`active`; 0 without a
+        gait or once it is finished.
+
+        ``c = mean of the vertices`` (every vertex of an isoperimetric robot carries one
+        roller's mass). :meth:`pause_gait` stops the schedule's clock while this exceeds the
+        module's ``gait_lag_tol``, so a schedule waits for a robot that cannot keep up (a
+        common scale below 1 for part of each cycle, tracking error) instead of running out
+        before the robot reached its roll.
+        """
+        if self.gait is None or self.gait_finished(now):
+            return 0.0
+        x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
+        xh = np.asarray(x_hat, dtype=float).reshape(x_ref.shape)
+        if self.foot_height is not None:
+            x_ref, _ = anchor_to_feet(x_ref, xd_ref, xh, self.foot_height)
+        d = x_ref.mean(axis=0)[:2] - xh.mean(axis=0)[:2]
+        return float(np.hypot(d[0], d[1]))
 
     def set_teleop(self, v: np.ndarray, now: float, contact: bool) -> None:
         """Accept a validated teleop velocity for the own vertex.
@@ -140,6 +193,7 @@ class CommandState:
     def set_gait(self, gait: GaitData) -> None:
         self.gait = gait
         self.gait_delay = 0.0
+        self._gait_waiting = False
 
     def teleop_active(self, now: float) -> bool:
         return self.teleop is not None and now - self.teleop_time <= self.teleop_timeout
@@ -177,6 +231,8 @@ class CommandState:
         x_dot_ref = None
         if self.gait is not None:
             x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
+            if self._gait_waiting:
+                xd_ref = np.zeros_like(xd_ref)
             # eq. (GT) of admm_node.gait_tracking: position feedback, each vertex's reference
             # speed capped at v_max, the reference anchored to the estimate's feet (eq. FA)
             x_dot_ref = tracking_velocity(x_ref, xd_ref, x_hat, self.gait_gain, self.v_max,

@@ -46,7 +46,12 @@ from rclpy.node import Node
 from geometry_msgs.msg import Twist
 from truss_msgs.msg import GaitSchedule, ModuleMeasurement, ModuleStatus, MotorCommand, TaskCommand
 
-from admm_node.command_topics import COMMAND_PARAMS, SYNC_COMMAND_PARAMS, CommandTopics
+from admm_node.command_topics import (
+    COMMAND_PARAMS,
+    SYNC_COMMAND_PARAMS,
+    CommandInbox,
+    CommandTopics,
+)
 from admm_node import flooding
 from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
@@ -161,6 +166,9 @@ PARAMS = {
     'command_accel': Param(0.05, 'acceleration limit (ramp) of commanded velocities [m/s^2]; 0: '
                            'none', (0.0, 100.0)),
     'gait_gain': Param(1.0, 'gait position gain [1/s]', (0.0, 100.0)),
+    'gait_lag_tol': Param(0.1, 'the gait schedule waits (its clock stops) while the centre '
+                          'of mass of the estimate is further than this from the '
+                          "schedule's [m]; 0: the schedule runs on regardless", (0.0, 10.0)),
     'executor': Param('events', "'events' (rclpy.experimental.EventsExecutor, about 2x the cycle "
                       "rate here) or 'single' (SingleThreadedExecutor)", read_only=True,
                       choices=EXECUTOR_KINDS),
@@ -184,12 +192,15 @@ class RollerNode(Node):
     """One roller module (see the module docstring for the cycle and the topics)."""
 
     def __init__(self, node_name: str = topics.ROLLER_NODE, *, local_bus=None, io_node=None,
-                 **kwargs) -> None:
+                 external_tick: bool = False, **kwargs) -> None:
         """``local_bus``: the process's :class:`admm_node.local_bus.LocalBus` (an
         ``agent_container`` gives one to all its nodes); ``io_node``: a node spun in another
-        thread that takes this node's measurement subscription (the container's
-        :class:`truss_bringup.container.ClockThread`); ``kwargs`` go to ``rclpy.node.Node``."""
+        thread that takes this node's measurement and command subscriptions (the container's
+        :class:`truss_bringup.container.ClockThread`); ``external_tick``: no cycle timer of its
+        own, the container calls :meth:`cycle_tick` of all its modules at once
+        (:class:`truss_bringup.container.CycleTicker`); ``kwargs`` go to ``rclpy.node.Node``."""
         super().__init__(node_name, **kwargs)
+        self.external_tick = bool(external_tick)
         params = declare_parameters(self, PARAMS)
         self._clock_s = seconds_reader(self.get_clock())    # node clock [s], read per message
         gp = params.__getitem__
@@ -250,6 +261,7 @@ class RollerNode(Node):
                                 u_max=gp('max_speed'), tau_d=gp('pid_tau_d')))
         self._v_max = gp('max_vertex_speed')
         self._cmd_max_age = gp('command_max_age')
+        self._gait_lag_tol = gp('gait_lag_tol')
         # neighbour vertices this module measures (other ends of its two tube edges)
         v = self.module.vertex
         self._nb_vertices = measured_vertices(self.robot, self.module_id)
@@ -316,10 +328,16 @@ class RollerNode(Node):
         self.faults = FaultMonitor(gp('fault_hold'))
         # and on the command topics, only the nodes the parameters name
         self.owned_topics = OwnedTopics(self)
-        self.commands = CommandTopics(self.owned_topics, gp('command_publishers'),
-                                      gp('teleop_publishers'), on_task=self._on_task,
-                                      on_gait=self._on_gait, on_cmd_vel=self._on_cmd_vel,
-                                      warn=self._warn_once_per_second, agent_name=self.agent_name)
+        # in a container they too arrive in its I/O thread, and wait in the inbox for this
+        # node's next timer callback (admm_node.command_topics says why)
+        self.inbox = CommandInbox()
+        on = (lambda f: f) if io_node is None else self.inbox.wrap
+        self._command_topics = self.owned_topics if io_node is None else OwnedTopics(io_node)
+        self.commands = CommandTopics(self._command_topics, gp('command_publishers'),
+                                      gp('teleop_publishers'), on_task=on(self._on_task),
+                                      on_gait=on(self._on_gait), on_cmd_vel=on(self._on_cmd_vel),
+                                      warn=on(self._warn_once_per_second),
+                                      agent_name=self.agent_name, agent_node=self)
         self._cmd_vel_topic = self.commands.cmd_vel_topic
         self.exchange = AdmmExchange(
             self, self.agent_name, self.module_id,
@@ -332,7 +350,8 @@ class RollerNode(Node):
             cycle_clock=self._clock_cycle, on_fault=self._on_fault, on_foreign=self._on_foreign,
             owned=self.owned_topics, local_bus=local_bus)
         self.pub_admm = self.exchange.publisher
-        self.create_timer(self.period, self._on_cycle_timer)
+        if not self.external_tick:
+            self.create_timer(self.period, self._on_cycle_timer)
         self.create_timer(0.05, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'{self.agent_name}: vertex {v}, tube {self.module.tube} stop {self.module.stop}'
@@ -347,6 +366,8 @@ class RollerNode(Node):
         """Also destroys the raw (GID) subscriptions, waitables rclpy's destroy_node leaves."""
         self.exchange.destroy()
         self.owned_topics.destroy()
+        if self._command_topics is not self.owned_topics:
+            self._command_topics.destroy()
         super().destroy_node()
 
     # ------------------------------------------------------------------------------------------
@@ -360,6 +381,13 @@ class RollerNode(Node):
 
     def _on_foreign(self, j: int, gid: bytes) -> None:
         self._warn_once_per_second(self.exchange.foreign_text(j, gid))
+
+    def _dropped(self) -> int:
+        """Foreign messages dropped on every owned topic (ModuleStatus.dropped_foreign)."""
+        n = self.owned_topics.dropped
+        if self._command_topics is not self.owned_topics:
+            n += self._command_topics.dropped
+        return n
 
     def _on_fault(self, j: int, reason: str) -> None:
         """A neighbour's own publisher sent a bad message: hold while it does."""
@@ -460,8 +488,12 @@ class RollerNode(Node):
         return self._ready
 
     def _on_cycle_timer(self) -> None:
-        now_wall = time.monotonic()
-        now = self._now()
+        self.cycle_tick(self._now(), time.monotonic())
+
+    def cycle_tick(self, now: float, now_wall: float) -> None:
+        """The cycle timer: start the cycle that is due at node clock ``now`` [s] unless one
+        is running (``now_wall``: ``time.monotonic()``). A container of modules calls it for
+        all of them with one clock reading, so that they number their cycles alike."""
         if not self._check_ready(now_wall):
             self._status(now, -1, self._hold_reason, 0, 0, math.nan, math.nan, 0.0)
             return
@@ -480,6 +512,7 @@ class RollerNode(Node):
                            self._aborted)
         if cycle is None:
             return                  # early: wait for the clock
+        self.inbox.drain()          # commands taken in the container's I/O thread
         # advance the reference and the estimate by the time since the previous cycle start
         if self._prev_start is not None:
             dt = now - self._prev_start
@@ -488,10 +521,16 @@ class RollerNode(Node):
                 self.agent.predict(self._prev_result.motion, dt)    # what the shape did
                 if self._s_ref is not None:
                     self._s_ref += self._prev_result.s_dot * dt
-                if self._prev_scale < 1.0:
+                pause = (1.0 - self._prev_scale) * dt
+                behind = self._gait_lag_tol > 0.0 and \
+                    self.cmds.gait_lag(now, self.agent.x_hat) > self._gait_lag_tol
+                self.cmds.wait_for_robot(behind)
+                if behind:
+                    pause = dt      # the robot is behind the schedule: it waits for it
+                if pause > 0.0:
                     # the collective moved at this fraction of the planned motion: the gait
                     # schedule's clock advances by as much
-                    self.cmds.pause_gait((1.0 - self._prev_scale) * dt)
+                    self.cmds.pause_gait(pause)
             elif dt > 0.0:
                 self.cmds.pause_gait(dt)      # the previous cycle held: the schedule waits
                 self.agent.forget_motion()
@@ -506,7 +545,10 @@ class RollerNode(Node):
         if not reason:
             reason = active.hold_reason
         if active.x_dot_ref is not None:
-            ctrl = self._ctrl_holding if self.cmds.gait_finished(now) else self._ctrl_tracking
+            # a finished schedule is held once the robot has rolled as it planned
+            # (CommandState.gait_rolled); before, it is still tracked towards the roll
+            done = self.cmds.gait_finished(now) and self.cmds.gait_rolled(self.agent.x_hat)
+            ctrl = self._ctrl_holding if done else self._ctrl_tracking
         elif self.cmds.task is not None and self._task_allow_tip:
             ctrl = self._ctrl_tipping               # a greedy step may leave the support
         else:
@@ -628,7 +670,11 @@ class RollerNode(Node):
         # taken them. Chained here, a collective whose cycle numbers lag its clock ran every
         # lagging cycle back to back in one callback on a frozen clock: nothing else in the
         # container ran for up to 93 s, and the simulator refused every motor command as stale
-        if now > self._cycle_start and self.meas is not self._cycle_meas:
+        # With an external tick, the container's next tick starts the modules' next cycles,
+        # all with one clock reading (after an abort, the modules of one process, which ended
+        # it one after another, read clocks a period apart and restarted in different cycles)
+        if not self.external_tick and now > self._cycle_start \
+                and self.meas is not self._cycle_meas:
             self._maybe_start(now, time.monotonic())
 
     def _apply_at(self, f: Finished, now: float) -> float | None:
@@ -662,10 +708,11 @@ class RollerNode(Node):
         st = self.exchange.stats
         self.pub_status.publish(cv.status_msg(self.agent_name, now, cycle, reason, est_it, ctrl_it,
                                               dis, prim, dt_wall, admm_dis, est_dis, scale,
-                                              x_dot_ref, residual, self.owned_topics.dropped,
+                                              x_dot_ref, residual, self._dropped(),
                                               st.faulty))
 
     def _on_watchdog(self) -> None:
+        self.inbox.drain()          # also while no cycle starts
         if not self._ready:
             return
         now_wall = time.monotonic()

@@ -35,6 +35,11 @@ container run their callbacks one at a time, so a container of k modules has the
 at most. Which agents share a container matters, since only their links use the hand-off
 (:func:`pack_specs` groups neighbours).
 
+Its roller modules also take their commands in that thread, and start their cycles together: one
+timer per cycle period (:class:`CycleTicker`) calls every module's ``cycle_tick`` with one clock
+reading, instead of one timer per module, each firing whenever the executor got to it and reading
+the clock then.
+
 A start-up error in any node (bad parameter, robot file, ``--ros-args``) prints one line naming
 the node's place on the command line and exits with status 2, as a single node does.
 """
@@ -46,7 +51,8 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 
-__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'share_clock', 'ClockThread', 'main']
+__all__ = ['NODE_KINDS', 'split_node_args', 'node_factory', 'share_clock', 'ClockThread',
+           'CycleTicker', 'main']
 
 #: Node kinds a container hosts: kind -> (module, class).
 NODE_KINDS: dict[str, tuple[str, str]] = {
@@ -207,6 +213,55 @@ class ClockThread:
             self.executor = None
 
 
+class CycleTicker:
+    """One cycle timer for the roller modules of a container (nodes built with
+    ``external_tick=True``), per cycle period and clock kind.
+
+    Each tick reads the clock once and calls :meth:`roller_node.roller_node.RollerNode.cycle_tick`
+    of every module in turn, and a module finishing a cycle waits for the next tick rather than
+    starting the next one at once. Why: a module numbers its cycles from its clock after an
+    aborted cycle (:mod:`admm_node.cycle_numbers`), and the modules of a container end an
+    aborted cycle one after another within one chain of callbacks (the in-process hand-off)
+    that is longer than a period when the container is busy. With each module restarting at the
+    end of its own abort, or at its own timer, they read clocks up to a period apart, restarted
+    in different cycles and aborted again, each time with "neighbour is already in cycle ...": a
+    36-module container at 10 Hz held 3117 of its 31240 agent-cycles for that and 2900 more for
+    the aborts it caused. Started by one tick with one reading, the modules of a container
+    agree on the number of the cycle they start; what the rule is for is the modules of other
+    processes.
+
+    Parameters
+    ----------
+    nodes : sequence of RollerNode
+        The modules (others are ignored); the timer of a group is created on its first node,
+        on that node's clock.
+    """
+
+    def __init__(self, nodes: Sequence) -> None:
+        groups: dict[tuple, list] = {}
+        for n in nodes:
+            if getattr(n, 'external_tick', False):
+                sim = bool(n.get_parameter('use_sim_time').value)
+                groups.setdefault((n.period, sim), []).append(n)
+        self.groups = list(groups.values())
+        self.timers = [g[0].create_timer(g[0].period, self._callback(g), clock=g[0].get_clock())
+                       for g in self.groups]
+
+    @staticmethod
+    def _callback(group: list) -> Callable[[], None]:
+        import time
+
+        from truss_util.stamps import seconds_reader
+        clock_s = seconds_reader(group[0].get_clock())       # what RollerNode._now reads
+
+        def tick() -> None:
+            now_wall = time.monotonic()
+            now = clock_s()
+            for node in group:
+                node.cycle_tick(now, now_wall)
+        return tick
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Entry point of the ``agent_container`` executable (see the module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -246,7 +301,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             cls = node_factory(kind)
             try:
                 node = cls(cli_args=args, use_global_arguments=False, local_bus=bus,
-                           **({'io_node': io.node} if kind == 'roller_node' else {}))
+                           **({'io_node': io.node, 'external_tick': True}
+                              if kind == 'roller_node' else {}))
             except (*STARTUP_ERRORS, ParameterException, RuntimeError) as exc:
                 _fail(f'node {i + 1} ({kind} {" ".join(args)}): '
                       + re.sub(r',? at /\S+:\d+', '', str(exc)))
@@ -254,6 +310,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             executor.add_node(node)
         if bus is not None:
             bus.link()
+        ticker = CycleTicker(built)      # noqa: F841 (its timers live on the nodes)
         io.start(built)
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
