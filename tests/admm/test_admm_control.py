@@ -311,6 +311,8 @@ def test_rigidity_and_angle_rows_match_finite_differences():
     np.testing.assert_allclose(by['rigidity[6]'][0], fd(lambda z: -rigidity_index(z, r.edges)),
                                atol=1e-6)
     for lab in rig:
+        if not lab[len('rigidity['):-1].isdigit():
+            continue                    # a nearly double pair's mixed direction (next test)
         k = int(lab[len('rigidity['):-1])
         np.testing.assert_allclose(by[lab][0], fd(lambda z, k=k: -rho_k(z, k)), atol=1e-6)
     n_angle = 0
@@ -325,6 +327,57 @@ def test_rigidity_and_angle_rows_match_finite_differences():
         np.testing.assert_allclose(row, fd(cos_t), atol=1e-7)
         n_angle += 1
     assert n_angle > 0
+
+
+def test_a_nearly_double_rigidity_eigenvalue_gets_rows_of_its_mixed_directions():
+    """eq. RQ: the regular octahedron has repeated rigidity-index eigenvalues. Every adjacent
+    pair of the window closer than CLUSTER_GAP gets the rows of the Rayleigh quotients of
+    ``u = (v_k +- v_l) / sqrt(2)``, valued ``(rho_k + rho_l) / 2``, whose gradients match
+    central finite differences of ``u^T R_u^T R_u u / sum L^2`` with ``u`` held fixed; a pair
+    further apart gets none."""
+    from truss_kinematics.model import load_robot
+    from truss_kinematics.rigidity import unscaled_rigidity_matrix
+    r = load_robot('octahedron')
+    rng = np.random.default_rng(11)
+    x = np.asarray(r.x0, dtype=float) + 1e-4 * rng.standard_normal(np.shape(r.x0))
+    E_ = np.asarray(r.edges)
+
+    def K(z):
+        Ru = unscaled_rigidity_matrix(z, E_)
+        return Ru.T @ Ru, np.sum(edge_lengths(z, E_) ** 2)
+    K0, S0 = K(x)
+    lam, V = np.linalg.eigh(K0)
+    rho = lam / S0
+    rows = ctl.rigidity_index_rows(x, E_, rho_min=rho[6] - 1e-3, margin=0.05)
+    plain = [k for k, _, _ in rows if isinstance(k, (int, np.integer))]
+    mixed = {k: (q, g) for k, q, g in rows if isinstance(k, str)}
+    pairs = [(k, m) for k, m in zip(plain, plain[1:]) if rho[m] - rho[k] < ctl.CLUSTER_GAP]
+    assert pairs, rho[6:12]                                 # the symmetric shape has some
+    assert set(mixed) == {f'{k}{t}{m}' for k, m in pairs for t in '+-'}
+    h = 1e-6
+    for k, m in pairs:
+        for t, sign in (('+', 1.0), ('-', -1.0)):
+            q, g = mixed[f'{k}{t}{m}']
+            assert q == pytest.approx(0.5 * (rho[k] + rho[m]), rel=1e-12)
+            u = (V[:, k] + sign * V[:, m]) / np.sqrt(2.0)
+
+            def quotient(z, u=u):
+                Kz, Sz = K(z)
+                return u @ Kz @ u / Sz
+            fd = np.array([(quotient((x.reshape(-1) + h * e).reshape(x.shape))
+                            - quotient((x.reshape(-1) - h * e).reshape(x.shape))) / (2 * h)
+                           for e in np.eye(x.size)])
+            np.testing.assert_allclose(g, fd, atol=1e-7)
+    # a generic (unsymmetric) shape: mixed rows exactly for its pairs closer than CLUSTER_GAP
+    far = np.asarray(r.x0, dtype=float) + 0.05 * rng.standard_normal(np.shape(r.x0))
+    Kf, Sf = K(far)
+    rho_f = np.linalg.eigvalsh(Kf) / Sf
+    rows_f = ctl.rigidity_index_rows(far, E_, rho_min=rho_f[6] - 1e-3, margin=0.05)
+    win = [k for k, _, _ in rows_f if not isinstance(k, str)]
+    want = {f'{k}{t}{m}' for k, m in zip(win, win[1:]) if rho_f[m] - rho_f[k] < ctl.CLUSTER_GAP
+            for t in '+-'}
+    assert {k for k, _, _ in rows_f if isinstance(k, str)} == want
+    assert len(want) < len(mixed)           # fewer near-double pairs than the symmetric shape
 
 
 def test_barrier_keeps_true_state_inside_within_one_period():

@@ -309,6 +309,12 @@ def x_dot_reference(spec: ControlSpec, x_hat: np.ndarray) -> np.ndarray:
     return -spec.k * R.T @ (L - spec.L_nom)
 
 
+#: Two rigidity-index eigenvalues closer than this (index units) are treated as a nearly double
+#: pair (:func:`rigidity_index_rows`): a few times what the agents' centimetre-level estimate
+#: error moves an eigenvalue of the 36-module robot near its limit (gradients about 0.1 per m).
+CLUSTER_GAP = 0.003
+
+
 def rigidity_index_rows(x_hat: np.ndarray, edges: np.ndarray, rho_min: float,
                         margin: float) -> list[tuple[int, float, np.ndarray]]:
     """Eigenvalue rows of the worst-case rigidity index (eq. 2.17) within ``margin`` of ``rho_min``.
@@ -322,11 +328,24 @@ def rigidity_index_rows(x_hat: np.ndarray, edges: np.ndarray, rho_min: float,
     ``d lambda/d p_i = sum_{k=(i,j)} 2 (R_u v)_k (v_i - v_j)``, ``dS/dp_i = sum 2 (p_i - p_j)``,
     ``d rho_k = (d lambda_k S - lambda_k dS) / S^2`` (as truss_kinematics.rigidity).
 
+    Two eigenvalues of the window closer than ``CLUSTER_GAP`` are nearly one double eigenvalue,
+    and their eigenvectors at the agents' estimate are only known up to a rotation in their
+    plane (a few centimetres of estimate error move them there): a row per eigenvector then
+    guards two directions of the plane while the true shape loses stiffness in a third. The
+    36-module robot's second eigenvalue, 0.002-0.005 above the limit and inside the buffer band
+    where its row allowed no decrease, fell at 0.011-0.015 per second, met the smallest and went
+    0.002 through the limit. So such a pair ``(k, l)`` also gets the rows of the Rayleigh
+    quotients ``q_u = u^T R_u^T R_u u / S`` of ``u = (v_k +- v_l) / sqrt(2)`` (eq. RQ), whose
+    value is ``(rho_k + rho_l) / 2``, with the gradient of the same form for the fixed ``u``.
+    ``q_u >= rho_min`` follows from ``rho >= rho_min``, so the rows never exclude a feasible
+    shape; the four rows of the plane bound the smallest eigenvalue of its 2x2 derivative.
+
     Returns
     -------
     list of (k, rho_k, grad_k)
-        ``k`` the 0-based eigenvalue index (``t`` is the worst-case index), ``grad_k`` of shape
-        (n*dim,) = ``d rho_k / d x``.
+        ``k`` the 0-based eigenvalue index (``t`` is the worst-case index), or ``'k+l'`` /
+        ``'k-l'`` for a pair's mixed directions; ``grad_k`` of shape (n*dim,) =
+        ``d rho_k / d x``.
     """
     from truss_kinematics.rigidity import unscaled_rigidity_matrix
     x = np.asarray(x_hat, dtype=float)
@@ -342,19 +361,31 @@ def rigidity_index_rows(x_hat: np.ndarray, edges: np.ndarray, rho_min: float,
     dS = np.zeros((n, dim))
     np.add.at(dS, edges[:, 0], 2.0 * d)
     np.add.at(dS, edges[:, 1], -2.0 * d)
-    out = []
-    for k in range(t, lam.size):
-        rho_k = float(lam[k]) / S
-        if rho_k - rho_min >= margin:
-            break                                         # ascending: the rest are further
-        v = V[:, k].reshape(n, dim)
+    def row(u: np.ndarray, q: float) -> np.ndarray:
+        """d(u^T R_u^T R_u u / S)/dx for the fixed unit vector u (quotient value q * S)."""
+        v = u.reshape(n, dim)
         dv = v[edges[:, 0]] - v[edges[:, 1]]
-        w = np.sum(d * dv, axis=1)                        # (R_u v)_k
+        w = np.sum(d * dv, axis=1)                        # (R_u u)_e
         g_edge = 2.0 * w[:, None] * dv
         dlam = np.zeros((n, dim))
         np.add.at(dlam, edges[:, 0], g_edge)
         np.add.at(dlam, edges[:, 1], -g_edge)
-        out.append((k, rho_k, ((dlam * S - float(lam[k]) * dS) / (S * S)).reshape(-1)))
+        return ((dlam * S - q * S * dS) / (S * S)).reshape(-1)
+
+    out = []
+    window = []
+    for k in range(t, lam.size):
+        rho_k = float(lam[k]) / S
+        if rho_k - rho_min >= margin:
+            break                                         # ascending: the rest are further
+        window.append(k)
+        out.append((k, rho_k, row(V[:, k], rho_k)))
+    for k, m in zip(window, window[1:]):                  # eq. RQ: a nearly double pair
+        if (lam[m] - lam[k]) / S < CLUSTER_GAP:
+            q = 0.5 * float(lam[k] + lam[m]) / S
+            for sign, tag in ((1.0, '+'), (-1.0, '-')):
+                u = (V[:, k] + sign * V[:, m]) / np.sqrt(2.0)
+                out.append((f'{k}{tag}{m}', q, row(u, q)))
     return out
 
 
@@ -535,7 +566,7 @@ def _shape_rows(spec: ControlSpec, x: np.ndarray) -> tuple:
             out.append(BarrierRow(k, where, np.array(J[r], dtype=float), float(hv), label, hs,
                                   rate))
     if spec.rigidity_index_min > 0:                       # eq. 2.17, g_k = rho_min - rho_k
-        for k, rho_k, grad in rigidity:
+        for k, rho_k, grad in rigidity:             # eq. 2.17 and eq. RQ
             rate = -spec.gamma * (spec.rigidity_index_min - rho_k + spec.buffer_rigidity)
             hv = max(rate, 0.0)
             hs = max(hv, 0.5 * spec.gamma * (rho_k - spec.rigidity_index_min
