@@ -97,6 +97,9 @@ T_t         (n*dim,) tube-length row ``sum_{e in tube t} R_e``
 g, J_g      feasibility constraints and their Jacobian (truss_kinematics.constraints, sec. 2.5)
 gamma, b    barrier rate [1/s] and buffer (in the units of g)
 w_restore   weight of the restoring term inside the buffer band
+rho_k, v_k  rigidity-index eigenvalues ``lambda_k(R_u^T R_u) / S`` and unit eigenvectors
+q_u         Rayleigh quotient ``u^T R_u^T R_u u / S`` of a mixed direction
+            ``u = (v_k +- v_l) / sqrt(2)`` of a nearly double pair (eq. RQ)
 """
 from __future__ import annotations
 
