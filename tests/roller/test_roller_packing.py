@@ -431,3 +431,39 @@ def test_a_packed_modules_commands_arrive_in_the_io_thread_and_wait_in_its_inbox
         io.close()
         for n in (node, planner, stranger):
             n.destroy_node()
+
+
+def test_the_cycle_ticker_starts_a_containers_modules_with_one_clock_reading(ros_context):
+    """``CycleTicker``: the modules built with ``external_tick=True`` have no cycle timer of
+    their own; the ticker makes one timer per cycle period, on the group's first node, and each
+    tick calls every module's ``cycle_tick`` in turn with the same clock reading. A node
+    without ``external_tick`` keeps its own timer and is not ticked."""
+    from rclpy.parameter import Parameter
+
+    from roller_node.roller_node import RollerNode
+    from truss_bringup.container import CycleTicker
+
+    from conftest import ROBOTS
+
+    def module(i, tick, rate=10.0):
+        return RollerNode(namespace=f'module_{i}', context=ros_context, external_tick=tick,
+                          parameter_overrides=[
+                              Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+                              Parameter('module_id', value=i), Parameter('cycle_rate', value=rate)])
+    nodes = [module(0, True), module(1, True), module(2, True, rate=5.0), module(3, False)]
+    try:
+        own = [len(list(n.timers)) for n in nodes]
+        ticker = CycleTicker(nodes)
+        assert [sorted(x.agent_name for x in g) for g in ticker.groups] == \
+            [['module_0', 'module_1'], ['module_2']]
+        assert [len(list(n.timers)) - k for n, k in zip(nodes, own)] == [1, 0, 1, 0]
+        assert own[3] == own[0] + 1                   # the untouched node's own cycle timer
+        calls = []
+        for n in nodes:
+            n.cycle_tick = (lambda now, wall, n=n: calls.append((n.agent_name, now, wall)))
+        ticker.timers[0].callback()
+        assert [c[0] for c in calls] == ['module_0', 'module_1']
+        assert calls[0][1:] == calls[1][1:]
+    finally:
+        for n in nodes:
+            n.destroy_node()

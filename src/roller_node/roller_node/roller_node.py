@@ -673,8 +673,15 @@ class RollerNode(Node):
         # With an external tick, the container's next tick starts the modules' next cycles,
         # all with one clock reading (after an abort, the modules of one process, which ended
         # it one after another, read clocks a period apart and restarted in different cycles)
-        if not self.external_tick and now > self._cycle_start \
-                and self.meas is not self._cycle_meas:
+        # -- unless a neighbour is already in a later cycle (one of another process, or one that
+        # joined it): then this module joins it at once (admm_node.cycle_numbers), as without
+        # the tick; waiting for the tick, the modules of two containers met each other one
+        # cycle apart for 65 s (the 12-module demo in two containers)
+        if self.external_tick:
+            ahead = max(self.machine.buffer.latest_cycle.values(), default=-1)
+            if ahead > f.cycle:
+                self._maybe_start(now, time.monotonic())
+        elif now > self._cycle_start and self.meas is not self._cycle_meas:
             self._maybe_start(now, time.monotonic())
 
     def _apply_at(self, f: Finished, now: float) -> float | None:
