@@ -670,18 +670,21 @@ class RollerNode(Node):
         # taken them. Chained here, a collective whose cycle numbers lag its clock ran every
         # lagging cycle back to back in one callback on a frozen clock: nothing else in the
         # container ran for up to 93 s, and the simulator refused every motor command as stale
-        # With an external tick, the container's next tick starts the modules' next cycles,
-        # all with one clock reading (after an abort, the modules of one process, which ended
-        # it one after another, read clocks a period apart and restarted in different cycles)
-        # -- unless a neighbour is already in a later cycle (one of another process, or one that
-        # joined it): then this module joins it at once (admm_node.cycle_numbers), as without
-        # the tick; waiting for the tick, the modules of two containers met each other one
-        # cycle apart for 65 s (the 12-module demo in two containers)
-        if self.external_tick:
+        # With an external tick, an aborted cycle is followed by the container's next tick,
+        # which starts the modules' next cycles with one clock reading (after an abort the
+        # modules of one process, which ended it one after another, read clocks a period apart
+        # and restarted in different cycles) -- unless a neighbour is already in a later cycle
+        # (one of another process, or one that joined it): then this module joins it at once
+        # (admm_node.cycle_numbers); waiting for the tick, the modules of two containers met
+        # each other one cycle apart for 65 s (the 12-module demo in two containers). After a
+        # completed cycle the next number does not depend on the clock (last + 1), and it
+        # starts as without the tick (an overdue sim-time tick fires only at the next /clock
+        # message: waiting for it, the 36-module container ran 6.7 cycles per second, not 9.9)
+        chain = now > self._cycle_start and self.meas is not self._cycle_meas
+        if self.external_tick and self._aborted:
             ahead = max(self.machine.buffer.latest_cycle.values(), default=-1)
-            if ahead > f.cycle:
-                self._maybe_start(now, time.monotonic())
-        elif now > self._cycle_start and self.meas is not self._cycle_meas:
+            chain = ahead > f.cycle
+        if chain:
             self._maybe_start(now, time.monotonic())
 
     def _apply_at(self, f: Finished, now: float) -> float | None:
