@@ -38,7 +38,7 @@ at most. Which agents share a container matters, since only their links use the 
 Its roller modules also take their commands in that thread, and start their cycles together: one
 timer per cycle period (:class:`CycleTicker`) calls every module's ``cycle_tick`` with one clock
 reading, instead of one timer per module, each firing whenever the executor got to it and reading
-the clock then.
+the clock then; after an aborted cycle the modules wait for that tick.
 
 A start-up error in any node (bad parameter, robot file, ``--ros-args``) prints one line naming
 the node's place on the command line and exits with status 2, as a single node does.
@@ -218,17 +218,17 @@ class CycleTicker:
     ``external_tick=True``), per cycle period and clock kind.
 
     Each tick reads the clock once and calls :meth:`roller_node.roller_node.RollerNode.cycle_tick`
-    of every module in turn, and a module finishing a cycle waits for the next tick rather than
-    starting the next one at once. Why: a module numbers its cycles from its clock after an
-    aborted cycle (:mod:`admm_node.cycle_numbers`), and the modules of a container end an
-    aborted cycle one after another within one chain of callbacks (the in-process hand-off)
-    that is longer than a period when the container is busy. With each module restarting at the
-    end of its own abort, or at its own timer, they read clocks up to a period apart, restarted
-    in different cycles and aborted again, each time with "neighbour is already in cycle ...": a
-    36-module container at 10 Hz held 3117 of its 31240 agent-cycles for that and 2900 more for
-    the aborts it caused. Started by one tick with one reading, the modules of a container
-    agree on the number of the cycle they start; what the rule is for is the modules of other
-    processes.
+    of every module in turn; a module whose cycle was aborted waits for the next tick (unless a
+    neighbour is already in a later cycle, which it joins at once), and after a completed cycle
+    it starts the next one as a module with its own timer does. Why: a module numbers its cycles
+    from its clock after an aborted cycle (:mod:`admm_node.cycle_numbers`), and the modules of a
+    container end an aborted cycle one after another within one chain of callbacks (the
+    in-process hand-off) that is longer than a period when the container is busy. With each
+    module restarting at the end of its own abort, or at its own timer, they read clocks up to a
+    period apart, restarted in different cycles and aborted again, each time with "neighbour is
+    already in cycle ...": a 36-module container at 10 Hz held 3117 of its 31240 agent-cycles
+    for that and 2455 more in the aborts it caused. Restarted by one tick with one reading, the
+    modules of a container agree on the number of the cycle they start.
 
     Parameters
     ----------
