@@ -20,6 +20,25 @@ class Record:
     state: list = field(default_factory=list)
 
 
+def hold_gait(robot, x, stamp: float, seq: int, name: str):
+    """A valid GaitSchedule for ``robot``: hold shape ``x`` (n, 3) for 5 s on the robot's feet,
+    knot 0 at ``stamp`` [s]."""
+    from truss_msgs.msg import GaitSchedule
+    from roller_node.conversions import sec_to_time
+    g = GaitSchedule()
+    g.header.stamp = sec_to_time(stamp)
+    g.header.frame_id = 'world'
+    g.name = name
+    g.sequence = seq
+    g.dim, g.n_vertices, g.n_knots = 3, robot.n, 2
+    x = np.asarray(x, dtype=float)
+    g.configurations = np.concatenate([x.reshape(-1), x.reshape(-1)]).tolist()
+    g.times = [0.0, 5.0]
+    g.support_size = 3
+    g.support = [int(v) for v in robot.support] * 2
+    return g
+
+
 def make_observer(context, robot, record: Record):
     """A node on ``context`` that fills ``record``."""
     from rclpy.node import Node

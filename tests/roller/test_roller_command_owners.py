@@ -12,7 +12,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 rclpy = pytest.importorskip('rclpy')
 
 from conftest import child_env  # noqa: E402
-from roller_testkit import LiveCollective  # noqa: E402
+from roller_testkit import LiveCollective, hold_gait  # noqa: E402
 
 RTF = float(os.environ.get('ROLLER_TEST_RTF', '0.4'))
 V_COM = 0.02 * np.array([np.cos(np.pi / 6), -np.sin(np.pi / 6)])   # towards support edge 0-1
@@ -31,23 +31,6 @@ def _task(kind, value, stamp, seq):
     m.target = -1
     m.value.x, m.value.y = float(value[0]), float(value[1])
     return m
-
-
-def _gait(robot, x, stamp, seq):
-    """A valid schedule for ``robot``: hold shape ``x`` (n, 3) for 5 s on the robot's feet."""
-    from truss_msgs.msg import GaitSchedule
-    from roller_node.conversions import sec_to_time
-    g = GaitSchedule()
-    g.header.stamp = sec_to_time(stamp)
-    g.header.frame_id = 'world'
-    g.name = GAIT_NAME
-    g.sequence = seq
-    g.dim, g.n_vertices, g.n_knots = 3, robot.n, 2
-    g.configurations = np.concatenate([x.reshape(-1), x.reshape(-1)]).tolist()
-    g.times = [0.0, 5.0]
-    g.support_size = 3
-    g.support = [int(v) for v in robot.support] * 2
-    return g
 
 
 def _dropped(record, n, since):
@@ -106,7 +89,7 @@ def test_a_stranger_cannot_command_the_collective_the_planner_can(tmp_path):
                 pubs['stranger'][0].publish(bad)
                 sent += 1
                 if k < 3:
-                    gait = _gait(robot, live.record.state[-1][2], live.t_sim, k + 1)
+                    gait = hold_gait(robot, live.record.state[-1][2], live.t_sim, k + 1, GAIT_NAME)
                     pubs['stranger'][1].publish(gait)
                     sent += 1
                 k += 1

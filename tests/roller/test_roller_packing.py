@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from conftest import child_env, spin_until
+from roller_testkit import hold_gait
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -312,6 +313,19 @@ def test_the_clock_thread_keeps_a_busy_containers_clocks_current(ros_context):
             n.destroy_node()
 
 
+def _octahedron_module(context, i: int, cycle_rate: float = 10.0, **kwargs):
+    """A RollerNode of the octahedron's module ``i`` in ``/module_<i>`` (``kwargs``: its
+    container options, ``io_node``, ``external_tick``)."""
+    from rclpy.parameter import Parameter
+
+    from roller_node.roller_node import RollerNode
+
+    from conftest import ROBOTS
+    return RollerNode(namespace=f'module_{i}', context=context, parameter_overrides=[
+        Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('module_id', value=i), Parameter('cycle_rate', value=cycle_rate)], **kwargs)
+
+
 def test_a_packed_modules_measurements_arrive_in_the_io_thread(ros_context):
     """A roller node built with ``io_node=`` a started ``ClockThread``'s node takes its
     measurements while its own executor never spins (a container busy in a control cycle): the
@@ -320,20 +334,14 @@ def test_a_packed_modules_measurements_arrive_in_the_io_thread(ros_context):
     import time
 
     from geometry_msgs.msg import Vector3
-    from rclpy.parameter import Parameter
     from truss_msgs.msg import ModuleMeasurement
 
     import rclpy
-    from roller_node.roller_node import RollerNode
     from truss_bringup.container import ClockThread
     from truss_util import qos
 
-    from conftest import ROBOTS
     io = ClockThread(context=ros_context, name='packed_io')
-    node = RollerNode(namespace='module_1', context=ros_context, io_node=io.node,
-                      parameter_overrides=[
-                          Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
-                          Parameter('module_id', value=1)])
+    node = _octahedron_module(ros_context, 1, io_node=io.node)
     pub_node = rclpy.create_node('packed_sensor', context=ros_context)
     try:
         io.start([node])
@@ -368,37 +376,21 @@ def test_a_packed_modules_commands_arrive_in_the_io_thread_and_wait_in_its_inbox
 
     import numpy as np
     from geometry_msgs.msg import Twist
-    from rclpy.parameter import Parameter
     from truss_msgs.msg import GaitSchedule
 
     import rclpy
-    from roller_node.conversions import sec_to_time
-    from roller_node.roller_node import RollerNode
     from truss_bringup.container import ClockThread
     from truss_util import qos
 
-    from conftest import ROBOTS
     io = ClockThread(context=ros_context, name='packed_cmd_io')
-    node = RollerNode(namespace='module_1', context=ros_context, io_node=io.node,
-                      parameter_overrides=[
-                          Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
-                          Parameter('module_id', value=1)])
+    node = _octahedron_module(ros_context, 1, io_node=io.node)
     planner = rclpy.create_node('truss_planner', context=ros_context)
     stranger = rclpy.create_node('intruder', context=ros_context)
     robot = node.robot
     x = np.asarray(robot.x0, dtype=float)
 
     def gait(seq):
-        g = GaitSchedule()
-        g.header.stamp = sec_to_time(1.0)
-        g.header.frame_id = 'world'
-        g.name, g.sequence = 'packed_gait', seq
-        g.dim, g.n_vertices, g.n_knots = 3, robot.n, 2
-        g.configurations = np.concatenate([x.reshape(-1), x.reshape(-1)]).tolist()
-        g.times = [0.0, 5.0]
-        g.support_size = 3
-        g.support = [int(v) for v in robot.support] * 2
-        return g
+        return hold_gait(robot, x, 1.0, seq, 'packed_gait')
     try:
         io.start([node])
         gait_topic, teleop_topic = '/planner/gait', '/module_1/cmd_vel'
@@ -438,18 +430,12 @@ def test_the_cycle_ticker_starts_a_containers_modules_with_one_clock_reading(ros
     their own; the ticker makes one timer per cycle period, on the group's first node, and each
     tick calls every module's ``cycle_tick`` in turn with the same clock reading. A node
     without ``external_tick`` keeps its own timer and is not ticked."""
-    from rclpy.parameter import Parameter
 
-    from roller_node.roller_node import RollerNode
     from truss_bringup.container import CycleTicker
 
-    from conftest import ROBOTS
 
     def module(i, tick, rate=10.0):
-        return RollerNode(namespace=f'module_{i}', context=ros_context, external_tick=tick,
-                          parameter_overrides=[
-                              Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
-                              Parameter('module_id', value=i), Parameter('cycle_rate', value=rate)])
+        return _octahedron_module(ros_context, i, external_tick=tick, cycle_rate=rate)
     nodes = [module(0, True), module(1, True), module(2, True, rate=5.0), module(3, False)]
     try:
         own = [len(list(n.timers)) for n in nodes]
