@@ -148,12 +148,18 @@ class CommandState:
         """
         if self.gait is None or self.gait_finished(now):
             return 0.0
-        x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
+        x_ref, _ = self._gait_reference(now, x_hat)
         xh = np.asarray(x_hat, dtype=float).reshape(x_ref.shape)
-        if self.foot_height is not None:
-            x_ref, _ = anchor_to_feet(x_ref, xd_ref, xh, self.foot_height)
         d = x_ref.mean(axis=0)[:2] - xh.mean(axis=0)[:2]
         return float(np.hypot(d[0], d[1]))
+
+    def _gait_reference(self, now: float, x_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_ref, x_dot_ref)`` (n, dim) of the schedule at ``now`` on its own clock
+        (``now - gait_delay``), moved onto the estimate's feet (eq. FA) with ``foot_height``."""
+        x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
+        if self.foot_height is not None:
+            x_ref, xd_ref = anchor_to_feet(x_ref, xd_ref, x_hat, self.foot_height)
+        return x_ref, xd_ref
 
     def set_teleop(self, v: np.ndarray, now: float, contact: bool) -> None:
         """Accept a validated teleop velocity for the own vertex.
@@ -230,12 +236,11 @@ class CommandState:
                 sources.append(f'task NODE_POSITION {t.target}')
         x_dot_ref = None
         if self.gait is not None:
-            x_ref, xd_ref = self.gait.reference(now - self.gait_delay)
+            x_ref, xd_ref = self._gait_reference(now, x_hat)    # anchored to the feet (eq. FA)
             if self._gait_waiting:
                 xd_ref = np.zeros_like(xd_ref)
             # eq. (GT) of admm_node.gait_tracking: position feedback, each vertex's reference
-            # speed capped at v_max, the reference anchored to the estimate's feet (eq. FA)
-            x_dot_ref = tracking_velocity(x_ref, xd_ref, x_hat, self.gait_gain, self.v_max,
-                                          foot_height=self.foot_height)
+            # speed capped at v_max
+            x_dot_ref = tracking_velocity(x_ref, xd_ref, x_hat, self.gait_gain, self.v_max)
             sources.append(f'gait {self.gait.name}')
         return ActiveCommands(cmds, x_dot_ref, hold, sources)
