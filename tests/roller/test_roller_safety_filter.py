@@ -83,3 +83,37 @@ def test_too_few_feet_is_refused():
     spec, _ = control_spec(robot, ControlSettings())
     with pytest.raises(ValueError, match='3D minimal contact needs 3 support vertices'):
         safety_filter(robot, spec, robot.x0, np.zeros(robot.n_modules), robot.support[:2])
+
+
+def _commands(gains, s_f, lag):
+    """Each active module's motor command: its PID on the filtered rate ``s_f`` as feed-forward,
+    its reference ``lag`` ahead of its encoder (the motion of earlier cycles not yet made)."""
+    from roller_node.pid import Pid
+    return np.array([Pid(gains).update(s_ref=float(e), s=0.0, dt=0.1, s_dot_ff=float(s)).u
+                     for s, e in zip(s_f, lag)])
+
+
+def test_the_default_motor_command_is_the_filtered_rate_and_a_position_correction_breaks_rows():
+    """Only a common scale in [0, 1] of the filtered rates keeps every row (the rows' set is convex
+    and holds 0); each module's own position correction is a motion no row checked. The node's
+    default gains command the filtered rate itself."""
+    from roller_node.pid import PidGains
+    from roller_node.roller_node import PARAMS
+    robot = _in_band('tetrakis', 0.002)
+    spec, _ = control_spec(robot, ControlSettings(buffer_rigidity=0.006))
+    x = robot.x0
+    act = list(robot.active_modules)
+    x_dot = np.random.default_rng(0).normal(scale=0.05, size=x.shape)
+    real = realised_motion(robot, x, x_dot, 0.02)
+    res = safety_filter(robot, spec, x, real.s_dot, real.feet, S_MAX)
+    rows = barrier_rows(spec, x, real.feet)
+    GM = np.array([r.J for r in rows]) @ realisation_matrix(robot, x, real.feet)
+    h = np.array([r.h_safe for r in rows])
+    lag = 0.15 * real.s_dot[act]           # the unfiltered motion, 0.15 s of it, not yet made
+    default = PidGains(kp=PARAMS['pid_kp'].default, ki=PARAMS['pid_ki'].default,
+                       kd=PARAMS['pid_kd'].default, u_max=S_MAX)
+    u = _commands(default, res.s[act], lag)
+    np.testing.assert_array_equal(u, res.s[act])
+    assert np.all(GM @ u <= h + 1e-10)
+    u_pid = _commands(PidGains(kp=2.0, ki=0.5, u_max=S_MAX), res.s[act], lag)
+    assert np.max(GM @ u_pid - h) > 1e-4

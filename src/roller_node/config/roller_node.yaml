@@ -23,8 +23,8 @@
     ctrl_alpha_r: 3.0
     consensus_tol: 0.002
     verdict_rounds: -1
-    pid_kp: 2.0
-    pid_ki: 0.5
+    pid_kp: 0.0                               # feed-forward of the agreed rate only:
+    pid_ki: 0.0                               # a position correction crosses limits (docs)
     pid_kd: 0.0
     pid_tau_d: 0.0
     max_speed: 0.1

@@ -16,6 +16,16 @@ on, and ``s_dot_plan`` is also fed forward. Semantics (all explicit, all tested 
 - **Reset**: clears ``I``, the derivative memory and the previous measurement (used when the module
   holds, so it resumes without a bump).
 
+In the collective the node's default gains are ``Kp = Ki = Kd = 0``: the command is the agreed,
+safety-filtered rate alone. The barrier rows (eq. 4.30) are checked on the vector of all the
+modules' rates (:mod:`roller_node.safety_filter`), and only a common scale in ``[0, 1]`` of that
+vector is sure to keep them (their set is convex and holds 0). A module's own correction
+``Kp e + Ki I`` is a motion no row checked: with ``Kp = 2``, ``Ki = 0.5`` the 36-module robot
+crossed its rigidity limit near it and stood beyond it, its vertices moving at up to 0.87 m/s
+against the agreed 0.3 m/s. The collective's position loop is the estimate: every cycle plans
+from the measured shape. Position gains are for a motor driven on its own (a test bench), where
+no collective row is at stake.
+
 Notation
 --------
 s        measured position of the module along its tube [m] (encoder)

@@ -16,7 +16,7 @@ module:
    4.23, 4.26-4.30, warm-started), holding only its own constraints and the commands it received;
 4. converts the agreed ``x_dot`` into its own roller velocity ``s_dot`` (eq. 3.14), integrates it
    into a position reference along the tube and runs the PID (:mod:`roller_node.pid`) with ``s_dot``
-   as feed-forward;
+   as feed-forward (the default gains are 0: the agreed rate alone, see :mod:`roller_node.pid`);
 5. publishes ``/module_<i>/motor_cmd`` (active modules only; passive modules never command a
    motor) and ``/module_<i>/status``.
 
@@ -127,8 +127,10 @@ PARAMS = {
                            '[m/s]', (1e-9, 10.0)),
     'verdict_rounds': Param(-1, 'rounds flooding the agreement verdict so all modules move or hold '
                             'together (-1: the module graph diameter)', (-1, 1000)),
-    'pid_kp': Param(2.0, 'PID proportional gain [1/s]', (0.0, 1e3)),
-    'pid_ki': Param(0.5, 'PID integral gain [1/s^2]', (0.0, 1e3)),
+    'pid_kp': Param(0.0, 'PID proportional gain [1/s] (0: the agreed rate alone, which keeps '
+                    'every barrier row; a position correction is a motion no row checked)',
+                    (0.0, 1e3)),
+    'pid_ki': Param(0.0, 'PID integral gain [1/s^2] (0: see pid_kp)', (0.0, 1e3)),
     'pid_kd': Param(0.0, 'PID derivative gain (on measurement) [-]', (0.0, 1e3)),
     'pid_tau_d': Param(0.0, 'PID derivative filter time constant [s]', (0.0, 10.0)),
     'max_speed': Param(0.1, 'roller speed limit (PID output saturation) [m/s]', (1e-4, 10.0)),
