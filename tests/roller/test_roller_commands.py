@@ -166,3 +166,24 @@ def test_task_ramp_survives_steering_but_restarts_for_a_new_series():
     # prev expired
     c.set_task(_task(TASK_COM_VELOCITY, value=(0.03, 0.0, 0.0), stamp=5.0, duration=1.0, seq=3))
     np.testing.assert_allclose(c.active(5.2, X, False).commands[0].value, [0.01, 0.0, 0.0])
+
+
+def test_the_gait_clock_is_set_back_to_the_slowest_module_of_the_collective():
+    """``gait_sync`` is ``[seq, -seq, -s]``; flooded by the maximum it carries the largest and
+    smallest sequence and the slowest clock. Every module on this schedule: the clock goes back
+    to the slowest (never forward); another sequence somewhere: unchanged."""
+    g = validate_gait('g', 3, 1.0, 2, 2, 2, [0, 0, 1, 0, 0, 1, 1, 1], [0.0, 2.0],
+                      robot_dim=2, robot_n=2, last_sequence=None)
+    a, b = CommandState(vertex=0), CommandState(vertex=1)
+    assert a.gait_sync(2.0) is None
+    a.set_gait(g)
+    b.set_gait(g)
+    b.pause_gait(0.3)                              # b held 0.3 s more: its clock is behind
+    np.testing.assert_allclose(a.gait_sync(2.0), [3.0, -3.0, -1.0])
+    flooded = np.maximum(a.gait_sync(2.0), b.gait_sync(2.0))
+    a.sync_gait_clock(flooded, 2.0)
+    b.sync_gait_clock(flooded, 2.0)
+    assert a.gait_delay == pytest.approx(0.3) and b.gait_delay == pytest.approx(0.3)
+    other = np.array([4.0, -3.0, -0.2])            # one module on sequence 4 already
+    a.sync_gait_clock(other, 2.0)
+    assert a.gait_delay == pytest.approx(0.3)

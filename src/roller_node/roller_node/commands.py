@@ -107,6 +107,32 @@ class CommandState:
         if self.gait is not None and dt > 0.0:
             self.gait_delay += float(dt)
 
+    def gait_sync(self, now: float) -> np.ndarray | None:
+        """``[sequence, -sequence, -s]`` of the schedule being tracked, ``s`` its clock at
+        ``now`` (``now - start - gait_delay``): flooded by their maximum with the verdict, so
+        every module learns the largest and smallest sequence and the slowest clock of the
+        collective (:meth:`sync_gait_clock`); None without a gait."""
+        g = self.gait
+        if g is None:
+            return None
+        return np.array([float(g.sequence), -float(g.sequence), -(now - g.start - self.gait_delay)])
+
+    def sync_gait_clock(self, flooded: np.ndarray | None, cycle_start: float) -> None:
+        """One schedule clock for the collective: ``flooded`` is the maximum of every module's
+        :meth:`gait_sync` over the cycle that started at ``cycle_start``. When every module
+        tracks this schedule, the clock is set back to the slowest module's (start-up holds and
+        the schedule's arrival leave the modules' clocks up to a few cycles apart; their
+        references then differ). It is never moved forward."""
+        g = self.gait
+        if g is None or flooded is None:
+            return
+        seq_max, seq_min, s_min = float(flooded[0]), -float(flooded[1]), -float(flooded[2])
+        if not (seq_max == seq_min == float(g.sequence) and np.isfinite(s_min)):
+            return
+        s_own = cycle_start - g.start - self.gait_delay
+        if s_min < s_own:
+            self.gait_delay += s_own - s_min
+
     def wait_for_robot(self, waiting: bool) -> None:
         """``waiting``: the schedule's clock stands still this cycle for a robot behind it
         (:meth:`gait_lag`); its reference is then the position feedback towards the

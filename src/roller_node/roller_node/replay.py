@@ -4,12 +4,11 @@ Used by the per-cycle convergence analysis (:mod:`truss_bringup.analysis.converg
 convergence benchmark (``bench/bench_convergence.py``) on a
 :class:`truss_bringup.analysis.cycle_log.CycleLog`:
 
-- **settings** -- :func:`parameter_defaults` reads the defaults of the node's ``PARAMS`` table from
-  the source of :mod:`roller_node.roller_node` (that module imports rclpy; the table's defaults
-  are literals), and :func:`control_settings` / :func:`agent_settings` build the
-  :class:`ControlSettings` and :class:`AgentSettings` from a parameter dict exactly as
-  ``RollerNode.__init__`` does (``w_edge_tracking`` replaces ``w_edge`` while a gait reference is
-  active, as ``RollerNode._maybe_start`` picks it);
+- **settings** -- :func:`parameter_defaults` reads the defaults of the node's parameters from its
+  installed parameter file, and :func:`agent_settings` (:mod:`roller_node.settings`, the node's
+  own) / :func:`control_settings` build the :class:`AgentSettings` and the
+  :class:`ControlSettings` of a cycle from a parameter dict (``w_edge_tracking`` replaces
+  ``w_edge`` while a gait reference is active);
 - **commands** -- :func:`replay_commands` feeds each module's recorded inputs (planner task, gait
   schedule, teleop) into a :class:`~roller_node.commands.CommandState`, in arrival order, and
   evaluates it at each of the module's recorded cycle starts, advancing the gait clock as
@@ -35,12 +34,13 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from admm_node.consensus import AdmmParams
 
-from .agent import AgentSettings, ModuleAgent
+from .agent import ModuleAgent
+from .command_intake import CommandIntake
 from .commands import ActiveCommands, CommandState
 from .control_problem import ControlSettings
-from .safety import CommandRejected, validate_gait, validate_task, validate_vertex_velocity
+from .settings import agent_settings, base_control
+from .safety import CommandRejected
 
 __all__ = ['parameter_defaults', 'node_parameters', 'control_settings', 'agent_settings',
            'lead_time', 'replay_commands', 'seed_agent', 'copies_spread', 'PhaseRun',
@@ -89,30 +89,13 @@ def node_parameters(overrides: Mapping[str, object] | None = None, strict: bool 
 
 
 def control_settings(p: Mapping[str, object], tracking: bool) -> ControlSettings:
-    """The control settings a module uses in a cycle (``RollerNode.__init__`` / ``_maybe_start``):
-    ``w_edge``, ``w_track``, ``barrier_gamma``, ``buffer_rigidity``; ``w_edge_tracking`` while a
-    gait reference is active. (The node lowers ``gamma`` for cycles held longer than 0.25 s,
-    :func:`admm_node.safe_scale.hold_gamma`; a replay uses the parameter's.)"""
-    c = ControlSettings(w_edge=float(p['w_edge']), w_track=float(p['w_track']),
-                        gamma=float(p['barrier_gamma']),
-                        buffer_rigidity=float(p['buffer_rigidity']))
+    """The control settings a replay solves a cycle with: the node's
+    (:func:`roller_node.settings.base_control`), with ``w_edge_tracking`` while a gait reference is
+    active. Without the support-polygon rows of :class:`roller_node.settings.ControlModes` (module
+    0's, which follow the feet and the reference) and at the parameter's barrier rate (the node
+    lowers it for cycles held longer than 0.25 s, :func:`admm_node.safe_scale.hold_gamma`)."""
+    c = base_control(p)
     return replace(c, w_edge=float(p['w_edge_tracking'])) if tracking else c
-
-
-def agent_settings(p: Mapping[str, object]) -> AgentSettings:
-    """The module agent's settings for the parameters ``p`` (as ``RollerNode.__init__``)."""
-    return AgentSettings(
-        est_iterations=int(p['est_iterations']), ctrl_iterations=int(p['ctrl_iterations']),
-        est=AdmmParams(alpha_p=float(p['est_alpha_p']), alpha_r=float(p['est_alpha_r'])),
-        ctrl=AdmmParams(alpha_p=float(p['ctrl_alpha_p']), alpha_r=float(p['ctrl_alpha_r'])),
-        control=control_settings(p, False), agreement=bool(p['agreement']),
-        agreement_method=str(p.get('agreement_method', 'auto')),
-        speed_limit=float(p['speed_margin']) * float(p['max_speed']),
-        vertex_speed_limit=float(p['max_vertex_speed']),
-        safety_filter=bool(p.get('safety_filter', False)),
-        filter_gamma=float(p['barrier_gamma']),
-        residual_stop=float(p['residual_stop']),
-        estimate_method=str(p.get('estimate_method', 'flooded')))
 
 
 def lead_time(p: Mapping[str, object]) -> float:
@@ -160,7 +143,8 @@ def replay_commands(robot, log, p: Mapping[str, object], starts: Mapping[tuple, 
         inputs = _inputs(log, mid)
         meas = log.measurements.get(mid, [])
         mt = np.array([m.stamp for m in meas])
-        k_in, last_task, last_gait = 0, None, None
+        intake = CommandIntake(robot, cs, v_max, float(p['command_max_age']))
+        k_in = 0
         x_hat = np.array(robot.x0, dtype=float)
         prev_start, prev_cycle = None, None
 
@@ -176,22 +160,13 @@ def replay_commands(robot, log, p: Mapping[str, object], starts: Mapping[tuple, 
             while k_in < len(inputs) and inputs[k_in][0] <= now:
                 t_in, kind, f = inputs[k_in]
                 k_in += 1
-                try:
+                try:                             # as the node's topic callbacks
                     if kind == 'gait':
-                        g = validate_gait(**f, robot_dim=robot.dim, robot_n=robot.n,
-                                          last_sequence=last_gait)
-                        last_gait = g.sequence
-                        cs.set_gait(g)
+                        intake.take_gait(f)
                     elif kind == 'task':
-                        task = validate_task(**f, n_vertices=robot.n, dim=robot.dim,
-                                             v_max=v_max, now=t_in,
-                                             max_age=float(p['command_max_age']),
-                                             last_sequence=last_task)
-                        last_task = task.sequence
-                        cs.set_task(task)
+                        intake.take_task(f, t_in)
                     else:
-                        v = validate_vertex_velocity(f[0], f[1], robot.dim, v_max)
-                        cs.set_teleop(v, t_in, contact_at(t_in))
+                        intake.take_teleop(f[0], f[1], t_in, contact_at(t_in))
                 except CommandRejected:
                     pass                         # the node logs it and ignores the input
             if prev_start is not None:

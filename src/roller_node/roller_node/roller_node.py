@@ -55,9 +55,7 @@ from admm_node.command_topics import (
 from admm_node import flooding
 from admm_node.exchange import AdmmExchange
 from admm_node.owned_topics import OwnedTopics
-from admm_node.consensus import AdmmParams
 from admm_node.rounds import SYNC_USER, apply_time
-from admm_node.safe_scale import hold_gamma
 from admm_node.cycle_numbers import next_cycle
 from admm_node.sender_faults import FaultMonitor, MessageCheck, clock_cycle
 from truss_kinematics.model import RobotModelError, shared_robot
@@ -70,14 +68,15 @@ from truss_util.params import Param, declare_parameters
 from truss_util.stamps import seconds_reader
 
 from . import conversions as cv
-from .agent import (ESTIMATE_METHODS, AgentSettings, ModuleAgent, catch_up_rounds,
+from .agent import (ESTIMATE_METHODS, ModuleAgent, catch_up_rounds,
                     measured_vertices)
+from .command_intake import CommandIntake
 from .commands import CommandState
-from .control_problem import ControlSettings
 from .cycle import CycleMachine, Finished, Out
-from .pid import Pid, PidGains
-from .safety import (CommandRejected, HoldMonitor, validate_gait, validate_task,
-                     validate_vertex_velocity)
+from .motor_drive import MotorDrive
+from .pid import PidGains
+from .settings import ControlModes, agent_settings
+from .safety import CommandRejected, HoldMonitor
 
 __all__ = ['RollerNode', 'main']
 
@@ -224,27 +223,8 @@ class RollerNode(Node):
         topics.check_agent_namespace(self.get_namespace(), self.agent_name, 'module_id')
         self.module = self.robot.modules[self.module_id]
         self.period = 1.0 / gp('cycle_rate')
-        ctrl = ControlSettings(w_edge=gp('w_edge'), w_track=gp('w_track'),
-                               gamma=gp('barrier_gamma'), buffer_rigidity=gp('buffer_rigidity'))
-        self._ctrl_normal = replace(ctrl, support=True)     # no gait: keep the COM over the feet
-        self._ctrl_tipping = ctrl
-        # a gait rolls the robot only over the edges its reference carries the centre of mass
-        # to (admm_node.support_polygon): every other support edge keeps its row
-        self._ctrl_tracking = replace(ctrl, w_edge=gp('w_edge_tracking'), support=True,
-                                      support_follows_reference=True)
-        # a finished schedule holds its final shape: nothing is left to tip for, so the centre
-        # of mass is kept over the feet as without a gait (tracking the final knot of a greedy
-        # horizon, which ends at a tipping edge, rolled the 36-module robot back and forth)
-        self._ctrl_holding = replace(self._ctrl_tracking, support_follows_reference=False)
-        settings = AgentSettings(
-            est_iterations=int(gp('est_iterations')), ctrl_iterations=int(gp('ctrl_iterations')),
-            est=AdmmParams(alpha_p=gp('est_alpha_p'), alpha_r=gp('est_alpha_r')),
-            ctrl=AdmmParams(alpha_p=gp('ctrl_alpha_p'), alpha_r=gp('ctrl_alpha_r')), control=ctrl,
-            agreement=bool(gp('agreement')), agreement_method=gp('agreement_method'),
-            speed_limit=gp('speed_margin') * gp('max_speed'),
-            vertex_speed_limit=gp('max_vertex_speed'), safety_filter=gp('safety_filter'),
-            filter_gamma=gp('barrier_gamma'),
-            residual_stop=gp('residual_stop'), estimate_method=gp('estimate_method'))
+        self.modes = ControlModes.from_params(params)      # roller_node.settings
+        settings = agent_settings(params)
         self.agent = ModuleAgent(self.robot, self.module_id, settings)
         vr = int(gp('verdict_rounds'))
         if vr < 0:
@@ -259,23 +239,18 @@ class RollerNode(Node):
         self.cmds = CommandState(vertex=self.module.vertex, teleop_timeout=gp('teleop_timeout'),
                                  v_max=gp('max_vertex_speed'), gait_gain=gp('gait_gain'),
                                  accel=gp('command_accel'))
-        self.pid = Pid(PidGains(kp=gp('pid_kp'), ki=gp('pid_ki'), kd=gp('pid_kd'),
-                                u_max=gp('max_speed'), tau_d=gp('pid_tau_d')))
+        self.drive = MotorDrive(PidGains(kp=gp('pid_kp'), ki=gp('pid_ki'), kd=gp('pid_kd'),
+                                         u_max=gp('max_speed'), tau_d=gp('pid_tau_d')))
         self._v_max = gp('max_vertex_speed')
-        self._cmd_max_age = gp('command_max_age')
         self._gait_lag_tol = gp('gait_lag_tol')
         # neighbour vertices this module measures (other ends of its two tube edges)
         v = self.module.vertex
         self._nb_vertices = measured_vertices(self.robot, self.module_id)
         # recent cycle-start intervals [s]
         self._intervals: collections.deque = collections.deque(maxlen=HOLD_WINDOW)
-        self._ctrl_slow: dict = {}    # (settings id, gamma) -> the settings with that rate
         # state
         self.meas = None
         self._ready = False
-        self._last_task_seq: int | None = None
-        self._last_gait_seq: int | None = None
-        self._s_ref: float | None = None
         self._prev_start: float | None = None      # node-clock start of the previous cycle
         # finished cycles not handled yet: _finish starts the next due cycle, which may finish at
         # once (a hold), so they are handled in a loop, not by recursion (a node many cycles
@@ -284,7 +259,6 @@ class RollerNode(Node):
         self._draining = False
         self._prev_result = None                   # CycleResult of the previous cycle if it moved
         self._prev_scale = 1.0                     # the common scale applied in that cycle
-        self._task_allow_tip = False               # the current task may tip the robot
         self._cycle_start_wall = 0.0
         self._cycle_start = 0.0
         self._cycle_meas = None
@@ -340,7 +314,8 @@ class RollerNode(Node):
                                       on_gait=on(self._on_gait), on_cmd_vel=on(self._on_cmd_vel),
                                       warn=on(self._warn_once_per_second),
                                       agent_name=self.agent_name, agent_node=self)
-        self._cmd_vel_topic = self.commands.cmd_vel_topic
+        self.intake = CommandIntake(self.robot, self.cmds, self._v_max, gp('command_max_age'),
+                                    self.commands.cmd_vel_topic)
         self.exchange = AdmmExchange(
             self, self.agent_name, self.module_id,
             {j: topics.module_name(j) for j in self.agent.neighbours}, self.machine.rounds,
@@ -431,17 +406,15 @@ class RollerNode(Node):
         lin, ang = cv.twist_components(msg)
         contact = bool(self.meas.contact) if self.meas is not None else False
         try:
-            v = validate_vertex_velocity(lin, ang, self.robot.dim, self._v_max,
-                                         what=self._cmd_vel_topic)
-            self.cmds.set_teleop(v, self._now(), contact)
+            v = self.intake.take_teleop(lin, ang, self._now(), contact)
         except CommandRejected as exc:
             self._warn_once_per_second(str(exc))
             return
         key = tuple(np.round(v, 6))
         if key != self._last_teleop_logged:
             self._last_teleop_logged = key
-            self.get_logger().info(f'teleop command received on {self._cmd_vel_topic}: vertex '
-                                   f'{self.module.vertex} velocity {list(key)} m/s')
+            self.get_logger().info(f'teleop command received on {self.intake.cmd_vel_topic}: '
+                                   f'vertex {self.module.vertex} velocity {list(key)} m/s')
 
     def _warn_once_per_second(self, text: str) -> None:
         """Log a rejection; the same reason (up to its numbers) at most once per wall second."""
@@ -450,30 +423,22 @@ class RollerNode(Node):
 
     def _on_task(self, msg: TaskCommand) -> None:
         try:
-            t = validate_task(**cv.task_fields(msg), n_vertices=self.robot.n, dim=self.robot.dim,
-                              v_max=self._v_max, now=self._now(), max_age=self._cmd_max_age,
-                              last_sequence=self._last_task_seq)
+            changed = self.intake.take_task(cv.task_fields(msg), self._now(),
+                                            bool(getattr(msg, 'allow_tip', False)))
         except CommandRejected as exc:
             self._warn_once_per_second(str(exc))
             return
-        self._last_task_seq = t.sequence
-        self._task_allow_tip = bool(getattr(msg, 'allow_tip', False))
-        prev = self.cmds.task
-        self.cmds.set_task(t)
-        if prev is None or (prev.kind, prev.target) != (t.kind, t.target) or \
-                not np.allclose(prev.value, t.value):
+        if changed:
+            t = self.cmds.task
             self.get_logger().info(f'task {t.kind_name} accepted (sequence {t.sequence}, target '
                                    f'{t.target}, value {np.round(t.value, 4).tolist()})')
 
     def _on_gait(self, msg: GaitSchedule) -> None:
         try:
-            g = validate_gait(**cv.gait_fields(msg), robot_dim=self.robot.dim, robot_n=self.robot.n,
-                              last_sequence=self._last_gait_seq)
+            g = self.intake.take_gait(cv.gait_fields(msg))
         except CommandRejected as exc:
             self._warn_once_per_second(str(exc))
             return
-        self._last_gait_seq = g.sequence
-        self.cmds.set_gait(g)
         self.get_logger().info(f'gait {g.name!r} accepted (sequence {g.sequence}, '
                                f'{len(g.times)} knots)')
 
@@ -521,8 +486,7 @@ class RollerNode(Node):
             self._intervals.append(dt)
             if dt > 0.0 and self._prev_result is not None:
                 self.agent.predict(self._prev_result.motion, dt)    # what the shape did
-                if self._s_ref is not None:
-                    self._s_ref += self._prev_result.s_dot * dt
+                self.drive.advance(self._prev_result.s_dot, dt)
                 pause = (1.0 - self._prev_scale) * dt
                 behind = self._gait_lag_tol > 0.0 and \
                     self.cmds.gait_lag(now, self.agent.x_hat) > self._gait_lag_tol
@@ -546,24 +510,13 @@ class RollerNode(Node):
             reason, causes = self._fault_reason(now_wall), sorted(faulty)
         if not reason:
             reason = active.hold_reason
-        if active.x_dot_ref is not None:
-            # a finished schedule is held once the robot has rolled as it planned
-            # (CommandState.gait_rolled); before, it is still tracked towards the roll
-            done = self.cmds.gait_finished(now) and self.cmds.gait_rolled(self.agent.x_hat)
-            ctrl = self._ctrl_holding if done else self._ctrl_tracking
-        elif self.cmds.task is not None and self._task_allow_tip:
-            ctrl = self._ctrl_tipping               # a greedy step may leave the support
-        else:
-            ctrl = self._ctrl_normal
-        # the barrier rate for motions held as long as the recent cycle intervals
-        # (admm_node.safe_scale.hold_gamma: a slow collective approaches its limits slower)
-        gamma = hold_gamma(ctrl.gamma, self._intervals)
-        if gamma != ctrl.gamma:
-            key = (id(ctrl), gamma)
-            slow = self._ctrl_slow.get(key)
-            if slow is None:
-                slow = self._ctrl_slow[key] = replace(ctrl, gamma=gamma)
-            ctrl = slow
+        # a finished schedule is held once the robot has rolled as it planned
+        # (CommandState.gait_rolled); before, it is still tracked towards the roll
+        ref = active.x_dot_ref is not None
+        done = ref and self.cmds.gait_finished(now) and self.cmds.gait_rolled(self.agent.x_hat)
+        tip = self.cmds.task is not None and self.intake.task_allow_tip
+        ctrl = self.modes.slowed(self.modes.select(reference=ref, finished=done, tipping_task=tip),
+                                 self._intervals)
         if self.agent.settings.control is not ctrl:
             self.agent.settings = replace(self.agent.settings, control=ctrl)
         self._cycle_start = now
@@ -578,32 +531,8 @@ class RollerNode(Node):
         self._handle(*self.machine.start(cycle, meas, now_wall, active.commands, active.x_dot_ref,
                                          hold_reason=reason, causes=causes,
                                          t_target=now + self._lead if self._lead > 0.0 else None,
-                                         sync=self._gait_sync(now), extra_est=extra,
+                                         sync=self.cmds.gait_sync(now), extra_est=extra,
                                          t_start=now, clock=self._now))
-
-    def _gait_sync(self, now: float):
-        """``[sequence, -sequence, -s]`` of the gait schedule being tracked (``s``: its clock at
-        this cycle's start), flooded by their maximum with the verdict; None without a gait."""
-        g = self.cmds.gait
-        if g is None:
-            return None
-        s = now - g.start - self.cmds.gait_delay
-        return np.array([float(g.sequence), -float(g.sequence), -s])
-
-    def _sync_gait_clock(self, sync) -> None:
-        """One schedule clock for the collective: when every module tracks the same schedule,
-        each sets its clock to the slowest module's (start-up holds and schedule arrival leave
-        the modules' clocks up to a few cycles apart; their references then differ)."""
-        g = self.cmds.gait
-        if g is None or sync is None:
-            return
-        g_sync = sync[SYNC_USER:SYNC_USER + 3]          # ModuleCycle.finish, rounds.verdict_sync
-        seq_max, seq_min, s_min = float(g_sync[0]), -float(g_sync[1]), -float(g_sync[2])
-        if not (seq_max == seq_min == float(g.sequence) and math.isfinite(s_min)):
-            return
-        s_own = self._cycle_start - g.start - self.cmds.gait_delay
-        if s_min < s_own:
-            self.cmds.gait_delay += s_own - s_min
 
     def _finish(self, f: Finished) -> None:
         now = self._now()
@@ -621,7 +550,8 @@ class RollerNode(Node):
                 reason += f'; here: {res.limiting}'     # this module's row that allows none
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
-        self._sync_gait_clock(f.sync)
+        if f.sync is not None:        # ModuleCycle.finish, rounds.verdict_sync
+            self.cmds.sync_gait_clock(f.sync[SYNC_USER:SYNC_USER + 3], self._cycle_start)
         self._catchup = res is not None and f.scale <= 0.0
         self._aborted = res is None
         if res is None:
@@ -646,14 +576,9 @@ class RollerNode(Node):
                     f'{self.agent_name}: collective stopped: {res.stop_reason}')
             u = 0.0
             if self.pub_motor is not None:
-                s_meas = self._cycle_meas.encoder
-                if self._s_ref is None:
-                    self._s_ref = s_meas
-                    self.pid.reset()
                 dt = self._cycle_start - prev_start if prev_start is not None else self.period
-                if not dt > 0.0:
-                    dt = self.period
-                u = self.pid.update(self._s_ref, s_meas, dt, s_dot_ff=res.s_dot).u
+                u = self.drive.command(self._cycle_meas.encoder, res.s_dot,
+                                       dt if dt > 0.0 else self.period)
                 self.pub_motor.publish(cv.motor_msg(self.module_id, u, now, False, '',
                                                     apply_at))
             if self._logged_reason is not None:
@@ -698,8 +623,7 @@ class RollerNode(Node):
         return apply_time(f.sync, self.period, self._command_lead, now)
 
     def _hold(self, now: float, reason: str, apply_at: float | None = None) -> None:
-        self._s_ref = None
-        self.pid.reset()
+        self.drive.stop()
         if self.pub_motor is not None:
             self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason, apply_at))
         if reason != self._logged_reason:
@@ -755,8 +679,7 @@ class RollerNode(Node):
         late = now - self._cycle_start
         if late > self._overrun_stop and self.pub_motor is not None:
             self._stopped_cycle = self.machine.cycle
-            self._s_ref = None
-            self.pid.reset()
+            self.drive.stop()
             reason = (f'cycle {self.machine.cycle} overran ({late:.2f} s > '
                       f'{self._overrun_stop:.2f} s): motor stopped until it agrees')
             self.pub_motor.publish(cv.motor_msg(self.module_id, 0.0, now, True, reason))
