@@ -127,3 +127,31 @@ def test_a_node_far_behind_the_clock_is_back_on_it_after_one_held_cycle(ros_cont
         assert not node._pending and not node._draining
     finally:
         node.destroy_node()
+
+
+def test_a_schedule_waits_for_a_robot_behind_it_also_after_a_held_cycle(ros_context):
+    """The schedule's reference waits (``CommandState.wait_for_robot``) while the estimate is
+    more than ``gait_lag_tol`` behind it, decided at every cycle start after the first: after a
+    moving cycle and after a held one (no measurement: the cycles hold)."""
+    import numpy as np
+    from rclpy.parameter import Parameter
+    from roller_node.roller_node import RollerNode
+    node = RollerNode(namespace='module_2', context=ros_context, parameter_overrides=[
+        Parameter('robot_file', value=str(ROBOTS / 'octahedron.yaml')),
+        Parameter('module_id', value=2), Parameter('gait_lag_tol', value=0.1)])
+    try:
+        robot = node.robot
+        ahead = robot.x0.copy()
+        top = [v for v in range(robot.n) if v not in robot.support]
+        ahead[top, 0] += 0.6              # feet as they are: the centre of mass 0.3 m ahead
+        t0 = node._now()
+        node.intake.take_gait(dict(name='g', sequence=1, start=t0, dim=3, n_vertices=robot.n,
+                                   n_knots=2, configurations=np.tile(ahead.ravel(), 2).tolist(),
+                                   times=[0.0, 60.0]))
+        assert node.cmds.gait_lag(t0, node.agent.x_hat) == pytest.approx(0.3, abs=1e-9)
+        node._maybe_start(t0, 0.0)
+        assert node.cycles_held == 1 and not node.cmds._gait_waiting     # the first cycle
+        node._maybe_start(t0 + 0.2, 0.0)
+        assert node.cycles_held == 2 and node.cmds._gait_waiting
+    finally:
+        node.destroy_node()

@@ -487,19 +487,15 @@ class RollerNode(Node):
             if dt > 0.0 and self._prev_result is not None:
                 self.agent.predict(self._prev_result.motion, dt)    # what the shape did
                 self.drive.advance(self._prev_result.s_dot, dt)
-                pause = (1.0 - self._prev_scale) * dt
-                behind = self._gait_lag_tol > 0.0 and \
-                    self.cmds.gait_lag(now, self.agent.x_hat) > self._gait_lag_tol
-                self.cmds.wait_for_robot(behind)
-                if behind:
-                    pause = dt      # the robot is behind the schedule: it waits for it
+                # the collective moved at this fraction of the planned motion: the gait
+                # schedule's clock advances by as much, and not at all for a robot behind it
+                pause = dt if self._behind_gait(now) else (1.0 - self._prev_scale) * dt
                 if pause > 0.0:
-                    # the collective moved at this fraction of the planned motion: the gait
-                    # schedule's clock advances by as much
                     self.cmds.pause_gait(pause)
             elif dt > 0.0:
                 self.cmds.pause_gait(dt)      # the previous cycle held: the schedule waits
                 self.agent.forget_motion()
+                self._behind_gait(now)        # and its reference knows whether it waits
         meas = self.meas
         contact = bool(meas.contact) if meas is not None else False
         reason = self.monitor.measurement_reason(now)
@@ -533,6 +529,15 @@ class RollerNode(Node):
                                          t_target=now + self._lead if self._lead > 0.0 else None,
                                          sync=self.cmds.gait_sync(now), extra_est=extra,
                                          t_start=now, clock=self._now))
+
+    def _behind_gait(self, now: float) -> bool:
+        """Whether the estimate is more than ``gait_lag_tol`` behind the gait schedule at
+        ``now`` (:meth:`CommandState.gait_lag`); the schedule's reference this cycle waits for the
+        robot if so (:meth:`CommandState.wait_for_robot`)."""
+        behind = self._gait_lag_tol > 0.0 and \
+            self.cmds.gait_lag(now, self.agent.x_hat) > self._gait_lag_tol
+        self.cmds.wait_for_robot(behind)
+        return behind
 
     def _finish(self, f: Finished) -> None:
         now = self._now()
