@@ -88,6 +88,11 @@ def _gait_msg(robot, seq):
     return g
 
 
+def _held_gait(agent):
+    """The sequence of the gait schedule the agent holds (None: none)."""
+    return None if agent.cmds.gait is None else agent.cmds.gait.sequence
+
+
 @pytest.mark.parametrize('kind', sorted(KINDS))
 @pytest.mark.parametrize('command_publishers', [None, ['*']])
 def test_a_strangers_gait_is_dropped_unless_anyone_may_command(ros_context, ros_executor, kind,
@@ -113,12 +118,12 @@ def test_a_strangers_gait_is_dropped_unless_anyone_may_command(ros_context, ros_
         pub_other.publish(_gait_msg(agent.robot, 1))
         if command_publishers is None:
             assert spin_until(ros_executor, lambda: agent.owned_topics.dropped == 1, 10.0)
-            assert agent.cmds.gait is None and agent._last_gait_seq is None
+            assert agent.cmds.gait is None
         else:
-            assert spin_until(ros_executor, lambda: agent._last_gait_seq == 1, 10.0)
+            assert spin_until(ros_executor, lambda: _held_gait(agent) == 1, 10.0)
             assert agent.cmds.gait.sequence == 1
         pub_planner.publish(_gait_msg(agent.robot, 2))
-        assert spin_until(ros_executor, lambda: agent._last_gait_seq == 2, 10.0)
+        assert spin_until(ros_executor, lambda: _held_gait(agent) == 2, 10.0)
         assert agent.cmds.gait.sequence == 2 and agent.cmds.gait.name == 'still'
         assert agent.owned_topics.dropped == (1 if command_publishers is None else 0)
     finally:
