@@ -239,3 +239,27 @@ def test_session_on_a_vertical_2d_robot_moves_along_x_alone():
     assert cmd is not None and cmd.kind == 'gait', s.log[-1]
     X = cmd.plan.configurations
     assert float(w @ X[-1][:, 0]) > c0 + 1e-3                  # it moves towards the goal
+
+
+def test_a_schedule_is_timed_from_when_it_was_issued_not_from_when_its_planning_began(octa):
+    """Planning from the state at ``now`` = 0 took 20 s: the schedule is issued at 20 s. Timed
+    from 0 it would be replanned at once (past its end, no closer for 2 s); timed from its
+    issue it waits until its end plus the timeout with the robot standing still."""
+    s = _session(octa, horizon_timeout=2.0)
+    s.update_state(octa.x0, octa.support)
+    s.add_goal([3.0, 0.0])
+    plan = s.tick(now=0.0).plan
+    end = float(plan.times[-1])
+    assert end + 2.0 < 20.0
+    s.issued(20.0)
+    for t in np.arange(20.5, 20.0 + end + 2.0, 0.5):
+        assert s.tick(now=float(t)) is None, f'replanned {t - 20.0:.1f} s after it was issued'
+    assert s.replans == 0
+    s.tick(now=20.0 + end + 2.5)
+    assert s.replans == 1 and any('no closer for' in ln for ln in s.log)
+    late = _session(octa, horizon_timeout=2.0)       # the same without the issue time
+    late.update_state(octa.x0, octa.support)
+    late.add_goal([3.0, 0.0])
+    late.tick(now=0.0)
+    late.tick(now=20.5)
+    assert late.replans == 1

@@ -355,7 +355,8 @@ class PlannerNode(Node):
             return
         if not self.context.ok():
             return                           # shut down during a long plan: nothing to publish
-        stamp = self.get_clock().now().to_msg()
+        t_pub = self.get_clock().now()          # after planning, which can take long
+        stamp = t_pub.to_msg()
         if cmd is not None:
             self.seq += 1
             if cmd.kind == 'com_velocity':
@@ -373,6 +374,7 @@ class PlannerNode(Node):
                     self._pending_transition = None
                 self.last_plan = plan
                 self.pub_gait.publish(conv.gait_schedule_msg(stamp, self.seq, plan))
+                self.session.issued(t_pub.nanoseconds * 1e-9)
         for line in self.session.log[self._log_seen:]:
             self.get_logger().info(line)
         self._log_seen = len(self.session.log)

@@ -233,6 +233,16 @@ class PlannerSession:
                 self._replan(f'deviation {dev:.3f} m from the commanded centre of mass')
                 self.expected_com = None
 
+    def issued(self, now: float) -> None:
+        """The schedule the last :meth:`tick` returned was published at ``now`` (node clock [s]):
+        its timing for ``horizon_timeout`` starts there, not at the ``now`` that tick planned
+        from. A horizon can take tens of seconds of CPU to plan (the planner runs at idle
+        priority beside the collective): timed from the start of planning, the 36-module robot's
+        schedules were past their end when they arrived and were replanned 2-3 s later as "no
+        closer" before the collective had moved on them."""
+        if self.plan is not None and self._plan_t0 is not None:
+            self._plan_t0 = self._err_best_t = float(now)
+
     def on_tip(self, new_support) -> None:
         """A tip event: the body rolled onto ``new_support``."""
         sup = tuple(sorted(int(v) for v in new_support))
