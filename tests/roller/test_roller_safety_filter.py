@@ -12,6 +12,7 @@ from truss_kinematics.rigidity import node_velocities, rigidity_eigen_rows
 from truss_kinematics.isoperimetric import B_active
 
 from roller_node.control_problem import ControlSettings, control_spec
+from roller_node.pid import Pid, PidGains
 from roller_node.realised import realised_motion
 from roller_node.safety_filter import realisation_matrix, safety_filter
 
@@ -88,7 +89,6 @@ def test_too_few_feet_is_refused():
 def _commands(gains, s_f, lag):
     """Each active module's motor command: its PID on the filtered rate ``s_f`` as feed-forward,
     its reference ``lag`` ahead of its encoder (the motion of earlier cycles not yet made)."""
-    from roller_node.pid import Pid
     return np.array([Pid(gains).update(s_ref=float(e), s=0.0, dt=0.1, s_dot_ff=float(s)).u
                      for s, e in zip(s_f, lag)])
 
@@ -97,8 +97,7 @@ def test_the_default_motor_command_is_the_filtered_rate_and_a_position_correctio
     """Only a common scale in [0, 1] of the filtered rates keeps every row (the rows' set is convex
     and holds 0); each module's own position correction is a motion no row checked. The node's
     default gains command the filtered rate itself."""
-    from roller_node.pid import PidGains
-    from roller_node.roller_node import PARAMS
+    from roller_node.roller_node import PARAMS      # the node module imports rclpy
     robot = _in_band('tetrakis', 0.002)
     spec, _ = control_spec(robot, ControlSettings(buffer_rigidity=0.006))
     x = robot.x0

@@ -241,7 +241,6 @@ class RollerNode(Node):
                                  accel=gp('command_accel'))
         self.drive = MotorDrive(PidGains(kp=gp('pid_kp'), ki=gp('pid_ki'), kd=gp('pid_kd'),
                                          u_max=gp('max_speed'), tau_d=gp('pid_tau_d')))
-        self._v_max = gp('max_vertex_speed')
         self._gait_lag_tol = gp('gait_lag_tol')
         # neighbour vertices this module measures (other ends of its two tube edges)
         v = self.module.vertex
@@ -314,7 +313,8 @@ class RollerNode(Node):
                                       on_gait=on(self._on_gait), on_cmd_vel=on(self._on_cmd_vel),
                                       warn=on(self._warn_once_per_second),
                                       agent_name=self.agent_name, agent_node=self)
-        self.intake = CommandIntake(self.robot, self.cmds, self._v_max, gp('command_max_age'),
+        self.intake = CommandIntake(self.robot, self.cmds, gp('max_vertex_speed'),
+                                    gp('command_max_age'),
                                     self.commands.cmd_vel_topic)
         self.exchange = AdmmExchange(
             self, self.agent_name, self.module_id,
@@ -555,8 +555,8 @@ class RollerNode(Node):
                 reason += f'; here: {res.limiting}'     # this module's row that allows none
         prev_start = self._prev_start
         self._prev_start = self._cycle_start
-        if f.sync is not None:        # ModuleCycle.finish, rounds.verdict_sync
-            self.cmds.sync_gait_clock(f.sync[SYNC_USER:SYNC_USER + 3], self._cycle_start)
+        self.cmds.sync_gait_clock(None if f.sync is None else f.sync[SYNC_USER:SYNC_USER + 3],
+                                  self._cycle_start)      # ModuleCycle.finish, verdict_sync
         self._catchup = res is not None and f.scale <= 0.0
         self._aborted = res is None
         if res is None:

@@ -59,13 +59,13 @@ def agent_settings(p: Mapping[str, object]) -> AgentSettings:
         est=AdmmParams(alpha_p=float(p['est_alpha_p']), alpha_r=float(p['est_alpha_r'])),
         ctrl=AdmmParams(alpha_p=float(p['ctrl_alpha_p']), alpha_r=float(p['ctrl_alpha_r'])),
         control=base_control(p), agreement=bool(p['agreement']),
-        agreement_method=str(p.get('agreement_method', 'auto')),
+        agreement_method=str(p['agreement_method']),
         speed_limit=float(p['speed_margin']) * float(p['max_speed']),
         vertex_speed_limit=float(p['max_vertex_speed']),
-        safety_filter=bool(p.get('safety_filter', False)),
+        safety_filter=bool(p['safety_filter']),
         filter_gamma=float(p['barrier_gamma']),
         residual_stop=float(p['residual_stop']),
-        estimate_method=str(p.get('estimate_method', 'flooded')))
+        estimate_method=str(p['estimate_method']))
 
 
 @dataclass
